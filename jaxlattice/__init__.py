@@ -1,5 +1,27 @@
-"""jaxlattice: differentiable lattice mechanics in JAX."""
+"""jaxlattice: differentiable lattice mechanics in JAX.
 
-from . import _x64  # noqa: F401  (switches on float64; see jaxlattice/_x64.py)
+Particles on triangular, randomly perturbed and simple cubic lattices joined by harmonic or
+one-sided springs; equilibrium by L-BFGS (or the exact linear path); bond forces, floor
+reactions, coarse-grained stress; continuum elastic references; implicit gradients for
+fitting moduli to measured floor-stress curves. Conventions: lengths in lattice spacings,
+forces in units of the load, stress positive in compression, the last axis points up.
+
+Importing jaxlattice switches on JAX's float64 mode (see ``jaxlattice._x64``).
+"""
+
+from . import _x64  # noqa: F401  (switches on float64)
+from .builtin import list_scenes
+from .equilibrium import Equilibrium, UnconvergedError, equilibrium, floor_reaction_z, solve
+from .lattice import Lattice, cubic, random_network, triangular
+from .model import FloppyWarning, build_model, default_params
+from .scene import Scene, load_scene, replace, scene_to_dict
+from .solvers import STATUS
 
 __version__ = "0.1.0"
+
+__all__ = [
+    "Equilibrium", "FloppyWarning", "Lattice", "STATUS", "Scene", "UnconvergedError",
+    "build_model", "cubic", "default_params", "equilibrium", "floor_reaction_z",
+    "list_scenes", "load_scene", "random_network", "replace", "scene_to_dict", "solve",
+    "triangular",
+]

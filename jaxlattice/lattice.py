@@ -1,0 +1,250 @@
+"""Lattice geometry: particle positions and the bonds (springs) that join them.
+
+Conventions (``shared/DESIGN.md``): lengths in lattice spacings ``d`` (default 1), the last
+coordinate points up, row / layer 0 is the floor.
+
+* Triangular ``width x layers``: particle ``p = r * width + i`` sits at
+  ``x = (i + (r mod 2)/2) d``, ``z = r sqrt(3)/2 d``. Horizontal bonds (family 0, constant
+  ``K1``) join neighbours in a row, oblique bonds (family 1, ``K2``) join neighbouring rows.
+* Random network: a triangular lattice whose non-floor particles are moved by independent
+  uniform numbers in ``[-a, a]`` (x and z); every pair closer than ``c_max`` is bonded; rest
+  lengths are the perturbed distances, so the network starts stress-free. Family 0 for bonds
+  within a row, 1 otherwise.
+* Simple cubic ``nx x ny x layers``: ``p = (l * ny + j) * nx + i`` at ``(i, j, l) d``;
+  nearest-neighbour bonds (family 0, ``k1``, length d) and face diagonals (family 1, ``k2``,
+  length sqrt(2) d).
+
+The layer of a bond is the lower row (layer) index of its two ends.
+
+Lattices are immutable pytrees whose leaves are host (numpy) arrays: they describe the
+structure, built once; the numbers that are differentiated (spring constants, displacements)
+live elsewhere.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import numpy as np
+
+__all__ = ["Lattice", "triangular", "random_network", "cubic", "HORIZONTAL", "OBLIQUE",
+           "NEAREST", "DIAGONAL"]
+
+HORIZONTAL = 0  #: triangular family of in-row bonds (K1)
+OBLIQUE = 1  #: triangular family of between-row bonds (K2)
+NEAREST = 0  #: cubic family of nearest-neighbour bonds (k1)
+DIAGONAL = 1  #: cubic family of face-diagonal bonds (k2)
+
+SQRT3_2 = np.sqrt(3.0) / 2.0
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Lattice:
+    """Particles and bonds of a network.
+
+    Attributes:
+      positions: ``(N, D)`` reference positions in units of ``d``.
+      row: ``(N,)`` row (2D) or layer (3D) index of each particle, 0 = floor.
+      bonds: ``(B, 2)`` particle indices ``(i, j)`` of each bond.
+      family: ``(B,)`` bond family (0 horizontal / nearest, 1 oblique / diagonal).
+      bond_layer: ``(B,)`` layer of each bond (the lower row of its ends).
+      rest_length: ``(B,)`` rest length of each spring, in ``d``.
+      kind: ``"triangular"``, ``"random"`` or ``"cubic"``.
+      shape: ``(width, layers)`` or ``(nx, ny, layers)``.
+      spacing: the lattice spacing ``d``.
+    """
+
+    positions: np.ndarray
+    row: np.ndarray
+    bonds: np.ndarray
+    family: np.ndarray
+    bond_layer: np.ndarray
+    rest_length: np.ndarray
+    kind: str = dataclasses.field(metadata=dict(static=True), default="triangular")
+    shape: tuple = dataclasses.field(metadata=dict(static=True), default=())
+    spacing: float = dataclasses.field(metadata=dict(static=True), default=1.0)
+
+    @property
+    def dim(self) -> int:
+        """Spatial dimension D (2 or 3)."""
+        return int(self.positions.shape[1])
+
+    @property
+    def n_particles(self) -> int:
+        return int(self.positions.shape[0])
+
+    @property
+    def n_bonds(self) -> int:
+        return int(self.bonds.shape[0])
+
+    @property
+    def layers(self) -> int:
+        return int(self.shape[-1])
+
+    @property
+    def height(self) -> float:
+        """Slab height h: vertical distance from the floor row to the top row, in ``d``."""
+        if self.kind == "cubic":
+            return (self.layers - 1) * self.spacing
+        return (self.layers - 1) * SQRT3_2 * self.spacing
+
+    @property
+    def floor_index(self) -> np.ndarray:
+        """Indices of the floor (row 0) particles, in increasing x (then y)."""
+        return np.flatnonzero(self.row == 0)
+
+    @property
+    def top_index(self) -> np.ndarray:
+        return np.flatnonzero(self.row == self.layers - 1)
+
+    @property
+    def load_index(self) -> int:
+        """The loaded particle: the middle of the top layer (DESIGN.md)."""
+        if self.kind == "cubic":
+            nx, ny, nl = self.shape
+            return int(((nl - 1) * ny + ny // 2) * nx + nx // 2)
+        width, layers = self.shape
+        return int((layers - 1) * width + width // 2)
+
+    def bond_vectors(self) -> np.ndarray:
+        """Reference bond vectors ``r_ij = r_i - r_j``, shape ``(B, D)``."""
+        return self.positions[self.bonds[:, 0]] - self.positions[self.bonds[:, 1]]
+
+
+def _check_int(name: str, value, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    if value < minimum:
+        raise ValueError(f"{name} must be >= {minimum}, got {value}")
+    return int(value)
+
+
+def _check_spacing(spacing) -> float:
+    spacing = float(spacing)
+    if not np.isfinite(spacing) or spacing <= 0:
+        raise ValueError(f"spacing must be a finite positive length, got {spacing}")
+    return spacing
+
+
+def _triangular_bonds(width: int, layers: int) -> tuple[np.ndarray, np.ndarray]:
+    """Nearest-neighbour bonds and their families for the triangular lattice."""
+    idx = np.arange(width * layers).reshape(layers, width)
+    bonds, family = [], []
+    # horizontal: (r, i) - (r, i + 1)
+    h = np.stack([idx[:, :-1].ravel(), idx[:, 1:].ravel()], axis=1)
+    bonds.append(h)
+    family.append(np.full(len(h), HORIZONTAL))
+    for r in range(layers - 1):
+        lo, hi = idx[r], idx[r + 1]
+        if r % 2 == 0:  # row r at x = i, row r+1 at x = i + 1/2: (i, i) and (i, i - 1)
+            pairs = [np.stack([lo, hi], 1), np.stack([lo[1:], hi[:-1]], 1)]
+        else:  # row r at x = i + 1/2, row r+1 at x = i: (i, i) and (i, i + 1)
+            pairs = [np.stack([lo, hi], 1), np.stack([lo[:-1], hi[1:]], 1)]
+        for p in pairs:
+            bonds.append(p)
+            family.append(np.full(len(p), OBLIQUE))
+    return np.concatenate(bonds).astype(np.int32), np.concatenate(family).astype(np.int8)
+
+
+def _triangular_sites(width: int, layers: int, spacing: float):
+    r, i = np.divmod(np.arange(width * layers), width)
+    pos = np.stack([(i + (r % 2) / 2.0) * spacing, r * SQRT3_2 * spacing], axis=1)
+    return pos.astype(np.float64), r.astype(np.int32)
+
+
+def _finish(pos, row, bonds, family, kind, shape, spacing, rest=None) -> Lattice:
+    bonds = np.asarray(bonds, np.int32)
+    bond_layer = np.minimum(row[bonds[:, 0]], row[bonds[:, 1]]).astype(np.int32)
+    if rest is None:
+        rest = np.linalg.norm(pos[bonds[:, 0]] - pos[bonds[:, 1]], axis=1)
+    return Lattice(positions=pos, row=row, bonds=bonds, family=np.asarray(family, np.int8),
+                   bond_layer=bond_layer, rest_length=np.asarray(rest, np.float64),
+                   kind=kind, shape=tuple(shape), spacing=spacing)
+
+
+def triangular(width: int, layers: int, spacing: float = 1.0) -> Lattice:
+    """The 2D triangular lattice of DESIGN.md, ``width`` particles per row, ``layers`` rows.
+
+    Example:
+      >>> lat = triangular(41, 15)
+      >>> lat.n_particles, lat.n_bonds
+      (615, 1734)
+    """
+    width = _check_int("width", width, 1)
+    layers = _check_int("layers", layers, 2)
+    spacing = _check_spacing(spacing)
+    pos, row = _triangular_sites(width, layers, spacing)
+    bonds, family = _triangular_bonds(width, layers)
+    return _finish(pos, row, bonds, family, "triangular", (width, layers), spacing)
+
+
+def random_network(width: int, layers: int, amplitude: float = 0.25, cutoff: float = 1.2,
+                   seed: int = 0, spacing: float = 1.0) -> Lattice:
+    """A randomly perturbed triangular network (the paper's Fig. 5 system).
+
+    Every non-floor particle is displaced by independent uniform numbers in
+    ``[-amplitude, amplitude] d`` in x and z; every pair closer than ``cutoff d`` is joined by
+    a spring whose rest length is its (perturbed) length, so the network is stress-free.
+
+    Args:
+      amplitude: perturbation amplitude ``a`` in ``d``, ``0 <= a < 0.5`` (larger lets
+        particles overlap or swap).
+      cutoff: ``c_max`` in ``d``, ``> 0``.
+      seed: seed of ``numpy.random.default_rng``; the same seed gives the same network.
+    """
+    from scipy.spatial import cKDTree
+
+    width = _check_int("width", width, 1)
+    layers = _check_int("layers", layers, 2)
+    spacing = _check_spacing(spacing)
+    amplitude = float(amplitude)
+    if not np.isfinite(amplitude) or not 0.0 <= amplitude < 0.5:
+        raise ValueError(f"amplitude must be in [0, 0.5) lattice spacings (larger lets "
+                         f"particles overlap), got {amplitude}")
+    cutoff = float(cutoff)
+    if not np.isfinite(cutoff) or cutoff <= 0:
+        raise ValueError(f"cutoff (c_max) must be a positive length in d, got {cutoff}")
+    pos, row = _triangular_sites(width, layers, spacing)
+    rng = np.random.default_rng(seed)
+    delta = rng.uniform(-amplitude, amplitude, size=pos.shape) * spacing
+    delta[row == 0] = 0.0
+    pos = pos + delta
+    pairs = np.array(sorted(cKDTree(pos).query_pairs(cutoff * spacing)), dtype=np.int64)
+    pairs = pairs.reshape(-1, 2)
+    lengths = np.linalg.norm(pos[pairs[:, 0]] - pos[pairs[:, 1]], axis=1)
+    if len(lengths) and lengths.min() < 0.05 * spacing:
+        raise ValueError(f"amplitude {amplitude} makes particles overlap (closest pair "
+                         f"{lengths.min():.3g} d apart); use a smaller amplitude or another seed")
+    family = np.where(row[pairs[:, 0]] == row[pairs[:, 1]], HORIZONTAL, OBLIQUE)
+    return _finish(pos, row, pairs, family, "random", (width, layers), spacing, rest=lengths)
+
+
+def cubic(nx: int, ny: int, layers: int, spacing: float = 1.0) -> Lattice:
+    """The 3D simple cubic lattice with nearest (k1) and face-diagonal (k2) springs.
+
+    ``k1 = k2`` is macroscopically isotropic (Kittel): lambda = mu = k / d.
+    """
+    nx = _check_int("width (nx)", nx, 1)
+    ny = _check_int("depth (ny)", ny, 1)
+    layers = _check_int("layers", layers, 2)
+    spacing = _check_spacing(spacing)
+    idx = np.arange(nx * ny * layers).reshape(layers, ny, nx)
+    l, j, i = np.meshgrid(np.arange(layers), np.arange(ny), np.arange(nx), indexing="ij")
+    pos = (np.stack([i.ravel(), j.ravel(), l.ravel()], axis=1) * spacing).astype(np.float64)
+    row = l.ravel().astype(np.int32)
+    bonds, family = [], []
+    nearest = [(1, 0, 0), (0, 1, 0), (0, 0, 1)]
+    diagonal = [(1, 1, 0), (1, -1, 0), (1, 0, 1), (1, 0, -1), (0, 1, 1), (0, 1, -1)]
+    for fam, steps in ((NEAREST, nearest), (DIAGONAL, diagonal)):
+        for dx, dy, dz in steps:
+            def sl(d, n):
+                return (slice(0, n - d), slice(d, n)) if d >= 0 else (slice(-d, n), slice(0, n + d))
+            (ax, bx), (ay, by), (az, bz) = sl(dx, nx), sl(dy, ny), sl(dz, layers)
+            a = idx[az, ay, ax].ravel()
+            b = idx[bz, by, bx].ravel()
+            bonds.append(np.stack([a, b], axis=1))
+            family.append(np.full(len(a), fam))
+    return _finish(pos, row, np.concatenate(bonds), np.concatenate(family), "cubic",
+                   (nx, ny, layers), spacing)

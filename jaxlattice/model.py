@@ -1,0 +1,348 @@
+"""From a scene to a model: the unknowns, the loads and the arrays the energy needs.
+
+A :class:`Model` is an immutable pytree: its array leaves are the reference bond vectors,
+bond end indices, the free degrees of freedom and the scaled external forces; its static
+fields say what the scene needs (spring law, linearised or not, gravity, compliant floor), so
+compiled energies contain only the terms a scene asks for.
+
+Only free degrees of freedom are unknowns: fixed ones (the floor, frictionless walls, the
+pins that remove rigid horizontal motions of a frictionless floor) are removed, not masked.
+
+Scaling. The unknowns are ``x = u / s`` with ``s = F / k`` (``F`` the load scale: the point
+force, or the weight per particle without one; ``k`` the largest spring constant of the
+scene). The scaled energy ``E(s x) k / F^2`` has gradient = residual force / F, so ``tol``
+is a force relative to the load, and a load of 1e-9 is solved as accurately, relative to
+itself, as a load of 1.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import warnings
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import lattice as lat
+from .scene import Scene
+
+__all__ = ["Model", "build_model", "build_lattice", "default_params", "resolve_params",
+           "bond_constants", "PARAM_KEYS", "FloppyWarning"]
+
+#: keys of the params dict that :func:`jaxlattice.floor_reaction_z` accepts
+PARAM_KEYS = ("k_horizontal", "k_oblique", "k_nearest", "k_diagonal", "layer_factors",
+              "floor_stiffness", "k_bond")
+
+
+class FloppyWarning(UserWarning):
+    """Particles without rigid support were dropped from a scene."""
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Model:
+    """Arrays and static flags of a scene, ready for the energy (see module docstring).
+
+    Shapes: N particles, D dimensions, B bonds, n free degrees of freedom, Nf floor particles.
+    """
+
+    positions: np.ndarray  # (N, D) reference positions, d
+    ref_vec: np.ndarray  # (B, D) reference r_i - r_j
+    ref_len: np.ndarray  # (B,) |r_i - r_j|
+    rest_len: np.ndarray  # (B,) spring rest lengths
+    bond_i: np.ndarray  # (B,) int
+    bond_j: np.ndarray  # (B,) int
+    family: np.ndarray  # (B,) int
+    bond_layer: np.ndarray  # (B,) int
+    free_dof: np.ndarray  # (n,) flat indices into the (N * D) displacement vector
+    fixed_dof: np.ndarray  # (N*D - n,) flat indices of fixed degrees of freedom
+    fext: np.ndarray  # (N * D,) external force / F (load and gravity)
+    floor_index: np.ndarray  # (Nf,) particle indices of the floor row
+    floor_free: np.ndarray  # (Nf * D,) positions in x of the floor dofs (compliant floor)
+    load_position: np.ndarray  # (D,) point of application of the load
+    # static
+    law: str = dataclasses.field(metadata=dict(static=True), default="harmonic")
+    linear: bool = dataclasses.field(metadata=dict(static=True), default=True)
+    prestressed: bool = dataclasses.field(metadata=dict(static=True), default=False)
+    compliant: bool = dataclasses.field(metadata=dict(static=True), default=False)
+    force_scale: float = dataclasses.field(metadata=dict(static=True), default=1.0)
+    k_scale: float = dataclasses.field(metadata=dict(static=True), default=1.0)
+    dtype: str = dataclasses.field(metadata=dict(static=True), default="float64")
+    n_layers: int = dataclasses.field(metadata=dict(static=True), default=2)
+
+    @property
+    def dim(self) -> int:
+        return int(self.positions.shape[1])
+
+    @property
+    def n_particles(self) -> int:
+        return int(self.positions.shape[0])
+
+    @property
+    def n_free(self) -> int:
+        return int(self.free_dof.shape[0])
+
+    @property
+    def disp_scale(self) -> float:
+        """s = F / k: physical displacement per unit of the scaled unknowns."""
+        return self.force_scale / self.k_scale
+
+
+def build_lattice(scene: Scene) -> lat.Lattice:
+    """The lattice a scene describes (before floppy particles are dropped)."""
+    s = scene.lattice
+    if s.kind == "triangular":
+        return lat.triangular(s.width, s.layers, s.spacing)
+    if s.kind == "random":
+        return lat.random_network(s.width, s.layers, s.amplitude, s.cutoff, s.seed, s.spacing)
+    return lat.cubic(s.width, s.depth or s.width, s.layers, s.spacing)
+
+
+def _fixed_mask(lattice: lat.Lattice, scene: Scene) -> np.ndarray:
+    """(N, D) bool: True where a degree of freedom is held by the boundary."""
+    N, D = lattice.positions.shape
+    fixed = np.zeros((N, D), bool)
+    floor = lattice.row == 0
+    bc = scene.boundary
+    if bc.floor == "rough":
+        fixed[floor] = True
+    elif bc.floor == "frictionless":
+        fixed[floor, -1] = True
+    if bc.walls == "frictionless":
+        _wall_mask(lattice, fixed)
+    elif bc.floor == "frictionless":
+        _pin_rigid_motions(lattice, fixed)
+    return fixed
+
+
+def _wall_mask(lattice: lat.Lattice, fixed: np.ndarray) -> None:
+    """Frictionless side walls: the horizontal displacement of the first and last particle
+    of every row is held at zero (3D: x on the x-walls, y on the y-walls)."""
+    if lattice.kind == "cubic":
+        nx, ny, nl = lattice.shape
+        ijk = np.rint(lattice.positions / lattice.spacing).astype(int)
+        fixed[(ijk[:, 0] == 0) | (ijk[:, 0] == nx - 1), 0] = True
+        fixed[(ijk[:, 1] == 0) | (ijk[:, 1] == ny - 1), 1] = True
+    else:
+        width, _ = lattice.shape
+        i = np.arange(lattice.n_particles) % width
+        fixed[(i == 0) | (i == width - 1), 0] = True
+
+
+def _pin_rigid_motions(lattice: lat.Lattice, fixed: np.ndarray) -> None:
+    """A frictionless floor with free sides leaves rigid horizontal motions: pin the fewest
+    horizontal degrees of freedom (they carry no load)."""
+    floor = lattice.floor_index
+    if lattice.kind == "cubic":
+        nx, ny, _ = lattice.shape
+        c = (ny // 2) * nx + nx // 2
+        fixed[c, 0] = fixed[c, 1] = True
+        if nx > 1:  # rotation about z: hold y of the neighbour in x
+            fixed[c + (1 if nx // 2 + 1 < nx else -1), 1] = True
+        elif ny > 1:
+            fixed[c + (nx if ny // 2 + 1 < ny else -nx), 0] = True
+    else:
+        fixed[floor[len(floor) // 2], 0] = True
+
+
+def _floppy_particles(lattice: lat.Lattice, fixed: np.ndarray, compliant: bool) -> np.ndarray:
+    """Particles not held rigidly: not connected to the support, or (iteratively) with too
+    few non-collinear bonds to pin their free degrees of freedom. Returns a bool mask."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    N, D = lattice.positions.shape
+    anchored = fixed.any(1) | ((lattice.row == 0) if compliant else False)
+    alive = np.ones(N, bool)
+    bonds = lattice.bonds
+    n = lattice.bond_vectors()
+    n = n / np.linalg.norm(n, axis=1, keepdims=True)
+    nn = n[:, :, None] * n[:, None, :]
+    while True:
+        ok = alive[bonds[:, 0]] & alive[bonds[:, 1]]
+        b = bonds[ok]
+        g = coo_matrix((np.ones(len(b)), (b[:, 0], b[:, 1])), shape=(N, N))
+        _, comp = connected_components(g, directed=False)
+        held = np.zeros(comp.max() + 1, bool)
+        held[comp[anchored & alive]] = True
+        drop = alive & ~held[comp]
+        # local rigidity: the bond stiffness on the free dofs of each particle is regular
+        A = np.zeros((N, D, D))
+        np.add.at(A, b[:, 0], nn[ok])
+        np.add.at(A, b[:, 1], nn[ok])
+        if compliant:
+            A[lattice.row == 0] += np.eye(D)
+        free = (~fixed).astype(float)
+        A = A * free[:, :, None] * free[:, None, :] + np.eye(D) * (1 - free)[:, None, :]
+        drop |= alive & (np.linalg.eigvalsh(A)[:, 0] < 1e-9)
+        if not drop.any():
+            return ~alive
+        alive &= ~drop
+
+
+def _drop_particles(lattice: lat.Lattice, drop: np.ndarray) -> tuple[lat.Lattice, np.ndarray]:
+    keep = np.flatnonzero(~drop)
+    new_index = -np.ones(lattice.n_particles, np.int64)
+    new_index[keep] = np.arange(len(keep))
+    ok = ~drop[lattice.bonds[:, 0]] & ~drop[lattice.bonds[:, 1]]
+    new = dataclasses.replace(
+        lattice, positions=lattice.positions[keep], row=lattice.row[keep],
+        bonds=new_index[lattice.bonds[ok]].astype(np.int32), family=lattice.family[ok],
+        bond_layer=lattice.bond_layer[ok], rest_length=lattice.rest_length[ok])
+    return new, keep
+
+
+@functools.lru_cache(maxsize=64)
+def _build(scene: Scene) -> tuple[Model, lat.Lattice, np.ndarray]:
+    lattice = build_lattice(scene)
+    compliant = scene.boundary.floor == "compliant"
+    fixed = _fixed_mask(lattice, scene)
+    load_idx = lattice.load_index
+    drop = _floppy_particles(lattice, fixed, compliant)
+    kept = np.arange(lattice.n_particles)
+    if drop.any():
+        where = np.flatnonzero(drop)
+        if drop[load_idx]:
+            raise ValueError(f"the loaded particle {load_idx} is not held rigidly (it is "
+                             f"floppy or disconnected from the floor); change the lattice "
+                             f"(e.g. a larger [lattice] cutoff)")
+        if scene.lattice.floppy == "raise":
+            raise ValueError(f"{len(where)} particle(s) are not held rigidly (floppy or not "
+                             f"connected to the floor): {where[:20].tolist()}; set [lattice] "
+                             f"floppy = 'drop' to remove them, or change the lattice")
+        warnings.warn(f"dropping {len(where)} particle(s) that are not held rigidly "
+                      f"(floppy or disconnected from the floor): {where[:20].tolist()}"
+                      f"{' ...' if len(where) > 20 else ''}", FloppyWarning, stacklevel=3)
+        lattice, kept = _drop_particles(lattice, drop)
+        fixed = fixed[kept]
+        load_idx = int(np.flatnonzero(kept == load_idx)[0])
+    N, D = lattice.positions.shape
+    dtype = np.float32 if scene.solver.dtype == "float32" else np.float64
+
+    # loads: the point force (shared between two top particles when offset) and gravity
+    ld = scene.load
+    direction = np.zeros(D)
+    direction[-1] = -1.0
+    if ld.direction is not None:
+        direction = np.asarray(ld.direction, float) / np.linalg.norm(ld.direction)
+    fext = np.zeros((N, D))
+    load_pos = lattice.positions[load_idx].copy()
+    if ld.offset != 0.0:
+        top = np.flatnonzero(lattice.row == lattice.layers - 1)
+        same_line = np.abs(lattice.positions[top, :-1][:, 1:] -
+                           load_pos[1:-1]).sum(1) < 1e-9 if D == 3 else np.ones(len(top), bool)
+        step = np.sign(ld.offset) * lattice.spacing
+        nb = top[same_line & (np.abs(lattice.positions[top, 0] - load_pos[0] - step) < 1e-9)]
+        if len(nb) != 1:
+            raise ValueError("[load] offset: the loaded particle has no top-row neighbour on "
+                             "that side; use offset = 0 or a wider lattice")
+        a = abs(ld.offset)
+        fext[load_idx] += (1 - a) * ld.force * direction
+        fext[nb[0]] += a * ld.force * direction
+        load_pos[0] += ld.offset * lattice.spacing
+    else:
+        fext[load_idx] += ld.force * direction
+    if ld.gravity > 0:
+        fext[~fixed[:, -1], -1] -= ld.gravity
+    force_scale = ld.force if ld.force > 0 else ld.gravity
+
+    k0, k1 = scene.springs.family_constants(lattice.kind)
+    lf = scene.springs.layer_factors or (1.0,)
+    k_scale = max(k0, k1) * max(lf)
+    if compliant:
+        k_scale = max(k_scale, scene.boundary.floor_stiffness)
+
+    free_dof = np.flatnonzero(~fixed.ravel())
+    fixed_dof = np.flatnonzero(fixed.ravel())
+    floor_index = np.flatnonzero(lattice.row == 0)
+    pos_in_free = -np.ones(N * D, np.int64)
+    pos_in_free[free_dof] = np.arange(len(free_dof))
+    floor_free = pos_in_free[(floor_index[:, None] * D + np.arange(D)).ravel()]
+    if compliant and (floor_free < 0).any():
+        floor_free = floor_free[floor_free >= 0]
+
+    ref_vec = lattice.bond_vectors()
+    ref_len = np.linalg.norm(ref_vec, axis=1)
+    model = Model(
+        positions=lattice.positions.astype(dtype), ref_vec=ref_vec.astype(dtype),
+        ref_len=ref_len.astype(dtype), rest_len=lattice.rest_length.astype(dtype),
+        bond_i=lattice.bonds[:, 0].astype(np.int32), bond_j=lattice.bonds[:, 1].astype(np.int32),
+        family=lattice.family.astype(np.int32), bond_layer=lattice.bond_layer.astype(np.int32),
+        free_dof=free_dof.astype(np.int32), fixed_dof=fixed_dof.astype(np.int32),
+        fext=(fext.ravel() / force_scale).astype(dtype),
+        floor_index=floor_index.astype(np.int32),
+        floor_free=floor_free.astype(np.int32) if compliant else np.zeros(0, np.int32),
+        load_position=load_pos.astype(dtype),
+        law=scene.springs.law, linear=scene.springs.linear,
+        prestressed=bool(np.any(ref_len != lattice.rest_length)), compliant=compliant,
+        force_scale=float(force_scale), k_scale=float(k_scale), dtype=scene.solver.dtype,
+        n_layers=lattice.layers)
+    return model, lattice, kept
+
+
+def build_model(scene: Scene) -> tuple[Model, lat.Lattice]:
+    """Model and (after dropping floppy particles) lattice of a scene. Cached per scene."""
+    model, lattice, _ = _build(scene)
+    return model, lattice
+
+
+def default_params(scene: Scene) -> dict:
+    """The scene's spring parameters as the params dict of :func:`resolve_params`."""
+    k0, k1 = scene.springs.family_constants(scene.lattice.kind)
+    names = ("k_nearest", "k_diagonal") if scene.lattice.kind == "cubic" else (
+        "k_horizontal", "k_oblique")
+    out = {names[0]: k0, names[1]: k1}
+    out["layer_factors"] = np.asarray(scene.springs.layer_factors or
+                                      (1.0,) * scene.lattice.layers, float)
+    if scene.boundary.floor == "compliant":
+        out["floor_stiffness"] = scene.boundary.floor_stiffness
+    return out
+
+
+def resolve_params(scene: Scene, params: dict | None, model: Model) -> dict:
+    """Internal parameter pytree ``{"k_family": (2,), "layer_factors": (L,), "k_bond": (B,)
+    or absent, "floor_stiffness": ()}`` from a user params dict that overrides the scene.
+
+    Raises ValueError for unknown keys, or keys that do not belong to the scene's lattice.
+    """
+    params = dict(params or {})
+    unknown = sorted(set(params) - set(PARAM_KEYS))
+    if unknown:
+        raise ValueError(f"unknown parameter(s) {unknown}; allowed: {', '.join(PARAM_KEYS)}")
+    cubic = scene.lattice.kind == "cubic"
+    wrong = [k for k in params if k in (("k_horizontal", "k_oblique") if cubic
+                                        else ("k_nearest", "k_diagonal"))]
+    if wrong:
+        raise ValueError(f"parameter(s) {wrong} do not apply to a {scene.lattice.kind} "
+                         f"lattice; use {'k_nearest, k_diagonal' if cubic else 'k_horizontal, k_oblique'}")
+    if "floor_stiffness" in params and not model.compliant:
+        raise ValueError("parameter floor_stiffness needs [boundary] floor = 'compliant'")
+    dt = jnp.float32 if model.dtype == "float32" else jnp.float64
+    base = default_params(scene)
+    names = ("k_nearest", "k_diagonal") if cubic else ("k_horizontal", "k_oblique")
+    kf = jnp.stack([jnp.asarray(params.get(n, base[n]), dt) for n in names])
+    layers = jnp.asarray(params.get("layer_factors", base["layer_factors"]), dt)
+    if layers.shape != (model.n_layers,):
+        raise ValueError(f"parameter layer_factors must have shape ({model.n_layers},), got "
+                         f"{layers.shape}")
+    theta = {"k_family": kf, "layer_factors": layers}
+    if "k_bond" in params:
+        kb = jnp.asarray(params["k_bond"], dt)
+        if kb.shape != model.bond_i.shape:
+            raise ValueError(f"parameter k_bond must have shape {model.bond_i.shape} (one per "
+                             f"bond), got {kb.shape}")
+        theta["k_bond"] = kb
+    if model.compliant:
+        theta["floor_stiffness"] = jnp.asarray(
+            params.get("floor_stiffness", scene.boundary.floor_stiffness), dt)
+    return theta
+
+
+def bond_constants(model: Model, theta: dict) -> jax.Array:
+    """Per-bond spring constants ``(B,)``: family constant x layer factor, or ``k_bond``
+    (per-bond constants, which replace both) when given."""
+    if "k_bond" in theta:
+        return theta["k_bond"]
+    return theta["k_family"][model.family] * theta["layer_factors"][model.bond_layer]

@@ -1,0 +1,333 @@
+"""Scenes: what is modelled (lattice, springs, load, boundary, solver), loaded from TOML.
+
+A scene is an immutable, hashable description with the keys of the scene file fixed in
+``shared/DESIGN.md`` ("Public contracts"). Every value is validated when the scene is made:
+bad input raises a ``ValueError`` that names the key and what is allowed.
+
+Example:
+  >>> from jaxlattice import load_scene
+  >>> scene = load_scene({"lattice": {"kind": "triangular", "width": 11, "layers": 5}})
+  >>> scene.lattice.width, scene.springs.law, scene.solver.method
+  (11, 'harmonic', 'lbfgs')
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import tomllib
+from collections.abc import Mapping
+from typing import Any
+
+__all__ = ["Scene", "LatticeSpec", "SpringSpec", "LoadSpec", "BoundarySpec", "SolverSpec",
+           "load_scene", "scene_to_dict", "replace"]
+
+
+def _finite(section: str, key: str, value, *, positive=False, nonneg=False) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"[{section}] {key} must be a number, got {value!r}") from None
+    if not math.isfinite(v):
+        raise ValueError(f"[{section}] {key} must be finite, got {value!r}")
+    if positive and v <= 0:
+        raise ValueError(f"[{section}] {key} must be > 0, got {v}")
+    if nonneg and v < 0:
+        raise ValueError(f"[{section}] {key} must be >= 0, got {v}")
+    return v
+
+
+def _int(section: str, key: str, value, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ValueError(f"[{section}] {key} must be an integer >= {minimum}, got {value!r}")
+    if value < minimum:
+        raise ValueError(f"[{section}] {key} must be >= {minimum}, got {value}")
+    return value
+
+
+def _choice(section: str, key: str, value, allowed: tuple[str, ...]) -> str:
+    if value not in allowed:
+        raise ValueError(f"[{section}] {key} must be one of {', '.join(allowed)}; got {value!r}")
+    return value
+
+
+def _bool(section: str, key: str, value) -> bool:
+    if not isinstance(value, bool):
+        raise ValueError(f"[{section}] {key} must be true or false, got {value!r}")
+    return value
+
+
+@dataclasses.dataclass(frozen=True)
+class LatticeSpec:
+    """``[lattice]``: geometry. ``depth`` is ny for cubic lattices (default: width)."""
+
+    kind: str = "triangular"
+    width: int = 41
+    layers: int = 15
+    depth: int | None = None
+    amplitude: float = 0.25
+    cutoff: float = 1.2
+    seed: int = 0
+    spacing: float = 1.0
+    floppy: str = "drop"  # drop | raise: what to do with particles that are not held rigidly
+
+    def __post_init__(self):
+        s = "lattice"
+        _choice(s, "kind", self.kind, ("triangular", "random", "cubic"))
+        _int(s, "width", self.width, 1)
+        _int(s, "layers", self.layers, 2)
+        if self.depth is not None:
+            _int(s, "depth", self.depth, 1)
+        _finite(s, "amplitude", self.amplitude, nonneg=True)
+        if self.amplitude >= 0.5:
+            raise ValueError(f"[lattice] amplitude must be < 0.5 (lattice spacings); larger "
+                             f"lets particles overlap, got {self.amplitude}")
+        _finite(s, "cutoff", self.cutoff, positive=True)
+        _int(s, "seed", self.seed, 0)
+        _finite(s, "spacing", self.spacing, positive=True)
+        _choice(s, "floppy", self.floppy, ("drop", "raise"))
+
+    @property
+    def dim(self) -> int:
+        return 3 if self.kind == "cubic" else 2
+
+
+@dataclasses.dataclass(frozen=True)
+class SpringSpec:
+    """``[springs]``: spring law and constants.
+
+    ``k`` sets every bond; ``k_horizontal``/``k_oblique`` (triangular and random K1, K2) and
+    ``k_nearest``/``k_diagonal`` (cubic k1, k2) override it per family; ``layer_factors`` (one
+    per layer, a bond's layer being its lower row) multiply them.
+    """
+
+    law: str = "harmonic"
+    linear: bool = True
+    k: float = 1.0
+    k_horizontal: float | None = None
+    k_oblique: float | None = None
+    k_nearest: float | None = None
+    k_diagonal: float | None = None
+    layer_factors: tuple[float, ...] = ()
+
+    def __post_init__(self):
+        s = "springs"
+        _choice(s, "law", self.law, ("harmonic", "one-sided"))
+        _bool(s, "linear", self.linear)
+        _finite(s, "k", self.k, positive=True)
+        for key in ("k_horizontal", "k_oblique", "k_nearest", "k_diagonal"):
+            if getattr(self, key) is not None:
+                _finite(s, key, getattr(self, key), positive=True)
+        if not isinstance(self.layer_factors, tuple):
+            object.__setattr__(self, "layer_factors", tuple(self.layer_factors))
+        for n, f in enumerate(self.layer_factors):
+            _finite(s, f"layer_factors[{n}]", f, positive=True)
+
+    def family_constants(self, kind: str) -> tuple[float, float]:
+        """(family 0, family 1) spring constants for a lattice kind."""
+        if kind == "cubic":
+            a, b = self.k_nearest, self.k_diagonal
+        else:
+            a, b = self.k_horizontal, self.k_oblique
+        return (self.k if a is None else float(a), self.k if b is None else float(b))
+
+
+@dataclasses.dataclass(frozen=True)
+class LoadSpec:
+    """``[load]``: the point force (downward, on the middle top particle) and gravity.
+
+    ``offset`` moves the point of application horizontally by a fraction of ``d`` (the force
+    is shared linearly between the two nearest top particles), ``direction`` is the unit
+    direction of the force (default straight down).
+    """
+
+    force: float = 1.0
+    gravity: float = 0.0
+    offset: float = 0.0
+    direction: tuple[float, ...] | None = None
+
+    def __post_init__(self):
+        s = "load"
+        _finite(s, "force", self.force, nonneg=True)
+        _finite(s, "gravity", self.gravity, nonneg=True)
+        _finite(s, "offset", self.offset)
+        if abs(self.offset) > 0.5:
+            raise ValueError(f"[load] offset must be within [-0.5, 0.5] lattice spacings of "
+                             f"the middle top particle, got {self.offset}")
+        if self.direction is not None:
+            d = tuple(_finite(s, "direction", v) for v in self.direction)
+            if math.hypot(*d) == 0:
+                raise ValueError("[load] direction must be a non-zero vector")
+            object.__setattr__(self, "direction", d)
+        if self.force == 0 and self.gravity == 0:
+            raise ValueError("[load] force and gravity are both 0: nothing loads the lattice; "
+                             "set force > 0 or gravity > 0")
+
+
+@dataclasses.dataclass(frozen=True)
+class BoundarySpec:
+    """``[boundary]``: floor rough | frictionless | compliant, side walls free | frictionless."""
+
+    floor: str = "rough"
+    floor_stiffness: float = 1.0
+    walls: str = "free"
+
+    def __post_init__(self):
+        s = "boundary"
+        _choice(s, "floor", self.floor, ("rough", "frictionless", "compliant"))
+        _finite(s, "floor_stiffness", self.floor_stiffness, positive=True)
+        _choice(s, "walls", self.walls, ("free", "frictionless"))
+
+
+@dataclasses.dataclass(frozen=True)
+class SolverSpec:
+    """``[solver]``: how the equilibrium is found.
+
+    ``method``: ``lbfgs`` (energy minimisation, any scene), ``linear`` (exact sparse direct
+    solve, linear scenes only; the fast path), ``cg`` (matrix-free conjugate gradients on
+    Hessian-vector products, linear scenes only; jittable). ``tol`` is the largest residual
+    force on a free degree of freedom relative to the load scale.
+    """
+
+    method: str = "lbfgs"
+    backend: str = "optax"
+    tol: float = 1e-8
+    max_steps: int = 100000
+    dtype: str = "float64"
+    memory: int = 10
+    precondition: bool = False
+
+    def __post_init__(self):
+        s = "solver"
+        _choice(s, "method", self.method, ("lbfgs", "linear", "cg"))
+        _choice(s, "backend", self.backend, ("optax", "jaxopt"))
+        _finite(s, "tol", self.tol, positive=True)
+        _int(s, "max_steps", self.max_steps, 1)
+        _choice(s, "dtype", self.dtype, ("float64", "float32"))
+        _int(s, "memory", self.memory, 1)
+        _bool(s, "precondition", self.precondition)
+
+
+_SECTIONS = {"lattice": LatticeSpec, "springs": SpringSpec, "load": LoadSpec,
+             "boundary": BoundarySpec, "solver": SolverSpec}
+
+
+@dataclasses.dataclass(frozen=True)
+class Scene:
+    """A complete, validated scene. Hashable: equal scenes share compiled solvers."""
+
+    lattice: LatticeSpec = LatticeSpec()
+    springs: SpringSpec = SpringSpec()
+    load: LoadSpec = LoadSpec()
+    boundary: BoundarySpec = BoundarySpec()
+    solver: SolverSpec = SolverSpec()
+    name: str = ""
+
+    def __post_init__(self):
+        lat, spr = self.lattice, self.springs
+        if spr.layer_factors and len(spr.layer_factors) != lat.layers:
+            raise ValueError(f"[springs] layer_factors must have one entry per layer "
+                             f"({lat.layers}), got {len(spr.layer_factors)}")
+        if self.solver.method in ("linear", "cg") and not self.is_linear:
+            raise ValueError(f"[solver] method = {self.solver.method!r} needs a linear scene "
+                             f"(law = 'harmonic' and linear = true); use method = 'lbfgs'")
+        if spr.law == "one-sided" and self.load.gravity > 0 and self.boundary.walls == "free":
+            raise ValueError("one-sided springs under gravity with free side walls have no "
+                             "equilibrium (the lattice spreads like a frictionless pile); set "
+                             "[boundary] walls = 'frictionless'")
+        if self.load.direction is not None and len(self.load.direction) != lat.dim:
+            raise ValueError(f"[load] direction must have {lat.dim} components for a "
+                             f"{lat.kind} lattice, got {len(self.load.direction)}")
+
+    @property
+    def is_linear(self) -> bool:
+        """True when the energy is quadratic (harmonic, linearised springs)."""
+        return self.springs.law == "harmonic" and self.springs.linear
+
+    @property
+    def dim(self) -> int:
+        return self.lattice.dim
+
+
+def _section(name: str, cls, values) -> Any:
+    if isinstance(values, cls):
+        return values
+    if not isinstance(values, Mapping):
+        raise ValueError(f"[{name}] must be a table of keys, got {type(values).__name__}")
+    fields = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(values) - fields)
+    if unknown:
+        raise ValueError(f"unknown key(s) in [{name}]: {', '.join(unknown)}; allowed: "
+                         f"{', '.join(sorted(fields))}")
+    values = dict(values)
+    for key in ("layer_factors", "direction"):
+        if key in values and values[key] is not None:
+            v = values[key]
+            if not isinstance(v, (list, tuple)):
+                raise ValueError(f"[{name}] {key} must be a list of numbers, got {v!r}")
+            values[key] = tuple(v)
+    return cls(**values)
+
+
+def load_scene(source: str | os.PathLike | Mapping | Scene) -> Scene:
+    """Load and validate a scene from a TOML file, a TOML string, a mapping or a Scene.
+
+    A bare name (``"paper-fig1"``) loads a built-in scene (see ``jaxlattice scenes``).
+    Missing keys take the defaults of DESIGN.md; unknown keys raise ``ValueError``.
+    """
+    if isinstance(source, Scene):
+        return source
+    name = ""
+    if isinstance(source, (str, os.PathLike)):
+        from .builtin import builtin_path
+
+        path = builtin_path(str(source)) or str(source)
+        if os.path.exists(path):
+            name = os.path.splitext(os.path.basename(path))[0]
+            with open(path, "rb") as fh:
+                try:
+                    data = tomllib.load(fh)
+                except tomllib.TOMLDecodeError as err:
+                    raise ValueError(f"scene file {path}: invalid TOML: {err}") from None
+        elif "[" in str(source) or "=" in str(source):
+            data = tomllib.loads(str(source))
+        else:
+            raise ValueError(f"scene {source!r}: no such file or built-in scene "
+                             f"(`jaxlattice scenes` lists the built-in ones)")
+    elif isinstance(source, Mapping):
+        data = dict(source)
+    else:
+        raise ValueError(f"scene must be a path, a TOML string, a mapping or a Scene, got "
+                         f"{type(source).__name__}")
+    data = dict(data)
+    name = str(data.pop("name", name))
+    unknown = sorted(set(data) - set(_SECTIONS))
+    if unknown:
+        raise ValueError(f"unknown scene section(s): {', '.join(unknown)}; allowed: "
+                         f"{', '.join(_SECTIONS)}")
+    parts = {k: _section(k, cls, data.get(k, {})) for k, cls in _SECTIONS.items()}
+    return Scene(name=name, **parts)
+
+
+def scene_to_dict(scene: Scene) -> dict:
+    """The scene as a plain dict with the scene-file keys (``None`` values left out)."""
+    out: dict = {"name": scene.name} if scene.name else {}
+    for key in _SECTIONS:
+        sec = dataclasses.asdict(getattr(scene, key))
+        out[key] = {k: (list(v) if isinstance(v, tuple) else v)
+                    for k, v in sec.items() if v is not None}
+    return out
+
+
+def replace(scene: Scene, **sections: Mapping) -> Scene:
+    """A copy of ``scene`` with keys of some sections changed.
+
+    Example: ``replace(scene, springs={"k_oblique": 2.0}, solver={"method": "linear"})``.
+    """
+    data = scene_to_dict(scene)
+    for key, values in sections.items():
+        if key not in _SECTIONS:
+            raise ValueError(f"unknown scene section {key!r}; allowed: {', '.join(_SECTIONS)}")
+        data[key] = {**data.get(key, {}), **dict(values)}
+    return load_scene(data)

@@ -1,0 +1,260 @@
+"""Minimisers and linear solvers for the scaled energy, each reporting a status.
+
+* :func:`lbfgs_optax` -- ``optax.lbfgs`` (zoom line search) in a jitted ``lax.while_loop``.
+* :func:`conjugate_gradient` -- matrix-free (Jacobi-preconditioned) CG on a linear operator.
+* :func:`direct_solve` -- sparse direct solve of the assembled stiffness (scipy, on the host,
+  through ``jax.pure_callback``): the exact linear path.
+
+The stopping rule is the same for all: the largest residual force on a free degree of
+freedom, relative to the load scale (the max-norm of the scaled gradient), below ``tol``.
+Status codes: see :data:`STATUS`.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections import OrderedDict
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from .model import Model, bond_constants
+
+__all__ = ["STATUS", "CONVERGED", "MAX_STEPS", "NONFINITE", "DIVERGED", "STALLED",
+           "SolveInfo", "lbfgs_optax", "conjugate_gradient", "direct_solve",
+           "stiffness_diagonal", "status_name"]
+
+CONVERGED, MAX_STEPS, NONFINITE, DIVERGED, STALLED = 0, 1, 2, 3, 4
+#: status code -> name. ``stalled``: the line search can make no more progress (round-off
+#: floor, e.g. float32 asked for a tolerance below its precision); the residual says how far
+#: it got.
+STATUS = {CONVERGED: "converged", MAX_STEPS: "max_steps", NONFINITE: "nonfinite",
+          DIVERGED: "diverged", STALLED: "stalled"}
+#: scaled displacement (u k / F) beyond which a minimisation is declared diverged
+DIVERGENCE_BOUND = 1e8
+
+
+def status_name(code) -> str:
+    return STATUS[int(code)]
+
+
+class SolveInfo(NamedTuple):
+    """What a solver reports: status code, iterations, residual (max scaled force), and the
+    number of energy / operator evaluations."""
+
+    status: jax.Array
+    iterations: jax.Array
+    residual: jax.Array
+    evaluations: jax.Array
+
+
+def _final_status(res, x, it, max_steps, tol, stall=None):
+    finite = jnp.isfinite(res) & jnp.all(jnp.isfinite(x))
+    big = jnp.max(jnp.abs(jnp.where(jnp.isfinite(x), x, 0.0))) > DIVERGENCE_BOUND
+    status = jnp.where(res <= tol, CONVERGED, MAX_STEPS)
+    if stall is not None:
+        status = jnp.where((res > tol) & stall, STALLED, status)
+    status = jnp.where(big, DIVERGED, status)
+    return jnp.where(finite, status, NONFINITE).astype(jnp.int32)
+
+
+def lbfgs_optax(fun, x0: jax.Array, tol: float, max_steps: int, memory: int = 10,
+                stall_steps: int = 10, weight: jax.Array | None = None
+                ) -> tuple[jax.Array, SolveInfo]:
+    """Minimise ``fun`` from ``x0`` with ``optax.lbfgs`` (zoom line search).
+
+    Stops when ``max|grad| <= tol`` (converged), after ``max_steps`` iterations, on a
+    non-finite value, when ``max|x|`` exceeds :data:`DIVERGENCE_BOUND` (diverged: the energy
+    is unbounded below), or when the energy has not decreased for ``stall_steps`` steps.
+    ``weight`` (optional, shape of x) measures the residual as ``max|weight * grad|`` (for a
+    change of variables, so the rule stays on the true forces).
+    """
+    opt = optax.lbfgs(memory_size=memory)
+    vg = optax.value_and_grad_from_state(fun)
+
+    def res_of(g):
+        return jnp.max(jnp.abs(g if weight is None else weight * g))
+
+    def cond(c):
+        x, state, it, res, stall, v_best, evals = c
+        ok = jnp.isfinite(res) & (jnp.max(jnp.abs(x)) <= DIVERGENCE_BOUND)
+        return (res > tol) & (it < max_steps) & ok & (stall < stall_steps)
+
+    def body(c):
+        x, state, it, res, stall, v_best, evals = c
+        v, g = vg(x, state=state)
+        upd, state = opt.update(g, state, x, value=v, grad=g, value_fn=fun)
+        x = optax.apply_updates(x, upd)
+        v_new = optax.tree.get(state, "value")
+        g_new = optax.tree.get(state, "grad")
+        improved = v_new < v_best
+        stall = jnp.where(improved, 0, stall + 1)
+        evals = evals + jnp.asarray(optax.tree.get(state, "num_linesearch_steps"), jnp.int32)
+        return (x, state, it + 1, res_of(g_new), stall, jnp.minimum(v_best, v_new), evals)
+
+    state = opt.init(x0)
+    v0, g0 = jax.value_and_grad(fun)(x0)
+    zero = jnp.asarray(0, jnp.int32)
+    c = (x0, state, zero, res_of(g0), zero, v0, zero + 1)
+    x, state, it, res, stall, _, evals = jax.lax.while_loop(cond, body, c)
+    status = _final_status(res, x, it, max_steps, tol, stall >= stall_steps)
+    return x, SolveInfo(status, it, res, evals)
+
+
+def conjugate_gradient(matvec, b: jax.Array, tol: float, max_steps: int,
+                       precond: jax.Array | None = None, x0: jax.Array | None = None
+                       ) -> tuple[jax.Array, SolveInfo]:
+    """Solve ``A x = b`` for a symmetric positive-definite operator ``matvec`` by
+    (Jacobi-preconditioned, ``precond`` = inverse diagonal) conjugate gradients, stopping
+    when ``max|b - A x| <= tol``."""
+    M = (lambda r: r) if precond is None else (lambda r: precond * r)
+    x = jnp.zeros_like(b) if x0 is None else x0
+    r = b - matvec(x) if x0 is not None else b
+    z = M(r)
+    c = (x, r, z, z, jnp.vdot(r, z), jnp.asarray(0))
+
+    def cond(c):
+        x, r, z, p, rz, it = c
+        res = jnp.max(jnp.abs(r))
+        return (res > tol) & (it < max_steps) & jnp.isfinite(res)
+
+    def body(c):
+        x, r, z, p, rz, it = c
+        Ap = matvec(p)
+        alpha = rz / jnp.vdot(p, Ap)
+        x = x + alpha * p
+        r = r - alpha * Ap
+        z = M(r)
+        rz_new = jnp.vdot(r, z)
+        p = z + (rz_new / rz) * p
+        return x, r, z, p, rz_new, it + 1
+
+    x, r, _, _, _, it = jax.lax.while_loop(cond, body, c)
+    res = jnp.max(jnp.abs(b - matvec(x)))
+    status = _final_status(res, x, it, max_steps, tol)
+    return x, SolveInfo(status, it, res, it + 1)
+
+
+def stiffness_diagonal(model: Model, theta: dict) -> jax.Array:
+    """Diagonal of the scaled linear stiffness on the free dofs ``(n,)`` (for Jacobi
+    preconditioning): ``sum_b k_b/k n_b n_b`` on both ends (+ floor springs)."""
+    N, D = model.positions.shape
+    n = model.ref_vec / model.ref_len[:, None]
+    w = (bond_constants(model, theta) / model.k_scale)[:, None] * n * n
+    d = (jax.ops.segment_sum(w, model.bond_i, N) + jax.ops.segment_sum(w, model.bond_j, N))
+    d = d.ravel()[model.free_dof]
+    if model.compliant:
+        d = d.at[model.floor_free].add(theta["floor_stiffness"] / model.k_scale)
+    return d
+
+
+# ----------------------------------------------------------------------------------------
+# sparse direct solve on the host
+
+
+class _Pattern(NamedTuple):
+    rows: np.ndarray
+    cols: np.ndarray
+    bond: np.ndarray
+    coef: np.ndarray
+    floor: np.ndarray
+    n: int
+
+
+_PATTERNS: OrderedDict = OrderedDict()
+_FACTORS: OrderedDict = OrderedDict()
+
+
+def _pattern(ref_vec, ref_len, bi, bj, free_dof, floor_free, N) -> _Pattern:
+    key = (ref_vec.shape, hash(ref_vec.tobytes()), hash(bi.tobytes()), hash(free_dof.tobytes()))
+    if key in _PATTERNS:
+        return _PATTERNS[key]
+    B, D = ref_vec.shape
+    n = ref_vec / ref_len[:, None]
+    nn = n[:, :, None] * n[:, None, :]  # (B, D, D)
+    pos = -np.ones(N * D, np.int64)
+    pos[free_dof] = np.arange(len(free_dof))
+    rows, cols, bond, coef = [], [], [], []
+    a_idx = np.arange(D)
+    for ea, sa in ((bi, 1.0), (bj, -1.0)):
+        for eb, sb in ((bi, 1.0), (bj, -1.0)):
+            r = pos[ea[:, None, None] * D + a_idx[None, :, None]]
+            c = pos[eb[:, None, None] * D + a_idx[None, None, :]]
+            r, c = np.broadcast_to(r, (B, D, D)), np.broadcast_to(c, (B, D, D))
+            ok = (r >= 0) & (c >= 0)
+            rows.append(r[ok])
+            cols.append(c[ok])
+            bond.append(np.broadcast_to(np.arange(B)[:, None, None], (B, D, D))[ok])
+            coef.append((sa * sb * nn)[ok])
+    pat = _Pattern(np.concatenate(rows), np.concatenate(cols), np.concatenate(bond),
+                   np.concatenate(coef), np.asarray(floor_free), len(free_dof))
+    _PATTERNS[key] = pat
+    while len(_PATTERNS) > 8:
+        _PATTERNS.popitem(last=False)
+    return pat
+
+
+def _factor(pat: _Pattern, kb: np.ndarray, kf: float):
+    """Sparse factorisation of the scaled stiffness (cached by its values)."""
+    import scipy.sparse as sp
+
+    key = (id(pat), hash(kb.tobytes()), float(kf))
+    if key in _FACTORS:
+        _FACTORS.move_to_end(key)
+        return _FACTORS[key]
+    data = kb[pat.bond] * pat.coef
+    rows, cols = pat.rows, pat.cols
+    if len(pat.floor):
+        rows = np.concatenate([rows, pat.floor])
+        cols = np.concatenate([cols, pat.floor])
+        data = np.concatenate([data, np.full(len(pat.floor), kf)])
+    K = sp.csc_matrix((data, (rows, cols)), shape=(pat.n, pat.n))
+    solve = _cholesky(K)
+    _FACTORS[key] = solve
+    while len(_FACTORS) > 4:
+        _FACTORS.popitem(last=False)
+    return solve
+
+
+def _cholesky(K):
+    """A solver for the SPD matrix K: CHOLMOD (scikit-sparse) when installed, else SuperLU
+    with a symmetric ordering."""
+    try:  # pragma: no cover - optional
+        from sksparse.cholmod import cholesky
+
+        f = cholesky(K)
+        return f
+    except ImportError:
+        from scipy.sparse.linalg import splu
+
+        lu = splu(K, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                  options=dict(SymmetricMode=True))
+        return lu.solve
+
+
+def _host_solve(ref_vec, ref_len, bi, bj, free_dof, floor_free, N, kb, kf, rhs):
+    pat = _pattern(np.asarray(ref_vec), np.asarray(ref_len), np.asarray(bi), np.asarray(bj),
+                   np.asarray(free_dof), np.asarray(floor_free), N)
+    solve = _factor(pat, np.asarray(kb, np.float64), float(kf))
+    rhs = np.asarray(rhs)
+    out = solve(rhs.astype(np.float64))
+    return np.asarray(out, rhs.dtype)
+
+
+def direct_solve(model: Model, theta: dict, rhs: jax.Array) -> jax.Array:
+    """Solve ``K x = rhs`` with the assembled scaled linear stiffness K (free dofs), by a
+    sparse direct factorisation on the host (not differentiable by itself; the equilibrium
+    wraps it in ``custom_root``/``custom_linear_solve``)."""
+    kb = jax.lax.stop_gradient(bond_constants(model, theta) / model.k_scale)
+    kf = (jax.lax.stop_gradient(theta["floor_stiffness"]) / model.k_scale if model.compliant
+          else jnp.zeros((), kb.dtype))
+    cb = functools.partial(_host_solve, N=model.n_particles)
+    return jax.pure_callback(
+        lambda rv, rl, bi, bj, fd, ff, kb, kf, b: cb(rv, rl, bi, bj, fd, ff, kb=kb, kf=kf,
+                                                     rhs=b),
+        jax.ShapeDtypeStruct(rhs.shape, rhs.dtype),
+        model.ref_vec, model.ref_len, model.bond_i, model.bond_j, model.free_dof,
+        model.floor_free, kb, kf, jax.lax.stop_gradient(rhs), vmap_method="sequential")
