@@ -23,6 +23,7 @@ Example:
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
 from typing import NamedTuple
 
@@ -269,7 +270,9 @@ def _solve_x(model: Model, theta: dict, cfg: SolverConfig):
         return jax.grad(en.energy)(x, model, theta)
 
     def solve(_, x0):
-        return _run_minimiser(model, jax.lax.stop_gradient(theta), cfg)
+        x, info = _run_minimiser(model, jax.lax.stop_gradient(theta), cfg)
+        # custom_root's aux must be float (integer aux trips its JVP rule)
+        return x, jax.tree.map(lambda a: jnp.asarray(a, x.dtype), info)
 
     th0 = jax.lax.stop_gradient(theta)
 
@@ -286,7 +289,11 @@ def _solve_x(model: Model, theta: dict, cfg: SolverConfig):
         return jax.lax.custom_linear_solve(matvec, y, inner, symmetric=True)
 
     x0 = jnp.zeros(model.n_free, model.fext.dtype)
-    return jax.lax.custom_root(optimality, x0, solve, tangent_solve, has_aux=True)
+    x, info = jax.lax.custom_root(optimality, x0, solve, tangent_solve, has_aux=True)
+    info = jax.lax.stop_gradient(info)
+    as_int = lambda a: jnp.asarray(a, jnp.int32)
+    return x, SolveInfo(as_int(info.status), as_int(info.iterations), info.residual,
+                        as_int(info.evaluations))
 
 
 def _assemble(x, info: SolveInfo, model: Model, theta: dict, scene: Scene,
@@ -311,6 +318,21 @@ _equilibrium_jit = jax.jit(_equilibrium, static_argnames=("scene", "cfg"))
 _COMPILED: dict = {}
 
 
+@functools.lru_cache(maxsize=16)
+def _jaxopt_entry(scene: Scene, cfg: SolverConfig):
+    # jaxopt's implicit differentiation (a custom_vjp) cannot close over traced arrays, so its
+    # entry point keeps the model's (host) arrays as compile-time constants.
+    model, _ = build_model(scene)
+    return jax.jit(lambda _model, theta: _equilibrium(model, theta, scene, cfg))
+
+
+def _entry(scene: Scene, cfg: SolverConfig):
+    """The jitted function ``(model, theta) -> Equilibrium`` for a scene and settings."""
+    if cfg.backend == "jaxopt" and cfg.method == "lbfgs":
+        return _jaxopt_entry(scene, cfg)
+    return functools.partial(_equilibrium_jit, scene=scene, cfg=cfg)
+
+
 def equilibrium(scene, params: dict | None = None, **solver) -> Equilibrium:
     """The equilibrium of ``scene`` as a differentiable function of ``params``.
 
@@ -328,7 +350,7 @@ def equilibrium(scene, params: dict | None = None, **solver) -> Equilibrium:
     scene = load_scene(scene)
     model, _ = build_model(scene)
     theta = resolve_params(scene, params, model)
-    return _equilibrium_jit(model, theta, scene=scene, cfg=solver_config(scene, **solver))
+    return _entry(scene, solver_config(scene, **solver))(model, theta)
 
 
 def floor_reaction_z(scene, params: dict | None = None, **solver) -> jax.Array:
@@ -350,8 +372,8 @@ def floor_reaction_z(scene, params: dict | None = None, **solver) -> jax.Array:
     eq = equilibrium(scene, params, **solver)
     code = eq.status_code
     try:
-        ok = bool(np.all(np.asarray(jax.core.concrete_or_error(None, code)) == CONVERGED))
-    except jax.errors.ConcretizationTypeError:
+        ok = bool(np.all(np.asarray(code) == CONVERGED))
+    except (jax.errors.TracerArrayConversionError, jax.errors.ConcretizationTypeError):
         return jnp.where(code[..., None] == CONVERGED, eq.floor_reaction_z, jnp.nan)
     if not ok:
         raise UnconvergedError(f"floor_reaction_z: equilibrium not converged ({eq.message})")
@@ -375,7 +397,10 @@ def solve(scene, params: dict | None = None, **solver) -> Equilibrium:
            tuple(np.shape(v) for v in jax.tree_util.tree_leaves(theta)))
     t0 = time.perf_counter()
     if key not in _COMPILED:
-        _COMPILED[key] = _equilibrium_jit.lower(model, theta, scene=scene, cfg=cfg).compile()
+        entry = _entry(scene, cfg)
+        lower = entry.func.lower if isinstance(entry, functools.partial) else entry.lower
+        kw = entry.keywords if isinstance(entry, functools.partial) else {}
+        _COMPILED[key] = lower(model, theta, **kw).compile()
         while len(_COMPILED) > 32:
             _COMPILED.pop(next(iter(_COMPILED)))
     t1 = time.perf_counter()

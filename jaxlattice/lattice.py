@@ -51,6 +51,8 @@ class Lattice:
       family: ``(B,)`` bond family (0 horizontal / nearest, 1 oblique / diagonal).
       bond_layer: ``(B,)`` layer of each bond (the lower row of its ends).
       rest_length: ``(B,)`` rest length of each spring, in ``d``.
+      site: ``(N,)`` index of each particle's lattice site (``r * width + i``, or
+        ``(l * ny + j) * nx + i``); equals ``arange(N)`` unless particles were dropped.
       kind: ``"triangular"``, ``"random"`` or ``"cubic"``.
       shape: ``(width, layers)`` or ``(nx, ny, layers)``.
       spacing: the lattice spacing ``d``.
@@ -62,6 +64,7 @@ class Lattice:
     family: np.ndarray
     bond_layer: np.ndarray
     rest_length: np.ndarray
+    site: np.ndarray
     kind: str = dataclasses.field(metadata=dict(static=True), default="triangular")
     shape: tuple = dataclasses.field(metadata=dict(static=True), default=())
     spacing: float = dataclasses.field(metadata=dict(static=True), default=1.0)
@@ -104,9 +107,19 @@ class Lattice:
         """The loaded particle: the middle of the top layer (DESIGN.md)."""
         if self.kind == "cubic":
             nx, ny, nl = self.shape
-            return int(((nl - 1) * ny + ny // 2) * nx + nx // 2)
-        width, layers = self.shape
-        return int((layers - 1) * width + width // 2)
+            site = ((nl - 1) * ny + ny // 2) * nx + nx // 2
+        else:
+            width, layers = self.shape
+            site = (layers - 1) * width + width // 2
+        hit = np.flatnonzero(self.site == site)
+        if len(hit) != 1:
+            raise ValueError("the loaded particle (middle of the top layer) was dropped")
+        return int(hit[0])
+
+    @property
+    def column(self) -> np.ndarray:
+        """``(N,)`` index i of each particle within its row (x index for cubic)."""
+        return self.site % self.shape[0]
 
     def bond_vectors(self) -> np.ndarray:
         """Reference bond vectors ``r_ij = r_i - r_j``, shape ``(B, D)``."""
@@ -161,6 +174,7 @@ def _finish(pos, row, bonds, family, kind, shape, spacing, rest=None) -> Lattice
         rest = np.linalg.norm(pos[bonds[:, 0]] - pos[bonds[:, 1]], axis=1)
     return Lattice(positions=pos, row=row, bonds=bonds, family=np.asarray(family, np.int8),
                    bond_layer=bond_layer, rest_length=np.asarray(rest, np.float64),
+                   site=np.arange(len(pos), dtype=np.int64),
                    kind=kind, shape=tuple(shape), spacing=spacing)
 
 

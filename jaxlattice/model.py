@@ -120,15 +120,12 @@ def _fixed_mask(lattice: lat.Lattice, scene: Scene) -> np.ndarray:
 def _wall_mask(lattice: lat.Lattice, fixed: np.ndarray) -> None:
     """Frictionless side walls: the horizontal displacement of the first and last particle
     of every row is held at zero (3D: x on the x-walls, y on the y-walls)."""
+    i = lattice.column
+    fixed[(i == 0) | (i == lattice.shape[0] - 1), 0] = True
     if lattice.kind == "cubic":
-        nx, ny, nl = lattice.shape
-        ijk = np.rint(lattice.positions / lattice.spacing).astype(int)
-        fixed[(ijk[:, 0] == 0) | (ijk[:, 0] == nx - 1), 0] = True
-        fixed[(ijk[:, 1] == 0) | (ijk[:, 1] == ny - 1), 1] = True
-    else:
-        width, _ = lattice.shape
-        i = np.arange(lattice.n_particles) % width
-        fixed[(i == 0) | (i == width - 1), 0] = True
+        nx, ny, _ = lattice.shape
+        j = (lattice.site // nx) % ny
+        fixed[(j == 0) | (j == ny - 1), 1] = True
 
 
 def _pin_rigid_motions(lattice: lat.Lattice, fixed: np.ndarray) -> None:
@@ -190,7 +187,8 @@ def _drop_particles(lattice: lat.Lattice, drop: np.ndarray) -> tuple[lat.Lattice
     new = dataclasses.replace(
         lattice, positions=lattice.positions[keep], row=lattice.row[keep],
         bonds=new_index[lattice.bonds[ok]].astype(np.int32), family=lattice.family[ok],
-        bond_layer=lattice.bond_layer[ok], rest_length=lattice.rest_length[ok])
+        bond_layer=lattice.bond_layer[ok], rest_length=lattice.rest_length[ok],
+        site=lattice.site[keep])
     return new, keep
 
 
@@ -201,13 +199,13 @@ def _build(scene: Scene) -> tuple[Model, lat.Lattice, np.ndarray]:
     fixed = _fixed_mask(lattice, scene)
     load_idx = lattice.load_index
     drop = _floppy_particles(lattice, fixed, compliant)
+    if drop.any() and drop[load_idx]:
+        raise ValueError(f"the loaded particle {load_idx} is not held rigidly (it is floppy "
+                         f"or disconnected from the floor); change the lattice (e.g. a "
+                         f"larger [lattice] cutoff)")
     kept = np.arange(lattice.n_particles)
     if drop.any():
         where = np.flatnonzero(drop)
-        if drop[load_idx]:
-            raise ValueError(f"the loaded particle {load_idx} is not held rigidly (it is "
-                             f"floppy or disconnected from the floor); change the lattice "
-                             f"(e.g. a larger [lattice] cutoff)")
         if scene.lattice.floppy == "raise":
             raise ValueError(f"{len(where)} particle(s) are not held rigidly (floppy or not "
                              f"connected to the floor): {where[:20].tolist()}; set [lattice] "
@@ -217,7 +215,7 @@ def _build(scene: Scene) -> tuple[Model, lat.Lattice, np.ndarray]:
                       f"{' ...' if len(where) > 20 else ''}", FloppyWarning, stacklevel=3)
         lattice, kept = _drop_particles(lattice, drop)
         fixed = fixed[kept]
-        load_idx = int(np.flatnonzero(kept == load_idx)[0])
+        load_idx = lattice.load_index
     N, D = lattice.positions.shape
     dtype = np.float32 if scene.solver.dtype == "float32" else np.float64
 

@@ -62,7 +62,7 @@ def _final_status(res, x, it, max_steps, tol, stall=None):
 
 
 def lbfgs_optax(fun, x0: jax.Array, tol: float, max_steps: int, memory: int = 10,
-                stall_steps: int = 10, weight: jax.Array | None = None
+                stall_steps: int = 50, weight: jax.Array | None = None
                 ) -> tuple[jax.Array, SolveInfo]:
     """Minimise ``fun`` from ``x0`` with ``optax.lbfgs`` (zoom line search).
 
@@ -79,26 +79,29 @@ def lbfgs_optax(fun, x0: jax.Array, tol: float, max_steps: int, memory: int = 10
         return jnp.max(jnp.abs(g if weight is None else weight * g))
 
     def cond(c):
-        x, state, it, res, stall, v_best, evals = c
+        x, state, it, res, stall, best, evals = c
         ok = jnp.isfinite(res) & (jnp.max(jnp.abs(x)) <= DIVERGENCE_BOUND)
         return (res > tol) & (it < max_steps) & ok & (stall < stall_steps)
 
     def body(c):
-        x, state, it, res, stall, v_best, evals = c
+        x, state, it, res, stall, best, evals = c
         v, g = vg(x, state=state)
         upd, state = opt.update(g, state, x, value=v, grad=g, value_fn=fun)
         x = optax.apply_updates(x, upd)
         v_new = optax.tree.get(state, "value")
         g_new = optax.tree.get(state, "grad")
-        improved = v_new < v_best
+        res_new = res_of(g_new)
+        # progress: a lower energy, or (below the energy's round-off) a smaller residual
+        improved = (v_new < best[0]) | (res_new < best[1])
         stall = jnp.where(improved, 0, stall + 1)
+        best = (jnp.minimum(best[0], v_new), jnp.minimum(best[1], res_new))
         evals = evals + jnp.asarray(optax.tree.get(state, "num_linesearch_steps"), jnp.int32)
-        return (x, state, it + 1, res_of(g_new), stall, jnp.minimum(v_best, v_new), evals)
+        return (x, state, it + 1, res_new, stall, best, evals)
 
     state = opt.init(x0)
     v0, g0 = jax.value_and_grad(fun)(x0)
     zero = jnp.asarray(0, jnp.int32)
-    c = (x0, state, zero, res_of(g0), zero, v0, zero + 1)
+    c = (x0, state, zero, res_of(g0), zero, (v0, res_of(g0)), zero + 1)
     x, state, it, res, stall, _, evals = jax.lax.while_loop(cond, body, c)
     status = _final_status(res, x, it, max_steps, tol, stall >= stall_steps)
     return x, SolveInfo(status, it, res, evals)
