@@ -49,6 +49,7 @@ same closed form; it is continuous in all positions.  Its mass is
 
 from __future__ import annotations
 
+import functools
 import math
 
 import jax
@@ -220,5 +221,10 @@ def line_integral(r, r_i, r_ij, w, dim: int, cutoff: float | None = None):
         raise ValueError(
             f"r, r_i and r_ij must broadcast, got {r.shape}, {r_i.shape}, {r_ij.shape}"
         ) from exc
+    return _line_integral_jit(r, r_i, r_ij, w, dim, cutoff, shape)
+
+
+@functools.partial(jax.jit, static_argnames=("dim", "cutoff", "shape"))
+def _line_integral_jit(r, r_i, r_ij, w, dim, cutoff, shape):
     a = jnp.broadcast_to(r - r_i, shape)
     return segment_integral(a, jnp.broadcast_to(r_ij, shape), w, dim, cutoff)
