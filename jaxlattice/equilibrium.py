@@ -374,7 +374,9 @@ def floor_reaction_z(scene, params: dict | None = None, **solver) -> jax.Array:
     try:
         ok = bool(np.all(np.asarray(code) == CONVERGED))
     except (jax.errors.TracerArrayConversionError, jax.errors.ConcretizationTypeError):
-        return jnp.where(code[..., None] == CONVERGED, eq.floor_reaction_z, jnp.nan)
+        # value and gradient both NaN where unconverged
+        flag = jnp.where(code == CONVERGED, 1.0, jnp.nan)[..., None]
+        return eq.floor_reaction_z * flag
     if not ok:
         raise UnconvergedError(f"floor_reaction_z: equilibrium not converged ({eq.message})")
     return eq.floor_reaction_z

@@ -1,0 +1,216 @@
+"""Command line: ``jaxlattice run | scenes | fit | reproduce``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+
+__all__ = ["main", "result_dict"]
+
+
+def _enable_compile_cache() -> None:
+    """JAX's persistent compilation cache for the CLI (``JAXLATTICE_CACHE_DIR``, 'none' to
+    switch off): a second run of the same scene skips most of the compile time."""
+    import jax
+
+    where = os.environ.get("JAXLATTICE_CACHE_DIR",
+                           os.path.join(os.path.expanduser("~"), ".cache", "jaxlattice", "jax"))
+    if where.lower() == "none":
+        return
+    try:
+        os.makedirs(where, exist_ok=True)
+        jax.config.update("jax_compilation_cache_dir", where)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.2)
+    except (OSError, AttributeError):  # pragma: no cover - read-only home etc.
+        pass
+
+
+def result_dict(eq) -> dict:
+    """The ``result.json`` contents of DESIGN.md (and more) for an equilibrium."""
+    import numpy as np
+
+    from .scene import scene_to_dict
+
+    floor = {"x": np.asarray(eq.floor_x).tolist(),
+             "reaction_z": np.asarray(eq.floor_reaction_z).tolist(),
+             "reaction": np.asarray(eq.floor_reaction).tolist()}
+    if eq.model.dim == 3:
+        floor["y"] = np.asarray(eq.floor_y).tolist()
+    bonds = eq.bonds
+    return {
+        "status": eq.status,
+        "message": eq.message,
+        "iterations": int(eq.iterations),
+        "evaluations": int(eq.evaluations),
+        "residual": float(eq.residual),
+        "energy": float(eq.energy),
+        "n_particles": int(eq.model.n_particles),
+        "n_bonds": int(len(bonds)),
+        "n_free_dof": int(eq.model.n_free),
+        "height": eq.height,
+        "load_position": np.asarray(eq.load_position).tolist(),
+        "sum_reaction_z": float(np.sum(eq.floor_reaction_z)),
+        "floor": floor,
+        "bonds": {"i": bonds[:, 0].tolist(), "j": bonds[:, 1].tolist(),
+                  "force": np.asarray(eq.bond_force).tolist(),
+                  "open": np.asarray(eq.bond_open).astype(bool).tolist()},
+        "timing": eq.timings,
+        "scene": scene_to_dict(eq.scene),
+        "machine": machine(),
+    }
+
+
+def machine() -> dict:
+    import jax
+
+    return {"platform": platform.platform(), "python": platform.python_version(),
+            "cpu_count": os.cpu_count(), "jax": jax.__version__,
+            "device": str(jax.devices()[0])}
+
+
+def _summary(eq) -> str:
+    import numpy as np
+
+    R = np.asarray(eq.floor_reaction_z)
+    x = np.asarray(eq.floor_x)
+    top = np.argsort(-R)[:5]
+    lines = [
+        f"scene       {eq.scene.name or '(unnamed)'}: {eq.scene.lattice.kind} "
+        f"{'x'.join(map(str, _shape(eq.scene)))}, {eq.scene.springs.law}"
+        f"{' (linearised)' if eq.scene.springs.linear else ''}, floor "
+        f"{eq.scene.boundary.floor}, walls {eq.scene.boundary.walls}",
+        f"size        {eq.model.n_particles} particles, {len(eq.bonds)} bonds, "
+        f"{eq.model.n_free} free dofs",
+        f"solver      {eq.scene.solver.method} ({eq.scene.solver.backend}), "
+        f"status {eq.status}: {eq.message}",
+        f"residual    {float(eq.residual):.3e} (tol {eq.scene.solver.tol:g})",
+        f"time        compile {eq.timings['compile']:.3f} s, solve {eq.timings['solve']:.4f} s",
+        f"sum R_z     {R.sum():.12g} (load {eq.scene.load.force:g}, gravity "
+        f"{eq.scene.load.gravity:g} per free particle)",
+        "top floor reactions (x - x_load: R_z): " +
+        ", ".join(f"{x[i]:+.1f}: {R[i]:.5f}" for i in top),
+    ]
+    if eq.scene.springs.law == "one-sided":
+        lines.append(f"open bonds  {int(np.sum(eq.bond_open))} of {len(eq.bonds)}")
+    return "\n".join(lines)
+
+
+def _shape(scene):
+    s = scene.lattice
+    return (s.width, s.depth or s.width, s.layers) if s.kind == "cubic" else (s.width, s.layers)
+
+
+def cmd_run(args) -> int:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from . import solve
+    from .builtin import DEFAULT_SCENE
+    from .plot import force_chains, save_figure
+
+    _enable_compile_cache()
+    overrides = {}
+    if args.method:
+        overrides["method"] = args.method
+    if args.tol:
+        overrides["tol"] = args.tol
+    eq = solve(args.scene or DEFAULT_SCENE, **overrides)
+    os.makedirs(args.out, exist_ok=True)
+    with open(os.path.join(args.out, "result.json"), "w") as fh:
+        json.dump(result_dict(eq), fh, indent=1)
+    print(_summary(eq))
+    files = [os.path.join(args.out, "result.json")]
+    if not args.no_figures:
+        fig, ax = plt.subplots(figsize=(7.5, 3.8), constrained_layout=True)
+        force_chains(eq, ax, title=f"force chains: {eq.scene.name or 'scene'}")
+        files += save_figure(fig, os.path.join(args.out, "force_chains"))
+        plt.close(fig)
+        files += _extra_figures(eq, args.out)
+    print("wrote       " + ", ".join(files))
+    return 0 if eq.status == "converged" else 2
+
+
+def _extra_figures(eq, out: str) -> list[str]:
+    """Stress-map and floor-profile figures, when the stress module is there."""
+    try:
+        from .figures import scene_figures
+    except ImportError:
+        return []
+    return scene_figures(eq, out)
+
+
+def cmd_scenes(args) -> int:
+    from .builtin import list_scenes
+
+    for name, desc in list_scenes().items():
+        print(f"{name:24s} {desc}")
+    return 0
+
+
+def cmd_fit(args) -> int:
+    from .fitting.cli import run_fit
+
+    return run_fit(args)
+
+
+def cmd_reproduce(args) -> int:
+    from .paper import reproduce
+
+    return reproduce(only=args.only, out=args.out, quick=args.quick)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="jaxlattice", description="Differentiable lattice "
+                                "mechanics: force chains, floor stress, continuum references.")
+    sub = p.add_subparsers(dest="command", required=True)
+    r = sub.add_parser("run", help="solve a scene and write result.json and figures",
+                       description="Solve SCENE (a TOML file or a built-in name; default: the "
+                       "paper's first system) and write DIR/result.json and figures.")
+    r.add_argument("scene", nargs="?", help="scene file or built-in scene name")
+    r.add_argument("--out", default="out", help="output folder (default: ./out)")
+    r.add_argument("--method", choices=["lbfgs", "linear", "cg"], help="override [solver] method")
+    r.add_argument("--tol", type=float, help="override [solver] tol")
+    r.add_argument("--no-figures", action="store_true", help="write result.json only")
+    r.set_defaults(func=cmd_run)
+    s = sub.add_parser("scenes", help="list the built-in scenes")
+    s.set_defaults(func=cmd_scenes)
+    f = sub.add_parser("fit", help="fit anisotropy or layered moduli to a measured curve",
+                       description="Fit a model to DATA.csv (see the README for the format) "
+                       "and write DIR/fit.json and a figure of data, fit and residuals.")
+    f.add_argument("data", help="measured curve (CSV)")
+    f.add_argument("--scene", help="scene file or built-in name for the lattice forward model")
+    f.add_argument("--model", choices=["anisotropy", "layers"], default="anisotropy")
+    f.add_argument("--forward", choices=["lattice", "continuum"], default="continuum")
+    f.add_argument("--out", default="out", help="output folder")
+    f.add_argument("--optimizer", choices=["lbfgs", "adam"], default="lbfgs")
+    f.add_argument("--n-layers", type=int, default=4, help="layer groups (layers model)")
+    f.add_argument("--smoothness", type=float, default=0.0,
+                   help="weight of the smoothness penalty on log layer factors")
+    f.add_argument("--max-steps", type=int, default=200)
+    f.set_defaults(func=cmd_fit)
+    q = sub.add_parser("reproduce", help="reproduce the paper's figures and claims",
+                       description="Run every figure of the paper, write PNG/PDF figures "
+                       "and report.md.")
+    q.add_argument("--only", nargs="*", help="figures to run (e.g. fig1 fig7)")
+    q.add_argument("--out", default="out/reproduce")
+    q.add_argument("--quick", action="store_true", help="smaller systems (< 2 min)")
+    q.set_defaults(func=cmd_reproduce)
+    return p
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except ValueError as err:
+        print(f"jaxlattice: error: {err}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
