@@ -129,7 +129,7 @@ class Equilibrium:
         """A sentence on how the solve ended."""
         st = self.status
         if not isinstance(st, str):
-            return f"batched statuses: {dict(zip(*np.unique(st, return_counts=True)))}"
+            return f"batched statuses: {dict(zip(*np.unique(st, return_counts=True), strict=True))}"
         res = float(np.max(self.residual))
         return {
             "converged": f"converged in {int(self.iterations)} iterations (residual {res:.2e})",
@@ -169,8 +169,9 @@ class Equilibrium:
     @property
     def height(self) -> float:
         """Slab height h (floor row to loaded row), in d."""
-        return float(np.asarray(self.model.load_position)[-1] -
-                     np.asarray(self.model.positions)[np.asarray(self.model.floor_index), -1].mean())
+        pos = np.asarray(self.model.positions)
+        floor_z = pos[np.asarray(self.model.floor_index), -1].mean()
+        return float(np.asarray(self.model.load_position)[-1] - floor_z)
 
     @property
     def floor_x(self):

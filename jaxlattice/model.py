@@ -313,8 +313,9 @@ def resolve_params(scene: Scene, params: dict | None, model: Model) -> dict:
     wrong = [k for k in params if k in (("k_horizontal", "k_oblique") if cubic
                                         else ("k_nearest", "k_diagonal"))]
     if wrong:
+        use = "k_nearest, k_diagonal" if cubic else "k_horizontal, k_oblique"
         raise ValueError(f"parameter(s) {wrong} do not apply to a {scene.lattice.kind} "
-                         f"lattice; use {'k_nearest, k_diagonal' if cubic else 'k_horizontal, k_oblique'}")
+                         f"lattice; use {use}")
     if "floor_stiffness" in params and not model.compliant:
         raise ValueError("parameter floor_stiffness needs [boundary] floor = 'compliant'")
     dt = jnp.float32 if model.dtype == "float32" else jnp.float64
