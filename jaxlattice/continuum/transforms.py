@@ -1,0 +1,147 @@
+"""Inverse transforms from the wavenumber q back to the floor: fixed grids, jit-friendly.
+
+Every floor profile is an inverse transform of a transfer function G(q) (G(0) = 1):
+
+    2D, infinite floor:  P(x) = (1/pi) int_0^inf G(q) cos(q x) dq
+    3D, axisymmetric:    P(r) = (1/(2 pi)) int_0^inf G(q) J0(q r) q dq
+    2D, side walls at spacing L (frictionless walls = mirror images = period L):
+                         P(x) = (1/L) [G(0) + 2 sum_{n>=1} G(2 pi n / L) cos(2 pi n x / L)]
+    3D, square floor L x L with frictionless walls:
+                         P(x, y) = (1/L^2) sum_{m,n in Z} G(2 pi sqrt(m^2+n^2)/L) e^{i q.x}
+
+Quadrature: composite Gauss-Legendre on t in [0, t_max] (default 100 panels of width 0.5,
+16 nodes each), q = t / s where the length s is chosen by the caller so that G(t/s) decays
+like e^{-t} (s = h for an isotropic slab, s = sum_j beta_j h_j for layered or anisotropic
+stacks, beta_j the smallest decay rate of layer j). The integrands are analytic in a strip
+around the real axis, so the panel rule converges geometrically; with the defaults the
+truncation error is ~e^{-50} and the rule integrates cos(q x) to ~1e-15 for |x| / s <= 15
+(the phase across one panel stays below 8 rad); beyond that use more panels (``QuadRule``).
+
+Nodes and weights are built once in numpy (cached) and scaled in JAX; the scale is passed
+through ``stop_gradient`` because the integral does not depend on it.
+
+Example
+-------
+>>> import jax.numpy as jnp
+>>> from jaxlattice.continuum import transforms as tr
+>>> rule = tr.QuadRule()
+>>> q, wq = tr.scaled_nodes(rule, 1.0)
+>>> p = tr.inverse_fourier_cos(jnp.exp(-q), q, wq, jnp.array([0.0]))   # 1/(pi (1 + x^2))
+>>> round(float(p[0] * jnp.pi), 12)
+1.0
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._util import asarray
+from .special import j0
+
+__all__ = [
+    "QuadRule",
+    "gauss_legendre_panels",
+    "scaled_nodes",
+    "inverse_fourier_cos",
+    "inverse_hankel0",
+    "cosine_series",
+    "fourier_series_2d",
+    "fft_floor_map",
+]
+
+
+class QuadRule(NamedTuple):
+    """Composite Gauss-Legendre rule on [0, t_max]: ``n_panels`` panels of ``order`` nodes."""
+
+    t_max: float = 50.0
+    n_panels: int = 100
+    order: int = 16
+
+
+@functools.lru_cache(maxsize=64)
+def gauss_legendre_panels(t_max: float, n_panels: int, order: int):
+    """Nodes and weights (numpy float64) of the composite rule on [0, t_max]."""
+    if t_max <= 0 or n_panels < 1 or order < 1:
+        raise ValueError(
+            "quadrature rule needs t_max > 0, n_panels >= 1 and order >= 1; got "
+            f"t_max={t_max}, n_panels={n_panels}, order={order}"
+        )
+    x, w = np.polynomial.legendre.leggauss(order)
+    edges = np.linspace(0.0, t_max, n_panels + 1)
+    half = 0.5 * np.diff(edges)
+    mid = 0.5 * (edges[1:] + edges[:-1])
+    t = (mid[:, None] + half[:, None] * x[None, :]).ravel()
+    wt = (half[:, None] * w[None, :]).ravel()
+    return t, wt
+
+
+def scaled_nodes(rule: QuadRule, length):
+    """q = t / length and the matching weights, as JAX arrays (gradient stopped)."""
+    if not isinstance(rule, QuadRule):
+        rule = QuadRule(*rule)
+    t, wt = gauss_legendre_panels(float(rule.t_max), int(rule.n_panels), int(rule.order))
+    s = jax.lax.stop_gradient(asarray(length))
+    return asarray(t) / s, asarray(wt) / s
+
+
+def inverse_fourier_cos(G, q, wq, x):
+    """(1/pi) sum_j wq_j G_j cos(q_j x) for every x (any shape); G, q, wq of shape (n,)."""
+    x = asarray(x)
+    phase = x[..., None] * q
+    return jnp.sum(jnp.cos(phase) * (wq * G), axis=-1) / jnp.pi
+
+
+def inverse_hankel0(G, q, wq, r):
+    """(1/(2 pi)) sum_j wq_j G_j q_j J0(q_j r) for every r (any shape)."""
+    r = asarray(r)
+    arg = r[..., None] * q
+    return jnp.sum(j0(arg) * (wq * G * q), axis=-1) / (2.0 * jnp.pi)
+
+
+def cosine_series(Gn, L, x):
+    """(1/L) [G_0 + 2 sum_{n>=1} G_n cos(2 pi n x / L)]; Gn of shape (N,), n = 0..N-1."""
+    x, L = asarray(x), asarray(L)
+    n = jnp.arange(Gn.shape[-1])
+    coef = jnp.where(n == 0, 1.0, 2.0) * Gn
+    return jnp.sum(jnp.cos(2.0 * jnp.pi * x[..., None] * n / L) * coef, axis=-1) / L
+
+
+def fourier_series_2d(Gmn, L, xy):
+    """(1/L^2) sum_{m,n>=0} eps_m eps_n G_mn cos(2 pi m x/L) cos(2 pi n y/L), eps = 1, 2, 2, ...
+
+    Gmn: (N, N) values G(2 pi sqrt(m^2 + n^2) / L); xy: (..., 2) points on the floor.
+    Separable, so it costs O(points x N^2) without forming a (points, N, N) array.
+    """
+    xy, L = asarray(xy), asarray(L)
+    n = jnp.arange(Gmn.shape[-1])
+    eps = jnp.where(n == 0, 1.0, 2.0)
+    cx = jnp.cos(2.0 * jnp.pi * xy[..., 0, None] * n / L) * eps
+    cy = jnp.cos(2.0 * jnp.pi * xy[..., 1, None] * n / L) * eps
+    return jnp.einsum("...m,mn,...n->...", cx, Gmn, cy) / (L * L)
+
+
+def fft_floor_map(G_of_q, L, n: int):
+    """Floor map on the n x n grid x_i = (i - n/2) L / n (centre at the load) by an inverse FFT.
+
+    G_of_q: callable returning G at an array of |q|. The series is truncated to the FFT
+    frequencies |m|, |n| <= n/2, so G(pi n / L) must be negligible. Returns (x, P) with P of
+    shape (n, n), P[i, j] at (x_i, x_j).
+    """
+    L = asarray(L)
+    f = jnp.fft.fftfreq(n) * n  # integer frequencies
+    qx = 2.0 * jnp.pi * f / L
+    qabs = jnp.sqrt(qx[:, None] ** 2 + qx[None, :] ** 2)
+    spec = G_of_q(qabs)
+    # shift so that index n/2 is x = 0: multiply by exp(i pi m) = (-1)^m
+    sign = jnp.where(jnp.mod(jnp.arange(n), 2) == 0, 1.0, -1.0)
+    if n % 2:
+        raise ValueError(f"n must be even for fft_floor_map; got {n}")
+    spec = spec * sign[:, None] * sign[None, :]
+    P = jnp.real(jnp.fft.ifft2(spec)) * (n * n) / (L * L)
+    x = (jnp.arange(n) - n // 2) * L / n
+    return x, P
