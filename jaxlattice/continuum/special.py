@@ -4,9 +4,9 @@
 the 3D Hankel transforms need J0(k r / h) for arguments up to a few thousand. This module
 builds its own:
 
-- |x| < 20: a Chebyshev series of degree 59 on [0, 20] (Clenshaw), whose coefficients are
-  computed once, at first use, from the power series evaluated in 60-digit decimal arithmetic
-  (no coefficient tables are copied from anywhere);
+- |x| < 20: a Chebyshev series in u = x^2 of degree 29 (Clenshaw) for J0(x) and J1(x)/x,
+  whose coefficients are computed once, at first use, from the power series evaluated in
+  60-digit decimal arithmetic (no coefficient tables are copied from anywhere);
 - |x| >= 20: Hankel's asymptotic expansion
   J_nu(x) = sqrt(2/(pi x)) [P cos(chi) - Q sin(chi)], chi = x - nu pi/2 - pi/4,
   with 28 terms; the smallest term at x = 20 is below 1e-17.
@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import decimal
 import functools
-import math
 
 import jax
 import jax.numpy as jnp
@@ -35,7 +34,8 @@ import numpy as np
 __all__ = ["j0", "j1"]
 
 _X_SPLIT = 20.0
-_N_CHEB = 60
+_N_CHEB = 40
+_N_KEEP = 30
 _N_ASYMP = 28
 
 
@@ -81,11 +81,13 @@ def _dec_cos(x: decimal.Decimal) -> decimal.Decimal:
 
 @functools.cache
 def _cheb_coefficients(order: int) -> np.ndarray:
-    """Chebyshev coefficients c_j of J_order on [0, X_SPLIT] (first-kind nodes, DCT).
+    """Chebyshev coefficients in u = x^2 on [0, X_SPLIT^2] of J0(x) (order 0) or J1(x)/x (1).
 
-    Nodes, function values and the cosine transform are all done in 60-digit decimals
-    (cos(j theta_k) = cos(pi m / (2 n)) with m = j (2k + 1) mod 4n, an exact reduction), so
-    the coefficients are correct to the last float64 digit.
+    Both are entire functions of u, so _N_KEEP = 30 terms reach 1e-18 (the coefficients are
+    computed from _N_CHEB = 40 first-kind nodes). Nodes, function values and the discrete
+    cosine transform are all done in 60-digit decimals (cos(j theta_k) = cos(pi m / (2 n)),
+    m = j (2k + 1) mod 4n, an exact reduction), so every coefficient is correct to float64
+    rounding.
     """
     n = _N_CHEB
     with decimal.localcontext() as ctx:
@@ -94,11 +96,13 @@ def _cheb_coefficients(order: int) -> np.ndarray:
         cos_table = [_dec_cos(pi * m / (2 * n)) for m in range(4 * n)]
         vals = []
         for k in range(n):
-            # node x_k = X/2 (1 + cos theta_k), theta_k = (k + 1/2) pi / n
-            xk = decimal.Decimal(_X_SPLIT / 2) * (1 + cos_table[2 * k + 1])
-            vals.append(_power_series(xk, order))
+            # node u_k = U/2 (1 + cos theta_k), theta_k = (k + 1/2) pi / n
+            u = decimal.Decimal(_X_SPLIT**2 / 2) * (1 + cos_table[2 * k + 1])
+            x = u.sqrt()
+            v = _power_series(x, order)
+            vals.append(v / x if order == 1 else v)
         coef = []
-        for j in range(n):
+        for j in range(_N_KEEP):
             acc = sum(v * cos_table[(j * (2 * k + 1)) % (4 * n)] for k, v in enumerate(vals))
             coef.append(float(acc * 2 / n) * (0.5 if j == 0 else 1.0))
     return np.asarray(coef)
@@ -116,12 +120,19 @@ def _asymptotic_coefficients(order: int) -> tuple[np.ndarray, np.ndarray]:
     return p, q
 
 
-def _clenshaw(coef: np.ndarray, t):
-    b1 = jnp.zeros_like(t)
-    b2 = jnp.zeros_like(t)
+def _clenshaw_shifted(coef: np.ndarray, s):
+    """sum_j c_j T_j(s - 1) by Reinsch's form of Clenshaw's recurrence in s = 1 + t.
+
+    With D_k = b_k + b_{k+1}: D_k = c_k + 2 s b_{k+1} - D_{k+1}, b_k = D_k - b_{k+1}, and the
+    sum is c_0 + s b_1 - D_1. The argument t = s - 1 is never formed, so a small s (x -> 0)
+    keeps its full relative precision (the plain recurrence loses ~50 ulp there).
+    """
+    b = jnp.zeros_like(s)
+    d = jnp.zeros_like(s)
     for c in coef[:0:-1]:
-        b1, b2 = 2.0 * t * b1 - b2 + c, b1
-    return t * b1 - b2 + coef[0]
+        d = c + 2.0 * s * b - d
+        b = d - b
+    return coef[0] + s * b - d
 
 
 def _horner(coef: np.ndarray, y):
@@ -137,8 +148,9 @@ def _bessel(order: int, x):
     small = ax < _X_SPLIT
     # Chebyshev branch (argument clipped into its interval so the unused branch stays finite)
     xs = jnp.where(small, ax, 0.0)
-    t = xs * (2.0 / _X_SPLIT) - 1.0
-    v_small = _clenshaw(_cheb_coefficients(order), t)
+    v_small = _clenshaw_shifted(_cheb_coefficients(order), xs * xs * (2.0 / _X_SPLIT**2))
+    if order == 1:
+        v_small = v_small * xs
     # asymptotic branch
     xl = jnp.where(small, _X_SPLIT, ax)
     pc, qc = _asymptotic_coefficients(order)
@@ -175,12 +187,10 @@ def _j0_jvp(primals, tangents):
 def _j1_jvp(primals, tangents):
     (x,), (dx,) = primals, tangents
     x = jnp.asarray(x, dtype=jnp.result_type(float))
-    small = jnp.abs(x) < 2.0
-    # J1(x)/x: power series sum_m (-x^2/4)^m / (2 m! (m+1)!) for |x| < 2 (|term_16| < 1e-30)
-    y = -0.25 * x * x
-    series = jnp.zeros_like(x)
-    for m in range(16, -1, -1):
-        series = series * y + 0.5 / (math.factorial(m) * math.factorial(m + 1))
-    xs = jnp.where(small, 2.0, x)
-    j1_over_x = jnp.where(small, series, j1(xs) / xs)
+    small = jnp.abs(x) < _X_SPLIT
+    xs = jnp.where(small, x, 0.0)
+    # J1(x)/x, regular at 0 (= 1/2)
+    series = _clenshaw_shifted(_cheb_coefficients(1), xs * xs * (2.0 / _X_SPLIT**2))
+    xl = jnp.where(small, 2.0 * _X_SPLIT, x)
+    j1_over_x = jnp.where(small, series, j1(xl) / xl)
     return j1(x), (j0(x) - j1_over_x) * dx
