@@ -34,9 +34,8 @@ Numerics (float64; all statements are for finite inputs with |r|/w < 1e150):
   exponents in log space gives the same accuracy here; the bounded form needs no logs.)
   d_perp^2 is formed from the perpendicular vector a + s0 b, not as |a|^2 - (a.b)^2/L^2,
   which would cancel for points on the bond's axis.
-* Short bonds, L < 1e-3 w (including L = 0): the 3-point Gauss-Legendre rule in s, exact to
-  ~1e-14 relative there (the integrand is exp(-beta s - gamma s^2) with |beta| < 0.06 while
-  the value has not underflowed); at L = 0 it returns phi(a), the limit.
+* Short bonds, L < 1e-3 w (including L = 0): a series about the bond's midpoint, accurate
+  to ~1e-12 relative there (see ``_short_segment``); at L = 0 it returns phi(a), the limit.
 * Guarded branches use the double-``where`` trick (the discarded branch is evaluated on a
   safe dummy bond), so values *and* gradients are NaN-free everywhere, including r = r_i,
   L = 0 and far points where the value underflows to 0.
@@ -60,10 +59,7 @@ from jax.scipy.special import erfc
 __all__ = ["SMALL_SEGMENT", "kernel", "line_integral", "truncated_mass"]
 
 SMALL_SEGMENT = 1e-3
-"""Bonds shorter than ``SMALL_SEGMENT * w`` use the 3-point Gauss-Legendre rule."""
-
-_GL_NODES = (0.5 - 0.5 * math.sqrt(0.6), 0.5, 0.5 + 0.5 * math.sqrt(0.6))
-_GL_WEIGHTS = (5.0 / 18.0, 8.0 / 18.0, 5.0 / 18.0)
+"""Bonds shorter than ``SMALL_SEGMENT * w`` use a midpoint series instead of erfc."""
 
 
 def check_dim(dim) -> int:
@@ -110,17 +106,30 @@ def kernel(R, w, dim: int):
     """Gaussian kernel phi(R) = exp(-|R|^2/w^2) / (pi^(D/2) w^D); R (..., D) -> (...)."""
     dim = check_dim(dim)
     R = jnp.asarray(R)
-    return jnp.exp(-jnp.sum(R * R, axis=-1) / w**2) / (math.pi ** (dim / 2) * w**dim)
+    r2 = _dot([R[..., k] for k in range(dim)], [R[..., k] for k in range(dim)])
+    return jnp.exp(-r2 / w**2) / (math.pi ** (dim / 2) * w**dim)
+
+
+def _dot(x, y):
+    """Sum of x[k] y[k] over the components (lists of arrays): fast on CPU, unlike a
+    reduction over a minor axis of size 2 or 3."""
+    total = x[0] * y[0]
+    for xk, yk in zip(x[1:], y[1:], strict=True):
+        total = total + xk * yk
+    return total
 
 
 def _closed_form(a, b, w, dim, cutoff):
-    """Closed-form integral for bonds with L >= SMALL_SEGMENT * w (b must be such a bond)."""
-    bb = jnp.sum(b * b, axis=-1)
-    ab = jnp.sum(a * b, axis=-1)
+    """Closed-form integral for bonds with L >= SMALL_SEGMENT * w (b must be such a bond).
+
+    ``a``, ``b``: sequences of D broadcastable component arrays.
+    """
+    bb = _dot(b, b)
+    ab = _dot(a, b)
     length = jnp.sqrt(bb)
     s0 = -ab / bb
-    perp = a + s0[..., None] * b
-    dp2 = jnp.sum(perp * perp, axis=-1) / w**2
+    perp = [ak + s0 * bk for ak, bk in zip(a, b, strict=True)]
+    dp2 = _dot(perp, perp) / w**2
     t_lo = ab / (length * w)
     t_hi = (ab + bb) / (length * w)
     inside = None
@@ -142,35 +151,54 @@ def _closed_form(a, b, w, dim, cutoff):
 
 
 def _short_segment(a, b, w, dim, cutoff):
-    """3-point Gauss-Legendre rule in s, for L < SMALL_SEGMENT * w (exact limit at L = 0)."""
-    total = 0.0
-    for s, weight in zip(_GL_NODES, _GL_WEIGHTS, strict=True):
-        R = a + s * b
-        r2 = jnp.sum(R * R, axis=-1) / w**2
-        term = jnp.exp(-r2)
-        if cutoff is not None:
-            term = jnp.where(r2 < cutoff**2, term, 0.0)
-        total = total + weight * term
-    return total / (math.pi ** (dim / 2) * w**dim)
+    """Expansion about the midpoint m = a + b/2, for L < SMALL_SEGMENT * w (exact at L = 0).
+
+    With u = s - 1/2, mu = m.b / w^2 and gamma = L^2 / w^2 the integral is
+    phi(m) int_{-1/2}^{1/2} exp(-2 u mu - u^2 gamma) du
+    = phi(m) [sinh(mu)/mu - gamma (1/12 + mu^2/40)] + O(gamma mu^4, gamma^2).
+    While phi(m) has not underflowed |m| < 27.3 w, so |mu| < 0.03 and gamma < 1e-6: the
+    truncation is below 1e-12 relative.  mu is clipped to [-1, 1] (only reached where the
+    value is 0) so that nothing overflows.  With a cut-off the bond counts in full when its
+    midpoint lies inside the ball (an error below 1e-3 exp(-c^2) of the kernel peak).
+    """
+    m = [ak + 0.5 * bk for ak, bk in zip(a, b, strict=True)]
+    r2 = _dot(m, m) / w**2
+    mu = jnp.clip(_dot(m, b) / w**2, -1.0, 1.0)
+    gamma = _dot(b, b) / w**2
+    mu2 = mu * mu
+    sinhc = 1.0 + mu2 * (1.0 / 6.0 + mu2 * (1.0 / 120.0 + mu2 / 5040.0))
+    value = jnp.exp(-r2) * (sinhc - gamma * (1.0 / 12.0 + mu2 / 40.0))
+    if cutoff is not None:
+        value = jnp.where(r2 < cutoff**2, value, 0.0)
+    return value / (math.pi ** (dim / 2) * w**dim)
+
+
+def segment_components(a, b, w, dim: int, cutoff: float | None = None):
+    """int_0^1 phi_(c)(a + s b) ds from components; no input checks.
+
+    ``a``, ``b``: sequences of D arrays that broadcast together (e.g. bond quantities of
+    shape (1, m) against pair quantities (B, m): per-bond work is then done once per bond).
+    ``cutoff`` (static float or None) selects the truncated kernel.
+    """
+    a = [jnp.asarray(x) for x in a]
+    b = [jnp.asarray(x) for x in b]
+    short = _dot(b, b) < (SMALL_SEGMENT * w) ** 2
+    b_long = [jnp.where(short, w if k == 0 else 0.0, bk) for k, bk in enumerate(b)]
+    b_short = [jnp.where(short, bk, 0.0) for bk in b]
+    long_val = _closed_form(a, b_long, w, dim, cutoff)
+    short_val = _short_segment(a, b_short, w, dim, cutoff)
+    return jnp.where(short, short_val, long_val)
 
 
 def segment_integral(a, b, w, dim: int, cutoff: float | None = None):
     """int_0^1 phi_(c)(a + s b) ds for broadcastable a, b (..., D); no input checks.
 
     The internal workhorse of :func:`line_integral` (``a = r - r_i``, ``b = r_ij``).
-    ``cutoff`` (static float or None) selects the truncated kernel.
     """
-    a = jnp.asarray(a)
-    b = jnp.asarray(b)
-    a, b = jnp.broadcast_arrays(a, b)
-    bb = jnp.sum(b * b, axis=-1)
-    short = bb < (SMALL_SEGMENT * w) ** 2
-    dummy = jnp.zeros_like(b).at[..., 0].set(w)
-    b_long = jnp.where(short[..., None], dummy, b)
-    b_short = jnp.where(short[..., None], b, 0.0)
-    long_val = _closed_form(a, b_long, w, dim, cutoff)
-    short_val = _short_segment(a, b_short, w, dim, cutoff)
-    return jnp.where(short, short_val, long_val)
+    a, b = jnp.asarray(a), jnp.asarray(b)
+    return segment_components(
+        [a[..., k] for k in range(dim)], [b[..., k] for k in range(dim)], w, dim, cutoff
+    )
 
 
 def line_integral(r, r_i, r_ij, w, dim: int, cutoff: float | None = None):

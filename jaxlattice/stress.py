@@ -38,12 +38,13 @@ Example (2D, one compressed horizontal bond of length 1 carrying force 1):
 >>> from jaxlattice.stress import stress_from_bonds, virial, grid_points
 >>> r_i, r_j = jnp.array([[0.5, 0.0]]), jnp.array([[-0.5, 0.0]])
 >>> f = jnp.array([1.0])                      # scalar bond force, compression > 0
->>> s = stress_from_bonds(jnp.zeros((1, 2)), r_i, r_j, f, w=1.0)
->>> s.shape, round(float(s[0, 0, 0]), 6), float(s[0, 1, 1])
-((1, 2, 2), 0.293661, 0.0)
->>> grid = grid_points(-8.0, 8.0, -8.0, 8.0, 81, 81)          # (nz, nx, 2)
->>> sg = stress_from_bonds(grid, r_i, r_j, f, w=1.0, cutoff=None)  # (81, 81, 2, 2)
->>> round(float(sg[..., 0, 0].sum() * 0.2**2), 10), virial(r_i, r_j, f)[0, 0].item()
+>>> grid = grid_points(-8.0, 8.0, -8.0, 8.0, 81, 81)       # (nz, nx, 2), spacing 0.2
+>>> s = stress_from_bonds(grid, r_i, r_j, f, w=1.0)       # (81, 81, 2, 2)
+>>> s.shape, grid[40, 40].tolist()
+((81, 81, 2, 2), [0.0, 0.0])
+>>> round(float(s[40, 40, 0, 0]), 6), float(s[40, 40, 1, 1])   # erf(1/2)/sqrt(pi), 0
+(0.293661, 0.0)
+>>> round(float(s[..., 0, 0].sum() * 0.2**2), 7), virial(r_i, r_j, f)[0, 0].item()
 (1.0, 1.0)
 """
 
@@ -62,7 +63,7 @@ from ._kernel import (
     check_positive,
     kernel,
     line_integral,
-    segment_integral,
+    segment_components,
     truncated_mass,
 )
 
@@ -294,48 +295,60 @@ def _blocks(points, block):
     return padded.reshape(n_blocks, block, dim)
 
 
+# The engines work on components ("structure of arrays"): bond data as (D, m) arrays and
+# pair quantities as lists of D arrays of shape (B, m) or (B, K).  Reductions over a minor
+# axis of size 2 or 3 are several times slower on the CPU.
+
+
 def _full_block(bonds, pts, w, cutoff):
-    r_i, r_ij, moments = bonds
+    """(B, D, D) stress at a block of points from every bond."""
+    r_i_t, r_ij_t, mom_t = bonds  # (D, m), (D, m), (D*D, m)
     dim = pts.shape[-1]
-    weight = segment_integral(pts[:, None, :] - r_i[None], r_ij[None], w, dim, cutoff)
-    return jnp.einsum("pm,mab->pab", weight, moments)
+    a = [pts[:, k : k + 1] - r_i_t[k][None, :] for k in range(dim)]
+    b = [r_ij_t[k][None, :] for k in range(dim)]
+    weight = segment_components(a, b, w, dim, cutoff)  # (B, m)
+    return (weight @ mom_t.T).reshape(-1, dim, dim)
 
 
 def _cells_block(bonds, pts, w, cutoff, table, origin, size, shape):
-    r_i, r_ij, moments = bonds
+    """(B, D, D) stress at a block of points from the candidate bonds of their cells."""
+    r_i_t, r_ij_t, f_t = bonds  # (D, m + 1) each, last column the zero dummy bond
     dim = pts.shape[-1]
     cand = table[_cell_index(pts, origin, size, shape)]  # (B, K)
-    weight = segment_integral(pts[:, None, :] - r_i[cand], r_ij[cand], w, dim, cutoff)
-    return jnp.einsum("pk,pkab->pab", weight, moments[cand])
+    b = [r_ij_t[k][cand] for k in range(dim)]
+    a = [pts[:, k : k + 1] - r_i_t[k][cand] for k in range(dim)]
+    weight = segment_components(a, b, w, dim, cutoff)  # (B, K)
+    wf = [weight * f_t[k][cand] for k in range(dim)]
+    out = [jnp.sum(wf[i] * b[j], axis=1) for i in range(dim) for j in range(dim)]
+    return jnp.stack(out, axis=-1).reshape(-1, dim, dim)
 
 
 @functools.partial(jax.jit, static_argnames=("cutoff", "block"))
-def _full_sum(points, r_i, r_ij, moments, w, cutoff, block):
-    n = points.shape[0]
+def _full_sum(points, r_i, r_ij, f_vec, w, cutoff, block):
+    """Stress (n, D, D) at points (n, D) from every bond, ``block`` points at a time."""
+    n, dim = points.shape
+    moments = (f_vec[:, :, None] * r_ij[:, None, :]).reshape(-1, dim * dim)
 
     def step(bonds, pts):
         return bonds, _full_block(bonds, pts, w, cutoff)
 
-    _, out = jax.lax.scan(step, (r_i, r_ij, moments), _blocks(points, block))
-    return out.reshape(-1, *out.shape[2:])[:n]
+    _, out = jax.lax.scan(step, (r_i.T, r_ij.T, moments.T), _blocks(points, block))
+    return out.reshape(-1, dim, dim)[:n]
 
 
 @functools.partial(jax.jit, static_argnames=("cutoff", "block", "origin", "size", "shape"))
-def _cells_sum(points, r_i, r_ij, moments, w, table, cutoff, block, origin, size, shape):
+def _cells_sum(points, r_i, r_ij, f_vec, w, table, cutoff, block, origin, size, shape):
+    """Stress (n, D, D) at points (n, D) from the cell lists ``table`` (see BondCells)."""
     n, dim = points.shape
-    zero = jnp.zeros((1, dim), r_i.dtype)
-    bonds = (
-        jnp.concatenate([r_i, zero]),
-        jnp.concatenate([r_ij, zero]),
-        jnp.concatenate([moments, jnp.zeros((1, dim, dim), moments.dtype)]),
-    )
+    zero = jnp.zeros((dim, 1), r_i.dtype)
+    bonds = tuple(jnp.concatenate([x.T, zero], axis=1) for x in (r_i, r_ij, f_vec))
 
     def step(carry, pts):
         bonds, table = carry
         return carry, _cells_block(bonds, pts, w, cutoff, table, origin, size, shape)
 
     _, out = jax.lax.scan(step, (bonds, table), _blocks(points, block))
-    return out.reshape(-1, *out.shape[2:])[:n]
+    return out.reshape(-1, dim, dim)[:n]
 
 
 def stress_from_bonds(
@@ -364,7 +377,7 @@ def stress_from_bonds(
         The default keeps the error below 1e-6 of the peak |sigma| (benchmark).
       cells: :func:`bond_cells` lists for the cut-off path.  Built here when omitted and
         r_i, r_j are concrete.  When they are traced (jit, or grad with respect to
-        positions) and no cells are given, every bond is visited instead (same values,
+        positions or w) and no cells are given, every bond is visited instead (same values,
         O(points x bonds), with a warning): build the cells outside and pass them.
       renormalise: divide the truncated kernel by its mass P(D/2, cutoff^2).
       block_pairs: point-bond pairs evaluated at once (memory bound).
@@ -385,37 +398,35 @@ def stress_from_bonds(
     lead = points.shape[:-1]
     flat = points.reshape(-1, dim)
     m, n = r_i.shape[0], flat.shape[0]
-    dtype = jnp.result_type(flat, r_i, f_ij, w)
+    dtype = jnp.result_type(flat.dtype, r_i.dtype, f_ij.dtype, jnp.float32)
     if m == 0 or n == 0:
         return jnp.zeros((*lead, dim, dim), dtype)
-    r_ij, moments = _bond_moments(r_i, r_j, f_ij)
+    flat, r_i, r_j = flat.astype(dtype), r_i.astype(dtype), r_j.astype(dtype)
+    r_ij = r_i - r_j
+    f_vec = bond_force_vectors(r_i, r_j, f_ij).astype(dtype)
     if cutoff is not None and cells is None:
-        if _is_concrete(r_i, r_j):
-            cells = bond_cells(r_i, r_j, w=_concrete_or(w, 1.0), cutoff=cutoff)
+        if _is_concrete(r_i, r_j, w):
+            cells = bond_cells(r_i, r_j, w=w, cutoff=cutoff)
         else:
             warnings.warn(
-                "stress_from_bonds: r_i/r_j are traced and no cells were given, so every "
+                "stress_from_bonds: r_i/r_j or w are traced and no cells were given, so every "
                 "bond is visited (O(points x bonds)); build cells = bond_cells(r_i, r_j, w, "
                 "cutoff) outside the transformation and pass cells=cells.",
                 stacklevel=2,
             )
     if cutoff is None or cells is None:
         block = max(1, min(n, block_pairs // m))
-        sigma = _full_sum(flat, r_i, r_ij, moments, w, cutoff, block)
+        sigma = _full_sum(flat, r_i, r_ij, f_vec, w, cutoff, block)
     else:
         _check_cells(cells, m, dim, cutoff, w)
         block = max(1, min(n, block_pairs // cells.candidates))
         sigma = _cells_sum(
-            flat, r_i, r_ij, moments, w, cells.table, cutoff, block,
+            flat, r_i, r_ij, f_vec, w, cells.table, cutoff, block,
             cells.origin, cells.cell_size, cells.shape,
         )  # fmt: skip
     if cutoff is not None and renormalise:
         sigma = sigma / truncated_mass(cutoff, dim)
     return sigma.reshape(*lead, dim, dim)
-
-
-def _concrete_or(value, default):
-    return default if isinstance(value, jax.core.Tracer) else float(value)
 
 
 def _check_cells(cells, m, dim, cutoff, w):
@@ -452,27 +463,29 @@ def line_points(start, stop, n):
     if start.ndim != 1 or start.shape != stop.shape or start.shape[0] not in (2, 3):
         raise ValueError(f"start and stop must both have shape (2,) or (3,), got "
                          f"{start.shape}, {stop.shape}")  # fmt: skip
-    t = jnp.linspace(0.0, 1.0, n)[:, None]
+    t = np.linspace(0.0, 1.0, n)[:, None]
     return start + t * (stop - start)
 
 
 def grid_points(xmin, xmax, zmin, zmax, nx, nz):
     """2D grid, (nz, nx, 2) with [..., 0] = x and [..., 1] = z (ready for contourf(x, z, s)).
 
+    Bounds are concrete numbers (NumPy ``linspace``, so symmetric grids hit 0 exactly).
+
     >>> grid_points(0.0, 1.0, 0.0, 2.0, 2, 3)[:, :, 1].tolist()
     [[0.0, 0.0], [1.0, 1.0], [2.0, 2.0]]
     """
-    x = jnp.linspace(xmin, xmax, _count("nx", nx))
-    z = jnp.linspace(zmin, zmax, _count("nz", nz))
+    x = np.linspace(xmin, xmax, _count("nx", nx))
+    z = np.linspace(zmin, zmax, _count("nz", nz))
     zz, xx = jnp.meshgrid(z, x, indexing="ij")
     return jnp.stack([xx, zz], axis=-1)
 
 
 def grid_points_3d(xmin, xmax, ymin, ymax, zmin, zmax, nx, ny, nz):
     """3D grid, (nz, ny, nx, 3) with [..., 0] = x, [..., 1] = y, [..., 2] = z."""
-    x = jnp.linspace(xmin, xmax, _count("nx", nx))
-    y = jnp.linspace(ymin, ymax, _count("ny", ny))
-    z = jnp.linspace(zmin, zmax, _count("nz", nz))
+    x = np.linspace(xmin, xmax, _count("nx", nx))
+    y = np.linspace(ymin, ymax, _count("ny", ny))
+    z = np.linspace(zmin, zmax, _count("nz", nz))
     zz, yy, xx = jnp.meshgrid(z, y, x, indexing="ij")
     return jnp.stack([xx, yy, zz], axis=-1)
 
