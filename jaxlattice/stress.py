@@ -169,10 +169,10 @@ class BondCells:
     """Static cell lists of bonds for the cut-off evaluation (built by :func:`bond_cells`).
 
     Attributes:
-      table: (n_cells, K) int32; row c lists the bonds whose midpoint lies in one of the
-        3^D cells around cell c, padded with ``n_bonds`` (a zero dummy bond).
+      table: (n_cells, K) int32; row c lists the bonds that can come within ``radius``
+        of a point in cell c, padded with ``n_bonds`` (a zero dummy bond).
       origin: lower corner of the cell grid (tuple of D floats).
-      cell_size: edge of a cubic cell (>= radius + half the longest bond).
+      cell_size: edge of a cubic cell.
       shape: cells per axis (tuple of D ints), C order.
       radius: distance the lists cover around any point (cutoff * w + skin).
       n_bonds: number of bonds m the lists index.
@@ -191,19 +191,24 @@ class BondCells:
         return int(self.table.shape[1])
 
 
-def bond_cells(r_i, r_j, w=1.0, cutoff=DEFAULT_CUTOFF, skin=0.0, max_cells=None) -> BondCells:
-    """Uniform cell grid over bond midpoints, with padded 3^D-neighbourhood bond lists.
+def bond_cells(
+    r_i, r_j, w=1.0, cutoff=DEFAULT_CUTOFF, skin=0.0, subdivide=2, max_cells=None
+) -> BondCells:
+    """Uniform cell grid over bond midpoints, with padded neighbourhood bond lists.
 
-    Built once in NumPy from concrete positions (not traceable).  A bond whose segment
-    comes within ``cutoff * w`` of a point has its midpoint within cutoff * w + L/2 of it,
-    hence in one of the 3^D cells around the point's cell when the cell edge is
-    ``cutoff * w + max(L)/2 + skin``.  With ``skin`` > 0 the lists stay valid while every
-    bond end moves by less than skin / 2 (reuse across nearby configurations, gradients).
+    Built once in NumPy from concrete positions (not traceable).  A bond of length L whose
+    segment comes within R = ``cutoff * w`` of a point p has its midpoint within R + L/2
+    of p.  With cell edge (R + max L / 2 + skin) / n, n = ``subdivide``, such midpoints lie
+    in the (2n + 1)^D cells around p's cell; each cell keeps, of those, the bonds whose
+    midpoint is within R + skin + L/2 of the cell's box.  This is exact, also for points
+    outside the grid (they use the nearest cell).  With ``skin`` > 0 the lists stay valid
+    while every bond end moves by less than skin / 2 (reuse across nearby configurations).
 
     Args:
       r_i, r_j: bond ends, (m, D), D = 2 or 3.
       w: kernel width (> 0).  cutoff: kernel cut-off in units of w (> 0).
       skin: extra reach (>= 0), in lattice spacings.
+      subdivide: cells per reach n (int >= 1); 2 visits ~40 % fewer candidates than 1.
       max_cells: cap on the number of cells (default max(4096, 8 m)); sparse, spread-out
         bond sets get larger cells (still exact, just more candidates per point).
 
@@ -214,6 +219,8 @@ def bond_cells(r_i, r_j, w=1.0, cutoff=DEFAULT_CUTOFF, skin=0.0, max_cells=None)
     check_positive("cutoff", cutoff)
     if not (np.isfinite(skin) and skin >= 0.0):
         raise ValueError(f"skin must be >= 0, got {skin!r}")
+    if not (isinstance(subdivide, int | np.integer) and subdivide >= 1):
+        raise ValueError(f"subdivide must be an int >= 1, got {subdivide!r}")
     if not _is_concrete(r_i, r_j):
         raise ValueError("bond_cells needs concrete r_i, r_j (build it outside jit/grad)")
     r_i = np.asarray(r_i, dtype=float)
@@ -226,8 +233,9 @@ def bond_cells(r_i, r_j, w=1.0, cutoff=DEFAULT_CUTOFF, skin=0.0, max_cells=None)
         table = jnp.zeros((1, 0), dtype=jnp.int32)
         return BondCells(table, (0.0,) * dim, radius, (1,) * dim, radius, 0)
     mid = 0.5 * (r_i + r_j)
-    half = 0.5 * float(np.max(np.linalg.norm(r_i - r_j, axis=1)))
-    size = radius + half
+    half = 0.5 * np.linalg.norm(r_i - r_j, axis=1)
+    reach = radius + float(half.max())
+    size = reach / subdivide
     origin = mid.min(axis=0)
     extent = mid.max(axis=0) - origin
     max_cells = max(4096, 8 * m) if max_cells is None else int(max_cells)
@@ -235,7 +243,8 @@ def bond_cells(r_i, r_j, w=1.0, cutoff=DEFAULT_CUTOFF, skin=0.0, max_cells=None)
     while np.prod(shape) > max_cells:
         size *= 1.5
         shape = np.floor(extent / size).astype(int) + 1
-    table = _neighbour_table(mid, origin, size, shape)
+    stencil = int(np.ceil(reach / size - 1e-12))
+    table = _neighbour_table(mid, radius + half, origin, size, shape, stencil)
     return BondCells(
         table=jnp.asarray(table),
         origin=tuple(float(x) for x in origin),
@@ -246,8 +255,12 @@ def bond_cells(r_i, r_j, w=1.0, cutoff=DEFAULT_CUTOFF, skin=0.0, max_cells=None)
     )
 
 
-def _neighbour_table(mid, origin, size, shape):
-    """(n_cells, K) int32 table of bond ids in each cell's 3^D neighbourhood (NumPy)."""
+def _neighbour_table(mid, reach, origin, size, shape, stencil):
+    """(n_cells, K) int32 table of candidate bonds per cell (NumPy), padded with m.
+
+    Candidates of a cell: bonds with midpoint in the (2 stencil + 1)^D cells around it and
+    within ``reach`` (per bond) of its box.
+    """
     m, dim = mid.shape
     n_cells = int(np.prod(shape))
     coords = np.clip(np.floor((mid - origin) / size).astype(int), 0, shape - 1)
@@ -256,9 +269,8 @@ def _neighbour_table(mid, origin, size, shape):
     counts = np.bincount(cell_of_bond, minlength=n_cells)
     starts = np.cumsum(counts) - counts
     grid = np.stack(np.unravel_index(np.arange(n_cells), shape), axis=-1)
-    fill = np.zeros(n_cells, dtype=int)
-    rows, cols, vals = [], [], []
-    for offset in itertools.product((-1, 0, 1), repeat=dim):
+    rows, vals = [], []
+    for offset in itertools.product(range(-stencil, stencil + 1), repeat=dim):
         nb = grid + np.asarray(offset)
         ok = np.all((nb >= 0) & (nb < shape), axis=-1)
         cells = np.nonzero(ok)[0]
@@ -266,12 +278,20 @@ def _neighbour_table(mid, origin, size, shape):
         cnt = counts[nb_flat]
         group = np.repeat(np.arange(cells.size), cnt)
         local = np.arange(cnt.sum()) - (np.cumsum(cnt) - cnt)[group]
-        rows.append(cells[group])
-        cols.append(fill[cells][group] + local)
-        vals.append(order[starts[nb_flat][group] + local])
-        fill[cells] += cnt
-    table = np.full((n_cells, max(int(fill.max()), 1)), m, dtype=np.int32)
-    table[np.concatenate(rows), np.concatenate(cols)] = np.concatenate(vals)
+        row = cells[group]
+        bond = order[starts[nb_flat][group] + local]
+        lo = origin + grid[row] * size
+        gap = np.maximum(np.maximum(lo - mid[bond], mid[bond] - (lo + size)), 0.0)
+        keep = np.sum(gap * gap, axis=1) <= reach[bond] ** 2
+        rows.append(row[keep])
+        vals.append(bond[keep])
+    rows, vals = np.concatenate(rows), np.concatenate(vals)
+    by_row = np.argsort(rows, kind="stable")
+    rows, vals = rows[by_row], vals[by_row]
+    per_row = np.bincount(rows, minlength=n_cells)
+    cols = np.arange(rows.size) - (np.cumsum(per_row) - per_row)[rows]
+    table = np.full((n_cells, max(int(per_row.max(initial=0)), 1)), m, dtype=np.int32)
+    table[rows, cols] = vals
     return table
 
 

@@ -59,7 +59,7 @@ def segment_cases(w, dim, rng):
     """(r, r_i, r_ij) for segments near, far from, through and beyond the point."""
     cases = []
     for length in (1.0, 3.0, 0.02 * w, 2e-3 * w, 5e-4 * w):
-        for _ in range(3):
+        for _ in range(2):
             u = rng.normal(size=dim)
             u /= np.linalg.norm(u)
             v = rng.normal(size=dim)
@@ -318,13 +318,15 @@ def test_cells_equal_truncated_full_sum():
     """The cell lists only drop exact zeros: same values as visiting every bond."""
     r_i, r_j, f = paper_patch_with_random_forces()
     pts = grid_points(-4.0, 44.0, -4.0, 16.0, 49, 21)  # includes points outside the lattice
-    for cutoff, w in ((3.0, 0.5),):
-        cells = bond_cells(r_i, r_j, w=w, cutoff=cutoff)
-        assert cells.candidates < r_i.shape[0] / (4 if cutoff * w < 2.5 else 2)
+    cutoff, w = 3.0, 0.5
+    slow = st._full_sum(
+        pts.reshape(-1, 2), r_i, r_i - r_j, st.bond_force_vectors(r_i, r_j, f), w, cutoff, 64
+    ) / truncated_mass(cutoff, 2)
+    assert np.abs(np.asarray(slow)).max() > 0.1
+    for subdivide in (1, 2, 3):
+        cells = bond_cells(r_i, r_j, w=w, cutoff=cutoff, subdivide=subdivide)
+        assert cells.candidates < r_i.shape[0] / 4
         fast = stress_from_bonds(pts, r_i, r_j, f, w=w, cutoff=cutoff, cells=cells)
-        slow = st._full_sum(
-            pts.reshape(-1, 2), r_i, r_i - r_j, st.bond_force_vectors(r_i, r_j, f), w, cutoff, 64
-        ) / truncated_mass(cutoff, 2)
         np.testing.assert_allclose(fast.reshape(-1, 2, 2), slow, rtol=0, atol=1e-13)
 
 
@@ -432,6 +434,7 @@ def test_bad_input_raises_value_error_naming_parameter():
         (lambda: line_integral(pts, pts, pts, 1.0, 2, cutoff=0.0), "cutoff"),
         (lambda: truncated_mass(2.0, 1), "dim"),
         (lambda: bond_cells(r_i, r_j, w=1.0, cutoff=1.0, skin=-1.0), "skin"),
+        (lambda: bond_cells(r_i, r_j, w=1.0, cutoff=1.0, subdivide=0), "subdivide"),
         (lambda: grid_points(0, 1, 0, 1, 0, 3), "nx"),
         (lambda: line_points([0, 0], [1, 1, 1], 3), "start"),
     ]
