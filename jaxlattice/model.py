@@ -179,6 +179,44 @@ def _floppy_particles(lattice: lat.Lattice, fixed: np.ndarray, compliant: bool) 
         alive &= ~drop
 
 
+def _mechanism_particles(lattice: lat.Lattice, fixed: np.ndarray, compliant: bool,
+                         eps: float = 1e-12, threshold: float = 1e7) -> np.ndarray:
+    """Particles that move in a zero-energy mode (a global mechanism the local check misses:
+    e.g. a cluster hinged to the rest by one particle).
+
+    One step of shift-invert inverse iteration, robust to many degenerate zero modes: solve
+    ``(K + eps I) x = b`` for four random right-hand sides, K the unit-constant linear
+    stiffness on the free dofs. Components along zero modes are amplified by ``1/eps``
+    (1e12), those along the softest genuine modes by ``1/lambda_min`` (<~ 1e5 for networks of
+    up to ~1e6 particles); particles with amplitude above ``threshold`` move in a mechanism.
+    Returns a bool mask."""
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import splu
+
+    from .solvers import _pattern
+
+    N, D = lattice.positions.shape
+    free_dof = np.flatnonzero(~fixed.ravel())
+    floor_free = np.zeros(0, np.int64)
+    if compliant:
+        pos = -np.ones(N * D, np.int64)
+        pos[free_dof] = np.arange(len(free_dof))
+        floor_free = pos[(np.flatnonzero(lattice.row == 0)[:, None] * D + np.arange(D)).ravel()]
+        floor_free = floor_free[floor_free >= 0]
+    vec = lattice.bond_vectors()
+    pat = _pattern(vec, np.linalg.norm(vec, axis=1), lattice.bonds[:, 0], lattice.bonds[:, 1],
+                   free_dof, floor_free, N)
+    rows = np.concatenate([pat.rows, pat.floor, np.arange(pat.n)])
+    cols = np.concatenate([pat.cols, pat.floor, np.arange(pat.n)])
+    data = np.concatenate([pat.coef, np.ones(len(pat.floor)), np.full(pat.n, eps)])
+    K = sp.csc_matrix((data, (rows, cols)), shape=(pat.n, pat.n))
+    rhs = np.random.default_rng(0).standard_normal((pat.n, 4))
+    x = splu(K, permc_spec="MMD_AT_PLUS_A").solve(rhs)
+    amp = np.zeros((N * D, 4))
+    amp[free_dof] = x
+    return np.abs(amp).reshape(N, D, 4).max(axis=(1, 2)) > threshold
+
+
 def _drop_particles(lattice: lat.Lattice, drop: np.ndarray) -> tuple[lat.Lattice, np.ndarray]:
     keep = np.flatnonzero(~drop)
     new_index = -np.ones(lattice.n_particles, np.int64)
@@ -199,6 +237,15 @@ def _build(scene: Scene) -> tuple[Model, lat.Lattice, np.ndarray]:
     fixed = _fixed_mask(lattice, scene)
     load_idx = lattice.load_index
     drop = _floppy_particles(lattice, fixed, compliant)
+    if lattice.kind == "random":  # regular lattices are rigid by construction
+        while True:
+            sub, keep = _drop_particles(lattice, drop)
+            mech = _mechanism_particles(sub, fixed[keep], compliant)
+            if not mech.any():
+                break
+            drop[keep[mech]] = True
+            sub, keep = _drop_particles(lattice, drop)
+            drop[keep[_floppy_particles(sub, fixed[keep], compliant)]] = True
     if drop.any() and drop[load_idx]:
         raise ValueError(f"the loaded particle {load_idx} is not held rigidly (it is floppy "
                          f"or disconnected from the floor); change the lattice (e.g. a "

@@ -1,0 +1,134 @@
+"""Bad input raises a clear ValueError naming the parameter; floppy particles are found;
+the CLI writes the public result.json."""
+
+import json
+import math
+import warnings
+
+import numpy as np
+import pytest
+
+import jaxlattice as jl
+
+
+@pytest.mark.parametrize("data, match", [
+    ({"lattice": {"layers": 1}}, r"layers must be >= 2"),
+    ({"lattice": {"width": 0}}, r"width must be >= 1"),
+    ({"lattice": {"width": 2.5}}, r"width must be an integer"),
+    ({"lattice": {"kind": "hexagonal"}}, r"kind must be one of triangular, random, cubic"),
+    ({"lattice": {"kind": "random", "amplitude": 0.6}}, r"amplitude must be < 0.5"),
+    ({"lattice": {"kind": "random", "cutoff": -1.0}}, r"cutoff must be > 0"),
+    ({"springs": {"k": 0.0}}, r"\[springs\] k must be > 0"),
+    ({"springs": {"k_oblique": -1.0}}, r"k_oblique must be > 0"),
+    ({"springs": {"k": math.nan}}, r"k must be finite"),
+    ({"springs": {"k": math.inf}}, r"k must be finite"),
+    ({"springs": {"layer_factors": [1.0, 2.0]}}, r"layer_factors must have one entry per layer"),
+    ({"springs": {"law": "elastic"}}, r"law must be one of harmonic, one-sided"),
+    ({"load": {"force": math.nan}}, r"force must be finite"),
+    ({"load": {"force": -1.0}}, r"force must be >= 0"),
+    ({"load": {"force": 0.0}}, r"nothing loads the lattice"),
+    ({"load": {"offset": 0.8}}, r"offset must be within"),
+    ({"boundary": {"floor": "sticky"}}, r"floor must be one of rough, frictionless, compliant"),
+    ({"boundary": {"floor_stiffness": 0}}, r"floor_stiffness must be > 0"),
+    ({"solver": {"method": "newton"}}, r"method must be one of lbfgs, linear, cg"),
+    ({"solver": {"tol": 0}}, r"tol must be > 0"),
+    ({"solver": {"dtype": "float16"}}, r"dtype must be one of float64, float32"),
+    ({"solver": {"method": "linear"}, "springs": {"law": "one-sided"}}, r"needs a linear scene"),
+    ({"springs": {"law": "one-sided"}, "load": {"gravity": 1.0}}, r"walls = 'frictionless'"),
+    ({"lattice": {"colour": "red"}}, r"unknown key\(s\) in \[lattice\]: colour"),
+    ({"physics": {}}, r"unknown scene section\(s\): physics"),
+])
+def test_bad_scene_raises(data, match):
+    with pytest.raises(ValueError, match=match):
+        jl.load_scene(data)
+
+
+def test_bad_toml_and_missing_file(tmp_path):
+    p = tmp_path / "bad.toml"
+    p.write_text("[lattice\nwidth = 3")
+    with pytest.raises(ValueError, match="invalid TOML"):
+        jl.load_scene(str(p))
+    with pytest.raises(ValueError, match="no such file or built-in scene"):
+        jl.load_scene("no-such-scene")
+
+
+def test_bad_params_raise():
+    scene = jl.load_scene({"lattice": {"width": 7, "layers": 3}})
+    with pytest.raises(ValueError, match="unknown parameter"):
+        jl.floor_reaction_z(scene, {"k_vertical": 1.0})
+    with pytest.raises(ValueError, match="do not apply to a triangular lattice"):
+        jl.floor_reaction_z(scene, {"k_nearest": 1.0})
+    with pytest.raises(ValueError, match="layer_factors must have shape"):
+        jl.floor_reaction_z(scene, {"layer_factors": np.ones(2)})
+    with pytest.raises(ValueError, match="floor_stiffness needs"):
+        jl.floor_reaction_z(scene, {"floor_stiffness": 1.0})
+
+
+def test_overlapping_random_network_raises():
+    with pytest.raises(ValueError, match="amplitude"):
+        jl.random_network(5, 3, amplitude=0.7)
+
+
+def test_floppy_particles_found():
+    # c_max close to d: some particles keep too few bonds to be rigid
+    scene = {"lattice": {"kind": "random", "width": 21, "layers": 8, "cutoff": 1.13,
+                         "seed": 3}, "solver": {"method": "linear"}}
+    with pytest.warns(jl.FloppyWarning, match="dropping"):
+        model, lat = jl.build_model(jl.load_scene(scene))
+    assert lat.n_particles < 21 * 8
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", jl.FloppyWarning)
+        eq = jl.solve(scene)
+    assert eq.status == "converged"
+    assert np.all(np.isfinite(eq.floor_reaction_z))
+    np.testing.assert_allclose(np.sum(eq.floor_reaction_z), 1.0, rtol=1e-10)
+    with pytest.raises(ValueError, match="not held rigidly"):
+        jl.build_model(jl.load_scene({**scene, "lattice": {**scene["lattice"],
+                                                           "floppy": "raise"}}))
+
+
+def test_dangling_particle_is_floppy():
+    # one neighbour only: a particle that can rotate about it is not rigid
+    from jaxlattice.model import _floppy_particles
+
+    lat = jl.triangular(5, 3)
+    keep = np.ones(lat.n_bonds, bool)
+    target = 12  # middle of the top row
+    touching = np.flatnonzero((lat.bonds == target).any(1))
+    keep[touching[1:]] = False
+    import dataclasses
+
+    lat = dataclasses.replace(lat, bonds=lat.bonds[keep], family=lat.family[keep],
+                              bond_layer=lat.bond_layer[keep],
+                              rest_length=lat.rest_length[keep])
+    fixed = np.zeros((lat.n_particles, 2), bool)
+    fixed[lat.row == 0] = True
+    drop = _floppy_particles(lat, fixed, compliant=False)
+    assert drop[target] and drop.sum() == 1
+
+
+def test_cli_run_writes_result(tmp_path):
+    from jaxlattice.cli import main
+
+    scene = tmp_path / "s.toml"
+    scene.write_text('[lattice]\nwidth = 9\nlayers = 4\n[solver]\nmethod = "linear"\n')
+    out = tmp_path / "out"
+    assert main(["run", str(scene), "--out", str(out)]) == 0
+    res = json.loads((out / "result.json").read_text())
+    assert res["status"] == "converged"
+    for key in ("iterations", "residual", "floor", "timing", "scene"):
+        assert key in res
+    assert len(res["floor"]["x"]) == len(res["floor"]["reaction_z"]) == 9
+    assert set(res["timing"]) >= {"compile", "solve"}
+    np.testing.assert_allclose(sum(res["floor"]["reaction_z"]), 1.0, rtol=1e-12)
+    assert res["scene"]["lattice"]["width"] == 9
+    assert (out / "force_chains.png").exists() and (out / "force_chains.pdf").exists()
+    assert main(["run", str(tmp_path / "missing.toml"), "--out", str(out)]) == 1
+
+
+def test_cli_3d_has_floor_y(tmp_path):
+    from jaxlattice.cli import main
+
+    assert main(["run", "cubic-small", "--out", str(tmp_path), "--no-figures"]) == 0
+    res = json.loads((tmp_path / "result.json").read_text())
+    assert len(res["floor"]["y"]) == 121
