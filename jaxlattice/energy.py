@@ -35,6 +35,9 @@ __all__ = ["displacement_field", "bond_extension", "energy", "bond_forces",
 def displacement_field(x: jax.Array, model: Model) -> jax.Array:
     """Scaled free unknowns ``(n,)`` -> scaled displacement of every particle ``(N, D)``."""
     N, D = model.positions.shape
+    if model.free_range:  # contiguous free dofs (rough floor): a pad, no scatter
+        a, b = model.free_range
+        return jnp.pad(x, (a, N * D - b)).reshape(N, D)
     return jnp.zeros(N * D, x.dtype).at[model.free_dof].set(x).reshape(N, D)
 
 
@@ -48,7 +51,7 @@ def bond_extension(U: jax.Array, model: Model) -> tuple[jax.Array, jax.Array]:
     """Scaled extensions ``e (B,)`` (positive when stretched) and bond directions ``(B, D)``
     (unit vectors along ``r_i - r_j``: reference for linearised springs, deformed otherwise).
     """
-    du = U[model.bond_i] - U[model.bond_j]
+    du = _bond_differences(U, model)
     X, L0 = model.ref_vec, model.ref_len
     if model.linear:
         n = X / L0[:, None]
@@ -61,6 +64,18 @@ def bond_extension(U: jax.Array, model: Model) -> tuple[jax.Array, jax.Array]:
         e = e + (L0 - model.rest_len) / s
     n = b / jnp.where(L > 0, L, 1.0)[:, None]
     return e, n
+
+
+def _bond_differences(U: jax.Array, model: Model) -> jax.Array:
+    """``U_i - U_j`` for every bond ``(B, D)``: shifted slices of the site grid for regular
+    lattices (a stencil: no gather, and its transpose no scatter), gathers otherwise."""
+    if not model.blocks:
+        return U[model.bond_i] - U[model.bond_j]
+    D = U.shape[1]
+    G = U.reshape(model.grid + (D,))
+    parts = [(G[tuple(slice(*t) for t in ea)] - G[tuple(slice(*t) for t in eb)]).reshape(-1, D)
+             for _, ea, eb in model.blocks]
+    return jnp.concatenate(parts, axis=0)
 
 
 def _active(e: jax.Array, model: Model) -> jax.Array:

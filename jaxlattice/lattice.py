@@ -56,6 +56,8 @@ class Lattice:
       kind: ``"triangular"``, ``"random"`` or ``"cubic"``.
       shape: ``(width, layers)`` or ``(nx, ny, layers)``.
       spacing: the lattice spacing ``d``.
+      blocks: stencil blocks (regular lattices with every site present; see
+        :func:`triangular_blocks`), ``()`` otherwise.
     """
 
     positions: np.ndarray
@@ -68,6 +70,7 @@ class Lattice:
     kind: str = dataclasses.field(metadata=dict(static=True), default="triangular")
     shape: tuple = dataclasses.field(metadata=dict(static=True), default=())
     spacing: float = dataclasses.field(metadata=dict(static=True), default=1.0)
+    blocks: tuple = dataclasses.field(metadata=dict(static=True), default=())
 
     @property
     def dim(self) -> int:
@@ -141,23 +144,47 @@ def _check_spacing(spacing) -> float:
     return spacing
 
 
-def _triangular_bonds(width: int, layers: int) -> tuple[np.ndarray, np.ndarray]:
-    """Nearest-neighbour bonds and their families for the triangular lattice."""
-    idx = np.arange(width * layers).reshape(layers, width)
+def _sl(a):
+    return slice(*a)
+
+
+def triangular_blocks(width: int, layers: int) -> tuple:
+    """Stencil blocks of the triangular lattice: each block is ``(family, ends_i, ends_j)``
+    with ``ends`` = ((start, stop, step) for rows, (start, stop, step) for columns) into the
+    ``(layers, width)`` site grid; the bond list is the concatenation of the blocks, so bond
+    vectors can be formed by shifted array slices instead of gathers."""
+    L, W = layers, width
+    return (
+        (HORIZONTAL, ((0, L, 1), (0, W - 1, 1)), ((0, L, 1), (1, W, 1))),
+        (OBLIQUE, ((0, L - 1, 1), (0, W, 1)), ((1, L, 1), (0, W, 1))),
+        (OBLIQUE, ((0, L - 1, 2), (1, W, 1)), ((1, L, 2), (0, W - 1, 1))),  # even r: i+1 - i
+        (OBLIQUE, ((1, L - 1, 2), (0, W - 1, 1)), ((2, L, 2), (1, W, 1))),  # odd r: i - i+1
+    )
+
+
+def cubic_blocks(nx: int, ny: int, layers: int) -> tuple:
+    """Stencil blocks of the simple cubic lattice on the ``(layers, ny, nx)`` site grid."""
+    def sl(d, n):
+        return ((0, n - d, 1), (d, n, 1)) if d >= 0 else ((-d, n, 1), (0, n + d, 1))
+
+    out = []
+    nearest = [(1, 0, 0), (0, 1, 0), (0, 0, 1)]
+    diagonal = [(1, 1, 0), (1, -1, 0), (1, 0, 1), (1, 0, -1), (0, 1, 1), (0, 1, -1)]
+    for fam, steps in ((NEAREST, nearest), (DIAGONAL, diagonal)):
+        for dx, dy, dz in steps:
+            (ax, bx), (ay, by), (az, bz) = sl(dx, nx), sl(dy, ny), sl(dz, layers)
+            out.append((fam, (az, ay, ax), (bz, by, bx)))
+    return tuple(out)
+
+
+def _bonds_from_blocks(grid_shape, blocks) -> tuple[np.ndarray, np.ndarray]:
+    idx = np.arange(int(np.prod(grid_shape))).reshape(grid_shape)
     bonds, family = [], []
-    # horizontal: (r, i) - (r, i + 1)
-    h = np.stack([idx[:, :-1].ravel(), idx[:, 1:].ravel()], axis=1)
-    bonds.append(h)
-    family.append(np.full(len(h), HORIZONTAL))
-    for r in range(layers - 1):
-        lo, hi = idx[r], idx[r + 1]
-        if r % 2 == 0:  # row r at x = i, row r+1 at x = i + 1/2: (i, i) and (i, i - 1)
-            pairs = [np.stack([lo, hi], 1), np.stack([lo[1:], hi[:-1]], 1)]
-        else:  # row r at x = i + 1/2, row r+1 at x = i: (i, i) and (i, i + 1)
-            pairs = [np.stack([lo, hi], 1), np.stack([lo[:-1], hi[1:]], 1)]
-        for p in pairs:
-            bonds.append(p)
-            family.append(np.full(len(p), OBLIQUE))
+    for fam, ea, eb in blocks:
+        a = idx[tuple(_sl(t) for t in ea)].ravel()
+        b = idx[tuple(_sl(t) for t in eb)].ravel()
+        bonds.append(np.stack([a, b], axis=1))
+        family.append(np.full(len(a), fam))
     return np.concatenate(bonds).astype(np.int32), np.concatenate(family).astype(np.int8)
 
 
@@ -167,7 +194,7 @@ def _triangular_sites(width: int, layers: int, spacing: float):
     return pos.astype(np.float64), r.astype(np.int32)
 
 
-def _finish(pos, row, bonds, family, kind, shape, spacing, rest=None) -> Lattice:
+def _finish(pos, row, bonds, family, kind, shape, spacing, rest=None, blocks=()) -> Lattice:
     bonds = np.asarray(bonds, np.int32)
     bond_layer = np.minimum(row[bonds[:, 0]], row[bonds[:, 1]]).astype(np.int32)
     if rest is None:
@@ -175,7 +202,7 @@ def _finish(pos, row, bonds, family, kind, shape, spacing, rest=None) -> Lattice
     return Lattice(positions=pos, row=row, bonds=bonds, family=np.asarray(family, np.int8),
                    bond_layer=bond_layer, rest_length=np.asarray(rest, np.float64),
                    site=np.arange(len(pos), dtype=np.int64),
-                   kind=kind, shape=tuple(shape), spacing=spacing)
+                   kind=kind, shape=tuple(shape), spacing=spacing, blocks=blocks)
 
 
 def triangular(width: int, layers: int, spacing: float = 1.0) -> Lattice:
@@ -190,8 +217,10 @@ def triangular(width: int, layers: int, spacing: float = 1.0) -> Lattice:
     layers = _check_int("layers", layers, 2)
     spacing = _check_spacing(spacing)
     pos, row = _triangular_sites(width, layers, spacing)
-    bonds, family = _triangular_bonds(width, layers)
-    return _finish(pos, row, bonds, family, "triangular", (width, layers), spacing)
+    blocks = triangular_blocks(width, layers)
+    bonds, family = _bonds_from_blocks((layers, width), blocks)
+    return _finish(pos, row, bonds, family, "triangular", (width, layers), spacing,
+                   blocks=blocks)
 
 
 def random_network(width: int, layers: int, amplitude: float = 0.25, cutoff: float = 1.2,
@@ -244,21 +273,9 @@ def cubic(nx: int, ny: int, layers: int, spacing: float = 1.0) -> Lattice:
     ny = _check_int("depth (ny)", ny, 1)
     layers = _check_int("layers", layers, 2)
     spacing = _check_spacing(spacing)
-    idx = np.arange(nx * ny * layers).reshape(layers, ny, nx)
     l, j, i = np.meshgrid(np.arange(layers), np.arange(ny), np.arange(nx), indexing="ij")
     pos = (np.stack([i.ravel(), j.ravel(), l.ravel()], axis=1) * spacing).astype(np.float64)
     row = l.ravel().astype(np.int32)
-    bonds, family = [], []
-    nearest = [(1, 0, 0), (0, 1, 0), (0, 0, 1)]
-    diagonal = [(1, 1, 0), (1, -1, 0), (1, 0, 1), (1, 0, -1), (0, 1, 1), (0, 1, -1)]
-    for fam, steps in ((NEAREST, nearest), (DIAGONAL, diagonal)):
-        for dx, dy, dz in steps:
-            def sl(d, n):
-                return (slice(0, n - d), slice(d, n)) if d >= 0 else (slice(-d, n), slice(0, n + d))
-            (ax, bx), (ay, by), (az, bz) = sl(dx, nx), sl(dy, ny), sl(dz, layers)
-            a = idx[az, ay, ax].ravel()
-            b = idx[bz, by, bx].ravel()
-            bonds.append(np.stack([a, b], axis=1))
-            family.append(np.full(len(a), fam))
-    return _finish(pos, row, np.concatenate(bonds), np.concatenate(family), "cubic",
-                   (nx, ny, layers), spacing)
+    blocks = cubic_blocks(nx, ny, layers)
+    bonds, family = _bonds_from_blocks((layers, ny, nx), blocks)
+    return _finish(pos, row, bonds, family, "cubic", (nx, ny, layers), spacing, blocks=blocks)

@@ -28,7 +28,7 @@ import numpy as np
 from . import lattice as lat
 from .scene import Scene
 
-__all__ = ["Model", "build_model", "build_lattice", "default_params", "resolve_params",
+__all__ = ["Model", "build_model", "gather_form", "build_lattice", "default_params", "resolve_params",
            "bond_constants", "PARAM_KEYS", "FloppyWarning"]
 
 #: keys of the params dict that :func:`jaxlattice.floor_reaction_z` accepts
@@ -71,6 +71,11 @@ class Model:
     k_scale: float = dataclasses.field(metadata=dict(static=True), default=1.0)
     dtype: str = dataclasses.field(metadata=dict(static=True), default="float64")
     n_layers: int = dataclasses.field(metadata=dict(static=True), default=2)
+    # stencil form (regular lattices): site-grid shape and bond blocks, see lattice.py
+    grid: tuple = dataclasses.field(metadata=dict(static=True), default=())
+    blocks: tuple = dataclasses.field(metadata=dict(static=True), default=())
+    # (start, stop) when the free dofs are one contiguous range (e.g. a rough floor)
+    free_range: tuple = dataclasses.field(metadata=dict(static=True), default=())
 
     @property
     def dim(self) -> int:
@@ -211,7 +216,8 @@ def _mechanism_particles(lattice: lat.Lattice, fixed: np.ndarray, compliant: boo
     data = np.concatenate([pat.coef, np.ones(len(pat.floor)), np.full(pat.n, eps)])
     K = sp.csc_matrix((data, (rows, cols)), shape=(pat.n, pat.n))
     rhs = np.random.default_rng(0).standard_normal((pat.n, 4))
-    x = splu(K, permc_spec="MMD_AT_PLUS_A").solve(rhs)
+    x = splu(K, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+             options=dict(SymmetricMode=True)).solve(rhs)
     amp = np.zeros((N * D, 4))
     amp[free_dof] = x
     return np.abs(amp).reshape(N, D, 4).max(axis=(1, 2)) > threshold
@@ -226,7 +232,7 @@ def _drop_particles(lattice: lat.Lattice, drop: np.ndarray) -> tuple[lat.Lattice
         lattice, positions=lattice.positions[keep], row=lattice.row[keep],
         bonds=new_index[lattice.bonds[ok]].astype(np.int32), family=lattice.family[ok],
         bond_layer=lattice.bond_layer[ok], rest_length=lattice.rest_length[ok],
-        site=lattice.site[keep])
+        site=lattice.site[keep], blocks=())
     return new, keep
 
 
@@ -323,8 +329,19 @@ def _build(scene: Scene) -> tuple[Model, lat.Lattice, np.ndarray]:
         law=scene.springs.law, linear=scene.springs.linear,
         prestressed=bool(np.any(ref_len != lattice.rest_length)), compliant=compliant,
         force_scale=float(force_scale), k_scale=float(k_scale), dtype=scene.solver.dtype,
-        n_layers=lattice.layers)
+        n_layers=lattice.layers,
+        grid=(tuple(reversed(lattice.shape)) if lattice.blocks else ()),
+        blocks=lattice.blocks,
+        free_range=((int(free_dof[0]), int(free_dof[-1]) + 1)
+                    if len(free_dof) and free_dof[-1] - free_dof[0] + 1 == len(free_dof)
+                    else ()))
     return model, lattice, kept
+
+
+def gather_form(model: Model) -> Model:
+    """The same model evaluated with gathers/scatters over the bond list (no stencil, no
+    contiguous-range shortcut): the general path, kept for benchmarks and tests."""
+    return dataclasses.replace(model, blocks=(), grid=(), free_range=())
 
 
 def build_model(scene: Scene) -> tuple[Model, lat.Lattice]:

@@ -112,7 +112,7 @@ def test_cubic_reactions_vs_sparse_solve(ref_solve):
 def test_random_network_vs_sparse_solve(ref_solve):
     scene = jl.load_scene({"lattice": {"kind": "random", "width": 21, "layers": 10,
                                        "seed": 1},
-                           "solver": {"method": "lbfgs", "tol": 1e-10}})
+                           "solver": {"method": "lbfgs", "tol": 1e-10, "precondition": True}})
     eq = jl.solve(scene)
     assert eq.status == "converged"
     _, lat = jl.build_model(scene)
