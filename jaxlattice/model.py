@@ -28,7 +28,8 @@ import numpy as np
 from . import lattice as lat
 from .scene import Scene
 
-__all__ = ["Model", "build_model", "gather_form", "build_lattice", "default_params", "resolve_params",
+__all__ = ["Model", "build_model", "gather_form", "build_lattice", "default_params",
+           "resolve_params",
            "bond_constants", "PARAM_KEYS", "FloppyWarning"]
 
 #: keys of the params dict that :func:`jaxlattice.floor_reaction_z` accepts
