@@ -84,10 +84,20 @@ __all__ = [
 ]
 
 DEFAULT_CUTOFF = 4.5
-"""Default kernel cut-off in units of w (see the module notes and the benchmark)."""
+"""Default kernel cut-off in units of w.
+
+Measured error (``experiments/bench_stress_cutoff.py``, renormalised kernel, relative to the
+peak |sigma|): <= 2.1e-9 in 2D (triangular 41 x 15 and 401 x 150, w = 0.5, 1, 2, point load
+and random forces) and <= 9.5e-9 in 3D (simple cubic 13^3, w = 1).  The error follows the
+kernel mass outside the ball, 1 - P(D/2, c^2) (1.6e-9 in 2D, 8.3e-9 in 3D at c = 4.5), and
+is bounded by about twice it.  c = 4 would meet 1e-6 in 2D (1.5e-7 measured) but has too
+little margin in 3D (6.9e-7 measured, bound ~1e-6), so one value, 4.5, serves both.
+"""
 
 DEFAULT_BLOCK_PAIRS = 2**18
 """Point-bond pairs evaluated per block (bounds memory at ~ tens of MB)."""
+
+_MIN_BLOCK_POINTS = 8  # blocks of 1-2 points run 2-5x slower per pair on the CPU
 
 
 # --------------------------------------------------------------------------- validation
@@ -400,7 +410,8 @@ def stress_from_bonds(
         positions or w) and no cells are given, every bond is visited instead (same values,
         O(points x bonds), with a warning): build the cells outside and pass them.
       renormalise: divide the truncated kernel by its mass P(D/2, cutoff^2).
-      block_pairs: point-bond pairs evaluated at once (memory bound).
+      block_pairs: point-bond pairs evaluated at once (memory bound; at least 8 points
+        per block, so the full sum holds ~8 m pairs).
 
     Returns:
       sigma, shape (..., D, D), force / length^(D-1).  Differentiable (jax.grad, jacrev)
@@ -435,11 +446,11 @@ def stress_from_bonds(
                 stacklevel=2,
             )
     if cutoff is None or cells is None:
-        block = max(1, min(n, block_pairs // m))
+        block = min(n, max(_MIN_BLOCK_POINTS, block_pairs // m))
         sigma = _full_sum(flat, r_i, r_ij, f_vec, w, cutoff, block)
     else:
         _check_cells(cells, m, dim, cutoff, w)
-        block = max(1, min(n, block_pairs // cells.candidates))
+        block = min(n, max(_MIN_BLOCK_POINTS, block_pairs // cells.candidates))
         sigma = _cells_sum(
             flat, r_i, r_ij, f_vec, w, cells.table, cutoff, block,
             cells.origin, cells.cell_size, cells.shape,

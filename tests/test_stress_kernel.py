@@ -335,7 +335,7 @@ def test_cells_3d_equal_truncated_full_sum():
     r_i = rng.uniform(0, 8, size=(300, 3))
     r_j = r_i + rng.uniform(-1, 1, size=(300, 3))
     f = rng.normal(size=(300, 3))
-    pts = jnp.array(rng.uniform(-3, 11, size=(200, 3)))
+    pts = jnp.array(rng.uniform(-3, 11, size=(203, 3)))  # not a multiple of the block
     a = stress_from_bonds(pts, r_i, r_j, f, w=0.6, cutoff=2.5)
     b = stress_from_bonds(pts, r_i, r_j, f, w=0.6, cutoff=2.5, block_pairs=1)
     cells = bond_cells(r_i, r_j, w=0.6, cutoff=2.5)
