@@ -26,7 +26,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from .model import Model, bond_constants
+from .model import Model, bond_constants, external_force
 
 __all__ = ["displacement_field", "bond_extension", "energy", "bond_forces",
            "particle_spring_forces", "floor_reactions"]
@@ -88,7 +88,7 @@ def energy(x: jax.Array, model: Model, theta: dict) -> jax.Array:
     e, _ = bond_extension(U, model)
     e = _active(e, model)
     kb = bond_constants(model, theta) / model.k_scale
-    E = 0.5 * jnp.sum(kb * e * e) - jnp.dot(model.fext[model.free_dof], x)
+    E = 0.5 * jnp.sum(kb * e * e) - jnp.dot(external_force(model, theta)[model.free_dof], x)
     if model.compliant:
         xf = x[model.floor_free]
         E = E + 0.5 * theta["floor_stiffness"] / model.k_scale * jnp.sum(xf * xf)
@@ -122,7 +122,7 @@ def floor_reactions(x: jax.Array, f: jax.Array, n: jax.Array, model: Model,
         U = displacement_field(x, model)[model.floor_index]
         return -theta["floor_stiffness"] * model.disp_scale * U
     F = particle_spring_forces(f, n, model).ravel()
-    R = -(F + model.fext * model.force_scale)
+    R = -(F + external_force(model, theta) * model.force_scale)
     held = jnp.zeros(N * D, bool).at[model.fixed_dof].set(True)
     R = jnp.where(held, R, 0.0).reshape(N, D)
     return R[model.floor_index]

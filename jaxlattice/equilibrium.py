@@ -230,7 +230,7 @@ def _run_minimiser(model: Model, theta: dict, cfg: SolverConfig):
     n = model.n_free
     dt = jnp.float32 if model.dtype == "float32" else jnp.float64
     x0 = jnp.zeros(n, dt)
-    b = model.fext[model.free_dof]
+    b = en.external_force(model, theta)[model.free_dof]
     if cfg.method == "linear":
         x = direct_solve(model, theta, b)
         H = _hvp(model, theta, x)
@@ -289,7 +289,7 @@ def _solve_x(model: Model, theta: dict, cfg: SolverConfig):
                 return conjugate_gradient(mv, b, tol, 20 * b.shape[0] + 1000, pre)[0]
         return jax.lax.custom_linear_solve(matvec, y, inner, symmetric=True)
 
-    x0 = jnp.zeros(model.n_free, model.fext.dtype)
+    x0 = jnp.zeros(model.n_free, model.fext_base.dtype)
     x, info = jax.lax.custom_root(optimality, x0, solve, tangent_solve, has_aux=True)
     info = jax.lax.stop_gradient(info)
     as_int = lambda a: jnp.asarray(a, jnp.int32)

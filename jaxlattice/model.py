@@ -34,7 +34,7 @@ __all__ = ["Model", "build_model", "gather_form", "build_lattice", "default_para
 
 #: keys of the params dict that :func:`jaxlattice.floor_reaction_z` accepts
 PARAM_KEYS = ("k_horizontal", "k_oblique", "k_nearest", "k_diagonal", "layer_factors",
-              "floor_stiffness", "k_bond")
+              "floor_stiffness", "k_bond", "load_offset")
 
 
 class FloppyWarning(UserWarning):
@@ -59,7 +59,9 @@ class Model:
     bond_layer: np.ndarray  # (B,) int
     free_dof: np.ndarray  # (n,) flat indices into the (N * D) displacement vector
     fixed_dof: np.ndarray  # (N*D - n,) flat indices of fixed degrees of freedom
-    fext: np.ndarray  # (N * D,) external force / F (load and gravity)
+    fext_base: np.ndarray  # (N * D,) gravity / F
+    load_nodes: np.ndarray  # (3,) left neighbour, loaded particle, right neighbour (-1: none)
+    load_vec: np.ndarray  # (D,) point force / F
     floor_index: np.ndarray  # (Nf,) particle indices of the floor row
     floor_free: np.ndarray  # (Nf * D,) positions in x of the floor dofs (compliant floor)
     load_position: np.ndarray  # (D,) point of application of the load
@@ -72,6 +74,7 @@ class Model:
     k_scale: float = dataclasses.field(metadata=dict(static=True), default=1.0)
     dtype: str = dataclasses.field(metadata=dict(static=True), default="float64")
     n_layers: int = dataclasses.field(metadata=dict(static=True), default=2)
+    load_offset: float = dataclasses.field(metadata=dict(static=True), default=0.0)
     # stencil form (regular lattices): site-grid shape and bond blocks, see lattice.py
     grid: tuple = dataclasses.field(metadata=dict(static=True), default=())
     blocks: tuple = dataclasses.field(metadata=dict(static=True), default=())
@@ -279,23 +282,19 @@ def _build(scene: Scene) -> tuple[Model, lat.Lattice, np.ndarray]:
     direction[-1] = -1.0
     if ld.direction is not None:
         direction = np.asarray(ld.direction, float) / np.linalg.norm(ld.direction)
-    fext = np.zeros((N, D))
     load_pos = lattice.positions[load_idx].copy()
-    if ld.offset != 0.0:
-        top = np.flatnonzero(lattice.row == lattice.layers - 1)
-        same_line = np.abs(lattice.positions[top, :-1][:, 1:] -
-                           load_pos[1:-1]).sum(1) < 1e-9 if D == 3 else np.ones(len(top), bool)
-        step = np.sign(ld.offset) * lattice.spacing
-        nb = top[same_line & (np.abs(lattice.positions[top, 0] - load_pos[0] - step) < 1e-9)]
-        if len(nb) != 1:
-            raise ValueError("[load] offset: the loaded particle has no top-row neighbour on "
-                             "that side; use offset = 0 or a wider lattice")
-        a = abs(ld.offset)
-        fext[load_idx] += (1 - a) * ld.force * direction
-        fext[nb[0]] += a * ld.force * direction
-        load_pos[0] += ld.offset * lattice.spacing
-    else:
-        fext[load_idx] += ld.force * direction
+    # top-row neighbours of the loaded particle (by site), for a load between particles
+    col = lattice.column[load_idx]
+    def neighbour(step):
+        hit = np.flatnonzero(lattice.site == lattice.site[load_idx] + step)
+        ok = 0 <= col + step < lattice.shape[0] and len(hit) == 1
+        return int(hit[0]) if ok else -1
+    load_nodes = np.array([neighbour(-1), load_idx, neighbour(+1)], np.int32)
+    if ld.offset != 0.0 and load_nodes[2 if ld.offset > 0 else 0] < 0:
+        raise ValueError("[load] offset: the loaded particle has no top-row neighbour on "
+                         "that side; use offset = 0 or a wider lattice")
+    load_pos[0] += ld.offset * lattice.spacing
+    fext = np.zeros((N, D))
     if ld.gravity > 0:
         fext[~fixed[:, -1], -1] -= ld.gravity
     force_scale = ld.force if ld.force > 0 else ld.gravity
@@ -323,14 +322,15 @@ def _build(scene: Scene) -> tuple[Model, lat.Lattice, np.ndarray]:
         bond_i=lattice.bonds[:, 0].astype(np.int32), bond_j=lattice.bonds[:, 1].astype(np.int32),
         family=lattice.family.astype(np.int32), bond_layer=lattice.bond_layer.astype(np.int32),
         free_dof=free_dof.astype(np.int32), fixed_dof=fixed_dof.astype(np.int32),
-        fext=(fext.ravel() / force_scale).astype(dtype),
+        fext_base=(fext.ravel() / force_scale).astype(dtype),
+        load_nodes=load_nodes, load_vec=(ld.force * direction / force_scale).astype(dtype),
         floor_index=floor_index.astype(np.int32),
         floor_free=floor_free.astype(np.int32) if compliant else np.zeros(0, np.int32),
         load_position=load_pos.astype(dtype),
         law=scene.springs.law, linear=scene.springs.linear,
         prestressed=bool(np.any(ref_len != lattice.rest_length)), compliant=compliant,
         force_scale=float(force_scale), k_scale=float(k_scale), dtype=scene.solver.dtype,
-        n_layers=lattice.layers,
+        n_layers=lattice.layers, load_offset=float(ld.offset),
         grid=(tuple(reversed(lattice.shape)) if lattice.blocks else ()),
         blocks=lattice.blocks,
         free_range=((int(free_dof[0]), int(free_dof[-1]) + 1)
@@ -398,10 +398,28 @@ def resolve_params(scene: Scene, params: dict | None, model: Model) -> dict:
             raise ValueError(f"parameter k_bond must have shape {model.bond_i.shape} (one per "
                              f"bond), got {kb.shape}")
         theta["k_bond"] = kb
+    if "load_offset" in params:
+        theta["load_offset"] = jnp.asarray(params["load_offset"], dt)
+        if theta["load_offset"].shape != ():
+            raise ValueError("parameter load_offset must be a scalar (in d)")
     if model.compliant:
         theta["floor_stiffness"] = jnp.asarray(
             params.get("floor_stiffness", scene.boundary.floor_stiffness), dt)
     return theta
+
+
+def external_force(model: Model, theta: dict) -> jax.Array:
+    """External force / F on every dof ``(N * D,)``: gravity plus the point load, shared
+    linearly between the loaded particle and its top-row neighbour when the load sits
+    ``load_offset`` d to the side (``theta["load_offset"]`` if given, differentiable; the
+    derivative at offset 0 is the one-sided one towards +x)."""
+    N, D = model.positions.shape
+    o = theta.get("load_offset", model.load_offset)
+    o = jnp.clip(jnp.asarray(o, model.fext_base.dtype), -1.0, 1.0)
+    w = jnp.stack([jnp.maximum(-o, 0.0), 1.0 - jnp.abs(o), jnp.maximum(o, 0.0)])
+    nodes = jnp.where(model.load_nodes < 0, model.load_nodes[1], model.load_nodes)
+    f = jnp.zeros((N, D), model.fext_base.dtype).at[nodes].add(w[:, None] * model.load_vec)
+    return model.fext_base + f.ravel()
 
 
 def bond_constants(model: Model, theta: dict) -> jax.Array:

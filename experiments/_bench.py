@@ -1,0 +1,74 @@
+"""Shared helpers for the benchmarks: timing medians, peak memory, machine, output."""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import resource
+import statistics
+import time
+
+RESULTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results")
+
+
+def median_time(fn, repeat: int = 3) -> tuple[float, list[float]]:
+    """Median wall time of ``fn()`` over ``repeat`` runs (after whatever warm-up the caller
+    did)."""
+    times = []
+    for _ in range(repeat):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return statistics.median(times), times
+
+
+def peak_rss_mb() -> float:
+    """Peak resident memory of this process so far (MB)."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def machine() -> dict:
+    import jax
+
+    cpu = platform.processor() or ""
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    return {"cpu": cpu, "cores": os.cpu_count(), "platform": platform.platform(),
+            "python": platform.python_version(), "jax": jax.__version__,
+            "device": str(jax.devices()[0])}
+
+
+def write(name: str, payload: dict, table: str) -> tuple[str, str]:
+    """Write ``results/NAME.json`` and ``results/NAME.md``; returns their paths."""
+    os.makedirs(RESULTS, exist_ok=True)
+    jp = os.path.join(RESULTS, f"{name}.json")
+    mp = os.path.join(RESULTS, f"{name}.md")
+    with open(jp, "w") as fh:
+        json.dump(payload, fh, indent=1)
+    m = payload.get("machine", {})
+    with open(mp, "w") as fh:
+        fh.write(f"# {name}\n\nMachine: {m.get('cpu', '?')}, {m.get('cores', '?')} cores, "
+                 f"{m.get('device', '?')}, jax {m.get('jax', '?')}. Date: "
+                 f"{time.strftime('%Y-%m-%d')}.\n\n{table}\n")
+    return jp, mp
+
+
+def md_table(rows: list[dict], columns: list[tuple[str, str, str]]) -> str:
+    """Markdown table from dict rows; columns are (key, header, format)."""
+    head = "| " + " | ".join(h for _, h, _ in columns) + " |"
+    sep = "|" + "|".join("---" for _ in columns) + "|"
+    lines = [head, sep]
+    for r in rows:
+        cells = []
+        for k, _, fmt in columns:
+            v = r.get(k)
+            cells.append("" if v is None else (format(v, fmt) if fmt else str(v)))
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)

@@ -1,0 +1,195 @@
+"""Benchmark of the equilibrium paths against a scipy sparse direct solve (issue 2).
+
+For 2D 41x15, 41x40, 401x150 and 3D 21x21x5, 41x41x20 (harmonic, linear response, rough
+floor, unit load) it times, in one run and on one machine:
+
+* scipy: independent vectorised assembly of K + ``scipy.sparse.linalg.spsolve`` (the
+  reference, also used for the errors);
+* jaxlattice ``linear`` (sparse direct through ``pure_callback``), ``cg`` (matrix-free
+  Jacobi-preconditioned CG), ``lbfgs`` (optax) at tol 1e-6 and 1e-8;
+
+reporting compile time, solve time (median of >= 3), iterations, peak memory (each
+configuration in its own subprocess) and the relative error of the floor reactions. It also
+measures one energy-and-gradient evaluation per degree of freedom with the stencil (shifted
+slices) and with gather/scatter over the bond list.
+
+Run: ``python experiments/bench_equilibrium.py [--quick]``; writes
+``experiments/results/bench_equilibrium.{json,md}``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import _bench  # noqa: E402
+
+SIZES = [("2D 41x15", {"kind": "triangular", "width": 41, "layers": 15}),
+         ("2D 41x40", {"kind": "triangular", "width": 41, "layers": 40}),
+         ("2D 401x150", {"kind": "triangular", "width": 401, "layers": 150}),
+         ("3D 21x21x5", {"kind": "cubic", "width": 21, "layers": 5}),
+         ("3D 41x41x20", {"kind": "cubic", "width": 41, "layers": 20})]
+QUICK = SIZES[:2] + SIZES[3:4]
+
+
+def scene_of(lattice: dict, method: str, tol: float) -> dict:
+    return {"lattice": lattice, "springs": {"law": "harmonic", "linear": True},
+            "load": {"force": 1.0}, "solver": {"method": method, "tol": tol,
+                                               "max_steps": 200000}}
+
+
+def scipy_reference(lattice: dict, repeat: int) -> dict:
+    """Independent assembly (numpy, vectorised) and spsolve; returns times and reactions."""
+    import numpy as np
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import spsolve
+
+    import jaxlattice as jl
+
+    lat = jl.build_model(jl.load_scene(scene_of(lattice, "linear", 1e-8)))[1]
+
+    def assemble_and_solve():
+        N, D = lat.positions.shape
+        v = lat.bond_vectors()
+        n = v / np.linalg.norm(v, axis=1, keepdims=True)
+        nn = n[:, :, None] * n[:, None, :]
+        i, j = lat.bonds[:, 0], lat.bonds[:, 1]
+        a = np.arange(D)
+        rows, cols, vals = [], [], []
+        for e1, s1 in ((i, 1), (j, -1)):
+            for e2, s2 in ((i, 1), (j, -1)):
+                rows.append(np.broadcast_to(e1[:, None, None] * D + a[None, :, None], nn.shape))
+                cols.append(np.broadcast_to(e2[:, None, None] * D + a[None, None, :], nn.shape))
+                vals.append(s1 * s2 * nn)
+        K = sp.csr_matrix((np.concatenate([v.ravel() for v in vals]),
+                           (np.concatenate([r.ravel() for r in rows]),
+                            np.concatenate([c.ravel() for c in cols]))), shape=(N * D, N * D))
+        fixed = np.zeros((N, D), bool)
+        fixed[lat.row == 0] = True
+        free = np.flatnonzero(~fixed.ravel())
+        held = np.flatnonzero(fixed.ravel())
+        f = np.zeros(N * D)
+        f[lat.load_index * D + D - 1] = -1.0
+        u = np.zeros(N * D)
+        u[free] = spsolve(K[free][:, free].tocsc(), f[free])
+        R = (K[held] @ u).reshape(-1, D)[:, -1]
+        return R
+
+    R = assemble_and_solve()
+    t, ts = _bench.median_time(assemble_and_solve, repeat)
+    return {"time": t, "times": ts, "reaction_z": R.tolist()}
+
+
+def run_one(label: str, lattice: dict, method: str, tol: float, repeat: int,
+            backend: str = "optax") -> dict:
+    """One configuration (run in a subprocess so that its peak memory is its own)."""
+    import jaxlattice as jl
+
+    scene = jl.load_scene(scene_of(lattice, method, tol))
+    eq = jl.solve(scene, backend=backend)
+    comp = eq.timings["compile"]
+    t, ts = _bench.median_time(lambda: jl.solve(scene, backend=backend), repeat)
+    return {"size": label, "method": method, "backend": backend, "tol": tol,
+            "compile": comp, "time": t, "times": ts, "iterations": int(eq.iterations),
+            "evaluations": int(eq.evaluations), "status": eq.status,
+            "residual": float(eq.residual), "n_dof": eq.model.n_free,
+            "reaction_z": [float(v) for v in eq.floor_reaction_z],
+            "peak_rss_mb": _bench.peak_rss_mb()}
+
+
+def eval_cost(lattice: dict, repeat: int = 20) -> dict:
+    """Seconds per energy-and-gradient evaluation per dof: stencil vs gather/scatter."""
+    import jax
+    import jax.numpy as jnp
+
+    import jaxlattice as jl
+    from jaxlattice import energy as en
+    from jaxlattice.model import gather_form, resolve_params
+
+    scene = jl.load_scene(scene_of(lattice, "lbfgs", 1e-8))
+    model, _ = jl.build_model(scene)
+    theta = resolve_params(scene, None, model)
+    x = jnp.asarray(jax.random.normal(jax.random.PRNGKey(0), (model.n_free,)))
+    out = {}
+    for name, m in (("stencil", model), ("gather", gather_form(model))):
+        f = jax.jit(jax.value_and_grad(en.energy))
+        jax.block_until_ready(f(x, m, theta))
+        t, _ = _bench.median_time(lambda f=f, m=m: jax.block_until_ready(f(x, m, theta)),
+                                  repeat)
+        out[name] = t
+        out[f"{name}_per_dof_ns"] = t / model.n_free * 1e9
+    out["n_dof"] = model.n_free
+    return out
+
+
+def _subprocess(args: list[str]) -> dict:
+    res = subprocess.run([sys.executable, __file__, "--worker", json.dumps(args)],
+                         capture_output=True, text=True, check=True)
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--quick", action="store_true", help="small sizes only")
+    p.add_argument("--worker", help=argparse.SUPPRESS)
+    a = p.parse_args()
+    if a.worker:
+        kind, *rest = json.loads(a.worker)
+        if kind == "scipy":
+            print(json.dumps({**scipy_reference(*rest), "peak_rss_mb": _bench.peak_rss_mb()}))
+        elif kind == "eval":
+            print(json.dumps(eval_cost(*rest)))
+        else:
+            print(json.dumps(run_one(*rest)))
+        return
+    import numpy as np
+    from tqdm import tqdm
+
+    sizes = QUICK if a.quick else SIZES
+    configs = [("linear", 1e-10, "optax"), ("cg", 1e-10, "optax"), ("lbfgs", 1e-6, "optax"),
+               ("lbfgs", 1e-8, "optax"), ("lbfgs", 1e-9, "optax")]
+    rows, evals = [], []
+    bar = tqdm(total=len(sizes) * (len(configs) + 2), desc="bench_equilibrium")
+    for label, lattice in sizes:
+        repeat = 3
+        ref = _subprocess(["scipy", lattice, repeat])
+        bar.update()
+        Rref = np.asarray(ref["reaction_z"])
+        rows.append({"size": label, "method": "scipy spsolve (assembly incl.)", "tol": None,
+                     "compile": 0.0, "time": ref["time"], "iterations": 1, "rel_error": 0.0,
+                     "peak_rss_mb": ref["peak_rss_mb"], "ratio": 1.0})
+        for method, tol, backend in configs:
+            r = _subprocess(["run", label, lattice, method, tol, repeat, backend])
+            err = float(np.max(np.abs(np.asarray(r["reaction_z"]) - Rref)) / np.max(np.abs(Rref)))
+            r.update(rel_error=err, ratio=r["time"] / ref["time"])
+            r.pop("reaction_z")
+            rows.append(r)
+            bar.update()
+        e = _subprocess(["eval", lattice])
+        e["size"] = label
+        evals.append(e)
+        bar.update()
+    bar.close()
+    table = _bench.md_table(rows, [
+        ("size", "size", ""), ("method", "method", ""), ("tol", "tol", ".0e"),
+        ("compile", "compile (s)", ".2f"), ("time", "solve median (s)", ".4f"),
+        ("ratio", "time / scipy", ".2f"), ("iterations", "iterations", "d"),
+        ("rel_error", "rel. error R_z", ".1e"), ("peak_rss_mb", "peak RSS (MB)", ".0f")])
+    table += "\n\nOne energy-and-gradient evaluation (jit, median of 20):\n\n" + _bench.md_table(
+        evals, [("size", "size", ""), ("n_dof", "dofs", "d"),
+                ("stencil_per_dof_ns", "stencil (ns/dof)", ".1f"),
+                ("gather_per_dof_ns", "gather/scatter (ns/dof)", ".1f")])
+    for e in evals:
+        e["speedup_stencil"] = e["gather"] / e["stencil"]
+    payload = {"machine": _bench.machine(), "rows": rows, "eval_cost": evals}
+    jp, mp = _bench.write("bench_equilibrium", payload, table)
+    print(table)
+    print(f"wrote {jp} and {mp}")
+
+
+if __name__ == "__main__":
+    main()
