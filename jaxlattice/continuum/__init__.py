@@ -32,7 +32,13 @@ True
 from .. import _x64  # noqa: F401  (float64 on import)
 from .analysis import fwhm, is_double_peaked, peak_height, peak_positions
 from .isotropic import boussinesq, flamant, g_frictionless, g_halfspace, g_rough
-from .layered import layered_floor_profile, layered_transfer, layers_from_factors, stack_layers
+from .layered import (
+    layered_floor_profile,
+    layered_transfer,
+    layers_from_factors,
+    stack_layers,
+    suggest_layered_quad,
+)
 from .moduli import (
     CubicModuli,
     Moduli,
@@ -58,6 +64,7 @@ from .profile import (
     floor_profile,
     floor_transfer,
     load_curvature,
+    suggest_quad,
 )
 from .smoothing import gaussian_transfer, smooth_profile
 from .special import j0, j1
@@ -101,6 +108,8 @@ __all__ = [
     "peak_positions",
     "smooth_profile",
     "stack_layers",
+    "suggest_layered_quad",
+    "suggest_quad",
     "triangular_moduli",
     "voigt",
 ]

@@ -30,17 +30,20 @@ True
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping, Sequence
 
+import jax
 import jax.numpy as jnp
-import numpy as np
 
-from ._util import asarray, check_positive, is_concrete
+from ._util import asarray, check_choice, check_positive
 from .moduli import Moduli, as_moduli
-from .profile import _floor_spec, profile_from_transfer
-from .propagator import decay_rate, stack_transfer
+from .profile import _floor_spec, _is_zero, _quad_key, check_series, inverse, rule_for
+from .propagator import decay_rate, max_rate, stack_transfer
+from .transforms import rule_nodes
 
-__all__ = ["layered_floor_profile", "layered_transfer", "layers_from_factors", "stack_layers"]
+__all__ = ["layered_floor_profile", "layered_transfer", "layers_from_factors", "stack_layers",
+           "suggest_layered_quad"]
 
 LAYERED_FLOORS = ("rough", "frictionless", "compliant", "half-space")
 
@@ -106,6 +109,16 @@ def _beta_length(h, m):
     return jnp.sum(h * decay_rate(m.C11, m.C33, m.C13, m.C55))
 
 
+def _feature_length(h, m):
+    return jnp.sum(h * max_rate(m.C11, m.C33, m.C13, m.C55))
+
+
+def suggest_layered_quad(x, layers):
+    """The quadrature rule ``layered_floor_profile`` picks (see ``profile.rule_for``)."""
+    h, m = stack_layers(layers)
+    return rule_for(x, _beta_length(h, m), _feature_length(h, m))
+
+
 def layered_transfer(q, layers, floor="rough", *, floor_stiffness=None, floor_moduli=None,
                      dim=2):
     """G(q) of the stack (q: any shape, >= 0; frictionless floor: q > 0). G(0) = 1."""
@@ -151,13 +164,24 @@ def layered_floor_profile(x, layers, floor="rough", dim=2, *, floor_stiffness=No
         _floor_spec(floor, None, None, dim)
     bottom = Moduli(m.C11[-1], m.C33[-1], m.C13[-1], m.C55[-1])
     kind, stiff, sup = _floor_spec(floor, floor_stiffness, floor_moduli, dim, own=bottom)
-    if is_concrete(h) and not np.all(np.isfinite(np.asarray(h))):
-        raise ValueError("layer thicknesses must be finite")
+    check_choice("dim", dim, (2, 3))
+    check_positive("w", w, allow_zero=True, what="smoothing width")
+    length = _beta_length(h, m)
+    n_terms = check_series(width, length, n_terms, dim)
+    if quad is None and width is None:
+        quad = rule_for(x, length, _feature_length(h, m))
+    nodes = rule_nodes(_quad_key(quad)) if width is None else None
+    return _layered_core(asarray(x), h, m, asarray(w), None if width is None else asarray(width),
+                         stiff, sup, nodes, kind=kind, dim=dim, smooth=not _is_zero(w),
+                         n_terms=n_terms)
 
+
+@functools.partial(jax.jit, static_argnames=("kind", "dim", "smooth", "n_terms"))
+def _layered_core(x, h, m, w, width, stiff, sup, nodes, *, kind, dim, smooth, n_terms):
     def G(q):
         g = stack_transfer(q.ravel(), h, m.C11, m.C33, m.C13, m.C55, floor=kind,
                            stiffness=stiff, support=sup)
         return g.reshape(q.shape)
 
-    return profile_from_transfer(G, x, dim, _beta_length(h, m), width=width, w=w, quad=quad,
-                                 n_terms=n_terms)
+    return inverse(G, x, dim, _beta_length(h, m), w, width, nodes, smooth=smooth,
+                   n_terms=n_terms)

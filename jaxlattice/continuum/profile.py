@@ -18,9 +18,11 @@ plane); ``method="transform"`` forces the numerical route instead.
 
 from __future__ import annotations
 
+import functools
 import math
 import warnings
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -28,7 +30,7 @@ from . import isotropic as iso
 from ._util import asarray, check_choice, check_positive, is_concrete
 from .moduli import as_moduli, triangular_moduli
 from .orthotropic import half_plane_profile
-from .propagator import decay_rate, stack_transfer
+from .propagator import decay_rate, max_rate, stack_transfer
 from .smoothing import gaussian_transfer
 from .transforms import (
     QuadRule,
@@ -36,7 +38,8 @@ from .transforms import (
     fourier_series_2d,
     inverse_fourier_cos,
     inverse_hankel0,
-    scaled_nodes,
+    rule_nodes,
+    scale_nodes,
 )
 
 __all__ = [
@@ -45,6 +48,8 @@ __all__ = [
     "anisotropic_floor_profile",
     "floor_transfer",
     "load_curvature",
+    "suggest_quad",
+    "rule_for",
 ]
 
 FLOORS = ("rough", "frictionless", "half-space", "compliant")
@@ -87,21 +92,13 @@ def _floor_spec(floor, floor_stiffness, floor_moduli, dim, own=None):
     return "half-space", None, (sup.C11, sup.C33, sup.C13, sup.C55)
 
 
-def floor_transfer(q, h, moduli, floor="rough", *, method="auto", floor_stiffness=None,
-                   floor_moduli=None, dim=2):
-    """G(q) of a homogeneous slab (thickness h) for wavenumbers q >= 0 (no smoothing).
+def _closed_ok(m, floor_stiffness, floor_moduli):
+    return m.kind == "isotropic" and floor_stiffness is None and floor_moduli is None
 
-    Same arguments as :func:`floor_profile`. Returns an array like q with G(0) = 1.
-    """
-    m = as_moduli(moduli, dim=dim)
-    check_choice("method", method, METHODS)
-    kind, stiff, sup = _floor_spec(floor, floor_stiffness, floor_moduli, dim, own=m)
-    q, h = asarray(q), asarray(h)
-    closed_ok = m.kind == "isotropic" and floor_stiffness is None and floor_moduli is None
-    if method == "closed" and not closed_ok:
-        raise ValueError("method='closed' needs isotropic moduli (isotropic(...)) and a rough, "
-                         "frictionless or half-space floor without floor_moduli")
-    if closed_ok and method in ("auto", "closed", "transform"):
+
+def _transfer(q, h, m, floor, kind, stiff, sup, closed):
+    """G(q) without validation (shared by the public functions and the jitted cores)."""
+    if closed:
         k = q * h
         if floor == "rough":
             return iso.g_rough(k, m.kappa)
@@ -114,59 +111,149 @@ def floor_transfer(q, h, moduli, floor="rough", *, method="auto", floor_stiffnes
     return g.reshape(shape)
 
 
+def floor_transfer(q, h, moduli, floor="rough", *, method="auto", floor_stiffness=None,
+                   floor_moduli=None, dim=2):
+    """G(q) of a homogeneous slab (thickness h) for wavenumbers q >= 0 (no smoothing).
+
+    Same arguments as :func:`floor_profile`. Returns an array like q with G(0) = 1 (for the
+    frictionless floor through the propagator use q > 0: q = 0 is degenerate there).
+    """
+    m = as_moduli(moduli, dim=dim)
+    check_choice("method", method, METHODS)
+    kind, stiff, sup = _floor_spec(floor, floor_stiffness, floor_moduli, dim, own=m)
+    closed_ok = _closed_ok(m, floor_stiffness, floor_moduli)
+    if method == "closed" and not closed_ok:
+        raise ValueError("method='closed' needs isotropic moduli (isotropic(...)) and a rough, "
+                         "frictionless or half-space floor without floor_moduli")
+    closed = closed_ok and method in ("auto", "closed", "transform")
+    return _transfer(asarray(q), asarray(h), m, floor, kind, stiff, sup, closed)
+
+
 def _needed_terms(width, length):
+    """Series terms for G(2 pi n / L) to reach e^{-44}: n > 7 L / s (None if traced)."""
     if is_concrete(width, length):
-        need = math.ceil(7.0 * float(np.max(np.asarray(width))) / float(
+        return math.ceil(7.0 * float(np.max(np.asarray(width))) / float(
             np.min(np.asarray(length))) + 4)
-        return need
     return None
 
 
-def profile_from_transfer(G_of_q, x, dim, length, *, width=None, w=0.0, quad=None,
-                          n_terms=None):
-    """Inverse transform of a transfer function (internal, shared with the layered module).
+def check_series(width, length, n_terms, dim):
+    """Validate ``width``; return the number of series terms (warn if too few)."""
+    if width is None:
+        return None
+    check_positive("width", width, what="side-wall spacing L")
+    if n_terms is None:
+        n_terms = 512 if dim == 2 else 96
+    if int(n_terms) < 2:
+        raise ValueError(f"n_terms must be >= 2; got {n_terms}")
+    need = _needed_terms(width, length)
+    if need is not None and need > n_terms:
+        warnings.warn(f"n_terms={n_terms} may truncate the series for width/decay length "
+                      f"{float(np.max(np.asarray(width))) / float(np.min(np.asarray(length))):.3g}"
+                      f"; about {need} terms are needed", stacklevel=3)
+    return int(n_terms)
 
-    G_of_q: callable, G at an array of q (shape preserved). length: the decay length s with
-    G(q) ~ e^{-q s} (sets the quadrature scale and the number of series terms).
+
+def inverse(G, x, dim, length, w, width, nodes, *, smooth, n_terms):
+    """Inverse transform of the transfer function G (callable of q), no validation.
+
+    length: the decay length s with G(q) ~ e^{-q s} (sets the quadrature scale).
+    ``width`` None: infinite floor, ``nodes`` = (t, wt) of the panel rule on t = q s;
+    otherwise the periodic series with n_terms (``nodes`` unused).
     """
-    check_choice("dim", dim, (2, 3))
-    check_positive("w", w, allow_zero=True, what="smoothing width")
     x = asarray(x)
-    smooth = not _is_zero(w)
 
-    def G(q):
-        g = G_of_q(q)
+    def Gs(q):
+        g = G(q)
         return g * gaussian_transfer(q, w) if smooth else g
 
     if width is None:
-        rule = QuadRule() if quad is None else QuadRule(*quad)
-        q, wq = scaled_nodes(rule, length)
-        Gq = G(q)
+        q, wq = scale_nodes(*nodes, length)
+        Gq = Gs(q)
         if dim == 2:
             return inverse_fourier_cos(Gq, q, wq, x)
         return inverse_hankel0(Gq, q, wq, x)
-
-    check_positive("width", width, what="side-wall spacing L")
     L = asarray(width)
-    need = _needed_terms(L, length)
-    if n_terms is None:
-        n_terms = 512 if dim == 2 else 96
-    if need is not None and need > n_terms:
-        warnings.warn(f"n_terms={n_terms} may truncate the series for width/decay length "
-                      f"{float(L) / float(length):.3g}; about {need} terms are needed",
-                      stacklevel=3)
     n = jnp.arange(n_terms)
     if dim == 2:
         qn = 2.0 * jnp.pi * n / L
         q_safe = jnp.where(n == 0, 2.0 * jnp.pi / L, qn)
-        Gn = jnp.where(n == 0, 1.0, G(q_safe))
+        Gn = jnp.where(n == 0, 1.0, Gs(q_safe))
         return cosine_series(Gn, L, x)
     qmn = 2.0 * jnp.pi * jnp.sqrt(n[:, None] ** 2 + n[None, :] ** 2 + 0.0) / L
     zero = (n[:, None] == 0) & (n[None, :] == 0)
     q_safe = jnp.where(zero, 2.0 * jnp.pi / L, qmn)
-    Gmn = jnp.where(zero, 1.0, G(q_safe))
+    Gmn = jnp.where(zero, 1.0, Gs(q_safe))
     xy = x if (x.ndim >= 2 and x.shape[-1] == 2) else jnp.stack([x, jnp.zeros_like(x)], -1)
     return fourier_series_2d(Gmn, L, xy)
+
+
+@functools.partial(jax.jit, static_argnames=("floor", "kind", "dim", "closed", "plain_half",
+                                             "smooth", "n_terms"))
+def _homog_core(x, h, m, w, width, stiff, sup, nodes, *, floor, kind, dim, closed, plain_half,
+                smooth, n_terms):
+    if plain_half:
+        if m.kind == "isotropic":
+            return iso.flamant(x, h) if dim == 2 else iso.boussinesq(x, h)
+        return half_plane_profile(x, h, m)
+    beta = 1.0 if m.kind == "isotropic" else decay_rate(m.C11, m.C33, m.C13, m.C55)
+
+    def G(q):
+        return _transfer(q, h, m, floor, kind, stiff, sup, closed)
+
+    return inverse(G, x, dim, beta * h, w, width, nodes, smooth=smooth, n_terms=n_terms)
+
+
+def _quad_key(quad):
+    if quad is None:
+        return None
+    rule = QuadRule(*quad)
+    if rule.t_max <= 0 or rule.n_panels < 1 or rule.order < 1:
+        raise ValueError(f"quad must be (t_max > 0, n_panels >= 1, order >= 1); got {quad}")
+    return QuadRule(float(rule.t_max), int(rule.n_panels), int(rule.order))
+
+
+MAX_PANELS = 25600
+PHASE_PER_PANEL = 8.0
+
+
+def rule_for(x, length, feature_length, t_max=50.0, order=16):
+    """The Gauss-Legendre panel rule for profile points x (None where values are traced).
+
+    In t = q s (s = ``length``, the decay length of G) the integrand oscillates with
+    frequency up to F = max(feature_length, max|x|) / s, where feature_length = sum_j
+    |p|_max,j h_j is the fastest variation of G itself (strong anisotropy: sharp peaks or
+    a wide skirt). Panels are made narrow enough that the phase across one stays below
+    8 rad (16 nodes then integrate to ~1e-16): n_panels = t_max F / 8, rounded up to
+    100 * 2^j (so that nearby parameter values share one compilation), at least 100 (the
+    default rule: |x| <= 16 s) and at most 25600 (with a warning).
+    """
+    if not is_concrete(length, feature_length):
+        return None
+    s = float(np.min(np.asarray(length)))
+    X = float(np.max(np.abs(np.asarray(x)))) if is_concrete(x) and np.size(x) else 15.0 * s
+    F = max(float(np.max(np.asarray(feature_length))), X) / s
+    need = math.ceil(t_max * F / PHASE_PER_PANEL)
+    n = 100
+    while n < need and n < MAX_PANELS:
+        n *= 2
+    n = min(n, MAX_PANELS)
+    if need > MAX_PANELS:
+        warnings.warn(f"the profile needs ~{need} quadrature panels (max |x|/s = {X / s:.3g}, "
+                      f"feature length/s = {F:.3g}); using {MAX_PANELS}: expect reduced "
+                      "accuracy at the largest |x|", stacklevel=3)
+    return QuadRule(float(t_max), n, int(order))
+
+
+def suggest_quad(x, h, moduli):
+    """The rule ``floor_profile`` picks automatically (usable under jit / grad, where the
+    moduli are traced and the automatic choice falls back to the default 100 panels)."""
+    m = as_moduli(moduli)
+    h = asarray(h)
+    if m.kind == "isotropic":
+        return rule_for(x, h, h)
+    return rule_for(x, decay_rate(m.C11, m.C33, m.C13, m.C55) * h,
+                    max_rate(m.C11, m.C33, m.C13, m.C55) * h)
 
 
 def floor_profile(x, h, moduli, floor="rough", dim=2, *, width=None, w=0.0, method="auto",
@@ -190,17 +277,23 @@ def floor_profile(x, h, moduli, floor="rough", dim=2, *, width=None, w=0.0, meth
     w : Gaussian smoothing width (the lattice coarse-graining kernel), >= 0.
     method : "auto" (closed forms where they exist), "closed", "transform" (closed-form
         g, numerical transform even for the half space), "propagator" (4x4 propagator).
-    quad : (t_max, n_panels, order) of the Gauss-Legendre panels (default (50, 100, 16)).
+    quad : (t_max, n_panels, order) of the Gauss-Legendre panels on t = q s in [0, t_max],
+        s = h (isotropic) or beta h (beta = the smallest decay rate). Default: chosen from
+        max|x| and the moduli (``rule_for``; 100 panels of 16 nodes suffice for |x| <= 16 s
+        and moderate anisotropy); under jit / grad with traced moduli the default 100
+        panels are used: pass ``quad=suggest_quad(x, h, moduli)`` for strong anisotropy.
     n_terms : number of series terms per direction with ``width`` (default 512 in 2D, 96 in
         3D; a warning is issued when that is too few for width/h).
 
     Returns
     -------
     Array like x (or x.shape[:-1] for 3D points): sigma_zz on the floor, compression
-    positive, per unit force (1/length in 2D, 1/area in 3D). h P(x) depends on x/h only.
+    positive, per unit force (1/length in 2D, 1/area in 3D). h^(D-1) P depends on x/h only.
 
     Math: P(x) = 1/(pi h) int_0^inf g(k) cos(k x/h) dk (2D),
-    P(r) = 1/(2 pi h^2) int_0^inf g(k) J0(k r/h) k dk (3D), g(0) = 1.
+    P(r) = 1/(2 pi h^2) int_0^inf g(k) J0(k r/h) k dk (3D), g(0) = 1. The numerical part is
+    jitted (one compilation per floor/dim/method/shape); inside your own ``jit``, ``vmap``
+    or ``grad`` it is traced like any JAX function.
 
     Example
     -------
@@ -215,30 +308,30 @@ def floor_profile(x, h, moduli, floor="rough", dim=2, *, width=None, w=0.0, meth
     check_choice("dim", dim, (2, 3))
     check_choice("method", method, METHODS)
     check_positive("h", h, what="slab thickness")
+    check_positive("w", w, allow_zero=True, what="smoothing width")
     m = as_moduli(moduli, dim=dim)
-    _floor_spec(floor, floor_stiffness, floor_moduli, dim, own=m)
-    x, h = asarray(x), asarray(h)
+    kind, stiff, sup = _floor_spec(floor, floor_stiffness, floor_moduli, dim, own=m)
+    smooth = not _is_zero(w)
+    closed_ok = _closed_ok(m, floor_stiffness, floor_moduli)
     plain_half = (floor == "half-space" and floor_moduli is None and width is None
-                  and _is_zero(w) and method in ("auto", "closed"))
-    if plain_half:
-        if m.kind == "isotropic":
-            return iso.flamant(x, h) if dim == 2 else iso.boussinesq(x, h)
-        if dim == 2:
-            return half_plane_profile(x, h, m)
-        if method == "closed":
-            raise ValueError("method='closed': no closed form for an anisotropic 3D half space")
+                  and not smooth and method in ("auto", "closed")
+                  and (m.kind == "isotropic" or dim == 2))
+    if method == "closed" and not (closed_ok or plain_half):
+        raise ValueError("method='closed' needs isotropic moduli (isotropic(...)) and a rough, "
+                         "frictionless or half-space floor without floor_moduli (or a 2D "
+                         "half plane)")
     if method == "propagator":
         m = m.as_orthotropic()
-    beta = 1.0 if m.kind == "isotropic" else decay_rate(m.C11, m.C33, m.C13, m.C55)
-
-    inner = "auto" if method == "propagator" else method
-
-    def G(q):
-        return floor_transfer(q, h, m, floor, method=inner, floor_stiffness=floor_stiffness,
-                              floor_moduli=floor_moduli, dim=dim)
-
-    return profile_from_transfer(G, x, dim, beta * h, width=width, w=w, quad=quad,
-                                 n_terms=n_terms)
+    closed = closed_ok and method != "propagator"
+    h = asarray(h)
+    length = h if m.kind == "isotropic" else decay_rate(m.C11, m.C33, m.C13, m.C55) * h
+    n_terms = check_series(width, length, n_terms, dim)
+    if quad is None and width is None and not plain_half:
+        quad = suggest_quad(x, h, m)
+    nodes = rule_nodes(_quad_key(quad)) if width is None and not plain_half else None
+    return _homog_core(asarray(x), h, m, asarray(w), None if width is None else asarray(width),
+                       stiff, sup, nodes, floor=floor, kind=kind, dim=dim, closed=closed,
+                       plain_half=plain_half, smooth=smooth, n_terms=n_terms)
 
 
 def anisotropic_floor_profile(x, h, k_ratio, floor="rough", **kwargs):
@@ -256,8 +349,8 @@ def load_curvature(h, moduli, floor="rough", dim=2, **kwargs):
 
     Negative: single peak over the load; positive: a dip, hence two (2D) or a ring (3D) of
     maxima. Computed from the transform: -(1/pi) int q^2 G dq (2D),
-    -(1/(4 pi)) int q^3 G dq (3D). Accepts the keyword arguments of :func:`floor_profile`
-    except ``width``.
+    -(1/(4 pi)) int q^3 G dq (3D). Keyword arguments: ``method``, ``w``, ``quad``,
+    ``floor_stiffness``, ``floor_moduli`` as in :func:`floor_profile`.
     """
     m = as_moduli(moduli, dim=dim)
     h = asarray(h)
@@ -268,8 +361,7 @@ def load_curvature(h, moduli, floor="rough", dim=2, **kwargs):
         m = m.as_orthotropic()
         method = "auto"
     beta = 1.0 if m.kind == "isotropic" else decay_rate(m.C11, m.C33, m.C13, m.C55)
-    rule = QuadRule() if quad is None else QuadRule(*quad)
-    q, wq = scaled_nodes(rule, beta * h)
+    q, wq = scale_nodes(*rule_nodes(_quad_key(quad)), beta * h)
     G = floor_transfer(q, h, m, floor, method=method, dim=dim, **kwargs) * gaussian_transfer(q, w)
     if dim == 2:
         return -jnp.sum(wq * q**2 * G) / jnp.pi

@@ -48,6 +48,7 @@ Floors (the subspace at z = 0, columns in (a, b, T, S)):
 
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import jax
@@ -55,7 +56,8 @@ import jax.numpy as jnp
 
 from ._util import asarray, damped_cosh_sinhc, inv2
 
-__all__ = ["ModeBasis", "mode_basis", "system_matrix", "stack_transfer", "decay_rate"]
+__all__ = ["ModeBasis", "mode_basis", "system_matrix", "stack_transfer", "decay_rate",
+           "max_rate"]
 
 
 class ModeBasis(NamedTuple):
@@ -120,7 +122,25 @@ def mode_basis(C11, C33, C13, C55) -> ModeBasis:
     d_m = [2.0 * pbar, -(D3 + g), -e, z]
     cols = [jnp.stack(v, axis=-1) for v in (m_p, d_p, m_m, d_m)]
     V = jnp.stack(cols, axis=-1)  # (..., 4 rows, 4 cols)
-    return ModeBasis(pbar, x, p_hi, p_lo, V, jnp.linalg.inv(V))
+    # Closed-form inverse. The rows (a, S) of V are [E, E] and the rows (b, T) are [O, -O]
+    # (v(-p) flips the sign of the odd components), with the 2x2 blocks
+    #   E = [[A, 2 pbar], [-e, 0]],  det E = 2 e pbar > 0,
+    #   O = [[B3 + g pbar, D3 + g], [e pbar, e]],  det O = -2 e pbar p1 p2 != 0,
+    # so c+ = (E^-1 y_even + O^-1 y_odd)/2 and c- = (E^-1 y_even - O^-1 y_odd)/2.
+    det_e = 2.0 * e * pbar
+    ei = [[z, -1.0 / e], [1.0 / (2.0 * pbar), A / det_e]]  # E^-1
+    o11, o12, o21, o22 = B3 + g * pbar, D3 + g, e * pbar, e
+    det_o = o11 * o22 - o12 * o21
+    oi = [[o22 / det_o, -o12 / det_o], [-o21 / det_o, o11 / det_o]]  # O^-1
+    half = 0.5
+    rows = []
+    for sgn in (1.0, -1.0):  # c+ rows, then c- rows
+        for i in range(2):
+            # columns in state order (a, b, T, S) = (even0, odd0, odd1, even1)
+            rows.append(jnp.stack([half * ei[i][0], sgn * half * oi[i][0],
+                                   sgn * half * oi[i][1], half * ei[i][1]], axis=-1))
+    Vinv = jnp.stack(rows, axis=-2)
+    return ModeBasis(pbar, x, p_hi, p_lo, V, Vinv)
 
 
 def decay_rate(C11, C33, C13, C55):
@@ -128,6 +148,12 @@ def decay_rate(C11, C33, C13, C55):
     pbar, x, sq, *_ = _roots(*(asarray(v) for v in (C11, C33, C13, C55)))
     soft_hi = pbar + jnp.sqrt(jnp.maximum(x, 0.0) + (0.1 * pbar) ** 2)
     return jnp.minimum(pbar, sq / soft_hi)
+
+
+def max_rate(C11, C33, C13, C55):
+    """max |p| over the four roots (p_hi for real roots, sqrt(p1 p2) for a complex pair)."""
+    pbar, x, sq, p_hi, *_ = _roots(*(asarray(v) for v in (C11, C33, C13, C55)))
+    return jnp.where(x > 0, p_hi, jnp.sqrt(sq))
 
 
 def _phi(k, mb_pbar, mb_x, mb_hi, mb_lo):
@@ -160,6 +186,7 @@ def _floor_subspace(q, floor: str, nq: int, stiffness=None, support: ModeBasis |
     return Y, Y[:, 3, :]
 
 
+@functools.partial(jax.jit, static_argnames=("floor",))
 def stack_transfer(q, thickness, C11, C33, C13, C55, floor="rough", stiffness=None,
                    support=None):
     """g(q): compressive floor stress transform per unit top load for a stack of layers.
@@ -187,7 +214,7 @@ def stack_transfer(q, thickness, C11, C33, C13, C55, floor="rough", stiffness=No
         if n_layers > 1 else eye
     sup = None
     if floor == "half-space":
-        sup = mode_basis(*(asarray(v) for v in support))
+        sup = mode_basis(*(asarray(v).reshape(()) for v in support))
     if floor == "winkler":
         stiffness = tuple(asarray(s) for s in stiffness)
     Y, s_row = _floor_subspace(q, floor, nq, stiffness, sup)

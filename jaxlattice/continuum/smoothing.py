@@ -28,6 +28,9 @@ Example
 
 from __future__ import annotations
 
+import functools
+
+import jax
 import jax.numpy as jnp
 from jax.scipy.special import i0e
 
@@ -51,11 +54,16 @@ def smooth_profile(x, values, w, dim: int = 2):
     """Convolve sampled profile values on grid ``x`` (1D, increasing) with the kernel of width w.
 
     dim=2: x are floor positions (any sign); dim=3: x are radii r >= 0 of an axisymmetric
-    profile (the grid should start at r = 0). Returns an array like ``values``. w > 0.
+    profile on a uniform grid starting at r = 0 (an end correction makes the radial rule
+    O(dr^4)). Returns an array like ``values``. w > 0.
     """
     check_choice("dim", dim, (2, 3))
     check_positive("w", w, what="kernel width")
-    x, v, w = asarray(x), asarray(values), asarray(w)
+    return _smooth(asarray(x), asarray(values), asarray(w), dim)
+
+
+@functools.partial(jax.jit, static_argnames=("dim",))
+def _smooth(x, v, w, dim):
     wt = _trap_weights(x) * v
     d = x[:, None] - x[None, :]
     if dim == 2:
@@ -63,4 +71,10 @@ def smooth_profile(x, values, w, dim: int = 2):
     else:
         rr = 2.0 * x[:, None] * x[None, :] / (w * w)
         ker = (2.0 / (w * w)) * jnp.exp(-(d / w) ** 2) * i0e(rr) * x[None, :]
+        # the integrand is odd in r' (r' times an even function): Euler-Maclaurin end
+        # correction at r' = 0 for a uniform grid starting there, + dr^2/12 * f'(0)
+        dr = x[1] - x[0]
+        f0 = (2.0 / (w * w)) * jnp.exp(-(x / w) ** 2) * v[0]
+        corr = jnp.where(x[0] == 0.0, dr * dr / 12.0 * f0, 0.0)
+        return ker @ wt + corr
     return ker @ wt

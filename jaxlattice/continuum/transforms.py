@@ -18,7 +18,9 @@ truncation error is ~e^{-50} and the rule integrates cos(q x) to ~1e-15 for |x| 
 (the phase across one panel stays below 8 rad); beyond that use more panels (``QuadRule``).
 
 Nodes and weights are built once in numpy (cached) and scaled in JAX; the scale is passed
-through ``stop_gradient`` because the integral does not depend on it.
+through ``stop_gradient`` because the integral does not depend on it. The sums are jitted
+(fused: the (points x nodes) matrix of cosines or Bessel values is never stored), so they are
+fast and light on memory even when called eagerly.
 
 Example
 -------
@@ -47,6 +49,8 @@ __all__ = [
     "QuadRule",
     "gauss_legendre_panels",
     "scaled_nodes",
+    "scale_nodes",
+    "rule_nodes",
     "inverse_fourier_cos",
     "inverse_hankel0",
     "cosine_series",
@@ -80,15 +84,26 @@ def gauss_legendre_panels(t_max: float, n_panels: int, order: int):
     return t, wt
 
 
+def rule_nodes(rule: QuadRule | None):
+    """(t, wt) of a rule (default ``QuadRule()``) as JAX arrays. Pass them to jitted code as
+    arguments rather than closing over them: large constants make XLA compile slowly."""
+    rule = QuadRule() if rule is None else QuadRule(*rule)
+    t, wt = gauss_legendre_panels(float(rule.t_max), int(rule.n_panels), int(rule.order))
+    return asarray(t), asarray(wt)
+
+
+def scale_nodes(t, wt, length):
+    """q = t / length and the matching weights (the scale's gradient is stopped)."""
+    s = jax.lax.stop_gradient(asarray(length))
+    return t / s, wt / s
+
+
 def scaled_nodes(rule: QuadRule, length):
     """q = t / length and the matching weights, as JAX arrays (gradient stopped)."""
-    if not isinstance(rule, QuadRule):
-        rule = QuadRule(*rule)
-    t, wt = gauss_legendre_panels(float(rule.t_max), int(rule.n_panels), int(rule.order))
-    s = jax.lax.stop_gradient(asarray(length))
-    return asarray(t) / s, asarray(wt) / s
+    return scale_nodes(*rule_nodes(rule), length)
 
 
+@jax.jit
 def inverse_fourier_cos(G, q, wq, x):
     """(1/pi) sum_j wq_j G_j cos(q_j x) for every x (any shape); G, q, wq of shape (n,)."""
     x = asarray(x)
@@ -96,6 +111,7 @@ def inverse_fourier_cos(G, q, wq, x):
     return jnp.sum(jnp.cos(phase) * (wq * G), axis=-1) / jnp.pi
 
 
+@jax.jit
 def inverse_hankel0(G, q, wq, r):
     """(1/(2 pi)) sum_j wq_j G_j q_j J0(q_j r) for every r (any shape)."""
     r = asarray(r)
@@ -103,6 +119,7 @@ def inverse_hankel0(G, q, wq, r):
     return jnp.sum(j0(arg) * (wq * G * q), axis=-1) / (2.0 * jnp.pi)
 
 
+@jax.jit
 def cosine_series(Gn, L, x):
     """(1/L) [G_0 + 2 sum_{n>=1} G_n cos(2 pi n x / L)]; Gn of shape (N,), n = 0..N-1."""
     x, L = asarray(x), asarray(L)
@@ -111,6 +128,7 @@ def cosine_series(Gn, L, x):
     return jnp.sum(jnp.cos(2.0 * jnp.pi * x[..., None] * n / L) * coef, axis=-1) / L
 
 
+@jax.jit
 def fourier_series_2d(Gmn, L, xy):
     """(1/L^2) sum_{m,n>=0} eps_m eps_n G_mn cos(2 pi m x/L) cos(2 pi n y/L), eps = 1, 2, 2, ...
 
