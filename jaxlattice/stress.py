@@ -8,8 +8,8 @@ Definition (DESIGN.md, **positive in compression**)::
     sigma_ab(r) = sum_bonds f_{i/j,a} r_{ij,b} int_0^1 phi(r - r_i + s r_ij) ds
 
 with r_ij = r_i - r_j, f_{i/j} the force on i exerted by j and the Gaussian kernel
-phi(R) = exp(-(R/w)^2) / (pi^(D/2) w^D).  Each bond appears once, which is the paper's
-1/2 sum over ordered pairs (i, j) and (j, i) give the same term).  A compressed bond pushes
+phi(R) = exp(-(R/w)^2) / (pi^(D/2) w^D).  Each bond appears once: that is the paper's
+1/2 sum over ordered pairs, since (i, j) and (j, i) give the same term.  A compressed bond pushes
 i away from j, f_{i/j} parallel to r_ij, and so gives positive sigma; a bond force given as a
 scalar f (positive in compression, DESIGN.md) means f_{i/j} = f r_ij / |r_ij|.  For central
 forces sigma is symmetric.  The kinetic term of the full formula is absent (statics).
@@ -27,8 +27,9 @@ kernel phi(R) [|R| < c w] / P(D/2, c^2) (renormalised to unit mass when ``renorm
 the default; see :func:`jaxlattice._kernel.truncated_mass`).  Each bond is clipped to the
 ball of radius c w around the point, so only bonds whose segment comes within c w
 contribute and the field is continuous in all positions.  The evaluation then visits, per
-point, only the bonds in the 3^D cells around it (:func:`bond_cells`): the cost is
-O(points x local bonds).  ``cutoff=None`` is the exact full sum over all bonds.
+point, only the candidate bonds of its cell (:func:`bond_cells`, a uniform grid over bond
+midpoints built once in NumPy): the cost is O(points x local bonds), not
+O(points x bonds).  ``cutoff=None`` is the exact full sum over all bonds.
 The error of the default ``DEFAULT_CUTOFF`` is measured in
 ``experiments/bench_stress_cutoff.py`` (results in ``experiments/results/``).
 
@@ -279,29 +280,30 @@ def _neighbour_table(mid, reach, origin, size, shape, stencil):
     counts = np.bincount(cell_of_bond, minlength=n_cells)
     starts = np.cumsum(counts) - counts
     grid = np.stack(np.unravel_index(np.arange(n_cells), shape), axis=-1)
-    rows, vals = [], []
+    box_lo = origin + grid * size  # (n_cells, D)
+    fill = np.zeros(n_cells, dtype=np.int64)  # entries so far per cell
+    rows, cols, vals = [], [], []
     for offset in itertools.product(range(-stencil, stencil + 1), repeat=dim):
         nb = grid + np.asarray(offset)
         ok = np.all((nb >= 0) & (nb < shape), axis=-1)
         cells = np.nonzero(ok)[0]
         nb_flat = np.ravel_multi_index(nb[ok].T, shape)
         cnt = counts[nb_flat]
-        group = np.repeat(np.arange(cells.size), cnt)
-        local = np.arange(cnt.sum()) - (np.cumsum(cnt) - cnt)[group]
+        group = np.repeat(np.arange(cells.size), cnt)  # non-decreasing
+        local = np.arange(group.size) - (np.cumsum(cnt) - cnt)[group]
         row = cells[group]
         bond = order[starts[nb_flat][group] + local]
-        lo = origin + grid[row] * size
+        lo = box_lo[row]
         gap = np.maximum(np.maximum(lo - mid[bond], mid[bond] - (lo + size)), 0.0)
-        keep = np.sum(gap * gap, axis=1) <= reach[bond] ** 2
-        rows.append(row[keep])
-        vals.append(bond[keep])
-    rows, vals = np.concatenate(rows), np.concatenate(vals)
-    by_row = np.argsort(rows, kind="stable")
-    rows, vals = rows[by_row], vals[by_row]
-    per_row = np.bincount(rows, minlength=n_cells)
-    cols = np.arange(rows.size) - (np.cumsum(per_row) - per_row)[rows]
-    table = np.full((n_cells, max(int(per_row.max(initial=0)), 1)), m, dtype=np.int32)
-    table[rows, cols] = vals
+        keep = np.nonzero(np.einsum("ij,ij->i", gap, gap) <= reach[bond] ** 2)[0]
+        row, group, bond = row[keep], group[keep], bond[keep]
+        rank = np.arange(group.size) - np.searchsorted(group, group, side="left")
+        rows.append(row)
+        cols.append(fill[row] + rank)
+        vals.append(bond)
+        fill += np.bincount(row, minlength=n_cells)
+    table = np.full((n_cells, max(int(fill.max(initial=0)), 1)), m, dtype=np.int32)
+    table[np.concatenate(rows), np.concatenate(cols)] = np.concatenate(vals)
     return table
 
 

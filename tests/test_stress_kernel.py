@@ -348,11 +348,24 @@ def test_cells_3d_equal_truncated_full_sum():
 
 
 def test_default_cutoff_error_below_1e6_of_peak():
+    """Documented: error <= ~2 x the kernel mass outside the ball (1.6e-9 2D, 8.3e-9 3D)."""
     r_i, r_j, f = paper_patch_with_random_forces(seed=2)
     pts = grid_points(-1.0, 41.5, -1.0, 13.0, 86, 29)
     full = np.asarray(stress_from_bonds(pts, r_i, r_j, f, w=1.0, cutoff=None))
     cut = np.asarray(stress_from_bonds(pts, r_i, r_j, f, w=1.0))
-    assert np.abs(cut - full).max() < 1e-6 * np.abs(full).max()
+    err = np.abs(cut - full).max() / np.abs(full).max()
+    assert err < 3 * (1 - truncated_mass(DEFAULT_CUTOFF, 2)) < 1e-6
+    # 3D: simple cubic 9^3 with nearest and face-diagonal bonds, random forces
+    z, y, x = np.meshgrid(*(np.arange(9.0),) * 3, indexing="ij")
+    pos = np.stack([x, y, z], axis=-1).reshape(-1, 3)
+    pairs = np.array(sorted(cKDTree(pos).query_pairs(math.sqrt(2) + 1e-9)))
+    f3 = np.random.default_rng(7).normal(size=len(pairs))
+    r_i, r_j = pos[pairs[:, 0]], pos[pairs[:, 1]]
+    pts = jnp.array(np.random.default_rng(8).uniform(-0.5, 8.5, size=(160, 3)))
+    full = np.asarray(stress_from_bonds(pts, r_i, r_j, f3, w=1.0, cutoff=None))
+    cut = np.asarray(stress_from_bonds(pts, r_i, r_j, f3, w=1.0))
+    err = np.abs(cut - full).max() / np.abs(full).max()
+    assert err < 3 * (1 - truncated_mass(DEFAULT_CUTOFF, 3)) < 1e-6
 
 
 def test_grad_through_cutoff_stress():
