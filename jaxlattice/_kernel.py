@@ -7,7 +7,7 @@ Kernel (``D`` = 2 or 3, width ``w`` in lattice spacings, units length^-D)::
 
     phi(R) = exp(-|R|^2 / w^2) / (pi^(D/2) w^D),        int phi(R) d^D R = 1.
 
-Line integral along a bond (dimensionless weight times length^-D)::
+Line integral along a bond (units length^-D, like phi)::
 
     I(r) = int_0^1 phi(a + s b) ds,     a = r - r_i,  b = r_ij = r_i - r_j,  L = |b|.
 
@@ -42,8 +42,13 @@ Numerics (float64; all statements are for finite inputs with |r|/w < 1e150):
 
 Truncated kernel (``cutoff`` = c, in units of w): phi_c(R) = phi(R) [|R| < c w].  On the bond
 this clips t to [-h, h] with h = sqrt(c^2 - d_perp^2/w^2), so the clipped integral has the
-same closed form; it is continuous in all positions.  Its mass is
-``truncated_mass(c, D)`` = P(D/2, c^2) (1 - exp(-c^2) in 2D).
+same closed form; it is continuous in all positions (bonds shorter than 1e-3 w count in or
+out by their midpoint).  Its mass is ``truncated_mass(c, D)`` = P(D/2, c^2)
+(1 - exp(-c^2) in 2D).
+
+Performance: the internals work on lists of coordinate components (``segment_components``)
+rather than on a trailing axis of size D; XLA on the CPU runs reductions over such a minor
+axis several times slower.  ~16 ns per point-bond pair on one 2-core Xeon (float64).
 """
 
 from __future__ import annotations
