@@ -201,12 +201,19 @@ class Equilibrium:
 
     @property
     def at_switch(self) -> int:
-        """Number of one-sided bonds at the switch (|extension| < 1e-9 max |extension|):
-        there the equilibrium is not differentiable."""
+        """Number of one-sided bonds at the switch (|extension| < 1e-9 max |extension|;
+        bonds between two fully held particles never move and are not counted): there the
+        equilibrium is not differentiable."""
         if self.scene.springs.law != "one-sided":
             return 0
         e = np.abs(np.asarray(self.bond_extension))
-        return int(np.sum(e < 1e-9 * max(e.max(initial=0.0), 1e-300)))
+        N, D = self.model.positions.shape
+        held = np.zeros(N * D, bool)
+        held[np.asarray(self.model.fixed_dof)] = True
+        still = held.reshape(N, D).all(1)
+        moving = ~(still[np.asarray(self.model.bond_i)] & still[np.asarray(self.model.bond_j)])
+        tiny = e < 1e-9 * max(e.max(initial=0.0), 1e-300)
+        return int(np.sum(tiny & moving))
 
     def bond_geometry(self):
         """``(r_i, r_j, f_ij)``: bond end positions ``(B, D)`` and the force on i exerted by
