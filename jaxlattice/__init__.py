@@ -14,6 +14,7 @@ from .builtin import list_scenes
 from .equilibrium import Equilibrium, UnconvergedError, equilibrium, floor_reaction_z, solve
 from .lattice import Lattice, cubic, random_network, triangular
 from .model import FloppyWarning, build_model, default_params
+from .profiles import floor_profile, response_profile
 from .scene import Scene, load_scene, replace, scene_to_dict
 from .solvers import STATUS
 
@@ -21,7 +22,7 @@ __version__ = "0.1.0"
 
 __all__ = [
     "Equilibrium", "FloppyWarning", "Lattice", "STATUS", "Scene", "UnconvergedError",
-    "build_model", "cubic", "default_params", "equilibrium", "floor_reaction_z",
-    "list_scenes", "load_scene", "random_network", "replace", "scene_to_dict", "solve",
-    "triangular",
+    "build_model", "cubic", "default_params", "equilibrium", "floor_profile",
+    "floor_reaction_z", "list_scenes", "load_scene", "random_network", "replace",
+    "response_profile", "scene_to_dict", "solve", "triangular",
 ]

@@ -1,0 +1,79 @@
+r"""Floor-stress profiles from the floor reactions.
+
+The measured quantity of the experiments is the vertical stress on the floor. From an
+equilibrium it is the floor reactions smeared with the coarse-graining kernel,
+
+.. math::  \sigma_{zz}(x) = \sum_i R_{i,z}\, \phi_1(x - x_i),
+           \qquad \phi_1(x) = \frac{e^{-x^2/w^2}}{\sqrt\pi\, w}\quad (2D),
+
+(the 2D Gaussian ``exp(-r^2/w^2)/(pi w^2)`` on the floor plane in 3D), positive in
+compression; it integrates exactly to the total vertical reaction (load + weight). Positions
+``x`` are relative to the load (``x - x_load``). With gravity the response to the load is the
+loaded profile minus the unloaded one (:func:`response_profile`).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+__all__ = ["smear_reactions", "floor_profile", "response_profile"]
+
+
+def smear_reactions(floor_pos, reaction_z, x, w: float = 1.0) -> jax.Array:
+    """Smeared floor reactions at points ``x``.
+
+    Args:
+      floor_pos: ``(Nf,)`` floor x positions (2D) or ``(Nf, 2)`` floor (x, y) positions (3D),
+        relative to the load, in d.
+      reaction_z: ``(..., Nf)`` vertical reactions (positive up); leading batch axes allowed.
+      x: ``(n,)`` (2D) or ``(n, 2)`` (3D) evaluation points, same frame.
+      w: kernel width in d, ``> 0``.
+    Returns:
+      ``(..., n)`` compressive floor stress (force per length in 2D, per area in 3D).
+    """
+    floor_pos = jnp.asarray(floor_pos)
+    x = jnp.asarray(x)
+    if isinstance(w, (int, float)) and not w > 0:
+        raise ValueError(f"w (kernel width) must be > 0, got {w}")
+    if floor_pos.ndim == 1:
+        if x.ndim != 1:
+            raise ValueError(f"x must have shape (n,) for a 2D floor, got {x.shape}")
+        d2 = (x[:, None] - floor_pos[None, :]) ** 2
+        phi = jnp.exp(-d2 / w**2) / (jnp.sqrt(jnp.pi) * w)
+    else:
+        if x.ndim != 2 or x.shape[1] != 2:
+            raise ValueError(f"x must have shape (n, 2) for a 3D floor, got {x.shape}")
+        d2 = jnp.sum((x[:, None, :] - floor_pos[None, :, :]) ** 2, axis=-1)
+        phi = jnp.exp(-d2 / w**2) / (jnp.pi * w**2)
+    return jnp.einsum("...f,nf->...n", jnp.asarray(reaction_z), phi)
+
+
+def _floor_pos(eq):
+    if eq.model.dim == 3:
+        return jnp.stack([eq.floor_x, eq.floor_y], axis=-1)
+    return eq.floor_x
+
+
+def floor_profile(eq, x, w: float = 1.0) -> jax.Array:
+    """Compressive floor stress of an equilibrium at floor positions ``x`` relative to the
+    load (``(n,)`` in 2D, ``(n, 2)`` in 3D), from the smeared floor reactions; see module
+    docstring. Differentiable with respect to the reactions (and so the spring parameters).
+
+    Example:
+      >>> import numpy as np, jaxlattice as jl
+      >>> eq = jl.solve("paper-fig1", method="linear")
+      >>> x = np.linspace(-40, 40, 4001)
+      >>> p = jl.floor_profile(eq, x, w=1.0)
+      >>> round(float(np.trapezoid(p, x)), 8)   # integrates to the load
+      1.0
+    """
+    return smear_reactions(_floor_pos(eq), eq.floor_reaction_z, x, w)
+
+
+def response_profile(loaded, unloaded, x, w: float = 1.0) -> jax.Array:
+    """Floor-stress response to the load with gravity: loaded minus unloaded profile."""
+    if np.asarray(loaded.floor_x).shape != np.asarray(unloaded.floor_x).shape:
+        raise ValueError("loaded and unloaded equilibria must share the lattice")
+    return floor_profile(loaded, x, w) - floor_profile(unloaded, x, w)
