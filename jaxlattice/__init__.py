@@ -10,6 +10,7 @@ Importing jaxlattice switches on JAX's float64 mode (see ``jaxlattice._x64``).
 """
 
 from . import _x64  # noqa: F401  (switches on float64)
+from .batch import sweep
 from .builtin import list_scenes
 from .equilibrium import Equilibrium, UnconvergedError, equilibrium, floor_reaction_z, solve
 from .lattice import Lattice, cubic, random_network, triangular
@@ -24,5 +25,5 @@ __all__ = [
     "Equilibrium", "FloppyWarning", "Lattice", "STATUS", "Scene", "UnconvergedError",
     "build_model", "cubic", "default_params", "equilibrium", "floor_profile",
     "floor_reaction_z", "list_scenes", "load_scene", "random_network", "replace",
-    "response_profile", "scene_to_dict", "solve", "triangular",
+    "response_profile", "scene_to_dict", "solve", "sweep", "triangular",
 ]

@@ -118,7 +118,10 @@ class Equilibrium:
         code = np.asarray(self.status_code)
         if code.ndim == 0:
             return STATUS[int(code)]
-        return np.vectorize(STATUS.get)(code)
+        names = np.empty(code.shape, dtype=object)
+        for idx, c in np.ndenumerate(code):
+            names[idx] = STATUS[int(c)]
+        return names
 
     @property
     def converged(self):

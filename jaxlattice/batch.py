@@ -1,0 +1,77 @@
+"""Batched solves: a parameter sweep in one call, vmapped and (optionally) sharded over
+devices.
+
+``sweep(scene, {"k_oblique": jnp.geomspace(0.1, 10, 32)})`` solves 32 scenes at once with
+``jax.vmap``. With several devices (GPUs, or CPU host devices forced with
+``XLA_FLAGS=--xla_force_host_platform_device_count=N`` before JAX starts) the batch axis is
+sharded over a one-axis ``jax.sharding.Mesh``: each device solves its slice, results are the
+same as the serial loop. On several hosts, start JAX's distributed runtime first
+(``jax.distributed.initialize()`` on every host) and pass ``devices=jax.devices()``: the same
+code then shards the sweep over all hosts' devices (JAX's multi-host machinery; each host
+must run the same program).
+
+The linear path (``method = "linear"``) runs on the host through a callback and is not
+sharded; sweeps over devices use ``lbfgs`` or ``cg``, which are pure JAX.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .equilibrium import Equilibrium, equilibrium
+from .scene import load_scene
+
+__all__ = ["sweep"]
+
+
+def sweep(scene, params: dict, devices=None, **solver) -> Equilibrium:
+    """Solve ``scene`` for a batch of parameters (leading axis of every array in
+    ``params``), vmapped, sharded over ``devices`` when more than one is given.
+
+    Args:
+      scene: Scene, path, built-in name or mapping.
+      params: dict of parameter arrays with a common leading batch axis (see
+        :func:`jaxlattice.equilibrium` for the keys).
+      devices: None (the default device), ``"all"`` (every local device) or a list of
+        devices. The batch size must be divisible by the number of devices.
+      **solver: ``[solver]`` overrides.
+    Returns:
+      an :class:`~jaxlattice.Equilibrium` whose array leaves have the batch axis first.
+
+    Example:
+      >>> import jax.numpy as jnp, jaxlattice as jl
+      >>> eqs = jl.sweep({"lattice": {"width": 9, "layers": 4}},
+      ...                {"k_oblique": jnp.array([0.5, 1.0, 2.0, 4.0])}, method="cg")
+      >>> eqs.floor_reaction_z.shape, list(eqs.status)
+      ((4, 9), ['converged', 'converged', 'converged', 'converged'])
+    """
+    scene = load_scene(scene)
+    if not params:
+        raise ValueError("params must hold at least one batched parameter array")
+    leaves = {k: jnp.asarray(v) for k, v in params.items()}
+    sizes = {k: (v.shape[0] if v.ndim else None) for k, v in leaves.items()}
+    if None in sizes.values() or len(set(sizes.values())) != 1:
+        raise ValueError(f"every params array needs the same leading batch axis; got "
+                         f"shapes { {k: v.shape for k, v in leaves.items()} }")
+    n = next(iter(sizes.values()))
+    method = solver.get("method", scene.solver.method)
+    fn = jax.vmap(lambda p: equilibrium(scene, p, **solver))
+    if devices is None:
+        return fn(leaves)
+    devs = list(jax.devices()) if devices == "all" else list(devices)
+    if len(devs) == 1:
+        return fn(leaves)
+    if method == "linear":
+        raise ValueError("method = 'linear' runs on the host and cannot be sharded over "
+                         "devices; use method = 'cg' or 'lbfgs' for a sharded sweep")
+    if n % len(devs):
+        raise ValueError(f"batch size {n} must be divisible by the number of devices "
+                         f"({len(devs)}); pad the sweep")
+    from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+    mesh = Mesh(np.asarray(devs), ("batch",))
+    shard = NamedSharding(mesh, PartitionSpec("batch"))
+    leaves = {k: jax.device_put(v, shard) for k, v in leaves.items()}
+    return jax.jit(fn)(leaves)
