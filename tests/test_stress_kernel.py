@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import doctest
+import importlib
 import math
 import warnings
 
@@ -15,7 +16,6 @@ from scipy.spatial import cKDTree
 
 import jaxlattice  # noqa: F401  (float64)
 from jaxlattice import _kernel
-from jaxlattice import stress as st
 from jaxlattice._kernel import line_integral, truncated_mass
 from jaxlattice.stress import (
     DEFAULT_CUTOFF,
@@ -27,6 +27,10 @@ from jaxlattice.stress import (
     stress_from_bonds,
     virial,
 )
+
+# the module itself, even if the package attribute ``jaxlattice.stress`` is the public
+# ``stress(eq, points, w)`` function of DESIGN.md
+st = importlib.import_module("jaxlattice.stress")
 
 TINY = 1e-280  # absolute floor, relative to the kernel peak, for underflowing values
 
