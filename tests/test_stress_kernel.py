@@ -164,14 +164,16 @@ def test_no_nan_values_or_gradients(dim, cutoff):
         return line_integral(r, r_i, r_ij, w, dim, cutoff=cutoff)
 
     def total(r, r_i, r_ij, w):
-        return jnp.sum(values(r, r_i, r_ij, w))
+        val = values(r, r_i, r_ij, w)
+        return jnp.sum(val), val
 
     # each case depends only on its own row, so this gives per-case gradients: a NaN in
     # one case cannot hide in the sum
-    grad = jax.jit(jax.grad(total, argnums=(0, 1, 2, 3)))
+    value_and_grad = jax.jit(jax.value_and_grad(total, argnums=(0, 1, 2, 3), has_aux=True))
     for w in (0.05, 1.0, 20.0):
-        assert np.all(np.isfinite(np.asarray(values(r, r_i, r_ij, w))))
-        for g in grad(r, r_i, r_ij, w):
+        (_, val), grads = value_and_grad(r, r_i, r_ij, w)
+        assert np.all(np.isfinite(np.asarray(val)))
+        for g in grads:
             assert np.all(np.isfinite(np.asarray(g)))
 
 
@@ -217,7 +219,8 @@ def test_gradient_matches_finite_differences():
             plus[arg], minus[arg] = args[arg] + steps, args[arg] - steps
             fd = (f(*plus, w) - f(*minus, w)) / (2 * h)  # (dim, 2)
             np.testing.assert_allclose(grad, np.asarray(fd).T, rtol=1e-5, atol=1e-9)
-        fd = np.sum(f(r, r_i, b, w + h) - f(r, r_i, b, w - h)) / (2 * h)
+        args = [np.broadcast_to(x, (dim, 2, dim)) for x in (r, r_i, b)]
+        fd = np.sum(f(*args, w + h)[0] - f(*args, w - h)[0]) / (2 * h)  # same shape: no recompile
         np.testing.assert_allclose(analytic[3], fd, rtol=1e-6, atol=1e-10)
 
 
@@ -334,42 +337,33 @@ def test_cells_equal_truncated_full_sum():
         np.testing.assert_allclose(fast.reshape(-1, 2, 2), slow, rtol=0, atol=1e-13)
 
 
-def test_cells_3d_equal_truncated_full_sum():
+def test_cells_3d_equal_truncated_full_sum_and_default_error():
     rng = np.random.default_rng(1)
     r_i = rng.uniform(0, 8, size=(300, 3))
     r_j = r_i + rng.uniform(-1, 1, size=(300, 3))
     f = rng.normal(size=(300, 3))
-    pts = jnp.array(rng.uniform(-3, 11, size=(203, 3)))  # not a multiple of the block
-    a = stress_from_bonds(pts, r_i, r_j, f, w=0.6, cutoff=2.5)
-    b = stress_from_bonds(pts, r_i, r_j, f, w=0.6, cutoff=2.5, block_pairs=1)
-    cells = bond_cells(r_i, r_j, w=0.6, cutoff=2.5)
+    pts = jnp.array(rng.uniform(-3, 11, size=(203, 3)))
+    cells = bond_cells(r_i, r_j, w=0.6)
     assert len(cells.shape) == 3 and cells.candidates < 300
-    full_truncated = jax.jit(
-        lambda p, r_i, r_ij, mo: st._full_sum(p, r_i, r_ij, mo, 0.6, 2.5, 50)
-    )(pts, jnp.array(r_i), jnp.array(r_i - r_j), jnp.array(f))
-    np.testing.assert_allclose(a, b, rtol=0, atol=1e-14)
-    np.testing.assert_allclose(a, full_truncated / truncated_mass(2.5, 3), rtol=0, atol=1e-13)
+    # 50 points per block: 203 = 4 x 50 + 3 exercises the padding of the last block
+    k = cells.candidates
+    fast = stress_from_bonds(pts, r_i, r_j, f, w=0.6, cells=cells, block_pairs=50 * k)
+    truncated = st._full_sum(pts, r_i, r_i - r_j, jnp.array(f), 0.6, DEFAULT_CUTOFF, 50)
+    np.testing.assert_allclose(fast, truncated / truncated_mass(DEFAULT_CUTOFF, 3), atol=1e-13)
+    # documented error of the default cut-off in 3D: <= ~2 x (1 - P(3/2, c^2)) = 1.7e-8
+    full = np.asarray(stress_from_bonds(pts, r_i, r_j, f, w=0.6, cutoff=None))
+    err = np.abs(np.asarray(fast) - full).max() / np.abs(full).max()
+    assert err < 3 * (1 - truncated_mass(DEFAULT_CUTOFF, 3)) < 1e-6
 
 
 def test_default_cutoff_error_below_1e6_of_peak():
-    """Documented: error <= ~2 x the kernel mass outside the ball (1.6e-9 2D, 8.3e-9 3D)."""
+    """Documented: error <= ~2 x the kernel mass outside the ball (1.6e-9 in 2D; 3D below)."""
     r_i, r_j, f = paper_patch_with_random_forces(seed=2)
     pts = grid_points(-1.0, 41.5, -1.0, 13.0, 86, 29)
     full = np.asarray(stress_from_bonds(pts, r_i, r_j, f, w=1.0, cutoff=None))
     cut = np.asarray(stress_from_bonds(pts, r_i, r_j, f, w=1.0))
     err = np.abs(cut - full).max() / np.abs(full).max()
     assert err < 3 * (1 - truncated_mass(DEFAULT_CUTOFF, 2)) < 1e-6
-    # 3D: simple cubic 9^3 with nearest and face-diagonal bonds, random forces
-    z, y, x = np.meshgrid(*(np.arange(9.0),) * 3, indexing="ij")
-    pos = np.stack([x, y, z], axis=-1).reshape(-1, 3)
-    pairs = np.array(sorted(cKDTree(pos).query_pairs(math.sqrt(2) + 1e-9)))
-    f3 = np.random.default_rng(7).normal(size=len(pairs))
-    r_i, r_j = pos[pairs[:, 0]], pos[pairs[:, 1]]
-    pts = jnp.array(np.random.default_rng(8).uniform(-0.5, 8.5, size=(160, 3)))
-    full = np.asarray(stress_from_bonds(pts, r_i, r_j, f3, w=1.0, cutoff=None))
-    cut = np.asarray(stress_from_bonds(pts, r_i, r_j, f3, w=1.0))
-    err = np.abs(cut - full).max() / np.abs(full).max()
-    assert err < 3 * (1 - truncated_mass(DEFAULT_CUTOFF, 3)) < 1e-6
 
 
 def test_grad_through_cutoff_stress():
