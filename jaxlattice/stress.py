@@ -89,10 +89,14 @@ DEFAULT_CUTOFF = 4.5
 
 Measured error (``experiments/bench_stress_cutoff.py``, renormalised kernel, relative to the
 peak |sigma|): <= 2.1e-9 in 2D (triangular 41 x 15 and 401 x 150, w = 0.5, 1, 2, point load
-and random forces) and <= 9.5e-9 in 3D (simple cubic 13^3, w = 1).  The error follows the
-kernel mass outside the ball, 1 - P(D/2, c^2) (1.6e-9 in 2D, 8.3e-9 in 3D at c = 4.5), and
-is bounded by about twice it.  c = 4 would meet 1e-6 in 2D (1.5e-7 measured) but has too
-little margin in 3D (6.9e-7 measured, bound ~1e-6), so one value, 4.5, serves both.
+and random forces) and <= 9.5e-9 in 3D (simple cubic 13^3 and 41 x 41 x 20, w = 1).
+The error follows the kernel mass outside the ball, 1 - P(D/2, c^2) (1.6e-9 in 2D, 8.3e-9
+in 3D at c = 4.5), and is bounded by about twice it.  c = 4 would meet 1e-6 in 2D
+(1.5e-7 measured) but has too little margin in 3D (6.9e-7 measured, bound ~1e-6), so one
+value, 4.5, serves both.
+Cost on 401 x 150 (179k bonds, 52k points, w = 1): ~0.8 s against ~200 s for the full sum
+(2-core Xeon, shared); ``renormalise=False`` halves the error at the peak but leaves a
+relative bias 1 - P(D/2, c^2) in smooth regions and breaks the sum rule.
 """
 
 DEFAULT_BLOCK_PAIRS = 2**18
