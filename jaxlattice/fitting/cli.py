@@ -1,0 +1,221 @@
+"""``jaxlattice fit``: fit a model to a measured-curve CSV, write fit.json and a figure.
+
+Called by ``jaxlattice/cli.py`` as ``run_fit(args)``. Outputs in ``args.out``:
+
+* ``fit.json``: ``params`` (``k_ratio`` = K2/K1 for the anisotropy model, ``layer_factors``
+  (bottom group first) for the layers model, and the nuisance parameters ``amplitude``,
+  ``thickness_offset`` (d), ``shift`` (d)), ``uncertainty`` (one standard deviation, same
+  keys; 0 for parameters held fixed), ``loss``, ``chi2``, ``dof``, ``chi2_dof``,
+  ``status`` (converged | max_steps | nonfinite), ``message``, ``steps``, ``history``
+  (``loss`` and ``grad_norm`` per step), ``covariance`` (flat unconstrained parameters,
+  with ``names``), ``data`` and ``fit`` (per curve: h, x, stress, error; fitted stress and
+  normalised residuals (data - fit)/error), ``model``, ``scene`` and timing. Internal
+  units: lengths in lattice spacings d, stress per unit applied force (1/d, 2D).
+* ``fit.png`` and ``fit.pdf``: data (error bars) and fit in the scaled form h sigma_zz / F
+  against (x - x_load)/h, and the normalised residuals.
+
+Nuisance parameters fitted by default: amplitude and shift (2D), plus the thickness offset
+with the continuum forward when the file has two or more thicknesses (one thickness cannot
+separate an offset from the moduli). An ``args.nuisance`` attribute (comma-separated names,
+or "none"), when present, overrides this. The exit code is 0 when the fit converged, 2 when
+it stopped otherwise (the outputs are still written).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+
+import numpy as np
+
+from ..scene import scene_to_dict
+from . import models as fm
+from .data import dimensionless, load_curves
+from .fit import FitResult, fit
+
+__all__ = ["run_fit", "result_to_json", "plot_fit", "default_nuisance"]
+
+
+def default_nuisance(forward: str, curves) -> tuple[str, ...]:
+    """Nuisance parameters fitted by ``jaxlattice fit`` unless told otherwise."""
+    dims = {c.dim for c in curves}
+    out = ["amplitude"] if 3 in dims else ["amplitude", "shift"]
+    if forward == "continuum" and len({c.h for c in curves}) >= 2:
+        out.append("thickness_offset")
+    return tuple(out)
+
+
+def _parse_nuisance(value) -> tuple[str, ...] | None:
+    if value is None:
+        return None
+    if isinstance(value, str):
+        value = [v.strip() for v in value.split(",") if v.strip()]
+    value = [v for v in value if v != "none"]
+    return tuple(value)
+
+
+def _finite(v):
+    """JSON-safe: non-finite floats become None (JSON has no NaN/inf)."""
+    if isinstance(v, float):
+        return v if np.isfinite(v) else None
+    if isinstance(v, list):
+        return [_finite(a) for a in v]
+    if isinstance(v, dict):
+        return {k: _finite(a) for k, a in v.items()}
+    return v
+
+
+def _tolist(a):
+    a = np.asarray(a)
+    return a.tolist() if a.ndim else float(a)
+
+
+def result_to_json(result: FitResult, model: fm.FitModel, curves, *, data_path: str = "",
+                   dense=None) -> dict:
+    """The fit.json payload (plain Python types)."""
+    out = {
+        "params": {k: _tolist(v) for k, v in result.params.items()},
+        "uncertainty": {k: _tolist(v) for k, v in result.uncertainty.items()},
+        "loss": float(result.loss),
+        "chi2": float(result.chi2),
+        "dof": result.dof,
+        "chi2_dof": result.chi2_dof,
+        "status": result.status,
+        "message": result.message,
+        "steps": result.steps,
+        "optimizer": result.optimizer,
+        "uncertainty_scaled_by_chi2_dof": result.scaled,
+        "history": {"loss": _tolist(result.history), "grad_norm": _tolist(result.grad_history)},
+        "covariance": {"names": list(result.names), "matrix": _tolist(result.covariance)},
+        "model": {"kind": model.kind, "forward": model.forward, "n_groups": model.n_groups,
+                  "smoothness": model.smoothness, "nuisance": list(model.nuisance),
+                  "fixed": dict(model.fixed), "floor": model.floor,
+                  "lattice_w": model.lattice_w},
+        "scene": scene_to_dict(model.scene) if model.scene is not None else None,
+        "units": {"x": "d (lattice spacings)", "stress": "compressive floor stress per unit "
+                  "applied force (1/d in 2D, 1/d^2 in 3D)"},
+        "data_file": data_path,
+        "metadata": dict(curves[0].meta) if curves else {},
+        "data": [], "fit": [],
+        "timing": dict(result.timing),
+    }
+    if model.forward == "lattice":
+        out["lattice"] = []
+    for i, c in enumerate(curves):
+        out["data"].append({"h": c.h, "w": c.w, "dim": c.dim, "x": _tolist(c.x),
+                            "stress": _tolist(c.stress),
+                            "error": _tolist(c.error) if c.has_error else None})
+        entry = {"h": c.h, "x": _tolist(c.x), "stress": _tolist(result.predictions[i]),
+                 "residual": _tolist(result.residuals[i])}
+        if dense is not None:
+            entry["x_dense"] = _tolist(dense[i][0])
+            entry["stress_dense"] = _tolist(dense[i][1])
+        out["fit"].append(entry)
+        if model.forward == "lattice":
+            sc, h_l = fm.lattice_scene(model, c)
+            out["lattice"].append({"h": c.h, "width": sc.lattice.width,
+                                   "layers": sc.lattice.layers, "h_lattice": h_l})
+    return out
+
+
+def _label(result: FitResult, model: fm.FitModel) -> str:
+    p, u = result.params, result.uncertainty
+    if model.kind == "anisotropy":
+        s = rf"$K_2/K_1 = {float(p['k_ratio']):.4g} \pm {float(u['k_ratio']):.2g}$"
+    else:
+        f = np.atleast_1d(np.asarray(p["layer_factors"]))
+        e = np.atleast_1d(np.asarray(u["layer_factors"]))
+        s = "factors (bottom first): " + ", ".join(f"{a:.3g}±{b:.2g}"
+                                                   for a, b in zip(f, e, strict=True))
+    if "thickness_offset" in model.nuisance:
+        s += rf", $\delta h = {float(p['thickness_offset']):.3g} \pm " \
+             rf"{float(u['thickness_offset']):.2g}\,d$"
+    return s + rf", $\chi^2/\mathrm{{dof}} = {result.chi2_dof:.3g}$"
+
+
+def dense_predictions(result: FitResult, model: fm.FitModel, curves, n: int = 400):
+    """(x, fitted stress) on a fine grid over each curve's range, for plotting."""
+    out = []
+    for c in curves:
+        x0, x1 = float(np.min(c.x)), float(np.max(c.x))
+        x = np.linspace(x0, x1, n)
+        out.append((x, np.asarray(fm.predict(model, result.theta, c, x))))
+    return out
+
+
+def plot_fit(result: FitResult, model: fm.FitModel, curves, path_base: str, *, dense=None,
+             title: str = "") -> list[str]:
+    """Figure of data (error bars), fit and normalised residuals; writes PNG and PDF."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    dense = dense_predictions(result, model, curves) if dense is None else dense
+    fig, (ax, axr) = plt.subplots(2, 1, figsize=(6.4, 5.6), sharex=True,
+                                  gridspec_kw={"height_ratios": [3, 1.3]})
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for i, c in enumerate(curves):
+        col = colors[i % len(colors)]
+        d = dimensionless(c)
+        p = c.dim - 1
+        ax.errorbar(d.xi, d.P, yerr=d.dP if c.has_error else None, fmt="o", ms=3, lw=0.8,
+                    color=col, alpha=0.75, label=f"data, $h = {c.h:.3g}\\,d$")
+        xd, yd = dense[i]
+        ax.plot(xd / c.h, yd * c.h**p, "-", color=col, lw=1.6,
+                label=f"fit, $h = {c.h:.3g}\\,d$")
+        axr.plot(d.xi, result.residuals[i], "o", ms=3, color=col)
+    axr.axhline(0.0, color="k", lw=0.8)
+    if any(c.has_error for c in curves):
+        for y in (-2, 2):
+            axr.axhline(y, color="0.6", lw=0.6, ls="--")
+        axr.set_ylabel(r"(data $-$ fit)/error")
+    else:
+        axr.set_ylabel(r"data $-$ fit")
+    dim = curves[0].dim
+    ax.set_ylabel(r"$h\,\sigma_{zz}/F$" if dim == 2 else r"$h^2\,\sigma_{zz}/F$")
+    axr.set_xlabel(r"$(x - x_\mathrm{load})/h$" if dim == 2 else r"$r/h$")
+    ax.set_title(title or f"{model.kind} model, {model.forward} forward\n"
+                 + _label(result, model), fontsize=9)
+    ax.legend(fontsize=7, ncol=2, frameon=False)
+    ax.grid(alpha=0.25)
+    axr.grid(alpha=0.25)
+    fig.tight_layout()
+    paths = [path_base + ".png", path_base + ".pdf"]
+    fig.savefig(paths[0], dpi=200)
+    fig.savefig(paths[1])
+    plt.close(fig)
+    return paths
+
+
+def run_fit(args) -> int:
+    """Run ``jaxlattice fit`` from parsed arguments (see module docstring).
+
+    ``args`` attributes: ``data`` (CSV path or shipped name), ``scene`` (path / built-in
+    name / None), ``model`` ("anisotropy" | "layers"), ``forward`` ("lattice" |
+    "continuum"), ``out`` (folder), ``optimizer`` ("lbfgs" | "adam"), ``n_layers`` (layer
+    groups), ``smoothness`` (>= 0), ``max_steps`` (>= 1); optional ``nuisance``.
+    Returns 0 (converged) or 2 (not converged; outputs written). Bad input raises
+    ``ValueError`` (the CLI prints it and exits with 1).
+    """
+    curves = load_curves(args.data)
+    nuisance = _parse_nuisance(getattr(args, "nuisance", None))
+    if nuisance is None:
+        nuisance = default_nuisance(args.forward, curves)
+    model = fm.make_model(args.model, args.forward, scene=args.scene,
+                          n_groups=args.n_layers if args.model == "layers" else None,
+                          smoothness=float(args.smoothness or 0.0), nuisance=nuisance)
+    progress = bool(getattr(args, "progress", True)) and sys.stderr.isatty()
+    result = fit(curves, model, optimizer=args.optimizer, max_steps=int(args.max_steps),
+                 progress=progress)
+    os.makedirs(args.out, exist_ok=True)
+    dense = dense_predictions(result, model, curves)
+    payload = result_to_json(result, model, curves, data_path=str(args.data), dense=dense)
+    path = os.path.join(args.out, "fit.json")
+    with open(path, "w") as fh:
+        json.dump(_finite(payload), fh, indent=1)
+    figs = plot_fit(result, model, curves, os.path.join(args.out, "fit"), dense=dense)
+    print(result.summary())
+    print(f"wrote {path}, {', '.join(figs)}")
+    return 0 if result.converged else 2

@@ -1,0 +1,470 @@
+r"""Forward models for fitting floor-stress curves: anisotropy and layered moduli.
+
+A :class:`FitModel` (static, hashable) says *what* is fitted and *how* the floor profile is
+computed; the fitted quantities live in an unconstrained parameter dict (a pytree of float64
+arrays) so that any optimiser can move them freely:
+
+==================  ======================  ==========================================
+physical            unconstrained           meaning
+==================  ======================  ==========================================
+``k_ratio``         ``log_k_ratio``         K2/K1 (oblique / horizontal springs of the
+                                            triangular lattice; k_diagonal / k_nearest
+                                            for a cubic scene), > 0 through the log
+``layer_factors``   ``log_factors``         one multiplier of the moduli (spring
+                                            constants) per layer group, bottom first;
+                                            on a rigid floor normalised to geometric
+                                            mean 1 (see below)
+``amplitude``       ``log_amplitude``       scale A of the stress (calibration), > 0
+``thickness_offset`` ``thickness_offset``   dh: the continuum slab has h + dh (d); the
+                                            lattice behaves like h + ~0.27 d
+``shift``           ``shift``               horizontal offset x0 of the load (d)
+==================  ======================  ==========================================
+
+The prediction for a curve of thickness h at positions x (relative to the nominal load) is
+
+.. math::  \hat\sigma(x) = A\, P(x - x_0;\ h + dh,\ \theta),
+
+with P the compressive floor stress per unit force of the forward model:
+
+* ``forward="continuum"``: the anisotropic slab ``continuum.floor_profile(x, h, triangular_
+  moduli(1, K2/K1), floor, w=w)`` or the layered slab ``continuum.layered_floor_profile``
+  with ``layers_from_factors(h + dh, base, factors)`` (G equal sublayers; base = the scene's
+  triangular moduli, isotropic nu = 1/4 by default), smoothed with the curve's Gaussian
+  width w. Fast (milliseconds per profile), the right first step for thick layers.
+* ``forward="lattice"``: the floor reactions of the lattice, ``jaxlattice.floor_reaction_z
+  (scene, params)`` (implicit differentiation; the exact sparse "linear" solver for linear
+  scenes), smeared with :func:`jaxlattice.profiles.smear_reactions` of width w (w = 0 data:
+  ``lattice_w``, default 1 d, since discrete reactions need a kernel). The scene of each
+  curve is the template scene with ``layers = round(h / dz) + 1`` (dz = sqrt(3)/2 d for
+  triangular rows, d for cubic layers). When h is not a lattice height, h_L = (layers - 1)
+  dz, the lattice profile is rescaled to h: ``sigma(x) = s^p sigma_L(x s)``, s = h_L / h
+  (p = dim - 1), exact for a scale-free medium. ``thickness_offset`` is not available with
+  the lattice (a lattice has a whole number of layers).
+
+Layer groups: group g = 0 .. G-1 (bottom first) covers heights z/h in [g/G, (g+1)/G) of
+every slab (the same fraction of each thickness in a joint fit). On the lattice the bonds of
+layer r (lower row r, z from r dz to (r+1) dz) belong to the group containing their mid
+height (r + 1/2)/(L - 1); the top row's horizontal bonds to the top group. A smoothness
+penalty ``smoothness * sum_g (log f_{g+1} - log f_g)^2`` is added to the loss (the weight
+is the user's; 0 switches it off). On a rigid (rough or frictionless) floor the profile per
+unit force does not change when all moduli are multiplied by one number, so only ratios of
+the factors are determined: they are parameterised on the sum-zero subspace of log f
+(geometric mean 1). A compliant lattice floor fixes the scale: then all G are free.
+
+Example
+-------
+>>> import numpy as np
+>>> from jaxlattice.fitting import models, data
+>>> m = models.make_model("anisotropy", "continuum")
+>>> c = data.make_curve(np.linspace(-10, 10, 5), np.zeros(5), h=5.0, w=1.0)
+>>> th = models.init_params(m, k_ratio=2.0)
+>>> p = models.predict(m, th, c)
+>>> p.shape, round(float(models.physical(m, th)["k_ratio"]), 6)
+((5,), 2.0)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+import warnings
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .. import continuum as jc
+from ..equilibrium import floor_reaction_z
+from ..model import build_model
+from ..profiles import smear_reactions
+from ..scene import Scene, load_scene, replace
+from .data import MeasuredCurve
+
+__all__ = ["FitModel", "make_model", "init_params", "physical", "predict", "penalty_residuals",
+           "lattice_scene", "layer_groups", "param_names", "check_curves", "KINDS",
+           "FORWARDS", "NUISANCE", "default_scene"]
+
+KINDS = ("anisotropy", "layers")
+FORWARDS = ("lattice", "continuum")
+NUISANCE = ("amplitude", "thickness_offset", "shift")
+_NUISANCE_DEFAULT = {"amplitude": 1.0, "thickness_offset": 0.0, "shift": 0.0}
+_UNCONSTRAINED = {"amplitude": "log_amplitude", "thickness_offset": "thickness_offset",
+                  "shift": "shift"}
+
+
+@dataclasses.dataclass(frozen=True)
+class FitModel:
+    """What is fitted and with which forward model (static and hashable; see the module
+    docstring). Make it with :func:`make_model`, which validates.
+
+    Attributes:
+      kind: ``"anisotropy"`` (K2/K1) or ``"layers"`` (one factor per layer group).
+      forward: ``"continuum"`` or ``"lattice"``.
+      n_groups: number of layer groups G (layers model; 1 for anisotropy).
+      smoothness: weight of the penalty on differences of log layer factors (>= 0).
+      nuisance: names of the nuisance parameters that are fitted (subset of NUISANCE).
+      fixed: ``((name, value), ...)`` values of the nuisance parameters (start values of the
+        fitted ones are given to :func:`init_params`); defaults amplitude 1, offset 0,
+        shift 0.
+      floor: ``"rough"`` | ``"frictionless"`` (continuum; the lattice uses its scene's
+        floor, of which this is a copy).
+      scene: template scene of the lattice forward (also the base moduli K1, K2 of the
+        layered continuum), or None (default: :func:`default_scene`).
+      lattice_w: lattice smoothing width (d) for curves with point values (w = 0).
+    """
+
+    kind: str = "anisotropy"
+    forward: str = "continuum"
+    n_groups: int = 1
+    smoothness: float = 0.0
+    nuisance: tuple = ("amplitude", "shift")
+    fixed: tuple = ()
+    floor: str = "rough"
+    scene: Scene | None = None
+    lattice_w: float = 1.0
+
+    @property
+    def normalised(self) -> bool:
+        """Layer factors on the sum-zero log subspace (rigid floor; see module docstring)."""
+        return self.kind == "layers" and self.floor != "compliant" and self.n_groups > 1
+
+    def fixed_value(self, name: str) -> float:
+        return dict(self.fixed).get(name, _NUISANCE_DEFAULT[name])
+
+
+def default_scene(width: int = 41, floor: str = "rough") -> Scene:
+    """The default lattice template: triangular, harmonic, linearised, K1 = K2 = 1, unit load,
+    ``floor`` (rough by default), free sides, exact linear solver; ``layers`` is set per
+    curve."""
+    return load_scene({"lattice": {"kind": "triangular", "width": int(width), "layers": 2},
+                       "springs": {"law": "harmonic", "linear": True},
+                       "boundary": {"floor": floor},
+                       "solver": {"method": "linear"}})
+
+
+def make_model(kind: str = "anisotropy", forward: str = "continuum", *, scene=None,
+               n_groups: int | None = None, smoothness: float = 0.0,
+               nuisance=("amplitude", "shift"), fixed: dict | None = None,
+               floor: str | None = None, lattice_w: float = 1.0) -> FitModel:
+    """A validated :class:`FitModel`.
+
+    Args:
+      kind: ``"anisotropy"`` | ``"layers"``.
+      forward: ``"continuum"`` | ``"lattice"``.
+      scene: template scene (path, built-in name, mapping or Scene) for the lattice forward;
+        its K1, K2 are the base moduli of the layered continuum. Default None.
+      n_groups: layer groups G for ``"layers"`` (default 4); must be 1 or None for
+        ``"anisotropy"``.
+      smoothness: penalty weight (>= 0) on squared differences of neighbouring log factors.
+      nuisance: fitted nuisance parameters, a subset of ``("amplitude",
+        "thickness_offset", "shift")``.
+      fixed: values of nuisance parameters that are not fitted, e.g.
+        ``{"thickness_offset": 0.27}``.
+      floor: ``"rough"`` | ``"frictionless"`` for the continuum; default the scene's floor
+        (or rough). Must match the scene's floor when both are given.
+      lattice_w: smoothing width (d, > 0) of the lattice reactions for point-value curves.
+    """
+    if kind not in KINDS:
+        raise ValueError(f"model must be one of {', '.join(KINDS)}; got {kind!r}")
+    if forward not in FORWARDS:
+        raise ValueError(f"forward must be one of {', '.join(FORWARDS)}; got {forward!r}")
+    if scene is not None:
+        scene = load_scene(scene)
+    if kind == "anisotropy":
+        if n_groups not in (None, 1):
+            raise ValueError(f"n_groups (--n-layers) applies to the layers model only; got "
+                             f"{n_groups} with model 'anisotropy'")
+        n_groups = 1
+    else:
+        n_groups = 4 if n_groups is None else n_groups
+        if isinstance(n_groups, bool) or not isinstance(n_groups, (int, np.integer)) \
+                or n_groups < 1:
+            raise ValueError(f"n_groups (--n-layers) must be an integer >= 1; got {n_groups!r}")
+        n_groups = int(n_groups)
+    if not (isinstance(smoothness, (int, float)) and math.isfinite(smoothness)
+            and smoothness >= 0):
+        raise ValueError(f"smoothness must be a finite number >= 0; got {smoothness!r}")
+    nuisance = tuple(nuisance or ())
+    bad = [n for n in nuisance if n not in NUISANCE]
+    if bad:
+        raise ValueError(f"unknown nuisance parameter(s) {bad}; allowed: {', '.join(NUISANCE)}")
+    if len(set(nuisance)) != len(nuisance):
+        raise ValueError(f"nuisance parameters listed twice: {list(nuisance)}")
+    fixed = dict(fixed or {})
+    bad = [n for n in fixed if n not in NUISANCE]
+    if bad:
+        raise ValueError(f"unknown fixed parameter(s) {bad}; allowed: {', '.join(NUISANCE)}")
+    both = [n for n in fixed if n in nuisance]
+    if both:
+        raise ValueError(f"{both} are both fitted (nuisance) and fixed; give their start "
+                         f"values to init_params instead")
+    if "amplitude" in fixed and not float(fixed["amplitude"]) > 0:
+        raise ValueError(f"fixed amplitude must be > 0; got {fixed['amplitude']}")
+    scene_floor = scene.boundary.floor if scene is not None else None
+    if floor is None:
+        floor = scene_floor or "rough"
+    if floor not in ("rough", "frictionless", "compliant"):
+        raise ValueError(f"floor must be 'rough' or 'frictionless'; got {floor!r}")
+    if scene_floor is not None and floor != scene_floor:
+        raise ValueError(f"floor={floor!r} contradicts the scene's [boundary] floor = "
+                         f"{scene_floor!r}; leave floor out to use the scene's")
+    if forward == "continuum" and floor == "compliant":
+        raise ValueError("the continuum forward supports floor = 'rough' or 'frictionless'; "
+                         "use forward='lattice' for a compliant floor")
+    if forward == "lattice":
+        if floor == "compliant" and scene is None:
+            raise ValueError("floor='compliant' with the lattice needs a scene")
+        if "thickness_offset" in nuisance or fixed.get("thickness_offset", 0.0) != 0.0:
+            raise ValueError("thickness_offset applies to the continuum forward only (a lattice "
+                             "has a whole number of layers); drop it from nuisance/fixed")
+        if scene is not None and scene.lattice.kind == "random" and kind == "anisotropy":
+            raise ValueError("the anisotropy model needs a regular lattice (triangular or "
+                             "cubic) whose two spring families are K1 and K2")
+    if not (math.isfinite(lattice_w) and lattice_w > 0):
+        raise ValueError(f"lattice_w must be > 0 (d); got {lattice_w}")
+    return FitModel(kind=kind, forward=forward, n_groups=n_groups, smoothness=float(smoothness),
+                    nuisance=nuisance, fixed=tuple(sorted((k, float(v)) for k, v in
+                                                          fixed.items())),
+                    floor=floor, scene=scene, lattice_w=float(lattice_w))
+
+
+# -- parameters --------------------------------------------------------------------------------
+
+@functools.lru_cache(maxsize=64)
+def _zero_sum_basis(G: int) -> np.ndarray:
+    """Orthonormal basis ``(G, G-1)`` of the vectors with zero sum."""
+    C = np.eye(G) - 1.0 / G
+    q, _ = np.linalg.qr(C[:, : G - 1])
+    return q
+
+
+def init_params(model: FitModel, *, k_ratio=1.0, layer_factors=None, amplitude=1.0,
+                thickness_offset=0.0, shift=0.0) -> dict:
+    """Unconstrained start parameters from physical start values.
+
+    Args: start K2/K1 (> 0), layer factors ``(G,)`` (> 0, bottom first; default all 1;
+    normalised to geometric mean 1 on a rigid floor), amplitude (> 0), thickness offset (d),
+    shift (d). Only the fitted nuisance parameters appear in the dict.
+    """
+    th = {}
+    if model.kind == "anisotropy":
+        if not float(k_ratio) > 0:
+            raise ValueError(f"start k_ratio must be > 0; got {k_ratio}")
+        th["log_k_ratio"] = jnp.log(jnp.asarray(k_ratio, jnp.float64))
+    else:
+        G = model.n_groups
+        f = np.ones(G) if layer_factors is None else np.asarray(layer_factors, float)
+        if f.shape != (G,):
+            raise ValueError(f"layer_factors must have one value per group ({G}); got shape "
+                             f"{f.shape}")
+        if not np.all(f > 0):
+            raise ValueError(f"layer_factors must be > 0; got {f.tolist()}")
+        u = np.log(f)
+        if model.normalised:
+            u = _zero_sum_basis(G).T @ (u - u.mean())
+        th["log_factors"] = jnp.asarray(u, jnp.float64)
+    start = {"amplitude": amplitude, "thickness_offset": thickness_offset, "shift": shift}
+    for n in model.nuisance:
+        v = float(start[n])
+        if n == "amplitude":
+            if not v > 0:
+                raise ValueError(f"start amplitude must be > 0; got {v}")
+            v = math.log(v)
+        th[_UNCONSTRAINED[n]] = jnp.asarray(v, jnp.float64)
+    return th
+
+
+def _log_factors(model: FitModel, th: dict):
+    v = jnp.asarray(th["log_factors"])
+    if model.normalised:
+        return jnp.asarray(_zero_sum_basis(model.n_groups)) @ v
+    return v
+
+
+def physical(model: FitModel, th: dict) -> dict:
+    """Physical parameters from unconstrained ones (differentiable): ``k_ratio`` or
+    ``layer_factors`` ``(G,)``, and ``amplitude``, ``thickness_offset``, ``shift`` (fitted or
+    fixed)."""
+    out = {}
+    if model.kind == "anisotropy":
+        out["k_ratio"] = jnp.exp(th["log_k_ratio"])
+    else:
+        out["layer_factors"] = jnp.exp(_log_factors(model, th))
+    for n in NUISANCE:
+        key = _UNCONSTRAINED[n]
+        if n in model.nuisance:
+            v = th[key]
+            out[n] = jnp.exp(v) if n == "amplitude" else v
+        else:
+            out[n] = jnp.asarray(model.fixed_value(n), jnp.float64)
+    return out
+
+
+def penalty_residuals(model: FitModel, th: dict) -> jax.Array:
+    """``sqrt(smoothness) * diff(log f)`` ``(G-1,)`` (empty for anisotropy or weight 0): the
+    loss adds their sum of squares."""
+    if model.kind != "layers" or model.n_groups < 2 or model.smoothness == 0:
+        return jnp.zeros((0,), jnp.float64)
+    return math.sqrt(model.smoothness) * jnp.diff(_log_factors(model, th))
+
+
+def param_names(th: dict) -> tuple[str, ...]:
+    """Names of the entries of the flattened parameter vector (``ravel_pytree`` order)."""
+    names = []
+    for path, leaf in jax.tree_util.tree_flatten_with_path(th)[0]:
+        key = "".join(str(getattr(p, "key", p)) for p in path)
+        n = int(np.size(leaf))
+        names.extend([key] if np.ndim(leaf) == 0 else [f"{key}[{i}]" for i in range(n)])
+    return tuple(names)
+
+
+# -- lattice forward ----------------------------------------------------------------------------
+
+def _row_height(scene: Scene) -> float:
+    a = scene.lattice.spacing
+    return a if scene.lattice.kind == "cubic" else a * math.sqrt(3.0) / 2.0
+
+
+def lattice_scene(model: FitModel, curve: MeasuredCurve) -> tuple[Scene, float]:
+    """The scene used for ``curve`` and its height h_L (d): the template with ``layers =
+    round(h / dz) + 1`` and, for linear scenes, the exact "linear" solver.
+
+    Without a template scene the default (:func:`default_scene`) has width ``max(41,
+    2 ceil(4 h) + 1)``: free sides at about +-4 h, where the response has decayed (use a
+    template scene to choose otherwise).
+    """
+    base = model.scene
+    if base is None:
+        base = default_scene(max(41, 2 * math.ceil(4.0 * curve.h) + 1), model.floor)
+    dz = _row_height(base)
+    layers = max(2, int(round(curve.h / dz)) + 1)
+    h_l = (layers - 1) * dz
+    if base.dim != curve.dim:
+        raise ValueError(f"the curve at h = {curve.h:.4g} is {curve.dim}D but the scene is "
+                         f"{base.dim}D ({base.lattice.kind}); use a "
+                         f"{'cubic' if curve.dim == 3 else 'triangular'} scene")
+    changes: dict = {"lattice": {"layers": layers}}
+    if base.springs.layer_factors and len(base.springs.layer_factors) != layers:
+        raise ValueError(f"the template scene has {len(base.springs.layer_factors)} "
+                         f"layer_factors but the curve at h = {curve.h:.4g} d needs {layers} "
+                         f"layers; remove [springs] layer_factors from the scene")
+    if base.is_linear and base.solver.method != "linear":
+        changes["solver"] = {"method": "linear"}
+    scene = replace(base, **changes)
+    return scene, h_l
+
+
+@functools.lru_cache(maxsize=64)
+def _geometry(scene: Scene):
+    """(floor positions relative to the load (Nf,) or (Nf, 2), number of layers)."""
+    m, _ = build_model(scene)
+    pos = np.asarray(m.positions)
+    fl = pos[np.asarray(m.floor_index)]
+    load = np.asarray(m.load_position)
+    rel = fl[:, :-1] - load[:-1]
+    return (rel[:, 0] if m.dim == 2 else rel), int(m.n_layers)
+
+
+def layer_groups(n_layers: int, n_groups: int) -> np.ndarray:
+    """Group index ``(n_layers,)`` of each lattice layer (bond layer r = its lower row): the
+    group containing the mid height (r + 1/2)/(L - 1) of the row interval; the top row's
+    horizontal bonds (r = L - 1) join the top group."""
+    L, G = n_layers, n_groups
+    if G > L - 1:
+        raise ValueError(f"{G} layer groups need at least {G + 1} lattice layers (rows); the "
+                         f"slab has {L}; use fewer groups (--n-layers) or thicker data")
+    r = np.arange(L)
+    g = np.floor(G * (r + 0.5) / (L - 1)).astype(int)
+    return np.minimum(g, G - 1)
+
+
+def _lattice_params(model: FitModel, scene: Scene, phys: dict, n_layers: int) -> dict:
+    k0, k1 = scene.springs.family_constants(scene.lattice.kind)
+    names = ("k_nearest", "k_diagonal") if scene.lattice.kind == "cubic" else (
+        "k_horizontal", "k_oblique")
+    if model.kind == "anisotropy":
+        return {names[0]: jnp.asarray(k0), names[1]: k0 * phys["k_ratio"]}
+    f = phys["layer_factors"][jnp.asarray(layer_groups(n_layers, model.n_groups))]
+    base = np.asarray(scene.springs.layer_factors or (1.0,) * n_layers)
+    return {"layer_factors": f * base}
+
+
+def _lattice_profile(model: FitModel, phys: dict, curve: MeasuredCurve, x) -> jax.Array:
+    scene, h_l = lattice_scene(model, curve)
+    floor_pos, n_layers = _geometry(scene)
+    R = floor_reaction_z(scene, _lattice_params(model, scene, phys, n_layers))
+    s = h_l / curve.h
+    w = curve.w * s if curve.w > 0 else model.lattice_w
+    xs = (jnp.asarray(x) - phys["shift"]) * s
+    pts = xs if curve.dim == 2 else jnp.stack([xs, jnp.zeros_like(xs)], -1)
+    return s ** (curve.dim - 1) * smear_reactions(floor_pos, R, pts, w)
+
+
+# -- continuum forward --------------------------------------------------------------------------
+
+def _base_moduli(model: FitModel, dim: int):
+    sc = model.scene
+    if dim == 3:
+        if sc is not None and sc.lattice.kind == "cubic":
+            k1, k2 = sc.springs.family_constants("cubic")
+            if not math.isclose(k1, k2, rel_tol=1e-12):
+                raise ValueError("the 3D layered continuum is axisymmetric: it needs an "
+                                 "isotropic base (cubic k_nearest = k_diagonal)")
+        return jc.isotropic(nu=0.25)
+    if sc is not None and sc.lattice.kind == "triangular":
+        return jc.triangular_moduli(*sc.springs.family_constants("triangular"))
+    return jc.triangular_moduli(1.0, 1.0)
+
+
+def _continuum_profile(model: FitModel, phys: dict, curve: MeasuredCurve, x) -> jax.Array:
+    h = curve.h + phys["thickness_offset"]
+    xs = jnp.asarray(x) - phys["shift"]
+    if model.kind == "anisotropy":
+        if curve.dim != 2:
+            raise ValueError("the anisotropy model (K2/K1 of a triangular lattice) is 2D; "
+                             "this curve is 3D: use the layers model")
+        return jc.floor_profile(xs, h, jc.triangular_moduli(1.0, phys["k_ratio"]), model.floor,
+                                dim=2, w=curve.w)
+    layers = jc.layers_from_factors(h, _base_moduli(model, curve.dim), phys["layer_factors"])
+    return jc.layered_floor_profile(xs, layers, model.floor, dim=curve.dim, w=curve.w)
+
+
+def predict(model: FitModel, th: dict, curve: MeasuredCurve, x=None) -> jax.Array:
+    """Predicted compressive floor stress per unit force ``(n,)`` at ``x`` (default
+    ``curve.x``, d relative to the nominal load) for the curve's thickness and smoothing
+    width: ``A P(x - x0; h + dh, theta)`` (see the module docstring). Differentiable with
+    respect to ``th``."""
+    phys = physical(model, th)
+    x = curve.x if x is None else x
+    if model.forward == "lattice":
+        p = _lattice_profile(model, phys, curve, x)
+    else:
+        p = _continuum_profile(model, phys, curve, x)
+    return phys["amplitude"] * p
+
+
+def check_curves(model: FitModel, curves) -> tuple[MeasuredCurve, ...]:
+    """Validate that the curves suit the model; returns them as a tuple."""
+    curves = tuple(curves)
+    if not curves:
+        raise ValueError("no curves to fit")
+    for c in curves:
+        if not isinstance(c, MeasuredCurve):
+            raise ValueError(f"curves must be MeasuredCurve objects (data.load_curves / "
+                             f"data.make_curve); got {type(c).__name__}")
+        if c.dim == 3 and "shift" in model.nuisance:
+            raise ValueError("a horizontal shift is not defined for axisymmetric (3D) curves "
+                             "of the radius r; drop 'shift' from nuisance")
+        if model.kind == "anisotropy" and c.dim == 3 and model.forward == "continuum":
+            raise ValueError("the continuum anisotropy model (K2/K1) is 2D; this curve is 3D")
+        if model.forward == "lattice":
+            scene, h_l = lattice_scene(model, c)
+            if abs(h_l - c.h) > 1e-6 * c.h:
+                n_l = scene.lattice.layers
+                warnings.warn(f"h = {c.h:.6g} d is not a lattice height; using {n_l} "
+                              f"layers (h_L = {h_l:.6g} d) and rescaling the profile "
+                              f"by h_L/h = {h_l / c.h:.6g}", stacklevel=3)
+            if model.kind == "layers":
+                layer_groups(_geometry(scene)[1], model.n_groups)
+    return curves
