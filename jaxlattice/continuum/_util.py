@@ -71,7 +71,60 @@ def sinhc(u):
     return jnp.where(small, series, jnp.sinh(us) / us)
 
 
-def damped_cosh_sinhc(t, pbar, x, p_hi=None, p_lo=None):
+_SERIES_Y = 1.0  # |t^2 x| below this: power series (11 terms, error < 1e-18)
+
+
+def _branches(t, pbar, x, p_hi, p_lo):
+    """Shared pieces: y, branch masks, the damping and the two exponentials."""
+    y = t * t * x
+    small = jnp.abs(y) < _SERIES_Y
+    pos = y >= _SERIES_Y
+    neg = y <= -_SERIES_Y
+    return y, small, pos, neg
+
+
+def _damped_primal(t, pbar, x, p_hi, p_lo):
+    y, small, pos, neg = _branches(t, pbar, x, p_hi, p_lo)
+    damp = jnp.exp(-t * pbar)
+    ys = jnp.where(small, y, 0.0)
+    c_ser = jnp.zeros_like(y)
+    s_ser = jnp.zeros_like(y)
+    for n in range(11, -1, -1):
+        c_ser = c_ser * ys + 1.0 / math.factorial(2 * n)
+        s_ser = s_ser * ys + 1.0 / math.factorial(2 * n + 1)
+    # y >= 1: real delta; the exponents are combined (p_lo, p_hi) so nothing overflows
+    xs = jnp.where(pos, x, 1.0)
+    delta = jnp.sqrt(xs)
+    hi = jnp.where(pos, p_hi, pbar + 1.0)
+    lo = jnp.where(pos, p_lo, pbar - 1.0)
+    e_lo = jnp.exp(-t * lo)
+    e_hi = jnp.exp(-t * hi)
+    td = jnp.where(pos, t * delta, 1.0)
+    ec_pos = 0.5 * (e_lo + e_hi)
+    es_pos = 0.5 * (e_lo - e_hi) / td
+    # y <= -1: complex pair, delta = i omega
+    xn = jnp.where(neg, -x, 1.0)
+    tw = jnp.where(neg, t * jnp.sqrt(xn), 1.0)
+    ec_neg = damp * jnp.cos(tw)
+    es_neg = damp * jnp.sin(tw) / tw
+    ec = jnp.where(small, damp * c_ser, jnp.where(pos, ec_pos, ec_neg))
+    es = jnp.where(small, damp * s_ser, jnp.where(pos, es_pos, es_neg))
+    return ec, es, y, small, damp
+
+
+def _damped_u(t, pbar, x, p_hi, p_lo):
+    """Eu = exp(-t pbar) U(t^2 x), U(y) = (C(y) - S(y))/y = 2 S'(y) (U(0) = 1/3)."""
+    ec, es, y, small, damp = _damped_primal(t, pbar, x, p_hi, p_lo)
+    ys = jnp.where(small, y, 0.0)
+    u_ser = jnp.zeros_like(y)
+    for m in range(10, -1, -1):
+        u_ser = u_ser * ys + 2.0 * (m + 1) / math.factorial(2 * m + 3)
+    yl = jnp.where(small, 1.0, y)
+    return jnp.where(small, damp * u_ser, (ec - es) / yl)
+
+
+@jax.custom_jvp
+def damped_cosh_sinhc(t, pbar, x, p_hi, p_lo):
     """Bounded pieces of exp(-t (pbar I + J)), J = [[0, 1], [x, 0]] (J^2 = x I).
 
     Returns (Ec, Es) with
@@ -81,43 +134,29 @@ def damped_cosh_sinhc(t, pbar, x, p_hi=None, p_lo=None):
 
     ``x`` = delta^2 = ((p1 - p2)/2)^2 is real (negative for a complex-conjugate pair p1, p2
     with mean ``pbar`` > 0); both functions are entire in x, so repeated roots (x = 0, the
-    isotropic case) are regular. For x > 0 the exponentials are combined before evaluation,
-    exp(-t (pbar -+ sqrt x)) = exp(-t p_lo), exp(-t p_hi), so nothing overflows: every
-    output lies in [-1, 1] (Es <= 1 because min Re p > 0). ``p_hi`` = pbar + sqrt(x) and
-    ``p_lo`` = p1 p2 / p_hi may be passed in (computed stably by the caller) for x > 0.
+    isotropic case) are regular (power series for |t^2 x| < 1). For x > 0 the exponentials
+    are combined before evaluation, exp(-t (pbar -+ sqrt x)) = exp(-t p_lo), exp(-t p_hi),
+    so nothing overflows: every output lies in [-1, 1] (Es <= 1 because min Re p > 0).
+    ``p_hi`` = pbar + sqrt(x) and ``p_lo`` = p1 p2 / p_hi (computed stably by the caller) are
+    the same information as (pbar, x): their tangents are ignored.
+
+    Derivatives are analytic (custom JVP), with Eu = exp(-t pbar) (C - S)/y:
+        dEc = (-pbar Ec + t x Es) dt - t Ec dpbar + t^2 Es / 2 dx
+        dEs = (-pbar Es + t x Eu) dt - t Es dpbar + t^2 Eu / 2 dx
     """
-    t = asarray(t)
-    y = t * t * x
-    small = jnp.abs(y) < 0.25
-    damp = jnp.exp(-t * pbar)
-    # |y| < 1/4: power series in y (10 terms: error < 1e-25)
-    c_ser = jnp.zeros_like(y)
-    s_ser = jnp.zeros_like(y)
-    for n in range(10, -1, -1):
-        c_ser = c_ser * y + 1.0 / math.factorial(2 * n)
-        s_ser = s_ser * y + 1.0 / math.factorial(2 * n + 1)
-    ec_small, es_small = damp * c_ser, damp * s_ser
-    # y >= 1/4: real delta, combine exponents
-    pos = y >= 0.25
-    xs = jnp.where(pos, x, 1.0)
-    delta = jnp.sqrt(xs)
-    hi = pbar + delta if p_hi is None else jnp.where(pos, p_hi, pbar + 1.0)
-    lo = pbar - delta if p_lo is None else jnp.where(pos, p_lo, pbar - 1.0)
-    e_lo = jnp.exp(-t * lo)
-    e_hi = jnp.exp(-t * hi)
-    td = jnp.where(pos, t * delta, 1.0)
-    ec_pos = 0.5 * (e_lo + e_hi)
-    es_pos = 0.5 * (e_lo - e_hi) / td
-    # y <= -1/4: complex pair, delta = i omega
-    neg = y <= -0.25
-    xn = jnp.where(neg, -x, 1.0)
-    omega = jnp.sqrt(xn)
-    tw = jnp.where(neg, t * omega, 1.0)
-    ec_neg = damp * jnp.cos(tw)
-    es_neg = damp * jnp.sin(tw) / tw
-    ec = jnp.where(small, ec_small, jnp.where(pos, ec_pos, ec_neg))
-    es = jnp.where(small, es_small, jnp.where(pos, es_pos, es_neg))
+    ec, es, *_ = _damped_primal(t, pbar, x, p_hi, p_lo)
     return ec, es
+
+
+@damped_cosh_sinhc.defjvp
+def _damped_jvp(primals, tangents):
+    t, pbar, x, p_hi, p_lo = primals
+    dt, dp, dx = tangents[:3]
+    ec, es = damped_cosh_sinhc(t, pbar, x, p_hi, p_lo)
+    eu = _damped_u(t, pbar, x, p_hi, p_lo)
+    dec = (-pbar * ec + t * x * es) * dt - t * ec * dp + 0.5 * t * t * es * dx
+    des = (-pbar * es + t * x * eu) * dt - t * es * dp + 0.5 * t * t * eu * dx
+    return (ec, es), (dec, des)
 
 
 def inv2(a):

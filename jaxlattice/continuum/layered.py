@@ -38,7 +38,15 @@ import jax.numpy as jnp
 
 from ._util import asarray, check_choice, check_positive
 from .moduli import Moduli, as_moduli
-from .profile import _floor_spec, _is_zero, _quad_key, check_series, inverse, rule_for
+from .profile import (
+    GRADED,
+    _floor_spec,
+    _is_zero,
+    _quad_key,
+    check_series,
+    inverse,
+    rule_for,
+)
 from .propagator import decay_rate, max_rate, stack_transfer
 from .transforms import rule_nodes
 
@@ -116,7 +124,7 @@ def _feature_length(h, m):
 def suggest_layered_quad(x, layers):
     """The quadrature rule ``layered_floor_profile`` picks (see ``profile.rule_for``)."""
     h, m = stack_layers(layers)
-    return rule_for(x, _beta_length(h, m), _feature_length(h, m))
+    return rule_for(x, _beta_length(h, m), _feature_length(h, m), n_graded=GRADED)
 
 
 def layered_transfer(q, layers, floor="rough", *, floor_stiffness=None, floor_moduli=None,
@@ -169,7 +177,7 @@ def layered_floor_profile(x, layers, floor="rough", dim=2, *, floor_stiffness=No
     length = _beta_length(h, m)
     n_terms = check_series(width, length, n_terms, dim)
     if quad is None and width is None:
-        quad = rule_for(x, length, _feature_length(h, m))
+        quad = rule_for(x, length, _feature_length(h, m), n_graded=GRADED)
     nodes = rule_nodes(_quad_key(quad)) if width is None else None
     return _layered_core(asarray(x), h, m, asarray(w), None if width is None else asarray(width),
                          stiff, sup, nodes, kind=kind, dim=dim, smooth=not _is_zero(w),

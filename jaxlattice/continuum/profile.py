@@ -208,16 +208,18 @@ def _quad_key(quad):
     if quad is None:
         return None
     rule = QuadRule(*quad)
-    if rule.t_max <= 0 or rule.n_panels < 1 or rule.order < 1:
-        raise ValueError(f"quad must be (t_max > 0, n_panels >= 1, order >= 1); got {quad}")
-    return QuadRule(float(rule.t_max), int(rule.n_panels), int(rule.order))
+    if rule.t_max <= 0 or rule.n_panels < 1 or rule.order < 1 or rule.n_graded < 0:
+        raise ValueError("quad must be (t_max > 0, n_panels >= 1, order >= 1[, n_graded >= 0]);"
+                         f" got {quad}")
+    return QuadRule(float(rule.t_max), int(rule.n_panels), int(rule.order), int(rule.n_graded))
 
 
 MAX_PANELS = 25600
+GRADED = 16  # geometric panels towards q = 0 for the propagator paths (+256 nodes)
 PHASE_PER_PANEL = 8.0
 
 
-def rule_for(x, length, feature_length, t_max=50.0, order=16):
+def rule_for(x, length, feature_length, t_max=50.0, order=16, n_graded=0):
     """The Gauss-Legendre panel rule for profile points x (None where values are traced).
 
     In t = q s (s = ``length``, the decay length of G) the integrand oscillates with
@@ -226,7 +228,8 @@ def rule_for(x, length, feature_length, t_max=50.0, order=16):
     a wide skirt). Panels are made narrow enough that the phase across one stays below
     8 rad (16 nodes then integrate to ~1e-16): n_panels = t_max F / 8, rounded up to
     100 * 2^j (so that nearby parameter values share one compilation), at least 100 (the
-    default rule: |x| <= 16 s) and at most 25600 (with a warning).
+    default rule: |x| <= 16 s) and at most 25600 (with a warning). ``n_graded`` geometric
+    panels refine the first one towards q = 0 (used for anisotropic and layered media).
     """
     if not is_concrete(length, feature_length):
         return None
@@ -242,7 +245,7 @@ def rule_for(x, length, feature_length, t_max=50.0, order=16):
         warnings.warn(f"the profile needs ~{need} quadrature panels (max |x|/s = {X / s:.3g}, "
                       f"feature length/s = {F:.3g}); using {MAX_PANELS}: expect reduced "
                       "accuracy at the largest |x|", stacklevel=3)
-    return QuadRule(float(t_max), n, int(order))
+    return QuadRule(float(t_max), n, int(order), int(n_graded))
 
 
 def suggest_quad(x, h, moduli):
@@ -253,7 +256,7 @@ def suggest_quad(x, h, moduli):
     if m.kind == "isotropic":
         return rule_for(x, h, h)
     return rule_for(x, decay_rate(m.C11, m.C33, m.C13, m.C55) * h,
-                    max_rate(m.C11, m.C33, m.C13, m.C55) * h)
+                    max_rate(m.C11, m.C33, m.C13, m.C55) * h, n_graded=GRADED)
 
 
 def floor_profile(x, h, moduli, floor="rough", dim=2, *, width=None, w=0.0, method="auto",

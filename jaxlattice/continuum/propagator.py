@@ -54,7 +54,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ._util import asarray, damped_cosh_sinhc, inv2
+from ._util import asarray, damped_cosh_sinhc
 
 __all__ = ["ModeBasis", "mode_basis", "system_matrix", "stack_transfer", "decay_rate",
            "max_rate"]
@@ -156,34 +156,55 @@ def max_rate(C11, C33, C13, C55):
     return jnp.where(x > 0, p_hi, jnp.sqrt(sq))
 
 
-def _phi(k, mb_pbar, mb_x, mb_hi, mb_lo):
-    ec, es = damped_cosh_sinhc(k, mb_pbar, mb_x, mb_hi, mb_lo)
+def _phi(k, pbar, x, hi, lo):
+    """Phi = exp(-k A) as a 2x2 tuple (00, 01, 10, 11) of (nq,) arrays."""
+    ec, es = damped_cosh_sinhc(k, pbar, x, hi, lo)
     kes = k * es
-    row0 = jnp.stack([ec, -kes], axis=-1)
-    row1 = jnp.stack([-mb_x * kes, ec], axis=-1)
-    return jnp.stack([row0, row1], axis=-2)  # (nq, 2, 2)
+    return ec, -kes, -x * kes, ec
 
 
-def _floor_subspace(q, floor: str, nq: int, stiffness=None, support: ModeBasis | None = None):
-    """(nq, 4, 2) floor subspace Y and (nq, 2) row giving S_floor from its coefficients."""
-    z = jnp.zeros((nq,))
-    o = jnp.ones((nq,))
+# 2x2 matrices as tuples (m00, m01, m10, m11) of arrays and row vectors as (v0, v1): all the
+# algebra is elementwise, which XLA fuses (batched 2x2 dot products compile and run slowly)
+def _mm(a, b):
+    return (a[0] * b[0] + a[1] * b[2], a[0] * b[1] + a[1] * b[3],
+            a[2] * b[0] + a[3] * b[2], a[2] * b[1] + a[3] * b[3])
+
+
+def _inv(a):
+    det = a[0] * a[3] - a[1] * a[2]
+    return a[3] / det, -a[1] / det, -a[2] / det, a[0] / det
+
+
+def _vm(v, a):
+    return v[0] * a[0] + v[1] * a[2], v[0] * a[1] + v[1] * a[3]
+
+
+def _add(a, b):
+    return tuple(u + w for u, w in zip(a, b, strict=True))
+
+
+def _block(Xm, r0, c0):
+    """2x2 block of a (4, 4) matrix as a tuple of scalars."""
+    return Xm[r0, c0], Xm[r0, c0 + 1], Xm[r0 + 1, c0], Xm[r0 + 1, c0 + 1]
+
+
+def _floor_subspace(q, floor: str, stiffness=None, support: ModeBasis | None = None):
+    """Floor subspace: its four state rows (a, b, T, S) as 2-vectors (tuples of arrays)."""
+    z = jnp.zeros_like(q)
+    o = jnp.ones_like(q)
     if floor == "rough":
-        Y = jnp.stack([jnp.stack([z, z, o, z], -1), jnp.stack([z, z, z, o], -1)], -1)
-    elif floor == "frictionless":
-        Y = jnp.stack([jnp.stack([o, z, z, z], -1), jnp.stack([z, z, z, o], -1)], -1)
-    elif floor == "winkler":
+        return (z, z), (z, z), (o, z), (z, o)
+    if floor == "frictionless":
+        return (o, z), (z, z), (z, z), (z, o)
+    if floor == "winkler":
         kx, kz = stiffness
         n1 = jnp.sqrt(q * q + kx * kx)
         n2 = jnp.sqrt(q * q + kz * kz)
-        col1 = jnp.stack([q / n1, z, kx / n1 + z, z], -1)
-        col2 = jnp.stack([z, q / n2, z, kz / n2 + z], -1)
-        Y = jnp.stack([col1, col2], -1)
-    elif floor == "half-space":
-        Y = jnp.broadcast_to(support.V[:, :2], (nq, 4, 2))
-    else:  # pragma: no cover - validated by callers
-        raise ValueError(f"unknown floor {floor!r}")
-    return Y, Y[:, 3, :]
+        return (q / n1, z), (z, q / n2), (kx / n1, z), (z, kz / n2)
+    if floor == "half-space":
+        V = support.V
+        return tuple((V[i, 0] + z, V[i, 1] + z) for i in range(4))
+    raise ValueError(f"unknown floor {floor!r}")  # pragma: no cover - validated by callers
 
 
 @functools.partial(jax.jit, static_argnames=("floor",))
@@ -204,7 +225,6 @@ def stack_transfer(q, thickness, C11, C33, C13, C55, floor="rough", stiffness=No
     motion); use q > 0 (g(0) = 1 by equilibrium).
     """
     q = asarray(q)
-    nq = q.shape[0]
     h = asarray(thickness)[::-1]
     mods = [asarray(v)[::-1] for v in (C11, C33, C13, C55)]
     mb = mode_basis(*mods)
@@ -217,25 +237,28 @@ def stack_transfer(q, thickness, C11, C33, C13, C55, floor="rough", stiffness=No
         sup = mode_basis(*(asarray(v).reshape(()) for v in support))
     if floor == "winkler":
         stiffness = tuple(asarray(s) for s in stiffness)
-    Y, s_row = _floor_subspace(q, floor, nq, stiffness, sup)
-    W = jnp.einsum("ij,qjk->qik", mb.Vinv[0], Y)
-    wi = inv2(W[:, :2, :])
-    R = jnp.einsum("qij,qjk->qik", W[:, 2:, :], wi)
-    F = jnp.einsum("qj,qjk->qk", s_row, wi)
+    rows = _floor_subspace(q, floor, stiffness, sup)  # Y: 4 rows of 2-vectors
+    V0i = mb.Vinv[0]
+    # W = V0^-1 Y, split into the growing (rows 0, 1) and decaying (rows 2, 3) blocks
+    W = [tuple(sum(V0i[i, j] * rows[j][c] for j in range(4)) for c in range(2))
+         for i in range(4)]
+    wi = _inv((W[0][0], W[0][1], W[1][0], W[1][1]))
+    R = _mm((W[2][0], W[2][1], W[3][0], W[3][1]), wi)
+    F = _vm(rows[3], wi)
 
     def step(carry, layer):
         R, F = carry
         hj, pbar, x, hi, lo, Xj = layer
         phi = _phi(q * hj, pbar, x, hi, lo)
-        R = jnp.einsum("qij,qjk,qkl->qil", phi, R, phi)
-        F = jnp.einsum("qj,qjk->qk", F, phi)
-        Wp = Xj[:2, :2] + jnp.einsum("ij,qjk->qik", Xj[:2, 2:], R)
-        Wm = Xj[2:, :2] + jnp.einsum("ij,qjk->qik", Xj[2:, 2:], R)
-        wi = inv2(Wp)
-        return (jnp.einsum("qij,qjk->qik", Wm, wi), jnp.einsum("qj,qjk->qk", F, wi)), None
+        R = _mm(_mm(phi, R), phi)
+        F = _vm(F, phi)
+        Wp = _add(_block(Xj, 0, 0), _mm(_block(Xj, 0, 2), R))
+        Wm = _add(_block(Xj, 2, 0), _mm(_block(Xj, 2, 2), R))
+        wi = _inv(Wp)
+        return (_mm(Wm, wi), _vm(F, wi)), None
 
     (R, F), _ = jax.lax.scan(step, (R, F), (h, mb.pbar, mb.x, mb.p_hi, mb.p_lo, X))
     Vt = mb.V[-1]
-    A = Vt[2:, :2] + jnp.einsum("ij,qjk->qik", Vt[2:, 2:], R)
-    c = inv2(A)[:, :, 1] * -1.0  # A c = (0, -1)
-    return -jnp.sum(F * c, axis=-1)
+    A = _add(_block(Vt, 2, 0), _mm(_block(Vt, 2, 2), R))
+    ai = _inv(A)  # A c = (0, -1)  =>  c = -(ai01, ai11)
+    return F[0] * ai[1] + F[1] * ai[3]

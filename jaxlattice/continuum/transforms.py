@@ -60,23 +60,32 @@ __all__ = [
 
 
 class QuadRule(NamedTuple):
-    """Composite Gauss-Legendre rule on [0, t_max]: ``n_panels`` panels of ``order`` nodes."""
+    """Composite Gauss-Legendre rule on [0, t_max]: ``n_panels`` panels of ``order`` nodes.
+
+    ``n_graded`` > 0 splits the first panel geometrically towards t = 0 (edges
+    dt 2^-j, j = 0 .. n_graded) for transfer functions with structure at very small q (a
+    stiff layer on soft ones: a plate whose bending length is far larger than the slab).
+    """
 
     t_max: float = 50.0
     n_panels: int = 100
     order: int = 16
+    n_graded: int = 0
 
 
 @functools.lru_cache(maxsize=64)
-def gauss_legendre_panels(t_max: float, n_panels: int, order: int):
+def gauss_legendre_panels(t_max: float, n_panels: int, order: int, n_graded: int = 0):
     """Nodes and weights (numpy float64) of the composite rule on [0, t_max]."""
-    if t_max <= 0 or n_panels < 1 or order < 1:
+    if t_max <= 0 or n_panels < 1 or order < 1 or n_graded < 0:
         raise ValueError(
-            "quadrature rule needs t_max > 0, n_panels >= 1 and order >= 1; got "
-            f"t_max={t_max}, n_panels={n_panels}, order={order}"
+            "quadrature rule needs t_max > 0, n_panels >= 1, order >= 1, n_graded >= 0; got "
+            f"t_max={t_max}, n_panels={n_panels}, order={order}, n_graded={n_graded}"
         )
     x, w = np.polynomial.legendre.leggauss(order)
     edges = np.linspace(0.0, t_max, n_panels + 1)
+    if n_graded:
+        first = edges[1] * 2.0 ** -np.arange(n_graded, 0, -1)
+        edges = np.concatenate([[0.0], first, edges[1:]])
     half = 0.5 * np.diff(edges)
     mid = 0.5 * (edges[1:] + edges[:-1])
     t = (mid[:, None] + half[:, None] * x[None, :]).ravel()
@@ -88,7 +97,8 @@ def rule_nodes(rule: QuadRule | None):
     """(t, wt) of a rule (default ``QuadRule()``) as JAX arrays. Pass them to jitted code as
     arguments rather than closing over them: large constants make XLA compile slowly."""
     rule = QuadRule() if rule is None else QuadRule(*rule)
-    t, wt = gauss_legendre_panels(float(rule.t_max), int(rule.n_panels), int(rule.order))
+    t, wt = gauss_legendre_panels(float(rule.t_max), int(rule.n_panels), int(rule.order),
+                                  int(rule.n_graded))
     return asarray(t), asarray(wt)
 
 
