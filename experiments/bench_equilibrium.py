@@ -75,7 +75,7 @@ def scipy_reference(lattice: dict, repeat: int) -> dict:
         f = np.zeros(N * D)
         f[lat.load_index * D + D - 1] = -1.0
         u = np.zeros(N * D)
-        u[free] = spsolve(K[free][:, free].tocsc(), f[free])
+        u[free] = spsolve(K[free][:, free].tocsc(), f[free], permc_spec="MMD_AT_PLUS_A")
         R = (K[held] @ u).reshape(-1, D)[:, -1]
         return R
 

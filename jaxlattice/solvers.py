@@ -222,20 +222,28 @@ def _factor(pat: _Pattern, kb: np.ndarray, kf: float):
     return solve
 
 
+#: sparse direct factorisation: "auto" (CHOLMOD when scikit-sparse is installed, else
+#: SuperLU), "cholmod" or "superlu"
+DIRECT_BACKEND = "auto"
+
+
 def _cholesky(K):
-    """A solver for the SPD matrix K: CHOLMOD (scikit-sparse) when installed, else SuperLU
-    with a symmetric ordering."""
-    try:  # pragma: no cover - optional
-        from sksparse.cholmod import cholesky
+    """A solver for the SPD matrix K: CHOLMOD (scikit-sparse, ``pip install
+    'jaxlattice[fast]'``) when installed, else SuperLU with a symmetric ordering."""
+    if DIRECT_BACKEND in ("auto", "cholmod"):
+        try:
+            from sksparse.cholmod import cholesky
+        except ImportError:
+            if DIRECT_BACKEND == "cholmod":
+                raise ValueError("DIRECT_BACKEND = 'cholmod' needs scikit-sparse: pip install "
+                                 "'jaxlattice[fast]' (and libsuitesparse-dev)") from None
+        else:
+            return cholesky(K)
+    from scipy.sparse.linalg import splu
 
-        f = cholesky(K)
-        return f
-    except ImportError:
-        from scipy.sparse.linalg import splu
-
-        lu = splu(K, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                  options=dict(SymmetricMode=True))
-        return lu.solve
+    lu = splu(K, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+              options=dict(SymmetricMode=True))
+    return lu.solve
 
 
 def _host_solve(ref_vec, ref_len, bi, bj, free_dof, floor_free, N, kb, kf, rhs):
