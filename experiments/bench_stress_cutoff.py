@@ -4,7 +4,7 @@ Fields: the linear response of a triangular lattice (spacing 1, k = 1, rough flo
 fixed) to a unit downward force on the middle of the top row -- the paper's scene -- and,
 as a worst case for the cut-off, the same bonds with independent random forces.  The
 stress is evaluated on a grid covering the lattice (spacing 0.5 on 41 x 15, 1.0 on 401 x 150)
-with ``jaxlattice.stress.stress_from_bonds``; the error of a cut-off c is
+with ``jaxlattice.coarse_grain.stress_from_bonds``; the error of a cut-off c is
 max |sigma_c - sigma_full| / max |sigma_full| over points and components (relative to the
 peak).  On 401 x 150 the exact full sum is evaluated only on a subset of points (a window
 around the load, where the peak is, plus random points) and its full-grid time is
@@ -34,7 +34,7 @@ import scipy.sparse.linalg as spla
 from scipy.spatial import cKDTree
 
 import jaxlattice  # noqa: F401  (float64)
-from jaxlattice.stress import (
+from jaxlattice.coarse_grain import (
     DEFAULT_CUTOFF,
     bond_cells,
     grid_points,

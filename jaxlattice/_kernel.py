@@ -1,6 +1,6 @@
 r"""Gaussian coarse-graining kernel and its closed-form line integral.
 
-Pure array functions (no lattice objects); the stress engine in :mod:`jaxlattice.stress`
+Pure array functions (no lattice objects); the stress engine in :mod:`jaxlattice.coarse_grain`
 is built on them.
 
 Kernel (``D`` = 2 or 3, width ``w`` in lattice spacings, units length^-D)::

@@ -1,4 +1,4 @@
-"""Tests of the array-level stress engine: jaxlattice._kernel and jaxlattice.stress."""
+"""Tests of the array-level stress engine: jaxlattice._kernel and jaxlattice.coarse_grain."""
 
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ from scipy.spatial import cKDTree
 import jaxlattice  # noqa: F401  (float64)
 from jaxlattice import _kernel
 from jaxlattice._kernel import line_integral, truncated_mass
-from jaxlattice.stress import (
+from jaxlattice.coarse_grain import (
     DEFAULT_CUTOFF,
     bond_cells,
     grid_points,
@@ -28,9 +28,9 @@ from jaxlattice.stress import (
     virial,
 )
 
-# the module itself, even if the package attribute ``jaxlattice.stress`` is the public
-# ``stress(eq, points, w)`` function of DESIGN.md
-st = importlib.import_module("jaxlattice.stress")
+# the array module (the package attribute ``jaxlattice.stress`` is the public
+# ``stress(eq, points, w)`` of DESIGN.md, in jaxlattice.fields)
+st = importlib.import_module("jaxlattice.coarse_grain")
 
 TINY = 1e-280  # absolute floor, relative to the kernel peak, for underflowing values
 

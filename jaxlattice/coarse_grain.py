@@ -36,7 +36,7 @@ The error of the default ``DEFAULT_CUTOFF`` is measured in
 Example (2D, one compressed horizontal bond of length 1 carrying force 1):
 
 >>> import jax.numpy as jnp
->>> from jaxlattice.stress import stress_from_bonds, virial, grid_points
+>>> from jaxlattice.coarse_grain import stress_from_bonds, virial, grid_points
 >>> r_i, r_j = jnp.array([[0.5, 0.0]]), jnp.array([[-0.5, 0.0]])
 >>> f = jnp.array([1.0])                      # scalar bond force, compression > 0
 >>> grid = grid_points(-8.0, 8.0, -8.0, 8.0, 81, 81)       # (nz, nx, 2), spacing 0.2
