@@ -300,7 +300,8 @@ def fig11(out, quick):
     cmap = plt.get_cmap("viridis")
     for k, r in enumerate(res):
         ax.plot(r["xs"] / r["h"], r["profile"] * r["h"] ** 2,
-                color=cmap(k / max(len(res) - 1, 1)), lw=1.4, label=f"lattice, {r['layers']} layers")
+                color=cmap(k / max(len(res) - 1, 1)), lw=1.4,
+                label=f"lattice, {r['layers']} layers")
     last = res[-1]
     for f, ls in (("rough", "-"), ("frictionless", "--"), ("half-space", ":")):
         ax.plot(last["xs"] / last["h"], last["continuum"][f] * last["h"] ** 2, "k", ls=ls,
@@ -326,12 +327,12 @@ def fig12(out, quick):
     import jaxlattice as jl
 
     plt = _plt()
-    pairs = (3, 9) if quick else (5, 20)
+    pairs = (5, 20)
     fig, ax = plt.subplots(figsize=(5.0, 4.6), constrained_layout=True)
     rows, amps = [], {}
     for layers, ls in zip(pairs, ("solid", "dashed"), strict=True):
         h = float(layers - 1)
-        n = _width_for(h, 1.5 if not quick else 2.0, minimum=21)
+        n = _width_for(h, 1.5 if quick else 2.5, minimum=21)
         eq = _cubic_solve(layers, n)
         g = np.linspace(-1.2 * h, 1.2 * h, 121)
         X, Y = np.meshgrid(g, g)
