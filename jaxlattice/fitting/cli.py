@@ -23,10 +23,13 @@ it stopped otherwise (the outputs are still written).
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import sys
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
 from ..scene import scene_to_dict
@@ -136,12 +139,14 @@ def _label(result: FitResult, model: fm.FitModel) -> str:
 
 def dense_predictions(result: FitResult, model: fm.FitModel, curves, n: int = 400):
     """(x, fitted stress) on a fine grid over each curve's range, for plotting."""
-    out = []
-    for c in curves:
-        x0, x1 = float(np.min(c.x)), float(np.max(c.x))
-        x = np.linspace(x0, x1, n)
-        out.append((x, np.asarray(fm.predict(model, result.theta, c, x))))
-    return out
+    xs = [np.linspace(float(np.min(c.x)), float(np.max(c.x)), n) for c in curves]
+    ys = _dense(result.theta, tuple(curves), tuple(map(jnp.asarray, xs)), model=model)
+    return [(x, np.asarray(y)) for x, y in zip(xs, ys, strict=True)]
+
+
+@functools.partial(jax.jit, static_argnames=("model",))
+def _dense(th, curves, xs, *, model):
+    return tuple(fm.predict_many(model, th, curves, xs))
 
 
 def plot_fit(result: FitResult, model: fm.FitModel, curves, path_base: str, *, dense=None,

@@ -130,8 +130,9 @@ class FitResult:
 
 def residuals(th: dict, model: fm.FitModel, curves) -> jax.Array:
     """Stacked normalised residuals ``(sum n_c,)``: (prediction - data) / error."""
-    out = [(fm.predict(model, th, c) - jnp.asarray(c.stress)) / jnp.asarray(c.error)
-           for c in curves]
+    preds = fm.predict_many(model, th, curves)
+    out = [(p - jnp.asarray(c.stress)) / jnp.asarray(c.error)
+           for p, c in zip(preds, curves, strict=True)]
     return jnp.concatenate(out)
 
 
@@ -178,7 +179,11 @@ def gauss_newton(th: dict, model: fm.FitModel, curves, *, scale: float = 1.0, ja
 
 def _optimizer(cfg):
     name, lr = cfg
-    return optax.lbfgs() if name == "lbfgs" else optax.adam(lr)
+    if name == "lbfgs":
+        return optax.lbfgs()
+    # Adam with a learning rate halving every 200 steps: a constant rate leaves Adam
+    # oscillating about the minimum at an amplitude ~ the rate
+    return optax.adam(optax.exponential_decay(lr, transition_steps=200, decay_rate=0.5))
 
 
 @functools.partial(jax.jit, static_argnames=("model", "cfg"))
@@ -208,7 +213,7 @@ def _finish(th, curves, *, model):
         t = unravel(f)
         return jnp.concatenate([residuals(t, model, curves), fm.penalty_residuals(model, t)])
 
-    preds = tuple(fm.predict(model, th, c) for c in curves)
+    preds = tuple(fm.predict_many(model, th, curves))
     return preds, stacked(flat), jax.jacfwd(stacked)(flat)
 
 
@@ -224,9 +229,10 @@ def fit(curves, model: fm.FitModel, params0: dict | None = None, *, optimizer: s
       params0: unconstrained start (``models.init_params``); default all physical values at
         1 (K2/K1 = 1, factors 1, amplitude 1, offset 0, shift 0).
       optimizer: ``"lbfgs"`` (optax.lbfgs with zoom line search) or ``"adam"``.
-      max_steps: step limit (>= 1). learning_rate: Adam only (in units of the log params).
+      max_steps: step limit (>= 1). learning_rate: Adam's initial rate (in units of the log
+        params), halved every 200 steps.
       gtol, ftol, patience: stopping rule (module docstring); patience defaults to 5 for
-        L-BFGS, 25 for Adam.
+        L-BFGS, 50 for Adam.
       progress: show a tqdm progress bar.
 
     Returns a :class:`FitResult`.
@@ -239,7 +245,7 @@ def fit(curves, model: fm.FitModel, params0: dict | None = None, *, optimizer: s
         raise ValueError(f"max_steps must be an integer >= 1; got {max_steps!r}")
     if not (learning_rate > 0 and math.isfinite(learning_rate)):
         raise ValueError(f"learning_rate must be > 0; got {learning_rate}")
-    patience = (5 if optimizer == "lbfgs" else 25) if patience is None else int(patience)
+    patience = (5 if optimizer == "lbfgs" else 50) if patience is None else int(patience)
     th = fm.init_params(model) if params0 is None else jax.tree.map(
         lambda a: jnp.asarray(a, jnp.float64), dict(params0))
     ref = fm.init_params(model)

@@ -82,7 +82,7 @@ from ..scene import Scene, load_scene, replace
 from .data import MeasuredCurve
 
 __all__ = ["FitModel", "make_model", "init_params", "physical", "predict", "penalty_residuals",
-           "lattice_scene", "layer_groups", "param_names", "check_curves", "KINDS",
+           "predict_many", "lattice_scene", "layer_groups", "param_names", "check_curves", "KINDS",
            "FORWARDS", "NUISANCE", "default_scene"]
 
 KINDS = ("anisotropy", "layers")
@@ -417,8 +417,8 @@ def _base_moduli(model: FitModel, dim: int):
     return jc.triangular_moduli(1.0, 1.0)
 
 
-def _continuum_profile(model: FitModel, phys: dict, curve: MeasuredCurve, x) -> jax.Array:
-    h = curve.h + phys["thickness_offset"]
+def _continuum_profile(model: FitModel, phys: dict, curve: MeasuredCurve, x, h=None):
+    h = (curve.h if h is None else h) + phys["thickness_offset"]
     xs = jnp.asarray(x) - phys["shift"]
     if model.kind == "anisotropy":
         if curve.dim != 2:
@@ -442,6 +442,30 @@ def predict(model: FitModel, th: dict, curve: MeasuredCurve, x=None) -> jax.Arra
     else:
         p = _continuum_profile(model, phys, curve, x)
     return phys["amplitude"] * p
+
+
+def predict_many(model: FitModel, th: dict, curves, xs=None) -> list:
+    """:func:`predict` for several curves (``xs``: one x array per curve, default the
+    curves' x). For the continuum, curves with the same number of points, w and dim are
+    evaluated in one ``vmap`` over (x, h): one traced profile instead of one per thickness,
+    which cuts the compilation time of a joint fit several-fold."""
+    curves = tuple(curves)
+    xs = [c.x for c in curves] if xs is None else list(xs)
+    if model.forward == "lattice":
+        return [predict(model, th, c, x) for c, x in zip(curves, xs, strict=True)]
+    phys = physical(model, th)
+    groups: dict = {}
+    for i, (c, x) in enumerate(zip(curves, xs, strict=True)):
+        groups.setdefault((int(np.shape(x)[0]), c.w, c.dim), []).append(i)
+    out: list = [None] * len(curves)
+    for idx in groups.values():
+        c0 = curves[idx[0]]
+        X = jnp.stack([jnp.asarray(xs[i], jnp.float64) for i in idx])
+        H = jnp.asarray([curves[i].h for i in idx], jnp.float64)
+        P = jax.vmap(lambda x, h, c0=c0: _continuum_profile(model, phys, c0, x, h))(X, H)
+        for j, i in enumerate(idx):
+            out[i] = phys["amplitude"] * P[j]
+    return out
 
 
 def check_curves(model: FitModel, curves) -> tuple[MeasuredCurve, ...]:
