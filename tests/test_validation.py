@@ -132,3 +132,14 @@ def test_cli_3d_has_floor_y(tmp_path):
     assert main(["run", "cubic-small", "--out", str(tmp_path), "--no-figures"]) == 0
     res = json.loads((tmp_path / "result.json").read_text())
     assert len(res["floor"]["y"]) == 121
+
+
+def test_every_builtin_scene_loads():
+    names = jl.list_scenes()
+    assert {"paper-fig1", "paper-fig2", "paper-fig5", "paper-fig7", "paper-fig8",
+            "paper-fig11", "paper-fig12", "paper-fig12-deep", "paper-layers",
+            "paper-support"} <= set(names)
+    for name in names:
+        scene = jl.load_scene(name)
+        assert scene.name == name
+        jl.build_model(scene)
