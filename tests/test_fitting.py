@@ -60,7 +60,7 @@ def test_continuum_joint_fit_recovers_k_ratio(continuum_fit):
     assert abs(r / 2.5 - 1) < 0.02
     assert abs(r - 2.5) < 3 * s
     assert s / 2.5 < 0.0067          # 2 % is > 3 sigma: the test can resolve the target
-    assert 0.8 < res.chi2_dof < 1.2  # noise model = error bars
+    assert abs(res.chi2_dof - 1) < 4 * np.sqrt(2 / res.dof)  # noise model = error bars
     assert abs(float(res.params["amplitude"]) - 1) < 3 * float(res.uncertainty["amplitude"])
     assert abs(float(res.params["shift"])) < 3 * float(res.uncertainty["shift"])
     # loss history: decreasing from the start value to the optimum, recorded per step
@@ -124,7 +124,7 @@ def test_lattice_fit_recovers_k_ratio_from_lattice_data():
     assert res.status == "converged"
     assert abs(r / 2.5 - 1) < 0.02
     assert abs(r - 2.5) < 3 * s
-    assert 0.8 < res.chi2_dof < 1.2
+    assert abs(res.chi2_dof - 1) < 4 * np.sqrt(2 / res.dof)
     assert abs(float(res.params["shift"])) < 3 * float(res.uncertainty["shift"])
     # the lattice of each curve is the template with the curve's number of rows
     for c in curves:
