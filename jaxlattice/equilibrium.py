@@ -344,6 +344,15 @@ def _entry(scene: Scene, cfg: SolverConfig):
     return functools.partial(_equilibrium_jit, scene=scene, cfg=cfg)
 
 
+def _with_solver(scene: Scene, solver: dict) -> Scene:
+    """The scene with ``[solver]`` keys overridden (validated like a scene file)."""
+    if not solver:
+        return scene
+    from .scene import replace
+
+    return replace(scene, solver=solver)
+
+
 def equilibrium(scene, params: dict | None = None, **solver) -> Equilibrium:
     """The equilibrium of ``scene`` as a differentiable function of ``params``.
 
@@ -358,10 +367,10 @@ def equilibrium(scene, params: dict | None = None, **solver) -> Equilibrium:
     with the result (``status_code``), see :func:`floor_reaction_z` for refusing gradients at
     unconverged solutions.
     """
-    scene = load_scene(scene)
+    scene = _with_solver(load_scene(scene), solver)
     model, _ = build_model(scene)
     theta = resolve_params(scene, params, model)
-    return _entry(scene, solver_config(scene, **solver))(model, theta)
+    return _entry(scene, solver_config(scene))(model, theta)
 
 
 def floor_reaction_z(scene, params: dict | None = None, **solver) -> jax.Array:
@@ -402,10 +411,10 @@ def solve(scene, params: dict | None = None, **solver) -> Equilibrium:
       >>> eq.status, eq.floor_x.shape
       ('converged', (41,))
     """
-    scene = load_scene(scene)
+    scene = _with_solver(load_scene(scene), solver)
     model, _ = build_model(scene)
     theta = resolve_params(scene, params, model)
-    cfg = solver_config(scene, **solver)
+    cfg = solver_config(scene)
     key = (scene, cfg, jax.tree_util.tree_structure(theta),
            tuple(np.shape(v) for v in jax.tree_util.tree_leaves(theta)))
     t0 = time.perf_counter()

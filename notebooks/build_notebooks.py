@@ -1,0 +1,200 @@
+"""Writes the notebooks of this folder from their cell sources (run: python build_notebooks.py).
+
+Keeping the sources here makes the notebooks reviewable as code; the .ipynb files are
+committed without outputs and executed top to bottom by the test suite
+(tests/test_notebooks.py)."""
+
+import os
+
+import nbformat as nbf
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+NOTEBOOKS = {}
+
+
+def notebook(name):
+    def deco(fn):
+        NOTEBOOKS[name] = fn
+        return fn
+    return deco
+
+
+def md(s):
+    return nbf.v4.new_markdown_cell(s.strip())
+
+
+def code(s):
+    return nbf.v4.new_code_cell(s.strip())
+
+
+@notebook("02_micro_to_macro")
+def _():
+    return [
+        md("""
+# From micro- to macro-elasticity
+
+Goldenberg & Goldhirsch's central claim: the small-scale response of a harmonic lattice
+(*microelasticity*) departs from continuum elasticity, and the departure vanishes with
+depth. We measure it: the floor stress below a point force on triangular lattices of 3 to 33
+layers, against the finite-slab solutions of continuum elasticity (rough and frictionless
+floor) and the half plane. Units: lattice spacing d, unit force; stress positive in
+compression."""),
+        code("""
+import numpy as np
+import matplotlib.pyplot as plt
+import jaxlattice as jl
+import jaxlattice.continuum as jc
+from jaxlattice.paper import floor_profile_vs_depth"""),
+        md("""
+One lattice first. `method="linear"` is the exact sparse solve of the linear response; the
+floor reactions sum to the load."""),
+        code("""
+eq = jl.solve({"lattice": {"width": 125, "layers": 9}}, method="linear")
+print(eq.status, "sum of floor reactions:", float(eq.floor_reaction_z.sum()))
+x = np.linspace(-20, 20, 401)
+p = jl.floor_profile(eq, x, w=1.0)          # reactions smeared with a Gaussian of width d
+pc = jc.floor_profile(x, eq.height, jc.isotropic(nu=0.25), floor="rough", w=1.0)
+plt.plot(x / eq.height, p * eq.height, label="lattice, 9 layers")
+plt.plot(x / eq.height, pc * eq.height, "k--", label="continuum, rough floor")
+plt.xlabel("$x/h$"); plt.ylabel(r"$h\\,\\sigma_{zz}$"); plt.legend();"""),
+        md("""
+Now the sweep over depth. The relative L2 distance of the lattice profile from the
+rough-floor slab falls roughly like d/h; most of it is an effective thickness h + 0.27 d."""),
+        code("""
+res = floor_profile_vs_depth([3, 5, 9, 17, 33])
+for r in res:
+    print(f"{r['rows']:3d} layers  h = {r['h']:5.2f}  lattice P(0)h = {r['P0h']:.3f}  "
+          f"continuum {r['P0h_continuum']:.3f}  L2 = {r['l2']:.3f}")
+h = np.array([r["h"] for r in res]); l2 = np.array([r["l2"] for r in res])
+slope = np.polyfit(np.log(h), np.log(l2), 1)[0]
+print(f"log-log slope of L2 vs h: {slope:.2f}")"""),
+        code("""
+fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.8))
+for r in res:
+    a.plot(r["xs"] / r["h"], r["profile"] * r["h"], label=f"{r['rows']} layers")
+for f, ls in (("rough", "-"), ("frictionless", "--"), ("half-space", ":")):
+    a.plot(res[-1]["xs"] / res[-1]["h"], res[-1]["continuum"][f] * res[-1]["h"], "k", ls=ls, lw=1, label=f)
+a.set_xlim(-2.5, 2.5); a.set_xlabel("$x/h$"); a.set_ylabel(r"$h\\,\\sigma_{zz}$"); a.legend(fontsize=7)
+b.loglog(h, l2, "o-", label="lattice vs rough slab")
+b.loglog(h, l2[0] * h[0] / h, "k--", label="$\\\\propto d/h$")
+b.set_xlabel("$h/d$"); b.set_ylabel("relative L2 distance"); b.legend();"""),
+        md("""
+The same holds in 3D for the simple cubic lattice with equal nearest and next-nearest springs
+(macroscopically isotropic, Kittel): see `jaxlattice.paper.cubic_profiles` and
+`jaxlattice reproduce --only fig11 fig12`."""),
+    ]
+
+
+@notebook("03_anisotropy_and_layers")
+def _():
+    return [
+        md("""
+# Anisotropy and layers
+
+Two ways to widen or narrow the floor response without leaving elasticity: anisotropic
+springs (K2/K1, oblique vs horizontal bonds) and moduli that vary with depth, or a soft
+support. Continuum first (fast, differentiable), then the lattice."""),
+        code("""
+import numpy as np
+import matplotlib.pyplot as plt
+import jax
+import jaxlattice as jl
+import jaxlattice.continuum as jc"""),
+        md("""
+The continuum anisotropic slab for the triangular lattice's moduli (REFERENCE: double peak
+beyond K2/K1 = 2.86 on a rough floor, 4 in the half plane)."""),
+        code("""
+x = np.linspace(-2.5, 2.5, 501)
+for r in [0.25, 1, 2, 3, 6, 20]:
+    p = jc.anisotropic_floor_profile(x, 1.0, r, floor="rough")
+    plt.plot(x, p, label=f"K2/K1 = {r}  ({'double' if jc.is_double_peaked(x, p) else 'single'})")
+plt.xlabel("$x/h$"); plt.ylabel(r"$h\\,\\sigma_{zz}$"); plt.legend(fontsize=7);"""),
+        md("""
+Gradients come for free: how the peak stress changes with K2/K1."""),
+        code("""
+dP0 = jax.grad(lambda r: jc.anisotropic_floor_profile(0.0, 1.0, r, floor="rough"))
+print("dP(0)/d(K2/K1) at 1:", float(dP0(1.0)))"""),
+        md("""
+The lattice, 20 layers: narrower for K2/K1 < 1, wider above, double-peaked for large K2/K1."""),
+        code("""
+from jaxlattice.paper import anisotropy_profiles
+res = anisotropy_profiles([0.5, 1.0, 2.0, 8.0], rows=20, factor=4.0)
+for r in res:
+    plt.plot(r["xs"] / r["h"], r["profile"] * r["h"], label=f"K2/K1 = {r['ratio']}: FWHM/h = {r['fwhm']:.2f}")
+plt.xlim(-2, 2); plt.xlabel("$x/h$"); plt.ylabel(r"$h\\,\\sigma_{zz}$"); plt.legend(fontsize=7);"""),
+        md("""
+Layers and support rigidity (the paper's last paragraph): moduli falling or growing with
+depth make the profile narrower or wider than the homogeneous slab; a softer support widens
+it."""),
+        code("""
+from jaxlattice.paper import layered_profiles
+res = layered_profiles(rows=12, factor=4.0)
+for name, r in res["layers"].items():
+    print(f"{name:20s} FWHM/h lattice {r['fwhm']:.3f}   layered continuum {r['fwhm_continuum']:.3f}")
+for kf, r in res["support"].items():
+    print(f"floor stiffness {kf:6g} k: FWHM/h = {r['fwhm']:.3f}")"""),
+    ]
+
+
+@notebook("05_speed_accuracy")
+def _():
+    return [
+        md("""
+# The speed-accuracy trade
+
+Every knob that trades one for the other, measured on the paper's lattice: the solver
+(exact sparse direct, conjugate gradients, L-BFGS), the tolerance, the dtype. Errors are of
+the floor reactions against the exact direct solve. Full-size numbers:
+`experiments/speed_accuracy.py` and `experiments/bench_equilibrium.py` (results in
+`experiments/results/`)."""),
+        code("""
+import time
+import numpy as np
+import matplotlib.pyplot as plt
+import jaxlattice as jl
+
+scene = jl.load_scene("paper-fig1")
+ref = jl.solve(scene, method="linear")
+def err(eq):
+    return float(np.max(np.abs(eq.floor_reaction_z - ref.floor_reaction_z)) / np.max(ref.floor_reaction_z))"""),
+        code("""
+rows = []
+for method, tols in (("lbfgs", [1e-2, 1e-4, 1e-6, 1e-8, 1e-10]), ("cg", [1e-4, 1e-6, 1e-8, 1e-10])):
+    for tol in tols:
+        jl.solve(scene, method=method, tol=tol)                # compile
+        t = time.perf_counter(); eq = jl.solve(scene, method=method, tol=tol); t = time.perf_counter() - t
+        rows.append((method, tol, t, err(eq), int(eq.iterations)))
+t = time.perf_counter(); jl.solve(scene, method="linear"); rows.append(("linear", 0, time.perf_counter() - t, 0.0, 1))
+for r in rows:
+    print(f"{r[0]:7s} tol {r[1]:7.0e}  {r[2]*1e3:8.2f} ms  error {r[3]:.1e}  iterations {r[4]}")"""),
+        code("""
+for method, mk in (("lbfgs", "o-"), ("cg", "s-")):
+    rr = [r for r in rows if r[0] == method]
+    plt.loglog([r[2] for r in rr], [max(r[3], 1e-16) for r in rr], mk, label=method)
+lin = rows[-1]
+plt.axvline(lin[2], color="k", ls="--", label="linear (exact)")
+plt.xlabel("solve time (s)"); plt.ylabel("relative error of floor reactions"); plt.legend();"""),
+        md("""
+float32 halves memory and is what a GPU likes; it reaches its precision floor and says so
+(status `stalled`, with the residual it got to)."""),
+        code("""
+eq32 = jl.solve(scene, dtype="float32", tol=1e-9)
+print(eq32.status, "residual", float(eq32.residual), "error", err(eq32))"""),
+        md("""
+Recommendation for linear scenes: `method = "linear"` (exact, fastest here); `cg` where a
+jittable, GPU-friendly path is wanted; L-BFGS for nonlinear and one-sided springs."""),
+    ]
+
+
+def main():
+    for name, fn in NOTEBOOKS.items():
+        nb = nbf.v4.new_notebook()
+        nb.cells = fn()
+        nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3",
+                                     "language": "python"}
+        nbf.write(nb, os.path.join(HERE, f"{name}.ipynb"))
+        print("wrote", name)
+
+
+if __name__ == "__main__":
+    main()
