@@ -98,7 +98,6 @@ support. Continuum first (fast, differentiable), then the lattice."""),
 import numpy as np
 import matplotlib.pyplot as plt
 import jax
-import jaxlattice as jl
 import jaxlattice.continuum as jc"""),
         md("""
 The continuum anisotropic slab for the triangular lattice's moduli (REFERENCE: double peak
