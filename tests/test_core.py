@@ -260,3 +260,18 @@ def test_preconditioned_lbfgs_agrees():
     b = jl.solve(scene, method="linear")
     assert a.status == "converged"
     np.testing.assert_allclose(a.floor_reaction_z, b.floor_reaction_z, atol=1e-9)
+
+
+@pytest.mark.parametrize("backend", ["superlu", "cholmod"])
+def test_direct_backends_agree(backend, monkeypatch, ref_solve):
+    import jaxlattice.solvers as S
+
+    if backend == "cholmod":
+        pytest.importorskip("sksparse.cholmod")
+    monkeypatch.setattr(S, "DIRECT_BACKEND", backend)
+    monkeypatch.setattr(S, "_FACTORS", type(S._FACTORS)())
+    eq = jl.solve({"lattice": {"kind": "cubic", "width": 7, "layers": 4},
+                   "solver": {"method": "linear"}})
+    lat = jl.cubic(7, 7, 4)
+    _, R = ref_solve(lat, np.ones(lat.n_bonds), _fixed(lat), _point_load(lat))
+    np.testing.assert_allclose(eq.floor_reaction_z, R[lat.row == 0, 2], atol=1e-12)
