@@ -136,10 +136,11 @@ def residuals(th: dict, model: fm.FitModel, curves) -> jax.Array:
     return jnp.concatenate(out)
 
 
-def loss(th: dict, model: fm.FitModel, curves) -> jax.Array:
-    """chi2 + smoothness penalty (see module docstring)."""
+def loss(th: dict, model: fm.FitModel, curves, weight=None) -> jax.Array:
+    """chi2 + smoothness penalty (see module docstring); ``weight`` overrides
+    ``model.smoothness`` (may be traced)."""
     r = residuals(th, model, curves)
-    p = fm.penalty_residuals(model, th)
+    p = fm.penalty_residuals(model, th, weight)
     return jnp.sum(r**2) + jnp.sum(p**2)
 
 
@@ -151,7 +152,10 @@ def gauss_newton(th: dict, model: fm.FitModel, curves, *, scale: float = 1.0, ja
     Degenerate directions (a singular J^T J) get infinite sigma and a warning.
     """
     flat, unravel = ravel_pytree(th)
-    J = np.asarray(_finish(th, tuple(curves), model=model)[2] if jac is None else jac)
+    if jac is None:
+        jac = _finish(th, tuple(curves), jnp.asarray(model.smoothness),
+                      model=_static(model))[2]
+    J = np.asarray(jac)
     A = J.T @ J
     evals, evecs = np.linalg.eigh(A)
     top = max(float(evals.max(initial=0.0)), 1e-300)
@@ -186,10 +190,16 @@ def _optimizer(cfg):
     return optax.adam(optax.exponential_decay(lr, transition_steps=200, decay_rate=0.5))
 
 
+def _static(model: fm.FitModel) -> fm.FitModel:
+    """The model as a compile-time key: the smoothness weight travels as a traced argument,
+    so a scan over weights compiles once."""
+    return dataclasses.replace(model, smoothness=0.0)
+
+
 @functools.partial(jax.jit, static_argnames=("model", "cfg"))
-def _step(th, state, curves, *, model, cfg):
+def _step(th, state, curves, weight, *, model, cfg):
     opt = _optimizer(cfg)
-    fun = lambda t: loss(t, model, curves)
+    fun = lambda t: loss(t, model, curves, weight)
     if cfg[0] == "lbfgs":
         value, grad = optax.value_and_grad_from_state(fun)(th, state=state)
         upd, state = opt.update(grad, state, th, value=value, grad=grad, value_fn=fun)
@@ -200,18 +210,14 @@ def _step(th, state, curves, *, model, cfg):
 
 
 @functools.partial(jax.jit, static_argnames=("model",))
-def _loss(th, curves, *, model):
-    return loss(th, model, curves)
-
-
-@functools.partial(jax.jit, static_argnames=("model",))
-def _finish(th, curves, *, model):
+def _finish(th, curves, weight, *, model):
     """Predictions per curve, the stacked residuals (r, rho) and their Jacobian (flat th)."""
     flat, unravel = ravel_pytree(th)
 
     def stacked(f):
         t = unravel(f)
-        return jnp.concatenate([residuals(t, model, curves), fm.penalty_residuals(model, t)])
+        return jnp.concatenate([residuals(t, model, curves),
+                                fm.penalty_residuals(model, t, weight)])
 
     preds = tuple(fm.predict_many(model, th, curves))
     return preds, stacked(flat), jax.jacfwd(stacked)(flat)
@@ -263,6 +269,7 @@ def fit(curves, model: fm.FitModel, params0: dict | None = None, *, optimizer: s
 
     cfg = (optimizer, float(learning_rate))
     opt = _optimizer(cfg)
+    key, weight = _static(model), jnp.asarray(model.smoothness, jnp.float64)
     from tqdm.auto import tqdm
 
     # strong dtypes everywhere, so that the second step does not compile again
@@ -277,7 +284,7 @@ def fit(curves, model: fm.FitModel, params0: dict | None = None, *, optimizer: s
                leave=False)
     try:
         for k in range(max_steps):
-            new, state, value, grad = _step(th, state, curves, model=model, cfg=cfg)
+            new, state, value, grad = _step(th, state, curves, weight, model=key, cfg=cfg)
             value = float(value)
             gnorm = float(optax.tree.norm(grad)) if hasattr(optax, "tree") else float(
                 optax.global_norm(grad))
@@ -315,7 +322,7 @@ def fit(curves, model: fm.FitModel, params0: dict | None = None, *, optimizer: s
     steps = len(hist)
 
     t1 = time.perf_counter()
-    preds_all, r_all, J = _finish(th, curves, model=model)
+    preds_all, r_all, J = _finish(th, curves, weight, model=key)
     r_all = np.asarray(r_all)
     chi2 = float(np.sum(r_all[:n_points] ** 2))
     total = float(np.sum(r_all**2))

@@ -301,12 +301,14 @@ def physical(model: FitModel, th: dict) -> dict:
     return out
 
 
-def penalty_residuals(model: FitModel, th: dict) -> jax.Array:
-    """``sqrt(smoothness) * diff(log f)`` ``(G-1,)`` (empty for anisotropy or weight 0): the
-    loss adds their sum of squares."""
-    if model.kind != "layers" or model.n_groups < 2 or model.smoothness == 0:
+def penalty_residuals(model: FitModel, th: dict, weight=None) -> jax.Array:
+    """``sqrt(weight) * diff(log f)`` ``(G-1,)``, weight = ``model.smoothness`` unless given
+    (it may be traced): the loss adds their sum of squares. Empty for the anisotropy model
+    and for one group."""
+    if model.kind != "layers" or model.n_groups < 2:
         return jnp.zeros((0,), jnp.float64)
-    return math.sqrt(model.smoothness) * jnp.diff(_log_factors(model, th))
+    w = model.smoothness if weight is None else weight
+    return jnp.sqrt(jnp.asarray(w, jnp.float64)) * jnp.diff(_log_factors(model, th))
 
 
 def param_names(th: dict) -> tuple[str, ...]:
