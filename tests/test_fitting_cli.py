@@ -1,0 +1,101 @@
+"""``jaxlattice fit`` / ``run_fit``: fit.json keys and values, figure files, exit codes."""
+
+import argparse
+import json
+
+import numpy as np
+import pytest
+
+import jaxlattice as jl
+import jaxlattice.continuum as jc
+from jaxlattice.cli import main
+from jaxlattice.fitting import data
+from jaxlattice.fitting.cli import run_fit
+
+REQUIRED = ("params", "uncertainty", "loss", "status", "history", "data", "fit", "chi2_dof",
+            "covariance", "model")
+
+
+def _args(**kw):
+    base = dict(data=None, scene=None, model="anisotropy", forward="continuum", out=None,
+                optimizer="lbfgs", n_layers=4, smoothness=0.0, max_steps=200)
+    base.update(kw)
+    return argparse.Namespace(**base)
+
+
+@pytest.fixture(scope="module")
+def lattice_csv(tmp_path_factory):
+    """Two lattice curves (K2/K1 = 2, rows 6 and 8, width 21) with 1 % noise, as a CSV."""
+    rng = np.random.default_rng(11)
+    curves = []
+    for rows in (6, 8):
+        eq = jl.solve({"lattice": {"width": 21, "layers": rows},
+                       "springs": {"k_oblique": 2.0}, "solver": {"method": "linear"}})
+        x = np.linspace(-9.0, 9.0, 61)
+        p = np.asarray(jl.floor_profile(eq, x, w=1.0))
+        sd = 0.01 * p.max()
+        curves.append(data.make_curve(x, p + rng.normal(0, sd, x.size), h=eq.height, error=sd,
+                                      w=1.0))
+    path = tmp_path_factory.mktemp("cli") / "lattice.csv"
+    data.write_curves(path, curves, source="synthetic: test_fitting_cli lattice K2/K1 = 2")
+    scene = path.parent / "small.toml"
+    scene.write_text('[lattice]\nkind = "triangular"\nwidth = 21\nlayers = 6\n'
+                     '[solver]\nmethod = "linear"\n')
+    return path, scene
+
+
+def test_run_fit_lattice_writes_fit_json_and_figure(lattice_csv, tmp_path):
+    path, scene = lattice_csv
+    out = tmp_path / "out"
+    rc = run_fit(_args(data=str(path), scene=str(scene), forward="lattice", out=str(out)))
+    assert rc == 0
+    js = json.loads((out / "fit.json").read_text())
+    for key in REQUIRED:
+        assert key in js, key
+    assert js["status"] == "converged"
+    assert set(js["params"]) == set(js["uncertainty"]) >= {"k_ratio", "amplitude", "shift"}
+    r, s = js["params"]["k_ratio"], js["uncertainty"]["k_ratio"]
+    print(f"CLI lattice fit: K2/K1 = {r:.4f} +- {s:.4f} (true 2)")
+    assert abs(r - 2.0) < 3 * s and s < 0.1
+    assert js["model"]["nuisance"] == ["amplitude", "shift"]   # lattice: no thickness offset
+    assert [e["layers"] for e in js["lattice"]] == [6, 8]
+    assert len(js["data"]) == 2 and len(js["fit"]) == 2
+    assert len(js["fit"][0]["stress"]) == len(js["data"][0]["x"]) == 61
+    assert len(js["history"]["loss"]) == js["steps"]
+    assert js["loss"] == pytest.approx(min(js["history"]["loss"]), rel=1e-9)
+    for ext in ("png", "pdf"):
+        assert (out / f"fit.{ext}").stat().st_size > 10_000
+
+
+def test_cli_main_continuum_layers_and_exit_codes(tmp_path, capsys):
+    """Through the real command line: the layered continuum model on a continuum two-layer
+    stack; ``max_steps`` too small gives exit code 2 with the outputs still written; a bad
+    file gives exit code 1 and a message naming the line."""
+    base = jc.triangular_moduli(1.0, 1.0)
+    curves = []
+    for h in (4.0, 8.0):
+        x = np.linspace(-2.5 * h, 2.5 * h, 41)
+        p = np.asarray(jc.layered_floor_profile(x, jc.layers_from_factors(h, base, [2.0, 0.5]),
+                                                "rough", w=1.0))
+        curves.append(data.make_curve(x, p, h=h, error=0.002, w=1.0))
+    path = data.write_curves(tmp_path / "layers.csv", curves,
+                             source="synthetic: continuum two-layer stack, factors 2, 0.5")
+    out = tmp_path / "out"
+    rc = main(["fit", str(path), "--model", "layers", "--forward", "continuum", "--n-layers",
+               "2", "--out", str(out), "--max-steps", "300"])
+    assert rc == 0
+    js = json.loads((out / "fit.json").read_text())
+    f = np.asarray(js["params"]["layer_factors"])
+    print(f"CLI layers: factors {f}, offset {js['params']['thickness_offset']:.2e}")
+    np.testing.assert_allclose(f, [2.0, 0.5], rtol=1e-4)     # noise-free: exact
+    assert "thickness_offset" in js["model"]["nuisance"]       # two thicknesses, continuum
+    assert abs(js["params"]["thickness_offset"]) < 1e-4
+    assert len(js["uncertainty"]["layer_factors"]) == 2
+    rc = main(["fit", str(path), "--model", "layers", "--forward", "continuum", "--n-layers",
+               "2", "--out", str(tmp_path / "short"), "--max-steps", "2"])
+    assert rc == 2
+    assert json.loads((tmp_path / "short" / "fit.json").read_text())["status"] == "max_steps"
+    bad = tmp_path / "bad.csv"
+    bad.write_text("# h: 4\nx,stress\n0,1\n1,oops\n")
+    assert main(["fit", str(bad), "--out", str(tmp_path / "bad")]) == 1
+    assert "line 4" in capsys.readouterr().err
