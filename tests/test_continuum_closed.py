@@ -95,8 +95,9 @@ def test_transfer_functions_large_k_underflow_cleanly():
 
 def test_gradients_at_zero_are_finite():
     for f in (lambda k: jc.g_rough(k, KAPPA), jc.g_frictionless):
-        assert np.isfinite(float(jax.grad(f)(0.0)))
-        assert np.isfinite(float(jax.grad(jax.grad(f))(0.0)))
+        d1, d2 = jax.jit(lambda k, f=f: (jax.grad(f)(k), jax.grad(jax.grad(f))(k)))(0.0)
+        assert np.isfinite(float(d1)) and np.isfinite(float(d2))
+        assert abs(float(d1)) < 1e-12  # g is even in k: g'(0) = 0
 
 
 # ---------------------------------------------------------------- REFERENCE.md table
@@ -296,7 +297,7 @@ def test_gradients_vs_finite_differences(floor):
         return jc.floor_profile(x, h, jc.isotropic(nu=nu), floor, width=L, w=w, n_terms=256)
 
     args = (1.2, 0.3, 9.0, 0.2)
-    jac = jax.jit(jax.jacfwd(prof, argnums=(0, 1, 2, 3)))(*args)
+    jac = jax.jit(jax.jacfwd(prof, argnums=(0, 1, 2, 3)))(*args)  # closed forms: cheap
     for i, eps in enumerate((1e-5, 1e-5, 1e-4, 1e-5)):
         def f(v, i=i):
             a = list(args)

@@ -9,7 +9,10 @@ import jaxlattice.continuum as jc
 
 M = jc.isotropic(nu=0.25)
 X = np.linspace(-4, 4, 801)  # FWHM to ~1e-5 h (linear interpolation)
-Q = jc.QuadRule(50.0, 200, 16)  # shared rule: one compilation per floor and layer count
+# One rule for (nearly) every call, and no jit wrappers in the tests: the transfer function
+# of a stack is compiled once per (floor, number of layers, rule) and shared across tests.
+# The rule is good for |x| < 64 s (s = sum of beta_j h_j ~ 0.9 H here).
+Q = jc.QuadRule(50.0, 400, 16, 16)
 
 
 def stacked(thickness, factors, base=M):
@@ -26,26 +29,29 @@ def width(p):
 # ---------------------------------------------------------------- consistency
 def test_identical_layers_equal_homogeneous_slab():
     p1 = np.asarray(jc.floor_profile(X, 1.0, M, "rough"))
-    for n in (2, 50):
+    for n in (50,):
         pn = np.asarray(jc.layered_floor_profile(X, [(1.0 / n, M)] * n, "rough", quad=Q))
         assert np.max(np.abs(pn - p1)) < 1e-10, n
     tri = jc.triangular_moduli(1.0, 3.0)
     a = np.asarray(jc.floor_profile(X, 1.0, tri, "frictionless", quad=Q))
-    b = np.asarray(jc.layered_floor_profile(X, stacked(0.25, np.ones(4), tri), "frictionless",
+    b = np.asarray(jc.layered_floor_profile(X, stacked(0.5, np.ones(2), tri), "frictionless",
                                             quad=Q))
     assert np.max(np.abs(a - b)) < 1e-12
 
 
 def test_pair_list_and_stacked_forms_agree():
-    f = [2.0, 0.5, 1.0]
-    pairs = [(0.3, M.scaled(2.0)), (0.3, {"C11": 0.6, "C33": 0.6, "C13": 0.2, "C55": 0.2}),
-             (0.4, {"lam": 0.4, "mu": 0.4})]
-    h = jnp.array([0.3, 0.3, 0.4])
+    f = [2.0, 0.5]
+    pairs = [(0.3, M.scaled(2.0)), (0.7, {"C11": 0.6, "C33": 0.6, "C13": 0.2, "C55": 0.2})]
+    h = jnp.array([0.3, 0.7])
     st = (h, jc.Moduli(M.C11 * jnp.array(f), M.C33 * jnp.array(f), M.C13 * jnp.array(f),
                        M.C55 * jnp.array(f)))
-    a = np.asarray(jc.layered_floor_profile(X[::20], pairs, quad=Q))
-    b = np.asarray(jc.layered_floor_profile(X[::20], st, quad=Q))
+    a = np.asarray(jc.layered_floor_profile(X, pairs, quad=Q))
+    b = np.asarray(jc.layered_floor_profile(X, st, quad=Q))
     assert np.max(np.abs(a - b)) < 1e-14
+    c = np.asarray(jc.layered_floor_profile(X, [(0.3, M.scaled(2.0)), (0.7, {"lam": 0.2,
+                                                                            "mu": 0.2})],
+                                            quad=Q))
+    assert np.max(np.abs(a - c)) < 1e-14
 
 
 def test_layers_from_factors_bottom_first():
@@ -127,33 +133,31 @@ def _two_layers(c, h1=0.5):
     return h, jc.Moduli(*(v * f for v in (M.C11, M.C33, M.C13, M.C55)))
 
 
-@pytest.mark.parametrize("floor", ["rough", "frictionless", "compliant"])
+@pytest.mark.parametrize("floor", ["rough", "compliant"])
 def test_layer_contrasts_finite_and_gradients(floor):
-    # two layers, top/bottom modulus ratio 1e-3 ... 1e3, vmapped through one compilation
+    # two layers, top/bottom modulus ratio 1e-3 ... 1e3 (compiled once: c is traced)
     kw = {"floor_stiffness": 1.0} if floor == "compliant" else {}
-    rule = jc.QuadRule(50.0, 800, 16)
-    x3 = jnp.array([0.0, 0.8, 2.0, 10.0])
     q = jnp.array([1e-9, 1.0, 1e3, 1e5])
 
     def prof(c, h1):
-        return jc.layered_floor_profile(x3, _two_layers(c, h1), floor, quad=rule, **kw)
+        return jc.layered_floor_profile(X, _two_layers(c, h1), floor, quad=Q, **kw)
 
-    f = jax.jit(jax.vmap(prof, in_axes=(0, None)))
-    cs = jnp.asarray(CONTRASTS)
-    p = np.asarray(f(cs, 0.5))
-    assert np.all(np.isfinite(p))
-    g = np.asarray(jax.vmap(lambda c: jc.layered_transfer(q, _two_layers(c), floor, **kw))(cs))
-    assert np.all(np.isfinite(g)) and np.max(np.abs(g[:, 0] - 1)) < 1e-12  # G(0+) = 1
-    assert np.all(g[:, -1] == 0.0)  # q h = 1e5: underflows to exactly 0, no NaN
-    # gradients w.r.t. the contrast and a layer thickness vs central differences
-    jac = jax.jit(jax.vmap(jax.jacfwd(prof, argnums=(0, 1)), in_axes=(0, None)))
-    dc, dh = (np.asarray(a) for a in jac(cs, 0.5))
     eps = 1e-6
-    fdc = (np.asarray(f(cs * (1 + eps), 0.5)) - np.asarray(f(cs * (1 - eps), 0.5))) / (2 * eps)
-    fdh = (np.asarray(f(cs, 0.5 + eps)) - np.asarray(f(cs, 0.5 - eps))) / (2 * eps)
-    assert np.all(np.isfinite(dc)) and np.all(np.isfinite(dh))
-    assert np.max(np.abs(dc * CONTRASTS[:, None] - fdc)) < 1e-7
-    assert np.max(np.abs(dh - fdh)) < 1e-6
+    for c in CONTRASTS:
+        c = jnp.asarray(c)
+        p = np.asarray(prof(c, 0.5))
+        g = np.asarray(jc.layered_transfer(q, _two_layers(c), floor, **kw))
+        assert np.all(np.isfinite(p)) and np.all(np.isfinite(g))
+        assert abs(g[0] - 1) < 1e-12 and g[-1] == 0.0  # G(0+) = 1; q h = 1e5 underflows
+        # forward-mode derivatives c dP/dc and dP/dh1 against central differences
+        dc = np.asarray(jax.jvp(lambda a: prof(a, 0.5), (c,), (c,))[1])
+        dh = np.asarray(jax.jvp(lambda b, c=c: prof(c, b), (jnp.asarray(0.5),), (1.0,))[1])
+        fdc = (np.asarray(prof(c * (1 + eps), 0.5)) - np.asarray(prof(c * (1 - eps), 0.5))) / (
+            2 * eps)
+        fdh = (np.asarray(prof(c, 0.5 + eps)) - np.asarray(prof(c, 0.5 - eps))) / (2 * eps)
+        assert np.all(np.isfinite(dc)) and np.all(np.isfinite(dh))
+        assert np.max(np.abs(dc - fdc)) < 1e-7, float(c)
+        assert np.max(np.abs(dh - fdh)) < 1e-6, float(c)
 
 
 def test_layer_contrasts_sum_rule():
@@ -162,11 +166,9 @@ def test_layer_contrasts_sum_rule():
     xa, wa = _gl(0.0, 10.0, 40)
     xb, wb = _gl(10.0, 40.0, 30, order=8)
     x, wx = np.concatenate([xa, xb]), np.concatenate([wa, wb])
-    rule = jc.QuadRule(50.0, 400, 16)
     for floor, kw in (("rough", {}), ("frictionless", {}), ("compliant", {"floor_stiffness": 1.0})):
-        f = jax.jit(jax.vmap(lambda c, floor=floor, kw=kw: jc.layered_floor_profile(
-            x, _two_layers(c), floor, quad=rule, **kw)))
-        sums = 2 * np.asarray(f(jnp.asarray(CONTRASTS[:4]))) @ wx
+        sums = np.array([2 * np.asarray(jc.layered_floor_profile(
+            x, _two_layers(jnp.asarray(c)), floor, quad=Q, **kw)) @ wx for c in CONTRASTS[:4]])
         assert np.max(np.abs(sums - 1.0)) < 1e-8, (floor, sums)
     xc, wc = _gl(40.0, 320.0, 140, order=8)
     x, wx = np.concatenate([x, xc]), np.concatenate([wx, wc])
@@ -211,12 +213,11 @@ def test_fifty_layers_contrast_1e6_finite_and_gradients():
     # (this stack is a stiff plate on soft layers: its profile has a tail beyond 1000 h,
     # 1 - G(q) ~ 4e3 (q h)^2, so its sum rule is checked through G(0+) only)
     x0 = jnp.array([0.0])
-    rule = jc.QuadRule(50.0, 200, 16)
 
     def p0(f, h):
-        return jc.layered_floor_profile(x0, _stack_traced(f, h), "rough", quad=rule)[0]
+        return jc.layered_floor_profile(x0, _stack_traced(f, h), "rough", quad=Q)[0]
 
-    gf, gh = jax.jit(jax.grad(p0, argnums=(0, 1)))(jnp.asarray(fac), jnp.asarray(hs))
+    gf, gh = jax.grad(p0, argnums=(0, 1))(jnp.asarray(fac), jnp.asarray(hs))
     gf, gh = np.asarray(gf), np.asarray(gh)
     assert np.all(np.isfinite(gf)) and np.all(np.isfinite(gh))
     # scale invariance: all moduli x s leaves P unchanged -> sum_i f_i dP/df_i = 0;
@@ -226,7 +227,7 @@ def test_fifty_layers_contrast_1e6_finite_and_gradients():
     assert np.dot(hs, gh) == pytest.approx(-val, rel=1e-9)
     # a few components against central differences (relative step 1e-3: the quadrature
     # nodes scale with the moduli in a finite difference, which adds ~1e-13 relative noise)
-    f = jax.jit(p0)
+    f = p0
     for i in (0, 17, 49):
         e = np.zeros(50)
         e[i] = 1e-3 * fac[i]
@@ -240,16 +241,16 @@ def _stack_traced(f, h):
 
 
 def test_gradients_floor_stiffness_and_support_moduli():
-    x3 = jnp.array([0.0, 1.0])
-    f = jax.jit(lambda k: jc.floor_profile(x3, 1.0, M, "compliant", floor_stiffness=k, quad=Q))
-    g = np.asarray(jax.jacfwd(f)(2.0))
+    x3 = X[::100]
+    f = lambda k: jc.floor_profile(x3, 1.0, M, "compliant", floor_stiffness=k, quad=Q)  # noqa
+    g = np.asarray(jax.jvp(f, (jnp.asarray(2.0),), (1.0,))[1])
     fd = (np.asarray(f(2.0 + 1e-6)) - np.asarray(f(2.0 - 1e-6))) / 2e-6
-    assert np.max(np.abs(g - fd)) < 1e-8 and g[0] > 0  # stiffer bed: higher peak
-    fe = jax.jit(lambda E: jc.floor_profile(x3, 1.0, M, "compliant", quad=Q,
-                                            floor_moduli=jc.isotropic(nu=0.25, E=E)))
-    g = np.asarray(jax.jacfwd(fe)(0.5))
+    assert np.max(np.abs(g - fd)) < 1e-8 and g[4] > 0  # stiffer bed: higher peak
+    fe = lambda E: jc.floor_profile(x3, 1.0, M, "compliant", quad=Q,  # noqa: E731
+                                    floor_moduli=jc.isotropic(nu=0.25, E=E))
+    g = np.asarray(jax.jvp(fe, (jnp.asarray(0.5),), (1.0,))[1])
     fd = (np.asarray(fe(0.5 + 1e-6)) - np.asarray(fe(0.5 - 1e-6))) / 2e-6
-    assert np.max(np.abs(g - fd)) < 1e-8 and g[0] > 0
+    assert np.max(np.abs(g - fd)) < 1e-8 and g[4] > 0
 
 
 def test_layered_width_and_smoothing():

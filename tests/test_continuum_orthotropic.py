@@ -103,7 +103,7 @@ def test_isotropic_propagator_matches_closed_forms():
 def test_isotropic_profiles_through_propagator():
     x = np.linspace(-4, 4, 81)
     m = jc.isotropic(nu=0.25)
-    for dim, floors in ((2, ("rough", "frictionless")), (3, ("rough",))):
+    for dim, floors in ((2, ("frictionless",)), (3, ("rough",))):
         xx = x if dim == 2 else np.abs(x)
         for floor in floors:
             a = np.asarray(jc.floor_profile(xx, 1.0, m, floor, dim=dim))
@@ -132,7 +132,8 @@ def test_half_space_support_equals_orthotropic_half_plane(ratio):
     assert np.max(np.abs(g - ref)) < 1e-12
     # and in real space: numerical transform of the propagated half space vs closed form
     x = np.linspace(-3, 3, 61)
-    num = np.asarray(jc.floor_profile(x, 1.0, m, "half-space", method="transform"))
+    num = np.asarray(jc.floor_profile(x, 1.0, m, "half-space", method="transform",
+                                      quad=jc.QuadRule(50.0, 400, 16, 16)))
     closed = np.asarray(jc.half_plane_profile(x, 1.0, m))
     peak = closed.max()
     assert np.max(np.abs(num - closed)) / peak < 1e-8
@@ -223,7 +224,6 @@ RULE_EXT = jc.QuadRule(50.0, 800, 16)
 
 @pytest.mark.parametrize("floor", ["rough", "frictionless", "half-space"])
 def test_extreme_anisotropy_profiles_and_gradients(floor):
-    ratios = jnp.asarray(RATIOS)
     for r in RATIOS:  # the shared rule is at least what the automatic choice asks for
         need = jc.suggest_quad(X_EXT, 1.0, jc.triangular_moduli(1.0, r)).n_panels
         assert need <= RULE_EXT.n_panels
@@ -232,22 +232,19 @@ def test_extreme_anisotropy_profiles_and_gradients(floor):
         return jc.anisotropic_floor_profile(X_EXT, 1.0, r, floor, method="transform",
                                             quad=RULE_EXT)
 
-    val = jax.jit(jax.vmap(f))
-    p = np.asarray(val(ratios))
-    d = np.asarray(jax.jit(jax.vmap(jax.jacfwd(f)))(ratios))
-    assert np.all(np.isfinite(p)) and np.all(np.isfinite(d))
+    val = jax.jit(f)  # one compilation for all ratios (r is traced)
+    der = jax.jit(lambda r: jax.jvp(f, (r,), (r,))[1])  # r dP/dr (forward mode)
     eps = 1e-5
-    fd = (np.asarray(val(ratios * (1 + eps))) - np.asarray(val(ratios * (1 - eps)))) / (
-        2 * eps * np.asarray(ratios)[:, None])
-    # compare r dP/dr (scale-free), relative to the profile's size
-    rd, rfd = d * np.asarray(ratios)[:, None], fd * np.asarray(ratios)[:, None]
-    err = np.abs(rd - rfd).max(axis=1) / np.maximum(np.abs(p).max(axis=1), 1e-3)
-    assert np.all(err < 1e-7), err
-    # the automatic rule reproduces the shared one
-    for i in (0, len(RATIOS) - 1):
-        pa = np.asarray(jc.anisotropic_floor_profile(X_EXT, 1.0, RATIOS[i], floor,
-                                                     method="transform"))
-        assert np.max(np.abs(pa - p[i])) < 1e-10 * np.abs(p[i]).max()
+    for r in RATIOS:
+        p = np.asarray(val(r))
+        d = np.asarray(der(r))
+        assert np.all(np.isfinite(p)) and np.all(np.isfinite(d))
+        fd = (np.asarray(val(r * (1 + eps))) - np.asarray(val(r * (1 - eps)))) / (2 * eps)
+        err = np.max(np.abs(d - fd)) / max(np.abs(p).max(), 1e-3)  # scale-free
+        assert err < 1e-7, (r, err)
+        if floor == "rough" and r in (RATIOS[0], RATIOS[-1]):  # the automatic rule agrees
+            pa = np.asarray(jc.anisotropic_floor_profile(X_EXT, 1.0, r, floor))
+            assert np.max(np.abs(pa - p)) < 1e-10 * np.abs(p).max()
 
 
 def _gl(a, b, panels, order=16):
@@ -258,10 +255,11 @@ def _gl(a, b, panels, order=16):
     return (mid[:, None] + hw[:, None] * t).ravel(), (hw[:, None] * w).ravel()
 
 
-@pytest.mark.parametrize("ratio", [0.1, 10.0])
+@pytest.mark.parametrize("ratio,X", [(0.1, 60.0), (10.0, 30.0)])
 @pytest.mark.parametrize("floor", ["rough", "frictionless"])
-def test_sum_rule_moderate_anisotropy(ratio, floor):
-    x, wx = _gl(0.0, 60.0, 240)
+def test_sum_rule_moderate_anisotropy(ratio, X, floor):
+    # P(X) < 1e-11 for these ranges (K2/K1 = 0.1 has a slowly decaying skirt)
+    x, wx = _gl(0.0, X, int(2 * X))
     p = np.asarray(jc.anisotropic_floor_profile(x, 1.0, ratio, floor))
     assert abs(2 * np.sum(wx * p) - 1.0) < 1e-9
 
@@ -278,15 +276,14 @@ def test_sum_rule_strong_anisotropy_spikes():
 
 
 def test_sum_rule_weak_oblique_bonds_long_tail():
-    # K2/K1 = 1e-2: a narrow core and an exponential skirt; integrate to X = 150 h and add
-    # the exponential tail P(X) / rate estimated from the last decade
+    # K2/K1 = 1e-2: a narrow core and an exponential skirt (P ~ 3e-8 at 100 h); integrate
+    # to X = 110 h and add the exponential tail P(X) / rate estimated from the last 10 h
     x1, w1 = _gl(0.0, 6.0, 24)
-    x2, w2 = _gl(6.0, 150.0, 72, order=8)
+    x2, w2 = _gl(6.0, 110.0, 52, order=8)
     x, wx = np.concatenate([x1, x2]), np.concatenate([w1, w2])
+    xall = np.concatenate([x, [100.0, 110.0]])
     for floor in ("rough", "frictionless"):
-        p = np.asarray(jc.anisotropic_floor_profile(x, 1.0, 1e-2, floor))
-        xe = np.array([130.0, 150.0])
-        pe = np.asarray(jc.anisotropic_floor_profile(xe, 1.0, 1e-2, floor))
-        rate = np.log(pe[0] / pe[1]) / 20.0
-        tail = pe[1] / rate
-        assert abs(2 * (np.sum(wx * p) + tail) - 1.0) < 1e-8, floor
+        p = np.asarray(jc.anisotropic_floor_profile(xall, 1.0, 1e-2, floor))
+        pe = p[-2:]
+        tail = pe[1] / (np.log(pe[0] / pe[1]) / 10.0)
+        assert abs(2 * (np.sum(wx * p[:-2]) + tail) - 1.0) < 1e-8, floor

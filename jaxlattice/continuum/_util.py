@@ -112,15 +112,15 @@ def _damped_primal(t, pbar, x, p_hi, p_lo):
     return ec, es, y, small, damp
 
 
-def _damped_u(t, pbar, x, p_hi, p_lo):
-    """Eu = exp(-t pbar) U(t^2 x), U(y) = (C(y) - S(y))/y = 2 S'(y) (U(0) = 1/3)."""
+def _damped_all(t, pbar, x, p_hi, p_lo):
+    """(Ec, Es, Eu), Eu = exp(-t pbar) U(t^2 x), U(y) = (C(y) - S(y))/y = 2 S'(y), U(0) = 1/3."""
     ec, es, y, small, damp = _damped_primal(t, pbar, x, p_hi, p_lo)
     ys = jnp.where(small, y, 0.0)
     u_ser = jnp.zeros_like(y)
     for m in range(10, -1, -1):
         u_ser = u_ser * ys + 2.0 * (m + 1) / math.factorial(2 * m + 3)
     yl = jnp.where(small, 1.0, y)
-    return jnp.where(small, damp * u_ser, (ec - es) / yl)
+    return ec, es, jnp.where(small, damp * u_ser, (ec - es) / yl)
 
 
 @jax.custom_jvp
@@ -152,8 +152,7 @@ def damped_cosh_sinhc(t, pbar, x, p_hi, p_lo):
 def _damped_jvp(primals, tangents):
     t, pbar, x, p_hi, p_lo = primals
     dt, dp, dx = tangents[:3]
-    ec, es = damped_cosh_sinhc(t, pbar, x, p_hi, p_lo)
-    eu = _damped_u(t, pbar, x, p_hi, p_lo)
+    ec, es, eu = _damped_all(t, pbar, x, p_hi, p_lo)
     dec = (-pbar * ec + t * x * es) * dt - t * ec * dp + 0.5 * t * t * es * dx
     des = (-pbar * es + t * x * eu) * dt - t * es * dp + 0.5 * t * t * eu * dx
     return (ec, es), (dec, des)

@@ -48,6 +48,7 @@ from .profile import (
     rule_for,
 )
 from .propagator import decay_rate, max_rate, stack_transfer
+from .smoothing import gaussian_transfer
 from .transforms import rule_nodes
 
 __all__ = ["layered_floor_profile", "layered_transfer", "layers_from_factors", "stack_layers",
@@ -184,12 +185,16 @@ def layered_floor_profile(x, layers, floor="rough", dim=2, *, floor_stiffness=No
                          n_terms=n_terms)
 
 
-@functools.partial(jax.jit, static_argnames=("kind", "dim", "smooth", "n_terms"))
-def _layered_core(x, h, m, w, width, stiff, sup, nodes, *, kind, dim, smooth, n_terms):
-    def G(q):
-        g = stack_transfer(q.ravel(), h, m.C11, m.C33, m.C13, m.C55, floor=kind,
-                           stiffness=stiff, support=sup)
-        return g.reshape(q.shape)
+@functools.partial(jax.jit, static_argnames=("kind", "smooth"))
+def _layered_G(q, h, m, w, stiff, sup, *, kind, smooth):
+    """G(q) exp(-q^2 w^2/4) of the stack (jitted; independent of x)."""
+    g = stack_transfer(q.ravel(), h, m.C11, m.C33, m.C13, m.C55, floor=kind, stiffness=stiff,
+                       support=sup).reshape(q.shape)
+    return g * gaussian_transfer(q, w) if smooth else g
 
-    return inverse(G, x, dim, _beta_length(h, m), w, width, nodes, smooth=smooth,
-                   n_terms=n_terms)
+
+def _layered_core(x, h, m, w, width, stiff, sup, nodes, *, kind, dim, smooth, n_terms):
+    def Gs(q):
+        return _layered_G(q, h, m, w, stiff, sup, kind=kind, smooth=smooth)
+
+    return inverse(Gs, x, dim, _beta_length(h, m), width, nodes, n_terms=n_terms)

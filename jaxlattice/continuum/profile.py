@@ -154,19 +154,17 @@ def check_series(width, length, n_terms, dim):
     return int(n_terms)
 
 
-def inverse(G, x, dim, length, w, width, nodes, *, smooth, n_terms):
-    """Inverse transform of the transfer function G (callable of q), no validation.
+def inverse(Gs, x, dim, length, width, nodes, *, n_terms):
+    """Inverse transform of the (smoothed) transfer function Gs (callable of q), no validation.
 
     length: the decay length s with G(q) ~ e^{-q s} (sets the quadrature scale).
     ``width`` None: infinite floor, ``nodes`` = (t, wt) of the panel rule on t = q s;
     otherwise the periodic series with n_terms (``nodes`` unused).
+
+    Not jitted itself: Gs (the expensive part: closed forms or the propagator) and the
+    transforms are jitted separately, so a new x (shape) only recompiles the cheap transform.
     """
     x = asarray(x)
-
-    def Gs(q):
-        g = G(q)
-        return g * gaussian_transfer(q, w) if smooth else g
-
     if width is None:
         q, wq = scale_nodes(*nodes, length)
         Gq = Gs(q)
@@ -188,20 +186,31 @@ def inverse(G, x, dim, length, w, width, nodes, *, smooth, n_terms):
     return fourier_series_2d(Gmn, L, xy)
 
 
-@functools.partial(jax.jit, static_argnames=("floor", "kind", "dim", "closed", "plain_half",
-                                             "smooth", "n_terms"))
+@functools.partial(jax.jit, static_argnames=("floor", "kind", "closed", "smooth"))
+def _homog_G(q, h, m, w, stiff, sup, *, floor, kind, closed, smooth):
+    """G(q) exp(-q^2 w^2/4) of a homogeneous slab (jitted; independent of x)."""
+    g = _transfer(q, h, m, floor, kind, stiff, sup, closed)
+    return g * gaussian_transfer(q, w) if smooth else g
+
+
+@functools.partial(jax.jit, static_argnames=("dim",))
+def _half_space_closed(x, h, m, *, dim):
+    if m.kind == "isotropic":
+        return iso.flamant(x, h) if dim == 2 else iso.boussinesq(x, h)
+    return half_plane_profile(x, h, m)
+
+
 def _homog_core(x, h, m, w, width, stiff, sup, nodes, *, floor, kind, dim, closed, plain_half,
                 smooth, n_terms):
     if plain_half:
-        if m.kind == "isotropic":
-            return iso.flamant(x, h) if dim == 2 else iso.boussinesq(x, h)
-        return half_plane_profile(x, h, m)
+        return _half_space_closed(x, h, m, dim=dim)
     beta = 1.0 if m.kind == "isotropic" else decay_rate(m.C11, m.C33, m.C13, m.C55)
 
-    def G(q):
-        return _transfer(q, h, m, floor, kind, stiff, sup, closed)
+    def Gs(q):
+        return _homog_G(q, h, m, w, stiff, sup, floor=floor, kind=kind, closed=closed,
+                        smooth=smooth)
 
-    return inverse(G, x, dim, beta * h, w, width, nodes, smooth=smooth, n_terms=n_terms)
+    return inverse(Gs, x, dim, beta * h, width, nodes, n_terms=n_terms)
 
 
 def _quad_key(quad):
@@ -294,9 +303,9 @@ def floor_profile(x, h, moduli, floor="rough", dim=2, *, width=None, w=0.0, meth
     positive, per unit force (1/length in 2D, 1/area in 3D). h^(D-1) P depends on x/h only.
 
     Math: P(x) = 1/(pi h) int_0^inf g(k) cos(k x/h) dk (2D),
-    P(r) = 1/(2 pi h^2) int_0^inf g(k) J0(k r/h) k dk (3D), g(0) = 1. The numerical part is
-    jitted (one compilation per floor/dim/method/shape); inside your own ``jit``, ``vmap``
-    or ``grad`` it is traced like any JAX function.
+    P(r) = 1/(2 pi h^2) int_0^inf g(k) J0(k r/h) k dk (3D), g(0) = 1. The transfer function
+    and the transform are jitted separately (a new x only recompiles the cheap transform);
+    inside your own ``jit``, ``vmap`` or ``grad`` everything is traced like any JAX function.
 
     Example
     -------

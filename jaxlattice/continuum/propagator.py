@@ -257,7 +257,7 @@ def stack_transfer(q, thickness, C11, C33, C13, C55, floor="rough", stiffness=No
         wi = _inv(Wp)
         return (_mm(Wm, wi), _vm(F, wi)), None
 
-    (R, F), _ = jax.lax.scan(step, (R, F), (h, mb.pbar, mb.x, mb.p_hi, mb.p_lo, X))
+    (R, F), _ = jax.lax.scan(jax.checkpoint(step), (R, F), (h, mb.pbar, mb.x, mb.p_hi, mb.p_lo, X))
     Vt = mb.V[-1]
     A = _add(_block(Vt, 2, 0), _mm(_block(Vt, 2, 2), R))
     ai = _inv(A)  # A c = (0, -1)  =>  c = -(ai01, ai11)
