@@ -239,11 +239,11 @@ def test_3d_square_floor_series_and_fft():
     # FFT map of a smaller box equals the direct series at the grid points
     L = 8.0
     G = lambda q: jc.floor_transfer(q, h, M, "rough")  # noqa: E731
-    xg, P = jc.fft_floor_map(G, L, 96)
-    assert float(jnp.sum(P)) * (L / 96) ** 2 == pytest.approx(1.0, abs=1e-12)
-    p8 = np.asarray(jc.floor_profile(pts[:2], h, M, "rough", dim=3, width=L, n_terms=48))
-    assert float(P[48, 48]) == pytest.approx(p8[0], rel=1e-12)
-    assert float(P[54, 48]) == pytest.approx(p8[1], rel=1e-12)  # x = 6 * L/96 = 0.5
+    xg, P = jc.fft_floor_map(G, L, 128)
+    assert float(jnp.sum(P)) * (L / 128) ** 2 == pytest.approx(1.0, abs=1e-12)
+    p8 = np.asarray(jc.floor_profile(pts[:2], h, M, "rough", dim=3, width=L, n_terms=64))
+    assert float(P[64, 64]) == pytest.approx(p8[0], rel=1e-12)
+    assert float(P[72, 64]) == pytest.approx(p8[1], rel=1e-12)  # x = 8 * L/128 = 0.5
 
 
 def test_width_series_warns_when_truncated():
