@@ -118,3 +118,25 @@ def test_cubic_lattice_prediction_matches_core():
     ref = jl.floor_profile(eq, np.stack([r, np.zeros_like(r)], -1), w=1.0)
     np.testing.assert_allclose(models.predict(m, models.init_params(m, k_ratio=1.5), c), ref,
                                rtol=1e-10)
+
+
+def test_nonlinear_scene_per_unit_force_and_unconverged_status():
+    """Full (nonlinear) springs with a small load: the prediction is per unit force (the
+    reactions divided by the load, 1e-3); an equilibrium that cannot converge in the allowed
+    steps makes the fit stop with status 'nonfinite' (the NaN flag of floor_reaction_z)."""
+    from jaxlattice.fitting import fit
+
+    base = {"lattice": {"width": 11, "layers": 4}, "springs": {"linear": False},
+            "load": {"force": 1e-3}}
+    sc = jl.load_scene(base)
+    eq = jl.solve(sc)
+    x = np.linspace(-4, 4, 9)
+    c = data.make_curve(x, np.zeros_like(x), h=eq.height, error=0.01, w=1.0)
+    m = models.make_model("anisotropy", "lattice", scene=sc, nuisance=())
+    ref = np.asarray(jl.floor_profile(eq, x, w=1.0)) / 1e-3
+    np.testing.assert_allclose(models.predict(m, models.init_params(m), c), ref, rtol=1e-6)
+    short = jl.load_scene({**base, "solver": {"max_steps": 3}})
+    r = fit([c], models.make_model("anisotropy", "lattice", scene=short, nuisance=()),
+            progress=False)
+    assert r.status == "nonfinite" and "unconverged" in r.message
+    assert float(r.params["k_ratio"]) == 1.0     # the start is returned

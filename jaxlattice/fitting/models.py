@@ -38,8 +38,10 @@ with P the compressive floor stress per unit force of the forward model:
   curve is the template scene with ``layers = round(h / dz) + 1`` (dz = sqrt(3)/2 d for
   triangular rows, d for cubic layers). When h is not a lattice height, h_L = (layers - 1)
   dz, the lattice profile is rescaled to h: ``sigma(x) = s^p sigma_L(x s)``, s = h_L / h
-  (p = dim - 1), exact for a scale-free medium. ``thickness_offset`` is not available with
-  the lattice (a lattice has a whole number of layers).
+  (p = dim - 1), exact for a scale-free medium. Reactions are divided by the scene's load
+  ``force`` (per unit force); with gravity the response is the loaded minus the unloaded
+  reactions. ``thickness_offset`` is not available with the lattice (a lattice has a whole
+  number of layers).
 
 Layer groups: group g = 0 .. G-1 (bottom first) covers heights z/h in [g/G, (g+1)/G) of
 every slab (the same fraction of each thickness in a joint fit). On the lattice the bonds of
@@ -218,6 +220,9 @@ def make_model(kind: str = "anisotropy", forward: str = "continuum", *, scene=No
         if "thickness_offset" in nuisance or fixed.get("thickness_offset", 0.0) != 0.0:
             raise ValueError("thickness_offset applies to the continuum forward only (a lattice "
                              "has a whole number of layers); drop it from nuisance/fixed")
+        if scene is not None and scene.load.force <= 0:
+            raise ValueError("the lattice forward needs [load] force > 0 (the response to the "
+                             "point force is fitted)")
         if scene is not None and scene.lattice.kind == "random" and kind == "anisotropy":
             raise ValueError("the anisotropy model needs a regular lattice (triangular or "
                              "cubic) whose two spring families are K1 and K2")
@@ -392,10 +397,19 @@ def _lattice_params(model: FitModel, scene: Scene, phys: dict, n_layers: int) ->
     return {"layer_factors": f * base}
 
 
+@functools.lru_cache(maxsize=64)
+def _unloaded(scene: Scene) -> Scene:
+    return replace(scene, load={"force": 0.0})
+
+
 def _lattice_profile(model: FitModel, phys: dict, curve: MeasuredCurve, x) -> jax.Array:
     scene, h_l = lattice_scene(model, curve)
     floor_pos, n_layers = _geometry(scene)
-    R = floor_reaction_z(scene, _lattice_params(model, scene, phys, n_layers))
+    params = _lattice_params(model, scene, phys, n_layers)
+    R = floor_reaction_z(scene, params)
+    if scene.load.gravity > 0:  # the response to the load: loaded minus unloaded
+        R = R - floor_reaction_z(_unloaded(scene), params)
+    R = R / scene.load.force  # per unit applied force
     s = h_l / curve.h
     w = curve.w * s if curve.w > 0 else model.lattice_w
     xs = (jnp.asarray(x) - phys["shift"]) * s
