@@ -133,10 +133,13 @@ def save(fig, out, stem):
     return paths
 
 
-def chains_figure(eq, out, stem, title):
+def chains_figure(eq, out, stem, title, note=None):
     h = eq.height
     fig, ax = plt.subplots(figsize=(6.4, 4.0), constrained_layout=True)
     force_chains(eq, ax, window=(-h, h, -0.5, h + 1.8), title=title)
+    if note:
+        ax.text(0.01, 0.99, note, transform=ax.transAxes, va="top", fontsize=7,
+                color="0.25", bbox=dict(fc="white", ec="none", alpha=0.8))
     save(fig, out, stem)
 
 
@@ -212,7 +215,11 @@ def one_sided(out, harmonic_eq):
         f"unloaded, {n_open_l} loaded (of {len(loaded.bonds)}); sum of response reactions "
         f"{float(np.sum(r.floor_reaction_z)):.7f}", open_unloaded=n_open_u,
         open_loaded=n_open_l)
-    chains_figure(r, out, "fig2_force_chains", "one-sided + gravity: response to the load")
+    chains_figure(r, out, "fig2_force_chains", "one-sided + gravity, response",
+                  note="response = loaded - unloaded;\nblue: compression lost")
+    chains_figure(loaded, out, "fig2_force_chains_total", "one-sided + gravity, total",
+                  note=f"loaded state: load 1 + weight "
+                       f"{float(np.sum(loaded.floor_reaction_z)) - 1:.0f}")
     fr, fh = np.asarray(r.bond_force), np.asarray(harmonic_eq.bond_force)
     say("fig2", f"response: {np.sum(fr < 0)} bonds lose compression (harmonic lattice: "
         f"{np.sum(fh < 0)} in tension); chain length {F.chain_lengths(r).mean_length:.2f} d",
@@ -339,8 +346,9 @@ def cubic(out, quick):
     t = time.perf_counter()
     eqs = [jl.solve(thin), jl.solve(thick)]
     print(f"  solved in {time.perf_counter() - t:.0f} s")
-    extent = min(1.0, (W // 2) / eqs[1].height)
-    fig, ax = plt.subplots(figsize=(4.6, 4.2), constrained_layout=True)
+    # the thick slab's free sides are at 1.05 h (0.8 h quick): stay clear of their edge effects
+    extent = min(1.0, 0.7 * (W // 2) / eqs[1].height)
+    fig, ax = plt.subplots(figsize=(4.6, 4.6), constrained_layout=True)
     FG.floor_contour_plot(eqs, ax, w=1.0, extent=extent,
                           labels=[f"{e.model.n_layers} layers (h = {e.height:g} d)" for e in eqs])
     save(fig, out, "fig12_floor_contours_3d")

@@ -312,7 +312,7 @@ def floor_contour_plot(eqs, ax=None, *, labels=None, w=1.0, levels=None, extent=
     values (default 0.05, 0.1, 0.2, ..., up to the largest peak)."""
     from matplotlib.lines import Line2D
 
-    ax = _axes(ax, (4.6, 4.2))
+    ax = _axes(ax, (4.6, 4.6))
     eqs = list(eqs)
     if labels is None:
         labels = [f"{e.model.n_layers} layers (h = {e.height:g} d)" for e in eqs]
@@ -339,7 +339,8 @@ def floor_contour_plot(eqs, ax=None, *, labels=None, w=1.0, levels=None, extent=
     ax.set_ylim(-extent, extent)
     ax.set_xlabel(r"$(x - x_\mathrm{load})/h$")
     ax.set_ylabel(r"$(y - y_\mathrm{load})/h$")
-    ax.legend(handles=handles, fontsize=7, loc="upper right", frameon=True, framealpha=0.85)
+    ax.legend(handles=handles, fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.13),
+              ncol=len(handles), frameon=False)
     _title(ax, title or rf"$h^2\sigma_{{zz}}$ on the floor, $w = {w:g}\,d$")
     return ax
 
@@ -414,6 +415,10 @@ def scene_figures(eq, out_dir, *, w=1.0, unloaded=None) -> list[str]:
     fig, ax = plt.subplots(figsize=(6.4, 4.0), constrained_layout=True)
     force_chains(resp, ax, window=(-h, h, z0 - 0.5, z0 + h + 1.8),
                  title=f"{name}{tag}")
+    if unloaded is not None:
+        ax.text(0.01, 0.99, "response = loaded - unloaded;\nblue: compression lost",
+                transform=ax.transAxes, va="top", fontsize=7, color="0.25",
+                bbox=dict(fc="white", ec="none", alpha=0.8))
     save(fig, "force_chains_response" if unloaded is not None else "force_chains_centre")
 
     fig, ax = plt.subplots(figsize=(6.0, 3.6), constrained_layout=True)
@@ -429,7 +434,7 @@ def scene_figures(eq, out_dir, *, w=1.0, unloaded=None) -> list[str]:
     save(fig, "floor_profile")
 
     if eq.model.dim == 3:
-        fig, ax = plt.subplots(figsize=(4.6, 4.2), constrained_layout=True)
+        fig, ax = plt.subplots(figsize=(4.6, 4.6), constrained_layout=True)
         floor_contour_plot([resp], ax, w=w, extent=min(1.2, _half_width(eq) / h))
         save(fig, "floor_map")
     return paths
