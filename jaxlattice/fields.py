@@ -38,6 +38,9 @@ Floor profiles (the two routes of DESIGN.md)
    w = d); the measured table is in :func:`bulk_floor_profile`, the bound in
    :func:`bulk_floor_bound`.
 
+With gravity the response to the load is the loaded minus the unloaded equilibrium:
+:func:`response` builds it as an Equilibrium that every function here accepts.
+
 Force distributions
 -------------------
 :func:`force_distribution`: |f| against the x of the bond midpoint (minus x_load) for the
@@ -401,13 +404,13 @@ def floor_profiles(eq, x, w=1.0, *, height=None, normalise=True, unloaded=None):
     return out
 
 
-def floor_map(eq, xs, ys, w=1.0):
+def floor_map(eq, xs, ys, w=1.0, *, scaled=False):
     """3D floor map sigma_zz(x, y) from the smeared floor reactions, ``(len(ys), len(xs))``.
 
     ``xs``, ``ys``: 1D grids of x - x_load and y - y_load (d).  The reactions are smeared
     with the 2D Gaussian exp(-r^2/w^2)/(pi w^2), so the map integrates over the floor plane
-    to the total vertical reaction (load + weight).  ``scaled(eq, ..., m)`` or
-    ``eq.height**2 * m`` gives h^2 sigma_zz.  Use :func:`bulk_floor_profile` with (n, 2)
+    to the total vertical reaction (load + weight).  ``scaled=True`` returns h^2 sigma_zz
+    (dimensionless; plot against xs / h, ys / h).  Use :func:`bulk_floor_profile` with (n, 2)
     points for the bulk route.
     """
     if eq.model.dim != 3:
@@ -415,7 +418,8 @@ def floor_map(eq, xs, ys, w=1.0):
     xs, ys = np.asarray(xs, float), np.asarray(ys, float)
     X, Y = np.meshgrid(xs, ys)
     p = floor_profile(eq, np.stack([X.ravel(), Y.ravel()], axis=1), w)
-    return np.asarray(p).reshape(len(ys), len(xs))
+    m = np.asarray(p).reshape(len(ys), len(xs))
+    return eq.height**2 * m if scaled else m
 
 
 # --------------------------------------------------------------------- force distributions
