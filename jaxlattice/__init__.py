@@ -13,6 +13,16 @@ from . import _x64  # noqa: F401  (switches on float64)
 from .batch import sweep
 from .builtin import list_scenes
 from .equilibrium import Equilibrium, UnconvergedError, equilibrium, floor_reaction_z, solve
+from .fields import (
+                     bulk_floor_profile,
+                     chain_lengths,
+                     floor_map,
+                     floor_profiles,
+                     force_distribution,
+                     force_statistics,
+                     response,
+                     stress,
+)
 from .lattice import Lattice, cubic, random_network, triangular
 from .model import FloppyWarning, build_model, default_params
 from .profiles import floor_profile, response_profile
@@ -23,7 +33,9 @@ __version__ = "0.1.0"
 
 __all__ = [
     "Equilibrium", "FloppyWarning", "Lattice", "STATUS", "Scene", "UnconvergedError",
-    "build_model", "cubic", "default_params", "equilibrium", "floor_profile",
-    "floor_reaction_z", "list_scenes", "load_scene", "random_network", "replace",
-    "response_profile", "scene_to_dict", "solve", "sweep", "triangular",
+    "build_model", "bulk_floor_profile", "chain_lengths", "cubic", "default_params",
+    "equilibrium", "floor_map", "floor_profile", "floor_profiles", "floor_reaction_z",
+    "force_distribution", "force_statistics", "list_scenes", "load_scene", "random_network",
+    "replace", "response", "response_profile", "scene_to_dict", "solve", "stress", "sweep",
+    "triangular",
 ]
