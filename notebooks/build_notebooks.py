@@ -185,6 +185,96 @@ jittable, GPU-friendly path is wanted; L-BFGS for nonlinear and one-sided spring
     ]
 
 
+@notebook("01_force_chains_and_stress")
+def _():
+    return [
+        md("""
+# Force chains and the stress field
+
+The paper's first point: a harmonic triangular lattice under a point force shows force
+chains in the bond forces, but its coarse-grained stress (Glasser-Goldhirsch, Gaussian of
+width w = d) shows none. Units: d, unit force; forces and stress positive in compression."""),
+        code("""
+import numpy as np
+import matplotlib.pyplot as plt
+import jaxlattice as jl
+from jaxlattice.plot import force_chains
+from jaxlattice.figures import force_depth_plot, stress_map"""),
+        code("""
+eq = jl.solve("paper-fig1", method="linear")      # 41 x 15, unit load, rough floor
+print(eq.status, "largest bond force:", float(eq.bond_force.max()))
+force_chains(eq, window=(-12, 12, -0.5, 14));"""),
+        md("""
+|f| against x at several depths (the paper's Fig. 3): many peaks, the chains."""),
+        code("""
+force_depth_plot(eq, depths=[1, 4, 8, 13]);"""),
+        md("""
+The stress field sigma_zz at w = d (Fig. 6): a single smooth hump at every depth."""),
+        code("""
+stress_map(eq, w=1.0, spacing=0.3);"""),
+        code("""
+z = 4 * np.sqrt(3) / 2                                   # a row 4 layers above the floor
+x = np.linspace(-10, 10, 201) + float(eq.load_position[0])
+s = jl.stress(eq, np.stack([x, np.full_like(x, z)], 1), w=1.0)[:, 1, 1]
+print("local maxima of sigma_zz along the row:", int(np.sum((s[1:-1] > s[:-2]) & (s[1:-1] > s[2:]))))"""),
+        md("""
+One-sided springs with gravity (Fig. 2): contacts open, no bond is in tension, and the
+response to the load is double-peaked (the severed horizontal contacts act like a large
+K2/K1)."""),
+        code("""
+scene = jl.load_scene("paper-fig2")
+loaded = jl.solve(scene)
+unloaded = jl.solve(jl.replace(scene, load={"force": 0.0}))
+print(loaded.status, "open bonds:", int(loaded.bond_open.sum()), " min force:", float(loaded.bond_force.min()))
+x = np.linspace(-20, 20, 401)
+plt.figure(); plt.plot(x, jl.response_profile(loaded, unloaded, x, w=1.0))
+plt.xlabel("$x - x_{load}$ (d)"); plt.ylabel(r"floor stress response $\\sigma_{zz}$");"""),
+    ]
+
+
+@notebook("04_inverse_fitting")
+def _():
+    return [
+        md("""
+# Inverse fitting of a measured curve
+
+Fit K2/K1 (and nuisance parameters: amplitude, horizontal shift) to a floor-stress curve.
+The papers' digitised curves are not shipped; the example curves in `jaxlattice/data` are
+**synthetic**, generated from stated parameters by `experiments/make_synthetic_curves.py`
+(their header says so). Gradients of the lattice forward come from implicit
+differentiation of the equilibrium."""),
+        code("""
+import numpy as np
+import matplotlib.pyplot as plt
+import jaxlattice.fitting as F
+
+curves = F.load_curves("synthetic_wide")
+print([round(c.h, 2) for c in curves])
+print(dict(curves[0].meta)["note"][:90], "...")"""),
+        md("""
+The continuum forward (anisotropic slab) is fast and the right first step."""),
+        code("""
+model = F.make_model("anisotropy", "continuum")
+res = F.fit(curves, model, progress=False)
+print(res.status, {k: f"{float(v):.3f} +- {float(res.uncertainty[k]):.3f}" for k, v in res.params.items()})"""),
+        md("""
+The lattice forward (the generating model here: K2/K1 = 2.2) recovers the value within its
+uncertainty; the continuum is slightly biased at these small thicknesses (microelasticity)."""),
+        code("""
+lat = F.make_model("anisotropy", "lattice", scene={"lattice": {"width": 57, "layers": 9},
+                                                   "solver": {"method": "linear"}})
+one = curves[:1]
+res_l = F.fit(one, lat, progress=False)
+print(res_l.status, "K2/K1 =", float(res_l.params["k_ratio"]), "+-", float(res_l.uncertainty["k_ratio"]))"""),
+        code("""
+c = one[0]
+fit_curve = F.predict(lat, res_l.theta, c)
+plt.errorbar(np.asarray(c.x) / c.h, np.asarray(c.stress) * c.h, yerr=np.asarray(c.error) * c.h, fmt=".", ms=3, label="synthetic data")
+plt.plot(np.asarray(c.x) / c.h, np.asarray(fit_curve) * c.h, label="lattice fit")
+plt.xlabel("$x/h$"); plt.ylabel(r"$h\\,\\sigma_{zz}$"); plt.legend();"""),
+    ]
+
+
 def main():
     for name, fn in NOTEBOOKS.items():
         nb = nbf.v4.new_notebook()
