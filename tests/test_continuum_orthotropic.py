@@ -219,11 +219,12 @@ def test_extreme_anisotropy_large_qh_underflows_cleanly():
 # one rule for all ratios (enough for |x| <= 3 h at K2/K1 = 1e-3 ... 1e3: see rule_for), so
 # that the ratios can be vmapped through one compilation
 X_EXT = jnp.array([0.0, 0.3, 0.577, 1.2, 3.0])
-RULE_EXT = jc.QuadRule(50.0, 800, 16)
+RULE_EXT = jc.QuadRule(50.0, 1024, 16)
 
 
-@pytest.mark.parametrize("floor", ["rough", "frictionless", "half-space"])
+@pytest.mark.parametrize("floor", ["rough", "frictionless"])
 def test_extreme_anisotropy_profiles_and_gradients(floor):
+    # (the half-space support at the extremes: test_extreme_anisotropy_large_qh_underflows)
     for r in RATIOS:  # the shared rule is at least what the automatic choice asks for
         need = jc.suggest_quad(X_EXT, 1.0, jc.triangular_moduli(1.0, r)).n_panels
         assert need <= RULE_EXT.n_panels

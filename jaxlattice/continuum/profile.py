@@ -223,7 +223,8 @@ def _quad_key(quad):
     return QuadRule(float(rule.t_max), int(rule.n_panels), int(rule.order), int(rule.n_graded))
 
 
-MAX_PANELS = 25600
+MIN_PANELS = 32
+MAX_PANELS = 32768
 GRADED = 16  # geometric panels towards q = 0 for the propagator paths (+256 nodes)
 PHASE_PER_PANEL = 8.0
 
@@ -236,9 +237,12 @@ def rule_for(x, length, feature_length, t_max=50.0, order=16, n_graded=0):
     |p|_max,j h_j is the fastest variation of G itself (strong anisotropy: sharp peaks or
     a wide skirt). Panels are made narrow enough that the phase across one stays below
     8 rad (16 nodes then integrate to ~1e-16): n_panels = t_max F / 8, rounded up to
-    100 * 2^j (so that nearby parameter values share one compilation), at least 100 (the
-    default rule: |x| <= 16 s) and at most 25600 (with a warning). ``n_graded`` geometric
-    panels refine the first one towards q = 0 (used for anisotropic and layered media).
+    32 * 2^j (so that nearby parameter values share one compilation), at least 32 (enough
+    for |x| <= 5 s: measured error 1e-15, see experiments/results/bench_continuum.md) and at
+    most 32768 (with a warning). ``n_graded`` geometric panels refine the first one towards
+    q = 0 (used for layered media, where a stiff layer on soft ones acts as a plate whose
+    bending length far exceeds the thickness). Without concrete values the default
+    ``QuadRule()`` (100 panels: |x| <= 16 s) is used.
     """
     if not is_concrete(length, feature_length):
         return None
@@ -246,7 +250,7 @@ def rule_for(x, length, feature_length, t_max=50.0, order=16, n_graded=0):
     X = float(np.max(np.abs(np.asarray(x)))) if is_concrete(x) and np.size(x) else 15.0 * s
     F = max(float(np.max(np.asarray(feature_length))), X) / s
     need = math.ceil(t_max * F / PHASE_PER_PANEL)
-    n = 100
+    n = MIN_PANELS
     while n < need and n < MAX_PANELS:
         n *= 2
     n = min(n, MAX_PANELS)
@@ -258,14 +262,14 @@ def rule_for(x, length, feature_length, t_max=50.0, order=16, n_graded=0):
 
 
 def suggest_quad(x, h, moduli):
-    """The rule ``floor_profile`` picks automatically (usable under jit / grad, where the
-    moduli are traced and the automatic choice falls back to the default 100 panels)."""
+    """The rule ``floor_profile`` picks automatically (pass it explicitly under jit / grad,
+    where the moduli are traced and the automatic choice falls back to ``QuadRule()``)."""
     m = as_moduli(moduli)
     h = asarray(h)
     if m.kind == "isotropic":
         return rule_for(x, h, h)
     return rule_for(x, decay_rate(m.C11, m.C33, m.C13, m.C55) * h,
-                    max_rate(m.C11, m.C33, m.C13, m.C55) * h, n_graded=GRADED)
+                    max_rate(m.C11, m.C33, m.C13, m.C55) * h)
 
 
 def floor_profile(x, h, moduli, floor="rough", dim=2, *, width=None, w=0.0, method="auto",
@@ -291,9 +295,9 @@ def floor_profile(x, h, moduli, floor="rough", dim=2, *, width=None, w=0.0, meth
         g, numerical transform even for the half space), "propagator" (4x4 propagator).
     quad : (t_max, n_panels, order) of the Gauss-Legendre panels on t = q s in [0, t_max],
         s = h (isotropic) or beta h (beta = the smallest decay rate). Default: chosen from
-        max|x| and the moduli (``rule_for``; 100 panels of 16 nodes suffice for |x| <= 16 s
-        and moderate anisotropy); under jit / grad with traced moduli the default 100
-        panels are used: pass ``quad=suggest_quad(x, h, moduli)`` for strong anisotropy.
+        max|x| and the moduli (``rule_for``: from 32 panels of 16 nodes for |x| <= 5 s);
+        under jit / grad with traced moduli the default 100 panels (|x| <= 16 s, moderate
+        anisotropy) are used: pass ``quad=suggest_quad(x, h, moduli)`` for strong anisotropy.
     n_terms : number of series terms per direction with ``width`` (default 512 in 2D, 96 in
         3D; a warning is issued when that is too few for width/h).
 
