@@ -39,88 +39,22 @@ from scipy.signal import find_peaks  # noqa: E402
 import jaxlattice as jl  # noqa: E402
 from jaxlattice import fields as F  # noqa: E402
 from jaxlattice import figures as FG  # noqa: E402
+from jaxlattice.paper_fields import (  # noqa: E402  (the measures live in the library)
+    TAN30,
+    angular_profile,
+    n_peaks,
+    peak_positions,
+    row_comparison,
+    second_moments,
+)
 from jaxlattice.plot import force_chains, save_figure  # noqa: E402
 
-TAN30 = math.tan(math.radians(30.0))
 SUMMARY: dict = {}
 
 
 def say(key, text, **numbers):
     print(f"  {text}")
     SUMMARY.setdefault(key, {}).update(numbers)
-
-
-# ------------------------------------------------------------------------------ measures
-
-
-def n_peaks(y, rel=0.05):
-    """Local maxima of y with prominence above rel * max(y) (ends padded with 0)."""
-    y = np.asarray(y, float)
-    p, _ = find_peaks(np.r_[0.0, y, 0.0], prominence=rel * y.max())
-    return int(len(p))
-
-
-def oscillation(y):
-    """Total variation / (2 max): 1 for a single hump, larger for a jagged profile."""
-    y = np.asarray(y, float)
-    return float(np.abs(np.diff(np.r_[0.0, y, 0.0])).sum() / (2.0 * y.max()))
-
-
-def row_comparison(eq, depths, w=1.0, window=None):
-    """Per depth: |f| of the layer's oblique bonds vs sigma_zz along the mid-layer line."""
-    h = eq.height
-    window = window if window is not None else h
-    prof = F.force_distribution(eq, depths)
-    x0 = float(np.asarray(eq.load_position)[0])
-    z_top = float(np.asarray(eq.load_position)[1])
-    out = []
-    for n in depths:
-        p = prof[n]
-        sel = (p.family != 0) & (np.abs(p.x) <= window)
-        fs = p.magnitude[sel]
-        z = z_top - (n - 0.5) * math.sqrt(3) / 2  # middle of the bond layer
-        xg = np.linspace(-window, window, int(20 * window) + 1)
-        szz = np.asarray(F.stress(eq, np.stack([xg + x0, np.full_like(xg, z)], 1), w=w))[:, 1, 1]
-        out.append(dict(depth=n, f_peaks=n_peaks(fs), f_osc=oscillation(fs),
-                        s_peaks=n_peaks(szz), s_osc=oscillation(szz)))
-    return out
-
-
-def angular_profile(eq, radius, w=1.0):
-    """sigma_zz on a circle of ``radius`` round the load, below it, at angles -75 .. 75
-    deg from the vertical (1 deg steps)."""
-    angles = np.linspace(-75.0, 75.0, 151)
-    x0, z0 = np.asarray(eq.load_position, float)
-    t = np.radians(angles)
-    pts = np.stack([x0 + radius * np.sin(t), z0 - radius * np.cos(t)], 1)
-    return angles, np.asarray(F.stress(eq, pts, w=w))[:, 1, 1]
-
-
-def second_moments(eq, w=1.0, depth_max=None, step=0.25):
-    """Spread of the compressive sigma_zz below the load: sqrt(<x^2>), sqrt(<dz^2>) with
-    weight sigma_zz > 0 over |x| <= h, 0 < load z - z <= depth_max (default h / 2, away
-    from the floor's bias zone)."""
-    x0, z0 = np.asarray(eq.load_position, float)
-    h = eq.height
-    depth_max = 0.5 * h if depth_max is None else depth_max
-    xs = np.arange(-h, h + 1e-9, step)
-    ds = np.arange(step, depth_max + 1e-9, step)
-    D, X = np.meshgrid(ds, xs, indexing="ij")
-    s = np.asarray(F.stress(eq, np.stack([X + x0, z0 - D], -1), w=w))[..., 1, 1]
-    s = np.where(s > 0, s, 0.0)
-    mxx = float(np.sum(s * X**2) / s.sum())
-    mzz = float(np.sum(s * D**2) / s.sum())
-    return math.sqrt(mxx), math.sqrt(mzz)
-
-
-def peak_positions(eq, depth, w=1.0):
-    """x - x_load of the maxima of sigma_zz(x) at ``depth`` (d) below the load."""
-    x0, z0 = np.asarray(eq.load_position, float)
-    xg = np.linspace(-eq.height, eq.height, 481)
-    s = np.asarray(F.stress(eq, np.stack([xg + x0, np.full_like(xg, z0 - depth)], 1),
-                            w=w))[:, 1, 1]
-    p, _ = find_peaks(s, prominence=0.02 * s.max())
-    return xg[p], s
 
 
 # ----------------------------------------------------------------------------- figures

@@ -293,11 +293,11 @@ def fig1(out, quick):
             ("those chains only oblique bonds", "yes" if all(lc["oblique"]) else "no"),
             ("their ends on the floor, x - x_load (d)", ", ".join(f"{v:+.1f}" for v in
                                                                   lc["x_end"])),
-            ("force chains (strong bonds |f| > <|f|>, turn <= 45 deg)", len(ch.chains)),
+            ("force chains (strong bonds abs f > mean abs f, turn <= 45 deg)", len(ch.chains)),
             ("mean chain length (bond-weighted, d) / h", f"{ch.mean_length:.2f} / "
                                                         f"{eq.height:.2f}"),
             ("strong bonds", f"{st.fraction_strong:.1%}"),
-            ("max |f| (1/sqrt 3 = 0.577: the two bonds under the load)",
+            ("max abs f (1/sqrt 3 = 0.577: the two bonds under the load)",
              f"{np.abs(np.asarray(eq.bond_force)).max():.3f}")]
     return paper.FigureResult(
         "fig1", "Force chains, harmonic triangular lattice 41 x 15 (unit load)",
@@ -313,7 +313,7 @@ def fig2(out, quick):
     paper = _p()
     r, loaded, unloaded = one_sided_scene()
     eq = harmonic_scene()
-    files = _chains_figure(r, out, "fig2_force_chains", "Fig. 2: one-sided + gravity, response",
+    files = _chains_figure(r, out, "fig2_force_chains", "Fig. 2: one-sided, response",
                            note="response = loaded - unloaded;\nblue: compression lost")
     if not quick:
         files += _chains_figure(loaded, out, "fig2_force_chains_total",
@@ -332,13 +332,13 @@ def fig2(out, quick):
             ("open contacts unloaded (horizontal / oblique)",
              f"{oc_u['open']} ({oc_u['horizontal']} / {oc_u['oblique']})"),
             ("smallest bond force, loaded / unloaded (tension < 0)",
-             f"{oc_l['min_force']:.2e} / {oc_u['min_force']:.2e}"),
+             f"{oc_l['min_force'] + 0.0:.2e} / {oc_u['min_force'] + 0.0:.2e}"),
             ("response chains from the load (d) [harmonic]",
              ", ".join(f"{v:.1f}" for v in lc["lengths"]) + " [" +
              ", ".join(f"{v:.1f}" for v in lh["lengths"]) + "]"),
             ("mean chain length, response vs harmonic (d)",
              f"{lc['chains'].mean_length:.2f} vs {lh['chains'].mean_length:.2f}"),
-            ("correlation of |f| bond by bond, response vs harmonic", f"{corr:.3f}")]
+            ("correlation of abs f bond by bond, response vs harmonic", f"{corr:.3f}")]
     return paper.FigureResult(
         "fig2", "Force chains, one-sided springs with gravity (response to the load)",
         "With one-sided springs some contacts are severed (all of them horizontal) and no "
@@ -432,7 +432,7 @@ def fig5(out, quick):
     rows += [(f"bond-weighted mean, max turn {a:.0f} deg (d)", f"{v[0]:.2f} vs {v[1]:.2f}")
              for a, v in turns.items()]
     table = paper._md(rows, ["quantity", "random vs regular"])
-    table += ("\n\nChain: strong bonds (|f| > <|f|>) linked to their straightest strong "
+    table += ("\n\nChain: strong bonds (abs f > mean abs f) linked to their straightest strong "
               "continuation (turn <= 45 deg unless stated, mutual); length = sum of bond "
               "lengths; bond-weighted mean = length of the chain a strong bond sits in, "
               "averaged over strong bonds.")
@@ -470,7 +470,7 @@ def fig10(out, quick):
     r, _, _ = one_sided_scene()
     eq = harmonic_scene()
     files, _ = _map_figure(r, out, "fig10_stress_map",
-                           r"Fig. 10: one-sided, response: $h\sigma_{zz}$, $w = d$", quick)
+                           r"Fig. 10: one-sided: $h\sigma_{zz}$, $w = d$", quick)
     rows, ratios = [], {}
     for radius in (4.0, 6.0, 8.0):
         a, b = angular_ratio(r, radius), angular_ratio(eq, radius)
