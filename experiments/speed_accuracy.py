@@ -1,0 +1,1145 @@
+"""Speed against accuracy: every knob that trades one for the other, measured (issue 7).
+
+On the paper's lattice (2D triangular 41x15) and on large ones (2D 401x150, 3D cubic
+41x41x20; ``--quick``: 41x15, 41x40, 3D 21x21x5), harmonic springs, unit load on the top
+middle particle, rough floor, it measures in one run on one machine:
+
+* tolerance 1e-2 .. 1e-10 of L-BFGS (optax), L-BFGS through jaxopt, Jacobi-preconditioned
+  L-BFGS, matrix-free conjugate gradients, the linear path (sparse direct through
+  ``pure_callback``, CHOLMOD and SuperLU);
+* float32 against float64 (L-BFGS, CG, linear);
+* linearised against full springs (full springs at load 1e-3, reported per unit load);
+* the coarse-graining kernel cut-off against the full sum (floor line and bulk grid);
+* references: independent numpy assembly of the stiffness + scipy ``spsolve`` (SuperLU) and
+  + CHOLMOD (scikit-sparse), assembly included in the time;
+* peers, where installed (skipped with a note otherwise): scipy L-BFGS-B and jax-md's FIRE on
+  the library's own (jitted) energy, LAMMPS ``minimize cg`` (``bond_style harmonic``, full
+  springs at load 1e-3, floor held by ``fix setforce``, load by ``fix addforce``; reactions
+  from the floor atoms' bond forces).
+
+For each configuration: compile (set-up) time, run time (median of 3 runs; a run longer
+than ``--long-run`` seconds is run once, and the table says so), iterations, status, peak
+memory and the error of the floor profile (reactions smeared with the w = 1 kernel, at the
+floor particles) against a converged float64 direct solution (linear springs) or, for full
+springs, a converged float64 solution of the full energy (modified Newton on the linear
+factorisation, residual < 1e-13); full-spring rows also give their error against the linear
+reference. Each group of configurations (a solver's tolerance ladder) runs in its own
+subprocess, so its peak RSS is its own; a group that exceeds ``--cap`` seconds is cut and its
+remaining configurations are recorded as "skipped: time cap".
+
+It also measures the first call on the paper scene (import excluded, compile included) in
+fresh subprocesses, with and without JAX's persistent compilation cache.
+
+Run: ``python experiments/speed_accuracy.py [--quick | --smoke] [--out DIR]``; writes
+``DIR/speed_accuracy.{json,md,png,pdf}`` (default ``experiments/results``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import subprocess
+import sys
+import tempfile
+import time
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
+import _bench  # noqa: E402
+
+SIZES = {
+    "2D 41x15": {"kind": "triangular", "width": 41, "layers": 15},
+    "2D 41x40": {"kind": "triangular", "width": 41, "layers": 40},
+    "2D 401x150": {"kind": "triangular", "width": 401, "layers": 150},
+    "3D 21x21x5": {"kind": "cubic", "width": 21, "layers": 5},
+    "3D 41x41x20": {"kind": "cubic", "width": 41, "layers": 20},
+}
+FULL = ["2D 41x15", "2D 401x150", "3D 41x41x20"]
+QUICK = ["2D 41x15", "2D 41x40", "3D 21x21x5"]
+SMOKE = ["2D 41x15"]
+TARGET = 1e-6  # equal-accuracy target of the peer comparison (relative floor profile error)
+FULL_LOAD = 1e-3  # load of the full-spring (nonlinear) configurations
+DECADES = [1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10]
+
+
+def plan(size: str, mode: str) -> list[dict]:
+    """Groups of configurations for one size (each group = one subprocess)."""
+    small = size in ("2D 41x15", "2D 41x40", "3D 21x21x5")
+    if mode == "smoke":
+        return [
+            {"kind": "lib", "solver": "linear (CHOLMOD)", "entries": [{"method": "linear"}]},
+            {"kind": "lib", "solver": "lbfgs/optax",
+             "entries": [{"method": "lbfgs", "tol": 1e-6}]},
+            {"kind": "stress", "cutoffs": [4.5], "sets": 1},
+        ]
+    ladder = DECADES if small else [1e-2, 1e-4, 1e-6, 1e-8]
+    near = [1e-4, 1e-6, 1e-8] if small else [1e-6, 1e-8]
+    groups = [
+        {"kind": "spsolve"},
+        {"kind": "lib", "solver": "linear (CHOLMOD)", "entries": [{"method": "linear"}]},
+        {"kind": "lib", "solver": "linear (SuperLU)", "backend_direct": "superlu",
+         "entries": [{"method": "linear"}]},
+        {"kind": "lib", "solver": "lbfgs/optax", "refine": True,
+         "entries": [{"method": "lbfgs", "tol": t} for t in ladder]},
+        {"kind": "lib", "solver": "lbfgs/jaxopt", "refine": small,
+         "entries": [{"method": "lbfgs", "backend": "jaxopt", "tol": t}
+                     for t in ([1e-4, 1e-6, 1e-8] if small else [1e-6])]},
+        {"kind": "lib", "solver": "lbfgs precond", "refine": True,
+         "entries": [{"method": "lbfgs", "precondition": True, "tol": t}
+                     for t in ([1e-4, 1e-6, 1e-8, 1e-10] if small else [1e-6, 1e-8])]},
+        {"kind": "lib", "solver": "cg", "refine": True,
+         "entries": [{"method": "cg", "tol": t}
+                     for t in ([1e-4, 1e-6, 1e-8, 1e-10] if small else [1e-6, 1e-8, 1e-10])]},
+        {"kind": "lib", "solver": "lbfgs/optax float32",
+         "entries": [{"method": "lbfgs", "dtype": "float32", "tol": t}
+                     for t in ([1e-3, 1e-4, 1e-5, 1e-6] if small else [1e-3, 1e-4])]},
+        {"kind": "lib", "solver": "cg float32",
+         "entries": [{"method": "cg", "dtype": "float32", "tol": t}
+                     for t in ([1e-4, 1e-5, 1e-6] if small else [1e-4, 1e-5])]},
+        {"kind": "lib", "solver": "linear float32",
+         "entries": [{"method": "linear", "dtype": "float32", "tol": 1e-5}]},
+        {"kind": "lib", "solver": "lbfgs/optax full springs", "full": True, "refine": True,
+         "entries": [{"method": "lbfgs", "tol": t} for t in near]},
+        {"kind": "lib", "solver": "lbfgs precond full springs", "full": True,
+         "entries": [{"method": "lbfgs", "precondition": True, "tol": t} for t in near[-2:]]},
+        {"kind": "lbfgsb", "solver": "scipy L-BFGS-B", "refine": True, "tols": near},
+        {"kind": "fire", "solver": "jax-md FIRE", "refine": True, "tols": near},
+        {"kind": "fire", "solver": "jax-md FIRE full springs", "full": True, "refine": True,
+         "tols": near},
+        {"kind": "lammps", "solver": "LAMMPS minimize cg (full springs)", "full": True,
+         "refine": True, "tols": near},
+        {"kind": "stress", "cutoffs": [3.0, 4.0, 4.5, 6.0]},
+    ]
+    return groups
+
+
+def scene_dict(lattice: dict, solver: dict | None = None, full: bool = False) -> dict:
+    s = {"method": "lbfgs", "tol": 1e-8, "max_steps": 200000, "dtype": "float64"}
+    s.update(solver or {})
+    return {"lattice": dict(lattice),
+            "springs": {"law": "harmonic", "linear": not full, "k": 1.0},
+            "load": {"force": FULL_LOAD if full else 1.0, "gravity": 0.0},
+            "boundary": {"floor": "rough", "walls": "free"}, "solver": s}
+
+
+# ------------------------------------------------------------------------ shared helpers
+
+
+class Profile:
+    """Floor profile (w = 1, at the floor particles) and its error against the references."""
+
+    def __init__(self, ref_path: str):
+        import numpy as np
+
+        z = np.load(ref_path)
+        self.pos = z["floor_pos"]
+        self.ref = {"linear": self.smear(z["R_linear"])}
+        if "R_full" in z.files:
+            self.ref["full"] = self.smear(z["R_full"])
+
+    def smear(self, R):
+        import numpy as np
+
+        from jaxlattice.profiles import smear_reactions
+
+        return np.asarray(smear_reactions(self.pos, np.asarray(R, np.float64), self.pos, 1.0))
+
+    def error(self, R, which: str = "linear") -> float:
+        import numpy as np
+
+        p = self.smear(R)
+        ref = self.ref[which]
+        if not np.all(np.isfinite(p)):
+            return float("nan")
+        return float(np.max(np.abs(p - ref)) / np.max(np.abs(ref)))
+
+
+def _timed_runs(run, repeat: int, long_run: float, first: float):
+    """Median of runs; ``first`` is the time of a run already made. Returns (median, times)."""
+    import statistics
+
+    times = [first]
+    if first <= long_run:
+        for _ in range(repeat - 1):
+            times.append(run())
+    return statistics.median(times), times
+
+
+def _floor_pos(model):
+    import numpy as np
+
+    pos = np.asarray(model.positions)[np.asarray(model.floor_index)]
+    load = np.asarray(model.load_position)
+    D = pos.shape[1]
+    return pos[:, :D - 1] - load[:D - 1] if D == 3 else pos[:, 0] - load[0]
+
+
+_SINK: list | None = None  # rows of in-process workers (--smoke); None: print them
+
+
+def _emit(row: dict) -> None:
+    if _SINK is not None:
+        _SINK.append(json.loads(json.dumps(row)))
+    else:
+        print("ROW " + json.dumps(row), flush=True)
+
+
+def _budget_ok(t_start: float, cap: float, last: float) -> bool:
+    """Whether another configuration fits (the next one is assumed ~2x the last)."""
+    return time.perf_counter() - t_start + 2.0 * last < cap
+
+
+# ----------------------------------------------------------------------------- workers
+
+
+def worker_reference(size, lattice, ref_path, repeat, long_run):
+    """Independent assembly of K (numpy) + CHOLMOD: the linear reference (timed), and the
+    full-spring reference at load FULL_LOAD by modified Newton on the same factorisation."""
+    import jax
+    import numpy as np
+
+    import jaxlattice as jl
+    from jaxlattice import energy as en
+    from jaxlattice.model import resolve_params
+
+    lin = jl.load_scene(scene_dict(lattice, {"method": "linear"}))
+    model, lat = jl.build_model(lin)
+
+    def assemble_and_solve(cholmod=True):
+        import scipy.sparse as sp
+
+        N, D = lat.positions.shape
+        v = lat.bond_vectors()
+        n = v / np.linalg.norm(v, axis=1, keepdims=True)
+        nn = n[:, :, None] * n[:, None, :]
+        i, j = lat.bonds[:, 0], lat.bonds[:, 1]
+        a = np.arange(D)
+        rows, cols, vals = [], [], []
+        for e1, s1 in ((i, 1), (j, -1)):
+            for e2, s2 in ((i, 1), (j, -1)):
+                rows.append(np.broadcast_to(e1[:, None, None] * D + a[None, :, None], nn.shape))
+                cols.append(np.broadcast_to(e2[:, None, None] * D + a[None, None, :], nn.shape))
+                vals.append(s1 * s2 * nn)
+        K = sp.csr_matrix((np.concatenate([x.ravel() for x in vals]),
+                           (np.concatenate([x.ravel() for x in rows]),
+                            np.concatenate([x.ravel() for x in cols]))), shape=(N * D, N * D))
+        fixed = np.zeros((N, D), bool)
+        fixed[lat.row == 0] = True
+        free = np.flatnonzero(~fixed.ravel())
+        held = np.flatnonzero(fixed.ravel())
+        f = np.zeros(N * D)
+        f[lat.load_index * D + D - 1] = -1.0
+        Kff = K[free][:, free].tocsc()
+        if cholmod:
+            fac = cholesky(Kff)
+        else:
+            from scipy.sparse.linalg import splu
+
+            fac = splu(Kff, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                       options=dict(SymmetricMode=True)).solve
+        u = np.zeros(N * D)
+        u[free] = fac(f[free])
+        R = (K[held] @ u).reshape(-1, D)[:, -1]
+        return R, fac, free
+
+    try:
+        from sksparse.cholmod import cholesky
+        name, use_cholmod = "scipy + CHOLMOD (assembly incl.)", True
+    except ImportError:  # scikit-sparse not installed: SuperLU
+        name, use_cholmod = "scipy + SuperLU factor (assembly incl.)", False
+    t = time.perf_counter()
+    R, fac, free = assemble_and_solve(use_cholmod)
+    first = time.perf_counter() - t
+
+    def run():
+        t = time.perf_counter()
+        assemble_and_solve(use_cholmod)
+        return time.perf_counter() - t
+
+    med, times = _timed_runs(run, repeat, long_run, first)
+    row = {"solver": name, "tol": None, "dtype": "float64",
+           "compile": 0.0, "time": med, "times": times, "iterations": 1,
+           "status": "converged", "error": 0.0}
+    # full springs at FULL_LOAD: modified Newton x <- x - K^-1 g(x) (scaled unknowns)
+    full = jl.load_scene(scene_dict(lattice, full=True))
+    fm, _ = jl.build_model(full)
+    th = resolve_params(full, None, fm)
+    assert np.array_equal(np.asarray(fm.free_dof), free)
+    grad = jax.jit(jax.grad(lambda x: en.energy(x, fm, th)))
+    x = -fac(-np.asarray(en.external_force(fm, th))[free])  # the linear solution
+    res_hist = []
+    for _ in range(20):
+        g = np.asarray(grad(x))
+        res_hist.append(float(np.max(np.abs(g))))
+        if res_hist[-1] < 1e-13 or (len(res_hist) > 2 and res_hist[-1] > 0.5 * res_hist[-2]):
+            break
+        x = x - fac(g)
+    f_b, n_b, _ = en.bond_forces(x, fm, th)
+    Rf = np.asarray(en.floor_reactions(x, f_b, n_b, fm, th))[:, -1] / FULL_LOAD
+    np.savez(ref_path, floor_pos=_floor_pos(model), R_linear=R, R_full=Rf)
+    row["full_reference_residual"] = res_hist[-1]
+    row["full_reference_newton_steps"] = len(res_hist) - 1
+    row["full_vs_linear"] = Profile(ref_path).error(Rf, "linear")
+    row["n_dof"] = int(len(free))
+    row["peak_rss_mb"] = _bench.peak_rss_mb()
+    _emit(row)
+
+
+def worker_spsolve(size, lattice, ref_path, repeat, long_run):
+    """Independent assembly + scipy.sparse.linalg.spsolve (SuperLU, MMD on A^T + A)."""
+    import numpy as np
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import spsolve
+
+    import jaxlattice as jl
+
+    lat = jl.build_model(jl.load_scene(scene_dict(lattice, {"method": "linear"})))[1]
+
+    def assemble_and_solve():
+        N, D = lat.positions.shape
+        v = lat.bond_vectors()
+        n = v / np.linalg.norm(v, axis=1, keepdims=True)
+        nn = n[:, :, None] * n[:, None, :]
+        i, j = lat.bonds[:, 0], lat.bonds[:, 1]
+        a = np.arange(D)
+        rows, cols, vals = [], [], []
+        for e1, s1 in ((i, 1), (j, -1)):
+            for e2, s2 in ((i, 1), (j, -1)):
+                rows.append(np.broadcast_to(e1[:, None, None] * D + a[None, :, None], nn.shape))
+                cols.append(np.broadcast_to(e2[:, None, None] * D + a[None, None, :], nn.shape))
+                vals.append(s1 * s2 * nn)
+        K = sp.csr_matrix((np.concatenate([x.ravel() for x in vals]),
+                           (np.concatenate([x.ravel() for x in rows]),
+                            np.concatenate([x.ravel() for x in cols]))), shape=(N * D, N * D))
+        fixed = np.zeros((N, D), bool)
+        fixed[lat.row == 0] = True
+        free = np.flatnonzero(~fixed.ravel())
+        held = np.flatnonzero(fixed.ravel())
+        f = np.zeros(N * D)
+        f[lat.load_index * D + D - 1] = -1.0
+        u = np.zeros(N * D)
+        u[free] = spsolve(K[free][:, free].tocsc(), f[free], permc_spec="MMD_AT_PLUS_A")
+        return (K[held] @ u).reshape(-1, D)[:, -1]
+
+    t = time.perf_counter()
+    R = assemble_and_solve()
+    first = time.perf_counter() - t
+
+    def run():
+        t = time.perf_counter()
+        assemble_and_solve()
+        return time.perf_counter() - t
+
+    med, times = _timed_runs(run, repeat, long_run, first)
+    _emit({"solver": "scipy spsolve (assembly incl.)", "tol": None, "dtype": "float64",
+           "compile": 0.0, "time": med, "times": times, "iterations": 1,
+           "status": "converged", "error": Profile(ref_path).error(R),
+           "peak_rss_mb": _bench.peak_rss_mb()})
+
+
+def _refine(entries_done: list[tuple[float, float]], key: str = "tol"):
+    """Half-decade tolerance between the loosest pair bracketing TARGET, or None."""
+    done = sorted(entries_done, key=lambda e: -e[0])
+    for (t1, e1), (t2, e2) in zip(done, done[1:], strict=False):
+        if e1 > TARGET >= e2 and t1 / t2 > 3.5:
+            return math.sqrt(t1 * t2)
+    return None
+
+
+def worker_lib(size, lattice, ref_path, repeat, long_run, cap, group):
+    """A ladder of library configurations (jl.solve) in one process."""
+    import numpy as np
+
+    import jaxlattice as jl
+    from jaxlattice import solvers
+
+    if group.get("backend_direct"):
+        solvers.DIRECT_BACKEND = group["backend_direct"]
+    prof = Profile(ref_path)
+    full = bool(group.get("full"))
+    t_start = time.perf_counter()
+    entries = list(group["entries"])
+    done, last = [], 0.0
+    k = 0
+    while k < len(entries):
+        e = entries[k]
+        k += 1
+        tol = e.get("tol", 1e-10)
+        label = group["solver"]
+        base = {"solver": label, "tol": tol, "dtype": e.get("dtype", "float64")}
+        if not _budget_ok(t_start, cap, last):
+            _emit({**base, "status": "skipped: time cap"})
+            continue
+        scene = jl.load_scene(scene_dict(lattice, {**e, "tol": tol}, full=full))
+
+        def clear():
+            solvers._FACTORS.clear()
+            solvers._PATTERNS.clear()
+
+        clear()
+        t = time.perf_counter()
+        eq = jl.solve(scene)
+        first_call = time.perf_counter() - t
+        comp, first = eq.timings["compile"], eq.timings["solve"]
+
+        def run(scene=scene):
+            clear()  # the linear path caches factorisations by value: time a cold one
+            return jl.solve(scene).timings["solve"]
+
+        med, times = _timed_runs(run, repeat, long_run, first)
+        last = first_call + sum(times[1:])
+        R = np.asarray(eq.floor_reaction_z, np.float64) / (FULL_LOAD if full else 1.0)
+        row = {**base, "compile": comp, "first_call": first_call, "time": med,
+               "times": times, "iterations": int(eq.iterations),
+               "evaluations": int(eq.evaluations), "status": eq.status,
+               "residual": float(eq.residual), "n_dof": eq.model.n_free,
+               "error": prof.error(R, "full" if full else "linear")}
+        if full:
+            row["error_vs_linear"] = prof.error(R, "linear")
+        if e.get("method") == "linear" and e.get("dtype", "float64") == "float64":
+            # the same solve with the sparsity pattern cached (a fit step) and with the
+            # factorisation cached too (the same scene solved again)
+            def pattern_only(scene=scene):
+                solvers._FACTORS.clear()
+                return jl.solve(scene).timings["solve"]
+
+            row["time_pattern_cached"] = _timed_runs(pattern_only, repeat, long_run,
+                                                     pattern_only())[0]
+            jl.solve(scene)
+            row["time_factor_cached"] = _timed_runs(
+                lambda scene=scene: jl.solve(scene).timings["solve"], repeat, long_run,
+                jl.solve(scene).timings["solve"])[0]
+        row["peak_rss_mb"] = _bench.peak_rss_mb()
+        _emit(row)
+        done.append((tol, row["error"]))
+        if group.get("refine") and k == len(entries) and not group.get("_refined"):
+            t_new = _refine(done)
+            group["_refined"] = True
+            if t_new is not None:
+                entries.append({**e, "tol": float(f"{t_new:.3g}")})
+
+
+def worker_lbfgsb(size, lattice, ref_path, repeat, long_run, cap, group):
+    """scipy L-BFGS-B on the library's scaled energy (value_and_grad jitted)."""
+    import jax
+    import numpy as np
+    from scipy.optimize import minimize
+
+    import jaxlattice as jl
+    from jaxlattice import energy as en
+    from jaxlattice.model import resolve_params
+
+    prof = Profile(ref_path)
+    scene = jl.load_scene(scene_dict(lattice))
+    model, _ = jl.build_model(scene)
+    theta = resolve_params(scene, None, model)
+    vg = jax.jit(jax.value_and_grad(lambda x: en.energy(x, model, theta)))
+    x0 = np.zeros(model.n_free)
+    t = time.perf_counter()
+    jax.block_until_ready(vg(x0))
+    comp = time.perf_counter() - t
+
+    def fun(x):
+        v, g = vg(x)
+        return float(v), np.asarray(g, np.float64)
+
+    def reactions(x):
+        f, n, _ = en.bond_forces(x, model, theta)
+        return np.asarray(en.floor_reactions(x, f, n, model, theta))[:, -1]
+
+    tols = list(group["tols"])
+    done, last, t_start = [], 0.0, time.perf_counter()
+    k = 0
+    while k < len(tols):
+        tol = tols[k]
+        k += 1
+        base = {"solver": group["solver"], "tol": tol, "dtype": "float64"}
+        if not _budget_ok(t_start, cap, last):
+            _emit({**base, "status": "skipped: time cap"})
+            continue
+        out = {}
+
+        def run(tol=tol, out=out):
+            t = time.perf_counter()
+            r = minimize(fun, x0, jac=True, method="L-BFGS-B",
+                         options=dict(maxcor=10, gtol=tol, ftol=0.0, maxiter=200000,
+                                      maxfun=400000))
+            dt = time.perf_counter() - t
+            out["r"] = r
+            return dt
+
+        first = run()
+        med, times = _timed_runs(run, repeat, long_run, first)
+        last = sum(times)
+        r = out["r"]
+        gmax = float(np.max(np.abs(r.jac)))
+        row = {**base, "compile": comp, "time": med, "times": times,
+               "iterations": int(r.nit), "evaluations": int(r.nfev),
+               "status": "converged" if gmax <= tol else "stalled", "residual": gmax,
+               "message": str(r.message), "n_dof": model.n_free,
+               "error": prof.error(reactions(r.x)), "peak_rss_mb": _bench.peak_rss_mb()}
+        _emit(row)
+        done.append((tol, row["error"]))
+        if group.get("refine") and k == len(tols) and not group.get("_refined"):
+            group["_refined"] = True
+            t_new = _refine(done)
+            if t_new is not None:
+                tols.append(float(f"{t_new:.3g}"))
+
+
+def worker_fire(size, lattice, ref_path, repeat, long_run, cap, group):
+    """jax-md FIRE (default parameters) on the library's scaled energy, jitted while_loop
+    until the largest force on a free dof is below tol (the library's stopping rule)."""
+    try:
+        from jax_md import minimize, space
+    except ImportError as err:
+        _emit({"solver": group["solver"], "status": f"skipped: jax-md not installed ({err})"})
+        return
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    import jaxlattice as jl
+    from jaxlattice import energy as en
+    from jaxlattice.model import resolve_params
+
+    prof = Profile(ref_path)
+    full = bool(group.get("full"))
+    scene = jl.load_scene(scene_dict(lattice, full=full))
+    model, _ = jl.build_model(scene)
+    theta = resolve_params(scene, None, model)
+    _, shift = space.free()
+    init, apply = minimize.fire_descent(lambda x, **kw: en.energy(x, model, theta), shift)
+    max_steps = 2_000_000
+
+    @jax.jit
+    def fire(tol):
+        s = init(jnp.zeros(model.n_free))
+
+        def cond(c):
+            s, i = c
+            return (jnp.max(jnp.abs(s.force)) > tol) & (i < max_steps)
+
+        return jax.lax.while_loop(cond, lambda c: (apply(c[0]), c[1] + 1), (s, 0))
+
+    def reactions(x):
+        f, n, _ = en.bond_forces(x, model, theta)
+        return np.asarray(en.floor_reactions(x, f, n, model, theta))[:, -1]
+
+    tols = list(group["tols"])
+    done, last, t_start = [], 0.0, time.perf_counter()
+    comp_done = False
+    k = 0
+    while k < len(tols):
+        tol = tols[k]
+        k += 1
+        base = {"solver": group["solver"], "tol": tol, "dtype": "float64"}
+        if not _budget_ok(t_start, cap, last):
+            _emit({**base, "status": "skipped: time cap"})
+            continue
+        comp = 0.0
+        if not comp_done:  # tol is traced: one compilation for the ladder
+            t = time.perf_counter()
+            fire.lower(tol).compile()
+            comp = time.perf_counter() - t
+            fire(tol)  # populate jit's cache
+            comp_done = True
+        out = {}
+
+        def run(tol=tol, out=out):
+            t = time.perf_counter()
+            out["r"] = jax.block_until_ready(fire(tol))
+            return time.perf_counter() - t
+
+        first = run()
+        med, times = _timed_runs(run, repeat, long_run, first)
+        last = sum(times)
+        s, it = out["r"]
+        res = float(jnp.max(jnp.abs(s.force)))
+        R = reactions(s.position) / (FULL_LOAD if full else 1.0)
+        row = {**base, "compile": comp, "time": med, "times": times, "iterations": int(it),
+               "evaluations": int(it), "status": "converged" if res <= tol else "max_steps",
+               "residual": res, "n_dof": model.n_free,
+               "error": prof.error(R, "full" if full else "linear"),
+               "peak_rss_mb": _bench.peak_rss_mb()}
+        if full:
+            row["error_vs_linear"] = prof.error(R, "linear")
+        _emit(row)
+        done.append((tol, row["error"]))
+        if group.get("refine") and k == len(tols) and not group.get("_refined"):
+            group["_refined"] = True
+            t_new = _refine(done)
+            if t_new is not None:
+                tols.append(float(f"{t_new:.3g}"))
+
+
+def _lammps_module():
+    """The lammps Python module; its wheel links libmpi.so.12 (pip package ``mpich``)."""
+    import ctypes
+
+    for d in (os.path.join(sys.prefix, "lib"), "/usr/lib/x86_64-linux-gnu"):
+        p = os.path.join(d, "libmpi.so.12")
+        if os.path.exists(p):
+            ctypes.CDLL(p, ctypes.RTLD_GLOBAL)
+            break
+    from lammps import lammps
+
+    return lammps
+
+
+def worker_lammps(size, lattice, ref_path, repeat, long_run, cap, group):
+    """LAMMPS ``minimize`` (min_style cg) on full harmonic springs at load FULL_LOAD."""
+    try:
+        lammps = _lammps_module()
+        lammps(cmdargs=["-log", "none", "-screen", "none", "-nocite"]).close()
+    except (ImportError, OSError) as err:
+        _emit({"solver": group["solver"], "status": f"skipped: lammps unavailable ({err})"})
+        return
+    import numpy as np
+
+    import jaxlattice as jl
+
+    prof = Profile(ref_path)
+    scene = jl.load_scene(scene_dict(lattice, full=True))
+    model, lat = jl.build_model(scene)
+    pos = np.asarray(lat.positions)
+    N, D = pos.shape
+    bonds = np.asarray(lat.bonds)
+    length = np.round(np.linalg.norm(pos[bonds[:, 0]] - pos[bonds[:, 1]], axis=1), 9)
+    r0s, btype = np.unique(length, return_inverse=True)
+    floor = np.flatnonzero(np.asarray(lat.row) == 0)
+    load = int(lat.load_index)
+    F = FULL_LOAD
+    tmp = tempfile.mkdtemp(prefix="lmp_")
+    data = os.path.join(tmp, "lattice.data")
+    lo, hi = pos.min(0) - 5.0, pos.max(0) + 5.0
+    with open(data, "w") as fh:
+        fh.write(f"jaxlattice {size}\n\n{N} atoms\n{len(bonds)} bonds\n1 atom types\n"
+                 f"{len(r0s)} bond types\n\n{lo[0]} {hi[0]} xlo xhi\n{lo[1]} {hi[1]} ylo yhi\n")
+        fh.write(f"{lo[2]} {hi[2]} zlo zhi\n" if D == 3 else "-0.5 0.5 zlo zhi\n")
+        fh.write("\nMasses\n\n1 1.0\n\nAtoms # bond\n\n")
+        p3 = np.zeros((N, 3))
+        p3[:, :D] = pos
+        np.savetxt(fh, np.column_stack([np.arange(1, N + 1), np.ones(N), np.ones(N), p3]),
+                   fmt="%d %d %d %.17g %.17g %.17g")
+        fh.write("\nBonds\n\n")
+        np.savetxt(fh, np.column_stack([np.arange(1, len(bonds) + 1), btype + 1, bonds + 1]),
+                   fmt="%d")
+    vert = ("0.0 %r 0.0" if D == 2 else "0.0 0.0 %r") % (-F)
+    setup = (["units lj", f"dimension {D}", "boundary f f f" if D == 3 else "boundary f f p",
+              "atom_style bond", "atom_modify map array sort 0 0", f"read_data {data}",
+              "pair_style zero 1.0", "pair_coeff * *", "bond_style harmonic"]
+             + [f"bond_coeff {t + 1} 0.5 {r0:.17g}" for t, r0 in enumerate(r0s)]  # K = k/2
+             + ["special_bonds lj/coul 1 1 1", "neighbor 0.3 bin", "comm_modify cutoff 3.0",
+                "group floor id " + " ".join(str(i + 1) for i in floor),
+                f"group top id {load + 1}", "fix hold floor setforce 0.0 0.0 0.0",
+                f"fix load top addforce {vert}", "fix_modify load energy yes",
+                "thermo_style custom step pe fnorm fmax", "min_style cg"]
+             + (["fix e2d all enforce2d"] if D == 2 else []))
+
+    def once(tol):
+        lmp = lammps(cmdargs=["-log", "none", "-screen", "none", "-nocite"])
+        t = time.perf_counter()
+        for c in setup:
+            lmp.command(c)
+        t_setup = time.perf_counter() - t
+        t = time.perf_counter()
+        # ftol: 2-norm of the global force vector (absolute) <= tol * F  (bounds max-norm)
+        lmp.command(f"minimize 0.0 {tol * F:.6g} 10000000 100000000")
+        t_min = time.perf_counter() - t
+        fmax = float(lmp.get_thermo("fmax")) / F
+        it = int(lmp.extract_global("ntimestep"))
+        lmp.command("unfix hold")
+        lmp.command("unfix load")
+        lmp.command("run 0")
+        f = np.array(lmp.numpy.extract_atom("f")[:N])
+        ids = np.array(lmp.numpy.extract_atom("id")[:N])
+        lmp.close()
+        ff = np.zeros((N, 3))
+        ff[ids - 1] = f
+        R = -ff[floor, D - 1] / F
+        return t_setup, t_min, fmax, it, R
+
+    tols = list(group["tols"])
+    done, last, t_start = [], 0.0, time.perf_counter()
+    k = 0
+    while k < len(tols):
+        tol = tols[k]
+        k += 1
+        base = {"solver": group["solver"], "tol": tol, "dtype": "float64"}
+        if not _budget_ok(t_start, cap, last):
+            _emit({**base, "status": "skipped: time cap"})
+            continue
+        t_setup, first, fmax, it, R = once(tol)
+        med, times = _timed_runs(lambda tol=tol: once(tol)[1], repeat, long_run, first)
+        last = sum(times) + repeat * t_setup
+        row = {**base, "compile": t_setup, "time": med, "times": times, "iterations": it,
+               "status": "converged" if fmax <= tol else "stalled", "residual": fmax,
+               "n_dof": int(np.sum(np.asarray(lat.row) != 0) * D),
+               "error": prof.error(R, "full"), "error_vs_linear": prof.error(R, "linear"),
+               "peak_rss_mb": _bench.peak_rss_mb()}
+        _emit(row)
+        done.append((tol, row["error"]))
+        if group.get("refine") and k == len(tols) and not group.get("_refined"):
+            group["_refined"] = True
+            t_new = _refine(done)
+            if t_new is not None:
+                tols.append(float(f"{t_new:.3g}"))
+
+
+def _coarse_grain():
+    try:
+        from jaxlattice import coarse_grain as cg
+    except ImportError:  # older name of the module
+        from jaxlattice import stress as cg
+    return cg
+
+
+def worker_stress(size, lattice, ref_path, repeat, long_run, cap, group):
+    """Coarse-grained stress with the kernel cut-off against the full sum: a line just
+    above the floor (sigma_zz) and a bulk grid around the load."""
+    import jax
+    import numpy as np
+
+    import jaxlattice as jl
+
+    cg = _coarse_grain()
+    eq = jl.solve(jl.load_scene(scene_dict(lattice, {"method": "linear"})))
+    r_i, r_j, f = (np.asarray(a) for a in eq.bond_geometry())
+    pos = np.asarray(eq.positions)
+    load = np.asarray(eq.load_position)
+    D = pos.shape[1]
+    dz = (math.sqrt(3) / 2 if D == 2 else 1.0) / 2  # half a row above the floor
+    half = min(20, int(pos[:, 0].max() // 2))
+    if D == 2:
+        xs = np.arange(-half, half + 0.5, 0.5) + load[0]
+        floor_pts = np.stack([xs, np.full_like(xs, dz)], -1)
+        g = cg.grid_points(load[0] - half, load[0] + half, 0.0, load[1], 2 * half + 1, 11)
+    else:
+        floor_pts = np.asarray(cg.plane_points(load[0] - 10, load[0] + 10, load[1] - 10,
+                                               load[1] + 10, dz, 21, 21)).reshape(-1, 3)
+        g = cg.grid_points_3d(load[0] - 6, load[0] + 6, load[1] - 6, load[1] + 6, 0.0,
+                              load[2], 13, 13, 6)
+    bulk_pts = np.asarray(g).reshape(-1, D)
+
+    def timed(fn):
+        t = time.perf_counter()
+        out = jax.block_until_ready(fn())
+        first = time.perf_counter() - t
+        med, times = _timed_runs(lambda: _t(fn), repeat, long_run, first)
+        return out, first, med, times
+
+    def _t(fn):
+        t = time.perf_counter()
+        jax.block_until_ready(fn())
+        return time.perf_counter() - t
+
+    sets = (("floor line", floor_pts), ("bulk grid", bulk_pts))
+    for where, pts in sets[:group.get("sets", 2)]:
+        full, first_full, t_full, times_full = timed(
+            lambda pts=pts: cg.stress_from_bonds(pts, r_i, r_j, f, 1.0, None))
+        full = np.asarray(full)
+        _emit({"solver": f"stress full sum ({where})", "cutoff": None, "points": len(pts),
+               "n_bonds": len(f), "compile": first_full - t_full, "time": t_full,
+               "times": times_full, "error": 0.0, "status": "ok",
+               "peak_rss_mb": _bench.peak_rss_mb()})
+        for c in group["cutoffs"]:
+            t = time.perf_counter()
+            cells = cg.bond_cells(r_i, r_j, w=1.0, cutoff=c)
+            t_cells = time.perf_counter() - t
+            out, first, med, times = timed(
+                lambda pts=pts, c=c, cells=cells: cg.stress_from_bonds(
+                    pts, r_i, r_j, f, 1.0, c, cells=cells))
+            out = np.asarray(out)
+            zz = (Ellipsis, D - 1, D - 1)
+            _emit({"solver": f"stress cut-off ({where})", "cutoff": c, "points": len(pts),
+                   "n_bonds": len(f), "compile": first - med, "cells_build": t_cells,
+                   "time": med, "times": times, "speedup": t_full / med,
+                   "error": float(np.max(np.abs(out - full)) / np.max(np.abs(full))),
+                   "error_zz": float(np.max(np.abs(out[zz] - full[zz]))
+                                     / np.max(np.abs(full[zz]))),
+                   "status": "ok", "peak_rss_mb": _bench.peak_rss_mb()})
+
+
+FIRST_CALL = r"""
+import json, os, sys, time
+t0 = time.perf_counter()
+import jax
+cache = sys.argv[1]
+if cache != "none":
+    jax.config.update("jax_compilation_cache_dir", cache)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", -1)
+import jaxlattice as jl
+t1 = time.perf_counter()
+over = {} if sys.argv[2] == "default" else {"method": sys.argv[2]}
+eq = jl.solve("paper-fig1", **over)
+t2 = time.perf_counter()
+print(json.dumps({"import": t1 - t0, "first_call": t2 - t1, "compile": eq.timings["compile"],
+                  "solve": eq.timings["solve"], "status": eq.status,
+                  "method": over.get("method", "lbfgs (scene default)")}))
+"""
+
+
+def first_call_rows(methods=("default", "linear", "cg"),
+                    caches=("none", "cold", "warm")) -> list[dict]:
+    """First jl.solve on the paper scene in fresh interpreters: no cache, a cold persistent
+    cache (first process to use it), a warm one (a second process)."""
+    rows = []
+    for method in methods:
+        cache = tempfile.mkdtemp(prefix="jaxcache_")
+        for label, arg in (("no cache", "none"), ("persistent cache, cold", cache),
+                           ("persistent cache, warm", cache))[:len(caches)]:
+            res = subprocess.run([sys.executable, "-c", FIRST_CALL, arg, method],
+                                 capture_output=True, text=True, check=True)
+            r = json.loads(res.stdout.strip().splitlines()[-1])
+            r["cache"] = label
+            rows.append(r)
+    return rows
+
+
+WORKERS = {"reference": worker_reference, "spsolve": worker_spsolve, "lib": worker_lib,
+           "lbfgsb": worker_lbfgsb, "fire": worker_fire, "lammps": worker_lammps,
+           "stress": worker_stress}
+
+
+def run_group(size, group, ref_path, a) -> list[dict]:
+    """One group in a subprocess; a group cut by the hard time limit keeps its rows."""
+    args = [size, SIZES[size], ref_path, a.repeat, a.long_run]
+    if group["kind"] not in ("reference", "spsolve"):
+        args += [a.cap, group]
+    t = time.perf_counter()
+    if a.inprocess:
+        global _SINK
+        _SINK = []
+        WORKERS[group["kind"]](*json.loads(json.dumps(args)))
+        rows, _SINK = _SINK, None
+        for r in rows:
+            r["size"] = size
+        return rows
+    cmd = [sys.executable, os.path.abspath(__file__), "--worker",
+           json.dumps([group["kind"], *args])]
+    try:
+        res = subprocess.run(cmd, capture_output=True, text=True, timeout=1.5 * a.cap + 60)
+        out, err, note = res.stdout, res.stderr, None
+        if res.returncode:
+            note = f"failed (exit {res.returncode}): " + err.strip().splitlines()[-1][:300]
+    except subprocess.TimeoutExpired as e:
+        out = e.stdout.decode() if isinstance(e.stdout, bytes) else (e.stdout or "")
+        note = "skipped: time cap"
+    rows = [json.loads(line[4:]) for line in out.splitlines() if line.startswith("ROW ")]
+    if note:
+        label = group.get("solver", group["kind"])
+        rows.append({"solver": label, "status": note})
+    for r in rows:
+        r["size"] = size
+        r.setdefault("group_wall", time.perf_counter() - t)
+    return rows
+
+
+# ------------------------------------------------------------------------------ report
+
+
+def interpolated_time(rows, target=TARGET):
+    """Time to reach ``target`` error on a solver's curve: (first measured time with error
+    <= target, log-log interpolation between the bracketing points)."""
+    pts = sorted((r["time"], r["error"]) for r in rows
+                 if r.get("time") is not None and r.get("error") is not None
+                 and math.isfinite(r["error"]))
+    if not pts:
+        return None, None
+    ok = [t for t, e in pts if e <= target]
+    if not ok:
+        return None, None
+    t_ok = min(ok)
+    best = None
+    for (t1, e1), (t2, e2) in zip(pts, pts[1:], strict=False):
+        if e1 > target >= e2 and e2 > 0 and t2 > t1:
+            s = (math.log(target) - math.log(e1)) / (math.log(e2) - math.log(e1))
+            best = math.exp(math.log(t1) + s * (math.log(t2) - math.log(t1)))
+            break
+    return t_ok, best if best is not None else t_ok
+
+
+def analyse(rows, sizes, first_calls) -> dict:
+    """Targets and recommendations from the numbers."""
+    out = {"targets": {}, "equal_accuracy": [], "recommendations": {}}
+    by = lambda size, solver: [r for r in rows if r.get("size") == size
+                               and r.get("solver") == solver and "time" in r]
+    lin_target = []
+    for size in sizes:
+        refs = {name: by(size, name) for name in ("scipy spsolve (assembly incl.)",
+                                                  "scipy + CHOLMOD (assembly incl.)")}
+        t_sp = refs["scipy spsolve (assembly incl.)"]
+        t_ch = refs["scipy + CHOLMOD (assembly incl.)"]
+        t_sp = t_sp[0]["time"] if t_sp else None
+        t_ch = t_ch[0]["time"] if t_ch else None
+        # the default path of a linear scene is the scene default: lbfgs/optax, tol 1e-8
+        default = [r for r in by(size, "lbfgs/optax") if r["tol"] == 1e-8]
+        linear = by(size, "linear (CHOLMOD)")
+        entry = {"size": size, "scipy_spsolve": t_sp, "scipy_cholmod": t_ch}
+        for name, rs in (("default lbfgs tol 1e-8", default), ("method=linear", linear)):
+            if rs:
+                r = rs[0]
+                entry[name] = {"time": r["time"], "error": r["error"],
+                               "ratio_spsolve": r["time"] / t_sp if t_sp else None,
+                               "ratio_cholmod": r["time"] / t_ch if t_ch else None,
+                               "meets": bool(r["error"] <= 1e-8 and t_sp
+                                             and r["time"] <= 2 * t_sp)}
+        lin_target.append(entry)
+        # equal accuracy TARGET
+        eqa = {"size": size}
+        for solver in ("lbfgs/optax", "lbfgs precond", "lbfgs/jaxopt", "cg", "scipy L-BFGS-B",
+                       "jax-md FIRE", "lbfgs/optax full springs", "jax-md FIRE full springs",
+                       "LAMMPS minimize cg (full springs)"):
+            t_ok, t_int = interpolated_time(by(size, solver))
+            eqa[solver] = {"first_measured": t_ok, "interpolated": t_int}
+        ref_lin = eqa["lbfgs/optax"]["interpolated"]
+        ref_full = eqa["lbfgs/optax full springs"]["interpolated"]
+        for solver, ref in (("jax-md FIRE", ref_lin), ("scipy L-BFGS-B", ref_lin),
+                            ("jax-md FIRE full springs", ref_full),
+                            ("LAMMPS minimize cg (full springs)", ref_full)):
+            t = eqa[solver]["interpolated"]
+            eqa[solver]["speedup_of_lbfgs"] = t / ref if (t and ref) else None
+        out["equal_accuracy"].append(eqa)
+    out["targets"]["linear_default_within_2x_scipy"] = lin_target
+    out["targets"]["first_call"] = first_calls
+    # recommendations: fastest library configuration per kind of scene and accuracy
+    rec = {}
+    for size in sizes:
+        lib = [r for r in rows if r.get("size") == size and "time" in r
+               and r.get("error") is not None and not r["solver"].startswith(("scipy", "jax-md",
+                                                                              "LAMMPS", "stress"))]
+        def fastest(pred, lib=lib):
+            c = [r for r in lib if pred(r)]
+            return min(c, key=lambda r: r["time"]) if c else None
+        pick = {}
+        for acc in (1e-4, 1e-6, 1e-8):
+            r = fastest(lambda r, acc=acc: r["dtype"] == "float64" and "full" not in r["solver"]
+                        and r["error"] <= acc)
+            pick[f"linear, error <= {acc:g}"] = r and (r["solver"], r["tol"], r["time"],
+                                                        r["error"])
+            r = fastest(lambda r, acc=acc: "full" in r["solver"] and r["error"] <= acc)
+            pick[f"full springs, error <= {acc:g}"] = r and (r["solver"], r["tol"], r["time"],
+                                                              r["error"])
+        r = fastest(lambda r: r["dtype"] == "float32" and "linear" not in r["solver"]
+                    and r["error"] <= 1e-3)
+        pick["float32 pure JAX, error <= 1e-3"] = r and (r["solver"], r["tol"], r["time"],
+                                                         r["error"])
+        rec[size] = pick
+    out["recommendations"] = rec
+    return out
+
+
+def make_plot(rows, sizes, out_dir):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(sizes), figsize=(6.2 * len(sizes), 5.4), squeeze=False)
+    solvers = []
+    for r in rows:
+        if ("time" in r and r.get("error") is not None and not r["solver"].startswith("stress")
+                and r["solver"] not in solvers):
+            solvers.append(r["solver"])
+    cmap = plt.get_cmap("tab20")
+    markers = "os^vD<>phX*P8dH+x"
+    style = {s: (cmap(i % 20), markers[i % len(markers)]) for i, s in enumerate(solvers)}
+    for ax, size in zip(axes[0], sizes, strict=True):
+        for s in solvers:
+            pts = sorted((r["time"], max(r["error"], 1e-16)) for r in rows
+                         if r.get("size") == size and r.get("solver") == s and "time" in r
+                         and r.get("error") is not None and math.isfinite(r["error"]))
+            if not pts:
+                continue
+            c, m = style[s]
+            ls = "--" if ("full" in s or "LAMMPS" in s) else "-"
+            ax.plot(*zip(*pts, strict=True), ls, color=c, marker=m, label=s, ms=5)
+        ax.axhline(TARGET, color="0.6", lw=0.8, ls=":")
+        ax.axhline(1e-8, color="0.6", lw=0.8, ls=":")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("run time (s, median; compile excluded)")
+        ax.set_ylabel("relative floor-profile error (w = 1)")
+        ax.set_title(size)
+        ax.grid(True, which="major", alpha=0.3)
+    h, lab = [], []
+    for ax in axes[0]:
+        for hh, ll in zip(*ax.get_legend_handles_labels(), strict=True):
+            if ll not in lab:
+                h.append(hh)
+                lab.append(ll)
+    fig.legend(h, lab, loc="lower center", ncol=min(5, len(lab)), fontsize=8,
+               frameon=False)
+    fig.suptitle("Error against run time; dashed: full springs (load 1e-3, error vs full-"
+                 "spring reference); 1e-10 error shown as 1e-16 floor where exact", fontsize=10)
+    fig.tight_layout(rect=(0, 0.04 + 0.035 * math.ceil(len(lab) / 5), 1, 0.96))
+    paths = []
+    for ext in ("png", "pdf"):
+        p = os.path.join(out_dir, f"speed_accuracy.{ext}")
+        fig.savefig(p, dpi=110)
+        paths.append(p)
+    plt.close(fig)
+    return paths
+
+
+def _fmt_t(t):
+    return "" if t is None else (f"{t:.3g}")
+
+
+def markdown(rows, sizes, analysis, first_calls, notes) -> str:
+    cols = [("solver", "solver", ""), ("tol", "tol", ".0e"), ("compile", "compile (s)", ".2f"),
+            ("time", "run median (s)", ".4g"), ("runs", "runs", "d"),
+            ("iterations", "iter.", "d"), ("status", "status", ""),
+            ("error", "floor-profile error", ".1e"), ("error_vs_linear", "vs linear ref", ".1e"),
+            ("peak_rss_mb", "peak RSS (MB)", ".0f")]
+    parts = ["Floor-profile error: max |p - p_ref| / max |p_ref|, p = floor reactions smeared "
+             "with the w = 1 kernel at the floor particles; p_ref from an independent "
+             "assembly + CHOLMOD solve (float64). Full-spring rows (load 1e-3, per unit load) "
+             "are compared with the converged full-spring solution, and with the linear "
+             "reference in 'vs linear ref'. Run time excludes compilation (JAX) or set-up "
+             "(LAMMPS: read_data, fixes); 'runs' = number of timed runs (1 when one run took "
+             "longer than the long-run threshold). Peak RSS: the subprocess that ran the "
+             "solver's ladder.", ""]
+    parts += [f"- {n}" for n in notes] + [""]
+    for size in sizes:
+        sr = [dict(r, runs=len(r.get("times", [])) or None) for r in rows
+              if r.get("size") == size and not r.get("solver", "").startswith("stress")]
+        parts.append(f"## {size}\n")
+        parts.append(_bench.md_table(sr, cols))
+        st = [r for r in rows if r.get("size") == size and r.get("solver", "").startswith(
+            "stress")]
+        if st:
+            parts.append(f"\nCoarse-grained stress (w = 1), {size}: cut-off engine vs full "
+                         "sum (error relative to the peak |sigma| of the full sum):\n")
+            parts.append(_bench.md_table(st, [
+                ("solver", "evaluation", ""), ("points", "points", "d"),
+                ("cutoff", "cut-off / w", ".1f"), ("time", "time (s)", ".4g"),
+                ("speedup", "speed-up", ".1f"), ("cells_build", "cells build (s)", ".3f"),
+                ("error", "error (all comp.)", ".1e"), ("error_zz", "error sigma_zz", ".1e")]))
+        parts.append("")
+    parts.append(f"## Equal accuracy: time to a floor-profile error of {TARGET:g}\n")
+    parts.append("Interpolated log-log between the two measured points that bracket the "
+                 "target on each solver's curve (in brackets: the fastest measured point "
+                 "that meets it). 'x L-BFGS' = that time / L-BFGS (optax) time at the same "
+                 "accuracy on the same energy (linear energy, or full springs).\n")
+    eq_rows = []
+    for e in analysis["equal_accuracy"]:
+        for solver, v in e.items():
+            if solver == "size" or v["interpolated"] is None and v["first_measured"] is None:
+                continue
+            eq_rows.append({"size": e["size"], "solver": solver,
+                            "t": f"{_fmt_t(v['interpolated'])} [{_fmt_t(v['first_measured'])}]",
+                            "x": v.get("speedup_of_lbfgs")})
+    parts.append(_bench.md_table(eq_rows, [("size", "size", ""), ("solver", "solver", ""),
+                                           ("t", "time to 1e-6 (s)", ""),
+                                           ("x", "x L-BFGS", ".2f")]))
+    parts.append("\n## Target: linear scenes, 1e-8 floor accuracy within 2x the scipy sparse "
+                 "direct solve (assembly included)\n")
+    trow = []
+    for e in analysis["targets"]["linear_default_within_2x_scipy"]:
+        for name in ("default lbfgs tol 1e-8", "method=linear"):
+            if name in e:
+                v = e[name]
+                trow.append({"size": e["size"], "path": name, "time": v["time"],
+                             "error": v["error"], "sp": e["scipy_spsolve"],
+                             "r": v["ratio_spsolve"], "ch": e["scipy_cholmod"],
+                             "rc": v["ratio_cholmod"], "ok": "met" if v["meets"] else "NOT met"})
+    parts.append(_bench.md_table(trow, [
+        ("size", "size", ""), ("path", "path", ""), ("time", "time (s)", ".4g"),
+        ("error", "error", ".1e"), ("sp", "scipy spsolve (s)", ".4g"),
+        ("r", "/ spsolve", ".2f"), ("ch", "scipy+CHOLMOD (s)", ".4g"),
+        ("rc", "/ CHOLMOD", ".2f"), ("ok", "target", "")]))
+    parts.append("\n## Target: first call on the paper scene (41x15), compile included, < 2 s\n")
+    parts.append("Fresh interpreter per row; 'first call' = the first `jl.solve('paper-fig1')` "
+                 "(build, compile, solve), import of jax + jaxlattice excluded (given apart).\n")
+    parts.append(_bench.md_table(first_calls, [
+        ("method", "method", ""), ("cache", "compilation cache", ""),
+        ("import", "import (s)", ".2f"), ("first_call", "first call (s)", ".2f"),
+        ("compile", "of which compile (s)", ".2f"), ("solve", "solve (s)", ".4f")]))
+    parts.append("\n## Fastest library configuration per kind of scene (from the rows above)\n")
+    rrows = []
+    for size, pick in analysis["recommendations"].items():
+        for kind, v in pick.items():
+            if v:
+                rrows.append({"size": size, "kind": kind, "solver": v[0], "tol": v[1],
+                              "time": v[2], "error": v[3]})
+    parts.append(_bench.md_table(rrows, [
+        ("size", "size", ""), ("kind", "scene / accuracy", ""), ("solver", "fastest", ""),
+        ("tol", "tol", ".0e"), ("time", "time (s)", ".4g"), ("error", "error", ".1e")]))
+    return "\n".join(parts)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--quick", action="store_true", help="41x15, 41x40, 3D 21x21x5 only")
+    p.add_argument("--smoke", action="store_true",
+                   help="smallest configuration only, in one process (tests)")
+    p.add_argument("--out", default=_bench.RESULTS, help="output folder")
+    p.add_argument("--repeat", type=int, default=3, help="timed runs per configuration")
+    p.add_argument("--long-run", type=float, default=20.0,
+                   help="a run longer than this (s) is timed once")
+    p.add_argument("--cap", type=float, default=240.0, help="time cap per group (s)")
+    p.add_argument("--sizes", nargs="*", help="subset of sizes (names as in SIZES)")
+    p.add_argument("--worker", help=argparse.SUPPRESS)
+    a = p.parse_args()
+    if a.worker:
+        kind, *rest = json.loads(a.worker)
+        import warnings
+
+        warnings.simplefilter("ignore")
+        WORKERS[kind](*rest)
+        return
+    mode = "smoke" if a.smoke else ("quick" if a.quick else "full")
+    a.inprocess = mode == "smoke"  # one process: fast, but peak RSS is cumulative
+    if a.inprocess:
+        import warnings
+
+        warnings.simplefilter("ignore")
+    sizes = a.sizes or {"smoke": SMOKE, "quick": QUICK, "full": FULL}[mode]
+    os.makedirs(a.out, exist_ok=True)
+    tmp = tempfile.mkdtemp(prefix="speed_accuracy_")
+    t0 = time.perf_counter()
+    rows, notes = [], []
+    for size in sizes:
+        ref_path = os.path.join(tmp, f"ref_{size.replace(' ', '_')}.npz")
+        groups = [{"kind": "reference"}] + plan(size, mode)
+        for g in groups:
+            print(f"[{time.perf_counter() - t0:7.1f} s] {size}: "
+                  f"{g.get('solver', g['kind'])}", flush=True)
+            new = run_group(size, g, ref_path, a)
+            rows += new
+            for r in new:
+                if str(r.get("status", "")).startswith(("skipped", "failed")):
+                    notes.append(f"{size}, {r['solver']} (tol {r.get('tol')}): {r['status']}")
+            if g["kind"] == "reference" and not os.path.exists(ref_path):
+                raise RuntimeError(f"reference failed for {size}: {new}")
+    first_calls = first_call_rows(("default",), caches=("none",)) if mode == "smoke" else \
+        first_call_rows(("default", "linear", "cg"))
+    analysis = analyse(rows, sizes, first_calls)
+    payload = {"machine": _bench.machine(), "mode": mode, "sizes": sizes,
+               "target_error": TARGET, "full_load": FULL_LOAD, "rows": rows,
+               "first_call": first_calls, "analysis": analysis, "notes": notes,
+               "load_average": os.getloadavg(), "wall_s": time.perf_counter() - t0}
+    table = markdown(rows, sizes, analysis, first_calls, notes)
+    jp = os.path.join(a.out, "speed_accuracy.json")
+    mp = os.path.join(a.out, "speed_accuracy.md")
+    with open(jp, "w") as fh:
+        json.dump(payload, fh, indent=1, default=str)
+    m = payload["machine"]
+    la = ", ".join(f"{x:.1f}" for x in os.getloadavg())
+    with open(mp, "w") as fh:
+        fh.write(f"# speed_accuracy\n\nMachine: {m['cpu']}, {m['cores']} cores, {m['device']}, "
+                 f"jax {m['jax']}. Date: {time.strftime('%Y-%m-%d')}. Mode: {mode}. Load "
+                 f"average at the end: {la} (shared machine: timings are noisy). Total wall "
+                 f"time {payload['wall_s']:.0f} s.\n\n{table}\n")
+    plots = make_plot(rows, sizes, a.out)
+    print(table)
+    print("wrote", jp, mp, *plots)
+
+
+if __name__ == "__main__":
+    main()
