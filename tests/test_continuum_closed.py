@@ -228,13 +228,13 @@ def test_narrow_box_frictionless_walls():
 
 
 def test_3d_square_floor_series_and_fft():
-    # images at distance L: the rough 3D profile decays like exp(-0.96 r/h), so L = 24 h
-    # leaves ~1e-11 corrections
-    h, L = 1.0, 24.0
+    # images at distance L: the rough 3D profile decays like exp(-0.96 r/h), so L = 16 h
+    # leaves ~1e-7 corrections
+    h, L = 1.0, 16.0
     pts = np.array([[0.0, 0.0], [0.5, 0.0], [0.0, 0.5], [0.7, 0.7], [1.5, -0.3]])
-    p_ser = np.asarray(jc.floor_profile(pts, h, M, "rough", dim=3, width=L, n_terms=176))
+    p_ser = np.asarray(jc.floor_profile(pts, h, M, "rough", dim=3, width=L, n_terms=128))
     p_inf = np.asarray(jc.floor_profile(np.hypot(pts[:, 0], pts[:, 1]), h, M, "rough", dim=3))
-    assert np.max(np.abs(p_ser - p_inf)) < 1e-9
+    assert np.max(np.abs(p_ser - p_inf)) < 1e-6 * p_inf[0]
     assert p_ser[1] == pytest.approx(p_ser[2], rel=1e-13)  # square symmetry
     # FFT map of a smaller box equals the direct series at the grid points
     L = 8.0

@@ -172,18 +172,29 @@ def inverse(Gs, x, dim, length, width, nodes, *, n_terms):
             return inverse_fourier_cos(Gq, q, wq, x)
         return inverse_hankel0(Gq, q, wq, x)
     L = asarray(width)
+    q_safe = _series_q(L, n_terms=n_terms, dim=dim)  # q = 0 replaced (G_0 = 1 exactly)
+    Gn = _series_g0(Gs(q_safe))
+    if dim == 2:
+        return cosine_series(Gn, L, x)
+    xy = x if (x.ndim >= 2 and x.shape[-1] == 2) else jnp.stack([x, jnp.zeros_like(x)], -1)
+    return fourier_series_2d(Gn, L, xy)
+
+
+@functools.partial(jax.jit, static_argnames=("n_terms", "dim"))
+def _series_q(L, *, n_terms, dim):
+    """Series wavenumbers 2 pi n / L (2D) or 2 pi |(m, n)| / L (3D), with q = 0 replaced by
+    2 pi / L (its value is overwritten by G_0 = 1: no 0/0 anywhere, also in gradients)."""
     n = jnp.arange(n_terms)
     if dim == 2:
-        qn = 2.0 * jnp.pi * n / L
-        q_safe = jnp.where(n == 0, 2.0 * jnp.pi / L, qn)
-        Gn = jnp.where(n == 0, 1.0, Gs(q_safe))
-        return cosine_series(Gn, L, x)
-    qmn = 2.0 * jnp.pi * jnp.sqrt(n[:, None] ** 2 + n[None, :] ** 2 + 0.0) / L
-    zero = (n[:, None] == 0) & (n[None, :] == 0)
-    q_safe = jnp.where(zero, 2.0 * jnp.pi / L, qmn)
-    Gmn = jnp.where(zero, 1.0, Gs(q_safe))
-    xy = x if (x.ndim >= 2 and x.shape[-1] == 2) else jnp.stack([x, jnp.zeros_like(x)], -1)
-    return fourier_series_2d(Gmn, L, xy)
+        return jnp.where(n == 0, 1.0, n) * (2.0 * jnp.pi / L)
+    r = jnp.sqrt(n[:, None] ** 2 + n[None, :] ** 2 + 0.0)
+    return jnp.where(r == 0, 1.0, r) * (2.0 * jnp.pi / L)
+
+
+@jax.jit
+def _series_g0(G):
+    """Set the q = 0 coefficient to G(0) = 1 (the load)."""
+    return G.at[(0,) * G.ndim].set(1.0)
 
 
 @functools.partial(jax.jit, static_argnames=("floor", "kind", "closed", "smooth"))

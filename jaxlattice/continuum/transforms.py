@@ -160,15 +160,24 @@ def fft_floor_map(G_of_q, L, n: int):
     frequencies |m|, |n| <= n/2, so G(pi n / L) must be negligible. Returns (x, P) with P of
     shape (n, n), P[i, j] at (x_i, x_j).
     """
+    if n % 2 or n < 2:
+        raise ValueError(f"n must be even and >= 2 for fft_floor_map; got {n}")
     L = asarray(L)
+    return _fft_map(G_of_q(_fft_q(L, n)), L)
+
+
+@functools.partial(jax.jit, static_argnames=("n",))
+def _fft_q(L, n):
     f = jnp.fft.fftfreq(n) * n  # integer frequencies
     qx = 2.0 * jnp.pi * f / L
-    qabs = jnp.sqrt(qx[:, None] ** 2 + qx[None, :] ** 2)
-    spec = G_of_q(qabs)
+    return jnp.sqrt(qx[:, None] ** 2 + qx[None, :] ** 2)
+
+
+@jax.jit
+def _fft_map(spec, L):
+    n = spec.shape[0]
     # shift so that index n/2 is x = 0: multiply by exp(i pi m) = (-1)^m
     sign = jnp.where(jnp.mod(jnp.arange(n), 2) == 0, 1.0, -1.0)
-    if n % 2:
-        raise ValueError(f"n must be even for fft_floor_map; got {n}")
     spec = spec * sign[:, None] * sign[None, :]
     P = jnp.real(jnp.fft.ifft2(spec)) * (n * n) / (L * L)
     x = (jnp.arange(n) - n // 2) * L / n
