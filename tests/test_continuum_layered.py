@@ -139,8 +139,10 @@ def test_layer_contrasts_finite_and_gradients(floor):
     kw = {"floor_stiffness": 1.0} if floor == "compliant" else {}
     q = jnp.array([1e-9, 1.0, 1e3, 1e5])
 
+    xs = X[::40]  # 21 points (the transfer function, compiled once, does not depend on x)
+
     def prof(c, h1):
-        return jc.layered_floor_profile(X, _two_layers(c, h1), floor, quad=Q, **kw)
+        return jc.layered_floor_profile(xs, _two_layers(c, h1), floor, quad=Q, **kw)
 
     eps = 1e-6
     for c in CONTRASTS:
