@@ -86,6 +86,13 @@ def test_cubic_moduli_and_kittel():
     assert float(cm.C11) == pytest.approx(1.5) and float(cm.C44) == pytest.approx(0.25)
     with pytest.raises(ValueError, match="not isotropic"):
         cm.to_isotropic()
+    # the Kittel-isotropic cubic lattice as a 3D continuum (lam = mu = k/a, nu = 1/4)
+    r = np.linspace(0.0, 2.0, 5)
+    a = np.asarray(jc.floor_profile(r, 1.0, jc.cubic_moduli(1.0, 1.0), "rough", dim=3))
+    b = np.asarray(jc.floor_profile(r, 1.0, jc.isotropic(nu=0.25), "rough", dim=3))
+    assert np.max(np.abs(a - b)) < 1e-14 and a[0] == pytest.approx(0.6917, abs=1e-4)
+    with pytest.raises(ValueError, match="not isotropic"):
+        jc.floor_profile(r, 1.0, cm, "rough", dim=3)
 
 
 # ---------------------------------------------------------------- Born tensor from bonds
