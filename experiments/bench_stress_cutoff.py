@@ -21,8 +21,8 @@ import functools
 import json
 import math
 import os
-import platform
 import statistics
+import sys
 import time
 from pathlib import Path
 
@@ -41,6 +41,9 @@ from jaxlattice.coarse_grain import (
     grid_points_3d,
     stress_from_bonds,
 )
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import _bench  # noqa: E402
 
 CUTOFFS_SMALL = (2.0, 2.5, 3.0, 3.5, 4.0, 4.5, 5.0, 6.0)
 CUTOFFS_LARGE = (3.0, 3.5, 4.0, 4.5, 5.0, 6.0)
@@ -223,22 +226,8 @@ def study(name, lattice, spacing, cutoffs, ws, full_subset, repeats):
 
 
 def machine():
-    cpu = platform.processor() or ""
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.startswith("model name"):
-                    cpu = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
     return {
-        "cpu": cpu,
-        "cores_visible": os.cpu_count(),
-        "platform": platform.platform(),
-        "python": platform.python_version(),
-        "jax": jax.__version__,
-        "device": str(jax.devices()[0]),
+        **_bench.machine(),
         "dtype": "float64",
         "load_average_1min": os.getloadavg()[0],
         "note": "shared 2-core machine (colleagues running concurrently): times are the "
