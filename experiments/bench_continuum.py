@@ -83,8 +83,15 @@ def speed(repeats: int) -> list[dict]:
               f"compile {res['compile_s']:.2f} s)", flush=True)
 
     iso = lambda nu: jc.isotropic(nu=nu)  # noqa: E731
+    # Inside jit, h is traced, so the automatic quadrature rule cannot be sized from
+    # max|x|/h and the default QuadRule() (100 panels x 16 nodes, good to |x| <= 16 h) is
+    # used; "auto rule" rows pass the rule floor_profile picks for concrete values
+    # (jc.suggest_quad: 32 panels for |x| <= 3 h), as a user timing a loop would.
+    auto = jc.suggest_quad(x, 1.0, iso(0.25))
     add("2D rough, closed form, 200 points", 10,
         jax.jit(lambda h, nu: jc.floor_profile(x, h, iso(nu), "rough")), 1.0, 0.25)
+    add(f"2D rough, closed form, 200 points, auto rule {tuple(auto)}", 10,
+        jax.jit(lambda h, nu: jc.floor_profile(x, h, iso(nu), "rough", quad=auto)), 1.0, 0.25)
     add("2D frictionless, closed form, 200 points", 10,
         jax.jit(lambda h: jc.floor_profile(x, h, iso(0.25), "frictionless")), 1.0)
     add("2D half plane (Flamant), 200 points", 10,
@@ -95,6 +102,9 @@ def speed(repeats: int) -> list[dict]:
         jax.jit(lambda h, w: jc.floor_profile(x, h, iso(0.25), "rough", w=w)), 1.0, 0.5)
     add("3D rough, closed form (Hankel, J0), 200 points", 10,
         jax.jit(lambda h, nu: jc.floor_profile(r, h, iso(nu), "rough", dim=3)), 1.0, 0.25)
+    add(f"3D rough, closed form (Hankel, J0), 200 points, auto rule {tuple(auto)}", 10,
+        jax.jit(lambda h, nu: jc.floor_profile(r, h, iso(nu), "rough", dim=3, quad=auto)),
+        1.0, 0.25)
     add("3D rough, square floor L = 8 h (96^2 series), 200 points", None,
         jax.jit(lambda h: jc.floor_profile(x, h, iso(0.25), "rough", dim=3, width=8.0)), 1.0)
     add("2D orthotropic K2/K1 = 3, rough (propagator), 200 points", 100,
