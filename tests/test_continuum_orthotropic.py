@@ -84,7 +84,8 @@ def test_roots_real_equal_and_complex():
 
 # ---------------------------------------------------------------- propagator vs closed forms
 def test_isotropic_propagator_matches_closed_forms():
-    q = np.concatenate([np.geomspace(1e-8, 1e-1, 15), np.linspace(0.1, 40, 200),
+    # (130 wavenumbers in every transfer-level test: one compilation per floor)
+    q = np.concatenate([np.geomspace(1e-8, 1e-1, 15), np.linspace(0.1, 40, 111),
                         [60.0, 200.0, 700.0, 1e4]])
     for nu in (0.0, 0.25, 0.45):
         m = jc.isotropic(nu=nu)
@@ -142,7 +143,7 @@ def test_half_space_support_equals_orthotropic_half_plane(ratio):
 
 def test_thick_layer_same_as_more_layers():
     # splitting a layer into identical sublayers changes nothing (bounded for any depth)
-    q = np.linspace(0.01, 30, 60)
+    q = np.linspace(0.01, 30, 130)
     for ratio in (0.02, 1.0, 7.0):
         m = jc.triangular_moduli(1.0, ratio)
         g1 = transfer(q, m, "rough", h=3.0)
@@ -204,12 +205,12 @@ def test_peaks_move_towards_tan30():
 
 # ---------------------------------------------------------------- extremes
 def test_extreme_anisotropy_large_qh_underflows_cleanly():
-    q = jnp.asarray(np.concatenate([[0.0], np.geomspace(1e-9, 1e5, 60)]))
+    q = np.concatenate([[0.0], np.geomspace(1e-9, 1e5, 129)])
     for ratio in (1e-3, 1e3):
         m = jc.triangular_moduli(1.0, ratio)
         for floor in ("rough", "frictionless", "half-space"):
             kw = {"support": tuple(_mods(m))} if floor == "half-space" else {}
-            qq = q[1:] if floor == "frictionless" else q  # q = 0 is degenerate there
+            qq = np.where(q == 0, 1e-12, q) if floor == "frictionless" else q  # q = 0: degenerate
             g = transfer(qq, m, floor, **kw)
             assert np.all(np.isfinite(g))
             assert abs(g[0] - 1.0) < 1e-8  # sum rule: G(q -> 0) = 1
