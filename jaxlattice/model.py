@@ -267,9 +267,6 @@ def _build(scene: Scene) -> tuple[Model, lat.Lattice, np.ndarray]:
             raise ValueError(f"{len(where)} particle(s) are not held rigidly (floppy or not "
                              f"connected to the floor): {where[:20].tolist()}; set [lattice] "
                              f"floppy = 'drop' to remove them, or change the lattice")
-        warnings.warn(f"dropping {len(where)} particle(s) that are not held rigidly "
-                      f"(floppy or disconnected from the floor): {where[:20].tolist()}"
-                      f"{' ...' if len(where) > 20 else ''}", FloppyWarning, stacklevel=3)
         lattice, kept = _drop_particles(lattice, drop)
         fixed = fixed[kept]
         load_idx = lattice.load_index
@@ -346,9 +343,20 @@ def gather_form(model: Model) -> Model:
 
 
 def build_model(scene: Scene) -> tuple[Model, lat.Lattice]:
-    """Model and (after dropping floppy particles) lattice of a scene. Cached per scene."""
-    model, lattice, _ = _build(scene)
+    """Model and (after dropping floppy particles) lattice of a scene. Cached per scene;
+    a :class:`FloppyWarning` names the dropped particles on every call."""
+    model, lattice, kept = _build(scene)
+    if len(kept) < _n_sites(scene):
+        where = np.setdiff1d(np.arange(_n_sites(scene)), kept)
+        warnings.warn(f"dropping {len(where)} particle(s) that are not held rigidly "
+                      f"(floppy or disconnected from the floor): {where[:20].tolist()}"
+                      f"{' ...' if len(where) > 20 else ''}", FloppyWarning, stacklevel=2)
     return model, lattice
+
+
+def _n_sites(scene: Scene) -> int:
+    s = scene.lattice
+    return s.width * s.layers * ((s.depth or s.width) if s.kind == "cubic" else 1)
 
 
 def default_params(scene: Scene) -> dict:
