@@ -88,11 +88,17 @@ def run_one(label: str, lattice: dict, method: str, tol: float, repeat: int,
             backend: str = "optax") -> dict:
     """One configuration (run in a subprocess so that its peak memory is its own)."""
     import jaxlattice as jl
+    from jaxlattice import solvers
 
     scene = jl.load_scene(scene_of(lattice, method, tol))
     eq = jl.solve(scene, backend=backend)
     comp = eq.timings["compile"]
-    t, ts = _bench.median_time(lambda: jl.solve(scene, backend=backend), repeat)
+
+    def again():
+        solvers._FACTORS.clear()  # time the factorisation too, not a cached one
+        return jl.solve(scene, backend=backend)
+
+    t, ts = _bench.median_time(again, repeat)
     return {"size": label, "method": method, "backend": backend, "tol": tol,
             "compile": comp, "time": t, "times": ts, "iterations": int(eq.iterations),
             "evaluations": int(eq.evaluations), "status": eq.status,
