@@ -17,7 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
+import sys
 import time
 from pathlib import Path
 
@@ -28,26 +28,13 @@ import numpy as np
 import jaxlattice  # noqa: F401  (float64)
 import jaxlattice.continuum as jc
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import _bench  # noqa: E402
+
 
 def machine() -> dict:
-    cpu = platform.processor() or ""
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.startswith("model name"):
-                    cpu = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
-    return {
-        "cpu": cpu,
-        "cores": os.cpu_count(),
-        "platform": platform.platform(),
-        "python": platform.python_version(),
-        "jax": jax.__version__,
-        "backend": jax.default_backend(),
-        "x64": bool(jax.config.read("jax_enable_x64")),
-    }
+    return {**_bench.machine(), "backend": jax.default_backend(),
+            "x64": bool(jax.config.read("jax_enable_x64"))}
 
 
 def load() -> list[float]:
