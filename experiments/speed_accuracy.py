@@ -76,11 +76,12 @@ def plan(size: str, mode: str) -> list[dict]:
         ]
     ladder = DECADES if small else [1e-2, 1e-4, 1e-6, 1e-8]
     near = [1e-4, 1e-6, 1e-8] if small else [1e-6, 1e-8]
+    slow_direct = None if small else 150  # hard limit (s) of a single SuperLU solve group
     groups = [
-        {"kind": "spsolve"},
+        {"kind": "spsolve", "timeout": slow_direct},
         {"kind": "lib", "solver": "linear (CHOLMOD)", "entries": [{"method": "linear"}]},
         {"kind": "lib", "solver": "linear (SuperLU)", "backend_direct": "superlu",
-         "entries": [{"method": "linear"}]},
+         "timeout": slow_direct, "entries": [{"method": "linear"}]},
         {"kind": "lib", "solver": "lbfgs/optax", "refine": True,
          "entries": [{"method": "lbfgs", "tol": t} for t in ladder]},
         {"kind": "lib", "solver": "lbfgs/jaxopt", "refine": small,
@@ -91,7 +92,8 @@ def plan(size: str, mode: str) -> list[dict]:
                      for t in ([1e-4, 1e-6, 1e-8, 1e-10] if small else [1e-6, 1e-8])]},
         {"kind": "lib", "solver": "cg", "refine": True,
          "entries": [{"method": "cg", "tol": t}
-                     for t in ([1e-4, 1e-6, 1e-8, 1e-10] if small else [1e-6, 1e-8, 1e-10])]},
+                     for t in ([1e-4, 1e-6, 1e-8, 1e-10] if small else
+                               [1e-6, 1e-8, 1e-10, 1e-11])]},
         {"kind": "lib", "solver": "lbfgs/optax float32",
          "entries": [{"method": "lbfgs", "dtype": "float32", "tol": t}
                      for t in ([1e-3, 1e-4, 1e-5, 1e-6] if small else [1e-3, 1e-4])]},
@@ -112,6 +114,9 @@ def plan(size: str, mode: str) -> list[dict]:
          "refine": True, "tols": near},
         {"kind": "stress", "cutoffs": [3.0, 4.0, 4.5, 6.0]},
     ]
+    if not small:  # keep the large sizes within the time budget (measured on the small)
+        drop = {"linear float32", "lbfgs precond full springs", "jax-md FIRE full springs"}
+        groups = [g for g in groups if g.get("solver") not in drop]
     return groups
 
 
@@ -157,12 +162,15 @@ class Profile:
 
 
 def _timed_runs(run, repeat: int, long_run: float, first: float):
-    """Median of runs; ``first`` is the time of a run already made. Returns (median, times)."""
+    """Median of ``repeat`` runs (more for runs under ~0.2 s; one when ``first``, the time of
+    a run already made, exceeds ``long_run``). Returns (median, times)."""
     import statistics
 
     times = [first]
     if first <= long_run:
-        for _ in range(repeat - 1):
+        # short runs are repeated more (noisy shared machine): ~0.5 s of runs, at most 11
+        n = max(repeat, min(11, int(0.5 / max(first, 1e-6))))
+        for _ in range(n - 1):
             times.append(run())
     return statistics.median(times), times
 
@@ -339,13 +347,30 @@ def worker_spsolve(size, lattice, ref_path, repeat, long_run):
            "peak_rss_mb": _bench.peak_rss_mb()})
 
 
-def _refine(entries_done: list[tuple[float, float]], key: str = "tol"):
-    """Half-decade tolerance between the loosest pair bracketing TARGET, or None."""
+def _refine(entries_done: list[tuple[float, float]]):
+    """Next tolerance of an equal-accuracy search: the half-decade between the pair
+    bracketing TARGET, a decade below the tightest when none reached it, or None."""
     done = sorted(entries_done, key=lambda e: -e[0])
+    if not done:
+        return None
+    if all(not e <= TARGET for _, e in done):
+        return done[-1][0] / 10 if done[-1][0] > 1e-12 else None
     for (t1, e1), (t2, e2) in zip(done, done[1:], strict=False):
         if e1 > TARGET >= e2 and t1 / t2 > 3.5:
             return math.sqrt(t1 * t2)
     return None
+
+
+def _more(group, done, k, n, queue, entry=None):
+    """Append the next equal-accuracy tolerance to ``queue`` (at most 3 additions)."""
+    if not group.get("refine") or k != n or group.get("_added", 0) >= 3:
+        return
+    t_new = _refine(done)
+    if t_new is None or any(abs(t_new / t - 1) < 1e-6 for t, _ in done):
+        return
+    group["_added"] = group.get("_added", 0) + 1
+    t_new = float(f"{t_new:.3g}")
+    queue.append(t_new if entry is None else {**entry, "tol": t_new})
 
 
 def worker_lib(size, lattice, ref_path, repeat, long_run, cap, group):
@@ -405,8 +430,9 @@ def worker_lib(size, lattice, ref_path, repeat, long_run, cap, group):
                 solvers._FACTORS.clear()
                 return jl.solve(scene).timings["solve"]
 
-            row["time_pattern_cached"] = _timed_runs(pattern_only, repeat, long_run,
-                                                     pattern_only())[0]
+            if first <= long_run:
+                row["time_pattern_cached"] = _timed_runs(pattern_only, repeat, long_run,
+                                                         pattern_only())[0]
             jl.solve(scene)
             row["time_factor_cached"] = _timed_runs(
                 lambda scene=scene: jl.solve(scene).timings["solve"], repeat, long_run,
@@ -414,11 +440,7 @@ def worker_lib(size, lattice, ref_path, repeat, long_run, cap, group):
         row["peak_rss_mb"] = _bench.peak_rss_mb()
         _emit(row)
         done.append((tol, row["error"]))
-        if group.get("refine") and k == len(entries) and not group.get("_refined"):
-            t_new = _refine(done)
-            group["_refined"] = True
-            if t_new is not None:
-                entries.append({**e, "tol": float(f"{t_new:.3g}")})
+        _more(group, done, k, len(entries), entries, e)
 
 
 def worker_lbfgsb(size, lattice, ref_path, repeat, long_run, cap, group):
@@ -482,11 +504,7 @@ def worker_lbfgsb(size, lattice, ref_path, repeat, long_run, cap, group):
                "error": prof.error(reactions(r.x)), "peak_rss_mb": _bench.peak_rss_mb()}
         _emit(row)
         done.append((tol, row["error"]))
-        if group.get("refine") and k == len(tols) and not group.get("_refined"):
-            group["_refined"] = True
-            t_new = _refine(done)
-            if t_new is not None:
-                tols.append(float(f"{t_new:.3g}"))
+        _more(group, done, k, len(tols), tols)
 
 
 def worker_fire(size, lattice, ref_path, repeat, long_run, cap, group):
@@ -568,11 +586,7 @@ def worker_fire(size, lattice, ref_path, repeat, long_run, cap, group):
             row["error_vs_linear"] = prof.error(R, "linear")
         _emit(row)
         done.append((tol, row["error"]))
-        if group.get("refine") and k == len(tols) and not group.get("_refined"):
-            group["_refined"] = True
-            t_new = _refine(done)
-            if t_new is not None:
-                tols.append(float(f"{t_new:.3g}"))
+        _more(group, done, k, len(tols), tols)
 
 
 def _lammps_module():
@@ -607,8 +621,12 @@ def worker_lammps(size, lattice, ref_path, repeat, long_run, cap, group):
     pos = np.asarray(lat.positions)
     N, D = pos.shape
     bonds = np.asarray(lat.bonds)
-    length = np.round(np.linalg.norm(pos[bonds[:, 0]] - pos[bonds[:, 1]], axis=1), 9)
-    r0s, btype = np.unique(length, return_inverse=True)
+    length = np.linalg.norm(pos[bonds[:, 0]] - pos[bonds[:, 1]], axis=1)
+    # bond types by length class; rest length = the exact mean length of the class (a
+    # rounded r0 prestresses the springs: 1e-9 of sqrt(2) was a 5e-4 error on 41x41x20)
+    _, btype = np.unique(np.round(length, 9), return_inverse=True)
+    r0s = np.array([length[btype == t].mean() for t in range(btype.max() + 1)])
+    assert np.max(np.abs(length - r0s[btype])) < 1e-12
     floor = np.flatnonzero(np.asarray(lat.row) == 0)
     load = int(lat.load_index)
     F = FULL_LOAD
@@ -682,11 +700,7 @@ def worker_lammps(size, lattice, ref_path, repeat, long_run, cap, group):
                "peak_rss_mb": _bench.peak_rss_mb()}
         _emit(row)
         done.append((tol, row["error"]))
-        if group.get("refine") and k == len(tols) and not group.get("_refined"):
-            group["_refined"] = True
-            t_new = _refine(done)
-            if t_new is not None:
-                tols.append(float(f"{t_new:.3g}"))
+        _more(group, done, k, len(tols), tols)
 
 
 def _coarse_grain():
@@ -822,13 +836,14 @@ def run_group(size, group, ref_path, a) -> list[dict]:
     cmd = [sys.executable, os.path.abspath(__file__), "--worker",
            json.dumps([group["kind"], *args])]
     try:
-        res = subprocess.run(cmd, capture_output=True, text=True, timeout=1.5 * a.cap + 60)
+        limit = group.get("timeout") or 1.5 * a.cap + 60
+        res = subprocess.run(cmd, capture_output=True, text=True, timeout=limit)
         out, err, note = res.stdout, res.stderr, None
         if res.returncode:
             note = f"failed (exit {res.returncode}): " + err.strip().splitlines()[-1][:300]
     except subprocess.TimeoutExpired as e:
         out = e.stdout.decode() if isinstance(e.stdout, bytes) else (e.stdout or "")
-        note = "skipped: time cap"
+        note = f"skipped: time cap ({limit:.0f} s)"
     rows = [json.loads(line[4:]) for line in out.splitlines() if line.startswith("ROW ")]
     if note:
         label = group.get("solver", group["kind"])
@@ -876,18 +891,34 @@ def analyse(rows, sizes, first_calls) -> dict:
         t_ch = refs["scipy + CHOLMOD (assembly incl.)"]
         t_sp = t_sp[0]["time"] if t_sp else None
         t_ch = t_ch[0]["time"] if t_ch else None
+        sp_bound = None  # spsolve cut by its time limit: a lower bound of its time
+        for r in rows:
+            if (r.get("size") == size and r.get("solver") == "spsolve"
+                    and "time cap (" in str(r.get("status"))):
+                sp_bound = float(str(r["status"]).split("(")[1].split(" s")[0])
         # the default path of a linear scene is the scene default: lbfgs/optax, tol 1e-8
         default = [r for r in by(size, "lbfgs/optax") if r["tol"] == 1e-8]
         linear = by(size, "linear (CHOLMOD)")
-        entry = {"size": size, "scipy_spsolve": t_sp, "scipy_cholmod": t_ch}
-        for name, rs in (("default lbfgs tol 1e-8", default), ("method=linear", linear)):
+        lib = [r for r in rows if r.get("size") == size and "time" in r
+               and r.get("dtype") == "float64" and r.get("error") is not None
+               and r["error"] <= 1e-8 and "full" not in r["solver"]
+               and not r["solver"].startswith(("scipy", "jax-md", "LAMMPS", "stress"))]
+        best = [min(lib, key=lambda r: r["time"])] if lib else []
+        entry = {"size": size, "scipy_spsolve": t_sp, "scipy_spsolve_lower_bound": sp_bound,
+                 "scipy_cholmod": t_ch}
+        for name, rs in (("default lbfgs tol 1e-8", default), ("method=linear", linear),
+                         ("fastest library path to 1e-8", best)):
             if rs:
                 r = rs[0]
-                entry[name] = {"time": r["time"], "error": r["error"],
+                if t_sp:
+                    meets = r["error"] <= 1e-8 and r["time"] <= 2 * t_sp
+                else:  # spsolve took longer than its limit
+                    meets = bool(sp_bound) and r["error"] <= 1e-8 and r["time"] <= 2 * sp_bound
+                entry[name] = {"solver": r["solver"], "tol": r.get("tol"), "time": r["time"],
+                               "error": r["error"],
                                "ratio_spsolve": r["time"] / t_sp if t_sp else None,
                                "ratio_cholmod": r["time"] / t_ch if t_ch else None,
-                               "meets": bool(r["error"] <= 1e-8 and t_sp
-                                             and r["time"] <= 2 * t_sp)}
+                               "meets": bool(meets)}
         lin_target.append(entry)
         # equal accuracy TARGET
         eqa = {"size": size}
@@ -939,7 +970,8 @@ def make_plot(rows, sizes, out_dir):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, len(sizes), figsize=(6.2 * len(sizes), 5.4), squeeze=False)
+    fig, axes = plt.subplots(1, len(sizes), figsize=(max(11.0, 6.0 * len(sizes)), 7.0),
+                             squeeze=False)
     solvers = []
     for r in rows:
         if ("time" in r and r.get("error") is not None and not r["solver"].startswith("stress")
@@ -950,14 +982,17 @@ def make_plot(rows, sizes, out_dir):
     style = {s: (cmap(i % 20), markers[i % len(markers)]) for i, s in enumerate(solvers)}
     for ax, size in zip(axes[0], sizes, strict=True):
         for s in solvers:
-            pts = sorted((r["time"], max(r["error"], 1e-16)) for r in rows
+            # in order of tolerance (the knob), loosest first
+            pts = sorted((-(r.get("tol") or 0.0), r["time"], max(r["error"], 1e-16))
+                         for r in rows
                          if r.get("size") == size and r.get("solver") == s and "time" in r
                          and r.get("error") is not None and math.isfinite(r["error"]))
             if not pts:
                 continue
             c, m = style[s]
             ls = "--" if ("full" in s or "LAMMPS" in s) else "-"
-            ax.plot(*zip(*pts, strict=True), ls, color=c, marker=m, label=s, ms=5)
+            ax.plot([p[1] for p in pts], [p[2] for p in pts], ls, color=c, marker=m, label=s,
+                    ms=5)
         ax.axhline(TARGET, color="0.6", lw=0.8, ls=":")
         ax.axhline(1e-8, color="0.6", lw=0.8, ls=":")
         ax.set_xscale("log")
@@ -972,11 +1007,12 @@ def make_plot(rows, sizes, out_dir):
             if ll not in lab:
                 h.append(hh)
                 lab.append(ll)
-    fig.legend(h, lab, loc="lower center", ncol=min(5, len(lab)), fontsize=8,
-               frameon=False)
-    fig.suptitle("Error against run time; dashed: full springs (load 1e-3, error vs full-"
-                 "spring reference); 1e-10 error shown as 1e-16 floor where exact", fontsize=10)
-    fig.tight_layout(rect=(0, 0.04 + 0.035 * math.ceil(len(lab) / 5), 1, 0.96))
+    ncol = 4
+    fig.legend(h, lab, loc="lower center", ncol=ncol, fontsize=8, frameon=False)
+    fig.suptitle("Floor-profile error against run time, one curve per solver (points: "
+                 "tolerances).\nDashed: full springs at load 1e-3 vs the full-spring reference. "
+                 "Errors below 1e-16 drawn at 1e-16.", fontsize=9)
+    fig.tight_layout(rect=(0, 0.03 * math.ceil(len(lab) / ncol) + 0.01, 1, 0.93))
     paths = []
     for ext in ("png", "pdf"):
         p = os.path.join(out_dir, f"speed_accuracy.{ext}")
@@ -1024,8 +1060,9 @@ def markdown(rows, sizes, analysis, first_calls, notes) -> str:
     parts.append(f"## Equal accuracy: time to a floor-profile error of {TARGET:g}\n")
     parts.append("Interpolated log-log between the two measured points that bracket the "
                  "target on each solver's curve (in brackets: the fastest measured point "
-                 "that meets it). 'x L-BFGS' = that time / L-BFGS (optax) time at the same "
-                 "accuracy on the same energy (linear energy, or full springs).\n")
+                 "that meets it). 'peer / L-BFGS' = the peer's time / L-BFGS (optax) time at "
+                 "the same accuracy on the same energy (linear energy, or full springs); the "
+                 "target asks for >= 3.\n")
     eq_rows = []
     for e in analysis["equal_accuracy"]:
         for solver, v in e.items():
@@ -1036,21 +1073,28 @@ def markdown(rows, sizes, analysis, first_calls, notes) -> str:
                             "x": v.get("speedup_of_lbfgs")})
     parts.append(_bench.md_table(eq_rows, [("size", "size", ""), ("solver", "solver", ""),
                                            ("t", "time to 1e-6 (s)", ""),
-                                           ("x", "x L-BFGS", ".2f")]))
+                                           ("x", "peer / L-BFGS", ".2f")]))
     parts.append("\n## Target: linear scenes, 1e-8 floor accuracy within 2x the scipy sparse "
                  "direct solve (assembly included)\n")
     trow = []
     for e in analysis["targets"]["linear_default_within_2x_scipy"]:
-        for name in ("default lbfgs tol 1e-8", "method=linear"):
+        for name in ("default lbfgs tol 1e-8", "method=linear", "fastest library path to 1e-8"):
             if name in e:
                 v = e[name]
-                trow.append({"size": e["size"], "path": name, "time": v["time"],
-                             "error": v["error"], "sp": e["scipy_spsolve"],
+                sp = e["scipy_spsolve"]
+                if sp is None and e.get("scipy_spsolve_lower_bound"):
+                    sp = f"> {e['scipy_spsolve_lower_bound']:.0f} (cut)"
+                else:
+                    sp = _fmt_t(sp)
+                path = name if name != "fastest library path to 1e-8" else (
+                    f"fastest: {v['solver']} tol {v['tol']:.0e}")
+                trow.append({"size": e["size"], "path": path, "time": v["time"],
+                             "error": v["error"], "sp": sp,
                              "r": v["ratio_spsolve"], "ch": e["scipy_cholmod"],
                              "rc": v["ratio_cholmod"], "ok": "met" if v["meets"] else "NOT met"})
     parts.append(_bench.md_table(trow, [
         ("size", "size", ""), ("path", "path", ""), ("time", "time (s)", ".4g"),
-        ("error", "error", ".1e"), ("sp", "scipy spsolve (s)", ".4g"),
+        ("error", "error", ".1e"), ("sp", "scipy spsolve (s)", ""),
         ("r", "/ spsolve", ".2f"), ("ch", "scipy+CHOLMOD (s)", ".4g"),
         ("rc", "/ CHOLMOD", ".2f"), ("ok", "target", "")]))
     parts.append("\n## Target: first call on the paper scene (41x15), compile included, < 2 s\n")
@@ -1084,8 +1128,18 @@ def main() -> None:
                    help="a run longer than this (s) is timed once")
     p.add_argument("--cap", type=float, default=240.0, help="time cap per group (s)")
     p.add_argument("--sizes", nargs="*", help="subset of sizes (names as in SIZES)")
+    p.add_argument("--only", nargs="*", help="run only these groups (solver names)")
+    p.add_argument("--merge", help="results JSON to merge the new rows into (replacing the "
+                   "rows of the same size and solver; first-call rows kept)")
+    p.add_argument("--ref-dir", help="folder with reference .npz files from an earlier run")
+    p.add_argument("--render", help="only rewrite the outputs from this results JSON")
     p.add_argument("--worker", help=argparse.SUPPRESS)
     a = p.parse_args()
+    if a.render:
+        with open(a.render) as fh:
+            old = json.load(fh)
+        write_outputs(old, old["rows"], old["sizes"], old["first_call"], old["notes"], a.out)
+        return
     if a.worker:
         kind, *rest = json.loads(a.worker)
         import warnings
@@ -1101,12 +1155,16 @@ def main() -> None:
         warnings.simplefilter("ignore")
     sizes = a.sizes or {"smoke": SMOKE, "quick": QUICK, "full": FULL}[mode]
     os.makedirs(a.out, exist_ok=True)
-    tmp = tempfile.mkdtemp(prefix="speed_accuracy_")
+    tmp = a.ref_dir or tempfile.mkdtemp(prefix="speed_accuracy_")
     t0 = time.perf_counter()
     rows, notes = [], []
     for size in sizes:
         ref_path = os.path.join(tmp, f"ref_{size.replace(' ', '_')}.npz")
-        groups = [{"kind": "reference"}] + plan(size, mode)
+        groups = plan(size, mode)
+        if a.only:
+            groups = [g for g in groups if g.get("solver", g["kind"]) in a.only]
+        if not os.path.exists(ref_path):
+            groups = [{"kind": "reference"}] + groups
         for g in groups:
             print(f"[{time.perf_counter() - t0:7.1f} s] {size}: "
                   f"{g.get('solver', g['kind'])}", flush=True)
@@ -1117,26 +1175,53 @@ def main() -> None:
                     notes.append(f"{size}, {r['solver']} (tol {r.get('tol')}): {r['status']}")
             if g["kind"] == "reference" and not os.path.exists(ref_path):
                 raise RuntimeError(f"reference failed for {size}: {new}")
-    first_calls = first_call_rows(("default",), caches=("none",)) if mode == "smoke" else \
-        first_call_rows(("default", "linear", "cg"))
-    analysis = analyse(rows, sizes, first_calls)
     payload = {"machine": _bench.machine(), "mode": mode, "sizes": sizes,
-               "target_error": TARGET, "full_load": FULL_LOAD, "rows": rows,
-               "first_call": first_calls, "analysis": analysis, "notes": notes,
+               "target_error": TARGET, "full_load": FULL_LOAD,
                "load_average": os.getloadavg(), "wall_s": time.perf_counter() - t0}
+    if a.merge:
+        with open(a.merge) as fh:
+            old = json.load(fh)
+        redo = {(r["size"], r["solver"]) for r in rows}
+        redo |= {(r["size"], "spsolve" if r["solver"].startswith("scipy spsolve") else
+                  r["solver"]) for r in rows}
+        kept = [r for r in old["rows"] if (r.get("size"), r.get("solver")) not in redo]
+        rows = kept + rows
+        notes = [n for n in old["notes"]
+                 if not any(n.startswith(f"{sz}, {sv} ") for sz, sv in redo)] + notes
+        first_calls = old["first_call"]
+        payload.update(mode=old["mode"], sizes=old["sizes"],
+                       wall_s=old["wall_s"] + payload["wall_s"],
+                       merged=old.get("merged", []) + [
+                           {"date": time.strftime("%Y-%m-%d %H:%M"), "sizes": sizes,
+                            "only": a.only, "wall_s": time.perf_counter() - t0}])
+        sizes = old["sizes"]
+    elif mode == "smoke":
+        first_calls = first_call_rows(("default",), caches=("none",))
+    else:
+        first_calls = first_call_rows(("default", "linear", "cg"))
+    write_outputs(payload, rows, sizes, first_calls, notes, a.out)
+
+
+def write_outputs(payload, rows, sizes, first_calls, notes, out_dir) -> None:
+    """Analysis, JSON, markdown and plots."""
+    analysis = analyse(rows, sizes, first_calls)
+    payload = {**payload, "rows": rows, "first_call": first_calls, "analysis": analysis,
+               "notes": notes}
     table = markdown(rows, sizes, analysis, first_calls, notes)
-    jp = os.path.join(a.out, "speed_accuracy.json")
-    mp = os.path.join(a.out, "speed_accuracy.md")
+    jp = os.path.join(out_dir, "speed_accuracy.json")
+    mp = os.path.join(out_dir, "speed_accuracy.md")
     with open(jp, "w") as fh:
         json.dump(payload, fh, indent=1, default=str)
     m = payload["machine"]
-    la = ", ".join(f"{x:.1f}" for x in os.getloadavg())
+    la = ", ".join(f"{x:.1f}" for x in payload["load_average"])
+    merged = "".join(f" Rerun and merged on {x['date']}: {', '.join(x['only'] or ['all'])} "
+                     f"on {', '.join(x['sizes'])}." for x in payload.get("merged", []))
     with open(mp, "w") as fh:
         fh.write(f"# speed_accuracy\n\nMachine: {m['cpu']}, {m['cores']} cores, {m['device']}, "
-                 f"jax {m['jax']}. Date: {time.strftime('%Y-%m-%d')}. Mode: {mode}. Load "
-                 f"average at the end: {la} (shared machine: timings are noisy). Total wall "
-                 f"time {payload['wall_s']:.0f} s.\n\n{table}\n")
-    plots = make_plot(rows, sizes, a.out)
+                 f"jax {m['jax']}. Date: {time.strftime('%Y-%m-%d')}. Mode: {payload['mode']}. "
+                 f"Load average at the end: {la} (shared machine: timings are noisy). Total "
+                 f"wall time {payload['wall_s']:.0f} s.{merged}\n\n{table}\n")
+    plots = make_plot(rows, sizes, out_dir)
     print(table)
     print("wrote", jp, mp, *plots)
 
