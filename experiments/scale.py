@@ -259,7 +259,7 @@ def main() -> None:
     p.add_argument("--smoke", action="store_true",
                    help="smallest configuration only, in one process (tests)")
     p.add_argument("--out", default=_bench.RESULTS, help="output folder")
-    p.add_argument("--cap", type=float, default=150.0, help="time cap per run (s)")
+    p.add_argument("--cap", type=float, default=120.0, help="time cap per run (s)")
     p.add_argument("--mem-cap", type=float, default=8000.0, help="RSS cap per run (MB)")
     p.add_argument("--repeat", type=int, default=3)
     p.add_argument("--quick-run", type=float, default=5.0,
@@ -298,6 +298,22 @@ def main() -> None:
                 if method in cut:
                     row["status"] = f"skipped: {cut[method]} at a smaller size"
                     rows.append(row)
+                    continue
+                cg_row = next((r for r in rows if r["size"] == label and r["method"] == "cg"),
+                              None)
+                if (method == "lbfgs" and cg_row and cg_row.get("time")
+                        and cg_row["time"] > a.cap / 2.5):
+                    # L-BFGS takes 2-3x the CG time at every smaller size: not started
+                    row["status"] = (f"skipped: time cap (not run: cg took {cg_row['time']:.0f}"
+                                     " s here, L-BFGS takes 2-3x cg)")
+                    rows.append(row)
+                    cut[method] = "time cap"
+                    continue
+                if cg_row and cg_row.get("status", "").startswith("skipped") and \
+                        method == "lbfgs":
+                    row["status"] = "skipped: time cap (cg did not finish here)"
+                    rows.append(row)
+                    cut[method] = "time cap"
                     continue
                 res, note, peak = run_capped(["solve", lattice, method, tol, ref, a.repeat,
                                               a.quick_run], a.cap, a.mem_cap, inproc)
