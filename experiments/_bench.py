@@ -72,3 +72,38 @@ def md_table(rows: list[dict], columns: list[tuple[str, str, str]]) -> str:
             cells.append("" if v is None else (format(v, fmt) if fmt else str(v)))
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
+
+
+def scipy_floor_reactions(lat):
+    """The peer reference: assemble the linear stiffness of ``lat`` (numpy, vectorised,
+    independent of jaxlattice's solvers), solve K u = f for a unit point load on the rough
+    floor with ``scipy.sparse.linalg.spsolve`` (SuperLU, MMD on A^T + A) and return the
+    vertical floor reactions. Timed as a whole, assembly included."""
+    import numpy as np
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import spsolve
+
+    N, D = lat.positions.shape
+    v = lat.bond_vectors()
+    n = v / np.linalg.norm(v, axis=1, keepdims=True)
+    nn = n[:, :, None] * n[:, None, :]
+    i, j = lat.bonds[:, 0], lat.bonds[:, 1]
+    a = np.arange(D)
+    rows, cols, vals = [], [], []
+    for e1, s1 in ((i, 1), (j, -1)):
+        for e2, s2 in ((i, 1), (j, -1)):
+            rows.append(np.broadcast_to(e1[:, None, None] * D + a[None, :, None], nn.shape))
+            cols.append(np.broadcast_to(e2[:, None, None] * D + a[None, None, :], nn.shape))
+            vals.append(s1 * s2 * nn)
+    K = sp.csr_matrix((np.concatenate([x.ravel() for x in vals]),
+                       (np.concatenate([x.ravel() for x in rows]),
+                        np.concatenate([x.ravel() for x in cols]))), shape=(N * D, N * D))
+    fixed = np.zeros((N, D), bool)
+    fixed[lat.row == 0] = True
+    free = np.flatnonzero(~fixed.ravel())
+    held = np.flatnonzero(fixed.ravel())
+    f = np.zeros(N * D)
+    f[lat.load_index * D + D - 1] = -1.0
+    u = np.zeros(N * D)
+    u[free] = spsolve(K[free][:, free].tocsc(), f[free], permc_spec="MMD_AT_PLUS_A")
+    return (K[held] @ u).reshape(-1, D)[:, -1]

@@ -44,40 +44,13 @@ def scene_of(lattice: dict, method: str, tol: float) -> dict:
 
 def scipy_reference(lattice: dict, repeat: int) -> dict:
     """Independent assembly (numpy, vectorised) and spsolve; returns times and reactions."""
-    import numpy as np
-    import scipy.sparse as sp
-    from scipy.sparse.linalg import spsolve
 
     import jaxlattice as jl
 
     lat = jl.build_model(jl.load_scene(scene_of(lattice, "linear", 1e-8)))[1]
 
     def assemble_and_solve():
-        N, D = lat.positions.shape
-        v = lat.bond_vectors()
-        n = v / np.linalg.norm(v, axis=1, keepdims=True)
-        nn = n[:, :, None] * n[:, None, :]
-        i, j = lat.bonds[:, 0], lat.bonds[:, 1]
-        a = np.arange(D)
-        rows, cols, vals = [], [], []
-        for e1, s1 in ((i, 1), (j, -1)):
-            for e2, s2 in ((i, 1), (j, -1)):
-                rows.append(np.broadcast_to(e1[:, None, None] * D + a[None, :, None], nn.shape))
-                cols.append(np.broadcast_to(e2[:, None, None] * D + a[None, None, :], nn.shape))
-                vals.append(s1 * s2 * nn)
-        K = sp.csr_matrix((np.concatenate([v.ravel() for v in vals]),
-                           (np.concatenate([r.ravel() for r in rows]),
-                            np.concatenate([c.ravel() for c in cols]))), shape=(N * D, N * D))
-        fixed = np.zeros((N, D), bool)
-        fixed[lat.row == 0] = True
-        free = np.flatnonzero(~fixed.ravel())
-        held = np.flatnonzero(fixed.ravel())
-        f = np.zeros(N * D)
-        f[lat.load_index * D + D - 1] = -1.0
-        u = np.zeros(N * D)
-        u[free] = spsolve(K[free][:, free].tocsc(), f[free], permc_spec="MMD_AT_PLUS_A")
-        R = (K[held] @ u).reshape(-1, D)[:, -1]
-        return R
+        return _bench.scipy_floor_reactions(lat)
 
     R = assemble_and_solve()
     t, ts = _bench.median_time(assemble_and_solve, repeat)
