@@ -39,6 +39,7 @@ from scipy.signal import find_peaks  # noqa: E402
 import jaxlattice as jl  # noqa: E402
 from jaxlattice import fields as F  # noqa: E402
 from jaxlattice import figures as FG  # noqa: E402
+from jaxlattice import paper_fields  # noqa: E402
 from jaxlattice.paper_fields import (  # noqa: E402  (the measures live in the library)
     TAN30,
     angular_profile,
@@ -47,7 +48,7 @@ from jaxlattice.paper_fields import (  # noqa: E402  (the measures live in the l
     row_comparison,
     second_moments,
 )
-from jaxlattice.plot import force_chains, save_figure  # noqa: E402
+from jaxlattice.plot import save_figure  # noqa: E402
 
 SUMMARY: dict = {}
 
@@ -68,13 +69,9 @@ def save(fig, out, stem):
 
 
 def chains_figure(eq, out, stem, title, note=None):
-    h = eq.height
-    fig, ax = plt.subplots(figsize=(6.4, 4.0), constrained_layout=True)
-    force_chains(eq, ax, window=(-h, h, -0.5, h + 1.8), title=title)
-    if note:
-        ax.text(0.01, 0.99, note, transform=ax.transAxes, va="top", fontsize=7,
-                color="0.25", bbox=dict(fc="white", ec="none", alpha=0.8))
-    save(fig, out, stem)
+    paths = paper_fields.chains_figure(eq, out, stem, title, note)
+    print(f"  -> {paths[0]}")
+    return paths
 
 
 def harmonic(out):

@@ -244,7 +244,8 @@ def _p():
     return paper
 
 
-def _chains_figure(eq, out, stem, title, note=None):
+def chains_figure(eq, out, stem, title, note=None):
+    """Force chains of ``eq`` cropped to |x| <= h, saved as ``out/stem.png|pdf``."""
     from .plot import force_chains
 
     plt = _p()._plt()
@@ -282,7 +283,7 @@ DEPTHS = [1, 3, 5, 8, 11, 14]
 def fig1(out, quick):
     paper = _p()
     eq = harmonic_scene()
-    files = _chains_figure(eq, out, "fig1_force_chains", "Fig. 1: harmonic, unit load")
+    files = chains_figure(eq, out, "fig1_force_chains", "Fig. 1: harmonic, unit load")
     lc = load_chains(eq)
     ch, st = lc["chains"], F.force_statistics(eq)
     holds = (all(L >= 0.95 * lc["line_length"] for L in lc["lengths"]) and all(lc["oblique"])
@@ -313,10 +314,10 @@ def fig2(out, quick):
     paper = _p()
     r, loaded, unloaded = one_sided_scene()
     eq = harmonic_scene()
-    files = _chains_figure(r, out, "fig2_force_chains", "Fig. 2: one-sided, response",
+    files = chains_figure(r, out, "fig2_force_chains", "Fig. 2: one-sided, response",
                            note="response = loaded - unloaded;\nblue: compression lost")
     if not quick:
-        files += _chains_figure(loaded, out, "fig2_force_chains_total",
+        files += chains_figure(loaded, out, "fig2_force_chains_total",
                                 "one-sided + gravity, total")
     oc_l, oc_u = open_contacts(loaded), open_contacts(unloaded)
     lc, lh = load_chains(r), load_chains(eq)
@@ -415,7 +416,7 @@ def fig4(out, quick):
 def fig5(out, quick):
     paper = _p()
     eq, reg = random_scene(), harmonic_scene()
-    files = _chains_figure(eq, out, "fig5_force_chains",
+    files = chains_figure(eq, out, "fig5_force_chains",
                            "Fig. 5: random network, $c_{max} = 1.2d$")
     cr, cg = F.chain_lengths(eq), F.chain_lengths(reg)
     turns = {a: (F.chain_lengths(eq, max_angle=a).mean_length,
