@@ -5,7 +5,8 @@ On the paper's lattice (2D triangular 41x15) and on large ones (2D 401x150, 3D c
 middle particle, rough floor, it measures in one run on one machine:
 
 * tolerance 1e-2 .. 1e-10 of L-BFGS (optax), L-BFGS through jaxopt, Jacobi-preconditioned
-  L-BFGS, matrix-free conjugate gradients, the linear path (sparse direct through
+  L-BFGS, L-BFGS preconditioned by the factorised linear stiffness (``precondition =
+  "factor"``), matrix-free conjugate gradients, the linear path (sparse direct through
   ``pure_callback``, CHOLMOD and SuperLU);
 * float32 against float64 (L-BFGS, CG, linear);
 * linearised against full springs (full springs at load 1e-3, reported per unit load);
@@ -90,6 +91,9 @@ def plan(size: str, mode: str) -> list[dict]:
         {"kind": "lib", "solver": "lbfgs precond", "refine": True,
          "entries": [{"method": "lbfgs", "precondition": True, "tol": t}
                      for t in ([1e-4, 1e-6, 1e-8, 1e-10] if small else [1e-6, 1e-8])]},
+        {"kind": "lib", "solver": "lbfgs factor",
+         "entries": [{"method": "lbfgs", "precondition": "factor", "tol": t}
+                     for t in [1e-6, 1e-8, 1e-10]]},
         {"kind": "lib", "solver": "cg", "refine": True,
          "entries": [{"method": "cg", "tol": t}
                      for t in ([1e-4, 1e-6, 1e-8, 1e-10] if small else
@@ -106,6 +110,9 @@ def plan(size: str, mode: str) -> list[dict]:
          "entries": [{"method": "lbfgs", "tol": t} for t in near]},
         {"kind": "lib", "solver": "lbfgs precond full springs", "full": True,
          "entries": [{"method": "lbfgs", "precondition": True, "tol": t} for t in near[-2:]]},
+        {"kind": "lib", "solver": "lbfgs factor full springs", "full": True,
+         "entries": [{"method": "lbfgs", "precondition": "factor", "tol": t}
+                     for t in [1e-4, 1e-6, 1e-8, 1e-10]]},
         {"kind": "lbfgsb", "solver": "scipy L-BFGS-B", "refine": True, "tols": near},
         {"kind": "fire", "solver": "jax-md FIRE", "refine": True, "tols": near},
         {"kind": "fire", "solver": "jax-md FIRE full springs", "full": True, "refine": True,
@@ -115,7 +122,7 @@ def plan(size: str, mode: str) -> list[dict]:
         {"kind": "stress", "cutoffs": [3.0, 4.0, 4.5, 6.0]},
     ]
     if not small:  # keep the large sizes within the time budget (measured on the small)
-        drop = {"linear float32", "lbfgs precond full springs", "jax-md FIRE full springs"}
+        drop = {"linear float32", "lbfgs precond full springs"}
         groups = [g for g in groups if g.get("solver") not in drop]
     return groups
 
@@ -767,7 +774,7 @@ eq = jl.solve("paper-fig1", **over)
 t2 = time.perf_counter()
 print(json.dumps({"import": t1 - t0, "first_call": t2 - t1, "compile": eq.timings["compile"],
                   "solve": eq.timings["solve"], "status": eq.status,
-                  "method": over.get("method", "lbfgs (scene default)")}))
+                  "method": over.get("method", "auto (scene default: linear)")}))
 """
 
 
@@ -870,9 +877,10 @@ def analyse(rows, sizes, first_calls) -> dict:
             if (r.get("size") == size and r.get("solver") == "spsolve"
                     and "time cap (" in str(r.get("status"))):
                 sp_bound = float(str(r["status"]).split("(")[1].split(" s")[0])
-        # the default path of a linear scene is the scene default: lbfgs/optax, tol 1e-8
-        default = [r for r in by(size, "lbfgs/optax") if r["tol"] == 1e-8]
-        linear = by(size, "linear (CHOLMOD)")
+        # the default path of a linear scene: method = "auto" -> the sparse direct solve
+        # (CHOLMOD when installed); plain L-BFGS at the default tol 1e-8 for comparison
+        default = by(size, "linear (CHOLMOD)")
+        plain = [r for r in by(size, "lbfgs/optax") if r["tol"] == 1e-8]
         lib = [r for r in rows if r.get("size") == size and "time" in r
                and r.get("dtype") == "float64" and r.get("error") is not None
                and r["error"] <= 1e-8 and "full" not in r["solver"]
@@ -880,7 +888,8 @@ def analyse(rows, sizes, first_calls) -> dict:
         best = [min(lib, key=lambda r: r["time"])] if lib else []
         entry = {"size": size, "scipy_spsolve": t_sp, "scipy_spsolve_lower_bound": sp_bound,
                  "scipy_cholmod": t_ch}
-        for name, rs in (("default lbfgs tol 1e-8", default), ("method=linear", linear),
+        for name, rs in (("default (auto = linear)", default),
+                         ("lbfgs tol 1e-8 (no precond.)", plain),
                          ("fastest library path to 1e-8", best)):
             if rs:
                 r = rs[0]
@@ -896,18 +905,23 @@ def analyse(rows, sizes, first_calls) -> dict:
         lin_target.append(entry)
         # equal accuracy TARGET
         eqa = {"size": size}
-        for solver in ("lbfgs/optax", "lbfgs precond", "lbfgs/jaxopt", "cg", "scipy L-BFGS-B",
-                       "jax-md FIRE", "lbfgs/optax full springs", "jax-md FIRE full springs",
+        for solver in ("lbfgs/optax", "lbfgs precond", "lbfgs factor", "lbfgs/jaxopt", "cg",
+                       "scipy L-BFGS-B", "jax-md FIRE", "lbfgs/optax full springs",
+                       "lbfgs factor full springs", "jax-md FIRE full springs",
                        "LAMMPS minimize cg (full springs)"):
             t_ok, t_int = interpolated_time(by(size, solver))
             eqa[solver] = {"first_measured": t_ok, "interpolated": t_int}
-        ref_lin = eqa["lbfgs/optax"]["interpolated"]
-        ref_full = eqa["lbfgs/optax full springs"]["interpolated"]
-        for solver, ref in (("jax-md FIRE", ref_lin), ("scipy L-BFGS-B", ref_lin),
-                            ("jax-md FIRE full springs", ref_full),
-                            ("LAMMPS minimize cg (full springs)", ref_full)):
+        ref = {"plain": (eqa["lbfgs/optax"]["interpolated"],
+                         eqa["lbfgs/optax full springs"]["interpolated"]),
+               "factor": (eqa["lbfgs factor"]["interpolated"],
+                          eqa["lbfgs factor full springs"]["interpolated"])}
+        for solver, full in (("jax-md FIRE", 0), ("scipy L-BFGS-B", 0),
+                             ("jax-md FIRE full springs", 1),
+                             ("LAMMPS minimize cg (full springs)", 1)):
             t = eqa[solver]["interpolated"]
-            eqa[solver]["speedup_of_lbfgs"] = t / ref if (t and ref) else None
+            for key, name in (("plain", "speedup_of_lbfgs"), ("factor", "speedup_of_factor")):
+                r = ref[key][full]
+                eqa[solver][name] = t / r if (t and r) else None
         out["equal_accuracy"].append(eqa)
     out["targets"]["linear_default_within_2x_scipy"] = lin_target
     out["targets"]["first_call"] = first_calls
@@ -1034,9 +1048,12 @@ def markdown(rows, sizes, analysis, first_calls, notes) -> str:
     parts.append(f"## Equal accuracy: time to a floor-profile error of {TARGET:g}\n")
     parts.append("Interpolated log-log between the two measured points that bracket the "
                  "target on each solver's curve (in brackets: the fastest measured point "
-                 "that meets it). 'peer / L-BFGS' = the peer's time / L-BFGS (optax) time at "
-                 "the same accuracy on the same energy (linear energy, or full springs); the "
-                 "target asks for >= 3.\n")
+                 "that meets it). 'peer / L-BFGS' = the peer's time / L-BFGS (optax, no "
+                 "preconditioner) time at the same accuracy on the same energy (linear "
+                 "energy, or full springs); 'peer / L-BFGS factor' = the same against L-BFGS "
+                 "preconditioned by the factorised linear stiffness (`precondition = "
+                 "\"factor\"`, factorisation included in every timed run); the target asks "
+                 "for >= 3.\n")
     eq_rows = []
     for e in analysis["equal_accuracy"]:
         for solver, v in e.items():
@@ -1044,15 +1061,17 @@ def markdown(rows, sizes, analysis, first_calls, notes) -> str:
                 continue
             eq_rows.append({"size": e["size"], "solver": solver,
                             "t": f"{_fmt_t(v['interpolated'])} [{_fmt_t(v['first_measured'])}]",
-                            "x": v.get("speedup_of_lbfgs")})
+                            "x": v.get("speedup_of_lbfgs"), "xf": v.get("speedup_of_factor")})
     parts.append(_bench.md_table(eq_rows, [("size", "size", ""), ("solver", "solver", ""),
                                            ("t", "time to 1e-6 (s)", ""),
-                                           ("x", "peer / L-BFGS", ".2f")]))
+                                           ("x", "peer / L-BFGS", ".2f"),
+                                           ("xf", "peer / L-BFGS factor", ".2f")]))
     parts.append("\n## Target: linear scenes, 1e-8 floor accuracy within 2x the scipy sparse "
                  "direct solve (assembly included)\n")
     trow = []
     for e in analysis["targets"]["linear_default_within_2x_scipy"]:
-        for name in ("default lbfgs tol 1e-8", "method=linear", "fastest library path to 1e-8"):
+        for name in ("default (auto = linear)", "lbfgs tol 1e-8 (no precond.)",
+                     "fastest library path to 1e-8"):
             if name in e:
                 v = e[name]
                 sp = e["scipy_spsolve"]
@@ -1107,6 +1126,8 @@ def main() -> None:
                    "rows of the same size and solver; first-call rows kept)")
     p.add_argument("--ref-dir", help="folder with reference .npz files from an earlier run")
     p.add_argument("--render", help="only rewrite the outputs from this results JSON")
+    p.add_argument("--first-call", action="store_true",
+                   help="with --merge: measure the first-call rows again")
     p.add_argument("--worker", help=argparse.SUPPRESS)
     a = p.parse_args()
     if a.render:
@@ -1162,7 +1183,8 @@ def main() -> None:
         rows = kept + rows
         notes = [n for n in old["notes"]
                  if not any(n.startswith(f"{sz}, {sv} ") for sz, sv in redo)] + notes
-        first_calls = old["first_call"]
+        first_calls = (first_call_rows(("default", "lbfgs", "linear", "cg")) if a.first_call
+                       else old["first_call"])
         payload.update(mode=old["mode"], sizes=old["sizes"],
                        wall_s=old["wall_s"] + payload["wall_s"],
                        merged=old.get("merged", []) + [
@@ -1172,7 +1194,7 @@ def main() -> None:
     elif mode == "smoke":
         first_calls = first_call_rows(("default",), caches=("none",))
     else:
-        first_calls = first_call_rows(("default", "linear", "cg"))
+        first_calls = first_call_rows(("default", "lbfgs", "linear", "cg"))
     write_outputs(payload, rows, sizes, first_calls, notes, a.out)
 
 

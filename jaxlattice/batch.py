@@ -11,7 +11,8 @@ code then shards the sweep over all hosts' devices (JAX's multi-host machinery; 
 must run the same program).
 
 The linear path (``method = "linear"``) runs on the host through a callback and is not
-sharded; sweeps over devices use ``lbfgs`` or ``cg``, which are pure JAX.
+sharded; sweeps over devices use ``lbfgs`` or ``cg``, which are pure JAX (``method = "auto"``
+on a linear scene becomes ``cg`` for a sharded sweep).
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .equilibrium import Equilibrium, equilibrium
+from .equilibrium import Equilibrium, _with_solver, equilibrium, solver_config
 from .scene import load_scene
 
 __all__ = ["sweep"]
@@ -56,14 +57,17 @@ def sweep(scene, params: dict, devices=None, **solver) -> Equilibrium:
         raise ValueError(f"every params array needs the same leading batch axis; got "
                          f"shapes { {k: v.shape for k, v in leaves.items()} }")
     n = next(iter(sizes.values()))
-    method = solver.get("method", scene.solver.method)
+    devs = None if devices is None else (list(jax.devices()) if devices == "all"
+                                         else list(devices))
+    if devs is not None and len(devs) > 1:
+        sc = _with_solver(scene, solver)
+        if sc.solver.method == "auto" and solver_config(sc).method == "linear":
+            # the automatic choice for a sharded linear sweep: pure-JAX conjugate gradients
+            solver = {**solver, "method": "cg"}
     fn = jax.vmap(lambda p: equilibrium(scene, p, **solver))
-    if devices is None:
+    if devs is None or len(devs) == 1:
         return fn(leaves)
-    devs = list(jax.devices()) if devices == "all" else list(devices)
-    if len(devs) == 1:
-        return fn(leaves)
-    if method == "linear":
+    if solver_config(_with_solver(scene, solver)).method == "linear":
         raise ValueError("method = 'linear' runs on the host and cannot be sharded over "
                          "devices; use method = 'cg' or 'lbfgs' for a sharded sweep")
     if n % len(devs):

@@ -84,7 +84,7 @@ def _summary(eq) -> str:
         f"{eq.scene.boundary.floor}, walls {eq.scene.boundary.walls}",
         f"size        {eq.model.n_particles} particles, {len(eq.bonds)} bonds, "
         f"{eq.model.n_free} free dofs",
-        f"solver      {eq.scene.solver.method} ({eq.scene.solver.backend}), "
+        f"solver      {_method(eq.scene)} ({eq.scene.solver.backend}), "
         f"status {eq.status}: {eq.message}",
         f"residual    {float(eq.residual):.3e} (tol {eq.scene.solver.tol:g})",
         f"time        compile {eq.timings['compile']:.3f} s, solve {eq.timings['solve']:.4f} s",
@@ -96,6 +96,15 @@ def _summary(eq) -> str:
     if eq.scene.springs.law == "one-sided":
         lines.append(f"open bonds  {int(np.sum(eq.bond_open))} of {len(eq.bonds)}")
     return "\n".join(lines)
+
+
+def _method(scene) -> str:
+    from .equilibrium import solver_config
+
+    m = solver_config(scene).method
+    pre = scene.solver.precondition
+    m = m + (f", precondition {pre}" if m == "lbfgs" and pre != "none" else "")
+    return f"{m} (auto)" if scene.solver.method == "auto" else m
 
 
 def _shape(scene):
@@ -173,7 +182,8 @@ def build_parser() -> argparse.ArgumentParser:
                        "paper's first system) and write DIR/result.json and figures.")
     r.add_argument("scene", nargs="?", help="scene file or built-in scene name")
     r.add_argument("--out", default="out", help="output folder (default: ./out)")
-    r.add_argument("--method", choices=["lbfgs", "linear", "cg"], help="override [solver] method")
+    r.add_argument("--method", choices=["auto", "lbfgs", "linear", "cg"],
+                   help="override [solver] method")
     r.add_argument("--tol", type=float, help="override [solver] tol")
     r.add_argument("--no-figures", action="store_true", help="write result.json only")
     r.set_defaults(func=cmd_run)

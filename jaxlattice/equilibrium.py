@@ -42,6 +42,7 @@ from .solvers import (
     conjugate_gradient,
     direct_solve,
     lbfgs_optax,
+    lbfgs_preconditioned,
     stiffness_diagonal,
 )
 
@@ -61,13 +62,15 @@ class SolverConfig(NamedTuple):
     tol: float = 1e-8
     max_steps: int = 100000
     memory: int = 10
-    precondition: bool = False
+    precondition: str = "none"
     adjoint_tol: float = 1e-11
 
 
 def solver_config(scene: Scene, **overrides) -> SolverConfig:
+    """The static settings of a scene's ``[solver]``, with ``method = "auto"`` resolved."""
     s = scene.solver
-    cfg = SolverConfig(s.method, s.backend, s.tol, s.max_steps, s.memory, s.precondition)
+    cfg = SolverConfig(s.resolved_method(scene.is_linear), s.backend, s.tol, s.max_steps,
+                       s.memory, s.precondition)
     return cfg._replace(**overrides)
 
 
@@ -256,7 +259,11 @@ def _run_minimiser(model: Model, theta: dict, cfg: SolverConfig):
 
         return lbfgs_jaxopt(lambda x, th: en.energy(x, model, th), x0, theta, cfg.tol,
                             cfg.max_steps, cfg.memory, cfg.adjoint_tol)
-    if cfg.precondition:
+    if cfg.precondition == "factor":
+        return lbfgs_preconditioned(lambda x: en.energy(x, model, theta), x0, cfg.tol,
+                                    cfg.max_steps, lambda r: direct_solve(model, theta, r),
+                                    cfg.memory)
+    if cfg.precondition == "jacobi":
         D = 1.0 / jnp.sqrt(stiffness_diagonal(model, theta))
         fun = lambda y: en.energy(D * y, model, theta)
         # the stopping rule stays on the true residual: grad_x = grad_y / D
@@ -291,7 +298,10 @@ def _solve_x(model: Model, theta: dict, cfg: SolverConfig):
         if cfg.method == "linear":
             inner = lambda _, b: direct_solve(model, th0, b)
         else:
-            pre = 1.0 / stiffness_diagonal(model, th0)
+            # the Hessian at the minimum: CG, preconditioned by the linear factorisation
+            # when the forward solve made one, else by its diagonal
+            pre = (functools.partial(direct_solve, model, th0) if cfg.precondition == "factor"
+                   else 1.0 / stiffness_diagonal(model, th0))
 
             def inner(mv, b):
                 scale = jnp.max(jnp.abs(b))

@@ -184,29 +184,51 @@ class BoundarySpec:
 class SolverSpec:
     """``[solver]``: how the equilibrium is found.
 
-    ``method``: ``lbfgs`` (energy minimisation, any scene), ``linear`` (exact sparse direct
-    solve, linear scenes only; the fast path), ``cg`` (matrix-free conjugate gradients on
-    Hessian-vector products, linear scenes only; jittable). ``tol`` is the largest residual
-    force on a free degree of freedom relative to the load scale.
+    ``method``: ``auto`` (default: ``linear`` for a linear scene, ``lbfgs`` otherwise),
+    ``lbfgs`` (energy minimisation, any scene), ``linear`` (exact sparse direct solve, linear
+    scenes only; the fast path), ``cg`` (matrix-free conjugate gradients on Hessian-vector
+    products, linear scenes only; jittable). ``tol`` is the largest residual force on a free
+    degree of freedom relative to the load scale. ``precondition`` (L-BFGS only): ``none``,
+    ``jacobi`` (L-BFGS on unknowns scaled by the stiffness diagonal; ``true`` means this) or
+    ``factor`` (initial inverse Hessian = the factorised linear stiffness: a few iterations
+    for mildly nonlinear scenes).
     """
 
-    method: str = "lbfgs"
+    method: str = "auto"
     backend: str = "optax"
     tol: float = 1e-8
     max_steps: int = 100000
     dtype: str = "float64"
     memory: int = 10
-    precondition: bool = False
+    precondition: str = "none"
 
     def __post_init__(self):
         s = "solver"
-        _choice(s, "method", self.method, ("lbfgs", "linear", "cg"))
+        _choice(s, "method", self.method, ("auto", "lbfgs", "linear", "cg"))
         _choice(s, "backend", self.backend, ("optax", "jaxopt"))
         _finite(s, "tol", self.tol, positive=True)
         _int(s, "max_steps", self.max_steps, 1)
         _choice(s, "dtype", self.dtype, ("float64", "float32"))
         _int(s, "memory", self.memory, 1)
-        _bool(s, "precondition", self.precondition)
+        pre = self.precondition
+        if isinstance(pre, bool):  # true / false of earlier scene files
+            object.__setattr__(self, "precondition", "jacobi" if pre else "none")
+        _choice(s, "precondition", self.precondition, ("none", "jacobi", "factor"))
+        if self.precondition != "none" and self.method in ("linear", "cg"):
+            raise ValueError(f"[solver] precondition = {self.precondition!r} applies to "
+                             f"method = 'lbfgs' (or 'auto' on a nonlinear scene), not "
+                             f"{self.method!r}; remove it or set method = 'lbfgs'")
+        if self.precondition != "none" and self.backend == "jaxopt":
+            raise ValueError("[solver] precondition needs backend = 'optax' (jaxopt's LBFGS "
+                             "takes no preconditioner)")
+
+    def resolved_method(self, linear: bool) -> str:
+        """The method ``auto`` stands for: ``linear`` for a linear scene unless a
+        preconditioner or the jaxopt backend asks for L-BFGS, else ``lbfgs``."""
+        if self.method != "auto":
+            return self.method
+        wants_lbfgs = self.precondition != "none" or self.backend == "jaxopt"
+        return "linear" if linear and not wants_lbfgs else "lbfgs"
 
 
 _SECTIONS = {"lattice": LatticeSpec, "springs": SpringSpec, "load": LoadSpec,

@@ -1,6 +1,8 @@
 """Minimisers and linear solvers for the scaled energy, each reporting a status.
 
 * :func:`lbfgs_optax` -- ``optax.lbfgs`` (zoom line search) in a jitted ``lax.while_loop``.
+* :func:`lbfgs_preconditioned` -- L-BFGS whose initial inverse Hessian is a given operator
+  (e.g. the factorised linear stiffness), with optax's zoom line search.
 * :func:`conjugate_gradient` -- matrix-free (Jacobi-preconditioned) CG on a linear operator.
 * :func:`direct_solve` -- sparse direct solve of the assembled stiffness (scipy, on the host,
   through ``jax.pure_callback``): the exact linear path.
@@ -24,7 +26,7 @@ import optax
 from .model import Model, bond_constants
 
 __all__ = ["STATUS", "CONVERGED", "MAX_STEPS", "NONFINITE", "DIVERGED", "STALLED",
-           "SolveInfo", "lbfgs_optax", "conjugate_gradient", "direct_solve",
+           "SolveInfo", "lbfgs_optax", "lbfgs_preconditioned", "conjugate_gradient", "direct_solve",
            "stiffness_diagonal", "status_name"]
 
 CONVERGED, MAX_STEPS, NONFINITE, DIVERGED, STALLED = 0, 1, 2, 3, 4
@@ -107,13 +109,99 @@ def lbfgs_optax(fun, x0: jax.Array, tol: float, max_steps: int, memory: int = 10
     return x, SolveInfo(status, it, res, evals)
 
 
+def lbfgs_preconditioned(fun, x0: jax.Array, tol: float, max_steps: int, precond,
+                         memory: int = 10, stall_steps: int = 50
+                         ) -> tuple[jax.Array, SolveInfo]:
+    r"""Minimise ``fun`` by L-BFGS with the initial inverse Hessian ``H_0 = M`` (``precond``,
+    a symmetric positive-definite linear map ``r -> M r``).
+
+    The direction is the two-loop recursion (Nocedal & Wright, Alg. 7.4) with ``M`` in the
+    middle, ``d_k = -H_k g_k``; the step length comes from optax's zoom line search (strong
+    Wolfe conditions, first guess 1). With ``M`` the inverse of the linear (reference)
+    stiffness, a quadratic energy is minimised in one step, and a mildly nonlinear one
+    (full springs at small load, one-sided springs with few open contacts) in a handful: the
+    history only has to learn ``H^{-1} - M``. Pairs with ``s.y <= 1e-12 |s| |y|`` are not
+    stored (H_k stays positive definite); a direction that is not a descent direction is
+    replaced by ``-M g``.
+
+    Stops as :func:`lbfgs_optax` (``max|grad| <= tol``, ``max_steps``, non-finite, diverged,
+    stalled after ``stall_steps`` steps without progress).
+    """
+    m = int(memory)
+    ls = optax.scale_by_zoom_linesearch(max_linesearch_steps=15, initial_guess_strategy="one")
+    dt = x0.dtype
+
+    def direction(g, S, Y, rho, k):
+        def newest_first(i, c):
+            q, a = c
+            j = (k - 1 - i) % m
+            ai = rho[j] * jnp.vdot(S[j], q)
+            return q - ai * Y[j], a.at[j].set(ai)
+
+        q, a = jax.lax.fori_loop(0, m, newest_first, (g, jnp.zeros(m, dt)))
+        r = precond(q)
+
+        def oldest_first(i, r):
+            j = (k - m + i) % m
+            return r + S[j] * (a[j] - rho[j] * jnp.vdot(Y[j], r))
+
+        d = -jax.lax.fori_loop(0, m, oldest_first, r)
+        return jnp.where(jnp.vdot(d, g) < 0, d, -precond(g))
+
+    def cond(c):
+        x, v, g, S, Y, rho, k, lss, it, res, stall, best, evals = c
+        ok = jnp.isfinite(res) & (jnp.max(jnp.abs(x)) <= DIVERGENCE_BOUND)
+        return (res > tol) & (it < max_steps) & ok & (stall < stall_steps)
+
+    def body(c):
+        x, v, g, S, Y, rho, k, lss, it, res, stall, best, evals = c
+        d = direction(g, S, Y, rho, k)
+        upd, lss = ls.update(d, lss, x, value=v, grad=g, value_fn=fun)
+        x_new = x + upd
+        v_new = optax.tree.get(lss, "value")
+        g_new = optax.tree.get(lss, "grad")
+        s, y = x_new - x, g_new - g
+        sy = jnp.vdot(s, y)
+        keep = sy > 1e-12 * jnp.linalg.norm(s) * jnp.linalg.norm(y)
+        slot = k % m
+        S = jnp.where(keep, S.at[slot].set(s), S)
+        Y = jnp.where(keep, Y.at[slot].set(y), Y)
+        rho = jnp.where(keep, rho.at[slot].set(1.0 / jnp.where(keep, sy, 1.0)), rho)
+        k = k + keep.astype(k.dtype)
+        res_new = jnp.max(jnp.abs(g_new))
+        improved = (v_new < best[0]) | (res_new < best[1])
+        stall = jnp.where(improved, 0, stall + 1)
+        best = (jnp.minimum(best[0], v_new), jnp.minimum(best[1], res_new))
+        evals = evals + jnp.asarray(optax.tree.get(lss, "num_linesearch_steps"), jnp.int32)
+        return (x_new, v_new, g_new, S, Y, rho, k, lss, it + 1, res_new, stall, best, evals)
+
+    n = x0.shape[0]
+    v0, g0 = jax.value_and_grad(fun)(x0)
+    zero = jnp.asarray(0, jnp.int32)
+    res0 = jnp.max(jnp.abs(g0))
+    c = (x0, v0, g0, jnp.zeros((m, n), dt), jnp.zeros((m, n), dt), jnp.zeros(m, dt), zero,
+         ls.init(x0), zero, res0, zero, (v0, res0), zero + 1)
+    out = jax.lax.while_loop(cond, body, c)
+    x, it, res, stall, evals = out[0], out[8], out[9], out[10], out[12]
+    status = _final_status(res, x, it, max_steps, tol, stall >= stall_steps)
+    return x, SolveInfo(status, it, res, evals)
+
+
 def conjugate_gradient(matvec, b: jax.Array, tol: float, max_steps: int,
                        precond: jax.Array | None = None, x0: jax.Array | None = None
                        ) -> tuple[jax.Array, SolveInfo]:
     """Solve ``A x = b`` for a symmetric positive-definite operator ``matvec`` by
-    (Jacobi-preconditioned, ``precond`` = inverse diagonal) conjugate gradients, stopping
-    when ``max|b - A x| <= tol``."""
-    M = (lambda r: r) if precond is None else (lambda r: precond * r)
+    preconditioned conjugate gradients, stopping when ``max|b - A x| <= tol``.
+
+    ``precond``: None, an array (Jacobi: the inverse diagonal, applied elementwise) or a
+    callable ``r -> M r`` (any SPD approximation of ``A^{-1}``). When the recursive residual
+    meets ``tol`` but the true one does not (round-off floor) the status is ``stalled``."""
+    if precond is None:
+        M = lambda r: r
+    elif callable(precond):
+        M = precond
+    else:
+        M = lambda r: precond * r
     x = jnp.zeros_like(b) if x0 is None else x0
     r = b - matvec(x) if x0 is not None else b
     z = M(r)
@@ -137,7 +225,7 @@ def conjugate_gradient(matvec, b: jax.Array, tol: float, max_steps: int,
 
     x, r, _, _, _, it = jax.lax.while_loop(cond, body, c)
     res = jnp.max(jnp.abs(b - matvec(x)))
-    status = _final_status(res, x, it, max_steps, tol)
+    status = _final_status(res, x, it, max_steps, tol, stall=it < max_steps)
     return x, SolveInfo(status, it, res, it + 1)
 
 

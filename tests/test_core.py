@@ -1,6 +1,8 @@
 """Core: geometry, equilibrium against an independent sparse solve, sum rules, one-sided
 springs, backends, dtypes."""
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -233,7 +235,8 @@ def test_one_sided_loaded_particle_without_support_diverges():
 
 def test_optax_and_jaxopt_agree():
     scene = jl.load_scene({"lattice": {"width": 21, "layers": 10},
-                           "springs": {"k_oblique": 2.0}, "solver": {"tol": 1e-11}})
+                           "springs": {"k_oblique": 2.0},
+                           "solver": {"method": "lbfgs", "tol": 1e-11}})
     a = jl.solve(scene)
     b = jl.solve(scene, backend="jaxopt")
     assert a.status == b.status == "converged"
@@ -242,7 +245,7 @@ def test_optax_and_jaxopt_agree():
 
 def test_float32_reports_reached_accuracy():
     scene = jl.load_scene({"lattice": {"width": 21, "layers": 8},
-                           "solver": {"dtype": "float32", "tol": 1e-4}})
+                           "solver": {"method": "lbfgs", "dtype": "float32", "tol": 1e-4}})
     eq = jl.solve(scene)
     assert eq.x.dtype == np.float32 and eq.floor_reaction_z.dtype == np.float32
     assert eq.status == "converged" and float(eq.residual) <= 1e-4
@@ -258,8 +261,62 @@ def test_preconditioned_lbfgs_agrees():
     scene = jl.load_scene({"lattice": {"width": 21, "layers": 10}, "solver": {"tol": 1e-11}})
     a = jl.solve(scene, precondition=True)
     b = jl.solve(scene, method="linear")
+    assert a.scene.solver.precondition == "jacobi"  # true = jacobi (earlier scene files)
     assert a.status == "converged"
     np.testing.assert_allclose(a.floor_reaction_z, b.floor_reaction_z, atol=1e-9)
+    # the factorised stiffness as H_0: a quadratic energy in one step
+    c = jl.solve(scene, method="lbfgs", precondition="factor")
+    assert c.status == "converged" and int(c.iterations) == 1
+    np.testing.assert_allclose(c.floor_reaction_z, b.floor_reaction_z, atol=1e-12)
+
+
+@pytest.mark.parametrize("kind", ["full", "one-sided", "random-full"])
+def test_factor_preconditioned_lbfgs_nonlinear(kind):
+    # nonlinear energies: the same minimum as plain L-BFGS, in far fewer iterations for the
+    # mildly nonlinear ones
+    scenes = {
+        "full": {"lattice": {"width": 41, "layers": 15}, "springs": {"linear": False},
+                 "load": {"force": 1e-3}},
+        "one-sided": "paper-fig2",
+        "random-full": {"lattice": {"kind": "random", "width": 15, "layers": 8, "seed": 3},
+                        "springs": {"linear": False}, "load": {"force": 0.05}},
+    }
+    scene = jl.load_scene(scenes[kind])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", jl.FloppyWarning)
+        plain = jl.solve(scene, method="lbfgs", tol=1e-11)
+        fac = jl.solve(scene, method="lbfgs", precondition="factor", tol=1e-11)
+    assert plain.status == fac.status == "converged", (plain.message, fac.message)
+    scale = np.max(np.abs(plain.floor_reaction_z))
+    assert np.max(np.abs(fac.floor_reaction_z - plain.floor_reaction_z)) < 1e-8 * scale
+    assert float(fac.residual) <= 1e-11
+    if kind == "full":
+        assert int(fac.iterations) <= 10 < int(plain.iterations)
+    if kind == "one-sided":
+        assert np.array_equal(np.asarray(fac.bond_open), np.asarray(plain.bond_open))
+        assert float(np.asarray(fac.bond_force).min()) >= 0.0
+
+
+def test_auto_method():
+    from jaxlattice.equilibrium import solver_config
+
+    lin = jl.load_scene({"lattice": {"width": 9, "layers": 4}})
+    assert lin.solver.method == "auto" and solver_config(lin).method == "linear"
+    full = jl.replace(lin, springs={"linear": False})
+    assert solver_config(full).method == "lbfgs"
+    assert solver_config(jl.replace(lin, solver={"precondition": "factor"})).method == "lbfgs"
+    assert solver_config(jl.replace(lin, solver={"backend": "jaxopt"})).method == "lbfgs"
+    assert jl.solve(lin).iterations == 1  # the exact direct solve
+
+
+def test_cg_reports_stalled_at_round_off():
+    # float32 CG asked for far below its precision: the recursive residual passes tol, the
+    # true one cannot -- "stalled" with the reached residual, not "max_steps"
+    eq = jl.solve({"lattice": {"width": 21, "layers": 8},
+                   "solver": {"method": "cg", "dtype": "float32", "tol": 1e-9}})
+    assert eq.status == "stalled", eq.message
+    assert int(eq.iterations) < 100000
+    assert 1e-9 < float(eq.residual) < 1e-3
 
 
 @pytest.mark.parametrize("backend", ["superlu", "cholmod"])

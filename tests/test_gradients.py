@@ -128,8 +128,18 @@ def test_vmap_over_lbfgs_sweep():
     np.testing.assert_allclose(out.floor_reaction_z, ref, atol=1e-8)
 
 
+def test_factor_preconditioned_gradient_vs_fd():
+    # full springs, L-BFGS with the factorised stiffness as H_0; the adjoint is CG on the
+    # Hessian at the minimum preconditioned by the same factorisation
+    scene = jl.load_scene({"lattice": {"width": 15, "layers": 6}, "springs": {"linear": False},
+                           "load": {"force": 0.1},
+                           "solver": {"method": "lbfgs", "precondition": "factor", "tol": 1e-12}})
+    f = lambda k: jl.floor_reaction_z(scene, {"k_oblique": k})
+    assert _rel(jax.jacrev(f)(1.3), _fd(f, 1.3, 1e-5)) < 1e-7
+
+
 def test_unconverged_gradient_refused():
-    scene = jl.load_scene({**TRI, "solver": {"max_steps": 3}})
+    scene = jl.load_scene({**TRI, "solver": {"method": "lbfgs", "max_steps": 3}})
     with pytest.raises(jl.UnconvergedError, match="max_steps"):
         jax.grad(lambda k: jnp.sum(jl.floor_reaction_z(scene, {"k_oblique": k})))(1.0)
     g = jax.jit(jax.grad(lambda k: jnp.sum(jl.floor_reaction_z(scene, {"k_oblique": k}))))(1.0)

@@ -30,7 +30,7 @@ import jaxlattice as jl
     ({"load": {"offset": 0.8}}, r"offset must be within"),
     ({"boundary": {"floor": "sticky"}}, r"floor must be one of rough, frictionless, compliant"),
     ({"boundary": {"floor_stiffness": 0}}, r"floor_stiffness must be > 0"),
-    ({"solver": {"method": "newton"}}, r"method must be one of lbfgs, linear, cg"),
+    ({"solver": {"method": "newton"}}, r"method must be one of auto, lbfgs, linear, cg"),
     ({"solver": {"tol": 0}}, r"tol must be > 0"),
     ({"solver": {"dtype": "float16"}}, r"dtype must be one of float64, float32"),
     ({"solver": {"method": "linear"}, "springs": {"law": "one-sided"}}, r"needs a linear scene"),
