@@ -74,11 +74,12 @@ def md_table(rows: list[dict], columns: list[tuple[str, str, str]]) -> str:
     return "\n".join(lines)
 
 
-def scipy_floor_reactions(lat):
+def scipy_floor_reactions(lat, solver: str = "spsolve"):
     """The peer reference: assemble the linear stiffness of ``lat`` (numpy, vectorised,
     independent of jaxlattice's solvers), solve K u = f for a unit point load on the rough
-    floor with ``scipy.sparse.linalg.spsolve`` (SuperLU, MMD on A^T + A) and return the
-    vertical floor reactions. Timed as a whole, assembly included."""
+    floor with ``scipy.sparse.linalg.spsolve`` (SuperLU, MMD on A^T + A; ``solver =
+    "spsolve"``) or CHOLMOD (scikit-sparse; ``solver = "cholmod"``) and return the vertical
+    floor reactions. Timed as a whole, assembly included."""
     import numpy as np
     import scipy.sparse as sp
     from scipy.sparse.linalg import spsolve
@@ -105,5 +106,11 @@ def scipy_floor_reactions(lat):
     f = np.zeros(N * D)
     f[lat.load_index * D + D - 1] = -1.0
     u = np.zeros(N * D)
-    u[free] = spsolve(K[free][:, free].tocsc(), f[free], permc_spec="MMD_AT_PLUS_A")
+    Kf = K[free][:, free].tocsc()
+    if solver == "cholmod":
+        from sksparse.cholmod import cholesky
+
+        u[free] = cholesky(Kf)(f[free])
+    else:
+        u[free] = spsolve(Kf, f[free], permc_spec="MMD_AT_PLUS_A")
     return (K[held] @ u).reshape(-1, D)[:, -1]

@@ -4,11 +4,14 @@ For 2D 41x15, 41x40, 401x150 and 3D 21x21x5, 41x41x20 (harmonic, linear response
 floor, unit load) it times, in one run and on one machine:
 
 * scipy: independent vectorised assembly of K + ``scipy.sparse.linalg.spsolve`` (the
-  reference, also used for the errors);
+  reference, also used for the errors; where spsolve takes longer than ``SPSOLVE_LIMIT``
+  -- SuperLU's fill on the 3D 41x41x20 lattice -- it is cut and the same assembly +
+  CHOLMOD is the reference);
 * jaxlattice ``linear`` (sparse direct through ``pure_callback``), ``cg`` (matrix-free
   Jacobi-preconditioned CG), ``lbfgs`` (optax) at tol 1e-6 and 1e-8;
 
-reporting compile time, solve time (median of >= 3), iterations, peak memory (each
+reporting compile time, solve time (median of 3; a configuration whose first run takes
+longer than ``LONG_RUN`` is timed once, and the table says so), iterations, peak memory (each
 configuration in its own subprocess) and the relative error of the floor reactions. It also
 measures one energy-and-gradient evaluation per degree of freedom with the stencil (shifted
 slices) and with gather/scatter over the bond list.
@@ -42,17 +45,26 @@ def scene_of(lattice: dict, method: str, tol: float) -> dict:
                                                "max_steps": 200000}}
 
 
-def scipy_reference(lattice: dict, repeat: int) -> dict:
-    """Independent assembly (numpy, vectorised) and spsolve; returns times and reactions."""
+LONG_RUN = 20.0  # a configuration whose first run takes longer is timed once
+SPSOLVE_LIMIT = 400.0  # seconds; beyond it spsolve is cut and CHOLMOD is the reference
+
+
+def scipy_reference(lattice: dict, repeat: int, solver: str = "spsolve") -> dict:
+    """Independent assembly (numpy, vectorised) and spsolve (or CHOLMOD); returns times and
+    reactions."""
+    import time
 
     import jaxlattice as jl
 
     lat = jl.build_model(jl.load_scene(scene_of(lattice, "linear", 1e-8)))[1]
 
     def assemble_and_solve():
-        return _bench.scipy_floor_reactions(lat)
+        return _bench.scipy_floor_reactions(lat, solver)
 
+    t0 = time.perf_counter()
     R = assemble_and_solve()
+    if time.perf_counter() - t0 > LONG_RUN:
+        repeat = 1
     t, ts = _bench.median_time(assemble_and_solve, repeat)
     return {"time": t, "times": ts, "reaction_z": R.tolist()}
 
@@ -66,6 +78,8 @@ def run_one(label: str, lattice: dict, method: str, tol: float, repeat: int,
     scene = jl.load_scene(scene_of(lattice, method, tol))
     eq = jl.solve(scene, backend=backend)
     comp = eq.timings["compile"]
+    if eq.timings["solve"] > LONG_RUN:
+        repeat = 1
 
     def again():
         solvers._FACTORS.clear()  # time the factorisation too, not a cached one
@@ -105,9 +119,9 @@ def eval_cost(lattice: dict, repeat: int = 20) -> dict:
     return out
 
 
-def _subprocess(args: list[str]) -> dict:
+def _subprocess(args: list[str], timeout: float | None = None) -> dict:
     res = subprocess.run([sys.executable, __file__, "--worker", json.dumps(args)],
-                         capture_output=True, text=True, check=True)
+                         capture_output=True, text=True, check=True, timeout=timeout)
     return json.loads(res.stdout.strip().splitlines()[-1])
 
 
@@ -135,16 +149,28 @@ def main() -> None:
     bar = tqdm(total=len(sizes) * (len(configs) + 2), desc="bench_equilibrium")
     for label, lattice in sizes:
         repeat = 3
-        ref = _subprocess(["scipy", lattice, repeat])
+        try:
+            ref = _subprocess(["scipy", lattice, repeat], timeout=SPSOLVE_LIMIT)
+            rows.append({"size": label, "method": "scipy spsolve (assembly incl.)",
+                         "tol": None, "compile": 0.0, "time": ref["time"],
+                         "runs": len(ref["times"]), "iterations": 1, "rel_error": 0.0,
+                         "peak_rss_mb": ref["peak_rss_mb"], "ratio": 1.0})
+        except subprocess.TimeoutExpired:
+            # SuperLU's fill on a large 3D lattice: cut, and the independent assembly +
+            # CHOLMOD becomes the reference of the errors and ratios
+            ref = _subprocess(["scipy", lattice, repeat, "cholmod"])
+            rows.append({"size": label, "method": "scipy spsolve (assembly incl.)",
+                         "status": f"cut at {SPSOLVE_LIMIT:.0f} s", "tol": None})
+            rows.append({"size": label, "method": "scipy + CHOLMOD (assembly incl.)",
+                         "tol": None, "compile": 0.0, "time": ref["time"],
+                         "runs": len(ref["times"]), "iterations": 1, "rel_error": 0.0,
+                         "peak_rss_mb": ref["peak_rss_mb"], "ratio": 1.0})
         bar.update()
         Rref = np.asarray(ref["reaction_z"])
-        rows.append({"size": label, "method": "scipy spsolve (assembly incl.)", "tol": None,
-                     "compile": 0.0, "time": ref["time"], "iterations": 1, "rel_error": 0.0,
-                     "peak_rss_mb": ref["peak_rss_mb"], "ratio": 1.0})
         for method, tol, backend in configs:
             r = _subprocess(["run", label, lattice, method, tol, repeat, backend])
             err = float(np.max(np.abs(np.asarray(r["reaction_z"]) - Rref)) / np.max(np.abs(Rref)))
-            r.update(rel_error=err, ratio=r["time"] / ref["time"])
+            r.update(rel_error=err, ratio=r["time"] / ref["time"], runs=len(r["times"]))
             r.pop("reaction_z")
             rows.append(r)
             bar.update()
@@ -156,7 +182,8 @@ def main() -> None:
     table = _bench.md_table(rows, [
         ("size", "size", ""), ("method", "method", ""), ("tol", "tol", ".0e"),
         ("compile", "compile (s)", ".2f"), ("time", "solve median (s)", ".4f"),
-        ("ratio", "time / scipy", ".2f"), ("iterations", "iterations", "d"),
+        ("runs", "runs", "d"), ("ratio", "time / reference", ".2f"),
+        ("status", "status", ""), ("iterations", "iterations", "d"),
         ("rel_error", "rel. error R_z", ".1e"), ("peak_rss_mb", "peak RSS (MB)", ".0f")])
     table += "\n\nOne energy-and-gradient evaluation (jit, median of 20):\n\n" + _bench.md_table(
         evals, [("size", "size", ""), ("n_dof", "dofs", "d"),
