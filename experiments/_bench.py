@@ -45,11 +45,12 @@ def machine() -> dict:
             "device": str(jax.devices()[0])}
 
 
-def write(name: str, payload: dict, table: str) -> tuple[str, str]:
-    """Write ``results/NAME.json`` and ``results/NAME.md``; returns their paths."""
-    os.makedirs(RESULTS, exist_ok=True)
-    jp = os.path.join(RESULTS, f"{name}.json")
-    mp = os.path.join(RESULTS, f"{name}.md")
+def write(name: str, payload: dict, table: str, out: str = RESULTS) -> tuple[str, str]:
+    """Write ``OUT/NAME.json`` and ``OUT/NAME.md`` (default: ``experiments/results``);
+    returns their paths."""
+    os.makedirs(out, exist_ok=True)
+    jp = os.path.join(out, f"{name}.json")
+    mp = os.path.join(out, f"{name}.md")
     with open(jp, "w") as fh:
         json.dump(payload, fh, indent=1)
     m = payload.get("machine", {})

@@ -16,8 +16,8 @@ configuration in its own subprocess) and the relative error of the floor reactio
 measures one energy-and-gradient evaluation per degree of freedom with the stencil (shifted
 slices) and with gather/scatter over the bond list.
 
-Run: ``python experiments/bench_equilibrium.py [--quick]``; writes
-``experiments/results/bench_equilibrium.{json,md}``.
+Run: ``python experiments/bench_equilibrium.py [--quick | --smoke] [--out DIR]``; writes
+``DIR/bench_equilibrium.{json,md}`` (default ``experiments/results``).
 """
 
 from __future__ import annotations
@@ -46,7 +46,7 @@ def scene_of(lattice: dict, method: str, tol: float) -> dict:
 
 
 LONG_RUN = 20.0  # a configuration whose first run takes longer is timed once
-SPSOLVE_LIMIT = 400.0  # seconds; beyond it spsolve is cut and CHOLMOD is the reference
+SPSOLVE_LIMIT = 200.0  # seconds; beyond it spsolve is cut and CHOLMOD is the reference
 
 
 def scipy_reference(lattice: dict, repeat: int, solver: str = "spsolve") -> dict:
@@ -128,6 +128,9 @@ def _subprocess(args: list[str], timeout: float | None = None) -> dict:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="small sizes only")
+    p.add_argument("--smoke", action="store_true",
+                   help="41x15 only, one run per configuration (tests)")
+    p.add_argument("--out", default=_bench.RESULTS, help="output folder")
     p.add_argument("--worker", help=argparse.SUPPRESS)
     a = p.parse_args()
     if a.worker:
@@ -142,13 +145,15 @@ def main() -> None:
     import numpy as np
     from tqdm import tqdm
 
-    sizes = QUICK if a.quick else SIZES
+    sizes = SIZES[:1] if a.smoke else (QUICK if a.quick else SIZES)
     configs = [("linear", 1e-10, "optax"), ("cg", 1e-10, "optax"), ("lbfgs", 1e-6, "optax"),
                ("lbfgs", 1e-8, "optax"), ("lbfgs", 1e-9, "optax")]
+    if a.smoke:
+        configs = [configs[0], configs[2]]
     rows, evals = [], []
     bar = tqdm(total=len(sizes) * (len(configs) + 2), desc="bench_equilibrium")
     for label, lattice in sizes:
-        repeat = 3
+        repeat = 1 if a.smoke else 3
         try:
             ref = _subprocess(["scipy", lattice, repeat], timeout=SPSOLVE_LIMIT)
             rows.append({"size": label, "method": "scipy spsolve (assembly incl.)",
@@ -192,7 +197,7 @@ def main() -> None:
     for e in evals:
         e["speedup_stencil"] = e["gather"] / e["stencil"]
     payload = {"machine": _bench.machine(), "rows": rows, "eval_cost": evals}
-    jp, mp = _bench.write("bench_equilibrium", payload, table)
+    jp, mp = _bench.write("bench_equilibrium", payload, table, a.out)
     print(table)
     print(f"wrote {jp} and {mp}")
 

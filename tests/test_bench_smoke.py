@@ -23,6 +23,19 @@ def _run(script, out):
 
 
 @pytest.mark.slow
+def test_bench_equilibrium_smoke(tmp_path):
+    _run("bench_equilibrium.py", tmp_path)
+    data = json.loads((tmp_path / "bench_equilibrium.json").read_text())
+    assert {"machine", "rows", "eval_cost"} <= set(data)
+    rows = {r["method"]: r for r in data["rows"]}
+    assert rows["linear"]["status"] == "converged"
+    assert rows["linear"]["rel_error"] < 1e-10  # against the independent scipy solve
+    assert rows["lbfgs"]["rel_error"] < 1e-3
+    assert data["eval_cost"][0]["stencil"] > 0
+    assert "| size |" in (tmp_path / "bench_equilibrium.md").read_text()
+
+
+@pytest.mark.slow
 def test_speed_accuracy_smoke(tmp_path):
     _run("speed_accuracy.py", tmp_path)
     data = json.loads((tmp_path / "speed_accuracy.json").read_text())
