@@ -199,10 +199,9 @@ def _mechanism_particles(lattice: lat.Lattice, fixed: np.ndarray, compliant: boo
     (1e12), those along the softest genuine modes by ``1/lambda_min`` (<~ 1e5 for networks of
     up to ~1e6 particles); particles with amplitude above ``threshold`` move in a mechanism.
     Returns a bool mask."""
-    import scipy.sparse as sp
     from scipy.sparse.linalg import splu
 
-    from .solvers import _pattern
+    from .solvers import _pattern, stiffness_matrix
 
     N, D = lattice.positions.shape
     free_dof = np.flatnonzero(~fixed.ravel())
@@ -215,10 +214,7 @@ def _mechanism_particles(lattice: lat.Lattice, fixed: np.ndarray, compliant: boo
     vec = lattice.bond_vectors()
     pat = _pattern(vec, np.linalg.norm(vec, axis=1), lattice.bonds[:, 0], lattice.bonds[:, 1],
                    free_dof, floor_free, N)
-    rows = np.concatenate([pat.rows, pat.floor, np.arange(pat.n)])
-    cols = np.concatenate([pat.cols, pat.floor, np.arange(pat.n)])
-    data = np.concatenate([pat.coef, np.ones(len(pat.floor)), np.full(pat.n, eps)])
-    K = sp.csc_matrix((data, (rows, cols)), shape=(pat.n, pat.n))
+    K = stiffness_matrix(pat, np.ones(len(vec)), kf=1.0, shift=eps)
     rhs = np.random.default_rng(0).standard_normal((pat.n, 4))
     x = splu(K, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
              options=dict(SymmetricMode=True)).solve(rhs)

@@ -247,10 +247,12 @@ def stiffness_diagonal(model: Model, theta: dict) -> jax.Array:
 
 
 class _Pattern(NamedTuple):
-    rows: np.ndarray
-    cols: np.ndarray
-    bond: np.ndarray
-    coef: np.ndarray
+    """The linear stiffness's structure: ``K = A^T diag(k_b/k) A (+ k_f/k on the floor
+    dofs)``, with ``A (B, n)`` the bond-dof incidence (``+n_b`` on the free dofs of i, ``-n_b``
+    on those of j)."""
+
+    A: object  # scipy CSR (B, n)
+    At: object  # scipy CSR (n, B)
     floor: np.ndarray
     n: int
 
@@ -260,50 +262,50 @@ _FACTORS: OrderedDict = OrderedDict()
 
 
 def _pattern(ref_vec, ref_len, bi, bj, free_dof, floor_free, N) -> _Pattern:
+    import scipy.sparse as sp
+
     key = (ref_vec.shape, hash(ref_vec.tobytes()), hash(bi.tobytes()), hash(free_dof.tobytes()))
     if key in _PATTERNS:
         return _PATTERNS[key]
     B, D = ref_vec.shape
     n = ref_vec / ref_len[:, None]
-    nn = n[:, :, None] * n[:, None, :]  # (B, D, D)
     pos = -np.ones(N * D, np.int64)
     pos[free_dof] = np.arange(len(free_dof))
-    rows, cols, bond, coef = [], [], [], []
-    a_idx = np.arange(D)
-    for ea, sa in ((bi, 1.0), (bj, -1.0)):
-        for eb, sb in ((bi, 1.0), (bj, -1.0)):
-            r = pos[ea[:, None, None] * D + a_idx[None, :, None]]
-            c = pos[eb[:, None, None] * D + a_idx[None, None, :]]
-            r, c = np.broadcast_to(r, (B, D, D)), np.broadcast_to(c, (B, D, D))
-            ok = (r >= 0) & (c >= 0)
-            rows.append(r[ok])
-            cols.append(c[ok])
-            bond.append(np.broadcast_to(np.arange(B)[:, None, None], (B, D, D))[ok])
-            coef.append((sa * sb * nn)[ok])
-    pat = _Pattern(np.concatenate(rows), np.concatenate(cols), np.concatenate(bond),
-                   np.concatenate(coef), np.asarray(floor_free), len(free_dof))
+    a = np.arange(D)
+    cols = pos[np.concatenate([np.asarray(bi)[:, None] * D + a,
+                               np.asarray(bj)[:, None] * D + a], axis=1)]  # (B, 2D)
+    vals = np.concatenate([n, -n], axis=1)
+    ok = cols >= 0
+    indptr = np.concatenate([[0], np.cumsum(ok.sum(axis=1))])
+    A = sp.csr_matrix((vals[ok], cols[ok], indptr), shape=(B, len(free_dof)))
+    pat = _Pattern(A, A.T.tocsr(), np.asarray(floor_free), len(free_dof))
     _PATTERNS[key] = pat
     while len(_PATTERNS) > 8:
         _PATTERNS.popitem(last=False)
     return pat
 
 
-def _factor(pat: _Pattern, kb: np.ndarray, kf: float):
-    """Sparse factorisation of the scaled stiffness (cached by its values)."""
+def stiffness_matrix(pat: _Pattern, kb: np.ndarray, kf: float = 0.0, shift: float = 0.0):
+    """The scaled linear stiffness on the free dofs as a scipy CSC matrix:
+    ``A^T diag(kb) A + kf`` on the floor dofs ``+ shift I``."""
     import scipy.sparse as sp
 
+    K = pat.At @ sp.diags(np.asarray(kb, np.float64)) @ pat.A
+    diag = np.full(pat.n, float(shift))
+    if len(pat.floor) and kf:
+        diag[pat.floor] += kf
+    if np.any(diag):
+        K = K + sp.diags(diag)
+    return K.tocsc()
+
+
+def _factor(pat: _Pattern, kb: np.ndarray, kf: float):
+    """Sparse factorisation of the scaled stiffness (cached by its values)."""
     key = (id(pat), hash(kb.tobytes()), float(kf))
     if key in _FACTORS:
         _FACTORS.move_to_end(key)
         return _FACTORS[key]
-    data = kb[pat.bond] * pat.coef
-    rows, cols = pat.rows, pat.cols
-    if len(pat.floor):
-        rows = np.concatenate([rows, pat.floor])
-        cols = np.concatenate([cols, pat.floor])
-        data = np.concatenate([data, np.full(len(pat.floor), kf)])
-    K = sp.csc_matrix((data, (rows, cols)), shape=(pat.n, pat.n))
-    solve = _cholesky(K)
+    solve = _cholesky(stiffness_matrix(pat, kb, kf))
     _FACTORS[key] = solve
     while len(_FACTORS) > 4:
         _FACTORS.popitem(last=False)
