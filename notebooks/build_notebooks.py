@@ -177,11 +177,28 @@ plt.xlabel("solve time (s)"); plt.ylabel("relative error of floor reactions"); p
 float32 halves memory and is what a GPU likes; it reaches its precision floor and says so
 (status `stalled`, with the residual it got to)."""),
         code("""
-eq32 = jl.solve(scene, dtype="float32", tol=1e-9)
+eq32 = jl.solve(scene, method="lbfgs", dtype="float32", tol=1e-9)
 print(eq32.status, "residual", float(eq32.residual), "error", err(eq32))"""),
         md("""
-Recommendation for linear scenes: `method = "linear"` (exact, fastest here); `cg` where a
-jittable, GPU-friendly path is wanted; L-BFGS for nonlinear and one-sided springs."""),
+Full (geometrically nonlinear) springs need an energy minimiser. Plain L-BFGS needs a few
+hundred iterations here, growing with depth; with `precondition = "factor"` its initial
+inverse Hessian is the factorised linear stiffness, and the history only has to learn the
+nonlinear correction: a handful of iterations. (The factorisation is cached by the spring
+constants, so the timed second solve reuses the one the first made; a cold one costs about
+1 ms here, 0.4 s on 401x150: see `experiments/results/speed_accuracy.md`.)"""),
+        code("""
+full = jl.replace(scene, springs={"linear": False}, load={"force": 1e-3})
+for pre in ("none", "factor"):
+    jl.solve(full, method="lbfgs", precondition=pre, tol=1e-10)   # compile
+    eq = jl.solve(full, method="lbfgs", precondition=pre, tol=1e-10)
+    print(f"precondition {pre:6s}: {eq.status}, {int(eq.iterations):4d} iterations, "
+          f"{eq.timings['solve'] * 1e3:.1f} ms, sum R_z / load = {float(eq.floor_reaction_z.sum()) / 1e-3:.12f}")"""),
+        md("""
+Recommendation: the default `method = "auto"` takes the exact sparse solve for linear
+scenes (fastest here, and in 2D at every size measured); `cg` where a jittable,
+GPU-friendly path is wanted (and for linear 3D lattices to ~1e-9); L-BFGS with
+`precondition = "factor"` for full springs; plain L-BFGS for one-sided springs, whose open
+contacts make the linear stiffness a poor first guess of the Hessian."""),
     ]
 
 
