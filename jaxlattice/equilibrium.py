@@ -69,8 +69,7 @@ class SolverConfig(NamedTuple):
 def solver_config(scene: Scene, **overrides) -> SolverConfig:
     """The static settings of a scene's ``[solver]``, with ``method = "auto"`` resolved."""
     s = scene.solver
-    cfg = SolverConfig(s.resolved_method(scene.is_linear), s.backend, s.tol, s.max_steps,
-                       s.memory, s.precondition)
+    cfg = SolverConfig(scene.method, s.backend, s.tol, s.max_steps, s.memory, s.precondition)
     return cfg._replace(**overrides)
 
 

@@ -180,11 +180,16 @@ class BoundarySpec:
         _choice(s, "walls", self.walls, ("free", "frictionless"))
 
 
+#: largest number of unknowns (3D) for which ``method = "auto"`` picks the direct solve
+AUTO_DIRECT_MAX_3D = 150_000
+
+
 @dataclasses.dataclass(frozen=True)
 class SolverSpec:
     """``[solver]``: how the equilibrium is found.
 
-    ``method``: ``auto`` (default: ``linear`` for a linear scene, ``lbfgs`` otherwise),
+    ``method``: ``auto`` (default: ``linear`` for a linear scene -- ``cg`` for a 3D one with
+    more than 150k unknowns --, ``lbfgs`` otherwise; :attr:`Scene.method` says which),
     ``lbfgs`` (energy minimisation, any scene), ``linear`` (exact sparse direct solve, linear
     scenes only; the fast path), ``cg`` (matrix-free conjugate gradients on Hessian-vector
     products, linear scenes only; jittable). ``tol`` is the largest residual force on a free
@@ -222,13 +227,17 @@ class SolverSpec:
             raise ValueError("[solver] precondition needs backend = 'optax' (jaxopt's LBFGS "
                              "takes no preconditioner)")
 
-    def resolved_method(self, linear: bool) -> str:
-        """The method ``auto`` stands for: ``linear`` for a linear scene unless a
-        preconditioner or the jaxopt backend asks for L-BFGS, else ``lbfgs``."""
+    def resolved_method(self, linear: bool, dim: int = 2, n_dof: int = 0) -> str:
+        """The method ``auto`` stands for: for a linear scene ``linear`` (the sparse direct
+        solve), except on 3D lattices with more than :data:`AUTO_DIRECT_MAX_3D` unknowns,
+        whose factorisation would need more than ~4 GB (measured: 96k unknowns 2.0 GB, 257k
+        3.7 GB, 610k > 8 GB), where it is ``cg``; ``lbfgs`` for a nonlinear scene or when a
+        preconditioner or the jaxopt backend asks for L-BFGS."""
         if self.method != "auto":
             return self.method
-        wants_lbfgs = self.precondition != "none" or self.backend == "jaxopt"
-        return "linear" if linear and not wants_lbfgs else "lbfgs"
+        if not linear or self.precondition != "none" or self.backend == "jaxopt":
+            return "lbfgs"
+        return "cg" if dim == 3 and n_dof > AUTO_DIRECT_MAX_3D else "linear"
 
 
 _SECTIONS = {"lattice": LatticeSpec, "springs": SpringSpec, "load": LoadSpec,
@@ -270,6 +279,20 @@ class Scene:
     @property
     def dim(self) -> int:
         return self.lattice.dim
+
+    @property
+    def n_dof(self) -> int:
+        """Number of degrees of freedom of the full lattice (an upper bound of the unknowns;
+        no model is built)."""
+        lat = self.lattice
+        if lat.kind == "cubic":
+            return lat.width * (lat.depth or lat.width) * lat.layers * 3
+        return lat.width * lat.layers * 2
+
+    @property
+    def method(self) -> str:
+        """The solver method this scene runs with (``auto`` resolved)."""
+        return self.solver.resolved_method(self.is_linear, self.dim, self.n_dof)
 
 
 def _section(name: str, cls, values) -> Any:

@@ -307,6 +307,12 @@ def test_auto_method():
     assert solver_config(jl.replace(lin, solver={"precondition": "factor"})).method == "lbfgs"
     assert solver_config(jl.replace(lin, solver={"backend": "jaxopt"})).method == "lbfgs"
     assert jl.solve(lin).iterations == 1  # the exact direct solve
+    # 3D: the direct factorisation up to 150k unknowns (~2 GB at 96k), CG beyond
+    assert jl.load_scene({"lattice": {"kind": "cubic", "width": 41, "layers": 20}}).method \
+        == "linear"
+    big = jl.load_scene({"lattice": {"kind": "cubic", "width": 61, "layers": 24}})
+    assert big.method == "cg" and solver_config(big).method == "cg"
+    assert jl.load_scene({"lattice": {"width": 1001, "layers": 400}}).method == "linear"
 
 
 def test_cg_reports_stalled_at_round_off():
