@@ -78,12 +78,18 @@ def md_table(rows: list[dict], columns: list[tuple[str, str, str]]) -> str:
 def scipy_floor_reactions(lat, solver: str = "spsolve"):
     """The peer reference: assemble the linear stiffness of ``lat`` (numpy, vectorised,
     independent of jaxlattice's solvers), solve K u = f for a unit point load on the rough
-    floor with ``scipy.sparse.linalg.spsolve`` (SuperLU, MMD on A^T + A; ``solver =
-    "spsolve"``) or CHOLMOD (scikit-sparse; ``solver = "cholmod"``) and return the vertical
-    floor reactions. Timed as a whole, assembly included."""
+    floor and return the vertical floor reactions. Timed as a whole, assembly included.
+    ``solver``: ``spsolve`` (``scipy.sparse.linalg.spsolve``, SuperLU, MMD on A^T + A),
+    ``cholmod`` (scikit-sparse) or ``superlu`` (a symmetric SuperLU factorisation)."""
+    return scipy_reference_solve(lat, solver)[0]
+
+
+def scipy_reference_solve(lat, solver: str = "spsolve"):
+    """:func:`scipy_floor_reactions` that also returns the solver of the free-dof stiffness
+    (``b -> K_ff^-1 b``; None for ``spsolve``) and the free dofs: ``(R_z, solve, free)``."""
     import numpy as np
     import scipy.sparse as sp
-    from scipy.sparse.linalg import spsolve
+    from scipy.sparse.linalg import splu, spsolve
 
     N, D = lat.positions.shape
     v = lat.bond_vectors()
@@ -111,7 +117,12 @@ def scipy_floor_reactions(lat, solver: str = "spsolve"):
     if solver == "cholmod":
         from sksparse.cholmod import cholesky
 
-        u[free] = cholesky(Kf)(f[free])
+        solve = cholesky(Kf)
+    elif solver == "superlu":
+        solve = splu(Kf, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                     options=dict(SymmetricMode=True)).solve
     else:
-        u[free] = spsolve(Kf, f[free], permc_spec="MMD_AT_PLUS_A")
-    return (K[held] @ u).reshape(-1, D)[:, -1]
+        solve = None
+    u[free] = spsolve(Kf, f[free], permc_spec="MMD_AT_PLUS_A") if solve is None else \
+        solve(f[free])
+    return (K[held] @ u).reshape(-1, D)[:, -1], solve, free

@@ -222,55 +222,18 @@ def worker_reference(size, lattice, ref_path, repeat, long_run):
     lin = jl.load_scene(scene_dict(lattice, {"method": "linear"}))
     model, lat = jl.build_model(lin)
 
-    def assemble_and_solve(cholmod=True):
-        import scipy.sparse as sp
-
-        N, D = lat.positions.shape
-        v = lat.bond_vectors()
-        n = v / np.linalg.norm(v, axis=1, keepdims=True)
-        nn = n[:, :, None] * n[:, None, :]
-        i, j = lat.bonds[:, 0], lat.bonds[:, 1]
-        a = np.arange(D)
-        rows, cols, vals = [], [], []
-        for e1, s1 in ((i, 1), (j, -1)):
-            for e2, s2 in ((i, 1), (j, -1)):
-                rows.append(np.broadcast_to(e1[:, None, None] * D + a[None, :, None], nn.shape))
-                cols.append(np.broadcast_to(e2[:, None, None] * D + a[None, None, :], nn.shape))
-                vals.append(s1 * s2 * nn)
-        K = sp.csr_matrix((np.concatenate([x.ravel() for x in vals]),
-                           (np.concatenate([x.ravel() for x in rows]),
-                            np.concatenate([x.ravel() for x in cols]))), shape=(N * D, N * D))
-        fixed = np.zeros((N, D), bool)
-        fixed[lat.row == 0] = True
-        free = np.flatnonzero(~fixed.ravel())
-        held = np.flatnonzero(fixed.ravel())
-        f = np.zeros(N * D)
-        f[lat.load_index * D + D - 1] = -1.0
-        Kff = K[free][:, free].tocsc()
-        if cholmod:
-            fac = cholesky(Kff)
-        else:
-            from scipy.sparse.linalg import splu
-
-            fac = splu(Kff, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                       options=dict(SymmetricMode=True)).solve
-        u = np.zeros(N * D)
-        u[free] = fac(f[free])
-        R = (K[held] @ u).reshape(-1, D)[:, -1]
-        return R, fac, free
-
     try:
-        from sksparse.cholmod import cholesky
-        name, use_cholmod = "scipy + CHOLMOD (assembly incl.)", True
+        import sksparse.cholmod  # noqa: F401
+        name, solver = "scipy + CHOLMOD (assembly incl.)", "cholmod"
     except ImportError:  # scikit-sparse not installed: SuperLU
-        name, use_cholmod = "scipy + SuperLU factor (assembly incl.)", False
+        name, solver = "scipy + SuperLU factor (assembly incl.)", "superlu"
     t = time.perf_counter()
-    R, fac, free = assemble_and_solve(use_cholmod)
+    R, fac, free = _bench.scipy_reference_solve(lat, solver)
     first = time.perf_counter() - t
 
     def run():
         t = time.perf_counter()
-        assemble_and_solve(use_cholmod)
+        _bench.scipy_reference_solve(lat, solver)
         return time.perf_counter() - t
 
     med, times = _timed_runs(run, repeat, long_run, first)
@@ -684,14 +647,6 @@ def worker_lammps(size, lattice, ref_path, repeat, long_run, cap, group):
         _more(group, done, k, len(tols), tols)
 
 
-def _coarse_grain():
-    try:
-        from jaxlattice import coarse_grain as cg
-    except ImportError:  # older name of the module
-        from jaxlattice import stress as cg
-    return cg
-
-
 def worker_stress(size, lattice, ref_path, repeat, long_run, cap, group):
     """Coarse-grained stress with the kernel cut-off against the full sum: a line just
     above the floor (sigma_zz) and a bulk grid around the load."""
@@ -699,8 +654,7 @@ def worker_stress(size, lattice, ref_path, repeat, long_run, cap, group):
     import numpy as np
 
     import jaxlattice as jl
-
-    cg = _coarse_grain()
+    from jaxlattice import coarse_grain as cg
     eq = jl.solve(jl.load_scene(scene_dict(lattice, {"method": "linear"})))
     r_i, r_j, f = (np.asarray(a) for a in eq.bond_geometry())
     pos = np.asarray(eq.positions)

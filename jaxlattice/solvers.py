@@ -63,6 +63,20 @@ def _final_status(res, x, it, max_steps, tol, stall=None):
     return jnp.where(finite, status, NONFINITE).astype(jnp.int32)
 
 
+def _running(x, it, res, stall, tol, max_steps, stall_steps):
+    """The minimisers' loop condition: not converged, within max_steps, finite, bounded and
+    still making progress."""
+    ok = jnp.isfinite(res) & (jnp.max(jnp.abs(x)) <= DIVERGENCE_BOUND)
+    return (res > tol) & (it < max_steps) & ok & (stall < stall_steps)
+
+
+def _progress(best, stall, v, res):
+    """Steps without progress: a lower energy, or (below the energy's round-off) a smaller
+    residual, resets the count. Returns ``(best, stall)``."""
+    improved = (v < best[0]) | (res < best[1])
+    return (jnp.minimum(best[0], v), jnp.minimum(best[1], res)), jnp.where(improved, 0, stall + 1)
+
+
 def lbfgs_optax(fun, x0: jax.Array, tol: float, max_steps: int, memory: int = 10,
                 stall_steps: int = 50, weight: jax.Array | None = None
                 ) -> tuple[jax.Array, SolveInfo]:
@@ -82,8 +96,7 @@ def lbfgs_optax(fun, x0: jax.Array, tol: float, max_steps: int, memory: int = 10
 
     def cond(c):
         x, state, it, res, stall, best, evals = c
-        ok = jnp.isfinite(res) & (jnp.max(jnp.abs(x)) <= DIVERGENCE_BOUND)
-        return (res > tol) & (it < max_steps) & ok & (stall < stall_steps)
+        return _running(x, it, res, stall, tol, max_steps, stall_steps)
 
     def body(c):
         x, state, it, res, stall, best, evals = c
@@ -93,10 +106,7 @@ def lbfgs_optax(fun, x0: jax.Array, tol: float, max_steps: int, memory: int = 10
         v_new = optax.tree.get(state, "value")
         g_new = optax.tree.get(state, "grad")
         res_new = res_of(g_new)
-        # progress: a lower energy, or (below the energy's round-off) a smaller residual
-        improved = (v_new < best[0]) | (res_new < best[1])
-        stall = jnp.where(improved, 0, stall + 1)
-        best = (jnp.minimum(best[0], v_new), jnp.minimum(best[1], res_new))
+        best, stall = _progress(best, stall, v_new, res_new)
         evals = evals + jnp.asarray(optax.tree.get(state, "num_linesearch_steps"), jnp.int32)
         return (x, state, it + 1, res_new, stall, best, evals)
 
@@ -150,8 +160,7 @@ def lbfgs_preconditioned(fun, x0: jax.Array, tol: float, max_steps: int, precond
 
     def cond(c):
         x, v, g, S, Y, rho, k, lss, it, res, stall, best, evals = c
-        ok = jnp.isfinite(res) & (jnp.max(jnp.abs(x)) <= DIVERGENCE_BOUND)
-        return (res > tol) & (it < max_steps) & ok & (stall < stall_steps)
+        return _running(x, it, res, stall, tol, max_steps, stall_steps)
 
     def body(c):
         x, v, g, S, Y, rho, k, lss, it, res, stall, best, evals = c
@@ -169,9 +178,7 @@ def lbfgs_preconditioned(fun, x0: jax.Array, tol: float, max_steps: int, precond
         rho = jnp.where(keep, rho.at[slot].set(1.0 / jnp.where(keep, sy, 1.0)), rho)
         k = k + keep.astype(k.dtype)
         res_new = jnp.max(jnp.abs(g_new))
-        improved = (v_new < best[0]) | (res_new < best[1])
-        stall = jnp.where(improved, 0, stall + 1)
-        best = (jnp.minimum(best[0], v_new), jnp.minimum(best[1], res_new))
+        best, stall = _progress(best, stall, v_new, res_new)
         evals = evals + jnp.asarray(optax.tree.get(lss, "num_linesearch_steps"), jnp.int32)
         return (x_new, v_new, g_new, S, Y, rho, k, lss, it + 1, res_new, stall, best, evals)
 
