@@ -73,7 +73,7 @@ def run_one(label: str, lattice: dict, method: str, tol: float, repeat: int,
             backend: str = "optax") -> dict:
     """One configuration (run in a subprocess so that its peak memory is its own)."""
     import jaxlattice as jl
-    from jaxlattice import solvers
+    from jaxlattice import sparse
 
     scene = jl.load_scene(scene_of(lattice, method, tol))
     eq = jl.solve(scene, backend=backend)
@@ -82,7 +82,7 @@ def run_one(label: str, lattice: dict, method: str, tol: float, repeat: int,
         repeat = 1
 
     def again():
-        solvers._FACTORS.clear()  # time the factorisation too, not a cached one
+        sparse.clear_caches()  # time pattern, ordering and factorisation, not cached ones
         return jl.solve(scene, backend=backend)
 
     t, ts = _bench.median_time(again, repeat)

@@ -71,7 +71,7 @@ def worker_solve(lattice, method, tol, ref_path, repeat, quick_run):
     import numpy as np
 
     import jaxlattice as jl
-    from jaxlattice import solvers
+    from jaxlattice import sparse
 
     t = time.perf_counter()
     scene = jl.load_scene(scene_of(lattice, method, tol))
@@ -81,8 +81,7 @@ def worker_solve(lattice, method, tol, ref_path, repeat, quick_run):
     times = [eq.timings["solve"]]
     if times[0] < quick_run:
         for _ in range(repeat - 1):
-            solvers._FACTORS.clear()  # time a cold factorisation, not a cached one
-            solvers._PATTERNS.clear()
+            sparse.clear_caches()  # time a cold pattern + factorisation, not a cached one
             times.append(jl.solve(scene).timings["solve"])
     R = np.asarray(eq.floor_reaction_z, np.float64)
     err = None

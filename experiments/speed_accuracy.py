@@ -322,10 +322,10 @@ def worker_lib(size, lattice, ref_path, repeat, long_run, cap, group):
     import numpy as np
 
     import jaxlattice as jl
-    from jaxlattice import solvers
+    from jaxlattice import sparse
 
     if group.get("backend_direct"):
-        solvers.DIRECT_BACKEND = group["backend_direct"]
+        sparse.DIRECT_BACKEND = group["backend_direct"]
     prof = Profile(ref_path)
     full = bool(group.get("full"))
     t_start = time.perf_counter()
@@ -343,18 +343,14 @@ def worker_lib(size, lattice, ref_path, repeat, long_run, cap, group):
             continue
         scene = jl.load_scene(scene_dict(lattice, {**e, "tol": tol}, full=full))
 
-        def clear():
-            solvers._FACTORS.clear()
-            solvers._PATTERNS.clear()
-
-        clear()
+        sparse.clear_caches()
         t = time.perf_counter()
         eq = jl.solve(scene)
         first_call = time.perf_counter() - t
         comp, first = eq.timings["compile"], eq.timings["solve"]
 
         def run(scene=scene):
-            clear()  # the linear path caches factorisations by value: time a cold one
+            sparse.clear_caches()  # factorisations are cached by value: time a cold one
             return jl.solve(scene).timings["solve"]
 
         med, times = _timed_runs(run, repeat, long_run, first)
@@ -371,7 +367,7 @@ def worker_lib(size, lattice, ref_path, repeat, long_run, cap, group):
             # the same solve with the sparsity pattern cached (a fit step) and with the
             # factorisation cached too (the same scene solved again)
             def pattern_only(scene=scene):
-                solvers._FACTORS.clear()
+                sparse.clear_caches(patterns=False)
                 return jl.solve(scene).timings["solve"]
 
             if first <= long_run:

@@ -431,11 +431,13 @@ def solve(scene, params: dict | None = None, **solver) -> Equilibrium:
         entry = _entry(scene, cfg)
         lower = entry.func.lower if isinstance(entry, functools.partial) else entry.lower
         kw = entry.keywords if isinstance(entry, functools.partial) else {}
-        _COMPILED[key] = lower(model, theta, **kw).compile()
+        # the model's arrays are put on the device once, not copied on every call
+        _COMPILED[key] = (lower(model, theta, **kw).compile(), jax.device_put(model))
         while len(_COMPILED) > 32:
             _COMPILED.pop(next(iter(_COMPILED)))
     t1 = time.perf_counter()
-    eq = _COMPILED[key](model, theta)
+    compiled, device_model = _COMPILED[key]
+    eq = compiled(device_model, theta)
     jax.block_until_ready(eq)
     t2 = time.perf_counter()
     return dataclasses.replace(eq, timing=(("compile", t1 - t0), ("solve", t2 - t1)))

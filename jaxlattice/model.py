@@ -80,6 +80,10 @@ class Model:
     blocks: tuple = dataclasses.field(metadata=dict(static=True), default=())
     # (start, stop) when the free dofs are one contiguous range (e.g. a rough floor)
     free_range: tuple = dataclasses.field(metadata=dict(static=True), default=())
+    # key under which build_model registered the structural arrays (ref_vec, bond ends, free
+    # and floor dofs) for host-side sparse solves (jaxlattice.sparse); 0: not registered.
+    # A model whose structural arrays are replaced must get structure=0.
+    structure: int = dataclasses.field(metadata=dict(static=True), default=0)
 
     @property
     def dim(self) -> int:
@@ -201,7 +205,7 @@ def _mechanism_particles(lattice: lat.Lattice, fixed: np.ndarray, compliant: boo
     Returns a bool mask."""
     from scipy.sparse.linalg import splu
 
-    from .solvers import _pattern, stiffness_matrix
+    from .sparse import pattern, stiffness_matrix
 
     N, D = lattice.positions.shape
     free_dof = np.flatnonzero(~fixed.ravel())
@@ -212,8 +216,8 @@ def _mechanism_particles(lattice: lat.Lattice, fixed: np.ndarray, compliant: boo
         floor_free = pos[(np.flatnonzero(lattice.row == 0)[:, None] * D + np.arange(D)).ravel()]
         floor_free = floor_free[floor_free >= 0]
     vec = lattice.bond_vectors()
-    pat = _pattern(vec, np.linalg.norm(vec, axis=1), lattice.bonds[:, 0], lattice.bonds[:, 1],
-                   free_dof, floor_free, N)
+    pat = pattern(vec, np.linalg.norm(vec, axis=1), lattice.bonds[:, 0], lattice.bonds[:, 1],
+                  free_dof, floor_free, N)
     K = stiffness_matrix(pat, np.ones(len(vec)), kf=1.0, shift=eps)
     rhs = np.random.default_rng(0).standard_normal((pat.n, 4))
     x = splu(K, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
@@ -309,16 +313,23 @@ def _build(scene: Scene) -> tuple[Model, lat.Lattice, np.ndarray]:
 
     ref_vec = lattice.bond_vectors()
     ref_len = np.linalg.norm(ref_vec, axis=1)
+    from .sparse import register_structure
+
+    arrays = dict(ref_vec=ref_vec.astype(dtype), ref_len=ref_len.astype(dtype),
+                  bond_i=lattice.bonds[:, 0].astype(np.int32),
+                  bond_j=lattice.bonds[:, 1].astype(np.int32),
+                  free_dof=free_dof.astype(np.int32),
+                  floor_free=(floor_free.astype(np.int32) if compliant
+                              else np.zeros(0, np.int32)))
+    structure = register_structure(*arrays.values(), N)
     model = Model(
-        positions=lattice.positions.astype(dtype), ref_vec=ref_vec.astype(dtype),
-        ref_len=ref_len.astype(dtype), rest_len=lattice.rest_length.astype(dtype),
-        bond_i=lattice.bonds[:, 0].astype(np.int32), bond_j=lattice.bonds[:, 1].astype(np.int32),
+        **arrays, structure=structure,
+        positions=lattice.positions.astype(dtype), rest_len=lattice.rest_length.astype(dtype),
         family=lattice.family.astype(np.int32), bond_layer=lattice.bond_layer.astype(np.int32),
-        free_dof=free_dof.astype(np.int32), fixed_dof=fixed_dof.astype(np.int32),
+        fixed_dof=fixed_dof.astype(np.int32),
         fext_base=(fext.ravel() / force_scale).astype(dtype),
         load_nodes=load_nodes, load_vec=(ld.force * direction / force_scale).astype(dtype),
         floor_index=floor_index.astype(np.int32),
-        floor_free=floor_free.astype(np.int32) if compliant else np.zeros(0, np.int32),
         load_position=load_pos.astype(dtype),
         law=scene.springs.law, linear=scene.springs.linear,
         prestressed=bool(np.any(ref_len != lattice.rest_length)), compliant=compliant,

@@ -4,8 +4,9 @@
 * :func:`lbfgs_preconditioned` -- L-BFGS whose initial inverse Hessian is a given operator
   (e.g. the factorised linear stiffness), with optax's zoom line search.
 * :func:`conjugate_gradient` -- matrix-free (Jacobi-preconditioned) CG on a linear operator.
-* :func:`direct_solve` -- sparse direct solve of the assembled stiffness (scipy, on the host,
-  through ``jax.pure_callback``): the exact linear path.
+* :func:`direct_solve` -- sparse direct solve of the assembled stiffness (CHOLMOD or SuperLU on
+  the host, through ``jax.pure_callback``; see :mod:`jaxlattice.sparse`): the exact linear
+  path.
 
 The stopping rule is the same for all: the largest residual force on a free degree of
 freedom, relative to the load scale (the max-norm of the scaled gradient), below ``tol``.
@@ -14,16 +15,14 @@ Status codes: see :data:`STATUS`.
 
 from __future__ import annotations
 
-import functools
-from collections import OrderedDict
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 import optax
 
 from .model import Model, bond_constants
+from .sparse import direct_solve
 
 __all__ = ["STATUS", "CONVERGED", "MAX_STEPS", "NONFINITE", "DIVERGED", "STALLED",
            "SolveInfo", "lbfgs_optax", "lbfgs_preconditioned", "conjugate_gradient", "direct_solve",
@@ -156,7 +155,8 @@ def lbfgs_preconditioned(fun, x0: jax.Array, tol: float, max_steps: int, precond
             return r + S[j] * (a[j] - rho[j] * jnp.vdot(Y[j], r))
 
         d = -jax.lax.fori_loop(0, m, oldest_first, r)
-        return jnp.where(jnp.vdot(d, g) < 0, d, -precond(g))
+        # a cond, not a where: the fallback's M g (a host solve) runs only when needed
+        return jax.lax.cond(jnp.vdot(d, g) < 0, lambda: d, lambda: -precond(g))
 
     def cond(c):
         x, v, g, S, Y, rho, k, lss, it, res, stall, best, evals = c
@@ -247,122 +247,3 @@ def stiffness_diagonal(model: Model, theta: dict) -> jax.Array:
     if model.compliant:
         d = d.at[model.floor_free].add(theta["floor_stiffness"] / model.k_scale)
     return d
-
-
-# ----------------------------------------------------------------------------------------
-# sparse direct solve on the host
-
-
-class _Pattern(NamedTuple):
-    """The linear stiffness's structure: ``K = A^T diag(k_b/k) A (+ k_f/k on the floor
-    dofs)``, with ``A (B, n)`` the bond-dof incidence (``+n_b`` on the free dofs of i, ``-n_b``
-    on those of j)."""
-
-    A: object  # scipy CSR (B, n)
-    At: object  # scipy CSR (n, B)
-    floor: np.ndarray
-    n: int
-
-
-_PATTERNS: OrderedDict = OrderedDict()
-_FACTORS: OrderedDict = OrderedDict()
-
-
-def _pattern(ref_vec, ref_len, bi, bj, free_dof, floor_free, N) -> _Pattern:
-    import scipy.sparse as sp
-
-    key = (ref_vec.shape, hash(ref_vec.tobytes()), hash(bi.tobytes()), hash(free_dof.tobytes()))
-    if key in _PATTERNS:
-        return _PATTERNS[key]
-    B, D = ref_vec.shape
-    n = ref_vec / ref_len[:, None]
-    pos = -np.ones(N * D, np.int64)
-    pos[free_dof] = np.arange(len(free_dof))
-    a = np.arange(D)
-    cols = pos[np.concatenate([np.asarray(bi)[:, None] * D + a,
-                               np.asarray(bj)[:, None] * D + a], axis=1)]  # (B, 2D)
-    vals = np.concatenate([n, -n], axis=1)
-    ok = cols >= 0
-    indptr = np.concatenate([[0], np.cumsum(ok.sum(axis=1))])
-    A = sp.csr_matrix((vals[ok], cols[ok], indptr), shape=(B, len(free_dof)))
-    pat = _Pattern(A, A.T.tocsr(), np.asarray(floor_free), len(free_dof))
-    _PATTERNS[key] = pat
-    while len(_PATTERNS) > 8:
-        _PATTERNS.popitem(last=False)
-    return pat
-
-
-def stiffness_matrix(pat: _Pattern, kb: np.ndarray, kf: float = 0.0, shift: float = 0.0):
-    """The scaled linear stiffness on the free dofs as a scipy CSC matrix:
-    ``A^T diag(kb) A + kf`` on the floor dofs ``+ shift I``."""
-    import scipy.sparse as sp
-
-    K = pat.At @ sp.diags(np.asarray(kb, np.float64)) @ pat.A
-    diag = np.full(pat.n, float(shift))
-    if len(pat.floor) and kf:
-        diag[pat.floor] += kf
-    if np.any(diag):
-        K = K + sp.diags(diag)
-    return K.tocsc()
-
-
-def _factor(pat: _Pattern, kb: np.ndarray, kf: float):
-    """Sparse factorisation of the scaled stiffness (cached by its values)."""
-    key = (id(pat), hash(kb.tobytes()), float(kf))
-    if key in _FACTORS:
-        _FACTORS.move_to_end(key)
-        return _FACTORS[key]
-    solve = _cholesky(stiffness_matrix(pat, kb, kf))
-    _FACTORS[key] = solve
-    while len(_FACTORS) > 4:
-        _FACTORS.popitem(last=False)
-    return solve
-
-
-#: sparse direct factorisation: "auto" (CHOLMOD when scikit-sparse is installed, else
-#: SuperLU), "cholmod" or "superlu"
-DIRECT_BACKEND = "auto"
-
-
-def _cholesky(K):
-    """A solver for the SPD matrix K: CHOLMOD (scikit-sparse, ``pip install
-    'jaxlattice[fast]'``) when installed, else SuperLU with a symmetric ordering."""
-    if DIRECT_BACKEND in ("auto", "cholmod"):
-        try:
-            from sksparse.cholmod import cholesky
-        except ImportError:
-            if DIRECT_BACKEND == "cholmod":
-                raise ValueError("DIRECT_BACKEND = 'cholmod' needs scikit-sparse: pip install "
-                                 "'jaxlattice[fast]' (and libsuitesparse-dev)") from None
-        else:
-            return cholesky(K)
-    from scipy.sparse.linalg import splu
-
-    lu = splu(K, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-              options=dict(SymmetricMode=True))
-    return lu.solve
-
-
-def _host_solve(ref_vec, ref_len, bi, bj, free_dof, floor_free, N, kb, kf, rhs):
-    pat = _pattern(np.asarray(ref_vec), np.asarray(ref_len), np.asarray(bi), np.asarray(bj),
-                   np.asarray(free_dof), np.asarray(floor_free), N)
-    solve = _factor(pat, np.asarray(kb, np.float64), float(kf))
-    rhs = np.asarray(rhs)
-    out = solve(rhs.astype(np.float64))
-    return np.asarray(out, rhs.dtype)
-
-
-def direct_solve(model: Model, theta: dict, rhs: jax.Array) -> jax.Array:
-    """Solve ``K x = rhs`` with the assembled scaled linear stiffness K (free dofs), by a
-    sparse direct factorisation on the host (not differentiable by itself; the equilibrium
-    wraps it in ``custom_root``/``custom_linear_solve``)."""
-    kb = jax.lax.stop_gradient(bond_constants(model, theta) / model.k_scale)
-    kf = (jax.lax.stop_gradient(theta["floor_stiffness"]) / model.k_scale if model.compliant
-          else jnp.zeros((), kb.dtype))
-    cb = functools.partial(_host_solve, N=model.n_particles)
-    return jax.pure_callback(
-        lambda rv, rl, bi, bj, fd, ff, kb, kf, b: cb(rv, rl, bi, bj, fd, ff, kb=kb, kf=kf,
-                                                     rhs=b),
-        jax.ShapeDtypeStruct(rhs.shape, rhs.dtype),
-        model.ref_vec, model.ref_len, model.bond_i, model.bond_j, model.free_dof,
-        model.floor_free, kb, kf, jax.lax.stop_gradient(rhs), vmap_method="sequential")

@@ -327,7 +327,7 @@ def test_cg_reports_stalled_at_round_off():
 
 @pytest.mark.parametrize("backend", ["superlu", "cholmod"])
 def test_direct_backends_agree(backend, monkeypatch, ref_solve):
-    import jaxlattice.solvers as S
+    import jaxlattice.sparse as S
 
     if backend == "cholmod":
         pytest.importorskip("sksparse.cholmod")
