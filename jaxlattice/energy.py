@@ -19,16 +19,28 @@ f/F`` the load and gravity, and the last term only for a compliant floor. Its gr
 the residual force in units of ``F``; the physical energy is ``E^ F^2 / k``.
 
 Bond force (a scalar, positive in compression): ``f_b = -k_b s epsilon(e_b)``.
+
+Derivatives. :func:`energy` is a ``jax.custom_jvp`` whose rule uses the hand-written gradient
+of :func:`energy_and_grad`, ``dE/dx = sum_b (k_b/k) epsilon(e_b) dir_b (on i; minus on j) -
+f^ [+ k_f/k x on the floor]``, with ``dir_b = d e_b / d du_b`` (``n_b`` for linearised springs,
+the deformed unit vector ``(X_b + s du_b) / |X_b + s du_b|`` otherwise). It is one fused pass
+over the bonds instead of autodiff's reverse sweep (3x faster for full springs on the CPU);
+higher derivatives (Hessian-vector products, implicit differentiation with respect to the
+spring constants) differentiate that gradient, and derivatives with respect to ``theta``
+come from the energy formula itself. ``_energy_formula`` is the plain definition the tests
+compare against.
 """
 
 from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
+from jax.custom_derivatives import SymbolicZero
 
 from .model import Model, bond_constants, external_force
 
-__all__ = ["displacement_field", "bond_extension", "energy", "bond_forces",
+__all__ = ["displacement_field", "bond_extension", "energy", "energy_and_grad", "bond_forces",
            "particle_spring_forces", "floor_reactions"]
 
 
@@ -82,8 +94,8 @@ def _active(e: jax.Array, model: Model) -> jax.Array:
     return jnp.minimum(e, 0.0) if model.law == "one-sided" else e
 
 
-def energy(x: jax.Array, model: Model, theta: dict) -> jax.Array:
-    """Scaled energy ``E^(x)`` (see module docstring); ``x`` has shape ``(n_free,)``."""
+def _energy_formula(x: jax.Array, model: Model, theta: dict) -> jax.Array:
+    """Scaled energy ``E^(x)`` by its definition (see module docstring)."""
     U = displacement_field(x, model)
     e, _ = bond_extension(U, model)
     e = _active(e, model)
@@ -93,6 +105,100 @@ def energy(x: jax.Array, model: Model, theta: dict) -> jax.Array:
         xf = x[model.floor_free]
         E = E + 0.5 * theta["floor_stiffness"] / model.k_scale * jnp.sum(xf * xf)
     return E
+
+
+def _bond_scatter(F: jax.Array, model: Model) -> jax.Array:
+    """Transpose of :func:`_bond_differences`: ``(B, D)`` bond vectors -> ``(N, D)``,
+    ``+F_b`` on i and ``-F_b`` on j (shifted adds on the site grid for stencil lattices)."""
+    N, D = model.positions.shape
+    if not model.blocks:
+        return (jax.ops.segment_sum(F, model.bond_i, N)
+                - jax.ops.segment_sum(F, model.bond_j, N))
+    G = jnp.zeros(model.grid + (D,), F.dtype)
+    off = 0
+    for _, ea, eb in model.blocks:
+        sa = tuple(slice(*t) for t in ea)
+        shape = tuple(len(range(*t)) for t in ea) + (D,)
+        m = int(np.prod(shape[:-1]))
+        Fb = F[off:off + m].reshape(shape)
+        off += m
+        G = G.at[sa].add(Fb).at[tuple(slice(*t) for t in eb)].add(-Fb)
+    return G.reshape(N, D)
+
+
+def _free_part(V: jax.Array, model: Model) -> jax.Array:
+    """``(N, D)`` per-particle vectors -> their free dofs ``(n,)`` (transpose of
+    :func:`displacement_field`)."""
+    flat = V.reshape(-1)
+    if model.free_range:
+        a, b = model.free_range
+        return flat[a:b]
+    return flat[model.free_dof]
+
+
+def energy_and_grad(x: jax.Array, model: Model, theta: dict):
+    """Scaled energy and its gradient with respect to ``x`` in one pass (see module
+    docstring): ``(E^ (), dE^/dx (n,))``, the gradient being minus the residual force / F."""
+    U = displacement_field(x, model)
+    du = _bond_differences(U, model)
+    X, L0 = model.ref_vec, model.ref_len
+    kb = bond_constants(model, theta) / model.k_scale
+    if model.linear:
+        n = X / L0[:, None]
+        e = jnp.sum(n * du, axis=1)
+    else:
+        s = model.disp_scale
+        b = X + s * du
+        L = _safe_norm(b)
+        e = (2.0 * jnp.sum(X * du, axis=1) + s * jnp.sum(du * du, axis=1)) / (L + L0)
+        if model.prestressed:
+            e = e + (L0 - model.rest_len) / s
+        n = b / jnp.where(L > 0, L, 1.0)[:, None]
+    e = _active(e, model)
+    ke = kb * e
+    fext = external_force(model, theta)[model.free_dof]
+    E = 0.5 * jnp.sum(ke * e) - jnp.dot(fext, x)
+    g = _free_part(_bond_scatter(ke[:, None] * n, model), model) - fext
+    if model.compliant:
+        kf = theta["floor_stiffness"] / model.k_scale
+        xf = x[model.floor_free]
+        E = E + 0.5 * kf * jnp.sum(xf * xf)
+        g = g.at[model.floor_free].add(kf * xf)
+    return E, g
+
+
+@jax.custom_jvp
+def energy(x: jax.Array, model: Model, theta: dict) -> jax.Array:
+    """Scaled energy ``E^(x)`` (see module docstring); ``x`` has shape ``(n_free,)``.
+    Differentiable in ``x`` (to any order) and in ``theta``; not in the model's arrays."""
+    return _energy_formula(x, model, theta)
+
+
+def _is_zero(t) -> bool:
+    return all(isinstance(a, SymbolicZero) for a in jax.tree.leaves(
+        t, is_leaf=lambda a: isinstance(a, SymbolicZero)))
+
+
+def _energy_jvp(primals, tangents):
+    x, model, theta = primals
+    dx, dmodel, dtheta = tangents
+    if not _is_zero(dmodel):
+        raise NotImplementedError("jaxlattice.energy: derivatives with respect to the model's "
+                                  "arrays are not supported; differentiate with respect to "
+                                  "x or theta (spring constants)")
+    E, g = energy_and_grad(x, model, theta)
+    dE = jnp.zeros((), E.dtype)
+    if not isinstance(dx, SymbolicZero):
+        dE = dE + jnp.vdot(g, dx)
+    if not _is_zero(dtheta):
+        zeros = lambda t, p: (jnp.zeros_like(p) if isinstance(t, SymbolicZero) else t)
+        dth = jax.tree.map(zeros, dtheta, theta,
+                           is_leaf=lambda a: isinstance(a, SymbolicZero))
+        dE = dE + jax.jvp(lambda th: _energy_formula(x, model, th), (theta,), (dth,))[1]
+    return E, dE
+
+
+energy.defjvp(_energy_jvp, symbolic_zeros=True)
 
 
 def bond_forces(x: jax.Array, model: Model, theta: dict):

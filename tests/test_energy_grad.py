@@ -1,0 +1,97 @@
+"""The hand-written energy gradient (energy_and_grad, the custom_jvp rule of energy) against
+autodiff of the plain energy formula: value, gradient, Hessian-vector product, derivatives
+with respect to the spring constants and the mixed second derivative that implicit
+differentiation uses -- for every energy variant (linearised / full springs, harmonic /
+one-sided, prestressed, compliant floor, gravity, stencil / gather form)."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxlattice as jl
+from jaxlattice import energy as en
+from jaxlattice.model import gather_form, resolve_params
+
+CASES = {
+    "tri linear": ({"kind": "triangular", "width": 7, "layers": 4}, {"linear": True}, {}),
+    "tri full": ({"kind": "triangular", "width": 7, "layers": 4}, {"linear": False}, {}),
+    "tri one-sided": ({"kind": "triangular", "width": 7, "layers": 4},
+                      {"law": "one-sided", "linear": False}, {}),
+    "cubic full gravity": ({"kind": "cubic", "width": 4, "layers": 3}, {"linear": False},
+                           {"gravity": 0.3}),
+    "random full": ({"kind": "random", "width": 8, "layers": 5, "amplitude": 0.1,
+                     "seed": 2}, {"linear": False}, {}),
+    "compliant full": ({"kind": "triangular", "width": 7, "layers": 4}, {"linear": False},
+                       {"compliant": True}),
+}
+
+
+def _setup(name, gather=False, prestress=False):
+    lat, springs, extra = CASES[name]
+    boundary = {"floor": "rough", "walls": "free"}
+    if extra.get("compliant"):
+        boundary = {"floor": "compliant", "floor_stiffness": 3.0}
+    scene = jl.load_scene({"lattice": lat, "springs": {"law": "harmonic", "k": 1.0, **springs},
+                           "load": {"force": 0.05, "gravity": extra.get("gravity", 0.0)},
+                           "boundary": boundary, "solver": {"method": "lbfgs"}})
+    model, _ = jl.build_model(scene)
+    if gather:
+        model = gather_form(model)
+    if prestress:
+        model = dataclasses.replace(model, rest_len=model.rest_len * 1.01, prestressed=True)
+    theta = resolve_params(scene, {"k_bond": np.random.default_rng(0).uniform(
+        0.5, 1.5, model.bond_i.shape[0])}, model)
+    rng = np.random.default_rng(1)
+    # large enough displacements that full springs are far from linear, and that one-sided
+    # springs have both open and closed contacts
+    x = jnp.asarray(rng.normal(size=model.n_free) * 3.0)
+    v = jnp.asarray(rng.normal(size=model.n_free))
+    return model, theta, x, v
+
+
+@pytest.mark.parametrize("name, gather", [(n, False) for n in CASES]
+                         + [("tri one-sided", True), ("cubic full gravity", True)])
+def test_energy_gradient_hvp_match_autodiff_of_formula(name, gather):
+    model, theta, x, v = _setup(name, gather)
+    ref = lambda y: en._energy_formula(y, model, theta)
+    new = lambda y: en.energy(y, model, theta)
+    E1, g1 = jax.value_and_grad(new)(x)
+    E0, g0 = jax.value_and_grad(ref)(x)
+    np.testing.assert_allclose(E1, E0, rtol=1e-13)
+    scale = float(jnp.max(jnp.abs(g0)))
+    np.testing.assert_allclose(g1, g0, rtol=0, atol=1e-12 * scale)
+    hv1 = jax.jvp(jax.grad(new), (x,), (v,))[1]
+    hv0 = jax.jvp(jax.grad(ref), (x,), (v,))[1]
+    np.testing.assert_allclose(hv1, hv0, rtol=0, atol=1e-11 * float(jnp.max(jnp.abs(hv0))))
+    # reverse-over-reverse agrees too
+    hr = jax.grad(lambda y: jnp.vdot(jax.grad(new)(y), v))(x)
+    np.testing.assert_allclose(hr, hv0, rtol=0, atol=1e-11 * float(jnp.max(jnp.abs(hv0))))
+
+
+@pytest.mark.parametrize("name", ["tri full", "tri one-sided", "compliant full"])
+def test_energy_theta_derivatives_match_autodiff(name):
+    model, theta, x, v = _setup(name, prestress=(name == "tri full"))
+    ref = lambda th: en._energy_formula(x, model, th)
+    new = lambda th: en.energy(x, model, th)
+    d1, d0 = jax.grad(new)(theta), jax.grad(ref)(theta)
+    for k in d0:
+        np.testing.assert_allclose(d1[k], d0[k], rtol=1e-12, atol=1e-14)
+    # the mixed derivative d/dtheta (v . dE/dx) used by implicit differentiation
+    mix = lambda f: jax.grad(lambda th: jnp.vdot(jax.grad(f)(x, model, th), v))(theta)
+    m1, m0 = mix(en.energy), mix(en._energy_formula)
+    for k in m0:
+        np.testing.assert_allclose(m1[k], m0[k], rtol=1e-11, atol=1e-13)
+    # and forward mode in theta
+    t = jax.tree.map(jnp.ones_like, theta)
+    np.testing.assert_allclose(jax.jvp(new, (theta,), (t,))[1], jax.jvp(ref, (theta,), (t,))[1],
+                               rtol=1e-12)
+
+
+def test_energy_rejects_model_derivatives():
+    model, theta, x, _ = _setup("tri full")
+    with pytest.raises(NotImplementedError, match="model's arrays"):
+        jax.grad(lambda X: en.energy(x, dataclasses.replace(model, ref_vec=X), theta))(
+            jnp.asarray(model.ref_vec))
