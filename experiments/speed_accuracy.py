@@ -71,7 +71,7 @@ def plan(size: str, mode: str) -> list[dict]:
     if mode == "smoke":
         return [
             {"kind": "lib", "solver": "linear (CHOLMOD)", "entries": [{"method": "linear"}]},
-            {"kind": "lib", "solver": "lbfgs/optax",
+            {"kind": "lib", "solver": "lbfgs",
              "entries": [{"method": "lbfgs", "tol": 1e-6}]},
             {"kind": "stress", "cutoffs": [4.5], "sets": 1},
         ]
@@ -83,8 +83,12 @@ def plan(size: str, mode: str) -> list[dict]:
         {"kind": "lib", "solver": "linear (CHOLMOD)", "entries": [{"method": "linear"}]},
         {"kind": "lib", "solver": "linear (SuperLU)", "backend_direct": "superlu",
          "timeout": slow_direct, "entries": [{"method": "linear"}]},
-        {"kind": "lib", "solver": "lbfgs/optax", "refine": True,
+        {"kind": "lib", "solver": "lbfgs", "refine": True,
          "entries": [{"method": "lbfgs", "tol": t} for t in ladder]},
+        # optax's own L-BFGS (the same algorithm; the library's engine before 2026-12-16)
+        {"kind": "lib", "solver": "optax.lbfgs", "engine": "optax.lbfgs", "refine": small,
+         "entries": [{"method": "lbfgs", "tol": t}
+                     for t in ([1e-4, 1e-6, 1e-8] if small else [1e-6, 1e-8])]},
         {"kind": "lib", "solver": "lbfgs/jaxopt", "refine": small,
          "entries": [{"method": "lbfgs", "backend": "jaxopt", "tol": t}
                      for t in ([1e-4, 1e-6, 1e-8] if small else [1e-6])]},
@@ -98,7 +102,7 @@ def plan(size: str, mode: str) -> list[dict]:
          "entries": [{"method": "cg", "tol": t}
                      for t in ([1e-4, 1e-6, 1e-8, 1e-10] if small else
                                [1e-6, 1e-8, 1e-10, 1e-11])]},
-        {"kind": "lib", "solver": "lbfgs/optax float32",
+        {"kind": "lib", "solver": "lbfgs float32",
          "entries": [{"method": "lbfgs", "dtype": "float32", "tol": t}
                      for t in ([1e-3, 1e-4, 1e-5, 1e-6] if small else [1e-3, 1e-4])]},
         {"kind": "lib", "solver": "cg float32",
@@ -106,8 +110,10 @@ def plan(size: str, mode: str) -> list[dict]:
                      for t in ([1e-4, 1e-5, 1e-6] if small else [1e-4, 1e-5])]},
         {"kind": "lib", "solver": "linear float32",
          "entries": [{"method": "linear", "dtype": "float32", "tol": 1e-5}]},
-        {"kind": "lib", "solver": "lbfgs/optax full springs", "full": True, "refine": True,
+        {"kind": "lib", "solver": "lbfgs full springs", "full": True, "refine": True,
          "entries": [{"method": "lbfgs", "tol": t} for t in near]},
+        {"kind": "lib", "solver": "optax.lbfgs full springs", "engine": "optax.lbfgs",
+         "full": True, "entries": [{"method": "lbfgs", "tol": t} for t in near[-2:]]},
         {"kind": "lib", "solver": "lbfgs precond full springs", "full": True,
          "entries": [{"method": "lbfgs", "precondition": True, "tol": t} for t in near[-2:]]},
         {"kind": "lib", "solver": "lbfgs factor full springs", "full": True,
@@ -322,10 +328,12 @@ def worker_lib(size, lattice, ref_path, repeat, long_run, cap, group):
     import numpy as np
 
     import jaxlattice as jl
-    from jaxlattice import sparse
+    from jaxlattice import solvers, sparse
 
     if group.get("backend_direct"):
         sparse.DIRECT_BACKEND = group["backend_direct"]
+    if group.get("engine"):
+        solvers.LBFGS_ENGINE = group["engine"]
     prof = Profile(ref_path)
     full = bool(group.get("full"))
     t_start = time.perf_counter()
@@ -830,7 +838,7 @@ def analyse(rows, sizes, first_calls) -> dict:
         # the default path of a linear scene: method = "auto" -> the sparse direct solve
         # (CHOLMOD when installed); plain L-BFGS at the default tol 1e-8 for comparison
         default = by(size, "linear (CHOLMOD)")
-        plain = [r for r in by(size, "lbfgs/optax") if r["tol"] == 1e-8]
+        plain = [r for r in by(size, "lbfgs") if r["tol"] == 1e-8]
         lib = [r for r in rows if r.get("size") == size and "time" in r
                and r.get("dtype") == "float64" and r.get("error") is not None
                and r["error"] <= 1e-8 and "full" not in r["solver"]
@@ -855,14 +863,15 @@ def analyse(rows, sizes, first_calls) -> dict:
         lin_target.append(entry)
         # equal accuracy TARGET
         eqa = {"size": size}
-        for solver in ("lbfgs/optax", "lbfgs precond", "lbfgs factor", "lbfgs/jaxopt", "cg",
-                       "scipy L-BFGS-B", "jax-md FIRE", "lbfgs/optax full springs",
+        for solver in ("lbfgs", "optax.lbfgs", "lbfgs precond", "lbfgs factor", "lbfgs/jaxopt",
+                       "cg", "scipy L-BFGS-B", "jax-md FIRE", "lbfgs full springs",
+                       "optax.lbfgs full springs",
                        "lbfgs factor full springs", "jax-md FIRE full springs",
                        "LAMMPS minimize cg (full springs)"):
             t_ok, t_int = interpolated_time(by(size, solver))
             eqa[solver] = {"first_measured": t_ok, "interpolated": t_int}
-        ref = {"plain": (eqa["lbfgs/optax"]["interpolated"],
-                         eqa["lbfgs/optax full springs"]["interpolated"]),
+        ref = {"plain": (eqa["lbfgs"]["interpolated"],
+                         eqa["lbfgs full springs"]["interpolated"]),
                "factor": (eqa["lbfgs factor"]["interpolated"],
                           eqa["lbfgs factor full springs"]["interpolated"])}
         for solver, full in (("jax-md FIRE", 0), ("scipy L-BFGS-B", 0),

@@ -32,6 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import energy as en
+from . import solvers
 from .model import Model, build_model, resolve_params
 from .scene import Scene, load_scene
 from .solvers import (
@@ -41,6 +42,7 @@ from .solvers import (
     _final_status,
     conjugate_gradient,
     direct_solve,
+    lbfgs,
     lbfgs_optax,
     lbfgs_preconditioned,
     stiffness_diagonal,
@@ -268,8 +270,13 @@ def _run_minimiser(model: Model, theta: dict, cfg: SolverConfig):
         # the stopping rule stays on the true residual: grad_x = grad_y / D
         y, info = lbfgs_optax(fun, x0, cfg.tol, cfg.max_steps, cfg.memory, weight=1.0 / D)
         return D * y, info
-    return lbfgs_optax(lambda x: en.energy(x, model, theta), x0, cfg.tol, cfg.max_steps,
-                       cfg.memory)
+    fun = lambda x: en.energy(x, model, theta)
+    if solvers.LBFGS_ENGINE == "optax.lbfgs":
+        return lbfgs_optax(fun, x0, cfg.tol, cfg.max_steps, cfg.memory)
+    if solvers.LBFGS_ENGINE != "compact":
+        raise ValueError(f"solvers.LBFGS_ENGINE must be 'compact' or 'optax.lbfgs', got "
+                         f"{solvers.LBFGS_ENGINE!r}")
+    return lbfgs(fun, x0, cfg.tol, cfg.max_steps, None, cfg.memory)
 
 
 def _hvp(model: Model, theta: dict, x: jax.Array):

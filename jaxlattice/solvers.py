@@ -1,8 +1,9 @@
 """Minimisers and linear solvers for the scaled energy, each reporting a status.
 
+* :func:`lbfgs` -- L-BFGS in a jitted ``lax.while_loop``: compact-form directions (or, with
+  a preconditioner such as the factorised linear stiffness, the two-loop recursion around
+  it), the full step when it satisfies strong Wolfe, optax's zoom line search otherwise.
 * :func:`lbfgs_optax` -- ``optax.lbfgs`` (zoom line search) in a jitted ``lax.while_loop``.
-* :func:`lbfgs_preconditioned` -- L-BFGS whose initial inverse Hessian is a given operator
-  (e.g. the factorised linear stiffness), with optax's zoom line search.
 * :func:`conjugate_gradient` -- matrix-free (Jacobi-preconditioned) CG on a linear operator.
 * :func:`direct_solve` -- sparse direct solve of the assembled stiffness (CHOLMOD or SuperLU on
   the host, through ``jax.pure_callback``; see :mod:`jaxlattice.sparse`): the exact linear
@@ -25,8 +26,8 @@ from .model import Model, bond_constants
 from .sparse import direct_solve
 
 __all__ = ["STATUS", "CONVERGED", "MAX_STEPS", "NONFINITE", "DIVERGED", "STALLED",
-           "SolveInfo", "lbfgs_optax", "lbfgs_preconditioned", "conjugate_gradient", "direct_solve",
-           "stiffness_diagonal", "status_name"]
+           "SolveInfo", "lbfgs", "lbfgs_optax", "lbfgs_preconditioned", "conjugate_gradient",
+           "direct_solve", "stiffness_diagonal", "status_name"]
 
 CONVERGED, MAX_STEPS, NONFINITE, DIVERGED, STALLED = 0, 1, 2, 3, 4
 #: status code -> name. ``stalled``: the line search can make no more progress (round-off
@@ -36,6 +37,12 @@ STATUS = {CONVERGED: "converged", MAX_STEPS: "max_steps", NONFINITE: "nonfinite"
           DIVERGED: "diverged", STALLED: "stalled"}
 #: scaled displacement (u k / F) beyond which a minimisation is declared diverged
 DIVERGENCE_BOUND = 1e8
+#: the L-BFGS of ``backend = "optax"`` without a preconditioner: "compact" (:func:`lbfgs`:
+#: compact-form directions, full step when it satisfies strong Wolfe, optax's zoom line
+#: search otherwise) or "optax.lbfgs" (:func:`lbfgs_optax`, optax's own solver; the same
+#: iterates up to round-off, ~2x slower per step on large lattices). Read when a solve is
+#: compiled; benchmarks switch it in a fresh process.
+LBFGS_ENGINE = "compact"
 
 
 def status_name(code) -> str:
@@ -118,20 +125,23 @@ def lbfgs_optax(fun, x0: jax.Array, tol: float, max_steps: int, memory: int = 10
     return x, SolveInfo(status, it, res, evals)
 
 
-def lbfgs_preconditioned(fun, x0: jax.Array, tol: float, max_steps: int, precond,
-                         memory: int = 10, stall_steps: int = 50
-                         ) -> tuple[jax.Array, SolveInfo]:
-    r"""Minimise ``fun`` by L-BFGS with the initial inverse Hessian ``H_0 = M`` (``precond``,
-    a symmetric positive-definite linear map ``r -> M r``).
+def lbfgs(fun, x0: jax.Array, tol: float, max_steps: int, precond=None, memory: int = 10,
+          stall_steps: int = 50) -> tuple[jax.Array, SolveInfo]:
+    r"""Minimise ``fun`` by L-BFGS (Nocedal & Wright, Alg. 7.4/7.5) with the initial inverse
+    Hessian ``H_0 = M`` (``precond``: a symmetric positive-definite linear map ``r -> M r``)
+    or, without one, ``H_0 = gamma I``, ``gamma = s.y / y.y`` of the newest pair (where no
+    pair can be stored -- no curvature along the step -- ``H_0`` grows by the line search's
+    step factor, so an unbounded energy is reported ``diverged``).
 
-    The direction is the two-loop recursion (Nocedal & Wright, Alg. 7.4) with ``M`` in the
-    middle, ``d_k = -H_k g_k``; the step length comes from optax's zoom line search (strong
-    Wolfe conditions, first guess 1). With ``M`` the inverse of the linear (reference)
-    stiffness, a quadratic energy is minimised in one step, and a mildly nonlinear one
-    (full springs at small load, one-sided springs with few open contacts) in a handful: the
-    history only has to learn ``H^{-1} - M``. Pairs with ``s.y <= 1e-12 |s| |y|`` are not
-    stored (H_k stays positive definite); a direction that is not a descent direction is
-    replaced by ``-M g``.
+    Each step tries the full step ``x + d`` (``d = -H_k g_k``) first and keeps it when it
+    satisfies the strong Wolfe conditions (``c1 = 1e-4``, ``c2 = 0.9``): one evaluation, no
+    line-search bookkeeping. Otherwise optax's zoom line search (strong Wolfe, first guess
+    1) finds the step. Pairs with ``s.y <= 1e-12 |s| |y|`` are not stored (``H_k`` stays
+    positive definite); a direction that is not a descent direction is replaced by
+    ``-H_0 g``. With ``M`` the inverse of the linear (reference) stiffness, a quadratic
+    energy is minimised in one step and a mildly nonlinear one (full springs at small load,
+    one-sided springs with few open contacts) in a handful: the history only has to learn
+    ``H^{-1} - M``.
 
     Stops as :func:`lbfgs_optax` (``max|grad| <= tol``, ``max_steps``, non-finite, diverged,
     stalled after ``stall_steps`` steps without progress).
@@ -139,8 +149,12 @@ def lbfgs_preconditioned(fun, x0: jax.Array, tol: float, max_steps: int, precond
     m = int(memory)
     ls = optax.scale_by_zoom_linesearch(max_linesearch_steps=15, initial_guess_strategy="one")
     dt = x0.dtype
+    vg = jax.value_and_grad(fun)
 
-    def direction(g, S, Y, rho, k):
+    def h0(q, gamma):
+        return gamma * q if precond is None else gamma * precond(q)
+
+    def two_loop(g, S, Y, rho, k, gamma):
         def newest_first(i, c):
             q, a = c
             j = (k - 1 - i) % m
@@ -148,50 +162,108 @@ def lbfgs_preconditioned(fun, x0: jax.Array, tol: float, max_steps: int, precond
             return q - ai * Y[j], a.at[j].set(ai)
 
         q, a = jax.lax.fori_loop(0, m, newest_first, (g, jnp.zeros(m, dt)))
-        r = precond(q)
+        r = h0(q, gamma)
 
         def oldest_first(i, r):
             j = (k - m + i) % m
             return r + S[j] * (a[j] - rho[j] * jnp.vdot(Y[j], r))
 
-        d = -jax.lax.fori_loop(0, m, oldest_first, r)
+        return jax.lax.fori_loop(0, m, oldest_first, r)
+
+    def compact(g, S, Y, SY, YY, k, gamma):
+        # Byrd, Nocedal & Schnabel (1994), eq. (2.6) with H_0 = gamma I, in chronological
+        # order (empty slots first; their S, Y rows are zero and decouple):
+        #   H g = gamma g + S^T u + gamma Y^T w,  w = -R^{-1} S g,
+        #   u = R^{-T} ((D + gamma Y Y^T) R^{-1} S g - gamma Y g),
+        # R = triu(S Y^T), D = diag(S Y^T): seven matrix-vector products with the (m, n)
+        # history instead of 4m dependent dot/axpy passes
+        idx = (k + jnp.arange(m)) % m
+        empty = jnp.arange(m) < m - jnp.minimum(k, m)
+        a, b = (S @ g)[idx], (Y @ g)[idx]
+        SYc, YYc = SY[idx][:, idx], YY[idx][:, idx]
+        R = jnp.triu(SYc) + jnp.diag(empty.astype(dt))
+        t = jax.scipy.linalg.solve_triangular(R, a, lower=False)
+        u = jax.scipy.linalg.solve_triangular(
+            R, jnp.diag(SYc) * t + gamma * (YYc @ t) - gamma * b, trans="T", lower=False)
+        us = jnp.zeros(m, dt).at[idx].set(u)
+        ws = jnp.zeros(m, dt).at[idx].set(-t)
+        return gamma * g + us @ S + gamma * (ws @ Y)
+
+    def direction(g, S, Y, rho, SY, YY, k, gamma):
+        Hg = (compact(g, S, Y, SY, YY, k, gamma) if precond is None
+              else two_loop(g, S, Y, rho, k, gamma))
+        d = -Hg
         # a cond, not a where: the fallback's M g (a host solve) runs only when needed
-        return jax.lax.cond(jnp.vdot(d, g) < 0, lambda: d, lambda: -precond(g))
+        return jax.lax.cond(jnp.vdot(d, g) < 0, lambda: d, lambda: -h0(g, gamma))
 
     def cond(c):
-        x, v, g, S, Y, rho, k, lss, it, res, stall, best, evals = c
+        x, v, g, S, Y, rho, SY, YY, k, gamma, it, res, stall, best, evals = c
         return _running(x, it, res, stall, tol, max_steps, stall_steps)
 
     def body(c):
-        x, v, g, S, Y, rho, k, lss, it, res, stall, best, evals = c
-        d = direction(g, S, Y, rho, k)
-        upd, lss = ls.update(d, lss, x, value=v, grad=g, value_fn=fun)
-        x_new = x + upd
-        v_new = optax.tree.get(lss, "value")
-        g_new = optax.tree.get(lss, "grad")
+        x, v, g, S, Y, rho, SY, YY, k, gamma, it, res, stall, best, evals = c
+        d = direction(g, S, Y, rho, SY, YY, k, gamma)
+        gd = jnp.vdot(g, d)
+        x1 = x + d
+        v1, g1 = vg(x1)
+        wolfe = ((v1 <= v + 1e-4 * gd) & (jnp.abs(jnp.vdot(g1, d)) <= 0.9 * jnp.abs(gd))
+                 & jnp.isfinite(v1))
+
+        def zoom():
+            lss = ls.init(x)
+            upd, lss = ls.update(d, lss, x, value=v, grad=g, value_fn=fun)
+            n_ls = jnp.asarray(optax.tree.get(lss, "num_linesearch_steps"), jnp.int32)
+            return x + upd, optax.tree.get(lss, "value"), optax.tree.get(lss, "grad"), n_ls
+
+        no_ls = jnp.asarray(0, jnp.int32)
+        x_new, v_new, g_new, n_ls = jax.lax.cond(wolfe, lambda: (x1, v1, g1, no_ls), zoom)
         s, y = x_new - x, g_new - g
-        sy = jnp.vdot(s, y)
-        keep = sy > 1e-12 * jnp.linalg.norm(s) * jnp.linalg.norm(y)
+        sy, yy = jnp.vdot(s, y), jnp.vdot(y, y)
+        keep = sy > 1e-12 * jnp.linalg.norm(s) * jnp.sqrt(yy)
         slot = k % m
-        S = jnp.where(keep, S.at[slot].set(s), S)
-        Y = jnp.where(keep, Y.at[slot].set(y), Y)
-        rho = jnp.where(keep, rho.at[slot].set(1.0 / jnp.where(keep, sy, 1.0)), rho)
+        # in-place updates of the history (a where over the whole buffer would copy it)
+        S = S.at[slot].set(jnp.where(keep, s, S[slot]))
+        Y = Y.at[slot].set(jnp.where(keep, y, Y[slot]))
+        rho = rho.at[slot].set(jnp.where(keep, 1.0 / jnp.where(keep, sy, 1.0), rho[slot]))
+        if precond is None:  # the compact form's small matrices, one row/column per pair
+            ys, sy_col, yy_col = Y @ s, S @ y, Y @ y
+            SY = jnp.where(keep, SY.at[slot, :].set(ys).at[:, slot].set(sy_col), SY)
+            YY = jnp.where(keep, YY.at[slot, :].set(yy_col).at[:, slot].set(yy_col), YY)
+        # H_0's scale: s.y / y.y from the newest pair (no preconditioner); when no pair can
+        # be stored (no curvature along d: a flat or unbounded direction) and the line search
+        # went further than d, H_0 grows by that factor, so an unbounded energy is followed
+        # geometrically and reported diverged instead of crawling to max_steps
+        alpha = jnp.linalg.norm(s) / jnp.maximum(jnp.linalg.norm(d), jnp.finfo(dt).tiny)
+        grown = jnp.where(alpha > 1.0, gamma * alpha, gamma)
+        if precond is None:
+            gamma = jnp.where(keep, sy / jnp.where(keep, yy, 1.0), grown)
+        else:
+            gamma = jnp.where(keep, gamma, grown)
         k = k + keep.astype(k.dtype)
         res_new = jnp.max(jnp.abs(g_new))
         best, stall = _progress(best, stall, v_new, res_new)
-        evals = evals + jnp.asarray(optax.tree.get(lss, "num_linesearch_steps"), jnp.int32)
-        return (x_new, v_new, g_new, S, Y, rho, k, lss, it + 1, res_new, stall, best, evals)
+        evals = evals + 1 + n_ls
+        return (x_new, v_new, g_new, S, Y, rho, SY, YY, k, gamma, it + 1, res_new, stall, best,
+                evals)
 
     n = x0.shape[0]
-    v0, g0 = jax.value_and_grad(fun)(x0)
+    v0, g0 = vg(x0)
     zero = jnp.asarray(0, jnp.int32)
     res0 = jnp.max(jnp.abs(g0))
-    c = (x0, v0, g0, jnp.zeros((m, n), dt), jnp.zeros((m, n), dt), jnp.zeros(m, dt), zero,
-         ls.init(x0), zero, res0, zero, (v0, res0), zero + 1)
+    c = (x0, v0, g0, jnp.zeros((m, n), dt), jnp.zeros((m, n), dt), jnp.zeros(m, dt),
+         jnp.zeros((m, m), dt), jnp.zeros((m, m), dt), zero, jnp.asarray(1.0, dt), zero, res0,
+         zero, (v0, res0), zero + 1)
     out = jax.lax.while_loop(cond, body, c)
-    x, it, res, stall, evals = out[0], out[8], out[9], out[10], out[12]
+    x, it, res, stall, evals = out[0], out[10], out[11], out[12], out[14]
     status = _final_status(res, x, it, max_steps, tol, stall >= stall_steps)
     return x, SolveInfo(status, it, res, evals)
+
+
+def lbfgs_preconditioned(fun, x0: jax.Array, tol: float, max_steps: int, precond,
+                         memory: int = 10, stall_steps: int = 50
+                         ) -> tuple[jax.Array, SolveInfo]:
+    """:func:`lbfgs` with the initial inverse Hessian ``precond`` (required)."""
+    return lbfgs(fun, x0, tol, max_steps, precond, memory, stall_steps)
 
 
 def conjugate_gradient(matvec, b: jax.Array, tol: float, max_steps: int,

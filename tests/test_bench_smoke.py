@@ -50,7 +50,7 @@ def test_speed_accuracy_smoke(tmp_path):
     for key in ("compile", "time", "times", "iterations", "status", "error", "peak_rss_mb"):
         assert key in lin, key
     assert lin["status"] == "converged" and lin["error"] < 1e-10
-    lb = rows["lbfgs/optax"]
+    lb = rows["lbfgs"]
     assert lb["status"] == "converged" and 1e-9 < lb["error"] < 1e-3
     stress = [r for r in data["rows"] if r["solver"].startswith("stress cut-off")]
     assert stress and all(r["error"] < 1e-6 for r in stress)

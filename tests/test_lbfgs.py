@@ -1,0 +1,72 @@
+"""solvers.lbfgs (compact-form L-BFGS, the default engine) against optax.lbfgs and against
+known minima; its statuses."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxlattice as jl
+from jaxlattice import energy as en
+from jaxlattice import solvers
+from jaxlattice.model import resolve_params
+
+
+def _rosenbrock(x):
+    return jnp.sum(100.0 * (x[1:] - x[:-1] ** 2) ** 2 + (1.0 - x[:-1]) ** 2)
+
+
+@pytest.mark.parametrize("memory", [3, 10])
+def test_lbfgs_minimises_rosenbrock(memory):
+    x0 = jnp.full(12, -1.2).at[::2].set(1.0)
+    x, info = jax.jit(lambda x0: solvers.lbfgs(_rosenbrock, x0, 1e-9, 5000, memory=memory))(x0)
+    assert solvers.status_name(info.status) == "converged"
+    np.testing.assert_allclose(x, np.ones(12), atol=1e-7)
+    assert float(info.residual) <= 1e-9
+    assert int(info.evaluations) >= int(info.iterations)
+
+
+def test_lbfgs_matches_optax_lbfgs_on_full_springs():
+    scene = jl.load_scene({"lattice": {"kind": "triangular", "width": 15, "layers": 8},
+                           "springs": {"linear": False}, "load": {"force": 0.05},
+                           "solver": {"method": "lbfgs"}})
+    model, _ = jl.build_model(scene)
+    theta = resolve_params(scene, None, model)
+    fun = lambda x: en.energy(x, model, theta)
+    x0 = jnp.zeros(model.n_free)
+    xa, ia = jax.jit(lambda x0: solvers.lbfgs(fun, x0, 1e-10, 20000))(x0)
+    xb, ib = jax.jit(lambda x0: solvers.lbfgs_optax(fun, x0, 1e-10, 20000))(x0)
+    assert int(ia.status) == int(ib.status) == solvers.CONVERGED
+    # the same algorithm (H0 = gamma I, strong Wolfe, first trial step 1): the same path up
+    # to round-off, so nearly the same number of iterations and the same minimum
+    assert abs(int(ia.iterations) - int(ib.iterations)) <= 0.1 * int(ib.iterations) + 5
+    np.testing.assert_allclose(xa, xb, atol=1e-8 * float(jnp.max(jnp.abs(xb))))
+
+
+def test_lbfgs_reports_nonfinite_and_diverged():
+    # NaN beyond x0 = 0.5, minimum at x0 = 1 inside it: the line search keeps the iterate
+    # finite and the solver stops at the edge with "stalled", not a silent answer
+    wall = lambda x: jnp.sum(x ** 2) + jnp.where(x[0] > 0.5, jnp.nan, 0.0) - 2.0 * x[0]
+    x, info = solvers.lbfgs(wall, jnp.zeros(3), 1e-10, 100)
+    assert solvers.status_name(info.status) == "stalled"
+    assert np.all(np.isfinite(x)) and 0.4 < float(x[0]) <= 0.5
+    bad = lambda x: jnp.sum(x ** 2) + jnp.sqrt(x[0] - 1.0)  # NaN at the start
+    _, info = solvers.lbfgs(bad, jnp.zeros(3), 1e-10, 100)
+    assert solvers.status_name(info.status) == "nonfinite"
+    unbounded = lambda x: -jnp.sum(x ** 2) - x[0]
+    _, info = solvers.lbfgs(unbounded, jnp.zeros(3), 1e-10, 1000)
+    assert solvers.status_name(info.status) in ("diverged", "nonfinite")
+
+
+def test_lbfgs_max_steps_status():
+    x0 = jnp.full(6, -1.2)
+    _, info = solvers.lbfgs(_rosenbrock, x0, 1e-12, 5)
+    assert solvers.status_name(info.status) == "max_steps"
+    assert int(info.iterations) == 5
+
+
+def test_engine_switch_validated(monkeypatch):
+    monkeypatch.setattr(solvers, "LBFGS_ENGINE", "bogus")
+    with pytest.raises(ValueError, match="LBFGS_ENGINE"):
+        jl.equilibrium({"lattice": {"width": 5, "layers": 3}, "springs": {"linear": False},
+                        "solver": {"method": "lbfgs", "tol": 1e-3}})
