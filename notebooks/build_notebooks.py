@@ -184,8 +184,9 @@ Full (geometrically nonlinear) springs need an energy minimiser. Plain L-BFGS ne
 hundred iterations here, growing with depth; with `precondition = "factor"` its initial
 inverse Hessian is the factorised linear stiffness, and the history only has to learn the
 nonlinear correction: a handful of iterations. (The factorisation is cached by the spring
-constants, so the timed second solve reuses the one the first made; a cold one costs about
-1 ms here, 0.4 s on 401x150: see `experiments/results/speed_accuracy.md`.)"""),
+constants, and the fill-reducing ordering by the lattice, so the timed second solve reuses
+the one the first made; a cold one costs about 1-2 ms here, 0.8 s on 401x150: see
+`experiments/results/speed_accuracy.md`.)"""),
         code("""
 full = jl.replace(scene, springs={"linear": False}, load={"force": 1e-3})
 for pre in ("none", "factor"):
@@ -197,8 +198,9 @@ for pre in ("none", "factor"):
 Recommendation: the default `method = "auto"` takes the exact sparse solve for linear
 scenes (fastest here, and in 2D at every size measured); `cg` where a jittable,
 GPU-friendly path is wanted (and for linear 3D lattices to ~1e-9); L-BFGS with
-`precondition = "factor"` for full springs; plain L-BFGS for one-sided springs, whose open
-contacts make the linear stiffness a poor first guess of the Hessian."""),
+`precondition = "factor"` for full springs in 2D (in 3D the factorisation costs more than
+plain L-BFGS's iterations); plain L-BFGS for one-sided springs, whose open contacts make the
+linear stiffness a poor first guess of the Hessian."""),
     ]
 
 
