@@ -139,22 +139,11 @@ def _free_part(V: jax.Array, model: Model) -> jax.Array:
 def energy_and_grad(x: jax.Array, model: Model, theta: dict):
     """Scaled energy and its gradient with respect to ``x`` in one pass (see module
     docstring): ``(E^ (), dE^/dx (n,))``, the gradient being minus the residual force / F."""
-    U = displacement_field(x, model)
-    du = _bond_differences(U, model)
-    X, L0 = model.ref_vec, model.ref_len
-    kb = bond_constants(model, theta) / model.k_scale
-    if model.linear:
-        n = X / L0[:, None]
-        e = jnp.sum(n * du, axis=1)
-    else:
-        s = model.disp_scale
-        b = X + s * du
-        L = _safe_norm(b)
-        e = (2.0 * jnp.sum(X * du, axis=1) + s * jnp.sum(du * du, axis=1)) / (L + L0)
-        if model.prestressed:
-            e = e + (L0 - model.rest_len) / s
-        n = b / jnp.where(L > 0, L, 1.0)[:, None]
+    # the directions bond_extension returns are d e_b / d du_b (reference n_b when
+    # linearised, the deformed unit vector otherwise)
+    e, n = bond_extension(displacement_field(x, model), model)
     e = _active(e, model)
+    kb = bond_constants(model, theta) / model.k_scale
     ke = kb * e
     fext = external_force(model, theta)[model.free_dof]
     E = 0.5 * jnp.sum(ke * e) - jnp.dot(fext, x)
