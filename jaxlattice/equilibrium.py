@@ -247,8 +247,9 @@ def _run_minimiser(model: Model, theta: dict, cfg: SolverConfig):
     b = en.external_force(model, theta)[model.free_dof]
     if cfg.method == "linear":
         x = direct_solve(model, theta, b)
-        H = _hvp(model, theta, x)
-        res = jnp.max(jnp.abs(H(x) - b))
+        # the energy is quadratic: its gradient at x is the residual K x - b (one pass over
+        # the bonds, cheaper to compile than a Hessian-vector product)
+        res = jnp.max(jnp.abs(en.energy_and_grad(x, model, theta)[1]))
         one = jnp.asarray(1, jnp.int32)
         # a direct solve that misses tol has hit the round-off floor of the dtype: stalled
         return x, SolveInfo(_final_status(res, x, one, 1, cfg.tol, stall=True), one, res, one)
