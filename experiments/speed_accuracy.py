@@ -1007,10 +1007,11 @@ def markdown(rows, sizes, analysis, first_calls, notes) -> str:
     parts.append(f"## Equal accuracy: time to a floor-profile error of {TARGET:g}\n")
     parts.append("Interpolated log-log between the two measured points that bracket the "
                  "target on each solver's curve (in brackets: the fastest measured point "
-                 "that meets it). 'peer / L-BFGS' = the peer's time / L-BFGS (optax, no "
-                 "preconditioner) time at the same accuracy on the same energy (linear "
-                 "energy, or full springs); 'peer / L-BFGS factor' = the same against L-BFGS "
-                 "preconditioned by the factorised linear stiffness (`precondition = "
+                 "that meets it). 'peer / L-BFGS' = the peer's time / L-BFGS (the library's "
+                 "default engine, no preconditioner) time at the same accuracy on the same "
+                 "energy (linear energy, or full springs); 'peer / L-BFGS factor' = the "
+                 "same against L-BFGS preconditioned by the factorised linear stiffness "
+                 "(`precondition = "
                  "\"factor\"`, factorisation included in every timed run); the target asks "
                  "for >= 3.\n")
     eq_rows = []

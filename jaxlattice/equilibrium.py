@@ -44,7 +44,6 @@ from .solvers import (
     direct_solve,
     lbfgs,
     lbfgs_optax,
-    lbfgs_preconditioned,
     stiffness_diagonal,
 )
 
@@ -262,9 +261,8 @@ def _run_minimiser(model: Model, theta: dict, cfg: SolverConfig):
         return lbfgs_jaxopt(lambda x, th: en.energy(x, model, th), x0, theta, cfg.tol,
                             cfg.max_steps, cfg.memory, cfg.adjoint_tol)
     if cfg.precondition == "factor":
-        return lbfgs_preconditioned(lambda x: en.energy(x, model, theta), x0, cfg.tol,
-                                    cfg.max_steps, lambda r: direct_solve(model, theta, r),
-                                    cfg.memory)
+        return lbfgs(lambda x: en.energy(x, model, theta), x0, cfg.tol, cfg.max_steps,
+                     lambda r: direct_solve(model, theta, r), cfg.memory)
     if cfg.precondition == "jacobi":
         D = 1.0 / jnp.sqrt(stiffness_diagonal(model, theta))
         fun = lambda y: en.energy(D * y, model, theta)

@@ -26,7 +26,7 @@ from .model import Model, bond_constants
 from .sparse import direct_solve
 
 __all__ = ["STATUS", "CONVERGED", "MAX_STEPS", "NONFINITE", "DIVERGED", "STALLED",
-           "SolveInfo", "lbfgs", "lbfgs_optax", "lbfgs_preconditioned", "conjugate_gradient",
+           "SolveInfo", "lbfgs", "lbfgs_optax", "conjugate_gradient",
            "direct_solve", "stiffness_diagonal", "status_name"]
 
 CONVERGED, MAX_STEPS, NONFINITE, DIVERGED, STALLED = 0, 1, 2, 3, 4
@@ -218,8 +218,8 @@ def lbfgs(fun, x0: jax.Array, tol: float, max_steps: int, precond=None, memory: 
         no_ls = jnp.asarray(0, jnp.int32)
         x_new, v_new, g_new, n_ls = jax.lax.cond(wolfe, lambda: (x1, v1, g1, no_ls), zoom)
         s, y = x_new - x, g_new - g
-        sy, yy = jnp.vdot(s, y), jnp.vdot(y, y)
-        keep = sy > 1e-12 * jnp.linalg.norm(s) * jnp.sqrt(yy)
+        sy, yy, ns = jnp.vdot(s, y), jnp.vdot(y, y), jnp.linalg.norm(s)
+        keep = sy > 1e-12 * ns * jnp.sqrt(yy)
         slot = k % m
         # in-place updates of the history (a where over the whole buffer would copy it)
         S = S.at[slot].set(jnp.where(keep, s, S[slot]))
@@ -233,7 +233,7 @@ def lbfgs(fun, x0: jax.Array, tol: float, max_steps: int, precond=None, memory: 
         # be stored (no curvature along d: a flat or unbounded direction) and the line search
         # went further than d, H_0 grows by that factor, so an unbounded energy is followed
         # geometrically and reported diverged instead of crawling to max_steps
-        alpha = jnp.linalg.norm(s) / jnp.maximum(jnp.linalg.norm(d), jnp.finfo(dt).tiny)
+        alpha = ns / jnp.maximum(jnp.linalg.norm(d), jnp.finfo(dt).tiny)
         grown = jnp.where(alpha > 1.0, gamma * alpha, gamma)
         if precond is None:
             gamma = jnp.where(keep, sy / jnp.where(keep, yy, 1.0), grown)
@@ -257,13 +257,6 @@ def lbfgs(fun, x0: jax.Array, tol: float, max_steps: int, precond=None, memory: 
     x, it, res, stall, evals = out[0], out[10], out[11], out[12], out[14]
     status = _final_status(res, x, it, max_steps, tol, stall >= stall_steps)
     return x, SolveInfo(status, it, res, evals)
-
-
-def lbfgs_preconditioned(fun, x0: jax.Array, tol: float, max_steps: int, precond,
-                         memory: int = 10, stall_steps: int = 50
-                         ) -> tuple[jax.Array, SolveInfo]:
-    """:func:`lbfgs` with the initial inverse Hessian ``precond`` (required)."""
-    return lbfgs(fun, x0, tol, max_steps, precond, memory, stall_steps)
 
 
 def conjugate_gradient(matvec, b: jax.Array, tol: float, max_steps: int,

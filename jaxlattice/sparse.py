@@ -87,17 +87,18 @@ def register_structure(ref_vec, ref_len, bi, bj, free_dof, floor_free, n_particl
 
 def pattern(ref_vec, ref_len, bi, bj, free_dof, floor_free, N, key: int | None = None
             ) -> Pattern:
-    """The :class:`Pattern` of a network (cached by ``key``, by default a content hash)."""
+    """The :class:`Pattern` of a network, cached by ``key`` (by default the content hash
+    :func:`structure_key`, the key :func:`register_structure` gives the same arrays)."""
     import scipy.sparse as sp
 
-    ref_vec, ref_len = np.asarray(ref_vec, np.float64), np.asarray(ref_len, np.float64)
-    bi, bj, free_dof = np.asarray(bi), np.asarray(bj), np.asarray(free_dof)
-    floor_free = np.asarray(floor_free)
     if key is None:
         key = structure_key(ref_vec, bi, bj, free_dof, floor_free, N)
     if key in _PATTERNS:
         _PATTERNS.move_to_end(key)
         return _PATTERNS[key]
+    ref_vec, ref_len = np.asarray(ref_vec, np.float64), np.asarray(ref_len, np.float64)
+    bi, bj, free_dof = np.asarray(bi), np.asarray(bj), np.asarray(free_dof)
+    floor_free = np.asarray(floor_free)
     B, D = ref_vec.shape
     nf = len(free_dof)
     unit = ref_vec / ref_len[:, None]
@@ -165,9 +166,10 @@ def factorise(pat: Pattern, K):
     return lu.solve
 
 
-def factor(pat: Pattern, kb: np.ndarray, kf: float, key=None):
-    """The factorisation of the scaled stiffness for constants ``kb`` (cached by value)."""
-    fkey = (id(pat) if key is None else key, DIRECT_BACKEND, hash(kb.tobytes()), float(kf))
+def factor(pat: Pattern, kb: np.ndarray, kf: float, key: int):
+    """The factorisation of the scaled stiffness for constants ``kb`` (cached by value, under
+    the pattern's ``key``)."""
+    fkey = (key, DIRECT_BACKEND, hash(kb.tobytes()), float(kf))
     if fkey in _FACTORS:
         _FACTORS.move_to_end(fkey)
         return _FACTORS[fkey]
@@ -187,6 +189,8 @@ def clear_caches(patterns: bool = True) -> None:
 
 
 def _solve_arrays(ref_vec, ref_len, bi, bj, free_dof, floor_free, N, kb, kf, rhs, key=None):
+    if key is None:
+        key = structure_key(ref_vec, bi, bj, free_dof, floor_free, N)
     pat = pattern(ref_vec, ref_len, bi, bj, free_dof, floor_free, N, key)
     solve = factor(pat, np.asarray(kb, np.float64), float(kf), key)
     rhs = np.asarray(rhs)
