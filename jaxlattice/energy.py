@@ -136,9 +136,88 @@ def _free_part(V: jax.Array, model: Model) -> jax.Array:
     return flat[model.free_dof]
 
 
-def energy_and_grad(x: jax.Array, model: Model, theta: dict):
-    """Scaled energy and its gradient with respect to ``x`` in one pass (see module
-    docstring): ``(E^ (), dE^/dx (n,))``, the gradient being minus the residual force / F."""
+def _pad_config(ends: tuple, grid: tuple) -> list:
+    """``lax.pad`` widths that put a stencil block's values on its end sites of the grid."""
+    cfg = []
+    for (a, b, step), n in zip(ends, grid, strict=True):
+        last = a + (len(range(a, b, step)) - 1) * step
+        cfg.append((a, n - 1 - last, step - 1))
+    return cfg
+
+
+def _row_constant(values, ndim: int, dtype):
+    """Per-row constants of a stencil block: a float when all rows agree, else an array
+    ``(rows, 1, ...)`` of ``dtype`` that broadcasts over the block."""
+    values = np.asarray(values, np.float64)
+    if np.all(values == values[0]):
+        return float(values[0])
+    return values.reshape((-1,) + (1,) * (ndim - 1)).astype(dtype)
+
+
+def _is_const_zero(c) -> bool:
+    return isinstance(c, float) and c == 0.0
+
+
+def _stencil_energy_and_grad(x: jax.Array, model: Model, theta: dict):
+    """:func:`energy_and_grad` on a regular lattice: every stencil block is a shifted slice
+    of the site grid, with one array per displacement component (no ``(B, D)`` arrays,
+    whose short minor axis the CPU backend handles 5-10x slower) and the block's reference
+    vector a compile-time constant; forces go back to the sites by padding, not scatter."""
+    N, D = model.positions.shape
+    G = displacement_field(x, model).reshape(model.grid + (D,))
+    comps = [G[..., c] for c in range(D)]
+    s = model.disp_scale
+    kb_all = theta["k_bond"] / model.k_scale if "k_bond" in theta else None
+    E = jnp.zeros((), x.dtype)
+    acc = [jnp.zeros(model.grid, x.dtype) for _ in range(D)]
+    off = 0
+    for (fam, ea, eb), rows in zip(model.blocks, model.block_vec, strict=True):
+        shape = tuple(len(range(*t)) for t in ea)
+        m = int(np.prod(shape))
+        if m == 0:
+            continue
+        sa, sb = tuple(slice(*t) for t in ea), tuple(slice(*t) for t in eb)
+        du = [u[sa] - u[sb] for u in comps]
+        X = [_row_constant(r, len(shape), x.dtype) for r in rows]
+        L0 = _row_constant(np.sqrt(np.sum(np.square(rows), axis=0)), len(shape), x.dtype)
+        if model.linear:
+            n = [Xc / L0 for Xc in X]
+            e = sum(nc * dc for nc, dc in zip(n, du, strict=True) if not _is_const_zero(nc))
+        else:
+            b = [Xc + s * dc for Xc, dc in zip(X, du, strict=True)]
+            # |b| floored at sqrt(tiny) > 0: a collapsed bond (b = 0) gets n = 0 and finite
+            # derivatives, at the cost of one max instead of two selects
+            L = jnp.sqrt(jnp.maximum(sum(bc * bc for bc in b), np.finfo(x.dtype).tiny))
+            e = (2.0 * sum(Xc * dc for Xc, dc in zip(X, du, strict=True) if not _is_const_zero(Xc))
+                 + s * sum(dc * dc for dc in du)) / (L + L0)
+            if model.prestressed:
+                e = e + (L0 - model.rest_len[off:off + m].reshape(shape)) / s
+            inv = 1.0 / L
+            n = [bc * inv for bc in b]
+        e = _active(e, model)
+        if kb_all is not None:
+            kb = kb_all[off:off + m].reshape(shape)
+        else:
+            layer = np.minimum(np.arange(*ea[0]), np.arange(*eb[0]))
+            kb = (theta["k_family"][fam] / model.k_scale
+                  * theta["layer_factors"][layer].reshape((-1,) + (1,) * (len(shape) - 1)))
+        ke = kb * e
+        E = E + 0.5 * jnp.sum(ke * e)
+        pa, pb = _pad_config(ea, model.grid), _pad_config(eb, model.grid)
+        zero = jnp.zeros((), x.dtype)
+        for c in range(D):
+            if _is_const_zero(n[c]):
+                continue
+            Fc = ke * n[c]
+            acc[c] = acc[c] + jax.lax.pad(Fc, zero, pa) - jax.lax.pad(Fc, zero, pb)
+        off += m
+    V = jnp.stack(acc, axis=-1).reshape(N, D)
+    fext = _free_part(external_force(model, theta).reshape(N, D), model)
+    return E - jnp.dot(fext, x), _free_part(V, model) - fext
+
+
+def _bond_list_energy_and_grad(x: jax.Array, model: Model, theta: dict):
+    """:func:`energy_and_grad` over the bond list (any network), without the floor term."""
     # the directions bond_extension returns are d e_b / d du_b (reference n_b when
     # linearised, the deformed unit vector otherwise)
     e, n = bond_extension(displacement_field(x, model), model)
@@ -147,7 +226,16 @@ def energy_and_grad(x: jax.Array, model: Model, theta: dict):
     ke = kb * e
     fext = external_force(model, theta)[model.free_dof]
     E = 0.5 * jnp.sum(ke * e) - jnp.dot(fext, x)
-    g = _free_part(_bond_scatter(ke[:, None] * n, model), model) - fext
+    return E, _free_part(_bond_scatter(ke[:, None] * n, model), model) - fext
+
+
+def energy_and_grad(x: jax.Array, model: Model, theta: dict):
+    """Scaled energy and its gradient with respect to ``x`` in one pass (see module
+    docstring): ``(E^ (), dE^/dx (n,))``, the gradient being minus the residual force / F."""
+    if model.block_vec:
+        E, g = _stencil_energy_and_grad(x, model, theta)
+    else:
+        E, g = _bond_list_energy_and_grad(x, model, theta)
     if model.compliant:
         kf = theta["floor_stiffness"] / model.k_scale
         xf = x[model.floor_free]

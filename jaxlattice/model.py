@@ -78,6 +78,8 @@ class Model:
     # stencil form (regular lattices): site-grid shape and bond blocks, see lattice.py
     grid: tuple = dataclasses.field(metadata=dict(static=True), default=())
     blocks: tuple = dataclasses.field(metadata=dict(static=True), default=())
+    # reference bond vectors r_i - r_j of each block, per component and row, in d
+    block_vec: tuple = dataclasses.field(metadata=dict(static=True), default=())
     # (start, stop) when the free dofs are one contiguous range (e.g. a rough floor)
     free_range: tuple = dataclasses.field(metadata=dict(static=True), default=())
     # key under which build_model registered the structural arrays (ref_vec, bond ends, free
@@ -336,7 +338,7 @@ def _build(scene: Scene) -> tuple[Model, lat.Lattice, np.ndarray]:
         force_scale=float(force_scale), k_scale=float(k_scale), dtype=scene.solver.dtype,
         n_layers=lattice.layers, load_offset=float(ld.offset),
         grid=(tuple(reversed(lattice.shape)) if lattice.blocks else ()),
-        blocks=lattice.blocks,
+        blocks=lattice.blocks, block_vec=_block_vectors(ref_vec, lattice.blocks),
         free_range=((int(free_dof[0]), int(free_dof[-1]) + 1)
                     if len(free_dof) and free_dof[-1] - free_dof[0] + 1 == len(free_dof)
                     else ()))
@@ -346,7 +348,27 @@ def _build(scene: Scene) -> tuple[Model, lat.Lattice, np.ndarray]:
 def gather_form(model: Model) -> Model:
     """The same model evaluated with gathers/scatters over the bond list (no stencil, no
     contiguous-range shortcut): the general path, kept for benchmarks and tests."""
-    return dataclasses.replace(model, blocks=(), grid=(), free_range=())
+    return dataclasses.replace(model, blocks=(), grid=(), block_vec=(), free_range=())
+
+
+def _block_vectors(ref_vec: np.ndarray, blocks: tuple) -> tuple:
+    """The reference vectors of each stencil block, uniform within each row (layer) of the
+    block: per block, per component, a tuple of one value per row (the oblique bonds of
+    the triangular lattice alternate with the row's parity). ``()`` unless every bond has
+    its row's vector to rounding; then the energy uses them as compile-time constants."""
+    out, off = [], 0
+    for _, ea, _ in blocks:
+        shape = [len(range(*t)) for t in ea]
+        m = int(np.prod(shape))
+        if m == 0:  # e.g. the odd-row obliques of a two-row lattice
+            out.append(((),) * ref_vec.shape[1])
+            continue
+        v = ref_vec[off:off + m].reshape(shape[0], -1, ref_vec.shape[1])
+        off += m
+        if np.abs(v - v[:, :1]).max() > 1e-12 * np.abs(v).max():
+            return ()
+        out.append(tuple(tuple(float(a) for a in v[:, 0, c]) for c in range(v.shape[2])))
+    return tuple(out)
 
 
 def build_model(scene: Scene) -> tuple[Model, lat.Lattice]:

@@ -81,7 +81,8 @@ def test_triangular_reactions_vs_sparse_solve(method, ref_solve):
     scene = jl.load_scene({"lattice": {"width": 41, "layers": 15},
                            "springs": {"k_horizontal": 1.0, "k_oblique": 1.7},
                            "solver": {"method": method,
-                                      "tol": 1e-10 if method == "lbfgs" else 1e-12}})
+                                      # the floor error is ~100x the residual here
+                                      "tol": 3e-11 if method == "lbfgs" else 1e-12}})
     eq = jl.solve(scene)
     assert eq.status == "converged"
     lat = jl.triangular(41, 15)

@@ -95,3 +95,65 @@ def test_energy_rejects_model_derivatives():
     with pytest.raises(NotImplementedError, match="model's arrays"):
         jax.grad(lambda X: en.energy(x, dataclasses.replace(model, ref_vec=X), theta))(
             jnp.asarray(model.ref_vec))
+
+
+@pytest.mark.parametrize("kind, springs, prestress", [
+    ("triangular", {"linear": True}, False),
+    ("triangular", {"linear": False}, True),
+    ("triangular", {"law": "one-sided", "linear": False}, False),
+    ("cubic", {"linear": True}, False),
+    ("cubic", {"linear": False}, False),
+])
+def test_stencil_energy_matches_bond_list(kind, springs, prestress):
+    """The stencil evaluation (per-component grid slices, block vectors as constants, family
+    constants and layer factors broadcast per block) against the bond-list one."""
+    lat = {"kind": kind, "width": 6, "layers": 5, **({"depth": 4} if kind == "cubic" else {})}
+    scene = jl.load_scene({"lattice": lat, "springs": {"law": "harmonic", **springs},
+                           "load": {"force": 0.05}, "solver": {"method": "lbfgs"}})
+    model, _ = jl.build_model(scene)
+    assert model.block_vec, "regular lattices take the stencil path"
+    if prestress:
+        model = dataclasses.replace(model, rest_len=model.rest_len * 0.98, prestressed=True)
+    names = ("k_nearest", "k_diagonal") if kind == "cubic" else ("k_horizontal", "k_oblique")
+    rng = np.random.default_rng(3)
+    params = {names[0]: 0.7, names[1]: 1.9, "layer_factors": rng.uniform(0.2, 3.0, 5)}
+    theta = resolve_params(scene, params, model)
+    x = jnp.asarray(rng.normal(size=model.n_free) * 3.0)
+    E1, g1 = en.energy_and_grad(x, model, theta)
+    E0, g0 = en.energy_and_grad(x, gather_form(model), theta)
+    np.testing.assert_allclose(E1, E0, rtol=1e-13)
+    np.testing.assert_allclose(g1, g0, rtol=0, atol=1e-13 * float(jnp.max(jnp.abs(g0))))
+    # and per-bond constants (k_bond) take the sliced path
+    theta["k_bond"] = jnp.asarray(rng.uniform(0.5, 1.5, model.bond_i.shape[0]))
+    _, g1 = en.energy_and_grad(x, model, theta)
+    _, g0 = en.energy_and_grad(x, gather_form(model), theta)
+    np.testing.assert_allclose(g1, g0, rtol=0, atol=1e-13 * float(jnp.max(jnp.abs(g0))))
+
+
+def test_stencil_energy_keeps_float32():
+    scene = jl.load_scene({"lattice": {"width": 6, "layers": 5}, "springs": {"linear": False},
+                           "solver": {"method": "lbfgs", "dtype": "float32"}})
+    model, _ = jl.build_model(scene)
+    theta = resolve_params(scene, {}, model)
+    x = jnp.ones(model.n_free, jnp.float32)
+    E, g = en.energy_and_grad(x, model, theta)
+    assert E.dtype == jnp.float32 and g.dtype == jnp.float32
+    E0, g0 = en.energy_and_grad(x, gather_form(model), theta)
+    np.testing.assert_allclose(g, g0, rtol=0, atol=1e-5 * float(jnp.max(jnp.abs(g0))))
+
+
+def test_collapsed_bond_has_finite_derivatives():
+    """A bond whose ends meet (|b| = 0) gets a zero direction and finite derivatives."""
+    scene = jl.load_scene({"lattice": {"width": 3, "layers": 2}, "springs": {"linear": False},
+                           "load": {"force": 1.0}, "solver": {"method": "lbfgs"}})
+    model, _ = jl.build_model(scene)
+    theta = resolve_params(scene, {}, model)
+    # move particle 4 (row 1) onto particle 1 (row 0, held): x = (r_1 - r_4) / s
+    U = np.zeros((model.n_particles, 2))
+    U[4] = (model.positions[1] - model.positions[4]) / model.disp_scale
+    x = jnp.asarray(U.ravel()[model.free_dof])
+    for m in (model, gather_form(model)):
+        E, g = en.energy_and_grad(x, m, theta)
+        hv = jax.jvp(lambda y, m=m: jax.grad(en.energy)(y, m, theta), (x,),
+                     (jnp.ones_like(x),))[1]
+        assert np.isfinite(E) and np.all(np.isfinite(g)) and np.all(np.isfinite(hv))
