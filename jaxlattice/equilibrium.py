@@ -32,7 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import energy as en
-from . import solvers
+from . import multigrid, solvers
 from .model import Model, build_model, resolve_params
 from .scene import Scene, load_scene
 from .solvers import (
@@ -253,7 +253,8 @@ def _run_minimiser(model: Model, theta: dict, cfg: SolverConfig):
         # a direct solve that misses tol has hit the round-off floor of the dtype: stalled
         return x, SolveInfo(_final_status(res, x, one, 1, cfg.tol, stall=True), one, res, one)
     if cfg.method == "cg":
-        pre = 1.0 / stiffness_diagonal(model, theta)
+        pre = (multigrid.preconditioner(model, theta) if cfg.precondition == "multigrid"
+               else 1.0 / stiffness_diagonal(model, theta))
         return conjugate_gradient(_hvp(model, theta, x0), b, cfg.tol, cfg.max_steps, pre)
     if cfg.backend == "jaxopt":
         from ._jaxopt import lbfgs_jaxopt
@@ -263,6 +264,9 @@ def _run_minimiser(model: Model, theta: dict, cfg: SolverConfig):
     if cfg.precondition == "factor":
         return lbfgs(lambda x: en.energy(x, model, theta), x0, cfg.tol, cfg.max_steps,
                      lambda r: direct_solve(model, theta, r), cfg.memory)
+    if cfg.precondition == "multigrid":
+        return lbfgs(lambda x: en.energy(x, model, theta), x0, cfg.tol, cfg.max_steps,
+                     multigrid.preconditioner(model, theta), cfg.memory)
     if cfg.precondition == "jacobi":
         D = 1.0 / jnp.sqrt(stiffness_diagonal(model, theta))
         fun = lambda y: en.energy(D * y, model, theta)
@@ -305,8 +309,12 @@ def _solve_x(model: Model, theta: dict, cfg: SolverConfig):
         else:
             # the Hessian at the minimum: CG, preconditioned by the linear factorisation
             # when the forward solve made one, else by its diagonal
-            pre = (functools.partial(direct_solve, model, th0) if cfg.precondition == "factor"
-                   else 1.0 / stiffness_diagonal(model, th0))
+            if cfg.precondition == "factor":
+                pre = functools.partial(direct_solve, model, th0)
+            elif cfg.precondition == "multigrid":
+                pre = multigrid.preconditioner(model, th0)
+            else:
+                pre = 1.0 / stiffness_diagonal(model, th0)
 
             def inner(mv, b):
                 scale = jnp.max(jnp.abs(b))

@@ -193,10 +193,13 @@ class SolverSpec:
     ``lbfgs`` (energy minimisation, any scene), ``linear`` (exact sparse direct solve, linear
     scenes only; the fast path), ``cg`` (matrix-free conjugate gradients on Hessian-vector
     products, linear scenes only; jittable). ``tol`` is the largest residual force on a free
-    degree of freedom relative to the load scale. ``precondition`` (L-BFGS only): ``none``,
-    ``jacobi`` (L-BFGS on unknowns scaled by the stiffness diagonal; ``true`` means this) or
-    ``factor`` (initial inverse Hessian = the factorised linear stiffness: a few iterations
-    for mildly nonlinear scenes).
+    degree of freedom relative to the load scale. ``precondition``: ``none``, ``jacobi``
+    (L-BFGS on unknowns scaled by the stiffness diagonal; ``true`` means this), ``factor``
+    (L-BFGS whose initial inverse Hessian is the factorised linear stiffness: a few
+    iterations for mildly nonlinear scenes) or ``multigrid`` (simple cubic lattices, with
+    ``lbfgs`` or ``cg``: one geometric-multigrid V-cycle of the linear stiffness as the
+    initial inverse Hessian or CG's preconditioner, see :mod:`jaxlattice.multigrid`; ~10
+    iterations at any size, no factorisation).
     """
 
     method: str = "auto"
@@ -218,8 +221,12 @@ class SolverSpec:
         pre = self.precondition
         if isinstance(pre, bool):  # true / false of earlier scene files
             object.__setattr__(self, "precondition", "jacobi" if pre else "none")
-        _choice(s, "precondition", self.precondition, ("none", "jacobi", "factor"))
-        if self.precondition != "none" and self.method in ("linear", "cg"):
+        _choice(s, "precondition", self.precondition,
+                ("none", "jacobi", "factor", "multigrid"))
+        if self.precondition == "multigrid" and self.method == "linear":
+            raise ValueError("[solver] precondition = 'multigrid' applies to method = 'cg' or "
+                             "'lbfgs' (the direct solve needs none)")
+        if self.precondition not in ("none", "multigrid") and self.method in ("linear", "cg"):
             raise ValueError(f"[solver] precondition = {self.precondition!r} applies to "
                              f"method = 'lbfgs' (or 'auto' on a nonlinear scene), not "
                              f"{self.method!r}; remove it or set method = 'lbfgs'")
@@ -232,9 +239,12 @@ class SolverSpec:
         solve), except on 3D lattices with more than :data:`AUTO_DIRECT_MAX_3D` unknowns,
         whose factorisation would need more than ~4 GB (measured: 96k unknowns 2.0 GB, 257k
         3.7 GB, 610k > 8 GB), where it is ``cg``; ``lbfgs`` for a nonlinear scene or when a
-        preconditioner or the jaxopt backend asks for L-BFGS."""
+        preconditioner or the jaxopt backend asks for L-BFGS; with ``multigrid``, ``cg`` for a
+        linear scene and ``lbfgs`` otherwise."""
         if self.method != "auto":
             return self.method
+        if self.precondition == "multigrid":
+            return "cg" if linear else "lbfgs"
         if not linear or self.precondition != "none" or self.backend == "jaxopt":
             return "lbfgs"
         return "cg" if dim == 3 and n_dof > AUTO_DIRECT_MAX_3D else "linear"
@@ -267,6 +277,16 @@ class Scene:
             raise ValueError("one-sided springs under gravity with free side walls have no "
                              "equilibrium (the lattice spreads like a frictionless pile); set "
                              "[boundary] walls = 'frictionless'")
+        if self.solver.precondition == "multigrid":
+            if lat.kind != "cubic":
+                raise ValueError("[solver] precondition = 'multigrid' needs [lattice] kind = "
+                                 "'cubic' (2D lattices factorise fast: use precondition = "
+                                 "'factor' with lbfgs, or method = 'linear')")
+            if self.boundary.floor == "frictionless" and self.boundary.walls == "free":
+                raise ValueError("[solver] precondition = 'multigrid' does not support a "
+                                 "frictionless floor with free walls (the pins that remove "
+                                 "its rigid motions have no coarse counterpart); use "
+                                 "walls = 'frictionless' or precondition = 'factor'")
         if self.load.direction is not None and len(self.load.direction) != lat.dim:
             raise ValueError(f"[load] direction must have {lat.dim} components for a "
                              f"{lat.kind} lattice, got {len(self.load.direction)}")

@@ -138,7 +138,7 @@ def lbfgs(fun, x0: jax.Array, tol: float, max_steps: int, precond=None, memory: 
     line-search bookkeeping. Otherwise optax's zoom line search (strong Wolfe, first guess
     1) finds the step. Pairs with ``s.y <= 1e-12 |s| |y|`` are not stored (``H_k`` stays
     positive definite); a direction that is not a descent direction is replaced by
-    ``-H_0 g``. With ``M`` the inverse of the linear (reference) stiffness, a quadratic
+    ``-gamma g``. With ``M`` the inverse of the linear (reference) stiffness, a quadratic
     energy is minimised in one step and a mildly nonlinear one (full springs at small load,
     one-sided springs with few open contacts) in a handful: the history only has to learn
     ``H^{-1} - M``.
@@ -193,8 +193,9 @@ def lbfgs(fun, x0: jax.Array, tol: float, max_steps: int, precond=None, memory: 
         Hg = (compact(g, S, Y, SY, YY, k, gamma) if precond is None
               else two_loop(g, S, Y, rho, k, gamma))
         d = -Hg
-        # a cond, not a where: the fallback's M g (a host solve) runs only when needed
-        return jax.lax.cond(jnp.vdot(d, g) < 0, lambda: d, lambda: -h0(g, gamma))
+        # not a descent direction (round-off in the history): -gamma g, without M, so that M
+        # (a host solve, or a multigrid V-cycle compiled inline) appears once per step
+        return jnp.where(jnp.vdot(d, g) < 0, d, -gamma * g)
 
     def cond(c):
         x, v, g, S, Y, rho, SY, YY, k, gamma, it, res, stall, best, evals = c
@@ -276,26 +277,24 @@ def conjugate_gradient(matvec, b: jax.Array, tol: float, max_steps: int,
         M = lambda r: precond * r
     x = jnp.zeros_like(b) if x0 is None else x0
     r = b - matvec(x) if x0 is not None else b
-    z = M(r)
-    c = (x, r, z, z, jnp.vdot(r, z), jnp.asarray(0))
+    # M and the matvec each appear once (in the body), so each is compiled once
+    c = (x, r, jnp.zeros_like(b), jnp.ones((), b.dtype), jnp.asarray(0))
 
     def cond(c):
-        x, r, z, p, rz, it = c
+        x, r, p, rz, it = c
         res = jnp.max(jnp.abs(r))
         return (res > tol) & (it < max_steps) & jnp.isfinite(res)
 
     def body(c):
-        x, r, z, p, rz, it = c
-        Ap = matvec(p)
-        alpha = rz / jnp.vdot(p, Ap)
-        x = x + alpha * p
-        r = r - alpha * Ap
+        x, r, p, rz, it = c
         z = M(r)
         rz_new = jnp.vdot(r, z)
-        p = z + (rz_new / rz) * p
-        return x, r, z, p, rz_new, it + 1
+        p = z + jnp.where(it > 0, rz_new / rz, 0.0) * p
+        Ap = matvec(p)
+        alpha = rz_new / jnp.vdot(p, Ap)
+        return x + alpha * p, r - alpha * Ap, p, rz_new, it + 1
 
-    x, r, _, _, _, it = jax.lax.while_loop(cond, body, c)
+    x, r, _, _, it = jax.lax.while_loop(cond, body, c)
     res = jnp.max(jnp.abs(b - matvec(x)))
     status = _final_status(res, x, it, max_steps, tol, stall=it < max_steps)
     return x, SolveInfo(status, it, res, it + 1)

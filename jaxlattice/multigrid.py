@@ -1,0 +1,306 @@
+r"""Geometric multigrid preconditioner for the simple cubic lattice.
+
+An approximate inverse of the scaled linear (reference) stiffness ``K`` on the free dofs,
+applied as one symmetric V-cycle, for preconditioned conjugate gradients and L-BFGS on large
+3D scenes, where a sparse direct factorisation costs seconds (3D fill-in) and unpreconditioned
+iterations take hundreds of steps.
+
+Levels. Level 0 is the scene's lattice, on its ``(layers, ny, nx)`` site grid. Level l + 1
+keeps every other site along every axis (``n -> n // 2 + 1`` sites, so the coarse grid covers
+the fine one; with an even ``n`` it reaches one fine spacing beyond), and is again a simple
+cubic lattice with the same stencil, spacing ``2^{l+1} d``, spring constants ``2^{l+1} k``
+(in 3D the stiffness of a lattice with the same moduli grows linearly with its spacing, which
+is also the scaling of the Galerkin product ``P^T K P``), layer factors averaged over the two
+fine rows of each coarse row, and a compliant floor's springs ``4^{l+1} k_f`` (the floor area
+each coarse site stands for). A coarse degree of freedom is held where the fine one at the
+same site is held (the floor, frictionless walls). Coarsening stops when a level has at most
+``coarse_dofs`` degrees of freedom or an axis has fewer than 3 sites; the coarsest level is
+solved exactly (dense Cholesky of ``M K M + (I - M)``, ``M`` the free-dof mask).
+
+Transfer: trilinear interpolation ``P`` (coarse -> fine) and restriction ``P^T``.
+Smoother: Chebyshev polynomial of degree ``degree`` in ``D_1^{-1} K`` on ``[1/30, 1]``, with
+``D_1`` the l1 diagonal, the row sums of ``|K|`` (l1-Jacobi: Baker, Falgout, Kolev & Yang,
+SIAM J. Sci. Comput. 33, 2864 (2011)). By Gershgorin ``lambda_max(D_1^{-1} K) <= 1``, so no
+eigenvalue estimate is needed and the smoother can never amplify an error component (a
+power-iteration estimate of ``lambda_max(D^{-1} K)`` converges slowly here -- 8 steps gave
+1.76 where the largest eigenvalue, of surface modes, is 2.10 -- and an underestimate makes
+the V-cycle indefinite). Measured on 41x41x20: 8 CG iterations to 1e-6, where the plain
+diagonal with a power-iteration ``lambda_max`` took 10-25. The same smoother before and after
+the coarse correction makes the V-cycle a symmetric positive-definite operator, as CG and
+L-BFGS require.
+
+Spring constants per bond (``theta["k_bond"]``) enter level 0 exactly; coarser levels use
+their per-row means.
+
+Example:
+  >>> import jaxlattice as jl
+  >>> scene = jl.load_scene({"lattice": {"kind": "cubic", "width": 9, "layers": 6},
+  ...                        "solver": {"method": "cg", "precondition": "multigrid"}})
+  >>> jl.solve(scene).status
+  'converged'
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .energy import _free_part, _pad_config, displacement_field
+from .lattice import cubic_blocks
+
+__all__ = ["Hierarchy", "hierarchy", "vcycle", "preconditioner", "check_supported"]
+
+#: lower end of the smoother's Chebyshev interval [LOWER, 1] for D_1^-1 K (PyAMG's default)
+LOWER = 1.0 / 30.0
+#: most degrees of freedom of the coarsest level (solved by a dense Cholesky factorisation)
+MAX_COARSEST = 4000
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Level:
+    """One grid of the hierarchy: free-dof masks and inverse l1 diagonal (per component,
+    each ``grid``-shaped), the spring constant of every stencil block (broadcastable to the
+    block) and the compliant floor's spring (None without one)."""
+
+    mask: tuple
+    dinv: tuple
+    kb: tuple
+    kf: jax.Array | None
+    grid: tuple = dataclasses.field(metadata=dict(static=True), default=())
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Hierarchy:
+    """Levels (finest first) and the Cholesky factor of the coarsest level's matrix."""
+
+    levels: tuple
+    chol: jax.Array
+    degree: int = dataclasses.field(metadata=dict(static=True), default=2)
+
+
+def _normals(blocks) -> list:
+    """Unit vectors (x, y, z) of the cubic stencil blocks, from their slice offsets."""
+    out = []
+    for _, ea, eb in blocks:
+        d = np.array([ea[2][0] - eb[2][0], ea[1][0] - eb[1][0], ea[0][0] - eb[0][0]], float)
+        out.append(tuple(float(c) for c in d / np.linalg.norm(d)))
+    return out
+
+
+def _apply(level: Level, U: tuple) -> tuple:
+    """``M K M U`` on one level (``U``: one grid array per component)."""
+    grid = level.grid
+    blocks = cubic_blocks(grid[2], grid[1], grid[0])
+    U = [u * mk for u, mk in zip(U, level.mask, strict=True)]
+    acc = [jnp.zeros(grid, U[0].dtype) for _ in U]
+    zero = jnp.zeros((), U[0].dtype)
+    for (_, ea, eb), n, kb in zip(blocks, _normals(blocks), level.kb, strict=True):
+        sa, sb = tuple(slice(*t) for t in ea), tuple(slice(*t) for t in eb)
+        e = sum(nc * (U[c][sa] - U[c][sb]) for c, nc in enumerate(n) if nc != 0.0)
+        ke = kb * e
+        pa, pb = _pad_config(ea, grid), _pad_config(eb, grid)
+        for c, nc in enumerate(n):
+            if nc != 0.0:
+                F = ke * nc
+                acc[c] = acc[c] + jax.lax.pad(F, zero, pa) - jax.lax.pad(F, zero, pb)
+    if level.kf is not None:  # compliant floor: springs on every component of layer 0
+        acc = [a.at[0].add(level.kf * u[0]) for a, u in zip(acc, U, strict=True)]
+    return tuple(a * mk for a, mk in zip(acc, level.mask, strict=True))
+
+
+def _l1_diagonal(grid, kb, kf, mask, dtype) -> tuple:
+    """Inverse row sums of ``|K|`` (0 on held dofs): ``sum_b 2 k_b |n_c| |n|_1`` per dof."""
+    blocks = cubic_blocks(grid[2], grid[1], grid[0])
+    acc = [jnp.zeros(grid, dtype) for _ in range(3)]
+    zero = jnp.zeros((), dtype)
+    for (_, ea, eb), n, k in zip(blocks, _normals(blocks), kb, strict=True):
+        shape = tuple(len(range(*t)) for t in ea)
+        pa, pb = _pad_config(ea, grid), _pad_config(eb, grid)
+        for c, nc in enumerate(n):
+            if nc != 0.0:
+                # |K| row sum: k |n_c| |n_c'| over both ends' columns of the bond
+                w = jnp.broadcast_to(k * (2.0 * abs(nc) * sum(map(abs, n))), shape).astype(dtype)
+                acc[c] = acc[c] + jax.lax.pad(w, zero, pa) + jax.lax.pad(w, zero, pb)
+    if kf is not None:
+        acc = [a.at[0].add(kf) for a in acc]
+    return tuple(jnp.where(mk > 0, 1.0 / jnp.where(a > 0, a, 1.0), 0.0) * mk
+                 for a, mk in zip(acc, mask, strict=True))
+
+
+def _coarse_size(n: int) -> int:
+    return n // 2 + 1
+
+
+def _prolong_axis(c: jax.Array, axis: int, nf: int) -> jax.Array:
+    """Linear interpolation along ``axis`` from coarse sites (fine index 2i) to ``nf``."""
+    nc = c.shape[axis]
+    even = jax.lax.slice_in_dim(c, 0, (nf + 1) // 2, axis=axis)
+    mid = 0.5 * (jax.lax.slice_in_dim(c, 0, nc - 1, axis=axis)
+                 + jax.lax.slice_in_dim(c, 1, nc, axis=axis))
+    odd = jax.lax.slice_in_dim(mid, 0, nf // 2, axis=axis)
+    if odd.shape[axis] < even.shape[axis]:
+        widths = [(0, 0)] * c.ndim
+        widths[axis] = (0, 1)
+        odd = jnp.pad(odd, widths)
+    shape = list(even.shape)
+    shape[axis] = 2 * even.shape[axis]
+    f = jnp.stack([even, odd], axis=axis + 1).reshape(shape)
+    return jax.lax.slice_in_dim(f, 0, nf, axis=axis)
+
+
+def _prolong(coarse: tuple, fine: Level) -> tuple:
+    out = []
+    for c, mk in zip(coarse, fine.mask, strict=True):
+        for ax in range(3):
+            c = _prolong_axis(c, ax, fine.grid[ax])
+        out.append(c * mk)
+    return tuple(out)
+
+
+def _restrict(fine_vec: tuple, fine: Level, coarse: Level) -> tuple:
+    zeros = tuple(jnp.zeros(coarse.grid, fine_vec[0].dtype) for _ in fine_vec)
+    (r,) = jax.linear_transpose(lambda c: _prolong(c, fine), zeros)(fine_vec)
+    return tuple(a * mk for a, mk in zip(r, coarse.mask, strict=True))
+
+
+def check_supported(model) -> None:
+    """Raise a ValueError unless the model is a simple cubic lattice in stencil form."""
+    if not model.block_vec or model.dim != 3:
+        raise ValueError("precondition = 'multigrid' needs a simple cubic lattice ([lattice] "
+                         "kind = 'cubic'); 2D lattices factorise fast: use precondition = "
+                         "'factor' (lbfgs) or method = 'linear'")
+
+
+def hierarchy(model, theta: dict, degree: int = 2, coarse_dofs: int = 600) -> Hierarchy:
+    """The multigrid hierarchy of the scaled linear stiffness of ``model`` (a simple cubic
+    lattice) with spring constants ``theta`` (traceable: built inside the jitted solve)."""
+    check_supported(model)
+    dt = model.fext_base.dtype
+    N, D = model.positions.shape
+    grid = model.grid
+    free = jnp.zeros(N * D, dt).at[model.free_dof].set(1.0).reshape(grid + (D,))
+    mask = tuple(free[..., c] for c in range(D))
+    blocks = cubic_blocks(grid[2], grid[1], grid[0])
+    k = model.k_scale
+    kf = jnp.asarray(theta["floor_stiffness"] / k, dt) if model.compliant else None
+    # spring constants per block on level 0, and per block and row for the coarse levels
+    kb0, rows = [], []
+    off = 0
+    for fam, ea, eb in blocks:
+        shape = tuple(len(range(*t)) for t in ea)
+        m = int(np.prod(shape))
+        if "k_bond" in theta:
+            kb = (theta["k_bond"][off:off + m] / k).reshape(shape)
+            r = jnp.mean(kb, axis=(1, 2))
+        else:
+            layer = np.minimum(np.arange(*ea[0]), np.arange(*eb[0]))
+            r = theta["k_family"][fam] / k * theta["layer_factors"][layer]
+            kb = r.reshape(-1, 1, 1)
+        kb0.append(kb.astype(dt))
+        rows.append(r.astype(dt))
+        off += m
+    levels, kb, scale = [], kb0, 1.0
+    while True:
+        dinv = _l1_diagonal(grid, kb, kf, mask, dt)
+        lev = Level(mask=mask, dinv=dinv, kb=tuple(kb), kf=kf,
+                    grid=grid)
+        size = int(np.prod(grid)) * D
+        if size <= coarse_dofs or min(grid) < 3:
+            break
+        levels.append(lev)
+        cgrid = tuple(_coarse_size(n) for n in grid)
+        idx = np.ix_(*[np.minimum(2 * np.arange(c), n - 1) for c, n in zip(cgrid, grid,
+                                                                          strict=True)])
+        # a coarse site beyond the fine grid (even n) is free
+        inside = np.ones(cgrid, bool)
+        for ax, (c, n) in enumerate(zip(cgrid, grid, strict=True)):
+            sl = [slice(None)] * 3
+            sl[ax] = 2 * np.arange(c) > n - 1
+            inside[tuple(sl)] = False
+        mask = tuple(jnp.where(inside, mk[idx], 1.0).astype(dt) for mk in mask)
+        # per-row constants: mean of the two fine rows of each coarse row
+        cblocks = cubic_blocks(cgrid[2], cgrid[1], cgrid[0])
+        new_rows = []
+        for (_, ea, eb), r in zip(cblocks, rows, strict=True):
+            lay = np.minimum(np.arange(*ea[0]), np.arange(*eb[0]))
+            lo = np.minimum(2 * lay, r.shape[0] - 1)
+            hi = np.minimum(2 * lay + 1, r.shape[0] - 1)
+            new_rows.append(0.5 * (r[lo] + r[hi]))
+        rows = new_rows
+        scale *= 2.0
+        kb = [scale * r.reshape(-1, 1, 1) for r in rows]
+        kf = None if kf is None else 4.0 * kf
+        grid = cgrid
+    if size > MAX_COARSEST:
+        raise ValueError(f"precondition = 'multigrid': the lattice coarsens only to "
+                         f"{grid[::-1]} sites ({size} dofs; an axis has fewer than 3 sites), "
+                         f"too many for the exact coarse solve; use precondition = 'factor' "
+                         f"or method = 'linear'")
+    # the coarsest matrix M K M + (I - M), column by column
+    n_c = size
+
+    def column(e):
+        U = tuple(e.reshape(grid + (D,))[..., c] for c in range(D))
+        return jnp.stack(_apply(lev, U), axis=-1).reshape(-1)
+
+    Kc = jax.vmap(column, in_axes=1, out_axes=1)(jnp.eye(n_c, dtype=dt))
+    held = 1.0 - jnp.stack(lev.mask, axis=-1).reshape(-1)
+    Kc = Kc + jnp.diag(held)
+    levels.append(lev)
+    return Hierarchy(levels=tuple(levels), chol=jnp.linalg.cholesky(Kc), degree=int(degree))
+
+
+def _chebyshev(level: Level, b: tuple, x: tuple | None, degree: int) -> tuple:
+    """``degree`` steps of Chebyshev iteration for ``K x = b`` preconditioned by ``D^-1``
+    (Saad, Iterative Methods, Alg. 12.1) preconditioned by ``D_1^-1`` on ``[LOWER, 1]``."""
+    lo, hi = LOWER, 1.0
+    theta, delta = 0.5 * (hi + lo), 0.5 * (hi - lo)
+    sigma = theta / delta
+    r = b if x is None else tuple(bi - ai for bi, ai in zip(b, _apply(level, x), strict=True))
+    d = tuple(di * ri / theta for di, ri in zip(level.dinv, r, strict=True))
+    x = d if x is None else tuple(xi + di for xi, di in zip(x, d, strict=True))
+    rho = 1.0 / sigma
+    for _ in range(1, degree):
+        r = tuple(ri - ai for ri, ai in zip(r, _apply(level, d), strict=True))
+        rho_new = 1.0 / (2.0 * sigma - rho)
+        d = tuple(rho_new * rho * di + 2.0 * rho_new / delta * dv * ri
+                  for di, dv, ri in zip(d, level.dinv, r, strict=True))
+        rho = rho_new
+        x = tuple(xi + di for xi, di in zip(x, d, strict=True))
+    return x
+
+
+def vcycle(h: Hierarchy, b: tuple, level: int = 0) -> tuple:
+    """One V-cycle for ``K x = b`` from ``x = 0`` (``b``: one grid array per component)."""
+    lev = h.levels[level]
+    if level == len(h.levels) - 1:
+        D = len(b)
+        v = jnp.stack(b, axis=-1).reshape(-1)
+        y = jax.scipy.linalg.cho_solve((h.chol, True), v).reshape(lev.grid + (D,))
+        return tuple(y[..., c] * mk for c, mk in enumerate(lev.mask))
+    x = _chebyshev(lev, b, None, h.degree)
+    r = tuple(bi - ai for bi, ai in zip(b, _apply(lev, x), strict=True))
+    coarse = h.levels[level + 1]
+    e = vcycle(h, _restrict(r, lev, coarse), level + 1)
+    x = tuple(xi + ei for xi, ei in zip(x, _prolong(e, lev), strict=True))
+    return _chebyshev(lev, b, x, h.degree)
+
+
+def preconditioner(model, theta: dict, degree: int = 2):
+    """``r -> M r`` on the free dofs ``(n,)``: one V-cycle of :func:`hierarchy` (built once,
+    here; ``theta`` is not differentiated through)."""
+    theta = jax.lax.stop_gradient(theta)
+    h = hierarchy(model, theta, degree)
+    N, D = model.positions.shape
+
+    def apply(r):
+        G = displacement_field(r, model).reshape(model.grid + (D,))
+        y = vcycle(h, tuple(G[..., c] for c in range(D)))
+        return _free_part(jnp.stack(y, axis=-1).reshape(N, D), model)
+
+    return apply
