@@ -158,11 +158,12 @@ def _is_const_zero(c) -> bool:
     return isinstance(c, float) and c == 0.0
 
 
-def _stencil_energy_and_grad(x: jax.Array, model: Model, theta: dict):
-    """:func:`energy_and_grad` on a regular lattice: every stencil block is a shifted slice
-    of the site grid, with one array per displacement component (no ``(B, D)`` arrays,
-    whose short minor axis the CPU backend handles 5-10x slower) and the block's reference
-    vector a compile-time constant; forces go back to the sites by padding, not scatter."""
+def _stencil_springs(x: jax.Array, model: Model, theta: dict):
+    """Spring energy and ``V (N, D)``, its gradient with respect to every particle's scaled
+    displacement, on a regular lattice: every stencil block is a shifted slice of the site
+    grid, with one array per displacement component (no ``(B, D)`` arrays, whose short
+    minor axis the CPU backend handles 5-10x slower) and the block's reference vector a
+    compile-time constant; forces go back to the sites by padding, not scatter."""
     N, D = model.positions.shape
     G = displacement_field(x, model).reshape(model.grid + (D,))
     comps = [G[..., c] for c in range(D)]
@@ -211,7 +212,14 @@ def _stencil_energy_and_grad(x: jax.Array, model: Model, theta: dict):
             Fc = ke * n[c]
             acc[c] = acc[c] + jax.lax.pad(Fc, zero, pa) - jax.lax.pad(Fc, zero, pb)
         off += m
-    V = jnp.stack(acc, axis=-1).reshape(N, D)
+    return E, jnp.stack(acc, axis=-1).reshape(N, D)
+
+
+def _stencil_energy_and_grad(x: jax.Array, model: Model, theta: dict):
+    """:func:`energy_and_grad` on a regular lattice (see :func:`_stencil_springs`), without
+    the floor term."""
+    E, V = _stencil_springs(x, model, theta)
+    N, D = model.positions.shape
     fext = _free_part(external_force(model, theta).reshape(N, D), model)
     return E - jnp.dot(fext, x), _free_part(V, model) - fext
 
@@ -248,7 +256,7 @@ def energy_and_grad(x: jax.Array, model: Model, theta: dict):
 def energy(x: jax.Array, model: Model, theta: dict) -> jax.Array:
     """Scaled energy ``E^(x)`` (see module docstring); ``x`` has shape ``(n_free,)``.
     Differentiable in ``x`` (to any order) and in ``theta``; not in the model's arrays."""
-    return _energy_formula(x, model, theta)
+    return energy_and_grad(x, model, theta)[0]  # (the unused gradient is dead code)
 
 
 def _is_zero(t) -> bool:
@@ -299,12 +307,17 @@ def floor_reactions(x: jax.Array, f: jax.Array, n: jax.Array, model: Model,
                     theta: dict) -> jax.Array:
     """Force the support exerts on each floor particle ``(Nf, D)`` (vertical part positive
     up). On held degrees of freedom it balances the springs and external forces; on a
-    compliant floor it is the floor spring's force ``-k_f u``."""
+    compliant floor it is the floor spring's force ``-k_f u``. ``f, n`` (from
+    :func:`bond_forces`) give the spring forces on bond-list models; regular lattices
+    recompute them by the stencil pass, which is faster than a scatter over the bonds."""
     N, D = model.positions.shape
     if model.compliant:
         U = displacement_field(x, model)[model.floor_index]
         return -theta["floor_stiffness"] * model.disp_scale * U
-    F = particle_spring_forces(f, n, model).ravel()
+    if model.block_vec:  # the stencil pass: no scatter over the bond list
+        F = -model.force_scale * _stencil_springs(x, model, theta)[1].ravel()
+    else:
+        F = particle_spring_forces(f, n, model).ravel()
     R = -(F + external_force(model, theta) * model.force_scale)
     held = jnp.zeros(N * D, bool).at[model.fixed_dof].set(True)
     R = jnp.where(held, R, 0.0).reshape(N, D)
