@@ -4,7 +4,8 @@ Harmonic springs, linear response, unit load on the top middle particle, rough f
 
 * 2D triangular lattices up to 1001x400 and 3D simple cubic lattices up to 101x101x40
   (~0.4 M particles, ~1.2 M unknowns), for the linear path (sparse direct, CHOLMOD),
-  matrix-free conjugate gradients (tol 1e-8) and L-BFGS (optax, tol 1e-6);
+  matrix-free conjugate gradients (tol 1e-8; Jacobi, and in 3D also multigrid-
+  preconditioned) and L-BFGS (optax, tol 1e-6);
   each (size, method) in its own subprocess, so that its peak RSS is its own. A run is cut
   at ``--cap`` seconds (or ``--mem-cap`` MB of resident memory) and recorded as
   "skipped: time cap" ("skipped: memory cap"); a method cut at one size is not tried at
@@ -57,9 +58,18 @@ def label_of(dim: int, size: tuple) -> str:
 
 
 def scene_of(lattice: dict, method: str, tol: float) -> dict:
+    solver = {"method": method, "tol": tol, "max_steps": 10_000_000}
+    if method == "cg multigrid":  # (3D only) CG preconditioned by the multigrid V-cycle
+        solver.update(method="cg", precondition="multigrid")
     return {"lattice": lattice, "springs": {"law": "harmonic", "linear": True, "k": 1.0},
-            "load": {"force": 1.0}, "boundary": {"floor": "rough"},
-            "solver": {"method": method, "tol": tol, "max_steps": 10_000_000}}
+            "load": {"force": 1.0}, "boundary": {"floor": "rough"}, "solver": solver}
+
+
+def methods_for(dim: int, mode: str) -> list:
+    """The (method, tol) pairs run at one dimension."""
+    if mode == "smoke":
+        return METHODS[:2]
+    return METHODS + ([("cg multigrid", 1e-8)] if dim == 3 else [])
 
 
 # ----------------------------------------------------------------------------- workers
@@ -221,9 +231,9 @@ def make_plot(rows, out_dir):
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.8))
-    colours = {"linear": "C0", "cg": "C1", "lbfgs": "C2"}
+    colours = {"linear": "C0", "cg": "C1", "lbfgs": "C2", "cg multigrid": "C3"}
     for dim, ls in ((2, "-"), (3, "--")):
-        for method, _ in METHODS:
+        for method, _ in methods_for(dim, "full"):
             pts = sorted((r["n_particles"], r["time"], r["peak_rss_mb"]) for r in rows
                          if r["dim"] == dim and r["method"] == method and r.get("time"))
             if not pts:
@@ -263,6 +273,10 @@ def main() -> None:
     p.add_argument("--repeat", type=int, default=3)
     p.add_argument("--quick-run", type=float, default=5.0,
                    help="solves shorter than this (s) are repeated --repeat times")
+    p.add_argument("--only", nargs="*", help="run only these methods (e.g. 'cg multigrid')")
+    p.add_argument("--dims", nargs="*", type=int, default=[2, 3], help="dimensions to run")
+    p.add_argument("--merge", help="results JSON whose rows (other sizes/methods) and sweeps "
+                                   "to keep; the rows run now replace theirs")
     p.add_argument("--worker", help=argparse.SUPPRESS)
     a = p.parse_args()
     if a.worker:
@@ -275,7 +289,6 @@ def main() -> None:
     mode = "smoke" if a.smoke else ("quick" if a.quick else "full")
     s2, s3 = {"smoke": (SMOKE_2D, SMOKE_3D), "quick": (QUICK_2D, QUICK_3D),
               "full": (SIZES_2D, SIZES_3D)}[mode]
-    methods = METHODS[:2] if mode == "smoke" else METHODS
     inproc = mode == "smoke"  # one process: fast, but peak RSS is cumulative
     if inproc:
         import warnings
@@ -286,12 +299,16 @@ def main() -> None:
     t0 = time.perf_counter()
     rows = []
     for dim, sizes in ((2, s2), (3, s3)):
+        if dim not in a.dims:
+            continue
         cut = {}
         for size in sizes:
             lattice = lattice_of(dim, size)
             label = label_of(dim, size)
             ref = os.path.join(tmp, f"R_{label.replace(' ', '_')}.npy")
-            for method, tol in methods:
+            for method, tol in methods_for(dim, mode):
+                if a.only and method not in a.only:
+                    continue
                 row = {"size": label, "dim": dim, "method": method, "tol": tol}
                 print(f"[{time.perf_counter() - t0:7.1f} s] {label} {method}", flush=True)
                 if method in cut:
@@ -323,10 +340,16 @@ def main() -> None:
                 else:
                     row.update(res)
                 rows.append(row)
+    old = None
+    if a.merge:
+        with open(a.merge) as fh:
+            old = json.load(fh)
+        done = {(r["size"], r["method"]) for r in rows}
+        rows = [r for r in old["rows"] if (r["size"], r["method"]) not in done] + rows
     # slopes and memory target
     slopes = []
     for dim in (2, 3):
-        for method, _ in methods:
+        for method, _ in methods_for(dim, mode):
             pts = [(r["n_particles"], r["time"]) for r in rows
                    if r["dim"] == dim and r["method"] == method and r.get("time")]
             mem = [(r["n_particles"], r["peak_rss_mb"]) for r in rows
@@ -343,11 +366,11 @@ def main() -> None:
                                                     if r.get("peak_rss_mb") else None)}
                         for r in rows if r["size"] == lab}
     # batched sweep
-    sweeps = []
+    sweeps = list(old["sweeps"]) if old else []
     sweep_lat = lattice_of(2, (21, 8) if mode == "smoke" else (41, 15))
     n_sweep = 4 if mode == "smoke" else 32
     for method, tol in (("cg", 1e-10), ("lbfgs", 1e-8), ("linear", 1e-10))[
-            :1 if mode == "smoke" else 3]:
+            :0 if old else (1 if mode == "smoke" else 3)]:
         print(f"[{time.perf_counter() - t0:7.1f} s] sweep {method}", flush=True)
         res, note, _ = run_capped(["sweep", sweep_lat, method, tol, n_sweep], 4 * a.cap,
                                   a.mem_cap, inproc)

@@ -7,7 +7,8 @@ middle particle, rough floor, it measures in one run on one machine:
 * tolerance 1e-2 .. 1e-10 of L-BFGS (optax), L-BFGS through jaxopt, Jacobi-preconditioned
   L-BFGS, L-BFGS preconditioned by the factorised linear stiffness (``precondition =
   "factor"``), matrix-free conjugate gradients, the linear path (sparse direct through
-  ``pure_callback``, CHOLMOD and SuperLU);
+  ``pure_callback``, CHOLMOD and SuperLU), and on the 3D lattice the geometric multigrid
+  preconditioner (``precondition = "multigrid"``) with CG and with L-BFGS (memory 3);
 * float32 against float64 (L-BFGS, CG, linear);
 * linearised against full springs (full springs at load 1e-3, reported per unit load);
 * the coarse-graining kernel cut-off against the full sum (floor line and bulk grid);
@@ -119,6 +120,18 @@ def plan(size: str, mode: str) -> list[dict]:
         {"kind": "lib", "solver": "lbfgs factor full springs", "full": True,
          "entries": [{"method": "lbfgs", "precondition": "factor", "tol": t}
                      for t in [1e-4, 1e-6, 1e-8, 1e-10]]},
+        # geometric multigrid (simple cubic lattices only); L-BFGS with memory 3: with a
+        # V-cycle as H_0 a longer history buys no iterations and costs 4m vector passes
+        {"kind": "lib", "solver": "cg multigrid", "cubic": True, "refine": True,
+         "entries": [{"method": "cg", "precondition": "multigrid", "tol": t}
+                     for t in [1e-4, 1e-6, 1e-8, 1e-10]]},
+        {"kind": "lib", "solver": "lbfgs multigrid", "cubic": True,
+         "entries": [{"method": "lbfgs", "precondition": "multigrid", "memory": 3, "tol": t}
+                     for t in [1e-6, 1e-8, 1e-10]]},
+        {"kind": "lib", "solver": "lbfgs multigrid full springs", "full": True, "cubic": True,
+         "refine": True,
+         "entries": [{"method": "lbfgs", "precondition": "multigrid", "memory": 3, "tol": t}
+                     for t in [1e-4, 1e-6, 1e-8, 1e-10]]},
         {"kind": "lbfgsb", "solver": "scipy L-BFGS-B", "refine": True, "tols": near},
         {"kind": "fire", "solver": "jax-md FIRE", "refine": True, "tols": near},
         {"kind": "fire", "solver": "jax-md FIRE full springs", "full": True, "refine": True,
@@ -127,6 +140,8 @@ def plan(size: str, mode: str) -> list[dict]:
          "refine": True, "tols": near},
         {"kind": "stress", "cutoffs": [3.0, 4.0, 4.5, 6.0]},
     ]
+    if not size.startswith("3D"):
+        groups = [g for g in groups if not g.get("cubic")]
     if not small:  # keep the large sizes within the time budget (measured on the small)
         drop = {"linear float32", "lbfgs precond full springs"}
         groups = [g for g in groups if g.get("solver") not in drop]
@@ -864,21 +879,24 @@ def analyse(rows, sizes, first_calls) -> dict:
         # equal accuracy TARGET
         eqa = {"size": size}
         for solver in ("lbfgs", "optax.lbfgs", "lbfgs precond", "lbfgs factor", "lbfgs/jaxopt",
-                       "cg", "scipy L-BFGS-B", "jax-md FIRE", "lbfgs full springs",
-                       "optax.lbfgs full springs",
-                       "lbfgs factor full springs", "jax-md FIRE full springs",
-                       "LAMMPS minimize cg (full springs)"):
+                       "cg", "cg multigrid", "lbfgs multigrid", "scipy L-BFGS-B",
+                       "jax-md FIRE", "lbfgs full springs", "optax.lbfgs full springs",
+                       "lbfgs factor full springs", "lbfgs multigrid full springs",
+                       "jax-md FIRE full springs", "LAMMPS minimize cg (full springs)"):
             t_ok, t_int = interpolated_time(by(size, solver))
             eqa[solver] = {"first_measured": t_ok, "interpolated": t_int}
         ref = {"plain": (eqa["lbfgs"]["interpolated"],
                          eqa["lbfgs full springs"]["interpolated"]),
                "factor": (eqa["lbfgs factor"]["interpolated"],
-                          eqa["lbfgs factor full springs"]["interpolated"])}
+                          eqa["lbfgs factor full springs"]["interpolated"]),
+               "multigrid": (eqa["lbfgs multigrid"]["interpolated"],
+                             eqa["lbfgs multigrid full springs"]["interpolated"])}
         for solver, full in (("jax-md FIRE", 0), ("scipy L-BFGS-B", 0),
                              ("jax-md FIRE full springs", 1),
                              ("LAMMPS minimize cg (full springs)", 1)):
             t = eqa[solver]["interpolated"]
-            for key, name in (("plain", "speedup_of_lbfgs"), ("factor", "speedup_of_factor")):
+            for key, name in (("plain", "speedup_of_lbfgs"), ("factor", "speedup_of_factor"),
+                              ("multigrid", "speedup_of_multigrid")):
                 r = ref[key][full]
                 eqa[solver][name] = t / r if (t and r) else None
         out["equal_accuracy"].append(eqa)
@@ -1012,8 +1030,10 @@ def markdown(rows, sizes, analysis, first_calls, notes) -> str:
                  "energy (linear energy, or full springs); 'peer / L-BFGS factor' = the "
                  "same against L-BFGS preconditioned by the factorised linear stiffness "
                  "(`precondition = "
-                 "\"factor\"`, factorisation included in every timed run); the target asks "
-                 "for >= 3.\n")
+                 "\"factor\"`, factorisation included in every timed run); 'peer / L-BFGS "
+                 "multigrid' = against L-BFGS with the multigrid V-cycle as H_0 (3D only, "
+                 "`precondition = \"multigrid\"`, memory 3, hierarchy built in every timed "
+                 "run); the target asks for >= 3.\n")
     eq_rows = []
     for e in analysis["equal_accuracy"]:
         for solver, v in e.items():
@@ -1021,11 +1041,13 @@ def markdown(rows, sizes, analysis, first_calls, notes) -> str:
                 continue
             eq_rows.append({"size": e["size"], "solver": solver,
                             "t": f"{_fmt_t(v['interpolated'])} [{_fmt_t(v['first_measured'])}]",
-                            "x": v.get("speedup_of_lbfgs"), "xf": v.get("speedup_of_factor")})
+                            "x": v.get("speedup_of_lbfgs"), "xf": v.get("speedup_of_factor"),
+                            "xm": v.get("speedup_of_multigrid")})
     parts.append(_bench.md_table(eq_rows, [("size", "size", ""), ("solver", "solver", ""),
                                            ("t", "time to 1e-6 (s)", ""),
                                            ("x", "peer / L-BFGS", ".2f"),
-                                           ("xf", "peer / L-BFGS factor", ".2f")]))
+                                           ("xf", "peer / L-BFGS factor", ".2f"),
+                                           ("xm", "peer / L-BFGS multigrid", ".2f")]))
     parts.append("\n## Target: linear scenes, 1e-8 floor accuracy within 2x the scipy sparse "
                  "direct solve (assembly included)\n")
     trow = []

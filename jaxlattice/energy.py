@@ -29,6 +29,12 @@ higher derivatives (Hessian-vector products, implicit differentiation with respe
 spring constants) differentiate that gradient, and derivatives with respect to ``theta``
 come from the energy formula itself. ``_energy_formula`` is the plain definition the tests
 compare against.
+
+Regular lattices (triangular, simple cubic: ``model.block_vec`` set) evaluate that pass as
+a stencil (:func:`_stencil_springs`): each block of bonds is a shifted slice of the site
+grid, one array per displacement component, the block's reference vectors compile-time
+constants, the forces returned to the sites by padding. On the CPU this is 5-10x faster
+than the ``(B, D)`` bond-list form (3D 41x41x20 full springs: 2.8 against 16 ms).
 """
 
 from __future__ import annotations

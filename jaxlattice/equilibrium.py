@@ -70,7 +70,11 @@ class SolverConfig(NamedTuple):
 def solver_config(scene: Scene, **overrides) -> SolverConfig:
     """The static settings of a scene's ``[solver]``, with ``method = "auto"`` resolved."""
     s = scene.solver
-    cfg = SolverConfig(scene.method, s.backend, s.tol, s.max_steps, s.memory, s.precondition)
+    pre = s.precondition
+    if s.method == "auto" and scene.method == "cg" and pre == "none" and multigrid.supports(
+            scene):
+        pre = "multigrid"  # a 3D scene too large to factorise: multigrid-preconditioned CG
+    cfg = SolverConfig(scene.method, s.backend, s.tol, s.max_steps, s.memory, pre)
     return cfg._replace(**overrides)
 
 

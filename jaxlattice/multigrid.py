@@ -18,14 +18,17 @@ same site is held (the floor, frictionless walls). Coarsening stops when a level
 solved exactly (dense Cholesky of ``M K M + (I - M)``, ``M`` the free-dof mask).
 
 Transfer: trilinear interpolation ``P`` (coarse -> fine) and restriction ``P^T``.
-Smoother: Chebyshev polynomial of degree ``degree`` in ``D_1^{-1} K`` on ``[1/30, 1]``, with
+Smoother: Chebyshev polynomial in ``D_1^{-1} K`` on ``[1/30, 1]`` (degree 1 on the finest
+level, 2 on the coarser ones: measured fastest on 41x41x20, see :data:`DEGREE`), with
 ``D_1`` the l1 diagonal, the row sums of ``|K|`` (l1-Jacobi: Baker, Falgout, Kolev & Yang,
 SIAM J. Sci. Comput. 33, 2864 (2011)). By Gershgorin ``lambda_max(D_1^{-1} K) <= 1``, so no
 eigenvalue estimate is needed and the smoother can never amplify an error component (a
 power-iteration estimate of ``lambda_max(D^{-1} K)`` converges slowly here -- 8 steps gave
 1.76 where the largest eigenvalue, of surface modes, is 2.10 -- and an underestimate makes
-the V-cycle indefinite). Measured on 41x41x20: 8 CG iterations to 1e-6, where the plain
-diagonal with a power-iteration ``lambda_max`` took 10-25. The same smoother before and after
+the V-cycle indefinite). Measured on 41x41x20, CG to tol 1e-6: 9 iterations (8 with degree 2
+on every level), where the plain diagonal with a power-iteration ``lambda_max`` took 10-25.
+Degree 1 is damped l1-Jacobi with weight ``2 / (1 + 1/30) < 2``: convergent, since
+``lambda_max(D_1^{-1} K) <= 1``. The same smoother before and after
 the coarse correction makes the V-cycle a symmetric positive-definite operator, as CG and
 L-BFGS require.
 
@@ -57,6 +60,11 @@ __all__ = ["Hierarchy", "hierarchy", "vcycle", "preconditioner", "check_supporte
 LOWER = 1.0 / 30.0
 #: most degrees of freedom of the coarsest level (solved by a dense Cholesky factorisation)
 MAX_COARSEST = 4000
+#: degrees of the Chebyshev smoother (finest level, coarser levels) used by the solvers,
+#: read when a solve is compiled. Measured on 41x41x20 full springs (L-BFGS, tol 1e-7,
+#: interleaved runs): (1, 2) 13 iterations 0.20 s; (2, 2) 14, 0.28 s; (1, 1) 20, 0.26 s;
+#: (1, 3) 14, 0.26 s
+DEGREE = (1, 2)
 
 
 @jax.tree_util.register_dataclass
@@ -80,7 +88,7 @@ class Hierarchy:
 
     levels: tuple
     chol: jax.Array
-    degree: int = dataclasses.field(metadata=dict(static=True), default=2)
+    degree: tuple = dataclasses.field(metadata=dict(static=True), default=(1, 2))
 
 
 def _normals(blocks) -> list:
@@ -168,6 +176,25 @@ def _restrict(fine_vec: tuple, fine: Level, coarse: Level) -> tuple:
     return tuple(a * mk for a, mk in zip(r, coarse.mask, strict=True))
 
 
+def coarsest_grid(grid: tuple, coarse_dofs: int = 600, dim: int = 3) -> tuple:
+    """The site grid the coarsening of ``grid`` stops at (see module docstring)."""
+    grid = tuple(grid)
+    while int(np.prod(grid)) * dim > coarse_dofs and min(grid) >= 3:
+        grid = tuple(_coarse_size(n) for n in grid)
+    return grid
+
+
+def supports(scene) -> bool:
+    """Whether the multigrid preconditioner applies to ``scene`` (a simple cubic lattice
+    that coarsens to at most :data:`MAX_COARSEST` dofs, not a frictionless floor with free
+    walls)."""
+    lat, bnd = scene.lattice, scene.boundary
+    if lat.kind != "cubic" or (bnd.floor == "frictionless" and bnd.walls == "free"):
+        return False
+    grid = coarsest_grid((lat.layers, lat.depth or lat.width, lat.width))
+    return int(np.prod(grid)) * 3 <= MAX_COARSEST
+
+
 def check_supported(model) -> None:
     """Raise a ValueError unless the model is a simple cubic lattice in stencil form."""
     if not model.block_vec or model.dim != 3:
@@ -176,9 +203,11 @@ def check_supported(model) -> None:
                          "'factor' (lbfgs) or method = 'linear'")
 
 
-def hierarchy(model, theta: dict, degree: int = 2, coarse_dofs: int = 600) -> Hierarchy:
+def hierarchy(model, theta: dict, degree: tuple = DEGREE, coarse_dofs: int = 600
+              ) -> Hierarchy:
     """The multigrid hierarchy of the scaled linear stiffness of ``model`` (a simple cubic
-    lattice) with spring constants ``theta`` (traceable: built inside the jitted solve)."""
+    lattice) with spring constants ``theta`` (traceable: built inside the jitted solve);
+    ``degree``: the smoother's (finest, coarser) Chebyshev degrees, or one for all."""
     check_supported(model)
     dt = model.fext_base.dtype
     N, D = model.positions.shape
@@ -207,8 +236,7 @@ def hierarchy(model, theta: dict, degree: int = 2, coarse_dofs: int = 600) -> Hi
     levels, kb, scale = [], kb0, 1.0
     while True:
         dinv = _l1_diagonal(grid, kb, kf, mask, dt)
-        lev = Level(mask=mask, dinv=dinv, kb=tuple(kb), kf=kf,
-                    grid=grid)
+        lev = Level(mask=mask, dinv=dinv, kb=tuple(kb), kf=kf, grid=grid)
         size = int(np.prod(grid)) * D
         if size <= coarse_dofs or min(grid) < 3:
             break
@@ -252,7 +280,9 @@ def hierarchy(model, theta: dict, degree: int = 2, coarse_dofs: int = 600) -> Hi
     held = 1.0 - jnp.stack(lev.mask, axis=-1).reshape(-1)
     Kc = Kc + jnp.diag(held)
     levels.append(lev)
-    return Hierarchy(levels=tuple(levels), chol=jnp.linalg.cholesky(Kc), degree=int(degree))
+    degree = (degree, degree) if isinstance(degree, int) else tuple(degree)
+    return Hierarchy(levels=tuple(levels), chol=jnp.linalg.cholesky(Kc),
+                     degree=(int(degree[0]), int(degree[1])))
 
 
 def _chebyshev(level: Level, b: tuple, x: tuple | None, degree: int) -> tuple:
@@ -283,19 +313,20 @@ def vcycle(h: Hierarchy, b: tuple, level: int = 0) -> tuple:
         v = jnp.stack(b, axis=-1).reshape(-1)
         y = jax.scipy.linalg.cho_solve((h.chol, True), v).reshape(lev.grid + (D,))
         return tuple(y[..., c] * mk for c, mk in enumerate(lev.mask))
-    x = _chebyshev(lev, b, None, h.degree)
+    deg = h.degree[0 if level == 0 else 1]
+    x = _chebyshev(lev, b, None, deg)
     r = tuple(bi - ai for bi, ai in zip(b, _apply(lev, x), strict=True))
     coarse = h.levels[level + 1]
     e = vcycle(h, _restrict(r, lev, coarse), level + 1)
     x = tuple(xi + ei for xi, ei in zip(x, _prolong(e, lev), strict=True))
-    return _chebyshev(lev, b, x, h.degree)
+    return _chebyshev(lev, b, x, deg)
 
 
-def preconditioner(model, theta: dict, degree: int = 2):
+def preconditioner(model, theta: dict, degree: tuple | None = None):
     """``r -> M r`` on the free dofs ``(n,)``: one V-cycle of :func:`hierarchy` (built once,
     here; ``theta`` is not differentiated through)."""
     theta = jax.lax.stop_gradient(theta)
-    h = hierarchy(model, theta, degree)
+    h = hierarchy(model, theta, DEGREE if degree is None else degree)
     N, D = model.positions.shape
 
     def apply(r):

@@ -188,8 +188,9 @@ AUTO_DIRECT_MAX_3D = 150_000
 class SolverSpec:
     """``[solver]``: how the equilibrium is found.
 
-    ``method``: ``auto`` (default: ``linear`` for a linear scene -- ``cg`` for a 3D one with
-    more than 150k unknowns --, ``lbfgs`` otherwise; :attr:`Scene.method` says which),
+    ``method``: ``auto`` (default: ``linear`` for a linear scene -- ``cg`` with the multigrid
+    preconditioner for a 3D one with more than 150k unknowns --, ``lbfgs`` otherwise;
+    :attr:`Scene.method` says which),
     ``lbfgs`` (energy minimisation, any scene), ``linear`` (exact sparse direct solve, linear
     scenes only; the fast path), ``cg`` (matrix-free conjugate gradients on Hessian-vector
     products, linear scenes only; jittable). ``tol`` is the largest residual force on a free

@@ -195,12 +195,25 @@ for pre in ("none", "factor"):
     print(f"precondition {pre:6s}: {eq.status}, {int(eq.iterations):4d} iterations, "
           f"{eq.timings['solve'] * 1e3:.1f} ms, sum R_z / load = {float(eq.floor_reaction_z.sum()) / 1e-3:.12f}")"""),
         md("""
+In 3D the sparse factorisation fills in (41x41x20: 5 s, 2 GB), and unpreconditioned
+iterations grow with the lattice. `precondition = "multigrid"` (simple cubic lattices, with
+`cg` or `lbfgs`) applies one geometric-multigrid V-cycle of the linear stiffness per step:
+about ten iterations whatever the size (see `jaxlattice.multigrid`). Compiling it takes
+several seconds, so it pays off for large lattices and repeated solves."""),
+        code("""
+cube = jl.load_scene({"lattice": {"kind": "cubic", "width": 17, "layers": 9}})
+for pre in ("none", "multigrid"):
+    eq = jl.solve(cube, method="cg", precondition=pre, tol=1e-10)
+    print(f"cg, precondition {pre:9s}: {eq.status}, {int(eq.iterations):3d} iterations, "
+          f"sum R_z = {float(eq.floor_reaction_z.sum()):.12f}")"""),
+        md("""
 Recommendation: the default `method = "auto"` takes the exact sparse solve for linear
 scenes (fastest here, and in 2D at every size measured); `cg` where a jittable,
-GPU-friendly path is wanted (and for linear 3D lattices to ~1e-9); L-BFGS with
-`precondition = "factor"` for full springs in 2D (in 3D the factorisation costs more than
-plain L-BFGS's iterations); plain L-BFGS for one-sided springs, whose open contacts make the
-linear stiffness a poor first guess of the Hessian."""),
+GPU-friendly path is wanted; for large 3D lattices `precondition = "multigrid"` (with `cg`
+for linear springs -- `auto` takes it above 150k unknowns -- and with `lbfgs`, `memory = 3`,
+for full springs); L-BFGS with `precondition = "factor"` for full springs in 2D; plain
+L-BFGS for one-sided springs, whose open contacts make the linear stiffness a poor first
+guess of the Hessian."""),
     ]
 
 

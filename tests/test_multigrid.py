@@ -46,11 +46,13 @@ def test_vcycle_is_spd_approximate_inverse(boundary):
     np.testing.assert_allclose(M, M.T, rtol=0, atol=1e-12 * np.abs(M).max())
     assert np.linalg.eigvalsh(M).min() > 0
     # M K's spectrum: positive and clustered (a good approximate inverse: condition number
-    # 3.6 (rough floor) to 6.2 (frictionless floor and walls) where K's own is > 100; the
-    # coarse levels are rediscretised, not Galerkin products, so eigenvalues above 1 occur)
+    # 5.5 (compliant floor) to 9.6 (frictionless floor and walls) with the default smoother
+    # degrees, where K's own is > 10x larger; the coarse levels are rediscretised, not
+    # Galerkin products, so eigenvalues above 1 occur)
     lam = np.sort(np.linalg.eigvals(M @ K).real)
-    assert lam[0] > 0.2 and lam[-1] < 3.0 and lam[-1] / lam[0] < 8, (lam[0], lam[-1])
-    assert np.linalg.cond(K) > 100
+    kappa = lam[-1] / lam[0]
+    assert lam[0] > 0.1 and lam[-1] < 4.0 and kappa < 12, (lam[0], lam[-1])
+    assert np.linalg.cond(K) > 10 * kappa
 
 
 @pytest.mark.parametrize("boundary", [{"floor": "rough"},
@@ -129,6 +131,20 @@ def test_multigrid_refuses_unsupported_scenes():
     # auto picks cg (linear scene) or lbfgs (nonlinear) with the multigrid preconditioner
     assert _scene(solver={"method": "auto"}).method == "cg"
     assert _scene(solver={"method": "auto"}, springs={"linear": False}).method == "lbfgs"
+    # auto on a 3D linear scene too large to factorise: CG with multigrid where it applies
+    from jaxlattice.equilibrium import solver_config
+    big = {"kind": "cubic", "width": 61, "layers": 20}
+    assert solver_config(jl.load_scene({"lattice": big})).precondition == "multigrid"
+    pinned = jl.load_scene({"lattice": big, "boundary": {"floor": "frictionless"}})
+    assert solver_config(pinned).precondition == "none" and pinned.method == "cg"
+    assert not multigrid.supports(jl.load_scene({"lattice": {**big, "layers": 2}}))
     # a lattice too thin to coarsen leaves too large a coarsest level
     with pytest.raises(ValueError, match="coarsens only"):
         jl.solve(_scene(nx=40, ny=40, layers=2))
+
+
+def test_docstring_example_runs():
+    import doctest
+
+    result = doctest.testmod(multigrid)
+    assert result.failed == 0 and result.attempted > 0
