@@ -148,3 +148,16 @@ def test_docstring_example_runs():
 
     result = doctest.testmod(multigrid)
     assert result.failed == 0 and result.attempted > 0
+
+
+def test_multigrid_under_vmap_sweep():
+    """The hierarchy depends on the spring constants, so a vmapped sweep builds one per
+    value: the same answers as serial solves."""
+    scene = _scene(nx=7, ny=7, layers=5, solver={"tol": 1e-11})
+    ks = np.array([0.3, 1.0, 3.0])
+    eqs = jl.sweep(scene, {"k_diagonal": ks})
+    assert list(eqs.status) == ["converged"] * 3
+    for i, k in enumerate(ks):
+        ref = jl.solve(scene, {"k_diagonal": k}, method="linear", precondition="none")
+        np.testing.assert_allclose(eqs.floor_reaction_z[i], ref.floor_reaction_z, rtol=0,
+                                   atol=1e-9 * np.abs(ref.floor_reaction_z).max())
