@@ -54,7 +54,8 @@ import numpy as np
 from .energy import _free_part, _pad_config, displacement_field
 from .lattice import cubic_blocks
 
-__all__ = ["Hierarchy", "hierarchy", "vcycle", "preconditioner", "check_supported"]
+__all__ = ["Hierarchy", "Level", "hierarchy", "vcycle", "preconditioner", "supports",
+           "coarsest_grid", "check_supported", "DEGREE", "MAX_COARSEST"]
 
 #: lower end of the smoother's Chebyshev interval [LOWER, 1] for D_1^-1 K (PyAMG's default)
 LOWER = 1.0 / 30.0
