@@ -58,16 +58,17 @@ def test_energy_gradient_hvp_match_autodiff_of_formula(name, gather):
     model, theta, x, v = _setup(name, gather)
     ref = lambda y: en._energy_formula(y, model, theta)
     new = lambda y: en.energy(y, model, theta)
-    E1, g1 = jax.value_and_grad(new)(x)
-    E0, g0 = jax.value_and_grad(ref)(x)
+    # (jitted: op-by-op dispatch of the stencil's many small ops is slow to compile)
+    E1, g1 = jax.jit(jax.value_and_grad(new))(x)
+    E0, g0 = jax.jit(jax.value_and_grad(ref))(x)
     np.testing.assert_allclose(E1, E0, rtol=1e-13)
     scale = float(jnp.max(jnp.abs(g0)))
     np.testing.assert_allclose(g1, g0, rtol=0, atol=1e-12 * scale)
-    hv1 = jax.jvp(jax.grad(new), (x,), (v,))[1]
-    hv0 = jax.jvp(jax.grad(ref), (x,), (v,))[1]
+    hv1 = jax.jit(lambda y: jax.jvp(jax.grad(new), (y,), (v,))[1])(x)
+    hv0 = jax.jit(lambda y: jax.jvp(jax.grad(ref), (y,), (v,))[1])(x)
     np.testing.assert_allclose(hv1, hv0, rtol=0, atol=1e-11 * float(jnp.max(jnp.abs(hv0))))
     # reverse-over-reverse agrees too
-    hr = jax.grad(lambda y: jnp.vdot(jax.grad(new)(y), v))(x)
+    hr = jax.jit(jax.grad(lambda y: jnp.vdot(jax.grad(new)(y), v)))(x)
     np.testing.assert_allclose(hr, hv0, rtol=0, atol=1e-11 * float(jnp.max(jnp.abs(hv0))))
 
 
@@ -153,7 +154,7 @@ def test_collapsed_bond_has_finite_derivatives():
     U[4] = (model.positions[1] - model.positions[4]) / model.disp_scale
     x = jnp.asarray(U.ravel()[model.free_dof])
     for m in (model, gather_form(model)):
-        E, g = en.energy_and_grad(x, m, theta)
-        hv = jax.jvp(lambda y, m=m: jax.grad(en.energy)(y, m, theta), (x,),
-                     (jnp.ones_like(x),))[1]
+        E, g = jax.jit(en.energy_and_grad)(x, m, theta)
+        hv = jax.jit(lambda y, m=m: jax.jvp(lambda z: jax.grad(en.energy)(z, m, theta), (y,),
+                                            (jnp.ones_like(y),))[1])(x)
         assert np.isfinite(E) and np.all(np.isfinite(g)) and np.all(np.isfinite(hv))
