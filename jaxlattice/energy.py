@@ -44,6 +44,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.custom_derivatives import SymbolicZero
 
+from .lattice import block_layers
 from .model import Model, bond_constants, external_force
 
 __all__ = ["displacement_field", "bond_extension", "energy", "energy_and_grad", "bond_forces",
@@ -205,7 +206,7 @@ def _stencil_springs(x: jax.Array, model: Model, theta: dict):
         if kb_all is not None:
             kb = kb_all[off:off + m].reshape(shape)
         else:
-            layer = np.minimum(np.arange(*ea[0]), np.arange(*eb[0]))
+            layer = block_layers(ea, eb)
             kb = (theta["k_family"][fam] / model.k_scale
                   * theta["layer_factors"][layer].reshape((-1,) + (1,) * (len(shape) - 1)))
         ke = kb * e

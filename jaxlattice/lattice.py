@@ -177,6 +177,11 @@ def cubic_blocks(nx: int, ny: int, layers: int) -> tuple:
     return tuple(out)
 
 
+def block_layers(ends_i: tuple, ends_j: tuple) -> np.ndarray:
+    """Layer (lower row) of each row of bonds of a stencil block, from its ends."""
+    return np.minimum(np.arange(*ends_i[0]), np.arange(*ends_j[0]))
+
+
 def _bonds_from_blocks(grid_shape, blocks) -> tuple[np.ndarray, np.ndarray]:
     idx = np.arange(int(np.prod(grid_shape))).reshape(grid_shape)
     bonds, family = [], []

@@ -52,7 +52,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .energy import _free_part, _pad_config, displacement_field
-from .lattice import cubic_blocks
+from .lattice import block_layers, cubic_blocks
 
 __all__ = ["Hierarchy", "Level", "hierarchy", "vcycle", "preconditioner", "supports",
            "coarsest_grid", "check_supported", "DEGREE", "MAX_COARSEST"]
@@ -228,7 +228,7 @@ def hierarchy(model, theta: dict, degree: tuple = DEGREE, coarse_dofs: int = 600
             kb = (theta["k_bond"][off:off + m] / k).reshape(shape)
             r = jnp.mean(kb, axis=(1, 2))
         else:
-            layer = np.minimum(np.arange(*ea[0]), np.arange(*eb[0]))
+            layer = block_layers(ea, eb)
             r = theta["k_family"][fam] / k * theta["layer_factors"][layer]
             kb = r.reshape(-1, 1, 1)
         kb0.append(kb.astype(dt))
@@ -256,7 +256,7 @@ def hierarchy(model, theta: dict, degree: tuple = DEGREE, coarse_dofs: int = 600
         cblocks = cubic_blocks(cgrid[2], cgrid[1], cgrid[0])
         new_rows = []
         for (_, ea, eb), r in zip(cblocks, rows, strict=True):
-            lay = np.minimum(np.arange(*ea[0]), np.arange(*eb[0]))
+            lay = block_layers(ea, eb)
             lo = np.minimum(2 * lay, r.shape[0] - 1)
             hi = np.minimum(2 * lay + 1, r.shape[0] - 1)
             new_rows.append(0.5 * (r[lo] + r[hi]))
