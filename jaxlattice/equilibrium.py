@@ -32,7 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import energy as en
-from . import multigrid, solvers
+from . import multigrid, solvers, sparse
 from .model import Model, build_model, resolve_params
 from .scene import Scene, load_scene
 from .solvers import (
@@ -451,6 +451,9 @@ def solve(scene, params: dict | None = None, **solver) -> Equilibrium:
         kw = entry.keywords if isinstance(entry, functools.partial) else {}
         # the model's arrays are put on the device once, not copied on every call
         _COMPILED[key] = (lower(model, theta, **kw).compile(), jax.device_put(model))
+        if cfg.method == "linear" or cfg.precondition == "factor":
+            # the per-lattice part of the host solve (pattern, ordering) belongs to set-up
+            sparse.prepare(model, theta)
         while len(_COMPILED) > 32:
             _COMPILED.pop(next(iter(_COMPILED)))
     t1 = time.perf_counter()

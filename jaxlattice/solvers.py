@@ -1,12 +1,12 @@
 """Minimisers and linear solvers for the scaled energy, each reporting a status.
 
-* :func:`lbfgs` -- L-BFGS in a jitted ``lax.while_loop``: compact-form directions (or, with
-  a preconditioner such as the factorised linear stiffness, the two-loop recursion around
-  it), the full step when it satisfies strong Wolfe, optax's zoom line search otherwise.
+* :func:`lbfgs` -- L-BFGS in a jitted ``lax.while_loop``: compact-form directions (around a
+  preconditioner such as the factorised linear stiffness where one is given), the full step
+  when it satisfies strong Wolfe, optax's zoom line search otherwise.
 * :func:`lbfgs_optax` -- ``optax.lbfgs`` (zoom line search) in a jitted ``lax.while_loop``.
 * :func:`conjugate_gradient` -- matrix-free (Jacobi-preconditioned) CG on a linear operator.
 * :func:`direct_solve` -- sparse direct solve of the assembled stiffness (CHOLMOD or SuperLU on
-  the host, through ``jax.pure_callback``; see :mod:`jaxlattice.sparse`): the exact linear
+  the host, through a Python callback; see :mod:`jaxlattice.sparse`): the exact linear
   path.
 
 The stopping rule is the same for all: the largest residual force on a free degree of
@@ -133,7 +133,11 @@ def lbfgs(fun, x0: jax.Array, tol: float, max_steps: int, precond=None, memory: 
     pair can be stored -- no curvature along the step -- ``H_0`` grows by the line search's
     step factor, so an unbounded energy is reported ``diverged``).
 
-    Each step tries the full step ``x + d`` (``d = -H_k g_k``) first and keeps it when it
+    The direction ``d = -H_k g_k`` comes from the compact representation of ``H_k`` (Byrd,
+    Nocedal & Schnabel 1994) around ``H_0``: one application of M per step, the rows
+    ``M y`` of the history taken from differences of successive ``M g``.
+
+    Each step tries the full step ``x + d`` first and keeps it when it
     satisfies the strong Wolfe conditions (``c1 = 1e-4``, ``c2 = 0.9``): one evaluation, no
     line-search bookkeeping. Otherwise optax's zoom line search (strong Wolfe, first guess
     1) finds the step. Pairs with ``s.y <= 1e-12 |s| |y|`` are not stored (``H_k`` stays
@@ -150,60 +154,49 @@ def lbfgs(fun, x0: jax.Array, tol: float, max_steps: int, precond=None, memory: 
     ls = optax.scale_by_zoom_linesearch(max_linesearch_steps=15, initial_guess_strategy="one")
     dt = x0.dtype
     vg = jax.value_and_grad(fun)
+    pre = precond is not None
 
-    def h0(q, gamma):
-        return gamma * q if precond is None else gamma * precond(q)
-
-    def two_loop(g, S, Y, rho, k, gamma):
-        def newest_first(i, c):
-            q, a = c
-            j = (k - 1 - i) % m
-            ai = rho[j] * jnp.vdot(S[j], q)
-            return q - ai * Y[j], a.at[j].set(ai)
-
-        q, a = jax.lax.fori_loop(0, m, newest_first, (g, jnp.zeros(m, dt)))
-        r = h0(q, gamma)
-
-        def oldest_first(i, r):
-            j = (k - m + i) % m
-            return r + S[j] * (a[j] - rho[j] * jnp.vdot(Y[j], r))
-
-        return jax.lax.fori_loop(0, m, oldest_first, r)
-
-    def compact(g, S, Y, SY, YY, k, gamma):
-        # Byrd, Nocedal & Schnabel (1994), eq. (2.6) with H_0 = gamma I, in chronological
-        # order (empty slots first; their S, Y rows are zero and decouple):
-        #   H g = gamma g + S^T u + gamma Y^T w,  w = -R^{-1} S g,
-        #   u = R^{-T} ((D + gamma Y Y^T) R^{-1} S g - gamma Y g),
+    def compact(g, Mg, S, Y, MY, SY, YMY, k, gamma):
+        # Byrd, Nocedal & Schnabel (1994), eq. (2.6) with H_0 = gamma M (M = I without a
+        # preconditioner), in chronological order (empty slots first; their rows are zero and
+        # decouple):
+        #   H g = gamma M g + S^T u - gamma (M Y)^T t,  t = R^{-1} S g,
+        #   u = R^{-T} ((D + gamma Y M Y^T) t - gamma (M Y) g),
         # R = triu(S Y^T), D = diag(S Y^T): seven matrix-vector products with the (m, n)
-        # history instead of 4m dependent dot/axpy passes
+        # history, one application of M (the rows M y come from differences of M g), instead
+        # of the two-loop recursion's 4m dependent dot/axpy passes
         idx = (k + jnp.arange(m)) % m
         empty = jnp.arange(m) < m - jnp.minimum(k, m)
-        a, b = (S @ g)[idx], (Y @ g)[idx]
-        SYc, YYc = SY[idx][:, idx], YY[idx][:, idx]
+        a, b = (S @ g)[idx], (MY @ g)[idx]
+        SYc, YYc = SY[idx][:, idx], YMY[idx][:, idx]
         R = jnp.triu(SYc) + jnp.diag(empty.astype(dt))
         t = jax.scipy.linalg.solve_triangular(R, a, lower=False)
         u = jax.scipy.linalg.solve_triangular(
             R, jnp.diag(SYc) * t + gamma * (YYc @ t) - gamma * b, trans="T", lower=False)
         us = jnp.zeros(m, dt).at[idx].set(u)
         ws = jnp.zeros(m, dt).at[idx].set(-t)
-        return gamma * g + us @ S + gamma * (ws @ Y)
-
-    def direction(g, S, Y, rho, SY, YY, k, gamma):
-        Hg = (compact(g, S, Y, SY, YY, k, gamma) if precond is None
-              else two_loop(g, S, Y, rho, k, gamma))
-        d = -Hg
-        # not a descent direction (round-off in the history): -gamma g, without M, so that M
-        # (a host solve, or a multigrid V-cycle compiled inline) appears once per step
-        return jnp.where(jnp.vdot(d, g) < 0, d, -gamma * g)
+        return gamma * Mg + us @ S + gamma * (ws @ MY)
 
     def cond(c):
-        x, v, g, S, Y, rho, SY, YY, k, gamma, it, res, stall, best, evals = c
+        x, v, g, Mg, S, Y, MY, SY, YMY, k, gamma, pend, it, res, stall, best, evals = c
         return _running(x, it, res, stall, tol, max_steps, stall_steps)
 
     def body(c):
-        x, v, g, S, Y, rho, SY, YY, k, gamma, it, res, stall, best, evals = c
-        d = direction(g, S, Y, rho, SY, YY, k, gamma)
+        x, v, g, Mg_prev, S, Y, MY, SY, YMY, k, gamma, pend, it, res, stall, best, evals = c
+        if pre:
+            # M appears once per step (a host solve, or a multigrid V-cycle compiled inline);
+            # the pair stored last step gets its row M y = M g - M g_prev now
+            Mg = precond(g)
+            slot = (k - 1) % m
+            my = Mg - Mg_prev
+            MY = MY.at[slot].set(jnp.where(pend, my, MY[slot]))
+            col = Y @ my
+            YMY = jnp.where(pend, YMY.at[slot, :].set(col).at[:, slot].set(col), YMY)
+        else:
+            Mg = g
+        d = -compact(g, Mg, S, Y, MY, SY, YMY, k, gamma)
+        # not a descent direction (round-off in the history): -gamma g
+        d = jnp.where(jnp.vdot(d, g) < 0, d, -gamma * g)
         gd = jnp.vdot(g, d)
         x1 = x + d
         v1, g1 = vg(x1)
@@ -225,37 +218,39 @@ def lbfgs(fun, x0: jax.Array, tol: float, max_steps: int, precond=None, memory: 
         # in-place updates of the history (a where over the whole buffer would copy it)
         S = S.at[slot].set(jnp.where(keep, s, S[slot]))
         Y = Y.at[slot].set(jnp.where(keep, y, Y[slot]))
-        rho = rho.at[slot].set(jnp.where(keep, 1.0 / jnp.where(keep, sy, 1.0), rho[slot]))
-        if precond is None:  # the compact form's small matrices, one row/column per pair
-            ys, sy_col, yy_col = Y @ s, S @ y, Y @ y
-            SY = jnp.where(keep, SY.at[slot, :].set(ys).at[:, slot].set(sy_col), SY)
-            YY = jnp.where(keep, YY.at[slot, :].set(yy_col).at[:, slot].set(yy_col), YY)
+        # the small matrices, one row/column per pair
+        ys, sy_col = Y @ s, S @ y
+        SY = jnp.where(keep, SY.at[slot, :].set(ys).at[:, slot].set(sy_col), SY)
+        if not pre:
+            yy_col = Y @ y
+            YMY = jnp.where(keep, YMY.at[slot, :].set(yy_col).at[:, slot].set(yy_col), YMY)
         # H_0's scale: s.y / y.y from the newest pair (no preconditioner); when no pair can
         # be stored (no curvature along d: a flat or unbounded direction) and the line search
         # went further than d, H_0 grows by that factor, so an unbounded energy is followed
         # geometrically and reported diverged instead of crawling to max_steps
         alpha = ns / jnp.maximum(jnp.linalg.norm(d), jnp.finfo(dt).tiny)
         grown = jnp.where(alpha > 1.0, gamma * alpha, gamma)
-        if precond is None:
-            gamma = jnp.where(keep, sy / jnp.where(keep, yy, 1.0), grown)
-        else:
+        if pre:
             gamma = jnp.where(keep, gamma, grown)
+        else:
+            gamma = jnp.where(keep, sy / jnp.where(keep, yy, 1.0), grown)
         k = k + keep.astype(k.dtype)
         res_new = jnp.max(jnp.abs(g_new))
         best, stall = _progress(best, stall, v_new, res_new)
         evals = evals + 1 + n_ls
-        return (x_new, v_new, g_new, S, Y, rho, SY, YY, k, gamma, it + 1, res_new, stall, best,
-                evals)
+        return (x_new, v_new, g_new, Mg, S, Y, MY if pre else Y, SY, YMY, k, gamma, keep,
+                it + 1, res_new, stall, best, evals)
 
     n = x0.shape[0]
     v0, g0 = vg(x0)
     zero = jnp.asarray(0, jnp.int32)
     res0 = jnp.max(jnp.abs(g0))
-    c = (x0, v0, g0, jnp.zeros((m, n), dt), jnp.zeros((m, n), dt), jnp.zeros(m, dt),
-         jnp.zeros((m, m), dt), jnp.zeros((m, m), dt), zero, jnp.asarray(1.0, dt), zero, res0,
+    hist = lambda: jnp.zeros((m, n), dt)
+    c = (x0, v0, g0, jnp.zeros_like(g0), hist(), hist(), hist(), jnp.zeros((m, m), dt),
+         jnp.zeros((m, m), dt), zero, jnp.asarray(1.0, dt), jnp.asarray(False), zero, res0,
          zero, (v0, res0), zero + 1)
     out = jax.lax.while_loop(cond, body, c)
-    x, it, res, stall, evals = out[0], out[10], out[11], out[12], out[14]
+    x, it, res, stall, evals = out[0], out[12], out[13], out[14], out[16]
     status = _final_status(res, x, it, max_steps, tol, stall >= stall_steps)
     return x, SolveInfo(status, it, res, evals)
 

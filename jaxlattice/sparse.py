@@ -1,5 +1,5 @@
 r"""The assembled linear stiffness on the host: sparsity pattern, assembly, factorisation and
-the direct solve that JAX code calls through ``jax.pure_callback``.
+the direct solve that JAX code calls on the host (a primitive lowered to a Python callback).
 
 The scaled linear stiffness on the free dofs is
 
@@ -18,13 +18,11 @@ on:
 
 A model built by :func:`jaxlattice.build_model` carries a static ``structure`` key under which
 its structural arrays are registered here, so the callback passes only the spring constants
-and the right-hand side (each callback operand costs ~40 us on the CPU); a model without one
-sends its structural arrays with every call.
+and the right-hand side; a model without one sends its structural arrays with every call.
 """
 
 from __future__ import annotations
 
-import functools
 import hashlib
 from collections import OrderedDict
 from typing import NamedTuple
@@ -32,11 +30,13 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.extend.core import Primitive
+from jax.interpreters import batching, mlir
 
 from .model import Model, bond_constants
 
 __all__ = ["Pattern", "pattern", "stiffness_matrix", "direct_solve", "register_structure",
-           "structure_key", "DIRECT_BACKEND"]
+           "structure_key", "prepare", "clear_caches", "DIRECT_BACKEND"]
 
 #: sparse direct factorisation: "auto" (CHOLMOD when scikit-sparse is installed, else
 #: SuperLU), "cholmod" or "superlu"
@@ -46,21 +46,32 @@ DIRECT_BACKEND = "auto"
 class Pattern(NamedTuple):
     """The linear stiffness's structure (see module docstring): the incidence ``A (B, n)``
     and its transpose (scipy CSR), the free-dof indices ``floor`` of the compliant floor's
-    springs, and ``symbolic``: a list holding CHOLMOD's analysis ``(indptr, indices,
-    factor)`` of the last pattern of K factorised (K's pattern can only shrink, where a
-    spring constant is exactly zero; a different pattern is analysed anew)."""
+    springs, ``n`` free dofs, ``kmap``: for lattices with at most :data:`MAP_MAX_ENTRIES`
+    incidence products, K's fixed CSC structure and the linear map from the constants to its
+    values (``(indptr, indices, M, diag)``: ``K.data = M @ kb``, ``diag`` the positions of
+    the diagonal entries; None above the limit, where K is assembled as ``A^T diag(kb) A``)
+    and ``symbolic``: a list holding CHOLMOD's analysis ``(indptr, indices, factor)`` of the
+    last pattern of K factorised (exact zeros are dropped from K, so its pattern can shrink
+    where a constant is zero or incidences cancel; a different pattern is analysed
+    anew)."""
 
     A: object  # scipy CSR (B, n)
     At: object  # scipy CSR (n, B)
     floor: np.ndarray
     n: int
     symbolic: list
+    kmap: tuple | None = None
+    template: list | None = None  # [nonzero mask, K] of the last matrix factorised (kmap only)
 
 
 _STRUCTURES: OrderedDict = OrderedDict()  # structure key -> structural arrays (numpy)
 _PATTERNS: OrderedDict = OrderedDict()  # pattern key -> Pattern
 _FACTORS: OrderedDict = OrderedDict()  # (pattern key, kb, kf) -> solve
 _MAX_STRUCTURES = 64
+#: the largest number of incidence products (sum over bonds of (nonzero dofs)^2, 16 per
+#: bond in 2D, 36 in 3D) for which the pattern keeps the map constants -> K values: 12 bytes
+#: each, assembly one sparse mat-vec (~30 us at 41x15 against ~300 us for the product)
+MAP_MAX_ENTRIES = 4_000_000
 
 
 def structure_key(ref_vec, bi, bj, free_dof, floor_free, n_particles: int) -> int:
@@ -83,6 +94,28 @@ def register_structure(ref_vec, ref_len, bi, bj, free_dof, floor_free, n_particl
     while len(_STRUCTURES) > _MAX_STRUCTURES:
         _STRUCTURES.popitem(last=False)
     return key
+
+
+def _value_map(cols, vals, ok, nf):
+    """K's CSC structure (every diagonal entry included) and the map ``M`` with
+    ``K.data = M @ kb``: bond b adds ``kb_b u_r u_c`` to entry (r, c) for every pair of its
+    nonzero incidences ``u`` (columns ``cols``)."""
+    import scipy.sparse as sp
+
+    B, q = cols.shape
+    pair = ok[:, :, None] & ok[:, None, :]
+    b, i, j = np.nonzero(pair)
+    r, c = cols[b, i], cols[b, j]
+    w = vals[b, i] * vals[b, j]
+    # the diagonal is always present (floor springs, shifts and empty rows land there)
+    d = np.arange(nf)
+    lin = np.concatenate([c * nf + r, d * nf + d])
+    uniq, inv = np.unique(lin, return_inverse=True)
+    rows, ccol = uniq % nf, uniq // nf
+    indptr = np.concatenate([[0], np.cumsum(np.bincount(ccol, minlength=nf))])
+    M = sp.csr_matrix((w, (inv[:len(w)], b)), shape=(len(uniq), B))
+    diag = inv[len(w):]
+    return indptr, rows.astype(np.int32), M, diag
 
 
 def pattern(ref_vec, ref_len, bi, bj, free_dof, floor_free, N, key: int | None = None
@@ -110,11 +143,31 @@ def pattern(ref_vec, ref_len, bi, bj, free_dof, floor_free, N, key: int | None =
     ok = (cols >= 0) & (vals != 0)  # exact zeros (axis-aligned bonds) add no fill
     indptr = np.concatenate([[0], np.cumsum(ok.sum(axis=1))])
     A = sp.csr_matrix((vals[ok], cols[ok], indptr), shape=(B, nf))
-    pat = Pattern(A, A.T.tocsr(), floor_free, nf, [])
+    counts = ok.sum(axis=1)
+    kmap = (_value_map(cols, vals, ok, nf) if int(np.sum(counts * counts)) <= MAP_MAX_ENTRIES
+            else None)
+    pat = Pattern(A, A.T.tocsr(), floor_free, nf, [], kmap, [])
     _PATTERNS[key] = pat
     while len(_PATTERNS) > 8:
         _PATTERNS.popitem(last=False)
     return pat
+
+
+def _mapped(pat: Pattern, kb: np.ndarray, kf: float, shift: float):
+    """K's values on the full mapped structure, the mask of its nonzeros and the structure
+    without the exact zeros (cancelling incidences, zero constants: the product form drops
+    them too; kept, they would only add fill)."""
+    indptr, indices, M, diag = pat.kmap
+    data = M @ kb
+    if len(pat.floor) and kf:
+        data[diag[pat.floor]] += kf
+    if shift:
+        data[diag] += shift
+    nz = data != 0
+    if nz.all():
+        return data, nz, indices, indptr
+    counts = np.add.reduceat(nz, indptr[:-1])  # every column holds its diagonal
+    return data, nz, indices[nz], np.concatenate([[0], np.cumsum(counts)])
 
 
 def stiffness_matrix(pat: Pattern, kb: np.ndarray, kf: float = 0.0, shift: float = 0.0):
@@ -122,7 +175,13 @@ def stiffness_matrix(pat: Pattern, kb: np.ndarray, kf: float = 0.0, shift: float
     ``A^T diag(kb) A + kf`` on the floor dofs ``+ shift I``."""
     import scipy.sparse as sp
 
-    K = pat.At @ sp.diags(np.asarray(kb, np.float64)) @ pat.A
+    kb = np.asarray(kb, np.float64)
+    if pat.kmap is not None:
+        data, nz, indices, indptr = _mapped(pat, kb, kf, shift)
+        K = sp.csc_matrix((data[nz], indices.copy(), indptr.copy()), shape=(pat.n, pat.n))
+        K.has_sorted_indices = True
+        return K
+    K = pat.At @ sp.diags(kb) @ pat.A
     diag = np.full(pat.n, float(shift))
     if len(pat.floor) and kf:
         diag[pat.floor] += kf
@@ -130,6 +189,22 @@ def stiffness_matrix(pat: Pattern, kb: np.ndarray, kf: float = 0.0, shift: float
         K = K + sp.diags(diag)
     K = K.tocsc()
     K.sort_indices()
+    return K
+
+
+def _stiffness_to_factorise(pat: Pattern, kb: np.ndarray, kf: float):
+    """:func:`stiffness_matrix` for a factorisation, which copies the values: with the same
+    zeros as last time, the new values are written into the last call's matrix (no new
+    scipy matrix, ~100 us at 41x15)."""
+    if pat.kmap is None:
+        return stiffness_matrix(pat, kb, kf)
+    data, nz, indices, indptr = _mapped(pat, kb, kf, 0.0)
+    last = pat.template
+    if last and np.array_equal(last[0], nz):
+        last[1].data[:] = data[nz]
+        return last[1]
+    K = stiffness_matrix(pat, kb, kf)
+    last[:] = [nz, K]
     return K
 
 
@@ -149,16 +224,22 @@ def _cholmod():
     return cholmod
 
 
+def _analysis(pat: Pattern, K, cholmod):
+    """CHOLMOD's symbolic analysis of K's pattern (cached on ``pat`` while K's pattern is
+    the same)."""
+    sym = pat.symbolic
+    if not (sym and np.array_equal(sym[0], K.indptr) and np.array_equal(sym[1], K.indices)):
+        sym[:] = [K.indptr.copy(), K.indices.copy(), cholmod.analyze(K)]
+    return sym[2]
+
+
 def factorise(pat: Pattern, K):
     """A solver ``b -> K^{-1} b`` for the SPD matrix K with ``pat``'s pattern: CHOLMOD (the
     symbolic analysis reused across calls) when scikit-sparse is installed, else SuperLU
     with a symmetric ordering."""
     cholmod = _cholmod()
     if cholmod is not None:
-        sym = pat.symbolic
-        if not (sym and np.array_equal(sym[0], K.indptr) and np.array_equal(sym[1], K.indices)):
-            sym[:] = [K.indptr.copy(), K.indices.copy(), cholmod.analyze(K)]
-        return sym[2].cholesky(K)
+        return _analysis(pat, K, cholmod).cholesky(K)
     from scipy.sparse.linalg import splu
 
     lu = splu(K, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
@@ -173,11 +254,27 @@ def factor(pat: Pattern, kb: np.ndarray, kf: float, key: int):
     if fkey in _FACTORS:
         _FACTORS.move_to_end(fkey)
         return _FACTORS[fkey]
-    solve = factorise(pat, stiffness_matrix(pat, kb, kf))
+    solve = factorise(pat, _stiffness_to_factorise(pat, kb, kf))
     _FACTORS[fkey] = solve
     while len(_FACTORS) > 4:
         _FACTORS.popitem(last=False)
     return solve
+
+
+def prepare(model: Model, theta: dict) -> None:
+    """Build the pattern of ``model`` (registered structure) and CHOLMOD's symbolic analysis
+    of its stiffness for the constants in ``theta`` (concrete arrays): the per-lattice part
+    of a direct solve, done once when a solve is compiled, so that a run pays only the
+    numeric factorisation (~0.4 ms instead of ~2 ms cold at 41x15)."""
+    if not (model.structure and model.structure in _STRUCTURES):
+        return
+    pat = pattern(*_STRUCTURES[model.structure], key=model.structure)
+    kb = np.asarray(bond_constants(model, theta) / model.k_scale, np.float64)
+    kf = float(theta["floor_stiffness"] / model.k_scale) if model.compliant else 0.0
+    K = _stiffness_to_factorise(pat, kb, kf)
+    cholmod = _cholmod()
+    if cholmod is not None:
+        _analysis(pat, K, cholmod)
 
 
 def clear_caches(patterns: bool = True) -> None:
@@ -207,6 +304,67 @@ def _solve_keyed(key, kbf, rhs):
     return _solve_arrays(*arrays, kb=kbf[:-1], kf=kbf[-1], rhs=rhs, key=key)
 
 
+def _host_solve(*args, key: int, N: int, nbatch: int):
+    """The host side of :func:`direct_solve` on numpy arrays: operands ``(kbf, rhs)`` for a
+    registered structure ``key``, else ``(ref_vec, ref_len, bond_i, bond_j, free_dof,
+    floor_free, kbf, rhs)``; ``kbf = [kb..., kf]``. ``nbatch`` leading axes of ``kbf`` and
+    ``rhs`` are a batch (vmap), solved one after the other."""
+    *struct, kbf, rhs = (np.asarray(a) for a in args)
+
+    def one(kbf, rhs):
+        if key:
+            return _solve_keyed(key, kbf, rhs)
+        return _solve_arrays(*struct, N, kb=kbf[:-1], kf=kbf[-1], rhs=rhs)
+
+    if not nbatch:
+        return one(kbf, rhs)
+    kb2, r2 = kbf.reshape(-1, kbf.shape[-1]), rhs.reshape(-1, rhs.shape[-1])
+    return np.stack([one(k, r) for k, r in zip(kb2, r2, strict=True)]).reshape(rhs.shape)
+
+
+# The host solve as a primitive whose CPU lowering calls Python directly (XLA hands it numpy
+# views): ~25 us per call against ~80 us for jax.pure_callback, which puts its operands on a
+# device and back (two calls per L-BFGS solve on the paper's lattice, where a whole
+# equilibrium takes ~1 ms). Inside sharded (SPMD) computations the lowering is
+# jax.pure_callback's, with its sharding rules.
+_host_solve_p = Primitive("jaxlattice_host_solve")
+_host_solve_p.def_impl(lambda *a, **p: jnp.asarray(_host_solve(*a, **p)))
+_host_solve_p.def_abstract_eval(lambda *a, **p: jax.core.ShapedArray(a[-1].shape, a[-1].dtype))
+
+
+def _host_solve_lowering(ctx, *args, **params):
+    out_aval = ctx.avals_out[0]
+
+    def callback(*a):
+        return (np.asarray(_host_solve(*a, **params), out_aval.dtype),)
+
+    if getattr(ctx.module_context.axis_context, "num_devices", 0) == 1:
+        res, _, _ = mlir.emit_python_callback(ctx, callback, None, list(args), ctx.avals_in,
+                                              ctx.avals_out, has_side_effect=False,
+                                              returns_token=False)
+        return res
+    out = jax.ShapeDtypeStruct(out_aval.shape, out_aval.dtype)
+    return mlir.lower_fun(lambda *a: jax.pure_callback(lambda *b: callback(*b)[0], out, *a),
+                          multiple_results=False)(ctx, *args)
+
+
+def _host_solve_batch(args, dims, **params):
+    *struct, kbf, rhs = args
+    *sdims, kdim, rdim = dims
+    if any(d is not None for d in sdims):
+        raise NotImplementedError("direct_solve: vmapping over the lattice structure")
+    size = kbf.shape[kdim] if kdim is not None else rhs.shape[rdim]
+    lead = lambda x, d: (jnp.moveaxis(x, d, 0) if d is not None
+                         else jnp.broadcast_to(x, (size, *x.shape)))
+    out = _host_solve_p.bind(*struct, lead(kbf, kdim), lead(rhs, rdim),
+                             **{**params, "nbatch": params["nbatch"] + 1})
+    return out, 0
+
+
+mlir.register_lowering(_host_solve_p, _host_solve_lowering, platform="cpu", cacheable=False)
+batching.primitive_batchers[_host_solve_p] = _host_solve_batch
+
+
 def direct_solve(model: Model, theta: dict, rhs: jax.Array) -> jax.Array:
     """Solve ``K x = rhs`` with the assembled scaled linear stiffness K (free dofs), by a
     sparse direct factorisation on the host (not differentiable by itself; the equilibrium
@@ -215,15 +373,11 @@ def direct_solve(model: Model, theta: dict, rhs: jax.Array) -> jax.Array:
     kb = jax.lax.stop_gradient(bond_constants(model, theta) / model.k_scale)
     kf = (jax.lax.stop_gradient(theta["floor_stiffness"]) / model.k_scale if model.compliant
           else jnp.zeros((), kb.dtype))
-    out = jax.ShapeDtypeStruct(rhs.shape, rhs.dtype)
+    kbf = jnp.concatenate([kb, jnp.reshape(kf, (1,)).astype(kb.dtype)])
     rhs = jax.lax.stop_gradient(rhs)
     if model.structure and model.structure in _STRUCTURES:
-        kbf = jnp.concatenate([kb, jnp.reshape(kf, (1,)).astype(kb.dtype)])
-        return jax.pure_callback(functools.partial(_solve_keyed, model.structure), out, kbf,
-                                 rhs, vmap_method="sequential")
-    cb = functools.partial(_solve_arrays, N=model.n_particles)
-    return jax.pure_callback(
-        lambda rv, rl, bi, bj, fd, ff, kb, kf, b: cb(rv, rl, bi, bj, fd, ff, kb=kb, kf=kf,
-                                                     rhs=b),
-        out, model.ref_vec, model.ref_len, model.bond_i, model.bond_j, model.free_dof,
-        model.floor_free, kb, kf, rhs, vmap_method="sequential")
+        return _host_solve_p.bind(kbf, rhs, key=int(model.structure), N=model.n_particles,
+                                  nbatch=0)
+    return _host_solve_p.bind(model.ref_vec, model.ref_len, model.bond_i, model.bond_j,
+                              model.free_dof, model.floor_free, kbf, rhs, key=0,
+                              N=model.n_particles, nbatch=0)

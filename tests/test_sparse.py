@@ -3,6 +3,7 @@ analysis across spring constants, and a pattern that changes when a constant is 
 each checked against the independent one-bond-at-a-time assembly of conftest."""
 
 import dataclasses
+import importlib
 
 import jax
 import jax.numpy as jnp
@@ -104,3 +105,88 @@ def test_direct_backend_validated(monkeypatch):
     model, _ = jl.build_model(_scene())
     with pytest.raises(Exception, match="DIRECT_BACKEND"):
         _solve(model, resolve_params(_scene(), None, model))
+
+
+def test_mapped_assembly_matches_product(monkeypatch):
+    """The value map (K.data = M kb) against the product A^T diag(kb) A, with a compliant
+    floor, a shift and zero constants (their exact zeros dropped by both)."""
+    scene = jl.load_scene({"lattice": {"kind": "triangular", "width": 9, "layers": 5},
+                           "boundary": {"floor": "compliant", "floor_stiffness": 3.0},
+                           "solver": {"method": "linear"}})
+    model, _ = jl.build_model(scene)
+    arrays = sparse._STRUCTURES[model.structure]
+    rng = np.random.default_rng(3)
+    kb = rng.uniform(0.5, 2.0, model.bond_i.shape[0])
+    kb[::7] = 0.0
+    sparse.clear_caches()
+    mapped = sparse.pattern(*arrays)
+    assert mapped.kmap is not None
+    monkeypatch.setattr(sparse, "MAP_MAX_ENTRIES", 0)
+    sparse.clear_caches()
+    product = sparse.pattern(*arrays)
+    assert product.kmap is None
+    for kf, shift in ((0.0, 0.0), (2.5, 0.0), (2.5, 1e-3)):
+        Km = sparse.stiffness_matrix(mapped, kb, kf, shift)
+        Kp = sparse.stiffness_matrix(product, kb, kf, shift)
+        assert Km.has_sorted_indices and Km.nnz == Kp.nnz
+        np.testing.assert_array_equal(Km.indptr, Kp.indptr)
+        np.testing.assert_array_equal(Km.indices, Kp.indices)
+        np.testing.assert_allclose(Km.data, Kp.data, rtol=1e-14, atol=1e-15)
+    sparse.clear_caches()
+
+
+def _sweep_scene(method, precondition=None):
+    solver = {"method": method, "tol": 1e-10}
+    if precondition:
+        solver["precondition"] = precondition
+    return jl.load_scene({"lattice": {"kind": "triangular", "width": 9, "layers": 5},
+                          "springs": {"linear": method == "linear"},
+                          "load": {"force": 1e-2}, "solver": solver})
+
+
+@pytest.mark.parametrize("method,precondition", [("linear", None), ("lbfgs", "factor")])
+def test_host_solve_under_vmap_matches_serial(method, precondition):
+    """The host solve's batching rule: a vmapped (and a doubly vmapped) sweep over k_oblique
+    equals the serial solves; eager (unjitted) calls work too."""
+    scene = _sweep_scene(method, precondition)
+    ks = jnp.array([[0.5, 1.0, 2.0], [4.0, 0.25, 1.5]])
+    R = lambda k: jl.equilibrium(scene, {"k_oblique": k}).floor_reaction_z
+    serial = np.array([[np.asarray(jl.solve(scene, {"k_oblique": float(k)}).floor_reaction_z)
+                        for k in row] for row in ks])
+    one = np.asarray(jax.jit(jax.vmap(R))(ks[0]))
+    two = np.asarray(jax.jit(jax.vmap(jax.vmap(R)))(ks))
+    np.testing.assert_allclose(one, serial[0], rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(two, serial, rtol=1e-9, atol=1e-12)
+    # eager: the primitive's impl, keyed and with the structural arrays
+    model, _ = jl.build_model(scene)
+    theta = resolve_params(scene, None, model)
+    b = external_force(model, theta)[model.free_dof]
+    keyed = np.asarray(sparse.direct_solve(model, theta, b))
+    plain = np.asarray(sparse.direct_solve(dataclasses.replace(model, structure=0), theta, b))
+    np.testing.assert_allclose(keyed, _reference_x(scene, model,
+                                                   bond_constants(model, theta)),
+                               rtol=1e-11, atol=1e-12)
+    np.testing.assert_allclose(plain, keyed, rtol=1e-13, atol=1e-14)
+
+
+def test_solve_prepares_pattern_at_compile():
+    """jl.solve builds the pattern and its symbolic analysis while compiling (counted in
+    the compile time), so a timed run pays only the numeric factorisation."""
+    pytest.importorskip("sksparse.cholmod")
+    scene = jl.load_scene({"lattice": {"kind": "triangular", "width": 11, "layers": 6},
+                           "load": {"force": 1e-3}, "springs": {"linear": False},
+                           "solver": {"method": "lbfgs", "precondition": "factor",
+                                      "tol": 1e-9}})
+    model, _ = jl.build_model(scene)
+    sparse.clear_caches()
+    importlib.import_module("jaxlattice.equilibrium")._COMPILED.clear()  # compile anew
+    jl.solve(scene)
+    pat = sparse._PATTERNS[model.structure]
+    analysis = pat.symbolic[2]
+    sparse.clear_caches(patterns=False)
+    eq = jl.solve(scene)
+    assert eq.status == "converged"
+    assert sparse._PATTERNS[model.structure].symbolic[2] is analysis  # not analysed again
+    K = sparse.stiffness_matrix(pat, np.asarray(bond_constants(model, resolve_params(
+        scene, None, model))) / model.k_scale)
+    np.testing.assert_array_equal(pat.symbolic[0], K.indptr)
