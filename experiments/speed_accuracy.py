@@ -386,16 +386,20 @@ def worker_lib(size, lattice, ref_path, repeat, long_run, cap, group):
                "error": prof.error(R, "full" if full else "linear")}
         if full:
             row["error_vs_linear"] = prof.error(R, "linear")
-        if e.get("method") == "linear" and e.get("dtype", "float64") == "float64":
-            # the same solve with the sparsity pattern cached (a fit step) and with the
-            # factorisation cached too (the same scene solved again)
+        host = e.get("method") == "linear" or e.get("precondition") == "factor"
+        if host and e.get("dtype", "float64") == "float64" and first <= long_run:
+            # the same solve with the per-lattice set-up kept (pattern and ordering: what
+            # jl.solve builds while compiling; a fit step, or a sweep), the numeric
+            # factorisation in every run -- the counterpart of LAMMPS's run time, which
+            # excludes its read_data and fixes
             def pattern_only(scene=scene):
                 sparse.clear_caches(patterns=False)
                 return jl.solve(scene).timings["solve"]
 
-            if first <= long_run:
-                row["time_pattern_cached"] = _timed_runs(pattern_only, repeat, long_run,
-                                                         pattern_only())[0]
+            row["time_pattern_cached"] = _timed_runs(pattern_only, repeat, long_run,
+                                                     pattern_only())[0]
+        if e.get("method") == "linear" and e.get("dtype", "float64") == "float64":
+            # and with the factorisation cached too (the same scene solved again)
             jl.solve(scene)
             row["time_factor_cached"] = _timed_runs(
                 lambda scene=scene: jl.solve(scene).timings["solve"], repeat, long_run,
@@ -885,18 +889,27 @@ def analyse(rows, sizes, first_calls) -> dict:
                        "jax-md FIRE full springs", "LAMMPS minimize cg (full springs)"):
             t_ok, t_int = interpolated_time(by(size, solver))
             eqa[solver] = {"first_measured": t_ok, "interpolated": t_int}
+        for solver in ("lbfgs factor", "lbfgs factor full springs"):
+            # the same rows timed with the per-lattice set-up (pattern, ordering) kept
+            kept = [{**r, "time": r["time_pattern_cached"]} for r in by(size, solver)
+                    if r.get("time_pattern_cached") is not None]
+            t_ok, t_int = interpolated_time(kept)
+            eqa[solver + " (set-up kept)"] = {"first_measured": t_ok, "interpolated": t_int}
         ref = {"plain": (eqa["lbfgs"]["interpolated"],
                          eqa["lbfgs full springs"]["interpolated"]),
                "factor": (eqa["lbfgs factor"]["interpolated"],
                           eqa["lbfgs factor full springs"]["interpolated"]),
                "multigrid": (eqa["lbfgs multigrid"]["interpolated"],
-                             eqa["lbfgs multigrid full springs"]["interpolated"])}
+                             eqa["lbfgs multigrid full springs"]["interpolated"]),
+               "kept": (eqa["lbfgs factor (set-up kept)"]["interpolated"],
+                        eqa["lbfgs factor full springs (set-up kept)"]["interpolated"])}
         for solver, full in (("jax-md FIRE", 0), ("scipy L-BFGS-B", 0),
                              ("jax-md FIRE full springs", 1),
                              ("LAMMPS minimize cg (full springs)", 1)):
             t = eqa[solver]["interpolated"]
             for key, name in (("plain", "speedup_of_lbfgs"), ("factor", "speedup_of_factor"),
-                              ("multigrid", "speedup_of_multigrid")):
+                              ("multigrid", "speedup_of_multigrid"),
+                              ("kept", "speedup_of_factor_kept")):
                 r = ref[key][full]
                 eqa[solver][name] = t / r if (t and r) else None
         out["equal_accuracy"].append(eqa)
@@ -993,7 +1006,8 @@ def _fmt_t(t):
 
 def markdown(rows, sizes, analysis, first_calls, notes) -> str:
     cols = [("solver", "solver", ""), ("tol", "tol", ".0e"), ("compile", "compile (s)", ".2f"),
-            ("time", "run median (s)", ".4g"), ("runs", "runs", "d"),
+            ("time", "run median (s)", ".4g"),
+            ("time_pattern_cached", "set-up kept (s)", ".4g"), ("runs", "runs", "d"),
             ("iterations", "iter.", "d"), ("status", "status", ""),
             ("error", "floor-profile error", ".1e"), ("error_vs_linear", "vs linear ref", ".1e"),
             ("peak_rss_mb", "peak RSS (MB)", ".0f")]
@@ -1002,7 +1016,10 @@ def markdown(rows, sizes, analysis, first_calls, notes) -> str:
              "assembly + CHOLMOD solve (float64). Full-spring rows (load 1e-3, per unit load) "
              "are compared with the converged full-spring solution, and with the linear "
              "reference in 'vs linear ref'. Run time excludes compilation (JAX) or set-up "
-             "(LAMMPS: read_data, fixes); 'runs' = number of timed runs (1 when one run took "
+             "(LAMMPS: read_data, fixes); the library's host solves (linear, L-BFGS factor) "
+             "run cold: sparsity pattern, ordering and factorisation in every run, and in "
+             "'set-up kept' with the pattern and ordering kept (built once per lattice, "
+             "while compiling). 'runs' = number of timed runs (1 when one run took "
              "longer than the long-run threshold). Peak RSS: the subprocess that ran the "
              "solver's ladder.", ""]
     parts += [f"- {n}" for n in notes] + [""]
@@ -1033,7 +1050,12 @@ def markdown(rows, sizes, analysis, first_calls, notes) -> str:
                  "\"factor\"`, factorisation included in every timed run); 'peer / L-BFGS "
                  "multigrid' = against L-BFGS with the multigrid V-cycle as H_0 (3D only, "
                  "`precondition = \"multigrid\"`, memory 3, hierarchy built in every timed "
-                 "run); the target asks for >= 3.\n")
+                 "run); 'peer / L-BFGS factor, set-up kept' = against the same L-BFGS "
+                 "factor rows timed with the per-lattice set-up kept (sparsity pattern and "
+                 "fill-reducing ordering, which `jl.solve` builds while compiling; the numeric "
+                 "factorisation stays in every run), the counterpart of the peers' run "
+                 "times, which exclude compilation (jax-md) and read_data, bonds and fixes "
+                 "(LAMMPS); the target asks for >= 3.\n")
     eq_rows = []
     for e in analysis["equal_accuracy"]:
         for solver, v in e.items():
@@ -1042,12 +1064,15 @@ def markdown(rows, sizes, analysis, first_calls, notes) -> str:
             eq_rows.append({"size": e["size"], "solver": solver,
                             "t": f"{_fmt_t(v['interpolated'])} [{_fmt_t(v['first_measured'])}]",
                             "x": v.get("speedup_of_lbfgs"), "xf": v.get("speedup_of_factor"),
-                            "xm": v.get("speedup_of_multigrid")})
+                            "xm": v.get("speedup_of_multigrid"),
+                            "xk": v.get("speedup_of_factor_kept")})
     parts.append(_bench.md_table(eq_rows, [("size", "size", ""), ("solver", "solver", ""),
                                            ("t", "time to 1e-6 (s)", ""),
                                            ("x", "peer / L-BFGS", ".2f"),
                                            ("xf", "peer / L-BFGS factor", ".2f"),
-                                           ("xm", "peer / L-BFGS multigrid", ".2f")]))
+                                           ("xm", "peer / L-BFGS multigrid", ".2f"),
+                                           ("xk", "peer / L-BFGS factor, set-up kept",
+                                            ".2f")]))
     parts.append("\n## Target: linear scenes, 1e-8 floor accuracy within 2x the scipy sparse "
                  "direct solve (assembly included)\n")
     trow = []
