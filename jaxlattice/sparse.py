@@ -46,22 +46,33 @@ DIRECT_BACKEND = "auto"
 class Pattern(NamedTuple):
     """The linear stiffness's structure (see module docstring): the incidence ``A (B, n)``
     and its transpose (scipy CSR), the free-dof indices ``floor`` of the compliant floor's
-    springs, ``n`` free dofs, ``kmap``: for lattices with at most :data:`MAP_MAX_ENTRIES`
-    incidence products, K's fixed CSC structure and the linear map from the constants to its
-    values (``(indptr, indices, M, diag)``: ``K.data = M @ kb``, ``diag`` the positions of
-    the diagonal entries; None above the limit, where K is assembled as ``A^T diag(kb) A``)
-    and ``symbolic``: a list holding CHOLMOD's analysis ``(indptr, indices, factor)`` of the
-    last pattern of K factorised (exact zeros are dropped from K, so its pattern can shrink
-    where a constant is zero or incidences cancel; a different pattern is analysed
-    anew)."""
+    springs, ``n`` free dofs, and ``cache``, a dict of what is built from them on demand:
+
+    * ``symbolic`` (:attr:`symbolic`): CHOLMOD's analysis ``(indptr, indices, factor)`` of
+      the last pattern of K factorised (exact zeros are dropped from K, so its pattern can
+      shrink where a constant is zero or incidences cancel; a different pattern is analysed
+      anew);
+    * ``kmap`` (:attr:`kmap`): K's fixed CSC structure and the linear map from the constants
+      to its values, ``(indptr, indices, M, diag)`` with ``K.data = M @ kb`` and ``diag``
+      the positions of the diagonal entries. Built (up to :data:`MAP_MAX_ENTRIES`) when a
+      pattern is assembled a second time, or by :func:`prepare`: it costs ~10 product
+      assemblies to build and makes each later one 2-8x cheaper (41x15: ~40 us against
+      ~300 us). Without it K is assembled as ``A^T diag(kb) A``.
+    """
 
     A: object  # scipy CSR (B, n)
     At: object  # scipy CSR (n, B)
     floor: np.ndarray
     n: int
-    symbolic: list
-    kmap: tuple | None = None
-    template: list | None = None  # [nonzero mask, K] of the last matrix factorised (kmap only)
+    cache: dict
+
+    @property
+    def symbolic(self) -> list:
+        return self.cache["symbolic"]
+
+    @property
+    def kmap(self) -> tuple | None:
+        return self.cache["kmap"]
 
 
 _STRUCTURES: OrderedDict = OrderedDict()  # structure key -> structural arrays (numpy)
@@ -69,8 +80,8 @@ _PATTERNS: OrderedDict = OrderedDict()  # pattern key -> Pattern
 _FACTORS: OrderedDict = OrderedDict()  # (pattern key, kb, kf) -> solve
 _MAX_STRUCTURES = 64
 #: the largest number of incidence products (sum over bonds of (nonzero dofs)^2, 16 per
-#: bond in 2D, 36 in 3D) for which the pattern keeps the map constants -> K values: 12 bytes
-#: each, assembly one sparse mat-vec (~30 us at 41x15 against ~300 us for the product)
+#: bond in 2D, 36 in 3D) for which a pattern builds the map constants -> K values (12 bytes
+#: each; see :class:`Pattern`)
 MAP_MAX_ENTRIES = 4_000_000
 
 
@@ -143,14 +154,26 @@ def pattern(ref_vec, ref_len, bi, bj, free_dof, floor_free, N, key: int | None =
     ok = (cols >= 0) & (vals != 0)  # exact zeros (axis-aligned bonds) add no fill
     indptr = np.concatenate([[0], np.cumsum(ok.sum(axis=1))])
     A = sp.csr_matrix((vals[ok], cols[ok], indptr), shape=(B, nf))
-    counts = ok.sum(axis=1)
-    kmap = (_value_map(cols, vals, ok, nf) if int(np.sum(counts * counts)) <= MAP_MAX_ENTRIES
-            else None)
-    pat = Pattern(A, A.T.tocsr(), floor_free, nf, [], kmap, [])
+    cache = {"symbolic": [], "kmap": None, "template": [], "assembled": 0,
+             "incidence": (cols, vals, ok)}
+    pat = Pattern(A, A.T.tocsr(), floor_free, nf, cache)
     _PATTERNS[key] = pat
     while len(_PATTERNS) > 8:
         _PATTERNS.popitem(last=False)
     return pat
+
+
+def _build_map(pat: Pattern) -> bool:
+    """Build ``pat``'s value map (see :class:`Pattern`) unless it is above the size limit;
+    whether it has one."""
+    c = pat.cache
+    if c["kmap"] is None and c["incidence"] is not None:
+        cols, vals, ok = c["incidence"]
+        counts = ok.sum(axis=1)
+        if int(np.sum(counts * counts)) <= MAP_MAX_ENTRIES:
+            c["kmap"] = _value_map(cols, vals, ok, pat.n)
+        c["incidence"] = None  # built, or too large: not tried again
+    return c["kmap"] is not None
 
 
 def _mapped(pat: Pattern, kb: np.ndarray, kf: float, shift: float):
@@ -196,10 +219,11 @@ def _stiffness_to_factorise(pat: Pattern, kb: np.ndarray, kf: float):
     """:func:`stiffness_matrix` for a factorisation, which copies the values: with the same
     zeros as last time, the new values are written into the last call's matrix (no new
     scipy matrix, ~100 us at 41x15)."""
-    if pat.kmap is None:
+    pat.cache["assembled"] += 1
+    if pat.kmap is None and not (pat.cache["assembled"] >= 2 and _build_map(pat)):
         return stiffness_matrix(pat, kb, kf)
     data, nz, indices, indptr = _mapped(pat, kb, kf, 0.0)
-    last = pat.template
+    last = pat.cache["template"]
     if last and np.array_equal(last[0], nz):
         last[1].data[:] = data[nz]
         return last[1]
@@ -269,6 +293,7 @@ def prepare(model: Model, theta: dict) -> None:
     if not (model.structure and model.structure in _STRUCTURES):
         return
     pat = pattern(*_STRUCTURES[model.structure], key=model.structure)
+    _build_map(pat)
     kb = np.asarray(bond_constants(model, theta) / model.k_scale, np.float64)
     kf = float(theta["floor_stiffness"] / model.k_scale) if model.compliant else 0.0
     K = _stiffness_to_factorise(pat, kb, kf)

@@ -120,11 +120,12 @@ def test_mapped_assembly_matches_product(monkeypatch):
     kb[::7] = 0.0
     sparse.clear_caches()
     mapped = sparse.pattern(*arrays)
-    assert mapped.kmap is not None
+    assert mapped.kmap is None  # built on demand
+    assert sparse._build_map(mapped) and mapped.kmap is not None
     monkeypatch.setattr(sparse, "MAP_MAX_ENTRIES", 0)
     sparse.clear_caches()
     product = sparse.pattern(*arrays)
-    assert product.kmap is None
+    assert not sparse._build_map(product) and product.kmap is None
     for kf, shift in ((0.0, 0.0), (2.5, 0.0), (2.5, 1e-3)):
         Km = sparse.stiffness_matrix(mapped, kb, kf, shift)
         Kp = sparse.stiffness_matrix(product, kb, kf, shift)
@@ -133,6 +134,26 @@ def test_mapped_assembly_matches_product(monkeypatch):
         np.testing.assert_array_equal(Km.indices, Kp.indices)
         np.testing.assert_allclose(Km.data, Kp.data, rtol=1e-14, atol=1e-15)
     sparse.clear_caches()
+
+
+def test_value_map_built_on_second_assembly():
+    """A single cold solve assembles by the product (the map costs ~10 of them); the second
+    factorisation of the same pattern builds the map, and later ones write into the last
+    matrix -- each solution exact against the independent assembly."""
+    scene = _scene()
+    model, _ = jl.build_model(scene)
+    sparse.clear_caches()
+    rng = np.random.default_rng(5)
+    nb = model.bond_i.shape[0]
+    pat = None
+    for i in range(3):
+        kb = rng.uniform(0.5, 2.0, nb)
+        theta = resolve_params(scene, {"k_bond": kb}, model)
+        np.testing.assert_allclose(_solve(model, theta), _reference_x(scene, model, kb),
+                                   rtol=1e-10, atol=1e-12)
+        pat = sparse._PATTERNS[model.structure]
+        assert (pat.kmap is not None) == (i >= 1)
+    assert pat.cache["template"] and pat.cache["assembled"] == 3
 
 
 def _sweep_scene(method, precondition=None):
