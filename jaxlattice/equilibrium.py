@@ -265,12 +265,14 @@ def _run_minimiser(model: Model, theta: dict, cfg: SolverConfig):
 
         return lbfgs_jaxopt(lambda x, th: en.energy(x, model, th), x0, theta, cfg.tol,
                             cfg.max_steps, cfg.memory, cfg.adjoint_tol)
+    # an unstressed network at zero displacement: no spring force, energy 0, gradient -b
+    start = None if model.prestressed else (jnp.zeros((), dt), -b)
     if cfg.precondition == "factor":
         return lbfgs(lambda x: en.energy(x, model, theta), x0, cfg.tol, cfg.max_steps,
-                     lambda r: direct_solve(model, theta, r), cfg.memory)
+                     lambda r: direct_solve(model, theta, r), cfg.memory, start=start)
     if cfg.precondition == "multigrid":
         return lbfgs(lambda x: en.energy(x, model, theta), x0, cfg.tol, cfg.max_steps,
-                     multigrid.preconditioner(model, theta), cfg.memory)
+                     multigrid.preconditioner(model, theta), cfg.memory, start=start)
     if cfg.precondition == "jacobi":
         D = 1.0 / jnp.sqrt(stiffness_diagonal(model, theta))
         fun = lambda y: en.energy(D * y, model, theta)
@@ -283,7 +285,7 @@ def _run_minimiser(model: Model, theta: dict, cfg: SolverConfig):
     if solvers.LBFGS_ENGINE != "compact":
         raise ValueError(f"solvers.LBFGS_ENGINE must be 'compact' or 'optax.lbfgs', got "
                          f"{solvers.LBFGS_ENGINE!r}")
-    return lbfgs(fun, x0, cfg.tol, cfg.max_steps, None, cfg.memory)
+    return lbfgs(fun, x0, cfg.tol, cfg.max_steps, None, cfg.memory, start=start)
 
 
 def _hvp(model: Model, theta: dict, x: jax.Array):
@@ -447,10 +449,10 @@ def solve(scene, params: dict | None = None, **solver) -> Equilibrium:
     t0 = time.perf_counter()
     if key not in _COMPILED:
         entry = _entry(scene, cfg)
-        lower = entry.func.lower if isinstance(entry, functools.partial) else entry.lower
-        kw = entry.keywords if isinstance(entry, functools.partial) else {}
-        # the model's arrays are put on the device once, not copied on every call
-        _COMPILED[key] = (lower(model, theta, **kw).compile(), jax.device_put(model))
+        # the result leaves the model out (its ~20 arrays would be copied out of the
+        # executable on every call) and gets the model put on the device once instead
+        stripped = jax.jit(lambda m, t: dataclasses.replace(entry(m, t), model=None))
+        _COMPILED[key] = (stripped.lower(model, theta).compile(), jax.device_put(model))
         if cfg.method == "linear" or cfg.precondition == "factor":
             # the per-lattice part of the host solve (pattern, ordering) belongs to set-up
             sparse.prepare(model, theta)
@@ -461,4 +463,5 @@ def solve(scene, params: dict | None = None, **solver) -> Equilibrium:
     eq = compiled(device_model, theta)
     jax.block_until_ready(eq)
     t2 = time.perf_counter()
-    return dataclasses.replace(eq, timing=(("compile", t1 - t0), ("solve", t2 - t1)))
+    return dataclasses.replace(eq, model=device_model,
+                               timing=(("compile", t1 - t0), ("solve", t2 - t1)))

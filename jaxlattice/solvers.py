@@ -126,7 +126,7 @@ def lbfgs_optax(fun, x0: jax.Array, tol: float, max_steps: int, memory: int = 10
 
 
 def lbfgs(fun, x0: jax.Array, tol: float, max_steps: int, precond=None, memory: int = 10,
-          stall_steps: int = 50) -> tuple[jax.Array, SolveInfo]:
+          stall_steps: int = 50, start=None) -> tuple[jax.Array, SolveInfo]:
     r"""Minimise ``fun`` by L-BFGS (Nocedal & Wright, Alg. 7.4/7.5) with the initial inverse
     Hessian ``H_0 = M`` (``precond``: a symmetric positive-definite linear map ``r -> M r``)
     or, without one, ``H_0 = gamma I``, ``gamma = s.y / y.y`` of the newest pair (where no
@@ -148,7 +148,9 @@ def lbfgs(fun, x0: jax.Array, tol: float, max_steps: int, precond=None, memory: 
     ``H^{-1} - M``.
 
     Stops as :func:`lbfgs_optax` (``max|grad| <= tol``, ``max_steps``, non-finite, diverged,
-    stalled after ``stall_steps`` steps without progress).
+    stalled after ``stall_steps`` steps without progress). ``start``: the value and gradient
+    of ``fun`` at ``x0`` when the caller knows them (an unstressed network at zero
+    displacement: 0 and minus the load), saving one evaluation.
     """
     m = int(memory)
     ls = optax.scale_by_zoom_linesearch(max_linesearch_steps=15, initial_guess_strategy="one")
@@ -242,7 +244,7 @@ def lbfgs(fun, x0: jax.Array, tol: float, max_steps: int, precond=None, memory: 
                 it + 1, res_new, stall, best, evals)
 
     n = x0.shape[0]
-    v0, g0 = vg(x0)
+    v0, g0 = vg(x0) if start is None else start
     zero = jnp.asarray(0, jnp.int32)
     res0 = jnp.max(jnp.abs(g0))
     hist = lambda: jnp.zeros((m, n), dt)

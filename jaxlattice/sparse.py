@@ -176,21 +176,31 @@ def _build_map(pat: Pattern) -> bool:
     return c["kmap"] is not None
 
 
-def _mapped(pat: Pattern, kb: np.ndarray, kf: float, shift: float):
-    """K's values on the full mapped structure, the mask of its nonzeros and the structure
-    without the exact zeros (cancelling incidences, zero constants: the product form drops
-    them too; kept, they would only add fill)."""
+def _mapped_values(pat: Pattern, kb: np.ndarray, kf: float, shift: float):
+    """K's values on the mapped structure (:attr:`Pattern.kmap`) and the mask of the
+    nonzeros."""
     indptr, indices, M, diag = pat.kmap
     data = M @ kb
     if len(pat.floor) and kf:
         data[diag[pat.floor]] += kf
     if shift:
         data[diag] += shift
-    nz = data != 0
-    if nz.all():
-        return data, nz, indices, indptr
-    counts = np.add.reduceat(nz, indptr[:-1])  # every column holds its diagonal
-    return data, nz, indices[nz], np.concatenate([[0], np.cumsum(counts)])
+    return data, data != 0
+
+
+def _mapped_matrix(pat: Pattern, data, nz):
+    """The CSC matrix of the mapped values without their exact zeros (cancelling
+    incidences, zero constants: the product form drops them too; kept, they would only add
+    fill)."""
+    import scipy.sparse as sp
+
+    indptr, indices = pat.kmap[:2]
+    if not nz.all():
+        counts = np.add.reduceat(nz, indptr[:-1])  # every column holds its diagonal
+        indices, indptr = indices[nz], np.concatenate([[0], np.cumsum(counts)])
+    K = sp.csc_matrix((data[nz], indices.copy(), indptr.copy()), shape=(pat.n, pat.n))
+    K.has_sorted_indices = True
+    return K
 
 
 def stiffness_matrix(pat: Pattern, kb: np.ndarray, kf: float = 0.0, shift: float = 0.0):
@@ -200,10 +210,7 @@ def stiffness_matrix(pat: Pattern, kb: np.ndarray, kf: float = 0.0, shift: float
 
     kb = np.asarray(kb, np.float64)
     if pat.kmap is not None:
-        data, nz, indices, indptr = _mapped(pat, kb, kf, shift)
-        K = sp.csc_matrix((data[nz], indices.copy(), indptr.copy()), shape=(pat.n, pat.n))
-        K.has_sorted_indices = True
-        return K
+        return _mapped_matrix(pat, *_mapped_values(pat, kb, kf, shift))
     K = pat.At @ sp.diags(kb) @ pat.A
     diag = np.full(pat.n, float(shift))
     if len(pat.floor) and kf:
@@ -218,16 +225,16 @@ def stiffness_matrix(pat: Pattern, kb: np.ndarray, kf: float = 0.0, shift: float
 def _stiffness_to_factorise(pat: Pattern, kb: np.ndarray, kf: float):
     """:func:`stiffness_matrix` for a factorisation, which copies the values: with the same
     zeros as last time, the new values are written into the last call's matrix (no new
-    scipy matrix, ~100 us at 41x15)."""
+    scipy matrix: ~40 us at 41x15)."""
     pat.cache["assembled"] += 1
     if pat.kmap is None and not (pat.cache["assembled"] >= 2 and _build_map(pat)):
         return stiffness_matrix(pat, kb, kf)
-    data, nz, indices, indptr = _mapped(pat, kb, kf, 0.0)
+    data, nz = _mapped_values(pat, np.asarray(kb, np.float64), kf, 0.0)
     last = pat.cache["template"]
     if last and np.array_equal(last[0], nz):
         last[1].data[:] = data[nz]
         return last[1]
-    K = stiffness_matrix(pat, kb, kf)
+    K = _mapped_matrix(pat, data, nz)
     last[:] = [nz, K]
     return K
 

@@ -158,3 +158,20 @@ def test_collapsed_bond_has_finite_derivatives():
         hv = jax.jit(lambda y, m=m: jax.jvp(lambda z: jax.grad(en.energy)(z, m, theta), (y,),
                                             (jnp.ones_like(y),))[1])(x)
         assert np.isfinite(E) and np.all(np.isfinite(g)) and np.all(np.isfinite(hv))
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_unstressed_start_is_zero_energy_and_minus_load(name):
+    """L-BFGS starts unstressed networks from the known value and gradient at x = 0
+    (energy 0, gradient minus the load): check them against the energy itself, in the
+    stencil and gather forms; a prestressed network is not unstressed there."""
+    for gather in (False, True):
+        model, theta, _, _ = _setup(name, gather=gather)
+        assert not model.prestressed
+        E, g = jax.jit(en.energy_and_grad)(jnp.zeros(model.n_free), model, theta)
+        b = en.external_force(model, theta)[model.free_dof]
+        assert float(E) == 0.0
+        np.testing.assert_array_equal(np.asarray(g), -np.asarray(b))
+    model, theta, _, _ = _setup("tri full", prestress=True)
+    E, g = jax.jit(en.energy_and_grad)(jnp.zeros(model.n_free), model, theta)
+    assert float(E) != 0.0
