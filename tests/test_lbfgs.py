@@ -70,3 +70,48 @@ def test_engine_switch_validated(monkeypatch):
     with pytest.raises(ValueError, match="LBFGS_ENGINE"):
         jl.equilibrium({"lattice": {"width": 5, "layers": 3}, "springs": {"linear": False},
                         "solver": {"method": "lbfgs", "tol": 1e-3}})
+
+
+def _two_loop_reference(grad, x0, M, steps, memory):
+    """Textbook L-BFGS (Nocedal & Wright, Alg. 7.4) with H_0 = M and unit steps, in numpy:
+    the two-loop recursion, independent of the compact form under test."""
+    x, S, Y = np.array(x0, float), [], []
+    g = grad(x)
+    path = []
+    for _ in range(steps):
+        q, a = g.copy(), []
+        for s, y in reversed(list(zip(S, Y, strict=True))):
+            a.append(s @ q / (s @ y))
+            q -= a[-1] * y
+        r = M @ q
+        for (s, y), ai in zip(zip(S, Y, strict=True), reversed(a), strict=True):
+            r += s * (ai - y @ r / (s @ y))
+        x_new = x - r
+        g_new = grad(x_new)
+        S, Y = (S + [x_new - x])[-memory:], (Y + [g_new - g])[-memory:]
+        x, g = x_new, g_new
+        path.append(x.copy())
+    return path
+
+
+@pytest.mark.parametrize("memory", [2, 5])
+def test_preconditioned_compact_form_matches_two_loop(memory):
+    """The compact form around H_0 = M (M y from differences of M g) takes the same steps as
+    the two-loop recursion, on a mildly quartic energy whose full steps satisfy Wolfe, with
+    M a fixed SPD approximation of the inverse Hessian; also past the memory."""
+    rng = np.random.default_rng(4)
+    n = 12
+    A = rng.normal(size=(n, n))
+    H = A @ A.T + n * np.eye(n)
+    b = rng.normal(size=n)
+    M = np.linalg.inv(H + np.diag(rng.uniform(0.0, 2.0, n)))  # not the exact inverse
+    fun = lambda x: 0.5 * x @ (H @ x) - b @ x + 0.01 * jnp.sum(x ** 4)
+    grad = lambda x: H @ x - b + 0.04 * x ** 3
+    ref = _two_loop_reference(grad, np.zeros(n), M, 6, memory)
+    Mj = jnp.asarray(M)
+    for k, xr in enumerate(ref, start=1):
+        x, info = jax.jit(lambda x0, k=k: solvers.lbfgs(
+            fun, x0, 0.0, k, lambda r: Mj @ r, memory))(jnp.zeros(n))
+        assert int(info.iterations) == k
+        assert int(info.evaluations) == k + 1  # every full step was accepted
+        np.testing.assert_allclose(np.asarray(x), xr, rtol=1e-10, atol=1e-12)
