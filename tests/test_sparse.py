@@ -211,3 +211,24 @@ def test_solve_prepares_pattern_at_compile():
     K = sparse.stiffness_matrix(pat, np.asarray(bond_constants(model, resolve_params(
         scene, None, model))) / model.k_scale)
     np.testing.assert_array_equal(pat.symbolic[0], K.indptr)
+
+
+@pytest.mark.parametrize("backend", ["superlu", "cholmod"])
+def test_earlier_factorisations_survive_matrix_reuse(backend, monkeypatch):
+    """Later assemblies write into the matrix the last factorisation was given: the cached
+    factorisations of earlier constants must still solve their own K."""
+    if backend == "cholmod":
+        pytest.importorskip("sksparse.cholmod")
+    monkeypatch.setattr(sparse, "DIRECT_BACKEND", backend)
+    sparse.clear_caches()
+    model, _ = jl.build_model(_scene())
+    pat = sparse.pattern(*sparse._STRUCTURES[model.structure], key=model.structure)
+    rng = np.random.default_rng(6)
+    ks = [rng.uniform(0.5, 2.0, model.bond_i.shape[0]) for _ in range(4)]
+    solves = [sparse.factor(pat, k, 0.0, model.structure) for k in ks]
+    assert pat.kmap is not None and pat.cache["template"]
+    b = rng.normal(size=pat.n)
+    for k, solve in zip(ks, solves, strict=True):
+        K = sparse.stiffness_matrix(pat, k)
+        np.testing.assert_allclose(K @ solve(b), b, atol=1e-12)
+    sparse.clear_caches()
