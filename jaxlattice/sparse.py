@@ -107,15 +107,20 @@ def register_structure(ref_vec, ref_len, bi, bj, free_dof, floor_free, n_particl
     return key
 
 
-def _value_map(cols, vals, ok, nf):
+def _value_map(A, nf: int):
     """K's CSC structure (every diagonal entry included) and the map ``M`` with
-    ``K.data = M @ kb``: bond b adds ``kb_b u_r u_c`` to entry (r, c) for every pair of its
-    nonzero incidences ``u`` (columns ``cols``)."""
+    ``K.data = M @ kb``: bond b adds ``kb_b u_r u_c`` to entry (r, c) for every pair (r, c)
+    of the free dofs in its row of the incidence ``A`` (values ``u``)."""
     import scipy.sparse as sp
 
-    B, q = cols.shape
-    pair = ok[:, :, None] & ok[:, None, :]
-    b, i, j = np.nonzero(pair)
+    # A's rows as a padded (B, q) table of free-dof columns and values
+    B, counts = A.shape[0], np.diff(A.indptr)
+    row = np.repeat(np.arange(B), counts)
+    slot = np.arange(A.nnz) - np.repeat(A.indptr[:-1], counts)
+    cols = np.full((B, int(counts.max(initial=0))), -1, np.int64)
+    vals = np.zeros(cols.shape)
+    cols[row, slot], vals[row, slot] = A.indices, A.data
+    b, i, j = np.nonzero((cols >= 0)[:, :, None] & (cols >= 0)[:, None, :])
     r, c = cols[b, i], cols[b, j]
     w = vals[b, i] * vals[b, j]
     # the diagonal is always present (floor springs, shifts and empty rows land there)
@@ -154,8 +159,7 @@ def pattern(ref_vec, ref_len, bi, bj, free_dof, floor_free, N, key: int | None =
     ok = (cols >= 0) & (vals != 0)  # exact zeros (axis-aligned bonds) add no fill
     indptr = np.concatenate([[0], np.cumsum(ok.sum(axis=1))])
     A = sp.csr_matrix((vals[ok], cols[ok], indptr), shape=(B, nf))
-    cache = {"symbolic": [], "kmap": None, "template": [], "assembled": 0,
-             "incidence": (cols, vals, ok)}
+    cache = {"symbolic": [], "kmap": None, "template": [], "assembled": 0}
     pat = Pattern(A, A.T.tocsr(), floor_free, nf, cache)
     _PATTERNS[key] = pat
     while len(_PATTERNS) > 8:
@@ -167,12 +171,10 @@ def _build_map(pat: Pattern) -> bool:
     """Build ``pat``'s value map (see :class:`Pattern`) unless it is above the size limit;
     whether it has one."""
     c = pat.cache
-    if c["kmap"] is None and c["incidence"] is not None:
-        cols, vals, ok = c["incidence"]
-        counts = ok.sum(axis=1)
+    if c["kmap"] is None:
+        counts = np.diff(pat.A.indptr)
         if int(np.sum(counts * counts)) <= MAP_MAX_ENTRIES:
-            c["kmap"] = _value_map(cols, vals, ok, pat.n)
-        c["incidence"] = None  # built, or too large: not tried again
+            c["kmap"] = _value_map(pat.A, pat.n)
     return c["kmap"] is not None
 
 
