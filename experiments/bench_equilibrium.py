@@ -73,7 +73,7 @@ def run_one(label: str, lattice: dict, method: str, tol: float, repeat: int,
             backend: str = "optax") -> dict:
     """One configuration (run in a subprocess so that its peak memory is its own)."""
     import jaxlattice as jl
-    from jaxlattice import sparse
+    from jaxlattice.solvers import _direct as sparse
 
     scene = jl.load_scene(scene_of(lattice, method, tol))
     eq = jl.solve(scene, backend=backend)
@@ -100,8 +100,8 @@ def eval_cost(lattice: dict, repeat: int = 20) -> dict:
     import jax.numpy as jnp
 
     import jaxlattice as jl
-    from jaxlattice import energy as en
-    from jaxlattice.model import gather_form, resolve_params
+    from jaxlattice.energy import _springs as en
+    from jaxlattice.network import gather_form, resolve_params
 
     scene = jl.load_scene(scene_of(lattice, "lbfgs", 1e-8))
     model, _ = jl.build_model(scene)

@@ -35,8 +35,8 @@ import _bench  # noqa: E402
 
 import jaxlattice as jl  # noqa: E402
 import jaxlattice.continuum as jc  # noqa: E402
+from jaxlattice.fields import smear_reactions  # noqa: E402
 from jaxlattice.fitting import data, fit, models  # noqa: E402
-from jaxlattice.profiles import smear_reactions  # noqa: E402
 
 
 def lattice_data(scene, k_ratio, n, seed, noise=0.01):

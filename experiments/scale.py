@@ -81,7 +81,7 @@ def worker_solve(lattice, method, tol, ref_path, repeat, quick_run):
     import numpy as np
 
     import jaxlattice as jl
-    from jaxlattice import sparse
+    from jaxlattice.solvers import _direct as sparse
 
     t = time.perf_counter()
     scene = jl.load_scene(scene_of(lattice, method, tol))

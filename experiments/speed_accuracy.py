@@ -175,7 +175,7 @@ class Profile:
     def smear(self, R):
         import numpy as np
 
-        from jaxlattice.profiles import smear_reactions
+        from jaxlattice.fields import smear_reactions
 
         return np.asarray(smear_reactions(self.pos, np.asarray(R, np.float64), self.pos, 1.0))
 
@@ -237,8 +237,8 @@ def worker_reference(size, lattice, ref_path, repeat, long_run):
     import numpy as np
 
     import jaxlattice as jl
-    from jaxlattice import energy as en
-    from jaxlattice.model import resolve_params
+    from jaxlattice.energy import _springs as en
+    from jaxlattice.network import resolve_params
 
     lin = jl.load_scene(scene_dict(lattice, {"method": "linear"}))
     model, lat = jl.build_model(lin)
@@ -343,7 +343,8 @@ def worker_lib(size, lattice, ref_path, repeat, long_run, cap, group):
     import numpy as np
 
     import jaxlattice as jl
-    from jaxlattice import solvers, sparse
+    from jaxlattice.solvers import _direct as sparse
+    from jaxlattice.solvers import _iterative as solvers
 
     if group.get("backend_direct"):
         sparse.DIRECT_BACKEND = group["backend_direct"]
@@ -417,8 +418,8 @@ def worker_lbfgsb(size, lattice, ref_path, repeat, long_run, cap, group):
     from scipy.optimize import minimize
 
     import jaxlattice as jl
-    from jaxlattice import energy as en
-    from jaxlattice.model import resolve_params
+    from jaxlattice.energy import _springs as en
+    from jaxlattice.network import resolve_params
 
     prof = Profile(ref_path)
     scene = jl.load_scene(scene_dict(lattice))
@@ -487,8 +488,8 @@ def worker_fire(size, lattice, ref_path, repeat, long_run, cap, group):
     import numpy as np
 
     import jaxlattice as jl
-    from jaxlattice import energy as en
-    from jaxlattice.model import resolve_params
+    from jaxlattice.energy import _springs as en
+    from jaxlattice.network import resolve_params
 
     prof = Profile(ref_path)
     full = bool(group.get("full"))
@@ -677,7 +678,7 @@ def worker_stress(size, lattice, ref_path, repeat, long_run, cap, group):
     import numpy as np
 
     import jaxlattice as jl
-    from jaxlattice import coarse_grain as cg
+    from jaxlattice.fields import _coarse_grain as cg
     eq = jl.solve(jl.load_scene(scene_dict(lattice, {"method": "linear"})))
     r_i, r_j, f = (np.asarray(a) for a in eq.bond_geometry())
     pos = np.asarray(eq.positions)

@@ -40,7 +40,7 @@ import jaxlattice as jl  # noqa: E402
 from jaxlattice import fields as F  # noqa: E402
 from jaxlattice import figures as FG  # noqa: E402
 from jaxlattice import paper_fields  # noqa: E402
-from jaxlattice.paper_fields import (  # noqa: E402  (the measures live in the library)
+from jaxlattice.app.paper_fields import (  # noqa: E402  (the measures live in the library)
     TAN30,
     angular_profile,
     n_peaks,

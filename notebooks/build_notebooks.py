@@ -44,7 +44,7 @@ import numpy as np
 import matplotlib.pyplot as plt
 import jaxlattice as jl
 import jaxlattice.continuum as jc
-from jaxlattice.paper import floor_profile_vs_depth"""),
+from jaxlattice.app.paper import floor_profile_vs_depth"""),
         md("""
 One lattice first. `method="linear"` is the exact sparse solve of the linear response; the
 floor reactions sum to the load."""),
@@ -116,7 +116,7 @@ print("dP(0)/d(K2/K1) at 1:", float(dP0(1.0)))"""),
         md("""
 The lattice, 20 layers: narrower for K2/K1 < 1, wider above, double-peaked for large K2/K1."""),
         code("""
-from jaxlattice.paper import anisotropy_profiles
+from jaxlattice.app.paper import anisotropy_profiles
 res = anisotropy_profiles([0.5, 1.0, 2.0, 8.0], rows=20, factor=4.0)
 for r in res:
     plt.plot(r["xs"] / r["h"], r["profile"] * r["h"], label=f"K2/K1 = {r['ratio']}: FWHM/h = {r['fwhm']:.2f}")
@@ -126,7 +126,7 @@ Layers and support rigidity (the paper's last paragraph): moduli falling or grow
 depth make the profile narrower or wider than the homogeneous slab; a softer support widens
 it."""),
         code("""
-from jaxlattice.paper import layered_profiles
+from jaxlattice.app.paper import layered_profiles
 res = layered_profiles(rows=12, factor=4.0)
 for name, r in res["layers"].items():
     print(f"{name:20s} FWHM/h lattice {r['fwhm']:.3f}   layered continuum {r['fwhm_continuum']:.3f}")
@@ -231,7 +231,7 @@ import numpy as np
 import matplotlib.pyplot as plt
 import jaxlattice as jl
 from jaxlattice.plot import force_chains
-from jaxlattice.figures import force_depth_plot, stress_map"""),
+from jaxlattice.app.figures import force_depth_plot, stress_map"""),
         code("""
 eq = jl.solve("paper-fig1", method="linear")      # 41 x 15, unit load, rough floor
 print(eq.status, "largest bond force:", float(eq.bond_force.max()))

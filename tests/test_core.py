@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import jaxlattice as jl
-from jaxlattice.lattice import HORIZONTAL, OBLIQUE
+from jaxlattice.network import HORIZONTAL, OBLIQUE
 
 
 def _fixed(lattice, floor="rough", walls="free"):
@@ -115,7 +115,7 @@ def test_cubic_reactions_vs_sparse_solve(ref_solve):
 def test_random_network_vs_sparse_solve(ref_solve):
     scene = jl.load_scene({"lattice": {"kind": "random", "width": 21, "layers": 10,
                                        "seed": 1},
-                           "solver": {"method": "lbfgs", "tol": 1e-10, "precondition": True}})
+                           "solver": {"method": "lbfgs", "tol": 1e-10, "precondition": "jacobi"}})
     eq = jl.solve(scene)
     assert eq.status == "converged"
     _, lat = jl.build_model(scene)
@@ -260,7 +260,7 @@ def test_float32_reports_reached_accuracy():
 
 def test_preconditioned_lbfgs_agrees():
     scene = jl.load_scene({"lattice": {"width": 21, "layers": 10}, "solver": {"tol": 1e-11}})
-    a = jl.solve(scene, precondition=True)
+    a = jl.solve(scene, precondition="jacobi")
     b = jl.solve(scene, method="linear")
     assert a.scene.solver.precondition == "jacobi"  # true = jacobi (earlier scene files)
     assert a.status == "converged"
@@ -299,7 +299,7 @@ def test_factor_preconditioned_lbfgs_nonlinear(kind):
 
 
 def test_auto_method():
-    from jaxlattice.equilibrium import solver_config
+    solver_config = jl.solver_for
 
     lin = jl.load_scene({"lattice": {"width": 9, "layers": 4}})
     assert lin.solver.method == "auto" and solver_config(lin).method == "linear"
@@ -309,11 +309,12 @@ def test_auto_method():
     assert solver_config(jl.replace(lin, solver={"backend": "jaxopt"})).method == "lbfgs"
     assert jl.solve(lin).iterations == 1  # the exact direct solve
     # 3D: the direct factorisation up to 150k unknowns (~2 GB at 96k), CG beyond
-    assert jl.load_scene({"lattice": {"kind": "cubic", "width": 41, "layers": 20}}).method \
-        == "linear"
+    assert jl.solver_for(jl.load_scene({"lattice": {"kind": "cubic", "width": 41,
+                                                    "layers": 20}})).method == "linear"
     big = jl.load_scene({"lattice": {"kind": "cubic", "width": 61, "layers": 24}})
-    assert big.method == "cg" and solver_config(big).method == "cg"
-    assert jl.load_scene({"lattice": {"width": 1001, "layers": 400}}).method == "linear"
+    assert jl.solver_for(big).method == "cg" and solver_config(big).method == "cg"
+    assert jl.solver_for(jl.load_scene({"lattice": {"width": 1001, "layers": 400}})).method \
+        == "linear"
 
 
 def test_cg_reports_stalled_at_round_off():
@@ -327,15 +328,13 @@ def test_cg_reports_stalled_at_round_off():
 
 
 @pytest.mark.parametrize("backend", ["superlu", "cholmod"])
-def test_direct_backends_agree(backend, monkeypatch, ref_solve):
-    import jaxlattice.sparse as S
-
+def test_direct_backends_agree(backend, ref_solve):
     if backend == "cholmod":
         pytest.importorskip("sksparse.cholmod")
-    monkeypatch.setattr(S, "DIRECT_BACKEND", backend)
-    monkeypatch.setattr(S, "_FACTORS", type(S._FACTORS)())
+    jl.solvers.clear_caches()
     eq = jl.solve({"lattice": {"kind": "cubic", "width": 7, "layers": 4},
-                   "solver": {"method": "linear"}})
+                   "solver": {"method": "linear", "direct_backend": backend}})
+    assert eq.solver == jl.Direct(backend=backend)
     lat = jl.cubic(7, 7, 4)
     _, R = ref_solve(lat, np.ones(lat.n_bonds), _fixed(lat), _point_load(lat))
     np.testing.assert_allclose(eq.floor_reaction_z, R[lat.row == 0, 2], atol=1e-12)

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 import jaxlattice as jl
-from jaxlattice import energy as en
-from jaxlattice.model import gather_form, resolve_params
+from jaxlattice.energy import _springs as en
+from jaxlattice.network import gather_form, resolve_params
 
 CASES = {
     "tri linear": ({"kind": "triangular", "width": 7, "layers": 4}, {"linear": True}, {}),

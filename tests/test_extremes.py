@@ -70,7 +70,7 @@ def test_nearly_floppy_random_network():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", jl.FloppyWarning)
         lin = jl.solve(scene, method="linear")
-        lb = jl.solve(scene, tol=1e-8, precondition=True)
+        lb = jl.solve(scene, tol=1e-8, precondition="jacobi")
     _finite_and_balanced(lin, rtol=1e-10)
     assert lb.status in ("converged", "stalled"), lb.message
     assert np.all(np.isfinite(lb.floor_reaction_z))

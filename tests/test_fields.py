@@ -16,8 +16,8 @@ import pytest
 
 import jaxlattice as jl  # float64
 from jaxlattice import continuum as jc
-from jaxlattice import fields as F
-from jaxlattice.lattice import HORIZONTAL
+from jaxlattice.fields import _fields as F
+from jaxlattice.network import HORIZONTAL
 
 SQ3 = math.sqrt(3.0)
 
@@ -161,7 +161,7 @@ def test_stress_jit_vmap_grad():
         np.testing.assert_allclose(per_point, eager, rtol=1e-13, atol=1e-15)
     # positions: the full sum (cutoff=None) is differentiable in the bond ends
     r_i, r_j, f_ij = eq.bond_geometry()
-    from jaxlattice.coarse_grain import stress_from_bonds
+    from jaxlattice.fields import stress_from_bonds
 
     g = jax.grad(lambda d: stress_from_bonds(pts, r_i + d, r_j, f_ij, cutoff=None)
                  [:, 1, 1].sum())(jnp.zeros_like(r_i))
@@ -346,7 +346,7 @@ def test_scene_figures_write_files(tmp_path, eq_small):
     import matplotlib
 
     matplotlib.use("Agg")
-    from jaxlattice.figures import scene_figures
+    from jaxlattice.app.figures import scene_figures
 
     paths = scene_figures(eq_small, str(tmp_path))
     names = {p.split("/")[-1] for p in paths}

@@ -8,9 +8,9 @@ import pytest
 
 import jaxlattice as jl
 import jaxlattice.continuum as jc
-from jaxlattice.cli import main
+from jaxlattice.app.cli import main
+from jaxlattice.app.fit_cli import run_fit
 from jaxlattice.fitting import data
-from jaxlattice.fitting.cli import run_fit
 
 REQUIRED = ("params", "uncertainty", "loss", "status", "history", "data", "fit", "chi2_dof",
             "covariance", "model")

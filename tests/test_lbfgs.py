@@ -7,9 +7,11 @@ import numpy as np
 import pytest
 
 import jaxlattice as jl
-from jaxlattice import energy as en
-from jaxlattice import solvers
-from jaxlattice.model import resolve_params
+from jaxlattice.energy import _springs as en
+from jaxlattice.network import resolve_params
+from jaxlattice.solvers import Status
+from jaxlattice.solvers import _lbfgs as solvers
+from jaxlattice.solvers._status import status_names
 
 
 def _rosenbrock(x):
@@ -20,7 +22,7 @@ def _rosenbrock(x):
 def test_lbfgs_minimises_rosenbrock(memory):
     x0 = jnp.full(12, -1.2).at[::2].set(1.0)
     x, info = jax.jit(lambda x0: solvers.lbfgs(_rosenbrock, x0, 1e-9, 5000, memory=memory))(x0)
-    assert solvers.status_name(info.status) == "converged"
+    assert status_names(info.status) == "converged"
     np.testing.assert_allclose(x, np.ones(12), atol=1e-7)
     assert float(info.residual) <= 1e-9
     assert int(info.evaluations) >= int(info.iterations)
@@ -36,7 +38,7 @@ def test_lbfgs_matches_optax_lbfgs_on_full_springs():
     x0 = jnp.zeros(model.n_free)
     xa, ia = jax.jit(lambda x0: solvers.lbfgs(fun, x0, 1e-10, 20000))(x0)
     xb, ib = jax.jit(lambda x0: solvers.lbfgs_optax(fun, x0, 1e-10, 20000))(x0)
-    assert int(ia.status) == int(ib.status) == solvers.CONVERGED
+    assert int(ia.status) == int(ib.status) == Status.CONVERGED
     # the same algorithm (H0 = gamma I, strong Wolfe, first trial step 1): the same path up
     # to round-off, so nearly the same number of iterations and the same minimum
     assert abs(int(ia.iterations) - int(ib.iterations)) <= 0.1 * int(ib.iterations) + 5
@@ -48,28 +50,29 @@ def test_lbfgs_reports_nonfinite_and_diverged():
     # finite and the solver stops at the edge with "stalled", not a silent answer
     wall = lambda x: jnp.sum(x ** 2) + jnp.where(x[0] > 0.5, jnp.nan, 0.0) - 2.0 * x[0]
     x, info = solvers.lbfgs(wall, jnp.zeros(3), 1e-10, 100)
-    assert solvers.status_name(info.status) == "stalled"
+    assert status_names(info.status) == "stalled"
     assert np.all(np.isfinite(x)) and 0.4 < float(x[0]) <= 0.5
     bad = lambda x: jnp.sum(x ** 2) + jnp.sqrt(x[0] - 1.0)  # NaN at the start
     _, info = solvers.lbfgs(bad, jnp.zeros(3), 1e-10, 100)
-    assert solvers.status_name(info.status) == "nonfinite"
+    assert status_names(info.status) == "nonfinite"
     unbounded = lambda x: -jnp.sum(x ** 2) - x[0]
     _, info = solvers.lbfgs(unbounded, jnp.zeros(3), 1e-10, 1000)
-    assert solvers.status_name(info.status) in ("diverged", "nonfinite")
+    assert status_names(info.status) in ("diverged", "nonfinite")
 
 
 def test_lbfgs_max_steps_status():
     x0 = jnp.full(6, -1.2)
     _, info = solvers.lbfgs(_rosenbrock, x0, 1e-12, 5)
-    assert solvers.status_name(info.status) == "max_steps"
+    assert status_names(info.status) == "max_steps"
     assert int(info.iterations) == 5
 
 
-def test_engine_switch_validated(monkeypatch):
-    monkeypatch.setattr(solvers, "LBFGS_ENGINE", "bogus")
-    with pytest.raises(ValueError, match="LBFGS_ENGINE"):
+def test_engine_switch_validated():
+    with pytest.raises(ValueError, match="engine"):
         jl.equilibrium({"lattice": {"width": 5, "layers": 3}, "springs": {"linear": False},
-                        "solver": {"method": "lbfgs", "tol": 1e-3}})
+                        "solver": {"method": "lbfgs", "tol": 1e-3, "engine": "bogus"}})
+    with pytest.raises(ValueError, match="engine"):
+        jl.LBFGS(engine="bogus")
 
 
 def _two_loop_reference(grad, x0, M, steps, memory):

@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 import jaxlattice as jl
-from jaxlattice import energy as en
-from jaxlattice import multigrid
-from jaxlattice.model import resolve_params
+from jaxlattice.energy import _springs as en
+from jaxlattice.network import resolve_params
+from jaxlattice.solvers import _multigrid as multigrid
 
 
 def _scene(nx=7, ny=6, layers=6, boundary=None, springs=None, solver=None, load=None):
@@ -128,14 +128,15 @@ def test_multigrid_refuses_unsupported_scenes():
     with pytest.raises(ValueError, match="method = 'cg' or 'lbfgs'"):
         _scene(solver={"method": "linear"})
     # auto picks cg (linear scene) or lbfgs (nonlinear) with the multigrid preconditioner
-    assert _scene(solver={"method": "auto"}).method == "cg"
-    assert _scene(solver={"method": "auto"}, springs={"linear": False}).method == "lbfgs"
+    assert jl.solver_for(_scene(solver={"method": "auto"})).method == "cg"
+    assert jl.solver_for(_scene(solver={"method": "auto"}, springs={"linear": False})).method \
+        == "lbfgs"
     # auto on a 3D linear scene too large to factorise: CG with multigrid where it applies
-    from jaxlattice.equilibrium import solver_config
     big = {"kind": "cubic", "width": 61, "layers": 20}
-    assert solver_config(jl.load_scene({"lattice": big})).precondition == "multigrid"
+    assert jl.solver_for(jl.load_scene({"lattice": big})).precondition == jl.Multigrid()
     pinned = jl.load_scene({"lattice": big, "boundary": {"floor": "frictionless"}})
-    assert solver_config(pinned).precondition == "none" and pinned.method == "cg"
+    assert jl.solver_for(pinned).precondition == jl.Jacobi()
+    assert jl.solver_for(pinned).method == "cg"
     assert not multigrid.supports(jl.load_scene({"lattice": {**big, "layers": 2}}))
     # a lattice too thin to coarsen leaves too large a coarsest level
     with pytest.raises(ValueError, match="coarsens only"):

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-import jaxlattice.paper as paper
+import jaxlattice.app.paper as paper
 
 
 def test_fig7_converges_to_rough_slab_and_matches_reference_table():

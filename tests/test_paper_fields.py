@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 import jaxlattice as jl
-from jaxlattice import fields as F
-from jaxlattice import paper_fields as P
+from jaxlattice.app import paper_fields as P
+from jaxlattice.fields import _fields as F
 
 WIDTH, LAYERS = 25, 10
 
@@ -37,7 +37,7 @@ def random_network():
 
 
 def test_registered_names():
-    from jaxlattice import paper
+    from jaxlattice.app import paper
 
     paper._register_field_figures()
     for name in ("fig1", "fig2", "fig3", "fig4", "fig5", "fig6", "fig10"):

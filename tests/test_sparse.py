@@ -12,8 +12,8 @@ import pytest
 from conftest import _assemble
 
 import jaxlattice as jl
-from jaxlattice import sparse
-from jaxlattice.model import bond_constants, external_force, resolve_params
+from jaxlattice.network import _stiffness, bond_constants, external_force, resolve_params
+from jaxlattice.solvers import _direct as sparse
 
 
 def _scene(kind="triangular", **lattice):
@@ -42,12 +42,12 @@ def _solve(model, theta):
 def test_keyed_and_array_callbacks_agree_with_reference():
     scene = _scene()
     model, _ = jl.build_model(scene)
-    assert model.structure in sparse._STRUCTURES
+    assert isinstance(model.structure, jl.network.Structure)
     theta = resolve_params(scene, None, model)
     ref = _reference_x(scene, model, bond_constants(model, theta))
     keyed = _solve(model, theta)
     # a model without a registered structure sends its arrays with every call
-    plain = _solve(dataclasses.replace(model, structure=0), theta)
+    plain = _solve(dataclasses.replace(model, structure=None), theta)
     np.testing.assert_allclose(keyed, ref, rtol=1e-11, atol=1e-12)
     np.testing.assert_allclose(plain, ref, rtol=1e-11, atol=1e-12)
 
@@ -75,7 +75,7 @@ def test_symbolic_analysis_reused_and_refreshed():
         theta = resolve_params(scene, {"k_bond": kb}, model)
         np.testing.assert_allclose(_solve(model, theta), _reference_x(scene, model, kb),
                                    rtol=1e-10, atol=1e-12)
-        pat = next(iter(sparse._PATTERNS.values()))
+        pat = model.structure.pattern()
         analyses.append(pat.symbolic[2])
     assert analyses[0] is analyses[1]  # same pattern: the ordering is computed once
     # a zero constant removes entries from K's pattern: analysed anew, still exact
@@ -88,23 +88,29 @@ def test_symbolic_analysis_reused_and_refreshed():
     assert pat.symbolic[2] is not analyses[0]
 
 
-def test_unregistered_structure_raises_clearly(monkeypatch):
+def test_compiled_solve_owns_its_structure():
+    """A compiled solve carries its structure (a parameter of the host-solve primitive):
+    clearing every cache cannot leave it pointing at an evicted entry."""
     scene = _scene()
     model, _ = jl.build_model(scene)
     theta = resolve_params(scene, None, model)
     fn = jax.jit(lambda m, t: sparse.direct_solve(m, t, jnp.ones(m.n_free)))
-    fn(model, theta)  # traced while registered: the keyed callback
-    monkeypatch.setattr(sparse, "_STRUCTURES", type(sparse._STRUCTURES)())
-    with pytest.raises(Exception, match="no longer registered"):
-        jax.block_until_ready(fn(model, theta))
-
-
-def test_direct_backend_validated(monkeypatch):
-    monkeypatch.setattr(sparse, "DIRECT_BACKEND", "umfpack")
+    first = np.asarray(fn(model, theta))
     sparse.clear_caches()
+    np.testing.assert_array_equal(np.asarray(fn(model, theta)), first)
+
+
+def test_direct_backend_validated():
     model, _ = jl.build_model(_scene())
-    with pytest.raises(Exception, match="DIRECT_BACKEND"):
-        _solve(model, resolve_params(_scene(), None, model))
+    theta = resolve_params(_scene(), None, model)
+    b = external_force(model, theta)[model.free_dof]
+    with pytest.raises(ValueError, match="direct_backend"):
+        sparse.direct_solve(model, theta, b, backend="umfpack")
+    with pytest.raises(ValueError, match="direct_backend"):
+        jl.load_scene({"lattice": {"width": 5, "layers": 3},
+                       "solver": {"direct_backend": "umfpack"}})
+    with pytest.raises(ValueError, match="backend"):
+        jl.Direct(backend="umfpack")
 
 
 def test_mapped_assembly_matches_product(monkeypatch):
@@ -114,21 +120,21 @@ def test_mapped_assembly_matches_product(monkeypatch):
                            "boundary": {"floor": "compliant", "floor_stiffness": 3.0},
                            "solver": {"method": "linear"}})
     model, _ = jl.build_model(scene)
-    arrays = sparse._STRUCTURES[model.structure]
+    s = model.structure
+    arrays = (s.ref_vec, s.ref_len, s.bond_i, s.bond_j, s.free_dof, s.floor_free,
+              s.n_particles)
     rng = np.random.default_rng(3)
     kb = rng.uniform(0.5, 2.0, model.bond_i.shape[0])
     kb[::7] = 0.0
-    sparse.clear_caches()
-    mapped = sparse.pattern(*arrays)
+    mapped = _stiffness.Structure(*arrays).pattern()
     assert mapped.kmap is None  # built on demand
-    assert sparse._build_map(mapped) and mapped.kmap is not None
-    monkeypatch.setattr(sparse, "MAP_MAX_ENTRIES", 0)
-    sparse.clear_caches()
-    product = sparse.pattern(*arrays)
-    assert not sparse._build_map(product) and product.kmap is None
+    assert _stiffness.build_map(mapped) and mapped.kmap is not None
+    monkeypatch.setattr(_stiffness, "_MAP_MAX_ENTRIES", 0)
+    product = _stiffness.Structure(*arrays).pattern()
+    assert not _stiffness.build_map(product) and product.kmap is None
     for kf, shift in ((0.0, 0.0), (2.5, 0.0), (2.5, 1e-3)):
-        Km = sparse.stiffness_matrix(mapped, kb, kf, shift)
-        Kp = sparse.stiffness_matrix(product, kb, kf, shift)
+        Km = _stiffness.stiffness_matrix(mapped, kb, kf, shift)
+        Kp = _stiffness.stiffness_matrix(product, kb, kf, shift)
         assert Km.has_sorted_indices and Km.nnz == Kp.nnz
         np.testing.assert_array_equal(Km.indptr, Kp.indptr)
         np.testing.assert_array_equal(Km.indices, Kp.indices)
@@ -151,7 +157,7 @@ def test_value_map_built_on_second_assembly():
         theta = resolve_params(scene, {"k_bond": kb}, model)
         np.testing.assert_allclose(_solve(model, theta), _reference_x(scene, model, kb),
                                    rtol=1e-10, atol=1e-12)
-        pat = sparse._PATTERNS[model.structure]
+        pat = model.structure.pattern()
         assert (pat.kmap is not None) == (i >= 1)
     assert pat.cache["template"] and pat.cache["assembled"] == 3
 
@@ -183,7 +189,7 @@ def test_host_solve_under_vmap_matches_serial(method, precondition):
     theta = resolve_params(scene, None, model)
     b = external_force(model, theta)[model.free_dof]
     keyed = np.asarray(sparse.direct_solve(model, theta, b))
-    plain = np.asarray(sparse.direct_solve(dataclasses.replace(model, structure=0), theta, b))
+    plain = np.asarray(sparse.direct_solve(dataclasses.replace(model, structure=None), theta, b))
     np.testing.assert_allclose(keyed, _reference_x(scene, model,
                                                    bond_constants(model, theta)),
                                rtol=1e-11, atol=1e-12)
@@ -200,35 +206,34 @@ def test_solve_prepares_pattern_at_compile():
                                       "tol": 1e-9}})
     model, _ = jl.build_model(scene)
     sparse.clear_caches()
-    importlib.import_module("jaxlattice.equilibrium")._COMPILED.clear()  # compile anew
+    importlib.import_module("jaxlattice.solvers._equilibrium")._COMPILED.clear()  # anew
     jl.solve(scene)
-    pat = sparse._PATTERNS[model.structure]
+    pat = model.structure.pattern()
     analysis = pat.symbolic[2]
     sparse.clear_caches(patterns=False)
     eq = jl.solve(scene)
     assert eq.status == "converged"
-    assert sparse._PATTERNS[model.structure].symbolic[2] is analysis  # not analysed again
-    K = sparse.stiffness_matrix(pat, np.asarray(bond_constants(model, resolve_params(
+    assert model.structure.pattern().symbolic[2] is analysis  # not analysed again
+    K = _stiffness.stiffness_matrix(pat, np.asarray(bond_constants(model, resolve_params(
         scene, None, model))) / model.k_scale)
     np.testing.assert_array_equal(pat.symbolic[0], K.indptr)
 
 
 @pytest.mark.parametrize("backend", ["superlu", "cholmod"])
-def test_earlier_factorisations_survive_matrix_reuse(backend, monkeypatch):
+def test_earlier_factorisations_survive_matrix_reuse(backend):
     """Later assemblies write into the matrix the last factorisation was given: the cached
     factorisations of earlier constants must still solve their own K."""
     if backend == "cholmod":
         pytest.importorskip("sksparse.cholmod")
-    monkeypatch.setattr(sparse, "DIRECT_BACKEND", backend)
     sparse.clear_caches()
     model, _ = jl.build_model(_scene())
-    pat = sparse.pattern(*sparse._STRUCTURES[model.structure], key=model.structure)
+    pat = model.structure.pattern()
     rng = np.random.default_rng(6)
     ks = [rng.uniform(0.5, 2.0, model.bond_i.shape[0]) for _ in range(4)]
-    solves = [sparse.factor(pat, k, 0.0, model.structure) for k in ks]
+    solves = [sparse.factor(model.structure, k, 0.0, backend) for k in ks]
     assert pat.kmap is not None and pat.cache["template"]
     b = rng.normal(size=pat.n)
     for k, solve in zip(ks, solves, strict=True):
-        K = sparse.stiffness_matrix(pat, k)
+        K = _stiffness.stiffness_matrix(pat, k)
         np.testing.assert_allclose(K @ solve(b), b, atol=1e-12)
     sparse.clear_caches()

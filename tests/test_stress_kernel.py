@@ -15,9 +15,8 @@ from scipy.integrate import quad
 from scipy.spatial import cKDTree
 
 import jaxlattice  # noqa: F401  (float64)
-from jaxlattice import _kernel
-from jaxlattice._kernel import line_integral, truncated_mass
-from jaxlattice.coarse_grain import (
+from jaxlattice.fields import _kernel
+from jaxlattice.fields._coarse_grain import (
     DEFAULT_CUTOFF,
     bond_cells,
     grid_points,
@@ -27,8 +26,9 @@ from jaxlattice.coarse_grain import (
     stress_from_bonds,
     virial,
 )
+from jaxlattice.fields._kernel import line_integral, truncated_mass
 
-# the array module (the package attribute ``jaxlattice.stress`` is the public
+# the array module (the package attribute ``jaxlattice.fields`` is the public
 # ``stress(eq, points, w)`` of DESIGN.md, in jaxlattice.fields)
 st = importlib.import_module("jaxlattice.coarse_grain")
 

@@ -89,7 +89,7 @@ def test_floppy_particles_found():
 
 def test_dangling_particle_is_floppy():
     # one neighbour only: a particle that can rotate about it is not rigid
-    from jaxlattice.model import _floppy_particles
+    from jaxlattice.network import floppy_particles as _floppy_particles
 
     lat = jl.triangular(5, 3)
     keep = np.ones(lat.n_bonds, bool)
@@ -108,7 +108,7 @@ def test_dangling_particle_is_floppy():
 
 
 def test_cli_run_writes_result(tmp_path):
-    from jaxlattice.cli import main
+    from jaxlattice.app.cli import main
 
     scene = tmp_path / "s.toml"
     scene.write_text('[lattice]\nwidth = 9\nlayers = 4\n[solver]\nmethod = "linear"\n')
@@ -127,7 +127,7 @@ def test_cli_run_writes_result(tmp_path):
 
 
 def test_cli_3d_has_floor_y(tmp_path):
-    from jaxlattice.cli import main
+    from jaxlattice.app.cli import main
 
     assert main(["run", "cubic-small", "--out", str(tmp_path), "--no-figures"]) == 0
     res = json.loads((tmp_path / "result.json").read_text())

@@ -77,10 +77,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import continuum as jc
-from ..equilibrium import floor_reaction_z
-from ..model import build_model
-from ..profiles import smear_reactions
+from ..fields import smear_reactions
+from ..network import build_model
 from ..scene import Scene, load_scene, replace
+from ..solvers import floor_reaction_z
 from .data import MeasuredCurve
 
 __all__ = ["FitModel", "make_model", "init_params", "physical", "predict", "penalty_residuals",

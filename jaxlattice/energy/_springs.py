@@ -44,8 +44,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax.custom_derivatives import SymbolicZero
 
-from .lattice import block_layers
-from .model import Model, bond_constants, external_force
+from ..network._lattice import block_layers
+from ..network._model import Model, bond_constants, external_force
 
 __all__ = ["displacement_field", "bond_extension", "energy", "energy_and_grad", "bond_forces",
            "particle_spring_forces", "floor_reactions"]

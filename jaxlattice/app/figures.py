@@ -20,7 +20,7 @@ import os
 
 import numpy as np
 
-from . import fields
+from .. import fields
 
 __all__ = [
     "continuum_moduli",
@@ -106,7 +106,7 @@ def force_depth_plot(eq, depths=None, ax=None, *, title=None, log=False, y=0.0,
 
 def _stress_grid(eq, w, window, resolution, y, cutoff):
     """x, z (relative x; absolute z) and sigma on a grid over ``window``."""
-    x0 = np.asarray(fields._load_xy(eq))
+    x0 = np.asarray(fields.load_xy(eq))
     xmin, xmax, zmin, zmax = window
     nx = int(round((xmax - xmin) / resolution)) + 1
     nz = int(round((zmax - zmin) / resolution)) + 1
@@ -121,11 +121,11 @@ def _stress_grid(eq, w, window, resolution, y, cutoff):
 
 
 def _default_window(eq):
-    pos = np.asarray(fields._host_model(eq).positions, float)
-    x0 = float(fields._load_xy(eq)[0])
+    pos = np.asarray(fields.host_model(eq).positions, float)
+    x0 = float(fields.load_xy(eq)[0])
     h = eq.height
     half = min(h, max(x0 - pos[:, 0].min(), pos[:, 0].max() - x0))
-    z0 = fields._floor_z(eq)
+    z0 = fields.floor_height(eq)
     return (-half, half, z0, z0 + h)
 
 
@@ -224,7 +224,7 @@ def continuum_moduli(eq):
     with K1 != K2: ``triangular_moduli(K1, K2)``.  One-sided springs: the isotropic slab is
     drawn as a reference only.  Layered scenes: none.
     """
-    from . import continuum as jc
+    from .. import continuum as jc
 
     sc = eq.scene
     if any(f != sc.springs.layer_factors[0] for f in sc.springs.layer_factors):
@@ -256,7 +256,7 @@ def floor_profile_plot(eq, ax=None, *, w=1.0, unloaded=None, continuum=True, bul
     lattice's width.  ``unloaded``: plot the response (loaded minus unloaded).  3D: the
     profile along the x axis (y = y_load).  ``xlim``: |x/h| range.
     """
-    from . import continuum as jc
+    from .. import continuum as jc
 
     ax = _axes(ax, (5.6, 3.8))
     if unloaded is not None:
@@ -373,8 +373,8 @@ def _unloaded(eq):
     sc = eq.scene
     if not (sc.load.gravity > 0 and sc.load.force > 0):
         return None
-    from .equilibrium import solve
-    from .scene import replace
+    from ..scene import replace
+    from ..solvers import solve
 
     base = solve(replace(sc, load={"force": 0.0}))
     return base if base.status == "converged" else None
@@ -396,7 +396,7 @@ def scene_figures(eq, out_dir, *, w=1.0, unloaded=None) -> list[str]:
         matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .plot import force_chains, save_figure
+    from ..plot import force_chains, save_figure
 
     os.makedirs(out_dir, exist_ok=True)
     if unloaded is None:
@@ -411,7 +411,7 @@ def scene_figures(eq, out_dir, *, w=1.0, unloaded=None) -> list[str]:
         plt.close(fig)
 
     h = eq.height
-    z0 = fields._floor_z(eq)
+    z0 = fields.floor_height(eq)
     fig, ax = plt.subplots(figsize=(6.4, 4.0), constrained_layout=True)
     force_chains(resp, ax, window=(-h, h, z0 - 0.5, z0 + h + 1.8),
                  title=f"{name}{tag}")
@@ -441,6 +441,6 @@ def scene_figures(eq, out_dir, *, w=1.0, unloaded=None) -> list[str]:
 
 
 def _half_width(eq) -> float:
-    pos = np.asarray(fields._host_model(eq).positions, float)
-    x0 = fields._load_xy(eq)
+    pos = np.asarray(fields.host_model(eq).positions, float)
+    x0 = fields.load_xy(eq)
     return float(min(x0[0] - pos[:, 0].min(), pos[:, 0].max() - x0[0]))

@@ -13,12 +13,13 @@ Poisson ratio 1/4; the cubic lattice with k1 = k2 has nu = 1/4.
 
 from __future__ import annotations
 
-import dataclasses
 import os
 import time
 import warnings
 
 import numpy as np
+
+from ._report import FigureResult, machine, md_table, pyplot, save_png_pdf
 
 __all__ = ["FigureResult", "FIGURES", "reproduce", "floor_profile_vs_depth",
            "anisotropy_profiles", "cubic_profiles", "cubic_harmonic", "layered_profiles",
@@ -26,44 +27,6 @@ __all__ = ["FigureResult", "FIGURES", "reproduce", "floor_profile_vs_depth",
 
 W = 1.0  # coarse-graining width (d), the paper's w = d
 SQ3 = np.sqrt(3.0) / 2.0
-
-
-@dataclasses.dataclass
-class FigureResult:
-    """What one figure shows: the claim, the numbers (a markdown table), whether they bear
-    the claim out, and the files written."""
-
-    name: str
-    title: str
-    claim: str
-    table: str
-    holds: bool
-    files: list
-    seconds: float = 0.0
-    data: dict = dataclasses.field(default_factory=dict)
-
-
-def _md(rows, header):
-    out = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
-    out += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
-    return "\n".join(out)
-
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _save(fig, out, stem):
-    from .plot import save_figure
-
-    paths = save_figure(fig, os.path.join(out, stem))
-    _plt().close(fig)
-    return paths
 
 
 def _width_for(h: float, factor: float = 6.0, minimum: int = 41) -> int:
@@ -215,7 +178,7 @@ def layered_profiles(rows=20, factor=5.0):
 
 def chain_lengths(eq):
     """Mean force-chain length (d), when the fields module provides the measure."""
-    from . import fields
+    from .. import fields
 
     return fields.force_statistics(eq)["chain_length"]
 
@@ -225,7 +188,7 @@ def chain_lengths(eq):
 
 
 def fig7(out, quick):
-    plt = _plt()
+    plt = pyplot()
     rows_list = [3, 5, 9, 17] if quick else [3, 5, 9, 17, 33]
     res = floor_profile_vs_depth(rows_list)
     fig, ax = plt.subplots(figsize=(6.0, 4.2), constrained_layout=True)
@@ -242,13 +205,13 @@ def fig7(out, quick):
     ax.set_ylabel(r"$h\,\sigma_{zz}$ at the floor (unit force)")
     ax.legend(fontsize=7, ncol=2)
     ax.set_title("Fig. 7: floor stress vs depth, rough floor", loc="left", fontsize=10)
-    files = _save(fig, out, "fig7_floor_vs_depth")
+    files = save_png_pdf(fig, out, "fig7_floor_vs_depth")
     l2 = [r["l2"] for r in res]
     holds = all(b < a for a, b in zip(l2, l2[1:], strict=False))
     rows = [(r["rows"], f"{r['h']:.2f}", f"{r['P0h']:.3f}", f"{r['P0h_continuum']:.3f}",
              f"{r['l2']:.3f}", f"{r['l2_smoothed']:.3f}", f"{r['l2_frictionless']:.3f}",
              f"{r['l2_halfplane']:.3f}") for r in res]
-    table = _md(rows, ["layers", "h/d", "lattice P(0)h", "continuum P(0)h",
+    table = md_table(rows, ["layers", "h/d", "lattice P(0)h", "continuum P(0)h",
                        "L2 (points) vs rough", "L2 (w = d) vs rough", "L2 vs frictionless",
                        "L2 vs half plane"])
     return FigureResult("fig7", "Floor stress against the elastic solutions, growing depth",
@@ -259,7 +222,7 @@ def fig7(out, quick):
 
 
 def fig8(out, quick):
-    plt = _plt()
+    plt = pyplot()
     ratios = [0.25, 0.5, 1.0, 2.0, 4.0, 8.0]
     rows = 20 if quick else 40
     res = anisotropy_profiles(ratios, rows=rows)
@@ -276,13 +239,13 @@ def fig8(out, quick):
     ax.set_ylabel(r"$h\,\sigma_{zz}$ at the floor (unit force)")
     ax.legend(fontsize=7)
     ax.set_title(f"Fig. 8: anisotropic lattices, {rows} layers", loc="left", fontsize=10)
-    files = _save(fig, out, "fig8_anisotropy")
+    files = save_png_pdf(fig, out, "fig8_anisotropy")
     w1 = iso["fwhm"]
     narrower = all(r["fwhm"] < w1 for r in res if r["ratio"] < 1 and not r["double"])
     wider = all(r["fwhm"] > w1 for r in res if 1 < r["ratio"] and not r["double"])
     double = [r["ratio"] for r in res if r["double"]]
     holds = narrower and wider and bool(double) and min(double) > 2.0
-    table = _md([(f"{r['ratio']:g}", f"{r['fwhm']:.3f}", "double" if r["double"] else "single",
+    table = md_table([(f"{r['ratio']:g}", f"{r['fwhm']:.3f}", "double" if r["double"] else "single",
                   ", ".join(f"{p:+.3f}" for p in r["peaks"])) for r in res],
                 ["K2/K1", "FWHM/h", "peaks", "peak positions x/h"])
     return FigureResult("fig8", "Anisotropic lattices (K2/K1)",
@@ -293,7 +256,7 @@ def fig8(out, quick):
 
 
 def fig11(out, quick):
-    plt = _plt()
+    plt = pyplot()
     layers_list = [3, 5, 9] if quick else [3, 5, 9, 13]
     res = cubic_profiles(layers_list)
     fig, ax = plt.subplots(figsize=(6.0, 4.2), constrained_layout=True)
@@ -311,10 +274,10 @@ def fig11(out, quick):
     ax.set_ylabel(r"$h^2\,\sigma_{zz}$ at the floor (unit force)")
     ax.legend(fontsize=7)
     ax.set_title("Fig. 11: simple cubic lattice, k1 = k2", loc="left", fontsize=10)
-    files = _save(fig, out, "fig11_cubic_vs_depth")
+    files = save_png_pdf(fig, out, "fig11_cubic_vs_depth")
     l2 = [r["l2"] for r in res]
     holds = all(b < a for a, b in zip(l2, l2[1:], strict=False))
-    table = _md([(r["layers"], f"{r['h']:.0f}", f"{r['n']}x{r['n']}", r["status"],
+    table = md_table([(r["layers"], f"{r['h']:.0f}", f"{r['n']}x{r['n']}", r["status"],
                   f"{r['l2']:.3f}") for r in res],
                 ["layers", "h/d", "floor", "status", "L2 (w = d) vs rough 3D slab"])
     return FigureResult("fig11", "Simple cubic lattice against the 3D slab",
@@ -326,7 +289,7 @@ def fig11(out, quick):
 def fig12(out, quick):
     import jaxlattice as jl
 
-    plt = _plt()
+    plt = pyplot()
     pairs = (5, 20)
     fig, ax = plt.subplots(figsize=(5.0, 4.6), constrained_layout=True)
     rows, amps = [], {}
@@ -352,10 +315,10 @@ def fig12(out, quick):
     ax.set_ylabel(r"$y/h$")
     ax.legend(fontsize=8, loc="upper right")
     ax.set_title(r"Fig. 12: $h^2\sigma_{zz}$ on the floor", loc="left", fontsize=10)
-    files = _save(fig, out, "fig12_cubic_floor_map")
+    files = save_png_pdf(fig, out, "fig12_cubic_floor_map")
     a, b = (amps[p] for p in pairs)
     holds = a > 3 * b
-    table = _md(rows, ["layers", "h/d", "lattice", "status",
+    table = md_table(rows, ["layers", "h/d", "lattice", "status",
                        "cos 4theta amplitude / mean at r = h/2"])
     table += f"\n\nRatio of the amplitudes (shallow / deep): {a / b:.1f}"
     return FigureResult("fig12", "Cubic anisotropy of the 3D floor map",
@@ -366,7 +329,7 @@ def fig12(out, quick):
 
 
 def layers_fig(out, quick):
-    plt = _plt()
+    plt = pyplot()
     res = layered_profiles(rows=12 if quick else 20)
     h, xs = res["h"], res["xs"]
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(9.0, 3.8), constrained_layout=True)
@@ -384,7 +347,7 @@ def layers_fig(out, quick):
     a2.set_xlim(-2, 2)
     a2.legend(fontsize=7)
     a2.set_title("support rigidity (compliant floor)", loc="left", fontsize=10)
-    files = _save(fig, out, "layers_and_support")
+    files = save_png_pdf(fig, out, "layers_and_support")
     L = res["layers"]
     hom = L["homogeneous"]["fwhm"]
     stiff_deep, soft_deep = L["stiffer with depth"]["fwhm"], L["softer with depth"]["fwhm"]
@@ -392,8 +355,8 @@ def layers_fig(out, quick):
     holds = (min(stiff_deep, soft_deep) < hom < max(stiff_deep, soft_deep) and
              all(b > a for a, b in zip(sup, sup[1:], strict=False)))
     rows = [(n, f"{r['fwhm']:.3f}", f"{r['fwhm_continuum']:.3f}") for n, r in L.items()]
-    table = _md(rows, ["layered slab", "FWHM/h lattice", "FWHM/h layered continuum"])
-    table += "\n\n" + _md([(f"{k:g}", f"{res['support'][k]['fwhm']:.3f}")
+    table = md_table(rows, ["layered slab", "FWHM/h lattice", "FWHM/h layered continuum"])
+    table += "\n\n" + md_table([(f"{k:g}", f"{res['support'][k]['fwhm']:.3f}")
                            for k in sorted(res["support"], reverse=True)],
                           ["floor stiffness (k)", "FWHM/h"])
     return FigureResult("layers", "Layered moduli and support rigidity (last paragraph)",
@@ -440,7 +403,6 @@ def reproduce(only=None, out="out/reproduce", quick=False) -> int:
             r.seconds = time.perf_counter() - t
             results.append(r)
     total = time.perf_counter() - t_all
-    from .cli import machine
 
     m = machine()
     lines = ["# Reproduction of Goldenberg & Goldhirsch, PRL 2002", "",

@@ -7,9 +7,10 @@ from __future__ import annotations
 import functools
 import warnings
 
+import jax
 import jax.numpy as jnp
 
-from .solvers import SolveInfo, _final_status
+from ._status import SolveInfo, final_status
 
 __all__ = ["lbfgs_jaxopt", "available"]
 
@@ -36,12 +37,12 @@ def available() -> bool:
 
 
 def lbfgs_jaxopt(fun, x0, theta, tol: float, max_steps: int, memory: int = 10,
-                 adjoint_tol: float = 1e-10):
+                 adjoint_tol: float = 1e-10, bound: float = 1e8):
     """Minimise ``fun(x, theta)`` with ``jaxopt.LBFGS`` (zoom line search).
 
     Differentiable with respect to ``theta`` by jaxopt's own implicit differentiation
     (``implicit_diff=True``), with conjugate gradients at ``adjoint_tol`` as its linear solve
-    (jaxopt's default normal-equation CG was measured slow and inaccurate, see REFERENCE.md).
+    (jaxopt's default normal-equation CG was measured slow and inaccurate here).
     jaxopt stops on the 2-norm of the gradient, which bounds the max-norm used elsewhere.
     """
     jaxopt = _module()
@@ -49,11 +50,8 @@ def lbfgs_jaxopt(fun, x0, theta, tol: float, max_steps: int, memory: int = 10,
     opt = jaxopt.LBFGS(fun=fun, maxiter=max_steps, tol=tol, history_size=memory,
                        implicit_diff=True, implicit_diff_solve=solve, linesearch="zoom")
     x, state = opt.run(x0, theta)
-    import jax
-
     g = jax.grad(fun)(x, theta)
     res = jnp.max(jnp.abs(g))
-    status = _final_status(jax.lax.stop_gradient(res), jax.lax.stop_gradient(x),
-                           state.iter_num, max_steps, tol)
+    status = final_status(jax.lax.stop_gradient(res), jax.lax.stop_gradient(x), tol, bound)
     evals = getattr(state, "num_fun_eval", state.iter_num)
     return x, SolveInfo(status, state.iter_num, jax.lax.stop_gradient(res), evals)

@@ -21,13 +21,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .equilibrium import Equilibrium, _with_solver, equilibrium, solver_config
-from .scene import load_scene
+from ..scene._spec import load_scene
+from ._equilibrium import Equilibrium, equilibrium, resolve_solver
+from ._solvers import CG
 
 __all__ = ["sweep"]
 
 
-def sweep(scene, params: dict, devices=None, **solver) -> Equilibrium:
+def sweep(scene, params: dict, devices=None, *, solver=None, **overrides) -> Equilibrium:
     """Solve ``scene`` for a batch of parameters (leading axis of every array in
     ``params``), vmapped, sharded over ``devices`` when more than one is given.
 
@@ -37,7 +38,8 @@ def sweep(scene, params: dict, devices=None, **solver) -> Equilibrium:
         :func:`jaxlattice.equilibrium` for the keys).
       devices: None (the default device), ``"all"`` (every local device) or a list of
         devices. The batch size must be divisible by the number of devices.
-      **solver: ``[solver]`` overrides.
+      solver: a solver object (:mod:`jaxlattice.solvers`), or None for the scene's own.
+      **overrides: ``[solver]`` keys overriding the scene's.
     Returns:
       an :class:`~jaxlattice.Equilibrium` whose array leaves have the batch axis first.
 
@@ -59,17 +61,19 @@ def sweep(scene, params: dict, devices=None, **solver) -> Equilibrium:
     n = next(iter(sizes.values()))
     devs = None if devices is None else (list(jax.devices()) if devices == "all"
                                          else list(devices))
-    if devs is not None and len(devs) > 1:
-        sc = _with_solver(scene, solver)
-        if sc.solver.method == "auto" and solver_config(sc).method == "linear":
+    scene, chosen = resolve_solver(scene, solver, **overrides)
+    if devs is not None and len(devs) > 1 and chosen.uses_host:
+        if solver is None and scene.solver.method == "auto" and chosen.method == "linear":
             # the automatic choice for a sharded linear sweep: pure-JAX conjugate gradients
-            solver = {**solver, "method": "cg"}
-    fn = jax.vmap(lambda p: equilibrium(scene, p, **solver))
+            chosen = CG(tol=chosen.tol, max_steps=chosen.max_steps,
+                        divergence_bound=chosen.divergence_bound)
+        else:
+            raise ValueError("the direct solve (method = 'linear', precondition = 'factor') "
+                             "runs on the host and cannot be sharded over devices; use "
+                             "method = 'cg' or 'lbfgs' for a sharded sweep")
+    fn = jax.vmap(lambda p: equilibrium(scene, p, solver=chosen))
     if devs is None or len(devs) == 1:
         return fn(leaves)
-    if solver_config(_with_solver(scene, solver)).method == "linear":
-        raise ValueError("method = 'linear' runs on the host and cannot be sharded over "
-                         "devices; use method = 'cg' or 'lbfgs' for a sharded sweep")
     if n % len(devs):
         raise ValueError(f"batch size {n} must be divisible by the number of devices "
                          f"({len(devs)}); pad the sweep")

@@ -1,4 +1,4 @@
-"""Built-in scenes shipped with the package (``jaxlattice/scenes/*.toml``)."""
+"""Built-in scenes shipped with the package (``jaxlattice/scene/builtin/*.toml``)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ DEFAULT_SCENE = "paper-fig1"
 
 
 def _dir():
-    return resources.files("jaxlattice") / "scenes"
+    return resources.files("jaxlattice.scene") / "builtin"
 
 
 def builtin_path(name: str) -> str | None:

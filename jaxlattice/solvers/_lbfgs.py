@@ -1,78 +1,31 @@
-"""Minimisers and linear solvers for the scaled energy, each reporting a status.
+"""L-BFGS minimisers of the scaled energy, each reporting a :class:`~.Status`.
 
 * :func:`lbfgs` -- L-BFGS in a jitted ``lax.while_loop``: compact-form directions (around a
   preconditioner such as the factorised linear stiffness where one is given), the full step
   when it satisfies strong Wolfe, optax's zoom line search otherwise.
-* :func:`lbfgs_optax` -- ``optax.lbfgs`` (zoom line search) in a jitted ``lax.while_loop``.
-* :func:`conjugate_gradient` -- matrix-free (Jacobi-preconditioned) CG on a linear operator.
-* :func:`direct_solve` -- sparse direct solve of the assembled stiffness (CHOLMOD or SuperLU on
-  the host, through a Python callback; see :mod:`jaxlattice.sparse`): the exact linear
-  path.
+* :func:`lbfgs_optax` -- ``optax.lbfgs`` (zoom line search) in a jitted ``lax.while_loop``:
+  the same iterates as :func:`lbfgs` without a preconditioner, kept as a reference.
 
-The stopping rule is the same for all: the largest residual force on a free degree of
-freedom, relative to the load scale (the max-norm of the scaled gradient), below ``tol``.
-Status codes: see :data:`STATUS`.
+Both stop on the largest residual force on a free degree of freedom, relative to the load
+scale (the max-norm of the scaled gradient), below ``tol``; when ``max|x|`` exceeds
+``bound`` (diverged); on a non-finite value; or after ``stall_steps`` steps without progress.
 """
 
 from __future__ import annotations
-
-from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import optax
 
-from .model import Model, bond_constants
-from .sparse import direct_solve
+from ._status import SolveInfo, final_status
 
-__all__ = ["STATUS", "CONVERGED", "MAX_STEPS", "NONFINITE", "DIVERGED", "STALLED",
-           "SolveInfo", "lbfgs", "lbfgs_optax", "conjugate_gradient",
-           "direct_solve", "stiffness_diagonal", "status_name"]
-
-CONVERGED, MAX_STEPS, NONFINITE, DIVERGED, STALLED = 0, 1, 2, 3, 4
-#: status code -> name. ``stalled``: the line search can make no more progress (round-off
-#: floor, e.g. float32 asked for a tolerance below its precision); the residual says how far
-#: it got.
-STATUS = {CONVERGED: "converged", MAX_STEPS: "max_steps", NONFINITE: "nonfinite",
-          DIVERGED: "diverged", STALLED: "stalled"}
-#: scaled displacement (u k / F) beyond which a minimisation is declared diverged
-DIVERGENCE_BOUND = 1e8
-#: the L-BFGS of ``backend = "optax"`` without a preconditioner: "compact" (:func:`lbfgs`:
-#: compact-form directions, full step when it satisfies strong Wolfe, optax's zoom line
-#: search otherwise) or "optax.lbfgs" (:func:`lbfgs_optax`, optax's own solver; the same
-#: iterates up to round-off, ~2x slower per step on large lattices). Read when a solve is
-#: compiled; benchmarks switch it in a fresh process.
-LBFGS_ENGINE = "compact"
+__all__ = ["lbfgs", "lbfgs_optax"]
 
 
-def status_name(code) -> str:
-    return STATUS[int(code)]
-
-
-class SolveInfo(NamedTuple):
-    """What a solver reports: status code, iterations, residual (max scaled force), and the
-    number of energy / operator evaluations."""
-
-    status: jax.Array
-    iterations: jax.Array
-    residual: jax.Array
-    evaluations: jax.Array
-
-
-def _final_status(res, x, it, max_steps, tol, stall=None):
-    finite = jnp.isfinite(res) & jnp.all(jnp.isfinite(x))
-    big = jnp.max(jnp.abs(jnp.where(jnp.isfinite(x), x, 0.0))) > DIVERGENCE_BOUND
-    status = jnp.where(res <= tol, CONVERGED, MAX_STEPS)
-    if stall is not None:
-        status = jnp.where((res > tol) & stall, STALLED, status)
-    status = jnp.where(big, DIVERGED, status)
-    return jnp.where(finite, status, NONFINITE).astype(jnp.int32)
-
-
-def _running(x, it, res, stall, tol, max_steps, stall_steps):
+def _running(x, it, res, stall, tol, max_steps, stall_steps, bound):
     """The minimisers' loop condition: not converged, within max_steps, finite, bounded and
     still making progress."""
-    ok = jnp.isfinite(res) & (jnp.max(jnp.abs(x)) <= DIVERGENCE_BOUND)
+    ok = jnp.isfinite(res) & (jnp.max(jnp.abs(x)) <= bound)
     return (res > tol) & (it < max_steps) & ok & (stall < stall_steps)
 
 
@@ -84,12 +37,12 @@ def _progress(best, stall, v, res):
 
 
 def lbfgs_optax(fun, x0: jax.Array, tol: float, max_steps: int, memory: int = 10,
-                stall_steps: int = 50, weight: jax.Array | None = None
+                stall_steps: int = 50, weight: jax.Array | None = None, bound: float = 1e8
                 ) -> tuple[jax.Array, SolveInfo]:
     """Minimise ``fun`` from ``x0`` with ``optax.lbfgs`` (zoom line search).
 
     Stops when ``max|grad| <= tol`` (converged), after ``max_steps`` iterations, on a
-    non-finite value, when ``max|x|`` exceeds :data:`DIVERGENCE_BOUND` (diverged: the energy
+    non-finite value, when ``max|x|`` exceeds ``bound`` (diverged: the energy
     is unbounded below), or when the energy has not decreased for ``stall_steps`` steps.
     ``weight`` (optional, shape of x) measures the residual as ``max|weight * grad|`` (for a
     change of variables, so the rule stays on the true forces).
@@ -102,7 +55,7 @@ def lbfgs_optax(fun, x0: jax.Array, tol: float, max_steps: int, memory: int = 10
 
     def cond(c):
         x, state, it, res, stall, best, evals = c
-        return _running(x, it, res, stall, tol, max_steps, stall_steps)
+        return _running(x, it, res, stall, tol, max_steps, stall_steps, bound)
 
     def body(c):
         x, state, it, res, stall, best, evals = c
@@ -121,12 +74,13 @@ def lbfgs_optax(fun, x0: jax.Array, tol: float, max_steps: int, memory: int = 10
     zero = jnp.asarray(0, jnp.int32)
     c = (x0, state, zero, res_of(g0), zero, (v0, res_of(g0)), zero + 1)
     x, state, it, res, stall, _, evals = jax.lax.while_loop(cond, body, c)
-    status = _final_status(res, x, it, max_steps, tol, stall >= stall_steps)
+    status = final_status(res, x, tol, bound, stall >= stall_steps)
     return x, SolveInfo(status, it, res, evals)
 
 
 def lbfgs(fun, x0: jax.Array, tol: float, max_steps: int, precond=None, memory: int = 10,
-          stall_steps: int = 50, start=None) -> tuple[jax.Array, SolveInfo]:
+          stall_steps: int = 50, start=None, bound: float = 1e8
+          ) -> tuple[jax.Array, SolveInfo]:
     r"""Minimise ``fun`` by L-BFGS (Nocedal & Wright, Alg. 7.4/7.5) with the initial inverse
     Hessian ``H_0 = M`` (``precond``: a symmetric positive-definite linear map ``r -> M r``)
     or, without one, ``H_0 = gamma I``, ``gamma = s.y / y.y`` of the newest pair (where no
@@ -181,7 +135,7 @@ def lbfgs(fun, x0: jax.Array, tol: float, max_steps: int, precond=None, memory: 
 
     def cond(c):
         x, v, g, Mg, S, Y, MY, SY, YMY, k, gamma, pend, it, res, stall, best, evals = c
-        return _running(x, it, res, stall, tol, max_steps, stall_steps)
+        return _running(x, it, res, stall, tol, max_steps, stall_steps, bound)
 
     def body(c):
         x, v, g, Mg_prev, S, Y, MY, SY, YMY, k, gamma, pend, it, res, stall, best, evals = c
@@ -253,58 +207,5 @@ def lbfgs(fun, x0: jax.Array, tol: float, max_steps: int, precond=None, memory: 
          zero, (v0, res0), zero + 1)
     out = jax.lax.while_loop(cond, body, c)
     x, it, res, stall, evals = out[0], out[12], out[13], out[14], out[16]
-    status = _final_status(res, x, it, max_steps, tol, stall >= stall_steps)
+    status = final_status(res, x, tol, bound, stall >= stall_steps)
     return x, SolveInfo(status, it, res, evals)
-
-
-def conjugate_gradient(matvec, b: jax.Array, tol: float, max_steps: int,
-                       precond: jax.Array | None = None, x0: jax.Array | None = None
-                       ) -> tuple[jax.Array, SolveInfo]:
-    """Solve ``A x = b`` for a symmetric positive-definite operator ``matvec`` by
-    preconditioned conjugate gradients, stopping when ``max|b - A x| <= tol``.
-
-    ``precond``: None, an array (Jacobi: the inverse diagonal, applied elementwise) or a
-    callable ``r -> M r`` (any SPD approximation of ``A^{-1}``). When the recursive residual
-    meets ``tol`` but the true one does not (round-off floor) the status is ``stalled``."""
-    if precond is None:
-        M = lambda r: r
-    elif callable(precond):
-        M = precond
-    else:
-        M = lambda r: precond * r
-    x = jnp.zeros_like(b) if x0 is None else x0
-    r = b - matvec(x) if x0 is not None else b
-    # M and the matvec each appear once (in the body), so each is compiled once
-    c = (x, r, jnp.zeros_like(b), jnp.ones((), b.dtype), jnp.asarray(0))
-
-    def cond(c):
-        x, r, p, rz, it = c
-        res = jnp.max(jnp.abs(r))
-        return (res > tol) & (it < max_steps) & jnp.isfinite(res)
-
-    def body(c):
-        x, r, p, rz, it = c
-        z = M(r)
-        rz_new = jnp.vdot(r, z)
-        p = z + jnp.where(it > 0, rz_new / rz, 0.0) * p
-        Ap = matvec(p)
-        alpha = rz_new / jnp.vdot(p, Ap)
-        return x + alpha * p, r - alpha * Ap, p, rz_new, it + 1
-
-    x, r, _, _, it = jax.lax.while_loop(cond, body, c)
-    res = jnp.max(jnp.abs(b - matvec(x)))
-    status = _final_status(res, x, it, max_steps, tol, stall=it < max_steps)
-    return x, SolveInfo(status, it, res, it + 1)
-
-
-def stiffness_diagonal(model: Model, theta: dict) -> jax.Array:
-    """Diagonal of the scaled linear stiffness on the free dofs ``(n,)`` (for Jacobi
-    preconditioning): ``sum_b k_b/k n_b n_b`` on both ends (+ floor springs)."""
-    N, D = model.positions.shape
-    n = model.ref_vec / model.ref_len[:, None]
-    w = (bond_constants(model, theta) / model.k_scale)[:, None] * n * n
-    d = (jax.ops.segment_sum(w, model.bond_i, N) + jax.ops.segment_sum(w, model.bond_j, N))
-    d = d.ravel()[model.free_dof]
-    if model.compliant:
-        d = d.at[model.floor_free].add(theta["floor_stiffness"] / model.k_scale)
-    return d

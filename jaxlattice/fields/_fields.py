@@ -74,8 +74,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax.scipy.special import erf
 
-from .coarse_grain import DEFAULT_CUTOFF, BondCells, bond_cells, stress_from_bonds
-from .profiles import floor_profile
+from ._coarse_grain import DEFAULT_CUTOFF, BondCells, bond_cells, stress_from_bonds
+from ._profiles import floor_profile
 
 __all__ = [
     "ChainStatistics",
@@ -87,10 +87,13 @@ __all__ = [
     "bulk_floor_bound",
     "bulk_floor_profile",
     "chain_lengths",
+    "floor_height",
     "floor_map",
     "floor_profiles",
     "force_distribution",
     "force_statistics",
+    "host_model",
+    "load_xy",
     "kernel_mass_inside",
     "response",
     "scaled",
@@ -108,29 +111,30 @@ def _is_concrete(*arrays) -> bool:
 
 def _lattice(eq):
     """The (post-drop) lattice of an equilibrium's scene (cached by build_model)."""
-    from .model import build_model
+    from ..network._model import build_model
 
     return build_model(eq.scene)[1]
 
 
-def _host_model(eq):
+def host_model(eq):
     """The equilibrium's model with concrete (host) arrays: its own when concrete, else the
     scene's (the structure arrays depend on the scene only; under ``jit`` they are traced)."""
     if _is_concrete(eq.model.positions, eq.model.bond_i, eq.model.load_position):
         return eq.model
-    from .model import build_model
+    from ..network._model import build_model
 
     return build_model(eq.scene)[0]
 
 
-def _floor_z(eq) -> float:
-    m = _host_model(eq)
+def floor_height(eq) -> float:
+    """Mean height of the floor particles (reference positions), in d."""
+    m = host_model(eq)
     return float(np.asarray(m.positions)[np.asarray(m.floor_index), -1].mean())
 
 
-def _load_xy(eq) -> np.ndarray:
+def load_xy(eq) -> np.ndarray:
     """Horizontal coordinates of the load, (D - 1,)."""
-    return np.asarray(_host_model(eq).load_position, float)[:-1]
+    return np.asarray(host_model(eq).load_position, float)[:-1]
 
 
 def bond_rows(eq) -> tuple[np.ndarray, np.ndarray]:
@@ -189,7 +193,7 @@ def _geometry_key(r_i, r_j) -> str:
 
 def _reference_ends(eq):
     """Bond ends at the reference positions (host arrays; from the scene when traced)."""
-    m = _host_model(eq)
+    m = host_model(eq)
     pos = np.asarray(m.positions, float)
     return pos[np.asarray(m.bond_i)], pos[np.asarray(m.bond_j)]
 
@@ -345,12 +349,12 @@ def bulk_floor_profile(eq, x, w=1.0, height=None, *, normalise=True,
     if dim == 2:
         if x.ndim != 1:
             raise ValueError(f"x must have shape (n,) in 2D, got {x.shape}")
-        xy = x[:, None] + _load_xy(eq)
+        xy = x[:, None] + load_xy(eq)
     else:
         if x.ndim != 2 or x.shape[1] != 2:
             raise ValueError(f"x must have shape (n, 2) in 3D, got {x.shape}")
-        xy = x + _load_xy(eq)
-    z = _floor_z(eq) + height
+        xy = x + load_xy(eq)
+    z = floor_height(eq) + height
     pts = np.concatenate([xy, np.full((xy.shape[0], 1), z)], axis=1)
     szz = stress(eq, pts, w=w, cutoff=cutoff)[:, -1, -1]
     if normalise:
@@ -470,7 +474,7 @@ def force_distribution(eq, depths, *, y=None) -> dict:
     f = np.asarray(eq.bond_force, float)
     fam = np.asarray(eq.model.family)
     mid = 0.5 * (pos[bi] + pos[bj])
-    x0 = _load_xy(eq)
+    x0 = load_xy(eq)
     lo, hi, up = (np.asarray(a, float) for a in _bond_vertical(eq))
     keep = np.ones(len(f), bool)
     if y is not None:

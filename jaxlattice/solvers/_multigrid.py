@@ -19,7 +19,7 @@ solved exactly (dense Cholesky of ``M K M + (I - M)``, ``M`` the free-dof mask).
 
 Transfer: trilinear interpolation ``P`` (coarse -> fine) and restriction ``P^T``.
 Smoother: Chebyshev polynomial in ``D_1^{-1} K`` on ``[1/30, 1]`` (degree 1 on the finest
-level, 2 on the coarser ones: measured fastest on 41x41x20, see :data:`DEGREE`), with
+level, 2 on the coarser ones: the default of :class:`jaxlattice.solvers.Multigrid`), with
 ``D_1`` the l1 diagonal, the row sums of ``|K|`` (l1-Jacobi: Baker, Falgout, Kolev & Yang,
 SIAM J. Sci. Comput. 33, 2864 (2011)). By Gershgorin ``lambda_max(D_1^{-1} K) <= 1``, so no
 eigenvalue estimate is needed and the smoother can never amplify an error component (a
@@ -51,21 +51,20 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .energy import _free_part, _pad_config, displacement_field
-from .lattice import block_layers, cubic_blocks
+from ..energy._springs import _free_part, _pad_config, displacement_field
+from ..network._lattice import block_layers, cubic_blocks
 
 __all__ = ["Hierarchy", "Level", "hierarchy", "vcycle", "preconditioner", "supports",
-           "coarsest_grid", "check_supported", "DEGREE", "MAX_COARSEST"]
+           "coarsest_grid", "check_supported"]
 
-#: lower end of the smoother's Chebyshev interval [LOWER, 1] for D_1^-1 K (PyAMG's default)
-LOWER = 1.0 / 30.0
+# The defaults of the options below are those of :class:`jaxlattice.solvers.Multigrid`, whose
+# fields are what the solvers pass (so they are part of every compile-cache key):
+#: lower end of the smoother's Chebyshev interval [lower, 1] for D_1^-1 K (PyAMG's default)
+_LOWER = 1.0 / 30.0
 #: most degrees of freedom of the coarsest level (solved by a dense Cholesky factorisation)
-MAX_COARSEST = 4000
-#: degrees of the Chebyshev smoother (finest level, coarser levels) used by the solvers,
-#: read when a solve is compiled. Measured on 41x41x20 full springs (L-BFGS, tol 1e-7,
-#: interleaved runs): (1, 2) 13 iterations 0.20 s; (2, 2) 14, 0.28 s; (1, 1) 20, 0.26 s;
-#: (1, 3) 14, 0.26 s
-DEGREE = (1, 2)
+_MAX_COARSEST = 4000
+#: degrees of the Chebyshev smoother (finest level, coarser levels)
+_DEGREE = (1, 2)
 
 
 @jax.tree_util.register_dataclass
@@ -90,6 +89,7 @@ class Hierarchy:
     levels: tuple
     chol: jax.Array
     degree: tuple = dataclasses.field(metadata=dict(static=True), default=(1, 2))
+    lower: float = dataclasses.field(metadata=dict(static=True), default=_LOWER)
 
 
 def _normals(blocks) -> list:
@@ -185,15 +185,15 @@ def coarsest_grid(grid: tuple, coarse_dofs: int = 600, dim: int = 3) -> tuple:
     return grid
 
 
-def supports(scene) -> bool:
+def supports(scene, coarse_dofs: int = 600, max_coarsest: int = _MAX_COARSEST) -> bool:
     """Whether the multigrid preconditioner applies to ``scene`` (a simple cubic lattice
-    that coarsens to at most :data:`MAX_COARSEST` dofs, not a frictionless floor with free
+    that coarsens to at most ``max_coarsest`` dofs, not a frictionless floor with free
     walls)."""
     lat, bnd = scene.lattice, scene.boundary
     if lat.kind != "cubic" or (bnd.floor == "frictionless" and bnd.walls == "free"):
         return False
-    grid = coarsest_grid((lat.layers, lat.depth or lat.width, lat.width))
-    return int(np.prod(grid)) * 3 <= MAX_COARSEST
+    grid = coarsest_grid((lat.layers, lat.depth or lat.width, lat.width), coarse_dofs)
+    return int(np.prod(grid)) * 3 <= max_coarsest
 
 
 def check_supported(model) -> None:
@@ -204,11 +204,13 @@ def check_supported(model) -> None:
                          "'factor' (lbfgs) or method = 'linear'")
 
 
-def hierarchy(model, theta: dict, degree: tuple = DEGREE, coarse_dofs: int = 600
-              ) -> Hierarchy:
+def hierarchy(model, theta: dict, degree: tuple = _DEGREE, coarse_dofs: int = 600,
+              lower: float = _LOWER, max_coarsest: int = _MAX_COARSEST) -> Hierarchy:
     """The multigrid hierarchy of the scaled linear stiffness of ``model`` (a simple cubic
     lattice) with spring constants ``theta`` (traceable: built inside the jitted solve);
-    ``degree``: the smoother's (finest, coarser) Chebyshev degrees, or one for all."""
+    ``degree``: the smoother's (finest, coarser) Chebyshev degrees, or one for all;
+    ``coarse_dofs``: coarsening stops at this many dofs; ``lower``: the lower end of the
+    smoother's interval; ``max_coarsest``: the most dofs the exact coarse solve accepts."""
     check_supported(model)
     dt = model.fext_base.dtype
     N, D = model.positions.shape
@@ -265,7 +267,7 @@ def hierarchy(model, theta: dict, degree: tuple = DEGREE, coarse_dofs: int = 600
         kb = [scale * r.reshape(-1, 1, 1) for r in rows]
         kf = None if kf is None else 4.0 * kf
         grid = cgrid
-    if size > MAX_COARSEST:
+    if size > max_coarsest:
         raise ValueError(f"precondition = 'multigrid': the lattice coarsens only to "
                          f"{grid[::-1]} sites ({size} dofs; an axis has fewer than 3 sites), "
                          f"too many for the exact coarse solve; use precondition = 'factor' "
@@ -283,13 +285,13 @@ def hierarchy(model, theta: dict, degree: tuple = DEGREE, coarse_dofs: int = 600
     levels.append(lev)
     degree = (degree, degree) if isinstance(degree, int) else tuple(degree)
     return Hierarchy(levels=tuple(levels), chol=jnp.linalg.cholesky(Kc),
-                     degree=(int(degree[0]), int(degree[1])))
+                     degree=(int(degree[0]), int(degree[1])), lower=float(lower))
 
 
-def _chebyshev(level: Level, b: tuple, x: tuple | None, degree: int) -> tuple:
+def _chebyshev(level: Level, b: tuple, x: tuple | None, degree: int, lower: float) -> tuple:
     """``degree`` steps of Chebyshev iteration for ``K x = b`` preconditioned by ``D^-1``
-    (Saad, Iterative Methods, Alg. 12.1) preconditioned by ``D_1^-1`` on ``[LOWER, 1]``."""
-    lo, hi = LOWER, 1.0
+    (Saad, Iterative Methods, Alg. 12.1) preconditioned by ``D_1^-1`` on ``[lower, 1]``."""
+    lo, hi = lower, 1.0
     theta, delta = 0.5 * (hi + lo), 0.5 * (hi - lo)
     sigma = theta / delta
     r = b if x is None else tuple(bi - ai for bi, ai in zip(b, _apply(level, x), strict=True))
@@ -315,19 +317,20 @@ def vcycle(h: Hierarchy, b: tuple, level: int = 0) -> tuple:
         y = jax.scipy.linalg.cho_solve((h.chol, True), v).reshape(lev.grid + (D,))
         return tuple(y[..., c] * mk for c, mk in enumerate(lev.mask))
     deg = h.degree[0 if level == 0 else 1]
-    x = _chebyshev(lev, b, None, deg)
+    x = _chebyshev(lev, b, None, deg, h.lower)
     r = tuple(bi - ai for bi, ai in zip(b, _apply(lev, x), strict=True))
     coarse = h.levels[level + 1]
     e = vcycle(h, _restrict(r, lev, coarse), level + 1)
     x = tuple(xi + ei for xi, ei in zip(x, _prolong(e, lev), strict=True))
-    return _chebyshev(lev, b, x, deg)
+    return _chebyshev(lev, b, x, deg, h.lower)
 
 
-def preconditioner(model, theta: dict, degree: tuple | None = None):
+def preconditioner(model, theta: dict, degree: tuple = _DEGREE, coarse_dofs: int = 600,
+                   lower: float = _LOWER, max_coarsest: int = _MAX_COARSEST):
     """``r -> M r`` on the free dofs ``(n,)``: one V-cycle of :func:`hierarchy` (built once,
-    here; ``theta`` is not differentiated through)."""
+    here; ``theta`` is not differentiated through). Options as for :func:`hierarchy`."""
     theta = jax.lax.stop_gradient(theta)
-    h = hierarchy(model, theta, DEGREE if degree is None else degree)
+    h = hierarchy(model, theta, degree, coarse_dofs, lower, max_coarsest)
     N, D = model.positions.shape
 
     def apply(r):

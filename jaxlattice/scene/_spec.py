@@ -180,17 +180,13 @@ class BoundarySpec:
         _choice(s, "walls", self.walls, ("free", "frictionless"))
 
 
-#: largest number of unknowns (3D) for which ``method = "auto"`` picks the direct solve
-AUTO_DIRECT_MAX_3D = 150_000
-
-
 @dataclasses.dataclass(frozen=True)
 class SolverSpec:
     """``[solver]``: how the equilibrium is found.
 
     ``method``: ``auto`` (default: ``linear`` for a linear scene -- ``cg`` with the multigrid
-    preconditioner for a 3D one with more than 150k unknowns --, ``lbfgs`` otherwise;
-    :attr:`Scene.method` says which),
+    preconditioner for a 3D one too large to factorise --, ``lbfgs`` otherwise;
+    :func:`jaxlattice.solver_for` says which),
     ``lbfgs`` (energy minimisation, any scene), ``linear`` (exact sparse direct solve, linear
     scenes only; the fast path), ``cg`` (matrix-free conjugate gradients on Hessian-vector
     products, linear scenes only; jittable). ``tol`` is the largest residual force on a free
@@ -199,8 +195,13 @@ class SolverSpec:
     (L-BFGS whose initial inverse Hessian is the factorised linear stiffness: a few
     iterations for mildly nonlinear scenes) or ``multigrid`` (simple cubic lattices, with
     ``lbfgs`` or ``cg``: one geometric-multigrid V-cycle of the linear stiffness as the
-    initial inverse Hessian or CG's preconditioner, see :mod:`jaxlattice.multigrid`; ~10
-    iterations at any size, no factorisation).
+    initial inverse Hessian or CG's preconditioner; about ten iterations at any size, no
+    factorisation). ``direct_backend``: the sparse factorisation of the direct solve and of
+    ``factor`` (``auto``: CHOLMOD when scikit-sparse is installed, else SuperLU;
+    ``cholmod``; ``superlu``). ``engine``: the L-BFGS of ``backend = "optax"`` without a
+    preconditioner (``compact``, or ``optax`` for ``optax.lbfgs``). ``divergence_bound``: the
+    largest scaled displacement ``max|u| k / F`` not reported ``diverged``. The solver
+    objects of :mod:`jaxlattice.solvers` hold the same options (and a few more).
     """
 
     method: str = "auto"
@@ -210,6 +211,9 @@ class SolverSpec:
     dtype: str = "float64"
     memory: int = 10
     precondition: str = "none"
+    direct_backend: str = "auto"
+    engine: str = "compact"
+    divergence_bound: float = 1e8
 
     def __post_init__(self):
         s = "solver"
@@ -219,11 +223,14 @@ class SolverSpec:
         _int(s, "max_steps", self.max_steps, 1)
         _choice(s, "dtype", self.dtype, ("float64", "float32"))
         _int(s, "memory", self.memory, 1)
-        pre = self.precondition
-        if isinstance(pre, bool):  # true / false of earlier scene files
-            object.__setattr__(self, "precondition", "jacobi" if pre else "none")
         _choice(s, "precondition", self.precondition,
                 ("none", "jacobi", "factor", "multigrid"))
+        _choice(s, "direct_backend", self.direct_backend, ("auto", "cholmod", "superlu"))
+        _choice(s, "engine", self.engine, ("compact", "optax"))
+        _finite(s, "divergence_bound", self.divergence_bound, positive=True)
+        if self.engine == "optax" and self.precondition not in ("none", "jacobi"):
+            raise ValueError("[solver] engine = 'optax' takes no preconditioner but 'jacobi'; "
+                             "use engine = 'compact'")
         if self.precondition == "multigrid" and self.method == "linear":
             raise ValueError("[solver] precondition = 'multigrid' applies to method = 'cg' or "
                              "'lbfgs' (the direct solve needs none)")
@@ -234,21 +241,6 @@ class SolverSpec:
         if self.precondition != "none" and self.backend == "jaxopt":
             raise ValueError("[solver] precondition needs backend = 'optax' (jaxopt's LBFGS "
                              "takes no preconditioner)")
-
-    def resolved_method(self, linear: bool, dim: int = 2, n_dof: int = 0) -> str:
-        """The method ``auto`` stands for: for a linear scene ``linear`` (the sparse direct
-        solve), except on 3D lattices with more than :data:`AUTO_DIRECT_MAX_3D` unknowns,
-        whose factorisation would need more than ~4 GB (measured: 96k unknowns 2.0 GB, 257k
-        3.7 GB, 610k > 8 GB), where it is ``cg``; ``lbfgs`` for a nonlinear scene or when a
-        preconditioner or the jaxopt backend asks for L-BFGS; with ``multigrid``, ``cg`` for a
-        linear scene and ``lbfgs`` otherwise."""
-        if self.method != "auto":
-            return self.method
-        if self.precondition == "multigrid":
-            return "cg" if linear else "lbfgs"
-        if not linear or self.precondition != "none" or self.backend == "jaxopt":
-            return "lbfgs"
-        return "cg" if dim == 3 and n_dof > AUTO_DIRECT_MAX_3D else "linear"
 
 
 _SECTIONS = {"lattice": LatticeSpec, "springs": SpringSpec, "load": LoadSpec,
@@ -310,11 +302,6 @@ class Scene:
             return lat.width * (lat.depth or lat.width) * lat.layers * 3
         return lat.width * lat.layers * 2
 
-    @property
-    def method(self) -> str:
-        """The solver method this scene runs with (``auto`` resolved)."""
-        return self.solver.resolved_method(self.is_linear, self.dim, self.n_dof)
-
 
 def _section(name: str, cls, values) -> Any:
     if isinstance(values, cls):
@@ -346,7 +333,7 @@ def load_scene(source: str | os.PathLike | Mapping | Scene) -> Scene:
         return source
     name = ""
     if isinstance(source, (str, os.PathLike)):
-        from .builtin import builtin_path
+        from ._builtin import builtin_path
 
         path = builtin_path(str(source)) or str(source)
         if os.path.exists(path):

@@ -14,8 +14,8 @@ The measurement helpers (peaks and oscillation of a profile, row comparisons of 
 sigma_zz, angular profiles of sigma_zz round the load, second moments, the chains through
 the load, open contacts) are library code used by the figures, by the tests and by
 ``experiments/stress_fields.py``.  Each figure function ``fn(out_dir, quick)`` returns a
-:class:`jaxlattice.paper.FigureResult`; they are registered in :data:`FIGURES` and run by
-:func:`jaxlattice.paper.reproduce`.  The scenes are the paper's 41 x 15 lattices in both
+:class:`jaxlattice.app.paper.FigureResult`; they are registered in :data:`FIGURES` and run by
+:func:`jaxlattice.app.paper.reproduce`.  The scenes are the paper's 41 x 15 lattices in both
 modes (they are small); ``quick`` only coarsens the contour-map grids.  Solutions are
 cached per process, so the figures sharing a scene solve it once.
 
@@ -32,7 +32,8 @@ import warnings
 
 import numpy as np
 
-from . import fields as F
+from .. import fields as F
+from ._report import FigureResult, md_table, pyplot, save_png_pdf
 
 __all__ = ["FIGURES", "TAN30", "n_peaks", "oscillation", "row_comparison", "angular_profile",
            "angular_ratio", "second_moments", "peak_positions", "load_chains", "open_contacts",
@@ -238,50 +239,43 @@ def random_scene():
 # ------------------------------------------------------------------------------ figures
 
 
-def _p():
-    from . import paper
-
-    return paper
-
-
 def chains_figure(eq, out, stem, title, note=None):
     """Force chains of ``eq`` cropped to |x| <= h, saved as ``out/stem.png|pdf``."""
-    from .plot import force_chains
+    from ..plot import force_chains
 
-    plt = _p()._plt()
+    plt = pyplot()
     h = eq.height
     fig, ax = plt.subplots(figsize=(6.4, 4.0), constrained_layout=True)
     force_chains(eq, ax, window=(-h, h, -0.5, h + 1.8), title=title)
     if note:
         ax.text(0.01, 0.99, note, transform=ax.transAxes, va="top", fontsize=7,
                 color="0.25", bbox=dict(fc="white", ec="none", alpha=0.8))
-    return _p()._save(fig, out, stem)
+    return save_png_pdf(fig, out, stem)
 
 
 def _map_figure(eq, out, stem, title, quick):
     from .figures import stress_map
 
-    plt = _p()._plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6.6, 3.5), constrained_layout=True)
     stress_map(eq, ax, w=W, spacing=0.3, resolution=0.3 if quick else None, title=title)
     rng = ax.stress_range
-    return _p()._save(fig, out, stem), rng
+    return save_png_pdf(fig, out, stem), rng
 
 
 def _depth_figure(eq, out, stem, title, depths):
     from .figures import force_depth_plot
 
-    plt = _p()._plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6.0, 3.6), constrained_layout=True)
     force_depth_plot(eq, depths, ax=ax, title=title)
-    return _p()._save(fig, out, stem)
+    return save_png_pdf(fig, out, stem)
 
 
 DEPTHS = [1, 3, 5, 8, 11, 14]
 
 
 def fig1(out, quick):
-    paper = _p()
     eq = harmonic_scene()
     files = chains_figure(eq, out, "fig1_force_chains", "Fig. 1: harmonic, unit load")
     lc = load_chains(eq)
@@ -300,18 +294,17 @@ def fig1(out, quick):
             ("strong bonds", f"{st.fraction_strong:.1%}"),
             ("max abs f (1/sqrt 3 = 0.577: the two bonds under the load)",
              f"{np.abs(np.asarray(eq.bond_force)).max():.3f}")]
-    return paper.FigureResult(
+    return FigureResult(
         "fig1", "Force chains, harmonic triangular lattice 41 x 15 (unit load)",
         "Force chains are evident: the largest forces run from the load along the two "
         "oblique lattice lines straight to the floor (the chains through the two bonds under "
         "the load are as long as those lines, h / cos 30 deg).",
-        paper._md(rows, ["quantity", "value"]), bool(holds), files,
+        md_table(rows, ["quantity", "value"]), bool(holds), files,
         data=dict(load_chain_lengths=lc["lengths"], line_length=lc["line_length"],
                   n_chains=len(ch.chains), mean_chain_length=ch.mean_length))
 
 
 def fig2(out, quick):
-    paper = _p()
     r, loaded, unloaded = one_sided_scene()
     eq = harmonic_scene()
     files = chains_figure(r, out, "fig2_force_chains", "Fig. 2: one-sided, response",
@@ -340,12 +333,12 @@ def fig2(out, quick):
             ("mean chain length, response vs harmonic (d)",
              f"{lc['chains'].mean_length:.2f} vs {lh['chains'].mean_length:.2f}"),
             ("correlation of abs f bond by bond, response vs harmonic", f"{corr:.3f}")]
-    return paper.FigureResult(
+    return FigureResult(
         "fig2", "Force chains, one-sided springs with gravity (response to the load)",
         "With one-sided springs some contacts are severed (all of them horizontal) and no "
         "bond is in tension; the force chains look very similar to the harmonic lattice's "
         "(chains from the load along the oblique lines, |f| correlated bond by bond).",
-        paper._md(rows, ["quantity", "value"]), bool(holds), files,
+        md_table(rows, ["quantity", "value"]), bool(holds), files,
         data=dict(open_loaded=oc_l, open_unloaded=oc_u, correlation=corr,
                   load_chain_lengths=lc["lengths"]))
 
@@ -368,7 +361,6 @@ def _depth_table(res, ref=None):
 
 
 def fig3(out, quick):
-    paper = _p()
     eq = harmonic_scene()
     files = _depth_figure(eq, out, "fig3_forces_at_depth",
                           "Fig. 3: harmonic, unit load: |f| at depths", DEPTHS)
@@ -378,17 +370,16 @@ def fig3(out, quick):
              and all(b < a for a, b in zip(mx, mx[1:], strict=False))
              and all(d["peaks"] >= 3 for d in res if d["depth"] >= 3))
     head, rows = _depth_table(res)
-    return paper.FigureResult(
+    return FigureResult(
         "fig3", "|f| against x at several depths, harmonic lattice",
         "|f| against x is a jagged, many-peaked profile at every depth below the first "
         "layers (force chains); its maximum falls with depth while the chains spread, and the "
         "vertical force through every cut is the load.",
-        paper._md(rows, head), bool(holds), files,
+        md_table(rows, head), bool(holds), files,
         data=dict(max_f=mx, peaks=[d["peaks"] for d in res]))
 
 
 def fig4(out, quick):
-    paper = _p()
     r, _, _ = one_sided_scene()
     eq = harmonic_scene()
     files = _depth_figure(r, out, "fig4_forces_at_depth",
@@ -404,17 +395,16 @@ def fig4(out, quick):
              and all(d["peaks"] >= 3 for d in res if d["depth"] >= 3)
              and all(d["corr"] > 0.3 for d in res))
     head, rows = _depth_table(res, ref)
-    return paper.FigureResult(
+    return FigureResult(
         "fig4", "|f| against x at several depths, one-sided springs (response)",
         "The one-sided response's |f| profiles are qualitatively similar to the harmonic "
         "ones (Fig. 3): jagged, many-peaked, falling with depth, correlated row by row with "
         "the harmonic profile; the response carries the load through every cut.",
-        paper._md(rows, head), bool(holds), files,
+        md_table(rows, head), bool(holds), files,
         data=dict(max_f=mx, correlation=[d["corr"] for d in res]))
 
 
 def fig5(out, quick):
-    paper = _p()
     eq, reg = random_scene(), harmonic_scene()
     files = chains_figure(eq, out, "fig5_force_chains",
                            "Fig. 5: random network, $c_{max} = 1.2d$")
@@ -432,12 +422,12 @@ def fig5(out, quick):
             ("longest chain (d)", f"{cr.max_length:.1f} vs {cg.max_length:.1f}")]
     rows += [(f"bond-weighted mean, max turn {a:.0f} deg (d)", f"{v[0]:.2f} vs {v[1]:.2f}")
              for a, v in turns.items()]
-    table = paper._md(rows, ["quantity", "random vs regular"])
+    table = md_table(rows, ["quantity", "random vs regular"])
     table += ("\n\nChain: strong bonds (abs f > mean abs f) linked to their straightest strong "
               "continuation (turn <= 45 deg unless stated, mutual); length = sum of bond "
               "lengths; bond-weighted mean = length of the chain a strong bond sits in, "
               "averaged over strong bonds.")
-    return paper.FigureResult(
+    return FigureResult(
         "fig5", "Force chains in a random network (c_max = 1.2 d)",
         "The random network shows force chains too, but they are shorter than in the regular "
         "lattice.", table, bool(holds), files,
@@ -446,20 +436,19 @@ def fig5(out, quick):
 
 
 def fig6(out, quick):
-    paper = _p()
     eq = harmonic_scene()
     files, (lo, hi) = _map_figure(eq, out, "fig6_stress_map",
                                   r"Fig. 6: harmonic, $h\sigma_{zz}$, $w = d$", quick)
     rows = row_comparison(eq, [3, 5, 8, 11, 13])
     holds = all(r["s_peaks"] == 1 and r["f_peaks"] >= 3 for r in rows)
-    table = paper._md([(r["depth"], r["f_peaks"], r["s_peaks"], f"{r['f_osc']:.2f}",
+    table = md_table([(r["depth"], r["f_peaks"], r["s_peaks"], f"{r['f_osc']:.2f}",
                         f"{r['s_osc']:.2f}") for r in rows],
                       ["depth (layers)", "peaks of abs f", "peaks of sigma_zz",
                        "oscillation abs f", "oscillation sigma_zz"])
     table += (f"\n\nAlong each row, abs x <= h: peaks = local maxima with prominence above 5 % "
               f"of the row maximum; oscillation = total variation / (2 max), 1 for a single "
               f"hump. Map: h sigma_zz in [{lo:.3f}, {hi:.3f}], contours every 0.3.")
-    return paper.FigureResult(
+    return FigureResult(
         "fig6", "h sigma_zz at w = d, harmonic lattice",
         "Coarse grained at w = d the force chains are not evident any more: along a row "
         "sigma_zz is a single hump while |f| has many peaks.", table, bool(holds), files,
@@ -467,7 +456,6 @@ def fig6(out, quick):
 
 
 def fig10(out, quick):
-    paper = _p()
     r, _, _ = one_sided_scene()
     eq = harmonic_scene()
     files, _ = _map_figure(r, out, "fig10_stress_map",
@@ -486,10 +474,10 @@ def fig10(out, quick):
     sx0, sz0 = second_moments(eq)
     holds = (all(a > 1.0 > b for a, b in ratios.values())
              and all(len(p1) == 2 and len(p0) == 1 for p1, p0 in peaks.values()))
-    table = paper._md(rows, ["circle radius round the load (d)",
+    table = md_table(rows, ["circle radius round the load (d)",
                              "sigma(30 deg)/sigma(0), one-sided",
                              "sigma(30 deg)/sigma(0), harmonic"])
-    table += "\n\n" + paper._md(
+    table += "\n\n" + md_table(
         [(f"{d:.0f}", ", ".join(f"{v:+.2f}" for v in p1), ", ".join(f"{v:+.2f}" for v in p0))
          for d, (p1, p0) in peaks.items()],
         ["depth below the load (d)", "sigma_zz maxima, one-sided (x - x_load)",
@@ -497,7 +485,7 @@ def fig10(out, quick):
     table += (f"\n\nIsotropic (Flamant) ratio cos^3 30 deg = 0.65. Second moments of the "
               f"compressive sigma_zz over 0 < depth <= h/2: sqrt<x^2>/sqrt<dz^2> = "
               f"{sx1 / sz1:.3f} one-sided vs {sx0 / sz0:.3f} harmonic.")
-    return paper.FigureResult(
+    return FigureResult(
         "fig10", "h sigma_zz at w = d, one-sided springs (response)",
         "The one-sided stress map shows a macroscopic anisotropy, the harmonic one does not: "
         "on circles round the load sigma_zz at 30 deg from the vertical exceeds sigma_zz "

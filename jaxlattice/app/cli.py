@@ -5,8 +5,9 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import sys
+
+from ._report import machine
 
 __all__ = ["main", "result_dict"]
 
@@ -32,7 +33,7 @@ def result_dict(eq) -> dict:
     """The ``result.json`` contents of DESIGN.md (and more) for an equilibrium."""
     import numpy as np
 
-    from .scene import scene_to_dict
+    from ..scene import scene_to_dict
 
     floor = {"x": np.asarray(eq.floor_x).tolist(),
              "reaction_z": np.asarray(eq.floor_reaction_z).tolist(),
@@ -63,14 +64,6 @@ def result_dict(eq) -> dict:
     }
 
 
-def machine() -> dict:
-    import jax
-
-    return {"platform": platform.platform(), "python": platform.python_version(),
-            "cpu_count": os.cpu_count(), "jax": jax.__version__,
-            "device": str(jax.devices()[0])}
-
-
 def _summary(eq) -> str:
     import numpy as np
 
@@ -99,9 +92,9 @@ def _summary(eq) -> str:
 
 
 def _method(scene) -> str:
-    from .equilibrium import solver_config
+    from ..solvers import solver_for
 
-    m = solver_config(scene).method
+    m = solver_for(scene).method
     pre = scene.solver.precondition
     m = m + (f", precondition {pre}" if m == "lbfgs" and pre != "none" else "")
     return f"{m} (auto)" if scene.solver.method == "auto" else m
@@ -118,9 +111,9 @@ def cmd_run(args) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from . import solve
-    from .builtin import DEFAULT_SCENE
-    from .plot import force_chains, save_figure
+    from .. import solve
+    from ..plot import force_chains, save_figure
+    from ..scene import DEFAULT_SCENE
 
     _enable_compile_cache()
     overrides = {}
@@ -154,7 +147,7 @@ def _extra_figures(eq, out: str) -> list[str]:
 
 
 def cmd_scenes(args) -> int:
-    from .builtin import list_scenes
+    from ..scene import list_scenes
 
     for name, desc in list_scenes().items():
         print(f"{name:24s} {desc}")
@@ -162,7 +155,7 @@ def cmd_scenes(args) -> int:
 
 
 def cmd_fit(args) -> int:
-    from .fitting.cli import run_fit
+    from .fit_cli import run_fit
 
     return run_fit(args)
 

@@ -32,10 +32,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..fitting import models as fm
+from ..fitting.data import dimensionless, load_curves
+from ..fitting.fit import FitResult, fit
 from ..scene import scene_to_dict
-from . import models as fm
-from .data import dimensionless, load_curves
-from .fit import FitResult, fit
 
 __all__ = ["run_fit", "result_to_json", "plot_fit", "default_nuisance"]
 

@@ -25,16 +25,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import lattice as lat
-from .scene import Scene
+from ..scene._spec import Scene
+from . import _lattice as lat
+from ._rigidity import drop_particles, floppy_particles, mechanism_particles
+from ._stiffness import Structure
 
-__all__ = ["Model", "build_model", "gather_form", "build_lattice", "default_params",
-           "resolve_params",
-           "bond_constants", "PARAM_KEYS", "FloppyWarning"]
+__all__ = ["Model", "build_model", "gather_form", "build_lattice", "external_force",
+           "bond_constants", "FloppyWarning"]
 
-#: keys of the params dict that :func:`jaxlattice.floor_reaction_z` accepts
-PARAM_KEYS = ("k_horizontal", "k_oblique", "k_nearest", "k_diagonal", "layer_factors",
-              "floor_stiffness", "k_bond", "load_offset")
 
 
 class FloppyWarning(UserWarning):
@@ -82,10 +80,11 @@ class Model:
     block_vec: tuple = dataclasses.field(metadata=dict(static=True), default=())
     # (start, stop) when the free dofs are one contiguous range (e.g. a rough floor)
     free_range: tuple = dataclasses.field(metadata=dict(static=True), default=())
-    # key under which build_model registered the structural arrays (ref_vec, bond ends, free
-    # and floor dofs) for host-side sparse solves (jaxlattice.sparse); 0: not registered.
-    # A model whose structural arrays are replaced must get structure=0.
-    structure: int = dataclasses.field(metadata=dict(static=True), default=0)
+    # the structural arrays (ref_vec, bond ends, free and floor dofs) as a hashable object
+    # that owns the host-side sparse pattern and factorisations (see _stiffness.Structure);
+    # None: the host solve sends the arrays with every call. A model whose structural arrays
+    # are replaced must get structure=None.
+    structure: Structure | None = dataclasses.field(metadata=dict(static=True), default=None)
 
     @property
     def dim(self) -> int:
@@ -159,105 +158,22 @@ def _pin_rigid_motions(lattice: lat.Lattice, fixed: np.ndarray) -> None:
         fixed[floor[len(floor) // 2], 0] = True
 
 
-def _floppy_particles(lattice: lat.Lattice, fixed: np.ndarray, compliant: bool) -> np.ndarray:
-    """Particles not held rigidly: not connected to the support, or (iteratively) with too
-    few non-collinear bonds to pin their free degrees of freedom. Returns a bool mask."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
-    N, D = lattice.positions.shape
-    anchored = fixed.any(1) | ((lattice.row == 0) if compliant else False)
-    alive = np.ones(N, bool)
-    bonds = lattice.bonds
-    n = lattice.bond_vectors()
-    n = n / np.linalg.norm(n, axis=1, keepdims=True)
-    nn = n[:, :, None] * n[:, None, :]
-    while True:
-        ok = alive[bonds[:, 0]] & alive[bonds[:, 1]]
-        b = bonds[ok]
-        g = coo_matrix((np.ones(len(b)), (b[:, 0], b[:, 1])), shape=(N, N))
-        _, comp = connected_components(g, directed=False)
-        held = np.zeros(comp.max() + 1, bool)
-        held[comp[anchored & alive]] = True
-        drop = alive & ~held[comp]
-        # local rigidity: the bond stiffness on the free dofs of each particle is regular
-        A = np.zeros((N, D, D))
-        np.add.at(A, b[:, 0], nn[ok])
-        np.add.at(A, b[:, 1], nn[ok])
-        if compliant:
-            A[lattice.row == 0] += np.eye(D)
-        free = (~fixed).astype(float)
-        A = A * free[:, :, None] * free[:, None, :] + np.eye(D) * (1 - free)[:, None, :]
-        drop |= alive & (np.linalg.eigvalsh(A)[:, 0] < 1e-9)
-        if not drop.any():
-            return ~alive
-        alive &= ~drop
-
-
-def _mechanism_particles(lattice: lat.Lattice, fixed: np.ndarray, compliant: bool,
-                         eps: float = 1e-12, threshold: float = 1e7) -> np.ndarray:
-    """Particles that move in a zero-energy mode (a global mechanism the local check misses:
-    e.g. a cluster hinged to the rest by one particle).
-
-    One step of shift-invert inverse iteration, robust to many degenerate zero modes: solve
-    ``(K + eps I) x = b`` for four random right-hand sides, K the unit-constant linear
-    stiffness on the free dofs. Components along zero modes are amplified by ``1/eps``
-    (1e12), those along the softest genuine modes by ``1/lambda_min`` (<~ 1e5 for networks of
-    up to ~1e6 particles); particles with amplitude above ``threshold`` move in a mechanism.
-    Returns a bool mask."""
-    from scipy.sparse.linalg import splu
-
-    from .sparse import pattern, stiffness_matrix
-
-    N, D = lattice.positions.shape
-    free_dof = np.flatnonzero(~fixed.ravel())
-    floor_free = np.zeros(0, np.int64)
-    if compliant:
-        pos = -np.ones(N * D, np.int64)
-        pos[free_dof] = np.arange(len(free_dof))
-        floor_free = pos[(np.flatnonzero(lattice.row == 0)[:, None] * D + np.arange(D)).ravel()]
-        floor_free = floor_free[floor_free >= 0]
-    vec = lattice.bond_vectors()
-    pat = pattern(vec, np.linalg.norm(vec, axis=1), lattice.bonds[:, 0], lattice.bonds[:, 1],
-                  free_dof, floor_free, N)
-    K = stiffness_matrix(pat, np.ones(len(vec)), kf=1.0, shift=eps)
-    rhs = np.random.default_rng(0).standard_normal((pat.n, 4))
-    x = splu(K, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-             options=dict(SymmetricMode=True)).solve(rhs)
-    amp = np.zeros((N * D, 4))
-    amp[free_dof] = x
-    return np.abs(amp).reshape(N, D, 4).max(axis=(1, 2)) > threshold
-
-
-def _drop_particles(lattice: lat.Lattice, drop: np.ndarray) -> tuple[lat.Lattice, np.ndarray]:
-    keep = np.flatnonzero(~drop)
-    new_index = -np.ones(lattice.n_particles, np.int64)
-    new_index[keep] = np.arange(len(keep))
-    ok = ~drop[lattice.bonds[:, 0]] & ~drop[lattice.bonds[:, 1]]
-    new = dataclasses.replace(
-        lattice, positions=lattice.positions[keep], row=lattice.row[keep],
-        bonds=new_index[lattice.bonds[ok]].astype(np.int32), family=lattice.family[ok],
-        bond_layer=lattice.bond_layer[ok], rest_length=lattice.rest_length[ok],
-        site=lattice.site[keep], blocks=())
-    return new, keep
-
-
 @functools.lru_cache(maxsize=64)
 def _build(scene: Scene) -> tuple[Model, lat.Lattice, np.ndarray]:
     lattice = build_lattice(scene)
     compliant = scene.boundary.floor == "compliant"
     fixed = _fixed_mask(lattice, scene)
     load_idx = lattice.load_index
-    drop = _floppy_particles(lattice, fixed, compliant)
+    drop = floppy_particles(lattice, fixed, compliant)
     if lattice.kind == "random":  # regular lattices are rigid by construction
         while True:
-            sub, keep = _drop_particles(lattice, drop)
-            mech = _mechanism_particles(sub, fixed[keep], compliant)
+            sub, keep = drop_particles(lattice, drop)
+            mech = mechanism_particles(sub, fixed[keep], compliant)
             if not mech.any():
                 break
             drop[keep[mech]] = True
-            sub, keep = _drop_particles(lattice, drop)
-            drop[keep[_floppy_particles(sub, fixed[keep], compliant)]] = True
+            sub, keep = drop_particles(lattice, drop)
+            drop[keep[floppy_particles(sub, fixed[keep], compliant)]] = True
     if drop.any() and drop[load_idx]:
         raise ValueError(f"the loaded particle {load_idx} is not held rigidly (it is floppy "
                          f"or disconnected from the floor); change the lattice (e.g. a "
@@ -269,7 +185,7 @@ def _build(scene: Scene) -> tuple[Model, lat.Lattice, np.ndarray]:
             raise ValueError(f"{len(where)} particle(s) are not held rigidly (floppy or not "
                              f"connected to the floor): {where[:20].tolist()}; set [lattice] "
                              f"floppy = 'drop' to remove them, or change the lattice")
-        lattice, kept = _drop_particles(lattice, drop)
+        lattice, kept = drop_particles(lattice, drop)
         fixed = fixed[kept]
         load_idx = lattice.load_index
     N, D = lattice.positions.shape
@@ -315,15 +231,13 @@ def _build(scene: Scene) -> tuple[Model, lat.Lattice, np.ndarray]:
 
     ref_vec = lattice.bond_vectors()
     ref_len = np.linalg.norm(ref_vec, axis=1)
-    from .sparse import register_structure
-
     arrays = dict(ref_vec=ref_vec.astype(dtype), ref_len=ref_len.astype(dtype),
                   bond_i=lattice.bonds[:, 0].astype(np.int32),
                   bond_j=lattice.bonds[:, 1].astype(np.int32),
                   free_dof=free_dof.astype(np.int32),
                   floor_free=(floor_free.astype(np.int32) if compliant
                               else np.zeros(0, np.int32)))
-    structure = register_structure(*arrays.values(), N)
+    structure = Structure(*arrays.values(), N)
     model = Model(
         **arrays, structure=structure,
         positions=lattice.positions.astype(dtype), rest_len=lattice.rest_length.astype(dtype),
@@ -386,63 +300,6 @@ def build_model(scene: Scene) -> tuple[Model, lat.Lattice]:
 def _n_sites(scene: Scene) -> int:
     s = scene.lattice
     return s.width * s.layers * ((s.depth or s.width) if s.kind == "cubic" else 1)
-
-
-def default_params(scene: Scene) -> dict:
-    """The scene's spring parameters as the params dict of :func:`resolve_params`."""
-    k0, k1 = scene.springs.family_constants(scene.lattice.kind)
-    names = ("k_nearest", "k_diagonal") if scene.lattice.kind == "cubic" else (
-        "k_horizontal", "k_oblique")
-    out = {names[0]: k0, names[1]: k1}
-    out["layer_factors"] = np.asarray(scene.springs.layer_factors or
-                                      (1.0,) * scene.lattice.layers, float)
-    if scene.boundary.floor == "compliant":
-        out["floor_stiffness"] = scene.boundary.floor_stiffness
-    return out
-
-
-def resolve_params(scene: Scene, params: dict | None, model: Model) -> dict:
-    """Internal parameter pytree ``{"k_family": (2,), "layer_factors": (L,), "k_bond": (B,)
-    or absent, "floor_stiffness": ()}`` from a user params dict that overrides the scene.
-
-    Raises ValueError for unknown keys, or keys that do not belong to the scene's lattice.
-    """
-    params = dict(params or {})
-    unknown = sorted(set(params) - set(PARAM_KEYS))
-    if unknown:
-        raise ValueError(f"unknown parameter(s) {unknown}; allowed: {', '.join(PARAM_KEYS)}")
-    cubic = scene.lattice.kind == "cubic"
-    wrong = [k for k in params if k in (("k_horizontal", "k_oblique") if cubic
-                                        else ("k_nearest", "k_diagonal"))]
-    if wrong:
-        use = "k_nearest, k_diagonal" if cubic else "k_horizontal, k_oblique"
-        raise ValueError(f"parameter(s) {wrong} do not apply to a {scene.lattice.kind} "
-                         f"lattice; use {use}")
-    if "floor_stiffness" in params and not model.compliant:
-        raise ValueError("parameter floor_stiffness needs [boundary] floor = 'compliant'")
-    dt = jnp.float32 if model.dtype == "float32" else jnp.float64
-    base = default_params(scene)
-    names = ("k_nearest", "k_diagonal") if cubic else ("k_horizontal", "k_oblique")
-    kf = jnp.stack([jnp.asarray(params.get(n, base[n]), dt) for n in names])
-    layers = jnp.asarray(params.get("layer_factors", base["layer_factors"]), dt)
-    if layers.shape != (model.n_layers,):
-        raise ValueError(f"parameter layer_factors must have shape ({model.n_layers},), got "
-                         f"{layers.shape}")
-    theta = {"k_family": kf, "layer_factors": layers}
-    if "k_bond" in params:
-        kb = jnp.asarray(params["k_bond"], dt)
-        if kb.shape != model.bond_i.shape:
-            raise ValueError(f"parameter k_bond must have shape {model.bond_i.shape} (one per "
-                             f"bond), got {kb.shape}")
-        theta["k_bond"] = kb
-    if "load_offset" in params:
-        theta["load_offset"] = jnp.asarray(params["load_offset"], dt)
-        if theta["load_offset"].shape != ():
-            raise ValueError("parameter load_offset must be a scalar (in d)")
-    if model.compliant:
-        theta["floor_stiffness"] = jnp.asarray(
-            params.get("floor_stiffness", scene.boundary.floor_stiffness), dt)
-    return theta
 
 
 def external_force(model: Model, theta: dict) -> jax.Array:

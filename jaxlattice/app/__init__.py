@@ -1,0 +1,3 @@
+"""Applications built on the engine: the command line (:mod:`.cli`), the paper's
+reproduction (:mod:`.paper`, :mod:`.paper_fields`), scene figures (:mod:`.figures`) and the
+fitting command (:mod:`.fit_cli`). The engine never imports them."""

@@ -1,0 +1,39 @@
+"""Networks: lattice builders, the model a scene becomes, its parameters and its stiffness.
+
+* :func:`triangular`, :func:`random_network`, :func:`cubic` build a :class:`Lattice`
+  (positions, bonds, families, rows);
+* :func:`build_model` turns a scene into a :class:`Model` (the unknowns, loads and arrays
+  the energy needs), dropping particles without rigid support (:class:`FloppyWarning`);
+* :data:`PARAMETERS` names the spring parameters and their physical meaning;
+  :func:`resolve_params` turns a user's params dict into the internal pytree;
+* :class:`Structure` is the hashable owner of a network's host-side sparse stiffness.
+"""
+
+from ._lattice import (
+           DIAGONAL,
+           HORIZONTAL,
+           NEAREST,
+           OBLIQUE,
+           Lattice,
+           cubic,
+           random_network,
+           triangular,
+)
+from ._model import (
+           FloppyWarning,
+           Model,
+           bond_constants,
+           build_lattice,
+           build_model,
+           external_force,
+           gather_form,
+)
+from ._params import PARAM_KEYS, PARAMETERS, default_params, resolve_params
+from ._rigidity import drop_particles, floppy_particles, mechanism_particles
+from ._stiffness import Structure, stiffness_matrix
+
+__all__ = ["DIAGONAL", "FloppyWarning", "HORIZONTAL", "Lattice", "Model", "NEAREST", "OBLIQUE",
+           "PARAMETERS", "PARAM_KEYS", "Structure", "bond_constants", "build_lattice",
+           "build_model", "cubic", "default_params", "drop_particles", "floppy_particles",
+           "mechanism_particles", "external_force", "gather_form",
+           "random_network", "resolve_params", "stiffness_matrix", "triangular"]

@@ -1,0 +1,99 @@
+"""Rigidity of a network: particles without rigid support (floppy: a local check of every
+particle's bonds; mechanisms: zero-energy modes the local check misses) and dropping them.
+
+A scene's floppy particles are dropped with a :class:`~jaxlattice.network.FloppyWarning`
+naming them (``[lattice] floppy = "drop"``, the default), or refused.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from . import _lattice as lat
+
+__all__ = ["floppy_particles", "mechanism_particles", "drop_particles"]
+
+
+def floppy_particles(lattice: lat.Lattice, fixed: np.ndarray, compliant: bool) -> np.ndarray:
+    """Particles not held rigidly: not connected to the support, or (iteratively) with too
+    few non-collinear bonds to pin their free degrees of freedom. Returns a bool mask."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    N, D = lattice.positions.shape
+    anchored = fixed.any(1) | ((lattice.row == 0) if compliant else False)
+    alive = np.ones(N, bool)
+    bonds = lattice.bonds
+    n = lattice.bond_vectors()
+    n = n / np.linalg.norm(n, axis=1, keepdims=True)
+    nn = n[:, :, None] * n[:, None, :]
+    while True:
+        ok = alive[bonds[:, 0]] & alive[bonds[:, 1]]
+        b = bonds[ok]
+        g = coo_matrix((np.ones(len(b)), (b[:, 0], b[:, 1])), shape=(N, N))
+        _, comp = connected_components(g, directed=False)
+        held = np.zeros(comp.max() + 1, bool)
+        held[comp[anchored & alive]] = True
+        drop = alive & ~held[comp]
+        # local rigidity: the bond stiffness on the free dofs of each particle is regular
+        A = np.zeros((N, D, D))
+        np.add.at(A, b[:, 0], nn[ok])
+        np.add.at(A, b[:, 1], nn[ok])
+        if compliant:
+            A[lattice.row == 0] += np.eye(D)
+        free = (~fixed).astype(float)
+        A = A * free[:, :, None] * free[:, None, :] + np.eye(D) * (1 - free)[:, None, :]
+        drop |= alive & (np.linalg.eigvalsh(A)[:, 0] < 1e-9)
+        if not drop.any():
+            return ~alive
+        alive &= ~drop
+
+
+def mechanism_particles(lattice: lat.Lattice, fixed: np.ndarray, compliant: bool,
+                         eps: float = 1e-12, threshold: float = 1e7) -> np.ndarray:
+    """Particles that move in a zero-energy mode (a global mechanism the local check misses:
+    e.g. a cluster hinged to the rest by one particle).
+
+    One step of shift-invert inverse iteration, robust to many degenerate zero modes: solve
+    ``(K + eps I) x = b`` for four random right-hand sides, K the unit-constant linear
+    stiffness on the free dofs. Components along zero modes are amplified by ``1/eps``
+    (1e12), those along the softest genuine modes by ``1/lambda_min`` (<~ 1e5 for networks of
+    up to ~1e6 particles); particles with amplitude above ``threshold`` move in a mechanism.
+    Returns a bool mask."""
+    from scipy.sparse.linalg import splu
+
+    from ._stiffness import Structure, stiffness_matrix  # noqa: I001
+
+    N, D = lattice.positions.shape
+    free_dof = np.flatnonzero(~fixed.ravel())
+    floor_free = np.zeros(0, np.int64)
+    if compliant:
+        pos = -np.ones(N * D, np.int64)
+        pos[free_dof] = np.arange(len(free_dof))
+        floor_free = pos[(np.flatnonzero(lattice.row == 0)[:, None] * D + np.arange(D)).ravel()]
+        floor_free = floor_free[floor_free >= 0]
+    vec = lattice.bond_vectors()
+    pat = Structure(vec, np.linalg.norm(vec, axis=1), lattice.bonds[:, 0], lattice.bonds[:, 1],
+                    free_dof, floor_free, N).pattern()
+    K = stiffness_matrix(pat, np.ones(len(vec)), kf=1.0, shift=eps)
+    rhs = np.random.default_rng(0).standard_normal((pat.n, 4))
+    x = splu(K, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+             options=dict(SymmetricMode=True)).solve(rhs)
+    amp = np.zeros((N * D, 4))
+    amp[free_dof] = x
+    return np.abs(amp).reshape(N, D, 4).max(axis=(1, 2)) > threshold
+
+
+def drop_particles(lattice: lat.Lattice, drop: np.ndarray) -> tuple[lat.Lattice, np.ndarray]:
+    keep = np.flatnonzero(~drop)
+    new_index = -np.ones(lattice.n_particles, np.int64)
+    new_index[keep] = np.arange(len(keep))
+    ok = ~drop[lattice.bonds[:, 0]] & ~drop[lattice.bonds[:, 1]]
+    new = dataclasses.replace(
+        lattice, positions=lattice.positions[keep], row=lattice.row[keep],
+        bonds=new_index[lattice.bonds[ok]].astype(np.int32), family=lattice.family[ok],
+        bond_layer=lattice.bond_layer[ok], rest_length=lattice.rest_length[ok],
+        site=lattice.site[keep], blocks=())
+    return new, keep

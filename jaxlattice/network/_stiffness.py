@@ -1,0 +1,258 @@
+r"""The linear stiffness of a network assembled on the host: its structure, sparsity pattern
+and values (scipy sparse matrices).
+
+The scaled linear stiffness on the free dofs is
+
+.. math::  K = A^T \operatorname{diag}(k_b / k) A \;[+\; k_f / k \text{ on the floor dofs}],
+
+with ``A (B, n)`` the bond-dof incidence (``+n_b`` on the free dofs of i, ``-n_b`` on those of
+j, ``n_b`` the reference bond direction).
+
+A :class:`Structure` holds the arrays that fix K's pattern (bond vectors and ends, free and
+floor dofs). It is hashed and compared by their content, so it can be a static field of a
+model and part of a compile-cache key, and it *owns* what is built from them: the
+:class:`Pattern` (the incidence and, once K has been assembled, the map from spring constants
+to K's values) and the pattern's cached factorisations. Nothing is kept in a process-wide
+registry: what a compiled solve needs lives as long as the structure it was compiled with.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import weakref
+from collections import OrderedDict
+from typing import NamedTuple
+
+import numpy as np
+
+__all__ = ["Structure", "Pattern", "stiffness_matrix", "stiffness_to_factorise", "build_map",
+           "live_structures"]
+
+#: the largest number of incidence products (sum over bonds of (nonzero dofs)^2, 16 per
+#: bond in 2D, 36 in 3D) for which a pattern builds the map constants -> K values (12 bytes
+#: each; see :class:`Pattern`); a memory limit that changes no result
+_MAP_MAX_ENTRIES = 4_000_000
+_LIVE: weakref.WeakSet = weakref.WeakSet()
+
+
+class Structure:
+    """The arrays that fix the pattern of a network's linear stiffness (numpy, read-only):
+    reference bond vectors ``ref_vec (B, D)`` and lengths ``ref_len (B,)``, bond ends
+    ``bond_i, bond_j (B,)``, free dofs ``free_dof (n,)`` (flat indices into the ``N * D``
+    displacements), the free-dof positions of a compliant floor's springs ``floor_free``,
+    and ``n_particles`` N.
+
+    Hashable and compared by content (:attr:`key`, a 64-bit hash stable across processes),
+    so equal lattices share compiled solves. :meth:`pattern` is built on first use and kept
+    with the structure.
+    """
+
+    __slots__ = ("ref_vec", "ref_len", "bond_i", "bond_j", "free_dof", "floor_free",
+                 "n_particles", "key", "_pattern", "__weakref__")
+
+    def __init__(self, ref_vec, ref_len, bond_i, bond_j, free_dof, floor_free,
+                 n_particles: int):
+        arrays = [np.asarray(a) for a in (ref_vec, ref_len, bond_i, bond_j, free_dof,
+                                        floor_free)]
+        for a in arrays:
+            a.setflags(write=False)
+        (self.ref_vec, self.ref_len, self.bond_i, self.bond_j, self.free_dof,
+         self.floor_free) = arrays
+        self.n_particles = int(n_particles)
+        h = hashlib.blake2b(digest_size=8)
+        for a in (self.ref_vec, self.bond_i, self.bond_j, self.free_dof, self.floor_free):
+            a = np.ascontiguousarray(a)
+            h.update(str((a.dtype, a.shape)).encode())
+            h.update(a.tobytes())
+        h.update(str(self.n_particles).encode())
+        self.key = int.from_bytes(h.digest(), "little") or 1
+        self._pattern = None
+        _LIVE.add(self)
+
+    def __hash__(self) -> int:
+        return self.key
+
+    def __eq__(self, other) -> bool:
+        return isinstance(other, Structure) and other.key == self.key
+
+    def __repr__(self) -> str:
+        return (f"Structure({len(self.bond_i)} bonds, {len(self.free_dof)} free dofs, "
+                f"key={self.key:016x})")
+
+    def pattern(self) -> Pattern:
+        """The :class:`Pattern` of K (built once, kept with the structure)."""
+        if self._pattern is None:
+            self._pattern = _pattern(self)
+        return self._pattern
+
+    def forget(self, patterns: bool = True) -> None:
+        """Drop the cached factorisations (and, by default, the pattern with its symbolic
+        analysis): benchmarks time cold solves this way."""
+        if self._pattern is not None:
+            self._pattern.cache["factors"].clear()
+        if patterns:
+            self._pattern = None
+
+
+def live_structures() -> list:
+    """The structures alive in this process (for :func:`jaxlattice.solvers.clear_caches`)."""
+    return list(_LIVE)
+
+
+class Pattern(NamedTuple):
+    """The linear stiffness's structure (see module docstring): the incidence ``A (B, n)``
+    and its transpose (scipy CSR), the free-dof indices ``floor`` of the compliant floor's
+    springs, ``n`` free dofs, and ``cache``, a dict of what is built from them on demand:
+
+    * ``symbolic`` (:attr:`symbolic`): CHOLMOD's analysis ``(indptr, indices, factor)`` of
+      the last pattern of K factorised (exact zeros are dropped from K, so its pattern can
+      shrink where a constant is zero or incidences cancel; a different pattern is analysed
+      anew);
+    * ``kmap`` (:attr:`kmap`): K's fixed CSC structure and the linear map from the constants
+      to its values, ``(indptr, indices, M, diag)`` with ``K.data = M @ kb`` and ``diag``
+      the positions of the diagonal entries. Built (up to a size limit) when a pattern
+      is assembled a second time, or by :func:`jaxlattice.solvers.prepare`: it costs ~10
+      product assemblies to build and makes each later one several times cheaper. Without it K is
+      assembled as ``A^T diag(kb) A``;
+    * ``factors``: the factorisations of K for the last few sets of constants (by value).
+    """
+
+    A: object  # scipy CSR (B, n)
+    At: object  # scipy CSR (n, B)
+    floor: np.ndarray
+    n: int
+    cache: dict
+
+    @property
+    def symbolic(self) -> list:
+        return self.cache["symbolic"]
+
+    @property
+    def kmap(self) -> tuple | None:
+        return self.cache["kmap"]
+
+
+def _pattern(structure: Structure) -> Pattern:
+    """The incidence of a structure (see module docstring)."""
+    import scipy.sparse as sp
+
+    s = structure
+    ref_vec, ref_len = np.asarray(s.ref_vec, np.float64), np.asarray(s.ref_len, np.float64)
+    bi, bj, free_dof = np.asarray(s.bond_i), np.asarray(s.bond_j), np.asarray(s.free_dof)
+    floor_free, N = np.asarray(s.floor_free), s.n_particles
+    B, D = ref_vec.shape
+    nf = len(free_dof)
+    unit = ref_vec / ref_len[:, None]
+    pos = -np.ones(N * D, np.int64)
+    pos[free_dof] = np.arange(nf)
+    a = np.arange(D)
+    cols = pos[np.concatenate([bi[:, None] * D + a, bj[:, None] * D + a], axis=1)]  # (B, 2D)
+    vals = np.concatenate([unit, -unit], axis=1)
+    ok = (cols >= 0) & (vals != 0)  # exact zeros (axis-aligned bonds) add no fill
+    indptr = np.concatenate([[0], np.cumsum(ok.sum(axis=1))])
+    A = sp.csr_matrix((vals[ok], cols[ok], indptr), shape=(B, nf))
+    cache = {"symbolic": [], "kmap": None, "template": [], "assembled": 0,
+             "factors": OrderedDict()}
+    pat = Pattern(A, A.T.tocsr(), floor_free, nf, cache)
+    return pat
+
+
+def _value_map(A, nf: int):
+    """K's CSC structure (every diagonal entry included) and the map ``M`` with
+    ``K.data = M @ kb``: bond b adds ``kb_b u_r u_c`` to entry (r, c) for every pair (r, c)
+    of the free dofs in its row of the incidence ``A`` (values ``u``)."""
+    import scipy.sparse as sp
+
+    # A's rows as a padded (B, q) table of free-dof columns and values
+    B, counts = A.shape[0], np.diff(A.indptr)
+    row = np.repeat(np.arange(B), counts)
+    slot = np.arange(A.nnz) - np.repeat(A.indptr[:-1], counts)
+    cols = np.full((B, int(counts.max(initial=0))), -1, np.int64)
+    vals = np.zeros(cols.shape)
+    cols[row, slot], vals[row, slot] = A.indices, A.data
+    b, i, j = np.nonzero((cols >= 0)[:, :, None] & (cols >= 0)[:, None, :])
+    r, c = cols[b, i], cols[b, j]
+    w = vals[b, i] * vals[b, j]
+    # the diagonal is always present (floor springs, shifts and empty rows land there)
+    d = np.arange(nf)
+    lin = np.concatenate([c * nf + r, d * nf + d])
+    uniq, inv = np.unique(lin, return_inverse=True)
+    rows, ccol = uniq % nf, uniq // nf
+    indptr = np.concatenate([[0], np.cumsum(np.bincount(ccol, minlength=nf))])
+    M = sp.csr_matrix((w, (inv[:len(w)], b)), shape=(len(uniq), B))
+    diag = inv[len(w):]
+    return indptr, rows.astype(np.int32), M, diag
+
+
+def build_map(pat: Pattern) -> bool:
+    """Build ``pat``'s value map (see :class:`Pattern`) unless it is above the size limit;
+    whether it has one."""
+    c = pat.cache
+    if c["kmap"] is None:
+        counts = np.diff(pat.A.indptr)
+        if int(np.sum(counts * counts)) <= _MAP_MAX_ENTRIES:
+            c["kmap"] = _value_map(pat.A, pat.n)
+    return c["kmap"] is not None
+
+
+def _mapped_values(pat: Pattern, kb: np.ndarray, kf: float, shift: float):
+    """K's values on the mapped structure (:attr:`Pattern.kmap`) and the mask of the
+    nonzeros."""
+    indptr, indices, M, diag = pat.kmap
+    data = M @ kb
+    if len(pat.floor) and kf:
+        data[diag[pat.floor]] += kf
+    if shift:
+        data[diag] += shift
+    return data, data != 0
+
+
+def _mapped_matrix(pat: Pattern, data, nz):
+    """The CSC matrix of the mapped values without their exact zeros (cancelling
+    incidences, zero constants: the product form drops them too; kept, they would only add
+    fill)."""
+    import scipy.sparse as sp
+
+    indptr, indices = pat.kmap[:2]
+    if not nz.all():
+        counts = np.add.reduceat(nz, indptr[:-1])  # every column holds its diagonal
+        indices, indptr = indices[nz], np.concatenate([[0], np.cumsum(counts)])
+    K = sp.csc_matrix((data[nz], indices.copy(), indptr.copy()), shape=(pat.n, pat.n))
+    K.has_sorted_indices = True
+    return K
+
+
+def stiffness_matrix(pat: Pattern, kb: np.ndarray, kf: float = 0.0, shift: float = 0.0):
+    """The scaled linear stiffness on the free dofs as a scipy CSC matrix (sorted indices):
+    ``A^T diag(kb) A + kf`` on the floor dofs ``+ shift I``."""
+    import scipy.sparse as sp
+
+    kb = np.asarray(kb, np.float64)
+    if pat.kmap is not None:
+        return _mapped_matrix(pat, *_mapped_values(pat, kb, kf, shift))
+    K = pat.At @ sp.diags(kb) @ pat.A
+    diag = np.full(pat.n, float(shift))
+    if len(pat.floor) and kf:
+        diag[pat.floor] += kf
+    if np.any(diag):
+        K = K + sp.diags(diag)
+    K = K.tocsc()
+    K.sort_indices()
+    return K
+
+
+def stiffness_to_factorise(pat: Pattern, kb: np.ndarray, kf: float):
+    """:func:`stiffness_matrix` for a factorisation, which copies the values: with the same
+    zeros as last time, the new values are written into the last call's matrix (no new
+    scipy matrix: ~40 us at 41x15)."""
+    pat.cache["assembled"] += 1
+    if pat.kmap is None and not (pat.cache["assembled"] >= 2 and build_map(pat)):
+        return stiffness_matrix(pat, kb, kf)
+    data, nz = _mapped_values(pat, np.asarray(kb, np.float64), kf, 0.0)
+    last = pat.cache["template"]
+    if last and np.array_equal(last[0], nz):
+        last[1].data[:] = data[nz]
+        return last[1]
+    K = _mapped_matrix(pat, data, nz)
+    last[:] = [nz, K]
+    return K

@@ -1,0 +1,20 @@
+"""Scenes: the validated description of one problem (lattice, springs, load, boundary,
+solver), loaded from TOML files, TOML strings, mappings or the built-in scenes. The keys and
+their meaning are documented in ``docs/scene-format.md``."""
+
+from ._builtin import DEFAULT_SCENE, builtin_path, list_scenes
+from ._spec import (
+           BoundarySpec,
+           LatticeSpec,
+           LoadSpec,
+           Scene,
+           SolverSpec,
+           SpringSpec,
+           load_scene,
+           replace,
+           scene_to_dict,
+)
+
+__all__ = ["BoundarySpec", "DEFAULT_SCENE", "LatticeSpec", "LoadSpec", "Scene", "SolverSpec",
+           "SpringSpec", "builtin_path", "list_scenes", "load_scene", "replace",
+           "scene_to_dict"]

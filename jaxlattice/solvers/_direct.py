@@ -1,0 +1,206 @@
+"""The sparse direct solve of the linear stiffness on the host, callable from JAX code.
+
+K (see :mod:`jaxlattice.network._stiffness`) is factorised by CHOLMOD (scikit-sparse, with
+its symbolic analysis reused while the pattern is the same) or SuperLU (scipy, symmetric
+ordering); the factorisation is cached with the structure by the constants' values, so the
+same scene solved again, or the adjoint of a solve, reuses it. The solve is a JAX primitive
+whose CPU lowering calls Python directly (XLA hands it numpy views; cheaper than
+``jax.pure_callback``, which puts its operands on a device and back), with a batching rule
+(a vmapped solve runs its entries one after the other). Inside sharded (SPMD) computations
+it lowers to ``jax.pure_callback``.
+
+The structure and the backend are parameters of the primitive, hence of every compiled
+executable that calls it: a compiled solve keeps its structure alive, and cannot be reused
+for another backend.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.extend.core import Primitive
+from jax.interpreters import batching, mlir
+
+from ..network._model import Model, bond_constants
+from ..network._stiffness import (
+    Pattern,
+    Structure,
+    build_map,
+    live_structures,
+    stiffness_to_factorise,
+)
+
+__all__ = ["BACKENDS", "direct_solve", "factor", "prepare", "clear_caches"]
+
+#: sparse direct factorisations: "auto" (CHOLMOD when scikit-sparse is installed, else
+#: SuperLU), "cholmod" or "superlu"
+BACKENDS = ("auto", "cholmod", "superlu")
+_FACTORS_KEPT = 4  # factorisations kept per structure (by the constants' values)
+
+
+def cholmod_available() -> bool:
+    try:
+        from sksparse import cholmod  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def _cholmod(backend: str):
+    if backend not in BACKENDS:
+        raise ValueError(f"[solver] direct_backend must be one of {', '.join(BACKENDS)}, got "
+                         f"{backend!r}")
+    if backend == "superlu":
+        return None
+    try:
+        from sksparse import cholmod
+    except ImportError:
+        if backend == "cholmod":
+            raise ValueError("[solver] direct_backend = 'cholmod' needs scikit-sparse: pip "
+                             "install 'jaxlattice[fast]' (and libsuitesparse-dev)") from None
+        return None
+    return cholmod
+
+
+def _analysis(pat: Pattern, K, cholmod):
+    """CHOLMOD's symbolic analysis of K's pattern (cached on ``pat`` while K's pattern is
+    the same)."""
+    sym = pat.symbolic
+    if not (sym and np.array_equal(sym[0], K.indptr) and np.array_equal(sym[1], K.indices)):
+        sym[:] = [K.indptr.copy(), K.indices.copy(), cholmod.analyze(K)]
+    return sym[2]
+
+
+def _factorise(pat: Pattern, K, backend: str):
+    """A solver ``b -> K^{-1} b`` for the SPD matrix K with ``pat``'s pattern."""
+    cholmod = _cholmod(backend)
+    if cholmod is not None:
+        return _analysis(pat, K, cholmod).cholesky(K)
+    from scipy.sparse.linalg import splu
+
+    lu = splu(K, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+              options=dict(SymmetricMode=True))
+    return lu.solve
+
+
+def factor(structure: Structure, kb: np.ndarray, kf: float, backend: str = "auto"):
+    """The factorisation of the scaled stiffness of ``structure`` for constants ``kb``
+    (cached with the structure by value)."""
+    pat = structure.pattern()
+    cache = pat.cache["factors"]
+    fkey = (backend, hash(kb.tobytes()), float(kf))
+    if fkey in cache:
+        cache.move_to_end(fkey)
+        return cache[fkey]
+    solve = _factorise(pat, stiffness_to_factorise(pat, kb, kf), backend)
+    cache[fkey] = solve
+    while len(cache) > _FACTORS_KEPT:
+        cache.popitem(last=False)
+    return solve
+
+
+def prepare(model: Model, theta: dict, backend: str = "auto") -> None:
+    """Build the pattern of ``model``'s structure and CHOLMOD's symbolic analysis of its
+    stiffness for the constants in ``theta`` (concrete arrays): the per-lattice part of a
+    direct solve, done when a solve is compiled, so that a run pays only the numeric
+    factorisation."""
+    if model.structure is None:
+        return
+    pat = model.structure.pattern()
+    build_map(pat)
+    kb = np.asarray(bond_constants(model, theta) / model.k_scale, np.float64)
+    kf = float(theta["floor_stiffness"] / model.k_scale) if model.compliant else 0.0
+    K = stiffness_to_factorise(pat, kb, kf)
+    cholmod = _cholmod(backend)
+    if cholmod is not None:
+        _analysis(pat, K, cholmod)
+
+
+def clear_caches(patterns: bool = True) -> None:
+    """Forget every structure's cached factorisations (and, by default, patterns with their
+    symbolic analyses): benchmarks time cold solves this way. Never needed for correctness."""
+    for s in live_structures():
+        s.forget(patterns)
+
+
+def _solve_one(structure: Structure, kbf, rhs, backend: str):
+    kbf = np.asarray(kbf)
+    solve = factor(structure, np.asarray(kbf[:-1], np.float64), float(kbf[-1]), backend)
+    rhs = np.asarray(rhs)
+    return np.asarray(solve(rhs.astype(np.float64)), rhs.dtype)
+
+
+def _host_solve(*args, structure, N: int, nbatch: int, backend: str):
+    """The host side of :func:`direct_solve` on numpy arrays: operands ``(kbf, rhs)`` for a
+    model with a ``structure``, else ``(ref_vec, ref_len, bond_i, bond_j, free_dof,
+    floor_free, kbf, rhs)``; ``kbf = [kb..., kf]``. ``nbatch`` leading axes of ``kbf`` and
+    ``rhs`` are a batch (vmap), solved one after the other."""
+    *struct, kbf, rhs = (np.asarray(a) for a in args)
+    if structure is None:
+        structure = Structure(*struct, N)
+
+    def one(k, r):
+        return _solve_one(structure, k, r, backend)
+
+    if not nbatch:
+        return one(kbf, rhs)
+    kb2, r2 = kbf.reshape(-1, kbf.shape[-1]), rhs.reshape(-1, rhs.shape[-1])
+    return np.stack([one(k, r) for k, r in zip(kb2, r2, strict=True)]).reshape(rhs.shape)
+
+
+_host_solve_p = Primitive("jaxlattice_host_solve")
+_host_solve_p.def_impl(lambda *a, **p: jnp.asarray(_host_solve(*a, **p)))
+_host_solve_p.def_abstract_eval(lambda *a, **p: jax.core.ShapedArray(a[-1].shape, a[-1].dtype))
+
+
+def _host_solve_lowering(ctx, *args, **params):
+    out_aval = ctx.avals_out[0]
+
+    def callback(*a):
+        return (np.asarray(_host_solve(*a, **params), out_aval.dtype),)
+
+    if getattr(ctx.module_context.axis_context, "num_devices", 0) == 1:
+        res, _, _ = mlir.emit_python_callback(ctx, callback, None, list(args), ctx.avals_in,
+                                              ctx.avals_out, has_side_effect=False,
+                                              returns_token=False)
+        return res
+    out = jax.ShapeDtypeStruct(out_aval.shape, out_aval.dtype)
+    return mlir.lower_fun(lambda *a: jax.pure_callback(lambda *b: callback(*b)[0], out, *a),
+                          multiple_results=False)(ctx, *args)
+
+
+def _host_solve_batch(args, dims, **params):
+    *struct, kbf, rhs = args
+    *sdims, kdim, rdim = dims
+    if any(d is not None for d in sdims):
+        raise NotImplementedError("direct_solve: vmapping over the lattice structure")
+    size = kbf.shape[kdim] if kdim is not None else rhs.shape[rdim]
+    lead = lambda x, d: (jnp.moveaxis(x, d, 0) if d is not None
+                         else jnp.broadcast_to(x, (size, *x.shape)))
+    out = _host_solve_p.bind(*struct, lead(kbf, kdim), lead(rhs, rdim),
+                             **{**params, "nbatch": params["nbatch"] + 1})
+    return out, 0
+
+
+mlir.register_lowering(_host_solve_p, _host_solve_lowering, platform="cpu", cacheable=False)
+batching.primitive_batchers[_host_solve_p] = _host_solve_batch
+
+
+def direct_solve(model: Model, theta: dict, rhs: jax.Array, backend: str = "auto"
+                 ) -> jax.Array:
+    """Solve ``K x = rhs`` with the assembled scaled linear stiffness K (free dofs), by a
+    sparse direct factorisation on the host (not differentiable by itself; the equilibrium
+    wraps it in ``custom_root``/``custom_linear_solve``). ``rhs (n,)`` in units of the load;
+    returns ``x (n,)`` in scaled displacement units. ``backend``: one of :data:`BACKENDS`."""
+    _cholmod(backend)  # a bad backend name fails here, at trace time
+    kb = jax.lax.stop_gradient(bond_constants(model, theta) / model.k_scale)
+    kf = (jax.lax.stop_gradient(theta["floor_stiffness"]) / model.k_scale if model.compliant
+          else jnp.zeros((), kb.dtype))
+    kbf = jnp.concatenate([kb, jnp.reshape(kf, (1,)).astype(kb.dtype)])
+    rhs = jax.lax.stop_gradient(rhs)
+    params = dict(structure=model.structure, N=model.n_particles, nbatch=0, backend=backend)
+    if model.structure is not None:
+        return _host_solve_p.bind(kbf, rhs, **params)
+    return _host_solve_p.bind(model.ref_vec, model.ref_len, model.bond_i, model.bond_j,
+                              model.free_dof, model.floor_free, kbf, rhs, **params)

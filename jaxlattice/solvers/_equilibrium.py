@@ -1,0 +1,374 @@
+"""Equilibrium of a scene: the minimum of its energy, differentiable by implicit
+differentiation.
+
+:func:`solve` is what a user calls (timings, compiled once per scene); :func:`equilibrium`
+is the same computation as a pure JAX function of the spring parameters, which ``jax.grad``,
+``jax.jacrev``, ``jax.jvp`` and ``jax.vmap`` go through without unrolling the iterations:
+the minimiser is wrapped in ``jax.lax.custom_root`` whose tangent solve is one linear solve
+with the Hessian at the minimum (matrix-free Jacobi-preconditioned conjugate gradients on
+Hessian-vector products, or the sparse direct factorisation on the linear path), wrapped in
+``custom_linear_solve`` so that it transposes for reverse mode.
+
+For one-sided springs the derivative is the one of the active set at the solution (open
+bonds stay open); bonds sitting at the switch (|extension| below 1e-9 of the largest) are
+counted in :attr:`Equilibrium.at_switch`.
+
+Example:
+  >>> import jaxlattice as jl
+  >>> eq = jl.solve("paper-fig1")
+  >>> eq.status, round(float(eq.floor_reaction_z.sum()), 10)
+  ('converged', 1.0)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..energy import _springs as en
+from ..network._model import Model, build_model
+from ..network._params import resolve_params
+from ..scene._spec import Scene, load_scene, replace
+from ._direct import prepare
+from ._policy import solver_for
+from ._solvers import Solver
+from ._status import SolveInfo, Status, UnconvergedError, message, status_names
+
+__all__ = ["Equilibrium", "solve", "equilibrium", "floor_reaction_z", "UnconvergedError",
+           "resolve_solver"]
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Equilibrium:
+    """The equilibrium of a scene (a pytree; batched leaves under ``vmap``).
+
+    Attributes (physical units: lengths in d, forces in the load's units):
+      x: ``(n,)`` scaled free unknowns ``u k / F``.
+      displacement: ``(N, D)`` displacement of every particle (fixed ones 0).
+      bond_force: ``(B,)`` scalar bond force, positive in compression.
+      bond_direction: ``(B, D)`` unit vector along ``r_i - r_j`` (reference positions for
+        linearised springs, deformed otherwise); the force on i exerted by j is
+        ``bond_force * bond_direction``.
+      bond_extension: ``(B,)`` change of bond length (positive when stretched).
+      floor_reaction: ``(Nf, D)`` force of the support on each floor particle (vertical
+        part positive up), floor particles in increasing x (then y).
+      energy: physical energy at the solution.
+      iterations, evaluations: solver iterations and energy/operator evaluations.
+      residual: largest residual force on a free degree of freedom / load scale.
+      status_code: see :attr:`status` (:class:`~jaxlattice.solvers.Status` codes).
+      model: the :class:`~jaxlattice.network.Model` (arrays of the lattice, dofs, loads):
+        what post-processing (stress, profiles, figures) needs of the network.
+      scene: the :class:`~jaxlattice.scene.Scene` (static).
+      solver: the solver object that made it (static; see :mod:`jaxlattice.solvers`).
+      timing: ``(("compile", s), ("solve", s))`` when made by :func:`solve`.
+    """
+
+    x: jax.Array
+    displacement: jax.Array
+    bond_force: jax.Array
+    bond_direction: jax.Array
+    bond_extension: jax.Array
+    floor_reaction: jax.Array
+    energy: jax.Array
+    iterations: jax.Array
+    evaluations: jax.Array
+    residual: jax.Array
+    status_code: jax.Array
+    model: Model
+    scene: Scene = dataclasses.field(metadata=dict(static=True), default=Scene())
+    solver: Solver | None = dataclasses.field(metadata=dict(static=True), default=None)
+    timing: tuple = dataclasses.field(metadata=dict(static=True), default=())
+
+    def __repr__(self) -> str:
+        shape = np.shape(self.status_code)
+        what = f"{self.scene.name or 'unnamed'}: {self.model.n_particles} particles, " \
+               f"{self.bond_force.shape[-1]} bonds"
+        if shape:
+            return f"Equilibrium({what}, batch {shape}, {self.message})"
+        return f"Equilibrium({what}, {self.status}, {self.message})"
+
+    # -- status ---------------------------------------------------------------------------
+    @property
+    def status(self):
+        """``converged`` | ``max_steps`` | ``nonfinite`` | ``diverged`` | ``stalled``
+        (an array of names when batched); see :class:`~jaxlattice.solvers.Status`."""
+        return status_names(self.status_code)
+
+    @property
+    def converged(self):
+        return np.asarray(self.status_code) == Status.CONVERGED
+
+    @property
+    def message(self) -> str:
+        """A sentence on how the solve ended, in the words of the solver that made it."""
+        st = self.status
+        if not isinstance(st, str):
+            return f"batched statuses: {dict(zip(*np.unique(st, return_counts=True), strict=True))}"
+        return message(self.status_code, int(self.iterations), float(np.max(self.residual)),
+                       direct=self.solver is not None and self.solver.method == "linear")
+
+    @property
+    def timings(self) -> dict:
+        return dict(self.timing)
+
+    # -- geometry -------------------------------------------------------------------------
+    @property
+    def positions(self):
+        """Reference positions ``(N, D)``."""
+        return self.model.positions
+
+    @property
+    def deformed_positions(self):
+        return self.model.positions + self.displacement
+
+    @property
+    def bonds(self):
+        return np.stack([np.asarray(self.model.bond_i), np.asarray(self.model.bond_j)], 1)
+
+    @property
+    def load_position(self):
+        return self.model.load_position
+
+    @property
+    def height(self) -> float:
+        """Slab height h (floor row to loaded row), in d."""
+        pos = np.asarray(self.model.positions)
+        floor_z = pos[np.asarray(self.model.floor_index), -1].mean()
+        return float(np.asarray(self.model.load_position)[-1] - floor_z)
+
+    @property
+    def floor_x(self):
+        """x - x_load of each floor particle ``(Nf,)``."""
+        return self.model.positions[self.model.floor_index, 0] - self.model.load_position[0]
+
+    @property
+    def floor_y(self):
+        """y - y_load of each floor particle (3D only)."""
+        if self.model.dim != 3:
+            raise AttributeError("floor_y exists for 3D (cubic) scenes only")
+        return self.model.positions[self.model.floor_index, 1] - self.model.load_position[1]
+
+    @property
+    def floor_reaction_z(self):
+        """Vertical support reaction on each floor particle ``(Nf,)``, positive up."""
+        return self.floor_reaction[..., -1]
+
+    # -- bonds ----------------------------------------------------------------------------
+    @property
+    def bond_open(self):
+        """One-sided bonds that are stretched and carry no force ``(B,)`` bool (all False for
+        harmonic springs)."""
+        if self.scene.springs.law != "one-sided":
+            return jnp.zeros_like(self.bond_force, dtype=bool)
+        return self.bond_extension > 0
+
+    @property
+    def at_switch(self) -> int:
+        """Number of one-sided bonds at the switch (|extension| < 1e-9 max |extension|;
+        bonds between two fully held particles never move and are not counted): there the
+        equilibrium is not differentiable."""
+        if self.scene.springs.law != "one-sided":
+            return 0
+        e = np.abs(np.asarray(self.bond_extension))
+        N, D = self.model.positions.shape
+        held = np.zeros(N * D, bool)
+        held[np.asarray(self.model.fixed_dof)] = True
+        still = held.reshape(N, D).all(1)
+        moving = ~(still[np.asarray(self.model.bond_i)] & still[np.asarray(self.model.bond_j)])
+        tiny = e < 1e-9 * max(e.max(initial=0.0), 1e-300)
+        return int(np.sum(tiny & moving))
+
+    def bond_geometry(self):
+        """``(r_i, r_j, f_ij)``: bond end positions ``(B, D)`` and the force on i exerted by
+        j ``(B, D)`` (compression: along ``r_i - r_j``), for the stress formula. Reference
+        positions for a linear scene, deformed positions otherwise."""
+        pos = self.model.positions if self.model.linear else self.deformed_positions
+        r_i, r_j = pos[self.model.bond_i], pos[self.model.bond_j]
+        return r_i, r_j, self.bond_force[:, None] * self.bond_direction
+
+    def raise_unless_converged(self) -> Equilibrium:
+        if not bool(np.all(self.converged)):
+            raise UnconvergedError(f"equilibrium not converged: {self.message}")
+        return self
+
+
+# ----------------------------------------------------------------------------------------
+
+
+def _solve_x(model: Model, theta: dict, solver: Solver):
+    """Scaled solution with implicit derivatives (custom_root) -> (x, SolveInfo)."""
+    if not solver.implicit:
+        return solver.run(model, theta)  # the solver differentiates itself
+
+    def optimality(x):
+        return jax.grad(en.energy)(x, model, theta)
+
+    th0 = jax.lax.stop_gradient(theta)
+
+    def solve(_, x0):
+        x, info = solver.run(model, th0)
+        # custom_root's aux must be float (integer aux trips its JVP rule)
+        return x, jax.tree.map(lambda a: jnp.asarray(a, x.dtype), info)
+
+    def tangent_solve(matvec, y):
+        return jax.lax.custom_linear_solve(matvec, y, solver.tangent(model, th0),
+                                           symmetric=True)
+
+    x0 = jnp.zeros(model.n_free, model.fext_base.dtype)
+    x, info = jax.lax.custom_root(optimality, x0, solve, tangent_solve, has_aux=True)
+    info = jax.lax.stop_gradient(info)
+    as_int = lambda a: jnp.asarray(a, jnp.int32)
+    return x, SolveInfo(as_int(info.status), as_int(info.iterations), info.residual,
+                        as_int(info.evaluations))
+
+
+def _fields(model: Model, theta: dict, solver: Solver) -> dict:
+    """The result arrays of an equilibrium (everything but the model and the static
+    fields)."""
+    x, info = _solve_x(model, theta, solver)
+    f, n, e = en.bond_forces(x, model, theta)
+    R = en.floor_reactions(x, f, n, model, theta)
+    U = en.displacement_field(x, model) * model.disp_scale
+    E = en.energy(x, model, theta) * model.force_scale * model.disp_scale
+    return dict(x=x, displacement=U, bond_force=f, bond_direction=n,
+                bond_extension=e * model.disp_scale, floor_reaction=R, energy=E,
+                iterations=info.iterations, evaluations=info.evaluations,
+                residual=info.residual, status_code=info.status)
+
+
+_fields_jit = jax.jit(_fields, static_argnames=("solver",))
+
+
+@functools.lru_cache(maxsize=16)
+def _host_constant_entry(scene: Scene, solver: Solver):
+    # jaxopt's implicit differentiation (a custom_vjp) cannot close over traced arrays, so its
+    # entry point keeps the model's (host) arrays as compile-time constants.
+    model, _ = build_model(scene)
+    return jax.jit(lambda _model, theta: _fields(model, theta, solver))
+
+
+def _entry(scene: Scene, solver: Solver):
+    """The jitted function ``(model, theta) -> result arrays`` for a scene and solver."""
+    if not solver.implicit:
+        return _host_constant_entry(scene, solver)
+    return functools.partial(_fields_jit, solver=solver)
+
+
+def resolve_solver(scene, solver: Solver | None = None, **overrides) -> tuple[Scene, Solver]:
+    """The scene (with ``[solver]`` keys overridden, validated like a scene file) and the
+    solver object that solves it: ``solver`` when given (then no overrides), else
+    :func:`~jaxlattice.solvers.solver_for` of the scene."""
+    scene = load_scene(scene)
+    if solver is not None:
+        if overrides:
+            raise ValueError(f"give either a solver object or [solver] keys, not both (got "
+                             f"solver={solver!r} and {sorted(overrides)})")
+        if not isinstance(solver, Solver):
+            raise ValueError(f"solver must be a jaxlattice.solvers solver object (Direct(), "
+                             f"CG(), LBFGS(), JaxoptLBFGS()), got {solver!r}")
+        solver.check(scene)
+        return scene, solver
+    if overrides:
+        scene = replace(scene, solver=overrides)
+    return scene, solver_for(scene)
+
+
+def equilibrium(scene, params: dict | None = None, *, solver: Solver | None = None,
+                **overrides) -> Equilibrium:
+    """The equilibrium of ``scene`` as a differentiable function of ``params``.
+
+    Args:
+      scene: a Scene, a path to a scene file, a built-in scene name or a mapping.
+      params: spring parameters overriding the scene's (see
+        :data:`jaxlattice.network.PARAMETERS`); arrays or tracers. Gradients come by
+        implicit differentiation.
+      solver: a solver object (:mod:`jaxlattice.solvers`), or None for the scene's own.
+      **overrides: ``[solver]`` keys overriding the scene's (``method``, ``tol``, ...).
+
+    Works inside ``jax.jit``, ``jax.grad``, ``jax.jvp`` and ``jax.vmap``; the status travels
+    with the result (``status_code``), see :func:`floor_reaction_z` for refusing gradients at
+    unconverged solutions.
+    """
+    scene, solver = resolve_solver(scene, solver, **overrides)
+    model, _ = build_model(scene)
+    theta = resolve_params(scene, params, model)
+    fields = _entry(scene, solver)(model, theta)
+    return Equilibrium(**fields, model=model, scene=scene, solver=solver)
+
+
+def floor_reaction_z(scene, params: dict | None = None, *, throw: bool = True,
+                     solver: Solver | None = None, **overrides) -> jax.Array:
+    """Vertical floor reactions ``(Nf,)`` (positive up, floor particles in increasing x),
+    differentiable with respect to ``params`` (see :func:`equilibrium`).
+
+    An unconverged equilibrium is refused. With ``throw=True`` (default) a concrete
+    (eager) call raises :class:`UnconvergedError`; a traced one (inside
+    ``jit``/``grad``/``vmap``) returns NaN where the solve did not converge -- value and
+    gradient, only for the entries of a batch that did not -- so a fit never follows a
+    silent wrong gradient. With ``throw=False`` it never raises: NaN where unconverged.
+
+    Example:
+      >>> import jax, jaxlattice as jl
+      >>> scene = jl.load_scene({"lattice": {"width": 9, "layers": 4},
+      ...                        "solver": {"method": "linear"}})
+      >>> dR = jax.jacrev(lambda k: jl.floor_reaction_z(scene, {"k_oblique": k}))(1.0)
+      >>> dR.shape
+      (9,)
+    """
+    eq = equilibrium(scene, params, solver=solver, **overrides)
+    code = eq.status_code
+    if throw and not isinstance(code, jax.core.Tracer):
+        if not bool(np.all(np.asarray(code) == Status.CONVERGED)):
+            raise UnconvergedError(f"floor_reaction_z: equilibrium not converged "
+                                   f"({eq.message})")
+        return eq.floor_reaction_z
+    flag = jnp.where(code == Status.CONVERGED, 1.0, jnp.nan)[..., None]
+    return eq.floor_reaction_z * flag
+
+
+_COMPILED: dict = {}
+_COMPILED_KEPT = 32
+
+
+def solve(scene, params: dict | None = None, *, solver: Solver | None = None,
+          **overrides) -> Equilibrium:
+    """Solve a scene: compile once (timed), run (timed), return the :class:`Equilibrium`.
+
+    ``solver``: a solver object (:mod:`jaxlattice.solvers`), or None for the scene's
+    ``[solver]`` table with ``**overrides`` of its keys. The compiled solve is kept per
+    (scene, solver, parameter shapes): every solver option is part of that key.
+
+    Example:
+      >>> import jaxlattice as jl
+      >>> eq = jl.solve("paper-fig1", method="linear")
+      >>> eq.status, eq.floor_x.shape
+      ('converged', (41,))
+    """
+    scene, solver = resolve_solver(scene, solver, **overrides)
+    model, _ = build_model(scene)
+    theta = resolve_params(scene, params, model)
+    key = (scene, solver, jax.tree_util.tree_structure(theta),
+           tuple(np.shape(v) for v in jax.tree_util.tree_leaves(theta)))
+    t0 = time.perf_counter()
+    if key not in _COMPILED:
+        compiled = jax.jit(_entry(scene, solver)).lower(model, theta).compile()
+        # the model goes to the device once, not with every call
+        _COMPILED[key] = (compiled, jax.device_put(model))
+        if solver.uses_host:
+            # the per-lattice part of the host solve (pattern, ordering) belongs to set-up
+            prepare(model, theta, solver.direct_backend)
+        while len(_COMPILED) > _COMPILED_KEPT:
+            _COMPILED.pop(next(iter(_COMPILED)))
+    t1 = time.perf_counter()
+    compiled, device_model = _COMPILED[key]
+    fields = compiled(device_model, theta)
+    jax.block_until_ready(fields)
+    t2 = time.perf_counter()
+    return Equilibrium(**fields, model=device_model, scene=scene, solver=solver,
+                       timing=(("compile", t1 - t0), ("solve", t2 - t1)))

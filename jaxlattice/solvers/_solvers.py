@@ -1,0 +1,353 @@
+"""Solver and preconditioner objects: how an equilibrium is found.
+
+Each solver is a frozen, hashable dataclass whose fields are every option it has, so a
+solver is part of the compile-cache key of a solve: two solves with different options never
+share an executable, and no module-level value decides an answer. A solver owns
+
+* its forward solve, :meth:`Solver.run` ``(model, theta) -> (x, SolveInfo)`` (no
+  derivatives; ``x`` the scaled unknowns ``u k / F``), and
+* its tangent solve for the adjoint, :meth:`Solver.tangent` ``(model, theta) -> (matvec, b)
+  -> y``: a linear solve with the Hessian at the minimum, which implicit differentiation
+  (``lax.custom_root``) calls once per gradient.
+
+==========================================  =================================================
+solver                                       what
+==========================================  =================================================
+``Direct(backend="auto")``                   exact sparse direct solve of ``K x = f`` on the
+                                             host (CHOLMOD or SuperLU); linear scenes only
+``CG(precondition=Jacobi())``                matrix-free conjugate gradients on Hessian-vector
+                                             products; linear scenes only; pure JAX
+``LBFGS(memory=10, precondition=None)``      L-BFGS on the energy (any scene); ``engine``
+                                             ``"compact"`` or ``"optax"`` (``optax.lbfgs``)
+``JaxoptLBFGS(memory=10)``                   ``jaxopt.LBFGS`` (its own implicit
+                                             differentiation)
+==========================================  =================================================
+
+Preconditioners (the ``precondition`` field): ``Jacobi()`` (the inverse diagonal of the
+linear stiffness), ``Factor(backend="auto")`` (the factorised linear stiffness, for L-BFGS:
+a quadratic energy in one step), ``Multigrid(degree=(1, 2), ...)`` (one geometric-multigrid
+V-cycle; simple cubic lattices).
+
+Example:
+  >>> import jaxlattice as jl
+  >>> from jaxlattice.solvers import CG, Multigrid
+  >>> scene = jl.load_scene({"lattice": {"kind": "cubic", "width": 9, "layers": 6}})
+  >>> jl.solve(scene, solver=CG(tol=1e-9, precondition=Multigrid())).status
+  'converged'
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from typing import ClassVar
+
+import jax
+import jax.numpy as jnp
+
+from ..energy import _springs as en
+from . import _multigrid
+from ._cg import conjugate_gradient, stiffness_diagonal
+from ._direct import BACKENDS, _cholmod, direct_solve
+from ._lbfgs import lbfgs, lbfgs_optax
+from ._status import SolveInfo, final_status
+
+__all__ = ["Solver", "Direct", "CG", "LBFGS", "JaxoptLBFGS", "Jacobi", "Factor", "Multigrid"]
+
+
+def _check(cls_name: str, name: str, value, *, positive=False, integer=False, choices=None):
+    """Validate one option of a solver or preconditioner (a ValueError naming it)."""
+    where = f"{cls_name}({name}=...)"
+    if choices is not None:
+        if value not in choices:
+            raise ValueError(f"{where}: must be one of {', '.join(map(repr, choices))}, got "
+                             f"{value!r}")
+        return
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"{where}: must be a number, got {value!r}")
+    if integer and int(value) != value:
+        raise ValueError(f"{where}: must be an integer, got {value!r}")
+    if positive and not (value > 0 and value < float("inf")):
+        raise ValueError(f"{where}: must be positive and finite, got {value!r}")
+
+
+# -- preconditioners ---------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class Jacobi:
+    """The inverse diagonal of the scaled linear stiffness (for L-BFGS: a change of
+    variables ``x = D^{-1/2} y``)."""
+
+    def build(self, model, theta):
+        return 1.0 / stiffness_diagonal(model, theta)
+
+
+@dataclasses.dataclass(frozen=True)
+class Factor:
+    """The factorised linear (reference) stiffness, applied by a host direct solve; as
+    L-BFGS's initial inverse Hessian a quadratic energy is minimised in one step.
+    ``backend``: ``auto`` | ``cholmod`` | ``superlu``."""
+
+    backend: str = "auto"
+
+    def __post_init__(self):
+        _check("Factor", "backend", self.backend, choices=BACKENDS)
+
+    def build(self, model, theta):
+        return functools.partial(direct_solve, model, theta, backend=self.backend)
+
+
+@dataclasses.dataclass(frozen=True)
+class Multigrid:
+    """One geometric-multigrid V-cycle of the linear stiffness (simple cubic lattices; see
+    :mod:`jaxlattice.solvers._multigrid`). ``degree``: Chebyshev smoother degrees (finest
+    level, coarser levels); ``lower``: lower end of the smoother's interval ``[lower, 1]``
+    of ``D_1^{-1} K``; ``coarse_dofs``: coarsening stops at this many dofs;
+    ``max_coarsest``: the most dofs of the exact (dense) coarsest solve."""
+
+    degree: tuple = (1, 2)
+    lower: float = 1.0 / 30.0
+    coarse_dofs: int = 600
+    max_coarsest: int = 4000
+
+    def __post_init__(self):
+        deg = (self.degree, self.degree) if isinstance(self.degree, int) else tuple(self.degree)
+        object.__setattr__(self, "degree", deg)
+        if len(deg) != 2:
+            raise ValueError(f"Multigrid(degree=...): one degree or two (finest, coarser), got "
+                             f"{self.degree!r}")
+        for d in deg:
+            _check("Multigrid", "degree", d, positive=True, integer=True)
+        _check("Multigrid", "lower", self.lower, positive=True)
+        if not self.lower < 1:
+            raise ValueError(f"Multigrid(lower=...): must be below 1, got {self.lower!r}")
+        _check("Multigrid", "coarse_dofs", self.coarse_dofs, positive=True, integer=True)
+        _check("Multigrid", "max_coarsest", self.max_coarsest, positive=True, integer=True)
+
+    def supports(self, scene) -> bool:
+        """Whether this preconditioner applies to ``scene``."""
+        return _multigrid.supports(scene, self.coarse_dofs, self.max_coarsest)
+
+    def build(self, model, theta):
+        return _multigrid.preconditioner(model, theta, self.degree, self.coarse_dofs,
+                                         self.lower, self.max_coarsest)
+
+
+# -- solvers -----------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class Solver:
+    """Options every solver has: ``tol`` (the largest residual force on a free degree of
+    freedom relative to the load scale), ``max_steps``, ``divergence_bound`` (the largest
+    scaled displacement ``max|u| k / F`` not reported ``diverged``) and ``adjoint_tol`` (the
+    relative tolerance of the tangent solve of implicit differentiation)."""
+
+    method: ClassVar[str] = ""
+    #: False when the solver differentiates itself (no custom_root around it)
+    implicit: ClassVar[bool] = True
+    #: whether the solver needs a linear (quadratic) energy
+    linear_only: ClassVar[bool] = False
+    tol: float = 1e-8
+    max_steps: int = 100000
+    divergence_bound: float = 1e8
+    adjoint_tol: float = 1e-11
+
+    def __post_init__(self):
+        name = type(self).__name__
+        for key in ("tol", "divergence_bound", "adjoint_tol"):
+            _check(name, key, getattr(self, key), positive=True)
+        _check(name, "max_steps", self.max_steps, positive=True, integer=True)
+
+    @property
+    def precondition(self):
+        return None
+
+    @property
+    def uses_host(self) -> bool:
+        """Whether the solve calls the host direct solve (pattern set-up at compile)."""
+        return isinstance(self.precondition, Factor)
+
+    @property
+    def direct_backend(self) -> str:
+        pre = self.precondition
+        return pre.backend if isinstance(pre, Factor) else "auto"
+
+    def run(self, model, theta) -> tuple[jax.Array, SolveInfo]:
+        raise NotImplementedError
+
+    def tangent(self, model, theta):
+        """The adjoint's linear solve ``(matvec, b) -> y`` with the Hessian at the minimum:
+        CG preconditioned by this solver's preconditioner (the inverse diagonal without
+        one)."""
+        pre = self.precondition
+        pre = (pre if pre is not None and not isinstance(pre, Jacobi) else Jacobi()).build(
+            model, theta)
+
+        def inner(mv, b):
+            scale = jnp.max(jnp.abs(b))
+            tol = self.adjoint_tol * jnp.where(scale > 0, scale, 1.0)
+            return conjugate_gradient(mv, b, tol, 20 * b.shape[0] + 1000, pre,
+                                      bound=float("inf"))[0]
+
+        return inner
+
+    def check(self, scene) -> None:
+        """Raise a ValueError when this solver cannot solve ``scene``."""
+        if self.linear_only and not scene.is_linear:
+            raise ValueError(f"{type(self).__name__} needs a linear scene ([springs] law = "
+                             f"'harmonic' and linear = true); use LBFGS (method = 'lbfgs')")
+        pre = self.precondition
+        if isinstance(pre, Multigrid):
+            if scene.lattice.kind != "cubic":
+                raise ValueError("precondition Multigrid() needs [lattice] kind = 'cubic'")
+            if not pre.supports(scene):
+                raise ValueError("precondition Multigrid() does not support this scene (a "
+                                 "frictionless floor with free walls, or a lattice that "
+                                 "does not coarsen); use Factor() or Direct()")
+
+
+def _rhs(model, theta):
+    return en.external_force(model, theta)[model.free_dof]
+
+
+def _x0(model):
+    return jnp.zeros(model.n_free, jnp.float32 if model.dtype == "float32" else jnp.float64)
+
+
+@dataclasses.dataclass(frozen=True)
+class Direct(Solver):
+    """Exact sparse direct solve of the linear equilibrium ``K x = f`` on the host (the
+    fast path of linear scenes). ``backend``: ``auto`` (CHOLMOD when scikit-sparse is
+    installed, else SuperLU) | ``cholmod`` | ``superlu``. A solve whose residual is above
+    ``tol`` is reported ``stalled`` (the factorisation's round-off)."""
+
+    method: ClassVar[str] = "linear"
+    linear_only: ClassVar[bool] = True
+    backend: str = "auto"
+
+    def __post_init__(self):
+        super().__post_init__()
+        _check("Direct", "backend", self.backend, choices=BACKENDS)
+
+    @property
+    def uses_host(self) -> bool:
+        return True
+
+    @property
+    def direct_backend(self) -> str:
+        return self.backend
+
+    def run(self, model, theta):
+        _cholmod(self.backend)
+        x = direct_solve(model, theta, _rhs(model, theta), self.backend)
+        # the energy is quadratic: its gradient at x is the residual K x - b (one pass over
+        # the bonds, cheaper to compile than a Hessian-vector product)
+        res = jnp.max(jnp.abs(en.energy_and_grad(x, model, theta)[1]))
+        one = jnp.asarray(1, jnp.int32)
+        status = final_status(res, x, self.tol, self.divergence_bound, stall=True)
+        return x, SolveInfo(status, one, res, one)
+
+    def tangent(self, model, theta):
+        return lambda _, b: direct_solve(model, theta, b, self.backend)
+
+
+def _hvp(model, theta, x):
+    """Hessian-vector product of the scaled energy at x (the stiffness for a linear scene)."""
+    g = lambda y: jax.grad(en.energy)(y, model, theta)
+    return lambda v: jax.jvp(g, (x,), (v,))[1]
+
+
+@dataclasses.dataclass(frozen=True)
+class CG(Solver):
+    """Matrix-free preconditioned conjugate gradients on Hessian-vector products of the
+    linear energy (pure JAX: jittable, GPU-friendly). ``precondition``: ``Jacobi()`` or
+    ``Multigrid()``."""
+
+    method: ClassVar[str] = "cg"
+    linear_only: ClassVar[bool] = True
+    precondition: Jacobi | Multigrid = Jacobi()
+
+    def __post_init__(self):
+        super().__post_init__()
+        if not isinstance(self.precondition, (Jacobi, Multigrid)):
+            raise ValueError(f"CG(precondition=...): Jacobi() or Multigrid(), got "
+                             f"{self.precondition!r}")
+
+    def run(self, model, theta):
+        return conjugate_gradient(_hvp(model, theta, _x0(model)), _rhs(model, theta), self.tol,
+                                  self.max_steps, self.precondition.build(model, theta),
+                                  bound=self.divergence_bound)
+
+
+@dataclasses.dataclass(frozen=True)
+class LBFGS(Solver):
+    """L-BFGS on the scaled energy (any scene). ``memory``: stored pairs; ``precondition``:
+    None, ``Jacobi()`` (a change of variables), ``Factor()`` or ``Multigrid()`` (the
+    initial inverse Hessian ``H_0``); ``engine``: ``compact`` (compact-form directions, the
+    full step when it satisfies strong Wolfe, optax's zoom line search otherwise) or
+    ``optax`` (``optax.lbfgs``, the same iterates without a preconditioner, slower per
+    step); ``stall_steps``: steps without progress before ``stalled``."""
+
+    method: ClassVar[str] = "lbfgs"
+    memory: int = 10
+    precondition: Jacobi | Factor | Multigrid | None = None
+    engine: str = "compact"
+    stall_steps: int = 50
+
+    def __post_init__(self):
+        super().__post_init__()
+        _check("LBFGS", "memory", self.memory, positive=True, integer=True)
+        _check("LBFGS", "stall_steps", self.stall_steps, positive=True, integer=True)
+        _check("LBFGS", "engine", self.engine, choices=("compact", "optax"))
+        if not (self.precondition is None
+                or isinstance(self.precondition, (Jacobi, Factor, Multigrid))):
+            raise ValueError(f"LBFGS(precondition=...): None, Jacobi(), Factor() or "
+                             f"Multigrid(), got {self.precondition!r}")
+        if self.engine == "optax" and self.precondition not in (None, Jacobi()):
+            raise ValueError("LBFGS(engine='optax') takes no preconditioner but Jacobi(); use "
+                             "engine='compact'")
+
+    def run(self, model, theta):
+        x0 = _x0(model)
+        b = _rhs(model, theta)
+        fun = lambda x: en.energy(x, model, theta)
+        opts = dict(tol=self.tol, max_steps=self.max_steps, memory=self.memory,
+                    stall_steps=self.stall_steps, bound=self.divergence_bound)
+        pre = self.precondition
+        if isinstance(pre, Jacobi):
+            D = 1.0 / jnp.sqrt(stiffness_diagonal(model, theta))
+            # the stopping rule stays on the true residual: grad_x = grad_y / D
+            y, info = lbfgs_optax(lambda y: fun(D * y), x0, weight=1.0 / D, **opts)
+            return D * y, info
+        if self.engine == "optax":
+            return lbfgs_optax(fun, x0, **opts)
+        # an unstressed network at zero displacement: no spring force, energy 0, gradient -b
+        start = None if model.prestressed else (jnp.zeros((), x0.dtype), -b)
+        precond = None if pre is None else pre.build(model, theta)
+        return lbfgs(fun, x0, precond=precond, start=start, **opts)
+
+
+@dataclasses.dataclass(frozen=True)
+class JaxoptLBFGS(Solver):
+    """``jaxopt.LBFGS`` (zoom line search), differentiated by jaxopt's own implicit
+    differentiation with CG at ``adjoint_tol``. jaxopt is archived upstream and warns on
+    import: it is imported only when this solver runs (``pip install
+    'jaxlattice[jaxopt]'``)."""
+
+    method: ClassVar[str] = "lbfgs"
+    implicit: ClassVar[bool] = False
+    memory: int = 10
+    adjoint_tol: float = 1e-11
+
+    def __post_init__(self):
+        super().__post_init__()
+        _check("JaxoptLBFGS", "memory", self.memory, positive=True, integer=True)
+
+    def run(self, model, theta):
+        from ._jaxopt import lbfgs_jaxopt
+
+        return lbfgs_jaxopt(lambda x, th: en.energy(x, model, th), _x0(model), theta, self.tol,
+                            self.max_steps, self.memory, self.adjoint_tol,
+                            self.divergence_bound)

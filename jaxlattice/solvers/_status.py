@@ -1,0 +1,112 @@
+"""How a solve ended: one status enumeration, its messages, and the record every solver
+returns.
+
+Every solver of the package (L-BFGS, conjugate gradients, the direct solve, jaxopt's L-BFGS)
+and the fits report one of the :class:`Status` values, as an ``int32`` array so that it
+travels through ``jit`` and ``vmap`` with the result (one status per batch entry).
+"""
+
+from __future__ import annotations
+
+import enum
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+__all__ = ["Status", "STATUS", "SolveInfo", "UnconvergedError", "final_status", "message",
+           "status_names"]
+
+
+class Status(enum.IntEnum):
+    """How a solve ended.
+
+    * ``converged``: the largest residual force on a free degree of freedom, relative to the
+      load scale, is at or below ``tol``.
+    * ``max_steps``: the iteration limit was reached first.
+    * ``nonfinite``: the energy, its gradient or the solution became NaN or infinite.
+    * ``diverged``: the displacements grew without bound (the energy is unbounded below).
+    * ``stalled``: no more progress is possible above ``tol``: the round-off floor of the
+      dtype (an iterative solver), or a direct solve whose residual is above ``tol``.
+    """
+
+    CONVERGED = 0
+    MAX_STEPS = 1
+    NONFINITE = 2
+    DIVERGED = 3
+    STALLED = 4
+
+    @property
+    def label(self) -> str:
+        """The name used in results and files (``"converged"``, ``"max_steps"``, ...)."""
+        return self.name.lower()
+
+
+#: status code -> name (the names of ``result.json`` and ``Equilibrium.status``)
+STATUS = {int(s): s.label for s in Status}
+
+
+class UnconvergedError(RuntimeError):
+    """A result (or gradient) was asked of an equilibrium or fit that did not converge."""
+
+
+class SolveInfo(NamedTuple):
+    """What a solver reports: status code, iterations, residual (max scaled force), and the
+    number of energy / operator evaluations."""
+
+    status: jax.Array
+    iterations: jax.Array
+    residual: jax.Array
+    evaluations: jax.Array
+
+
+def final_status(res, x, tol: float, bound: float, stall=None) -> jax.Array:
+    """The status of a finished solve (traceable): ``res`` its residual, ``x`` its scaled
+    solution, ``bound`` the largest ``max|x|`` not called diverged, ``stall`` a bool (the
+    solver can make no more progress) or None."""
+    finite = jnp.isfinite(res) & jnp.all(jnp.isfinite(x))
+    big = jnp.max(jnp.abs(jnp.where(jnp.isfinite(x), x, 0.0))) > bound
+    status = jnp.where(res <= tol, Status.CONVERGED, Status.MAX_STEPS)
+    if stall is not None:
+        status = jnp.where((res > tol) & stall, Status.STALLED, status)
+    status = jnp.where(big, Status.DIVERGED, status)
+    return jnp.where(finite, status, Status.NONFINITE).astype(jnp.int32)
+
+
+def status_names(code):
+    """The name of a status code, or an array of names for an array of codes."""
+    code = np.asarray(code)
+    if code.ndim == 0:
+        return STATUS[int(code)]
+    names = np.empty(code.shape, dtype=object)
+    for idx, c in np.ndenumerate(code):
+        names[idx] = STATUS[int(c)]
+    return names
+
+
+def message(status, iterations: int, residual: float, *, direct: bool = False) -> str:
+    """A sentence on how a solve ended, in the words of the solver that made it (``direct``:
+    a factorised linear solve, which has no iterations and no line search)."""
+    st = Status(int(status)) if not isinstance(status, str) else Status[status.upper()]
+    res = float(residual)
+    if st is Status.CONVERGED:
+        if direct:
+            return f"solved by a sparse direct factorisation (residual {res:.2e})"
+        return f"converged in {int(iterations)} iterations (residual {res:.2e})"
+    if st is Status.MAX_STEPS:
+        return (f"stopped after max_steps = {int(iterations)} with residual {res:.2e} > tol; "
+                f"raise [solver] max_steps or tol")
+    if st is Status.NONFINITE:
+        return ("the energy or its gradient became non-finite; check the scene (zero, negative "
+                "or non-finite spring constants, overlapping particles, huge loads with full "
+                "springs)")
+    if st is Status.DIVERGED:
+        return ("the displacements grew without bound: the energy is unbounded below (for "
+                "one-sided springs: the loaded particle or a cluster lost all support)")
+    if direct:
+        return (f"the direct solve's residual {res:.2e} is above tol: the factorisation's "
+                f"round-off for this stiffness (ill-conditioned: spring constants many orders "
+                f"apart, or float32); loosen [solver] tol")
+    return (f"the line search made no more progress at residual {res:.2e} (round-off floor; "
+            f"float32 or a tolerance below precision)")

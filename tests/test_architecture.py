@@ -1,0 +1,91 @@
+"""The package's layering: no import cycle between modules, and the engine never imports an
+application module (``jaxlattice.app``, ``jaxlattice.plot``). Read from the source, so a lazy
+import inside a function counts as much as one at the top of a file."""
+
+import ast
+import pathlib
+
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parents[1] / "jaxlattice"
+APPS = ("jaxlattice.app", "jaxlattice.plot")
+
+
+def _module(path: pathlib.Path) -> str:
+    parts = list(path.relative_to(ROOT.parent).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts = parts[:-1]
+    return ".".join(parts)
+
+
+def _imports() -> dict[str, set[str]]:
+    """module -> the jaxlattice modules it imports (``from pkg import mod`` resolved to the
+    module when ``pkg.mod`` is one)."""
+    files = {_module(p): p for p in ROOT.rglob("*.py")}
+    graph = {}
+    for mod, path in files.items():
+        is_pkg = path.name == "__init__.py"
+        here = mod.split(".") if is_pkg else mod.split(".")[:-1]
+        out = set()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                out |= {a.name for a in node.names if a.name.startswith("jaxlattice")}
+            elif isinstance(node, ast.ImportFrom):
+                if node.level:
+                    base = here[:len(here) - node.level + 1]
+                    target = ".".join(base + ([node.module] if node.module else []))
+                else:
+                    target = node.module or ""
+                if not target.startswith("jaxlattice"):
+                    continue
+                for a in node.names:
+                    sub = f"{target}.{a.name}"
+                    out.add(sub if sub in files else target)
+        graph[mod] = {m for m in out if m in files and m != mod}
+    return graph
+
+
+GRAPH = _imports()
+
+
+def test_engine_never_imports_an_application():
+    engine = [m for m in GRAPH if m != "jaxlattice" and not m.startswith(APPS)]
+    bad = {m: sorted(d for d in GRAPH[m] if d.startswith(APPS)) for m in engine}
+    assert {m: d for m, d in bad.items() if d} == {}
+
+
+def test_no_import_cycle():
+    seen, stack, cycles = set(), [], []
+
+    def visit(m):
+        if m in stack:
+            cycles.append(stack[stack.index(m):] + [m])
+            return
+        if m in seen:
+            return
+        seen.add(m)
+        stack.append(m)
+        for d in sorted(GRAPH[m]):
+            visit(d)
+        stack.pop()
+
+    for m in sorted(GRAPH):
+        visit(m)
+    assert cycles == []
+
+
+@pytest.mark.parametrize("layer, allowed", [
+    ("jaxlattice.scene", {"jaxlattice.scene", "jaxlattice._x64"}),
+    ("jaxlattice.network", {"jaxlattice.scene", "jaxlattice.network", "jaxlattice._x64"}),
+    ("jaxlattice.energy", {"jaxlattice.scene", "jaxlattice.network", "jaxlattice.energy",
+                           "jaxlattice._x64"}),
+    ("jaxlattice.continuum", {"jaxlattice.continuum", "jaxlattice._x64", "jaxlattice"}),
+])
+def test_lower_layers_import_only_below(layer, allowed):
+    mods = [m for m in GRAPH if m == layer or m.startswith(layer + ".")]
+    assert mods
+    bad = {m: sorted(d for d in GRAPH[m]
+                     if not any(d == a or d.startswith(a + ".") for a in allowed)
+                     and d != "jaxlattice")
+           for m in mods}
+    assert {m: d for m, d in bad.items() if d} == {}
