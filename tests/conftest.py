@@ -1,61 +1,13 @@
 import warnings
 
 import jax
-import numpy as np
 import pytest
+from problems import reference_linear_response
 
 import jaxlattice  # noqa: F401  (float64 on)
 
 jax.config.update("jax_enable_x64", True)
 warnings.filterwarnings("ignore", category=DeprecationWarning, module="jaxopt")
-
-
-def _assemble(lattice, k, fixed_mask, floor_k=None):
-    """Independent reference: the linear stiffness of a spring network assembled in plain
-    numpy/scipy, one bond at a time (no code shared with jaxlattice's solvers)."""
-    import scipy.sparse as sp
-
-    N, D = lattice.positions.shape
-    rows, cols, vals = [], [], []
-    for b, (i, j) in enumerate(lattice.bonds):
-        v = lattice.positions[i] - lattice.positions[j]
-        n = v / np.linalg.norm(v)
-        blk = k[b] * np.outer(n, n)
-        for a, c, sgn in ((i, i, 1), (j, j, 1), (i, j, -1), (j, i, -1)):
-            for p in range(D):
-                for q in range(D):
-                    rows.append(a * D + p)
-                    cols.append(c * D + q)
-                    vals.append(sgn * blk[p, q])
-    if floor_k is not None:
-        for i in np.flatnonzero(lattice.row == 0):
-            for p in range(D):
-                rows.append(i * D + p)
-                cols.append(i * D + p)
-                vals.append(floor_k)
-    K = sp.csr_matrix((vals, (rows, cols)), shape=(N * D, N * D))
-    free = np.flatnonzero(~fixed_mask.ravel())
-    fixed = np.flatnonzero(fixed_mask.ravel())
-    return K, free, fixed
-
-
-def reference_linear_response(lattice, k, fixed_mask, f_ext, floor_k=None):
-    """Displacements (N, D) and support reactions (N, D) of the linear network, by a
-    sparse direct solve of K u = f on the free dofs."""
-    from scipy.sparse.linalg import spsolve
-
-    K, free, fixed = _assemble(lattice, k, fixed_mask, floor_k)
-    N, D = lattice.positions.shape
-    u = np.zeros(N * D)
-    u[free] = spsolve(K[free][:, free].tocsc(), f_ext.ravel()[free])
-    R = np.zeros(N * D)
-    # reaction = -(spring force) - external = K u - f at the held dofs
-    R[fixed] = (K[fixed] @ u) - f_ext.ravel()[fixed]
-    if floor_k is not None:
-        R = R.reshape(N, D)
-        R[lattice.row == 0] = -floor_k * u.reshape(N, D)[lattice.row == 0]
-        return u.reshape(N, D), R
-    return u.reshape(N, D), R.reshape(N, D)
 
 
 @pytest.fixture

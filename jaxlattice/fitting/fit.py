@@ -52,6 +52,7 @@ import numpy as np
 import optax
 from jax.flatten_util import ravel_pytree
 
+from ..solvers import Status
 from . import models as fm
 
 __all__ = ["FitResult", "fit", "residuals", "loss", "gauss_newton", "OPTIMIZERS"]
@@ -74,7 +75,8 @@ class FitResult:
       residuals: per curve ``(n_c,)`` normalised residuals (data - fit) / error.
       chi2: sum of squared normalised residuals (no penalty); loss: chi2 + penalty.
       history: ``(steps,)`` loss at each step; grad_history: ``(steps,)`` gradient norms.
-      dof: points minus fitted parameters. status: converged | max_steps | nonfinite.
+      dof: points minus fitted parameters. status: a :class:`~jaxlattice.solvers.Status`
+        name (converged | max_steps | nonfinite).
       steps: optimiser steps taken. names: flat parameter names. optimizer: lbfgs | adam.
       message: how the fit ended. timing: ``(("compile", s), ("fit", s), ("covariance", s))``.
       scaled: whether the covariance was scaled by chi2/dof (no error column).
@@ -112,7 +114,7 @@ class FitResult:
 
     @property
     def converged(self) -> bool:
-        return self.status == "converged"
+        return self.status == Status.CONVERGED.label
 
     def summary(self) -> str:
         """Fitted values +- one sigma, chi2/dof and the status, one per line."""
@@ -276,7 +278,7 @@ def fit(curves, model: fm.FitModel, params0: dict | None = None, *, optimizer: s
     state = jax.tree.map(lambda a: jnp.asarray(a, dtype=jnp.asarray(a).dtype), opt.init(th))
     hist, ghist = [], []
     best = (math.inf, th)
-    status, message = "max_steps", f"stopped after max_steps = {max_steps}; raise --max-steps"
+    status, message = Status.MAX_STEPS.label, f"stopped after max_steps = {max_steps}; raise --max-steps"
     flat_count = 0
     t0 = time.perf_counter()
     t_compile = 0.0
@@ -291,7 +293,7 @@ def fit(curves, model: fm.FitModel, params0: dict | None = None, *, optimizer: s
             if k == 0:
                 t_compile = time.perf_counter() - t0
             if not (math.isfinite(value) and math.isfinite(gnorm)):
-                status = "nonfinite"
+                status = Status.NONFINITE.label
                 message = (f"the loss or its gradient became non-finite at step {k} (for the "
                            "lattice: an unconverged equilibrium); the best parameters so far "
                            "are returned")
@@ -307,11 +309,11 @@ def fit(curves, model: fm.FitModel, params0: dict | None = None, *, optimizer: s
             bar.update(1)
             bar.set_postfix(loss=f"{value:.6g}", grad=f"{gnorm:.2e}")
             if gnorm <= gtol * (1.0 + abs(value)):
-                status, message = "converged", (f"gradient norm {gnorm:.2e} <= gtol (1 + loss) "
+                status, message = Status.CONVERGED.label, (f"gradient norm {gnorm:.2e} <= gtol (1 + loss) "
                                                 f"after {k} steps")
                 break
             if k > 0 and flat_count >= patience:
-                status, message = "converged", (f"loss improved by < ftol (1 + loss) for "
+                status, message = Status.CONVERGED.label, (f"loss improved by < ftol (1 + loss) for "
                                                 f"{patience} steps (step {k})")
                 break
             th = new

@@ -9,7 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import _assemble
+from problems import _assemble
 
 import jaxlattice as jl
 from jaxlattice.network import _stiffness, bond_constants, external_force, resolve_params

@@ -11,6 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 import scipy.special as sps
+from problems import _gl
 from scipy.integrate import quad
 
 import jaxlattice.continuum as jc
@@ -171,14 +172,6 @@ def test_frictionless_independent_of_nu_rough_depends_on_it():
 
 
 # ---------------------------------------------------------------- sum rule
-def _gl(a, b, panels, order=16):
-    t, w = np.polynomial.legendre.leggauss(order)
-    e = np.linspace(a, b, panels + 1)
-    hw = 0.5 * np.diff(e)
-    mid = 0.5 * (e[1:] + e[:-1])
-    return (mid[:, None] + hw[:, None] * t).ravel(), (hw[:, None] * w).ravel()
-
-
 @pytest.mark.parametrize("floor", ["rough", "frictionless"])
 def test_sum_rule_numerical_integral(floor):
     # slab profiles decay like exp(-0.96 |x|/h) (rough) or faster: |x| < 30 h leaves < 1e-13

@@ -10,6 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 import scipy.linalg as sla
+from problems import _gl
 from scipy.optimize import brentq
 
 import jaxlattice.continuum as jc
@@ -247,14 +248,6 @@ def test_extreme_anisotropy_profiles_and_gradients(floor):
         if floor == "rough" and r in (RATIOS[0], RATIOS[-1]):  # the automatic rule agrees
             pa = np.asarray(jc.anisotropic_floor_profile(X_EXT, 1.0, r, floor))
             assert np.max(np.abs(pa - p)) < 1e-10 * np.abs(p).max()
-
-
-def _gl(a, b, panels, order=16):
-    t, w = np.polynomial.legendre.leggauss(order)
-    e = np.linspace(a, b, panels + 1)
-    hw = 0.5 * np.diff(e)
-    mid = 0.5 * (e[1:] + e[:-1])
-    return (mid[:, None] + hw[:, None] * t).ravel(), (hw[:, None] * w).ravel()
 
 
 @pytest.mark.parametrize("ratio,X", [(0.1, 60.0), (10.0, 30.0)])

@@ -4,6 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from problems import _gl
 
 import jaxlattice.continuum as jc
 
@@ -116,14 +117,6 @@ def test_softer_support_widens_profile():
 
 
 # ---------------------------------------------------------------- extremes
-def _gl(a, b, panels, order=16):
-    t, w = np.polynomial.legendre.leggauss(order)
-    e = np.linspace(a, b, panels + 1)
-    hw = 0.5 * np.diff(e)
-    mid = 0.5 * (e[1:] + e[:-1])
-    return (mid[:, None] + hw[:, None] * t).ravel(), (hw[:, None] * w).ravel()
-
-
 CONTRASTS = np.geomspace(1e-3, 1e3, 7)  # top / bottom modulus ratio
 
 

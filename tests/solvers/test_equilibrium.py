@@ -5,32 +5,10 @@ import warnings
 
 import numpy as np
 import pytest
+from problems import _fixed, _point_load
 
 import jaxlattice as jl
 from jaxlattice.network import HORIZONTAL, OBLIQUE
-
-
-def _fixed(lattice, floor="rough", walls="free"):
-    N, D = lattice.positions.shape
-    m = np.zeros((N, D), bool)
-    if floor == "rough":
-        m[lattice.row == 0] = True
-    elif floor == "frictionless":
-        m[lattice.row == 0, -1] = True
-    if walls == "frictionless":
-        w = lattice.shape[0]
-        i = lattice.site % w
-        m[(i == 0) | (i == w - 1), 0] = True
-    return m
-
-
-def _point_load(lattice, force=1.0, gravity=0.0, fixed=None):
-    f = np.zeros(lattice.positions.shape)
-    f[lattice.load_index, -1] = -force
-    if gravity:
-        f[~fixed[:, -1], -1] -= gravity
-    return f
-
 
 # --- geometry ---------------------------------------------------------------------------
 

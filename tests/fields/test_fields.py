@@ -356,5 +356,5 @@ def test_scene_figures_write_files(tmp_path, eq_small):
 
 
 def test_docstring_examples_run():
-    result = doctest.testmod(importlib.import_module("jaxlattice.fields"))
+    result = doctest.testmod(importlib.import_module("jaxlattice.fields._fields"))
     assert result.failed == 0 and result.attempted > 0
