@@ -8,7 +8,7 @@ compilation (compile time reported separately); arrays are float64 on the CPU. T
 (CPU model, cores, load average before and after) is recorded, because this machine is
 shared: the load average says how much the numbers may be inflated.
 
-Targets from issue 4 (reported, not asserted): a 200-point closed-form profile < 10 ms; the
+Targets (reported, not asserted): a 200-point closed-form profile < 10 ms; the
 layered / orthotropic path < 100 ms for 10 layers.
 """
 

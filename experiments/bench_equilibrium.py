@@ -1,4 +1,4 @@
-"""Benchmark of the equilibrium paths against a scipy sparse direct solve (issue 2).
+"""Benchmark of the equilibrium paths against a scipy sparse direct solve.
 
 For 2D 41x15, 41x40, 401x150 and 3D 21x21x5, 41x41x20 (harmonic, linear response, rough
 floor, unit load) it times, in one run and on one machine:

@@ -1,4 +1,4 @@
-"""Benchmark of the fitting stack (issue 5): gradient cost, finite differences, fit times.
+"""Benchmark of the fitting stack: gradient cost, finite differences, fit times.
 
 Measured (median wall times, float64, CPU):
 

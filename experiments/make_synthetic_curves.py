@@ -12,7 +12,7 @@ seeded Gaussian noise, and writes them in the measured-curve CSV format, labelle
 * ``synthetic_layered.csv``: K2/K1 = 1, the lower half of the rows 3 times stiffer (layer
   factors 3, 1; normalised to geometric mean 1: 1.732, 0.577).
 
-Lattice (DESIGN.md conventions): triangular, harmonic, linearised springs, K1 = 1, unit
+Lattice (``docs/conventions.md``): triangular, harmonic, linearised springs, K1 = 1, unit
 point load on the middle top particle, rough floor, free sides; rows 9, 13, 17 (h = 6.93,
 10.39, 13.86 d); width max(41, 2 ceil(4 h) + 1) (the default lattice of
 ``jaxlattice.fitting.models.lattice_scene``); floor reactions smeared with the Gaussian of

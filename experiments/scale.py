@@ -1,4 +1,4 @@
-"""Scale: time and peak memory against particle count, and batched sweeps (issue 7).
+"""Scale: time and peak memory against particle count, and batched sweeps.
 
 Harmonic springs, linear response, unit load on the top middle particle, rough floor:
 

@@ -1,4 +1,4 @@
-"""Speed against accuracy: every knob that trades one for the other, measured (issue 7).
+"""Speed against accuracy: every knob that trades one for the other, measured.
 
 On the paper's lattice (2D triangular 41x15) and on large ones (2D 401x150, 3D cubic
 41x41x20; ``--quick``: 41x15, 41x40, 3D 21x21x5), harmonic springs, unit load on the top
@@ -94,7 +94,7 @@ def plan(size: str, mode: str) -> list[dict]:
          "entries": [{"method": "lbfgs", "backend": "jaxopt", "tol": t}
                      for t in ([1e-4, 1e-6, 1e-8] if small else [1e-6])]},
         {"kind": "lib", "solver": "lbfgs precond", "refine": True,
-         "entries": [{"method": "lbfgs", "precondition": True, "tol": t}
+         "entries": [{"method": "lbfgs", "precondition": "jacobi", "tol": t}
                      for t in ([1e-4, 1e-6, 1e-8, 1e-10] if small else [1e-6, 1e-8])]},
         {"kind": "lib", "solver": "lbfgs factor",
          "entries": [{"method": "lbfgs", "precondition": "factor", "tol": t}
@@ -116,7 +116,7 @@ def plan(size: str, mode: str) -> list[dict]:
         {"kind": "lib", "solver": "optax.lbfgs full springs", "engine": "optax.lbfgs",
          "full": True, "entries": [{"method": "lbfgs", "tol": t} for t in near[-2:]]},
         {"kind": "lib", "solver": "lbfgs precond full springs", "full": True,
-         "entries": [{"method": "lbfgs", "precondition": True, "tol": t} for t in near[-2:]]},
+         "entries": [{"method": "lbfgs", "precondition": "jacobi", "tol": t} for t in near[-2:]]},
         {"kind": "lib", "solver": "lbfgs factor full springs", "full": True,
          "entries": [{"method": "lbfgs", "precondition": "factor", "tol": t}
                      for t in [1e-4, 1e-6, 1e-8, 1e-10]]},
@@ -344,12 +344,13 @@ def worker_lib(size, lattice, ref_path, repeat, long_run, cap, group):
 
     import jaxlattice as jl
     from jaxlattice.solvers import _direct as sparse
-    from jaxlattice.solvers import _iterative as solvers
 
+    # the group's direct backend and L-BFGS engine are [solver] keys of every entry
+    extra = {}
     if group.get("backend_direct"):
-        sparse.DIRECT_BACKEND = group["backend_direct"]
+        extra["direct_backend"] = group["backend_direct"]
     if group.get("engine"):
-        solvers.LBFGS_ENGINE = group["engine"]
+        extra["engine"] = "optax" if group["engine"] == "optax.lbfgs" else group["engine"]
     prof = Profile(ref_path)
     full = bool(group.get("full"))
     t_start = time.perf_counter()
@@ -365,7 +366,7 @@ def worker_lib(size, lattice, ref_path, repeat, long_run, cap, group):
         if not _budget_ok(t_start, cap, last):
             _emit({**base, "status": "skipped: time cap"})
             continue
-        scene = jl.load_scene(scene_dict(lattice, {**e, "tol": tol}, full=full))
+        scene = jl.load_scene(scene_dict(lattice, {**e, **extra, "tol": tol}, full=full))
 
         sparse.clear_caches()
         t = time.perf_counter()

@@ -100,7 +100,7 @@ import matplotlib.pyplot as plt
 import jax
 import jaxlattice.continuum as jc"""),
         md("""
-The continuum anisotropic slab for the triangular lattice's moduli (REFERENCE: double peak
+The continuum anisotropic slab for the triangular lattice's moduli (double peak
 beyond K2/K1 = 2.86 on a rough floor, 4 in the half plane)."""),
         code("""
 x = np.linspace(-2.5, 2.5, 501)

@@ -30,7 +30,7 @@ def _enable_compile_cache() -> None:
 
 
 def result_dict(eq) -> dict:
-    """The ``result.json`` contents of DESIGN.md (and more) for an equilibrium."""
+    """The ``result.json`` contents (``docs/conventions.md``, and more) for an equilibrium."""
     import numpy as np
 
     from ..scene import scene_to_dict
@@ -138,11 +138,9 @@ def cmd_run(args) -> int:
 
 
 def _extra_figures(eq, out: str) -> list[str]:
-    """Stress-map and floor-profile figures, when the stress module is there."""
-    try:
-        from .figures import scene_figures
-    except ImportError:
-        return []
+    """Stress-map and floor-profile figures."""
+    from .figures import scene_figures
+
     return scene_figures(eq, out)
 
 

@@ -371,11 +371,9 @@ FIGURES = {"fig7": fig7, "fig8": fig8, "fig11": fig11, "fig12": fig12, "layers":
 
 
 def _register_field_figures():
-    """Figures 1-6 and 10 need the stress-field module; registered when it is present."""
-    try:
-        from . import paper_fields
-    except ImportError:
-        return
+    """Figures 1-6 and 10 (the stress-field figures of :mod:`.paper_fields`)."""
+    from . import paper_fields
+
     for name, fn in paper_fields.FIGURES.items():
         FIGURES.setdefault(name, fn)
 

@@ -1,6 +1,6 @@
 """The paper's force-chain and stress-field figures (Figs. 1-6, 10), claim by claim.
 
-Goldenberg & Goldhirsch, PRL 2002, numbered as in issue 3:
+Goldenberg & Goldhirsch, PRL 2002, numbered as in the paper:
 
 * Figs. 1, 3, 6 -- harmonic triangular lattice 41 x 15, unit load, no gravity
   (``paper-fig1``): force chains, |f| against x at depths, contours of h sigma_zz

@@ -5,8 +5,8 @@ elastic slab, to compare with the lattice and to fit to measured response curves
 (float64; jit, vmap and grad with respect to every modulus, thickness, width and smoothing
 width); no lattice code is needed.
 
-Entry points (DESIGN.md "Public contracts")
--------------------------------------------
+Entry points (stable public API; formulas in docs/continuum.md)
+---------------------------------------------------------------
 floor_profile(x, h, moduli, floor="rough", dim=2, *, width=None, w=0.0, ...)
 layered_floor_profile(x, layers, floor="rough", dim=2, *, floor_stiffness=None, ...)
 isotropic(nu=None, E=1.0, *, lam=None, mu=None), triangular_moduli(k_horizontal, k_oblique)
@@ -14,8 +14,9 @@ cubic_moduli(k_nearest, k_diagonal), born_moduli(bond_vectors, k, volume)
 anisotropic_floor_profile(x, h, k_ratio, floor="rough")
 smooth_profile, peak_height, fwhm, peak_positions, is_double_peaked, load_curvature
 
-Conventions: lengths in lattice spacings (any unit, used consistently), stress positive in
-compression, per unit applied force; z up; profiles against x - x_load.
+Conventions (docs/conventions.md): lengths in lattice spacings (any unit, used
+consistently), stress positive in compression, per unit applied force; z up; profiles
+against x - x_load.
 
 Example
 -------

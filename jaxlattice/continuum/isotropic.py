@@ -3,7 +3,7 @@
 A point force F (downward) on top of a layer of thickness h gives, at the floor, a
 compressive vertical stress P whose Fourier (2D) or Hankel (3D) transform is P(q) = g(qh),
 g(0) = 1 (the profile integrates to the load). With k = q h, kappa = 3 - 4 nu and
-e2 = exp(-2k) (REFERENCE.md; written here without growing exponentials, so they neither
+e2 = exp(-2k) (docs/continuum.md; written here without growing exponentials, so they neither
 overflow nor lose digits at large k, and are regular at k = 0):
 
 rough (no-slip) floor

@@ -15,7 +15,7 @@ bottom layer's moduli, i.e. the bottom layer continued downwards).
 The paper's remark (Goldenberg & Goldhirsch 2002, last paragraph) is reproduced by this
 module: with the same total thickness, the floor profile is wider or narrower than the
 homogeneous one depending on how the moduli vary with depth, and it widens as the support
-gets softer (see tests/test_continuum_layered.py).
+gets softer (see tests/continuum/test_continuum_layered.py).
 
 Example
 -------

@@ -240,7 +240,7 @@ def triangular_moduli(k_horizontal=1.0, k_oblique=1.0) -> Moduli:
     """2D moduli of the triangular spring lattice (spacing-independent, force per length).
 
     Horizontal bonds K1 = ``k_horizontal``, oblique (+-60 deg) bonds K2 = ``k_oblique``
-    (affine Born sums, exact for this Bravais lattice; REFERENCE.md):
+    (affine Born sums, exact for this Bravais lattice; docs/continuum.md):
 
         C11 = (8 K1 + K2) / (4 sqrt3),  C33 = 3 sqrt3 K2 / 4,  C13 = C55 = sqrt3 K2 / 4.
 

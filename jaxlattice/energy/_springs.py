@@ -33,8 +33,8 @@ compare against.
 Regular lattices (triangular, simple cubic: ``model.block_vec`` set) evaluate that pass as
 a stencil (:func:`_stencil_springs`): each block of bonds is a shifted slice of the site
 grid, one array per displacement component, the block's reference vectors compile-time
-constants, the forces returned to the sites by padding. On the CPU this is 5-10x faster
-than the ``(B, D)`` bond-list form (3D 41x41x20 full springs: 2.8 against 16 ms).
+constants, the forces returned to the sites by padding: on the CPU several times faster
+than the ``(B, D)`` bond-list form (``experiments/bench_equilibrium.py`` measures it).
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@ r"""Coarse-grained (Glasser--Goldhirsch) stress from bond forces: the array-leve
 Pure JAX functions on arrays; no lattice objects.  Units: lengths in lattice spacings d,
 forces in units of the applied load, so stress (2D) is force / length and (3D) force / area.
 
-Definition (DESIGN.md, **positive in compression**)::
+Definition (docs/conventions.md, **positive in compression**)::
 
     sigma_ab(r) = sum_bonds f_{i/j,a} r_{ij,b} int_0^1 phi(r - r_i + s r_ij) ds
 
@@ -11,8 +11,9 @@ with r_ij = r_i - r_j, f_{i/j} the force on i exerted by j and the Gaussian kern
 phi(R) = exp(-(R/w)^2) / (pi^(D/2) w^D).  Each bond appears once: that is the paper's
 1/2 sum over ordered pairs, since (i, j) and (j, i) give the same term.  A compressed bond pushes
 i away from j, f_{i/j} parallel to r_ij, and so gives positive sigma; a bond force given as a
-scalar f (positive in compression, DESIGN.md) means f_{i/j} = f r_ij / |r_ij|.  For central
-forces sigma is symmetric.  The kinetic term of the full formula is absent (statics).
+scalar f (positive in compression, docs/conventions.md) means f_{i/j} = f r_ij / |r_ij|.
+For central forces sigma is symmetric.  The kinetic term of the full formula is absent
+(statics).
 
 Sum rule: int sigma_ab(r) d^D r = sum_bonds f_{i/j,a} r_{ij,b} = :func:`virial`.
 
@@ -24,7 +25,7 @@ coarse-grained stress is biased low (use the smeared floor reactions for floor p
 
 Kernel cut-off (``cutoff`` = c, in units of w): the Gaussian is replaced by the truncated
 kernel phi(R) [|R| < c w] / P(D/2, c^2) (renormalised to unit mass when ``renormalise``,
-the default; see :func:`jaxlattice._kernel.truncated_mass`).  Each bond is clipped to the
+the default; see :func:`jaxlattice.fields.truncated_mass`).  Each bond is clipped to the
 ball of radius c w around the point, so only bonds whose segment comes within c w
 contribute and the field is continuous in all positions.  The evaluation then visits, per
 point, only the candidate bonds of its cell (:func:`bond_cells`, a uniform grid over bond
@@ -36,7 +37,7 @@ The error of the default ``DEFAULT_CUTOFF`` is measured in
 Example (2D, one compressed horizontal bond of length 1 carrying force 1):
 
 >>> import jax.numpy as jnp
->>> from jaxlattice.coarse_grain import stress_from_bonds, virial, grid_points
+>>> from jaxlattice.fields import stress_from_bonds, virial, grid_points
 >>> r_i, r_j = jnp.array([[0.5, 0.0]]), jnp.array([[-0.5, 0.0]])
 >>> f = jnp.array([1.0])                      # scalar bond force, compression > 0
 >>> grid = grid_points(-8.0, 8.0, -8.0, 8.0, 81, 81)       # (nz, nx, 2), spacing 0.2
@@ -93,9 +94,7 @@ and random forces) and <= 9.5e-9 in 3D (simple cubic 13^3 and 41 x 41 x 20, w = 
 The error follows the kernel mass outside the ball, 1 - P(D/2, c^2) (1.6e-9 in 2D, 8.3e-9
 in 3D at c = 4.5), and is bounded by about twice it.  c = 4 would meet 1e-6 in 2D
 (1.5e-7 measured) but has too little margin in 3D (6.9e-7 measured, bound ~1e-6), so one
-value, 4.5, serves both.
-Cost on 401 x 150 (179k bonds, 52k points, w = 1): ~0.8 s against ~200 s for the full sum
-(2-core Xeon, shared); ``renormalise=False`` halves the error at the peak but leaves a
+value, 4.5, serves both.  ``renormalise=False`` halves the error at the peak but leaves a
 relative bias 1 - P(D/2, c^2) in smooth regions and breaks the sum rule.
 """
 

@@ -1,9 +1,9 @@
 r"""Stress fields, floor-stress profiles and force distributions of an equilibrium.
 
-The lattice-level layer on top of the array engine :mod:`jaxlattice.coarse_grain`.
-Conventions (DESIGN.md): lengths in lattice spacings d, forces in units of the load, stress
-**positive in compression**, the last axis points up, profiles against ``x - x_load``,
-depth counted down from the top layer in layers.
+The lattice-level layer on top of the array engine :mod:`jaxlattice.fields._coarse_grain`.
+Conventions (docs/conventions.md): lengths in lattice spacings d, forces in units of the
+load, stress **positive in compression**, the last axis points up, profiles against
+``x - x_load``, depth counted down from the top layer in layers.
 
 Stress
 ------
@@ -19,9 +19,9 @@ from the scene's reference positions even when the equilibrium itself is traced 
 ``jit`` / ``vmap`` / ``grad``).  For a nonlinear scene under a transformation pass
 ``cells=bond_cells_for(eq_concrete, w, skin=...)`` or the full sum (a warning) is used.
 
-Floor profiles (the two routes of DESIGN.md)
---------------------------------------------
-1. :func:`jaxlattice.profiles.floor_profile`: the floor reactions smeared with the 1D (2D:
+Floor profiles (the two routes of docs/conventions.md)
+------------------------------------------------------
+1. :func:`jaxlattice.floor_profile`: the floor reactions smeared with the 1D (2D:
    2D) Gaussian; integrates *exactly* to the total vertical reaction.
 2. :func:`bulk_floor_profile`: the bulk sigma_zz at the floor row (``height`` above it).
    Exact sum rule (force balance of the part of the network above a horizontal cut)::
@@ -44,8 +44,8 @@ With gravity the response to the load is the loaded minus the unloaded equilibri
 Force distributions
 -------------------
 :func:`force_distribution`: |f| against the x of the bond midpoint (minus x_load) for the
-bonds of a layer at a given depth (DESIGN.md: a bond's layer is its lower row, depth =
-top row - layer), the paper's Figs. 3 and 4.  :func:`force_statistics`: the distribution of
+bonds of a layer at a given depth (docs/conventions.md: a bond's layer is its lower row,
+depth = top row - layer), the paper's Figs. 3 and 4.  :func:`force_statistics`: the distribution of
 |f| / <|f|>, histogram and moments.  :func:`chain_lengths`: lengths of force chains (defined
 there).
 
@@ -155,12 +155,12 @@ def response(loaded, unloaded):
     """The response to the load: an :class:`Equilibrium` like ``loaded`` whose bond forces,
     floor reactions, displacements and energy are loaded minus unloaded.
 
-    With gravity (DESIGN.md) the response is the loaded solution minus the unloaded one (the
-    same scene with ``force = 0``).  Bond extensions stay those of ``loaded``, so
-    :attr:`bond_open` marks the bonds open under load.  Every function of this module (and
-    :func:`jaxlattice.plot.force_chains`) accepts the result.  For a linear scene the
-    geometry is the same in both states and ``stress(response(a, b)) = stress(a) -
-    stress(b)`` exactly; for a nonlinear one the loaded geometry is used (an approximation
+    With gravity (docs/conventions.md) the response is the loaded solution minus the
+    unloaded one (the same scene with ``force = 0``).  Bond extensions stay those of
+    ``loaded``, so :attr:`bond_open` marks the bonds open under load.  Every function of
+    this module (and :func:`jaxlattice.plot.force_chains`) accepts the result.  For a linear
+    scene the geometry is the same in both states and ``stress(response(a, b)) = stress(a)
+    - stress(b)`` exactly; for a nonlinear one the loaded geometry is used (an approximation
     of second order in the response).
     """
     if np.asarray(loaded.bond_force).shape != np.asarray(unloaded.bond_force).shape or (
@@ -240,11 +240,11 @@ def stress(eq, points, w=1.0, cutoff=DEFAULT_CUTOFF, *, cells: BondCells | None 
         ``eq.load_position``.)
       w: kernel width in d (the paper: w = d).
       cutoff: kernel cut-off in units of w (default: error < 1e-8 of the peak; see
-        :data:`jaxlattice.coarse_grain.DEFAULT_CUTOFF`), or None for the exact full sum.
+        :data:`jaxlattice.fields.DEFAULT_CUTOFF`), or None for the exact full sum.
       cells: cell lists (:func:`bond_cells_for`); built and cached when omitted.  Under a
         transformation of a nonlinear scene, or with a traced ``w``, pass them (or the
         full sum over all bonds is used, with a warning).
-      renormalise: see :func:`jaxlattice.coarse_grain.stress_from_bonds`.
+      renormalise: see :func:`jaxlattice.fields.stress_from_bonds`.
 
     Returns:
       ``(..., D, D)`` stress (force / length in 2D, force / area in 3D).  Works under
@@ -459,7 +459,7 @@ def force_distribution(eq, depths, *, y=None) -> dict:
     Args:
       eq: equilibrium (or :func:`response` for the response to the load with gravity).
       depths: iterable of depths in layers below the top (0 .. layers - 1).  The bonds at
-        depth n are those of layer ``layers - 1 - n`` (DESIGN.md: a bond's layer is its
+        depth n are those of layer ``layers - 1 - n`` (docs/conventions.md: a bond's layer is its
         lower row): the horizontal bonds of row ``layers - 1 - n`` and the bonds from it up
         to the next row.
       y: 3D only: keep the bonds in the vertical plane y - y_load = ``y`` (None: all).

@@ -1,7 +1,7 @@
 r"""Gaussian coarse-graining kernel and its closed-form line integral.
 
-Pure array functions (no lattice objects); the stress engine in :mod:`jaxlattice.coarse_grain`
-is built on them.
+Pure array functions (no lattice objects); the stress engine in
+:mod:`jaxlattice.fields._coarse_grain` is built on them.
 
 Kernel (``D`` = 2 or 3, width ``w`` in lattice spacings, units length^-D)::
 
@@ -17,7 +17,7 @@ runs from t_lo = (a.b)/(L w) to t_hi = t_lo + L/w and
 
     I = exp(-d_perp^2/w^2) [erf(t_hi) - erf(t_lo)] / (2 pi^((D-1)/2) w^(D-1) L)
 
-which is REFERENCE.md's ``[erf(L(1-s0)/w) + erf(L s0/w)]``.
+which is the ``[erf(L(1-s0)/w) + erf(L s0/w)]`` form of docs/conventions.md.
 
 Numerics (float64; all statements are for finite inputs with |r|/w < 1e150):
 
@@ -48,7 +48,7 @@ out by their midpoint).  Its mass is ``truncated_mass(c, D)`` = P(D/2, c^2)
 
 Performance: the internals work on lists of coordinate components (``segment_components``)
 rather than on a trailing axis of size D; XLA on the CPU runs reductions over such a minor
-axis several times slower.  ~16 ns per point-bond pair on one 2-core Xeon (float64).
+axis several times slower.
 """
 
 from __future__ import annotations
@@ -230,7 +230,7 @@ def line_integral(r, r_i, r_ij, w, dim: int, cutoff: float | None = None):
 
     Example:
       >>> import jaxlattice, jax.numpy as jnp
-      >>> from jaxlattice._kernel import line_integral
+      >>> from jaxlattice.fields import line_integral
       >>> # bond from r_i = (0, 0) to r_j = (-1, 0), point at its midpoint, w = 1
       >>> v = line_integral(jnp.array([-0.5, 0.0]), jnp.array([0.0, 0.0]),
       ...                   jnp.array([1.0, 0.0]), 1.0, 2)

@@ -278,7 +278,8 @@ def fit(curves, model: fm.FitModel, params0: dict | None = None, *, optimizer: s
     state = jax.tree.map(lambda a: jnp.asarray(a, dtype=jnp.asarray(a).dtype), opt.init(th))
     hist, ghist = [], []
     best = (math.inf, th)
-    status, message = Status.MAX_STEPS.label, f"stopped after max_steps = {max_steps}; raise --max-steps"
+    status = Status.MAX_STEPS.label
+    message = f"stopped after max_steps = {max_steps}; raise --max-steps"
     flat_count = 0
     t0 = time.perf_counter()
     t_compile = 0.0
@@ -309,12 +310,13 @@ def fit(curves, model: fm.FitModel, params0: dict | None = None, *, optimizer: s
             bar.update(1)
             bar.set_postfix(loss=f"{value:.6g}", grad=f"{gnorm:.2e}")
             if gnorm <= gtol * (1.0 + abs(value)):
-                status, message = Status.CONVERGED.label, (f"gradient norm {gnorm:.2e} <= gtol (1 + loss) "
-                                                f"after {k} steps")
+                status = Status.CONVERGED.label
+                message = f"gradient norm {gnorm:.2e} <= gtol (1 + loss) after {k} steps"
                 break
             if k > 0 and flat_count >= patience:
-                status, message = Status.CONVERGED.label, (f"loss improved by < ftol (1 + loss) for "
-                                                f"{patience} steps (step {k})")
+                status = Status.CONVERGED.label
+                message = (f"loss improved by < ftol (1 + loss) for {patience} steps "
+                           f"(step {k})")
                 break
             th = new
     finally:

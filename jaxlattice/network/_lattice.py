@@ -1,6 +1,6 @@
 """Lattice geometry: particle positions and the bonds (springs) that join them.
 
-Conventions (``shared/DESIGN.md``): lengths in lattice spacings ``d`` (default 1), the last
+Conventions (``docs/conventions.md``): lengths in lattice spacings ``d`` (default 1), the last
 coordinate points up, row / layer 0 is the floor.
 
 * Triangular ``width x layers``: particle ``p = r * width + i`` sits at
@@ -107,7 +107,7 @@ class Lattice:
 
     @property
     def load_index(self) -> int:
-        """The loaded particle: the middle of the top layer (DESIGN.md)."""
+        """The loaded particle: the middle of the top layer (``docs/conventions.md``)."""
         if self.kind == "cubic":
             nx, ny, nl = self.shape
             site = ((nl - 1) * ny + ny // 2) * nx + nx // 2
@@ -211,7 +211,8 @@ def _finish(pos, row, bonds, family, kind, shape, spacing, rest=None, blocks=())
 
 
 def triangular(width: int, layers: int, spacing: float = 1.0) -> Lattice:
-    """The 2D triangular lattice of DESIGN.md, ``width`` particles per row, ``layers`` rows.
+    """The 2D triangular lattice (``docs/conventions.md``): ``width`` particles per row,
+    ``layers`` rows.
 
     Example:
       >>> lat = triangular(41, 15)

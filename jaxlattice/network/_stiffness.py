@@ -244,7 +244,7 @@ def stiffness_matrix(pat: Pattern, kb: np.ndarray, kf: float = 0.0, shift: float
 def stiffness_to_factorise(pat: Pattern, kb: np.ndarray, kf: float):
     """:func:`stiffness_matrix` for a factorisation, which copies the values: with the same
     zeros as last time, the new values are written into the last call's matrix (no new
-    scipy matrix: ~40 us at 41x15)."""
+    scipy matrix)."""
     pat.cache["assembled"] += 1
     if pat.kmap is None and not (pat.cache["assembled"] >= 2 and build_map(pat)):
         return stiffness_matrix(pat, kb, kf)

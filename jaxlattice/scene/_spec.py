@@ -1,14 +1,14 @@
 """Scenes: what is modelled (lattice, springs, load, boundary, solver), loaded from TOML.
 
 A scene is an immutable, hashable description with the keys of the scene file fixed in
-``shared/DESIGN.md`` ("Public contracts"). Every value is validated when the scene is made:
+``docs/scene-format.md``. Every value is validated when the scene is made:
 bad input raises a ``ValueError`` that names the key and what is allowed.
 
 Example:
   >>> from jaxlattice import load_scene
   >>> scene = load_scene({"lattice": {"kind": "triangular", "width": 11, "layers": 5}})
   >>> scene.lattice.width, scene.springs.law, scene.solver.method
-  (11, 'harmonic', 'lbfgs')
+  (11, 'harmonic', 'auto')
 """
 
 from __future__ import annotations
@@ -327,7 +327,7 @@ def load_scene(source: str | os.PathLike | Mapping | Scene) -> Scene:
     """Load and validate a scene from a TOML file, a TOML string, a mapping or a Scene.
 
     A bare name (``"paper-fig1"``) loads a built-in scene (see ``jaxlattice scenes``).
-    Missing keys take the defaults of DESIGN.md; unknown keys raise ``ValueError``.
+    Missing keys take the defaults of ``docs/scene-format.md``; unknown keys raise ``ValueError``.
     """
     if isinstance(source, Scene):
         return source

@@ -39,14 +39,6 @@ BACKENDS = ("auto", "cholmod", "superlu")
 _FACTORS_KEPT = 4  # factorisations kept per structure (by the constants' values)
 
 
-def cholmod_available() -> bool:
-    try:
-        from sksparse import cholmod  # noqa: F401
-    except ImportError:
-        return False
-    return True
-
-
 def _cholmod(backend: str):
     if backend not in BACKENDS:
         raise ValueError(f"[solver] direct_backend must be one of {', '.join(BACKENDS)}, got "

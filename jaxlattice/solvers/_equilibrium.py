@@ -337,12 +337,14 @@ _COMPILED_KEPT = 32
 
 
 def solve(scene, params: dict | None = None, *, solver: Solver | None = None,
-          **overrides) -> Equilibrium:
+          throw: bool = False, **overrides) -> Equilibrium:
     """Solve a scene: compile once (timed), run (timed), return the :class:`Equilibrium`.
 
     ``solver``: a solver object (:mod:`jaxlattice.solvers`), or None for the scene's
     ``[solver]`` table with ``**overrides`` of its keys. The compiled solve is kept per
     (scene, solver, parameter shapes): every solver option is part of that key.
+    ``throw``: raise :class:`UnconvergedError` (with the status's message) unless the solve
+    converged; by default the status is returned in the result (``eq.status``).
 
     Example:
       >>> import jaxlattice as jl
@@ -370,5 +372,6 @@ def solve(scene, params: dict | None = None, *, solver: Solver | None = None,
     fields = compiled(device_model, theta)
     jax.block_until_ready(fields)
     t2 = time.perf_counter()
-    return Equilibrium(**fields, model=device_model, scene=scene, solver=solver,
-                       timing=(("compile", t1 - t0), ("solve", t2 - t1)))
+    eq = Equilibrium(**fields, model=device_model, scene=scene, solver=solver,
+                     timing=(("compile", t1 - t0), ("solve", t2 - t1)))
+    return eq.raise_unless_converged() if throw else eq

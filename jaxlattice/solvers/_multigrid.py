@@ -25,8 +25,7 @@ SIAM J. Sci. Comput. 33, 2864 (2011)). By Gershgorin ``lambda_max(D_1^{-1} K) <=
 eigenvalue estimate is needed and the smoother can never amplify an error component (a
 power-iteration estimate of ``lambda_max(D^{-1} K)`` converges slowly here -- 8 steps gave
 1.76 where the largest eigenvalue, of surface modes, is 2.10 -- and an underestimate makes
-the V-cycle indefinite). Measured on 41x41x20, CG to tol 1e-6: 9 iterations (8 with degree 2
-on every level), where the plain diagonal with a power-iteration ``lambda_max`` took 10-25.
+the V-cycle indefinite).
 Degree 1 is damped l1-Jacobi with weight ``2 / (1 + 1/30) < 2``: convergent, since
 ``lambda_max(D_1^{-1} K) <= 1``. The same smoother before and after
 the coarse correction makes the V-cycle a symmetric positive-definite operator, as CG and

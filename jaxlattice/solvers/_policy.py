@@ -7,8 +7,8 @@ from ._solvers import CG, LBFGS, Direct, Factor, Jacobi, JaxoptLBFGS, Multigrid,
 __all__ = ["solver_for", "AUTO_DIRECT_MAX_3D"]
 
 #: the largest number of unknowns (3D) for which ``method = "auto"`` picks the direct solve:
-#: above it a factorisation would need more than ~4 GB (measured: 96k unknowns 2.0 GB, 257k
-#: 3.7 GB, 610k > 8 GB)
+#: above it a sparse factorisation of a 3D lattice needs several GB (README, "Choosing a
+#: solver")
 AUTO_DIRECT_MAX_3D = 150_000
 
 

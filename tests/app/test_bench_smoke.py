@@ -1,4 +1,4 @@
-"""Smoke tests of the benchmark scripts (issue 7): each runs its smallest configuration
+"""Smoke tests of the benchmark scripts: each runs its smallest configuration
 (``--smoke``, in one process) into a temporary folder and writes JSON with the expected
 keys, a markdown table and the plots. The committed results in experiments/results are not
 touched."""

@@ -1,4 +1,4 @@
-"""Every notebook runs top to bottom on a fresh kernel (issue 6), within a minute each."""
+"""Every notebook runs top to bottom on a fresh kernel, within a minute each."""
 
 import glob
 import os

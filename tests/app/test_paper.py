@@ -1,4 +1,4 @@
-"""Each claim of the paper, as a number on a smaller system (issue 6)."""
+"""Each claim of the paper, as a number on a smaller system."""
 
 import numpy as np
 
@@ -9,7 +9,7 @@ def test_fig7_converges_to_rough_slab_and_matches_reference_table():
     res = paper.floor_profile_vs_depth([3, 5, 9, 17, 33])
     l2 = [r["l2"] for r in res]
     assert all(b < a for a, b in zip(l2, l2[1:], strict=False))  # monotone from 3 to 33
-    # REFERENCE.md "Lattice versus continuum" (periodic width 400; here free walls ~12 h)
+    # docs/continuum.md, lattice versus continuum (periodic width 400; here free walls ~12 h)
     ref_p0h = [0.622, 0.723, 0.772, 0.793, 0.803]
     ref_l2 = [0.229, 0.083, 0.036, 0.017, 0.008]
     np.testing.assert_allclose([r["P0h"] for r in res], ref_p0h, atol=2e-3)

@@ -1,7 +1,7 @@
-"""Continuum module, isotropic closed forms: J0/J1, transfer functions, transforms, REFERENCE.md.
+"""Continuum module, isotropic closed forms: J0/J1, transfer functions, transforms, the reference numbers.
 
 Oracles: scipy.special (Bessel), scipy.integrate.quad (independent quadrature of the same
-transforms), the closed-form half-space solutions, and the numbers of REFERENCE.md.
+transforms), the closed-form half-space solutions, and the reference numbers of docs/continuum.md.
 """
 
 import math
@@ -27,7 +27,7 @@ pytestmark = pytest.mark.filterwarnings("ignore::scipy.integrate.IntegrationWarn
 
 # ---------------------------------------------------------------- reference g (numpy, naive)
 def g_rough_naive(k, kappa=KAPPA):
-    """REFERENCE.md form with cosh/sinh (fine for moderate k)."""
+    """The reference form with cosh/sinh (fine for moderate k)."""
     num = (kappa + 1) * (2 * k * math.sinh(k) + (kappa + 1) * math.cosh(k))
     return num / (2 * kappa * math.cosh(2 * k) + 4 * k * k + 1 + kappa * kappa)
 
@@ -101,7 +101,7 @@ def test_gradients_at_zero_are_finite():
         assert abs(float(d1)) < 1e-12  # g is even in k: g'(0) = 0
 
 
-# ---------------------------------------------------------------- REFERENCE.md table
+# ---------------------------------------------------------------- reference table (docs/continuum.md)
 @pytest.mark.parametrize(
     "floor,dim,p0,fw",
     [
@@ -124,7 +124,7 @@ def test_reference_table(floor, dim, p0, fw):
 
 
 def test_frictionless_tensile_dip():
-    # REFERENCE.md: "slightly tensile near |x| ~ 2h (-2.3 % ...)". Measured: the minimum is
+    # docs/continuum.md: "slightly tensile near |x| ~ 2h (-2.3 % ...)". Measured: the minimum is
     # h P = -0.02266 at |x| = 1.771 h, i.e. -2.3 % of F/h (-2.46 % of the peak, 0.9195/h).
     x = np.linspace(0, 4, 2001)
     p = np.asarray(jc.floor_profile(x, 1.0, M, "frictionless"))

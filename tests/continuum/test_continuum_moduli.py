@@ -30,7 +30,7 @@ def cubic_bonds(n, k1, k2, a=1.0):
 
 
 def perturbed_network(seed=0, n=12, amp=0.25, cutoff=1.2):
-    """Randomly perturbed periodic triangular network (DESIGN.md geometry), minimum image."""
+    """Randomly perturbed periodic triangular network (docs/conventions.md geometry), minimum image."""
     rng = np.random.default_rng(seed)
     ny = n
     pos = np.array([[i + 0.5 * (r % 2), r * S3 / 2] for r in range(ny) for i in range(n)])
@@ -53,7 +53,7 @@ def test_triangular_moduli_formulas():
         assert float(m.C33) == pytest.approx(3 * S3 * k2 / 4, rel=1e-14)
         assert float(m.C13) == pytest.approx(S3 * k2 / 4, rel=1e-14)
         assert float(m.C55) == pytest.approx(S3 * k2 / 4, rel=1e-14)
-        # DESIGN.md form
+        # the documented form
         assert float(m.C11) == pytest.approx(2 / S3 * (k1 + k2 / 8), rel=1e-14)
         assert float(m.C33) == pytest.approx(2 / S3 * 9 * k2 / 8, rel=1e-14)
     m = jc.triangular_moduli(1.0, 1.0)

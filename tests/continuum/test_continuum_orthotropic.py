@@ -2,7 +2,7 @@
 
 Oracles: the isotropic closed forms g_r, g_f, g_inf; a naive transfer matrix (scipy expm,
 only where it does not overflow); the closed-form orthotropic half plane and its transform;
-REFERENCE.md thresholds (K2/K1 = 4, 2.86, 3.79) and central finite differences.
+the reference thresholds (docs/continuum.md) (K2/K1 = 4, 2.86, 3.79) and central finite differences.
 """
 
 import jax

@@ -96,7 +96,7 @@ def test_stress_integrates_to_virial_3d():
 def test_uniform_strain_gives_continuum_stress():
     # bond forces of a uniform strain eps on a triangular lattice with K1 = 1, K2 = 2:
     # f = -k L (n.eps.n) (compression positive); far from the edges the coarse-grained
-    # stress is -(C : eps) with the moduli of REFERENCE.md (triangular_moduli)
+    # stress is -(C : eps) with the moduli of docs/continuum.md (triangular_moduli)
     k1, k2 = 1.0, 2.0
     eq = jl.solve(scene(25, 15, springs={"k_horizontal": k1, "k_oblique": k2}))
     pos = np.asarray(eq.positions)

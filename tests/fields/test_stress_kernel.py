@@ -29,7 +29,7 @@ from jaxlattice.fields._coarse_grain import (
 from jaxlattice.fields._kernel import line_integral, truncated_mass
 
 # the array module (the package attribute ``jaxlattice.fields`` is the public
-# ``stress(eq, points, w)`` of DESIGN.md, in jaxlattice.fields)
+# ``stress(eq, points, w)``, in jaxlattice.fields)
 st = importlib.import_module("jaxlattice.fields._coarse_grain")
 
 TINY = 1e-280  # absolute floor, relative to the kernel peak, for underflowing values

@@ -1,4 +1,4 @@
-"""Fits recover known anisotropy K2/K1 from synthetic curves (issue 5, part 2).
+"""Fits recover known anisotropy K2/K1 from synthetic curves.
 
 Data are generated independently of the fitting code: lattice curves with the core solver
 (``jl.solve`` + ``jl.floor_profile``), continuum curves with ``jaxlattice.continuum``; noise

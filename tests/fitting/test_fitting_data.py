@@ -1,5 +1,5 @@
 """Measured-curve CSV format: loader, validation errors, unit conversion, writer, shipped
-synthetic curves (issue 5, part 3)."""
+synthetic curves."""
 
 import numpy as np
 import pytest

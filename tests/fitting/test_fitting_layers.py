@@ -1,4 +1,4 @@
-"""Fits recover known layer multipliers (issue 5, part 2: the layered model).
+"""Fits recover known layer multipliers.
 
 Continuum data come from ``continuum.layered_floor_profile`` with explicit top-first layers
 (not through the fitting code); lattice data from the core solver with per-row

@@ -159,7 +159,7 @@ def test_full_springs_small_load_match_linear_response():
     assert full.status == "converged"
     per_unit = np.asarray(full.floor_reaction_z) / 1e-3
     rel = np.max(np.abs(per_unit - lin.floor_reaction_z)) / np.max(lin.floor_reaction_z)
-    assert rel < 3e-4  # geometric nonlinearity at load 1e-3 (REFERENCE.md: ~1e-4)
+    assert rel < 3e-4  # geometric nonlinearity at load 1e-3 (~1e-4 expected)
     assert rel > 1e-6  # and it is really the nonlinear energy
     tiny = jl.solve({**base, "springs": {"linear": False}, "load": {"force": 1e-9}})
     per_unit = np.asarray(tiny.floor_reaction_z) / 1e-9

@@ -1,4 +1,4 @@
-"""Stability at the extremes (issue 7): each case gives a finite answer that satisfies the
+"""Stability at the extremes: each case gives a finite answer that satisfies the
 sum rule, or stops with a clear status and message. Batched and sharded sweeps."""
 
 import os

@@ -157,3 +157,11 @@ def test_many_lattices_in_one_process_leave_the_first_intact():
     np.testing.assert_allclose(np.asarray(vmap_fn(ks)), ref[2], rtol=0, atol=1e-15)
     fresh = float(jax.grad(lambda k: jl.floor_reaction_z(first, {"k_oblique": k})[4])(1.0))
     assert fresh == pytest.approx(ref[1], rel=1e-12)
+
+
+def test_solve_throw_raises_with_the_message():
+    scene = {**SMALL, "springs": {"linear": False}}
+    with pytest.raises(jl.UnconvergedError, match="max_steps = 2"):
+        jl.solve(scene, max_steps=2, throw=True)
+    assert jl.solve(scene, max_steps=2).status == "max_steps"
+    assert jl.solve(scene, throw=True).status == "converged"
