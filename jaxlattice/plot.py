@@ -89,9 +89,12 @@ def force_chains(eq, ax=None, *, window: tuple | None = None, max_width: float =
 
 def save_figure(fig, path_stem: str, formats=("png", "pdf"), dpi: int = 200) -> list[str]:
     """Save ``fig`` as ``path_stem.png`` and ``path_stem.pdf``; returns the paths."""
+    from ._files import atomic_open
+
     out = []
     for ext in formats:
         p = f"{path_stem}.{ext}"
-        fig.savefig(p, dpi=dpi)
+        with atomic_open(p, "wb") as fh:  # whole or not at all
+            fig.savefig(fh, dpi=dpi, format=ext)
         out.append(p)
     return out

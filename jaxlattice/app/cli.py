@@ -7,6 +7,7 @@ import json
 import os
 import sys
 
+from .._files import atomic_open, output_dir
 from ._report import machine
 
 __all__ = ["main", "result_dict"]
@@ -119,11 +120,11 @@ def cmd_run(args) -> int:
     overrides = {}
     if args.method:
         overrides["method"] = args.method
-    if args.tol:
-        overrides["tol"] = args.tol
+    if args.tol is not None:
+        overrides["tol"] = args.tol  # validated by the scene: tol = 0 is refused, not ignored
+    output_dir(args.out)
     eq = solve(args.scene or DEFAULT_SCENE, **overrides)
-    os.makedirs(args.out, exist_ok=True)
-    with open(os.path.join(args.out, "result.json"), "w") as fh:
+    with atomic_open(os.path.join(args.out, "result.json")) as fh:
         json.dump(result_dict(eq), fh, indent=1)
     print(_summary(eq))
     files = [os.path.join(args.out, "result.json")]

@@ -32,6 +32,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._files import atomic_open, output_dir
 from ..fitting import models as fm
 from ..fitting.data import dimensionless, load_curves
 from ..fitting.fit import FitResult, fit
@@ -214,11 +215,11 @@ def run_fit(args) -> int:
     progress = bool(getattr(args, "progress", True)) and sys.stderr.isatty()
     result = fit(curves, model, optimizer=args.optimizer, max_steps=int(args.max_steps),
                  progress=progress)
-    os.makedirs(args.out, exist_ok=True)
+    output_dir(args.out)
     dense = dense_predictions(result, model, curves)
     payload = result_to_json(result, model, curves, data_path=str(args.data), dense=dense)
     path = os.path.join(args.out, "fit.json")
-    with open(path, "w") as fh:
+    with atomic_open(path) as fh:
         json.dump(_finite(payload), fh, indent=1)
     figs = plot_fit(result, model, curves, os.path.join(args.out, "fit"), dense=dense)
     print(result.summary())

@@ -19,6 +19,7 @@ import warnings
 
 import numpy as np
 
+from .._files import atomic_open, output_dir
 from ._report import FigureResult, machine, md_table, pyplot, save_png_pdf
 
 __all__ = ["FigureResult", "FIGURES", "reproduce", "floor_profile_vs_depth",
@@ -390,7 +391,7 @@ def reproduce(only=None, out="out/reproduce", quick=False) -> int:
     unknown = [n for n in names if n not in FIGURES]
     if unknown:
         raise ValueError(f"unknown figure(s) {unknown}; available: {', '.join(FIGURES)}")
-    os.makedirs(out, exist_ok=True)
+    output_dir(out)
     results = []
     t_all = time.perf_counter()
     with warnings.catch_warnings():
@@ -412,7 +413,7 @@ def reproduce(only=None, out="out/reproduce", quick=False) -> int:
         lines += [f"## {r.name}: {r.title}", "", f"**Claim.** {r.claim}", "",
                   f"**Holds:** {'yes' if r.holds else 'NO'} ({r.seconds:.1f} s)", "", r.table, "",
                   "Figures: " + ", ".join(os.path.basename(f) for f in r.files), ""]
-    with open(os.path.join(out, "report.md"), "w") as fh:
+    with atomic_open(os.path.join(out, "report.md")) as fh:
         fh.write("\n".join(lines))
     print(f"wrote {os.path.join(out, 'report.md')} ({len(results)} figures, {total:.1f} s)")
     for r in results:

@@ -102,6 +102,8 @@ from typing import NamedTuple
 import jax
 import numpy as np
 
+from .._files import atomic_open
+
 __all__ = ["MeasuredCurve", "Dimensionless", "make_curve", "load_curves", "parse_curves",
            "shipped_curves", "write_curves", "format_curves", "dimensionless", "LENGTH_UNITS",
            "FORCE_UNITS"]
@@ -513,6 +515,6 @@ def write_curves(path, curves, *, source: str, note: str = "", extra: dict | Non
                  digits: int = 8) -> str:
     """Write curves to ``path`` (see :func:`format_curves`); returns the path."""
     text = format_curves(curves, source=source, note=note, extra=extra, digits=digits)
-    with open(path, "w", encoding="utf-8") as fh:
+    with atomic_open(path, "w", encoding="utf-8") as fh:
         fh.write(text)
     return os.fspath(path)

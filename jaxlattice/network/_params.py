@@ -15,6 +15,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
+from .. import _check
 from ..scene._spec import Scene
 from ._model import Model
 
@@ -56,7 +57,10 @@ def resolve_params(scene: Scene, params: dict | None, model: Model) -> dict:
     """Internal parameter pytree ``{"k_family": (2,), "layer_factors": (L,), "k_bond": (B,)
     or absent, "floor_stiffness": ()}`` from a user params dict that overrides the scene.
 
-    Raises ValueError for unknown keys, or keys that do not belong to the scene's lattice.
+    Raises ValueError for unknown keys, keys that do not belong to the scene's lattice,
+    values of the wrong shape, strings, and (concrete) constants that are negative or not
+    finite; traced values are checked inside the solve (an invalid one gives NaN results
+    with status ``invalid``).
     """
     params = dict(params or {})
     unknown = sorted(set(params) - set(PARAM_KEYS))
@@ -74,23 +78,23 @@ def resolve_params(scene: Scene, params: dict | None, model: Model) -> dict:
     dt = jnp.float32 if model.dtype == "float32" else jnp.float64
     base = default_params(scene)
     names = ("k_nearest", "k_diagonal") if cubic else ("k_horizontal", "k_oblique")
-    kf = jnp.stack([jnp.asarray(params.get(n, base[n]), dt) for n in names])
-    layers = jnp.asarray(params.get("layer_factors", base["layer_factors"]), dt)
-    if layers.shape != (model.n_layers,):
-        raise ValueError(f"parameter layer_factors must have shape ({model.n_layers},), got "
-                         f"{layers.shape}")
-    theta = {"k_family": kf, "layer_factors": layers}
+
+    def value(name, shape, default, *, stiffness=True):
+        # one check for every parameter: a number (not a string or bool) of the right
+        # shape; spring constants finite and >= 0 (zero is allowed: a floppy network is then
+        # reported by the solve's status). Traced values are checked by the solve (NaN).
+        v = params.get(name, default)
+        checked = _check.array(f"parameter {name}", v, shape=shape, nonneg=stiffness)
+        return jnp.asarray(checked, dt)
+
+    kf = jnp.stack([value(n, (), base[n]) for n in names])
+    theta = {"k_family": kf,
+             "layer_factors": value("layer_factors", (model.n_layers,), base["layer_factors"])}
     if "k_bond" in params:
-        kb = jnp.asarray(params["k_bond"], dt)
-        if kb.shape != model.bond_i.shape:
-            raise ValueError(f"parameter k_bond must have shape {model.bond_i.shape} (one per "
-                             f"bond), got {kb.shape}")
-        theta["k_bond"] = kb
+        theta["k_bond"] = value("k_bond", tuple(model.bond_i.shape), None)
     if "load_offset" in params:
-        theta["load_offset"] = jnp.asarray(params["load_offset"], dt)
-        if theta["load_offset"].shape != ():
-            raise ValueError("parameter load_offset must be a scalar (in d)")
+        theta["load_offset"] = value("load_offset", (), None, stiffness=False)
     if model.compliant:
-        theta["floor_stiffness"] = jnp.asarray(
-            params.get("floor_stiffness", scene.boundary.floor_stiffness), dt)
+        theta["floor_stiffness"] = value("floor_stiffness", (),
+                                         scene.boundary.floor_stiffness)
     return theta

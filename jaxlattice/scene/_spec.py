@@ -20,42 +20,40 @@ import tomllib
 from collections.abc import Mapping
 from typing import Any
 
+from .. import _check
+
 __all__ = ["Scene", "LatticeSpec", "SpringSpec", "LoadSpec", "BoundarySpec", "SolverSpec",
            "load_scene", "scene_to_dict", "replace"]
 
 
 def _finite(section: str, key: str, value, *, positive=False, nonneg=False) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"[{section}] {key} must be a number, got {value!r}") from None
-    if not math.isfinite(v):
-        raise ValueError(f"[{section}] {key} must be finite, got {value!r}")
-    if positive and v <= 0:
-        raise ValueError(f"[{section}] {key} must be > 0, got {v}")
-    if nonneg and v < 0:
-        raise ValueError(f"[{section}] {key} must be >= 0, got {v}")
-    return v
+    return _check.number(f"[{section}] {key}", value, positive=positive, nonneg=nonneg)
 
 
 def _int(section: str, key: str, value, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise ValueError(f"[{section}] {key} must be an integer >= {minimum}, got {value!r}")
-    if value < minimum:
-        raise ValueError(f"[{section}] {key} must be >= {minimum}, got {value}")
-    return value
+    return _check.integer(f"[{section}] {key}", value, minimum)
 
 
 def _choice(section: str, key: str, value, allowed: tuple[str, ...]) -> str:
-    if value not in allowed:
-        raise ValueError(f"[{section}] {key} must be one of {', '.join(allowed)}; got {value!r}")
-    return value
+    return _check.choice(f"[{section}] {key}", value, allowed)
 
 
 def _bool(section: str, key: str, value) -> bool:
     if not isinstance(value, bool):
         raise ValueError(f"[{section}] {key} must be true or false, got {value!r}")
     return value
+
+
+#: bytes per particle of the arrays a scene needs at the least (lattice, model, the
+#: solver's vectors), 2D and 3D: the floor of the memory estimate of a scene
+_BYTES_PER_PARTICLE = {2: 1_000, 3: 3_000}
+
+
+def _physical_memory() -> int:
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):  # pragma: no cover - not POSIX
+        return 1 << 40
 
 
 @dataclasses.dataclass(frozen=True)
@@ -280,6 +278,12 @@ class Scene:
                                  "frictionless floor with free walls (the pins that remove "
                                  "its rigid motions have no coarse counterpart); use "
                                  "walls = 'frictionless' or precondition = 'factor'")
+        need = self.n_particles * _BYTES_PER_PARTICLE[lat.dim]
+        if need > _physical_memory():
+            raise ValueError(f"[lattice] {self.n_particles:.3g} particles (width x layers"
+                             f"{' x depth' if lat.kind == 'cubic' else ''}) need at least "
+                             f"~{need / 1e9:.3g} GB, more than this machine's "
+                             f"{_physical_memory() / 1e9:.3g} GB; use a smaller lattice")
         if self.load.direction is not None and len(self.load.direction) != lat.dim:
             raise ValueError(f"[load] direction must have {lat.dim} components for a "
                              f"{lat.kind} lattice, got {len(self.load.direction)}")
@@ -292,6 +296,13 @@ class Scene:
     @property
     def dim(self) -> int:
         return self.lattice.dim
+
+    @property
+    def n_particles(self) -> int:
+        """Number of lattice sites (before floppy particles are dropped)."""
+        lat = self.lattice
+        return lat.width * lat.layers * ((lat.depth or lat.width) if lat.kind == "cubic"
+                                         else 1)
 
     @property
     def n_dof(self) -> int:
@@ -336,18 +347,30 @@ def load_scene(source: str | os.PathLike | Mapping | Scene) -> Scene:
         from ._builtin import builtin_path
 
         path = builtin_path(str(source)) or str(source)
+        missing = (f"scene {str(source)!r}: no such file or built-in scene (`jaxlattice "
+                   f"scenes` lists the built-in ones)")
+        if os.path.isdir(path):
+            raise ValueError(f"scene {path!r} is a directory; give a scene file (.toml) or a "
+                             f"built-in scene name")
         if os.path.exists(path):
             name = os.path.splitext(os.path.basename(path))[0]
-            with open(path, "rb") as fh:
-                try:
+            try:
+                with open(path, "rb") as fh:
                     data = tomllib.load(fh)
-                except tomllib.TOMLDecodeError as err:
-                    raise ValueError(f"scene file {path}: invalid TOML: {err}") from None
-        elif "[" in str(source) or "=" in str(source):
-            data = tomllib.loads(str(source))
+            except tomllib.TOMLDecodeError as err:
+                raise ValueError(f"scene file {path}: invalid TOML: {err}") from None
+            except (OSError, UnicodeDecodeError) as err:
+                raise ValueError(f"scene file {path}: cannot be read ({err})") from None
+        elif isinstance(source, str) and ("[" in source or "=" in source):
+            try:
+                data = tomllib.loads(source)
+            except tomllib.TOMLDecodeError as err:
+                if "\n" not in source.strip():  # one line: most likely a mistyped file name
+                    raise ValueError(f"{missing}; as inline TOML it is invalid too: "
+                                     f"{err}") from None
+                raise ValueError(f"scene TOML string: invalid TOML: {err}") from None
         else:
-            raise ValueError(f"scene {source!r}: no such file or built-in scene "
-                             f"(`jaxlattice scenes` lists the built-in ones)")
+            raise ValueError(missing)
     elif isinstance(source, Mapping):
         data = dict(source)
     else:

@@ -11,7 +11,14 @@
 """
 
 from ._direct import clear_caches, prepare
-from ._equilibrium import Equilibrium, equilibrium, floor_reaction_z, resolve_solver, solve
+from ._equilibrium import (
+    Equilibrium,
+    UnphysicalWarning,
+    equilibrium,
+    floor_reaction_z,
+    resolve_solver,
+    solve,
+)
 from ._policy import AUTO_DIRECT_MAX_3D, solver_for
 from ._solvers import CG, LBFGS, Direct, Factor, Jacobi, JaxoptLBFGS, Multigrid, Solver
 from ._status import STATUS, SolveInfo, Status, UnconvergedError, message
@@ -19,5 +26,6 @@ from ._sweep import sweep
 
 __all__ = ["AUTO_DIRECT_MAX_3D", "CG", "Direct", "Equilibrium", "Factor", "Jacobi",
            "JaxoptLBFGS", "LBFGS", "Multigrid", "STATUS", "SolveInfo", "Solver", "Status",
-           "UnconvergedError", "clear_caches", "equilibrium", "floor_reaction_z", "message",
-           "prepare", "resolve_solver", "solve", "solver_for", "sweep"]
+           "UnconvergedError", "UnphysicalWarning", "clear_caches", "equilibrium",
+           "floor_reaction_z", "message", "prepare", "resolve_solver", "solve", "solver_for",
+           "sweep"]

@@ -117,10 +117,21 @@ def clear_caches(patterns: bool = True) -> None:
 
 
 def _solve_one(structure: Structure, kbf, rhs, backend: str):
-    kbf = np.asarray(kbf)
-    solve = factor(structure, np.asarray(kbf[:-1], np.float64), float(kbf[-1]), backend)
-    rhs = np.asarray(rhs)
-    return np.asarray(solve(rhs.astype(np.float64)), rhs.dtype)
+    """One solve; NaN (never an exception, which would lose a whole vmapped batch) when the
+    constants are not finite or the stiffness is singular or not positive definite (zero
+    constants leaving the network floppy): the solve then reports ``nonfinite``."""
+    kbf, rhs = np.asarray(kbf), np.asarray(rhs)
+    nan = np.full(rhs.shape, np.nan, rhs.dtype)
+    if not (np.all(np.isfinite(kbf)) and np.all(np.isfinite(rhs))):
+        return nan
+    try:
+        solve = factor(structure, np.asarray(kbf[:-1], np.float64), float(kbf[-1]), backend)
+        x = np.asarray(solve(rhs.astype(np.float64)), rhs.dtype)
+    except ValueError:
+        raise  # a bad backend name: the caller's error
+    except Exception:  # SuperLU "exactly singular", CHOLMOD "not positive definite"
+        return nan
+    return x
 
 
 def _host_solve(*args, structure, N: int, nbatch: int, backend: str):

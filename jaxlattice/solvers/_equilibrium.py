@@ -25,11 +25,13 @@ from __future__ import annotations
 import dataclasses
 import functools
 import time
+import warnings
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .. import _check
 from ..energy import _springs as en
 from ..network._model import Model, build_model
 from ..network._params import resolve_params
@@ -39,8 +41,8 @@ from ._policy import solver_for
 from ._solvers import Solver
 from ._status import SolveInfo, Status, UnconvergedError, message, status_names
 
-__all__ = ["Equilibrium", "solve", "equilibrium", "floor_reaction_z", "UnconvergedError",
-           "resolve_solver"]
+__all__ = ["Equilibrium", "UnphysicalWarning", "solve", "equilibrium", "floor_reaction_z",
+           "UnconvergedError", "resolve_solver"]
 
 
 @jax.tree_util.register_dataclass
@@ -110,8 +112,15 @@ class Equilibrium:
         st = self.status
         if not isinstance(st, str):
             return f"batched statuses: {dict(zip(*np.unique(st, return_counts=True), strict=True))}"
-        return message(self.status_code, int(self.iterations), float(np.max(self.residual)),
+        text = message(self.status_code, int(self.iterations), float(np.max(self.residual)),
                        direct=self.solver is not None and self.solver.method == "linear")
+        bad = self.unphysical
+        if any(bad.values()):
+            text += (f"; but {bad['below_floor']} particle(s) moved below the floor and "
+                     f"{bad['inverted_bonds']} bond(s) turned inside out: the load is beyond "
+                     f"the springs' geometric range (the energy has no contact with the "
+                     f"floor); lower the load or use linearised springs")
+        return text
 
     @property
     def timings(self) -> dict:
@@ -192,10 +201,35 @@ class Equilibrium:
         r_i, r_j = pos[self.model.bond_i], pos[self.model.bond_j]
         return r_i, r_j, self.bond_force[:, None] * self.bond_direction
 
+    @property
+    def unphysical(self) -> dict:
+        """Geometric breakdown of a full-spring (nonlinear) solution: the number of free
+        particles pushed below the floor row (``below_floor``) and of bonds turned inside
+        out (``inverted_bonds``: the deformed bond vector points against the reference one).
+        The spring energy has no contact with the floor, so a load beyond the springs'
+        range can give such a "converged" minimum; :attr:`message` says so. Always zero for
+        linearised springs (a linear response has no scale)."""
+        if self.model.linear or np.ndim(self.status_code):
+            return {"below_floor": 0, "inverted_bonds": 0}
+        pos = np.asarray(self.model.positions)
+        new = pos + np.asarray(self.displacement)
+        floor = np.asarray(self.model.floor_index)
+        z0 = pos[floor, -1].max()
+        free = np.ones(len(pos), bool)
+        free[floor] = False
+        bi, bj = np.asarray(self.model.bond_i), np.asarray(self.model.bond_j)
+        dots = np.sum((new[bi] - new[bj]) * (pos[bi] - pos[bj]), axis=1)
+        return {"below_floor": int(np.sum(free & (new[:, -1] < z0 - 1e-9))),
+                "inverted_bonds": int(np.sum(dots <= 0))}
+
     def raise_unless_converged(self) -> Equilibrium:
         if not bool(np.all(self.converged)):
             raise UnconvergedError(f"equilibrium not converged: {self.message}")
         return self
+
+
+class UnphysicalWarning(UserWarning):
+    """A full-spring solution with particles below the floor or bonds turned inside out."""
 
 
 # ----------------------------------------------------------------------------------------
@@ -236,10 +270,17 @@ def _fields(model: Model, theta: dict, solver: Solver) -> dict:
     R = en.floor_reactions(x, f, n, model, theta)
     U = en.displacement_field(x, model) * model.disp_scale
     E = en.energy(x, model, theta) * model.force_scale * model.disp_scale
-    return dict(x=x, displacement=U, bond_force=f, bond_direction=n,
-                bond_extension=e * model.disp_scale, floor_reaction=R, energy=E,
-                iterations=info.iterations, evaluations=info.evaluations,
-                residual=info.residual, status_code=info.status)
+    out = dict(x=x, displacement=U, bond_force=f, bond_direction=n,
+               bond_extension=e * model.disp_scale, floor_reaction=R, energy=E)
+    # constants given traced could not be checked in Python: an invalid one (negative or
+    # not finite) makes every result NaN with status "invalid", for its batch entry only
+    ok = _check.valid(jnp.concatenate([jnp.ravel(theta[k]) for k in sorted(theta)
+                                       if k != "load_offset"]), nonneg=True)
+    nan = jnp.where(ok, 1.0, jnp.nan)
+    out = {k: v * nan.astype(v.dtype) for k, v in out.items()}
+    status = jnp.where(ok, info.status, int(Status.INVALID)).astype(jnp.int32)
+    return dict(out, iterations=info.iterations, evaluations=info.evaluations,
+                residual=info.residual, status_code=status)
 
 
 _fields_jit = jax.jit(_fields, static_argnames=("solver",))
@@ -374,4 +415,6 @@ def solve(scene, params: dict | None = None, *, solver: Solver | None = None,
     t2 = time.perf_counter()
     eq = Equilibrium(**fields, model=device_model, scene=scene, solver=solver,
                      timing=(("compile", t1 - t0), ("solve", t2 - t1)))
+    if any(eq.unphysical.values()):
+        warnings.warn(eq.message, UnphysicalWarning, stacklevel=2)
     return eq.raise_unless_converged() if throw else eq

@@ -29,6 +29,8 @@ class Status(enum.IntEnum):
     * ``diverged``: the displacements grew without bound (the energy is unbounded below).
     * ``stalled``: no more progress is possible above ``tol``: the round-off floor of the
       dtype (an iterative solver), or a direct solve whose residual is above ``tol``.
+    * ``invalid``: the input cannot be solved: a spring constant is negative or not finite
+      (given traced, inside ``jit``/``vmap``; given concrete it is a ValueError).
     """
 
     CONVERGED = 0
@@ -36,6 +38,7 @@ class Status(enum.IntEnum):
     NONFINITE = 2
     DIVERGED = 3
     STALLED = 4
+    INVALID = 5
 
     @property
     def label(self) -> str:
@@ -98,9 +101,14 @@ def message(status, iterations: int, residual: float, *, direct: bool = False) -
         return (f"stopped after max_steps = {int(iterations)} with residual {res:.2e} > tol; "
                 f"raise [solver] max_steps or tol")
     if st is Status.NONFINITE:
-        return ("the energy or its gradient became non-finite; check the scene (zero, negative "
-                "or non-finite spring constants, overlapping particles, huge loads with full "
-                "springs)")
+        if direct:
+            return ("the direct solve failed: the stiffness is singular (zero spring constants "
+                    "or layer factors leave the network floppy) or not finite")
+        return ("the energy or its gradient became non-finite; check the scene (zero spring "
+                "constants, overlapping particles, huge loads with full springs)")
+    if st is Status.INVALID:
+        return ("invalid input: a spring constant, layer factor or floor stiffness is negative "
+                "or not finite; the results are NaN")
     if st is Status.DIVERGED:
         return ("the displacements grew without bound: the energy is unbounded below (for "
                 "one-sided springs: the loaded particle or a cluster lost all support)")

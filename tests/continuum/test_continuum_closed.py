@@ -1,4 +1,5 @@
-"""Continuum module, isotropic closed forms: J0/J1, transfer functions, transforms, the reference numbers.
+"""Continuum module, isotropic closed forms: J0/J1, transfer functions, transforms, reference
+numbers.
 
 Oracles: scipy.special (Bessel), scipy.integrate.quad (independent quadrature of the same
 transforms), the closed-form half-space solutions, and the reference numbers of docs/continuum.md.
@@ -101,7 +102,7 @@ def test_gradients_at_zero_are_finite():
         assert abs(float(d1)) < 1e-12  # g is even in k: g'(0) = 0
 
 
-# ---------------------------------------------------------------- reference table (docs/continuum.md)
+# ---------------------------------------------- reference table (docs/continuum.md)
 @pytest.mark.parametrize(
     "floor,dim,p0,fw",
     [

@@ -30,7 +30,8 @@ def cubic_bonds(n, k1, k2, a=1.0):
 
 
 def perturbed_network(seed=0, n=12, amp=0.25, cutoff=1.2):
-    """Randomly perturbed periodic triangular network (docs/conventions.md geometry), minimum image."""
+    """Randomly perturbed periodic triangular network (geometry of docs/conventions.md),
+    minimum image."""
     rng = np.random.default_rng(seed)
     ny = n
     pos = np.array([[i + 0.5 * (r % 2), r * S3 / 2] for r in range(ny) for i in range(n)])

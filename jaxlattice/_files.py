@@ -1,0 +1,57 @@
+"""Output files are written whole or not at all: to a temporary name in the same folder,
+then renamed into place (``os.replace`` is atomic on POSIX and Windows). A write that fails
+(a full disk, an exception half-way) leaves the previous file untouched and no partial one.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+
+__all__ = ["atomic_open", "output_dir"]
+
+
+@contextlib.contextmanager
+def atomic_open(path: str | os.PathLike, mode: str = "w", **kwargs):
+    """Open a temporary file next to ``path`` for writing; on success it replaces ``path``,
+    on an exception it is removed and ``path`` is left as it was.
+
+    Example:
+      >>> import json, os, tempfile
+      >>> p = os.path.join(tempfile.mkdtemp(), "result.json")
+      >>> with atomic_open(p) as fh:
+      ...     json.dump({"status": "converged"}, fh)
+      >>> json.load(open(p))["status"]
+      'converged'
+    """
+    if "r" in mode or "a" in mode or "+" in mode:
+        raise ValueError(f"atomic_open writes new files only; mode {mode!r} is not allowed")
+    path = os.fspath(path)
+    folder = os.path.dirname(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(path)}.", suffix=".tmp",
+                               dir=folder)
+    try:
+        with os.fdopen(fd, mode, **kwargs) as fh:
+            yield fh
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.remove(tmp)
+        raise
+
+
+def output_dir(path: str | os.PathLike, option: str = "--out") -> str:
+    """Create the output folder ``path`` (and its parents) if needed; a ValueError naming
+    ``option`` if it exists as a file or cannot be created."""
+    path = os.fspath(path)
+    if os.path.exists(path) and not os.path.isdir(path):
+        raise ValueError(f"{option} {path!r} exists and is a file, not a folder; give a folder "
+                         f"name")
+    try:
+        os.makedirs(path, exist_ok=True)
+    except OSError as err:
+        raise ValueError(f"{option} {path!r}: cannot create the folder ({err})") from None
+    return path
