@@ -74,12 +74,16 @@ def test_no_import_cycle():
     assert cycles == []
 
 
+BASE = {"jaxlattice._x64", "jaxlattice._check", "jaxlattice._files"}  # utilities of every layer
+
+
 @pytest.mark.parametrize("layer, allowed", [
-    ("jaxlattice.scene", {"jaxlattice.scene", "jaxlattice._x64"}),
-    ("jaxlattice.network", {"jaxlattice.scene", "jaxlattice.network", "jaxlattice._x64"}),
-    ("jaxlattice.energy", {"jaxlattice.scene", "jaxlattice.network", "jaxlattice.energy",
-                           "jaxlattice._x64"}),
-    ("jaxlattice.continuum", {"jaxlattice.continuum", "jaxlattice._x64", "jaxlattice"}),
+    ("jaxlattice.scene", BASE | {"jaxlattice.scene"}),
+    ("jaxlattice.network", BASE | {"jaxlattice.scene", "jaxlattice.network"}),
+    ("jaxlattice.energy", BASE | {"jaxlattice.scene", "jaxlattice.network", "jaxlattice.energy"}),
+    ("jaxlattice.continuum", BASE | {"jaxlattice.continuum", "jaxlattice"}),
+    ("jaxlattice._check", {"jaxlattice._check"}),
+    ("jaxlattice._files", {"jaxlattice._files"}),
 ])
 def test_lower_layers_import_only_below(layer, allowed):
     mods = [m for m in GRAPH if m == layer or m.startswith(layer + ".")]

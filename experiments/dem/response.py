@@ -341,28 +341,51 @@ class Sim:
         self.lmp.close()
 
 
-def surface_grain(a: dict, W: float) -> int:
-    """Index (into the arrays) of the surface grain nearest the centre x = W/2: a grain with no
-    other grain above it whose horizontal distance is below 0.9 (r_i + r_j)."""
+def surface_grain(a: dict, xc: float) -> int:
+    """Index (into the arrays) of the surface grain nearest x = xc: a grain with no other
+    grain above it whose horizontal distance is below 0.9 (r_i + r_j)."""
     mob = np.flatnonzero(a["type"] == 1)
     x, y, r = a["x"][mob, 0], a["x"][mob, 1], a["radius"][mob]
-    near = np.flatnonzero(np.abs(x - W / 2.0) < 4.0)
+    near = np.flatnonzero(np.abs(x - xc) < 4.0)
     best, bestd = None, None
     for i in near:
         above = (y > y[i] + 1e-6) & (np.abs(x - x[i]) < 0.9 * (r + r[i]))
         if not np.any(above):
-            dd = abs(x[i] - W / 2.0)
+            dd = abs(x[i] - xc)
             if bestd is None or dd < bestd - 1e-9:
                 best, bestd = i, dd
     if best is None:
-        raise RuntimeError("no surface grain found near the centre")
+        raise RuntimeError(f"no surface grain found near x = {xc}")
     return int(mob[best])
+
+
+def window(height: float, width: int, args) -> float:
+    """Half range (d) of the response window kept around each load point."""
+    return min(args.xmax_h * height, width / 2.0 - 1.0)
+
+
+def load_targets(height: float, width: int, args) -> list[float]:
+    """x of the load points: the centre and, where the whole window still fits on the floor,
+    points +-k spacing (spacing = load_spacing h), at most max_loads in all."""
+    c = width / 2.0
+    room = width / 2.0 - 1.0 - window(height, width, args)
+    pts = [c]
+    k = 1
+    step = args.load_spacing * height
+    while len(pts) + 2 <= args.max_loads and k * step <= room + 1e-9:
+        pts += [c - k * step, c + k * step]
+        k += 1
+    return pts
 
 
 # -- one realisation -------------------------------------------------------------------------
 
 def run_one(lammps_mod, case: str, height: float, seed: int, args, *, bar=None,
             datafile_out: str | None = None, want_contacts: bool = False) -> dict:
+    """One packing: deposit, relax, then for each load point: F1, F2 (sequential), unload.
+
+    Returns floor_x, f0[k] (floor forces before load point k), fl[k, a] (loaded) and metadata.
+    """
     p = case_params(case, args)
     rng = np.random.default_rng(seed)
     width = max(args.min_width, int(round(args.width_factor * height)))
@@ -375,28 +398,25 @@ def run_one(lammps_mod, case: str, height: float, seed: int, args, *, bar=None,
         write_data_file(df, float(width), ytop, (fx, fy, fd), (x, y, d))
         sim = Sim(lammps_mod, p, df, float(width), dt=args.dt_dep)
         info = dict(case=case, height_target=height, seed=seed, width=width,
-                    n_grains=int(x.size))
+                    n_grains=int(x.size), amps=[float(a) for a in args.amps])
         try:
             lbl = f"{case} H={height:g} s={seed}"
             # deposition / settling (small timestep; drag limits speeds)
             sim.set_drag(args.drag_dep)
-            dep = sim.relax(ke_tol=args.ke_dep, f_tol=float("inf"), check=args.check,
-                            max_steps=args.max_dep, min_steps=args.min_dep, bar=bar,
-                            label=lbl + " deposit")
-            info["deposit"] = dep
+            info["deposit"] = sim.relax(ke_tol=args.ke_dep, f_tol=float("inf"),
+                                        check=args.check, max_steps=args.max_dep,
+                                        min_steps=args.min_dep, bar=bar,
+                                        label=lbl + " deposit")
             # relaxation of the unloaded packing
             sim.set_dt(args.dt)
             sim.set_drag(args.drag)
             f_tol = args.f_tol * min(args.amps)
             rel = dict(ke_tol=args.ke_tol, f_tol=f_tol, check=args.check,
                        max_steps=args.max_relax, bar=bar)
-            r0 = sim.relax(label=lbl + " F=0", **rel)
-            fxs, f0, ke0, a0 = sim.state()
-            iload = surface_grain(a0, float(width))
-            load_id = int(a0["id"][iload])
-            xload, yload = (float(v) for v in a0["x"][iload, :2])
-            info.update(relax0=r0, load_id=load_id, x_load=xload, h=yload,
-                        total_weight=float(np.sum(a0["rmass"][a0["type"] == 1])))
+            info["relax0"] = sim.relax(label=lbl + " F=0", **rel)
+            fxs, f0, _, a0 = sim.state()
+            info["total_weight"] = float(np.sum(a0["rmass"][a0["type"] == 1]))
+            info["mean_top"] = float(np.max(a0["x"][a0["type"] == 1, 1]))
             if datafile_out is not None:
                 tmpd = datafile_out + ".tmp"
                 sim.lmp.command(f"write_data {tmpd} nocoeff nofix")
@@ -404,24 +424,47 @@ def run_one(lammps_mod, case: str, height: float, seed: int, args, *, bar=None,
             if want_contacts:
                 info["contacts_raw"] = sim.contacts()
                 info["arrays0"] = {k: a0[k].copy() for k in ("id", "type", "x", "radius")}
-            sim.lmp.command(f"group load id {load_id}")
-            loaded, rels = [], []
-            for amp in args.amps:
-                sim.lmp.command("unfix fload") if loaded else None
-                sim.lmp.command(f"fix fload load addforce 0.0 {-amp:.12g} 0.0")
-                r = sim.relax(label=lbl + f" F={amp:g}", **rel)
-                _, fl, _, _ = sim.state()
-                loaded.append(fl)
-                rels.append(r)
-            info["relax_loaded"] = rels
+            loads = []
+            f0s, fls = [], []
+            for k, xt in enumerate(load_targets(height, width, args)):
+                if k > 0:  # unload the previous point and relax back
+                    sim.lmp.command("unfix fload")
+                    r_un = sim.relax(label=lbl + f" unload {k}", **rel)
+                    _, f0, _, a0 = sim.state()
+                else:
+                    r_un = info["relax0"]
+                iload = surface_grain(a0, xt)
+                load_id = int(a0["id"][iload])
+                ld = dict(target=xt, load_id=load_id, x_load=float(a0["x"][iload, 0]),
+                          h=float(a0["x"][iload, 1]), relax_unloaded=r_un, relax_loaded=[])
+                sim.lmp.command(f"group load{k} id {load_id}")
+                fl_k = []
+                for ia, amp in enumerate(args.amps):
+                    if ia > 0:
+                        sim.lmp.command("unfix fload")
+                    sim.lmp.command(f"fix fload load{k} addforce 0.0 {-amp:.12g} 0.0")
+                    r = sim.relax(label=lbl + f" load {k} F={amp:g}", **rel)
+                    _, fl, _, _ = sim.state()
+                    fl_k.append(fl)
+                    ld["relax_loaded"].append(r)
+                loads.append(ld)
+                f0s.append(f0)
+                fls.append(fl_k)
+            info["loads"] = loads
         finally:
             sim.close()
     info["wall_s"] = time.time() - t0
     info["steps"] = sim.steps
     info["floor_x"] = fxs
-    info["f0"] = f0
-    info["fl"] = np.array(loaded)
+    info["f0"] = np.array(f0s)
+    info["fl"] = np.array(fls)
     return info
+
+
+def run_converged(info: dict) -> bool:
+    return bool(info["relax0"]["converged"] and all(
+        ld["relax_unloaded"]["converged"] and all(r["converged"] for r in ld["relax_loaded"])
+        for ld in info["loads"]))
 
 
 def run_path(runs_dir: str, case: str, height: float, seed: int) -> str:
@@ -432,7 +475,7 @@ def save_run(path: str, info: dict) -> None:
     meta = {k: v for k, v in info.items()
             if k not in ("floor_x", "f0", "fl", "contacts_raw", "arrays0")}
     atomic_savez(path, floor_x=info["floor_x"], f0=info["f0"], fl=info["fl"],
-                 meta=np.array(json.dumps(meta)))
+                 meta=np.array(json.dumps(meta, default=float)))
 
 
 def load_run(path: str) -> dict:
@@ -440,6 +483,22 @@ def load_run(path: str) -> dict:
     info = json.loads(str(z["meta"]))
     info.update(floor_x=z["floor_x"], f0=z["f0"], fl=z["fl"])
     return info
+
+
+def samples(runs: list[dict]):
+    """Flatten (packing, load point) samples: dicts with xi, resp[a], noise[a], h, seed."""
+    out = []
+    for r in runs:
+        for k, ld in enumerate(r["loads"]):
+            resp, noise = [], []
+            for ia in range(r["fl"].shape[1]):
+                amp = r["amps"][ia]
+                resp.append((r["fl"][k, ia] - r["f0"][k]) / amp)
+                noise.append((ld["relax_unloaded"]["dfloor"] +
+                              ld["relax_loaded"][ia]["dfloor"]) / amp)
+            out.append(dict(xi=r["floor_x"] - ld["x_load"], resp=resp, noise=noise,
+                            h=ld["h"], seed=r["seed"], k=k, width=r["width"]))
+    return out
 
 
 # -- curves ----------------------------------------------------------------------------------
@@ -454,39 +513,46 @@ def smear(xi: np.ndarray, r: np.ndarray, grid: np.ndarray, w: float, mode: str):
 
 
 def curves_for(runs: list[dict], amps, *, w: float, mode: str, step: float, xmax_h: float):
-    """Per height: grid, mean response, error, per-amplitude means, diagnostics."""
-    h = float(np.mean([r["h"] for r in runs]))
+    """Per height: grid, mean response, error, per-amplitude means, diagnostics.
+
+    Every (packing, load point) pair is one sample; error = std / sqrt(n_samples) and the
+    relaxation noise in quadrature. ``sem_packings`` is the error from the packings' means
+    (a check on the independence of the load points of one packing)."""
+    sm = samples(runs)
+    h = float(np.mean([q["h"] for q in sm]))
     W = min(r["width"] for r in runs)
     xmax = min(xmax_h * h, W / 2.0 - 1.0)
     xmax = step * math.floor(xmax / step)
     grid = np.arange(-xmax, xmax + step / 2, step)
-    per_amp = []
-    sums = []
-    peaks = []
+    per_amp, sums, peaks = [], [], []
+    n = len(sm)
+    seeds = [q["seed"] for q in sm]
+    useeds = sorted(set(seeds))
     for ia, amp in enumerate(amps):
         ys, noise = [], []
-        for r in runs:
-            resp = (r["fl"][ia] - r["f0"]) / amp
-            xi = r["floor_x"] - r["x_load"]
-            y, knorm = smear(xi, resp, grid, w, mode)
+        for q in sm:
+            y, knorm = smear(q["xi"], q["resp"][ia], grid, w, mode)
             ys.append(y)
-            dn = (r["relax0"]["dfloor"] + r["relax_loaded"][ia]["dfloor"]) / amp
-            noise.append(dn * knorm)
-            sums.append((amp, float(resp.sum())))
+            noise.append(q["noise"][ia] * knorm)
+            sums.append((amp, float(q["resp"][ia].sum())))
         ys = np.array(ys)
-        n = len(runs)
         mean = ys.mean(axis=0)
         sem = ys.std(axis=0, ddof=1) / math.sqrt(n) if n > 1 else np.zeros_like(mean)
+        pm = np.array([ys[[i for i, sd in enumerate(seeds) if sd == u]].mean(axis=0)
+                       for u in useeds])
+        sem_p = (pm.std(axis=0, ddof=1) / math.sqrt(len(useeds)) if len(useeds) > 1
+                 else np.full_like(mean, np.nan))
         nz = np.sqrt(np.mean(np.array(noise) ** 2, axis=0) / n)
-        err = np.sqrt(sem**2 + nz**2)
-        err = np.maximum(err, 1e-12)
+        err = np.maximum(np.sqrt(sem**2 + nz**2), 1e-12)
         ip = int(np.argmax(mean))
-        # per-realisation peak (of the mean curve's location) and its spread
         peaks.append(dict(amp=amp, peak=float(mean[ip]), x_peak=float(grid[ip]),
-                          peak_err=float(err[ip]), rel_err=float(err[ip] / mean[ip])))
+                          peak_err=float(err[ip]), rel_err=float(err[ip] / mean[ip]),
+                          rel_err_packings=float(sem_p[ip] / mean[ip]),
+                          sample_std_over_peak=float(ys[:, ip].std(ddof=1) / mean[ip])
+                          if n > 1 else float("nan")))
         per_amp.append(dict(amp=amp, mean=mean, err=err, sem=sem, noise=nz, ys=ys))
     return dict(h=h, grid=grid, per_amp=per_amp, sums=sums, peaks=peaks,
-                hs=[r["h"] for r in runs], n=len(runs))
+                hs=[q["h"] for q in sm], n=n, n_packings=len(useeds))
 
 
 def linearity(c: dict) -> dict:
@@ -503,6 +569,7 @@ def linearity(c: dict) -> dict:
     peak = float(a["mean"].max())
     return dict(amp_lo=a["amp"], amp_hi=b["amp"],
                 max_abs_diff_over_peak=float(np.max(np.abs(dmean)) / peak),
+                max_abs_diff_over_error=float(np.max(np.abs(dmean) / a["err"])),
                 rms_z=float(np.sqrt(np.mean(z**2))), max_abs_z=float(np.max(np.abs(z))),
                 peak_lo=float(a["mean"].max()), peak_hi=float(b["mean"].max()),
                 peak_ratio_hi_lo=float(b["mean"].max() / a["mean"].max()))
@@ -645,7 +712,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--reals-per-height", type=str, default="",
                     help="override per height, e.g. '8:8,16:6,32:3'")
     ap.add_argument("--seed", type=int, default=2001, help="first seed")
-    ap.add_argument("--amps", nargs="+", type=float, default=[0.1, 0.2],
+    ap.add_argument("--amps", nargs="+", type=float, default=[0.02, 0.04],
                     help="applied forces F in units of one grain weight m g")
     ap.add_argument("--width-factor", type=float, default=3.0)
     ap.add_argument("--min-width", type=int, default=60)
@@ -655,12 +722,12 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--kn", type=float, default=1e6, help="Hertz kn (m g / d^2)")
     ap.add_argument("--restitution", type=float, default=0.3, help="tsuji damping e")
     ap.add_argument("--perturb", type=float, default=1e-3)
-    ap.add_argument("--dt-dep", type=float, default=2.5e-4)
-    ap.add_argument("--dt", type=float, default=5e-4, help="timestep for the relaxations")
+    ap.add_argument("--dt-dep", type=float, default=4e-4, help="timestep while depositing")
+    ap.add_argument("--dt", type=float, default=1e-3, help="timestep for the relaxations")
     ap.add_argument("--drag-dep", type=float, default=0.5, help="fix viscous during deposition")
     ap.add_argument("--drag", type=float, default=2.0, help="fix viscous while relaxing")
     ap.add_argument("--check", type=int, default=1000, help="steps between checks")
-    ap.add_argument("--ke-dep", type=float, default=1e-6, help="KE/grain ending deposition")
+    ap.add_argument("--ke-dep", type=float, default=1e-4, help="KE/grain ending deposition")
     ap.add_argument("--min-dep", type=int, default=4000)
     ap.add_argument("--max-dep", type=int, default=400000)
     ap.add_argument("--ke-tol", type=float, default=1e-14, help="KE/grain (m g d)")
@@ -670,7 +737,12 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--smooth", choices=("gauss", "bin"), default="gauss")
     ap.add_argument("--w", type=float, default=1.0, help="smoothing width (d)")
     ap.add_argument("--step", type=float, default=0.5, help="grid spacing of the CSV (d)")
-    ap.add_argument("--xmax-h", type=float, default=2.5, help="half range of the CSV in h")
+    ap.add_argument("--xmax-h", type=float, default=2.5,
+                    help="half range of the CSV in h (at most W/2 - 1)")
+    ap.add_argument("--max-loads", type=int, default=3,
+                    help="load points per packing (centre and +-k spacing where the whole "
+                         "window fits on the floor); each is loaded, then unloaded")
+    ap.add_argument("--load-spacing", type=float, default=1.25, help="in h")
     ap.add_argument("--out", default=os.path.join(ROOT, "jaxlattice", "data", "dem"))
     ap.add_argument("--runs", default=os.path.join(HERE, "runs"))
     ap.add_argument("--figures", default=os.path.join(HERE, "figures"))
@@ -736,10 +808,9 @@ def main(argv=None) -> int:
                 contacts_info = (info, contact_summary(info, args.kn))
             save_run(path, info)
             tqdm.write(f"{case} H={h:g} seed={seed}: N={info['n_grains']} W={info['width']} "
-                       f"h={info['h']:.2f} steps={info['steps']} {info['wall_s']:.0f}s "
-                       f"conv={info['relax0']['converged']}/"
-                       f"{[r['converged'] for r in info['relax_loaded']]} "
-                       f"sum={[(float(np.sum(fl - info['f0'])) / a) for fl, a in zip(info['fl'], args.amps)]}")
+                       f"loads={len(info['loads'])} h={info['loads'][0]['h']:.2f} "
+                       f"steps={info['steps']} {info['wall_s']:.0f}s conv={run_converged(info)}"
+                       f" sums={np.round((info['fl'] - info['f0'][:, None]).sum(-1) / np.array(args.amps), 5).tolist()}")
         gen_time[case] += info["wall_s"]
         results[case][h].append(info)
     bar.close()
@@ -757,8 +828,7 @@ def main(argv=None) -> int:
                              step=args.step, xmax_h=args.xmax_h) for h in heights]
         lin = [linearity(c) for c in curves]
         seeds = {f"{h:g}": [r["seed"] for r in results[case][h]] for h in heights}
-        conv = all(r["relax0"]["converged"] and all(x["converged"] for x in r["relax_loaded"])
-                   for h in heights for r in results[case][h])
+        conv = all(run_converged(r) for h in heights for r in results[case][h])
         prep = ("grains placed on hexagonal sites (spacing d, rows lifted 0.2 %) with a "
                 f"uniform +-{args.perturb:g} d perturbation, relaxed under gravity (not "
                 "poured)" if case == "ordered" else
@@ -782,7 +852,9 @@ def main(argv=None) -> int:
                                     if p["friction"] else "frictionless")) + "; " + prep,
             "widths": ", ".join(f"{results[case][h][0]['width']}" for h in heights),
             "grains": ", ".join(f"{results[case][h][0]['n_grains']}" for h in heights),
-            "realisations": ", ".join(f"{len(results[case][h])}" for h in heights),
+            "realisations": ", ".join(f"{len(results[case][h])}" for h in heights) +
+                            " packings per height; samples (packing x load point): " +
+                            ", ".join(f"{c['n']}" for c in curves),
             "seeds": json.dumps(seeds).replace(",", ";"),
             "load_amplitudes": " and ".join(f"{a:g}" for a in amps) + " m g (sequential "
                                f"loading); this file: F = {amps[0]:g} m g",
@@ -793,8 +865,8 @@ def main(argv=None) -> int:
             "smoothing": ("floor reactions smeared with exp(-x^2/w^2)/(sqrt(pi) w), w = "
                           f"{args.w:g} d, sampled every {args.step:g} d" if args.smooth ==
                           "gauss" else f"boxes of width {args.w:g} d"),
-            "error": "std over realisations / sqrt(n) and the relaxation noise, in quadrature;"
-                     " neighbouring points are correlated (smoothing)",
+            "error": "std over samples / sqrt(n_samples) and the relaxation noise, in "
+                     "quadrature; neighbouring points are correlated (smoothing)",
             "h_spread": ", ".join(f"{min(c['hs']):.3f}..{max(c['hs']):.3f}" for c in curves),
             "regenerate": cmdline,
             "date": date,
@@ -808,7 +880,8 @@ def main(argv=None) -> int:
         plot_case(os.path.join(args.figures, f"{case}.png"), case, curves, amps)
         summary["cases"][case] = dict(
             generation_time_s=gen_time[case], converged=conv,
-            heights=[dict(h=c["h"], n=c["n"], peaks=c["peaks"], linearity=l,
+            heights=[dict(h=c["h"], n=c["n"], n_packings=c["n_packings"], peaks=c["peaks"],
+                          linearity=l,
                           sums=c["sums"], widths=results[case][h][0]["width"],
                           grains=results[case][h][0]["n_grains"],
                           steps=[r["steps"] for r in results[case][h]],
@@ -820,7 +893,7 @@ def main(argv=None) -> int:
                            "response.py, contacts from compute pair/local (dist fx fy) + "
                            "property/local (patom1 patom2) on the relaxed unloaded packing",
                  "engine": engine, "case": "ordered", "height_target": info["height_target"],
-                 "h_loaded_grain": info["h"], "seed": info["seed"], "width": info["width"],
+                 "h_loaded_grain": info["loads"][0]["h"], "seed": info["seed"], "width": info["width"],
                  "n_grains": info["n_grains"], "kn": args.kn,
                  "datafile": f"ordered_h{int(round(info['height_target']))}.data",
                  "contact_law": "F_n = kn sqrt(R_eff) delta^(3/2) (LAMMPS hertz, the same "

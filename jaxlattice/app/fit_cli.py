@@ -90,6 +90,11 @@ def result_to_json(result: FitResult, model: fm.FitModel, curves, *, data_path: 
         "steps": result.steps,
         "optimizer": result.optimizer,
         "uncertainty_scaled_by_chi2_dof": result.scaled,
+        "uncertainty_scaling": result.uncertainty_scaling,
+        "quality": "good" if not result.quality else "poor",
+        "warnings": list(result.quality),
+        "fixed": [n for n in result.params if n in ("amplitude", "thickness_offset", "shift")
+                  and n not in model.nuisance],
         "history": {"loss": _tolist(result.history), "grad_norm": _tolist(result.grad_history)},
         "covariance": {"names": list(result.names), "matrix": _tolist(result.covariance)},
         "model": {"kind": model.kind, "forward": model.forward, "n_groups": model.n_groups,

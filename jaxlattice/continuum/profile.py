@@ -26,6 +26,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .. import _check
 from . import isotropic as iso
 from ._util import asarray, check_choice, check_positive, is_concrete
 from .moduli import as_moduli, triangular_moduli
@@ -266,7 +267,7 @@ def rule_for(x, length, feature_length, t_max=50.0, order=16, n_graded=0):
         n *= 2
     n = min(n, MAX_PANELS)
     if need > MAX_PANELS:
-        warnings.warn(f"the profile needs ~{need} quadrature panels (max |x|/s = {X / s:.3g}, "
+        warnings.warn(f"the profile needs ~{need:.3g} quadrature panels (max |x|/s = {X / s:.3g}, "
                       f"feature length/s = {F:.3g}); using {MAX_PANELS}: expect reduced "
                       "accuracy at the largest |x|", stacklevel=3)
     return QuadRule(float(t_max), n, int(order), int(n_graded))
@@ -350,15 +351,31 @@ def floor_profile(x, h, moduli, floor="rough", dim=2, *, width=None, w=0.0, meth
     if method == "propagator":
         m = m.as_orthotropic()
     closed = closed_ok and method != "propagator"
+    h_traced = not is_concrete(h)
     h = asarray(h)
     length = h if m.kind == "isotropic" else decay_rate(m.C11, m.C33, m.C13, m.C55) * h
     n_terms = check_series(width, length, n_terms, dim)
+    x = asarray(_check.array("x", x) if is_concrete(x) else x)
+    far = None
+    if width is None and not plain_half and is_concrete(x, length) and np.size(x):
+        # beyond what the finest quadrature resolves the transform returns noise: there a
+        # slab's profile (exponentially decaying) is 0 to double precision; a half space's
+        # (algebraic) is not known, NaN
+        reach = MAX_PANELS * PHASE_PER_PANEL / 50.0 * float(np.min(np.asarray(length)))
+        far = np.abs(np.asarray(x)) > reach
+    xq = x if far is None or not far.any() else jnp.where(far, 0.0, x)
     if quad is None and width is None and not plain_half:
-        quad = suggest_quad(x, h, m)
+        quad = suggest_quad(xq, h, m)
     nodes = rule_nodes(_quad_key(quad)) if width is None and not plain_half else None
-    return _homog_core(asarray(x), h, m, asarray(w), None if width is None else asarray(width),
-                       stiff, sup, nodes, floor=floor, kind=kind, dim=dim, closed=closed,
-                       plain_half=plain_half, smooth=smooth, n_terms=n_terms)
+    out = _homog_core(xq, h, m, asarray(w), None if width is None else asarray(width),
+                      stiff, sup, nodes, floor=floor, kind=kind, dim=dim, closed=closed,
+                      plain_half=plain_half, smooth=smooth, n_terms=n_terms)
+    if far is not None and far.any():
+        slab = floor in ("rough", "frictionless", "compliant") and floor_moduli is None
+        out = jnp.where(far, 0.0 if slab else jnp.nan, out)
+    if h_traced:  # a traced thickness cannot be refused: NaN unless it is positive
+        out = out * jnp.where(_check.valid(h, positive=True), 1.0, jnp.nan)
+    return out
 
 
 def anisotropic_floor_profile(x, h, k_ratio, floor="rough", **kwargs):

@@ -61,6 +61,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .. import _check
 from ._kernel import (
     check_positive,
     kernel,
@@ -121,7 +122,7 @@ def _bond_arrays(r_i, r_j, f_ij):
 
 
 def _points_array(points, dim):
-    points = jnp.asarray(points)
+    points = jnp.asarray(_check.array("points", points) if _is_concrete(points) else points)
     if points.ndim < 1 or points.shape[-1] != dim:
         raise ValueError(f"points must have shape (..., {dim}), got {points.shape}")
     return points
@@ -462,6 +463,8 @@ def stress_from_bonds(
         )  # fmt: skip
     if cutoff is not None and renormalise:
         sigma = sigma / truncated_mass(cutoff, dim)
+    if not _is_concrete(w):  # a traced width cannot be refused: NaN unless it is valid
+        sigma = sigma * jnp.where(_check.valid(w, positive=True), 1.0, jnp.nan)
     return sigma.reshape(*lead, dim, dim)
 
 

@@ -58,8 +58,9 @@ import math
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 from jax.scipy.special import erfc
+
+from .. import _check
 
 __all__ = ["SMALL_SEGMENT", "kernel", "line_integral", "truncated_mass"]
 
@@ -81,14 +82,7 @@ def check_positive(name: str, value) -> None:
     """
     if isinstance(value, jax.core.Tracer):
         return
-    try:
-        v = np.asarray(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} must be a positive number, got {value!r}") from exc
-    if v.shape != ():
-        raise ValueError(f"{name} must be a scalar, got shape {v.shape}")
-    if not (np.isfinite(v) and v > 0.0):
-        raise ValueError(f"{name} must be positive and finite, got {value!r}")
+    _check.array(name, value, shape=(), positive=True)
 
 
 def truncated_mass(cutoff: float, dim: int) -> float:

@@ -83,11 +83,12 @@ from .data import (
     shipped_curves,
     write_curves,
 )
-from .fit import FitResult, fit, gauss_newton, loss, residuals
+from .fit import FitQualityWarning, FitResult, fit, gauss_newton, loss, residuals
 from .models import FitModel, init_params, make_model, physical, predict
 
 __all__ = [
-    "Dimensionless", "FitModel", "FitResult", "MeasuredCurve", "dimensionless", "fit",
+    "Dimensionless", "FitModel", "FitQualityWarning", "FitResult", "MeasuredCurve",
+    "dimensionless", "fit",
     "gauss_newton", "init_params", "load_curves", "loss", "make_curve", "make_model",
     "parse_curves", "physical", "predict", "residuals", "shipped_curves", "write_curves",
 ]

@@ -55,7 +55,8 @@ from jax.flatten_util import ravel_pytree
 from ..solvers import Status
 from . import models as fm
 
-__all__ = ["FitResult", "fit", "residuals", "loss", "gauss_newton", "OPTIMIZERS"]
+__all__ = ["FitResult", "FitQualityWarning", "fit", "residuals", "loss", "gauss_newton",
+           "OPTIMIZERS", "PARAMETER_RANGE"]
 
 OPTIMIZERS = ("lbfgs", "adam")
 
@@ -80,6 +81,11 @@ class FitResult:
       steps: optimiser steps taken. names: flat parameter names. optimizer: lbfgs | adam.
       message: how the fit ended. timing: ``(("compile", s), ("fit", s), ("covariance", s))``.
       scaled: whether the covariance was scaled by chi2/dof (no error column).
+      quality: warnings that the model does not describe the data (chi2/dof far above 1,
+        a parameter at the edge of its range); empty for a good fit. Each is also issued as
+        a :class:`FitQualityWarning`.
+      uncertainty_scaling: ``"none"``, ``"chi2/dof (no error column)"`` or
+        ``"sqrt(chi2/dof)"`` (errors inflated by the Birge ratio of a poor fit).
     """
 
     params: dict
@@ -100,6 +106,13 @@ class FitResult:
     message: str = dataclasses.field(metadata=dict(static=True), default="")
     timing: tuple = dataclasses.field(metadata=dict(static=True), default=())
     scaled: bool = dataclasses.field(metadata=dict(static=True), default=False)
+    quality: tuple = dataclasses.field(metadata=dict(static=True), default=())
+    uncertainty_scaling: str = dataclasses.field(metadata=dict(static=True), default="none")
+
+    @property
+    def good(self) -> bool:
+        """Converged, and the model describes the data (no :attr:`quality` warning)."""
+        return self.converged and not self.quality
 
     @property
     def chi2_dof(self) -> float:
@@ -127,6 +140,9 @@ class FitResult:
         lines.append(f"chi2/dof = {self.chi2_dof:.4g} (chi2 {float(self.chi2):.5g}, dof "
                      f"{self.dof}); loss {float(self.loss):.6g}")
         lines.append(f"status: {self.status} ({self.message})")
+        if self.uncertainty_scaling != "none":
+            lines.append(f"uncertainties scaled by {self.uncertainty_scaling}")
+        lines += [f"WARNING: {q}" for q in self.quality]
         return "\n".join(lines)
 
 
@@ -144,6 +160,59 @@ def loss(th: dict, model: fm.FitModel, curves, weight=None) -> jax.Array:
     r = residuals(th, model, curves)
     p = fm.penalty_residuals(model, th, weight)
     return jnp.sum(r**2) + jnp.sum(p**2)
+
+
+class FitQualityWarning(UserWarning):
+    """The fitted model does not describe the data (see :attr:`FitResult.quality`)."""
+
+
+#: the physical range of the elastic parameters: a fit that leaves it has not found the
+#: moduli (pure noise, a model that cannot describe the data)
+PARAMETER_RANGE = (1e-3, 1e3)
+#: a chi-square with a smaller probability (given dof) flags a poor fit
+POOR_FIT_P = 1e-3
+
+
+def _quality(chi2, dof, scaled, phys, sig, C, th, model, curves):
+    """The honesty rules of a finished fit: (notes, sigma, scaling). A chi-square far above
+    its dof (probability below :data:`POOR_FIT_P`) inflates the uncertainties by
+    sqrt(chi2/dof); an elastic parameter outside :data:`PARAMETER_RANGE` is flagged and its
+    uncertainty set to NaN (not determined)."""
+    from scipy.stats import chi2 as chi2_dist
+
+    notes, sig = [], dict(sig)
+    scaling = "chi2/dof (no error column)" if scaled else "none"
+    if not scaled and dof > 0 and math.isfinite(chi2):
+        p = float(chi2_dist.sf(chi2, dof))
+        if p < POOR_FIT_P:
+            ratio = chi2 / dof
+            notes.append(f"chi2/dof = {ratio:.3g} is far above 1 (probability {p:.1e} for "
+                         f"dof {dof}): the model does not describe the data within their "
+                         f"errors; uncertainties scaled by sqrt(chi2/dof) = "
+                         f"{math.sqrt(ratio):.3g}")
+            scaling = "sqrt(chi2/dof)"
+            sig = {k: v * math.sqrt(ratio) for k, v in sig.items()}
+    if "amplitude" in model.nuisance:
+        a, s = float(phys["amplitude"]), float(sig["amplitude"])
+        if not abs(a) > 2.0 * s:
+            notes.append(f"amplitude = {a:.3g} +- {s:.2g} is consistent with 0: the data show "
+                         f"no significant response, so the elastic parameters are not "
+                         f"determined by them")
+    lo, hi = PARAMETER_RANGE
+    for key in ("k_ratio", "layer_factors"):
+        if key not in phys:
+            continue
+        v = np.atleast_1d(np.asarray(phys[key], float))
+        out = (v < lo) | (v > hi) | ~np.isfinite(v)
+        if out.any():
+            notes.append(f"{key} = {np.array2string(v[out], precision=3)} is at the edge of "
+                         f"its range [{lo:g}, {hi:g}]: the data do not determine it (noise, "
+                         f"or a model that cannot describe them); its uncertainty is not "
+                         f"meaningful (NaN)")
+            s = np.array(np.broadcast_to(np.asarray(sig[key], float), v.shape))
+            s[out] = np.nan
+            sig[key] = jnp.asarray(s.reshape(np.shape(phys[key])))
+    return notes, sig, scaling
 
 
 def gauss_newton(th: dict, model: fm.FitModel, curves, *, scale: float = 1.0, jac=None):
@@ -266,8 +335,10 @@ def fit(curves, model: fm.FitModel, params0: dict | None = None, *, optimizer: s
     n_par = ravel_pytree(th)[0].size
     dof = n_points - n_par
     if dof <= 0:
-        warnings.warn(f"{n_points} points for {n_par} parameters: no degrees of freedom left; "
-                      "uncertainties are not meaningful", stacklevel=2)
+        raise ValueError(f"{n_points} data point(s) for {n_par} fitted parameter(s) "
+                         f"({', '.join(fm.param_names(th))}): a fit needs more points than "
+                         f"parameters; add data or fit fewer nuisance parameters "
+                         f"(nuisance=() / --nuisance none)")
 
     cfg = (optimizer, float(learning_rate))
     opt = _optimizer(cfg)
@@ -293,6 +364,12 @@ def fit(curves, model: fm.FitModel, params0: dict | None = None, *, optimizer: s
                 optax.global_norm(grad))
             if k == 0:
                 t_compile = time.perf_counter() - t0
+            elif k == 1:
+                per_step = time.perf_counter() - t0 - t_compile
+                if per_step * max_steps > 30.0:
+                    bar.write(f"fit: {n_points} points, {per_step:.2g} s per step: up to "
+                              f"~{per_step * max_steps:.0f} s for max_steps = {max_steps} "
+                              f"(bin the data, or lower max_steps, to go faster)")
             if not (math.isfinite(value) and math.isfinite(gnorm)):
                 status = Status.NONFINITE.label
                 message = (f"the loss or its gradient became non-finite at step {k} (for the "
@@ -349,6 +426,11 @@ def fit(curves, model: fm.FitModel, params0: dict | None = None, *, optimizer: s
     sig = dict(sig)
     for n in fixed:
         sig[n] = jnp.zeros_like(phys[n])
+    notes, sig, scaling = _quality(chi2, dof, scaled, phys, sig, C, th, model, curves)
+    if scaling == "sqrt(chi2/dof)":
+        C = np.asarray(C) * (chi2 / dof)
+    for note in notes:
+        warnings.warn(note, FitQualityWarning, stacklevel=2)
     return FitResult(params=dict(phys), uncertainty=sig, theta=th, covariance=jnp.asarray(C),
                      predictions=tuple(preds), residuals=tuple(res), chi2=jnp.asarray(chi2),
                      loss=jnp.asarray(total), history=jnp.asarray(hist),
@@ -356,4 +438,4 @@ def fit(curves, model: fm.FitModel, params0: dict | None = None, *, optimizer: s
                      steps=steps, names=fm.param_names(th), optimizer=optimizer,
                      message=message,
                      timing=(("compile", t_compile), ("fit", t_fit), ("covariance", t_cov)),
-                     scaled=scaled)
+                     scaled=scaled, quality=tuple(notes), uncertainty_scaling=scaling)

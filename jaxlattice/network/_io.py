@@ -26,13 +26,14 @@ from __future__ import annotations
 
 import dataclasses
 import os
-import tempfile
 
 import numpy as np
 
-__all__ = ["NetworkData", "NetworkFormatError", "FORMATS", "format_from_path", "read_network",
-           "read_npz", "read_csv", "read_lammps_data", "read_lammps_dump", "write_npz",
-           "write_csv"]
+from .._files import atomic_open
+
+__all__ = ["NetworkData", "NetworkFormatError", "FORMATS", "ATOM_STYLES", "format_from_path",
+           "read_network", "read_npz", "read_csv", "read_lammps_data", "read_lammps_dump",
+           "write_npz", "write_csv"]
 
 FORMATS = ("npz", "csv", "lammps-data", "lammps-dump")
 _EXTENSIONS = {".npz": "npz", ".csv": "csv", ".data": "lammps-data", ".lmp": "lammps-data",
@@ -317,20 +318,8 @@ def write_npz(path, data: NetworkData, *, compressed: bool = False) -> None:
 
 
 def _atomic_write(path, mode: str, write) -> None:
-    path = os.fspath(path)
-    folder = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix="." + os.path.basename(path) + ".",
-                               suffix=".tmp")
-    try:
-        with os.fdopen(fd, mode) as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_open(path, mode) as f:
+        write(f)
 
 
 # ----------------------------------------------------------------------------- text helpers
@@ -563,7 +552,9 @@ _COUNTS = ("atoms", "bonds", "angles", "dihedrals", "impropers", "atom types", "
            "extra special per atom", "ellipsoids", "lines", "triangles", "bodies")
 _BOX = {"xlo xhi": 2, "ylo yhi": 2, "zlo zhi": 2, "xy xz yz": 3}
 _SECTIONS = ("Atoms", "Velocities", "Masses", "Ellipsoids", "Lines", "Triangles", "Bodies",
-             "Bonds", "Angles", "Dihedrals", "Impropers")
+             "Bonds", "Angles", "Dihedrals", "Impropers", "Atom Type Labels",
+             "Bond Type Labels", "Angle Type Labels", "Dihedral Type Labels",
+             "Improper Type Labels")  # and every "... Coeffs" section
 #: columns of the Atoms section per atom style (each optionally followed by 3 image flags)
 ATOM_STYLES = {
     "atomic": ("id", "type", "x", "y", "z"),

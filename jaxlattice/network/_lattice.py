@@ -58,6 +58,7 @@ class Lattice:
       spacing: the lattice spacing ``d``.
       blocks: stencil blocks (regular lattices with every site present; see
         :func:`triangular_blocks`), ``()`` otherwise.
+      load_site, bond_factor: networks only (see :mod:`jaxlattice.network._import`).
     """
 
     positions: np.ndarray
@@ -71,6 +72,10 @@ class Lattice:
     shape: tuple = dataclasses.field(metadata=dict(static=True), default=())
     spacing: float = dataclasses.field(metadata=dict(static=True), default=1.0)
     blocks: tuple = dataclasses.field(metadata=dict(static=True), default=())
+    #: networks (kind "network"): the site of the loaded particle, and relative spring
+    #: constants per bond (mean 1; None: all equal)
+    load_site: int = dataclasses.field(metadata=dict(static=True), default=-1)
+    bond_factor: np.ndarray | None = None
 
     @property
     def dim(self) -> int:
@@ -91,7 +96,11 @@ class Lattice:
 
     @property
     def height(self) -> float:
-        """Slab height h: vertical distance from the floor row to the top row, in ``d``."""
+        """Slab height h: vertical distance from the floor row to the top row, in ``d`` (a
+        network: from the floor particles' mean height to the loaded particle)."""
+        if self.kind == "network":
+            z = self.positions[:, -1]
+            return float(z[self.load_index] - z[self.row == 0].mean())
         if self.kind == "cubic":
             return (self.layers - 1) * self.spacing
         return (self.layers - 1) * SQRT3_2 * self.spacing
@@ -107,8 +116,11 @@ class Lattice:
 
     @property
     def load_index(self) -> int:
-        """The loaded particle: the middle of the top layer (``docs/conventions.md``)."""
-        if self.kind == "cubic":
+        """The loaded particle: the middle of the top layer (``docs/conventions.md``); for a
+        network, the particle chosen when it was made."""
+        if self.kind == "network":
+            site = self.load_site
+        elif self.kind == "cubic":
             nx, ny, nl = self.shape
             site = ((nl - 1) * ny + ny // 2) * nx + nx // 2
         else:

@@ -85,6 +85,9 @@ class Model:
     # None: the host solve sends the arrays with every call. A model whose structural arrays
     # are replaced must get structure=None.
     structure: Structure | None = dataclasses.field(metadata=dict(static=True), default=None)
+    # relative spring constant of each bond (networks: Hertz contacts, a file's constants);
+    # None: every bond has its family's constant
+    bond_factor: np.ndarray | None = None
 
     @property
     def dim(self) -> int:
@@ -111,6 +114,13 @@ def build_lattice(scene: Scene) -> lat.Lattice:
         return lat.triangular(s.width, s.layers, s.spacing)
     if s.kind == "random":
         return lat.random_network(s.width, s.layers, s.amplitude, s.cutoff, s.seed, s.spacing)
+    if s.kind == "network":
+        from ._import import network_from_file
+
+        return network_from_file(s.file, format=s.format, dim=s.dim, floor_type=s.floor_type,
+                                 floor_below=s.floor_below, load_id=s.load_id,
+                                 contact_tolerance=s.contact_tolerance,
+                                 contact_law=s.contact_law)
     return lat.cubic(s.width, s.depth or s.width, s.layers, s.spacing)
 
 
@@ -159,13 +169,15 @@ def _pin_rigid_motions(lattice: lat.Lattice, fixed: np.ndarray) -> None:
 
 
 @functools.lru_cache(maxsize=64)
-def _build(scene: Scene) -> tuple[Model, lat.Lattice, np.ndarray]:
+def _build(scene: Scene, stamp=None) -> tuple[Model, lat.Lattice, np.ndarray, int]:
+    # ``stamp``: a network file's (path, mtime, size), so that an edited file is read again
     lattice = build_lattice(scene)
     compliant = scene.boundary.floor == "compliant"
     fixed = _fixed_mask(lattice, scene)
     load_idx = lattice.load_index
     drop = floppy_particles(lattice, fixed, compliant)
-    if lattice.kind == "random":  # regular lattices are rigid by construction
+    n_sites = lattice.n_particles
+    if lattice.kind in ("random", "network"):  # regular lattices are rigid by construction
         while True:
             sub, keep = drop_particles(lattice, drop)
             mech = mechanism_particles(sub, fixed[keep], compliant)
@@ -242,6 +254,8 @@ def _build(scene: Scene) -> tuple[Model, lat.Lattice, np.ndarray]:
         **arrays, structure=structure,
         positions=lattice.positions.astype(dtype), rest_len=lattice.rest_length.astype(dtype),
         family=lattice.family.astype(np.int32), bond_layer=lattice.bond_layer.astype(np.int32),
+        bond_factor=(None if lattice.bond_factor is None
+                     else lattice.bond_factor.astype(dtype)),
         fixed_dof=fixed_dof.astype(np.int32),
         fext_base=(fext.ravel() / force_scale).astype(dtype),
         load_nodes=load_nodes, load_vec=(ld.force * direction / force_scale).astype(dtype),
@@ -256,7 +270,7 @@ def _build(scene: Scene) -> tuple[Model, lat.Lattice, np.ndarray]:
         free_range=((int(free_dof[0]), int(free_dof[-1]) + 1)
                     if len(free_dof) and free_dof[-1] - free_dof[0] + 1 == len(free_dof)
                     else ()))
-    return model, lattice, kept
+    return model, lattice, kept, n_sites
 
 
 def gather_form(model: Model) -> Model:
@@ -288,18 +302,18 @@ def _block_vectors(ref_vec: np.ndarray, blocks: tuple) -> tuple:
 def build_model(scene: Scene) -> tuple[Model, lat.Lattice]:
     """Model and (after dropping floppy particles) lattice of a scene. Cached per scene;
     a :class:`FloppyWarning` names the dropped particles on every call."""
-    model, lattice, kept = _build(scene)
-    if len(kept) < _n_sites(scene):
-        where = np.setdiff1d(np.arange(_n_sites(scene)), kept)
+    stamp = None
+    if scene.lattice.kind == "network":
+        from ._import import file_stamp
+
+        stamp = file_stamp(scene.lattice.file)
+    model, lattice, kept, n_sites = _build(scene, stamp)
+    if len(kept) < n_sites:
+        where = np.setdiff1d(np.arange(n_sites), kept)
         warnings.warn(f"dropping {len(where)} particle(s) that are not held rigidly "
                       f"(floppy or disconnected from the floor): {where[:20].tolist()}"
                       f"{' ...' if len(where) > 20 else ''}", FloppyWarning, stacklevel=2)
     return model, lattice
-
-
-def _n_sites(scene: Scene) -> int:
-    s = scene.lattice
-    return s.width * s.layers * ((s.depth or s.width) if s.kind == "cubic" else 1)
 
 
 def external_force(model: Model, theta: dict) -> jax.Array:
@@ -321,4 +335,5 @@ def bond_constants(model: Model, theta: dict) -> jax.Array:
     (per-bond constants, which replace both) when given."""
     if "k_bond" in theta:
         return theta["k_bond"]
-    return theta["k_family"][model.family] * theta["layer_factors"][model.bond_layer]
+    k = theta["k_family"][model.family] * theta["layer_factors"][model.bond_layer]
+    return k if model.bond_factor is None else k * model.bond_factor

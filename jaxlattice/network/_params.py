@@ -40,12 +40,17 @@ PARAMETERS = {
 PARAM_KEYS = tuple(PARAMETERS)
 
 
+def _family_names(kind: str) -> tuple[str, ...]:
+    """The params keys of a lattice kind's two bond families (none for a network: its
+    contacts are one family, set by ``[springs] k`` and per contact by ``k_bond``)."""
+    return {"cubic": ("k_nearest", "k_diagonal"), "network": ()}.get(
+        kind, ("k_horizontal", "k_oblique"))
+
+
 def default_params(scene: Scene) -> dict:
     """The scene's spring parameters as the params dict of :func:`resolve_params`."""
     k0, k1 = scene.springs.family_constants(scene.lattice.kind)
-    names = ("k_nearest", "k_diagonal") if scene.lattice.kind == "cubic" else (
-        "k_horizontal", "k_oblique")
-    out = {names[0]: k0, names[1]: k1}
+    out = dict(zip(_family_names(scene.lattice.kind), (k0, k1), strict=False))
     out["layer_factors"] = np.asarray(scene.springs.layer_factors or
                                       (1.0,) * scene.lattice.layers, float)
     if scene.boundary.floor == "compliant":
@@ -66,18 +71,17 @@ def resolve_params(scene: Scene, params: dict | None, model: Model) -> dict:
     unknown = sorted(set(params) - set(PARAM_KEYS))
     if unknown:
         raise ValueError(f"unknown parameter(s) {unknown}; allowed: {', '.join(PARAM_KEYS)}")
-    cubic = scene.lattice.kind == "cubic"
-    wrong = [k for k in params if k in (("k_horizontal", "k_oblique") if cubic
-                                        else ("k_nearest", "k_diagonal"))]
+    kind = scene.lattice.kind
+    own = _family_names(kind)
+    wrong = [k for k in params if k in ("k_horizontal", "k_oblique", "k_nearest",
+                                        "k_diagonal") and k not in own]
     if wrong:
-        use = "k_nearest, k_diagonal" if cubic else "k_horizontal, k_oblique"
-        raise ValueError(f"parameter(s) {wrong} do not apply to a {scene.lattice.kind} "
-                         f"lattice; use {use}")
+        use = ", ".join(own) if own else "k_bond (one constant per contact)"
+        raise ValueError(f"parameter(s) {wrong} do not apply to a {kind} lattice; use {use}")
     if "floor_stiffness" in params and not model.compliant:
         raise ValueError("parameter floor_stiffness needs [boundary] floor = 'compliant'")
     dt = jnp.float32 if model.dtype == "float32" else jnp.float64
     base = default_params(scene)
-    names = ("k_nearest", "k_diagonal") if cubic else ("k_horizontal", "k_oblique")
 
     def value(name, shape, default, *, stiffness=True):
         # one check for every parameter: a number (not a string or bool) of the right
@@ -87,7 +91,9 @@ def resolve_params(scene: Scene, params: dict | None, model: Model) -> dict:
         checked = _check.array(f"parameter {name}", v, shape=shape, nonneg=stiffness)
         return jnp.asarray(checked, dt)
 
-    kf = jnp.stack([value(n, (), base[n]) for n in names])
+    k0, k1 = scene.springs.family_constants(kind)
+    kf = jnp.stack([value(n, (), base[n]) for n in own] if own else
+                   [jnp.asarray(k0, dt), jnp.asarray(k1, dt)])
     theta = {"k_family": kf,
              "layer_factors": value("layer_factors", (model.n_layers,), base["layer_factors"])}
     if "k_bond" in params:

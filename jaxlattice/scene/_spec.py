@@ -58,7 +58,16 @@ def _physical_memory() -> int:
 
 @dataclasses.dataclass(frozen=True)
 class LatticeSpec:
-    """``[lattice]``: geometry. ``depth`` is ny for cubic lattices (default: width)."""
+    """``[lattice]``: geometry. ``depth`` is ny for cubic lattices (default: width).
+
+    ``kind = "network"``: a network from ``file`` (``format`` npz | csv | lammps-data |
+    lammps-dump, default from the extension; a relative path is relative to the scene
+    file), ``dimension`` 2 or 3, the floor by ``floor_type`` (an atom type) or
+    ``floor_below`` (a height, in d), the load on the particle with file id ``load_id``
+    (default: the one nearest the top centre), contacts from the radii within
+    ``contact_tolerance`` (d) when the file has no bonds, with ``contact_law`` constant |
+    hertz. A network has two layers: bonds touching the floor (layer 0) and the rest.
+    """
 
     kind: str = "triangular"
     width: int = 41
@@ -69,10 +78,24 @@ class LatticeSpec:
     seed: int = 0
     spacing: float = 1.0
     floppy: str = "drop"  # drop | raise: what to do with particles that are not held rigidly
+    # kind = "network"
+    file: str = ""
+    format: str = ""
+    dimension: int = 2
+    floor_type: int | None = None
+    floor_below: float | None = None
+    load_id: int | None = None
+    contact_tolerance: float = 0.0
+    contact_law: str = "constant"
 
     def __post_init__(self):
         s = "lattice"
-        _choice(s, "kind", self.kind, ("triangular", "random", "cubic"))
+        _choice(s, "kind", self.kind, ("triangular", "random", "cubic", "network"))
+        if self.kind == "network":
+            self._check_network()
+        elif self.file:
+            raise ValueError(f"[lattice] file is for kind = 'network' (got kind = "
+                             f"{self.kind!r}); set kind = 'network' or remove file")
         _int(s, "width", self.width, 1)
         _int(s, "layers", self.layers, 2)
         if self.depth is not None:
@@ -86,8 +109,30 @@ class LatticeSpec:
         _finite(s, "spacing", self.spacing, positive=True)
         _choice(s, "floppy", self.floppy, ("drop", "raise"))
 
+    def _check_network(self):
+        s = "lattice"
+        if not isinstance(self.file, str) or not self.file:
+            raise ValueError("[lattice] kind = 'network' needs file = 'PATH' (npz, csv, LAMMPS "
+                             "data or dump; see docs/network-format.md)")
+        _choice(s, "format", self.format,
+                ("", "npz", "csv", "lammps-data", "lammps-dump"))
+        _choice(s, "dimension", self.dimension, (2, 3))
+        if self.floor_type is not None and self.floor_below is not None:
+            raise ValueError("[lattice] give floor_type or floor_below, not both")
+        if self.floor_type is not None:
+            _int(s, "floor_type", self.floor_type, 0)
+        if self.floor_below is not None:
+            _finite(s, "floor_below", self.floor_below)
+        if self.load_id is not None:
+            _int(s, "load_id", self.load_id, 0)
+        _finite(s, "contact_tolerance", self.contact_tolerance, nonneg=True)
+        _choice(s, "contact_law", self.contact_law, ("constant", "hertz"))
+        object.__setattr__(self, "layers", 2)  # the floor bonds and the rest
+
     @property
     def dim(self) -> int:
+        if self.kind == "network":
+            return self.dimension
         return 3 if self.kind == "cubic" else 2
 
 
@@ -124,7 +169,9 @@ class SpringSpec:
 
     def family_constants(self, kind: str) -> tuple[float, float]:
         """(family 0, family 1) spring constants for a lattice kind."""
-        if kind == "cubic":
+        if kind == "network":  # one family of contacts: k
+            a = b = None
+        elif kind == "cubic":
             a, b = self.k_nearest, self.k_diagonal
         else:
             a, b = self.k_horizontal, self.k_oblique
@@ -278,6 +325,13 @@ class Scene:
                                  "frictionless floor with free walls (the pins that remove "
                                  "its rigid motions have no coarse counterpart); use "
                                  "walls = 'frictionless' or precondition = 'factor'")
+        if lat.kind == "network":
+            if self.boundary.walls != "free":
+                raise ValueError("[boundary] walls = 'frictionless' is not defined for a "
+                                 "network (no rows); use walls = 'free'")
+            if self.load.offset != 0:
+                raise ValueError("[load] offset is not defined for a network (no top row); "
+                                 "use offset = 0")
         need = self.n_particles * _BYTES_PER_PARTICLE[lat.dim]
         if need > _physical_memory():
             raise ValueError(f"[lattice] {self.n_particles:.3g} particles (width x layers"
@@ -299,8 +353,11 @@ class Scene:
 
     @property
     def n_particles(self) -> int:
-        """Number of lattice sites (before floppy particles are dropped)."""
+        """Number of lattice sites (before floppy particles are dropped); 0 for a network
+        (the file knows)."""
         lat = self.lattice
+        if lat.kind == "network":
+            return 0
         return lat.width * lat.layers * ((lat.depth or lat.width) if lat.kind == "cubic"
                                          else 1)
 
@@ -308,10 +365,7 @@ class Scene:
     def n_dof(self) -> int:
         """Number of degrees of freedom of the full lattice (an upper bound of the unknowns;
         no model is built)."""
-        lat = self.lattice
-        if lat.kind == "cubic":
-            return lat.width * (lat.depth or lat.width) * lat.layers * 3
-        return lat.width * lat.layers * 2
+        return self.n_particles * self.lattice.dim
 
 
 def _section(name: str, cls, values) -> Any:
@@ -342,7 +396,7 @@ def load_scene(source: str | os.PathLike | Mapping | Scene) -> Scene:
     """
     if isinstance(source, Scene):
         return source
-    name = ""
+    name, base = "", ""
     if isinstance(source, (str, os.PathLike)):
         from ._builtin import builtin_path
 
@@ -354,6 +408,7 @@ def load_scene(source: str | os.PathLike | Mapping | Scene) -> Scene:
                              f"built-in scene name")
         if os.path.exists(path):
             name = os.path.splitext(os.path.basename(path))[0]
+            base = os.path.dirname(os.path.abspath(path))
             try:
                 with open(path, "rb") as fh:
                     data = tomllib.load(fh)
@@ -377,6 +432,11 @@ def load_scene(source: str | os.PathLike | Mapping | Scene) -> Scene:
         raise ValueError(f"scene must be a path, a TOML string, a mapping or a Scene, got "
                          f"{type(source).__name__}")
     data = dict(data)
+    lat = data.get("lattice")
+    if base and isinstance(lat, Mapping) and isinstance(lat.get("file"), str) and \
+            lat["file"] and not os.path.isabs(lat["file"]):
+        # a network file named in a scene file is relative to the scene file
+        data["lattice"] = {**lat, "file": os.path.join(base, lat["file"])}
     name = str(data.pop("name", name))
     unknown = sorted(set(data) - set(_SECTIONS))
     if unknown:

@@ -1,0 +1,148 @@
+"""Networks from outside: a :class:`~jaxlattice.network.Lattice` from arrays or from a file
+(our NPZ / CSV formats, LAMMPS data and dump files; see ``docs/network-format.md``).
+
+A network is any set of particles joined by springs: the bonds of the file, or the contacts
+found from the particles' radii (``|r_ij| < R_i + R_j + tolerance``). Its springs start
+stress-free (rest length = the distance in the file), so an imported packing's DEM contact
+forces are not a prestress of the library's response: the library solves the linear (or
+full-spring) response of the contact network to the applied load. Spring constants: one
+constant ``k`` for every contact, or linearised Hertz (``k_ij`` proportional to
+``sqrt(R_eff delta_ij)``, normalised to mean ``k``), or the file's own per-bond constants.
+
+In the lattice of a network, ``row`` is 0 for floor particles and 1 for the others (so a
+network has two "layers": the bonds touching the floor, and the rest), ``site`` is the
+particle's index in the file, and ``load_site`` the loaded particle's.
+
+Example:
+  >>> import numpy as np, jaxlattice as jl
+  >>> tri = jl.triangular(5, 3)
+  >>> net = jl.network.network(tri.positions, tri.bonds, floor=tri.row == 0)
+  >>> net.kind, net.n_particles, net.n_bonds, net.layers
+  ('network', 15, 29, 2)
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+
+import numpy as np
+
+from . import _contacts, _io
+from ._lattice import Lattice
+
+__all__ = ["network", "network_from_file", "CONTACT_LAWS"]
+
+CONTACT_LAWS = ("constant", "hertz")
+
+
+def network(positions, bonds, *, floor, load=None, rest_length=None, k_bond=None,
+            source: str = "network") -> Lattice:
+    """A network lattice from arrays.
+
+    Args:
+      positions: ``(N, D)`` reference positions in d, last axis up (D = 2 or 3).
+      bonds: ``(B, 2)`` particle indices of the springs.
+      floor: ``(N,)`` bool, the particles held by the floor (row 0).
+      load: index of the loaded particle; default the one nearest the top centre.
+      rest_length: ``(B,)`` spring rest lengths; default the distances (stress-free).
+      k_bond: ``(B,)`` relative spring constants (> 0; scaled so that their mean is 1 and
+        multiplied by the scene's ``k``); default all equal.
+      source: a name for error messages.
+    """
+    pos = np.asarray(positions, np.float64)
+    if pos.ndim != 2 or pos.shape[1] not in (2, 3) or not np.all(np.isfinite(pos)):
+        raise ValueError(f"{source}: positions must be a finite (N, 2) or (N, 3) array, got "
+                         f"shape {pos.shape}")
+    N = len(pos)
+    bonds = np.asarray(bonds, np.int64).reshape(-1, 2)
+    if len(bonds) == 0:
+        raise ValueError(f"{source}: the network has no bonds (no contacts)")
+    if bonds.min() < 0 or bonds.max() >= N or np.any(bonds[:, 0] == bonds[:, 1]):
+        raise ValueError(f"{source}: bonds must join two different particles among 0..{N - 1}")
+    floor = np.asarray(floor, bool)
+    if floor.shape != (N,) or not floor.any() or floor.all():
+        raise ValueError(f"{source}: floor must mark some (not all) of the {N} particles")
+    vec = pos[bonds[:, 0]] - pos[bonds[:, 1]]
+    length = np.linalg.norm(vec, axis=1)
+    if np.any(length == 0):
+        b = bonds[np.argmax(length == 0)]
+        raise ValueError(f"{source}: bonded particles {b[0]} and {b[1]} have the same centre")
+    rest = length if rest_length is None else np.asarray(rest_length, np.float64)
+    if rest.shape != length.shape or not np.all(rest > 0):
+        raise ValueError(f"{source}: rest_length must be ({len(bonds)},) positive lengths")
+    factor = None
+    if k_bond is not None:
+        k = np.asarray(k_bond, np.float64)
+        if k.shape != length.shape or not np.all(np.isfinite(k) & (k > 0)):
+            raise ValueError(f"{source}: k_bond must be ({len(bonds)},) positive constants")
+        factor = k / k.mean()
+    if load is None:
+        load = _contacts.load_index(np.arange(N), pos, floor)
+    load = int(load)
+    if not 0 <= load < N or floor[load]:
+        raise ValueError(f"{source}: the loaded particle {load} must be a non-floor particle")
+    row = np.where(floor, 0, 1).astype(np.int32)
+    return Lattice(positions=pos, row=row, bonds=bonds.astype(np.int32),
+                   family=np.zeros(len(bonds), np.int32),
+                   bond_layer=np.minimum(row[bonds[:, 0]], row[bonds[:, 1]]).astype(np.int32),
+                   rest_length=rest, site=np.arange(N, dtype=np.int64), kind="network",
+                   shape=(N, 2), spacing=1.0, blocks=(), load_site=load, bond_factor=factor)
+
+
+def file_stamp(path: str):
+    """``(absolute path, mtime, size)`` of a network file, or a ValueError naming it."""
+    if not os.path.isfile(path):
+        raise ValueError(f"[lattice] file {path!r}: no such file")
+    st = os.stat(path)
+    return (os.path.abspath(path), st.st_mtime_ns, st.st_size)
+
+
+@functools.lru_cache(maxsize=16)
+def _read(stamp, fmt: str, dim: int) -> _io.NetworkData:
+    return _io.read_network(stamp[0], fmt or None, dim=dim)
+
+
+def read(path: str, fmt: str = "", dim: int = 2) -> _io.NetworkData:
+    """The file's :class:`NetworkData` (cached by path, modification time and size, so an
+    edited file is read again)."""
+    return _read(file_stamp(path), fmt, dim)
+
+
+def network_from_file(path: str, *, format: str = "", dim: int = 2, floor_type=None,
+                      floor_below=None, load_id=None, contact_tolerance: float = 0.0,
+                      contact_law: str = "constant") -> Lattice:
+    """A network lattice from a file (see the module docstring and
+    ``docs/network-format.md``): its bonds, or the contacts of its particles' radii; the
+    floor by atom type or height (or the file's own floor mask); the load on the particle
+    with file id ``load_id`` or the one nearest the top centre."""
+    if contact_law not in CONTACT_LAWS:
+        raise ValueError(f"[lattice] contact_law must be one of {', '.join(CONTACT_LAWS)}; "
+                         f"got {contact_law!r}")
+    data = read(path, format, dim)
+    src = data.source
+    if data.bonds is not None:
+        bonds = data.bonds
+        rest = data.rest_length
+        k = data.k_bond
+        if contact_law == "hertz":
+            raise ValueError(f"{src}: contact_law = 'hertz' needs contacts found from radii; "
+                             f"this file has bonds (use contact_law = 'constant')")
+    else:
+        if data.radii is None:
+            raise ValueError(f"{src}: no bonds and no radii: cannot find contacts")
+        bonds, delta = _contacts.find_contacts(data.positions, data.radii, contact_tolerance)
+        if not len(bonds):
+            raise ValueError(f"{src}: no contacts found (contact_tolerance = "
+                             f"{contact_tolerance})")
+        rest = None
+        k = None
+        if contact_law == "hertz":
+            r = data.radii
+            k = _contacts.contact_stiffness("hertz", delta, r[bonds[:, 0]], r[bonds[:, 1]],
+                                            1.0, dim=data.dim)
+    floor = _contacts.floor_mask(data.types, data.positions, floor_type, floor_below,
+                                 stored=data.floor)
+    load = _contacts.load_index(data.ids, data.positions, floor, load_id, radii=data.radii)
+    return network(data.positions, bonds, floor=floor, load=load, rest_length=rest, k_bond=k,
+                   source=src)
