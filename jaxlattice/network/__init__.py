@@ -6,9 +6,13 @@
   the energy needs), dropping particles without rigid support (:class:`FloppyWarning`);
 * :data:`PARAMETERS` names the spring parameters and their physical meaning;
   :func:`resolve_params` turns a user's params dict into the internal pytree;
+* :func:`network` / :func:`network_from_file` make a network from arrays or a file (NPZ,
+  CSV, LAMMPS data or dump; ``docs/network-format.md``), :func:`read_network` reads one;
 * :class:`Structure` is the hashable owner of a network's host-side sparse stiffness.
 """
 
+from ._import import CONTACT_LAWS, network, network_from_file
+from ._io import NetworkData, NetworkFormatError, read_network, write_csv, write_npz
 from ._lattice import (
            DIAGONAL,
            HORIZONTAL,
@@ -32,8 +36,10 @@ from ._params import PARAM_KEYS, PARAMETERS, default_params, resolve_params
 from ._rigidity import drop_particles, floppy_particles, mechanism_particles
 from ._stiffness import Structure, stiffness_matrix
 
-__all__ = ["DIAGONAL", "FloppyWarning", "HORIZONTAL", "Lattice", "Model", "NEAREST", "OBLIQUE",
-           "PARAMETERS", "PARAM_KEYS", "Structure", "bond_constants", "build_lattice",
-           "build_model", "cubic", "default_params", "drop_particles", "floppy_particles",
-           "mechanism_particles", "external_force", "gather_form",
-           "random_network", "resolve_params", "stiffness_matrix", "triangular"]
+__all__ = ["bond_constants", "build_lattice", "build_model", "CONTACT_LAWS", "cubic",
+           "default_params", "DIAGONAL", "drop_particles", "external_force", "floppy_particles",
+           "FloppyWarning", "gather_form", "HORIZONTAL", "Lattice", "mechanism_particles",
+           "Model", "NEAREST", "network", "network_from_file", "NetworkData",
+           "NetworkFormatError", "OBLIQUE", "PARAM_KEYS", "PARAMETERS", "random_network",
+           "read_network", "resolve_params", "stiffness_matrix", "Structure", "triangular",
+           "write_csv", "write_npz"]
