@@ -24,6 +24,7 @@ from . import (  # noqa: F401
     scene,
     solvers,
 )
+from ._cache import enable_compile_cache
 from .fields import (
     bulk_floor_profile,
     chain_lengths,
@@ -72,7 +73,8 @@ __all__ = [
     "CG", "Direct", "Equilibrium", "Factor", "FloppyWarning", "Jacobi", "JaxoptLBFGS",
     "LBFGS", "Lattice", "Multigrid", "PARAMETERS", "STATUS", "Scene", "Status",
     "UnconvergedError", "build_model", "bulk_floor_profile", "chain_lengths", "cubic",
-    "default_params", "equilibrium", "floor_map", "floor_profile", "floor_profiles",
+    "default_params", "enable_compile_cache", "equilibrium", "floor_map", "floor_profile",
+    "floor_profiles",
     "floor_reaction_z", "force_distribution", "force_statistics", "list_scenes", "load_scene",
     "random_network", "replace", "response", "response_profile", "scene_to_dict", "solve",
     "solver_for", "stress", "sweep", "triangular",

@@ -14,20 +14,13 @@ __all__ = ["main", "result_dict"]
 
 
 def _enable_compile_cache() -> None:
-    """JAX's persistent compilation cache for the CLI (``JAXLATTICE_CACHE_DIR``, 'none' to
-    switch off): a second run of the same scene skips most of the compile time."""
-    import jax
+    """The CLI uses JAX's persistent compilation cache (``JAXLATTICE_CACHE_DIR``, 'none' to
+    switch off)."""
+    from .._cache import enable_compile_cache
 
-    where = os.environ.get("JAXLATTICE_CACHE_DIR",
-                           os.path.join(os.path.expanduser("~"), ".cache", "jaxlattice", "jax"))
-    if where.lower() == "none":
-        return
-    try:
-        os.makedirs(where, exist_ok=True)
-        jax.config.update("jax_compilation_cache_dir", where)
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.2)
-    except (OSError, AttributeError):  # pragma: no cover - read-only home etc.
-        pass
+    where = os.environ.get("JAXLATTICE_CACHE_DIR")
+    if (where or "").lower() != "none":
+        enable_compile_cache(where)
 
 
 def result_dict(eq) -> dict:
@@ -56,6 +49,8 @@ def result_dict(eq) -> dict:
         "load_position": np.asarray(eq.load_position).tolist(),
         "sum_reaction_z": float(np.sum(eq.floor_reaction_z)),
         "floor": floor,
+        "particles": {"position": np.asarray(eq.positions).tolist(),
+                      "displacement": np.asarray(eq.displacement).tolist()},
         "bonds": {"i": bonds[:, 0].tolist(), "j": bonds[:, 1].tolist(),
                   "force": np.asarray(eq.bond_force).tolist(),
                   "open": np.asarray(eq.bond_open).astype(bool).tolist()},
@@ -71,6 +66,13 @@ def _summary(eq) -> str:
     R = np.asarray(eq.floor_reaction_z)
     x = np.asarray(eq.floor_x)
     top = np.argsort(-R)[:5]
+    if eq.model.dim == 3:
+        y = np.asarray(eq.floor_y)
+        where = [f"({x[i]:+.1f}, {y[i]:+.1f}): {R[i]:.5f}" for i in top]
+        head = "top floor reactions ((x, y) - load: R_z): "
+    else:
+        where = [f"{x[i]:+.1f}: {R[i]:.5f}" for i in top]
+        head = "top floor reactions (x - x_load: R_z): "
     lines = [
         f"scene       {eq.scene.name or '(unnamed)'}: {eq.scene.lattice.kind} "
         f"{'x'.join(map(str, _shape(eq.scene)))}, {eq.scene.springs.law}"
@@ -84,8 +86,7 @@ def _summary(eq) -> str:
         f"time        compile {eq.timings['compile']:.3f} s, solve {eq.timings['solve']:.4f} s",
         f"sum R_z     {R.sum():.12g} (load {eq.scene.load.force:g}, gravity "
         f"{eq.scene.load.gravity:g} per free particle)",
-        "top floor reactions (x - x_load: R_z): " +
-        ", ".join(f"{x[i]:+.1f}: {R[i]:.5f}" for i in top),
+        head + ", ".join(where),
     ]
     if eq.scene.springs.law == "one-sided":
         lines.append(f"open bonds  {int(np.sum(eq.bond_open))} of {len(eq.bonds)}")

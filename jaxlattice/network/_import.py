@@ -18,7 +18,7 @@ Example:
   >>> tri = jl.triangular(5, 3)
   >>> net = jl.network.network(tri.positions, tri.bonds, floor=tri.row == 0)
   >>> net.kind, net.n_particles, net.n_bonds, net.layers
-  ('network', 15, 29, 2)
+  ('network', 15, 30, 2)
 """
 
 from __future__ import annotations

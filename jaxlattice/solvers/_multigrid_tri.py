@@ -1,0 +1,567 @@
+r"""Geometric multigrid preconditioner for the 2D triangular lattice.
+
+The counterpart of :mod:`jaxlattice.solvers._multigrid` (simple cubic lattices) for
+``kind = "triangular"`` scenes in stencil form (every site present): an approximate inverse
+of the scaled linear (reference) stiffness ``K`` on the free dofs, applied as one symmetric
+V-cycle, for preconditioned conjugate gradients and L-BFGS.
+
+Levels. Level 0 is the scene's lattice on its ``(layers, width)`` site grid. Level l + 1 is
+the triangular lattice of twice the spacing made of the even rows: coarse row ``m`` is fine
+row ``2m`` and its site ``j`` the fine site ``i = 2j + (m mod 2)``. (Fine row ``2m`` has
+``x = i``, so coarse row ``m`` has ``x = 2 (j + (m mod 2)/2)``: the same convention, odd rows
+shifted by half a (coarse) spacing.) The coarse grid has ``(layers // 2 + 1, width // 2 + 1)``
+sites, so it covers the fine one; with an even count it reaches beyond it. Every fine site is
+then a coarse site or the midpoint of a coarse bond (each coarse triangle holds four fine
+ones), except the first site of fine rows ``2m`` with ``m`` odd, to the left of coarse row
+``m`` (which starts at ``x = 1``): it is the midpoint of the coarse sites ``x = 0`` of the
+rows above and below (the top-left corner, where there is no row above, takes the value of
+its right neighbour).
+
+Transfer: linear interpolation on the coarse triangles, ``P`` (coarse -> fine): a coarse
+site keeps its value, a midpoint gets the mean of its two coarse ends; restriction ``P^T``.
+
+Coarse operator. For a field that is linear on each coarse triangle every fine bond is half
+of a coarse bond or the midline of a coarse triangle parallel to one of its sides, so its
+extension is half that of the parallel coarse bond: the Galerkin product ``P^T K P`` is
+itself a spring network on the coarse lattice, the coarse bond ``e`` having the constant
+``k_e = sum_b k_b / 4`` over the fine bonds ``b`` that map to it (its two halves and the
+two parallel midlines of its triangles; fewer at the boundary). Each coarse level uses these
+constants, so it is exactly ``P^T K P`` away from the left boundary notches (whose three
+fine bonds per notch are carried to the nearest parallel coarse bond) and the boundary
+conditions: the same spring constant at every spacing (in 2D a lattice with the same moduli
+has the same spring constants at any spacing; the 3D module doubles them per level),
+layer factors averaged over the fine rows a coarse bond spans (horizontal bonds of coarse
+row ``m``: weights 1/4, 1/2, 1/4 on fine rows ``2m - 1, 2m, 2m + 1``; oblique bonds 1/2, 1/2
+on layers ``2m, 2m + 1``), per-bond constants (``theta["k_bond"]``) carried bond by bond.
+A compliant floor's springs are carried as ``P^T k_f`` on the floor row (the lumped Galerkin
+product: 2 ``k_f`` per coarse floor site, the floor length it stands for).
+
+Boundary conditions. A coarse dof is held where the fine dof at the same site is held (the
+floor, frictionless walls); a coarse site beyond the fine grid takes the condition of the
+nearest fine site of its row (the floor and the walls extend); a coarse dof that no free
+fine dof interpolates from is held. A frictionless floor with free walls is supported: the
+pin that removes the rigid horizontal motion is carried to each coarse level (a pin between
+two coarse floor sites pins the one to its right).
+
+Coarsening stops when a level has at most ``coarse_dofs`` degrees of freedom or fewer than 3
+rows or columns; the coarsest level is solved exactly (dense Cholesky of ``M K M + (I - M)``,
+``M`` the free-dof mask).
+
+Smoother: Chebyshev polynomial in ``D_1^{-1} K`` on ``[lower, 1]`` (degree 1 on the finest
+level, 2 on the coarser ones), ``D_1`` the l1 diagonal (row sums of ``|K|``), as in the cubic
+module: by Gershgorin ``lambda_max(D_1^{-1} K) <= 1``, no eigenvalue estimate is needed. The
+same smoother before and after the coarse correction makes the V-cycle symmetric positive
+definite.
+
+Example:
+  >>> import jaxlattice as jl
+  >>> from jaxlattice.network import build_model, resolve_params
+  >>> scene = jl.load_scene({"lattice": {"kind": "triangular", "width": 65, "layers": 24}})
+  >>> model, _ = build_model(scene)
+  >>> h = hierarchy(model, resolve_params(scene, None, model))
+  >>> [lev.grid for lev in h.levels]
+  [(24, 65), (13, 33), (7, 17)]
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..energy._springs import _free_part, _pad_config, displacement_field
+from ..network._lattice import block_layers, triangular_blocks
+
+__all__ = ["Hierarchy", "Level", "hierarchy", "vcycle", "preconditioner", "supports",
+           "coarsest_grid", "check_supported"]
+
+#: lower end of the smoother's Chebyshev interval [lower, 1] for D_1^-1 K
+_LOWER = 1.0 / 30.0
+#: most degrees of freedom of the coarsest level (solved by a dense Cholesky factorisation)
+_MAX_COARSEST = 4000
+#: degrees of the Chebyshev smoother (finest level, coarser levels)
+_DEGREE = (1, 2)
+_H = np.sqrt(3.0) / 2.0
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Level:
+    """One grid of the hierarchy: free-dof masks and inverse l1 diagonal (x and z, each
+    ``grid``-shaped), the spring constant of every stencil block (broadcastable to the
+    block) and the compliant floor's springs on the floor row ``(width,)`` (None without
+    one)."""
+
+    mask: tuple
+    dinv: tuple
+    kb: tuple
+    kf: jax.Array | None
+    grid: tuple = dataclasses.field(metadata=dict(static=True), default=())
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Hierarchy:
+    """Levels (finest first) and the Cholesky factor of the coarsest level's matrix."""
+
+    levels: tuple
+    chol: jax.Array
+    degree: tuple = dataclasses.field(metadata=dict(static=True), default=(1, 2))
+    lower: float = dataclasses.field(metadata=dict(static=True), default=_LOWER)
+
+
+# -- static structure (numpy, per grid) ------------------------------------------------------
+
+
+def _coarse_size(n: int) -> int:
+    return n // 2 + 1
+
+
+def _coarse(grid: tuple) -> tuple:
+    return tuple(_coarse_size(n) for n in grid)
+
+
+def _shape(ends: tuple) -> tuple:
+    return tuple(len(range(*t)) for t in ends)
+
+
+@functools.lru_cache(maxsize=64)
+def _block_normals(grid: tuple) -> tuple:
+    """Unit vectors (x, z) of ``r_i - r_j`` of every stencil block: per block, per component,
+    a float (the same on every row) or a ``(rows, 1)`` array (the parity-dependent oblique
+    block)."""
+    L, W = grid
+    out = []
+    for _, ea, eb in triangular_blocks(W, L):
+        ra, rb = np.arange(*ea[0]), np.arange(*eb[0])
+        dx = (ea[1][0] + (ra % 2) / 2.0) - (eb[1][0] + (rb % 2) / 2.0)
+        dz = (ra - rb) * _H
+        comps = []
+        for v in (dx, dz):
+            if len(v) == 0 or np.all(v == v[0]):
+                comps.append(float(v[0]) if len(v) else 0.0)
+            else:
+                comps.append(v.reshape(-1, 1))
+        out.append(tuple(comps))
+    return tuple(out)
+
+
+def _bond_ends(grid: tuple, fine_units: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Ends ``(B, 2)`` of every bond of the ``(layers, width)`` lattice as (row, 2x), in
+    block order; ``fine_units``: coordinates of the lattice as a coarse level (row 2m,
+    2x = 4j + 2 (m mod 2)) of the grid twice as fine."""
+    L, W = grid
+    ends = [[], []]
+    for _, ea, eb in triangular_blocks(W, L):
+        for k, e in enumerate((ea, eb)):
+            r, i = np.meshgrid(np.arange(*e[0]), np.arange(*e[1]), indexing="ij")
+            r, i = r.ravel(), i.ravel()
+            x2 = 2 * i + r % 2
+            if fine_units:
+                r, x2 = 2 * r, 2 * x2
+            ends[k].append(np.stack([r, x2], axis=1))
+    return (np.concatenate(ends[0]).reshape(-1, 2).astype(np.int64),
+            np.concatenate(ends[1]).reshape(-1, 2).astype(np.int64))
+
+
+def _is_coarse(s: np.ndarray) -> np.ndarray:
+    """Whether fine sites ``(.., 2)`` (row, 2x) are sites of the coarse lattice."""
+    r, x2 = s[..., 0], s[..., 1]
+    return (r % 2 == 0) & (x2 % 4 == 2 * ((r // 2) % 2))
+
+
+def _parent_edge(s: np.ndarray, Lc: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The two coarse ends ``(n, 2)`` (row, 2x) of which the (non-coarse) fine sites ``s``
+    are the midpoint, and whether that exists (False: the top-left corner)."""
+    r, x2 = s[:, 0], s[:, 1]
+    a, b = s.copy(), s.copy()
+    ok = np.ones(len(s), bool)
+    even = r % 2 == 0
+    # even rows: the midpoint of a coarse horizontal bond, but the first site of a coarse
+    # row that starts at x = 1 sits between the rows above and below
+    notch = even & (x2 == 0) & ((r // 2) % 2 == 1)
+    a[even, 1] -= 2
+    b[even, 1] += 2
+    a[notch] = np.stack([r[notch] - 2, 0 * r[notch]], axis=1)
+    b[notch] = np.stack([r[notch] + 2, 0 * r[notch]], axis=1)
+    ok[notch] = r[notch] + 2 <= 2 * (Lc - 1)
+    # odd rows: the midpoint of the oblique coarse bond through it
+    odd = ~even
+    i = (x2[odd] - 1) // 2
+    p = ((r[odd] - 1) // 2) % 2
+    xb = np.where(i % 2 == p, i, i + 1)
+    xa = np.where(xb == i, i + 1, i)
+    a[odd] = np.stack([r[odd] - 1, 2 * xb], axis=1)
+    b[odd] = np.stack([r[odd] + 1, 2 * xa], axis=1)
+    return a, b, ok
+
+
+def _coarse_index(s: np.ndarray, Wc: int) -> np.ndarray:
+    """Flat coarse-grid index of coarse sites given in fine (row, 2x)."""
+    m = s[:, 0] // 2
+    j = (s[:, 1] // 2 - m % 2) // 2
+    return m * Wc + j
+
+
+@functools.lru_cache(maxsize=64)
+def _prolong_map(grid: tuple) -> tuple[np.ndarray, np.ndarray]:
+    """Interpolation from the coarse grid of ``grid``: fine site ``s`` (flat) gets
+    ``(c[ia[s]] + c[ib[s]]) / 2``, coarse flat indices ``ia, ib`` (equal at coarse sites)."""
+    L, W = grid
+    Lc, Wc = _coarse(grid)
+    r, i = np.divmod(np.arange(L * W), W)
+    s = np.stack([r, 2 * i + r % 2], axis=1).astype(np.int64)
+    on = _is_coarse(s)
+    ia = np.zeros(L * W, np.int64)
+    ib = np.zeros(L * W, np.int64)
+    ia[on] = ib[on] = _coarse_index(s[on], Wc)
+    a, b, ok = _parent_edge(s[~on], Lc)
+    right = s[~on].copy()  # the corner: its right neighbour (x = 1), a coarse site
+    right[:, 1] += 2
+    ia[~on] = np.where(ok, _coarse_index(a, Wc), _coarse_index(right, Wc))
+    ib[~on] = np.where(ok, _coarse_index(b, Wc), _coarse_index(right, Wc))
+    assert ia.max() < Lc * Wc and ib.max() < Lc * Wc and min(ia.min(), ib.min()) >= 0
+    return ia, ib
+
+
+@functools.lru_cache(maxsize=64)
+def _site_map(grid: tuple) -> np.ndarray:
+    """Flat fine index of the site of every coarse site, or of the nearest fine site of its
+    row where it lies beyond the fine grid."""
+    L, W = grid
+    Lc, Wc = _coarse(grid)
+    m, j = np.divmod(np.arange(Lc * Wc), Wc)
+    r = np.minimum(2 * m, L - 1)
+    i = np.minimum(2 * j + m % 2, W - 1)
+    return r * W + i
+
+
+def _edge_keys(a: np.ndarray, b: np.ndarray, n_rows: int, n_x: int) -> np.ndarray:
+    """One integer per bond from its ends (row, 2x): (direction, lower end); -1 where an end
+    lies outside rows ``[-4, n_rows - 4)``, 2x ``[-8, n_x - 8)``."""
+    swap = (a[:, 0] > b[:, 0]) | ((a[:, 0] == b[:, 0]) & (a[:, 1] > b[:, 1]))
+    lo = np.where(swap[:, None], b, a)
+    hi = np.where(swap[:, None], a, b)
+    d = hi - lo
+    cls = np.where(d[:, 0] == 0, 0, np.where(d[:, 1] > 0, 1, 2))
+    r, x = lo[:, 0] + 4, lo[:, 1] + 8
+    inside = (r >= 0) & (r < n_rows) & (x >= 0) & (x < n_x)
+    return np.where(inside, (cls * n_rows + r) * n_x + x, -1)
+
+
+@functools.lru_cache(maxsize=64)
+def _bond_map(grid: tuple) -> tuple[np.ndarray, np.ndarray, int]:
+    """The coarse bond of each fine bond (the Galerkin product of the linear interpolation:
+    ``k_coarse = sum k_fine / 4`` over ``fine -> coarse``): ``(fine, coarse)`` indices of the
+    pairs and the number of dropped fine bonds (top-left corner)."""
+    L, W = grid
+    Lc, Wc = _coarse(grid)
+    fa, fb = _bond_ends(grid, fine_units=False)
+    ca, cb = _bond_ends((Lc, Wc), fine_units=True)
+    n_rows, n_x = 2 * Lc + 12, 4 * Wc + 24
+    ckey = _edge_keys(ca, cb, n_rows, n_x)
+    order = np.argsort(ckey)
+    ckey_sorted = ckey[order]
+
+    def lookup(a, b):
+        k = _edge_keys(a, b, n_rows, n_x)
+        pos = np.clip(np.searchsorted(ckey_sorted, k), 0, len(ckey_sorted) - 1)
+        hit = (ckey_sorted[pos] == k) & (k >= 0)
+        return np.where(hit, order[pos], -1)
+
+    step = fb - fa
+    a_on, b_on = _is_coarse(fa), _is_coarse(fb)
+    target = np.full(len(fa), -1, np.int64)
+    # a half of a coarse bond: from its coarse end, twice as long
+    t = lookup(fa, fa + 2 * step)
+    target = np.where(a_on, t, target)
+    t = lookup(fb - 2 * step, fb)
+    target = np.where(~a_on & b_on, t, target)
+    # a midline of a coarse triangle: the side opposite the common corner of its ends' edges
+    mid = ~a_on & ~b_on
+    if mid.any():
+        a1, a2, ok1 = _parent_edge(fa[mid], Lc)
+        b1, b2, ok2 = _parent_edge(fb[mid], Lc)
+        eq = lambda u, v: np.all(u == v, axis=1)
+        va = np.where((eq(a1, b1) | eq(a1, b2))[:, None], a2, a1)
+        vb = np.where((eq(b1, a1) | eq(b1, a2))[:, None], b2, b1)
+        common = eq(a1, b1) | eq(a1, b2) | eq(a2, b1) | eq(a2, b2)
+        t = np.where(ok1 & ok2 & common, lookup(va, vb), -1)
+        target[mid] = t
+    # the fine bond of a notch along the coarse row: the coarse bond from its coarse end
+    miss = (target < 0) & (a_on | b_on)
+    if miss.any():
+        end = np.where(a_on[:, None], fa, fb)
+        step_out = np.where(a_on[:, None], -step, step)
+        t = lookup(end, end + 2 * step_out)
+        target = np.where(miss, t, target)
+    keep = target >= 0
+    return np.flatnonzero(keep), target[keep], int(np.sum(~keep))
+
+
+def _bond_count(grid: tuple) -> int:
+    L, W = grid
+    return sum(int(np.prod(_shape(ea))) for _, ea, _ in triangular_blocks(W, L))
+
+
+# -- operators on one level ------------------------------------------------------------------
+
+
+def _is_zero(c) -> bool:
+    return isinstance(c, float) and c == 0.0
+
+
+def _const(c, dtype):
+    return c if isinstance(c, float) else jnp.asarray(c, dtype)
+
+
+def _apply(level: Level, U: tuple) -> tuple:
+    """``M K M U`` on one level (``U``: the x and z grid arrays)."""
+    grid = level.grid
+    L, W = grid
+    dt = U[0].dtype
+    U = [u * mk for u, mk in zip(U, level.mask, strict=True)]
+    acc = [jnp.zeros(grid, dt) for _ in U]
+    zero = jnp.zeros((), dt)
+    for (_, ea, eb), n, kb in zip(triangular_blocks(W, L), _block_normals(grid), level.kb,
+                                  strict=True):
+        if int(np.prod(_shape(ea))) == 0:
+            continue
+        sa, sb = tuple(slice(*t) for t in ea), tuple(slice(*t) for t in eb)
+        n = [_const(nc, dt) for nc in n]
+        e = sum(nc * (U[c][sa] - U[c][sb]) for c, nc in enumerate(n) if not _is_zero(nc))
+        ke = kb * e
+        pa, pb = _pad_config(ea, grid), _pad_config(eb, grid)
+        for c, nc in enumerate(n):
+            if not _is_zero(nc):
+                F = ke * nc
+                acc[c] = acc[c] + jax.lax.pad(F, zero, pa) - jax.lax.pad(F, zero, pb)
+    if level.kf is not None:  # compliant floor: springs on both components of row 0
+        acc = [a.at[0].add(level.kf * u[0]) for a, u in zip(acc, U, strict=True)]
+    return tuple(a * mk for a, mk in zip(acc, level.mask, strict=True))
+
+
+def _l1_diagonal(grid, kb, kf, mask, dtype) -> tuple:
+    """Inverse row sums of ``|K|`` (0 on held dofs): ``sum_b 2 k_b |n_c| |n|_1`` per dof."""
+    L, W = grid
+    acc = [jnp.zeros(grid, dtype) for _ in range(2)]
+    zero = jnp.zeros((), dtype)
+    for (_, ea, eb), n, k in zip(triangular_blocks(W, L), _block_normals(grid), kb,
+                                 strict=True):
+        shape = _shape(ea)
+        if int(np.prod(shape)) == 0:
+            continue
+        n1 = sum(np.abs(nc) for nc in n)
+        pa, pb = _pad_config(ea, grid), _pad_config(eb, grid)
+        for c, nc in enumerate(n):
+            if not _is_zero(nc):
+                w = jnp.broadcast_to(k * jnp.asarray(2.0 * np.abs(nc) * n1, dtype), shape)
+                acc[c] = acc[c] + jax.lax.pad(w, zero, pa) + jax.lax.pad(w, zero, pb)
+    if kf is not None:
+        acc = [a.at[0].add(kf) for a in acc]
+    return tuple(jnp.where(mk > 0, 1.0 / jnp.where(a > 0, a, 1.0), 0.0) * mk
+                 for a, mk in zip(acc, mask, strict=True))
+
+
+def _prolong_raw(c: jax.Array, fine_grid: tuple) -> jax.Array:
+    """``P c`` for one component (no masks)."""
+    ia, ib = _prolong_map(fine_grid)
+    flat = c.reshape(-1)
+    return (0.5 * (flat[ia] + flat[ib])).reshape(fine_grid)
+
+
+def _restrict_raw(f: jax.Array, fine_grid: tuple) -> jax.Array:
+    """``P^T f`` for one component (no masks)."""
+    ia, ib = _prolong_map(fine_grid)
+    cg = _coarse(fine_grid)
+    h = 0.5 * f.reshape(-1)
+    out = jnp.zeros(cg[0] * cg[1], f.dtype).at[ia].add(h).at[ib].add(h)
+    return out.reshape(cg)
+
+
+def _prolong(coarse: tuple, fine: Level) -> tuple:
+    return tuple(_prolong_raw(c, fine.grid) * mk
+                 for c, mk in zip(coarse, fine.mask, strict=True))
+
+
+def _restrict(fine_vec: tuple, fine: Level, coarse: Level) -> tuple:
+    return tuple(_restrict_raw(f * mf, fine.grid) * mc
+                 for f, mf, mc in zip(fine_vec, fine.mask, coarse.mask, strict=True))
+
+
+def _coarse_mask(mask: tuple, grid: tuple) -> tuple:
+    """Free-dof masks of the coarse level of ``grid`` (see module docstring)."""
+    L, W = grid
+    cg = _coarse(grid)
+    site = _site_map(grid)
+    out = []
+    for c, mk in enumerate(mask):
+        m = mk.reshape(-1)[site].reshape(cg)
+        if c == 0 and W >= 3:
+            # a pin (a held x between two free x of the floor row, not at a coarse site,
+            # as for a frictionless floor with free walls) holds the coarse site to its right
+            row = mk[0]
+            iso = (1.0 - row[1:W - 1:2]) * row[0:W - 2:2] * row[2:W:2]
+            m = m.at[0, 1:1 + iso.shape[0]].multiply(1.0 - iso)
+        # held where no free fine dof interpolates from it
+        reach = _restrict_raw(mk, grid)
+        out.append(jnp.where(reach > 0, m, 0.0).astype(mk.dtype))
+    return tuple(out)
+
+
+def coarsest_grid(grid: tuple, coarse_dofs: int = 600) -> tuple:
+    """The ``(layers, width)`` site grid the coarsening of ``grid`` stops at."""
+    grid = tuple(grid)
+    while int(np.prod(grid)) * 2 > coarse_dofs and min(grid) >= 3:
+        grid = _coarse(grid)
+    return grid
+
+
+def supports(scene, coarse_dofs: int = 600, max_coarsest: int = _MAX_COARSEST) -> bool:
+    """Whether this preconditioner applies to ``scene``: a triangular lattice that coarsens
+    to at most ``max_coarsest`` dofs (every boundary option is supported)."""
+    lat = scene.lattice
+    if lat.kind != "triangular":
+        return False
+    grid = coarsest_grid((lat.layers, lat.width), coarse_dofs)
+    return int(np.prod(grid)) * 2 <= max_coarsest
+
+
+def check_supported(model) -> None:
+    """Raise a ValueError unless the model is a triangular lattice in stencil form."""
+    ok = bool(model.block_vec) and model.dim == 2 and len(model.grid) == 2
+    if ok:
+        L, W = model.grid
+        ok = model.blocks == triangular_blocks(W, L)
+    if not ok:
+        raise ValueError("precondition = 'multigrid' on a 2D lattice needs a triangular "
+                         "lattice with every site present ([lattice] kind = 'triangular'); "
+                         "use precondition = 'factor' (lbfgs) or method = 'linear'")
+
+
+def hierarchy(model, theta: dict, degree: tuple = _DEGREE, coarse_dofs: int = 600,
+              lower: float = _LOWER, max_coarsest: int = _MAX_COARSEST) -> Hierarchy:
+    """The multigrid hierarchy of the scaled linear stiffness of ``model`` (a triangular
+    lattice) with spring constants ``theta`` (traceable: built inside the jitted solve);
+    ``degree``: the smoother's (finest, coarser) Chebyshev degrees, or one for all;
+    ``coarse_dofs``: coarsening stops at this many dofs; ``lower``: the lower end of the
+    smoother's interval; ``max_coarsest``: the most dofs the exact coarse solve accepts."""
+    check_supported(model)
+    dt = model.fext_base.dtype
+    N, D = model.positions.shape
+    grid = tuple(model.grid)
+    L, W = grid
+    free = jnp.zeros(N * D, dt).at[model.free_dof].set(1.0).reshape(grid + (D,))
+    mask = tuple(free[..., c] for c in range(D))
+    k = model.k_scale
+    kf = (jnp.broadcast_to(jnp.asarray(theta["floor_stiffness"] / k, dt), (W,))
+          if model.compliant else None)
+    # spring constants per block on level 0 (rows broadcast unless per bond), and flat
+    kb, flat, off = [], [], 0
+    for fam, ea, eb in triangular_blocks(W, L):
+        shape = _shape(ea)
+        m = int(np.prod(shape))
+        if "k_bond" in theta:
+            b = (theta["k_bond"][off:off + m] / k).reshape(shape)
+        else:
+            lay = block_layers(ea, eb)
+            b = (theta["k_family"][fam] / k * theta["layer_factors"][lay]).reshape(-1, 1)
+        b = b.astype(dt)
+        kb.append(b)
+        flat.append(jnp.broadcast_to(b, shape).reshape(-1))
+        off += m
+    kflat = jnp.concatenate(flat)
+    levels = []
+    while True:
+        lev = Level(mask=mask, dinv=_l1_diagonal(grid, kb, kf, mask, dt), kb=tuple(kb),
+                    kf=kf, grid=grid)
+        size = int(np.prod(grid)) * D
+        if size <= coarse_dofs or min(grid) < 3:
+            break
+        levels.append(lev)
+        cgrid = _coarse(grid)
+        mask = _coarse_mask(mask, grid)
+        src, dst, _ = _bond_map(grid)
+        kflat = jnp.zeros(_bond_count(cgrid), dt).at[dst].add(0.25 * kflat[src])
+        kb, off = [], 0
+        for _, ea, _ in triangular_blocks(cgrid[1], cgrid[0]):
+            shape = _shape(ea)
+            m = int(np.prod(shape))
+            kb.append(kflat[off:off + m].reshape(shape))
+            off += m
+        if kf is not None:
+            kf = _restrict_raw(jnp.zeros(grid, dt).at[0].set(kf), grid)[0]
+        grid = cgrid
+    if size > max_coarsest:
+        raise ValueError(f"precondition = 'multigrid': the lattice coarsens only to "
+                         f"{grid[1]} x {grid[0]} sites ({size} dofs; fewer than 3 rows or "
+                         f"columns), too many for the exact coarse solve; use precondition = "
+                         f"'factor' or method = 'linear'")
+
+    def column(e):
+        U = tuple(e.reshape(grid + (D,))[..., c] for c in range(D))
+        return jnp.stack(_apply(lev, U), axis=-1).reshape(-1)
+
+    Kc = jax.vmap(column, in_axes=1, out_axes=1)(jnp.eye(size, dtype=dt))
+    held = 1.0 - jnp.stack(lev.mask, axis=-1).reshape(-1)
+    Kc = Kc + jnp.diag(held)
+    levels.append(lev)
+    degree = (degree, degree) if isinstance(degree, int) else tuple(degree)
+    return Hierarchy(levels=tuple(levels), chol=jnp.linalg.cholesky(Kc),
+                     degree=(int(degree[0]), int(degree[1])), lower=float(lower))
+
+
+def _chebyshev(level: Level, b: tuple, x: tuple | None, degree: int, lower: float) -> tuple:
+    """``degree`` steps of Chebyshev iteration for ``K x = b`` preconditioned by ``D_1^-1``
+    on ``[lower, 1]`` (Saad, Iterative Methods, Alg. 12.1)."""
+    lo, hi = lower, 1.0
+    theta, delta = 0.5 * (hi + lo), 0.5 * (hi - lo)
+    sigma = theta / delta
+    r = b if x is None else tuple(bi - ai for bi, ai in zip(b, _apply(level, x), strict=True))
+    d = tuple(di * ri / theta for di, ri in zip(level.dinv, r, strict=True))
+    x = d if x is None else tuple(xi + di for xi, di in zip(x, d, strict=True))
+    rho = 1.0 / sigma
+    for _ in range(1, degree):
+        r = tuple(ri - ai for ri, ai in zip(r, _apply(level, d), strict=True))
+        rho_new = 1.0 / (2.0 * sigma - rho)
+        d = tuple(rho_new * rho * di + 2.0 * rho_new / delta * dv * ri
+                  for di, dv, ri in zip(d, level.dinv, r, strict=True))
+        rho = rho_new
+        x = tuple(xi + di for xi, di in zip(x, d, strict=True))
+    return x
+
+
+def vcycle(h: Hierarchy, b: tuple, level: int = 0) -> tuple:
+    """One V-cycle for ``K x = b`` from ``x = 0`` (``b``: the x and z grid arrays)."""
+    lev = h.levels[level]
+    if level == len(h.levels) - 1:
+        D = len(b)
+        v = jnp.stack(b, axis=-1).reshape(-1)
+        y = jax.scipy.linalg.cho_solve((h.chol, True), v).reshape(lev.grid + (D,))
+        return tuple(y[..., c] * mk for c, mk in enumerate(lev.mask))
+    deg = h.degree[0 if level == 0 else 1]
+    x = _chebyshev(lev, b, None, deg, h.lower)
+    r = tuple(bi - ai for bi, ai in zip(b, _apply(lev, x), strict=True))
+    coarse = h.levels[level + 1]
+    e = vcycle(h, _restrict(r, lev, coarse), level + 1)
+    x = tuple(xi + ei for xi, ei in zip(x, _prolong(e, lev), strict=True))
+    return _chebyshev(lev, b, x, deg, h.lower)
+
+
+def preconditioner(model, theta: dict, degree: tuple = _DEGREE, coarse_dofs: int = 600,
+                   lower: float = _LOWER, max_coarsest: int = _MAX_COARSEST):
+    """``r -> M r`` on the free dofs ``(n,)``: one V-cycle of :func:`hierarchy` (built once,
+    here; ``theta`` is not differentiated through). Options as for :func:`hierarchy`."""
+    theta = jax.lax.stop_gradient(theta)
+    h = hierarchy(model, theta, degree, coarse_dofs, lower, max_coarsest)
+    N, D = model.positions.shape
+
+    def apply(r):
+        G = displacement_field(r, model).reshape(model.grid + (D,))
+        y = vcycle(h, tuple(G[..., c] for c in range(D)))
+        return _free_part(jnp.stack(y, axis=-1).reshape(N, D), model)
+
+    return apply
