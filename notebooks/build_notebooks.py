@@ -81,7 +81,7 @@ b.set_xlabel("$h/d$"); b.set_ylabel("relative L2 distance"); b.legend();"""),
         md("""
 The same holds in 3D for the simple cubic lattice with equal nearest and next-nearest springs
 (macroscopically isotropic, Kittel): see `jaxlattice.paper.cubic_profiles` and
-`jaxlattice reproduce --only fig11 fig12`."""),
+`jaxlattice reproduce --only fig10 fig11`."""),
     ]
 
 

@@ -33,8 +33,8 @@ import numpy as np
 
 from .._files import atomic_open, output_dir
 
-__all__ = ["FORMATS", "export", "default_stress_grid", "stress_grid_points", "vtk_vector",
-           "vtk_tensor"]
+__all__ = ["FORMATS", "export", "check_formats", "default_stress_grid", "stress_grid_points",
+           "vtk_vector", "vtk_tensor"]
 
 FORMATS = ("vtu", "csv", "npz")
 
@@ -65,6 +65,20 @@ def _formats(formats) -> tuple[str, ...]:
         if name not in out:
             out.append(name)
     return tuple(out)
+
+
+def check_formats(formats) -> tuple[str, ...]:
+    """The export formats, validated (lower-case, duplicates removed) before any work: a
+    ValueError naming an unknown one and the allowed ones, an ImportError when ``vtu`` is
+    asked for and meshio is not installed. (The command line calls it before solving.)
+
+    >>> check_formats(["CSV", "npz", "csv"])
+    ('csv', 'npz')
+    """
+    fmts = _formats(formats)
+    if "vtu" in fmts:
+        _require_meshio()
+    return fmts
 
 
 def _check_single(eq) -> None:

@@ -10,7 +10,7 @@ load, forces per unit load, stress positive in compression; maps have equal aspe
 * :func:`floor_profile_plot` -- h^(D-1) sigma_zz on the floor against x / h, both routes,
   with continuum slabs smoothed by the same kernel (Figs. 7, 11).
 * :func:`floor_contour_plot` -- 3D floor maps of h^2 sigma_zz, several depths overlaid
-  (Fig. 12).
+  (Fig. 11).
 * :func:`force_histogram_plot` -- the distribution of |f| / <|f|>.
 """
 
@@ -308,7 +308,7 @@ def floor_contour_plot(eqs, ax=None, *, labels=None, w=1.0, levels=None, extent=
                        n=121, title=None, styles=("-", "--", ":", "-.")):
     """3D floor maps of h^2 sigma_zz(x/h, y/h) from the smeared reactions, several
     equilibria overlaid with the same contour levels (solid, dashed, ...), as the paper's
-    Fig. 12 (5 and 20 layers).  ``extent``: |x/h|, |y/h| range; ``levels``: h^2 sigma
+    Fig. 11 (5 and 20 layers).  ``extent``: |x/h|, |y/h| range; ``levels``: h^2 sigma
     values (default 0.05, 0.1, 0.2, ..., up to the largest peak)."""
     from matplotlib.lines import Line2D
 

@@ -256,7 +256,7 @@ def fig8(out, quick):
                         data={"fwhm": {r["ratio"]: r["fwhm"] for r in res}, "double": double})
 
 
-def fig11(out, quick):
+def fig10(out, quick):
     plt = pyplot()
     layers_list = [3, 5, 9] if quick else [3, 5, 9, 13]
     res = cubic_profiles(layers_list)
@@ -274,20 +274,20 @@ def fig11(out, quick):
     ax.set_xlabel(r"$x/h$ (along the $x$ axis, $y = 0$)")
     ax.set_ylabel(r"$h^2\,\sigma_{zz}$ at the floor (unit force)")
     ax.legend(fontsize=7)
-    ax.set_title("Fig. 11: simple cubic lattice, k1 = k2", loc="left", fontsize=10)
-    files = save_png_pdf(fig, out, "fig11_cubic_vs_depth")
+    ax.set_title("Fig. 10: simple cubic lattice, k1 = k2", loc="left", fontsize=10)
+    files = save_png_pdf(fig, out, "fig10_cubic_vs_depth")
     l2 = [r["l2"] for r in res]
     holds = all(b < a for a, b in zip(l2, l2[1:], strict=False))
     table = md_table([(r["layers"], f"{r['h']:.0f}", f"{r['n']}x{r['n']}", r["status"],
                   f"{r['l2']:.3f}") for r in res],
                 ["layers", "h/d", "floor", "status", "L2 (w = d) vs rough 3D slab"])
-    return FigureResult("fig11", "Simple cubic lattice against the 3D slab",
+    return FigureResult("fig10", "Simple cubic lattice against the 3D slab",
                         "As in 2D, the cubic lattice floor profile converges to the finite-slab "
                         "(rough floor) solution with increasing depth.", table, holds, files,
                         data={"l2": l2})
 
 
-def fig12(out, quick):
+def fig11(out, quick):
     import jaxlattice as jl
 
     plt = pyplot()
@@ -315,14 +315,14 @@ def fig12(out, quick):
     ax.set_xlabel(r"$x/h$")
     ax.set_ylabel(r"$y/h$")
     ax.legend(fontsize=8, loc="upper right")
-    ax.set_title(r"Fig. 12: $h^2\sigma_{zz}$ on the floor", loc="left", fontsize=10)
-    files = save_png_pdf(fig, out, "fig12_cubic_floor_map")
+    ax.set_title(r"Fig. 11: $h^2\sigma_{zz}$ on the floor", loc="left", fontsize=10)
+    files = save_png_pdf(fig, out, "fig11_cubic_floor_map")
     a, b = (amps[p] for p in pairs)
     holds = a > 3 * b
     table = md_table(rows, ["layers", "h/d", "lattice", "status",
                        "cos 4theta amplitude / mean at r = h/2"])
     table += f"\n\nRatio of the amplitudes (shallow / deep): {a / b:.1f}"
-    return FigureResult("fig12", "Cubic anisotropy of the 3D floor map",
+    return FigureResult("fig11", "Cubic anisotropy of the 3D floor map",
                         "The underlying cubic symmetry is evident for a shallow slab and washed "
                         "out for a deep one, where continuum elasticity holds (cos 4 theta "
                         "harmonic of h^2 sigma_zz on r = h/2 drops by more than 3x).", table,
@@ -368,7 +368,7 @@ def layers_fig(out, quick):
                               "fwhm_support": sup})
 
 
-FIGURES = {"fig7": fig7, "fig8": fig8, "fig11": fig11, "fig12": fig12, "layers": layers_fig}
+FIGURES = {"fig7": fig7, "fig8": fig8, "fig10": fig10, "fig11": fig11, "layers": layers_fig}
 
 
 def _register_field_figures():
@@ -377,6 +377,10 @@ def _register_field_figures():
 
     for name, fn in paper_fields.FIGURES.items():
         FIGURES.setdefault(name, fn)
+    # the paper's order: Figs. 1-11, then the extra claims
+    order = sorted(FIGURES, key=lambda n: (0, int(n[3:])) if n[3:].isdigit() else (1, n))
+    for name in order:
+        FIGURES[name] = FIGURES.pop(name)
 
 
 def reproduce(only=None, out="out/reproduce", quick=False) -> int:

@@ -455,11 +455,11 @@ def fig6(out, quick):
         data=dict(rows=rows))
 
 
-def fig10(out, quick):
+def fig9(out, quick):
     r, _, _ = one_sided_scene()
     eq = harmonic_scene()
-    files, _ = _map_figure(r, out, "fig10_stress_map",
-                           r"Fig. 10: one-sided: $h\sigma_{zz}$, $w = d$", quick)
+    files, _ = _map_figure(r, out, "fig9_stress_map",
+                           r"Fig. 9: one-sided: $h\sigma_{zz}$, $w = d$", quick)
     rows, ratios = [], {}
     for radius in (4.0, 6.0, 8.0):
         a, b = angular_ratio(r, radius), angular_ratio(eq, radius)
@@ -486,7 +486,7 @@ def fig10(out, quick):
               f"compressive sigma_zz over 0 < depth <= h/2: sqrt<x^2>/sqrt<dz^2> = "
               f"{sx1 / sz1:.3f} one-sided vs {sx0 / sz0:.3f} harmonic.")
     return FigureResult(
-        "fig10", "h sigma_zz at w = d, one-sided springs (response)",
+        "fig9", "h sigma_zz at w = d, one-sided springs (response)",
         "The one-sided stress map shows a macroscopic anisotropy, the harmonic one does not: "
         "on circles round the load sigma_zz at 30 deg from the vertical exceeds sigma_zz "
         "straight below (the stress follows the oblique lines, two maxima per row), while "
@@ -497,4 +497,4 @@ def fig10(out, quick):
 
 
 FIGURES = {"fig1": fig1, "fig2": fig2, "fig3": fig3, "fig4": fig4, "fig5": fig5,
-           "fig6": fig6, "fig10": fig10}
+           "fig6": fig6, "fig9": fig9}

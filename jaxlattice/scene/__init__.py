@@ -2,7 +2,7 @@
 solver), loaded from TOML files, TOML strings, mappings or the built-in scenes. The keys and
 their meaning are documented in ``docs/scene-format.md``."""
 
-from ._builtin import DEFAULT_SCENE, builtin_path, list_scenes
+from ._builtin import DEFAULT_SCENE, DEPRECATED, builtin_path, list_scenes
 from ._spec import (
            BoundarySpec,
            LatticeSpec,
@@ -15,6 +15,7 @@ from ._spec import (
            scene_to_dict,
 )
 
-__all__ = ["BoundarySpec", "DEFAULT_SCENE", "LatticeSpec", "LoadSpec", "Scene", "SolverSpec",
+__all__ = ["BoundarySpec", "DEFAULT_SCENE", "DEPRECATED", "LatticeSpec", "LoadSpec", "Scene",
+           "SolverSpec",
            "SpringSpec", "builtin_path", "list_scenes", "load_scene", "replace",
            "scene_to_dict"]

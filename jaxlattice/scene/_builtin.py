@@ -14,10 +14,23 @@ def _dir():
     return resources.files("jaxlattice.scene") / "builtin"
 
 
+#: earlier names of built-in scenes (the library numbered the paper's last figures one
+#: higher than the paper does) -> the paper's numbering; loading one warns
+DEPRECATED = {"paper-fig12": "paper-fig11", "paper-fig12-deep": "paper-fig11-deep"}
+
+
 def builtin_path(name: str) -> str | None:
-    """Path of the built-in scene ``name`` (without ``.toml``), or None."""
+    """Path of the built-in scene ``name`` (without ``.toml``), or None. A deprecated name
+    (:data:`DEPRECATED`) gives its new scene with a DeprecationWarning."""
     if "/" in name or name.endswith(".toml"):
         return None
+    if name in DEPRECATED:
+        import warnings
+
+        warnings.warn(f"built-in scene {name!r} is now {DEPRECATED[name]!r} (the paper's "
+                      f"figure numbers); the old name will be removed", DeprecationWarning,
+                      stacklevel=3)
+        name = DEPRECATED[name]
     path = _dir() / f"{name}.toml"
     return str(path) if path.is_file() else None
 
@@ -31,4 +44,6 @@ def list_scenes() -> dict[str, str]:
             first = text.splitlines()[0] if text else ""
             tomllib.loads(text)  # a broken built-in scene is a bug: fail loudly
             out[path.name[:-5]] = first.lstrip("# ").strip()
+    for old, new in DEPRECATED.items():
+        out[old] = f"deprecated name of {new}"
     return out

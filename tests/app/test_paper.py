@@ -31,7 +31,7 @@ def test_fig8_widths_ordered_and_double_peak():
     np.testing.assert_allclose(peaks[0], -peaks[1], atol=0.02)
 
 
-def test_fig12_cubic_harmonic_drops():
+def test_fig11_cubic_harmonic_drops():
     amps = {}
     for layers in (5, 20):
         h = layers - 1

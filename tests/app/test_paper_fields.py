@@ -1,4 +1,4 @@
-"""The paper's force-chain and stress-field claims (Figs. 1-6, 10) as numbers, on small
+"""The paper's force-chain and stress-field claims (Figs. 1-6, 9) as numbers, on small
 lattices (25 x 10), with the measures of jaxlattice.paper_fields."""
 
 import math
@@ -40,7 +40,7 @@ def test_registered_names():
     from jaxlattice.app import paper
 
     paper._register_field_figures()
-    for name in ("fig1", "fig2", "fig3", "fig4", "fig5", "fig6", "fig10"):
+    for name in ("fig1", "fig2", "fig3", "fig4", "fig5", "fig6", "fig9"):
         assert paper.FIGURES[name] is P.FIGURES[name]
 
 
@@ -97,7 +97,7 @@ def test_fig6_sigma_single_hump_forces_many_peaks(harmonic):
         assert r["f_peaks"] >= 3 and r["f_osc"] > 3
 
 
-def test_fig10_one_sided_anisotropic_harmonic_not(harmonic, one_sided):
+def test_fig9_one_sided_anisotropic_harmonic_not(harmonic, one_sided):
     r = one_sided[0]
     for radius in (4.0, 5.0):
         assert P.angular_ratio(r, radius) > 1.1

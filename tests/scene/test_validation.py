@@ -137,9 +137,18 @@ def test_cli_3d_has_floor_y(tmp_path):
 def test_every_builtin_scene_loads():
     names = jl.list_scenes()
     assert {"paper-fig1", "paper-fig2", "paper-fig5", "paper-fig7", "paper-fig8",
-            "paper-fig11", "paper-fig12", "paper-fig12-deep", "paper-layers",
+            "paper-fig10", "paper-fig11", "paper-fig11-deep", "paper-layers",
             "paper-support"} <= set(names)
+    # the earlier names of Figs. 10-11 still load, with a deprecation warning
+    from jaxlattice.scene import DEPRECATED
+
+    assert set(DEPRECATED) == {"paper-fig12", "paper-fig12-deep"} and set(DEPRECATED) <= set(names)
     for name in names:
+        if name in DEPRECATED:
+            with pytest.warns(DeprecationWarning, match=DEPRECATED[name]):
+                scene = jl.load_scene(name)
+            assert scene == jl.load_scene(DEPRECATED[name])
+            continue
         scene = jl.load_scene(name)
         assert scene.name == name
         jl.build_model(scene)
