@@ -123,12 +123,22 @@ def cmd_run(args) -> int:
         overrides["method"] = args.method
     if args.tol is not None:
         overrides["tol"] = args.tol  # validated by the scene: tol = 0 is refused, not ignored
+    from .export import check_formats, export
+
+    try:  # before the solve, so that a mistake fails fast
+        formats = check_formats(args.format) if args.format else ()
+    except ImportError as err:
+        print(f"jaxlattice: error: {err}", file=sys.stderr)
+        return 1
     output_dir(args.out)
     eq = solve(args.scene or DEFAULT_SCENE, **overrides)
     with atomic_open(os.path.join(args.out, "result.json")) as fh:
         json.dump(result_dict(eq), fh, indent=1)
     print(_summary(eq))
     files = [os.path.join(args.out, "result.json")]
+    if formats:
+        files += export(eq, args.out, formats,
+                        stress_grid=tuple(args.stress_grid) if args.stress_grid else None)
     if not args.no_figures:
         fig, ax = plt.subplots(figsize=(7.5, 3.8), constrained_layout=True)
         force_chains(eq, ax, title=f"force chains: {eq.scene.name or 'scene'}")
@@ -179,6 +189,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override [solver] method")
     r.add_argument("--tol", type=float, help="override [solver] tol")
     r.add_argument("--no-figures", action="store_true", help="write result.json only")
+    r.add_argument("--format", nargs="+", default=[], metavar="FMT",
+                   help="also export the equilibrium: vtu (ParaView: particles, bonds, stress "
+                   "grid; needs meshio), csv (bonds, floor reactions), npz (all arrays); "
+                   "see docs/export.md")
+    r.add_argument("--stress-grid", nargs="+", type=int, metavar="N",
+                   help="stress grid points per axis for vtu (nx nz or nx ny nz)")
     r.set_defaults(func=cmd_run)
     s = sub.add_parser("scenes", help="list the built-in scenes")
     s.set_defaults(func=cmd_scenes)

@@ -38,7 +38,7 @@ from ..network._params import resolve_params
 from ..scene._spec import Scene, load_scene, replace
 from ._direct import prepare
 from ._policy import solver_for
-from ._solvers import Solver
+from ._solvers import Multigrid, Solver
 from ._status import SolveInfo, Status, UnconvergedError, message, status_names
 
 __all__ = ["Equilibrium", "UnphysicalWarning", "solve", "equilibrium", "floor_reaction_z",
@@ -377,8 +377,39 @@ _COMPILED: dict = {}
 _COMPILED_KEPT = 32
 
 
+def _mesh(devices):
+    """A one-axis device mesh ("lattice") over ``devices`` ("all": the local devices, or a
+    list), or None for one device."""
+    if devices is None:
+        return None
+    devs = list(jax.devices()) if devices == "all" else list(devices)
+    if not devs or not all(isinstance(d, jax.Device) for d in devs):
+        raise ValueError(f"devices must be 'all' or a list of jax devices, got {devices!r}")
+    if len(devs) == 1:
+        return None
+    from jax.sharding import Mesh
+
+    return Mesh(np.asarray(devs), ("lattice",))
+
+
+def _shardings(tree, mesh):
+    """Shard every array of ``tree`` along its first axis over the mesh where it divides
+    evenly (particles, bonds, degrees of freedom), replicate the rest; XLA's SPMD
+    partitioner then splits the computation (halo exchanges for the stencil's shifted
+    slices, all-reduces for the solvers' dot products)."""
+    from jax.sharding import NamedSharding, PartitionSpec
+
+    n = mesh.devices.size
+
+    def one(a):
+        split = np.ndim(a) >= 1 and np.shape(a)[0] >= 8 * n and np.shape(a)[0] % n == 0
+        return NamedSharding(mesh, PartitionSpec("lattice") if split else PartitionSpec())
+
+    return jax.tree.map(one, tree)
+
+
 def solve(scene, params: dict | None = None, *, solver: Solver | None = None,
-          throw: bool = False, **overrides) -> Equilibrium:
+          throw: bool = False, devices=None, **overrides) -> Equilibrium:
     """Solve a scene: compile once (timed), run (timed), return the :class:`Equilibrium`.
 
     ``solver``: a solver object (:mod:`jaxlattice.solvers`), or None for the scene's
@@ -386,6 +417,12 @@ def solve(scene, params: dict | None = None, *, solver: Solver | None = None,
     (scene, solver, parameter shapes): every solver option is part of that key.
     ``throw``: raise :class:`UnconvergedError` (with the status's message) unless the solve
     converged; by default the status is returned in the result (``eq.status``).
+    ``devices``: ``"all"`` or a list of devices to split the one lattice over (its arrays
+    sharded along particles and bonds, the computation partitioned by XLA); the solver must
+    be pure JAX (``cg``, ``lbfgs`` without ``factor``): ``auto`` then picks CG (with the
+    multigrid preconditioner where it applies) instead of the host's direct solve. Several
+    hosts: start JAX's distributed runtime first (``jax.distributed.initialize``) and pass
+    ``devices=jax.devices()`` (see ``docs/scale.md``).
 
     Example:
       >>> import jaxlattice as jl
@@ -393,16 +430,33 @@ def solve(scene, params: dict | None = None, *, solver: Solver | None = None,
       >>> eq.status, eq.floor_x.shape
       ('converged', (41,))
     """
+    mesh = _mesh(devices)
+    explicit = solver is not None
     scene, solver = resolve_solver(scene, solver, **overrides)
+    if mesh is not None and (solver.uses_host or not solver.implicit):
+        if explicit or scene.solver.method != "auto":
+            raise ValueError(f"{type(solver).__name__} runs on the host and cannot be split over "
+                             f"devices; use method = 'cg' or 'lbfgs' (without precondition = "
+                             f"'factor') with devices=")
+        solver = solver_for(replace(scene, solver={"method": "cg"}))
+        if scene.lattice.kind == "cubic" and Multigrid().supports(scene):
+            solver = dataclasses.replace(solver, precondition=Multigrid())
     model, _ = build_model(scene)
     theta = resolve_params(scene, params, model)
     key = (scene, solver, jax.tree_util.tree_structure(theta),
-           tuple(np.shape(v) for v in jax.tree_util.tree_leaves(theta)))
+           tuple(np.shape(v) for v in jax.tree_util.tree_leaves(theta)),
+           None if mesh is None else tuple(d.id for d in mesh.devices.flat))
     t0 = time.perf_counter()
     if key not in _COMPILED:
-        compiled = jax.jit(_entry(scene, solver)).lower(model, theta).compile()
-        # the model goes to the device once, not with every call
-        _COMPILED[key] = (compiled, jax.device_put(model))
+        if mesh is None:
+            compiled = jax.jit(_entry(scene, solver)).lower(model, theta).compile()
+            # the model goes to the device once, not with every call
+            _COMPILED[key] = (compiled, jax.device_put(model))
+        else:
+            ms, ts = _shardings(model, mesh), _shardings(theta, mesh)
+            fn = jax.jit(_entry(scene, solver), in_shardings=(ms, ts))
+            _COMPILED[key] = (fn.lower(model, theta).compile(), jax.device_put(model, ms))
+            theta = jax.device_put(theta, ts)
         if solver.uses_host:
             # the per-lattice part of the host solve (pattern, ordering) belongs to set-up
             prepare(model, theta, solver.direct_backend)
@@ -410,6 +464,8 @@ def solve(scene, params: dict | None = None, *, solver: Solver | None = None,
             _COMPILED.pop(next(iter(_COMPILED)))
     t1 = time.perf_counter()
     compiled, device_model = _COMPILED[key]
+    if mesh is not None:
+        theta = jax.device_put(theta, _shardings(theta, mesh))
     fields = compiled(device_model, theta)
     jax.block_until_ready(fields)
     t2 = time.perf_counter()

@@ -1,0 +1,71 @@
+"""One lattice split over several devices (``jl.solve(scene, devices=...)``): the same
+answer as one device, on 4 CPU host devices forced in a fresh subprocess (the device count
+is fixed when JAX starts)."""
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+SCRIPT = r"""
+import json, os
+os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=4"
+import jax, numpy as np, jaxlattice as jl
+assert len(jax.devices()) == 4
+out = {}
+cases = {
+    "2d cg": ({"lattice": {"width": 41, "layers": 16}}, {"method": "cg", "tol": 1e-12}),
+    "2d lbfgs full": ({"lattice": {"width": 32, "layers": 8}, "springs": {"linear": False},
+                      "load": {"force": 1e-3}}, {"method": "lbfgs", "tol": 1e-10}),
+    "3d cg multigrid": ({"lattice": {"kind": "cubic", "width": 16, "layers": 8}},
+                        {"method": "cg", "precondition": "multigrid", "tol": 1e-12}),
+}
+for name, (scene, solver) in cases.items():
+    one = jl.solve(scene, **solver)
+    res = {}
+    for n in (2, 4):
+        many = jl.solve(scene, devices=jax.devices()[:n], **solver)
+        res[n] = [many.status, float(np.max(np.abs(np.asarray(many.floor_reaction_z)
+                                                   - np.asarray(one.floor_reaction_z))))]
+    out[name] = {"status": one.status, "many": res}
+# auto on a linear scene: the host's direct solve is replaced by CG; the answer is the same
+ref = jl.solve({"lattice": {"width": 21, "layers": 8}})
+auto = jl.solve({"lattice": {"width": 21, "layers": 8}}, devices="all", tol=1e-12)
+out["auto"] = [type(auto.solver).__name__, auto.status,
+               float(np.max(np.abs(np.asarray(auto.floor_reaction_z)
+                                   - np.asarray(ref.floor_reaction_z))))]
+try:
+    jl.solve({"lattice": {"width": 21, "layers": 8}}, devices="all", method="linear")
+    out["refused"] = ""
+except ValueError as err:
+    out["refused"] = str(err)
+print(json.dumps(out))
+"""
+
+
+@pytest.fixture(scope="module")
+def sharded():
+    env = {**os.environ, "JAX_PLATFORMS": "cpu"}
+    env.pop("XLA_FLAGS", None)
+    run = subprocess.run([sys.executable, "-c", SCRIPT], capture_output=True, text=True,
+                         env=env, timeout=900)
+    assert run.returncode == 0, run.stderr[-3000:]
+    return json.loads(run.stdout.strip().splitlines()[-1])
+
+
+@pytest.mark.parametrize("case", ["2d cg", "2d lbfgs full", "3d cg multigrid"])
+def test_sharded_solve_equals_one_device(sharded, case):
+    r = sharded[case]
+    assert r["status"] == "converged"
+    for n in ("2", "4"):
+        status, diff = r["many"][n]
+        assert status == "converged"
+        assert diff < 1e-10, (case, n, diff)
+
+
+def test_auto_becomes_pure_jax_and_the_host_solve_is_refused(sharded):
+    name, status, diff = sharded["auto"]
+    assert name == "CG" and status == "converged" and diff < 1e-10
+    assert "cannot be split over devices" in sharded["refused"]
