@@ -198,6 +198,9 @@ def _quality(chi2, dof, scaled, phys, sig, C, th, model, curves):
             notes.append(f"amplitude = {a:.3g} +- {s:.2g} is consistent with 0: the data show "
                          f"no significant response, so the elastic parameters are not "
                          f"determined by them")
+    note = _discreteness(model, th, curves)
+    if note:
+        notes.append(note)
     lo, hi = PARAMETER_RANGE
     for key in ("k_ratio", "layer_factors"):
         if key not in phys:
@@ -213,6 +216,34 @@ def _quality(chi2, dof, scaled, phys, sig, C, th, model, curves):
             s[out] = np.nan
             sig[key] = jnp.asarray(s.reshape(np.shape(phys[key])))
     return notes, sig, scaling
+
+
+def _discreteness(model, th, curves) -> str:
+    """The continuum forward's model error: at the fitted parameters, the triangular lattice
+    of the same K2/K1 and thickness against the continuum, in units of the data's errors.
+    When the two differ by more than the noise (chi2 between them above the points' number)
+    the continuum's K2/K1 is an effective value, not a lattice's spring ratio: say so."""
+    if model.forward != "continuum" or model.kind != "anisotropy" or any(
+            c.dim != 2 for c in curves):
+        return ""
+    lattice = dataclasses.replace(model, forward="lattice", nuisance=tuple(
+        n for n in model.nuisance if n != "thickness_offset"))
+    th_l = {k: v for k, v in th.items() if k != "thickness_offset"}
+    try:
+        diff = [np.asarray(fm.predict(model, th, c)) - np.asarray(fm.predict(lattice, th_l, c))
+                for c in curves]
+    except ValueError:  # no lattice for these curves (e.g. too thin): nothing to compare
+        return ""
+    d2 = float(sum(np.sum((d / np.asarray(c.error)) ** 2) for d, c in zip(diff, curves,
+                                                                           strict=True)))
+    n = sum(c.n for c in curves)
+    if not d2 > n:
+        return ""
+    hs = ", ".join(f"{c.h:.3g}" for c in curves)
+    return (f"model error: at these thicknesses (h = {hs} d) a triangular lattice with the "
+            f"fitted K2/K1 differs from the continuum by chi2 = {d2:.3g} over {n} points (more "
+            f"than the noise): the continuum's K2/K1 is an effective value, biased against a "
+            f"lattice's spring ratio; fit with forward = 'lattice' for the lattice's constants")
 
 
 def gauss_newton(th: dict, model: fm.FitModel, curves, *, scale: float = 1.0, jac=None):

@@ -33,8 +33,12 @@ with P the compressive floor stress per unit force of the forward model:
   width w. Fast (milliseconds per profile), the right first step for thick layers.
 * ``forward="lattice"``: the floor reactions of the lattice, ``jaxlattice.floor_reaction_z
   (scene, params)`` (implicit differentiation; the exact sparse "linear" solver for linear
-  scenes), smeared with :func:`jaxlattice.profiles.smear_reactions` of width w (w = 0 data:
-  ``lattice_w``, default 1 d, since discrete reactions need a kernel). The scene of each
+  scenes), smeared with :func:`jaxlattice.fields.smear_reactions` of the curve's width w.
+  Point-value data (w = 0: e.g. the floor reactions of a simulation, per site) are compared
+  with the lattice's own point values: in 2D the reaction of each floor site divided by the
+  site spacing, linearly interpolated between sites (exact at the sites); in 3D, and when
+  ``lattice_w`` is given, both are instead compared after smearing the lattice's reactions
+  with ``lattice_w`` (3D default 1 d). The scene of each
   curve is the template scene with ``layers = round(h / dz) + 1`` (dz = sqrt(3)/2 d for
   triangular rows, d for cubic layers). When h is not a lattice height, h_L = (layers - 1)
   dz, the lattice profile is rescaled to h: ``sigma(x) = s^p sigma_L(x s)``, s = h_L / h
@@ -113,7 +117,9 @@ class FitModel:
         floor, of which this is a copy).
       scene: template scene of the lattice forward (also the base moduli K1, K2 of the
         layered continuum), or None (default: :func:`default_scene`).
-      lattice_w: lattice smoothing width (d) for curves with point values (w = 0).
+      lattice_w: lattice smoothing width (d) for curves with point values (w = 0), or
+        None (default): the lattice's own point values in 2D (reaction per site spacing),
+        1 d in 3D.
     """
 
     kind: str = "anisotropy"
@@ -124,7 +130,7 @@ class FitModel:
     fixed: tuple = ()
     floor: str = "rough"
     scene: Scene | None = None
-    lattice_w: float = 1.0
+    lattice_w: float | None = None
 
     @property
     def normalised(self) -> bool:
@@ -148,7 +154,7 @@ def default_scene(width: int = 41, floor: str = "rough") -> Scene:
 def make_model(kind: str = "anisotropy", forward: str = "continuum", *, scene=None,
                n_groups: int | None = None, smoothness: float = 0.0,
                nuisance=("amplitude", "shift"), fixed: dict | None = None,
-               floor: str | None = None, lattice_w: float = 1.0) -> FitModel:
+               floor: str | None = None, lattice_w: float | None = None) -> FitModel:
     """A validated :class:`FitModel`.
 
     Args:
@@ -165,7 +171,8 @@ def make_model(kind: str = "anisotropy", forward: str = "continuum", *, scene=No
         ``{"thickness_offset": 0.27}``.
       floor: ``"rough"`` | ``"frictionless"`` for the continuum; default the scene's floor
         (or rough). Must match the scene's floor when both are given.
-      lattice_w: smoothing width (d, > 0) of the lattice reactions for point-value curves.
+      lattice_w: smoothing width (d, > 0) of the lattice reactions for point-value curves,
+        or None: the lattice's point values (2D; 1 d in 3D).
     """
     if kind not in KINDS:
         raise ValueError(f"model must be one of {', '.join(KINDS)}; got {kind!r}")
@@ -226,12 +233,13 @@ def make_model(kind: str = "anisotropy", forward: str = "continuum", *, scene=No
         if scene is not None and scene.lattice.kind == "random" and kind == "anisotropy":
             raise ValueError("the anisotropy model needs a regular lattice (triangular or "
                              "cubic) whose two spring families are K1 and K2")
-    if not (math.isfinite(lattice_w) and lattice_w > 0):
-        raise ValueError(f"lattice_w must be > 0 (d); got {lattice_w}")
+    if lattice_w is not None and not (math.isfinite(lattice_w) and lattice_w > 0):
+        raise ValueError(f"lattice_w must be > 0 (d) or None; got {lattice_w}")
     return FitModel(kind=kind, forward=forward, n_groups=n_groups, smoothness=float(smoothness),
                     nuisance=nuisance, fixed=tuple(sorted((k, float(v)) for k, v in
                                                           fixed.items())),
-                    floor=floor, scene=scene, lattice_w=float(lattice_w))
+                    floor=floor, scene=scene,
+                    lattice_w=None if lattice_w is None else float(lattice_w))
 
 
 # -- parameters --------------------------------------------------------------------------------
@@ -411,8 +419,14 @@ def _lattice_profile(model: FitModel, phys: dict, curve: MeasuredCurve, x) -> ja
         R = R - floor_reaction_z(_unloaded(scene), params)
     R = R / scene.load.force  # per unit applied force
     s = h_l / curve.h
-    w = curve.w * s if curve.w > 0 else model.lattice_w
     xs = (jnp.asarray(x) - phys["shift"]) * s
+    if curve.w == 0 and model.lattice_w is None and curve.dim == 2:
+        # point values: the reaction of each floor site per site spacing, linear in between
+        order = np.argsort(floor_pos)
+        xf = np.asarray(floor_pos)[order]
+        spacing = float(np.median(np.diff(xf)))
+        return s * jnp.interp(xs, jnp.asarray(xf), R[order] / spacing, left=0.0, right=0.0)
+    w = curve.w * s if curve.w > 0 else (model.lattice_w or 1.0)
     pts = xs if curve.dim == 2 else jnp.stack([xs, jnp.zeros_like(xs)], -1)
     return s ** (curve.dim - 1) * smear_reactions(floor_pos, R, pts, w)
 

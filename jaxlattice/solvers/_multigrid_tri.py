@@ -38,10 +38,13 @@ product: 2 ``k_f`` per coarse floor site, the floor length it stands for).
 
 Boundary conditions. A coarse dof is held where the fine dof at the same site is held (the
 floor, frictionless walls); a coarse site beyond the fine grid takes the condition of the
-nearest fine site of its row (the floor and the walls extend); a coarse dof that no free
-fine dof interpolates from is held. A frictionless floor with free walls is supported: the
-pin that removes the rigid horizontal motion is carried to each coarse level (a pin between
-two coarse floor sites pins the one to its right).
+nearest fine site of its row (the floor and the walls extend), and the first site of a
+coarse row that starts at ``x = 1`` that of the fine site ``x = 0`` to its left (so that
+the coarse lattice has its own frictionless walls: this brings the condition number of
+``M K`` on a 33 x 12 lattice with frictionless floor and walls from 8.0 to 3.6); a coarse
+dof that no free fine dof interpolates from is held. A frictionless floor with free walls
+is supported: the pin that removes the rigid horizontal motion is carried to each coarse
+level (a pin between two coarse floor sites pins the one to its right).
 
 Coarsening stops when a level has at most ``coarse_dofs`` degrees of freedom or fewer than 3
 rows or columns; the coarsest level is solved exactly (dense Cholesky of ``M K M + (I - M)``,
@@ -406,6 +409,10 @@ def _coarse_mask(mask: tuple, grid: tuple) -> tuple:
             row = mk[0]
             iso = (1.0 - row[1:W - 1:2]) * row[0:W - 2:2] * row[2:W:2]
             m = m.at[0, 1:1 + iso.shape[0]].multiply(1.0 - iso)
+        # the first site of a coarse row that starts at x = 1 also stands for the fine site
+        # x = 0 to its left: held where that one is (a frictionless wall)
+        left = mk[2::4, 0]
+        m = m.at[1:1 + 2 * left.shape[0]:2, 0].multiply(left)
         # held where no free fine dof interpolates from it
         reach = _restrict_raw(mk, grid)
         out.append(jnp.where(reach > 0, m, 0.0).astype(mk.dtype))
