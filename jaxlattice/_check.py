@@ -104,6 +104,11 @@ def array(name: str, value, *, shape: tuple | None = None, positive: bool = Fals
             isinstance(v, str) for v in np.ravel(np.asarray(value, dtype=object)))):
         raise ValueError(f"{name} must be numbers, got {value!r}")
     traced = is_traced(value)
+    if not traced and (isinstance(value, (bool, np.bool_)) or (
+            isinstance(value, (list, tuple)) and any(
+                isinstance(v, (bool, np.bool_)) for v in np.ravel(np.asarray(value,
+                                                                           dtype=object))))):
+        raise ValueError(f"{name} must be numbers, got {value!r} (a bool)")
     if not traced:
         try:
             arr = np.asarray(value, dtype=float if dtype is None else dtype)
@@ -125,10 +130,11 @@ def array(name: str, value, *, shape: tuple | None = None, positive: bool = Fals
         return value
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} must be finite, got {arr.tolist() if arr.size < 20 else arr}")
+    got = f"{float(arr):g}" if arr.ndim == 0 else f"min {arr.min():g}"
     if positive and np.any(arr <= 0):
-        raise ValueError(f"{name} must be > 0, got min {arr.min():g}")
+        raise ValueError(f"{name} must be > 0, got {got}")
     if nonneg and np.any(arr < 0):
-        raise ValueError(f"{name} must be >= 0, got min {arr.min():g}")
+        raise ValueError(f"{name} must be >= 0, got {got}")
     return arr
 
 

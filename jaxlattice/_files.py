@@ -9,7 +9,7 @@ import contextlib
 import os
 import tempfile
 
-__all__ = ["atomic_open", "output_dir"]
+__all__ = ["atomic_open", "output_dir", "check_output_dir"]
 
 
 @contextlib.contextmanager
@@ -43,6 +43,22 @@ def atomic_open(path: str | os.PathLike, mode: str = "w", **kwargs):
         raise
 
 
+def check_output_dir(path: str | os.PathLike, option: str = "--out") -> str:
+    """Check, without creating anything, that ``path`` can become the output folder: not an
+    existing file, and the folder (or its nearest existing parent) writable; a ValueError
+    naming ``option`` otherwise. For long jobs: fail before the work, write after."""
+    path = os.fspath(path)
+    if os.path.exists(path) and not os.path.isdir(path):
+        raise ValueError(f"{option} {path!r} exists and is a file, not a folder; give a folder "
+                         f"name")
+    probe = os.path.abspath(path)
+    while not os.path.exists(probe):
+        probe = os.path.dirname(probe)
+    if not os.access(probe, os.W_OK | os.X_OK):
+        raise ValueError(f"{option} {path!r}: cannot write into {probe!r}")
+    return path
+
+
 def output_dir(path: str | os.PathLike, option: str = "--out") -> str:
     """Create the output folder ``path`` (and its parents) if needed; a ValueError naming
     ``option`` if it exists as a file or cannot be created."""
@@ -54,4 +70,10 @@ def output_dir(path: str | os.PathLike, option: str = "--out") -> str:
         os.makedirs(path, exist_ok=True)
     except OSError as err:
         raise ValueError(f"{option} {path!r}: cannot create the folder ({err})") from None
+    try:  # an existing folder we cannot write into: say so now, not after the work
+        fd, probe = tempfile.mkstemp(prefix=".write-test.", dir=path)
+        os.close(fd)
+        os.remove(probe)
+    except OSError as err:
+        raise ValueError(f"{option} {path!r}: cannot write into the folder ({err})") from None
     return path

@@ -230,7 +230,7 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except ValueError as err:
+    except (ValueError, OSError) as err:  # bad input, or a file that cannot be written
         print(f"jaxlattice: error: {err}", file=sys.stderr)
         return 1
 

@@ -32,7 +32,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._files import atomic_open, output_dir
+from .._files import atomic_open, check_output_dir, output_dir
 from ..fitting import models as fm
 from ..fitting.data import dimensionless, load_curves
 from ..fitting.fit import FitResult, fit
@@ -211,6 +211,7 @@ def run_fit(args) -> int:
     ``ValueError`` (the CLI prints it and exits with 1).
     """
     curves = load_curves(args.data)
+    check_output_dir(args.out)  # before the fit: a bad --out fails fast
     nuisance = _parse_nuisance(getattr(args, "nuisance", None))
     if nuisance is None:
         nuisance = default_nuisance(args.forward, curves)

@@ -31,6 +31,9 @@ def check_positive(name: str, value, *, allow_zero: bool = False, what: str = ""
     """Raise ValueError naming ``name`` unless ``value`` (if concrete) is positive and finite."""
     if value is None or not is_concrete(value):
         return
+    if isinstance(value, (str, bool)) or (isinstance(value, (list, tuple)) and any(
+            isinstance(v, (str, bool)) for v in np.ravel(np.asarray(value, dtype=object)))):
+        raise ValueError(f"{name} must be a number, got {value!r}")
     arr = np.asarray(value, dtype=float)
     bad = ~np.isfinite(arr) | ((arr < 0) if allow_zero else (arr <= 0))
     if np.any(bad):

@@ -218,6 +218,8 @@ def isotropic(nu=None, E=1.0, *, lam=None, mu=None) -> Moduli:
     if nu is not None:
         if lam is not None or mu is not None:
             raise ValueError("isotropic: give either nu (and E) or lam and mu, not both")
+        if isinstance(nu, (str, bool)):
+            raise ValueError(f"isotropic: nu must be a number, got {nu!r}")
         if is_concrete(nu):
             nv = np.asarray(nu, dtype=float)
             if not np.all((nv > -1.0) & (nv < 0.5)):

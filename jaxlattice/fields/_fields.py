@@ -74,6 +74,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.scipy.special import erf
 
+from .. import _check
 from ._coarse_grain import DEFAULT_CUTOFF, BondCells, bond_cells, stress_from_bonds
 from ._profiles import floor_profile
 
@@ -252,6 +253,8 @@ def stress(eq, points, w=1.0, cutoff=DEFAULT_CUTOFF, *, cells: BondCells | None 
       with respect to the bond forces (so, through :func:`jaxlattice.equilibrium`, the
       spring parameters) and the positions (full sum when positions are traced).
     """
+    if _is_concrete(w):
+        w = float(_check.array("w (kernel width)", w, shape=(), positive=True))
     r_i, r_j, f_ij = eq.bond_geometry()
     if cutoff is not None and cells is None:
         traced_w = not _is_concrete(w)

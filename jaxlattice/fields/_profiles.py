@@ -14,9 +14,13 @@ loaded profile minus the unloaded one (:func:`response_profile`).
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+from .. import _check
 
 __all__ = ["smear_reactions", "floor_profile", "response_profile"]
 
@@ -34,9 +38,12 @@ def smear_reactions(floor_pos, reaction_z, x, w: float = 1.0) -> jax.Array:
       ``(..., n)`` compressive floor stress (force per length in 2D, per area in 3D).
     """
     floor_pos = jnp.asarray(floor_pos)
-    x = jnp.asarray(x)
-    if isinstance(w, (int, float)) and not w > 0:
-        raise ValueError(f"w (kernel width) must be > 0, got {w}")
+    x = jnp.asarray(x if _check.is_traced(x) else _check.array("x", x))
+    bad_w = 1.0
+    if _check.is_traced(w):  # a traced width cannot be refused: NaN unless it is positive
+        bad_w = jnp.where(_check.valid(w, positive=True), 1.0, jnp.nan)
+    else:
+        w = float(_check.array("w (kernel width)", w, shape=(), positive=True))
     if floor_pos.ndim == 1:
         if x.ndim != 1:
             raise ValueError(f"x must have shape (n,) for a 2D floor, got {x.shape}")
@@ -47,19 +54,24 @@ def smear_reactions(floor_pos, reaction_z, x, w: float = 1.0) -> jax.Array:
             raise ValueError(f"x must have shape (n, 2) for a 3D floor, got {x.shape}")
         d2 = jnp.sum((x[:, None, :] - floor_pos[None, :, :]) ** 2, axis=-1)
         phi = jnp.exp(-d2 / w**2) / (jnp.pi * w**2)
-    return jnp.einsum("...f,nf->...n", jnp.asarray(reaction_z), phi)
+    return jnp.einsum("...f,nf->...n", jnp.asarray(reaction_z), phi) * bad_w
 
 
 def _floor_pos(eq):
-    if eq.model.dim == 3:
-        return jnp.stack([eq.floor_x, eq.floor_y], axis=-1)
-    return eq.floor_x
+    """Floor positions relative to the load, ``(Nf,)`` or ``(Nf, 2)``; for a batched result
+    (:func:`jaxlattice.sweep`: one lattice, many parameters) those of its first entry."""
+    batch = np.ndim(eq.status_code)
+    if batch:  # every entry has the same lattice: the first one's model
+        first = jax.tree.map(lambda a: a[(0,) * batch], eq.model)
+        eq = dataclasses.replace(eq, model=first)
+    return jnp.stack([eq.floor_x, eq.floor_y], axis=-1) if eq.model.dim == 3 else eq.floor_x
 
 
 def floor_profile(eq, x, w: float = 1.0) -> jax.Array:
     """Compressive floor stress of an equilibrium at floor positions ``x`` relative to the
     load (``(n,)`` in 2D, ``(n, 2)`` in 3D), from the smeared floor reactions; see module
     docstring. Differentiable with respect to the reactions (and so the spring parameters).
+    A batched result (:func:`jaxlattice.sweep`) gives ``(batch..., n)``.
 
     Example:
       >>> import numpy as np, jaxlattice as jl

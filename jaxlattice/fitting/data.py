@@ -452,7 +452,7 @@ def load_curves(path: str | os.PathLike) -> tuple[MeasuredCurve, ...]:
         if "/" not in p and shipped.is_file():
             p = str(shipped)
         else:
-            raise ValueError(f"data file {path!r} not found (shipped examples: "
+            raise ValueError(f"data file {os.fspath(path)!r} not found (shipped examples: "
                              f"{', '.join(shipped_curves())})")
     with open(p, encoding="utf-8-sig") as fh:  # a UTF-8 BOM is not part of the header
         return parse_curves(fh.read(), name=p)

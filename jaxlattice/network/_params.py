@@ -12,6 +12,8 @@ bond families of :mod:`jaxlattice.network._lattice` (``HORIZONTAL``/``NEAREST`` 
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import jax.numpy as jnp
 import numpy as np
 
@@ -67,6 +69,9 @@ def resolve_params(scene: Scene, params: dict | None, model: Model) -> dict:
     finite; traced values are checked inside the solve (an invalid one gives NaN results
     with status ``invalid``).
     """
+    if params is not None and not isinstance(params, Mapping):
+        raise ValueError(f"params must be a dict of spring parameters (e.g. {{'k_oblique': "
+                         f"2.0}}; keys: {', '.join(PARAM_KEYS)}), got {params!r}")
     params = dict(params or {})
     unknown = sorted(set(params) - set(PARAM_KEYS))
     if unknown:
@@ -100,6 +105,10 @@ def resolve_params(scene: Scene, params: dict | None, model: Model) -> dict:
         theta["k_bond"] = value("k_bond", tuple(model.bond_i.shape), None)
     if "load_offset" in params:
         theta["load_offset"] = value("load_offset", (), None, stiffness=False)
+        if not _check.is_traced(params["load_offset"]) and abs(float(
+                theta["load_offset"])) > 1.0:
+            raise ValueError(f"parameter load_offset must be within [-1, 1] (d), got "
+                             f"{float(theta['load_offset']):g}")
     if model.compliant:
         theta["floor_stiffness"] = value("floor_stiffness", (),
                                          scene.boundary.floor_stiffness)

@@ -116,6 +116,7 @@ class LatticeSpec:
                              "data or dump; see docs/network-format.md)")
         _choice(s, "format", self.format,
                 ("", "npz", "csv", "lammps-data", "lammps-dump"))
+        _int(s, "dimension", self.dimension, 2)
         _choice(s, "dimension", self.dimension, (2, 3))
         if self.floor_type is not None and self.floor_below is not None:
             raise ValueError("[lattice] give floor_type or floor_below, not both")
@@ -380,6 +381,9 @@ def _section(name: str, cls, values) -> Any:
                          f"{', '.join(sorted(fields))}")
     values = dict(values)
     for key in ("layer_factors", "direction"):
+        if key == "layer_factors" and key in values and values[key] is None:
+            raise ValueError(f"[{name}] layer_factors must be a list of numbers (one per "
+                             f"layer), got None; leave the key out for all 1")
         if key in values and values[key] is not None:
             v = values[key]
             if not isinstance(v, (list, tuple)):
@@ -437,7 +441,9 @@ def load_scene(source: str | os.PathLike | Mapping | Scene) -> Scene:
             lat["file"] and not os.path.isabs(lat["file"]):
         # a network file named in a scene file is relative to the scene file
         data["lattice"] = {**lat, "file": os.path.join(base, lat["file"])}
-    name = str(data.pop("name", name))
+    name = data.pop("name", name)
+    if not isinstance(name, str):
+        raise ValueError(f"scene name must be a string, got {name!r}")
     unknown = sorted(set(data) - set(_SECTIONS))
     if unknown:
         raise ValueError(f"unknown scene section(s): {', '.join(unknown)}; allowed: "
@@ -465,5 +471,8 @@ def replace(scene: Scene, **sections: Mapping) -> Scene:
     for key, values in sections.items():
         if key not in _SECTIONS:
             raise ValueError(f"unknown scene section {key!r}; allowed: {', '.join(_SECTIONS)}")
+        if not isinstance(values, Mapping):
+            raise ValueError(f"replace: [{key}] must be a table of keys (a dict such as "
+                             f"{{'method': 'cg'}}), got {values!r}")
         data[key] = {**data.get(key, {}), **dict(values)}
     return load_scene(data)

@@ -113,8 +113,8 @@ class Equilibrium:
         if not isinstance(st, str):
             return f"batched statuses: {dict(zip(*np.unique(st, return_counts=True), strict=True))}"
         text = message(self.status_code, int(self.iterations), float(np.max(self.residual)),
-                       direct=self.solver is not None and self.solver.method == "linear")
-        bad = self.unphysical
+                       solver=None if self.solver is None else self.solver.method)
+        bad = self.unphysical if st == "converged" else {}
         if any(bad.values()):
             text += (f"; but {bad['below_floor']} particle(s) moved below the floor and "
                      f"{bad['inverted_bonds']} bond(s) turned inside out: the load is beyond "
@@ -364,7 +364,8 @@ def floor_reaction_z(scene, params: dict | None = None, *, throw: bool = True,
     """
     eq = equilibrium(scene, params, solver=solver, **overrides)
     code = eq.status_code
-    if throw and not isinstance(code, jax.core.Tracer):
+    traced = isinstance(code, jax.core.Tracer) or _check.is_traced(params)
+    if throw and not traced:
         if not bool(np.all(np.asarray(code) == Status.CONVERGED)):
             raise UnconvergedError(f"floor_reaction_z: equilibrium not converged "
                                    f"({eq.message})")

@@ -14,8 +14,8 @@ sites, so it covers the fine one; with an even count it reaches beyond it. Every
 then a coarse site or the midpoint of a coarse bond (each coarse triangle holds four fine
 ones), except the first site of fine rows ``2m`` with ``m`` odd, to the left of coarse row
 ``m`` (which starts at ``x = 1``): it is the midpoint of the coarse sites ``x = 0`` of the
-rows above and below (the top-left corner, where there is no row above, takes the value of
-its right neighbour).
+rows above and below (the top-left corner of ``layers = 3 mod 4`` rows, which has no row
+above, takes the value of its right neighbour).
 
 Transfer: linear interpolation on the coarse triangles, ``P`` (coarse -> fine): a coarse
 site keeps its value, a midpoint gets the mean of its two coarse ends; restriction ``P^T``.
@@ -26,15 +26,18 @@ extension is half that of the parallel coarse bond: the Galerkin product ``P^T K
 itself a spring network on the coarse lattice, the coarse bond ``e`` having the constant
 ``k_e = sum_b k_b / 4`` over the fine bonds ``b`` that map to it (its two halves and the
 two parallel midlines of its triangles; fewer at the boundary). Each coarse level uses these
-constants, so it is exactly ``P^T K P`` away from the left boundary notches (whose three
-fine bonds per notch are carried to the nearest parallel coarse bond) and the boundary
-conditions: the same spring constant at every spacing (in 2D a lattice with the same moduli
-has the same spring constants at any spacing; the 3D module doubles them per level),
-layer factors averaged over the fine rows a coarse bond spans (horizontal bonds of coarse
-row ``m``: weights 1/4, 1/2, 1/4 on fine rows ``2m - 1, 2m, 2m + 1``; oblique bonds 1/2, 1/2
-on layers ``2m, 2m + 1``), per-bond constants (``theta["k_bond"]``) carried bond by bond.
-A compliant floor's springs are carried as ``P^T k_f`` on the floor row (the lumped Galerkin
-product: 2 ``k_f`` per coarse floor site, the floor length it stands for).
+constants. They reproduce ``P^T K P`` to rounding everywhere but next to the left boundary,
+where the horizontal fine bond of each notch has no parallel coarse bond and is carried to
+the coarse bond along its row (the coarse matrix then differs from ``P^T K P`` by 7 - 15 %,
+relative Frobenius norm, on 13 x 7 to 12 x 8 lattices). So the spring constants stay the
+same at every spacing (in 2D a lattice with the same moduli has the same spring constants
+at any spacing; the 3D module doubles them per level, which here would differ from
+``P^T K P`` by 100 %); layer factors are averaged over the fine rows a coarse bond spans
+(horizontal bonds of coarse row ``m``: weights 1/4, 1/2, 1/4 on fine rows ``2m - 1, 2m,
+2m + 1``; oblique bonds 1/2, 1/2 on layers ``2m, 2m + 1``); per-bond constants
+(``theta["k_bond"]``) are carried bond by bond. A compliant floor's springs are carried as
+``P^T k_f`` on the floor row (the lumped Galerkin product: 2 ``k_f`` per coarse floor site,
+the floor length it stands for).
 
 Boundary conditions. A coarse dof is held where the fine dof at the same site is held (the
 floor, frictionless walls); a coarse site beyond the fine grid takes the condition of the
@@ -45,6 +48,10 @@ the coarse lattice has its own frictionless walls: this brings the condition num
 dof that no free fine dof interpolates from is held. A frictionless floor with free walls
 is supported: the pin that removes the rigid horizontal motion is carried to each coarse
 level (a pin between two coarse floor sites pins the one to its right).
+
+The finest level applies ``K`` as a stencil (shifted slices, as the energy does); the coarse
+levels by gathers over their bond list, which compiles in half the time and is as fast on
+grids that small.
 
 Coarsening stops when a level has at most ``coarse_dofs`` degrees of freedom or fewer than 3
 rows or columns; the coarsest level is solved exactly (dense Cholesky of ``M K M + (I - M)``,
@@ -58,12 +65,9 @@ definite.
 
 Example:
   >>> import jaxlattice as jl
-  >>> from jaxlattice.network import build_model, resolve_params
-  >>> scene = jl.load_scene({"lattice": {"kind": "triangular", "width": 65, "layers": 24}})
-  >>> model, _ = build_model(scene)
-  >>> h = hierarchy(model, resolve_params(scene, None, model))
-  >>> [lev.grid for lev in h.levels]
-  [(24, 65), (13, 33), (7, 17)]
+  >>> scene = jl.load_scene({"lattice": {"kind": "triangular", "width": 129, "layers": 48}})
+  >>> supports(scene), coarsest_grid((48, 129))
+  (True, (7, 17))
 """
 
 from __future__ import annotations
@@ -94,15 +98,19 @@ _H = np.sqrt(3.0) / 2.0
 @dataclasses.dataclass(frozen=True)
 class Level:
     """One grid of the hierarchy: free-dof masks and inverse l1 diagonal (x and z, each
-    ``grid``-shaped), the spring constant of every stencil block (broadcastable to the
-    block) and the compliant floor's springs on the floor row ``(width,)`` (None without
-    one)."""
+    ``grid``-shaped), the spring constants and the compliant floor's springs on the floor
+    row ``(width,)`` (None without one). ``stencil``: the operator is applied as a stencil
+    (shifted slices; the finest level), ``kb`` holding the constants of every stencil block
+    (broadcastable to the block); otherwise by gathers over the bond list (the coarse levels:
+    half the compile time, as fast on grids this small), ``kb`` holding ``(constants (B,),)``
+    in block order."""
 
     mask: tuple
     dinv: tuple
     kb: tuple
     kf: jax.Array | None
     grid: tuple = dataclasses.field(metadata=dict(static=True), default=())
+    stencil: bool = dataclasses.field(metadata=dict(static=True), default=True)
 
 
 @jax.tree_util.register_dataclass
@@ -310,6 +318,38 @@ def _bond_count(grid: tuple) -> int:
     return sum(int(np.prod(_shape(ea))) for _, ea, _ in triangular_blocks(W, L))
 
 
+@functools.lru_cache(maxsize=64)
+def _bond_list(grid: tuple) -> tuple:
+    """Flat site indices of both ends and unit vectors (x, z) of every bond, block order."""
+    L, W = grid
+    idx = np.arange(L * W).reshape(L, W)
+    out = [[], [], [], []]
+    for (_, ea, eb), n in zip(triangular_blocks(W, L), _block_normals(grid), strict=True):
+        a = idx[tuple(slice(*t) for t in ea)]
+        b = idx[tuple(slice(*t) for t in eb)]
+        out[0].append(a.ravel())
+        out[1].append(b.ravel())
+        for c in range(2):
+            out[2 + c].append(np.broadcast_to(np.asarray(n[c], np.float64), a.shape).ravel())
+    return tuple(np.concatenate(o) for o in out)
+
+
+@functools.lru_cache(maxsize=64)
+def _dense_pattern(grid: tuple) -> tuple:
+    """Rows, columns ``(B, 16)`` (dof = site * 2 + component) and coefficients of every
+    bond's entries in the stiffness matrix, ``+-k n n^T`` on its two ends."""
+    ia, ib, nx, nz = _bond_list(grid)
+    n = (nx, nz)
+    rows, cols, coef = [], [], []
+    for p, q, sign in ((ia, ia, 1.0), (ib, ib, 1.0), (ia, ib, -1.0), (ib, ia, -1.0)):
+        for c in range(2):
+            for d in range(2):
+                rows.append(2 * p + c)
+                cols.append(2 * q + d)
+                coef.append(sign * n[c] * n[d])
+    return np.stack(rows, 1), np.stack(cols, 1), np.stack(coef, 1)
+
+
 # -- operators on one level ------------------------------------------------------------------
 
 
@@ -323,6 +363,8 @@ def _const(c, dtype):
 
 def _apply(level: Level, U: tuple) -> tuple:
     """``M K M U`` on one level (``U``: the x and z grid arrays)."""
+    if not level.stencil:
+        return _apply_bonds(level, U)
     grid = level.grid
     L, W = grid
     dt = U[0].dtype
@@ -347,22 +389,48 @@ def _apply(level: Level, U: tuple) -> tuple:
     return tuple(a * mk for a, mk in zip(acc, level.mask, strict=True))
 
 
-def _l1_diagonal(grid, kb, kf, mask, dtype) -> tuple:
+def _apply_bonds(level: Level, U: tuple) -> tuple:
+    """:func:`_apply` by gathers over the bond list."""
+    grid = level.grid
+    dt = U[0].dtype
+    ia, ib, *n = _bond_list(grid)
+    (kb,) = level.kb
+    u = [(x * mk).reshape(-1) for x, mk in zip(U, level.mask, strict=True)]
+    n = [jnp.asarray(nc, dt) for nc in n]
+    ke = kb * sum(nc * (uc[ia] - uc[ib]) for nc, uc in zip(n, u, strict=True))
+    out = []
+    for c, nc in enumerate(n):
+        F = ke * nc
+        a = jnp.zeros(grid[0] * grid[1], dt).at[ia].add(F).at[ib].add(-F).reshape(grid)
+        if level.kf is not None:
+            a = a.at[0].add(level.kf * u[c][:grid[1]])
+        out.append(a * level.mask[c])
+    return tuple(out)
+
+
+def _l1_diagonal(grid, kb, kf, mask, dtype, stencil=True) -> tuple:
     """Inverse row sums of ``|K|`` (0 on held dofs): ``sum_b 2 k_b |n_c| |n|_1`` per dof."""
     L, W = grid
     acc = [jnp.zeros(grid, dtype) for _ in range(2)]
     zero = jnp.zeros((), dtype)
-    for (_, ea, eb), n, k in zip(triangular_blocks(W, L), _block_normals(grid), kb,
-                                 strict=True):
-        shape = _shape(ea)
-        if int(np.prod(shape)) == 0:
-            continue
-        n1 = sum(np.abs(nc) for nc in n)
-        pa, pb = _pad_config(ea, grid), _pad_config(eb, grid)
+    if stencil:
+        for (_, ea, eb), n, k in zip(triangular_blocks(W, L), _block_normals(grid), kb,
+                                     strict=True):
+            shape = _shape(ea)
+            if int(np.prod(shape)) == 0:
+                continue
+            n1 = sum(np.abs(nc) for nc in n)
+            pa, pb = _pad_config(ea, grid), _pad_config(eb, grid)
+            for c, nc in enumerate(n):
+                if not _is_zero(nc):
+                    w = jnp.broadcast_to(k * jnp.asarray(2.0 * np.abs(nc) * n1, dtype), shape)
+                    acc[c] = acc[c] + jax.lax.pad(w, zero, pa) + jax.lax.pad(w, zero, pb)
+    else:
+        ia, ib, *n = _bond_list(grid)
+        n1 = np.abs(n[0]) + np.abs(n[1])
         for c, nc in enumerate(n):
-            if not _is_zero(nc):
-                w = jnp.broadcast_to(k * jnp.asarray(2.0 * np.abs(nc) * n1, dtype), shape)
-                acc[c] = acc[c] + jax.lax.pad(w, zero, pa) + jax.lax.pad(w, zero, pb)
+            w = kb[0] * jnp.asarray(2.0 * np.abs(nc) * n1, dtype)
+            acc[c] = jnp.zeros(L * W, dtype).at[ia].add(w).at[ib].add(w).reshape(grid)
     if kf is not None:
         acc = [a.at[0].add(kf) for a in acc]
     return tuple(jnp.where(mk > 0, 1.0 / jnp.where(a > 0, a, 1.0), 0.0) * mk
@@ -481,10 +549,10 @@ def hierarchy(model, theta: dict, degree: tuple = _DEGREE, coarse_dofs: int = 60
         flat.append(jnp.broadcast_to(b, shape).reshape(-1))
         off += m
     kflat = jnp.concatenate(flat)
-    levels = []
+    levels, stencil = [], True
     while True:
-        lev = Level(mask=mask, dinv=_l1_diagonal(grid, kb, kf, mask, dt), kb=tuple(kb),
-                    kf=kf, grid=grid)
+        lev = Level(mask=mask, dinv=_l1_diagonal(grid, kb, kf, mask, dt, stencil),
+                    kb=tuple(kb), kf=kf, grid=grid, stencil=stencil)
         size = int(np.prod(grid)) * D
         if size <= coarse_dofs or min(grid) < 3:
             break
@@ -493,12 +561,7 @@ def hierarchy(model, theta: dict, degree: tuple = _DEGREE, coarse_dofs: int = 60
         mask = _coarse_mask(mask, grid)
         src, dst, _ = _bond_map(grid)
         kflat = jnp.zeros(_bond_count(cgrid), dt).at[dst].add(0.25 * kflat[src])
-        kb, off = [], 0
-        for _, ea, _ in triangular_blocks(cgrid[1], cgrid[0]):
-            shape = _shape(ea)
-            m = int(np.prod(shape))
-            kb.append(kflat[off:off + m].reshape(shape))
-            off += m
+        kb, stencil = (kflat,), False
         if kf is not None:
             kf = _restrict_raw(jnp.zeros(grid, dt).at[0].set(kf), grid)[0]
         grid = cgrid
@@ -508,13 +571,14 @@ def hierarchy(model, theta: dict, degree: tuple = _DEGREE, coarse_dofs: int = 60
                          f"columns), too many for the exact coarse solve; use precondition = "
                          f"'factor' or method = 'linear'")
 
-    def column(e):
-        U = tuple(e.reshape(grid + (D,))[..., c] for c in range(D))
-        return jnp.stack(_apply(lev, U), axis=-1).reshape(-1)
-
-    Kc = jax.vmap(column, in_axes=1, out_axes=1)(jnp.eye(size, dtype=dt))
-    held = 1.0 - jnp.stack(lev.mask, axis=-1).reshape(-1)
-    Kc = Kc + jnp.diag(held)
+    # the coarsest matrix M K M + (I - M), assembled from its bonds
+    rows, cols, coef = _dense_pattern(grid)
+    Kc = jnp.zeros((size, size), dt).at[rows, cols].add(kflat[:, None] * coef.astype(dt))
+    if kf is not None:
+        floor = np.arange(2 * grid[1])
+        Kc = Kc.at[floor, floor].add(jnp.repeat(kf, 2))
+    m = jnp.stack(lev.mask, axis=-1).reshape(-1)
+    Kc = Kc * m[:, None] * m[None, :] + jnp.diag(1.0 - m)
     levels.append(lev)
     degree = (degree, degree) if isinstance(degree, int) else tuple(degree)
     return Hierarchy(levels=tuple(levels), chol=jnp.linalg.cholesky(Kc),

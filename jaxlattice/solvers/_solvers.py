@@ -45,6 +45,7 @@ from typing import ClassVar
 import jax
 import jax.numpy as jnp
 
+from .. import _check as _checks
 from ..energy import _springs as en
 from . import _multigrid
 from ._cg import conjugate_gradient, stiffness_diagonal
@@ -59,16 +60,11 @@ def _check(cls_name: str, name: str, value, *, positive=False, integer=False, ch
     """Validate one option of a solver or preconditioner (a ValueError naming it)."""
     where = f"{cls_name}({name}=...)"
     if choices is not None:
-        if value not in choices:
-            raise ValueError(f"{where}: must be one of {', '.join(map(repr, choices))}, got "
-                             f"{value!r}")
-        return
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValueError(f"{where}: must be a number, got {value!r}")
-    if integer and int(value) != value:
-        raise ValueError(f"{where}: must be an integer, got {value!r}")
-    if positive and not (value > 0 and value < float("inf")):
-        raise ValueError(f"{where}: must be positive and finite, got {value!r}")
+        _checks.choice(where, value, choices)
+    elif integer:
+        _checks.integer(where, value, 1 if positive else None)
+    else:
+        _checks.number(where, value, positive=positive)
 
 
 # -- preconditioners ---------------------------------------------------------------------

@@ -88,11 +88,13 @@ def status_names(code):
     return names
 
 
-def message(status, iterations: int, residual: float, *, direct: bool = False) -> str:
-    """A sentence on how a solve ended, in the words of the solver that made it (``direct``:
-    a factorised linear solve, which has no iterations and no line search)."""
+def message(status, iterations: int, residual: float, *, solver: str | None = None) -> str:
+    """A sentence on how a solve ended, in the words of the solver that made it (``solver``:
+    the method, ``linear`` for a factorised solve -- no iterations, no line search -- ``cg``
+    or ``lbfgs``)."""
     st = Status(int(status)) if not isinstance(status, str) else Status[status.upper()]
     res = float(residual)
+    direct = solver == "linear"
     if st is Status.CONVERGED:
         if direct:
             return f"solved by a sparse direct factorisation (residual {res:.2e})"
@@ -110,11 +112,18 @@ def message(status, iterations: int, residual: float, *, direct: bool = False) -
         return ("invalid input: a spring constant, layer factor or floor stiffness is negative "
                 "or not finite; the results are NaN")
     if st is Status.DIVERGED:
+        if direct:
+            return ("the displacements grew without bound (beyond divergence_bound): the "
+                    "stiffness is (nearly) singular -- zero spring constants, layer factors or "
+                    "floor stiffness leave the network floppy -- or the bound is too small")
         return ("the displacements grew without bound: the energy is unbounded below (for "
                 "one-sided springs: the loaded particle or a cluster lost all support)")
     if direct:
         return (f"the direct solve's residual {res:.2e} is above tol: the factorisation's "
                 f"round-off for this stiffness (ill-conditioned: spring constants many orders "
                 f"apart, or float32); loosen [solver] tol")
+    if solver == "cg":
+        return (f"conjugate gradients stopped improving the true residual at {res:.2e} "
+                f"(round-off floor; float32 or a tolerance below precision)")
     return (f"the line search made no more progress at residual {res:.2e} (round-off floor; "
             f"float32 or a tolerance below precision)")

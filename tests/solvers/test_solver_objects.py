@@ -122,7 +122,7 @@ def test_repr_is_compact():
 def test_status_enumeration_is_shared():
     assert jl.STATUS == {int(s): s.label for s in jl.Status}
     assert [s.label for s in jl.Status] == ["converged", "max_steps", "nonfinite", "diverged",
-                                            "stalled"]
+                                            "stalled", "invalid"]
 
 
 def test_throw_false_returns_nan_instead_of_raising():

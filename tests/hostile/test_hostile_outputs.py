@@ -1,0 +1,364 @@
+"""Hostile outputs: files written whole or not at all (``atomic_open``, ``output_dir``), the
+``jaxlattice run`` command line with bad scenes, options and output folders, and the numbers a
+solve puts out at numerical extremes (spring-constant ratios 1e-6..1e6, loads 1e-9..1e9, full
+springs far beyond their range, float32 below its precision).
+
+Every case asserts the exact outcome: an exit code and the message on stderr, the file's
+content, the status, or the values.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import shutil
+import stat
+import subprocess
+import warnings
+
+import numpy as np
+import pytest
+
+import jaxlattice as jl
+from jaxlattice._files import atomic_open, output_dir
+from jaxlattice.app.cli import main
+from jaxlattice.solvers import UnphysicalWarning
+
+SCENE = jl.load_scene({"lattice": {"width": 5, "layers": 3}})            # linear: direct
+FULL = jl.load_scene({"lattice": {"width": 5, "layers": 3}, "springs": {"linear": False}})
+SCENE_TOML = "[lattice]\nwidth = 5\nlayers = 3\n"
+
+
+# -- atomic_open ------------------------------------------------------------------------------
+
+class Boom(Exception):
+    pass
+
+
+def _listing(folder):
+    return sorted(os.listdir(folder))
+
+
+@pytest.mark.parametrize("error", [Boom, RuntimeError, OSError, KeyboardInterrupt, MemoryError])
+@pytest.mark.parametrize("mode, first, partial", [("w", "first content\n", "half of the sec"),
+                                                  ("wb", b"\x00first\xff", b"\x01half")],
+                         ids=["text", "binary"])
+def test_atomic_open_keeps_previous_file(tmp_path, mode, first, partial, error):
+    path = tmp_path / "result.json"
+    with atomic_open(path, mode) as fh:
+        fh.write(first)
+    with pytest.raises(error), atomic_open(path, mode) as fh:
+        fh.write(partial)
+        fh.flush()
+        raise error("half-way")
+    assert (path.read_bytes() if mode == "wb" else path.read_text()) == first
+    assert _listing(tmp_path) == ["result.json"]  # no temporary file left
+
+
+def test_atomic_open_json_dump_failing_half_way(tmp_path):
+    path = tmp_path / "result.json"
+    with atomic_open(path) as fh:
+        json.dump({"status": "converged"}, fh)
+    with pytest.raises(TypeError, match="not JSON serializable"), atomic_open(path) as fh:
+        json.dump({"status": "max_steps", "bad": object()}, fh)  # writes a prefix, then fails
+    assert json.loads(path.read_text()) == {"status": "converged"}
+    assert _listing(tmp_path) == ["result.json"]
+
+
+def test_atomic_open_new_file_failing_leaves_nothing(tmp_path):
+    path = tmp_path / "new.json"
+    with pytest.raises(Boom), atomic_open(path) as fh:
+        fh.write("partial")
+        raise Boom
+    assert _listing(tmp_path) == []
+
+
+def test_atomic_open_success_replaces(tmp_path):
+    path = tmp_path / "f.txt"
+    path.write_text("old")
+    with atomic_open(path) as fh:
+        fh.write("new")
+    assert path.read_text() == "new"
+    assert _listing(tmp_path) == ["f.txt"]
+
+
+@pytest.mark.parametrize("mode", ["r", "a", "r+", "w+", "ab", "rb"])
+def test_atomic_open_refuses_reading_or_appending(tmp_path, mode):
+    path = tmp_path / "f.txt"
+    path.write_text("keep")
+    with pytest.raises(ValueError, match=rf"atomic_open writes new files only; mode "
+                                         rf"'{mode.replace('+', '[+]')}' is not allowed"):
+        with atomic_open(path, mode):
+            pass
+    assert path.read_text() == "keep"
+    assert _listing(tmp_path) == ["f.txt"]
+
+
+def test_atomic_open_missing_folder(tmp_path):
+    with pytest.raises(FileNotFoundError), atomic_open(tmp_path / "no" / "f.txt") as fh:
+        fh.write("x")
+    assert _listing(tmp_path) == []
+
+
+# -- output_dir -------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("option", ["--out", "--dir"])
+def test_output_dir_existing_file(tmp_path, option):
+    f = tmp_path / "afile"
+    f.write_text("mine")
+    with pytest.raises(ValueError, match=rf"{option} {re.escape(repr(str(f)))} exists and is a "
+                                         rf"file, not a folder; give a folder name"):
+        output_dir(f, option)
+    assert f.read_text() == "mine"
+
+
+def test_output_dir_under_a_file(tmp_path):
+    f = tmp_path / "afile"
+    f.write_text("mine")
+    with pytest.raises(ValueError, match=rf"--out {re.escape(repr(str(f / 'sub')))}: cannot "
+                                         rf"create the folder \(\[Errno 20\] Not a directory"):
+        output_dir(f / "sub")
+
+
+def test_output_dir_creates_nested(tmp_path):
+    target = tmp_path / "a" / "b"
+    assert output_dir(target) == str(target)
+    assert target.is_dir()
+
+
+# -- jaxlattice run ----------------------------------------------------------------------------
+
+@pytest.fixture
+def cli(tmp_path, monkeypatch, capsys):
+    """Run ``jaxlattice ARGS`` in tmp_path: (exit code, stdout, stderr); argparse's exits are
+    returned as their code."""
+    monkeypatch.setenv("JAXLATTICE_CACHE_DIR", "none")  # no persistent cache from tests
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "s.toml").write_text(SCENE_TOML)
+
+    def run(*argv):
+        try:
+            code = main(list(argv))
+        except SystemExit as exit_:
+            code = exit_.code
+        out, err = capsys.readouterr()
+        return code, out, err
+
+    return run
+
+
+def _error_line(err: str) -> str:
+    lines = [ln for ln in err.splitlines() if ln.startswith("jaxlattice: error: ")]
+    assert len(lines) == 1, err
+    return lines[0]
+
+
+def test_run_directory(cli, tmp_path):
+    (tmp_path / "d.toml").mkdir()
+    code, _, err = cli("run", "d.toml", "--out", "o")
+    assert code == 1
+    assert _error_line(err) == ("jaxlattice: error: scene 'd.toml' is a directory; give a scene "
+                                "file (.toml) or a built-in scene name")
+    assert not (tmp_path / "o" / "result.json").exists()
+
+
+@pytest.mark.parametrize("name", ["missing.toml", "miss[1].toml", "a=b.toml"])
+def test_run_missing_scene(cli, name):
+    code, _, err = cli("run", name, "--out", "o")
+    assert code == 1
+    assert _error_line(err).startswith(f"jaxlattice: error: scene {name!r}: no such file or "
+                                       f"built-in scene")
+
+
+@pytest.mark.parametrize("tol, what", [("0", "must be > 0, got 0"), ("-1", "must be > 0, got -1"),
+                                       ("nan", "must be finite, got nan"),
+                                       ("inf", "must be finite, got inf"),
+                                       ("-0.0", "must be > 0, got -0")])
+def test_run_bad_tol(cli, tmp_path, tol, what):
+    code, _, err = cli("run", "s.toml", "--tol", tol, "--out", "o")
+    assert code == 1
+    assert _error_line(err) == f"jaxlattice: error: [solver] tol {what}"
+    assert not (tmp_path / "o" / "result.json").exists()
+
+
+@pytest.mark.parametrize("argv, what", [
+    (("run", "s.toml", "--tol", "abc"), "argument --tol: invalid float value: 'abc'"),
+    (("run", "s.toml", "--method", "bogus"), "argument --method: invalid choice: 'bogus'"),
+    (("run", "s.toml", "--bogus"), "unrecognized arguments: --bogus"),
+    (("bogus",), "argument command: invalid choice: 'bogus'"),
+    ((), "the following arguments are required: command"),
+], ids=["tol-text", "method", "option", "command", "none"])
+def test_argparse_errors_exit_2(cli, argv, what):
+    code, _, err = cli(*argv)
+    assert code == 2
+    assert what in err
+
+
+def test_run_out_is_a_file(cli, tmp_path):
+    (tmp_path / "afile").write_text("keep me")
+    code, _, err = cli("run", "s.toml", "--out", "afile")
+    assert code == 1
+    assert _error_line(err) == ("jaxlattice: error: --out 'afile' exists and is a file, not a "
+                                "folder; give a folder name")
+    assert (tmp_path / "afile").read_text() == "keep me"
+
+
+def test_run_out_under_a_file(cli, tmp_path):
+    (tmp_path / "afile").write_text("keep me")
+    code, _, err = cli("run", "s.toml", "--out", "afile/sub")
+    assert code == 1
+    assert _error_line(err).startswith("jaxlattice: error: --out 'afile/sub': cannot create the "
+                                       "folder ([Errno 20] Not a directory")
+
+
+@pytest.mark.parametrize("text, line", [
+    ("[lattice]\nwidth = 9.0\n", "[lattice] width must be an integer >= 1, got 9.0"),
+    ('[springs]\nlinear = false\n[solver]\nmethod = "linear"\n',
+     "[solver] method = 'linear' needs a linear scene"),
+    ("[lattice\nwidth = 5\n", "scene file bad.toml: invalid TOML: Expected ']'"),
+    ('[lattice]\nkind = "network"\nfile = "gone.npz"\n', "[lattice] file '"),
+    ("[lattice]\nwidth = 100000000\nlayers = 100000000\n", "[lattice] 1e+16 particles (width "
+                                                           "x layers) need at least ~1e+10 GB"),
+], ids=["width-float", "linear-on-full", "toml", "network-file", "huge"])
+def test_run_bad_scene_file(cli, tmp_path, text, line):
+    (tmp_path / "bad.toml").write_text(text)
+    code, _, err = cli("run", "bad.toml", "--out", "o")
+    assert code == 1
+    assert _error_line(err).startswith("jaxlattice: error: " + line)
+
+
+def test_run_method_linear_on_full_scene(cli, tmp_path):
+    (tmp_path / "full.toml").write_text(SCENE_TOML + "[springs]\nlinear = false\n")
+    code, _, err = cli("run", "full.toml", "--method", "linear", "--out", "o")
+    assert code == 1
+    assert _error_line(err).startswith("jaxlattice: error: [solver] method = 'linear' needs a "
+                                       "linear scene")
+
+
+def test_run_good_scene_writes_result(cli, tmp_path):
+    code, out, err = cli("run", "s.toml", "--out", "o", "--no-figures")
+    assert code == 0, err
+    result = json.loads((tmp_path / "o" / "result.json").read_text())
+    assert result["status"] == "converged"
+    assert result["sum_reaction_z"] == pytest.approx(1.0, abs=1e-12)
+    assert _listing(tmp_path / "o") == ["result.json"]
+    assert "status converged" in out
+
+
+def _unwritable_run(cli, tmp_path):
+    code, _, err = cli("run", "s.toml", "--out", "ro", "--no-figures")
+    assert code == 1, err
+    line = _error_line(err)
+    assert "--out 'ro'" in line
+    assert _listing(tmp_path / "ro") == []
+
+
+def test_run_unwritable_out_chmod(cli, tmp_path):
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(stat.S_IRUSR | stat.S_IXUSR)  # 0o500
+    try:
+        if os.access(ro, os.W_OK):
+            pytest.skip("running as root: chmod does not make the folder unwritable")
+        _unwritable_run(cli, tmp_path)
+    finally:
+        ro.chmod(0o700)
+
+
+def test_run_unwritable_out_immutable(cli, tmp_path):
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    chattr = shutil.which("chattr")
+    if chattr is None or subprocess.run([chattr, "+i", str(ro)],
+                                        capture_output=True).returncode != 0:
+        pytest.skip("chattr +i is not available here")
+    try:
+        if os.access(ro, os.W_OK) and _can_create(ro):
+            pytest.skip("chattr +i did not make the folder unwritable")
+        _unwritable_run(cli, tmp_path)
+    finally:
+        subprocess.run([chattr, "-i", str(ro)], capture_output=True)
+
+
+def _can_create(folder) -> bool:
+    try:
+        with open(os.path.join(folder, ".probe"), "w"):
+            pass
+    except OSError:
+        return False
+    os.remove(os.path.join(folder, ".probe"))
+    return True
+
+
+# -- numerical extremes ------------------------------------------------------------------------
+
+RATIOS = [1e-6, 1e-4, 1e-2, 1.0, 1e2, 1e4, 1e6]
+
+
+@pytest.mark.parametrize("family", ["k_oblique", "k_horizontal"])
+@pytest.mark.parametrize("ratio", RATIOS)
+def test_stiffness_ratio_direct_path(ratio, family):
+    params = {"k_horizontal": 1.0, "k_oblique": 1.0, family: ratio}
+    eq = jl.equilibrium(SCENE, params)
+    assert eq.status == "converged"
+    R = np.asarray(eq.floor_reaction_z)
+    assert np.all(np.isfinite(R)) and np.all(np.isfinite(np.asarray(eq.bond_force)))
+    assert abs(R.sum() - 1.0) < 1e-9
+    assert float(eq.residual) <= 1e-8
+
+
+@pytest.mark.parametrize("force", [1e-9, 1e9])
+def test_load_scales_reactions_exactly(force):
+    ref = jl.equilibrium(SCENE)
+    eq = jl.equilibrium(jl.replace(SCENE, load={"force": force}))
+    assert eq.status == "converged"
+    np.testing.assert_allclose(np.asarray(eq.floor_reaction_z) / force,
+                               np.asarray(ref.floor_reaction_z), rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(np.asarray(eq.bond_force) / force, np.asarray(ref.bond_force),
+                               rtol=1e-12, atol=1e-15)
+    assert float(np.sum(eq.floor_reaction_z)) == pytest.approx(force, rel=1e-12)
+
+
+@pytest.mark.parametrize("load", [1e2, 1e3, 1e4, 1e6])
+def test_full_springs_beyond_range_are_flagged(load):
+    # the solution depends on load / k only: k = 1 / load with a unit load is the scene's
+    # springs under the load `load` (one compile for every load)
+    with pytest.warns(UnphysicalWarning, match=r"particle\(s\) moved below the floor"):
+        eq = jl.solve(FULL, {"k_horizontal": 1.0 / load, "k_oblique": 1.0 / load})
+    bad = eq.unphysical
+    assert bad["below_floor"] > 0 and bad["inverted_bonds"] > 0
+    assert f"but {bad['below_floor']} particle(s) moved below the floor" in eq.message
+    assert "lower the load or use linearised springs" in eq.message
+
+
+def test_linear_springs_never_flagged():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UnphysicalWarning)
+        eq = jl.equilibrium(SCENE, {"k_horizontal": 1e-6, "k_oblique": 1e-6})
+    assert eq.unphysical == {"below_floor": 0, "inverted_bonds": 0}
+    assert "below the floor" not in eq.message
+
+
+@pytest.mark.parametrize("method, message", [
+    ("linear", "the direct solve's residual"),
+    ("cg", "stopped improving the true residual"),
+], ids=["linear", "cg"])  # (L-BFGS stalls the same way; left out: its float32 compile is ~10 s)
+def test_float32_below_precision_stalls(method, message):
+    scene = jl.replace(SCENE, solver={"dtype": "float32", "tol": 1e-12, "method": method})
+    eq = jl.equilibrium(scene)
+    assert eq.status == "stalled"
+    assert message in eq.message
+    assert 1e-12 < float(eq.residual) < 1e-5
+    assert np.asarray(eq.floor_reaction_z).dtype == np.float32
+    assert float(np.sum(eq.floor_reaction_z)) == pytest.approx(1.0, abs=1e-5)
+
+
+def test_divergence_bound_reports_diverged():
+    eq = jl.equilibrium(SCENE, divergence_bound=1e-6)
+    assert eq.status == "diverged"
+    assert eq.message.startswith("the displacements grew without bound")
+    with pytest.raises(jl.UnconvergedError, match=r"the displacements grew without bound"):
+        jl.floor_reaction_z(SCENE, divergence_bound=1e-6)
+    assert math.isnan(float(jl.floor_reaction_z(SCENE, divergence_bound=1e-6, throw=False)[0]))
