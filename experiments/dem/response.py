@@ -119,6 +119,7 @@ def atomic_write(path: str, text: str) -> None:
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
             fh.write(text)
+        os.chmod(tmp, 0o644)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
@@ -134,6 +135,7 @@ def atomic_savez(path: str, **arrays) -> None:
     os.close(fd)
     try:
         np.savez_compressed(tmp, **arrays)
+        os.chmod(tmp, 0o644)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
@@ -236,6 +238,7 @@ class Sim:
         self.p = p
         self.W = W
         self.steps = 0
+        self.applied = 0.0  # the downward force of fix addforce, if any
         L = self.lmp.command
         L("dimension 2")
         L("units lj")
@@ -302,10 +305,14 @@ class Sim:
         return floor_x, floor_f, ke / max(1, int(mob.sum())), a
 
     def relax(self, *, ke_tol: float, f_tol: float, check: int, max_steps: int,
-              min_steps: int = 0, bar=None, label=""):
-        """Run in chunks of ``check`` steps until KE/grain < ke_tol and max |d floor f| <
-        f_tol between checks. Returns dict(converged, steps, ke, dfloor)."""
-        _, prev, _, _ = self.state()
+              min_steps: int = 0, sum_tol: float = float("inf"), bar=None, label=""):
+        """Run in chunks of ``check`` steps until KE/grain < ke_tol, max |d floor f| < f_tol
+        between checks, and |sum floor f - (weight + applied force)| < sum_tol (the floor
+        carries everything at equilibrium: the walls are frictionless).
+        Returns dict(converged, steps, ke, dfloor, balance)."""
+        _, prev, _, a = self.state()
+        weight = float(np.sum(a["rmass"][a["type"] == 1]))
+        bal = float("inf")
         done = 0
         dfl = float("inf")
         ke = float("inf")
@@ -315,13 +322,15 @@ class Sim:
             done += check
             _, ff, ke, _ = self.state()
             dfl = float(np.max(np.abs(ff - prev)))
+            bal = float(abs(np.sum(ff) - weight - self.applied))
             prev = ff
             if bar is not None and time.time() - last_post > 5.0:
                 last_post = time.time()
-                bar.set_postfix_str(f"{label} t={done} KE={ke:.1e} dF={dfl:.1e}")
-            if done >= min_steps and ke < ke_tol and dfl < f_tol:
-                return dict(converged=True, steps=done, ke=ke, dfloor=dfl)
-        return dict(converged=False, steps=done, ke=ke, dfloor=dfl)
+                bar.set_postfix_str(f"{label} t={done} KE={ke:.1e} dF={dfl:.1e} "
+                                    f"bal={bal:.1e}")
+            if done >= min_steps and ke < ke_tol and dfl < f_tol and bal < sum_tol:
+                return dict(converged=True, steps=done, ke=ke, dfloor=dfl, balance=bal)
+        return dict(converged=False, steps=done, ke=ke, dfloor=dfl, balance=bal)
 
     def contacts(self):
         """Grain-grain and grain-floor contacts from LAMMPS' own compute pair/local."""
@@ -393,6 +402,7 @@ def run_one(lammps_mod, case: str, height: float, seed: int, args, *, bar=None,
                                          perturb=args.perturb)
     ytop = float(y.max() + 5.0 + 0.1 * height)
     t0 = time.time()
+    c0 = time.process_time()
     with tempfile.TemporaryDirectory(prefix="dem_") as tmp:
         df = os.path.join(tmp, "init.data")
         write_data_file(df, float(width), ytop, (fx, fy, fd), (x, y, d))
@@ -412,7 +422,8 @@ def run_one(lammps_mod, case: str, height: float, seed: int, args, *, bar=None,
             sim.set_drag(args.drag)
             f_tol = args.f_tol * min(args.amps)
             rel = dict(ke_tol=args.ke_tol, f_tol=f_tol, check=args.check,
-                       max_steps=args.max_relax, bar=bar)
+                       max_steps=args.max_relax, sum_tol=args.sum_tol * min(args.amps),
+                       bar=bar)
             info["relax0"] = sim.relax(label=lbl + " F=0", **rel)
             fxs, f0, _, a0 = sim.state()
             info["total_weight"] = float(np.sum(a0["rmass"][a0["type"] == 1]))
@@ -429,6 +440,7 @@ def run_one(lammps_mod, case: str, height: float, seed: int, args, *, bar=None,
             for k, xt in enumerate(load_targets(height, width, args)):
                 if k > 0:  # unload the previous point and relax back
                     sim.lmp.command("unfix fload")
+                    sim.applied = 0.0
                     r_un = sim.relax(label=lbl + f" unload {k}", **rel)
                     _, f0, _, a0 = sim.state()
                 else:
@@ -443,6 +455,7 @@ def run_one(lammps_mod, case: str, height: float, seed: int, args, *, bar=None,
                     if ia > 0:
                         sim.lmp.command("unfix fload")
                     sim.lmp.command(f"fix fload load{k} addforce 0.0 {-amp:.12g} 0.0")
+                    sim.applied = float(amp)
                     r = sim.relax(label=lbl + f" load {k} F={amp:g}", **rel)
                     _, fl, _, _ = sim.state()
                     fl_k.append(fl)
@@ -454,6 +467,7 @@ def run_one(lammps_mod, case: str, height: float, seed: int, args, *, bar=None,
         finally:
             sim.close()
     info["wall_s"] = time.time() - t0
+    info["cpu_s"] = time.process_time() - c0
     info["steps"] = sim.steps
     info["floor_x"] = fxs
     info["f0"] = np.array(f0s)
@@ -545,7 +559,9 @@ def curves_for(runs: list[dict], amps, *, w: float, mode: str, step: float, xmax
         nz = np.sqrt(np.mean(np.array(noise) ** 2, axis=0) / n)
         err = np.maximum(np.sqrt(sem**2 + nz**2), 1e-12)
         ip = int(np.argmax(mean))
+        i0 = int(np.argmin(np.abs(grid)))
         peaks.append(dict(amp=amp, peak=float(mean[ip]), x_peak=float(grid[ip]),
+                          centre=float(mean[i0]), centre_err=float(err[i0]),
                           peak_err=float(err[ip]), rel_err=float(err[ip] / mean[ip]),
                           rel_err_packings=float(sem_p[ip] / mean[ip]),
                           sample_std_over_peak=float(ys[:, ip].std(ddof=1) / mean[ip])
@@ -632,71 +648,71 @@ def plot_case(path: str, case: str, curves: list[dict], amps) -> None:
     os.replace(tmp, path)
 
 
-def contact_summary(info: dict, kn: float) -> dict:
-    """Mean normal forces / overlaps of horizontal and oblique contacts (ordered packing)."""
+def contact_summary(info: dict, kn: float, gap_max: float = 0.05) -> dict:
+    """Normal forces, overlaps and Hertz stiffnesses of the horizontal and oblique contacts of
+    the (ordered) packing, from LAMMPS' compute pair/local (dist fx fy) and property/local
+    (patom1 patom2). Neighbour pairs: centre gap below ``gap_max`` d (closed: overlap > 0).
+    Stiffness of a closed contact k = dF/d delta = 1.5 kn sqrt(R_eff delta); open ones 0."""
     pl, pp = info["contacts_raw"]
     a = info["arrays0"]
     idx = {int(i): k for k, i in enumerate(a["id"])}
-    out = {"horizontal": [], "oblique": [], "floor": []}
-    rows = []
-    for (dist, fxc, fyc), (i1, i2) in zip(pl, pp):
-        k1, k2 = idx[i1], idx[i2]
-        r1, r2 = a["radius"][k1], a["radius"][k2]
-        delta = r1 + r2 - dist
-        if delta <= 0:
-            continue
-        t1, t2 = a["type"][k1], a["type"][k2]
-        dx = a["x"][k2, 0] - a["x"][k1, 0]
-        dy = a["x"][k2, 1] - a["x"][k1, 1]
-        ang = math.degrees(math.atan2(abs(dy), abs(dx)))
-        fn = math.hypot(fxc, fyc)
-        reff = r1 * r2 / (r1 + r2)
-        ymid = 0.5 * (a["x"][k1, 1] + a["x"][k2, 1])
-        kind = "floor" if 2 in (t1, t2) else ("horizontal" if ang < 30 else "oblique")
-        rows.append((kind, ang, fn, delta, reff, ymid))
-    res = {}
-    ymax = max(r[5] for r in rows)
-    for kind in ("horizontal", "oblique", "floor"):
-        sel = [r for r in rows if r[0] == kind]
-        if not sel:
-            res[kind] = dict(count=0)
-            continue
-        fn = np.array([r[2] for r in sel])
-        dl = np.array([r[3] for r in sel])
-        ang = np.array([r[1] for r in sel])
-        reff = np.array([r[4] for r in sel])
-        khz = 1.5 * kn * np.sqrt(reff * dl)  # dF/d delta of F = kn sqrt(R) delta^1.5
-        res[kind] = dict(count=int(len(sel)), mean_angle_deg=float(ang.mean()),
-                         mean_normal_force=float(fn.mean()), std_normal_force=float(fn.std()),
-                         mean_overlap=float(dl.mean()), max_overlap=float(dl.max()),
-                         mean_tangent_stiffness=float(khz.mean()),
-                         hertz_check_max_rel=float(np.max(np.abs(
-                             fn - kn * np.sqrt(reff) * dl**1.5) / np.maximum(fn, 1e-300))))
-    # by depth (10 layers of contacts by the contacts' mid-height)
-    nb = 8
-    edges = np.linspace(0, ymax + 1e-9, nb + 1)
+    k1 = np.array([idx[int(i)] for i in pp[:, 0]])
+    k2 = np.array([idx[int(i)] for i in pp[:, 1]])
+    r1, r2 = a["radius"][k1], a["radius"][k2]
+    delta = r1 + r2 - pl[:, 0]
+    keep = delta > -gap_max
+    k1, k2, r1, r2, delta, plk = k1[keep], k2[keep], r1[keep], r2[keep], delta[keep], pl[keep]
+    dx = a["x"][k2, 0] - a["x"][k1, 0]
+    dy = a["x"][k2, 1] - a["x"][k1, 1]
+    ang = np.degrees(np.arctan2(np.abs(dy), np.abs(dx)))
+    fn = np.hypot(plk[:, 1], plk[:, 2])
+    reff = r1 * r2 / (r1 + r2)
+    closed = delta > 0
+    kst = np.where(closed, 1.5 * kn * np.sqrt(reff * np.clip(delta, 0, None)), 0.0)
+    floor = (a["type"][k1] == 2) | (a["type"][k2] == 2)
+    ylo = np.minimum(a["x"][k1, 1], a["x"][k2, 1])
+    row = np.rint(ylo / (SQ3 / 2.0)).astype(int)  # lower grain's row (floor = 0)
+    kinds = {"horizontal": ~floor & (ang < 30), "oblique": ~floor & (ang >= 30),
+             "floor": floor}
+
+    def stats(sel):
+        c = sel & closed
+        if not np.any(sel):
+            return dict(pairs=0)
+        out = dict(pairs=int(sel.sum()), closed=int(c.sum()),
+                   mean_angle_deg=float(ang[sel].mean()),
+                   mean_stiffness_all_pairs=float(kst[sel].mean()))
+        if np.any(c):
+            out.update(mean_normal_force=float(fn[c].mean()),
+                       std_normal_force=float(fn[c].std()),
+                       mean_overlap=float(delta[c].mean()),
+                       max_overlap=float(delta[c].max()),
+                       mean_stiffness_closed=float(kst[c].mean()),
+                       hertz_check_max_rel=float(np.max(np.abs(
+                           fn[c] - kn * np.sqrt(reff[c]) * delta[c] ** 1.5) / fn[c])))
+        return out
+
+    res = {k: stats(v) for k, v in kinds.items()}
+    h, o = res["horizontal"], res["oblique"]
+    if h.get("closed") and o.get("closed"):
+        res["K2_over_K1_hertz"] = {
+            "closed_contacts_mean_stiffness": o["mean_stiffness_closed"]
+            / h["mean_stiffness_closed"],
+            "all_neighbour_pairs_mean_stiffness (open = 0)": o["mean_stiffness_all_pairs"]
+            / h["mean_stiffness_all_pairs"],
+            "from_mean_forces (F_obl/F_hor)^(1/3)": (o["mean_normal_force"]
+                                                     / h["mean_normal_force"]) ** (1 / 3)}
     prof = []
-    for b in range(nb):
-        entry = dict(y_lo=float(edges[b]), y_hi=float(edges[b + 1]))
-        for kind in ("horizontal", "oblique"):
-            sel = [r for r in rows if r[0] == kind and edges[b] <= r[5] < edges[b + 1]]
-            if sel:
-                fn = np.array([r[2] for r in sel])
-                dl = np.array([r[3] for r in sel])
-                reff = np.array([r[4] for r in sel])
-                entry[kind] = dict(count=len(sel), mean_normal_force=float(fn.mean()),
-                                   mean_overlap=float(dl.mean()),
-                                   mean_stiffness=float(np.mean(1.5 * kn * np.sqrt(reff * dl))))
-        if "horizontal" in entry and "oblique" in entry:
-            entry["K2_over_K1_hertz"] = (entry["oblique"]["mean_stiffness"]
-                                         / entry["horizontal"]["mean_stiffness"])
-        prof.append(entry)
-    res["by_depth"] = prof
-    if res["horizontal"].get("count") and res["oblique"].get("count"):
-        res["K2_over_K1_hertz_mean_stiffness"] = (res["oblique"]["mean_tangent_stiffness"]
-                                                 / res["horizontal"]["mean_tangent_stiffness"])
-        res["K2_over_K1_from_mean_forces"] = (res["oblique"]["mean_normal_force"]
-                                             / res["horizontal"]["mean_normal_force"]) ** (1 / 3)
+    for j in range(1, int(row.max()) + 1):
+        e = {"row": j, "y": j * SQ3 / 2.0,
+             "horizontal (row j)": stats(kinds["horizontal"] & (row == j)),
+             "oblique (rows j, j+1)": stats(kinds["oblique"] & (row == j))}
+        hh, oo = e["horizontal (row j)"], e["oblique (rows j, j+1)"]
+        if hh.get("pairs") and oo.get("pairs") and hh["mean_stiffness_all_pairs"] > 0:
+            e["K2_over_K1_all_pairs"] = (oo["mean_stiffness_all_pairs"]
+                                         / hh["mean_stiffness_all_pairs"])
+        prof.append(e)
+    res["by_row"] = prof
     return res
 
 
@@ -706,11 +722,12 @@ def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0],
                                  formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     ap.add_argument("--cases", nargs="+", default=list(CASES), choices=CASES)
-    ap.add_argument("--heights", nargs="+", type=float, default=[8.0, 16.0, 32.0],
+    ap.add_argument("--heights", nargs="+", type=float, default=[10.0, 20.0, 40.0],
                     help="target heights (d); ordered: rows = round(2 H / sqrt3)")
     ap.add_argument("--reals", type=int, default=4, help="realisations per case and height")
     ap.add_argument("--reals-per-height", type=str, default="",
-                    help="override per height, e.g. '8:8,16:6,32:3'")
+                    help="override --reals: comma-separated H:N or CASE:H:N, e.g. "
+                         "'10:24,20:14,ordered:10:3'")
     ap.add_argument("--seed", type=int, default=2001, help="first seed")
     ap.add_argument("--amps", nargs="+", type=float, default=[0.02, 0.04],
                     help="applied forces F in units of one grain weight m g")
@@ -722,18 +739,20 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--kn", type=float, default=1e6, help="Hertz kn (m g / d^2)")
     ap.add_argument("--restitution", type=float, default=0.3, help="tsuji damping e")
     ap.add_argument("--perturb", type=float, default=1e-3)
-    ap.add_argument("--dt-dep", type=float, default=4e-4, help="timestep while depositing")
+    ap.add_argument("--dt-dep", type=float, default=1e-3, help="timestep while depositing")
     ap.add_argument("--dt", type=float, default=1e-3, help="timestep for the relaxations")
     ap.add_argument("--drag-dep", type=float, default=0.5, help="fix viscous during deposition")
     ap.add_argument("--drag", type=float, default=2.0, help="fix viscous while relaxing")
     ap.add_argument("--check", type=int, default=1000, help="steps between checks")
-    ap.add_argument("--ke-dep", type=float, default=1e-4, help="KE/grain ending deposition")
+    ap.add_argument("--ke-dep", type=float, default=1e-3, help="KE/grain ending deposition")
     ap.add_argument("--min-dep", type=int, default=4000)
     ap.add_argument("--max-dep", type=int, default=400000)
     ap.add_argument("--ke-tol", type=float, default=1e-14, help="KE/grain (m g d)")
     ap.add_argument("--f-tol", type=float, default=1e-4,
                     help="floor-force change between checks, in units of the smallest F")
-    ap.add_argument("--max-relax", type=int, default=200000)
+    ap.add_argument("--sum-tol", type=float, default=1e-3,
+                    help="|sum of floor forces - weight - F|, in units of the smallest F")
+    ap.add_argument("--max-relax", type=int, default=300000)
     ap.add_argument("--smooth", choices=("gauss", "bin"), default="gauss")
     ap.add_argument("--w", type=float, default=1.0, help="smoothing width (d)")
     ap.add_argument("--step", type=float, default=0.5, help="grid spacing of the CSV (d)")
@@ -775,19 +794,23 @@ def main(argv=None) -> int:
     if not eng["has_GRANULAR"]:
         print("LAMMPS lacks the GRANULAR package", file=sys.stderr)
         return 2
-    reals = {h: args.reals for h in args.heights}
+    reals = {(c, h): args.reals for c in args.cases for h in args.heights}
     if args.reals_per_height:
         for part in args.reals_per_height.split(","):
-            hh, nn = part.split(":")
-            reals[float(hh)] = int(nn)
+            *cc, hh, nn = part.strip().split(":")
+            for c in (cc if cc else args.cases):
+                reals[(c, float(hh))] = int(nn)
     heights = sorted(args.heights)
     ship_h = args.ship_height if args.ship_height is not None else heights[len(heights) // 2]
-    jobs = [(c, h, args.seed + 1000 * ih + s) for c in args.cases
-            for ih, h in enumerate(heights) for s in range(reals[h])]
+    # realisation-major order, so that an interrupted run (see --resume) has every case and
+    # height; seeds: seed + 1000 * (height index) + realisation (the same for every case)
+    jobs = [(c, h, args.seed + 1000 * ih + s) for s in range(max(reals.values()))
+            for c in args.cases for ih, h in enumerate(heights) if s < reals[(c, h)]]
     os.makedirs(args.out, exist_ok=True)
     os.makedirs(args.figures, exist_ok=True)
     t_start = time.time()
     gen_time = {c: 0.0 for c in args.cases}
+    gen_wall = {c: 0.0 for c in args.cases}
     results: dict = {c: {h: [] for h in heights} for c in args.cases}
     contacts_info = None
     bar = tqdm(jobs, desc="DEM runs", unit="run", dynamic_ncols=True, mininterval=5.0)
@@ -811,7 +834,9 @@ def main(argv=None) -> int:
                        f"loads={len(info['loads'])} h={info['loads'][0]['h']:.2f} "
                        f"steps={info['steps']} {info['wall_s']:.0f}s conv={run_converged(info)}"
                        f" sums={np.round((info['fl'] - info['f0'][:, None]).sum(-1) / np.array(args.amps), 5).tolist()}")
-        gen_time[case] += info["wall_s"]
+        # CPU time of this process (LAMMPS runs in it, one thread); older runs: wall time
+        gen_time[case] += info.get("cpu_s", info["wall_s"])
+        gen_wall[case] += info["wall_s"]
         results[case][h].append(info)
     bar.close()
     wall = time.time() - t_start
@@ -861,25 +886,41 @@ def main(argv=None) -> int:
             "relaxation": f"damped MD (tsuji e = {args.restitution:g}, fix viscous "
                           f"{args.drag:g}, dt = {args.dt:g}) until KE/grain < "
                           f"{args.ke_tol:g} m g d and max floor-force change per "
-                          f"{args.check} steps < {args.f_tol:g} F_min; all converged: {conv}",
+                          f"{args.check} steps < {args.f_tol:g} F_min and |sum of floor forces -"
+                          f" weight - F| < {args.sum_tol:g} F_min (deposition: dt = "
+                          f"{args.dt_dep:g}, fix viscous {args.drag_dep:g}, until KE/grain < "
+                          f"{args.ke_dep:g}); all converged: {conv}",
             "smoothing": ("floor reactions smeared with exp(-x^2/w^2)/(sqrt(pi) w), w = "
                           f"{args.w:g} d, sampled every {args.step:g} d" if args.smooth ==
                           "gauss" else f"boxes of width {args.w:g} d"),
             "error": "std over samples / sqrt(n_samples) and the relaxation noise, in "
                      "quadrature; neighbouring points are correlated (smoothing)",
+            "systematic": "amplitude dependence max|R(F=" + f"{amps[-1]:g}" + ") - R(F=" +
+                          f"{amps[0]:g}" + ")| / peak = " + ", ".join(
+                              f"{l.get('max_abs_diff_over_peak', float('nan')):.2g}"
+                              for l in lin) + " (per height; "
+                          + ", ".join(f"{l.get('max_abs_diff_over_error', float('nan')):.2g}"
+                                      for l in lin) + " times the error)",
             "h_spread": ", ".join(f"{min(c['hs']):.3f}..{max(c['hs']):.3f}" for c in curves),
             "regenerate": cmdline,
             "date": date,
-            "generation_time": f"{gen_time[case]:.0f} s of one core (this case)",
+            "generation_time": f"{gen_time[case]:.0f} s CPU of one core, {gen_wall[case]:.0f} s "
+                               f"wall (this case; the machine was shared)",
         }
         note = ("Response (loaded minus unloaded vertical force on each floor grain) per unit "
                 "applied force, x relative to the loaded surface grain, h = its height above "
                 "the floor grains' centres (mean over realisations); see "
                 "jaxlattice/data/dem/README.md")
+        if case == "ordered":
+            note += ("; ORDERED: the response is NOT linear in F (the horizontal contacts carry "
+                     "almost no force, so their Hertz stiffness changes with the load; see "
+                     "'systematic' and ordered_contacts.json), and the realisations differ "
+                     "only by a perturbation that relaxes away, so the errors are tiny and "
+                     "statistical only")
         write_csv(os.path.join(args.out, f"{case}.csv"), case, curves, header, 0, note)
         plot_case(os.path.join(args.figures, f"{case}.png"), case, curves, amps)
         summary["cases"][case] = dict(
-            generation_time_s=gen_time[case], converged=conv,
+            generation_cpu_s=gen_time[case], generation_wall_s=gen_wall[case], converged=conv,
             heights=[dict(h=c["h"], n=c["n"], n_packings=c["n_packings"], peaks=c["peaks"],
                           linearity=l,
                           sums=c["sums"], widths=results[case][h][0]["width"],
@@ -901,8 +942,11 @@ def main(argv=None) -> int:
                                 "1.5 kn sqrt(R_eff delta) = 1.5 F/delta; K2/K1 = "
                                 "k_oblique/k_horizontal = sqrt(delta_obl/delta_hor) = "
                                 "(F_obl/F_hor)^(1/3) for equal R_eff",
-                 "classification": "floor: one grain is type 2; horizontal: branch angle < "
-                                   "30 deg from x; oblique: otherwise (~60 deg)",
+                 "classification": "neighbour pairs with centre gap < 0.05 d; floor: one "
+                                   "grain is type 2; horizontal: branch angle < 30 deg from x;"
+                                   " oblique: otherwise (~60 deg); rows j = round(y / "
+                                   "(sqrt3/2)) of the lower grain; forces in m g, overlaps "
+                                   "and lengths in d, stiffness in m g / d",
                  "regenerate": cmdline, "date": date, **cs}
         atomic_write(os.path.join(args.out, "ordered_contacts.json"),
                      json.dumps(cjson, indent=1) + "\n")
@@ -912,7 +956,8 @@ def main(argv=None) -> int:
         p["rel_err"], 4) for p in x["peaks"]], lin=x["linearity"].get(
         "max_abs_diff_over_peak"), rms_z=x["linearity"].get("rms_z"))
         for x in v["heights"]] for c, v in summary["cases"].items()}, indent=1))
-    print(f"total wall {wall:.0f} s; generation {sum(gen_time.values()):.0f} s")
+    print(f"total wall {wall:.0f} s; generation {sum(gen_time.values()):.0f} s CPU, "
+          f"{sum(gen_wall.values()):.0f} s wall (sum over runs, including reused ones)")
     return 0
 
 
