@@ -441,7 +441,8 @@ def load_curves(path: str | os.PathLike) -> tuple[MeasuredCurve, ...]:
     """Load and validate a measured-curve CSV file (see the module docstring): one
     :class:`MeasuredCurve` per thickness, sorted by h, in internal units (d, per unit force).
 
-    A bare name such as ``"synthetic_wide"`` loads a file shipped in ``jaxlattice/data``.
+    A bare name such as ``"synthetic_wide"`` loads a file shipped in ``jaxlattice/data``, and
+    ``"dem/frictional"`` one of the LAMMPS DEM response functions in ``jaxlattice/data/dem``.
     """
     p = os.fspath(path)
     if not os.path.exists(p):
@@ -449,7 +450,8 @@ def load_curves(path: str | os.PathLike) -> tuple[MeasuredCurve, ...]:
 
         shipped = resources.files("jaxlattice") / "data" / (
             p if p.endswith(".csv") else p + ".csv")
-        if "/" not in p and shipped.is_file():
+        if (p.count("/") == 0 or (p.startswith("dem/") and p.count("/") == 1)) and \
+                shipped.is_file():
             p = str(shipped)
         else:
             raise ValueError(f"data file {os.fspath(path)!r} not found (shipped examples: "

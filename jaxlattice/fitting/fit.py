@@ -52,7 +52,7 @@ import numpy as np
 import optax
 from jax.flatten_util import ravel_pytree
 
-from ..solvers import Status
+from ..solvers import Status, UnconvergedError
 from . import models as fm
 
 __all__ = ["FitResult", "FitQualityWarning", "fit", "residuals", "loss", "gauss_newton",
@@ -218,21 +218,29 @@ def _quality(chi2, dof, scaled, phys, sig, C, th, model, curves):
     return notes, sig, scaling
 
 
+#: thickest slab (d) whose continuum fit is checked against the lattice (discreteness is a
+#: surface and near-field effect: it fades with depth, and thick lattices cost seconds)
+_DISCRETE_H = 30.0
+
+
 def _discreteness(model, th, curves) -> str:
     """The continuum forward's model error: at the fitted parameters, the triangular lattice
     of the same K2/K1 and thickness against the continuum, in units of the data's errors.
     When the two differ by more than the noise (chi2 between them above the points' number)
     the continuum's K2/K1 is an effective value, not a lattice's spring ratio: say so."""
     if model.forward != "continuum" or model.kind != "anisotropy" or any(
-            c.dim != 2 for c in curves):
+            c.dim != 2 or c.h > _DISCRETE_H for c in curves):
         return ""
+    k = float(fm.physical(model, th)["k_ratio"])
+    if not PARAMETER_RANGE[0] <= k <= PARAMETER_RANGE[1]:
+        return ""  # flagged as out of range already
     lattice = dataclasses.replace(model, forward="lattice", nuisance=tuple(
         n for n in model.nuisance if n != "thickness_offset"))
     th_l = {k: v for k, v in th.items() if k != "thickness_offset"}
     try:
         diff = [np.asarray(fm.predict(model, th, c)) - np.asarray(fm.predict(lattice, th_l, c))
                 for c in curves]
-    except ValueError:  # no lattice for these curves (e.g. too thin): nothing to compare
+    except (ValueError, UnconvergedError):  # no lattice for these curves: nothing to compare
         return ""
     d2 = float(sum(np.sum((d / np.asarray(c.error)) ** 2) for d, c in zip(diff, curves,
                                                                            strict=True)))

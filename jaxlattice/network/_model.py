@@ -186,6 +186,15 @@ def _build(scene: Scene, stamp=None) -> tuple[Model, lat.Lattice, np.ndarray, in
             drop[keep[mech]] = True
             sub, keep = drop_particles(lattice, drop)
             drop[keep[floppy_particles(sub, fixed[keep], compliant)]] = True
+    if drop.any() and drop[load_idx] and lattice.kind == "network" and \
+            scene.lattice.load_id is None:
+        # the grain nearest the top centre is a rattler: load the nearest one held rigidly
+        from ._contacts import load_index
+
+        ok = np.flatnonzero(~drop)
+        pick = load_index(ok, lattice.positions[ok], (lattice.row == 0)[ok])
+        lattice = dataclasses.replace(lattice, load_site=int(lattice.site[pick]))
+        load_idx = lattice.load_index
     if drop.any() and drop[load_idx]:
         raise ValueError(f"the loaded particle {load_idx} is not held rigidly (it is floppy "
                          f"or disconnected from the floor); change the lattice (e.g. a "

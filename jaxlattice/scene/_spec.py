@@ -317,11 +317,12 @@ class Scene:
                              "equilibrium (the lattice spreads like a frictionless pile); set "
                              "[boundary] walls = 'frictionless'")
         if self.solver.precondition == "multigrid":
-            if lat.kind != "cubic":
+            if lat.kind not in ("cubic", "triangular"):
                 raise ValueError("[solver] precondition = 'multigrid' needs [lattice] kind = "
-                                 "'cubic' (2D lattices factorise fast: use precondition = "
+                                 "'cubic' or 'triangular' (other networks: precondition = "
                                  "'factor' with lbfgs, or method = 'linear')")
-            if self.boundary.floor == "frictionless" and self.boundary.walls == "free":
+            if lat.kind == "cubic" and self.boundary.floor == "frictionless" and \
+                    self.boundary.walls == "free":
                 raise ValueError("[solver] precondition = 'multigrid' does not support a "
                                  "frictionless floor with free walls (the pins that remove "
                                  "its rigid motions have no coarse counterpart); use "

@@ -47,7 +47,7 @@ import jax.numpy as jnp
 
 from .. import _check as _checks
 from ..energy import _springs as en
-from . import _multigrid
+from . import _multigrid, _multigrid_tri
 from ._cg import conjugate_gradient, stiffness_diagonal
 from ._direct import BACKENDS, _cholmod, direct_solve
 from ._lbfgs import lbfgs, lbfgs_optax
@@ -96,8 +96,9 @@ class Factor:
 
 @dataclasses.dataclass(frozen=True)
 class Multigrid:
-    """One geometric-multigrid V-cycle of the linear stiffness (simple cubic lattices; see
-    :mod:`jaxlattice.solvers._multigrid`). ``degree``: Chebyshev smoother degrees (finest
+    """One geometric-multigrid V-cycle of the linear stiffness (simple cubic lattices,
+    :mod:`jaxlattice.solvers._multigrid`; triangular lattices,
+    :mod:`jaxlattice.solvers._multigrid_tri`). ``degree``: Chebyshev smoother degrees (finest
     level, coarser levels); ``lower``: lower end of the smoother's interval ``[lower, 1]``
     of ``D_1^{-1} K``; ``coarse_dofs``: coarsening stops at this many dofs;
     ``max_coarsest``: the most dofs of the exact (dense) coarsest solve."""
@@ -122,12 +123,15 @@ class Multigrid:
         _check("Multigrid", "max_coarsest", self.max_coarsest, positive=True, integer=True)
 
     def supports(self, scene) -> bool:
-        """Whether this preconditioner applies to ``scene``."""
-        return _multigrid.supports(scene, self.coarse_dofs, self.max_coarsest)
+        """Whether this preconditioner applies to ``scene`` (simple cubic or triangular)."""
+        module = {"cubic": _multigrid, "triangular": _multigrid_tri}.get(scene.lattice.kind)
+        return module is not None and module.supports(scene, self.coarse_dofs,
+                                                      self.max_coarsest)
 
     def build(self, model, theta):
-        return _multigrid.preconditioner(model, theta, self.degree, self.coarse_dofs,
-                                         self.lower, self.max_coarsest)
+        module = _multigrid_tri if model.dim == 2 else _multigrid
+        return module.preconditioner(model, theta, self.degree, self.coarse_dofs,
+                                     self.lower, self.max_coarsest)
 
 
 # -- solvers -----------------------------------------------------------------------------
@@ -196,11 +200,12 @@ class Solver:
                              f"'harmonic' and linear = true); use LBFGS (method = 'lbfgs')")
         pre = self.precondition
         if isinstance(pre, Multigrid):
-            if scene.lattice.kind != "cubic":
-                raise ValueError("precondition Multigrid() needs [lattice] kind = 'cubic'")
+            if scene.lattice.kind not in ("cubic", "triangular"):
+                raise ValueError("precondition Multigrid() needs [lattice] kind = 'cubic' or "
+                                 "'triangular'")
             if not pre.supports(scene):
                 raise ValueError("precondition Multigrid() does not support this scene (a "
-                                 "frictionless floor with free walls, or a lattice that "
+                                 "cubic frictionless floor with free walls, or a lattice that "
                                  "does not coarsen); use Factor() or Direct()")
 
 

@@ -368,17 +368,19 @@ def test_solver_object_and_overrides_refused(call):
     (SCENE, {"solver": jl.Jacobi()}, r"solver must be a jaxlattice\.solvers solver object"),
     (FULL, {"solver": jl.Direct()}, r"Direct needs a linear scene"),
     (FULL, {"solver": jl.CG()}, r"CG needs a linear scene"),
-    (SCENE, {"solver": jl.CG(precondition=jl.Multigrid())},
-     r"precondition Multigrid\(\) needs \[lattice\] kind = 'cubic'"),
+    ({"lattice": {"kind": "random", "width": 7, "layers": 4}},
+     {"solver": jl.CG(precondition=jl.Multigrid())},
+     r"precondition Multigrid\(\) needs \[lattice\] kind = 'cubic' or 'triangular'"),
     (SCENE, {"tol": -1.0}, r"\[solver\] tol must be > 0, got -1"),
     (SCENE, {"tol": 0}, r"\[solver\] tol must be > 0, got 0"),
     (SCENE, {"max_steps": 2.0}, r"\[solver\] max_steps must be an integer >= 1, got 2\.0"),
     (SCENE, {"tolerance": 1e-3}, r"unknown key\(s\) in \[solver\]: tolerance"),
     (SCENE, {"method": "bogus"}, r"\[solver\] method must be one of auto, lbfgs, linear, cg"),
     (FULL, {"method": "linear"}, r"\[solver\] method = 'linear' needs a linear scene"),
-    (SCENE, {"precondition": "multigrid"}, r"\[solver\] precondition = 'multigrid' needs "
-                                           r"\[lattice\] kind = 'cubic'"),
-], ids=["string", "preconditioner", "direct-full", "cg-full", "multigrid-triangular", "tol-neg",
+    ({"lattice": {"kind": "random", "width": 7, "layers": 4}}, {"precondition": "multigrid"},
+     r"\[solver\] precondition = 'multigrid' needs \[lattice\] kind = 'cubic' or "
+     r"'triangular'"),
+], ids=["string", "preconditioner", "direct-full", "cg-full", "multigrid-random", "tol-neg",
         "tol-zero", "max-steps-float", "unknown", "method", "linear-full", "multigrid-override"])
 def test_solve_refuses_bad_solver(scene, kwargs, match):
     with pytest.raises(ValueError, match=match):

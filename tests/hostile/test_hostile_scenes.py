@@ -270,10 +270,9 @@ def test_offset_at_the_edge_loads(offset):
      r"\[solver\] method = 'linear' needs a linear scene"),
     ({"springs": {"law": "one-sided"}, "solver": {"method": "cg"}},
      r"\[solver\] method = 'cg' needs a linear scene"),
-    ({"solver": {"precondition": "multigrid"}},
-     r"\[solver\] precondition = 'multigrid' needs \[lattice\] kind = 'cubic'"),
     ({"lattice": {"kind": "random"}, "solver": {"precondition": "multigrid"}},
-     r"\[solver\] precondition = 'multigrid' needs \[lattice\] kind = 'cubic'"),
+     r"\[solver\] precondition = 'multigrid' needs \[lattice\] kind = 'cubic' or "
+     r"'triangular'"),
     ({"lattice": {"kind": "cubic"}, "solver": {"precondition": "multigrid", "method": "linear"}},
      r"\[solver\] precondition = 'multigrid' applies to method = 'cg' or 'lbfgs'"),
     ({"lattice": {"kind": "cubic", "width": 5, "layers": 3}, "boundary": {"floor": "frictionless"},

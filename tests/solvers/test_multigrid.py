@@ -120,8 +120,8 @@ def test_gradient_through_multigrid_solve():
 
 
 def test_multigrid_refuses_unsupported_scenes():
-    with pytest.raises(ValueError, match="kind = 'cubic'"):
-        jl.load_scene({"lattice": {"width": 9, "layers": 5},
+    with pytest.raises(ValueError, match="kind = 'cubic' or 'triangular'"):
+        jl.load_scene({"lattice": {"kind": "random", "width": 9, "layers": 5},
                        "solver": {"method": "cg", "precondition": "multigrid"}})
     with pytest.raises(ValueError, match="frictionless floor with free walls"):
         _scene(boundary={"floor": "frictionless", "walls": "free"})
