@@ -287,18 +287,21 @@ def hierarchy(model, theta: dict, degree: tuple = _DEGREE, coarse_dofs: int = 60
                      degree=(int(degree[0]), int(degree[1])), lower=float(lower))
 
 
-def _chebyshev(level: Level, b: tuple, x: tuple | None, degree: int, lower: float) -> tuple:
-    """``degree`` steps of Chebyshev iteration for ``K x = b`` preconditioned by ``D^-1``
-    (Saad, Iterative Methods, Alg. 12.1) preconditioned by ``D_1^-1`` on ``[lower, 1]``."""
+def _chebyshev(level, b: tuple, x: tuple | None, degree: int, lower: float,
+               apply=None) -> tuple:
+    """``degree`` steps of Chebyshev iteration for ``K x = b`` preconditioned by ``D_1^-1``
+    on ``[lower, 1]`` (Saad, Iterative Methods, Alg. 12.1); ``apply(level, U)`` is the
+    level's operator (this module's, or another lattice's)."""
+    apply = _apply if apply is None else apply
     lo, hi = lower, 1.0
     theta, delta = 0.5 * (hi + lo), 0.5 * (hi - lo)
     sigma = theta / delta
-    r = b if x is None else tuple(bi - ai for bi, ai in zip(b, _apply(level, x), strict=True))
+    r = b if x is None else tuple(bi - ai for bi, ai in zip(b, apply(level, x), strict=True))
     d = tuple(di * ri / theta for di, ri in zip(level.dinv, r, strict=True))
     x = d if x is None else tuple(xi + di for xi, di in zip(x, d, strict=True))
     rho = 1.0 / sigma
     for _ in range(1, degree):
-        r = tuple(ri - ai for ri, ai in zip(r, _apply(level, d), strict=True))
+        r = tuple(ri - ai for ri, ai in zip(r, apply(level, d), strict=True))
         rho_new = 1.0 / (2.0 * sigma - rho)
         d = tuple(rho_new * rho * di + 2.0 * rho_new / delta * dv * ri
                   for di, dv, ri in zip(d, level.dinv, r, strict=True))
@@ -307,8 +310,11 @@ def _chebyshev(level: Level, b: tuple, x: tuple | None, degree: int, lower: floa
     return x
 
 
-def vcycle(h: Hierarchy, b: tuple, level: int = 0) -> tuple:
-    """One V-cycle for ``K x = b`` from ``x = 0`` (``b``: one grid array per component)."""
+def vcycle(h, b: tuple, level: int = 0, ops: tuple | None = None) -> tuple:
+    """One V-cycle for ``K x = b`` from ``x = 0`` (``b``: one grid array per component).
+    ``ops = (apply, restrict, prolong)``: the level operator and transfers (default this
+    module's, for the simple cubic lattice; the triangular module passes its own)."""
+    apply, restrict, prolong = (_apply, _restrict, _prolong) if ops is None else ops
     lev = h.levels[level]
     if level == len(h.levels) - 1:
         D = len(b)
@@ -316,12 +322,25 @@ def vcycle(h: Hierarchy, b: tuple, level: int = 0) -> tuple:
         y = jax.scipy.linalg.cho_solve((h.chol, True), v).reshape(lev.grid + (D,))
         return tuple(y[..., c] * mk for c, mk in enumerate(lev.mask))
     deg = h.degree[0 if level == 0 else 1]
-    x = _chebyshev(lev, b, None, deg, h.lower)
-    r = tuple(bi - ai for bi, ai in zip(b, _apply(lev, x), strict=True))
+    x = _chebyshev(lev, b, None, deg, h.lower, apply)
+    r = tuple(bi - ai for bi, ai in zip(b, apply(lev, x), strict=True))
     coarse = h.levels[level + 1]
-    e = vcycle(h, _restrict(r, lev, coarse), level + 1)
-    x = tuple(xi + ei for xi, ei in zip(x, _prolong(e, lev), strict=True))
-    return _chebyshev(lev, b, x, deg, h.lower)
+    e = vcycle(h, restrict(r, lev, coarse), level + 1, ops)
+    x = tuple(xi + ei for xi, ei in zip(x, prolong(e, lev), strict=True))
+    return _chebyshev(lev, b, x, deg, h.lower, apply)
+
+
+def apply_vcycle(model, h, ops: tuple | None = None):
+    """``r -> M r`` on the free dofs ``(n,)`` of ``model``: one V-cycle of the hierarchy
+    ``h`` on the site grid (``ops`` as for :func:`vcycle`)."""
+    N, D = model.positions.shape
+
+    def apply(r):
+        G = displacement_field(r, model).reshape(model.grid + (D,))
+        y = vcycle(h, tuple(G[..., c] for c in range(D)), 0, ops)
+        return _free_part(jnp.stack(y, axis=-1).reshape(N, D), model)
+
+    return apply
 
 
 def preconditioner(model, theta: dict, degree: tuple = _DEGREE, coarse_dofs: int = 600,
@@ -329,12 +348,5 @@ def preconditioner(model, theta: dict, degree: tuple = _DEGREE, coarse_dofs: int
     """``r -> M r`` on the free dofs ``(n,)``: one V-cycle of :func:`hierarchy` (built once,
     here; ``theta`` is not differentiated through). Options as for :func:`hierarchy`."""
     theta = jax.lax.stop_gradient(theta)
-    h = hierarchy(model, theta, degree, coarse_dofs, lower, max_coarsest)
-    N, D = model.positions.shape
-
-    def apply(r):
-        G = displacement_field(r, model).reshape(model.grid + (D,))
-        y = vcycle(h, tuple(G[..., c] for c in range(D)))
-        return _free_part(jnp.stack(y, axis=-1).reshape(N, D), model)
-
-    return apply
+    return apply_vcycle(model, hierarchy(model, theta, degree, coarse_dofs, lower,
+                                         max_coarsest))

@@ -79,8 +79,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..energy._springs import _free_part, _pad_config, displacement_field
+from ..energy._springs import _pad_config
 from ..network._lattice import block_layers, triangular_blocks
+from . import _multigrid as _mg
 
 __all__ = ["Hierarchy", "Level", "hierarchy", "vcycle", "preconditioner", "supports",
            "coarsest_grid", "check_supported"]
@@ -585,41 +586,13 @@ def hierarchy(model, theta: dict, degree: tuple = _DEGREE, coarse_dofs: int = 60
                      degree=(int(degree[0]), int(degree[1])), lower=float(lower))
 
 
-def _chebyshev(level: Level, b: tuple, x: tuple | None, degree: int, lower: float) -> tuple:
-    """``degree`` steps of Chebyshev iteration for ``K x = b`` preconditioned by ``D_1^-1``
-    on ``[lower, 1]`` (Saad, Iterative Methods, Alg. 12.1)."""
-    lo, hi = lower, 1.0
-    theta, delta = 0.5 * (hi + lo), 0.5 * (hi - lo)
-    sigma = theta / delta
-    r = b if x is None else tuple(bi - ai for bi, ai in zip(b, _apply(level, x), strict=True))
-    d = tuple(di * ri / theta for di, ri in zip(level.dinv, r, strict=True))
-    x = d if x is None else tuple(xi + di for xi, di in zip(x, d, strict=True))
-    rho = 1.0 / sigma
-    for _ in range(1, degree):
-        r = tuple(ri - ai for ri, ai in zip(r, _apply(level, d), strict=True))
-        rho_new = 1.0 / (2.0 * sigma - rho)
-        d = tuple(rho_new * rho * di + 2.0 * rho_new / delta * dv * ri
-                  for di, dv, ri in zip(d, level.dinv, r, strict=True))
-        rho = rho_new
-        x = tuple(xi + di for xi, di in zip(x, d, strict=True))
-    return x
+_OPS = (_apply, _restrict, _prolong)  # this lattice's level operator and transfers
 
 
 def vcycle(h: Hierarchy, b: tuple, level: int = 0) -> tuple:
-    """One V-cycle for ``K x = b`` from ``x = 0`` (``b``: the x and z grid arrays)."""
-    lev = h.levels[level]
-    if level == len(h.levels) - 1:
-        D = len(b)
-        v = jnp.stack(b, axis=-1).reshape(-1)
-        y = jax.scipy.linalg.cho_solve((h.chol, True), v).reshape(lev.grid + (D,))
-        return tuple(y[..., c] * mk for c, mk in enumerate(lev.mask))
-    deg = h.degree[0 if level == 0 else 1]
-    x = _chebyshev(lev, b, None, deg, h.lower)
-    r = tuple(bi - ai for bi, ai in zip(b, _apply(lev, x), strict=True))
-    coarse = h.levels[level + 1]
-    e = vcycle(h, _restrict(r, lev, coarse), level + 1)
-    x = tuple(xi + ei for xi, ei in zip(x, _prolong(e, lev), strict=True))
-    return _chebyshev(lev, b, x, deg, h.lower)
+    """One V-cycle for ``K x = b`` from ``x = 0`` (``b``: the x and z grid arrays); the
+    cycle itself is the cubic module's, with this lattice's operators."""
+    return _mg.vcycle(h, b, level, _OPS)
 
 
 def preconditioner(model, theta: dict, degree: tuple = _DEGREE, coarse_dofs: int = 600,
@@ -628,11 +601,4 @@ def preconditioner(model, theta: dict, degree: tuple = _DEGREE, coarse_dofs: int
     here; ``theta`` is not differentiated through). Options as for :func:`hierarchy`."""
     theta = jax.lax.stop_gradient(theta)
     h = hierarchy(model, theta, degree, coarse_dofs, lower, max_coarsest)
-    N, D = model.positions.shape
-
-    def apply(r):
-        G = displacement_field(r, model).reshape(model.grid + (D,))
-        y = vcycle(h, tuple(G[..., c] for c in range(D)))
-        return _free_part(jnp.stack(y, axis=-1).reshape(N, D), model)
-
-    return apply
+    return _mg.apply_vcycle(model, h, _OPS)
