@@ -298,7 +298,7 @@ def test_offset_at_the_edge_loads(offset):
     ({"lattice": {"file": "net.npz"}},
      r"\[lattice\] file is for kind = 'network' \(got kind = 'triangular'\)"),
 ], ids=["one-sided-gravity-free", "one-sided-gravity-only", "no-load", "linear-on-full",
-        "cg-on-full", "linear-on-one-sided", "cg-on-one-sided", "multigrid-triangular",
+        "cg-on-full", "linear-on-one-sided", "cg-on-one-sided",
         "multigrid-random", "multigrid-linear", "multigrid-frictionless-free", "jacobi-cg",
         "jacobi-linear", "factor-linear", "factor-cg", "jacobi-jaxopt", "multigrid-jaxopt",
         "optax-factor", "optax-multigrid", "file-on-triangular"])
