@@ -222,7 +222,7 @@ def write_data_file(path: str, W: float, ytop: float, floor, grains) -> None:
              "-0.5 0.5 zlo zhi", "", "Atoms # sphere", ""]
     k = 1
     for t, (xx, yy, dd) in ((2, (fx, fy, fd)), (1, (x, y, d))):
-        for xi, yi, di in zip(xx, yy, dd):
+        for xi, yi, di in zip(xx, yy, dd, strict=True):
             rho = 6.0 / (math.pi * di)  # mass = rho pi d^3 / 6 = d^2
             lines.append(f"{k} {t} {di:.10g} {rho:.12g} {xi:.12g} {yi:.12g} 0")
             k += 1
@@ -604,9 +604,9 @@ def write_csv(path: str, case: str, curves: list[dict], header: dict, amp_index:
         lines.append(f"# {k}: {v}")
     lines.append(f"# note: {note}")
     lines.append("x,stress,error,h")
-    for c, hstr in zip(curves, hs):
+    for c, hstr in zip(curves, hs, strict=True):
         pa = c["per_amp"][amp_index]
-        for xv, s, e in zip(c["grid"], pa["mean"], pa["err"]):
+        for xv, s, e in zip(c["grid"], pa["mean"], pa["err"], strict=True):
             lines.append(f"{xv:.6g},{s:.6g},{e:.3g},{hstr}")
     atomic_write(path, "\n".join(lines) + "\n")
 
@@ -833,7 +833,8 @@ def main(argv=None) -> int:
             tqdm.write(f"{case} H={h:g} seed={seed}: N={info['n_grains']} W={info['width']} "
                        f"loads={len(info['loads'])} h={info['loads'][0]['h']:.2f} "
                        f"steps={info['steps']} {info['wall_s']:.0f}s conv={run_converged(info)}"
-                       f" sums={np.round((info['fl'] - info['f0'][:, None]).sum(-1) / np.array(args.amps), 5).tolist()}")
+                       f" sums="
+                       f"{np.round((info['fl'] - info['f0'][:, None]).sum(-1) / np.array(args.amps), 5).tolist()}")  # noqa: E501
         # CPU time of this process (LAMMPS runs in it, one thread); older runs: wall time
         gen_time[case] += info.get("cpu_s", info["wall_s"])
         gen_wall[case] += info["wall_s"]
@@ -927,14 +928,14 @@ def main(argv=None) -> int:
                           grains=results[case][h][0]["n_grains"],
                           steps=[r["steps"] for r in results[case][h]],
                           wall_s=[r["wall_s"] for r in results[case][h]])
-                     for c, l, h in zip(curves, lin, heights)])
+                     for c, l, h in zip(curves, lin, heights, strict=True)])
     if contacts_info is not None:
         info, cs = contacts_info
         cjson = {"source": "LAMMPS DEM simulation (NOT an experiment): experiments/dem/"
                            "response.py, contacts from compute pair/local (dist fx fy) + "
                            "property/local (patom1 patom2) on the relaxed unloaded packing",
                  "engine": engine, "case": "ordered", "height_target": info["height_target"],
-                 "h_loaded_grain": info["loads"][0]["h"], "seed": info["seed"], "width": info["width"],
+                 "h_loaded_grain": info["loads"][0]["h"], "seed": info["seed"], "width": info["width"],  # noqa: E501
                  "n_grains": info["n_grains"], "kn": args.kn,
                  "datafile": f"ordered_h{int(round(info['height_target']))}.data",
                  "contact_law": "F_n = kn sqrt(R_eff) delta^(3/2) (LAMMPS hertz, the same "
