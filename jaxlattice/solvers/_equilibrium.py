@@ -364,7 +364,7 @@ def floor_reaction_z(scene, params: dict | None = None, *, throw: bool = True,
     """
     eq = equilibrium(scene, params, solver=solver, **overrides)
     code = eq.status_code
-    traced = isinstance(code, jax.core.Tracer) or _check.is_traced(params)
+    traced = isinstance(code, jax.core.Tracer)  # eager jax.grad: the status is concrete
     if throw and not traced:
         if not bool(np.all(np.asarray(code) == Status.CONVERGED)):
             raise UnconvergedError(f"floor_reaction_z: equilibrium not converged "

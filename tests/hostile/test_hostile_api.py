@@ -267,8 +267,12 @@ def test_eager_grad_no_throw():
     assert math.isnan(float(g(-1.0)))
 
 
-def test_eager_grad_bad_is_nan():
-    assert math.isnan(float(jax.grad(_r2)(-1.0)))
+def test_eager_grad_bad_is_refused():
+    # eager jax.grad: the status is concrete, so the invalid constant is refused by raising
+    # (as for an unconverged solve); under jit it is NaN (the tests above)
+    with pytest.raises(jl.UnconvergedError, match="invalid input"):
+        jax.grad(_r2)(-1.0)
+    assert math.isnan(float(jax.grad(lambda k: _r2(k, throw=False))(-1.0)))
 
 
 # -- unconverged: floor_reaction_z refuses it --------------------------------------------------
