@@ -32,7 +32,9 @@ __all__ = ["Structure", "Pattern", "stiffness_matrix", "stiffness_to_factorise",
 #: bond in 2D, 36 in 3D) for which a pattern builds the map constants -> K values (12 bytes
 #: each; see :class:`Pattern`); a memory limit that changes no result
 _MAP_MAX_ENTRIES = 4_000_000
-_LIVE: weakref.WeakSet = weakref.WeakSet()
+# keyed by identity: structures compare equal by content, so a WeakSet would keep only the
+# first of several equal ones and a cache clear would miss the others
+_LIVE: weakref.WeakValueDictionary = weakref.WeakValueDictionary()
 
 
 class Structure:
@@ -67,7 +69,7 @@ class Structure:
         h.update(str(self.n_particles).encode())
         self.key = int.from_bytes(h.digest(), "little") or 1
         self._pattern = None
-        _LIVE.add(self)
+        _LIVE[id(self)] = self
 
     def __hash__(self) -> int:
         return self.key
@@ -96,7 +98,7 @@ class Structure:
 
 def live_structures() -> list:
     """The structures alive in this process (for :func:`jaxlattice.solvers.clear_caches`)."""
-    return list(_LIVE)
+    return list(_LIVE.values())
 
 
 class Pattern(NamedTuple):

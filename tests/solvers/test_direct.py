@@ -63,6 +63,18 @@ def test_structure_key_is_content_hash():
     assert a.structure != c.structure
 
 
+def test_clear_caches_reaches_every_equal_structure():
+    """Structures compare equal by content; clearing the caches must still reach each of
+    several equal ones (a set of live structures would hold only the first)."""
+    s1 = jl.build_model(_scene())[0].structure
+    s2 = _stiffness.Structure(s1.ref_vec, s1.ref_len, s1.bond_i, s1.bond_j, s1.free_dof,
+                              s1.floor_free, s1.n_particles)
+    assert s1 == s2 and s1 is not s2
+    p1, p2 = s1.pattern(), s2.pattern()
+    sparse.clear_caches()
+    assert s1.pattern() is not p1 and s2.pattern() is not p2
+
+
 def test_symbolic_analysis_reused_and_refreshed():
     pytest.importorskip("sksparse.cholmod")
     scene = _scene("cubic", width=5, layers=4)
