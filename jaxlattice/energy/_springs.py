@@ -9,7 +9,8 @@ displacement form,
                + \frac{|X_b| - l_b}{s},
 
 so that no large numbers cancel however small the load. The linearised form is
-``e_b = n_b . du_b`` with ``n_b = X_b / |X_b|``. The scaled energy is
+``e_b = n_b . du_b + (|X_b| - l_b)/s`` with ``n_b = X_b / |X_b|`` (the last term, the
+prestress, is zero unless a network's rest lengths differ from its lengths). The scaled energy is
 
 .. math::  \hat E(x) = \sum_b \tfrac12 \frac{k_b}{k} \epsilon(e_b)^2
            - \hat f\cdot x \;[+\; \tfrac12 \frac{k_f}{k} \sum_{floor} |x_i|^2],
@@ -74,7 +75,10 @@ def bond_extension(U: jax.Array, model: Model) -> tuple[jax.Array, jax.Array]:
     X, L0 = model.ref_vec, model.ref_len
     if model.linear:
         n = X / L0[:, None]
-        return jnp.sum(n * du, axis=1), n
+        e = jnp.sum(n * du, axis=1)
+        if model.prestressed:
+            e = e + (L0 - model.rest_len) / model.disp_scale
+        return e, n
     s = model.disp_scale
     b = X + s * du
     L = _safe_norm(b)
@@ -191,6 +195,8 @@ def _stencil_springs(x: jax.Array, model: Model, theta: dict):
         if model.linear:
             n = [Xc / L0 for Xc in X]
             e = sum(nc * dc for nc, dc in zip(n, du, strict=True) if not _is_const_zero(nc))
+            if model.prestressed:
+                e = e + (L0 - model.rest_len[off:off + m].reshape(shape)) / s
         else:
             b = [Xc + s * dc for Xc, dc in zip(X, du, strict=True)]
             # |b| floored at sqrt(tiny) > 0: a collapsed bond (b = 0) gets n = 0 and finite

@@ -37,7 +37,7 @@ CONTACT_LAWS = ("constant", "hertz")
 
 
 def network(positions, bonds, *, floor, load=None, rest_length=None, k_bond=None,
-            source: str = "network") -> Lattice:
+            mass=None, source: str = "network") -> Lattice:
     """A network lattice from arrays.
 
     Args:
@@ -48,6 +48,8 @@ def network(positions, bonds, *, floor, load=None, rest_length=None, k_bond=None
       rest_length: ``(B,)`` spring rest lengths; default the distances (stress-free).
       k_bond: ``(B,)`` relative spring constants (> 0; scaled so that their mean is 1 and
         multiplied by the scene's ``k``); default all equal.
+      mass: ``(N,)`` particle masses (> 0; gravity pulls on particle i with ``gravity *
+        mass[i]``); default all 1.
       source: a name for error messages.
     """
     pos = np.asarray(positions, np.float64)
@@ -77,6 +79,10 @@ def network(positions, bonds, *, floor, load=None, rest_length=None, k_bond=None
         if k.shape != length.shape or not np.all(np.isfinite(k) & (k > 0)):
             raise ValueError(f"{source}: k_bond must be ({len(bonds)},) positive constants")
         factor = k / k.mean()
+    if mass is not None:
+        mass = np.array(mass, np.float64)
+        if mass.shape != (N,) or not np.all(np.isfinite(mass) & (mass > 0)):
+            raise ValueError(f"{source}: mass must be ({N},) positive masses")
     if load is None:
         load = _contacts.load_index(np.arange(N), pos, floor)
     load = int(load)
@@ -87,7 +93,8 @@ def network(positions, bonds, *, floor, load=None, rest_length=None, k_bond=None
                    family=np.zeros(len(bonds), np.int32),
                    bond_layer=np.minimum(row[bonds[:, 0]], row[bonds[:, 1]]).astype(np.int32),
                    rest_length=rest, site=np.arange(N, dtype=np.int64), kind="network",
-                   shape=(N, 2), spacing=1.0, blocks=(), load_site=load, bond_factor=factor)
+                   shape=(N, 2), spacing=1.0, blocks=(), load_site=load, bond_factor=factor,
+                   mass=mass)
 
 
 def file_stamp(path: str):
@@ -145,4 +152,4 @@ def network_from_file(path: str, *, format: str = "", dim: int = 2, floor_type=N
                                  stored=data.floor)
     load = _contacts.load_index(data.ids, data.positions, floor, load_id, radii=data.radii)
     return network(data.positions, bonds, floor=floor, load=load, rest_length=rest, k_bond=k,
-                   source=src)
+                   mass=data.mass, source=src)

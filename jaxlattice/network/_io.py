@@ -88,6 +88,8 @@ class NetworkData:
       ids: ``(N,)`` int64 the file's particle ids (unique; NPZ / CSV default ``arange(N)``).
       types: ``(N,)`` int64 particle types (default 1).
       radii: ``(N,)`` float64 radii (>= 0), or None when the file has none.
+      mass: ``(N,)`` float64 particle masses (> 0), or None (then every particle has mass
+        1): gravity pulls on particle i with ``gravity * mass[i]``.
       bonds: ``(B, 2)`` int64 0-based particle indices (rows of ``positions``), or None
         when the file has no bonds (then contacts are found from the radii).
       rest_length: ``(B,)`` float64 spring rest lengths (>= 0), or None.
@@ -102,6 +104,7 @@ class NetworkData:
     ids: np.ndarray | None = None
     types: np.ndarray | None = None
     radii: np.ndarray | None = None
+    mass: np.ndarray | None = None
     bonds: np.ndarray | None = None
     rest_length: np.ndarray | None = None
     k_bond: np.ndarray | None = None
@@ -181,6 +184,11 @@ def _validated(d: NetworkData) -> dict:
         i = int(np.argmax(out["radii"] < 0))
         raise NetworkFormatError(src, None, "radii", f"radius of particle {i} is negative "
                                  f"({out['radii'][i]})")
+    out["mass"] = None if d.mass is None else _floats(src, "mass", d.mass, (N,))
+    if out["mass"] is not None and (out["mass"] <= 0).any():
+        i = int(np.argmax(out["mass"] <= 0))
+        raise NetworkFormatError(src, None, "mass", f"mass of particle {i} is not positive "
+                                 f"({out['mass'][i]})")
     out["bonds"] = None if d.bonds is None else _integers(src, "bonds", d.bonds, (None, 2))
     if out["bonds"] is not None:
         _check_bonds(src, out["bonds"], N)
@@ -283,7 +291,7 @@ def _check_dim(src: str, dim: int | None, got: int, why: str) -> None:
 
 # ----------------------------------------------------------------------------- NPZ
 
-_NPZ_KEYS = ("positions", "ids", "types", "radii", "bonds", "rest_length", "k_bond",
+_NPZ_KEYS = ("positions", "ids", "types", "radii", "mass", "bonds", "rest_length", "k_bond",
              "bond_types", "floor", "box")
 
 
@@ -402,7 +410,7 @@ def _bond_rows(src: str, section: str, ids: np.ndarray, ends_i: np.ndarray,
 
 # ----------------------------------------------------------------------------- CSV
 
-_CSV_PARTICLES = ("id", "type", "x", "y", "z", "radius", "floor")
+_CSV_PARTICLES = ("id", "type", "x", "y", "z", "radius", "mass", "floor")
 _CSV_BONDS = ("i", "j", "rest_length", "k", "type")
 _CSV_BONDS_MARK = "# bonds"
 
@@ -444,7 +452,7 @@ def _csv_sections(src: str, lines: list[str]) -> dict:
 def read_csv(path, *, dim: int | None = None) -> NetworkData:
     """Read our CSV format (``docs/network-format.md``): a particles table with a header
     line naming its columns (``x`` and ``z`` required, ``y`` makes it 3D; optional ``id``,
-    ``type``, ``radius``, ``floor``), then optionally a line ``# bonds`` and a bonds table
+    ``type``, ``radius``, ``mass``, ``floor``), then optionally a line ``# bonds`` and a bonds table
     (``i``, ``j`` the particle ids of the ends; optional ``rest_length``, ``k``, ``type``).
     Other lines starting with ``#`` and blank lines are ignored."""
     src = str(path)
@@ -471,6 +479,11 @@ def read_csv(path, *, dim: int | None = None) -> NetworkData:
         i = int(np.argmax(radii < 0))
         raise NetworkFormatError(src, lines[i], "particles", f"radius: negative "
                                  f"({cols['radius'][i]})")
+    mass = get("mass", float) if "mass" in cols else None
+    if mass is not None and (mass <= 0).any():
+        i = int(np.argmax(mass <= 0))
+        raise NetworkFormatError(src, lines[i], "particles", f"mass: not positive "
+                                 f"({cols['mass'][i]})")
     floor = None
     if "floor" in cols:
         floor = get("floor", int)
@@ -478,7 +491,7 @@ def read_csv(path, *, dim: int | None = None) -> NetworkData:
             i = int(np.argmax(~np.isin(floor, (0, 1))))
             raise NetworkFormatError(src, lines[i], "particles", f"floor: expected 0 or 1, "
                                      f"got {cols['floor'][i]!r}")
-    kw = dict(positions=pos, ids=ids, radii=radii, floor=floor,
+    kw = dict(positions=pos, ids=ids, radii=radii, mass=mass, floor=floor,
               types=get("type", int) if "type" in cols else None)
     if sec["bonds"] is not None:
         kw.update(_csv_bonds(src, sec["bonds"], ids))
@@ -518,7 +531,8 @@ def write_csv(path, data: NetworkData) -> None:
     names = ["id", "type"] + (["x", "y", "z"] if data.dim == 3 else ["x", "z"])
     cols = [data.ids, data.types] + [data.positions[:, a] for a in range(data.dim)]
     fmts = ["%d", "%d"] + ["%.17g"] * data.dim
-    for name, value, fmt in (("radius", data.radii, "%.17g"), ("floor", data.floor, "%d")):
+    for name, value, fmt in (("radius", data.radii, "%.17g"), ("mass", data.mass, "%.17g"),
+                             ("floor", data.floor, "%d")):
         if value is not None:
             names.append(name)
             cols.append(value.astype(np.int64) if name == "floor" else value)
@@ -692,8 +706,9 @@ def read_lammps_data(path, *, dim: int | None = None,
             raise NetworkFormatError(src, lines[i], "Atoms", f"diameter: negative "
                                      f"({cols['diameter'][i]})")
         radii = diameter / 2
+    mass = _data_masses(src, sections, cols, types, get, lines)
     pos, box = _axes(src, "Atoms", xyz, dim, lines, _data_box(header))
-    kw = dict(positions=pos, ids=ids, types=types, radii=radii, box=box)
+    kw = dict(positions=pos, ids=ids, types=types, radii=radii, mass=mass, box=box)
     if "Bonds" in sections:
         kw.update(_data_bonds(src, sections, header, ids))
     order = np.argsort(ids, kind="stable")
@@ -701,10 +716,45 @@ def read_lammps_data(path, *, dim: int | None = None,
     return NetworkData(**kw, source=src)
 
 
+def _data_masses(src: str, sections: dict, cols: dict, types: np.ndarray, get,
+                 lines) -> np.ndarray | None:
+    """Per-atom masses of a data file, as LAMMPS sets them: atom style ``sphere`` from its
+    ``density`` column, ``density * pi diameter^3 / 6`` (the sphere volume, which LAMMPS
+    also uses in 2D runs), or ``density`` itself for a point particle (diameter 0); other
+    styles from the ``Masses`` section (``type mass``), or None without one."""
+    if "density" in cols:
+        rho = get("density", float)
+        if (rho <= 0).any():
+            i = int(np.argmax(rho <= 0))
+            raise NetworkFormatError(src, lines[i], "Atoms", f"density: not positive "
+                                     f"({cols['density'][i]})")
+        d = get("diameter", float)
+        return np.where(d > 0, rho * np.pi * d ** 3 / 6.0, rho)
+    sec = sections.get("Masses")
+    if sec is None:
+        return None
+    per_type = {}
+    for row, ln in zip(sec.rows, sec.lines, strict=True):
+        if len(row) != 2:
+            raise NetworkFormatError(src, ln, "Masses", f"expected 2 columns (type mass), got "
+                                     f"{len(row)}")
+        t, m = _column(src, "Masses", "type", [row[0]], [ln], int)[0], \
+            _column(src, "Masses", "mass", [row[1]], [ln], float)[0]
+        if not m > 0:
+            raise NetworkFormatError(src, ln, "Masses", f"mass: not positive ({row[1]})")
+        per_type[int(t)] = float(m)
+    missing = sorted(set(types.tolist()) - set(per_type))
+    if missing:
+        i = int(np.argmax(types == missing[0]))
+        raise NetworkFormatError(src, lines[i], "Atoms", f"type {missing[0]} has no mass in "
+                                 f"the Masses section (line {sec.line})")
+    return np.array([per_type[int(t)] for t in types])
+
+
 def _reorder(kw: dict, order: np.ndarray) -> dict:
     """Particles in the given order (bond ends renumbered)."""
     out = dict(kw)
-    for k in ("positions", "ids", "types", "radii"):
+    for k in ("positions", "ids", "types", "radii", "mass"):
         if out.get(k) is not None:
             out[k] = out[k][order]
     if out.get("bonds") is not None:
@@ -880,7 +930,7 @@ def read_lammps_dump(path, *, dim: int | None = None, snapshot: int = -1) -> Net
     Needs ``ITEM: NUMBER OF ATOMS`` and ``ITEM: ATOMS`` with columns, in any order:
     ``id`` (required), ``type`` (default 1), per axis ``xu`` / ``x`` (+ ``ix`` image flags)
     / ``xsu`` / ``xs`` (scaled, with ``ITEM: BOX BOUNDS``), in that preference, and
-    ``radius`` or ``diameter``; other columns are ignored. Particles are ordered by id.
+    ``radius`` or ``diameter``, ``mass``; other columns are ignored. Particles are ordered by id.
 
     Args:
       dim: as for :func:`read_lammps_data`; a dump without z columns is 2D.
@@ -944,7 +994,12 @@ def read_lammps_dump(path, *, dim: int | None = None, snapshot: int = -1) -> Net
                                          f"({cols[c][i]})")
     pos, box = _axes(src, "ATOMS", np.stack(xyz, axis=1), dim, lines,
                      None if box is None else box[0])
-    kw = dict(positions=pos, ids=ids, radii=radii, box=box,
+    mass = get("mass", float) if "mass" in cols else None
+    if mass is not None and (mass <= 0).any():
+        i = int(np.argmax(mass <= 0))
+        raise NetworkFormatError(src, lines[i], "ATOMS", f"mass: not positive "
+                                 f"({cols['mass'][i]})")
+    kw = dict(positions=pos, ids=ids, radii=radii, mass=mass, box=box,
               types=get("type", int) if "type" in cols else None)
     return NetworkData(**_reorder(kw, np.argsort(ids, kind="stable")), source=src)
 

@@ -59,6 +59,8 @@ class Lattice:
       blocks: stencil blocks (regular lattices with every site present; see
         :func:`triangular_blocks`), ``()`` otherwise.
       load_site, bond_factor: networks only (see :mod:`jaxlattice.network._import`).
+      mass: ``(N,)`` particle masses (networks from files with masses), or None: every
+        particle has mass 1. Gravity pulls on particle i with ``gravity * mass[i]``.
     """
 
     positions: np.ndarray
@@ -76,6 +78,7 @@ class Lattice:
     #: constants per bond (mean 1; None: all equal)
     load_site: int = dataclasses.field(metadata=dict(static=True), default=-1)
     bond_factor: np.ndarray | None = None
+    mass: np.ndarray | None = None
 
     @property
     def dim(self) -> int:

@@ -231,8 +231,10 @@ def _build(scene: Scene, stamp=None) -> tuple[Model, lat.Lattice, np.ndarray, in
                          "that side; use offset = 0 or a wider lattice")
     load_pos[0] += ld.offset * lattice.spacing
     fext = np.zeros((N, D))
-    if ld.gravity > 0:
-        fext[~fixed[:, -1], -1] -= ld.gravity
+    if ld.gravity > 0:  # the weight of each particle (its mass, for networks with masses)
+        mass = np.ones(N) if lattice.mass is None else lattice.mass
+        free_z = ~fixed[:, -1]
+        fext[free_z, -1] -= ld.gravity * mass[free_z]
     force_scale = ld.force if ld.force > 0 else ld.gravity
 
     k0, k1 = scene.springs.family_constants(lattice.kind)

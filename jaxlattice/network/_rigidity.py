@@ -96,5 +96,6 @@ def drop_particles(lattice: lat.Lattice, drop: np.ndarray) -> tuple[lat.Lattice,
         bonds=new_index[lattice.bonds[ok]].astype(np.int32), family=lattice.family[ok],
         bond_layer=lattice.bond_layer[ok], rest_length=lattice.rest_length[ok],
         site=lattice.site[keep], blocks=(),
-        bond_factor=None if lattice.bond_factor is None else lattice.bond_factor[ok])
+        bond_factor=None if lattice.bond_factor is None else lattice.bond_factor[ok],
+        mass=None if lattice.mass is None else lattice.mass[keep])
     return new, keep

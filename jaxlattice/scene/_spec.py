@@ -312,7 +312,8 @@ class Scene:
         if self.solver.method in ("linear", "cg") and not self.is_linear:
             raise ValueError(f"[solver] method = {self.solver.method!r} needs a linear scene "
                              f"(law = 'harmonic' and linear = true); use method = 'lbfgs'")
-        if spr.law == "one-sided" and self.load.gravity > 0 and self.boundary.walls == "free":
+        if spr.law == "one-sided" and self.load.gravity > 0 and self.boundary.walls == "free" \
+                and lat.kind != "network":  # a packing's walls are its own fixed particles
             raise ValueError("one-sided springs under gravity with free side walls have no "
                              "equilibrium (the lattice spreads like a frictionless pile); set "
                              "[boundary] walls = 'frictionless'")

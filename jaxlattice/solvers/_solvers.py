@@ -210,6 +210,10 @@ class Solver:
 
 
 def _rhs(model, theta):
+    """Right-hand side b of the linear equilibrium K x = b: the load, and for a prestressed
+    network the springs' forces at zero displacement (b = -grad E(0))."""
+    if model.prestressed:
+        return -jax.grad(en.energy)(_x0(model), model, theta)
     return en.external_force(model, theta)[model.free_dof]
 
 
