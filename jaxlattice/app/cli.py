@@ -213,8 +213,8 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--max-steps", type=int, default=200)
     f.add_argument("--nuisance", default=None,
                    help="nuisance parameters to fit, comma-separated (amplitude, shift, "
-                   "thickness_offset) or 'none' (default: amplitude,shift; plus the "
-                   "thickness offset for the continuum with several thicknesses)")
+                   "thickness_offset) or 'none' (default: amplitude,shift, as "
+                   "jaxlattice.fitting.make_model; amplitude for 3D curves)")
     f.set_defaults(func=cmd_fit)
     q = sub.add_parser("reproduce", help="reproduce the paper's figures and claims",
                        description="Run every figure of the paper, write PNG/PDF figures "

@@ -14,10 +14,11 @@ Called by ``jaxlattice/cli.py`` as ``run_fit(args)``. Outputs in ``args.out``:
 * ``fit.png`` and ``fit.pdf``: data (error bars) and fit in the scaled form h sigma_zz / F
   against (x - x_load)/h, and the normalised residuals.
 
-Nuisance parameters fitted by default: amplitude and shift (2D), plus the thickness offset
-with the continuum forward when the file has two or more thicknesses (one thickness cannot
-separate an offset from the moduli). An ``args.nuisance`` attribute (comma-separated names,
-or "none"), when present, overrides this. The exit code is 0 when the fit converged, 2 when
+Nuisance parameters fitted by default: those of the Python API
+(:func:`jaxlattice.fitting.models.default_nuisance`): amplitude and shift for 2D curves,
+amplitude for 3D ones. An ``args.nuisance`` attribute (comma-separated names, or "none"),
+when present, overrides this (e.g. ``amplitude,shift,thickness_offset`` for the continuum
+with several thicknesses). The exit code is 0 when the fit converged, 2 when
 it stopped otherwise (the outputs are still written).
 """
 
@@ -38,16 +39,7 @@ from ..fitting.data import dimensionless, load_curves
 from ..fitting.fit import FitResult, fit
 from ..scene import scene_to_dict
 
-__all__ = ["run_fit", "result_to_json", "plot_fit", "default_nuisance"]
-
-
-def default_nuisance(forward: str, curves) -> tuple[str, ...]:
-    """Nuisance parameters fitted by ``jaxlattice fit`` unless told otherwise."""
-    dims = {c.dim for c in curves}
-    out = ["amplitude"] if 3 in dims else ["amplitude", "shift"]
-    if forward == "continuum" and len({c.h for c in curves}) >= 2:
-        out.append("thickness_offset")
-    return tuple(out)
+__all__ = ["run_fit", "result_to_json", "plot_fit"]
 
 
 def _parse_nuisance(value) -> tuple[str, ...] | None:
@@ -214,7 +206,7 @@ def run_fit(args) -> int:
     check_output_dir(args.out)  # before the fit: a bad --out fails fast
     nuisance = _parse_nuisance(getattr(args, "nuisance", None))
     if nuisance is None:
-        nuisance = default_nuisance(args.forward, curves)
+        nuisance = fm.default_nuisance(curves)
     model = fm.make_model(args.model, args.forward, scene=args.scene,
                           n_groups=args.n_layers if args.model == "layers" else None,
                           smoothness=float(args.smoothness or 0.0), nuisance=nuisance)

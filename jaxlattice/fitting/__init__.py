@@ -84,11 +84,19 @@ from .data import (
     write_curves,
 )
 from .fit import FitQualityWarning, FitResult, fit, gauss_newton, loss, residuals
-from .models import FitModel, init_params, make_model, physical, predict
+from .models import (
+    DEFAULT_NUISANCE,
+    FitModel,
+    default_nuisance,
+    init_params,
+    make_model,
+    physical,
+    predict,
+)
 
 __all__ = [
-    "Dimensionless", "FitModel", "FitQualityWarning", "FitResult", "MeasuredCurve",
-    "dimensionless", "fit",
+    "DEFAULT_NUISANCE", "Dimensionless", "FitModel", "FitQualityWarning", "FitResult",
+    "MeasuredCurve", "default_nuisance", "dimensionless", "fit",
     "gauss_newton", "init_params", "load_curves", "loss", "make_curve", "make_model",
     "parse_curves", "physical", "predict", "residuals", "shipped_curves", "write_curves",
 ]

@@ -89,12 +89,24 @@ from .data import MeasuredCurve
 
 __all__ = ["FitModel", "make_model", "init_params", "physical", "predict", "penalty_residuals",
            "predict_many", "lattice_scene", "layer_groups", "param_names", "check_curves", "KINDS",
-           "FORWARDS", "NUISANCE", "default_scene"]
+           "FORWARDS", "NUISANCE", "DEFAULT_NUISANCE", "default_nuisance", "default_scene"]
 
 KINDS = ("anisotropy", "layers")
 FORWARDS = ("lattice", "continuum")
 NUISANCE = ("amplitude", "thickness_offset", "shift")
 _NUISANCE_DEFAULT = {"amplitude": 1.0, "thickness_offset": 0.0, "shift": 0.0}
+#: the nuisance parameters fitted unless told otherwise, by :func:`make_model` and by
+#: ``jaxlattice fit`` alike
+DEFAULT_NUISANCE = ("amplitude", "shift")
+
+
+def default_nuisance(curves=()) -> tuple[str, ...]:
+    """The default nuisance parameters for ``curves``: :data:`DEFAULT_NUISANCE`, without
+    ``shift`` when a curve is 3D (a horizontal shift is not defined for axisymmetric
+    curves of the radius)."""
+    if any(c.dim == 3 for c in curves):
+        return tuple(n for n in DEFAULT_NUISANCE if n != "shift")
+    return DEFAULT_NUISANCE
 _UNCONSTRAINED = {"amplitude": "log_amplitude", "thickness_offset": "thickness_offset",
                   "shift": "shift"}
 
@@ -153,7 +165,7 @@ def default_scene(width: int = 41, floor: str = "rough") -> Scene:
 
 def make_model(kind: str = "anisotropy", forward: str = "continuum", *, scene=None,
                n_groups: int | None = None, smoothness: float = 0.0,
-               nuisance=("amplitude", "shift"), fixed: dict | None = None,
+               nuisance=DEFAULT_NUISANCE, fixed: dict | None = None,
                floor: str | None = None, lattice_w: float | None = None) -> FitModel:
     """A validated :class:`FitModel`.
 

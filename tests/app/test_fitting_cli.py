@@ -82,19 +82,26 @@ def test_cli_main_continuum_layers_and_exit_codes(tmp_path, capsys):
                              source="synthetic: continuum two-layer stack, factors 2, 0.5")
     out = tmp_path / "out"
     rc = main(["fit", str(path), "--model", "layers", "--forward", "continuum", "--n-layers",
-               "2", "--out", str(out), "--max-steps", "300"])
+               "2", "--out", str(out), "--max-steps", "300",
+               "--nuisance", "amplitude,shift,thickness_offset"])
     assert rc == 0
     js = json.loads((out / "fit.json").read_text())
     f = np.asarray(js["params"]["layer_factors"])
     print(f"CLI layers: factors {f}, offset {js['params']['thickness_offset']:.2e}")
     np.testing.assert_allclose(f, [2.0, 0.5], rtol=1e-4)     # noise-free: exact
-    assert "thickness_offset" in js["model"]["nuisance"]       # two thicknesses, continuum
+    assert "thickness_offset" in js["model"]["nuisance"]       # asked for
     assert abs(js["params"]["thickness_offset"]) < 1e-4
     assert len(js["uncertainty"]["layer_factors"]) == 2
     rc = main(["fit", str(path), "--model", "layers", "--forward", "continuum", "--n-layers",
                "2", "--out", str(tmp_path / "short"), "--max-steps", "2"])
     assert rc == 2
-    assert json.loads((tmp_path / "short" / "fit.json").read_text())["status"] == "max_steps"
+    short = json.loads((tmp_path / "short" / "fit.json").read_text())
+    assert short["status"] == "max_steps"
+    # without --nuisance the CLI fits what the Python API fits by default
+    from jaxlattice.fitting import DEFAULT_NUISANCE, make_model
+
+    assert tuple(short["model"]["nuisance"]) == DEFAULT_NUISANCE == make_model(
+        "layers", "continuum").nuisance
     bad = tmp_path / "bad.csv"
     bad.write_text("# h: 4\nx,stress\n0,1\n1,oops\n")
     assert main(["fit", str(bad), "--out", str(tmp_path / "bad")]) == 1
