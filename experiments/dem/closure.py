@@ -2,22 +2,26 @@
 the library's models do on the DEM's measured floor response.
 
 For each shipped packing (``jaxlattice/data/dem/<case>_h20.data``, the relaxed unloaded
-state of the first seed at target height 20 d) the same packing's own DEM response (run
-``experiments/dem/runs/<case>_H20_s3001.npz``: the floor force of every floor grain,
-loaded at F = 0.02 and 0.04 m g on the same grain, minus unloaded, per unit force) is
-compared with the floor response of its contact network solved in jaxlattice:
+state of the first seed at target height 20 d) the same packing's own DEM response
+(``<case>_h20_response.csv``: the floor force of every floor grain, loaded at F = 0.02 and
+0.04 m g on the same grain, minus unloaded, per unit force) is compared with the floor
+response of its contact network solved in jaxlattice.
 
-* ``harmonic``: every contact a linearised central spring with the Hertz tangent stiffness
-  at its DEM overlap, ``k_c = dF/d delta = 1.5 kn sqrt(R_eff delta)`` (LAMMPS' ``hertz``
-  law ``F = kn sqrt(R_eff) delta^1.5``), the frictionless walls as springs to fixed mirror
-  particles (the Hertz wall stiffness at the wall overlap), the floor grains fixed. This is
-  the DEM's own linear response (F -> 0) for frictionless grains, up to the geometric
-  stiffness F/l of the contact forces (~1e-3 of k here).
-* ``one-sided``: the same springs compression-only and prestressed (rest length ``l +
-  delta / 1.5``, so that each spring carries the DEM contact force at the DEM positions),
-  under gravity (the grains' masses from the file, g = 1): the DEM state is (to its
-  relaxation) the network's equilibrium under gravity, and the load F = 0.02 m g may open
-  weakly loaded contacts. Response = (R(gravity + F) - R(gravity)) / F.
+Both network models have one spring per contact, linearised and central, with the Hertz
+tangent stiffness at its DEM overlap, ``k_c = dF/d delta = 1.5 kn sqrt(R_eff delta)``
+(LAMMPS' ``hertz`` law ``F = kn sqrt(R_eff) delta^1.5``), prestressed (rest length ``l +
+delta / 1.5``, so that each spring carries the DEM contact force at the DEM positions); the
+frictionless walls are springs to fixed mirror particles (the Hertz wall stiffness and
+force at the wall overlap), the floor grains are fixed, and gravity pulls on the grains'
+masses from the file (g = 1): the DEM state is then, to its relaxation (~1e-8 m g), the
+network's equilibrium under gravity. Response = (R(gravity + F) - R(gravity)) / F with
+F = 0.02 m g, the DEM's smaller amplitude:
+
+* ``harmonic``: two-sided springs: the DEM's own linear response (F -> 0) for
+  frictionless grains, up to the geometric stiffness F/l of the contact forces (~1e-3 of k
+  here);
+* ``one-sided``: compression-only springs: the load may open weakly loaded contacts, as
+  it does in the DEM.
 
 and, for the ordered packing, K2/K1 three ways (one table): predicted by the DEM's contact
 forces (Hertz, ``ordered_contacts.json``); fitted with the lattice forward model
@@ -54,10 +58,9 @@ import jaxlattice as jl  # noqa: E402
 from jaxlattice._files import atomic_open  # noqa: E402
 from jaxlattice.fitting import data as fdata  # noqa: E402
 from jaxlattice.fitting import fit, models  # noqa: E402
-from jaxlattice.network import _contacts, _io  # noqa: E402
+from jaxlattice.network import _io, packing_network  # noqa: E402
 
 DATA = os.path.join(ROOT, "jaxlattice", "data", "dem")
-RUNS = os.path.join(HERE, "runs")
 KN = 1.0e6          # LAMMPS pair_coeff hertz kn (m g / d^2), response.py
 WIDTH = 60.0        # wall separation W of the 20 d packings (walls at x = 0 and W)
 CASES = ("ordered", "disordered", "frictional")
@@ -66,66 +69,43 @@ CASES = ("ordered", "disordered", "frictional")
 # -- the contact network of a DEM packing -----------------------------------------------------
 
 def dem_network(case: str, path: str) -> dict:
-    """Write the contact network of ``<case>_h20.data`` as an NPZ network at ``path`` and
-    return what was built: contact springs with the Hertz tangent stiffness and the
-    prestress rest lengths, wall mirror particles, the floor grains and mirrors fixed."""
+    """Write the contact network of ``<case>_h20.data`` (:func:`packing_network`: Hertz
+    tangent stiffnesses, the contact forces as prestress, the walls as mirror springs) as an
+    NPZ network at ``path``; return what was built."""
     d = _io.read_network(os.path.join(DATA, f"{case}_h20.data"))
-    pos, r, types = d.positions, d.radii, d.types
-    bonds, delta = _contacts.find_contacts(pos, r, 0.0)
-    grain_pair = ~((types[bonds[:, 0]] == 2) & (types[bonds[:, 1]] == 2))
-    bonds, delta = bonds[grain_pair], delta[grain_pair]
-    reff = r[bonds[:, 0]] * r[bonds[:, 1]] / (r[bonds[:, 0]] + r[bonds[:, 1]])
-    force = KN * np.sqrt(reff) * delta ** 1.5
-    k = 1.5 * KN * np.sqrt(reff * delta)
-    length = np.linalg.norm(pos[bonds[:, 0]] - pos[bonds[:, 1]], axis=1)
-    # frictionless walls: a horizontal spring to a fixed mirror image of the grain
-    mirrors, mbonds, mk, mrest, mforce = [], [], [], [], []
-    n = len(pos)
-    for i in np.flatnonzero(types == 1):
-        for wall in (0.0, WIDTH):
-            dw = r[i] - abs(pos[i, 0] - wall)
-            if dw > 0:
-                mirrors.append([2 * wall - pos[i, 0], pos[i, 1]])
-                mbonds.append([i, n + len(mirrors) - 1])
-                kw = 1.5 * KN * np.sqrt(r[i] * dw)
-                mk.append(kw)
-                mrest.append(2 * abs(pos[i, 0] - wall) + dw / 1.5)
-                mforce.append(KN * np.sqrt(r[i]) * dw ** 1.5)
-    nm = len(mirrors)
-    positions = np.vstack([pos, np.array(mirrors).reshape(-1, 2)])
-    all_bonds = np.vstack([bonds, np.array(mbonds, int).reshape(-1, 2)])
-    k_all = np.concatenate([k, mk])
-    rest = np.concatenate([length + delta / 1.5, mrest])
-    floor = np.concatenate([types == 2, np.ones(nm, bool)])
-    ids = np.concatenate([d.ids, d.ids.max() + 1 + np.arange(nm)])
-    mass = np.concatenate([d.mass, np.ones(nm)])
-    net = _io.NetworkData(positions=positions, ids=ids,
-                          types=np.concatenate([types, np.full(nm, 3)]), mass=mass,
-                          bonds=all_bonds, rest_length=rest, k_bond=k_all, floor=floor,
-                          source=f"{case}_h20 contact network")
+    net = packing_network(d, kn=KN, floor_type=2, walls=(0.0, WIDTH))
     _io.write_npz(path, net)
-    horiz = np.abs(pos[bonds[:, 0], 1] - pos[bonds[:, 1], 1]) < 0.5 * length
-    grains = (types[bonds[:, 0]] == 1) & (types[bonds[:, 1]] == 1)
-    return dict(path=path, n_grains=int((types == 1).sum()), n_contacts=int(len(bonds)),
-                n_wall_contacts=nm, k_mean=float(k_all.mean()),
-                mean_force_grain_contacts=float(force[grains].mean()),
-                k_oblique_over_horizontal=float(k[grains & ~horiz].mean()
-                                                / k[grains & horiz].mean())
-                if case == "ordered" else None,
-                weight=float(d.mass[types == 1].sum()))
+    n = d.n_particles
+    grains = (net.bonds < n).all(axis=1) & ~net.floor[net.bonds].any(axis=1)
+    b = net.bonds[grains]
+    vec = net.positions[b[:, 0]] - net.positions[b[:, 1]]
+    horiz = np.abs(vec[:, 1]) < 0.5 * np.linalg.norm(vec, axis=1)
+    k = net.k_bond[grains]
+    return dict(path=path, n_grains=int((d.types == 1).sum()), n_springs=int(net.n_bonds),
+                n_wall_contacts=int(net.n_particles - n), k_mean=float(net.k_bond.mean()),
+                k_oblique_over_horizontal=(float(k[~horiz].mean() / k[horiz].mean())
+                                           if case == "ordered" else None),
+                weight=float(d.mass[d.types == 1].sum()))
 
 
 def dem_response(case: str) -> dict:
-    """The DEM's own response of the shipped packing (seed 3001): per floor grain, per unit
-    force, at both amplitudes, and the linear extrapolation to F -> 0."""
-    z = np.load(os.path.join(RUNS, f"{case}_H20_s3001.npz"))
-    meta = json.loads(str(z["meta"]))
-    ld = meta["loads"][0]
-    amps = meta["amps"]
-    resp = [(z["fl"][0, a] - z["f0"][0]) / amps[a] for a in range(len(amps))]
+    """The DEM's own response of the shipped packing (``<case>_h20_response.csv``, written by
+    ``response.py`` from the packing's run): per floor grain, per unit force, at both
+    amplitudes, and the linear extrapolation to F -> 0."""
+    meta, rows = {}, []
+    with open(os.path.join(DATA, f"{case}_h20_response.csv")) as fh:
+        for line in fh:
+            if line.startswith("#"):
+                key, _, value = line[1:].partition(":")
+                meta[key.strip()] = value.strip()
+            elif line[0].isdigit() or line[0] == "-":
+                rows.append([float(t) for t in line.split(",")])
+    a = np.array(rows)
+    amps = [float(t) for t in meta["amplitudes"].split()]
+    resp = [(a[:, 2 + k] - a[:, 1]) / amp for k, amp in enumerate(amps)]
     lin0 = (amps[1] * resp[0] - amps[0] * resp[1]) / (amps[1] - amps[0])
-    return dict(x=z["floor_x"] - ld["x_load"], amps=amps, resp=resp, resp_f0=lin0,
-                load_id=int(ld["load_id"]), h=float(ld["h"]))
+    return dict(x=a[:, 0] - float(meta["x_load"]), amps=amps, resp=resp, resp_f0=lin0,
+                load_id=int(meta["load_id"]), h=float(meta["h"]))
 
 
 def network_response(net: dict, dem: dict, law: str, force: float) -> dict:
@@ -138,22 +118,17 @@ def network_response(net: dict, dem: dict, law: str, force: float) -> dict:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         if law == "harmonic":
-            eq = jl.solve({**base, "load": {"force": force},
-                           "solver": {"method": "linear"}})
-            R = np.asarray(eq.floor_reaction[:, -1])
-            R0 = 0.0
-            status = [eq.status]
+            solver = {"method": "linear"}
         else:
             solver = {"method": "lbfgs", "precondition": "factor", "tol": 1e-10,
                       "max_steps": 20000}
-            eq = jl.solve({**base, "load": {"force": force, "gravity": 1.0},
-                           "solver": solver})
-            eq0 = jl.solve({**base, "load": {"force": 0.0, "gravity": 1.0},
-                            "solver": solver})
-            R, R0 = np.asarray(eq.floor_reaction[:, -1]), np.asarray(eq0.floor_reaction[:, -1])
-            status = [eq.status, eq0.status]
-            opened = int(np.sum((np.asarray(eq.bond_force) <= 0)
-                                & (np.asarray(eq0.bond_force) > 0)))
+        eq = jl.solve({**base, "load": {"force": force, "gravity": 1.0}, "solver": solver})
+        eq0 = jl.solve({**base, "load": {"force": 0.0, "gravity": 1.0}, "solver": solver})
+        R, R0 = np.asarray(eq.floor_reaction[:, -1]), np.asarray(eq0.floor_reaction[:, -1])
+        status = [eq.status, eq0.status]
+        opened = int(np.sum((np.asarray(eq.bond_force) <= 0)
+                            & (np.asarray(eq0.bond_force) > 0)))
+        moved = float(np.abs(np.asarray(eq0.displacement)).max())
     m = eq.model
     fl = np.asarray(m.positions)[np.asarray(m.floor_index)]
     real = np.abs(fl[:, 1]) < 1e-9            # floor grains (mirrors sit above z = 0)
@@ -164,9 +139,9 @@ def network_response(net: dict, dem: dict, law: str, force: float) -> dict:
     out = dict(law=law, status=status, x=x[order], resp=resp[order],
                seconds=time.perf_counter() - t0, particles=int(m.n_particles),
                warnings=sorted({str(w.message)[:160] for w in caught}))
-    if law != "harmonic":
-        out["contacts_opened_by_load"] = opened
-        out["floor_sum_gravity"] = float(R0.sum())
+    out["contacts_opened_by_load"] = opened
+    out["floor_sum_gravity"] = float(R0.sum())
+    out["max_displacement_under_gravity"] = moved
     return out
 
 

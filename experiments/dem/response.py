@@ -475,6 +475,28 @@ def run_one(lammps_mod, case: str, height: float, seed: int, args, *, bar=None,
     return info
 
 
+def write_packing_response(path: str, info: dict, engine: str, date: str) -> None:
+    """The raw floor forces of the shipped packing's own run (first load point): one row per
+    floor grain, x (d, absolute, as in the data file), the unloaded vertical force f0 and the
+    loaded ones per amplitude (m g), so that the packing's response can be compared grain
+    by grain (``experiments/dem/closure.py``, ``tests/network``). Written atomically."""
+    ld = info["loads"][0]
+    amps = info["amps"]
+    head = [f"# source: LAMMPS DEM simulation (NOT an experiment): floor forces of the "
+            f"packing {info['case']}_h{int(round(info['height_target']))}.data (seed "
+            f"{info['seed']}), experiments/dem/response.py",
+            f"# engine: {engine}", f"# date: {date}",
+            f"# load_id: {ld['load_id']}", f"# x_load: {ld['x_load']:.12g}",
+            f"# h: {ld['h']:.12g}", f"# amplitudes: {' '.join(f'{a:g}' for a in amps)}",
+            "# units: x in d; forces in m g (vertical force each floor grain receives from "
+            "the grains above)",
+            "x,f0," + ",".join(f"f_{a:g}" for a in amps)]
+    rows = [",".join([f"{x:.17g}", f"{f0:.17g}"] + [f"{info['fl'][0, a][i]:.17g}"
+                                                    for a in range(len(amps))])
+            for i, (x, f0) in enumerate(zip(info["floor_x"], info["f0"][0], strict=True))]
+    atomic_write(path, "\n".join(head + rows) + "\n")
+
+
 def run_converged(info: dict) -> bool:
     return bool(info["relax0"]["converged"] and all(
         ld["relax_unloaded"]["converged"] and all(r["converged"] for r in ld["relax_loaded"])
@@ -813,6 +835,7 @@ def main(argv=None) -> int:
     gen_wall = {c: 0.0 for c in args.cases}
     results: dict = {c: {h: [] for h in heights} for c in args.cases}
     contacts_info = None
+    shipped: dict = {}
     bar = tqdm(jobs, desc="DEM runs", unit="run", dynamic_ncols=True, mininterval=5.0)
     for case, h, seed in bar:
         path = run_path(args.runs, case, h, seed)
@@ -839,12 +862,18 @@ def main(argv=None) -> int:
         gen_time[case] += info.get("cpu_s", info["wall_s"])
         gen_wall[case] += info["wall_s"]
         results[case][h].append(info)
+        if ship:
+            shipped[case] = info
     bar.close()
     wall = time.time() - t_start
 
     date = _dt.date.today().isoformat()
     engine = (f"LAMMPS {eng['lammps_version']} (PyPI lammps {eng['pypi_lammps']}, "
               f"1 MPI rank, 1 thread)")
+    for case, info in shipped.items():
+        write_packing_response(os.path.join(
+            args.out, f"{case}_h{int(round(info['height_target']))}_response.csv"), info,
+            engine, date)
     summary = {"engine": engine, "command": cmdline, "date": date,
                "wall_s_this_invocation": wall, "cases": {}}
     amps = list(args.amps)

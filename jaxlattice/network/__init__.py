@@ -8,6 +8,8 @@
   :func:`resolve_params` turns a user's params dict into the internal pytree;
 * :func:`network` / :func:`network_from_file` make a network from arrays or a file (NPZ,
   CSV, LAMMPS data or dump; ``docs/network-format.md``), :func:`read_network` reads one;
+* :func:`packing_network` makes a granular packing's linear-response network (Hertz
+  tangent stiffness, the contact forces as prestress, frictionless walls);
 * :class:`Structure` is the hashable owner of a network's host-side sparse stiffness.
 """
 
@@ -32,6 +34,7 @@ from ._model import (
            external_force,
            gather_form,
 )
+from ._packing import packing_network
 from ._params import PARAM_KEYS, PARAMETERS, default_params, resolve_params
 from ._rigidity import drop_particles, floppy_particles, mechanism_particles
 from ._stiffness import Structure, stiffness_matrix
@@ -40,6 +43,7 @@ __all__ = ["bond_constants", "build_lattice", "build_model", "CONTACT_LAWS", "cu
            "default_params", "DIAGONAL", "drop_particles", "external_force", "floppy_particles",
            "FloppyWarning", "gather_form", "HORIZONTAL", "Lattice", "mechanism_particles",
            "Model", "NEAREST", "network", "network_from_file", "NetworkData",
-           "NetworkFormatError", "OBLIQUE", "PARAM_KEYS", "PARAMETERS", "random_network",
+           "NetworkFormatError", "OBLIQUE", "packing_network", "PARAM_KEYS", "PARAMETERS",
+           "random_network",
            "read_network", "resolve_params", "stiffness_matrix", "Structure", "triangular",
            "write_csv", "write_npz"]

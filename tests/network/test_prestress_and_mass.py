@@ -191,3 +191,53 @@ def test_lammps_masses(tmp_path):
                                "ordered_h20.data")
     grains = shipped.types == 1
     assert shipped.mass[grains].sum() == pytest.approx(1368.0, rel=1e-9)  # the DEM's weight
+
+
+def _shipped_response(case):
+    """The shipped DEM run of the packing: load id, x of the floor grains relative to the
+    load, and the per-grain responses at the two amplitudes (independent of jaxlattice)."""
+    from importlib import resources
+
+    path = resources.files("jaxlattice") / "data" / "dem" / f"{case}_h20_response.csv"
+    lines = path.read_text().splitlines()
+    meta = {k.strip(): v.strip() for k, _, v in (ln[1:].partition(":") for ln in lines
+                                                   if ln.startswith("#"))}
+    a = np.loadtxt([ln for ln in lines if ln and ln[0].isdigit()], delimiter=",")
+    amps = [float(t) for t in meta["amplitudes"].split()]
+    resp = [(a[:, 2 + i] - a[:, 1]) / amp for i, amp in enumerate(amps)]
+    return int(meta["load_id"]), a[:, 0] - float(meta["x_load"]), amps, resp
+
+
+def test_dem_packing_network_reproduces_the_packings_own_response(tmp_path):
+    """The closure of experiments/dem/closure.py, in small: the ordered LAMMPS packing's
+    contact network (Hertz tangent stiffness, contact forces as prestress, walls as mirror
+    springs) is at rest under the packing's gravity, and its linear response to a point force
+    on the DEM's loaded grain matches the DEM's own, extrapolated to F -> 0, grain by grain
+    (the DEM response itself changes by ~10 % of the peak between F = 0.02 and 0.04 m g:
+    the weak horizontal contacts make it nonlinear)."""
+    from importlib import resources
+
+    d = _io.read_network(resources.files("jaxlattice") / "data" / "dem" / "ordered_h20.data")
+    net = jl.network.packing_network(d, kn=1e6, floor_type=2, walls=(0.0, 60.0))
+    _io.write_npz(tmp_path / "ordered.npz", net)
+    load_id, x_dem, amps, resp = _shipped_response("ordered")
+    dem0 = (amps[1] * resp[0] - amps[0] * resp[1]) / (amps[1] - amps[0])
+    scene = {"lattice": {"kind": "network", "file": str(tmp_path / "ordered.npz"),
+                         "load_id": load_id},
+             "springs": {"k": float(net.k_bond.mean())}, "solver": {"method": "linear"}}
+    rest = jl.solve(scene | {"load": {"force": 0.0, "gravity": 1.0}})
+    grains = d.types == 1
+    assert float(rest.floor_reaction[:, -1].sum()) == pytest.approx(d.mass[grains].sum(),
+                                                                      rel=1e-9)
+    assert float(np.abs(np.asarray(rest.displacement)).max()) < 1e-8  # the DEM's state
+    eq = jl.solve(scene | {"load": {"force": 1.0}})
+    m = eq.model
+    fl = np.asarray(m.positions)[np.asarray(m.floor_index)]
+    on_floor = np.abs(fl[:, 1]) < 1e-9           # the floor grains, not the wall mirrors
+    x = fl[on_floor, 0] - float(np.asarray(m.load_position)[0])
+    r = np.asarray(eq.floor_reaction[:, -1])[on_floor]
+    r = np.interp(x_dem, x[np.argsort(x)], r[np.argsort(x)])
+    peak = np.abs(dem0).max()
+    assert np.abs(r - dem0).max() < 0.06 * peak
+    assert np.corrcoef(r, dem0)[0, 1] > 0.995
+    assert np.abs(resp[1] - resp[0]).max() > 0.05 * peak  # the DEM's own nonlinearity
