@@ -268,42 +268,180 @@ plt.xlabel("$x - x_{load}$ (d)"); plt.ylabel(r"floor stress response $\\sigma_{z
 def _():
     return [
         md("""
-# Inverse fitting of a measured curve
+# Inverse fitting, and what the fit says when the model cannot describe the data
 
-Fit K2/K1 (and nuisance parameters: amplitude, horizontal shift) to a floor-stress curve.
-The papers' digitised curves are not shipped; the example curves in `jaxlattice/data` are
-**synthetic**, generated from stated parameters by `experiments/make_synthetic_curves.py`
-(their header says so). Gradients of the lattice forward come from implicit
-differentiation of the equilibrium."""),
+We fit elastic models (K2/K1 of the anisotropic slab or triangular lattice; moduli of a
+layered slab) to floor-stress response curves: the response of the floor to a small point
+force on top, per unit force. Two kinds of curves are shipped, and neither is an experiment:
+
+* **synthetic** curves made by the library's own lattice (`jaxlattice/data/*.csv`, made by
+  `experiments/make_synthetic_curves.py`): the true parameters are known;
+* **DEM** curves: 2D granular packings simulated by LAMMPS (a discrete-element engine none
+  of us wrote), loaded and measured the way Reydellet & Clément and Geng et al. measured
+  real packings (`jaxlattice/data/dem/`, made by `experiments/dem/response.py`; each file's
+  header says what it is).
+
+Every fit reports a verdict: `res.status`, and `res.quality`, the reasons the model does not
+describe the data (chi2/dof far above 1, a parameter at the edge of its range, a model
+error against the lattice); uncertainties are then scaled by sqrt(chi2/dof). Units: grain
+(or lattice) spacing d, stress per unit applied force (1/d)."""),
         code("""
+import json, os, tempfile, warnings
 import numpy as np
 import matplotlib.pyplot as plt
+import jaxlattice as jl
 import jaxlattice.fitting as F
+from jaxlattice.network import read_network, packing_network, write_npz
 
-curves = F.load_curves("synthetic_wide")
-print([round(c.h, 2) for c in curves])
-print(dict(curves[0].meta)["note"][:90], "...")"""),
+def show_fit(res, model, curves, title):
+    \"\"\"Data and fit (h sigma against x/h) over the normalised residuals, per curve.\"\"\"
+    fig, (a, b) = plt.subplots(2, 1, figsize=(6.4, 4.8), sharex=True,
+                               gridspec_kw={"height_ratios": [2.2, 1]}, constrained_layout=True)
+    for i, (c, pred, r) in enumerate(zip(curves, res.predictions, res.residuals)):
+        x, h = np.asarray(c.x) / c.h, c.h
+        a.errorbar(x, np.asarray(c.stress) * h, yerr=np.asarray(c.error) * h, fmt="o", ms=2.5,
+                   color=f"C{i}", elinewidth=0.6, label=f"data, h = {h:.1f} d")
+        a.plot(x, np.asarray(pred) * h, "-", color=f"C{i}", lw=1.3)
+        b.plot(x, np.asarray(r), ".", ms=3, color=f"C{i}")
+    b.axhline(0, color="k", lw=0.6)
+    a.set_ylabel(r"$h\\,\\sigma_{zz}/F$"); b.set_ylabel("(data - fit)/error")
+    b.set_xlabel("$x/h$"); a.set_title(title, fontsize=10, loc="left")
+    a.legend(fontsize=8, frameon=False)
+    return fig"""),
         md("""
-The continuum forward (anisotropic slab) is fast and the right first step."""),
+## 1. In family: synthetic lattice curves
+
+`synthetic_wide` was made by a triangular lattice with K2/K1 = 2.2 at three thicknesses. The
+continuum forward (anisotropic elastic slab) is fast; at thicknesses of a few lattice
+spacings it is not the lattice, and the fit says so."""),
         code("""
-model = F.make_model("anisotropy", "continuum")
-res = F.fit(curves, model, progress=False)
-print(res.status, {k: f"{float(v):.3f} +- {float(res.uncertainty[k]):.3f}" for k, v in res.params.items()})"""),
+curves = F.load_curves("synthetic_wide")
+print("thicknesses:", [round(c.h, 2) for c in curves])
+with warnings.catch_warnings(record=True) as caught:
+    warnings.simplefilter("always")
+    res = F.fit(curves, F.make_model("anisotropy", "continuum"), progress=False)
+print(res.summary())"""),
         md("""
-The lattice forward (the generating model here: K2/K1 = 2.2) recovers the value within its
-uncertainty; the continuum is slightly biased at these small thicknesses (microelasticity)."""),
+The lattice forward is the generating model: on the thinnest curve it recovers K2/K1 = 2.2
+within its uncertainty, with chi2/dof near 1 and no warning."""),
         code("""
 lat = F.make_model("anisotropy", "lattice", scene={"lattice": {"width": 57, "layers": 9},
                                                    "solver": {"method": "linear"}})
 one = curves[:1]
 res_l = F.fit(one, lat, progress=False)
-print(res_l.status, "K2/K1 =", float(res_l.params["k_ratio"]), "+-", float(res_l.uncertainty["k_ratio"]))"""),
+print(res_l.summary())
+print(f"pull (K2/K1 - 2.2)/sigma = {(float(res_l.params['k_ratio']) - 2.2) / float(res_l.uncertainty['k_ratio']):.2f}")
+show_fit(res_l, lat, one, "synthetic lattice curve (K2/K1 = 2.2), lattice forward");"""),
+        md("""
+## 2. Out of family: LAMMPS packings
+
+Three cases, each at three heights: **ordered** (monodisperse frictionless disks in a
+hexagonal packing), **disordered** (20 % size spread, frictionless, poured) and
+**frictional** (the same, with friction 0.5). First the ordered packing itself: its contact
+network (one spring per contact, the Hertz stiffness at the DEM overlap, the contact forces
+as prestress, the frictionless walls as springs to mirror particles) under gravity, drawn as
+force chains."""),
         code("""
-c = one[0]
-fit_curve = F.predict(lat, res_l.theta, c)
-plt.errorbar(np.asarray(c.x) / c.h, np.asarray(c.stress) * c.h, yerr=np.asarray(c.error) * c.h, fmt=".", ms=3, label="synthetic data")
-plt.plot(np.asarray(c.x) / c.h, np.asarray(fit_curve) * c.h, label="lattice fit")
-plt.xlabel("$x/h$"); plt.ylabel(r"$h\\,\\sigma_{zz}$"); plt.legend();"""),
+from importlib import resources
+dem_dir = resources.files("jaxlattice") / "data" / "dem"
+packing = read_network(dem_dir / "ordered_h20.data")
+net = packing_network(packing, kn=1e6, floor_type=2, walls=(0.0, 60.0))
+tmp = tempfile.mkdtemp()
+write_npz(os.path.join(tmp, "ordered.npz"), net)
+scene = {"lattice": {"kind": "network", "file": os.path.join(tmp, "ordered.npz"), "load_id": 1399},
+         "springs": {"k": float(net.k_bond.mean())}, "solver": {"method": "linear"}}
+rest = jl.solve(scene | {"load": {"force": 0.0, "gravity": 1.0}})
+print(rest.status, f"floor carries {float(rest.floor_reaction[:, -1].sum()):.3f} m g "
+      f"(weight {packing.mass[packing.types == 1].sum():.3f} m g); largest displacement "
+      f"{float(np.abs(rest.displacement).max()):.1e} d: the DEM state is the network's equilibrium")
+fig, ax = plt.subplots(figsize=(8, 3.6), constrained_layout=True)
+jl.plot.force_chains(rest, ax, threshold=0.02, max_width=1.5, show_particles=False,
+                     title="ordered LAMMPS packing under gravity: contact forces")"""),
+        md("""
+The measured responses (the change of the floor force per unit applied force, averaged over
+realisations; error bars from their spread), scaled by the height:"""),
+        code("""
+dem = {case: F.load_curves(f"dem/{case}") for case in ("ordered", "disordered", "frictional")}
+fig, axes = plt.subplots(1, 3, figsize=(12, 3.4), sharey=True, constrained_layout=True)
+for ax, (case, cs) in zip(axes, dem.items()):
+    for i, c in enumerate(cs):
+        ax.errorbar(np.asarray(c.x) / c.h, np.asarray(c.stress) * c.h,
+                    yerr=np.asarray(c.error) * c.h, fmt="-", lw=1, elinewidth=0.5,
+                    color=f"C{i}", label=f"h = {c.h:.1f} d")
+    ax.set_title(case, fontsize=10); ax.set_xlabel("$x/h$"); ax.legend(fontsize=8, frameon=False)
+axes[0].set_ylabel(r"$h\\,\\sigma_{zz}/F$");
+print(dict(dem["ordered"][0].meta)["source"])"""),
+        md("""
+**Ordered.** Two peaks at x = +-0.58 h, along the lattice directions: strongly anisotropic.
+The continuum fit jointly over the three heights, and the lattice fit on the thinnest
+(the verdicts are printed with each):"""),
+        code("""
+ordered = dem["ordered"]
+with warnings.catch_warnings():
+    warnings.simplefilter("ignore")
+    res_o = F.fit(ordered, m_o := F.make_model("anisotropy", "continuum"), progress=False)
+print(res_o.summary())
+show_fit(res_o, m_o, ordered, "ordered DEM packing, anisotropic continuum, joint over h");"""),
+        code("""
+with warnings.catch_warnings():
+    warnings.simplefilter("ignore")
+    res_ol = F.fit(ordered[:1], m_ol := F.make_model("anisotropy", "lattice"), max_steps=60,
+                   progress=False)
+print(res_ol.summary())
+show_fit(res_ol, m_ol, ordered[:1], "ordered DEM packing, triangular lattice forward");"""),
+        md("""
+**Disordered.** Is isotropic elasticity enough? The isotropic slab (one layer, no free
+elastic parameter), the anisotropic one and a three-layer slab, jointly over the heights:"""),
+        code("""
+dis = dem["disordered"]
+fits = {}
+with warnings.catch_warnings():
+    warnings.simplefilter("ignore")
+    for name, model in {"isotropic": F.make_model("layers", "continuum", n_groups=1),
+                        "anisotropic": F.make_model("anisotropy", "continuum"),
+                        "three layers": F.make_model("layers", "continuum", n_groups=3,
+                                                     smoothness=1.0)}.items():
+        fits[name] = (F.fit(dis, model, progress=False), model)
+for name, (r, _) in fits.items():
+    print(f"{name:13s} chi2/dof = {r.chi2_dof:6.2f}  {r.status}  quality: {len(r.quality)} warning(s)")
+show_fit(*fits["isotropic"], dis, "disordered DEM packing, isotropic continuum");"""),
+        md("""
+## 3. The closure
+
+`experiments/dem/closure.py` puts the three views of the ordered packing side by side: the
+K2/K1 its own contact forces predict (Hertz: the stiffness grows with the force), the one a
+lattice fit finds, and the response of its imported contact network against the same
+packing's DEM response, grain by grain. Its table (run it to regenerate):"""),
+        code("""
+from IPython.display import Markdown
+path = os.path.join(os.path.dirname(jl.__file__), "..", "experiments", "results", "dem_closure.md")
+Markdown(open(path).read()) if os.path.exists(path) else print("run experiments/dem/closure.py")"""),
+        md("""
+The same comparison live, for the harmonic network (its linear response; the DEM's is
+extrapolated to F -> 0 from its two amplitudes):"""),
+        code("""
+lines = (dem_dir / "ordered_h20_response.csv").read_text().splitlines()
+meta = {k.strip(): v.strip() for k, _, v in (l[1:].partition(":") for l in lines if l.startswith("#"))}
+a = np.loadtxt([l for l in lines if l and l[0].isdigit()], delimiter=",")
+amps = [float(t) for t in meta["amplitudes"].split()]
+r1, r2 = [(a[:, 2 + i] - a[:, 1]) / amp for i, amp in enumerate(amps)]
+r0 = (amps[1] * r1 - amps[0] * r2) / (amps[1] - amps[0])
+eq = jl.solve(scene | {"load": {"force": 1.0}})
+fl = np.asarray(eq.model.positions)[np.asarray(eq.model.floor_index)]
+on = np.abs(fl[:, 1]) < 1e-9
+x = fl[on, 0] - float(np.asarray(eq.model.load_position)[0])
+xd = a[:, 0] - float(meta["x_load"])
+plt.figure(figsize=(6.4, 3.4))
+plt.plot(xd, r1, "o", ms=3, color="k", label="DEM, F = 0.02 m g")
+plt.plot(xd, r2, "s", ms=3, mfc="none", color="0.5", label="DEM, F = 0.04 m g")
+plt.plot(xd, r0, "x", ms=4, color="C1", label="DEM, extrapolated to F -> 0")
+plt.plot(x[np.argsort(x)], np.asarray(eq.floor_reaction[:, -1])[on][np.argsort(x)], "-",
+         color="C0", label="imported contact network (linear)")
+plt.xlim(-30, 30); plt.xlabel("$x - x_{load}$ (d)"); plt.ylabel("floor force per unit force")
+plt.legend(fontsize=8, frameon=False);
+rn = np.interp(xd, np.sort(x), np.asarray(eq.floor_reaction[:, -1])[on][np.argsort(x)])
+print(f"max |network - DEM(F->0)| = {np.abs(rn - r0).max() / np.abs(r0).max():.1%} of the peak; "
+      f"the DEM itself changes by {np.abs(r2 - r1).max() / np.abs(r0).max():.1%} between its two amplitudes")"""),
     ]
 
 

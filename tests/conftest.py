@@ -1,10 +1,19 @@
+import os
 import warnings
 
-import jax
-import pytest
-from problems import reference_linear_response
+# The tests compile many small programs: XLA's LLVM backend at -O0 compiles them ~40 %
+# faster (measured: 40 s -> 25 s for two gradient tests). It changes how the code is
+# generated, not what is computed (XLA's CPU backend uses no fast-math: the floating-point
+# operations and their order are the same). Subprocesses started by tests inherit it.
+_FAST_COMPILE = "--xla_backend_optimization_level=0"
+if _FAST_COMPILE not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {_FAST_COMPILE}".strip()
 
-import jaxlattice  # noqa: F401  (float64 on)
+import jax  # noqa: E402
+import pytest  # noqa: E402
+from problems import reference_linear_response  # noqa: E402
+
+import jaxlattice  # noqa: F401, E402  (float64 on)
 
 jax.config.update("jax_enable_x64", True)
 warnings.filterwarnings("ignore", category=DeprecationWarning, module="jaxopt")

@@ -116,7 +116,8 @@ print(float(np.abs(np.asarray(a.floor_reaction_z) - ser).max()))
 
 
 def test_sharded_sweep_on_forced_host_devices():
-    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=4"}
+    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=4 "
+           + os.environ.get("XLA_FLAGS", "")}
     res = subprocess.run([sys.executable, "-c", SHARDED], env=env, capture_output=True,
                          text=True, timeout=600)
     assert res.returncode == 0, res.stderr[-2000:]

@@ -38,10 +38,11 @@ def test_vcycle_is_spd_approximate_inverse(boundary):
     theta = resolve_params(scene, {}, model)
     n = model.n_free
     # the stiffness from autodiff of the plain energy formula (no stencil code involved)
-    K = np.asarray(jax.hessian(en._energy_formula)(jnp.zeros(n), model, theta))
-    h = multigrid.hierarchy(model, theta)
+    K = np.asarray(jax.jit(jax.hessian(en._energy_formula))(jnp.zeros(n), model, theta))
+    h = jax.eval_shape(lambda: multigrid.hierarchy(model, theta))
     assert len(h.levels) >= 2, "the test lattice must coarsen at least once"
-    M = _dense(jax.jit(multigrid.preconditioner(model, theta)), n)
+    # the hierarchy is built inside the jitted V-cycle (as in a solve), not op by op
+    M = _dense(jax.jit(lambda r: multigrid.preconditioner(model, theta)(r)), n)
     np.testing.assert_allclose(M, M.T, rtol=0, atol=1e-12 * np.abs(M).max())
     assert np.linalg.eigvalsh(M).min() > 0
     # M K's spectrum: positive and clustered (a good approximate inverse: condition number

@@ -11,7 +11,8 @@ import pytest
 
 SCRIPT = r"""
 import json, os
-os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=4"
+os.environ["XLA_FLAGS"] = ("--xla_force_host_platform_device_count=4 "
+                           + os.environ.get("XLA_FLAGS", ""))
 import jax, numpy as np, jaxlattice as jl
 assert len(jax.devices()) == 4
 out = {}
@@ -48,7 +49,6 @@ print(json.dumps(out))
 @pytest.fixture(scope="module")
 def sharded():
     env = {**os.environ, "JAX_PLATFORMS": "cpu"}
-    env.pop("XLA_FLAGS", None)
     run = subprocess.run([sys.executable, "-c", SCRIPT], capture_output=True, text=True,
                          env=env, timeout=900)
     assert run.returncode == 0, run.stderr[-3000:]
