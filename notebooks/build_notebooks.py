@@ -286,7 +286,10 @@ describe the data (chi2/dof far above 1, a parameter at the edge of its range, a
 error against the lattice); uncertainties are then scaled by sqrt(chi2/dof). Units: grain
 (or lattice) spacing d, stress per unit applied force (1/d)."""),
         code("""
-import json, os, tempfile, warnings
+import os
+import tempfile
+import warnings
+
 import numpy as np
 import matplotlib.pyplot as plt
 import jaxlattice as jl
@@ -297,7 +300,8 @@ def show_fit(res, model, curves, title):
     \"\"\"Data and fit (h sigma against x/h) over the normalised residuals, per curve.\"\"\"
     fig, (a, b) = plt.subplots(2, 1, figsize=(6.4, 4.8), sharex=True,
                                gridspec_kw={"height_ratios": [2.2, 1]}, constrained_layout=True)
-    for i, (c, pred, r) in enumerate(zip(curves, res.predictions, res.residuals)):
+    for i, (c, pred, r) in enumerate(zip(curves, res.predictions, res.residuals,
+                                                 strict=True)):
         x, h = np.asarray(c.x) / c.h, c.h
         a.errorbar(x, np.asarray(c.stress) * h, yerr=np.asarray(c.error) * h, fmt="o", ms=2.5,
                    color=f"C{i}", elinewidth=0.6, label=f"data, h = {h:.1f} d")
@@ -363,26 +367,22 @@ realisations; error bars from their spread), scaled by the height:"""),
         code("""
 dem = {case: F.load_curves(f"dem/{case}") for case in ("ordered", "disordered", "frictional")}
 fig, axes = plt.subplots(1, 3, figsize=(12, 3.4), sharey=True, constrained_layout=True)
-for ax, (case, cs) in zip(axes, dem.items()):
+for ax, (case, cs) in zip(axes, dem.items(), strict=True):
     for i, c in enumerate(cs):
-        ax.errorbar(np.asarray(c.x) / c.h, np.asarray(c.stress) * c.h,
-                    yerr=np.asarray(c.error) * c.h, fmt="-", lw=1, elinewidth=0.5,
-                    color=f"C{i}", label=f"h = {c.h:.1f} d")
+        x, s, e = np.asarray(c.x) / c.h, np.asarray(c.stress) * c.h, np.asarray(c.error) * c.h
+        ax.fill_between(x, s - e, s + e, color=f"C{i}", alpha=0.25, lw=0)
+        ax.plot(x, s, "-", lw=1, color=f"C{i}", label=f"h = {c.h:.1f} d (band: ±1 error)")
     ax.set_title(case, fontsize=10); ax.set_xlabel("$x/h$"); ax.legend(fontsize=8, frameon=False)
 axes[0].set_ylabel(r"$h\\,\\sigma_{zz}/F$");
 print(dict(dem["ordered"][0].meta)["source"])"""),
         md("""
 **Ordered.** Two peaks at x = +-0.58 h, along the lattice directions: strongly anisotropic.
-The continuum fit jointly over the three heights, and the lattice fit on the thinnest
-(the verdicts are printed with each):"""),
+The triangular lattice fitted to the thinnest (the verdict is printed with it; the joint
+fits over the three heights are in the closure's table below). The curves are smoothed over
+w = 1 d and sampled every 0.5 d, so neighbouring points are correlated: the fits keep every
+second point (`curve.every(2)`)."""),
         code("""
-ordered = dem["ordered"]
-with warnings.catch_warnings():
-    warnings.simplefilter("ignore")
-    res_o = F.fit(ordered, m_o := F.make_model("anisotropy", "continuum"), progress=False)
-print(res_o.summary())
-show_fit(res_o, m_o, ordered, "ordered DEM packing, anisotropic continuum, joint over h");"""),
-        code("""
+ordered = [c.every(2) for c in dem["ordered"]]
 with warnings.catch_warnings():
     warnings.simplefilter("ignore")
     res_ol = F.fit(ordered[:1], m_ol := F.make_model("anisotropy", "lattice"), max_steps=60,
@@ -390,18 +390,16 @@ with warnings.catch_warnings():
 print(res_ol.summary())
 show_fit(res_ol, m_ol, ordered[:1], "ordered DEM packing, triangular lattice forward");"""),
         md("""
-**Disordered.** Is isotropic elasticity enough? The isotropic slab (one layer, no free
-elastic parameter), the anisotropic one and a three-layer slab, jointly over the heights:"""),
+**Disordered.** Is isotropic elasticity enough? The isotropic slab (no free elastic
+parameter), jointly over the heights (the anisotropic and layered slabs are in the
+closure's table below):"""),
         code("""
-dis = dem["disordered"]
+dis = [c.every(2) for c in dem["disordered"]]
 fits = {}
 with warnings.catch_warnings():
     warnings.simplefilter("ignore")
-    for name, model in {"isotropic": F.make_model("layers", "continuum", n_groups=1),
-                        "anisotropic": F.make_model("anisotropy", "continuum"),
-                        "three layers": F.make_model("layers", "continuum", n_groups=3,
-                                                     smoothness=1.0)}.items():
-        fits[name] = (F.fit(dis, model, progress=False), model)
+    for name, model in {"isotropic": F.make_model("layers", "continuum", n_groups=1)}.items():
+        fits[name] = (F.fit(dis, model, max_steps=60, progress=False), model)
 for name, (r, _) in fits.items():
     print(f"{name:13s} chi2/dof = {r.chi2_dof:6.2f}  {r.status}  quality: {len(r.quality)} warning(s)")
 show_fit(*fits["isotropic"], dis, "disordered DEM packing, isotropic continuum");"""),
@@ -431,14 +429,14 @@ fl = np.asarray(eq.model.positions)[np.asarray(eq.model.floor_index)]
 on = np.abs(fl[:, 1]) < 1e-9
 x = fl[on, 0] - float(np.asarray(eq.model.load_position)[0])
 xd = a[:, 0] - float(meta["x_load"])
-plt.figure(figsize=(6.4, 3.4))
+plt.figure(figsize=(8.4, 3.4), constrained_layout=True)
 plt.plot(xd, r1, "o", ms=3, color="k", label="DEM, F = 0.02 m g")
 plt.plot(xd, r2, "s", ms=3, mfc="none", color="0.5", label="DEM, F = 0.04 m g")
 plt.plot(xd, r0, "x", ms=4, color="C1", label="DEM, extrapolated to F -> 0")
 plt.plot(x[np.argsort(x)], np.asarray(eq.floor_reaction[:, -1])[on][np.argsort(x)], "-",
          color="C0", label="imported contact network (linear)")
 plt.xlim(-30, 30); plt.xlabel("$x - x_{load}$ (d)"); plt.ylabel("floor force per unit force")
-plt.legend(fontsize=8, frameon=False);
+plt.legend(fontsize=8, frameon=False, loc="upper left", bbox_to_anchor=(1.0, 1.0));
 rn = np.interp(xd, np.sort(x), np.asarray(eq.floor_reaction[:, -1])[on][np.argsort(x)])
 print(f"max |network - DEM(F->0)| = {np.abs(rn - r0).max() / np.abs(r0).max():.1%} of the peak; "
       f"the DEM itself changes by {np.abs(r2 - r1).max() / np.abs(r0).max():.1%} between its two amplitudes")"""),

@@ -161,7 +161,7 @@ def _fit(curves, kind, forward, **kw):
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         model = models.make_model(kind, forward, **kw)
-        res = fit(curves, model, max_steps=150, progress=False)
+        res = fit(curves, model, max_steps=80, progress=False)
     p = {k: np.asarray(v).tolist() for k, v in res.params.items()}
     u = {k: np.asarray(v).tolist() for k, v in res.uncertainty.items()}
     return res, dict(kind=kind, forward=forward, params=p, uncertainty=u,
@@ -282,7 +282,8 @@ def plot(path: str, report: dict, arrays: dict) -> None:
         ax.legend(fontsize=8, loc="upper left", frameon=False)
     ax = axes[2]
     f = arrays["ordered"]["fit"]
-    for i, (c, pred) in enumerate(zip(f["curves"], f["lattice"].predictions, strict=True)):
+    for i, (c, pred) in enumerate(zip(f["curves"], f["results"]["lattice"].predictions,
+                                      strict=True)):
         ax.plot(np.asarray(c.x) / c.h, np.asarray(c.stress) * c.h, "o", ms=2.5,
                 color=f"C{i}", label=f"DEM, h = {c.h:.1f} d")
         ax.plot(np.asarray(c.x) / c.h, np.asarray(pred) * c.h, "-", color=f"C{i}", lw=1.2)

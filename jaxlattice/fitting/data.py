@@ -150,6 +150,20 @@ class MeasuredCurve:
     def source(self) -> str:
         return dict(self.meta).get("source", "")
 
+    def every(self, step: int) -> MeasuredCurve:
+        """Every ``step``-th point (the first kept). Neighbouring points of a smoothed curve
+        (``w`` > 0, sampled finer than w) are correlated: keeping about one per w makes a
+        fit faster and its chi-square closer to that of independent points.
+
+        >>> c = make_curve([0.0, 0.5, 1.0, 1.5, 2.0], [1.0, 0.9, 0.7, 0.4, 0.2], h=4.0, w=1.0)
+        >>> c.every(2).x.tolist()
+        [0.0, 1.0, 2.0]
+        """
+        if isinstance(step, bool) or not isinstance(step, (int, np.integer)) or step < 1:
+            raise ValueError(f"step must be an integer >= 1; got {step!r}")
+        return dataclasses.replace(self, x=self.x[::step], stress=self.stress[::step],
+                                   error=self.error[::step])
+
 
 class Dimensionless(NamedTuple):
     """Scaled curve: ``xi = x / h``, ``P = h^(dim-1) stress``, ``dP`` its error, ``w/h``."""

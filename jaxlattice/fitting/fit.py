@@ -132,9 +132,13 @@ class FitResult:
     def summary(self) -> str:
         """Fitted values +- one sigma, chi2/dof and the status, one per line."""
         lines = []
+        fitted = fm.fitted_params(self.theta)
         for k, v in self.params.items():
             u = self.uncertainty[k]
             v, u = np.atleast_1d(np.asarray(v)), np.atleast_1d(np.asarray(u))
+            if k not in fitted:
+                lines.append(f"{k} = {', '.join(f'{a:.5g}' for a in v)} (fixed)")
+                continue
             vals = ", ".join(f"{a:.5g} +- {b:.2g}" for a, b in zip(v, u, strict=True))
             lines.append(f"{k} = {vals}")
         lines.append(f"chi2/dof = {self.chi2_dof:.4g} (chi2 {float(self.chi2):.5g}, dof "

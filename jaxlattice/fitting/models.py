@@ -300,6 +300,18 @@ def init_params(model: FitModel, *, k_ratio=1.0, layer_factors=None, amplitude=1
     return th
 
 
+def fitted_params(th: dict) -> set:
+    """The physical parameters that the unconstrained ``th`` fits (the others are held at
+    their fixed values): ``k_ratio`` or ``layer_factors`` (not when a single normalised
+    factor is left, e.g. the isotropic one-group slab), and the fitted nuisance names."""
+    out = {n for n, key in _UNCONSTRAINED.items() if key in th}
+    if "log_k_ratio" in th:
+        out.add("k_ratio")
+    if "log_factors" in th and np.size(th["log_factors"]) > 0:
+        out.add("layer_factors")
+    return out
+
+
 def _log_factors(model: FitModel, th: dict):
     v = jnp.asarray(th["log_factors"])
     if model.normalised:

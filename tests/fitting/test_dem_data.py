@@ -28,7 +28,7 @@ def test_dem_curves_load_with_provenance(case):
 
 
 def test_joint_fit_over_the_heights_runs_with_a_finite_chi2():
-    curves = data.load_curves("dem/frictional")
+    curves = [c.every(3) for c in data.load_curves("dem/frictional")]  # ~1.5 d apart
     model = models.make_model("anisotropy", "continuum", nuisance=("amplitude",))
     res = fit(curves, model, max_steps=60, progress=False)
     assert res.status in ("converged", "max_steps")

@@ -55,17 +55,18 @@ def sharded():
     return json.loads(run.stdout.strip().splitlines()[-1])
 
 
-@pytest.mark.parametrize("case", ["2d cg", "2d lbfgs full", "3d cg multigrid"])
-def test_sharded_solve_equals_one_device(sharded, case):
-    r = sharded[case]
-    assert r["status"] == "converged"
-    for n in ("2", "4"):
-        status, diff = r["many"][n]
-        assert status == "converged"
-        assert diff < 1e-10, (case, n, diff)
-
-
-def test_auto_becomes_pure_jax_and_the_host_solve_is_refused(sharded):
+def test_sharded_solves_equal_one_device_and_auto_becomes_pure_jax(sharded):
+    """One test (one subprocess): parametrised tests of a module-scoped fixture would start
+    the subprocess once per pytest-xdist worker."""
+    for case in ("2d cg", "2d lbfgs full", "3d cg multigrid"):
+        r = sharded[case]
+        assert r["status"] == "converged", case
+        for n in ("2", "4"):
+            status, diff = r["many"][n]
+            assert status == "converged", (case, n)
+            assert diff < 1e-10, (case, n, diff)
+    # auto on a linear scene: CG instead of the host's direct solve, and the host solve
+    # asked for explicitly is refused
     name, status, diff = sharded["auto"]
     assert name == "CG" and status == "converged" and diff < 1e-10
     assert "cannot be split over devices" in sharded["refused"]

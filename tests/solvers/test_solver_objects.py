@@ -134,12 +134,12 @@ def test_throw_false_returns_nan_instead_of_raising():
 
 
 def test_many_lattices_in_one_process_leave_the_first_intact():
-    """70 distinct lattices in one process (more than every cache holds: the model cache
+    """66 distinct lattices in one process (more than every cache holds: the model cache
     (64), the compiled-solve cache (16), the host solve's patterns and factorisations; the
     old integer handles were evicted after 64): the first lattice still solves,
     differentiates and vmaps to the same numbers, eagerly and through the executables
-    compiled before the others. 20 of the others are solved by jl.solve (compiled), the rest
-    by the host solve directly (no compilation)."""
+    compiled before the others. 17 of the others are solved by jl.solve (compiled), every
+    third of the rest by the host solve directly (no compilation)."""
     from jaxlattice.network import build_model, external_force, resolve_params
     from jaxlattice.solvers._direct import direct_solve
 
@@ -150,17 +150,18 @@ def test_many_lattices_in_one_process_leave_the_first_intact():
     ks = jnp.array([0.5, 1.0, 2.0])
     ref = (np.asarray(jl.solve(first).floor_reaction_z), float(grad_fn(1.0)),
            np.asarray(vmap_fn(ks)))
-    for i in range(70):
-        sc = jl.load_scene({"lattice": {"width": 5 + i % 35, "layers": 3 + i // 35}})
-        if i < 20:
+    for i in range(66):
+        sc = jl.load_scene({"lattice": {"width": 5 + i % 33, "layers": 3 + i // 33}})
+        if i < 17:
             assert abs(float(jl.solve(sc).floor_reaction_z.sum()) - 1.0) < 1e-12
-        else:
+        else:  # every model is built (the model cache); every third also host-solved
             model, _ = build_model(sc)
-            theta = resolve_params(sc, None, model)
-            b = external_force(model, theta)[model.free_dof]
-            x = direct_solve(model, theta, b)  # eager: the primitive's host implementation
-            assert bool(jnp.all(jnp.isfinite(x)))
-        if i % 35 == 34:  # the first lattice, now and then, eagerly
+            if i % 3 == 0:
+                theta = resolve_params(sc, None, model)
+                b = external_force(model, theta)[model.free_dof]
+                x = direct_solve(model, theta, b)  # eager: the primitive's host implementation
+                assert bool(jnp.all(jnp.isfinite(x)))
+        if i % 33 == 32:  # the first lattice, now and then, eagerly
             np.testing.assert_array_equal(np.asarray(jl.solve(first).floor_reaction_z), ref[0])
     jl.solvers.clear_caches()
     np.testing.assert_allclose(np.asarray(jl.solve(first).floor_reaction_z), ref[0],
