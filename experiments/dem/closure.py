@@ -262,7 +262,7 @@ def plot(path: str, report: dict, arrays: dict) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.4))
+    fig, axes = plt.subplots(1, 3, figsize=(15, 5.2))
     for ax, case in zip(axes[:2], ("ordered", "disordered"), strict=True):
         a = arrays[case]
         dem = a["dem"]
@@ -279,7 +279,8 @@ def plot(path: str, report: dict, arrays: dict) -> None:
         ax.set_xlabel("x - x_load (d)")
         ax.set_ylabel("floor response per unit force")
         ax.set_title(f"{case} packing, h = {dem['h']:.1f} d (one packing)")
-        ax.legend(fontsize=8, loc="upper left", frameon=False)
+        ax.legend(fontsize=8, frameon=False, loc="upper center", bbox_to_anchor=(0.5, -0.14),
+                  ncol=2)
     ax = axes[2]
     f = arrays["ordered"]["fit"]
     for i, (c, pred) in enumerate(zip(f["curves"], f["results"]["lattice"].predictions,
@@ -291,7 +292,8 @@ def plot(path: str, report: dict, arrays: dict) -> None:
     ax.set_xlabel("x / h")
     ax.set_ylabel("h × floor response per unit force")
     ax.set_title(f"ordered: lattice fit K2/K1 = {kr:.3g} (lines), joint over h")
-    ax.legend(fontsize=8, frameon=False, loc="upper right")
+    ax.legend(fontsize=8, frameon=False, loc="upper center", bbox_to_anchor=(0.5, -0.14),
+              ncol=3)
     fig.tight_layout()
     tmp = path + ".tmp.png"
     fig.savefig(tmp, dpi=150)

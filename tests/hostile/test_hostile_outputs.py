@@ -362,3 +362,13 @@ def test_divergence_bound_reports_diverged():
     with pytest.raises(jl.UnconvergedError, match=r"the displacements grew without bound"):
         jl.floor_reaction_z(SCENE, divergence_bound=1e-6)
     assert math.isnan(float(jl.floor_reaction_z(SCENE, divergence_bound=1e-6, throw=False)[0]))
+
+
+def test_atomic_open_gives_the_permissions_of_a_plain_open(tmp_path):
+    """The temporary file is created 0600; the finished file has what open() would give."""
+    with atomic_open(tmp_path / "a.json") as fh:
+        fh.write("{}")
+    with open(tmp_path / "b.json", "w") as fh:
+        fh.write("{}")
+    mode = lambda p: os.stat(p).st_mode & 0o777
+    assert mode(tmp_path / "a.json") == mode(tmp_path / "b.json")
