@@ -60,7 +60,9 @@ class Equilibrium:
       bond_extension: ``(B,)`` change of bond length (positive when stretched).
       floor_reaction: ``(Nf, D)`` force of the support on each floor particle (vertical
         part positive up), floor particles in increasing x (then y).
-      energy: physical energy at the solution.
+      energy: physical energy at the solution, ``E^ F^2 / k``. It is the one field that can
+        overflow: beyond |E| ~ 1.8e308 (loads above ~1e154 k d) it is -inf, while the
+        scaled solve and every force and displacement stay exact.
       iterations, evaluations: solver iterations and energy/operator evaluations.
       residual: largest residual force on a free degree of freedom / load scale.
       status_code: see :attr:`status` (:class:`~jaxlattice.solvers.Status` codes).
