@@ -368,6 +368,16 @@ def _column(src: str, section: str, field: str, tokens: list[str], lines: list[i
     return a
 
 
+def _positive(src: str, section: str, field: str, values: np.ndarray, tokens: list[str],
+              lines: list[int]) -> np.ndarray:
+    """``values`` when every one is > 0, else the first bad one raises with its line."""
+    bad = np.flatnonzero(~(values > 0))
+    if len(bad):
+        raise NetworkFormatError(src, lines[bad[0]], section, f"{field}: not positive "
+                                 f"({tokens[bad[0]]})")
+    return values
+
+
 def _no_repeats(src: str, section: str, field: str, values: np.ndarray, lines: list[int],
                 what: str) -> None:
     dup = _first_duplicate(values)
@@ -479,11 +489,8 @@ def read_csv(path, *, dim: int | None = None) -> NetworkData:
         i = int(np.argmax(radii < 0))
         raise NetworkFormatError(src, lines[i], "particles", f"radius: negative "
                                  f"({cols['radius'][i]})")
-    mass = get("mass", float) if "mass" in cols else None
-    if mass is not None and (mass <= 0).any():
-        i = int(np.argmax(mass <= 0))
-        raise NetworkFormatError(src, lines[i], "particles", f"mass: not positive "
-                                 f"({cols['mass'][i]})")
+    mass = (_positive(src, "particles", "mass", get("mass", float), cols["mass"], lines)
+            if "mass" in cols else None)
     floor = None
     if "floor" in cols:
         floor = get("floor", int)
@@ -723,26 +730,22 @@ def _data_masses(src: str, sections: dict, cols: dict, types: np.ndarray, get,
     also uses in 2D runs), or ``density`` itself for a point particle (diameter 0); other
     styles from the ``Masses`` section (``type mass``), or None without one."""
     if "density" in cols:
-        rho = get("density", float)
-        if (rho <= 0).any():
-            i = int(np.argmax(rho <= 0))
-            raise NetworkFormatError(src, lines[i], "Atoms", f"density: not positive "
-                                     f"({cols['density'][i]})")
+        rho = _positive(src, "Atoms", "density", get("density", float), cols["density"],
+                        lines)
         d = get("diameter", float)
         return np.where(d > 0, rho * np.pi * d ** 3 / 6.0, rho)
     sec = sections.get("Masses")
     if sec is None:
         return None
-    per_type = {}
     for row, ln in zip(sec.rows, sec.lines, strict=True):
         if len(row) != 2:
             raise NetworkFormatError(src, ln, "Masses", f"expected 2 columns (type mass), got "
                                      f"{len(row)}")
-        t, m = _column(src, "Masses", "type", [row[0]], [ln], int)[0], \
-            _column(src, "Masses", "mass", [row[1]], [ln], float)[0]
-        if not m > 0:
-            raise NetworkFormatError(src, ln, "Masses", f"mass: not positive ({row[1]})")
-        per_type[int(t)] = float(m)
+    t = _column(src, "Masses", "type", [r[0] for r in sec.rows], sec.lines, int)
+    m = _positive(src, "Masses", "mass", _column(src, "Masses", "mass",
+                                                 [r[1] for r in sec.rows], sec.lines, float),
+                  [r[1] for r in sec.rows], sec.lines)
+    per_type = dict(zip(t.tolist(), m.tolist(), strict=True))
     missing = sorted(set(types.tolist()) - set(per_type))
     if missing:
         i = int(np.argmax(types == missing[0]))
@@ -994,11 +997,8 @@ def read_lammps_dump(path, *, dim: int | None = None, snapshot: int = -1) -> Net
                                          f"({cols[c][i]})")
     pos, box = _axes(src, "ATOMS", np.stack(xyz, axis=1), dim, lines,
                      None if box is None else box[0])
-    mass = get("mass", float) if "mass" in cols else None
-    if mass is not None and (mass <= 0).any():
-        i = int(np.argmax(mass <= 0))
-        raise NetworkFormatError(src, lines[i], "ATOMS", f"mass: not positive "
-                                 f"({cols['mass'][i]})")
+    mass = (_positive(src, "ATOMS", "mass", get("mass", float), cols["mass"], lines)
+            if "mass" in cols else None)
     kw = dict(positions=pos, ids=ids, radii=radii, mass=mass, box=box,
               types=get("type", int) if "type" in cols else None)
     return NetworkData(**_reorder(kw, np.argsort(ids, kind="stable")), source=src)

@@ -182,6 +182,9 @@ def test_lammps_masses(tmp_path):
             "Atoms # bond\n\n1 1 1 0 0 0\n2 1 2 1 0 0\n")
     (tmp_path / "b.data").write_text(bond)
     np.testing.assert_allclose(_io.read_network(tmp_path / "b.data").mass, [2.0, 0.5])
+    (tmp_path / "n.data").write_text(bond.replace("2 0.5\n", "2 -0.5\n"))
+    with pytest.raises(ValueError, match=r"n.data line 9: Masses: mass: not positive \(-0.5\)"):
+        _io.read_network(tmp_path / "n.data")
     (tmp_path / "m.data").write_text(bond.replace("2 0.5\n", ""))
     with pytest.raises(ValueError, match=r"m.data line \d+.*type 2 has no mass"):
         _io.read_network(tmp_path / "m.data")
