@@ -229,7 +229,7 @@ def bond_cells_for(eq, w=1.0, cutoff=DEFAULT_CUTOFF, *, skin=0.0) -> BondCells:
 
 
 def stress(eq, points, w=1.0, cutoff=DEFAULT_CUTOFF, *, cells: BondCells | None = None,
-           renormalise: bool = True):
+           renormalise: bool = True, frame: str = "absolute"):
     r"""Coarse-grained (Glasser--Goldhirsch) stress of an equilibrium, compression positive.
 
     sigma_ab(r) = sum_bonds f_{i/j,a} r_{ij,b} int_0^1 phi(r - r_i + s r_ij) ds with the
@@ -237,8 +237,8 @@ def stress(eq, points, w=1.0, cutoff=DEFAULT_CUTOFF, *, cells: BondCells | None 
 
     Args:
       eq: an :class:`~jaxlattice.Equilibrium` (or :func:`response`).
-      points: ``(..., D)`` absolute positions (x, z) or (x, y, z), in d.  (The load is at
-        ``eq.load_position``.)
+      points: ``(..., D)`` positions (x, z) or (x, y, z), in d: absolute by default (the
+        load is at ``eq.load_position``, the floor row at height 0).
       w: kernel width in d (the paper: w = d).
       cutoff: kernel cut-off in units of w (default: error < 1e-8 of the peak; see
         :data:`jaxlattice.fields.DEFAULT_CUTOFF`), or None for the exact full sum.
@@ -246,13 +246,36 @@ def stress(eq, points, w=1.0, cutoff=DEFAULT_CUTOFF, *, cells: BondCells | None 
         transformation of a nonlinear scene, or with a traced ``w``, pass them (or the
         full sum over all bonds is used, with a warning).
       renormalise: see :func:`jaxlattice.fields.stress_from_bonds`.
+      frame: ``"absolute"`` (default) or ``"load"``: ``points`` relative to the load
+        position, the frame of ``eq.floor_x`` and :func:`jaxlattice.floor_profile` (so
+        ``(0, -h)`` is on the floor under the load).
 
     Returns:
-      ``(..., D, D)`` stress (force / length in 2D, force / area in 3D).  Works under
-      ``jit`` and ``vmap`` (over points or over batched equilibria) and is differentiable
-      with respect to the bond forces (so, through :func:`jaxlattice.equilibrium`, the
-      spring parameters) and the positions (full sum when positions are traced).
+      ``(..., D, D)`` stress (force / length in 2D, force / area in 3D); for a batched
+      result (:func:`jaxlattice.sweep`) ``(batch..., ..., D, D)``, one entry at a time.
+      Works under ``jit`` and ``vmap`` (over points or over batched equilibria) and is
+      differentiable with respect to the bond forces (so, through
+      :func:`jaxlattice.equilibrium`, the spring parameters) and the positions (full sum
+      when positions are traced).
+
+    Example:
+      >>> import jaxlattice as jl
+      >>> eq = jl.solve("paper-fig1")
+      >>> s = jl.stress(eq, [[0.0, -7.0]], frame="load")  # mid-depth under the load
+      >>> s.shape, bool(s[0, 1, 1] > 0)                    # sigma_zz compressive
+      ((1, 2, 2), True)
     """
+    _check.choice("stress(frame=...)", frame, ("absolute", "load"))
+    batch = np.shape(eq.status_code)
+    if batch and not _check.is_traced(eq.status_code):
+        # a sweep's result: one lattice, many parameter sets; each entry on its own (its
+        # own cell lists for a nonlinear scene), stacked
+        return jnp.stack([stress(eq[i], points, w, cutoff, cells=cells,
+                                 renormalise=renormalise, frame=frame)
+                          for i in np.ndindex(*batch)]
+                         ).reshape(batch + jnp.shape(points)[:-1] + jnp.shape(points)[-1:] * 2)
+    if frame == "load":
+        points = jnp.asarray(points) + jnp.asarray(eq.load_position)
     if _is_concrete(w):
         w = float(_check.array("w (kernel width)", w, shape=(), positive=True))
     r_i, r_j, f_ij = eq.bond_geometry()

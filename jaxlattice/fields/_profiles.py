@@ -67,11 +67,15 @@ def _floor_pos(eq):
     return jnp.stack([eq.floor_x, eq.floor_y], axis=-1) if eq.model.dim == 3 else eq.floor_x
 
 
-def floor_profile(eq, x, w: float = 1.0) -> jax.Array:
-    """Compressive floor stress of an equilibrium at floor positions ``x`` relative to the
-    load (``(n,)`` in 2D, ``(n, 2)`` in 3D), from the smeared floor reactions; see module
-    docstring. Differentiable with respect to the reactions (and so the spring parameters).
-    A batched result (:func:`jaxlattice.sweep`) gives ``(batch..., n)``.
+def floor_profile(eq, x, w: float = 1.0, frame: str = "load") -> jax.Array:
+    """Compressive floor stress of an equilibrium at floor positions ``x`` (``(n,)`` in 2D,
+    ``(n, 2)`` in 3D), from the smeared floor reactions; see module docstring.
+    Differentiable with respect to the reactions (and so the spring parameters). A batched
+    result (:func:`jaxlattice.sweep`) gives ``(batch..., n)``.
+
+    ``frame``: ``"load"`` (default: ``x`` relative to the load, the frame of ``eq.floor_x``
+    and of the continuum references) or ``"absolute"`` (the frame of
+    :func:`jaxlattice.stress` and ``eq.positions``).
 
     Example:
       >>> import numpy as np, jaxlattice as jl
@@ -81,6 +85,12 @@ def floor_profile(eq, x, w: float = 1.0) -> jax.Array:
       >>> round(float(np.trapezoid(p, x)), 8)   # integrates to the load
       1.0
     """
+    _check.choice("floor_profile(frame=...)", frame, ("load", "absolute"))
+    if frame == "absolute":
+        # every entry of a batched result has the same lattice (and load position)
+        load = np.asarray(eq.load_position)
+        load = load.reshape(-1, load.shape[-1])[0]
+        x = jnp.asarray(x) - (load[0] if load.shape[0] == 2 else load[:2])
     return smear_reactions(_floor_pos(eq), eq.floor_reaction_z, x, w)
 
 

@@ -89,6 +89,26 @@ class Equilibrium:
     solver: Solver | None = dataclasses.field(metadata=dict(static=True), default=None)
     timing: tuple = dataclasses.field(metadata=dict(static=True), default=())
 
+    # -- batches (jaxlattice.sweep) --------------------------------------------------------
+    @property
+    def batch_shape(self) -> tuple:
+        """Leading batch axes of a batched result (:func:`jaxlattice.sweep`); ``()`` for one
+        equilibrium."""
+        return tuple(np.shape(self.status_code))
+
+    def __getitem__(self, index) -> Equilibrium:
+        """Entry ``index`` of a batched result (``eqs[2]``, ``eqs[1, 0]``): an Equilibrium
+        of one lattice and one parameter set, for every post-processing function."""
+        if not self.batch_shape:
+            raise TypeError("this Equilibrium is not batched: index a result of "
+                            "jaxlattice.sweep (eqs[i]), not of jaxlattice.solve")
+        index = index if isinstance(index, tuple) else (index,)
+        if len(index) != len(self.batch_shape) or not all(
+                isinstance(i, (int, np.integer)) for i in index):
+            raise IndexError(f"index a batch of shape {self.batch_shape} with "
+                             f"{len(self.batch_shape)} integer(s), got {index!r}")
+        return jax.tree.map(lambda a: a[index], self)
+
     def __repr__(self) -> str:
         shape = np.shape(self.status_code)
         what = f"{self.scene.name or 'unnamed'}: {self.model.n_particles} particles, " \
