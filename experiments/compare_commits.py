@@ -7,12 +7,14 @@ path of a checkout of the earlier commit (``git worktree add /tmp/old <commit>``
 
     python experiments/compare_commits.py --old /tmp/old [--repeat 9] [--out DIR]
 
-Each configuration runs in one subprocess per version (compile once, then ``--repeat``
-timed solves, the factorisation caches cleared before each so that a direct solve is timed
-cold); the versions alternate configuration by configuration, so machine drift hits both.
-Writes ``DIR/compare_commits.{json,md}`` (default ``experiments/results``): per
-configuration the median solve time of each version, their ratio (new / old), the largest
-difference of the floor reactions, and the machine.
+Each configuration runs in ``--rounds`` subprocesses per version (each compiles once, then
+times ``--repeat`` solves, the factorisation caches cleared before each so that a direct
+solve is timed cold); the versions alternate process by process (old, new, old, new, ...),
+so drift of a shared machine's load hits both. Writes ``DIR/compare_commits.{json,md}``
+(default ``experiments/results``): per configuration the median and the minimum solve time
+of each version over all rounds, their ratios (new / old; the minimum is the least
+disturbed by other load), the largest difference of the floor reactions, the machine and
+its load average.
 """
 
 from __future__ import annotations
@@ -87,7 +89,9 @@ def run(tree: str, scene: dict, repeat: int) -> dict:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--old", required=True, help="checkout of the earlier commit")
-    p.add_argument("--repeat", type=int, default=9, help="timed solves per configuration")
+    p.add_argument("--repeat", type=int, default=9, help="timed solves per process")
+    p.add_argument("--rounds", type=int, default=3,
+                   help="processes per version and configuration, alternating")
     p.add_argument("--out", default=_bench.RESULTS)
     p.add_argument("--only", nargs="*", help="substrings of configuration names to run")
     args = p.parse_args(argv)
@@ -97,27 +101,42 @@ def main(argv=None) -> int:
     rows = []
     configs = [c for c in CONFIGS if not args.only or any(s in c[0] for s in args.only)]
     for name, scene in tqdm(configs, desc="configurations"):
-        old = run(os.path.abspath(args.old), scene, args.repeat)
-        new = run(NEW, scene, args.repeat)
-        rows.append({"config": name, "old": old["median"], "new": new["median"],
-                     "ratio": new["median"] / old["median"],
+        runs = {"old": [], "new": []}
+        for _ in range(args.rounds):
+            runs["old"].append(run(os.path.abspath(args.old), scene, args.repeat))
+            runs["new"].append(run(NEW, scene, args.repeat))
+        times = {v: [t for r in rs for t in r["times"]] for v, rs in runs.items()}
+        old, new = runs["old"][0], runs["new"][0]
+        med = {v: float(np.median(ts)) for v, ts in times.items()}
+        low = {v: float(np.min(ts)) for v, ts in times.items()}
+        rows.append({"config": name, "old": med["old"], "new": med["new"],
+                     "ratio": med["new"] / med["old"], "old_min": low["old"],
+                     "new_min": low["new"], "ratio_min": low["new"] / low["old"],
                      "compile_old": old["compile"], "compile_new": new["compile"],
                      "status": [old["status"], new["status"]],
                      "iterations": [old["iterations"], new["iterations"]],
-                     "max_dR": float(np.max(np.abs(np.subtract(old["R"], new["R"]))))})
+                     "max_dR": max(float(np.max(np.abs(np.subtract(o["R"], n["R"]))))
+                                   for o in runs["old"] for n in runs["new"])})
     commit = lambda tree: subprocess.run(["git", "-C", tree, "rev-parse", "--short", "HEAD"],
                                          capture_output=True, text=True).stdout.strip()
     result = {"machine": _bench.machine(), "old": commit(args.old), "new": commit(NEW),
-              "repeat": args.repeat, "rows": rows}
+              "repeat": args.repeat, "rounds": args.rounds, "load": os.getloadavg(),
+              "rows": rows}
     for r in rows:
         r["old_ms"], r["new_ms"] = 1e3 * r["old"], 1e3 * r["new"]
+        r["old_min_ms"], r["new_min_ms"] = 1e3 * r["old_min"], 1e3 * r["new_min"]
         r["compile"] = f"{r['compile_old']:.2f} / {r['compile_new']:.2f}"
         r["iters"] = "/".join(map(str, r["iterations"]))
-    md = (f"Commits {result['old']} (old) and {result['new']} (new) side by side: median of "
-          f"{args.repeat} solves per configuration, the versions alternating in fresh "
-          f"processes.\n\n" + _bench.md_table(rows, [
+    load = ", ".join(f"{x:.1f}" for x in result["load"])
+    md = (f"Commits {result['old']} (old) and {result['new']} (new) side by side: "
+          f"{args.rounds} fresh processes per version and configuration, alternating old / "
+          f"new, {args.repeat} timed solves each; median and minimum over all "
+          f"{args.rounds * args.repeat}. Load average at the end: {load}.\n\n"
+          + _bench.md_table(rows, [
               ("config", "configuration", ""), ("old_ms", "old (ms)", ".3g"),
               ("new_ms", "new (ms)", ".3g"), ("ratio", "new / old", ".2f"),
+              ("old_min_ms", "old min (ms)", ".3g"), ("new_min_ms", "new min (ms)", ".3g"),
+              ("ratio_min", "min new / old", ".2f"),
               ("compile", "compile old / new (s)", ""), ("iters", "iterations", ""),
               ("max_dR", "max abs dR_z", ".1e")]))
     _bench.write("compare_commits", result, md, args.out)
