@@ -341,10 +341,13 @@ def external_force(model: Model, theta: dict) -> jax.Array:
     return model.fext_base + f.ravel()
 
 
-def bond_constants(model: Model, theta: dict) -> jax.Array:
+def bond_constants(model: Model, theta: dict, host: bool = False) -> jax.Array:
     """Per-bond spring constants ``(B,)``: family constant x layer factor, or ``k_bond``
-    (per-bond constants, which replace both) when given."""
+    (per-bond constants, which replace both) when given. ``host=True``: concrete inputs,
+    computed in numpy (no JAX operation is dispatched, so nothing is compiled)."""
+    get = (lambda a: np.asarray(a)) if host else (lambda a: a)
     if "k_bond" in theta:
-        return theta["k_bond"]
-    k = theta["k_family"][model.family] * theta["layer_factors"][model.bond_layer]
-    return k if model.bond_factor is None else k * model.bond_factor
+        return get(theta["k_bond"])
+    k = get(theta["k_family"])[get(model.family)] * get(theta["layer_factors"])[
+        get(model.bond_layer)]
+    return k if model.bond_factor is None else k * get(model.bond_factor)

@@ -97,8 +97,10 @@ def resolve_params(scene: Scene, params: dict | None, model: Model) -> dict:
         return jnp.asarray(checked, dt)
 
     k0, k1 = scene.springs.family_constants(kind)
-    kf = jnp.stack([value(n, (), base[n]) for n in own] if own else
-                   [jnp.asarray(k0, dt), jnp.asarray(k1, dt)])
+    kf = ([value(n, (), base[n]) for n in own] if own else
+          [jnp.asarray(k0, dt), jnp.asarray(k1, dt)])
+    # concrete constants are stacked on the host (an eager jnp.stack compiles a program)
+    kf = jnp.stack(kf) if _check.is_traced(*kf) else jnp.asarray(np.stack(kf), dt)
     theta = {"k_family": kf,
              "layer_factors": value("layer_factors", (model.n_layers,), base["layer_factors"])}
     if "k_bond" in params:

@@ -101,8 +101,9 @@ def prepare(model: Model, theta: dict, backend: str = "auto") -> None:
         return
     pat = model.structure.pattern()
     build_map(pat)
-    kb = np.asarray(bond_constants(model, theta) / model.k_scale, np.float64)
-    kf = float(theta["floor_stiffness"] / model.k_scale) if model.compliant else 0.0
+    k_scale = float(np.asarray(model.k_scale))
+    kb = np.asarray(bond_constants(model, theta, host=True) / k_scale, np.float64)
+    kf = float(np.asarray(theta["floor_stiffness"]) / k_scale) if model.compliant else 0.0
     K = stiffness_to_factorise(pat, kb, kf)
     cholmod = _cholmod(backend)
     if cholmod is not None:

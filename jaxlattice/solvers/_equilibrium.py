@@ -257,10 +257,18 @@ class UnphysicalWarning(UserWarning):
 # ----------------------------------------------------------------------------------------
 
 
-def _solve_x(model: Model, theta: dict, solver: Solver):
-    """Scaled solution with implicit derivatives (custom_root) -> (x, SolveInfo)."""
+def _solve_x(model: Model, theta: dict, solver: Solver, differentiable: bool = True):
+    """Scaled solution with implicit derivatives (custom_root) -> (x, SolveInfo).
+    ``differentiable=False`` (:func:`solve`, whose compiled result is never differentiated):
+    the solver's forward run only, without tracing the optimality condition and the tangent
+    solve that custom_root needs (about half the tracing of a direct solve)."""
     if not solver.implicit:
         return solver.run(model, theta)  # the solver differentiates itself
+    as_int = lambda a: jnp.asarray(a, jnp.int32)
+    if not differentiable:
+        x, info = solver.run(model, jax.lax.stop_gradient(theta))
+        return x, SolveInfo(as_int(info.status), as_int(info.iterations), info.residual,
+                            as_int(info.evaluations))
 
     def optimality(x):
         return jax.grad(en.energy)(x, model, theta)
@@ -279,15 +287,14 @@ def _solve_x(model: Model, theta: dict, solver: Solver):
     x0 = jnp.zeros(model.n_free, model.fext_base.dtype)
     x, info = jax.lax.custom_root(optimality, x0, solve, tangent_solve, has_aux=True)
     info = jax.lax.stop_gradient(info)
-    as_int = lambda a: jnp.asarray(a, jnp.int32)
     return x, SolveInfo(as_int(info.status), as_int(info.iterations), info.residual,
                         as_int(info.evaluations))
 
 
-def _fields(model: Model, theta: dict, solver: Solver) -> dict:
+def _fields(model: Model, theta: dict, solver: Solver, differentiable: bool = True) -> dict:
     """The result arrays of an equilibrium (everything but the model and the static
-    fields)."""
-    x, info = _solve_x(model, theta, solver)
+    fields); ``differentiable``: see :func:`_solve_x`."""
+    x, info = _solve_x(model, theta, solver, differentiable)
     f, n, e = en.bond_forces(x, model, theta)
     R = en.floor_reactions(x, f, n, model, theta)
     U = en.displacement_field(x, model) * model.disp_scale
@@ -305,7 +312,7 @@ def _fields(model: Model, theta: dict, solver: Solver) -> dict:
                 residual=info.residual, status_code=status)
 
 
-_fields_jit = jax.jit(_fields, static_argnames=("solver",))
+_fields_jit = jax.jit(_fields, static_argnames=("solver", "differentiable"))
 
 
 @functools.lru_cache(maxsize=16)
@@ -316,11 +323,12 @@ def _host_constant_entry(scene: Scene, solver: Solver):
     return jax.jit(lambda _model, theta: _fields(model, theta, solver))
 
 
-def _entry(scene: Scene, solver: Solver):
-    """The jitted function ``(model, theta) -> result arrays`` for a scene and solver."""
+def _entry(scene: Scene, solver: Solver, differentiable: bool = True):
+    """The jitted function ``(model, theta) -> result arrays`` for a scene and solver
+    (``differentiable=False``: for :func:`solve`, see :func:`_solve_x`)."""
     if not solver.implicit:
         return _host_constant_entry(scene, solver)
-    return functools.partial(_fields_jit, solver=solver)
+    return functools.partial(_fields_jit, solver=solver, differentiable=differentiable)
 
 
 def resolve_solver(scene, solver: Solver | None = None, **overrides) -> tuple[Scene, Solver]:
@@ -472,12 +480,12 @@ def solve(scene, params: dict | None = None, *, solver: Solver | None = None,
     t0 = time.perf_counter()
     if key not in _COMPILED:
         if mesh is None:
-            compiled = jax.jit(_entry(scene, solver)).lower(model, theta).compile()
+            compiled = jax.jit(_entry(scene, solver, False)).lower(model, theta).compile()
             # the model goes to the device once, not with every call
             _COMPILED[key] = (compiled, jax.device_put(model))
         else:
             ms, ts = _shardings(model, mesh), _shardings(theta, mesh)
-            fn = jax.jit(_entry(scene, solver), in_shardings=(ms, ts))
+            fn = jax.jit(_entry(scene, solver, False), in_shardings=(ms, ts))
             _COMPILED[key] = (fn.lower(model, theta).compile(), jax.device_put(model, ms))
             theta = jax.device_put(theta, ts)
         if solver.uses_host:
