@@ -3,8 +3,8 @@ import warnings
 
 # The tests compile many small programs: XLA's LLVM backend at -O0 compiles them ~40 %
 # faster (measured: 40 s -> 25 s for two gradient tests). It changes how the code is
-# generated, not what is computed (XLA's CPU backend uses no fast-math: the floating-point
-# operations and their order are the same). Subprocesses started by tests inherit it.
+# generated, not what is computed (XLA's CPU backend uses no fast-math; results agree with
+# optimised code to rounding, ~1 ulp). Subprocesses started by tests inherit it.
 _FAST_COMPILE = "--xla_backend_optimization_level=0"
 if _FAST_COMPILE not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {_FAST_COMPILE}".strip()

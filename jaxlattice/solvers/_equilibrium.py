@@ -408,6 +408,19 @@ _COMPILED: dict = {}
 _COMPILED_KEPT = 32
 
 
+def compiler_options(solver: Solver) -> dict | None:
+    """XLA options for the executable of a :func:`solve` with ``solver`` (decided by the
+    solver, so part of the compile-cache key). A direct solve's executable only assembles
+    the right-hand side and post-processes the host's solution (its work is the host
+    factorisation), so it is generated without LLVM's optimisation passes: compiling takes
+    ~40 % less (the paper scene's first call), the executable's own part of a solve ~0.2 ms
+    more on 41x15. Code generation only (XLA's CPU backend uses no fast-math): the results
+    agree with the optimised executable's to rounding (measured: floor reactions within
+    7e-18, i.e. one ulp, on the built-in scenes). Every other solver's executable is
+    optimised."""
+    return {"xla_backend_optimization_level": 0} if solver.method == "linear" else None
+
+
 def _mesh(devices):
     """A one-axis device mesh ("lattice") over ``devices`` ("all": the local devices, or a
     list), or None for one device."""
@@ -480,7 +493,8 @@ def solve(scene, params: dict | None = None, *, solver: Solver | None = None,
     t0 = time.perf_counter()
     if key not in _COMPILED:
         if mesh is None:
-            compiled = jax.jit(_entry(scene, solver, False)).lower(model, theta).compile()
+            compiled = jax.jit(_entry(scene, solver, False)).lower(model, theta).compile(
+                compiler_options(solver))
             # the model goes to the device once, not with every call
             _COMPILED[key] = (compiled, jax.device_put(model))
         else:
