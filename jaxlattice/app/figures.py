@@ -6,12 +6,13 @@ is given) and returns it; :func:`scene_figures` writes the set for a scene as PN
 load, forces per unit load, stress positive in compression; maps have equal aspect.
 
 * :func:`force_depth_plot` -- |f| against x at several depths (the paper's Figs. 3, 4).
-* :func:`stress_map` -- contours of h sigma_zz (Figs. 6, 10), spacing a parameter (0.3).
+* :func:`stress_map` -- contours of h sigma_zz (Figs. 6, 9), spacing a parameter (0.3).
 * :func:`floor_profile_plot` -- h^(D-1) sigma_zz on the floor against x / h, both routes,
-  with continuum slabs smoothed by the same kernel (Figs. 7, 11).
+  with continuum slabs smoothed by the same kernel (Figs. 7, 10).
 * :func:`floor_contour_plot` -- 3D floor maps of h^2 sigma_zz, several depths overlaid
   (Fig. 11).
 * :func:`force_histogram_plot` -- the distribution of |f| / <|f|>.
+* :func:`response_legend` -- the force-chain legend of a response (loaded minus unloaded).
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ __all__ = [
     "floor_profile_plot",
     "force_depth_plot",
     "force_histogram_plot",
+    "response_legend",
     "scene_figures",
     "stress_map",
 ]
@@ -101,6 +103,31 @@ def force_depth_plot(eq, depths=None, ax=None, *, title=None, log=False, y=0.0,
     return ax
 
 
+def response_legend(ax):
+    """Relabel the legend of :func:`jaxlattice.plot.force_chains` drawn for a response
+    (:func:`jaxlattice.fields.response`, loaded minus unloaded) and move it below the axes
+    (a figure legend: one axes per figure, constrained layout).
+
+    A response's negative bond force is compression lost to the load, not tension (with
+    one-sided springs no bond is ever in tension); its open bonds are those open under
+    load.  Returns the Axes."""
+    leg = ax.get_legend()
+    if leg is None:
+        return ax
+    names = {"compression": "compression gained (response > 0)",
+             "tension": "compression lost (response < 0)"}
+    handles, labels = [], []
+    for hd, t in zip(leg.legend_handles, leg.get_texts(), strict=True):
+        txt = t.get_text()
+        handles.append(hd)
+        labels.append(names.get(txt, txt.replace("open", "open under load", 1)))
+    leg.remove()
+    # below the axes, outside them (an equal-aspect map leaves no room inside)
+    ax.figure.legend(handles, labels, loc="outside lower center", ncol=3, fontsize=7,
+                     frameon=False, handlelength=1.6, columnspacing=1.2)
+    return ax
+
+
 # -------------------------------------------------------------------------------- maps
 
 
@@ -142,7 +169,7 @@ def _band_colours(levels, vmax, cmap="Greys", lo=0.04, hi=0.92):
 def stress_map(eq, ax=None, *, w=1.0, spacing=0.3, window=None, resolution=None,
                component=(-1, -1), scale_h=True, y=0.0, title=None, cutoff=fields.DEFAULT_CUTOFF,
                colorbar=True, lines=True, max_levels=60):
-    """Contour map of h sigma_zz (h^2 sigma_zz in 3D; the paper's Figs. 6, 10), x-z plane.
+    """Contour map of h sigma_zz (h^2 sigma_zz in 3D; the paper's Figs. 6, 9), x-z plane.
 
     Filled bands every ``spacing`` (default 0.3, as in the paper) of h sigma_zz, darker
     for larger |sigma_zz|; thin contour lines, dashed where sigma_zz < 0 (tension); a
@@ -246,7 +273,7 @@ _FLOORS = (("rough", "-", "rough floor"), ("frictionless", "--", "frictionless f
 
 def floor_profile_plot(eq, ax=None, *, w=1.0, unloaded=None, continuum=True, bulk=True,
                        xlim=2.0, title=None, n=401):
-    """h^(D-1) sigma_zz on the floor against x / h (the paper's Figs. 7 and 11).
+    """h^(D-1) sigma_zz on the floor against x / h (the paper's Figs. 7 and 10).
 
     Lattice: the smeared floor reactions (markers at the floor particles, line between)
     and, with ``bulk``, the bulk route (:func:`jaxlattice.fields.bulk_floor_profile`,
@@ -304,12 +331,37 @@ def floor_profile_plot(eq, ax=None, *, w=1.0, unloaded=None, continuum=True, bul
     return ax
 
 
+def _ray_label_positions(g, m, levels, angle):
+    """Points where the ray from the origin at ``angle`` (deg) crosses each contour level
+    of the map ``m`` on the square grid ``g`` (for manual contour labels)."""
+    from scipy.interpolate import RegularGridInterpolator
+
+    f = RegularGridInterpolator((g, g), m, bounds_error=False, fill_value=np.nan)
+    t = np.radians(angle)
+    r = np.linspace(0.0, float(np.abs(g).max()), 600)
+    pts = np.stack([r * np.sin(t), r * np.cos(t)], axis=1)  # (y, x) order of the map
+    v = f(pts)
+    out = []
+    for lev in levels:
+        k = np.flatnonzero((v[:-1] >= lev) & (v[1:] < lev))
+        if len(k):
+            i = k[0]
+            s = (v[i] - lev) / (v[i] - v[i + 1])
+            rr = r[i] + s * (r[i + 1] - r[i])
+            out.append((rr * np.cos(t), rr * np.sin(t)))
+    return out
+
+
 def floor_contour_plot(eqs, ax=None, *, labels=None, w=1.0, levels=None, extent=1.2,
-                       n=121, title=None, styles=("-", "--", ":", "-.")):
+                       n=121, title=None, styles=("-", "--", ":", "-."),
+                       colours=("k", "#b2182b", "#2166ac", "#1a9850"),
+                       label_angles=(112.5, -67.5, 22.5, -157.5)):
     """3D floor maps of h^2 sigma_zz(x/h, y/h) from the smeared reactions, several
-    equilibria overlaid with the same contour levels (solid, dashed, ...), as the paper's
-    Fig. 11 (5 and 20 layers).  ``extent``: |x/h|, |y/h| range; ``levels``: h^2 sigma
-    values (default 0.05, 0.1, 0.2, ..., up to the largest peak)."""
+    equilibria overlaid with the same contour levels (solid black, dashed red, ...), as the
+    paper's Fig. 11 (5 and 20 layers).  ``extent``: |x/h|, |y/h| range; ``levels``: h^2
+    sigma values (default 0.05, 0.1, 0.2, ..., up to the largest peak; the same for every
+    map).  Each map's contours are labelled along its own ray from the load
+    (``label_angles``, deg from the x axis), so the labels of different maps do not meet."""
     from matplotlib.lines import Line2D
 
     ax = _axes(ax, (4.6, 4.6))
@@ -328,19 +380,22 @@ def floor_contour_plot(eqs, ax=None, *, labels=None, w=1.0, levels=None, extent=
                   if v < top]
     handles = []
     for k, ((g, m), lab) in enumerate(zip(maps, labels, strict=True)):
-        ls = styles[k % len(styles)]
-        cs = ax.contour(g, g, m, levels=levels, colors="k", linestyles=ls,
+        ls, col = styles[k % len(styles)], colours[k % len(colours)]
+        cs = ax.contour(g, g, m, levels=levels, colors=col, linestyles=ls,
                         linewidths=0.9 if k == 0 else 0.8)
-        if k == 0:
-            ax.clabel(cs, fontsize=6, fmt="%g", inline_spacing=2)
-        handles.append(Line2D([], [], color="k", ls=ls, lw=0.9, label=lab))
+        pos = _ray_label_positions(g, m, levels, label_angles[k % len(label_angles)])
+        if pos:
+            ax.clabel(cs, fontsize=6, fmt="%g", inline_spacing=2, manual=pos)
+        handles.append(Line2D([], [], color=col, ls=ls, lw=0.9, label=lab))
     ax.set_aspect("equal")
     ax.set_xlim(-extent, extent)
     ax.set_ylim(-extent, extent)
     ax.set_xlabel(r"$(x - x_\mathrm{load})/h$")
     ax.set_ylabel(r"$(y - y_\mathrm{load})/h$")
     ax.legend(handles=handles, fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.13),
-              ncol=len(handles), frameon=False)
+              ncol=1 if len(handles) > 2 or max(map(len, labels)) > 30 else len(handles),
+              frameon=False, title="contours of $h^2\\sigma_{zz}$ at "
+              + ", ".join(f"{v:g}" for v in levels), title_fontsize=7)
     _title(ax, title or rf"$h^2\sigma_{{zz}}$ on the floor, $w = {w:g}\,d$")
     return ax
 
@@ -416,9 +471,9 @@ def scene_figures(eq, out_dir, *, w=1.0, unloaded=None) -> list[str]:
     force_chains(resp, ax, window=(-h, h, z0 - 0.5, z0 + h + 1.8),
                  title=f"{name}{tag}")
     if unloaded is not None:
-        ax.text(0.01, 0.99, "response = loaded - unloaded;\nblue: compression lost",
-                transform=ax.transAxes, va="top", fontsize=7, color="0.25",
-                bbox=dict(fc="white", ec="none", alpha=0.8))
+        response_legend(ax)
+        ax.text(0.01, 0.99, "response = loaded - unloaded", transform=ax.transAxes,
+                va="top", fontsize=7, color="0.25", bbox=dict(fc="white", ec="none", alpha=0.8))
     save(fig, "force_chains_response" if unloaded is not None else "force_chains_centre")
 
     fig, ax = plt.subplots(figsize=(6.0, 3.6), constrained_layout=True)

@@ -1,14 +1,17 @@
-"""The paper's force-chain and stress-field figures (Figs. 1-6, 10), claim by claim.
+"""The paper's force-chain and stress-field figures (Figs. 1-6, 9), claim by claim.
 
 Goldenberg & Goldhirsch, PRL 2002, numbered as in the paper:
 
 * Figs. 1, 3, 6 -- harmonic triangular lattice 41 x 15, unit load, no gravity
   (``paper-fig1``): force chains, |f| against x at depths, contours of h sigma_zz
   (w = d, spacing 0.3).
-* Figs. 2, 4, 10 -- one-sided springs with gravity 1 per particle, frictionless walls
+* Figs. 2, 4, 9 -- one-sided springs with gravity 1 per particle, frictionless walls
   (``paper-fig2``); the response is the loaded minus the unloaded state
   (:func:`jaxlattice.fields.response`).
 * Fig. 5 -- random network, amplitude d/4, c_max = 1.2 d (``paper-fig5``).
+* ``fig4-dem`` -- the text's "far closer to the experimental findings" (Fig. 4) against
+  the shipped DEM response of an ordered packing of disks (the experiment's numbers are not
+  shipped); ``fig9-floor`` -- the one-sided floor profile's double peak (text of Figs. 8, 9).
 
 The measurement helpers (peaks and oscillation of a profile, row comparisons of |f| and
 sigma_zz, angular profiles of sigma_zz round the load, second moments, the chains through
@@ -35,7 +38,8 @@ import numpy as np
 from .. import fields as F
 from ._report import FigureResult, md_table, pyplot, save_png_pdf
 
-__all__ = ["FIGURES", "TAN30", "n_peaks", "oscillation", "row_comparison", "angular_profile",
+__all__ = ["FIGURES", "TAN30", "dem_comparison", "one_sided_floor", "lattice_size", "paper_size",
+           "n_peaks", "oscillation", "row_comparison", "angular_profile",
            "angular_ratio", "second_moments", "peak_positions", "load_chains", "open_contacts",
            "depth_profiles", "harmonic_scene", "one_sided_scene", "random_scene"]
 
@@ -239,14 +243,32 @@ def random_scene():
 # ------------------------------------------------------------------------------ figures
 
 
-def chains_figure(eq, out, stem, title, note=None):
-    """Force chains of ``eq`` cropped to |x| <= h, saved as ``out/stem.png|pdf``."""
+def lattice_size(eq) -> str:
+    """``"width x layers"`` of an equilibrium's lattice (``"nx x ny x layers"`` in 3D)."""
+    la = eq.scene.lattice
+    if eq.model.dim == 3:
+        return f"{la.width} x {la.depth or la.width} x {la.layers}"
+    return f"{la.width} x {la.layers}"
+
+
+def paper_size(eq) -> str:
+    """The size line of a figure on the paper's 41 x 15 lattices (both modes)."""
+    return f"{lattice_size(eq)} particles (the paper's size, both modes)"
+
+
+def chains_figure(eq, out, stem, title, note=None, response=False):
+    """Force chains of ``eq`` cropped to |x| <= h, saved as ``out/stem.png|pdf``;
+    ``response``: ``eq`` is a response (loaded minus unloaded), so its legend says
+    compression gained / lost (:func:`jaxlattice.app.figures.response_legend`)."""
     from ..plot import force_chains
+    from .figures import response_legend
 
     plt = pyplot()
     h = eq.height
-    fig, ax = plt.subplots(figsize=(6.4, 4.0), constrained_layout=True)
+    fig, ax = plt.subplots(figsize=(6.4, 4.2 if response else 4.0), constrained_layout=True)
     force_chains(eq, ax, window=(-h, h, -0.5, h + 1.8), title=title)
+    if response:
+        response_legend(ax)
     if note:
         ax.text(0.01, 0.99, note, transform=ax.transAxes, va="top", fontsize=7,
                 color="0.25", bbox=dict(fc="white", ec="none", alpha=0.8))
@@ -277,7 +299,8 @@ DEPTHS = [1, 3, 5, 8, 11, 14]
 
 def fig1(out, quick):
     eq = harmonic_scene()
-    files = chains_figure(eq, out, "fig1_force_chains", "Fig. 1: harmonic, unit load")
+    files = chains_figure(eq, out, "fig1_force_chains",
+                          f"Fig. 1: harmonic, unit load ({lattice_size(eq)})")
     lc = load_chains(eq)
     ch, st = lc["chains"], F.force_statistics(eq)
     holds = (all(L >= 0.95 * lc["line_length"] for L in lc["lengths"]) and all(lc["oblique"])
@@ -300,18 +323,20 @@ def fig1(out, quick):
         "oblique lattice lines straight to the floor (the chains through the two bonds under "
         "the load are as long as those lines, h / cos 30 deg).",
         md_table(rows, ["quantity", "value"]), bool(holds), files,
-        data=dict(load_chain_lengths=lc["lengths"], line_length=lc["line_length"],
-                  n_chains=len(ch.chains), mean_chain_length=ch.mean_length))
+        data=dict(size=paper_size(eq), load_chain_lengths=lc["lengths"],
+                  line_length=lc["line_length"], n_chains=len(ch.chains),
+                  mean_chain_length=ch.mean_length))
 
 
 def fig2(out, quick):
     r, loaded, unloaded = one_sided_scene()
     eq = harmonic_scene()
-    files = chains_figure(r, out, "fig2_force_chains", "Fig. 2: one-sided, response",
-                           note="response = loaded - unloaded;\nblue: compression lost")
+    files = chains_figure(r, out, "fig2_force_chains",
+                          f"Fig. 2: one-sided + gravity, response = loaded - unloaded "
+                          f"({lattice_size(r)})", response=True)
     if not quick:
         files += chains_figure(loaded, out, "fig2_force_chains_total",
-                                "one-sided + gravity, total")
+                               f"one-sided + gravity, total ({lattice_size(loaded)})")
     oc_l, oc_u = open_contacts(loaded), open_contacts(unloaded)
     lc, lh = load_chains(r), load_chains(eq)
     same = np.asarray(r.bond_force).shape == np.asarray(eq.bond_force).shape
@@ -339,7 +364,7 @@ def fig2(out, quick):
         "bond is in tension; the force chains look very similar to the harmonic lattice's "
         "(chains from the load along the oblique lines, |f| correlated bond by bond).",
         md_table(rows, ["quantity", "value"]), bool(holds), files,
-        data=dict(open_loaded=oc_l, open_unloaded=oc_u, correlation=corr,
+        data=dict(size=paper_size(r), open_loaded=oc_l, open_unloaded=oc_u, correlation=corr,
                   load_chain_lengths=lc["lengths"]))
 
 
@@ -363,7 +388,8 @@ def _depth_table(res, ref=None):
 def fig3(out, quick):
     eq = harmonic_scene()
     files = _depth_figure(eq, out, "fig3_forces_at_depth",
-                          "Fig. 3: harmonic, unit load: |f| at depths", DEPTHS)
+                          f"Fig. 3: harmonic, unit load: |f| at depths ({lattice_size(eq)})",
+                          DEPTHS)
     res = depth_profiles(eq, DEPTHS)
     mx = [d["max_f"] for d in res]
     holds = (all(abs(d["through"] - 1) < 1e-6 for d in res)
@@ -376,14 +402,15 @@ def fig3(out, quick):
         "layers (force chains); its maximum falls with depth while the chains spread, and the "
         "vertical force through every cut is the load.",
         md_table(rows, head), bool(holds), files,
-        data=dict(max_f=mx, peaks=[d["peaks"] for d in res]))
+        data=dict(size=paper_size(eq), max_f=mx, peaks=[d["peaks"] for d in res]))
 
 
 def fig4(out, quick):
     r, _, _ = one_sided_scene()
     eq = harmonic_scene()
     files = _depth_figure(r, out, "fig4_forces_at_depth",
-                          "Fig. 4: one-sided + gravity: response |f| at depths", DEPTHS)
+                          f"Fig. 4: one-sided + gravity: response |f| at depths "
+                          f"({lattice_size(r)})", DEPTHS)
     res, ref = depth_profiles(r, DEPTHS), depth_profiles(eq, DEPTHS)
     for d, e in zip(res, ref, strict=True):
         same = np.array_equal(d["bond"], e["bond"])
@@ -401,13 +428,13 @@ def fig4(out, quick):
         "ones (Fig. 3): jagged, many-peaked, falling with depth, correlated row by row with "
         "the harmonic profile; the response carries the load through every cut.",
         md_table(rows, head), bool(holds), files,
-        data=dict(max_f=mx, correlation=[d["corr"] for d in res]))
+        data=dict(size=paper_size(r), max_f=mx, correlation=[d["corr"] for d in res]))
 
 
 def fig5(out, quick):
     eq, reg = random_scene(), harmonic_scene()
     files = chains_figure(eq, out, "fig5_force_chains",
-                           "Fig. 5: random network, $c_{max} = 1.2d$")
+                          f"Fig. 5: random network, $c_{{max}} = 1.2d$ ({lattice_size(eq)})")
     cr, cg = F.chain_lengths(eq), F.chain_lengths(reg)
     turns = {a: (F.chain_lengths(eq, max_angle=a).mean_length,
                  F.chain_lengths(reg, max_angle=a).mean_length) for a in (30.0, 60.0)}
@@ -431,14 +458,15 @@ def fig5(out, quick):
         "fig5", "Force chains in a random network (c_max = 1.2 d)",
         "The random network shows force chains too, but they are shorter than in the regular "
         "lattice.", table, bool(holds), files,
-        data=dict(random=cr.mean_length, regular=cg.mean_length,
+        data=dict(size=paper_size(eq), random=cr.mean_length, regular=cg.mean_length,
                   random_per_chain=cr.mean_chain_length, regular_per_chain=cg.mean_chain_length))
 
 
 def fig6(out, quick):
     eq = harmonic_scene()
     files, (lo, hi) = _map_figure(eq, out, "fig6_stress_map",
-                                  r"Fig. 6: harmonic, $h\sigma_{zz}$, $w = d$", quick)
+                                  rf"Fig. 6: harmonic, $h\sigma_{{zz}}$, $w = d$ "
+                                  rf"({lattice_size(eq)})", quick)
     rows = row_comparison(eq, [3, 5, 8, 11, 13])
     holds = all(r["s_peaks"] == 1 and r["f_peaks"] >= 3 for r in rows)
     table = md_table([(r["depth"], r["f_peaks"], r["s_peaks"], f"{r['f_osc']:.2f}",
@@ -452,14 +480,15 @@ def fig6(out, quick):
         "fig6", "h sigma_zz at w = d, harmonic lattice",
         "Coarse grained at w = d the force chains are not evident any more: along a row "
         "sigma_zz is a single hump while |f| has many peaks.", table, bool(holds), files,
-        data=dict(rows=rows))
+        data=dict(size=paper_size(eq), rows=rows))
 
 
 def fig9(out, quick):
     r, _, _ = one_sided_scene()
     eq = harmonic_scene()
     files, _ = _map_figure(r, out, "fig9_stress_map",
-                           r"Fig. 9: one-sided: $h\sigma_{zz}$, $w = d$", quick)
+                           rf"Fig. 9: one-sided: $h\sigma_{{zz}}$, $w = d$ ({lattice_size(r)})",
+                           quick)
     rows, ratios = [], {}
     for radius in (4.0, 6.0, 8.0):
         a, b = angular_ratio(r, radius), angular_ratio(eq, radius)
@@ -492,9 +521,191 @@ def fig9(out, quick):
         "straight below (the stress follows the oblique lines, two maxima per row), while "
         "the harmonic lattice keeps the isotropic single hump (ratio near cos^3 30 = 0.65).",
         table, bool(holds), files,
-        data=dict(ratios={k: list(v) for k, v in ratios.items()}, peaks=peaks,
-                  aspect=sx1 / sz1, aspect_harmonic=sx0 / sz0))
+        data=dict(size=paper_size(r), ratios={k: list(v) for k, v in ratios.items()},
+                  peaks=peaks, aspect=sx1 / sz1, aspect_harmonic=sx0 / sz0))
 
 
-FIGURES = {"fig1": fig1, "fig2": fig2, "fig3": fig3, "fig4": fig4, "fig5": fig5,
-           "fig6": fig6, "fig9": fig9}
+# ------------------------------------------------------------------ claims without a figure
+
+
+def one_sided_floor(response=None, harmonic=None, span=2.0, n=801, w=W):
+    """The floor profile of the one-sided response (text of Figs. 8, 9: "a similar double
+    peaked distribution is obtained for the case of one-sided springs") against the
+    harmonic lattice's.
+
+    ``response`` and ``harmonic`` default to the paper's scenes (:func:`one_sided_scene`,
+    :func:`harmonic_scene`).  Returns a dict: ``h``, ``xs``, ``profile`` and ``harmonic``
+    (smeared floor reactions, width ``w``), ``peaks`` and ``peaks_harmonic`` (x/h of the
+    maxima above half the largest), ``dip`` (profile at the load over its maximum) and
+    ``line`` = tan 30 deg (the oblique lattice lines reach the floor at x = +-h tan 30)."""
+    import jaxlattice.continuum as jc
+
+    r = one_sided_scene()[0] if response is None else response
+    eq = harmonic_scene() if harmonic is None else harmonic
+    h = r.height
+    xs = np.linspace(-span * h, span * h, n)
+    p = np.asarray(F.floor_profile(r, xs, w))
+    ph = np.asarray(F.floor_profile(eq, xs, w))
+    i0 = int(np.argmin(np.abs(xs)))
+    return dict(h=h, xs=xs, profile=p, harmonic=ph,
+                peaks=[float(v) for v in jc.peak_positions(xs, p, min_height=0.5) / h],
+                peaks_harmonic=[float(v) for v in jc.peak_positions(xs, ph, min_height=0.5) / h],
+                dip=float(p[i0] / p.max()), line=TAN30)
+
+
+def fig9_floor(out, quick):
+    plt = pyplot()
+    res = one_sided_floor()
+    h, xs = res["h"], res["xs"]
+    r = one_sided_scene()[0]
+    fig, ax = plt.subplots(figsize=(6.4, 3.6), constrained_layout=True)
+    ax.plot(xs / h, res["profile"] * h, color="#8b1a1a", lw=1.5,
+            label="one-sided + gravity, response")
+    ax.plot(xs / h, res["harmonic"] * h, color="0.35", lw=1.1, ls="--",
+            label="harmonic (Figs. 1, 6)")
+    for s in (-1, 1):
+        ax.axvline(s * TAN30, color="0.6", lw=0.6, ls=":")
+    ax.text(TAN30, 0.02, r" $h\tan 30^\circ$", transform=ax.get_xaxis_transform(),
+            fontsize=7, color="0.4")
+    ax.set_xlim(-1.8, 1.8)
+    ax.set_ylim(bottom=0.0)
+    ax.set_xlabel(r"$(x - x_\mathrm{load})/h$")
+    ax.set_ylabel(r"$h\,\sigma_{zz}$ on the floor (per unit force)")
+    ax.legend(fontsize=7, frameon=False, loc="upper left", bbox_to_anchor=(1.0, 1.0))
+    ax.set_title(f"one-sided floor profile, $w = d$ ({lattice_size(r)}, h = {h:.1f} d)",
+                 loc="left", fontsize=10)
+    files = save_png_pdf(fig, out, "fig9_floor_profile")
+    pk = res["peaks"]
+    holds = (len(pk) == 2 and pk[0] < 0 < pk[1] and abs(pk[0] + pk[1]) < 0.1
+             and len(res["peaks_harmonic"]) == 1 and res["dip"] < 0.9)
+    rows = [("floor-profile maxima, one-sided response (x/h)", ", ".join(f"{v:+.3f}" for v in pk)),
+            ("... harmonic lattice (x/h)", ", ".join(f"{v:+.3f}" for v in
+                                                     res["peaks_harmonic"])),
+            ("one-sided profile at the load / its maximum", f"{res['dip']:.3f}"),
+            ("oblique lattice lines reach the floor at (x/h)", f"+-{TAN30:.3f}")]
+    return FigureResult(
+        "fig9-floor", "Double-peaked floor profile of the one-sided lattice (text of Figs. 8, 9)",
+        "With one-sided springs the floor profile of the response is double peaked, like the "
+        "strongly anisotropic harmonic lattices of Fig. 8 (the harmonic isotropic lattice's is "
+        "single peaked).",
+        md_table(rows, ["quantity", "value"]) +
+        "\n\nMaxima: local maxima above half the largest of the floor reactions smeared with "
+        "w = d; the two peaks lie inside the oblique lines' footprints.", bool(holds), files,
+        data=dict(size=paper_size(r), peaks=pk, peaks_harmonic=res["peaks_harmonic"],
+                  dip=res["dip"]))
+
+
+DEM_CASE = "dem/ordered"
+
+
+def dem_comparison(layers=13, width=60, forces=(1.0, 0.02), case=DEM_CASE):
+    """The floor response of the harmonic and the one-sided lattice against the DEM
+    response of an ordered packing of disks (``jaxlattice/data/dem``, LAMMPS: monodisperse
+    frictionless disks on hexagonal sites under gravity, frictionless walls 60 d apart, the
+    curve of height h closest to the lattice's), the stand-in for the experiment the text
+    cites for Fig. 4 (Geng et al., photoelastic disks; its numbers are not shipped).
+
+    The lattices have the DEM's geometry: ``width`` particles per row between frictionless
+    walls, ``layers`` rows (13: h = 10.39 d, the DEM's 10.39 d); the one-sided lattice carries
+    its weight (gravity 1 per particle, like the DEM's grains) and each load of ``forces``
+    (in m g: 1 is the paper's load, 0.02 the DEM's), responses per unit force.  All profiles
+    are the floor reactions smeared with w = d, as the DEM's.
+
+    Returns a dict: ``curve`` (the DEM :class:`~jaxlattice.fitting.MeasuredCurve`), ``h``,
+    ``x``, ``harmonic`` and ``one_sided`` {force: profile}, the relative L2 distances from the
+    DEM curve ``l2_harmonic`` and ``l2_one_sided`` {force: value}, the peaks (x/h, maxima above
+    half the largest) ``peaks`` {"dem", "harmonic", force: [...]}, and the contacts opened by
+    each load beyond those open under gravity alone (``opened``)."""
+    import jaxlattice as jl
+    import jaxlattice.continuum as jc
+
+    from .. import fitting
+
+    base = {"lattice": {"width": width, "layers": layers}, "boundary": {"walls": "frictionless"}}
+    harm = jl.solve(base, method="linear")
+    h = harm.height
+    curve = min(fitting.load_curves(case), key=lambda c: abs(c.h - h))
+    x = np.asarray(curve.x, float)
+    dem = np.asarray(curve.stress, float)
+    norm = np.linalg.norm(dem)
+    ph = np.asarray(F.floor_profile(harm, x, W))
+    sc = jl.replace(jl.load_scene("paper-fig2"), lattice={"width": width, "layers": layers})
+    unloaded = jl.solve(jl.replace(sc, load={"force": 0.0}))
+    one, opened, status = {}, {}, [unloaded.status]
+    for f in forces:
+        loaded = jl.solve(jl.replace(sc, load={"force": float(f)}))
+        status.append(loaded.status)
+        one[f] = np.asarray(F.floor_profile(F.response(loaded, unloaded), x, W)) / f
+        opened[f] = int(np.sum(np.asarray(loaded.bond_open)) -
+                        np.sum(np.asarray(unloaded.bond_open)))
+
+    def peaks(p):
+        return [float(v) for v in jc.peak_positions(x, p, min_height=0.5) / curve.h]
+
+    return dict(curve=curve, h=h, x=x, dem=dem, harmonic=ph, one_sided=one,
+                l2_harmonic=float(np.linalg.norm(ph - dem) / norm),
+                l2_one_sided={f: float(np.linalg.norm(p - dem) / norm) for f, p in one.items()},
+                peaks={"dem": peaks(dem), "harmonic": peaks(ph),
+                       **{f: peaks(p) for f, p in one.items()}},
+                opened=opened, status=status, size=f"{width} x {layers}")
+
+
+def fig4_dem(out, quick):
+    plt = pyplot()
+    res = dem_comparison()
+    c, h, x = res["curve"], res["h"], res["x"]
+    fig, ax = plt.subplots(figsize=(6.8, 3.6), constrained_layout=True)
+    err = np.asarray(c.error, float)
+    ax.fill_between(x / c.h, (res["dem"] - err) * c.h, (res["dem"] + err) * c.h, color="0.8",
+                    lw=0)
+    ax.plot(x / c.h, res["dem"] * c.h, "k-", lw=1.6, label=f"DEM, ordered disks, h = {c.h:.1f} d")
+    ax.plot(x / h, res["harmonic"] * h, color="#2166ac", lw=1.2, ls="--",
+            label=f"harmonic lattice (L2 {res['l2_harmonic']:.2f})")
+    for f, ls in zip(res["one_sided"], ("-", ":"), strict=False):
+        p = res["one_sided"][f]
+        same = np.abs(p - res["harmonic"]).max() < 1e-3 * np.abs(res["harmonic"]).max()
+        ax.plot(x / h, p * h, color="#b2182b", lw=1.2, ls=ls,
+                label=f"one-sided + gravity, F = {f:g} m g (L2 {res['l2_one_sided'][f]:.2f})"
+                + ("\n  (on the harmonic curve)" if same else ""))
+    ax.set_xlim(-2.0, 2.0)
+    ax.set_xlabel(r"$(x - x_\mathrm{load})/h$")
+    ax.set_ylabel(r"$h\,\sigma_{zz}$ response on the floor (per unit force)")
+    ax.legend(fontsize=7, frameon=False, loc="upper left", bbox_to_anchor=(1.0, 1.0))
+    ax.set_title(f"Fig. 4 vs DEM: floor response, $w = d$ (lattices {res['size']})",
+                 loc="left", fontsize=10)
+    files = save_png_pdf(fig, out, "fig4_dem_floor")
+    f0 = max(res["one_sided"])  # the paper's load
+    holds = res["l2_one_sided"][f0] < res["l2_harmonic"]
+    rows = [("DEM ordered packing (LAMMPS; not the experiment)",
+             f"h = {c.h:.2f} d, maxima at x/h = "
+             + ", ".join(f"{v:+.2f}" for v in res["peaks"]["dem"]), "0"),
+            ("harmonic lattice", "maxima at " + ", ".join(f"{v:+.2f}" for v in
+                                                          res["peaks"]["harmonic"]),
+             f"{res['l2_harmonic']:.3f}")]
+    rows += [(f"one-sided + gravity, F = {f:g} m g",
+              "maxima at " + ", ".join(f"{v:+.2f}" for v in res["peaks"][f]) +
+              f"; {res['opened'][f]} contacts opened by the load", f"{res['l2_one_sided'][f]:.3f}")
+             for f in res["one_sided"]]
+    table = md_table(rows, ["floor response", "shape", "relative L2 distance from the DEM"])
+    table += ("\n\nThe experiment the text cites (Geng et al., photoelastic disks) is not "
+              "shipped, so the claim cannot be tested against its numbers. The stand-in is the "
+              "DEM response of the ordered packing of disks in jaxlattice/data/dem (the same "
+              "geometry: 60 d between frictionless walls, h = 10.4 d, weight 1 m g per grain), "
+              "compared where it was measured, on the floor. The one-sided lattice is closer at "
+              "the paper's load (1 m g, which opens contacts); at the DEM's own small load "
+              "(0.02 m g) no contact opens and it responds like the harmonic lattice, single "
+              "peaked: the DEM's double peak comes from its Hertz contacts' stiffness "
+              "anisotropy (K2/K1 ~ 10, experiments/results/dem_closure.md), not from "
+              "contacts opening.")
+    return FigureResult(
+        "fig4-dem", "Fig. 4 against the DEM response of an ordered packing (text of Fig. 4)",
+        "The one-sided force distribution is far closer to the experimental findings on "
+        "disks (Geng et al.) than the harmonic one; tested here against the DEM response of "
+        "an ordered packing of disks, at the floor.", table, bool(holds), files,
+        data=dict(size=f"lattices {res['size']} (the DEM's geometry, both modes)",
+                  l2_harmonic=res["l2_harmonic"], l2_one_sided=res["l2_one_sided"],
+                  peaks=res["peaks"], opened=res["opened"]))
+
+
+FIGURES = {"fig1": fig1, "fig2": fig2, "fig3": fig3, "fig4": fig4, "fig4-dem": fig4_dem,
+           "fig5": fig5, "fig6": fig6, "fig9": fig9, "fig9-floor": fig9_floor}

@@ -40,8 +40,12 @@ def test_registered_names():
     from jaxlattice.app import paper
 
     paper._register_field_figures()
-    for name in ("fig1", "fig2", "fig3", "fig4", "fig5", "fig6", "fig9"):
+    for name in ("fig1", "fig2", "fig3", "fig4", "fig4-dem", "fig5", "fig6", "fig9",
+                 "fig9-floor"):
         assert paper.FIGURES[name] is P.FIGURES[name]
+    # the paper's numbering: 11 figures (and no fig12 any more)
+    figs = sorted({int(n[3:].split("-")[0]) for n in paper.FIGURES if n.startswith("fig")})
+    assert figs == list(range(1, 12))
 
 
 def test_profile_measures():
