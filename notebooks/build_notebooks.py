@@ -2,7 +2,8 @@
 
 Keeping the sources here makes the notebooks reviewable as code; the .ipynb files are
 committed without outputs and executed top to bottom by the test suite
-(tests/test_notebooks.py)."""
+(tests/app/test_notebooks.py). ``python build_notebooks.py 02 03`` writes only those (every
+build gives the cells new ids)."""
 
 import os
 
@@ -42,6 +43,7 @@ compression."""),
         code("""
 import numpy as np
 import matplotlib.pyplot as plt
+from matplotlib.ticker import FixedLocator, NullLocator
 import jaxlattice as jl
 import jaxlattice.continuum as jc
 from jaxlattice.app.paper import floor_profile_vs_depth"""),
@@ -55,8 +57,9 @@ x = np.linspace(-20, 20, 401)
 p = jl.floor_profile(eq, x, w=1.0)          # reactions smeared with a Gaussian of width d
 pc = jc.floor_profile(x, eq.height, jc.isotropic(nu=0.25), floor="rough", w=1.0)
 plt.plot(x / eq.height, p * eq.height, label="lattice, 9 layers")
-plt.plot(x / eq.height, pc * eq.height, "k--", label="continuum, rough floor")
-plt.xlabel("$x/h$"); plt.ylabel(r"$h\\,\\sigma_{zz}$"); plt.legend();"""),
+plt.plot(x / eq.height, pc * eq.height, "k--", label="continuum, rough floor (same w)")
+plt.xlabel("$(x - x_{load})/h$"); plt.ylabel(r"$h\\,\\sigma_{zz}$ on the floor (per unit force)")
+plt.legend(frameon=False, loc="upper left", bbox_to_anchor=(1.0, 1.0));"""),
         md("""
 Now the sweep over depth. The relative L2 distance of the lattice profile from the
 rough-floor slab falls roughly like d/h; most of it is an effective thickness h + 0.27 d."""),
@@ -68,20 +71,36 @@ for r in res:
 h = np.array([r["h"] for r in res]); l2 = np.array([r["l2"] for r in res])
 slope = np.polyfit(np.log(h), np.log(l2), 1)[0]
 print(f"log-log slope of L2 vs h: {slope:.2f}")"""),
+        md("""
+Each depth against its own continuum slab (dashed, the same colour): both are smoothed with
+w = d, which widens a shallow slab's profile more than a deep one's, so each lattice curve
+is compared with the slab of its own h."""),
         code("""
-fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.8))
-for r in res:
-    a.plot(r["xs"] / r["h"], r["profile"] * r["h"], label=f"{r['rows']} layers")
-for f, ls in (("rough", "-"), ("frictionless", "--"), ("half-space", ":")):
-    a.plot(res[-1]["xs"] / res[-1]["h"], res[-1]["continuum"][f] * res[-1]["h"], "k", ls=ls, lw=1, label=f)
-a.set_xlim(-2.5, 2.5); a.set_xlabel("$x/h$"); a.set_ylabel(r"$h\\,\\sigma_{zz}$"); a.legend(fontsize=7)
+fig, (a, b) = plt.subplots(1, 2, figsize=(11, 3.9), constrained_layout=True,
+                           gridspec_kw={"width_ratios": [1.6, 1]})
+colours = plt.get_cmap("viridis")(np.linspace(0, 0.85, len(res)))
+for r, c in zip(res, colours):
+    a.plot(r["xs"] / r["h"], r["profile"] * r["h"], color=c, label=f"{r['rows']} layers")
+    a.plot(r["xs"] / r["h"], r["continuum"]["rough"] * r["h"], "--", color=c, lw=0.9)
+a.plot([], [], "k--", lw=0.9, label="rough slab, same h")
+a.set_xlim(-2.5, 2.5); a.set_xlabel("$(x - x_{load})/h$")
+a.set_ylabel(r"$h\\,\\sigma_{zz}$ on the floor (per unit force)")
+a.legend(fontsize=8, frameon=False, loc="upper left", bbox_to_anchor=(1.0, 1.0))
 b.loglog(h, l2, "o-", label="lattice vs rough slab")
 b.loglog(h, l2[0] * h[0] / h, "k--", label="$\\\\propto d/h$")
-b.set_xlabel("$h/d$"); b.set_ylabel("relative L2 distance"); b.legend();"""),
+b.xaxis.set_major_locator(FixedLocator(h)); b.xaxis.set_minor_locator(NullLocator())
+b.set_xticklabels([f"{v:.3g}" for v in h])
+b.yaxis.set_major_locator(FixedLocator([0.01, 0.03, 0.1, 0.3])); b.yaxis.set_minor_locator(NullLocator())
+b.set_yticklabels(["0.01", "0.03", "0.1", "0.3"])
+b.set_xlabel("$h/d$ (log scale)"); b.set_ylabel("relative L2 distance (log scale)")
+b.legend(frameon=False, loc="lower left");"""),
         md("""
 The same holds in 3D for the simple cubic lattice with equal nearest and next-nearest springs
-(macroscopically isotropic, Kittel): see `jaxlattice.paper.cubic_profiles` and
-`jaxlattice reproduce --only fig10 fig11`."""),
+(macroscopically isotropic, Kittel): see `jaxlattice.app.paper.cubic_profiles` and
+`jaxlattice reproduce --only fig10 fig11`. The width of a shallow slab's profile against the
+continuum (`jaxlattice.app.paper.shallow_widths`, `reproduce --only shallow`) and the random
+networks' floor profile (`random_floor_profiles`, `--only fig7-random`) are measured there
+too."""),
     ]
 
 
@@ -93,7 +112,8 @@ def _():
 
 Two ways to widen or narrow the floor response without leaving elasticity: anisotropic
 springs (K2/K1, oblique vs horizontal bonds) and moduli that vary with depth, or a soft
-support. Continuum first (fast, differentiable), then the lattice."""),
+support. Continuum first (fast, differentiable), then the lattice. Units: d, unit force;
+floor stress positive in compression."""),
         code("""
 import numpy as np
 import matplotlib.pyplot as plt
@@ -107,7 +127,8 @@ x = np.linspace(-2.5, 2.5, 501)
 for r in [0.25, 1, 2, 3, 6, 20]:
     p = jc.anisotropic_floor_profile(x, 1.0, r, floor="rough")
     plt.plot(x, p, label=f"K2/K1 = {r}  ({'double' if jc.is_double_peaked(x, p) else 'single'})")
-plt.xlabel("$x/h$"); plt.ylabel(r"$h\\,\\sigma_{zz}$"); plt.legend(fontsize=7);"""),
+plt.xlabel("$(x - x_{load})/h$"); plt.ylabel(r"$h\\,\\sigma_{zz}$ on the floor (per unit force)")
+plt.legend(fontsize=8, frameon=False, loc="upper left", bbox_to_anchor=(1.0, 1.0));"""),
         md("""
 Gradients come for free: how the peak stress changes with K2/K1."""),
         code("""
@@ -118,20 +139,34 @@ The lattice, 20 layers: narrower for K2/K1 < 1, wider above, double-peaked for l
         code("""
 from jaxlattice.app.paper import anisotropy_profiles
 res = anisotropy_profiles([0.5, 1.0, 2.0, 8.0], rows=20, factor=4.0)
+plt.figure()
 for r in res:
     plt.plot(r["xs"] / r["h"], r["profile"] * r["h"], label=f"K2/K1 = {r['ratio']}: FWHM/h = {r['fwhm']:.2f}")
-plt.xlim(-2, 2); plt.xlabel("$x/h$"); plt.ylabel(r"$h\\,\\sigma_{zz}$"); plt.legend(fontsize=7);"""),
+plt.xlim(-2, 2); plt.xlabel("$(x - x_{load})/h$"); plt.ylabel(r"$h\\,\\sigma_{zz}$ on the floor (per unit force)")
+plt.legend(fontsize=8, frameon=False, loc="upper left", bbox_to_anchor=(1.0, 1.0));"""),
         md("""
 Layers and support rigidity (the paper's last paragraph): moduli falling or growing with
 depth make the profile narrower or wider than the homogeneous slab; a softer support widens
-it."""),
+it. The layered lattice (solid) is drawn with its layered continuum slab (dashed)."""),
         code("""
 from jaxlattice.app.paper import layered_profiles
 res = layered_profiles(rows=12, factor=4.0)
 for name, r in res["layers"].items():
     print(f"{name:20s} FWHM/h lattice {r['fwhm']:.3f}   layered continuum {r['fwhm_continuum']:.3f}")
 for kf, r in res["support"].items():
-    print(f"floor stiffness {kf:6g} k: FWHM/h = {r['fwhm']:.3f}")"""),
+    print(f"floor stiffness {kf:6g} k: FWHM/h = {r['fwhm']:.3f}")
+h, xs = res["h"], res["xs"]
+fig, (a, b) = plt.subplots(1, 2, figsize=(11, 3.8), sharey=True, constrained_layout=True)
+for k, (name, r) in enumerate(res["layers"].items()):
+    a.plot(xs / h, r["profile"] * h, color=f"C{k}", label=f"{name} (FWHM/h {r['fwhm']:.2f})")
+    a.plot(xs / h, r["continuum"] * h, "--", color=f"C{k}", lw=0.9)
+a.plot([], [], "k--", lw=0.9, label="layered continuum")
+for kf, r in res["support"].items():
+    b.plot(xs / h, r["profile"] * h, label=f"floor stiffness {kf:g} k (FWHM/h {r['fwhm']:.2f})")
+for ax, t in ((a, f"layered moduli, 12 layers (h = {h:.1f} d)"), (b, "compliant floor")):
+    ax.set_xlim(-2, 2); ax.set_xlabel("$(x - x_{load})/h$"); ax.set_title(t, loc="left", fontsize=10)
+    ax.legend(fontsize=7, frameon=False, loc="upper left")
+a.set_ylabel(r"$h\\,\\sigma_{zz}$ on the floor (per unit force)");"""),
     ]
 
 
@@ -443,8 +478,11 @@ print(f"max |network - DEM(F->0)| = {np.abs(rn - r0).max() / np.abs(r0).max():.1
     ]
 
 
-def main():
+def main(only=()):
+    """Write every notebook, or those whose name starts with one of ``only`` (e.g. "02")."""
     for name, fn in NOTEBOOKS.items():
+        if only and not any(name.startswith(o) for o in only):
+            continue
         nb = nbf.v4.new_notebook()
         nb.cells = fn()
         nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3",
@@ -454,4 +492,6 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    import sys
+
+    main(sys.argv[1:])
