@@ -5,8 +5,9 @@
   parameters, differentiable by implicit differentiation; the floor reactions, refusing
   unconverged solutions; a vmapped / sharded batch).
 * Solver objects (:class:`Direct`, :class:`CG`, :class:`LBFGS`, :class:`JaxoptLBFGS`) and
-  preconditioners (:class:`Jacobi`, :class:`Factor`, :class:`Multigrid`): frozen, hashable,
-  every option a field; :func:`solver_for` turns a scene's ``[solver]`` table into one.
+  preconditioners (:class:`Jacobi`, :class:`Factor`, :class:`Multigrid`, :class:`AMG`):
+  frozen, hashable, every option a field; :func:`solver_for` turns a scene's ``[solver]``
+  table into one.
 * :class:`Status`: how a solve ended (one enumeration for every solver and the fits).
 """
 
@@ -20,11 +21,11 @@ from ._equilibrium import (
     solve,
 )
 from ._policy import AUTO_DIRECT_MAX_3D, solver_for
-from ._solvers import CG, LBFGS, Direct, Factor, Jacobi, JaxoptLBFGS, Multigrid, Solver
+from ._solvers import AMG, CG, LBFGS, Direct, Factor, Jacobi, JaxoptLBFGS, Multigrid, Solver
 from ._status import STATUS, SolveInfo, Status, UnconvergedError, message
 from ._sweep import sweep
 
-__all__ = ["AUTO_DIRECT_MAX_3D", "CG", "Direct", "Equilibrium", "Factor", "Jacobi",
+__all__ = ["AMG", "AUTO_DIRECT_MAX_3D", "CG", "Direct", "Equilibrium", "Factor", "Jacobi",
            "JaxoptLBFGS", "LBFGS", "Multigrid", "STATUS", "SolveInfo", "Solver", "Status",
            "UnconvergedError", "UnphysicalWarning", "clear_caches", "equilibrium",
            "floor_reaction_z", "message", "prepare", "resolve_solver", "solve", "solver_for",

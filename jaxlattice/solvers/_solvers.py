@@ -26,7 +26,9 @@ solver                                       what
 Preconditioners (the ``precondition`` field): ``Jacobi()`` (the inverse diagonal of the
 linear stiffness), ``Factor(backend="auto")`` (the factorised linear stiffness, for L-BFGS:
 a quadratic energy in one step), ``Multigrid(degree=(1, 2), ...)`` (one geometric-multigrid
-V-cycle; simple cubic lattices).
+V-cycle on simple cubic and triangular lattices; on random and imported networks the
+algebraic one), ``AMG(degree=(2, 2), ...)`` (one smoothed-aggregation algebraic-multigrid
+V-cycle, any network).
 
 Example:
   >>> import jaxlattice as jl
@@ -47,13 +49,14 @@ import jax.numpy as jnp
 
 from .. import _check as _checks
 from ..energy import _springs as en
-from . import _multigrid, _multigrid_tri
+from . import _amg, _multigrid, _multigrid_tri
 from ._cg import conjugate_gradient, stiffness_diagonal
 from ._direct import BACKENDS, _cholmod, direct_solve
 from ._lbfgs import lbfgs, lbfgs_optax
 from ._status import SolveInfo, final_status
 
-__all__ = ["Solver", "Direct", "CG", "LBFGS", "JaxoptLBFGS", "Jacobi", "Factor", "Multigrid"]
+__all__ = ["Solver", "Direct", "CG", "LBFGS", "JaxoptLBFGS", "Jacobi", "Factor", "Multigrid",
+           "AMG"]
 
 
 def _check(cls_name: str, name: str, value, *, positive=False, integer=False, choices=None):
@@ -94,13 +97,78 @@ class Factor:
         return functools.partial(direct_solve, model, theta, backend=self.backend)
 
 
+def _check_multigrid_options(name: str, obj) -> None:
+    deg = (obj.degree, obj.degree) if isinstance(obj.degree, int) else tuple(obj.degree)
+    object.__setattr__(obj, "degree", deg)
+    if len(deg) != 2:
+        raise ValueError(f"{name}(degree=...): one degree or two (finest, coarser), got "
+                         f"{obj.degree!r}")
+    for d in deg:
+        _check(name, "degree", d, positive=True, integer=True)
+    _check(name, "lower", obj.lower, positive=True)
+    if not obj.lower < 1:
+        raise ValueError(f"{name}(lower=...): must be below 1, got {obj.lower!r}")
+    _check(name, "coarse_dofs", obj.coarse_dofs, positive=True, integer=True)
+    _check(name, "max_coarsest", obj.max_coarsest, positive=True, integer=True)
+
+
+def _geometric(model) -> bool:
+    """Whether the geometric multigrid applies to ``model``: a triangular or simple cubic
+    lattice in stencil form (every site present); random and imported networks have none."""
+    if not model.block_vec:
+        return False
+    if model.dim == 3:
+        return True
+    try:
+        _multigrid_tri.check_supported(model)
+    except ValueError:
+        return False
+    return True
+
+
+@dataclasses.dataclass(frozen=True)
+class AMG:
+    """One smoothed-aggregation algebraic-multigrid V-cycle of the linear stiffness
+    (:mod:`jaxlattice.solvers._amg`): aggregates and tentative prolongators from pyamg on
+    the host, once per network structure; the smoothed prolongators and the Galerkin coarse
+    operators recomputed in JAX from the traced spring constants. Any network (random,
+    imported, 2D or 3D; the regular lattices too, where :class:`Multigrid` is faster).
+    ``degree``: Chebyshev smoother degrees (finest level, coarser levels); ``lower``: lower
+    end of the smoother's interval ``[lower, 1]`` of ``D_1^{-1} A``; ``coarse_dofs``:
+    coarsening stops at this many dofs; ``max_coarsest``: the most dofs of the exact
+    (dense) coarsest solve; ``strength``: pyamg's symmetric strength-of-connection
+    threshold (0: every bond is a strong connection)."""
+
+    degree: tuple = (2, 2)
+    lower: float = 1.0 / 30.0
+    coarse_dofs: int = 600
+    max_coarsest: int = 4000
+    strength: float = 0.0
+
+    def __post_init__(self):
+        _check_multigrid_options("AMG", self)
+        _check("AMG", "strength", self.strength)
+        if not 0.0 <= self.strength < 1.0:
+            raise ValueError(f"AMG(strength=...): a threshold in [0, 1), got "
+                             f"{self.strength!r}")
+
+    def supports(self, scene) -> bool:
+        """Whether this preconditioner applies to ``scene`` (every network)."""
+        return True
+
+    def build(self, model, theta):
+        return _amg.preconditioner(model, theta, self.degree, self.lower, self.coarse_dofs,
+                                   self.max_coarsest, self.strength)
+
+
 @dataclasses.dataclass(frozen=True)
 class Multigrid:
-    """One geometric-multigrid V-cycle of the linear stiffness (simple cubic lattices,
-    :mod:`jaxlattice.solvers._multigrid`; triangular lattices,
-    :mod:`jaxlattice.solvers._multigrid_tri`). ``degree``: Chebyshev smoother degrees (finest
-    level, coarser levels); ``lower``: lower end of the smoother's interval ``[lower, 1]``
-    of ``D_1^{-1} K``; ``coarse_dofs``: coarsening stops at this many dofs;
+    """One multigrid V-cycle of the linear stiffness: geometric on simple cubic lattices
+    (:mod:`jaxlattice.solvers._multigrid`) and triangular lattices
+    (:mod:`jaxlattice.solvers._multigrid_tri`), algebraic (:class:`AMG` with these options)
+    on random and imported networks. ``degree``: Chebyshev smoother degrees (finest level,
+    coarser levels); ``lower``: lower end of the smoother's interval ``[lower, 1]`` of
+    ``D_1^{-1} K``; ``coarse_dofs``: coarsening stops at this many dofs;
     ``max_coarsest``: the most dofs of the exact (dense) coarsest solve."""
 
     degree: tuple = (1, 2)
@@ -109,26 +177,26 @@ class Multigrid:
     max_coarsest: int = 4000
 
     def __post_init__(self):
-        deg = (self.degree, self.degree) if isinstance(self.degree, int) else tuple(self.degree)
-        object.__setattr__(self, "degree", deg)
-        if len(deg) != 2:
-            raise ValueError(f"Multigrid(degree=...): one degree or two (finest, coarser), got "
-                             f"{self.degree!r}")
-        for d in deg:
-            _check("Multigrid", "degree", d, positive=True, integer=True)
-        _check("Multigrid", "lower", self.lower, positive=True)
-        if not self.lower < 1:
-            raise ValueError(f"Multigrid(lower=...): must be below 1, got {self.lower!r}")
-        _check("Multigrid", "coarse_dofs", self.coarse_dofs, positive=True, integer=True)
-        _check("Multigrid", "max_coarsest", self.max_coarsest, positive=True, integer=True)
+        _check_multigrid_options("Multigrid", self)
+
+    @property
+    def algebraic(self) -> AMG:
+        """The :class:`AMG` this preconditioner is on networks without a lattice grid."""
+        return AMG(self.degree, self.lower, self.coarse_dofs, self.max_coarsest)
 
     def supports(self, scene) -> bool:
-        """Whether this preconditioner applies to ``scene`` (simple cubic or triangular)."""
-        module = {"cubic": _multigrid, "triangular": _multigrid_tri}.get(scene.lattice.kind)
+        """Whether this preconditioner applies to ``scene``: a simple cubic or triangular
+        lattice the geometric multigrid supports, or a random or imported network."""
+        kind = scene.lattice.kind
+        if kind in ("random", "network"):
+            return True
+        module = {"cubic": _multigrid, "triangular": _multigrid_tri}.get(kind)
         return module is not None and module.supports(scene, self.coarse_dofs,
                                                       self.max_coarsest)
 
     def build(self, model, theta):
+        if not _geometric(model):
+            return self.algebraic.build(model, theta)
         module = _multigrid_tri if model.dim == 2 else _multigrid
         return module.preconditioner(model, theta, self.degree, self.coarse_dofs,
                                      self.lower, self.max_coarsest)
@@ -199,14 +267,10 @@ class Solver:
             raise ValueError(f"{type(self).__name__} needs a linear scene ([springs] law = "
                              f"'harmonic' and linear = true); use LBFGS (method = 'lbfgs')")
         pre = self.precondition
-        if isinstance(pre, Multigrid):
-            if scene.lattice.kind not in ("cubic", "triangular"):
-                raise ValueError("precondition Multigrid() needs [lattice] kind = 'cubic' or "
-                                 "'triangular'")
-            if not pre.supports(scene):
-                raise ValueError("precondition Multigrid() does not support this scene (a "
-                                 "cubic frictionless floor with free walls, or a lattice that "
-                                 "does not coarsen); use Factor() or Direct()")
+        if isinstance(pre, Multigrid) and not pre.supports(scene):
+            raise ValueError("precondition Multigrid() does not support this scene (a cubic "
+                             "frictionless floor with free walls, or a lattice that does not "
+                             "coarsen); use AMG(), Factor() or Direct()")
 
 
 def _rhs(model, theta):
@@ -267,17 +331,17 @@ def _hvp(model, theta, x):
 @dataclasses.dataclass(frozen=True)
 class CG(Solver):
     """Matrix-free preconditioned conjugate gradients on Hessian-vector products of the
-    linear energy (pure JAX: jittable, GPU-friendly). ``precondition``: ``Jacobi()`` or
-    ``Multigrid()``."""
+    linear energy (pure JAX: jittable, GPU-friendly). ``precondition``: ``Jacobi()``,
+    ``Multigrid()`` or ``AMG()``."""
 
     method: ClassVar[str] = "cg"
     linear_only: ClassVar[bool] = True
-    precondition: Jacobi | Multigrid = Jacobi()
+    precondition: Jacobi | Multigrid | AMG = Jacobi()
 
     def __post_init__(self):
         super().__post_init__()
-        if not isinstance(self.precondition, (Jacobi, Multigrid)):
-            raise ValueError(f"CG(precondition=...): Jacobi() or Multigrid(), got "
+        if not isinstance(self.precondition, (Jacobi, Multigrid, AMG)):
+            raise ValueError(f"CG(precondition=...): Jacobi(), Multigrid() or AMG(), got "
                              f"{self.precondition!r}")
 
     def run(self, model, theta):
@@ -289,15 +353,16 @@ class CG(Solver):
 @dataclasses.dataclass(frozen=True)
 class LBFGS(Solver):
     """L-BFGS on the scaled energy (any scene). ``memory``: stored pairs; ``precondition``:
-    None, ``Jacobi()`` (a change of variables), ``Factor()`` or ``Multigrid()`` (the
-    initial inverse Hessian ``H_0``); ``engine``: ``compact`` (compact-form directions, the
-    full step when it satisfies strong Wolfe, optax's zoom line search otherwise) or
-    ``optax`` (``optax.lbfgs``, the same iterates without a preconditioner, slower per
-    step); ``stall_steps``: steps without progress before ``stalled``."""
+    None, ``Jacobi()`` (a change of variables), ``Factor()``, ``Multigrid()`` or ``AMG()``
+    (the initial inverse Hessian ``H_0``, from the linear stiffness); ``engine``:
+    ``compact`` (compact-form directions, the full step when it satisfies strong Wolfe,
+    optax's zoom line search otherwise) or ``optax`` (``optax.lbfgs``, the same iterates
+    without a preconditioner, slower per step); ``stall_steps``: steps without progress
+    before ``stalled``."""
 
     method: ClassVar[str] = "lbfgs"
     memory: int = 10
-    precondition: Jacobi | Factor | Multigrid | None = None
+    precondition: Jacobi | Factor | Multigrid | AMG | None = None
     engine: str = "compact"
     stall_steps: int = 50
 
@@ -307,9 +372,9 @@ class LBFGS(Solver):
         _check("LBFGS", "stall_steps", self.stall_steps, positive=True, integer=True)
         _check("LBFGS", "engine", self.engine, choices=("compact", "optax"))
         if not (self.precondition is None
-                or isinstance(self.precondition, (Jacobi, Factor, Multigrid))):
-            raise ValueError(f"LBFGS(precondition=...): None, Jacobi(), Factor() or "
-                             f"Multigrid(), got {self.precondition!r}")
+                or isinstance(self.precondition, (Jacobi, Factor, Multigrid, AMG))):
+            raise ValueError(f"LBFGS(precondition=...): None, Jacobi(), Factor(), Multigrid() "
+                             f"or AMG(), got {self.precondition!r}")
         if self.engine == "optax" and self.precondition not in (None, Jacobi()):
             raise ValueError("LBFGS(engine='optax') takes no preconditioner but Jacobi(); use "
                              "engine='compact'")
