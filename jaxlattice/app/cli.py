@@ -199,7 +199,7 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("scenes", help="list the built-in scenes")
     s.set_defaults(func=cmd_scenes)
     f = sub.add_parser("fit", help="fit anisotropy or layered moduli to a measured curve",
-                       description="Fit a model to DATA.csv (see the README for the format) "
+                       description="Fit a model to DATA.csv (the format: docs/fitting.md) "
                        "and write DIR/fit.json and a figure of data, fit and residuals.")
     f.add_argument("data", help="measured curve (CSV)")
     f.add_argument("--scene", help="scene file or built-in name for the lattice forward model")

@@ -36,6 +36,7 @@ from .._files import atomic_open, output_dir
 __all__ = ["FORMATS", "export", "check_formats", "default_stress_grid", "stress_grid_points",
            "vtk_vector", "vtk_tensor"]
 
+#: extra output formats of ``jaxlattice run --format`` (and :func:`export`)
 FORMATS = ("vtu", "csv", "npz")
 
 # default stress grid: spacing (in units of the kernel width w) and the most points

@@ -53,6 +53,8 @@ __all__ = [
     "rule_for",
 ]
 
+#: floor conditions of the slab solutions (``half-space``: no floor, the Flamant / Boussinesq
+#: limit; ``compliant``: a Winkler floor of given stiffness)
 FLOORS = ("rough", "frictionless", "half-space", "compliant")
 METHODS = ("auto", "closed", "transform", "propagator")
 

@@ -4,7 +4,7 @@ The experiments (Reydellet & Clement, PRL 86, 3308 (2001); Serero et al., EPJE 6
 (2001)) measure the vertical stress on the floor below a point force on a granular layer of
 thickness h, for several h. This package fits elastic models of the layer to such curves:
 
-* ``data``: the measured-curve CSV format (``docs/conventions.md``), its validating
+* ``data``: the measured-curve CSV format (``docs/fitting.md``), its validating
   loader, writer, and the dimensionless form h sigma_zz(x/h) / F (h^2 sigma in 3D).
 * ``models``: forward models -- anisotropy K2/K1 (log parameter) or one modulus multiplier
   per layer group (smoothness penalty of user-set weight), with nuisance parameters

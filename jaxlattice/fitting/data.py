@@ -2,8 +2,8 @@ r"""Measured floor-stress curves: the CSV format, its loader/validator and write
 
 A measured curve is the compressive vertical stress on the floor below a point force applied
 on top of a granular (or lattice) layer of thickness h, sampled at positions x relative to the
-point of application. This module reads and writes the format documented in ``docs/conventions.md``
-("Public contracts") and converts every curve to the library's internal units: lengths in
+point of application. This module reads and writes the format documented in ``docs/fitting.md``
+("The measured-curve format") and converts every curve to the library's internal units: lengths in
 lattice spacings d, stress per unit applied force (1/d in 2D, 1/d^2 in 3D), compression
 positive.
 

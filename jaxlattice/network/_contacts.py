@@ -19,6 +19,8 @@ import numpy as np
 __all__ = ["find_contacts", "contact_stiffness", "rest_lengths", "floor_mask", "load_index",
            "CONTACT_LAWS"]
 
+#: contact spring laws of imported sphere packings: ``"constant"`` (every contact the
+#: scene's ``k_bond``) or ``"hertz"`` (the linearised Hertz stiffness of each overlap)
 CONTACT_LAWS = ("constant", "hertz")
 
 

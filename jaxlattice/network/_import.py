@@ -33,7 +33,7 @@ from ._lattice import Lattice
 
 __all__ = ["network", "network_from_file", "CONTACT_LAWS"]
 
-CONTACT_LAWS = ("constant", "hertz")
+CONTACT_LAWS = _contacts.CONTACT_LAWS
 
 
 def network(positions, bonds, *, floor, load=None, rest_length=None, k_bond=None,

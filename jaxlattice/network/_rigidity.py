@@ -87,6 +87,10 @@ def mechanism_particles(lattice: lat.Lattice, fixed: np.ndarray, compliant: bool
 
 
 def drop_particles(lattice: lat.Lattice, drop: np.ndarray) -> tuple[lat.Lattice, np.ndarray]:
+    """The lattice without the particles where ``drop`` (``(N,)`` bool) is True, and the
+    old indices of the particles kept ``(N_kept,)`` (in order). Bonds with a dropped end go
+    with it; per-particle arrays (rows, sites, masses) follow the kept particles; the
+    regular block structure (stencil form) is dropped."""
     keep = np.flatnonzero(~drop)
     new_index = -np.ones(lattice.n_particles, np.int64)
     new_index[keep] = np.arange(len(keep))

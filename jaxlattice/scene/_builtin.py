@@ -7,6 +7,8 @@ from importlib import resources
 
 __all__ = ["builtin_path", "list_scenes", "DEFAULT_SCENE"]
 
+#: the built-in scene of ``jaxlattice run`` without a scene: the paper's first system
+#: (triangular harmonic lattice 41 x 15, unit point load, rough floor)
 DEFAULT_SCENE = "paper-fig1"
 
 
