@@ -45,6 +45,7 @@ Example:
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -70,14 +71,19 @@ _DEGREE = (1, 2)
 @dataclasses.dataclass(frozen=True)
 class Level:
     """One grid of the hierarchy: free-dof masks and inverse l1 diagonal (per component,
-    each ``grid``-shaped), the spring constant of every stencil block (broadcastable to the
-    block) and the compliant floor's spring (None without one)."""
+    each ``grid``-shaped), the spring constants and the compliant floor's spring (None
+    without one). ``stencil``: the operator is applied as a stencil (shifted slices; the
+    finest level), ``kb`` holding the constant of every stencil block (broadcastable to the
+    block); otherwise by gathers over the bond list (the coarse levels: a fraction of the
+    compile time, as fast on grids this small), ``kb`` holding ``(constants (B,),)`` in
+    block order."""
 
     mask: tuple
     dinv: tuple
     kb: tuple
     kf: jax.Array | None
     grid: tuple = dataclasses.field(metadata=dict(static=True), default=())
+    stencil: bool = dataclasses.field(metadata=dict(static=True), default=True)
 
 
 @jax.tree_util.register_dataclass
@@ -100,8 +106,75 @@ def _normals(blocks) -> list:
     return out
 
 
+@functools.lru_cache(maxsize=64)
+def _bond_list(grid: tuple) -> tuple:
+    """Flat site indices of both ends and unit vectors (x, y, z) of every bond of the
+    ``(layers, ny, nx)`` grid, in block order."""
+    blocks = cubic_blocks(grid[2], grid[1], grid[0])
+    idx = np.arange(int(np.prod(grid))).reshape(grid)
+    ia, ib, nv = [], [], []
+    for (_, ea, eb), n in zip(blocks, _normals(blocks), strict=True):
+        a = idx[tuple(slice(*t) for t in ea)].ravel()
+        ia.append(a)
+        ib.append(idx[tuple(slice(*t) for t in eb)].ravel())
+        nv.append(np.broadcast_to(np.asarray(n), (len(a), 3)))
+    n = np.concatenate(nv)
+    return np.concatenate(ia), np.concatenate(ib), n[:, 0], n[:, 1], n[:, 2]
+
+
+@functools.lru_cache(maxsize=64)
+def _dense_pattern(grid: tuple) -> tuple:
+    """Rows, columns ``(B, 36)`` (dof = site * 3 + component) and coefficients of every
+    bond's entries in the stiffness matrix, ``+-k n n^T`` on its two ends."""
+    ia, ib, *n = _bond_list(grid)
+    rows, cols, coef = [], [], []
+    for p, q, sign in ((ia, ia, 1.0), (ib, ib, 1.0), (ia, ib, -1.0), (ib, ia, -1.0)):
+        for c in range(3):
+            for d in range(3):
+                rows.append(3 * p + c)
+                cols.append(3 * q + d)
+                coef.append(sign * n[c] * n[d])
+    return np.stack(rows, 1), np.stack(cols, 1), np.stack(coef, 1)
+
+
+def _flat_constants(grid: tuple, kb: list, dtype) -> jax.Array:
+    """The constants of every bond ``(B,)`` in block order from per-block ones."""
+    blocks = cubic_blocks(grid[2], grid[1], grid[0])
+    out = []
+    for (_, ea, _), k in zip(blocks, kb, strict=True):
+        shape = tuple(len(range(*t)) for t in ea)
+        out.append(jnp.broadcast_to(jnp.asarray(k, dtype), shape).reshape(-1))
+    return jnp.concatenate(out)
+
+
+def _apply_bonds(level: Level, U: tuple) -> tuple:
+    """:func:`_apply` by gathers over the bond list."""
+    grid = level.grid
+    ia, ib, *n = _bond_list(grid)
+    (kb,) = level.kb
+    dt = U[0].dtype
+    u = [(x * mk).reshape(-1) for x, mk in zip(U, level.mask, strict=True)]
+    live = [c for c in range(3) if np.any(n[c] != 0)]
+    nc = {c: jnp.asarray(n[c], dt) for c in live}
+    ke = kb * sum(nc[c] * (u[c][ia] - u[c][ib]) for c in live)
+    out = []
+    size = int(np.prod(grid))
+    floor = grid[1] * grid[2]
+    for c in range(3):
+        a = jnp.zeros(size, dt)
+        if c in nc:
+            F = ke * nc[c]
+            a = a.at[ia].add(F).at[ib].add(-F)
+        if level.kf is not None:
+            a = a.at[:floor].add(level.kf * u[c][:floor])
+        out.append(a.reshape(grid) * level.mask[c])
+    return tuple(out)
+
+
 def _apply(level: Level, U: tuple) -> tuple:
     """``M K M U`` on one level (``U``: one grid array per component)."""
+    if not level.stencil:
+        return _apply_bonds(level, U)
     grid = level.grid
     blocks = cubic_blocks(grid[2], grid[1], grid[0])
     U = [u * mk for u, mk in zip(U, level.mask, strict=True)]
@@ -121,8 +194,20 @@ def _apply(level: Level, U: tuple) -> tuple:
     return tuple(a * mk for a, mk in zip(acc, level.mask, strict=True))
 
 
-def _l1_diagonal(grid, kb, kf, mask, dtype) -> tuple:
+def _l1_diagonal(grid, kb, kf, mask, dtype, stencil=True) -> tuple:
     """Inverse row sums of ``|K|`` (0 on held dofs): ``sum_b 2 k_b |n_c| |n|_1`` per dof."""
+    if not stencil:
+        ia, ib, *n = _bond_list(grid)
+        n1 = sum(np.abs(nc) for nc in n)
+        size = int(np.prod(grid))
+        acc = []
+        for nc in n:
+            w = kb[0] * jnp.asarray(2.0 * np.abs(nc) * n1, dtype)
+            acc.append(jnp.zeros(size, dtype).at[ia].add(w).at[ib].add(w).reshape(grid))
+        if kf is not None:
+            acc = [a.at[0].add(kf) for a in acc]
+        return tuple(jnp.where(mk > 0, 1.0 / jnp.where(a > 0, a, 1.0), 0.0) * mk
+                     for a, mk in zip(acc, mask, strict=True))
     blocks = cubic_blocks(grid[2], grid[1], grid[0])
     acc = [jnp.zeros(grid, dtype) for _ in range(3)]
     zero = jnp.zeros((), dtype)
@@ -235,10 +320,11 @@ def hierarchy(model, theta: dict, degree: tuple = _DEGREE, coarse_dofs: int = 60
         kb0.append(kb.astype(dt))
         rows.append(r.astype(dt))
         off += m
-    levels, kb, scale = [], kb0, 1.0
+    levels, kb, scale, stencil = [], kb0, 1.0, True
     while True:
-        dinv = _l1_diagonal(grid, kb, kf, mask, dt)
-        lev = Level(mask=mask, dinv=dinv, kb=tuple(kb), kf=kf, grid=grid)
+        kl = kb if stencil else (_flat_constants(grid, kb, dt),)
+        dinv = _l1_diagonal(grid, kl, kf, mask, dt, stencil)
+        lev = Level(mask=mask, dinv=dinv, kb=tuple(kl), kf=kf, grid=grid, stencil=stencil)
         size = int(np.prod(grid)) * D
         if size <= coarse_dofs or min(grid) < 3:
             break
@@ -265,22 +351,21 @@ def hierarchy(model, theta: dict, degree: tuple = _DEGREE, coarse_dofs: int = 60
         scale *= 2.0
         kb = [scale * r.reshape(-1, 1, 1) for r in rows]
         kf = None if kf is None else 4.0 * kf
-        grid = cgrid
+        grid, stencil = cgrid, False
     if size > max_coarsest:
         raise ValueError(f"precondition = 'multigrid': the lattice coarsens only to "
                          f"{grid[::-1]} sites ({size} dofs; an axis has fewer than 3 sites), "
                          f"too many for the exact coarse solve; use precondition = 'factor' "
                          f"or method = 'linear'")
-    # the coarsest matrix M K M + (I - M), column by column
-    n_c = size
-
-    def column(e):
-        U = tuple(e.reshape(grid + (D,))[..., c] for c in range(D))
-        return jnp.stack(_apply(lev, U), axis=-1).reshape(-1)
-
-    Kc = jax.vmap(column, in_axes=1, out_axes=1)(jnp.eye(n_c, dtype=dt))
-    held = 1.0 - jnp.stack(lev.mask, axis=-1).reshape(-1)
-    Kc = Kc + jnp.diag(held)
+    # the coarsest matrix M K M + (I - M), assembled from its bonds
+    r_idx, c_idx, coef = _dense_pattern(grid)
+    kflat = kl[0] if not stencil else _flat_constants(grid, kb, dt)
+    Kc = jnp.zeros((size, size), dt).at[r_idx, c_idx].add(kflat[:, None] * coef.astype(dt))
+    if kf is not None:
+        floor = np.arange(3 * grid[1] * grid[2])
+        Kc = Kc.at[floor, floor].add(kf)
+    m = jnp.stack(lev.mask, axis=-1).reshape(-1)
+    Kc = Kc * m[:, None] * m[None, :] + jnp.diag(1.0 - m)
     levels.append(lev)
     degree = (degree, degree) if isinstance(degree, int) else tuple(degree)
     return Hierarchy(levels=tuple(levels), chol=jnp.linalg.cholesky(Kc),
