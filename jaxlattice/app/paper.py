@@ -429,7 +429,7 @@ def fig7_random(out, quick):
     ax.fill_between(xs / h, (m - se) * h, (m + se) * h, color="#b2182b", alpha=0.22, lw=0,
                     label="mean $\\pm$ its standard error")
     ax.plot(xs / h, m * h, color="#b2182b", lw=1.6, label=f"mean of {k} random networks")
-    ax.plot(xs / h, res["regular"] * h, "k--", lw=1.3, label="regular lattice (Fig. 7)")
+    ax.plot(xs / h, res["regular"] * h, "k--", lw=1.3, label="regular lattice, 41 x 15")
     ax.axhline(0.0, color="0.8", lw=0.5, zorder=0)
     ax.set_xlim(-2.0, 2.0)
     ax.set_xlabel(r"$(x - x_\mathrm{load})/h$")
@@ -589,6 +589,36 @@ def fig11(out, quick):
                         holds, files, data={"amplitude": amps, "size": size})
 
 
+def _zero(v, tol=5e-5):
+    """``v``, or 0.0 where it is round-off (no "-0.0000" in a table)."""
+    return 0.0 if abs(v) < tol else v
+
+
+def _shallow_verdict(holds, wider, under_hp):
+    """The report's sentence on the shallow-slab claim, from the numbers."""
+    def _list(v):
+        return ", ".join(str(x) for x in v) if v else "no"
+
+    if holds:
+        head = ("**In our numbers the claim holds**: at half maximum the shallow lattices "
+                "(3, 5 layers) are narrower than the rough- and frictionless-floor slabs.")
+    elif wider:
+        head = ("**In our numbers the claim does not hold against the slab solutions**: at "
+                "half maximum a shallow lattice (3, 5 layers) is wider, not narrower, than the "
+                "rough- and the frictionless-floor slab of the same h, in 2D and in 3D (its "
+                "peak is lower), and the excess falls with depth; its second moment equals the "
+                "rough slab's, so it is not wider or narrower in the mean-square sense either: "
+                "its profile has a lower, broader top.")
+    else:
+        head = ("**In our numbers the claim does not hold**, and neither does the simple "
+                "opposite (wider than both slabs, the excess falling with depth, the rough "
+                "slab's second moment): see the table.")
+    return (f"{head} The only continuum solution a lattice is narrower than is the half "
+            f"plane / space at depth h, at {_list(under_hp['2d'])} layers in 2D and "
+            f"{_list(under_hp['3d'])} in 3D: deep lattices too, so not an effect of "
+            f"shallowness.")
+
+
 def shallow_fig(out, quick):
     plt = pyplot()
     res = shallow_widths(rows_2d=(3, 5, 9, 17) if quick else (3, 5, 9, 17, 33),
@@ -644,26 +674,16 @@ def shallow_fig(out, quick):
                             "frictionless slab", "half plane / space", "lattice / rough",
                             "<x^2>/h^2 of the reactions"])
 
-    def _list(v):
-        return ", ".join(str(x) for x in v) if v else "none"
-
     table += (f"\n\nFWHM of the floor profile, lattice and continuum alike smoothed with "
               f"w = d. Second moment of the floor reactions (2D; smoothing adds w^2/2 to "
               f"every profile alike): continuum rough slab {m2c['rough']:.4f} "
-              f"(= nu/(1 - nu)), frictionless {m2c['frictionless']:.4f} (its tensile wings "
+              f"(= nu/(1 - nu)), frictionless {_zero(m2c['frictionless']):.4f} (its tensile wings "
               f"cancel it), half plane {m2c['half-space']:.4f}; the lattices' differ from the "
               f"rough slab's by at most {m2_err:.1e} (relative; a finite-width effect, it "
               f"falls as the lattice widens).\n\n"
-              f"**In our numbers the claim does not hold against the slab solutions**: at "
-              f"half maximum a shallow lattice (3, 5 layers) is wider, not narrower, than the "
-              f"rough- and the frictionless-floor slab of the same h, in 2D and in 3D (its "
-              f"peak is lower), and the excess falls with depth; its second moment equals the "
-              f"rough slab's, so the lattice profile is flatter-topped with lighter tails, not "
-              f"narrower. The only continuum solution a lattice is narrower than is the half "
-              f"plane / space at depth h, at {_list(under_hp['2d'])} layers in 2D and "
-              f"{_list(under_hp['3d'])} in 3D: deep lattices too, so not an effect of "
-              f"shallowness. (The paper compares with the loose-packing experiments of "
-              f"Reydellet & Clement, whose numbers are not shipped.)")
+              + _shallow_verdict(holds, wider, under_hp)
+              + " (The paper compares with the loose-packing experiments of Reydellet & "
+              "Clement, whose numbers are not shipped.)")
     return FigureResult(
         "shallow", "Width of a shallow discrete slab's floor profile (last paragraph)",
         "For a shallow discrete slab the stress distribution is narrower than that predicted "

@@ -614,8 +614,9 @@ def dem_comparison(layers=13, width=60, forces=(1.0, 0.02), case=DEM_CASE):
     Returns a dict: ``curve`` (the DEM :class:`~jaxlattice.fitting.MeasuredCurve`), ``h``,
     ``x``, ``harmonic`` and ``one_sided`` {force: profile}, the relative L2 distances from the
     DEM curve ``l2_harmonic`` and ``l2_one_sided`` {force: value}, the peaks (x/h, maxima above
-    half the largest) ``peaks`` {"dem", "harmonic", force: [...]}, and the contacts opened by
-    each load beyond those open under gravity alone (``opened``)."""
+    half the largest) ``peaks`` {"dem", "harmonic", force: [...]}, the contacts opened by
+    each load beyond those open under gravity alone (``opened``) and the relative L2
+    difference of each one-sided response from the harmonic one (``vs_harmonic``)."""
     import jaxlattice as jl
     import jaxlattice.continuum as jc
 
@@ -645,9 +646,22 @@ def dem_comparison(layers=13, width=60, forces=(1.0, 0.02), case=DEM_CASE):
     return dict(curve=curve, h=h, x=x, dem=dem, harmonic=ph, one_sided=one,
                 l2_harmonic=float(np.linalg.norm(ph - dem) / norm),
                 l2_one_sided={f: float(np.linalg.norm(p - dem) / norm) for f, p in one.items()},
+                vs_harmonic={f: float(np.linalg.norm(p - ph) / np.linalg.norm(ph))
+                             for f, p in one.items()},
                 peaks={"dem": peaks(dem), "harmonic": peaks(ph),
                        **{f: peaks(p) for f, p in one.items()}},
                 opened=opened, status=status, size=f"{width} x {layers}")
+
+
+def _dem_hertz_ratio():
+    """K2/K1 of the ordered DEM packing's Hertz contacts (mean stiffnesses of the closed
+    oblique over the horizontal contacts, ``jaxlattice/data/dem/ordered_contacts.json``)."""
+    import json
+    from importlib import resources
+
+    path = resources.files("jaxlattice") / "data" / "dem" / "ordered_contacts.json"
+    return float(json.loads(path.read_text())["K2_over_K1_hertz"]
+                 ["closed_contacts_mean_stiffness"])
 
 
 def fig4_dem(out, quick):
@@ -663,7 +677,7 @@ def fig4_dem(out, quick):
             label=f"harmonic lattice (L2 {res['l2_harmonic']:.2f})")
     for f, ls in zip(res["one_sided"], ("-", ":"), strict=False):
         p = res["one_sided"][f]
-        same = np.abs(p - res["harmonic"]).max() < 1e-3 * np.abs(res["harmonic"]).max()
+        same = res["vs_harmonic"][f] < 0.02
         ax.plot(x / h, p * h, color="#b2182b", lw=1.2, ls=ls,
                 label=f"one-sided + gravity, F = {f:g} m g (L2 {res['l2_one_sided'][f]:.2f})"
                 + ("\n  (on the harmonic curve)" if same else ""))
@@ -684,19 +698,30 @@ def fig4_dem(out, quick):
              f"{res['l2_harmonic']:.3f}")]
     rows += [(f"one-sided + gravity, F = {f:g} m g",
               "maxima at " + ", ".join(f"{v:+.2f}" for v in res["peaks"][f]) +
-              f"; {res['opened'][f]} contacts opened by the load", f"{res['l2_one_sided'][f]:.3f}")
-             for f in res["one_sided"]]
+              f"; {res['opened'][f]} contacts opened by the load; relative L2 difference "
+              f"from the harmonic lattice {res['vs_harmonic'][f]:.3f}",
+              f"{res['l2_one_sided'][f]:.3f}") for f in res["one_sided"]]
     table = md_table(rows, ["floor response", "shape", "relative L2 distance from the DEM"])
+    small = min(res["one_sided"])
+    if holds:
+        verdict = (f"The one-sided lattice is closer at the paper's load ({f0:g} m g, which "
+                   f"opens {res['opened'][f0]} contacts beyond those gravity opens). ")
+    else:
+        verdict = f"The one-sided lattice is not closer at the paper's load ({f0:g} m g). "
+    if small != f0:
+        like = res["vs_harmonic"][small] < 0.02
+        verdict += (f"At the DEM's own small load ({small:g} m g) the load opens "
+                    f"{res['opened'][small]} contacts and the one-sided response differs from "
+                    f"the harmonic one by {res['vs_harmonic'][small]:.1%} (L2)"
+                    + (": it responds like the harmonic lattice, single peaked. The DEM's "
+                       "double peak comes from its Hertz contacts' stiffness anisotropy "
+                       f"(K2/K1 = {_dem_hertz_ratio():.1f} from its contacts, "
+                       "ordered_contacts.json), not from contacts opening." if like else "."))
     table += ("\n\nThe experiment the text cites (Geng et al., photoelastic disks) is not "
               "shipped, so the claim cannot be tested against its numbers. The stand-in is the "
               "DEM response of the ordered packing of disks in jaxlattice/data/dem (the same "
               "geometry: 60 d between frictionless walls, h = 10.4 d, weight 1 m g per grain), "
-              "compared where it was measured, on the floor. The one-sided lattice is closer at "
-              "the paper's load (1 m g, which opens contacts); at the DEM's own small load "
-              "(0.02 m g) no contact opens and it responds like the harmonic lattice, single "
-              "peaked: the DEM's double peak comes from its Hertz contacts' stiffness "
-              "anisotropy (K2/K1 ~ 10, experiments/results/dem_closure.md), not from "
-              "contacts opening.")
+              "compared where it was measured, on the floor. " + verdict)
     return FigureResult(
         "fig4-dem", "Fig. 4 against the DEM response of an ordered packing (text of Fig. 4)",
         "The one-sided force distribution is far closer to the experimental findings on "

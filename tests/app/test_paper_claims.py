@@ -96,6 +96,7 @@ def test_one_sided_lattice_is_closer_to_the_ordered_dem_packing():
     # at the DEM's own small load no contact opens: the one-sided response is the harmonic
     assert res["opened"][0.02] == 0
     assert res["l2_one_sided"][0.02] == pytest.approx(res["l2_harmonic"], abs=0.01)
+    assert res["vs_harmonic"][0.02] < 0.02 < res["vs_harmonic"][1.0]
 
 
 def paper_fields_dem():
