@@ -168,7 +168,7 @@ def _band_colours(levels, vmax, cmap="Greys", lo=0.04, hi=0.92):
 
 def stress_map(eq, ax=None, *, w=1.0, spacing=0.3, window=None, resolution=None,
                component=(-1, -1), scale_h=True, y=0.0, title=None, cutoff=fields.DEFAULT_CUTOFF,
-               colorbar=True, lines=True, max_levels=60):
+               colorbar=True, lines=True, max_levels=60, response=False):
     """Contour map of h sigma_zz (h^2 sigma_zz in 3D; the paper's Figs. 6, 9), x-z plane.
 
     Filled bands every ``spacing`` (default 0.3, as in the paper) of h sigma_zz, darker
@@ -178,7 +178,9 @@ def stress_map(eq, ax=None, *, w=1.0, spacing=0.3, window=None, resolution=None,
     Fig. 1); ``resolution`` grid step (d; default min(0.2, height / 40)); ``component``
     the (a, b) of sigma_ab; ``scale_h`` multiplies by h (h^2 in 3D); 3D: the plane
     y - y_load = ``y``.  When the bands would exceed ``max_levels`` the spacing is
-    multiplied by an integer (noted in the colour bar).
+    multiplied by an integer (noted in the colour bar).  ``response``: ``eq`` is a response
+    (loaded minus unloaded), whose negative sigma is compression lost, not tension (the
+    legend says so).
     """
     import matplotlib.pyplot as plt
     from matplotlib.lines import Line2D
@@ -232,8 +234,9 @@ def stress_map(eq, ax=None, *, w=1.0, spacing=0.3, window=None, resolution=None,
     ax.annotate("", xy=(0, window[3] + 0.05), xytext=(0, window[3] + 1.4),
                 arrowprops=dict(arrowstyle="-|>", color="k", lw=1.2), annotation_clip=False)
     if lines and tension:
+        what = "compression lost" if response else "tension"
         ax.legend(handles=[Line2D([], [], color="#1f5fbf", lw=0.8, ls="--",
-                                  label=rf"$\sigma_{{{comp}}} \leq 0$ (tension)")],
+                                  label=rf"$\sigma_{{{comp}}} \leq 0$ ({what})")],
                   loc="lower right", fontsize=7, frameon=True, framealpha=0.8)
     _title(ax, title or rf"$w = {w:g}\,d$, $h = {eq.height:.2f}\,d$")
     ax.stress_levels = levels  # for callers that report numbers
@@ -481,7 +484,7 @@ def scene_figures(eq, out_dir, *, w=1.0, unloaded=None) -> list[str]:
     save(fig, "force_depths")
 
     fig, ax = plt.subplots(figsize=(6.6, 3.5), constrained_layout=True)
-    stress_map(resp, ax, w=w, title=f"{name}{tag}")
+    stress_map(resp, ax, w=w, title=f"{name}{tag}", response=unloaded is not None)
     save(fig, "stress_map")
 
     fig, ax = plt.subplots(figsize=(5.6, 3.8), constrained_layout=True)

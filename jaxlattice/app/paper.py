@@ -101,25 +101,37 @@ def floor_profile_vs_depth(rows_list, factor=6.0, floor="rough"):
     return out
 
 
+#: a floor profile is double peaked when it dips at the load by more than this fraction of
+#: its maximum between two maxima more than 2 w apart: the smeared reactions of a flat-topped
+#: profile ripple on the lattice scale (maxima ~0.5 d apart, dips ~1e-4), which is not a
+#: double peak
+DIP_MIN = 0.01
+
+
 def anisotropy_profiles(ratios, rows=40, factor=5.0):
     """Floor profiles (smeared reactions) of triangular lattices with K2/K1 = ``ratios`` and
-    ``rows`` layers; FWHM/h, the peak positions x/h and single/double-peaked for each."""
+    ``rows`` layers; FWHM/h, the dip at the load (1 - P(0)/max), single or double peaked
+    (:data:`DIP_MIN`) and the peak positions x/h (the outermost pair when double, else the
+    maximum) for each."""
     import jaxlattice as jl
     import jaxlattice.continuum as jc
 
     h = (rows - 1) * SQ3
     width = _width_for(h, factor)
     xs = np.linspace(-2.5 * h, 2.5 * h, 1001)
+    i0 = int(np.argmin(np.abs(xs)))
     res = []
     for r in ratios:
         eq = jl.solve({"lattice": {"width": width, "layers": rows},
                        "springs": {"k_horizontal": 1.0, "k_oblique": float(r)}},
                       method="linear")
         p = np.asarray(jl.floor_profile(eq, xs, W))
-        peaks = np.asarray(jc.peak_positions(xs, p, min_height=0.5)) / h
+        maxima = np.asarray(jc.peak_positions(xs, p, min_height=0.5))
+        dip = float(1.0 - p[i0] / p.max())
+        double = bool(len(maxima) >= 2 and dip > DIP_MIN and maxima[-1] - maxima[0] > 2 * W)
+        peaks = [maxima[0] / h, maxima[-1] / h] if double else [xs[int(np.argmax(p))] / h]
         res.append(dict(ratio=float(r), h=h, xs=xs, profile=p,
-                        fwhm=float(_fwhm(xs, p)) / h,
-                        double=bool(jc.is_double_peaked(xs, p, min_height=0.5)),
+                        fwhm=float(_fwhm(xs, p)) / h, dip=dip, double=double,
                         peaks=[float(v) for v in peaks],
                         continuum=np.asarray(jc.anisotropic_floor_profile(
                             xs, h, float(r), floor="rough", w=W))))
@@ -500,10 +512,14 @@ def fig8(out, quick):
     wider = all(r["fwhm"] > w1 for r in res if 1 < r["ratio"] and not r["double"])
     double = [r["ratio"] for r in res if r["double"]]
     holds = narrower and wider and bool(double) and min(double) > 2.0
-    table = md_table([(f"{r['ratio']:g}", f"{r['fwhm']:.3f}",
+    table = md_table([(f"{r['ratio']:g}", f"{r['fwhm']:.3f}", f"{r['dip']:.4f}",
                        "double" if r["double"] else "single",
                        ", ".join(f"{p:+.3f}" for p in r["peaks"])) for r in res],
-                     ["K2/K1", "FWHM/h", "peaks", "peak positions x/h"])
+                     ["K2/K1", "FWHM/h", "dip at the load, 1 - P(0)/max", "peaks",
+                      "peak positions x/h"])
+    table += (f"\n\nDouble peaked: a dip at the load deeper than {DIP_MIN:.0%} of the maximum "
+              f"between maxima more than 2 w apart (a flat top ripples on the lattice scale, "
+              f"dips ~1e-4: not a double peak).")
     return FigureResult("fig8", "Anisotropic lattices (K2/K1)",
                         "The floor profile is narrower than the isotropic one for K2/K1 < 1, "
                         "wider for K2/K1 > 1, and double-peaked for sufficiently large K2/K1 "

@@ -275,12 +275,13 @@ def chains_figure(eq, out, stem, title, note=None, response=False):
     return save_png_pdf(fig, out, stem)
 
 
-def _map_figure(eq, out, stem, title, quick):
+def _map_figure(eq, out, stem, title, quick, response=False):
     from .figures import stress_map
 
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(6.6, 3.5), constrained_layout=True)
-    stress_map(eq, ax, w=W, spacing=0.3, resolution=0.3 if quick else None, title=title)
+    stress_map(eq, ax, w=W, spacing=0.3, resolution=0.3 if quick else None, title=title,
+               response=response)
     rng = ax.stress_range
     return save_png_pdf(fig, out, stem), rng
 
@@ -487,8 +488,9 @@ def fig9(out, quick):
     r, _, _ = one_sided_scene()
     eq = harmonic_scene()
     files, _ = _map_figure(r, out, "fig9_stress_map",
-                           rf"Fig. 9: one-sided: $h\sigma_{{zz}}$, $w = d$ ({lattice_size(r)})",
-                           quick)
+                           rf"Fig. 9: one-sided + gravity, response: $h\sigma_{{zz}}$, $w = d$ "
+                           rf"({lattice_size(r)})",
+                           quick, response=True)
     rows, ratios = [], {}
     for radius in (4.0, 6.0, 8.0):
         a, b = angular_ratio(r, radius), angular_ratio(eq, radius)

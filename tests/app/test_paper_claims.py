@@ -185,3 +185,13 @@ def test_old_figure_name_runs_with_a_deprecation_note(tmp_path, monkeypatch):
     with pytest.warns(DeprecationWarning, match="'fig12' is now 'fig11'"):
         assert paper.reproduce(only=["fig12"], out=str(tmp_path)) == 0
     assert "## fig11" in (tmp_path / "report.md").read_text()
+
+
+def test_fig8_at_the_papers_40_layers_a_flat_top_is_not_a_double_peak():
+    # K2/K1 = 2 is below the rough-floor slab's threshold 2.86: its flat top ripples on the
+    # lattice scale (two maxima 0.6 d apart, dip 5e-5), which must not count as two peaks
+    res = {r["ratio"]: r for r in paper.anisotropy_profiles([2.0, 4.0], rows=40)}
+    assert res[2.0]["dip"] < 1e-3 and not res[2.0]["double"]
+    assert res[4.0]["double"] and res[4.0]["dip"] > 0.05
+    assert res[4.0]["peaks"][1] == pytest.approx(-res[4.0]["peaks"][0], abs=1e-6)
+    assert 0.25 < res[4.0]["peaks"][1] < math.tan(math.radians(30))
