@@ -447,8 +447,8 @@ def fig7_random(out, quick):
     ax.set_xlabel(r"$(x - x_\mathrm{load})/h$")
     ax.set_ylabel(r"$h\,\sigma_{zz}$ on the floor (per unit force)")
     _legend_right(ax, title="smeared reactions, $w = d$", title_fontsize=7)
-    size = (f"41 x 15 particles (the paper's Fig. 5 network), {k} seeds "
-            f"({'40 in full mode' if quick else 'full mode'})")
+    size = (f"41 x 15 particles (the paper's Fig. 5 network), {k} seeds"
+            + (" (40 in full mode)" if quick else ""))
     ax.set_title("random networks ($c_{max} = 1.2d$) vs the regular lattice: floor stress",
                  loc="left", fontsize=10)
     _size_note(ax, f"{_mode(quick)}: {size}")
