@@ -238,7 +238,9 @@ def stress_map(eq, ax=None, *, w=1.0, spacing=0.3, window=None, resolution=None,
         ax.legend(handles=[Line2D([], [], color="#1f5fbf", lw=0.8, ls="--",
                                   label=rf"$\sigma_{{{comp}}} \leq 0$ ({what})")],
                   loc="lower right", fontsize=7, frameon=True, framealpha=0.8)
-    _title(ax, title or rf"$w = {w:g}\,d$, $h = {eq.height:.2f}\,d$")
+    # above the load arrow, which stands 1.4 d over the map's top edge
+    ax.set_title(title or rf"$w = {w:g}\,d$, $h = {eq.height:.2f}\,d$", fontsize=10,
+                 loc="left", pad=26)
     ax.stress_levels = levels  # for callers that report numbers
     return ax
 
@@ -483,7 +485,7 @@ def scene_figures(eq, out_dir, *, w=1.0, unloaded=None) -> list[str]:
     force_depth_plot(resp, ax=ax, title=f"{name}{tag}: |f| at depths")
     save(fig, "force_depths")
 
-    fig, ax = plt.subplots(figsize=(6.6, 3.5), constrained_layout=True)
+    fig, ax = plt.subplots(figsize=(6.6, 3.9), constrained_layout=True)
     stress_map(resp, ax, w=w, title=f"{name}{tag}", response=unloaded is not None)
     save(fig, "stress_map")
 

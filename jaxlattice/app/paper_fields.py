@@ -279,7 +279,7 @@ def _map_figure(eq, out, stem, title, quick, response=False):
     from .figures import stress_map
 
     plt = pyplot()
-    fig, ax = plt.subplots(figsize=(6.6, 3.5), constrained_layout=True)
+    fig, ax = plt.subplots(figsize=(6.6, 3.9), constrained_layout=True)
     stress_map(eq, ax, w=W, spacing=0.3, resolution=0.3 if quick else None, title=title,
                response=response)
     rng = ax.stress_range
