@@ -219,9 +219,12 @@ def build_parser() -> argparse.ArgumentParser:
     q = sub.add_parser("reproduce", help="reproduce the paper's figures and claims",
                        description="Run every figure of the paper, write PNG/PDF figures "
                        "and report.md.")
-    q.add_argument("--only", nargs="*", help="figures to run (e.g. fig1 fig7)")
+    q.add_argument("--only", nargs="*", help="figures and claims to run, in the paper's "
+                   "numbering: fig1 ... fig11, fig4-dem, fig7-random, fig9-floor, shallow, "
+                   "layers (the old name fig12 runs fig11, with a deprecation note)")
     q.add_argument("--out", default="out/reproduce")
-    q.add_argument("--quick", action="store_true", help="smaller systems (< 2 min)")
+    q.add_argument("--quick", action="store_true",
+                   help="smaller systems, each size stated in the report (about 100 s of CPU)")
     q.set_defaults(func=cmd_reproduce)
     return p
 
