@@ -236,7 +236,8 @@ def _prolong_map(grid: tuple) -> tuple[np.ndarray, np.ndarray]:
     ia[~on] = np.where(ok, _coarse_index(a, Wc), _coarse_index(right, Wc))
     ib[~on] = np.where(ok, _coarse_index(b, Wc), _coarse_index(right, Wc))
     assert ia.max() < Lc * Wc and ib.max() < Lc * Wc and min(ia.min(), ib.min()) >= 0
-    return ia, ib
+    # int32: half the size of the constants the compiled V-cycle embeds
+    return ia.astype(np.int32), ib.astype(np.int32)
 
 
 @functools.lru_cache(maxsize=64)
@@ -248,7 +249,7 @@ def _site_map(grid: tuple) -> np.ndarray:
     m, j = np.divmod(np.arange(Lc * Wc), Wc)
     r = np.minimum(2 * m, L - 1)
     i = np.minimum(2 * j + m % 2, W - 1)
-    return r * W + i
+    return (r * W + i).astype(np.int32)
 
 
 def _edge_keys(a: np.ndarray, b: np.ndarray, n_rows: int, n_x: int) -> np.ndarray:
@@ -311,7 +312,8 @@ def _bond_map(grid: tuple) -> tuple[np.ndarray, np.ndarray, int]:
         t = lookup(end, end + 2 * step_out)
         target = np.where(miss, t, target)
     keep = target >= 0
-    return np.flatnonzero(keep), target[keep], int(np.sum(~keep))
+    return (np.flatnonzero(keep).astype(np.int32), target[keep].astype(np.int32),
+            int(np.sum(~keep)))
 
 
 def _bond_count(grid: tuple) -> int:
@@ -323,7 +325,7 @@ def _bond_count(grid: tuple) -> int:
 def _bond_list(grid: tuple) -> tuple:
     """Flat site indices of both ends and unit vectors (x, z) of every bond, block order."""
     L, W = grid
-    idx = np.arange(L * W).reshape(L, W)
+    idx = np.arange(L * W, dtype=np.int32).reshape(L, W)
     out = [[], [], [], []]
     for (_, ea, eb), n in zip(triangular_blocks(W, L), _block_normals(grid), strict=True):
         a = idx[tuple(slice(*t) for t in ea)]
