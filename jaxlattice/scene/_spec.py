@@ -270,17 +270,18 @@ class SolverSpec:
         _choice(s, "dtype", self.dtype, ("float64", "float32"))
         _int(s, "memory", self.memory, 1)
         _choice(s, "precondition", self.precondition,
-                ("none", "jacobi", "factor", "multigrid"))
+                ("none", "jacobi", "factor", "multigrid", "amg"))
         _choice(s, "direct_backend", self.direct_backend, ("auto", "cholmod", "superlu"))
         _choice(s, "engine", self.engine, ("compact", "optax"))
         _finite(s, "divergence_bound", self.divergence_bound, positive=True)
         if self.engine == "optax" and self.precondition not in ("none", "jacobi"):
             raise ValueError("[solver] engine = 'optax' takes no preconditioner but 'jacobi'; "
                              "use engine = 'compact'")
-        if self.precondition == "multigrid" and self.method == "linear":
-            raise ValueError("[solver] precondition = 'multigrid' applies to method = 'cg' or "
-                             "'lbfgs' (the direct solve needs none)")
-        if self.precondition not in ("none", "multigrid") and self.method in ("linear", "cg"):
+        if self.precondition in ("multigrid", "amg") and self.method == "linear":
+            raise ValueError(f"[solver] precondition = {self.precondition!r} applies to method "
+                             f"= 'cg' or 'lbfgs' (the direct solve needs none)")
+        if self.precondition not in ("none", "multigrid", "amg") and \
+                self.method in ("linear", "cg"):
             raise ValueError(f"[solver] precondition = {self.precondition!r} applies to "
                              f"method = 'lbfgs' (or 'auto' on a nonlinear scene), not "
                              f"{self.method!r}; remove it or set method = 'lbfgs'")
@@ -318,10 +319,8 @@ class Scene:
                              "equilibrium (the lattice spreads like a frictionless pile); set "
                              "[boundary] walls = 'frictionless'")
         if self.solver.precondition == "multigrid":
-            if lat.kind not in ("cubic", "triangular"):
-                raise ValueError("[solver] precondition = 'multigrid' needs [lattice] kind = "
-                                 "'cubic' or 'triangular' (other networks: precondition = "
-                                 "'factor' with lbfgs, or method = 'linear')")
+            # geometric on the regular lattices; on random and imported networks it is the
+            # algebraic multigrid (precondition = "amg")
             if lat.kind == "cubic" and self.boundary.floor == "frictionless" and \
                     self.boundary.walls == "free":
                 raise ValueError("[solver] precondition = 'multigrid' does not support a "

@@ -31,6 +31,9 @@ CUBIC = jl.load_scene({"lattice": {"kind": "cubic", "width": 3, "layers": 2}})
 COMPLIANT = jl.load_scene({"lattice": {"width": 5, "layers": 3},
                            "boundary": {"floor": "compliant"}})
 FULL = jl.load_scene({"lattice": {"width": 5, "layers": 3}, "springs": {"linear": False}})
+# the one scene the geometric multigrid refuses (its pins have no coarse counterpart)
+CUBIC_FRICTIONLESS_FREE = {"lattice": {"kind": "cubic", "width": 5, "layers": 3},
+                           "boundary": {"floor": "frictionless", "walls": "free"}}
 N_BONDS = 30
 
 
@@ -311,8 +314,9 @@ def test_equilibrium_max_steps_status_and_refusal():
     (lambda: jl.LBFGS(stall_steps=0), r"LBFGS\(stall_steps=\.\.\.\) must be >= 1"),
     (lambda: jl.LBFGS(engine="x"), r"LBFGS\(engine=\.\.\.\) must be one of compact, optax; "
                                    r"got 'x'"),
-    (lambda: jl.LBFGS(precondition="jacobi"), r"LBFGS\(precondition=\.\.\.\): None, Jacobi\(\), "
-                                              r"Factor\(\) or Multigrid\(\), got 'jacobi'"),
+    (lambda: jl.LBFGS(precondition="jacobi"),
+     r"LBFGS\(precondition=\.\.\.\): None, Jacobi\(\), Factor\(\), Multigrid\(\) or AMG\(\), "
+     r"got 'jacobi'"),
     (lambda: jl.LBFGS(engine="optax", precondition=jl.Factor()),
      r"LBFGS\(engine='optax'\) takes no preconditioner but Jacobi\(\)"),
     (lambda: jl.LBFGS(tol=NAN), r"LBFGS\(tol=\.\.\.\) must be finite, got nan"),
@@ -324,10 +328,10 @@ def test_equilibrium_max_steps_status_and_refusal():
     (lambda: jl.CG(max_steps=1.5), r"CG\(max_steps=\.\.\.\) must be an integer >= 1, got 1\.5"),
     (lambda: jl.CG(divergence_bound=0), r"CG\(divergence_bound=\.\.\.\) must be > 0"),
     (lambda: jl.CG(adjoint_tol=-1), r"CG\(adjoint_tol=\.\.\.\) must be > 0"),
-    (lambda: jl.CG(precondition=jl.Factor()), r"CG\(precondition=\.\.\.\): Jacobi\(\) or "
-                                              r"Multigrid\(\), got Factor"),
-    (lambda: jl.CG(precondition=None), r"CG\(precondition=\.\.\.\): Jacobi\(\) or Multigrid\(\), "
-                                       r"got None"),
+    (lambda: jl.CG(precondition=jl.Factor()), r"CG\(precondition=\.\.\.\): Jacobi\(\), "
+                                              r"Multigrid\(\) or AMG\(\), got Factor"),
+    (lambda: jl.CG(precondition=None), r"CG\(precondition=\.\.\.\): Jacobi\(\), Multigrid\(\) "
+                                       r"or AMG\(\), got None"),
     (lambda: jl.Direct(backend="x"), r"Direct\(backend=\.\.\.\) must be one of auto, "
                                      r"cholmod, superlu; got 'x'"),
     (lambda: jl.Direct(backend=None), r"Direct\(backend=\.\.\.\) must be one of"),
@@ -372,20 +376,23 @@ def test_solver_object_and_overrides_refused(call):
     (SCENE, {"solver": jl.Jacobi()}, r"solver must be a jaxlattice\.solvers solver object"),
     (FULL, {"solver": jl.Direct()}, r"Direct needs a linear scene"),
     (FULL, {"solver": jl.CG()}, r"CG needs a linear scene"),
-    ({"lattice": {"kind": "random", "width": 7, "layers": 4}},
-     {"solver": jl.CG(precondition=jl.Multigrid())},
-     r"precondition Multigrid\(\) needs \[lattice\] kind = 'cubic' or 'triangular'"),
+    (CUBIC_FRICTIONLESS_FREE, {"solver": jl.CG(precondition=jl.Multigrid())},
+     r"precondition Multigrid\(\) does not support this scene \(a cubic frictionless floor "
+     r"with free walls"),
     (SCENE, {"tol": -1.0}, r"\[solver\] tol must be > 0, got -1"),
     (SCENE, {"tol": 0}, r"\[solver\] tol must be > 0, got 0"),
     (SCENE, {"max_steps": 2.0}, r"\[solver\] max_steps must be an integer >= 1, got 2\.0"),
     (SCENE, {"tolerance": 1e-3}, r"unknown key\(s\) in \[solver\]: tolerance"),
     (SCENE, {"method": "bogus"}, r"\[solver\] method must be one of auto, lbfgs, linear, cg"),
     (FULL, {"method": "linear"}, r"\[solver\] method = 'linear' needs a linear scene"),
-    ({"lattice": {"kind": "random", "width": 7, "layers": 4}}, {"precondition": "multigrid"},
-     r"\[solver\] precondition = 'multigrid' needs \[lattice\] kind = 'cubic' or "
-     r"'triangular'"),
-], ids=["string", "preconditioner", "direct-full", "cg-full", "multigrid-random", "tol-neg",
-        "tol-zero", "max-steps-float", "unknown", "method", "linear-full", "multigrid-override"])
+    (CUBIC_FRICTIONLESS_FREE, {"precondition": "multigrid", "method": "cg"},
+     r"\[solver\] precondition = 'multigrid' does not support a frictionless floor with free "
+     r"walls"),
+    (SCENE, {"precondition": "amg", "method": "linear"},
+     r"\[solver\] precondition = 'amg' applies to method = 'cg' or 'lbfgs'"),
+], ids=["string", "preconditioner", "direct-full", "cg-full", "multigrid-cubic-free", "tol-neg",
+        "tol-zero", "max-steps-float", "unknown", "method", "linear-full", "multigrid-override",
+        "amg-linear"])
 def test_solve_refuses_bad_solver(scene, kwargs, match):
     with pytest.raises(ValueError, match=match):
         jl.solve(scene, **kwargs)

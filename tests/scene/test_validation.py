@@ -152,3 +152,18 @@ def test_every_builtin_scene_loads():
         scene = jl.load_scene(name)
         assert scene.name == name
         jl.build_model(scene)
+
+
+@pytest.mark.parametrize("precondition", ["amg", "multigrid"])
+def test_scene_amg_on_a_random_network(precondition):
+    """``[solver] precondition = "amg"`` (and "multigrid", algebraic on networks) solves a
+    random network by CG, to the direct solve's floor reactions."""
+    base = {"lattice": {"kind": "random", "width": 11, "layers": 6, "seed": 3}}
+    scene = jl.load_scene({**base, "solver": {"method": "cg", "precondition": precondition,
+                                              "tol": 1e-10}})
+    pre = jl.solver_for(scene).precondition  # Multigrid() is algebraic on networks
+    assert type(pre).__name__ == {"amg": "AMG", "multigrid": "Multigrid"}[precondition]
+    eq = jl.solve(scene)
+    ref = jl.solve(jl.load_scene({**base, "solver": {"method": "linear"}}))
+    assert eq.status == "converged"
+    np.testing.assert_allclose(eq.floor_reaction_z, ref.floor_reaction_z, atol=1e-8)
