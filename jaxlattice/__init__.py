@@ -49,6 +49,7 @@ from .network import (
 )
 from .scene import Scene, list_scenes, load_scene, replace, scene_to_dict
 from .solvers import (
+    AMG,
     CG,
     LBFGS,
     STATUS,
@@ -70,7 +71,7 @@ from .solvers import (
 __version__ = "0.1.0"
 
 __all__ = [
-    "CG", "Direct", "Equilibrium", "Factor", "FloppyWarning", "Jacobi", "JaxoptLBFGS",
+    "AMG", "CG", "Direct", "Equilibrium", "Factor", "FloppyWarning", "Jacobi", "JaxoptLBFGS",
     "LBFGS", "Lattice", "Multigrid", "PARAMETERS", "STATUS", "Scene", "Status",
     "UnconvergedError", "build_model", "bulk_floor_profile", "chain_lengths", "cubic",
     "default_params", "enable_compile_cache", "equilibrium", "floor_map", "floor_profile",
