@@ -12,23 +12,8 @@ import jaxlattice as jl
 from jaxlattice.app import paper
 from jaxlattice.app import paper_fields as P
 from jaxlattice.app._report import FigureResult
-from jaxlattice.fields import _fields as F
 
-WIDTH, LAYERS = 25, 10
-
-
-@pytest.fixture(scope="module")
-def harmonic():
-    return jl.solve({"lattice": {"width": WIDTH, "layers": LAYERS}}, method="linear")
-
-
-@pytest.fixture(scope="module")
-def one_sided_response():
-    sc = jl.replace(jl.load_scene("paper-fig2"), lattice={"width": WIDTH, "layers": LAYERS})
-    loaded = jl.solve(sc)
-    unloaded = jl.solve(jl.replace(sc, load={"force": 0.0}))
-    assert loaded.status == unloaded.status == "converged"
-    return F.response(loaded, unloaded)
+WIDTH, LAYERS = 25, 10  # the size of the shared solves of conftest.py
 
 
 def test_random_networks_floor_profile_is_the_regular_one_up_to_fluctuations():
@@ -46,8 +31,8 @@ def test_random_networks_floor_profile_is_the_regular_one_up_to_fluctuations():
         assert np.trapezoid(p, res["xs"]) == pytest.approx(1.0, abs=0.05)
 
 
-def test_one_sided_floor_profile_is_double_peaked(harmonic, one_sided_response):
-    res = P.one_sided_floor(one_sided_response, harmonic)
+def test_one_sided_floor_profile_is_double_peaked(harmonic, one_sided):
+    res = P.one_sided_floor(one_sided[0], harmonic)
     pk = res["peaks"]
     assert len(pk) == 2 and pk[0] < 0 < pk[1]
     assert pk[0] == pytest.approx(-pk[1], abs=0.1)  # symmetric about the load

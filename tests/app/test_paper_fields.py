@@ -11,21 +11,7 @@ import jaxlattice as jl
 from jaxlattice.app import paper_fields as P
 from jaxlattice.fields import _fields as F
 
-WIDTH, LAYERS = 25, 10
-
-
-@pytest.fixture(scope="module")
-def harmonic():
-    return jl.solve({"lattice": {"width": WIDTH, "layers": LAYERS}}, method="linear")
-
-
-@pytest.fixture(scope="module")
-def one_sided():
-    sc = jl.replace(jl.load_scene("paper-fig2"), lattice={"width": WIDTH, "layers": LAYERS})
-    loaded = jl.solve(sc)
-    unloaded = jl.solve(jl.replace(sc, load={"force": 0.0}))
-    assert loaded.status == unloaded.status == "converged"
-    return F.response(loaded, unloaded), loaded, unloaded
+WIDTH, LAYERS = 25, 10  # the size of the shared solves of conftest.py
 
 
 @pytest.fixture(scope="module")
