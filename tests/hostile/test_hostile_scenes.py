@@ -114,7 +114,7 @@ CHOICES = [("lattice", "kind", "triangular, random, cubic, network"),
            ("solver", "method", "auto, lbfgs, linear, cg"),
            ("solver", "backend", "optax, jaxopt"),
            ("solver", "dtype", "float64, float32"),
-           ("solver", "precondition", "none, jacobi, factor, multigrid"),
+           ("solver", "precondition", "none, jacobi, factor, multigrid, amg"),
            ("solver", "direct_backend", "auto, cholmod, superlu"),
            ("solver", "engine", "compact, optax")]
 
@@ -137,7 +137,7 @@ def test_precondition_toml_boolean_refused(tmp_path):
     path = tmp_path / "s.toml"
     path.write_text("[lattice]\nwidth = 5\nlayers = 3\n[solver]\nprecondition = true\n")
     refused(str(path), r"\[solver\] precondition must be one of none, jacobi, factor, "
-                       r"multigrid; got True")
+                       r"multigrid, amg; got True")
 
 
 # -- the same refusals from TOML files --------------------------------------------------------
@@ -270,9 +270,8 @@ def test_offset_at_the_edge_loads(offset):
      r"\[solver\] method = 'linear' needs a linear scene"),
     ({"springs": {"law": "one-sided"}, "solver": {"method": "cg"}},
      r"\[solver\] method = 'cg' needs a linear scene"),
-    ({"lattice": {"kind": "random"}, "solver": {"precondition": "multigrid"}},
-     r"\[solver\] precondition = 'multigrid' needs \[lattice\] kind = 'cubic' or "
-     r"'triangular'"),
+    ({"lattice": {"kind": "random"}, "solver": {"precondition": "amg", "method": "linear"}},
+     r"\[solver\] precondition = 'amg' applies to method = 'cg' or 'lbfgs'"),
     ({"lattice": {"kind": "cubic"}, "solver": {"precondition": "multigrid", "method": "linear"}},
      r"\[solver\] precondition = 'multigrid' applies to method = 'cg' or 'lbfgs'"),
     ({"lattice": {"kind": "cubic", "width": 5, "layers": 3}, "boundary": {"floor": "frictionless"},

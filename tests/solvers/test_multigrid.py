@@ -121,9 +121,13 @@ def test_gradient_through_multigrid_solve():
 
 
 def test_multigrid_refuses_unsupported_scenes():
-    with pytest.raises(ValueError, match="kind = 'cubic' or 'triangular'"):
+    # on a random network "multigrid" is the algebraic one (precondition = "amg"): it
+    # loads; what is refused is a multigrid with the direct solve
+    jl.load_scene({"lattice": {"kind": "random", "width": 9, "layers": 5},
+                   "solver": {"method": "cg", "precondition": "multigrid"}})
+    with pytest.raises(ValueError, match="applies to method = 'cg' or 'lbfgs'"):
         jl.load_scene({"lattice": {"kind": "random", "width": 9, "layers": 5},
-                       "solver": {"method": "cg", "precondition": "multigrid"}})
+                       "solver": {"method": "linear", "precondition": "multigrid"}})
     with pytest.raises(ValueError, match="frictionless floor with free walls"):
         _scene(boundary={"floor": "frictionless", "walls": "free"})
     with pytest.raises(ValueError, match="method = 'cg' or 'lbfgs'"):
