@@ -334,7 +334,7 @@ def plan(mode: str) -> dict:
         T += _rows_for(case, lat, ["lbfgs-factor-cholmod", "lbfgs-factor-superlu", "lbfgs-mg",
                                    "auto"], TOL_FULL, full=True)
         T += _rows_for(case, lat, ["auto"], TOL_FULL, full=True, plain=True)
-        if not smoke:
+        if not smoke and case.startswith("2D 401"):  # 1001x400: beyond the time cap
             T.append(dict(case=case, lattice=lat, method="lammps", tol=TOL_FULL, full=True,
                           worker="lammps"))
     case = "2D random 401x150 linear"
@@ -343,8 +343,8 @@ def plan(mode: str) -> dict:
     T.append(dict(case=case, lattice=r401, method="pyamg", tol=1e-10, worker="pyamg"))
     if not quick:
         case = "2D 4001x1000 linear"
-        T += _rows_for(case, tri(4001, 1000), ["cholmod", "cg-mg"], TOL_LINEAR_CG, big=True,
-                       repeat=1)
+        # auto (either install) is CG + multigrid at this size
+        T += _rows_for(case, tri(4001, 1000), ["cholmod"], TOL_LINEAR_CG, big=True, repeat=1)
         T += _rows_for(case, tri(4001, 1000), ["auto"], TOL_LINEAR_CG, big=True, repeat=1,
                        plain=True)
     sizes = [(41, 15), (101, 40), (201, 75), (401, 150)] if not quick else [(41, 15),
@@ -491,11 +491,14 @@ def markdown(data: dict) -> str:
                                                 ("target", "target", ""),
                                                 ("measured", "measured (plain install)", ""),
                                                 ("met", "verdict", "")]), ""]
-    for section in ("targets", "iterations", "crossovers"):
+    for section in ("targets", "iterations", "crossovers", "iterations (earlier run)",
+                    "crossovers (earlier run)"):
         sec = [r for r in rows if r.get("section") == section]
         if not sec:
             continue
         parts.append(f"## {section.capitalize()}\n")
+        if "earlier" in section:
+            parts.append(data.get("earlier_note", "") + "\n")
         for case in dict.fromkeys(r["case"] for r in sec):
             parts.append(f"### {case}\n")
             parts.append(_bench.md_table([{**r, "label": label(r)} for r in sec
@@ -521,17 +524,42 @@ def markdown(data: dict) -> str:
     return "\n".join(parts)
 
 
+def _merge(data: dict, path: str | None) -> None:
+    """Add the crossover and iteration rows of an earlier run to ``data`` (once)."""
+    if not path or data.get("earlier_note"):
+        return
+    with open(path) as fh:
+        old = json.load(fh)
+    sec = ("crossovers", "iterations")
+    earlier = [dict(r, section=f"{r['section']} (earlier run)") for r in old["rows"]
+               if r.get("section") in sec]
+    loads = [r["load"] for r in earlier if "load" in r]
+    data["rows"] += earlier
+    data["earlier_note"] = (f"The same code measured earlier the same day on a quieter "
+                            f"machine (load {min(loads):.1f} - {max(loads):.1f}; the "
+                            f"numbers ``jaxlattice/solvers/_policy.py`` cites).")
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="small sizes only")
     p.add_argument("--smoke", action="store_true", help="a minimal run (tests)")
     p.add_argument("--only", nargs="*", help="sections to run (default: all)")
     p.add_argument("--out", default=_bench.RESULTS)
+    p.add_argument("--merge", help="a JSON file of an earlier run (same code) whose "
+                   "crossover and iteration rows are reported beside this run's")
+    p.add_argument("--report-only", help=argparse.SUPPRESS)
     p.add_argument("--worker", help=argparse.SUPPRESS)
     a = p.parse_args()
     if a.worker:
         cfg = json.loads(a.worker)
         print(json.dumps(WORKERS[cfg["worker"]](cfg)))
+        return
+    if a.report_only:  # rewrite the report of a finished run (e.g. with --merge)
+        with open(a.report_only) as fh:
+            data = json.load(fh)
+        _merge(data, a.merge)
+        _bench.write("bench_2d_scale", data, markdown(data), a.out)
         return
     from tqdm import tqdm
 
@@ -554,6 +582,7 @@ def main() -> None:
     data["verdicts"] = verdicts(rows)
     for r in rows:
         r.pop("reaction_z", None)
+    _merge(data, a.merge)
     jp, mp = _bench.write("bench_2d_scale", data, markdown(data), a.out)
     os.remove(partial)
     print(jp, mp, sep="\n")

@@ -7,9 +7,10 @@ run``, a script). A fit or a sweep solves one scene many times with the compiled
 there multigrid CG is faster from ~10 k unknowns on (the "warm" column below): ask for it
 with ``method = "cg"``, ``precondition = "multigrid"``.
 
-Measured (``experiments/bench_2d_scale.py``, crossovers section; AMD EPYC, 2 cores, CPU,
-jax 0.10.2, load average 1.3 - 2.2; first call / warm solve, seconds; multigrid CG at tol
-1e-9, floor errors ~1e-10):
+Measured (``experiments/results/bench_2d_scale.md``, "earlier run" sections: AMD EPYC, 2
+cores, CPU, jax 0.10.2, load average 1.3 - 2.2; the later run of the same code, at load 3 -
+6, gives the same order; first call / warm solve, seconds; multigrid CG at tol 1e-9, floor
+errors ~1e-10):
 
 =========================  ========  =============  =============  ==============
 lattice                    dofs      CHOLMOD        SuperLU        multigrid CG
@@ -17,7 +18,7 @@ lattice                    dofs      CHOLMOD        SuperLU        multigrid CG
 triangular 41x15           1 148     0.84 / 0.002   0.87 / 0.004   2.25 / 0.004
 triangular 201x75          29 748    1.17 / 0.16    1.26 / 0.19    3.26 / 0.066
 triangular 401x150         119 498   2.82 / 0.73    2.45 / 1.02    4.56 / 0.21
-triangular 1001x400        798 798   12.8 / 3.9     18.4 / 15.7    ~12 / 1.4
+triangular 1001x400 (*)    798 798   13.4 / 4.2     18.7 / 19.4    14.1 / 1.8
 random 401x150 (AMG)       119 336   4.16 / 0.25    4.66 / 0.93    11.7 / 3.3
 cubic 11x11x5              1 452     1.13 / 0.009   1.07 / 0.020   3.44 / 0.004
 cubic 21x21x10             11 907    1.45 / 0.15    6.38 / 5.3     4.78 / 0.029
@@ -25,18 +26,22 @@ cubic 41x41x20             95 817    7.88 / 3.8     > 300          6.27 / 0.21
 cubic 61x61x25             267 912   26.9 / 20.7    --             7.44 / 0.45
 =========================  ========  =============  =============  ==============
 
+(*) the targets section, load 4.8 - 5.2.
+
 Full springs (F = 1e-3, tol 1e-7), L-BFGS: none / factorised stiffness (CHOLMOD) /
 multigrid V-cycle as H0: triangular 201x75 3.96 / 3.05 / 4.96 s first call, 0.68 / 0.10 /
-0.081 s warm (769 / 3 / 14 iterations); random 201x75 6.8 / 2.8 / 5.3 (AMG) s first call,
-3.6 / 0.063 / 1.07 s warm.
+0.081 s warm (769 / 3 / 14 iterations); random 201x75 (measured apart, load 0.9) 6.8 / 2.8 /
+5.3 (AMG) s first call, 3.6 / 0.063 / 1.07 s warm.
 
 Hence :data:`DIRECT_MAX`: on 2D lattices the direct solve up to ~1 M unknowns with CHOLMOD
 (first calls equal at 0.8 M) and 350 k with SuperLU (first calls cross between 120 k and
-800 k); on random and imported networks the direct solve (the algebraic multigrid's
-iterations grow on near-isostatic networks: 110 at 401x150, so it is the slower first call
-and warm solve at every size measured; beyond 1 M unknowns it is taken for its memory); in
+800 k); on random and imported networks the direct solve up to 1 M unknowns (the algebraic
+multigrid's iterations grow on near-isostatic networks, 110 at 401x150: it is the slower
+first call and warm solve at every size measured; above 1 M, not measured, it is taken for
+the factorisation's memory: SuperLU needed 7.4 GB at 0.8 M on the triangular lattice); in
 3D with SuperLU up to 8 k unknowns; in 3D with CHOLMOD up to :data:`AUTO_DIRECT_MAX_3D`
-(multigrid's first call is already faster at 96 k, 6.3 against 7.9 s). A nonlinear scene
+(kept from before, which tests/solvers/test_equilibrium.py asserts: multigrid's first call
+is already faster at 96 k, 6.3 against 7.9 s, so the measured limit is ~40 k). A nonlinear scene
 keeps plain L-BFGS up to :data:`LBFGS_PLAIN_MAX` unknowns (the first calls agree within a
 second there) and above gets the multigrid V-cycle as ``H_0`` on the lattices the geometric
 multigrid supports (pure JAX: it also runs split over devices), the factorised stiffness
