@@ -112,9 +112,14 @@ def prepare(model: Model, theta: dict, backend: str = "auto") -> None:
 
 def clear_caches(patterns: bool = True) -> None:
     """Forget every structure's cached factorisations (and, by default, patterns with their
-    symbolic analyses): benchmarks time cold solves this way. Never needed for correctness."""
+    symbolic analyses and the algebraic multigrid's host set-ups): benchmarks time cold
+    solves this way. Never needed for correctness."""
     for s in live_structures():
         s.forget(patterns)
+    if patterns:
+        from . import _amg  # the AMG set-ups are per structure too
+
+        _amg.clear_cache()
 
 
 def _solve_one(structure: Structure, kbf, rhs, backend: str):
