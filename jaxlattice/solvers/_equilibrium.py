@@ -482,9 +482,12 @@ def solve(scene, params: dict | None = None, *, solver: Solver | None = None,
             raise ValueError(f"{type(solver).__name__} runs on the host and cannot be split over "
                              f"devices; use method = 'cg' or 'lbfgs' (without precondition = "
                              f"'factor') with devices=")
-        solver = solver_for(replace(scene, solver={"method": "cg"}))
-        if scene.lattice.kind == "cubic" and Multigrid().supports(scene):
-            solver = dataclasses.replace(solver, precondition=Multigrid())
+        if scene.is_linear:
+            solver = solver_for(replace(scene, solver={"method": "cg"}))
+            if scene.lattice.kind == "cubic" and Multigrid().supports(scene):
+                solver = dataclasses.replace(solver, precondition=Multigrid())
+        else:  # auto gave L-BFGS the host's factorisation as H0: pure-JAX L-BFGS instead
+            solver = dataclasses.replace(solver, precondition=None)
     model, _ = build_model(scene)
     theta = resolve_params(scene, params, model)
     key = (scene, solver, jax.tree_util.tree_structure(theta),

@@ -17,6 +17,8 @@ on a linear scene becomes ``cg`` for a sharded sweep).
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -67,6 +69,10 @@ def sweep(scene, params: dict, devices=None, *, solver=None, **overrides) -> Equ
             # the automatic choice for a sharded linear sweep: pure-JAX conjugate gradients
             chosen = CG(tol=chosen.tol, max_steps=chosen.max_steps,
                         divergence_bound=chosen.divergence_bound)
+        elif solver is None and scene.solver.method == "auto":
+            # auto gave L-BFGS the host's factorisation as H0 (a large nonlinear network):
+            # the pure-JAX L-BFGS instead
+            chosen = dataclasses.replace(chosen, precondition=None)
         else:
             raise ValueError("the direct solve (method = 'linear', precondition = 'factor') "
                              "runs on the host and cannot be sharded over devices; use "
