@@ -83,3 +83,25 @@ def _gl(a, b, panels, order=16):
     hw = 0.5 * np.diff(e)
     mid = 0.5 * (e[1:] + e[:-1])
     return (mid[:, None] + hw[:, None] * t).ravel(), (hw[:, None] * w).ravel()
+
+
+def dense_stiffness(model, theta):
+    """The scaled linear stiffness of a model on all N * D dofs (held rows and columns
+    zero), assembled densely in numpy from the bond list: an independent reference for the
+    multigrid tests (small lattices only)."""
+    from jaxlattice.network import bond_constants
+
+    n = np.asarray(model.ref_vec) / np.asarray(model.ref_len)[:, None]
+    kb = np.asarray(bond_constants(model, theta)) / model.k_scale
+    N, D = model.positions.shape
+    K = np.zeros((N * D, N * D))
+    for i, j, nb, k in zip(model.bond_i, model.bond_j, n, kb, strict=True):
+        B = k * np.outer(nb, nb)
+        for s, t, sg in ((i, i, 1), (j, j, 1), (i, j, -1), (j, i, -1)):
+            K[D * s:D * s + D, D * t:D * t + D] += sg * B
+    if model.compliant:
+        floor = np.asarray(model.free_dof)[np.asarray(model.floor_free)]
+        K[floor, floor] += float(theta["floor_stiffness"]) / model.k_scale
+    m = np.zeros(N * D)
+    m[np.asarray(model.free_dof)] = 1.0
+    return K * m[:, None] * m[None, :]

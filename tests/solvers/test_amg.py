@@ -13,11 +13,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from problems import dense_stiffness
 
 import jaxlattice as jl
 from jaxlattice.network import (
     FloppyWarning,
-    bond_constants,
     build_model,
     external_force,
     resolve_params,
@@ -53,22 +53,8 @@ def _model(scene):
 
 
 def _stiffness(model, theta):
-    """The scaled linear stiffness on all N * D dofs (held rows and columns zero), from the
-    bond list in numpy (independent of the AMG code)."""
-    n = np.asarray(model.ref_vec) / np.asarray(model.ref_len)[:, None]
-    kb = np.asarray(bond_constants(model, theta)) / model.k_scale
-    N, D = model.positions.shape
-    K = np.zeros((N * D, N * D))
-    for i, j, nb, k in zip(model.bond_i, model.bond_j, n, kb, strict=True):
-        B = k * np.outer(nb, nb)
-        for s, t, sg in ((i, i, 1), (j, j, 1), (i, j, -1), (j, i, -1)):
-            K[D * s:D * s + D, D * t:D * t + D] += sg * B
-    if model.compliant:
-        floor = np.asarray(model.free_dof)[np.asarray(model.floor_free)]
-        K[floor, floor] += float(theta["floor_stiffness"]) / model.k_scale
-    m = np.zeros(N * D)
-    m[np.asarray(model.free_dof)] = 1.0
-    return K * m[:, None] * m[None, :]
+    """The scaled linear stiffness on all N * D dofs (independent of the AMG code)."""
+    return dense_stiffness(model, theta)
 
 
 def _dense_blocks(vals, rows, cols, nb, b):

@@ -13,6 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from problems import dense_stiffness
 
 import jaxlattice as jl
 from jaxlattice.energy import energy
@@ -81,19 +82,8 @@ def _prolongation(grid):
 
 def _stiffness(model, theta):
     """The scaled linear stiffness on the free dofs, assembled in numpy from the bond list."""
-    n = np.asarray(model.ref_vec) / np.asarray(model.ref_len)[:, None]
-    kb = np.asarray(bond_constants(model, theta)) / model.k_scale
-    N, D = model.positions.shape
-    K = np.zeros((N * D, N * D))
-    for i, j, nb, k in zip(model.bond_i, model.bond_j, n, kb, strict=True):
-        B = k * np.outer(nb, nb)
-        for s, t, sg in ((i, i, 1), (j, j, 1), (i, j, -1), (j, i, -1)):
-            K[D * s:D * s + D, D * t:D * t + D] += sg * B
-    if model.compliant:
-        W = model.grid[1]
-        K[:D * W, :D * W] += np.eye(D * W) * float(theta["floor_stiffness"]) / model.k_scale
     f = np.asarray(model.free_dof)
-    return K[np.ix_(f, f)]
+    return dense_stiffness(model, theta)[np.ix_(f, f)]
 
 
 @functools.cache
