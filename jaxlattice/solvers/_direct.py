@@ -77,8 +77,8 @@ def _factorise(pat: Pattern, K, backend: str):
 
 
 def factor(structure: Structure, kb: np.ndarray, kf: float, backend: str = "auto"):
-    """The factorisation of the scaled stiffness of ``structure`` for constants ``kb``
-    (cached with the structure by value)."""
+    """The factorisation ``b -> K^{-1} b`` of the scaled stiffness K of ``structure`` for
+    constants ``kb`` (cached with the structure by value)."""
     pat = structure.pattern()
     cache = pat.cache["factors"]
     fkey = (backend, hash(kb.tobytes()), float(kf))
@@ -90,6 +90,17 @@ def factor(structure: Structure, kb: np.ndarray, kf: float, backend: str = "auto
     while len(cache) > _FACTORS_KEPT:
         cache.popitem(last=False)
     return solve
+
+
+def residual(structure: Structure, kb: np.ndarray, kf: float, x: np.ndarray,
+             b: np.ndarray) -> float:
+    """``max |K x - b|`` with ``K = A^T diag(kb) A (+ kf on the floor dofs)`` applied bond
+    by bond through the incidence ``A`` (not the assembled matrix that was factorised)."""
+    pat = structure.pattern()
+    r = pat.At @ (kb * (pat.A @ x)) - b
+    if len(pat.floor) and kf:
+        r[pat.floor] += kf * x[pat.floor]
+    return float(np.max(np.abs(r))) if r.size else 0.0
 
 
 def prepare(model: Model, theta: dict, backend: str = "auto") -> None:
@@ -122,61 +133,78 @@ def clear_caches(patterns: bool = True) -> None:
         _amg.clear_cache()
 
 
-def _solve_one(structure: Structure, kbf, rhs, backend: str):
-    """One solve; NaN (never an exception, which would lose a whole vmapped batch) when the
-    constants are not finite or the stiffness is singular or not positive definite (zero
-    constants leaving the network floppy): the solve then reports ``nonfinite``."""
+def _solve_one(structure: Structure, kbf, rhs, backend: str, with_residual: bool = True):
+    """One solve -> ``(x, residual)``, the residual ``max |K x - rhs|`` of the solution
+    (:func:`residual`: the factorisation's round-off, measured where it is made). NaN
+    (never an exception, which would lose a whole vmapped batch) when the constants are
+    not finite or the stiffness is singular or not positive definite (zero constants
+    leaving the network floppy): the solve then reports ``nonfinite``."""
     kbf, rhs = np.asarray(kbf), np.asarray(rhs)
-    nan = np.full(rhs.shape, np.nan, rhs.dtype)
-    if not (np.all(np.isfinite(kbf)) and np.all(np.isfinite(rhs))):
-        return nan
+    nan = lambda: (np.full(rhs.shape, np.nan, rhs.dtype), np.nan)
+    # (a finite sum proves every entry finite; only an overflowing one needs the full test)
+    if not (np.isfinite(kbf.sum() + rhs.sum())
+            or (np.isfinite(kbf).all() and np.isfinite(rhs).all())):
+        return nan()
     try:
-        solve = factor(structure, np.asarray(kbf[:-1], np.float64), float(kbf[-1]), backend)
-        x = np.asarray(solve(rhs.astype(np.float64)), rhs.dtype)
+        kb, kf = np.asarray(kbf[:-1], np.float64), float(kbf[-1])
+        b = rhs.astype(np.float64)
+        x = np.asarray(factor(structure, kb, kf, backend)(b), rhs.dtype)
     except ValueError:
         raise  # a bad backend name: the caller's error
     except Exception:  # SuperLU "exactly singular", CHOLMOD "not positive definite"
-        return nan
-    return x
+        return nan()
+    if not with_residual:
+        return x, np.nan
+    # of the solution returned (float32 or float64)
+    return x, residual(structure, kb, kf, x.astype(np.float64), b)
 
 
-def _host_solve(*args, structure, N: int, nbatch: int, backend: str):
-    """The host side of :func:`direct_solve` on numpy arrays: operands ``(kbf, rhs)`` for a
-    model with a ``structure``, else ``(ref_vec, ref_len, bond_i, bond_j, free_dof,
-    floor_free, kbf, rhs)``; ``kbf = [kb..., kf]``. ``nbatch`` leading axes of ``kbf`` and
-    ``rhs`` are a batch (vmap), solved one after the other."""
+def _host_solve(*args, structure, N: int, nbatch: int, backend: str, with_residual: bool):
+    """The host side of :func:`direct_solve` on numpy arrays -> ``(x, residual)``: operands
+    ``(kbf, rhs)`` for a model with a ``structure``, else ``(ref_vec, ref_len, bond_i,
+    bond_j, free_dof, floor_free, kbf, rhs)``; ``kbf = [kb..., kf]``. ``nbatch`` leading
+    axes of ``kbf`` and ``rhs`` are a batch (vmap), solved one after the other;
+    ``with_residual=False``: the residual is not computed (NaN; a preconditioner's solves)."""
     *struct, kbf, rhs = (np.asarray(a) for a in args)
     if structure is None:
         structure = Structure(*struct, N)
-
-    def one(k, r):
-        return _solve_one(structure, k, r, backend)
-
     if not nbatch:
-        return one(kbf, rhs)
+        x, res = _solve_one(structure, kbf, rhs, backend, with_residual)
+        return x, np.asarray(res, rhs.dtype)
     kb2, r2 = kbf.reshape(-1, kbf.shape[-1]), rhs.reshape(-1, rhs.shape[-1])
-    return np.stack([one(k, r) for k, r in zip(kb2, r2, strict=True)]).reshape(rhs.shape)
+    xs, rs = zip(*(_solve_one(structure, k, r, backend, with_residual)
+                   for k, r in zip(kb2, r2, strict=True)), strict=True)
+    return (np.stack(xs).reshape(rhs.shape),
+            np.asarray(rs, rhs.dtype).reshape(rhs.shape[:-1]))
+
+
+def _avals(*a, **p):
+    rhs = a[-1]
+    return (jax.core.ShapedArray(rhs.shape, rhs.dtype),
+            jax.core.ShapedArray(rhs.shape[:-1], rhs.dtype))
 
 
 _host_solve_p = Primitive("jaxlattice_host_solve")
-_host_solve_p.def_impl(lambda *a, **p: jnp.asarray(_host_solve(*a, **p)))
-_host_solve_p.def_abstract_eval(lambda *a, **p: jax.core.ShapedArray(a[-1].shape, a[-1].dtype))
+_host_solve_p.multiple_results = True
+_host_solve_p.def_impl(lambda *a, **p: tuple(jnp.asarray(o) for o in _host_solve(*a, **p)))
+_host_solve_p.def_abstract_eval(_avals)
 
 
 def _host_solve_lowering(ctx, *args, **params):
-    out_aval = ctx.avals_out[0]
+    dtypes = [aval.dtype for aval in ctx.avals_out]
 
     def callback(*a):
-        return (np.asarray(_host_solve(*a, **params), out_aval.dtype),)
+        return tuple(np.asarray(o, dt) for o, dt in
+                     zip(_host_solve(*a, **params), dtypes, strict=True))
 
     if getattr(ctx.module_context.axis_context, "num_devices", 0) == 1:
         res, _, _ = mlir.emit_python_callback(ctx, callback, None, list(args), ctx.avals_in,
                                               ctx.avals_out, has_side_effect=False,
                                               returns_token=False)
         return res
-    out = jax.ShapeDtypeStruct(out_aval.shape, out_aval.dtype)
-    return mlir.lower_fun(lambda *a: jax.pure_callback(lambda *b: callback(*b)[0], out, *a),
-                          multiple_results=False)(ctx, *args)
+    out = tuple(jax.ShapeDtypeStruct(a.shape, a.dtype) for a in ctx.avals_out)
+    return mlir.lower_fun(lambda *a: jax.pure_callback(callback, out, *a),
+                          multiple_results=True)(ctx, *args)
 
 
 def _host_solve_batch(args, dims, **params):
@@ -189,27 +217,31 @@ def _host_solve_batch(args, dims, **params):
                          else jnp.broadcast_to(x, (size, *x.shape)))
     out = _host_solve_p.bind(*struct, lead(kbf, kdim), lead(rhs, rdim),
                              **{**params, "nbatch": params["nbatch"] + 1})
-    return out, 0
+    return out, (0, 0)
 
 
 mlir.register_lowering(_host_solve_p, _host_solve_lowering, platform="cpu", cacheable=False)
 batching.primitive_batchers[_host_solve_p] = _host_solve_batch
 
 
-def direct_solve(model: Model, theta: dict, rhs: jax.Array, backend: str = "auto"
-                 ) -> jax.Array:
+def direct_solve(model: Model, theta: dict, rhs: jax.Array, backend: str = "auto",
+                 residual: bool = False):
     """Solve ``K x = rhs`` with the assembled scaled linear stiffness K (free dofs), by a
     sparse direct factorisation on the host (not differentiable by itself; the equilibrium
     wraps it in ``custom_root``/``custom_linear_solve``). ``rhs (n,)`` in units of the load;
-    returns ``x (n,)`` in scaled displacement units. ``backend``: one of :data:`BACKENDS`."""
+    returns ``x (n,)`` in scaled displacement units, with ``residual=True`` also
+    ``max |K x - rhs|`` (computed on the host, bond by bond). ``backend``: one
+    of :data:`BACKENDS`."""
     _cholmod(backend)  # a bad backend name fails here, at trace time
     kb = jax.lax.stop_gradient(bond_constants(model, theta) / model.k_scale)
     kf = (jax.lax.stop_gradient(theta["floor_stiffness"]) / model.k_scale if model.compliant
           else jnp.zeros((), kb.dtype))
     kbf = jnp.concatenate([kb, jnp.reshape(kf, (1,)).astype(kb.dtype)])
     rhs = jax.lax.stop_gradient(rhs)
-    params = dict(structure=model.structure, N=model.n_particles, nbatch=0, backend=backend)
-    if model.structure is not None:
-        return _host_solve_p.bind(kbf, rhs, **params)
-    return _host_solve_p.bind(model.ref_vec, model.ref_len, model.bond_i, model.bond_j,
-                              model.free_dof, model.floor_free, kbf, rhs, **params)
+    params = dict(structure=model.structure, N=model.n_particles, nbatch=0, backend=backend,
+                  with_residual=bool(residual))
+    struct = () if model.structure is not None else (
+        model.ref_vec, model.ref_len, model.bond_i, model.bond_j, model.free_dof,
+        model.floor_free)
+    x, res = _host_solve_p.bind(*struct, kbf, rhs, **params)
+    return (x, res) if residual else x

@@ -412,13 +412,13 @@ def compiler_options(solver: Solver) -> dict | None:
     """XLA options for the executable of a :func:`solve` with ``solver`` (decided by the
     solver, so part of the compile-cache key). A direct solve's executable only assembles
     the right-hand side and post-processes the host's solution (its work is the host
-    factorisation), so it is generated without LLVM's optimisation passes: compiling takes
-    ~40 % less (the paper scene's first call), the executable's own part of a solve ~0.2 ms
-    more on 41x15. Code generation only (XLA's CPU backend uses no fast-math): the results
-    agree with the optimised executable's to rounding (measured: floor reactions within
-    7e-18, i.e. one ulp, on the built-in scenes). Every other solver's executable is
-    optimised."""
-    return {"xla_backend_optimization_level": 0} if solver.method == "linear" else None
+    factorisation), so LLVM optimises it at level 1 instead of XLA's default: the paper
+    scene compiles in ~0.7 s instead of ~0.8 s, and runs as fast (level 0 would save another
+    0.15 s of compile but cost ~0.1 ms per solve, 10 % of a 41x15 solve). Code generation
+    only (XLA's CPU backend uses no fast-math): the results agree with the default
+    executable's to rounding (measured: equal floor reactions on the built-in scenes).
+    Every other solver's executable is compiled with XLA's defaults."""
+    return {"xla_backend_optimization_level": 1} if solver.method == "linear" else None
 
 
 def _mesh(devices):

@@ -310,10 +310,9 @@ class Direct(Solver):
 
     def run(self, model, theta):
         _cholmod(self.backend)
-        x = direct_solve(model, theta, _rhs(model, theta), self.backend)
-        # the energy is quadratic: its gradient at x is the residual K x - b (one pass over
-        # the bonds, cheaper to compile than a Hessian-vector product)
-        res = jnp.max(jnp.abs(en.energy_and_grad(x, model, theta)[1]))
+        # the residual max |K x - b| is measured on the host with the factorised K (the
+        # executable then needs no pass over the bonds for it)
+        x, res = direct_solve(model, theta, _rhs(model, theta), self.backend, residual=True)
         one = jnp.asarray(1, jnp.int32)
         status = final_status(res, x, self.tol, self.divergence_bound, stall=True)
         return x, SolveInfo(status, one, res, one)

@@ -249,3 +249,31 @@ def test_earlier_factorisations_survive_matrix_reuse(backend):
         K = _stiffness.stiffness_matrix(pat, k)
         np.testing.assert_allclose(K @ solve(b), b, atol=1e-12)
     sparse.clear_caches()
+
+
+@pytest.mark.parametrize("kind", ["triangular", "cubic"])
+def test_reported_residual_is_the_energy_gradient_at_the_solution(kind):
+    """The direct solve reports max |K x - b| measured on the host with the factorised K;
+    it must be what the energy's own gradient says at x (an independent pass over the
+    bonds), eagerly, under jit and per entry of a vmapped batch (the factorisations of the
+    batch reuse one assembled matrix, which must not leak from one entry into another)."""
+    from jaxlattice.energy import _springs as en
+
+    scene = _scene(kind, **({"width": 5, "layers": 4} if kind == "cubic" else {}))
+    model, _ = jl.build_model(scene)
+
+    def both(k):
+        theta = resolve_params(scene, {"k_oblique": k} if kind == "triangular"
+                               else {"k_diagonal": k}, model)
+        b = external_force(model, theta)[model.free_dof]
+        x, res = sparse.direct_solve(model, theta, b, residual=True)
+        return res, jnp.max(jnp.abs(en.energy_and_grad(x, model, theta)[1])), x
+
+    ks = jnp.array([0.5, 1.0, 2.0])
+    for fn in (jax.vmap(both), jax.jit(jax.vmap(both))):
+        res, grad, x = fn(ks)
+        assert bool(jnp.all(jnp.isfinite(x)))
+        np.testing.assert_allclose(np.asarray(res), np.asarray(grad), rtol=0, atol=1e-14)
+        assert float(jnp.max(res)) < 1e-12
+    res, grad, _ = both(1.0)
+    assert float(res) == pytest.approx(float(grad), abs=1e-14)
