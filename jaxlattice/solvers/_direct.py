@@ -76,30 +76,41 @@ def _factorise(pat: Pattern, K, backend: str):
     return lu.solve
 
 
-def factor(structure: Structure, kb: np.ndarray, kf: float, backend: str = "auto"):
-    """The factorisation ``b -> K^{-1} b`` of the scaled stiffness K of ``structure`` for
-    constants ``kb`` (cached with the structure by value)."""
+def _cached_factor(structure: Structure, kb: np.ndarray, kf: float, backend: str):
+    """``(solve, K, stamp)``: the cached factorisation of the scaled stiffness for constants
+    ``kb`` (by value), the matrix it factorised and the assembly count when it was made
+    (the pattern reuses one matrix for every assembly: K holds these constants' values
+    only while no other assembly came after)."""
     pat = structure.pattern()
     cache = pat.cache["factors"]
     fkey = (backend, hash(kb.tobytes()), float(kf))
     if fkey in cache:
         cache.move_to_end(fkey)
         return cache[fkey]
-    solve = _factorise(pat, stiffness_to_factorise(pat, kb, kf), backend)
-    cache[fkey] = solve
+    K = stiffness_to_factorise(pat, kb, kf)
+    cache[fkey] = (_factorise(pat, K, backend), K, pat.cache["assembled"])
     while len(cache) > _FACTORS_KEPT:
         cache.popitem(last=False)
-    return solve
+    return cache[fkey]
+
+
+def factor(structure: Structure, kb: np.ndarray, kf: float, backend: str = "auto"):
+    """The factorisation ``b -> K^{-1} b`` of the scaled stiffness K of ``structure`` for
+    constants ``kb`` (cached with the structure by value)."""
+    return _cached_factor(structure, kb, kf, backend)[0]
 
 
 def residual(structure: Structure, kb: np.ndarray, kf: float, x: np.ndarray,
-             b: np.ndarray) -> float:
-    """``max |K x - b|`` with ``K = A^T diag(kb) A (+ kf on the floor dofs)`` applied bond
-    by bond through the incidence ``A`` (not the assembled matrix that was factorised)."""
-    pat = structure.pattern()
-    r = pat.At @ (kb * (pat.A @ x)) - b
-    if len(pat.floor) and kf:
-        r[pat.floor] += kf * x[pat.floor]
+             b: np.ndarray, K=None) -> float:
+    """``max |K x - b|``: with the assembled matrix ``K`` when given, else with ``K = A^T
+    diag(kb) A (+ kf on the floor dofs)`` applied bond by bond through the incidence."""
+    if K is not None:
+        r = K @ x - b
+    else:
+        pat = structure.pattern()
+        r = pat.At @ (kb * (pat.A @ x)) - b
+        if len(pat.floor) and kf:
+            r[pat.floor] += kf * x[pat.floor]
     return float(np.max(np.abs(r))) if r.size else 0.0
 
 
@@ -148,15 +159,18 @@ def _solve_one(structure: Structure, kbf, rhs, backend: str, with_residual: bool
     try:
         kb, kf = np.asarray(kbf[:-1], np.float64), float(kbf[-1])
         b = rhs.astype(np.float64)
-        x = np.asarray(factor(structure, kb, kf, backend)(b), rhs.dtype)
+        solve, K, stamp = _cached_factor(structure, kb, kf, backend)
+        x = np.asarray(solve(b), rhs.dtype)
     except ValueError:
         raise  # a bad backend name: the caller's error
     except Exception:  # SuperLU "exactly singular", CHOLMOD "not positive definite"
         return nan()
     if not with_residual:
         return x, np.nan
-    # of the solution returned (float32 or float64)
-    return x, residual(structure, kb, kf, x.astype(np.float64), b)
+    # of the solution returned (float32 or float64); the factorised matrix if it still
+    # holds these constants' values (one sparse product), else bond by bond
+    intact = stamp == structure.pattern().cache["assembled"]
+    return x, residual(structure, kb, kf, x.astype(np.float64), b, K if intact else None)
 
 
 def _host_solve(*args, structure, N: int, nbatch: int, backend: str, with_residual: bool):
