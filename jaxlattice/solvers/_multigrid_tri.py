@@ -49,9 +49,11 @@ dof that no free fine dof interpolates from is held. A frictionless floor with f
 is supported: the pin that removes the rigid horizontal motion is carried to each coarse
 level (a pin between two coarse floor sites pins the one to its right).
 
-The finest level applies ``K`` as a stencil (shifted slices, as the energy does); the coarse
-levels by gathers over their bond list, which compiles in half the time and is as fast on
-grids that small.
+Levels of at least ``stencil_sites`` sites (the finest always) apply ``K`` as a stencil: each
+site pulls the forces of its bonds from shifted slices of the padded field, one pass over
+the grid per component (no scattering of bond forces onto their ends); smaller levels by
+gathers over their bond list, which compiles faster and is as fast on grids that small
+(401 x 150: bond lists on the coarse levels make a CG solve 181 ms instead of 103 ms).
 
 Coarsening stops when a level has at most ``coarse_dofs`` degrees of freedom or fewer than 3
 rows or columns; the coarsest level is solved exactly (dense Cholesky of ``M K M + (I - M)``,
@@ -101,10 +103,10 @@ class Level:
     """One grid of the hierarchy: free-dof masks and inverse l1 diagonal (x and z, each
     ``grid``-shaped), the spring constants and the compliant floor's springs on the floor
     row ``(width,)`` (None without one). ``stencil``: the operator is applied as a stencil
-    (shifted slices; the finest level), ``kb`` holding the constants of every stencil block
-    (broadcastable to the block); otherwise by gathers over the bond list (the coarse levels:
-    half the compile time, as fast on grids this small), ``kb`` holding ``(constants (B,),)``
-    in block order."""
+    (shifted slices; the finest level and the large coarse ones), ``kb`` holding every
+    site's constant at each neighbour offset of :func:`_neighbours` (``grid``-shaped, 0
+    where there is no bond); otherwise by gathers over the bond list (small levels), ``kb``
+    holding ``(constants (B,),)`` in block order."""
 
     mask: tuple
     dinv: tuple
@@ -364,29 +366,67 @@ def _const(c, dtype):
     return c if isinstance(c, float) else jnp.asarray(c, dtype)
 
 
+@functools.lru_cache(maxsize=64)
+def _neighbours(grid: tuple) -> tuple:
+    """The eight grid offsets ``(dr, di)`` at which a site of the triangular lattice can
+    have a neighbour (row parity decides which: an even row's upper and lower neighbours
+    are at ``di = -1, 0``, an odd row's at ``0, +1``), each with the stencil block its bonds
+    come from, the end of that block the site is (0: ``ends_i``, 1: ``ends_j``) and the unit
+    vector (x, z) of the bond (a float, or ``(rows, 1)`` over the grid's rows where it
+    depends on the parity)."""
+    L, W = grid
+    out = []
+    for b, ((_, ea, eb), n) in enumerate(zip(triangular_blocks(W, L), _block_normals(grid),
+                                             strict=True)):
+        d = (eb[0][0] - ea[0][0], eb[1][0] - ea[1][0])
+        for end, (dr, di), rows in ((0, d, ea[0]), (1, (-d[0], -d[1]), eb[0])):
+            comps = []
+            for nc in n:
+                if isinstance(nc, float):
+                    comps.append(nc)
+                else:  # per bond row -> per grid row (rows without this neighbour: 0)
+                    full = np.zeros((L, 1))
+                    full[slice(*rows)] = nc
+                    comps.append(full)
+            out.append((int(dr), int(di), b, end, tuple(comps)))
+    return tuple(out)
+
+
+def _pull_constants(grid: tuple, kb: list, dtype) -> tuple:
+    """The spring constant of every site's bond at each offset of :func:`_neighbours`,
+    ``(rows, width)`` per offset (0 where the site has no such bond)."""
+    zero = jnp.zeros((), dtype)
+    blocks = triangular_blocks(grid[1], grid[0])
+    out = []
+    for _, _, b, end, _ in _neighbours(grid):
+        ends = blocks[b][1 + end]
+        shape = _shape(ends)
+        k = jnp.broadcast_to(jnp.asarray(kb[b], dtype), shape)
+        out.append(jax.lax.pad(k, zero, _pad_config(ends, grid)) if min(shape) > 0
+                   else jnp.zeros(grid, dtype))
+    return tuple(out)
+
+
 def _apply(level: Level, U: tuple) -> tuple:
-    """``M K M U`` on one level (``U``: the x and z grid arrays)."""
+    """``M K M U`` on one level (``U``: the x and z grid arrays). On stencil levels each site
+    pulls the forces of its (at most six) bonds from shifted slices of the padded field,
+    ``(K u)_s = sum_o k_so n_o (n_o . (u_s - u_{s+o}))``: one pass over the grid per
+    component, no scattering of bond forces onto their ends."""
     if not level.stencil:
         return _apply_bonds(level, U)
-    grid = level.grid
-    L, W = grid
+    L, W = level.grid
     dt = U[0].dtype
     U = [u * mk for u, mk in zip(U, level.mask, strict=True)]
-    acc = [jnp.zeros(grid, dt) for _ in U]
-    zero = jnp.zeros((), dt)
-    for (_, ea, eb), n, kb in zip(triangular_blocks(W, L), _block_normals(grid), level.kb,
-                                  strict=True):
-        if int(np.prod(_shape(ea))) == 0:
-            continue
-        sa, sb = tuple(slice(*t) for t in ea), tuple(slice(*t) for t in eb)
+    padded = [jnp.pad(u, 1) for u in U]
+    acc = [jnp.zeros(level.grid, dt) for _ in U]
+    for (dr, di, _, _, n), k in zip(_neighbours(level.grid), level.kb, strict=True):
         n = [_const(nc, dt) for nc in n]
-        e = sum(nc * (U[c][sa] - U[c][sb]) for c, nc in enumerate(n) if not _is_zero(nc))
-        ke = kb * e
-        pa, pb = _pad_config(ea, grid), _pad_config(eb, grid)
-        for c, nc in enumerate(n):
-            if not _is_zero(nc):
-                F = ke * nc
-                acc[c] = acc[c] + jax.lax.pad(F, zero, pa) - jax.lax.pad(F, zero, pb)
+        live = [c for c, nc in enumerate(n) if not _is_zero(nc)]
+        e = sum(n[c] * (U[c] - padded[c][1 + dr:1 + dr + L, 1 + di:1 + di + W])
+                for c in live)
+        ke = k * e
+        for c in live:
+            acc[c] = acc[c] + ke * n[c]
     if level.kf is not None:  # compliant floor: springs on both components of row 0
         acc = [a.at[0].add(level.kf * u[0]) for a, u in zip(acc, U, strict=True)]
     return tuple(a * mk for a, mk in zip(acc, level.mask, strict=True))
@@ -520,13 +560,29 @@ def check_supported(model) -> None:
                          "use precondition = 'factor' (lbfgs) or method = 'linear'")
 
 
+def _split_blocks(kflat: jax.Array, grid: tuple) -> list:
+    """Bond constants in block order ``(B,)`` -> one array per stencil block, shaped as the
+    block."""
+    L, W = grid
+    out, off = [], 0
+    for _, ea, _ in triangular_blocks(W, L):
+        shape = _shape(ea)
+        m = int(np.prod(shape))
+        out.append(kflat[off:off + m].reshape(shape))
+        off += m
+    return out
+
+
 def hierarchy(model, theta: dict, degree: tuple = _DEGREE, coarse_dofs: int = 600,
-              lower: float = _LOWER, max_coarsest: int = _MAX_COARSEST) -> Hierarchy:
+              lower: float = _LOWER, max_coarsest: int = _MAX_COARSEST,
+              stencil_sites: int = 2048) -> Hierarchy:
     """The multigrid hierarchy of the scaled linear stiffness of ``model`` (a triangular
     lattice) with spring constants ``theta`` (traceable: built inside the jitted solve);
     ``degree``: the smoother's (finest, coarser) Chebyshev degrees, or one for all;
     ``coarse_dofs``: coarsening stops at this many dofs; ``lower``: the lower end of the
-    smoother's interval; ``max_coarsest``: the most dofs the exact coarse solve accepts."""
+    smoother's interval; ``max_coarsest``: the most dofs the exact coarse solve accepts;
+    ``stencil_sites``: levels with at least this many sites are applied as stencils (see
+    the module docstring; the results agree to rounding)."""
     check_supported(model)
     dt = model.fext_base.dtype
     N, D = model.positions.shape
@@ -555,7 +611,8 @@ def hierarchy(model, theta: dict, degree: tuple = _DEGREE, coarse_dofs: int = 60
     levels, stencil = [], True
     while True:
         lev = Level(mask=mask, dinv=_l1_diagonal(grid, kb, kf, mask, dt, stencil),
-                    kb=tuple(kb), kf=kf, grid=grid, stencil=stencil)
+                    kb=_pull_constants(grid, kb, dt) if stencil else tuple(kb), kf=kf,
+                    grid=grid, stencil=stencil)
         size = int(np.prod(grid)) * D
         if size <= coarse_dofs or min(grid) < 3:
             break
@@ -564,7 +621,8 @@ def hierarchy(model, theta: dict, degree: tuple = _DEGREE, coarse_dofs: int = 60
         mask = _coarse_mask(mask, grid)
         src, dst, _ = _bond_map(grid)
         kflat = jnp.zeros(_bond_count(cgrid), dt).at[dst].add(0.25 * kflat[src])
-        kb, stencil = (kflat,), False
+        stencil = int(np.prod(cgrid)) >= stencil_sites
+        kb = _split_blocks(kflat, cgrid) if stencil else (kflat,)
         if kf is not None:
             kf = _restrict_raw(jnp.zeros(grid, dt).at[0].set(kf), grid)[0]
         grid = cgrid

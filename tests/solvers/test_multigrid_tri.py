@@ -272,3 +272,32 @@ def test_docstring_example_runs():
 
     result = doctest.testmod(mgt)
     assert result.failed == 0 and result.attempted > 0
+
+
+@pytest.mark.parametrize("boundary, per_bond", [(ROUGH, True), (WALLS, False),
+                                                (COMPLIANT, False), (PINNED, True)])
+def test_stencil_levels_equal_the_bond_list_levels(boundary, per_bond):
+    """Every level applied as a stencil (each site pulling its bonds' forces from shifted
+    slices; large levels) equals the same level applied by gathers over its bond list
+    (small levels), for every boundary and per-bond constants; so does the V-cycle."""
+    scene = _scene(29, 11, boundary)
+    model, lat = build_model(scene)
+    params = {"k_bond": 1.0 + 0.5 * np.sin(np.arange(lat.n_bonds))} if per_bond else None
+    theta = resolve_params(scene, params, model)
+    pull = mgt.hierarchy(model, theta, coarse_dofs=60, stencil_sites=0)
+    bonds = mgt.hierarchy(model, theta, coarse_dofs=60, stencil_sites=1 << 40)
+    assert len(pull.levels) == len(bonds.levels) >= 3
+    assert all(lev.stencil for lev in pull.levels)
+    assert not any(lev.stencil for lev in bonds.levels[1:])
+    rng = np.random.default_rng(3)
+    for a, b in zip(pull.levels, bonds.levels, strict=True):
+        U = tuple(jnp.asarray(rng.standard_normal(a.grid)) for _ in range(2))
+        for got, want in zip(mgt._apply(a, U), mgt._apply(b, U), strict=True):
+            np.testing.assert_allclose(np.asarray(got), np.asarray(want), rtol=0,
+                                       atol=1e-13 * float(jnp.abs(want).max()))
+        for got, want in zip(a.dinv, b.dinv, strict=True):
+            np.testing.assert_allclose(np.asarray(got), np.asarray(want), rtol=1e-14)
+    r = tuple(jnp.asarray(rng.standard_normal(pull.levels[0].grid)) for _ in range(2))
+    for got, want in zip(mgt.vcycle(pull, r), mgt.vcycle(bonds, r), strict=True):
+        np.testing.assert_allclose(np.asarray(got), np.asarray(want), rtol=0,
+                                   atol=1e-12 * float(jnp.abs(want).max()))
