@@ -455,21 +455,38 @@ def analyse(rows: list[dict]) -> None:
             r["floor_error"] = float(np.max(np.abs(np.asarray(r["reaction_z"]) - ref)))
 
 
+#: solvers a plain ``pip install`` has (no scikit-sparse); "auto" counts only where it ran
+#: with scikit-sparse's import blocked
+PLAIN_METHODS = ("superlu", "cg-mg", "cg-amg", "lbfgs-mg", "lbfgs-amg", "lbfgs",
+                 "lbfgs-factor-superlu")
+
+
 def verdicts(rows: list[dict]) -> list[dict]:
+    """Per target: the fastest converged solver of the plain install (``auto`` chooses on
+    first-call time, so it can pick a slower compiled solve), with ``auto``'s own number
+    beside it."""
     out = []
     for case, (limit, rss) in TARGETS.items():
-        plain = [r for r in rows if r.get("case") == case and r.get("plain") and "time" in r]
+        big = case.startswith("2D 4001")
+        key = "first_call" if big else "time"
+        plain = [r for r in rows if r.get("case") == case and key in r
+                 and r.get("status") == "converged" and not r.get("reference")
+                 and (r.get("plain") or r["method"] in PLAIN_METHODS)
+                 and not (r.get("floor_error") or 0.0) >= 1e-6]  # NaN: no reference
         if not plain:
             continue
-        r = plain[0]
-        t = r["first_call"] if case.startswith("2D 4001") else r["time"]
+        r = min(plain, key=lambda r: r[key])
+        auto = [a for a in plain if a["method"] == "auto"]
+        t = r[key]
         ok = t <= limit and (rss is None or r["peak_rss_mb"] <= rss * 1024)
         err = r.get("floor_error")
         out.append({"case": case, "what": "end to end (build + compile + solve)"
-                    if case.startswith("2D 4001") else "solve (compiled)",
+                    if big else "solve (compiled)",
                     "target": f"<= {limit:g} s" + (f", RSS <= {rss:g} GB" if rss else ""),
-                    "measured": f"{t:.3g} s, RSS {r['peak_rss_mb'] / 1024:.2f} GB"
-                    + (f", error {err:.1e}" if err is not None else ""),
+                    "measured": f"{label(r)}: {t:.3g} s, RSS {r['peak_rss_mb'] / 1024:.2f} GB"
+                    + (f", error {err:.1e}" if err is not None else "")
+                    + (f" (auto: {label(auto[0])}, {auto[0][key]:.3g} s)"
+                       if auto and auto[0] is not r else ""),
                     "solver": r.get("solver_repr", ""), "met": "met" if ok else "not met"})
     return out
 
