@@ -134,7 +134,7 @@ def test_throw_false_returns_nan_instead_of_raising():
 
 
 def test_many_lattices_in_one_process_leave_the_first_intact():
-    """66 distinct lattices in one process (more than every cache holds: the model cache
+    """200 other lattices in one process (more than every cache holds: the model cache
     (64), the compiled-solve cache (16), the host solve's patterns and factorisations; the
     old integer handles were evicted after 64): the first lattice still solves,
     differentiates and vmaps to the same numbers, eagerly and through the executables
@@ -150,8 +150,11 @@ def test_many_lattices_in_one_process_leave_the_first_intact():
     ks = jnp.array([0.5, 1.0, 2.0])
     ref = (np.asarray(jl.solve(first).floor_reaction_z), float(grad_fn(1.0)),
            np.asarray(vmap_fn(ks)))
-    for i in range(66):
-        sc = jl.load_scene({"lattice": {"width": 5 + i % 33, "layers": 3 + i // 33}})
+    for i in range(201):
+        w, layers = 5 + i % 40, 3 + i // 40
+        if (w, layers) == (9, 4):  # the first lattice itself: 200 others
+            continue
+        sc = jl.load_scene({"lattice": {"width": w, "layers": layers}})
         if i < 17:
             assert abs(float(jl.solve(sc).floor_reaction_z.sum()) - 1.0) < 1e-12
         else:  # every model is built (the model cache); every third also host-solved
@@ -161,7 +164,7 @@ def test_many_lattices_in_one_process_leave_the_first_intact():
                 b = external_force(model, theta)[model.free_dof]
                 x = direct_solve(model, theta, b)  # eager: the primitive's host implementation
                 assert bool(jnp.all(jnp.isfinite(x)))
-        if i % 33 == 32:  # the first lattice, now and then, eagerly
+        if i % 40 == 39:  # the first lattice, now and then, eagerly
             np.testing.assert_array_equal(np.asarray(jl.solve(first).floor_reaction_z), ref[0])
     jl.solvers.clear_caches()
     np.testing.assert_allclose(np.asarray(jl.solve(first).floor_reaction_z), ref[0],
