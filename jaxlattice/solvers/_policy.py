@@ -33,9 +33,10 @@ multigrid V-cycle as H0: triangular 201x75 3.96 / 3.05 / 4.96 s first call, 0.68
 0.081 s warm (769 / 3 / 14 iterations); random 201x75 (measured apart, load 0.9) 6.8 / 2.8 /
 5.3 (AMG) s first call, 3.6 / 0.063 / 1.07 s warm.
 
-The V-cycle has since become faster (stencil coarse levels, fields materialised before their readers; the targets
-section of the same file, load 0.8 - 2.2): multigrid CG triangular 401x150 0.135 s warm,
-5.98 s first call; 1001x400 0.57 - 0.68 / 9.3 s. The first calls cross where they did.
+The V-cycle has since become faster (stencil coarse levels, fields materialised before
+their readers; the targets section of the same file, load 0.8 - 2.2): multigrid CG
+triangular 401x150 0.135 s warm, 5.98 s first call; 1001x400 0.57 - 0.68 / 9.3 s. The first
+calls cross where they did.
 
 Hence :data:`DIRECT_MAX`: on 2D lattices the direct solve up to ~1 M unknowns with CHOLMOD
 (first calls equal at 0.8 M) and 350 k with SuperLU (first calls cross between 120 k and
