@@ -76,7 +76,8 @@ class Level:
     finest level), ``kb`` holding the constant of every stencil block (broadcastable to the
     block); otherwise by gathers over the bond list (the coarse levels: a fraction of the
     compile time, as fast on grids this small), ``kb`` holding ``(constants (B,),)`` in
-    block order."""
+    block order. (The triangular module's levels use this class with their own ``kb``,
+    see :mod:`jaxlattice.solvers._multigrid_tri`.)"""
 
     mask: tuple
     dinv: tuple

@@ -74,7 +74,6 @@ Example:
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 
 import jax
@@ -97,34 +96,12 @@ _DEGREE = (1, 2)
 _H = np.sqrt(3.0) / 2.0
 
 
-@jax.tree_util.register_dataclass
-@dataclasses.dataclass(frozen=True)
-class Level:
-    """One grid of the hierarchy: free-dof masks and inverse l1 diagonal (x and z, each
-    ``grid``-shaped), the spring constants and the compliant floor's springs on the floor
-    row ``(width,)`` (None without one). ``stencil``: the operator is applied as a stencil
-    (shifted slices; the finest level and the large coarse ones), ``kb`` holding every
-    site's constant at each neighbour offset of :func:`_neighbours` (``grid``-shaped, 0
-    where there is no bond); otherwise by gathers over the bond list (small levels), ``kb``
-    holding ``(constants (B,),)`` in block order."""
-
-    mask: tuple
-    dinv: tuple
-    kb: tuple
-    kf: jax.Array | None
-    grid: tuple = dataclasses.field(metadata=dict(static=True), default=())
-    stencil: bool = dataclasses.field(metadata=dict(static=True), default=True)
-
-
-@jax.tree_util.register_dataclass
-@dataclasses.dataclass(frozen=True)
-class Hierarchy:
-    """Levels (finest first) and the Cholesky factor of the coarsest level's matrix."""
-
-    levels: tuple
-    chol: jax.Array
-    degree: tuple = dataclasses.field(metadata=dict(static=True), default=(1, 2))
-    lower: float = dataclasses.field(metadata=dict(static=True), default=_LOWER)
+# The hierarchy's pytrees are the cubic module's. On this lattice a stencil level's ``kb``
+# holds every site's constant at each neighbour offset of :func:`_neighbours`
+# (``grid``-shaped, 0 where there is no bond); a bond-list level's ``(constants (B,),)``
+# in block order; ``kf`` the compliant floor's springs on the floor row ``(width,)``.
+Level = _mg.Level
+Hierarchy = _mg.Hierarchy
 
 
 # -- static structure (numpy, per grid) ------------------------------------------------------
