@@ -39,7 +39,6 @@ import resource
 import statistics
 import subprocess
 import sys
-import tempfile
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
@@ -194,72 +193,17 @@ def worker_pyamg(cfg: dict) -> dict:
 def worker_lammps(cfg: dict) -> dict:
     """LAMMPS ``minimize`` (``min_style cg``) on the full harmonic springs, floor held, the
     point load as an ``addforce`` fix (experiments/speed_accuracy.py's set-up)."""
-    import numpy as np
-    from speed_accuracy import _lammps_module
+    from speed_accuracy import _lammps_module, lammps_minimizer
 
     import jaxlattice as jl
 
-    lammps = _lammps_module()
-    scene = jl.load_scene(scene_dict(cfg))
-    lat = jl.build_model(scene)[1]
-    pos = np.asarray(lat.positions)
-    N, D = pos.shape
-    bonds = np.asarray(lat.bonds)
-    length = np.linalg.norm(pos[bonds[:, 0]] - pos[bonds[:, 1]], axis=1)
-    _, btype = np.unique(np.round(length, 9), return_inverse=True)
-    r0s = np.array([length[btype == t].mean() for t in range(btype.max() + 1)])
-    floor = np.flatnonzero(np.asarray(lat.row) == 0)
-    load = int(lat.load_index)
-    F = FULL_LOAD
-    tmp = tempfile.mkdtemp(prefix="lmp_")
-    data = os.path.join(tmp, "lattice.data")
-    lo, hi = pos.min(0) - 5.0, pos.max(0) + 5.0
-    with open(data, "w") as fh:
-        fh.write(f"jaxlattice\n\n{N} atoms\n{len(bonds)} bonds\n1 atom types\n"
-                 f"{len(r0s)} bond types\n\n{lo[0]} {hi[0]} xlo xhi\n{lo[1]} {hi[1]} ylo yhi\n"
-                 f"-0.5 0.5 zlo zhi\n\nMasses\n\n1 1.0\n\nAtoms # bond\n\n")
-        p3 = np.zeros((N, 3))
-        p3[:, :D] = pos
-        np.savetxt(fh, np.column_stack([np.arange(1, N + 1), np.ones(N), np.ones(N), p3]),
-                   fmt="%d %d %d %.17g %.17g %.17g")
-        fh.write("\nBonds\n\n")
-        np.savetxt(fh, np.column_stack([np.arange(1, len(bonds) + 1), btype + 1, bonds + 1]),
-                   fmt="%d")
-    setup = (["units lj", "dimension 2", "boundary f f p", "atom_style bond",
-              "atom_modify map array sort 0 0", f"read_data {data}", "pair_style zero 1.0",
-              "pair_coeff * *", "bond_style harmonic"]
-             + [f"bond_coeff {t + 1} 0.5 {r0:.17g}" for t, r0 in enumerate(r0s)]
-             + ["special_bonds lj/coul 1 1 1", "neighbor 0.3 bin", "comm_modify cutoff 3.0",
-                "group floor id " + " ".join(str(i + 1) for i in floor),
-                f"group top id {load + 1}", "fix hold floor setforce 0.0 0.0 0.0",
-                f"fix load top addforce 0.0 {-F!r} 0.0", "fix_modify load energy yes",
-                "thermo_style custom step pe fnorm fmax", "min_style cg",
-                "fix e2d all enforce2d"])
-
-    def once():
-        lmp = lammps(cmdargs=["-log", "none", "-screen", "none", "-nocite"])
-        t = time.perf_counter()
-        for c in setup:
-            lmp.command(c)
-        t_setup = time.perf_counter() - t
-        t = time.perf_counter()
-        lmp.command(f"minimize 0.0 {cfg['tol'] * F:.6g} 10000000 100000000")
-        t_min = time.perf_counter() - t
-        it = int(lmp.extract_global("ntimestep"))
-        lmp.command("unfix hold")
-        lmp.command("unfix load")
-        lmp.command("run 0")
-        f = np.array(lmp.numpy.extract_atom("f")[:N])
-        ids = np.array(lmp.numpy.extract_atom("id")[:N])
-        lmp.close()
-        ff = np.zeros((N, 3))
-        ff[ids - 1] = f
-        return t_setup, t_min, it, -ff[floor, D - 1] / F
-
-    runs = [once() for _ in range(cfg.get("repeat", 1))]
+    lat = jl.build_model(jl.load_scene(scene_dict(cfg)))[1]
+    once = lammps_minimizer(_lammps_module(), lat, FULL_LOAD)
+    runs = [once(cfg["tol"]) for _ in range(cfg.get("repeat", 1))]
     return {"time": statistics.median(r[1] for r in runs), "setup": runs[-1][0],
-            "iterations": runs[-1][2], "status": "converged", "n_dof": int(len(pos) * D),
-            "reaction_z": runs[-1][3].tolist(), "peak_rss_mb": _bench.peak_rss_mb()}
+            "iterations": runs[-1][3], "status": "converged",
+            "n_dof": int(lat.positions.shape[0] * lat.positions.shape[1]),
+            "reaction_z": runs[-1][4].tolist(), "peak_rss_mb": _bench.peak_rss_mb()}
 
 
 FIRST_CALL = """

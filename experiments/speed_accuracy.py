@@ -572,21 +572,13 @@ def _lammps_module():
     return lammps
 
 
-def worker_lammps(size, lattice, ref_path, repeat, long_run, cap, group):
-    """LAMMPS ``minimize`` (min_style cg) on full harmonic springs at load FULL_LOAD."""
-    try:
-        lammps = _lammps_module()
-        lammps(cmdargs=["-log", "none", "-screen", "none", "-nocite"]).close()
-    except (ImportError, OSError) as err:
-        _emit({"solver": group["solver"], "status": f"skipped: lammps unavailable ({err})"})
-        return
+def lammps_minimizer(lammps, lat, F: float, title: str = ""):
+    """LAMMPS set-up of the lattice ``lat``'s full harmonic springs (bond types by length
+    class, the floor held, the point load ``F`` as an ``addforce`` fix, ``min_style cg``):
+    returns ``once(tol) -> (setup s, minimize s, fmax / F, iterations, R_z / F)``, each call
+    a fresh LAMMPS instance minimising to ``fnorm <= tol * F``."""
     import numpy as np
 
-    import jaxlattice as jl
-
-    prof = Profile(ref_path)
-    scene = jl.load_scene(scene_dict(lattice, full=True))
-    model, lat = jl.build_model(scene)
     pos = np.asarray(lat.positions)
     N, D = pos.shape
     bonds = np.asarray(lat.bonds)
@@ -598,12 +590,11 @@ def worker_lammps(size, lattice, ref_path, repeat, long_run, cap, group):
     assert np.max(np.abs(length - r0s[btype])) < 1e-12
     floor = np.flatnonzero(np.asarray(lat.row) == 0)
     load = int(lat.load_index)
-    F = FULL_LOAD
     tmp = tempfile.mkdtemp(prefix="lmp_")
     data = os.path.join(tmp, "lattice.data")
     lo, hi = pos.min(0) - 5.0, pos.max(0) + 5.0
     with open(data, "w") as fh:
-        fh.write(f"jaxlattice {size}\n\n{N} atoms\n{len(bonds)} bonds\n1 atom types\n"
+        fh.write(f"jaxlattice {title}\n\n{N} atoms\n{len(bonds)} bonds\n1 atom types\n"
                  f"{len(r0s)} bond types\n\n{lo[0]} {hi[0]} xlo xhi\n{lo[1]} {hi[1]} ylo yhi\n")
         fh.write(f"{lo[2]} {hi[2]} zlo zhi\n" if D == 3 else "-0.5 0.5 zlo zhi\n")
         fh.write("\nMasses\n\n1 1.0\n\nAtoms # bond\n\n")
@@ -648,6 +639,27 @@ def worker_lammps(size, lattice, ref_path, repeat, long_run, cap, group):
         ff[ids - 1] = f
         R = -ff[floor, D - 1] / F
         return t_setup, t_min, fmax, it, R
+
+    return once
+
+
+def worker_lammps(size, lattice, ref_path, repeat, long_run, cap, group):
+    """LAMMPS ``minimize`` (min_style cg) on full harmonic springs at load FULL_LOAD."""
+    try:
+        lammps = _lammps_module()
+        lammps(cmdargs=["-log", "none", "-screen", "none", "-nocite"]).close()
+    except (ImportError, OSError) as err:
+        _emit({"solver": group["solver"], "status": f"skipped: lammps unavailable ({err})"})
+        return
+    import numpy as np
+
+    import jaxlattice as jl
+
+    prof = Profile(ref_path)
+    scene = jl.load_scene(scene_dict(lattice, full=True))
+    lat = jl.build_model(scene)[1]
+    D = np.asarray(lat.positions).shape[1]
+    once = lammps_minimizer(lammps, lat, FULL_LOAD, str(size))
 
     tols = list(group["tols"])
     done, last, t_start = [], 0.0, time.perf_counter()
