@@ -27,28 +27,44 @@ def floppy_particles(lattice: lat.Lattice, fixed: np.ndarray, compliant: bool) -
     alive = np.ones(N, bool)
     bonds = lattice.bonds
     n = lattice.bond_vectors()
-    n = n / np.linalg.norm(n, axis=1, keepdims=True)
-    nn = n[:, :, None] * n[:, None, :]
+    n = n / np.sqrt(np.einsum("bd,bd->b", n, n))[:, None]
+    free = ~fixed
     while True:
         ok = alive[bonds[:, 0]] & alive[bonds[:, 1]]
-        b = bonds[ok]
+        every = bool(ok.all())
+        b = bonds if every else bonds[ok]
         g = coo_matrix((np.ones(len(b)), (b[:, 0], b[:, 1])), shape=(N, N))
         _, comp = connected_components(g, directed=False)
         held = np.zeros(comp.max() + 1, bool)
         held[comp[anchored & alive]] = True
         drop = alive & ~held[comp]
         # local rigidity: the bond stiffness on the free dofs of each particle is regular
-        A = np.zeros((N, D, D))
-        np.add.at(A, b[:, 0], nn[ok])
-        np.add.at(A, b[:, 1], nn[ok])
-        if compliant:
-            A[lattice.row == 0] += np.eye(D)
-        free = (~fixed).astype(float)
-        A = A * free[:, :, None] * free[:, None, :] + np.eye(D) * (1 - free)[:, None, :]
-        drop |= alive & (np.linalg.eigvalsh(A)[:, 0] < 1e-9)
+        drop |= alive & (_local_min_eigenvalue(b, n if every else n[ok], N, free, compliant,
+                                               lattice.row) < 1e-9)
         if not drop.any():
             return ~alive
         alive &= ~drop
+
+
+def _local_min_eigenvalue(b, n, N, free, compliant, row):
+    """Smallest eigenvalue ``(N,)`` of each particle's own bond stiffness
+    ``sum_bonds n n^T`` (plus the identity on the floor row of a compliant floor) restricted
+    to its free dofs (held dofs: 1 on the diagonal)."""
+    D = n.shape[1]
+    A = np.empty((N, D, D))
+    for c in range(D):
+        for d in range(c, D):
+            w = n[:, c] * n[:, d]
+            A[:, c, d] = A[:, d, c] = (np.bincount(b[:, 0], w, N)
+                                       + np.bincount(b[:, 1], w, N))
+    if compliant:
+        A[row == 0] += np.eye(D)
+    f = free.astype(float)
+    A = A * f[:, :, None] * f[:, None, :] + np.eye(D) * (1 - f)[:, None, :]
+    if D == 2:  # closed form: (a + c) / 2 - sqrt(((a - c) / 2)^2 + b^2)
+        a, c, off = A[:, 0, 0], A[:, 1, 1], A[:, 0, 1]
+        return 0.5 * (a + c) - np.hypot(0.5 * (a - c), off)
+    return np.linalg.eigvalsh(A)[:, 0]
 
 
 def mechanism_particles(lattice: lat.Lattice, fixed: np.ndarray, compliant: bool,

@@ -63,6 +63,11 @@ __all__ = ["Hierarchy", "Level", "hierarchy", "vcycle", "preconditioner", "suppo
 _LOWER = 1.0 / 30.0
 #: most degrees of freedom of the coarsest level (solved by a dense Cholesky factorisation)
 _MAX_COARSEST = 4000
+#: default of ``coarse_dofs``: coarsening stops at a level of at most this many dofs. Small:
+#: the coarsest dense solve is then cheap, and the levels above it are cheaper than a
+#: dense factorisation of more dofs (measured: a 401 x 150 triangular CG solve 86 -> 63 ms,
+#: 3D 41 x 41 x 20 154 -> 109 ms, at ~1 s more compile than with 600)
+COARSE_DOFS = 100
 #: degrees of the Chebyshev smoother (finest level, coarser levels)
 _DEGREE = (1, 2)
 
@@ -262,7 +267,7 @@ def _restrict(fine_vec: tuple, fine: Level, coarse: Level) -> tuple:
     return tuple(a * mk for a, mk in zip(r, coarse.mask, strict=True))
 
 
-def coarsest_grid(grid: tuple, coarse_dofs: int = 600, dim: int = 3) -> tuple:
+def coarsest_grid(grid: tuple, coarse_dofs: int = COARSE_DOFS, dim: int = 3) -> tuple:
     """The site grid the coarsening of ``grid`` stops at (see module docstring)."""
     grid = tuple(grid)
     while int(np.prod(grid)) * dim > coarse_dofs and min(grid) >= 3:
@@ -270,7 +275,7 @@ def coarsest_grid(grid: tuple, coarse_dofs: int = 600, dim: int = 3) -> tuple:
     return grid
 
 
-def supports(scene, coarse_dofs: int = 600, max_coarsest: int = _MAX_COARSEST) -> bool:
+def supports(scene, coarse_dofs: int = COARSE_DOFS, max_coarsest: int = _MAX_COARSEST) -> bool:
     """Whether the multigrid preconditioner applies to ``scene`` (a simple cubic lattice
     that coarsens to at most ``max_coarsest`` dofs, not a frictionless floor with free
     walls)."""
@@ -289,7 +294,7 @@ def check_supported(model) -> None:
                          "'factor' (lbfgs) or method = 'linear'")
 
 
-def hierarchy(model, theta: dict, degree: tuple = _DEGREE, coarse_dofs: int = 600,
+def hierarchy(model, theta: dict, degree: tuple = _DEGREE, coarse_dofs: int = COARSE_DOFS,
               lower: float = _LOWER, max_coarsest: int = _MAX_COARSEST) -> Hierarchy:
     """The multigrid hierarchy of the scaled linear stiffness of ``model`` (a simple cubic
     lattice) with spring constants ``theta`` (traceable: built inside the jitted solve);
@@ -452,7 +457,7 @@ def apply_vcycle(model, h, ops: tuple | None = None):
     return apply
 
 
-def preconditioner(model, theta: dict, degree: tuple = _DEGREE, coarse_dofs: int = 600,
+def preconditioner(model, theta: dict, degree: tuple = _DEGREE, coarse_dofs: int = COARSE_DOFS,
                    lower: float = _LOWER, max_coarsest: int = _MAX_COARSEST):
     """``r -> M r`` on the free dofs ``(n,)``: one V-cycle of :func:`hierarchy` (built once,
     here; ``theta`` is not differentiated through). Options as for :func:`hierarchy`."""

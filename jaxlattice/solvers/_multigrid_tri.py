@@ -69,7 +69,7 @@ Example:
   >>> import jaxlattice as jl
   >>> scene = jl.load_scene({"lattice": {"kind": "triangular", "width": 129, "layers": 48}})
   >>> supports(scene), coarsest_grid((48, 129))
-  (True, (7, 17))
+  (True, (4, 9))
 """
 
 from __future__ import annotations
@@ -140,61 +140,55 @@ def _block_normals(grid: tuple) -> tuple:
     return tuple(out)
 
 
-def _bond_ends(grid: tuple, fine_units: bool) -> tuple[np.ndarray, np.ndarray]:
-    """Ends ``(B, 2)`` of every bond of the ``(layers, width)`` lattice as (row, 2x), in
-    block order; ``fine_units``: coordinates of the lattice as a coarse level (row 2m,
-    2x = 4j + 2 (m mod 2)) of the grid twice as fine."""
+def _bond_ends(grid: tuple, fine_units: bool) -> tuple:
+    """Ends of every bond of the ``(layers, width)`` lattice as (row, 2x), in block order:
+    ``(ra, xa, rb, xb)``, each ``(B,)`` int32; ``fine_units``: coordinates of the lattice as a
+    coarse level (row 2m, 2x = 4j + 2 (m mod 2)) of the grid twice as fine."""
     L, W = grid
-    ends = [[], []]
+    ends = [[], [], [], []]
     for _, ea, eb in triangular_blocks(W, L):
         for k, e in enumerate((ea, eb)):
-            r, i = np.meshgrid(np.arange(*e[0]), np.arange(*e[1]), indexing="ij")
-            r, i = r.ravel(), i.ravel()
-            x2 = 2 * i + r % 2
+            r = np.arange(*e[0], dtype=np.int32)[:, None]
+            x2 = 2 * np.arange(*e[1], dtype=np.int32)[None, :] + (r & 1)
+            r, x2 = np.broadcast_arrays(r, x2)
             if fine_units:
                 r, x2 = 2 * r, 2 * x2
-            ends[k].append(np.stack([r, x2], axis=1))
-    return (np.concatenate(ends[0]).reshape(-1, 2).astype(np.int64),
-            np.concatenate(ends[1]).reshape(-1, 2).astype(np.int64))
+            ends[2 * k].append(r.ravel())
+            ends[2 * k + 1].append(x2.ravel())
+    return tuple(np.concatenate(e) for e in ends)
 
 
-def _is_coarse(s: np.ndarray) -> np.ndarray:
-    """Whether fine sites ``(.., 2)`` (row, 2x) are sites of the coarse lattice."""
-    r, x2 = s[..., 0], s[..., 1]
-    return (r % 2 == 0) & (x2 % 4 == 2 * ((r // 2) % 2))
+def _is_coarse(r: np.ndarray, x2: np.ndarray) -> np.ndarray:
+    """Whether fine sites (row ``r``, ``2x``) are sites of the coarse lattice. (Integer
+    arithmetic by bits throughout this section: ``& 1`` for ``% 2``, ``>> 1`` for ``// 2``,
+    the same on negative values; these maps are built for lattices of millions of sites.)"""
+    return ((r & 1) == 0) & ((x2 & 3) == ((r >> 1) & 1) * 2)
 
 
-def _parent_edge(s: np.ndarray, Lc: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The two coarse ends ``(n, 2)`` (row, 2x) of which the (non-coarse) fine sites ``s``
-    are the midpoint, and whether that exists (False: the top-left corner)."""
-    r, x2 = s[:, 0], s[:, 1]
-    a, b = s.copy(), s.copy()
-    ok = np.ones(len(s), bool)
-    even = r % 2 == 0
+def _parent_edge(r: np.ndarray, x2: np.ndarray, Lc: int) -> tuple:
+    """The two coarse ends (row, 2x) of which the (non-coarse) fine sites ``(r, x2)`` are the
+    midpoint, ``(ar, ax, br, bx)``, and whether that exists (False: the top-left corner)."""
+    even = (r & 1) == 0
     # even rows: the midpoint of a coarse horizontal bond, but the first site of a coarse
     # row that starts at x = 1 sits between the rows above and below
-    notch = even & (x2 == 0) & ((r // 2) % 2 == 1)
-    a[even, 1] -= 2
-    b[even, 1] += 2
-    a[notch] = np.stack([r[notch] - 2, 0 * r[notch]], axis=1)
-    b[notch] = np.stack([r[notch] + 2, 0 * r[notch]], axis=1)
-    ok[notch] = r[notch] + 2 <= 2 * (Lc - 1)
+    notch = even & (x2 == 0) & ((r >> 1) & 1 == 1)
     # odd rows: the midpoint of the oblique coarse bond through it
-    odd = ~even
-    i = (x2[odd] - 1) // 2
-    p = ((r[odd] - 1) // 2) % 2
-    xb = np.where(i % 2 == p, i, i + 1)
+    i = (x2 - 1) >> 1
+    p = ((r - 1) >> 1) & 1
+    xb = np.where((i & 1) == p, i, i + 1)
     xa = np.where(xb == i, i + 1, i)
-    a[odd] = np.stack([r[odd] - 1, 2 * xb], axis=1)
-    b[odd] = np.stack([r[odd] + 1, 2 * xa], axis=1)
-    return a, b, ok
+    ar = np.where(even, np.where(notch, r - 2, r), r - 1)
+    br = np.where(even, np.where(notch, r + 2, r), r + 1)
+    ax = np.where(even, np.where(notch, 0, x2 - 2), 2 * xb)
+    bx = np.where(even, np.where(notch, 0, x2 + 2), 2 * xa)
+    ok = ~notch | (r + 2 <= 2 * (Lc - 1))
+    return ar, ax, br, bx, ok
 
 
-def _coarse_index(s: np.ndarray, Wc: int) -> np.ndarray:
+def _coarse_index(r: np.ndarray, x2: np.ndarray, Wc: int) -> np.ndarray:
     """Flat coarse-grid index of coarse sites given in fine (row, 2x)."""
-    m = s[:, 0] // 2
-    j = (s[:, 1] // 2 - m % 2) // 2
-    return m * Wc + j
+    m = r >> 1
+    return m * Wc + (((x2 >> 1) - (m & 1)) >> 1)
 
 
 @functools.lru_cache(maxsize=64)
@@ -203,17 +197,14 @@ def _prolong_map(grid: tuple) -> tuple[np.ndarray, np.ndarray]:
     ``(c[ia[s]] + c[ib[s]]) / 2``, coarse flat indices ``ia, ib`` (equal at coarse sites)."""
     L, W = grid
     Lc, Wc = _coarse(grid)
-    r, i = np.divmod(np.arange(L * W), W)
-    s = np.stack([r, 2 * i + r % 2], axis=1).astype(np.int64)
-    on = _is_coarse(s)
-    ia = np.zeros(L * W, np.int64)
-    ib = np.zeros(L * W, np.int64)
-    ia[on] = ib[on] = _coarse_index(s[on], Wc)
-    a, b, ok = _parent_edge(s[~on], Lc)
-    right = s[~on].copy()  # the corner: its right neighbour (x = 1), a coarse site
-    right[:, 1] += 2
-    ia[~on] = np.where(ok, _coarse_index(a, Wc), _coarse_index(right, Wc))
-    ib[~on] = np.where(ok, _coarse_index(b, Wc), _coarse_index(right, Wc))
+    r, i = np.divmod(np.arange(L * W, dtype=np.int32), W)
+    x2 = 2 * i + (r & 1)
+    on = _is_coarse(r, x2)
+    ar, ax, br, bx, ok = _parent_edge(r, x2, Lc)
+    # the corner: its right neighbour (x = 1), a coarse site
+    ia = np.where(on, _coarse_index(r, x2, Wc),
+                  np.where(ok, _coarse_index(ar, ax, Wc), _coarse_index(r, x2 + 2, Wc)))
+    ib = np.where(on, ia, np.where(ok, _coarse_index(br, bx, Wc), ia))
     assert ia.max() < Lc * Wc and ib.max() < Lc * Wc and min(ia.min(), ib.min()) >= 0
     # int32: half the size of the constants the compiled V-cycle embeds
     return ia.astype(np.int32), ib.astype(np.int32)
@@ -231,17 +222,32 @@ def _site_map(grid: tuple) -> np.ndarray:
     return (r * W + i).astype(np.int32)
 
 
-def _edge_keys(a: np.ndarray, b: np.ndarray, n_rows: int, n_x: int) -> np.ndarray:
-    """One integer per bond from its ends (row, 2x): (direction, lower end); -1 where an end
-    lies outside rows ``[-4, n_rows - 4)``, 2x ``[-8, n_x - 8)``."""
-    swap = (a[:, 0] > b[:, 0]) | ((a[:, 0] == b[:, 0]) & (a[:, 1] > b[:, 1]))
-    lo = np.where(swap[:, None], b, a)
-    hi = np.where(swap[:, None], a, b)
-    d = hi - lo
-    cls = np.where(d[:, 0] == 0, 0, np.where(d[:, 1] > 0, 1, 2))
-    r, x = lo[:, 0] + 4, lo[:, 1] + 8
-    inside = (r >= 0) & (r < n_rows) & (x >= 0) & (x < n_x)
-    return np.where(inside, (cls * n_rows + r) * n_x + x, -1)
+class _EdgeTable:
+    """The coarse bonds (in fine units) by their key (direction, lower end): a dense table
+    over the coarse lattice's extent with a margin, so that a look-up is one gather."""
+
+    def __init__(self, cgrid: tuple):
+        self.n_rows, self.n_x = 2 * cgrid[0] + 12, 4 * cgrid[1] + 24
+        key = self.keys(*_bond_ends(cgrid, fine_units=True))
+        assert (key >= 0).all()
+        self.table = np.full(3 * self.n_rows * self.n_x, -1, np.int32)
+        self.table[key] = np.arange(len(key), dtype=np.int32)
+
+    def keys(self, ar, ax, br, bx) -> np.ndarray:
+        """One integer per bond from its ends (row, 2x): (direction, lower end); -1 where the
+        lower end lies outside rows ``[-4, n_rows - 4)``, 2x ``[-8, n_x - 8)``."""
+        swap = (ar > br) | ((ar == br) & (ax > bx))
+        lr, lx = np.where(swap, br, ar), np.where(swap, bx, ax)
+        dr, dx = np.where(swap, ar - br, br - ar), np.where(swap, ax - bx, bx - ax)
+        cls = np.where(dr == 0, 0, np.where(dx > 0, 1, 2))
+        r, x = lr + 4, lx + 8
+        inside = (r >= 0) & (r < self.n_rows) & (x >= 0) & (x < self.n_x)
+        return np.where(inside, (cls * self.n_rows + r) * self.n_x + x, -1)
+
+    def lookup(self, ar, ax, br, bx) -> np.ndarray:
+        """The coarse bond with these ends, or -1."""
+        k = self.keys(ar, ax, br, bx)
+        return np.where(k >= 0, self.table[np.maximum(k, 0)], -1)
 
 
 @functools.lru_cache(maxsize=64)
@@ -249,47 +255,35 @@ def _bond_map(grid: tuple) -> tuple[np.ndarray, np.ndarray, int]:
     """The coarse bond of each fine bond (the Galerkin product of the linear interpolation:
     ``k_coarse = sum k_fine / 4`` over ``fine -> coarse``): ``(fine, coarse)`` indices of the
     pairs and the number of dropped fine bonds (top-left corner)."""
-    L, W = grid
-    Lc, Wc = _coarse(grid)
-    fa, fb = _bond_ends(grid, fine_units=False)
-    ca, cb = _bond_ends((Lc, Wc), fine_units=True)
-    n_rows, n_x = 2 * Lc + 12, 4 * Wc + 24
-    ckey = _edge_keys(ca, cb, n_rows, n_x)
-    order = np.argsort(ckey)
-    ckey_sorted = ckey[order]
-
-    def lookup(a, b):
-        k = _edge_keys(a, b, n_rows, n_x)
-        pos = np.clip(np.searchsorted(ckey_sorted, k), 0, len(ckey_sorted) - 1)
-        hit = (ckey_sorted[pos] == k) & (k >= 0)
-        return np.where(hit, order[pos], -1)
-
-    step = fb - fa
-    a_on, b_on = _is_coarse(fa), _is_coarse(fb)
-    target = np.full(len(fa), -1, np.int64)
+    Lc, _ = _coarse(grid)
+    table = _EdgeTable(_coarse(grid))
+    ar, ax, br, bx = _bond_ends(grid, fine_units=False)
+    sr, sx = br - ar, bx - ax
+    a_on, b_on = _is_coarse(ar, ax), _is_coarse(br, bx)
     # a half of a coarse bond: from its coarse end, twice as long
-    t = lookup(fa, fa + 2 * step)
-    target = np.where(a_on, t, target)
-    t = lookup(fb - 2 * step, fb)
-    target = np.where(~a_on & b_on, t, target)
+    target = np.where(a_on, table.lookup(ar, ax, ar + 2 * sr, ax + 2 * sx),
+                      np.where(b_on, table.lookup(br - 2 * sr, bx - 2 * sx, br, bx), -1))
     # a midline of a coarse triangle: the side opposite the common corner of its ends' edges
-    mid = ~a_on & ~b_on
-    if mid.any():
-        a1, a2, ok1 = _parent_edge(fa[mid], Lc)
-        b1, b2, ok2 = _parent_edge(fb[mid], Lc)
-        eq = lambda u, v: np.all(u == v, axis=1)
-        va = np.where((eq(a1, b1) | eq(a1, b2))[:, None], a2, a1)
-        vb = np.where((eq(b1, a1) | eq(b1, a2))[:, None], b2, b1)
-        common = eq(a1, b1) | eq(a1, b2) | eq(a2, b1) | eq(a2, b2)
-        t = np.where(ok1 & ok2 & common, lookup(va, vb), -1)
-        target[mid] = t
+    mid = np.flatnonzero(~a_on & ~b_on)
+    if len(mid):
+        a1r, a1x, a2r, a2x, ok1 = _parent_edge(ar[mid], ax[mid], Lc)
+        b1r, b1x, b2r, b2x, ok2 = _parent_edge(br[mid], bx[mid], Lc)
+        e11 = (a1r == b1r) & (a1x == b1x)
+        e12 = (a1r == b2r) & (a1x == b2x)
+        e21 = (a2r == b1r) & (a2x == b1x)
+        e22 = (a2r == b2r) & (a2x == b2x)
+        ua = e11 | e12  # a1 is the common corner: the midline's side is from a2
+        ub = e11 | e21
+        t = table.lookup(np.where(ua, a2r, a1r), np.where(ua, a2x, a1x),
+                         np.where(ub, b2r, b1r), np.where(ub, b2x, b1x))
+        target[mid] = np.where(ok1 & ok2 & (e11 | e12 | e21 | e22), t, -1)
     # the fine bond of a notch along the coarse row: the coarse bond from its coarse end
-    miss = (target < 0) & (a_on | b_on)
-    if miss.any():
-        end = np.where(a_on[:, None], fa, fb)
-        step_out = np.where(a_on[:, None], -step, step)
-        t = lookup(end, end + 2 * step_out)
-        target = np.where(miss, t, target)
+    miss = np.flatnonzero((target < 0) & (a_on | b_on))
+    if len(miss):
+        on = a_on[miss]
+        er, ex = np.where(on, ar[miss], br[miss]), np.where(on, ax[miss], bx[miss])
+        tr, tx = np.where(on, -sr[miss], sr[miss]), np.where(on, -sx[miss], sx[miss])
+        target[miss] = table.lookup(er, ex, er + 2 * tr, ex + 2 * tx)
     keep = target >= 0
     return (np.flatnonzero(keep).astype(np.int32), target[keep].astype(np.int32),
             int(np.sum(~keep)))
@@ -507,7 +501,7 @@ def _coarse_mask(mask: tuple, grid: tuple) -> tuple:
     return tuple(out)
 
 
-def coarsest_grid(grid: tuple, coarse_dofs: int = 600) -> tuple:
+def coarsest_grid(grid: tuple, coarse_dofs: int = _mg.COARSE_DOFS) -> tuple:
     """The ``(layers, width)`` site grid the coarsening of ``grid`` stops at."""
     grid = tuple(grid)
     while int(np.prod(grid)) * 2 > coarse_dofs and min(grid) >= 3:
@@ -515,7 +509,7 @@ def coarsest_grid(grid: tuple, coarse_dofs: int = 600) -> tuple:
     return grid
 
 
-def supports(scene, coarse_dofs: int = 600, max_coarsest: int = _MAX_COARSEST) -> bool:
+def supports(scene, coarse_dofs: int = _mg.COARSE_DOFS, max_coarsest: int = _MAX_COARSEST) -> bool:
     """Whether this preconditioner applies to ``scene``: a triangular lattice that coarsens
     to at most ``max_coarsest`` dofs (every boundary option is supported)."""
     lat = scene.lattice
@@ -550,7 +544,7 @@ def _split_blocks(kflat: jax.Array, grid: tuple) -> list:
     return out
 
 
-def hierarchy(model, theta: dict, degree: tuple = _DEGREE, coarse_dofs: int = 600,
+def hierarchy(model, theta: dict, degree: tuple = _DEGREE, coarse_dofs: int = _mg.COARSE_DOFS,
               lower: float = _LOWER, max_coarsest: int = _MAX_COARSEST,
               stencil_sites: int = 2048) -> Hierarchy:
     """The multigrid hierarchy of the scaled linear stiffness of ``model`` (a triangular
@@ -632,7 +626,7 @@ def vcycle(h: Hierarchy, b: tuple, level: int = 0) -> tuple:
     return _mg.vcycle(h, b, level, _OPS)
 
 
-def preconditioner(model, theta: dict, degree: tuple = _DEGREE, coarse_dofs: int = 600,
+def preconditioner(model, theta: dict, degree: tuple = _DEGREE, coarse_dofs: int = _mg.COARSE_DOFS,
                    lower: float = _LOWER, max_coarsest: int = _MAX_COARSEST):
     """``r -> M r`` on the free dofs ``(n,)``: one V-cycle of :func:`hierarchy` (built once,
     here; ``theta`` is not differentiated through). Options as for :func:`hierarchy`."""

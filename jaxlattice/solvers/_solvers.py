@@ -173,7 +173,7 @@ class Multigrid:
 
     degree: tuple = (1, 2)
     lower: float = 1.0 / 30.0
-    coarse_dofs: int = 600
+    coarse_dofs: int = _multigrid.COARSE_DOFS
     max_coarsest: int = 4000
 
     def __post_init__(self):

@@ -107,6 +107,32 @@ def test_dangling_particle_is_floppy():
     assert drop[target] and drop.sum() == 1
 
 
+@pytest.mark.parametrize("dim", [2, 3])
+def test_local_rigidity_eigenvalue_equals_eigvalsh(dim):
+    """The floppy check's per-particle smallest eigenvalue (closed form in 2D, bincount
+    assembly) equals numpy's eigvalsh of the bond stiffness assembled particle by particle,
+    with held dofs and a compliant floor row."""
+    from jaxlattice.network._rigidity import _local_min_eigenvalue
+
+    rng = np.random.default_rng(dim)
+    N, B = 40, 70
+    bonds = rng.integers(0, N, (B, 2))
+    n = rng.standard_normal((B, dim))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    free = rng.random((N, dim)) > 0.2
+    row = rng.integers(0, 3, N)
+    got = _local_min_eigenvalue(bonds, n, N, free, True, row)
+    stiff = np.zeros((N, dim, dim))
+    for v, (p, q) in zip(n, bonds, strict=True):  # each bond on both of its ends
+        stiff[p] += np.outer(v, v)
+        stiff[q] += np.outer(v, v)
+    for i in range(N):
+        A = stiff[i] + (np.eye(dim) if row[i] == 0 else 0)
+        f = free[i].astype(float)
+        A = A * np.outer(f, f) + np.diag(1 - f)
+        np.testing.assert_allclose(got[i], np.linalg.eigvalsh(A)[0], atol=1e-12)
+
+
 def test_cli_run_writes_result(tmp_path):
     from jaxlattice.app.cli import main
 

@@ -39,20 +39,25 @@ def test_vcycle_is_spd_approximate_inverse(boundary):
     n = model.n_free
     # the stiffness from autodiff of the plain energy formula (no stencil code involved)
     K = np.asarray(jax.jit(jax.hessian(en._energy_formula))(jnp.zeros(n), model, theta))
-    h = jax.eval_shape(lambda: multigrid.hierarchy(model, theta))
-    assert len(h.levels) >= 2, "the test lattice must coarsen at least once"
-    # the hierarchy is built inside the jitted V-cycle (as in a solve), not op by op
-    M = _dense(jax.jit(lambda r: multigrid.preconditioner(model, theta)(r)), n)
-    np.testing.assert_allclose(M, M.T, rtol=0, atol=1e-12 * np.abs(M).max())
-    assert np.linalg.eigvalsh(M).min() > 0
-    # M K's spectrum: positive and clustered (a good approximate inverse: condition number
-    # 5.5 (compliant floor) to 9.6 (frictionless floor and walls) with the default smoother
-    # degrees, where K's own is > 10x larger; the coarse levels are rediscretised, not
-    # Galerkin products, so eigenvalues above 1 occur)
-    lam = np.sort(np.linalg.eigvals(M @ K).real)
-    kappa = lam[-1] / lam[0]
-    assert lam[0] > 0.1 and lam[-1] < 4.0 and kappa < 12, (lam[0], lam[-1])
-    assert np.linalg.cond(K) > 10 * kappa
+    # 600 coarsest dofs (two levels), and the default (three: a smaller coarsest level)
+    for coarse in (600, multigrid.COARSE_DOFS):
+        h = jax.eval_shape(lambda c=coarse: multigrid.hierarchy(model, theta, coarse_dofs=c))
+        assert len(h.levels) >= 2, "the test lattice must coarsen at least once"
+        # the hierarchy is built inside the jitted V-cycle (as in a solve), not op by op
+        M = _dense(jax.jit(lambda r, c=coarse: multigrid.preconditioner(
+            model, theta, coarse_dofs=c)(r)), n)
+        np.testing.assert_allclose(M, M.T, rtol=0, atol=1e-12 * np.abs(M).max())
+        assert np.linalg.eigvalsh(M).min() > 0
+        # M K's spectrum: positive and clustered (a good approximate inverse: condition
+        # number 5.5 (compliant floor) to 9.6 (frictionless floor and walls) with the
+        # default smoother degrees and two levels, 10.2 with three, where K's own is > 10x
+        # larger; the coarse levels are rediscretised, not Galerkin products, so eigenvalues
+        # above 1 occur)
+        lam = np.sort(np.linalg.eigvals(M @ K).real)
+        kappa = lam[-1] / lam[0]
+        assert lam[-1] < 4.0 and kappa < 12, (lam[0], lam[-1])
+        assert lam[0] > (0.1 if coarse == 600 else 0.09), lam[0]
+        assert np.linalg.cond(K) > 10 * kappa
 
 
 @pytest.mark.parametrize("boundary", [{"floor": "rough"},

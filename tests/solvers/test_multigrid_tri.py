@@ -104,7 +104,9 @@ def _dense(width, layers, boundary):
     return np.asarray(M), _stiffness(model, theta), [np.asarray(k) for k in kb1], model, theta
 
 
-@pytest.mark.parametrize("width, layers", [(13, 7), (14, 8)])
+# every parity class of the coarsening: layers mod 4, width mod 2
+@pytest.mark.parametrize("width, layers", [(13, 7), (14, 8), (15, 9), (12, 10), (16, 11),
+                                           (11, 12)])
 def test_coarse_level_is_the_galerkin_product(width, layers):
     """P^T K P equals the coarse spring network with the same spring constants (not doubled
     as in 3D) wherever the interpolation is barycentric: everywhere but the two columns next
