@@ -38,7 +38,7 @@ from ..network._params import resolve_params
 from ..scene._spec import Scene, load_scene, replace
 from ._direct import prepare
 from ._policy import solver_for
-from ._solvers import AMG, Multigrid, Solver
+from ._solvers import Multigrid, Solver
 from ._status import SolveInfo, Status, UnconvergedError, message, status_names
 
 __all__ = ["Equilibrium", "UnphysicalWarning", "solve", "equilibrium", "floor_reaction_z",
@@ -410,27 +410,15 @@ _COMPILED_KEPT = 32
 
 def compiler_options(solver: Solver) -> dict | None:
     """XLA options for the executable of a :func:`solve` with ``solver`` (decided by the
-    solver, so part of the compile-cache key). LLVM optimises at level 1 instead of XLA's
-    default where that compiles faster and runs as fast:
-
-    * a direct solve's executable only assembles the right-hand side and post-processes the
-      host's solution (its work is the host factorisation): the paper scene compiles in
-      ~0.7 s instead of ~0.8 s, and runs as fast (level 0 would save another 0.15 s of
-      compile but cost ~0.1 ms per solve, 10 % of a 41x15 solve);
-    * a multigrid (geometric or algebraic) preconditioned solve, whose executable is many
-      memory-bound stencil and transfer passes: triangular 401x150 CG compiles in 3.2 s
-      instead of 3.6 s, simple cubic 41x41x20 in 3.8 s instead of 4.4 s, and each solve is
-      as fast or faster (0.094 / 0.098 s, 0.144 / 0.157 s).
-
-    Code generation only (XLA's CPU backend uses no fast-math): the results agree with the
-    default executable's to rounding (an iterative solve may take one more or fewer
-    iteration). Small matrix-free solves without multigrid keep XLA's defaults (level 1
-    made a 41x15 CG solve ~15 % slower)."""
-    if solver.method == "linear":
-        return {"xla_backend_optimization_level": 1}
-    if isinstance(solver.precondition, (Multigrid, AMG)):
-        return {"xla_backend_optimization_level": 1}
-    return None
+    solver, so part of the compile-cache key). A direct solve's executable only assembles
+    the right-hand side and post-processes the host's solution (its work is the host
+    factorisation), so LLVM optimises it at level 1 instead of XLA's default: the paper
+    scene compiles in ~0.7 s instead of ~0.8 s, and runs as fast (level 0 would save another
+    0.15 s of compile but cost ~0.1 ms per solve, 10 % of a 41x15 solve). Code generation
+    only (XLA's CPU backend uses no fast-math): the results agree with the default
+    executable's to rounding (measured: equal floor reactions on the built-in scenes).
+    Every other solver's executable is compiled with XLA's defaults."""
+    return {"xla_backend_optimization_level": 1} if solver.method == "linear" else None
 
 
 def _mesh(devices):
