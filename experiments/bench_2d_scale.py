@@ -228,7 +228,8 @@ def worker_first_call(cfg: dict) -> dict:
 
 
 def worker_compile(cfg: dict) -> dict:
-    """Compile time of one multigrid-preconditioned CG solve (lowering + XLA compile)."""
+    """Compile time of one multigrid-preconditioned CG solve (lowering + XLA compile) as
+    :func:`jaxlattice.solve` compiles it (its entry point and XLA options)."""
     import jax
 
     import jaxlattice as jl
@@ -240,9 +241,9 @@ def worker_compile(cfg: dict) -> dict:
     theta = resolve_params(scene, None, model)
     solver = _solver(cfg["method"], cfg["tol"])
     t0 = time.perf_counter()
-    low = jax.jit(_equilibrium._entry(scene, solver)).lower(model, theta)
+    low = jax.jit(_equilibrium._entry(scene, solver, False)).lower(model, theta)
     t1 = time.perf_counter()
-    low.compile()
+    low.compile(_equilibrium.compiler_options(solver))
     t2 = time.perf_counter()
     return {"lower": t1 - t0, "compile": t2 - t1, "total": t2 - t0, "n_dof": model.n_free,
             "hlo_mb": len(low.as_text()) / 1e6, "peak_rss_mb": _bench.peak_rss_mb()}
@@ -291,6 +292,10 @@ def plan(mode: str) -> dict:
         T += _rows_for(case, tri(4001, 1000), ["cholmod"], TOL_LINEAR_CG, big=True, repeat=1)
         T += _rows_for(case, tri(4001, 1000), ["auto"], TOL_LINEAR_CG, big=True, repeat=1,
                        plain=True)
+        # CHOLMOD's factorisation of 8 M dofs fails (nonfinite): the reference here is
+        # multigrid CG to a residual 1000x smaller
+        T += _rows_for(case, tri(4001, 1000), ["cg-mg"], TOL_LINEAR_CG * 1e-3, big=True,
+                       repeat=1, reference=True)
     sizes = [(41, 15), (101, 40), (201, 75), (401, 150)] if not quick else [(41, 15),
                                                                             (101, 40)]
     for w, L in sizes:
@@ -382,16 +387,21 @@ def label(r: dict) -> str:
 
 
 def analyse(rows: list[dict]) -> None:
-    """Floor errors against each case's reference (CHOLMOD for linear cases, the tight
-    L-BFGS for full springs)."""
+    """Floor errors against each case's converged reference (a row marked reference, else
+    CHOLMOD for linear cases; the tight L-BFGS for full springs), and every row's sum rule
+    ``|sum R_z / F - 1|`` (the floor carries the load: no reference needed)."""
     import numpy as np
 
     refs = {}
     for r in rows:
         if "reaction_z" not in r:
             continue
+        r["sum_rule"] = float(abs(np.sum(r["reaction_z"]) - 1.0))
+        if r.get("status") != "converged":
+            continue
         key = (r["case"], bool(r.get("full")))
-        if r.get("reference") or (r["method"] == "cholmod" and not r.get("full")):
+        if r.get("reference") or (r["method"] == "cholmod" and not r.get("full")
+                                  and key not in refs):
             refs[key] = np.asarray(r["reaction_z"])
     for r in rows:
         ref = refs.get((r["case"], bool(r.get("full"))))
@@ -444,6 +454,7 @@ def markdown(data: dict) -> str:
     cols = [("label", "solver", ""), ("n_dof", "dofs", ""), ("time", "solve s", ".3g"),
             ("first_call", "first call s", ".3g"), ("compile", "compile s", ".3g"),
             ("iterations", "its", ""), ("floor_error", "floor error", ".1e"),
+            ("sum_rule", "sum rule", ".1e"),
             ("peak_rss_mb", "RSS MB", ".0f"), ("status", "status", ""), ("load", "load", ".1f")]
     parts = [f"Load average at the start: {data['load_start']:.2f}; timings on a shared "
              f"machine are noisy (each row records the load when it ran).\n",
@@ -506,6 +517,7 @@ def main() -> None:
     p.add_argument("--quick", action="store_true", help="small sizes only")
     p.add_argument("--smoke", action="store_true", help="a minimal run (tests)")
     p.add_argument("--only", nargs="*", help="sections to run (default: all)")
+    p.add_argument("--case", help="only the configurations whose case contains this text")
     p.add_argument("--out", default=_bench.RESULTS)
     p.add_argument("--merge", help="a JSON file of an earlier run (same code) whose "
                    "crossover and iteration rows are reported beside this run's")
@@ -527,7 +539,8 @@ def main() -> None:
     mode = "smoke" if a.smoke else "quick" if a.quick else "full"
     todo = plan(mode)
     sections = a.only or list(todo)
-    configs = [dict(c, section=s) for s in sections for c in todo[s]]
+    configs = [dict(c, section=s) for s in sections for c in todo[s]
+               if not a.case or a.case in c.get("case", "")]
     load_start = os.getloadavg()[0]
     rows = []
     partial = os.path.join(a.out, "bench_2d_scale.partial.jsonl")

@@ -484,7 +484,7 @@ def solve(scene, params: dict | None = None, *, solver: Solver | None = None,
                              f"'factor') with devices=")
         if scene.is_linear:
             solver = solver_for(replace(scene, solver={"method": "cg"}))
-            if scene.lattice.kind == "cubic" and Multigrid().supports(scene):
+            if scene.lattice.kind in ("cubic", "triangular") and Multigrid().supports(scene):
                 solver = dataclasses.replace(solver, precondition=Multigrid())
         else:  # auto gave L-BFGS the host's factorisation as H0: pure-JAX L-BFGS instead
             solver = dataclasses.replace(solver, precondition=None)

@@ -22,6 +22,11 @@ cases = {
                       "load": {"force": 1e-3}}, {"method": "lbfgs", "tol": 1e-10}),
     "3d cg multigrid": ({"lattice": {"kind": "cubic", "width": 16, "layers": 8}},
                         {"method": "cg", "precondition": "multigrid", "tol": 1e-12}),
+    "2d cg multigrid": ({"lattice": {"width": 41, "layers": 16}},
+                        {"method": "cg", "precondition": "multigrid", "tol": 1e-12}),
+    "2d lbfgs multigrid full": ({"lattice": {"width": 32, "layers": 8},
+                                 "springs": {"linear": False}, "load": {"force": 1e-3}},
+                                {"method": "lbfgs", "precondition": "multigrid", "tol": 1e-10}),
 }
 for name, (scene, solver) in cases.items():
     one = jl.solve(scene, **solver)
@@ -34,7 +39,8 @@ for name, (scene, solver) in cases.items():
 # auto on a linear scene: the host's direct solve is replaced by CG; the answer is the same
 ref = jl.solve({"lattice": {"width": 21, "layers": 8}})
 auto = jl.solve({"lattice": {"width": 21, "layers": 8}}, devices="all", tol=1e-12)
-out["auto"] = [type(auto.solver).__name__, auto.status,
+out["auto"] = [type(auto.solver).__name__, type(auto.solver.precondition).__name__,
+               auto.status,
                float(np.max(np.abs(np.asarray(auto.floor_reaction_z)
                                    - np.asarray(ref.floor_reaction_z))))]
 try:
@@ -58,15 +64,16 @@ def sharded():
 def test_sharded_solves_equal_one_device_and_auto_becomes_pure_jax(sharded):
     """One test (one subprocess): parametrised tests of a module-scoped fixture would start
     the subprocess once per pytest-xdist worker."""
-    for case in ("2d cg", "2d lbfgs full", "3d cg multigrid"):
+    for case in ("2d cg", "2d lbfgs full", "3d cg multigrid", "2d cg multigrid",
+                 "2d lbfgs multigrid full"):
         r = sharded[case]
         assert r["status"] == "converged", case
         for n in ("2", "4"):
             status, diff = r["many"][n]
             assert status == "converged", (case, n)
             assert diff < 1e-10, (case, n, diff)
-    # auto on a linear scene: CG instead of the host's direct solve, and the host solve
-    # asked for explicitly is refused
-    name, status, diff = sharded["auto"]
-    assert name == "CG" and status == "converged" and diff < 1e-10
+    # auto on a linear scene: CG (multigrid-preconditioned on the triangular lattice)
+    # instead of the host's direct solve, and the host solve asked for explicitly is refused
+    name, pre, status, diff = sharded["auto"]
+    assert name == "CG" and pre == "Multigrid" and status == "converged" and diff < 1e-10
     assert "cannot be split over devices" in sharded["refused"]
