@@ -45,16 +45,24 @@ def machine() -> dict:
             "device": str(jax.devices()[0])}
 
 
+def atomic_open(path: str):
+    """:func:`jaxlattice._files.atomic_open` (imported when called: importing this module
+    must not import JAX, whose flags some workers set first)."""
+    from jaxlattice._files import atomic_open as _open
+
+    return _open(path)
+
+
 def write(name: str, payload: dict, table: str, out: str = RESULTS) -> tuple[str, str]:
     """Write ``OUT/NAME.json`` and ``OUT/NAME.md`` (default: ``experiments/results``);
     returns their paths."""
     os.makedirs(out, exist_ok=True)
     jp = os.path.join(out, f"{name}.json")
     mp = os.path.join(out, f"{name}.md")
-    with open(jp, "w") as fh:
+    with atomic_open(jp) as fh:  # whole or not at all
         json.dump(payload, fh, indent=1)
     m = payload.get("machine", {})
-    with open(mp, "w") as fh:
+    with atomic_open(mp) as fh:
         fh.write(f"# {name}\n\nMachine: {m.get('cpu', '?')}, {m.get('cores', '?')} cores, "
                  f"{m.get('device', '?')}, jax {m.get('jax', '?')}. Date: "
                  f"{time.strftime('%Y-%m-%d')}.\n\n{table}\n")

@@ -412,11 +412,11 @@ def main() -> None:
         ("max_rel_diff", "max rel. diff", ".1e"), ("status", "status", "")])
     jp = os.path.join(a.out, "scale.json")
     mp = os.path.join(a.out, "scale.md")
-    with open(jp, "w") as fh:
+    with _bench.atomic_open(jp) as fh:
         json.dump(payload, fh, indent=1, default=str)
     m = payload["machine"]
     la = ", ".join(f"{x:.1f}" for x in os.getloadavg())
-    with open(mp, "w") as fh:
+    with _bench.atomic_open(mp) as fh:
         fh.write(f"# scale\n\nMachine: {m['cpu']}, {m['cores']} cores, {m['device']}, jax "
                  f"{m['jax']}. Date: {time.strftime('%Y-%m-%d')}. Mode: {mode}. Load average "
                  f"at the end: {la} (shared machine: timings are noisy). Total wall time "

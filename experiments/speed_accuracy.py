@@ -1227,13 +1227,13 @@ def write_outputs(payload, rows, sizes, first_calls, notes, out_dir) -> None:
     table = markdown(rows, sizes, analysis, first_calls, notes)
     jp = os.path.join(out_dir, "speed_accuracy.json")
     mp = os.path.join(out_dir, "speed_accuracy.md")
-    with open(jp, "w") as fh:
+    with _bench.atomic_open(jp) as fh:
         json.dump(payload, fh, indent=1, default=str)
     m = payload["machine"]
     la = ", ".join(f"{x:.1f}" for x in payload["load_average"])
     merged = "".join(f" Rerun and merged on {x['date']}: {', '.join(x['only'] or ['all'])} "
                      f"on {', '.join(x['sizes'])}." for x in payload.get("merged", []))
-    with open(mp, "w") as fh:
+    with _bench.atomic_open(mp) as fh:
         fh.write(f"# speed_accuracy\n\nMachine: {m['cpu']}, {m['cores']} cores, {m['device']}, "
                  f"jax {m['jax']}. Date: {time.strftime('%Y-%m-%d')}. Mode: {payload['mode']}. "
                  f"Load average at the end: {la} (shared machine: timings are noisy). Total "

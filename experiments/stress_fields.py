@@ -40,6 +40,7 @@ import jaxlattice as jl  # noqa: E402
 from jaxlattice import fields as F  # noqa: E402
 from jaxlattice import figures as FG  # noqa: E402
 from jaxlattice import paper_fields  # noqa: E402
+from jaxlattice._files import atomic_open  # noqa: E402
 from jaxlattice.app.paper_fields import (  # noqa: E402  (the measures live in the library)
     TAN30,
     angular_profile,
@@ -311,7 +312,7 @@ def main(argv=None):
     random_network(args.out, eq, r)
     if not args.no_3d:
         cubic(args.out, args.quick)
-    with open(os.path.join(args.out, "summary.json"), "w") as fh:
+    with atomic_open(os.path.join(args.out, "summary.json")) as fh:
         json.dump(SUMMARY, fh, indent=1)
     print(f"done in {time.perf_counter() - t0:.0f} s; figures and summary.json in {args.out}")
 

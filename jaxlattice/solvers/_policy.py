@@ -34,9 +34,10 @@ multigrid V-cycle as H0: triangular 201x75 3.96 / 3.05 / 4.96 s first call, 0.68
 5.3 (AMG) s first call, 3.6 / 0.063 / 1.07 s warm.
 
 The V-cycle has since become faster (stencil coarse levels, fields materialised before
-their readers; the targets section of the same file, load 0.8 - 2.2): multigrid CG
-triangular 401x150 0.135 s warm, 5.98 s first call; 1001x400 0.57 - 0.68 / 9.3 s. The first
-calls cross where they did.
+their readers, a smaller coarsest level; the targets section of the same file, load 1.1 -
+2.0): multigrid CG triangular 401x150 0.081 s warm, 7.2 s first call; 1001x400 0.48 / 9.3 s
+(direct: 4.6 / 12.9 s with CHOLMOD, 18.6 / 19.4 s with SuperLU). Its first calls grew by
+~1 s (more levels to compile), so they cross the direct solve's where they did or later.
 
 Hence :data:`DIRECT_MAX`: on 2D lattices the direct solve up to ~1 M unknowns with CHOLMOD
 (first calls equal at 0.8 M) and 350 k with SuperLU (first calls cross between 120 k and
