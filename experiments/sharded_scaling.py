@@ -24,8 +24,11 @@ sys.path.insert(0, HERE)
 import _bench  # noqa: E402
 
 CASES = {
-    "2D 401x150 cg (Jacobi), tol 1e-8": ({"lattice": {"width": 400, "layers": 150}},
+    "2D 400x150 cg (Jacobi), tol 1e-8": ({"lattice": {"width": 400, "layers": 150}},
                                          {"method": "cg", "tol": 1e-8}),
+    "2D 400x150 cg multigrid, tol 1e-8": ({"lattice": {"width": 400, "layers": 150}},
+                                          {"method": "cg", "precondition": "multigrid",
+                                           "tol": 1e-8}),
     "3D 40x40x20 cg multigrid, tol 1e-8": ({"lattice": {"kind": "cubic", "width": 40,
                                                         "layers": 20}},
                                            {"method": "cg", "precondition": "multigrid",
