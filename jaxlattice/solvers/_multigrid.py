@@ -65,8 +65,9 @@ _LOWER = 1.0 / 30.0
 _MAX_COARSEST = 4000
 #: default of ``coarse_dofs``: coarsening stops at a level of at most this many dofs. Small:
 #: the coarsest dense solve is then cheap, and the levels above it are cheaper than a
-#: dense factorisation of more dofs (measured: a 401 x 150 triangular CG solve 86 -> 63 ms,
-#: 3D 41 x 41 x 20 154 -> 109 ms, at ~1 s more compile than with 600)
+#: dense factorisation of more dofs (measured against 600, 15 interleaved solves in one
+#: process, XLA's default options, load 1.1 - 1.7: a 401 x 150 triangular CG solve 164 ->
+#: 112 ms median, 3D 41 x 41 x 20 149 -> 111 ms; compiling takes 1.7 - 3 s longer)
 COARSE_DOFS = 100
 #: degrees of the Chebyshev smoother (finest level, coarser levels)
 _DEGREE = (1, 2)

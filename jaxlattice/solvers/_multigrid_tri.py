@@ -255,8 +255,9 @@ def _bond_map(grid: tuple) -> tuple[np.ndarray, np.ndarray, int]:
     """The coarse bond of each fine bond (the Galerkin product of the linear interpolation:
     ``k_coarse = sum k_fine / 4`` over ``fine -> coarse``): ``(fine, coarse)`` indices of the
     pairs and the number of dropped fine bonds (top-left corner)."""
-    Lc, _ = _coarse(grid)
-    table = _EdgeTable(_coarse(grid))
+    cgrid = _coarse(grid)
+    Lc = cgrid[0]
+    table = _EdgeTable(cgrid)
     ar, ax, br, bx = _bond_ends(grid, fine_units=False)
     sr, sx = br - ar, bx - ax
     a_on, b_on = _is_coarse(ar, ax), _is_coarse(br, bx)
