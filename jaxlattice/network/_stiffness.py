@@ -91,7 +91,12 @@ class Structure:
         """Drop the cached factorisations (and, by default, the pattern with its symbolic
         analysis): benchmarks time cold solves this way."""
         if self._pattern is not None:
-            self._pattern.cache["factors"].clear()
+            factors = self._pattern.cache["factors"]
+            for entry in factors.values():  # cvxopt's factor objects go back to the pool
+                release = getattr(entry[0], "release", None)
+                if release is not None:
+                    release()
+            factors.clear()
         if patterns:
             self._pattern = None
 

@@ -243,11 +243,12 @@ class SolverSpec:
     ``lbfgs`` or ``cg``: one geometric-multigrid V-cycle of the linear stiffness as the
     initial inverse Hessian or CG's preconditioner; about ten iterations at any size, no
     factorisation). ``direct_backend``: the sparse factorisation of the direct solve and of
-    ``factor`` (``auto``: CHOLMOD when scikit-sparse is installed, else SuperLU;
-    ``cholmod``; ``superlu``). ``engine``: the L-BFGS of ``backend = "optax"`` without a
-    preconditioner (``compact``, or ``optax`` for ``optax.lbfgs``). ``divergence_bound``: the
-    largest scaled displacement ``max|u| k / F`` not reported ``diverged``. The solver
-    objects of :mod:`jaxlattice.solvers` hold the same options (and a few more).
+    ``factor`` (``auto``: CHOLMOD when cvxopt -- ``pip install 'jaxlattice[fast]'`` -- or
+    scikit-sparse is installed, else SuperLU; ``cholmod``; ``superlu``). ``engine``: the
+    L-BFGS of ``backend = "optax"`` without a preconditioner (``compact``, or ``optax`` for
+    ``optax.lbfgs``). ``divergence_bound``: the largest scaled displacement ``max|u| k / F``
+    not reported ``diverged``. The solver objects of :mod:`jaxlattice.solvers` hold the same
+    options (and a few more).
     """
 
     method: str = "auto"

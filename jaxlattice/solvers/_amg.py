@@ -67,6 +67,7 @@ import numpy as np
 
 from ..network._model import bond_constants
 from . import _multigrid as _mg
+from ._ordering import structure_positions
 
 __all__ = ["Plan", "plan", "hierarchy", "preconditioner", "vcycle", "clear_cache",
            "check_supported"]
@@ -168,51 +169,6 @@ class Plan:
     def operator_complexity(self) -> float:
         nnz = [len(lv.rows) * lv.b * lv.b for lv in self.levels]
         return float(sum(nnz) / nnz[0])
-
-
-def _positions(structure) -> np.ndarray:
-    """Node positions (up to a translation per connected component) integrated from the
-    bond vectors ``r_i - r_j`` over a breadth-first spanning forest, depth by depth."""
-    import scipy.sparse as sp
-    from scipy.sparse.csgraph import breadth_first_order, connected_components
-
-    N = structure.n_particles
-    bi, bj = np.asarray(structure.bond_i, np.int64), np.asarray(structure.bond_j, np.int64)
-    vec = np.asarray(structure.ref_vec, np.float64)
-    D = vec.shape[1]
-    if len(bi) == 0:
-        return np.zeros((N, D))
-    ids = np.arange(len(bi)) + 1
-    G = sp.csr_matrix((np.concatenate([ids, -ids]).astype(np.float64),
-                       (np.concatenate([bi, bj]), np.concatenate([bj, bi]))), shape=(N, N))
-    ncomp, labels = connected_components(G, directed=False)
-    pred = np.full(N, -9999, np.int64)
-    for root in np.unique(labels, return_index=True)[1]:
-        _, p = breadth_first_order(G, int(root), directed=False)
-        sel = labels == labels[root]
-        pred[sel] = p[sel]
-    # the bond joining each node to its predecessor
-    has = pred >= 0
-    v = np.flatnonzero(has)
-    u = pred[v]
-    Gc = G.tocsr()
-    e = np.asarray(Gc[u, v]).ravel()
-    step = np.zeros((N, D))
-    # u = j, v = i (e < 0): r_v = r_u + vec; u = i, v = j: r_v = r_u - vec
-    step[v] = np.where((e < 0)[:, None], 1.0, -1.0) * vec[np.abs(e).astype(np.int64) - 1]
-    pos = np.zeros((N, D))
-    # depth of every node, then accumulate from the roots down
-    depth = np.zeros(N, np.int64)
-    cur = np.where(has, pred, -1)
-    anc = cur.copy()
-    while np.any(anc >= 0):
-        ok = anc >= 0
-        depth[ok] += 1
-        anc[ok] = np.where(pred[anc[ok]] >= 0, pred[anc[ok]], -1)
-    for d in range(1, int(depth.max(initial=0)) + 1):
-        at = np.flatnonzero(depth == d)
-        pos[at] = pos[pred[at]] + step[at]
-    return pos
 
 
 def _rigid_modes(pos: np.ndarray) -> np.ndarray:
@@ -330,7 +286,7 @@ def _build_plan(structure, strength: float, coarse_dofs: int, max_coarsest: int)
     if len(floor_dof):
         node, comp = np.divmod(floor_dof, D)
         vals[inv[node], comp, comp] += 1.0
-    Bmodes = _rigid_modes(_positions(s)) * mask0[:, None]
+    Bmodes = _rigid_modes(structure_positions(s)) * mask0[:, None]
 
     levels = []
     nb, b, mask = N, D, m

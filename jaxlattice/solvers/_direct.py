@@ -1,9 +1,19 @@
 """The sparse direct solve of the linear stiffness on the host, callable from JAX code.
 
-K (see :mod:`jaxlattice.network._stiffness`) is factorised by CHOLMOD (scikit-sparse, with
-its symbolic analysis reused while the pattern is the same) or SuperLU (scipy, symmetric
-ordering); the factorisation is cached with the structure by the constants' values, so the
-same scene solved again, or the adjoint of a solve, reuses it. The solve is a JAX primitive
+K (see :mod:`jaxlattice.network._stiffness`) is factorised by CHOLMOD or SuperLU (scipy,
+symmetric ordering). CHOLMOD comes from whichever of two packages is installed:
+
+* cvxopt (``pip install 'jaxlattice[fast]'``: its wheel bundles SuiteSparse and OpenBLAS,
+  no system packages; GPL-3, hence optional), ordered by this library's geometric nested
+  dissection (:mod:`jaxlattice.solvers._ordering`). Preferred when both are installed:
+  measured on 2 cores (this machine, one process, median of 5), the numeric factorisation
+  and solve of a 401 x 150 random network take 0.14 s against scikit-sparse's 0.26 s, of a
+  401 x 150 triangular lattice 0.38 s against 0.74 s;
+* scikit-sparse (needs the system's SuiteSparse, ``libsuitesparse-dev``), whose symbolic
+  analysis is reused while the pattern is the same.
+
+The factorisation is cached with the structure by the constants' values, so the same scene
+solved again, or the adjoint of a solve, reuses it. The solve is a JAX primitive
 whose CPU lowering calls Python directly (XLA hands it numpy views; cheaper than
 ``jax.pure_callback``, which puts its operands on a device and back), with a batching rule
 (a vmapped solve runs its entries one after the other). Inside sharded (SPMD) computations
@@ -15,6 +25,9 @@ for another backend.
 """
 
 from __future__ import annotations
+
+import functools
+import importlib
 
 import jax
 import jax.numpy as jnp
@@ -31,28 +44,123 @@ from ..network._stiffness import (
     stiffness_to_factorise,
 )
 
-__all__ = ["BACKENDS", "direct_solve", "factor", "prepare", "clear_caches"]
+__all__ = ["BACKENDS", "direct_solve", "factor", "prepare", "clear_caches",
+           "cholmod_provider"]
 
-#: sparse direct factorisations: "auto" (CHOLMOD when scikit-sparse is installed, else
-#: SuperLU), "cholmod" or "superlu"
+#: sparse direct factorisations: "auto" (CHOLMOD when cvxopt or scikit-sparse is
+#: installed, else SuperLU), "cholmod" or "superlu"
 BACKENDS = ("auto", "cholmod", "superlu")
+#: the packages that provide CHOLMOD, in the order they are preferred
+PROVIDERS = ("cvxopt", "sksparse")
 _FACTORS_KEPT = 4  # factorisations kept per structure (by the constants' values)
 
 
-def _cholmod(backend: str):
+@functools.cache
+def _importable(name: str) -> bool:
+    try:
+        importlib.import_module(f"{name}.cholmod")
+    except ImportError:
+        return False
+    return True
+
+
+def cholmod_provider() -> str | None:
+    """The installed package that provides CHOLMOD: ``"cvxopt"`` (``pip install
+    'jaxlattice[fast]'``, a wheel), ``"sksparse"`` (scikit-sparse, on the system's
+    SuiteSparse) or ``None`` (neither: the direct solve uses SuperLU)."""
+    return next((p for p in PROVIDERS if _importable(p)), None)
+
+
+def _provider(backend: str) -> str | None:
+    """The CHOLMOD provider the direct solve of ``backend`` uses (``None``: SuperLU)."""
     if backend not in BACKENDS:
         raise ValueError(f"[solver] direct_backend must be one of {', '.join(BACKENDS)}, got "
                          f"{backend!r}")
     if backend == "superlu":
         return None
-    try:
-        from sksparse import cholmod
-    except ImportError:
-        if backend == "cholmod":
-            raise ValueError("[solver] direct_backend = 'cholmod' needs scikit-sparse: pip "
-                             "install 'jaxlattice[fast]' (and libsuitesparse-dev)") from None
+    provider = cholmod_provider()
+    if provider is None and backend == "cholmod":
+        raise ValueError("[solver] direct_backend = 'cholmod' needs CHOLMOD: pip install "
+                         "'jaxlattice[fast]' (cvxopt's wheel, no system packages), or "
+                         "scikit-sparse on the system's SuiteSparse; or use 'auto'")
+    return provider
+
+
+def _cholmod(backend: str):
+    """Validate ``backend``; scikit-sparse's ``cholmod`` module when it is the provider."""
+    if _provider(backend) != "sksparse":
         return None
+    from sksparse import cholmod
+
     return cholmod
+
+
+class _CvxoptFactor:
+    """A CHOLMOD factorisation held by cvxopt: ``b -> K^{-1} b`` for ``b (n,)`` or ``(n,
+    k)``. cvxopt's numeric factorisation overwrites the symbolic object it is given, so each
+    factorisation owns one; :meth:`release` (when it leaves its structure's cache) returns
+    the object to the pattern's pool for the next factorisation of the same pattern, and
+    the released factor refuses to solve (never a silent answer for other constants)."""
+
+    __slots__ = ("F", "pool", "key")
+
+    def __init__(self, F, pool: list, key: tuple):
+        self.F, self.pool, self.key = F, pool, key
+
+    def __call__(self, b):
+        from cvxopt import cholmod, matrix
+
+        if self.F is None:
+            raise RuntimeError("this CHOLMOD factorisation was released (it left its "
+                               "structure's cache): factorise again")
+        b = np.asarray(b, np.float64)
+        X = matrix(b.reshape(len(b), -1))
+        cholmod.solve(self.F, X)
+        return np.array(X).reshape(b.shape)
+
+    def release(self) -> None:
+        if self.F is not None:
+            if len(self.pool) <= _FACTORS_KEPT:
+                self.pool.append((self.key, self.F))
+            self.F = None
+
+
+def _release(entry) -> None:
+    """Hand a cached factorisation's resources back (cvxopt's factor object)."""
+    release = getattr(entry[0], "release", None)
+    if release is not None:
+        release()
+
+
+def _cvxopt_lower(K):
+    """The lower triangle of the CSC matrix ``K`` as a cvxopt sparse matrix."""
+    from cvxopt import spmatrix
+
+    n = K.shape[0]
+    cols = np.repeat(np.arange(n, dtype=np.int64), np.diff(K.indptr))
+    rows = K.indices.astype(np.int64)
+    low = rows >= cols
+    return spmatrix(np.ascontiguousarray(K.data[low], np.float64), rows[low], cols[low],
+                    (n, n))
+
+
+def _cvxopt_symbolic(structure: Structure, pat: Pattern, K, A):
+    """A symbolic CHOLMOD factorisation of K's pattern (``A``: K's lower triangle in
+    cvxopt): one from the pool when it has one of this pattern, else a new analysis, in
+    this library's nested-dissection order (computed once per pattern)."""
+    from cvxopt import cholmod, matrix
+
+    from ._ordering import free_dof_positions, nested_dissection
+
+    c = pat.cache.setdefault("cvxopt", {"pool": [], "perm": None})
+    for i, ((ip, ix), F) in enumerate(c["pool"]):
+        if np.array_equal(ip, K.indptr) and np.array_equal(ix, K.indices):
+            c["pool"].pop(i)
+            return F, (ip, ix)
+    if c["perm"] is None:
+        c["perm"] = nested_dissection(K, free_dof_positions(structure))
+    key = (K.indptr.copy(), K.indices.copy())
+    return cholmod.symbolic(A, p=matrix(c["perm"]), uplo="L"), key
 
 
 def _analysis(pat: Pattern, K, cholmod):
@@ -64,11 +172,18 @@ def _analysis(pat: Pattern, K, cholmod):
     return sym[2]
 
 
-def _factorise(pat: Pattern, K, backend: str):
+def _factorise(structure: Structure, pat: Pattern, K, backend: str):
     """A solver ``b -> K^{-1} b`` for the SPD matrix K with ``pat``'s pattern."""
-    cholmod = _cholmod(backend)
-    if cholmod is not None:
-        return _analysis(pat, K, cholmod).cholesky(K)
+    provider = _provider(backend)
+    if provider == "sksparse":
+        return _analysis(pat, K, _cholmod(backend)).cholesky(K)
+    if provider == "cvxopt":
+        from cvxopt import cholmod
+
+        A = _cvxopt_lower(K)
+        F, key = _cvxopt_symbolic(structure, pat, K, A)
+        cholmod.numeric(A, F)  # ArithmeticError: not positive definite (F is dropped)
+        return _CvxoptFactor(F, pat.cache["cvxopt"]["pool"], key)
     from scipy.sparse.linalg import splu
 
     lu = splu(K, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
@@ -88,9 +203,9 @@ def _cached_factor(structure: Structure, kb: np.ndarray, kf: float, backend: str
         cache.move_to_end(fkey)
         return cache[fkey]
     K = stiffness_to_factorise(pat, kb, kf)
-    cache[fkey] = (_factorise(pat, K, backend), K, pat.cache["assembled"])
+    cache[fkey] = (_factorise(structure, pat, K, backend), K, pat.cache["assembled"])
     while len(cache) > _FACTORS_KEPT:
-        cache.popitem(last=False)
+        _release(cache.popitem(last=False)[1])
     return cache[fkey]
 
 
@@ -127,9 +242,16 @@ def prepare(model: Model, theta: dict, backend: str = "auto") -> None:
     kb = np.asarray(bond_constants(model, theta, host=True) / k_scale, np.float64)
     kf = float(np.asarray(theta["floor_stiffness"]) / k_scale) if model.compliant else 0.0
     K = stiffness_to_factorise(pat, kb, kf)
-    cholmod = _cholmod(backend)
-    if cholmod is not None:
-        _analysis(pat, K, cholmod)
+    provider = _provider(backend)
+    if provider == "sksparse":
+        _analysis(pat, K, _cholmod(backend))
+    elif provider == "cvxopt":
+        c = pat.cache.get("cvxopt")
+        if not (c and any(np.array_equal(k[0], K.indptr) and np.array_equal(k[1], K.indices)
+                          for k, _ in c["pool"])):
+            F, key = _cvxopt_symbolic(structure=model.structure, pat=pat, K=K,
+                                      A=_cvxopt_lower(K))
+            pat.cache["cvxopt"]["pool"].append((key, F))
 
 
 def clear_caches(patterns: bool = True) -> None:

@@ -54,7 +54,6 @@ multigrid supports (pure JAX: it also runs split over devices), the factorised s
 otherwise (networks).
 """
 
-import functools
 
 from ._solvers import AMG, CG, LBFGS, Direct, Factor, Jacobi, JaxoptLBFGS, Multigrid, Solver
 
@@ -84,14 +83,12 @@ DIRECT_MAX = {
 LBFGS_PLAIN_MAX = 20_000
 
 
-@functools.lru_cache(maxsize=1)
 def have_cholmod() -> bool:
-    """Whether scikit-sparse's CHOLMOD can be imported (``pip install 'jaxlattice[fast]'``)."""
-    try:
-        from sksparse import cholmod  # noqa: F401
-    except ImportError:
-        return False
-    return True
+    """Whether CHOLMOD can be imported: from cvxopt (``pip install 'jaxlattice[fast]'``, a
+    wheel) or scikit-sparse (on the system's SuiteSparse)."""
+    from ._direct import cholmod_provider
+
+    return cholmod_provider() is not None
 
 
 def direct_backend(scene) -> str:

@@ -288,8 +288,9 @@ def _x0(model):
 @dataclasses.dataclass(frozen=True)
 class Direct(Solver):
     """Exact sparse direct solve of the linear equilibrium ``K x = f`` on the host (the
-    fast path of linear scenes). ``backend``: ``auto`` (CHOLMOD when scikit-sparse is
-    installed, else SuperLU) | ``cholmod`` | ``superlu``. A solve whose residual is above
+    fast path of linear scenes). ``backend``: ``auto`` (CHOLMOD when cvxopt or
+    scikit-sparse is installed, else SuperLU) | ``cholmod`` | ``superlu``. A solve whose
+    residual is above
     ``tol`` is reported ``stalled`` (the factorisation's round-off)."""
 
     method: ClassVar[str] = "linear"

@@ -75,11 +75,26 @@ def test_clear_caches_reaches_every_equal_structure():
     assert s1.pattern() is not p1 and s2.pattern() is not p2
 
 
-def test_symbolic_analysis_reused_and_refreshed():
-    pytest.importorskip("sksparse.cholmod")
+@pytest.fixture(params=list(sparse.PROVIDERS))
+def provider(request, monkeypatch):
+    """CHOLMOD from each installed provider in turn (skipped where it is not installed)."""
+    pytest.importorskip(f"{request.param}.cholmod")
+    monkeypatch.setattr(sparse, "cholmod_provider", lambda: request.param)
+    sparse.clear_caches()
+    yield request.param
+    sparse.clear_caches()
+
+
+def _analysis_of(pat, provider):
+    """The object that holds the symbolic analysis a later factorisation reuses:
+    scikit-sparse's analysis; for cvxopt the nested-dissection order (its symbolic
+    objects are owned by the factorisations, see test_cvxopt_factor_objects_recycled)."""
+    return pat.symbolic[2] if provider == "sksparse" else pat.cache["cvxopt"]["perm"]
+
+
+def test_symbolic_analysis_reused_and_refreshed(provider):
     scene = _scene("cubic", width=5, layers=4)
     model, _ = jl.build_model(scene)
-    sparse.clear_caches()
     rng = np.random.default_rng(1)
     nb = model.bond_i.shape[0]
     analyses = []
@@ -88,7 +103,7 @@ def test_symbolic_analysis_reused_and_refreshed():
         np.testing.assert_allclose(_solve(model, theta), _reference_x(scene, model, kb),
                                    rtol=1e-10, atol=1e-12)
         pat = model.structure.pattern()
-        analyses.append(pat.symbolic[2])
+        analyses.append(_analysis_of(pat, provider))
     assert analyses[0] is analyses[1]  # same pattern: the ordering is computed once
     # a zero constant removes entries from K's pattern: analysed anew, still exact
     kb = rng.uniform(0.5, 2.0, nb)
@@ -97,7 +112,57 @@ def test_symbolic_analysis_reused_and_refreshed():
     theta = resolve_params(scene, {"k_bond": kb}, model)
     np.testing.assert_allclose(_solve(model, theta), _reference_x(scene, model, kb),
                                rtol=1e-10, atol=1e-12)
-    assert pat.symbolic[2] is not analyses[0]
+    if provider == "sksparse":
+        assert pat.symbolic[2] is not analyses[0]
+
+
+def test_cvxopt_factor_objects_recycled():
+    """cvxopt's numeric factorisation overwrites its symbolic object, so each cached
+    factorisation owns one: one evicted from the cache (or cleared) refuses to solve, and
+    its object serves the next factorisation of the same pattern (no new analysis)."""
+    pytest.importorskip("cvxopt.cholmod")
+    sparse.clear_caches()
+    model, _ = jl.build_model(_scene())
+    s = model.structure
+    pat = s.pattern()
+    rng = np.random.default_rng(3)
+    ks = [rng.uniform(0.5, 2.0, model.bond_i.shape[0]) for _ in range(sparse._FACTORS_KEPT + 2)]
+    b = rng.normal(size=pat.n)
+    solves = []
+    for k in ks[:sparse._FACTORS_KEPT + 1]:
+        solves.append(sparse._cached_factor(s, k, 0.0, "cholmod")[0])
+        assert isinstance(solves[-1], sparse._CvxoptFactor)
+    pool = pat.cache["cvxopt"]["pool"]
+    evicted = solves[0]
+    assert evicted.F is None and len(pool) == 1  # the oldest left the cache
+    with pytest.raises(RuntimeError, match="released"):
+        evicted(b)
+    recycled = pool[0][1]
+    newest = sparse._cached_factor(s, ks[-1], 0.0, "cholmod")[0]
+    # ... and that factorisation pushed the next oldest out, whose object is the spare now
+    assert newest.F is recycled and solves[1].F is None and pool[0][1] is not recycled
+    for k, solve in zip(ks[2:], solves[2:] + [newest], strict=True):
+        K = _stiffness.stiffness_matrix(pat, k)
+        np.testing.assert_allclose(K @ solve(b), b, atol=1e-12)
+        B = rng.normal(size=(pat.n, 3))  # several right-hand sides at once
+        np.testing.assert_allclose(K @ solve(B), B, atol=1e-12)
+    s.forget(patterns=False)  # cleared: every factorisation returns its object
+    assert len(pool) == sparse._FACTORS_KEPT + 1 and newest.F is None  # the spare too
+    sparse.clear_caches()
+
+
+def test_cholmod_not_positive_definite_is_nonfinite(provider):
+    """A stiffness CHOLMOD cannot factorise (a zero constant leaving a particle floppy)
+    gives NaN and status nonfinite, not an exception (which would lose a vmapped batch)."""
+    scene = _scene()
+    model, _ = jl.build_model(scene)
+    kb = np.ones(model.bond_i.shape[0])
+    theta = resolve_params(scene, {"k_bond": kb}, model)
+    good = np.asarray(jl.solve(scene, solver=jl.Direct(backend="cholmod")).x)
+    kb = np.zeros_like(kb)
+    eq = jl.solve(scene, solver=jl.Direct(backend="cholmod"), params={"k_bond": kb})
+    assert eq.status == "nonfinite"
+    assert np.isfinite(good).all() and theta is not None
 
 
 def test_compiled_solve_owns_its_structure():
@@ -208,35 +273,43 @@ def test_host_solve_under_vmap_matches_serial(method, precondition):
     np.testing.assert_allclose(plain, keyed, rtol=1e-13, atol=1e-14)
 
 
-def test_solve_prepares_pattern_at_compile():
+def test_solve_prepares_pattern_at_compile(provider):
     """jl.solve builds the pattern and its symbolic analysis while compiling (counted in
     the compile time), so a timed run pays only the numeric factorisation."""
-    pytest.importorskip("sksparse.cholmod")
     scene = jl.load_scene({"lattice": {"kind": "triangular", "width": 11, "layers": 6},
                            "load": {"force": 1e-3}, "springs": {"linear": False},
                            "solver": {"method": "lbfgs", "precondition": "factor",
                                       "tol": 1e-9}})
     model, _ = jl.build_model(scene)
-    sparse.clear_caches()
     importlib.import_module("jaxlattice.solvers._equilibrium")._COMPILED.clear()  # anew
     jl.solve(scene)
     pat = model.structure.pattern()
-    analysis = pat.symbolic[2]
+    analysis = _analysis_of(pat, provider)
     sparse.clear_caches(patterns=False)
+    if provider == "cvxopt":
+        spare = {id(F) for _, F in pat.cache["cvxopt"]["pool"]}
+        assert spare  # the factorisation's symbolic object is back in the pool
     eq = jl.solve(scene)
     assert eq.status == "converged"
-    assert model.structure.pattern().symbolic[2] is analysis  # not analysed again
+    assert _analysis_of(model.structure.pattern(), provider) is analysis  # not analysed again
     K = _stiffness.stiffness_matrix(pat, np.asarray(bond_constants(model, resolve_params(
         scene, None, model))) / model.k_scale)
-    np.testing.assert_array_equal(pat.symbolic[0], K.indptr)
+    if provider == "sksparse":
+        np.testing.assert_array_equal(pat.symbolic[0], K.indptr)
+    else:  # the run took a pooled object, analysed for K's pattern
+        (entry,) = pat.cache["factors"].values()
+        assert id(entry[0].F) in spare
+        np.testing.assert_array_equal(entry[0].key[0], K.indptr)
 
 
-@pytest.mark.parametrize("backend", ["superlu", "cholmod"])
-def test_earlier_factorisations_survive_matrix_reuse(backend):
+@pytest.mark.parametrize("backend", ["superlu", "sksparse", "cvxopt"])
+def test_earlier_factorisations_survive_matrix_reuse(backend, monkeypatch):
     """Later assemblies write into the matrix the last factorisation was given: the cached
     factorisations of earlier constants must still solve their own K."""
-    if backend == "cholmod":
-        pytest.importorskip("sksparse.cholmod")
+    if backend != "superlu":
+        pytest.importorskip(f"{backend}.cholmod")
+        monkeypatch.setattr(sparse, "cholmod_provider", lambda p=backend: p)
+        backend = "cholmod"
     sparse.clear_caches()
     model, _ = jl.build_model(_scene())
     pat = model.structure.pattern()
