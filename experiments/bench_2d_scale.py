@@ -7,9 +7,11 @@ memory and time cap), one after the other on one machine, in one run:
 * ``targets``: 2D triangular 401x150 linear (floor error 1e-8) and full springs F = 1e-3
   (error 1e-6); 1001x400 linear / full springs (RSS); 4001x1000 linear (4 M particles,
   end to end: model build, compile, solve); the random network 401x150 (c_max = 1.2 d)
-  linear -- each with CHOLMOD, SuperLU (the plain ``pip install -e .``), multigrid CG
-  (geometric on the triangular lattice, algebraic on the random network), ``auto`` (with
-  and without scikit-sparse: its import is blocked in the plain-install runs), pyamg's own
+  linear -- each with CHOLMOD (from cvxopt's wheel, ``pip install -e '.[fast]'``, and from
+  scikit-sparse on the system's SuiteSparse), SuperLU (the plain ``pip install -e .``),
+  multigrid CG (geometric on the triangular lattice, algebraic on the random network),
+  ``auto`` in the three installs (plain: cvxopt's and scikit-sparse's imports blocked;
+  ``[fast]``: scikit-sparse's blocked; scikit-sparse: cvxopt's blocked), pyamg's own
   solver (``ml.solve(b, tol, accel="cg")``) on the same stiffness, and LAMMPS ``minimize
   cg`` on the full springs;
 * ``iterations``: multigrid CG iterations against size (triangular, random networks);
@@ -97,9 +99,20 @@ def scene_dict(cfg: dict) -> dict:
     return out
 
 
+#: the installs a row can run in: the packages whose import is blocked in each
+INSTALLS = {"plain": ("sksparse", "cvxopt"), "fast": ("sksparse",), "sksparse": ("cvxopt",)}
+
+
+def install(cfg: dict) -> str:
+    """The install a row ran in: ``plain`` (``pip install -e .``), ``fast`` (``pip install
+    -e '.[fast]'``: CHOLMOD from cvxopt's wheel) or ``sksparse`` (scikit-sparse on the
+    system's SuiteSparse)."""
+    return "plain" if cfg.get("plain") else cfg.get("install", "sksparse")
+
+
 def worker_lib(cfg: dict) -> dict:
-    if cfg.get("plain"):
-        sys.modules["sksparse"] = None  # the plain install: scikit-sparse absent
+    for blocked in INSTALLS[install(cfg)]:
+        sys.modules[blocked] = None  # this install does not have it
     import numpy as np
 
     import jaxlattice as jl
@@ -261,30 +274,48 @@ def _rows_for(case, lattice, methods, tol, **kw):
             for m in methods]
 
 
+def _rows_for_each(method, *installs):
+    """``(method, install)`` pairs for :func:`_rows_in`."""
+    return [(method, i) for i in installs]
+
+
+def _rows_in(case, lattice, pairs, tol, **kw):
+    return [dict(case=case, lattice=lattice, method=m, tol=tol, worker="lib", install=i,
+                 **kw) for m, i in pairs]
+
+
 def plan(mode: str) -> dict:
     smoke = mode == "smoke"
     quick = mode in ("quick", "smoke")
     s = (lambda big, small: small if quick else big)
     t401, t1001 = s(tri(401, 150), tri(101, 40)), s(tri(1001, 400), tri(201, 75))
     r401 = s(rnd(401, 150), rnd(101, 40))
-    linear = ["cholmod", "superlu", "cg-mg", "auto"]
+    linear = ["superlu", "cg-mg"]
+    # CHOLMOD from each provider, auto in each install (the first CHOLMOD row is a linear
+    # case's reference)
+    both = (_rows_for_each("cholmod", "fast", "sksparse")
+            + _rows_for_each("auto", "plain", "fast", "sksparse"))
     out = {"targets": [], "iterations": [], "crossovers": [], "first_call": [], "compile": []}
     T = out["targets"]
     for case, lat in (("2D 401x150 linear", t401), ("2D 1001x400 linear", t1001)):
+        T += _rows_in(case, lat, both[:1], TOL_LINEAR_CG)
         T += _rows_for(case, lat, linear, TOL_LINEAR_CG)
-        T += _rows_for(case, lat, ["auto"], TOL_LINEAR_CG, plain=True)
+        T += _rows_in(case, lat, both[1:], TOL_LINEAR_CG)
         T.append(dict(case=case, lattice=lat, method="pyamg", tol=1e-10, worker="pyamg"))
     for case, lat in (("2D 401x150 full springs", t401), ("2D 1001x400 full springs", t1001)):
         T += _rows_for(case, lat, ["lbfgs-factor-cholmod"], 1e-12, full=True, reference=True)
-        T += _rows_for(case, lat, ["lbfgs-factor-cholmod", "lbfgs-factor-superlu", "lbfgs-mg",
-                                   "auto"], TOL_FULL, full=True)
-        T += _rows_for(case, lat, ["auto"], TOL_FULL, full=True, plain=True)
+        T += _rows_in(case, lat, _rows_for_each("lbfgs-factor-cholmod", "fast", "sksparse"),
+                      TOL_FULL, full=True)
+        T += _rows_for(case, lat, ["lbfgs-factor-superlu", "lbfgs-mg"], TOL_FULL, full=True)
+        T += _rows_in(case, lat, _rows_for_each("auto", "plain", "fast", "sksparse"),
+                      TOL_FULL, full=True)
         if not smoke and case.startswith("2D 401"):  # 1001x400: beyond the time cap
             T.append(dict(case=case, lattice=lat, method="lammps", tol=TOL_FULL, full=True,
                           worker="lammps"))
     case = "2D random 401x150 linear"
-    T += _rows_for(case, r401, ["cholmod", "superlu", "cg-amg", "auto"], TOL_LINEAR_CG)
-    T += _rows_for(case, r401, ["auto"], TOL_LINEAR_CG, plain=True)
+    T += _rows_in(case, r401, both[:1], TOL_LINEAR_CG)
+    T += _rows_for(case, r401, ["superlu", "cg-amg"], TOL_LINEAR_CG)
+    T += _rows_in(case, r401, both[1:], TOL_LINEAR_CG)
     T.append(dict(case=case, lattice=r401, method="pyamg", tol=1e-10, worker="pyamg"))
     if not quick:
         case = "2D 4001x1000 linear"
@@ -308,13 +339,16 @@ def plan(mode: str) -> dict:
         for w, L in sizes + ([(1001, 400)] if not quick else []):
             X += _rows_for(f"triangular {w}x{L}", tri(w, L), ["cholmod", "superlu"],
                            TOL_LINEAR_CG)
+            X += _rows_in(f"triangular {w}x{L}", tri(w, L), both[:1], TOL_LINEAR_CG)
         for w, L in sizes:
             X += _rows_for(f"random {w}x{L}", rnd(w, L), ["cholmod", "superlu"],
                            TOL_LINEAR_CG)
+            X += _rows_in(f"random {w}x{L}", rnd(w, L), both[:1], TOL_LINEAR_CG)
         cubes = [(11, 5), (21, 10), (41, 20), (61, 25)] if not quick else [(11, 5), (21, 10)]
         for n, L in cubes:
             X += _rows_for(f"cubic {n}x{n}x{L}", cub(n, L), ["cholmod", "cg-mg"],
                            TOL_LINEAR_CG)
+            X += _rows_in(f"cubic {n}x{n}x{L}", cub(n, L), both[:1], TOL_LINEAR_CG)
             if n <= 41:  # beyond, SuperLU's 3D fill takes longer than the cap
                 X += _rows_for(f"cubic {n}x{n}x{L}", cub(n, L), ["superlu"], TOL_LINEAR_CG,
                                timeout=SUPERLU_3D_CAP)
@@ -379,8 +413,13 @@ def label(r: dict) -> str:
             "lbfgs-factor-superlu": "L-BFGS + factor (SuperLU)", "lbfgs-mg": "L-BFGS + multigrid",
             "lbfgs-amg": "L-BFGS + AMG", "pyamg": "pyamg SA + CG", "lammps":
             "LAMMPS minimize cg", "auto": "auto"}.get(m, m)
+    inst = install(r)
     if m == "auto":
-        name += " (plain install)" if r.get("plain") else " (with CHOLMOD)"
+        name += {"plain": " (plain install)", "fast": " ([fast]: cvxopt)",
+                 "sksparse": " (scikit-sparse)"}[inst]
+    elif "cholmod" in m:
+        name = name.replace("CHOLMOD", "CHOLMOD, cvxopt" if inst == "fast"
+                            else "CHOLMOD, scikit-sparse")
     if r.get("reference"):
         name += " [reference]"
     return name
@@ -409,39 +448,58 @@ def analyse(rows: list[dict]) -> None:
             r["floor_error"] = float(np.max(np.abs(np.asarray(r["reaction_z"]) - ref)))
 
 
-#: solvers a plain ``pip install`` has (no scikit-sparse); "auto" counts only where it ran
-#: with scikit-sparse's import blocked
+#: solvers a plain ``pip install`` has (neither cvxopt nor scikit-sparse); "auto" counts
+#: only where it ran with their imports blocked
 PLAIN_METHODS = ("superlu", "cg-mg", "cg-amg", "lbfgs-mg", "lbfgs-amg", "lbfgs",
                  "lbfgs-factor-superlu")
 
 
+def _in_install(r: dict, which: str) -> bool:
+    """Whether row ``r`` is a solve the install ``which`` (``plain`` or ``fast``) has: the
+    plain install's solvers, and for ``fast`` also CHOLMOD from cvxopt and auto there."""
+    if r["method"] == "auto" or "cholmod" in r["method"]:
+        return install(r) == "plain" or (which == "fast" and install(r) == "fast")
+    return r["method"] in PLAIN_METHODS
+
+
+def _verdict(rows, case, limit, rss, which):
+    big = case.startswith("2D 4001")
+    key = "first_call" if big else "time"
+    ok_rows = [r for r in rows if r.get("case") == case and key in r
+               and r.get("status") == "converged" and not r.get("reference")
+               and _in_install(r, which)
+               and not (r.get("floor_error") or 0.0) >= 1e-6]  # NaN: no reference
+    if not ok_rows:
+        return None
+    r = min(ok_rows, key=lambda r: r[key])
+    auto = [a for a in ok_rows if a["method"] == "auto" and install(a) == which]
+    t = r[key]
+    ok = t <= limit and (rss is None or r["peak_rss_mb"] <= rss * 1024)
+    err = r.get("floor_error")
+    text = (f"{label(r)}: {t:.3g} s, RSS {r['peak_rss_mb'] / 1024:.2f} GB"
+            + (f", error {err:.1e}" if err is not None else "")
+            + (f" (auto: {auto[0][key]:.3g} s)" if auto and auto[0] is not r else ""))
+    return text, ok, r.get("solver_repr", "")
+
+
 def verdicts(rows: list[dict]) -> list[dict]:
-    """Per target: the fastest converged solver of the plain install (``auto`` chooses on
-    first-call time, so it can pick a slower compiled solve), with ``auto``'s own number
-    beside it."""
+    """Per target and install (plain; ``[fast]``, no system packages either): the fastest
+    converged solver (``auto`` chooses on first-call time, so it can pick a slower
+    compiled solve), with ``auto``'s own number beside it."""
     out = []
     for case, (limit, rss) in TARGETS.items():
-        big = case.startswith("2D 4001")
-        key = "first_call" if big else "time"
-        plain = [r for r in rows if r.get("case") == case and key in r
-                 and r.get("status") == "converged" and not r.get("reference")
-                 and (r.get("plain") or r["method"] in PLAIN_METHODS)
-                 and not (r.get("floor_error") or 0.0) >= 1e-6]  # NaN: no reference
-        if not plain:
+        got = {w: _verdict(rows, case, limit, rss, w) for w in ("plain", "fast")}
+        if got["plain"] is None and got["fast"] is None:
             continue
-        r = min(plain, key=lambda r: r[key])
-        auto = [a for a in plain if a["method"] == "auto"]
-        t = r[key]
-        ok = t <= limit and (rss is None or r["peak_rss_mb"] <= rss * 1024)
-        err = r.get("floor_error")
+        big = case.startswith("2D 4001")
+        met = {w: ("met" if v[1] else "not met") if v else "not run" for w, v in got.items()}
         out.append({"case": case, "what": "end to end (build + compile + solve)"
                     if big else "solve (compiled)",
                     "target": f"<= {limit:g} s" + (f", RSS <= {rss:g} GB" if rss else ""),
-                    "measured": f"{label(r)}: {t:.3g} s, RSS {r['peak_rss_mb'] / 1024:.2f} GB"
-                    + (f", error {err:.1e}" if err is not None else "")
-                    + (f" (auto: {label(auto[0])}, {auto[0][key]:.3g} s)"
-                       if auto and auto[0] is not r else ""),
-                    "solver": r.get("solver_repr", ""), "met": "met" if ok else "not met"})
+                    "measured": got["plain"][0] if got["plain"] else "",
+                    "measured_fast": got["fast"][0] if got["fast"] else "",
+                    "solver": (got["plain"] or got["fast"])[2],
+                    "met": f"plain: {met['plain']}; [fast]: {met['fast']}"})
     return out
 
 
@@ -461,7 +519,8 @@ def markdown(data: dict) -> str:
              "## Targets\n",
              _bench.md_table(data["verdicts"], [("case", "case", ""), ("what", "what", ""),
                                                 ("target", "target", ""),
-                                                ("measured", "measured (plain install)", ""),
+                                                ("measured", "plain install", ""),
+                                                ("measured_fast", "with [fast] (cvxopt)", ""),
                                                 ("met", "verdict", "")]), ""]
     for section in ("targets", "iterations", "crossovers", "iterations (earlier run)",
                     "crossovers (earlier run)"):

@@ -150,7 +150,7 @@ def _cvxopt_symbolic(structure: Structure, pat: Pattern, K, A):
     this library's nested-dissection order (computed once per pattern)."""
     from cvxopt import cholmod, matrix
 
-    from ._ordering import free_dof_positions, nested_dissection
+    from ._ordering import structure_order
 
     c = pat.cache.setdefault("cvxopt", {"pool": [], "perm": None})
     for i, ((ip, ix), F) in enumerate(c["pool"]):
@@ -158,7 +158,7 @@ def _cvxopt_symbolic(structure: Structure, pat: Pattern, K, A):
             c["pool"].pop(i)
             return F, (ip, ix)
     if c["perm"] is None:
-        c["perm"] = nested_dissection(K, free_dof_positions(structure))
+        c["perm"] = structure_order(structure)
     key = (K.indptr.copy(), K.indices.copy())
     return cholmod.symbolic(A, p=matrix(c["perm"]), uplo="L"), key
 

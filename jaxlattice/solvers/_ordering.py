@@ -18,14 +18,14 @@ Example:
   >>> K = sp.diags([-1.0, 2.0, -1.0], [-1, 0, 1], shape=(9, 9), format="csr")
   >>> p = nested_dissection(K, np.arange(9.0)[:, None], leaf=2)
   >>> sorted(p.tolist()) == list(range(9)), int(p[-1])   # a permutation; a middle row last
-  (True, 3)
+  (True, 4)
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["nested_dissection", "structure_positions", "free_dof_positions"]
+__all__ = ["nested_dissection", "structure_order", "structure_positions"]
 
 #: parts of at most this many dofs are not dissected further
 LEAF = 64
@@ -34,7 +34,8 @@ LEAF = 64
 def structure_positions(structure) -> np.ndarray:
     """Node positions ``(N, D)`` of a :class:`~jaxlattice.network.Structure` (up to a
     translation per connected component), integrated from the bond vectors ``r_i - r_j``
-    over a breadth-first spanning forest, depth by depth."""
+    over a breadth-first spanning forest (summed along the paths to the roots by pointer
+    jumping: ``log2(depth)`` vectorised rounds)."""
     import scipy.sparse as sp
     from scipy.sparse.csgraph import breadth_first_order, connected_components
 
@@ -62,34 +63,40 @@ def structure_positions(structure) -> np.ndarray:
     step = np.zeros((N, D))
     # u = j, v = i (e < 0): r_v = r_u + vec; u = i, v = j: r_v = r_u - vec
     step[v] = np.where((e < 0)[:, None], 1.0, -1.0) * vec[np.abs(e).astype(np.int64) - 1]
-    pos = np.zeros((N, D))
-    # depth of every node, then accumulate from the roots down
-    depth = np.zeros(N, np.int64)
-    cur = np.where(has, pred, -1)
-    anc = cur.copy()
+    # pointer jumping: after round t, acc[v] sums the steps of the 2^t nodes above v on
+    # its path to the root and anc[v] is the node 2^t above (-1: past the root)
+    acc = step
+    anc = np.where(has, pred, -1)
     while np.any(anc >= 0):
-        ok = anc >= 0
-        depth[ok] += 1
-        anc[ok] = np.where(pred[anc[ok]] >= 0, pred[anc[ok]], -1)
-    for d in range(1, int(depth.max(initial=0)) + 1):
-        at = np.flatnonzero(depth == d)
-        pos[at] = pos[pred[at]] + step[at]
-    return pos
+        up = np.flatnonzero(anc >= 0)
+        acc[up] += acc[anc[up]]
+        anc[up] = anc[anc[up]]
+    return acc
 
 
-def free_dof_positions(structure) -> np.ndarray:
-    """The position ``(n, D)`` of every free dof's particle (:func:`structure_positions`)."""
+def structure_order(structure, leaf: int = LEAF) -> np.ndarray:
+    """A nested-dissection order of the free dofs of a :class:`~jaxlattice.network.
+    Structure` (indices into its free dofs, as its stiffness numbers them): the particles
+    (those with a free dof) dissected on the bond graph at their positions
+    (:func:`nested_dissection`, parts of at most ``leaf`` dofs), each particle's free dofs
+    together in its place."""
+    import scipy.sparse as sp
+
     D = np.asarray(structure.ref_vec).shape[1]
-    return structure_positions(structure)[np.asarray(structure.free_dof, np.int64) // D]
-
-
-def _neighbours(indptr, indices, ids):
-    """``(k, j)``: for every stored entry ``(ids[k], j)`` of a CSR pattern."""
-    s = indptr[ids]
-    n = indptr[ids + 1] - s
-    k = np.repeat(np.arange(len(ids)), n)
-    off = np.arange(int(n.sum())) - np.repeat(np.cumsum(n) - n, n)
-    return k, indices[s[k] + off]
+    node = np.asarray(structure.free_dof, np.int64) // D
+    alive, local = np.unique(node, return_inverse=True)
+    where = np.full(structure.n_particles, -1, np.int64)
+    where[alive] = np.arange(len(alive))
+    bi, bj = where[np.asarray(structure.bond_i)], where[np.asarray(structure.bond_j)]
+    ok = (bi >= 0) & (bj >= 0)
+    m = len(alive)
+    G = sp.coo_matrix((np.ones(2 * int(ok.sum())), (np.concatenate([bi[ok], bj[ok]]),
+                                                    np.concatenate([bj[ok], bi[ok]]))),
+                      shape=(m, m))
+    pos = structure_positions(structure)[alive]
+    rank = np.empty(m, np.int64)
+    rank[nested_dissection(G, pos, max(1, leaf // D))] = np.arange(m)
+    return np.argsort(rank[local], kind="stable").astype(np.int64)
 
 
 def nested_dissection(K, pos: np.ndarray, leaf: int = LEAF) -> np.ndarray:
@@ -97,41 +104,78 @@ def nested_dissection(K, pos: np.ndarray, leaf: int = LEAF) -> np.ndarray:
     ``(n, n)``; only its pattern is read): row ``p[i]`` of ``K`` is eliminated ``i``-th.
     ``pos (n, D)``: a position for every row (the geometry that guides the bisection;
     any positions give a valid ordering, good ones a small fill). Parts of at most
-    ``leaf`` rows keep their order."""
+    ``leaf`` rows keep their order.
+
+    Each part is split at the middle of its longest extent (no sort). Every part of one
+    level of the dissection tree is split at once (vectorised over the
+    parts: ~log2(n / leaf) rounds), each row labelled with the tree node that eliminates
+    it (its path from the root, as bits); the order is the tree's postorder (a node after
+    its subtree, a left subtree before the right one), rows of one node in their order."""
     import scipy.sparse as sp
 
-    K = sp.csr_matrix(K)
+    K = sp.coo_matrix(K)
     n = K.shape[0]
     if n == 0:
         return np.zeros(0, np.int64)
     pos = np.asarray(pos, np.float64).reshape(n, -1)
-    indptr, indices = K.indptr.astype(np.int64), K.indices.astype(np.int64)
-    side = np.zeros(n, np.int8)
-    order: list = []
-    # an explicit stack: ("part", ids) to dissect, ("sep", ids) to emit once its halves are
-    stack = [("part", np.arange(n, dtype=np.int64))]
-    while stack:
-        what, ids = stack.pop()
-        if what == "sep" or len(ids) <= leaf:
-            order.append(ids)
-            continue
-        p = pos[ids]
-        axis = int(np.argmax(p.max(axis=0) - p.min(axis=0)))
-        half = len(ids) // 2
-        o = np.argpartition(p[:, axis], half)
-        halves = [ids[o[:half]], ids[o[half:]]]
-        side[halves[0]], side[halves[1]] = 1, 2
-        # each half's rows coupled to the other half: either is a separator
-        seps = []
-        for h, other in ((halves[0], 2), (halves[1], 1)):
-            k, j = _neighbours(indptr, indices, h)
-            seps.append(np.unique(h[k[side[j] == other]]))
-        side[ids] = 0
-        s = int(len(seps[1]) < len(seps[0]))
-        if len(seps[s]) == len(halves[s]):  # no progress (a dense part): keep it whole
-            order.append(ids)
-            continue
-        halves[s] = np.setdiff1d(halves[s], seps[s], assume_unique=True)
-        # popped in reverse: first half, second half, then the separator
-        stack += [("sep", seps[s]), ("part", halves[1]), ("part", halves[0])]
-    return np.concatenate(order)
+    off = K.row != K.col
+    r, c = K.row[off].astype(np.int64), K.col[off].astype(np.int64)
+    D = pos.shape[1]
+    part = np.zeros(n, np.int64)  # the part of every row still to be placed
+    path = np.zeros(n, np.int64)  # tree node of every row: path bits from the root ...
+    depth = np.zeros(n, np.int64)  # ... and their number
+    done = np.zeros(n, bool)
+    side = np.zeros(n, np.int8)  # this round: 1 first half, 2 second half, 0 not split
+    while True:
+        act = np.flatnonzero(~done)
+        if len(act) == 0:
+            break
+        lab = part[act]
+        P = int(lab.max()) + 1
+        size = np.bincount(lab, minlength=P)
+        # each part split at the middle of its longest extent
+        p_act = pos[act]
+        lo, hi = np.full((D, P), np.inf), np.full((D, P), -np.inf)
+        for d in range(D):
+            np.minimum.at(lo[d], lab, p_act[:, d])
+            np.maximum.at(hi[d], lab, p_act[:, d])
+        axis = np.argmax(hi - lo, axis=0)
+        mid = 0.5 * (lo + hi)[axis, np.arange(P)]
+        second = p_act[np.arange(len(act)), axis[lab]] > mid[lab]
+        n2 = np.bincount(lab[second], minlength=P)
+        n1 = size - n2
+        whole = (size <= leaf) | (n1 == 0) | (n2 == 0)  # a leaf (or all at one point)
+        side[act] = np.where(whole[lab], 0, np.where(second, 2, 1))
+        # rows coupled to the other half of their part: either side's are a separator
+        # (every coupling left in r, c is inside one part)
+        sr, sc = side[r], side[c]
+        cross = (sr != sc) & (sr > 0) & (sc > 0)
+        boundary = np.zeros(n, bool)
+        boundary[r[cross]] = True
+        b_act, s_act = boundary[act], side[act]
+        count1 = np.bincount(lab[b_act & (s_act == 1)], minlength=P)
+        count2 = np.bincount(lab[b_act & (s_act == 2)], minlength=P)
+        sep_side = np.where(count2 < count1, 2, 1)
+        # no progress (a dense part: its separator a whole half): kept whole
+        stuck = np.where(sep_side == 2, count2 >= n2, count1 >= n1) & ~whole
+        final = whole | stuck
+        sep = b_act & (s_act == sep_side[lab]) & ~final[lab]
+        # eliminated at the present node: a leaf, or a separator
+        done[act] = final[lab] | sep
+        go = ~done[act]
+        rest, bit = act[go], (s_act[go] == 2).astype(np.int64)
+        path[rest] = 2 * path[rest] + bit
+        depth[rest] += 1
+        child = 2 * lab[go] + bit
+        present = np.zeros(2 * P, bool)
+        present[child] = True
+        part[rest] = (np.cumsum(present) - 1)[child]
+        # couplings inside one half of a part, between rows still to be placed
+        k = np.flatnonzero((sr == sc) & (sr > 0))
+        k = k[~done[r[k]] & ~done[c[k]]]
+        r, c = r[k], c[k]
+        side[act] = 0
+    # postorder: by the last leaf slot of each node's subtree, deeper nodes first on ties
+    top = int(depth.max())
+    end = ((path + 1) << (top - depth)) - 1
+    return np.lexsort((np.arange(n), -depth, end)).astype(np.int64)

@@ -10,11 +10,7 @@ import jaxlattice as jl
 from jaxlattice.network import resolve_params
 from jaxlattice.network._model import bond_constants
 from jaxlattice.network._stiffness import stiffness_matrix
-from jaxlattice.solvers._ordering import (
-    free_dof_positions,
-    nested_dissection,
-    structure_positions,
-)
+from jaxlattice.solvers._ordering import nested_dissection, structure_order, structure_positions
 
 LATTICES = {
     "triangular": {"kind": "triangular", "width": 15, "layers": 8},
@@ -40,8 +36,7 @@ def _fill(K, p):
 @pytest.mark.parametrize("kind", sorted(LATTICES))
 def test_nested_dissection_is_a_permutation_with_less_fill(kind):
     model, K = _stiffness(kind)
-    pos = free_dof_positions(model.structure)
-    p = nested_dissection(K, pos, leaf=16)
+    p = structure_order(model.structure, leaf=16)
     n = K.shape[0]
     assert p.dtype == np.int64 and np.array_equal(np.sort(p), np.arange(n))
     natural = _fill(K, np.arange(n))
