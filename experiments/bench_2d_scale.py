@@ -516,7 +516,7 @@ def markdown(data: dict) -> str:
             ("peak_rss_mb", "RSS MB", ".0f"), ("status", "status", ""), ("load", "load", ".1f")]
     parts = [f"Load average at the start: {data['load_start']:.2f}; timings on a shared "
              f"machine are noisy (each row records the load when it ran).\n",
-             "## Targets\n",
+             "## Verdicts\n",
              _bench.md_table(data["verdicts"], [("case", "case", ""), ("what", "what", ""),
                                                 ("target", "target", ""),
                                                 ("measured", "plain install", ""),
@@ -556,27 +556,30 @@ def markdown(data: dict) -> str:
 
 
 def _merge(data: dict, path: str | None) -> None:
-    """Add the crossover and iteration rows of an earlier run to ``data`` (once)."""
+    """Add the rows of an earlier run (``path``) to ``data``, once: its crossover and
+    iteration rows and, of a section this run also has, the configurations this run did
+    not run (both kept as that run's, marked "earlier run"; its own note says when)."""
     if not path or data.get("earlier_note"):
         return
     with open(path) as fh:
         old = json.load(fh)
-    sec = ("crossovers", "iterations")
-    earlier = [dict(r, section=f"{r['section']} (earlier run)") for r in old["rows"]
-               if r.get("section") in sec]
-    loads = [r["load"] for r in earlier if "load" in r]
+    base = lambda r: r.get("section", "").replace(" (earlier run)", "")
+    ran = {(r.get("case"), r.get("method"), install(r), bool(r.get("full")))
+           for r in data["rows"]}
+    earlier = [dict(r, section=f"{base(r)} (earlier run)") for r in old["rows"]
+               if base(r) in ("crossovers", "iterations")
+               and (r.get("case"), r.get("method"), install(r), bool(r.get("full"))) not in ran]
     data["rows"] += earlier
-    data["earlier_note"] = (f"The same code measured earlier the same day on a quieter "
-                            f"machine (load {min(loads):.1f} - {max(loads):.1f}; the "
-                            f"numbers ``jaxlattice/solvers/_policy.py`` cites).")
-
-
+    data["earlier_note"] = old.get("earlier_note") or (
+        "Measured by an earlier run of the same code (its file's date).")
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="small sizes only")
     p.add_argument("--smoke", action="store_true", help="a minimal run (tests)")
     p.add_argument("--only", nargs="*", help="sections to run (default: all)")
     p.add_argument("--case", help="only the configurations whose case contains this text")
+    p.add_argument("--install", choices=sorted(INSTALLS),
+                   help="only the configurations of this install")
     p.add_argument("--out", default=_bench.RESULTS)
     p.add_argument("--merge", help="a JSON file of an earlier run (same code) whose "
                    "crossover and iteration rows are reported beside this run's")
@@ -599,7 +602,8 @@ def main() -> None:
     todo = plan(mode)
     sections = a.only or list(todo)
     configs = [dict(c, section=s) for s in sections for c in todo[s]
-               if not a.case or a.case in c.get("case", "")]
+               if (not a.case or a.case in c.get("case", ""))
+               and (not a.install or install(c) == a.install)]
     load_start = os.getloadavg()[0]
     rows = []
     partial = os.path.join(a.out, "bench_2d_scale.partial.jsonl")
