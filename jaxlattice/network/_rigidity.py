@@ -13,15 +13,12 @@ import numpy as np
 
 from . import _lattice as lat
 
-__all__ = ["floppy_particles", "mechanism_particles", "drop_particles"]
+__all__ = ["floppy_particles", "mechanism_particles", "drop_particles", "connected_components"]
 
 
 def floppy_particles(lattice: lat.Lattice, fixed: np.ndarray, compliant: bool) -> np.ndarray:
     """Particles not held rigidly: not connected to the support, or (iteratively) with too
     few non-collinear bonds to pin their free degrees of freedom. Returns a bool mask."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
     N, D = lattice.positions.shape
     anchored = fixed.any(1) | ((lattice.row == 0) if compliant else False)
     alive = np.ones(N, bool)
@@ -33,8 +30,7 @@ def floppy_particles(lattice: lat.Lattice, fixed: np.ndarray, compliant: bool) -
         ok = alive[bonds[:, 0]] & alive[bonds[:, 1]]
         every = bool(ok.all())
         b = bonds if every else bonds[ok]
-        g = coo_matrix((np.ones(len(b)), (b[:, 0], b[:, 1])), shape=(N, N))
-        _, comp = connected_components(g, directed=False)
+        comp = connected_components(b[:, 0], b[:, 1], N)
         held = np.zeros(comp.max() + 1, bool)
         held[comp[anchored & alive]] = True
         drop = alive & ~held[comp]
@@ -44,6 +40,32 @@ def floppy_particles(lattice: lat.Lattice, fixed: np.ndarray, compliant: bool) -
         if not drop.any():
             return ~alive
         alive &= ~drop
+
+
+def connected_components(i: np.ndarray, j: np.ndarray, n: int) -> np.ndarray:
+    """The connected component of every node ``(n,)`` of the graph with edges ``(i[e],
+    j[e])``, labelled by its smallest node index. Numpy only (scipy's csgraph costs 0.2 s
+    to import, a fifth of the paper scene's first solve): every root hooks onto the
+    smallest root it has an edge to, then every node jumps to its root, until no edge joins
+    two roots (a few rounds on lattices: following smaller neighbours reaches a
+    component's smallest node; each jump halves the remaining path)."""
+    label = np.arange(n)
+    i, j = np.asarray(i, np.int64), np.asarray(j, np.int64)
+    while len(i):
+        li, lj = label[i], label[j]
+        m = np.minimum(li, lj)
+        if np.array_equal(li, lj):
+            return label
+        new = label.copy()
+        np.minimum.at(new, li, m)
+        np.minimum.at(new, lj, m)
+        while True:  # new[x] <= x: the jumps end at the roots
+            nxt = new[new]
+            if np.array_equal(nxt, new):
+                break
+            new = nxt
+        label = new
+    return label
 
 
 def _local_min_eigenvalue(b, n, N, free, compliant, row):

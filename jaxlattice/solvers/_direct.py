@@ -53,6 +53,11 @@ BACKENDS = ("auto", "cholmod", "superlu")
 #: the packages that provide CHOLMOD, in the order they are preferred
 PROVIDERS = ("cvxopt", "sksparse")
 _FACTORS_KEPT = 4  # factorisations kept per structure (by the constants' values)
+#: up to this many unknowns cvxopt's CHOLMOD keeps its own ordering (AMD): the nested
+#: dissection pays from a few thousand 3D unknowns on (cubic 21x21x10, 11 907 unknowns:
+#: numeric factorisation 0.14 s after it), and below costs its imports (scipy's csgraph
+#: for the positions: 0.2 s of a 41x15 scene's first solve)
+_AMD_MAX = 4000
 
 
 @functools.cache
@@ -157,9 +162,11 @@ def _cvxopt_symbolic(structure: Structure, pat: Pattern, K, A):
         if np.array_equal(ip, K.indptr) and np.array_equal(ix, K.indices):
             c["pool"].pop(i)
             return F, (ip, ix)
+    key = (K.indptr.copy(), K.indices.copy())
+    if pat.n <= _AMD_MAX:  # small: CHOLMOD's own AMD does as well
+        return cholmod.symbolic(A, uplo="L"), key
     if c["perm"] is None:
         c["perm"] = structure_order(structure)
-    key = (K.indptr.copy(), K.indices.copy())
     return cholmod.symbolic(A, p=matrix(c["perm"]), uplo="L"), key
 
 

@@ -412,13 +412,16 @@ def compiler_options(solver: Solver) -> dict | None:
     """XLA options for the executable of a :func:`solve` with ``solver`` (decided by the
     solver, so part of the compile-cache key). A direct solve's executable only assembles
     the right-hand side and post-processes the host's solution (its work is the host
-    factorisation), so LLVM optimises it at level 1 instead of XLA's default: the paper
-    scene compiles in ~0.7 s instead of ~0.8 s, and runs as fast (level 0 would save another
-    0.15 s of compile but cost ~0.1 ms per solve, 10 % of a 41x15 solve). Code generation
-    only (XLA's CPU backend uses no fast-math): the results agree with the default
-    executable's to rounding (measured: equal floor reactions on the built-in scenes).
+    factorisation), so LLVM optimises it at level 0 instead of XLA's default (2). Measured
+    on this 2-core machine, fresh processes, level 1 / 0 interleaved: the paper scene
+    compiles in 0.66 - 0.76 s / 0.45 - 0.55 s (a fifth of its first solve), and a solve of
+    it with the factorisation cached takes 0.80 - 0.91 / 0.86 - 1.05 ms; on a 401x150
+    lattice 52 - 55 / 57 ms with the factorisation cached, 1 - 2 % of a solve that
+    factorises. Code generation only (XLA's CPU backend uses no fast-math): the results
+    agree with the default executable's to rounding (measured on the built-in linear
+    scenes: solutions, bond forces and floor reactions within 1.1e-16).
     Every other solver's executable is compiled with XLA's defaults."""
-    return {"xla_backend_optimization_level": 1} if solver.method == "linear" else None
+    return {"xla_backend_optimization_level": 0} if solver.method == "linear" else None
 
 
 def _mesh(devices):

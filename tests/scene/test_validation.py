@@ -193,3 +193,29 @@ def test_scene_amg_on_a_random_network(precondition):
     ref = jl.solve(jl.load_scene({**base, "solver": {"method": "linear"}}))
     assert eq.status == "converged"
     np.testing.assert_allclose(eq.floor_reaction_z, ref.floor_reaction_z, atol=1e-8)
+
+
+def test_connected_components_equal_scipys():
+    """The numpy connected components of the rigidity check against scipy's csgraph, on
+    random sparse graphs (isolated nodes, long paths, many small components) and a
+    lattice's bonds; labels are each component's smallest node."""
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components as scipy_cc
+
+    from jaxlattice.network._rigidity import connected_components
+
+    rng = np.random.default_rng(4)
+    lat = jl.build_model(jl.load_scene({"lattice": {"kind": "random", "width": 31,
+                                                    "layers": 12}}))[1]
+    graphs = [(n, rng.integers(0, n, size=(m, 2))) for n, m in
+              ((1, 0), (50, 0), (200, 120), (1000, 900), (3000, 6000))]
+    path = rng.permutation(500)
+    graphs += [(500, np.stack([path[:-1], path[1:]], 1)), (len(lat.positions), lat.bonds)]
+    for n, e in graphs:
+        got = connected_components(e[:, 0], e[:, 1], n)
+        g = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
+        ncomp, ref = scipy_cc(g, directed=False)
+        # the same partition, labelled by the smallest node of each component
+        first = np.full(ncomp, n)
+        np.minimum.at(first, ref, np.arange(n))
+        np.testing.assert_array_equal(got, first[ref])

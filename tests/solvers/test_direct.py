@@ -80,6 +80,7 @@ def provider(request, monkeypatch):
     """CHOLMOD from each installed provider in turn (skipped where it is not installed)."""
     pytest.importorskip(f"{request.param}.cholmod")
     monkeypatch.setattr(sparse, "cholmod_provider", lambda: request.param)
+    monkeypatch.setattr(sparse, "_AMD_MAX", 0)  # cvxopt: the nested dissection at any size
     sparse.clear_caches()
     yield request.param
     sparse.clear_caches()
@@ -148,6 +149,26 @@ def test_cvxopt_factor_objects_recycled():
         np.testing.assert_allclose(K @ solve(B), B, atol=1e-12)
     s.forget(patterns=False)  # cleared: every factorisation returns its object
     assert len(pool) == sparse._FACTORS_KEPT + 1 and newest.F is None  # the spare too
+    sparse.clear_caches()
+
+
+def test_cvxopt_small_systems_keep_cholmods_ordering(monkeypatch):
+    """Up to _AMD_MAX unknowns cvxopt's CHOLMOD orders by its own AMD (no positions, no
+    nested dissection); above, by the nested dissection; the same solution either way."""
+    pytest.importorskip("cvxopt.cholmod")
+    monkeypatch.setattr(sparse, "cholmod_provider", lambda: "cvxopt")
+    scene = _scene("random", width=11, layers=6)
+    model, _ = jl.build_model(scene)
+    theta = resolve_params(scene, None, model)
+    kb = bond_constants(model, theta)
+    xs = []
+    for amd_max in (10 ** 9, 0):
+        sparse.clear_caches()
+        monkeypatch.setattr(sparse, "_AMD_MAX", amd_max)
+        xs.append(_solve(model, theta))
+        assert (model.structure.pattern().cache["cvxopt"]["perm"] is None) == (amd_max > 0)
+    np.testing.assert_allclose(xs[0], _reference_x(scene, model, kb), rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(xs[1], xs[0], rtol=1e-11, atol=1e-13)
     sparse.clear_caches()
 
 
