@@ -30,7 +30,7 @@ def floppy_particles(lattice: lat.Lattice, fixed: np.ndarray, compliant: bool) -
         ok = alive[bonds[:, 0]] & alive[bonds[:, 1]]
         every = bool(ok.all())
         b = bonds if every else bonds[ok]
-        comp = connected_components(b[:, 0], b[:, 1], N)
+        comp = _components(b, N)
         held = np.zeros(comp.max() + 1, bool)
         held[comp[anchored & alive]] = True
         drop = alive & ~held[comp]
@@ -42,10 +42,26 @@ def floppy_particles(lattice: lat.Lattice, fixed: np.ndarray, compliant: bool) -
         alive &= ~drop
 
 
+#: above this many particles the rigidity check labels components with scipy's csgraph
+#: (its 0.2 s import is then small; 4 M particles: 1.1 s against numpy's 2.5 s)
+_SCIPY_COMPONENTS_MIN = 200_000
+
+
+def _components(b: np.ndarray, N: int) -> np.ndarray:
+    if N < _SCIPY_COMPONENTS_MIN:
+        return connected_components(b[:, 0], b[:, 1], N)
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components as scipy_components
+
+    g = coo_matrix((np.ones(len(b)), (b[:, 0], b[:, 1])), shape=(N, N))
+    return scipy_components(g, directed=False)[1]
+
+
 def connected_components(i: np.ndarray, j: np.ndarray, n: int) -> np.ndarray:
     """The connected component of every node ``(n,)`` of the graph with edges ``(i[e],
     j[e])``, labelled by its smallest node index. Numpy only (scipy's csgraph costs 0.2 s
-    to import, a fifth of the paper scene's first solve): every root hooks onto the
+    to import, a fifth of the paper scene's first solve; the rigidity check uses it below
+    :data:`_SCIPY_COMPONENTS_MIN` particles): every root hooks onto the
     smallest root it has an edge to, then every node jumps to its root, until no edge joins
     two roots (a few rounds on lattices: following smaller neighbours reaches a
     component's smallest node; each jump halves the remaining path)."""

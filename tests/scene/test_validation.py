@@ -219,3 +219,17 @@ def test_connected_components_equal_scipys():
         first = np.full(ncomp, n)
         np.minimum.at(first, ref, np.arange(n))
         np.testing.assert_array_equal(got, first[ref])
+
+
+def test_rigidity_check_same_with_either_components(monkeypatch):
+    """The rigidity check labels components with numpy below a size, scipy's csgraph
+    above: the same floppy particles either way (a random network that has some)."""
+    from jaxlattice.network import _rigidity
+
+    scene = jl.load_scene({"lattice": {"kind": "random", "width": 41, "layers": 15}})
+    with pytest.warns(jl.network.FloppyWarning):
+        m1 = jl.build_model(scene)[0]
+    monkeypatch.setattr(_rigidity, "_SCIPY_COMPONENTS_MIN", 0)
+    with pytest.warns(jl.network.FloppyWarning):
+        m2 = jl.build_model(scene)[0]
+    np.testing.assert_array_equal(np.asarray(m1.free_dof), np.asarray(m2.free_dof))
