@@ -39,6 +39,12 @@ their readers, a smaller coarsest level; the targets section of the same file, l
 (direct: 4.6 / 12.9 s with CHOLMOD, 18.6 / 19.4 s with SuperLU). Its first calls grew by
 ~1 s (more levels to compile), so they cross the direct solve's where they did or later.
 
+CHOLMOD in this table is scikit-sparse's. CHOLMOD from cvxopt's wheel (``pip install
+'jaxlattice[fast]'``, the "Crossovers" section of the same file, 2026-12-22, load 1.2 - 1.5)
+is as fast or faster at every size there: triangular 401x150 2.55 / 0.25 s, 1001x400 8.0 /
+2.4 s, random 401x150 5.3 / 0.20 s, cubic 41x41x20 8.3 / 4.4 s, 61x61x25 37 / 31 s; so
+"cholmod" keeps the limits below whichever package provides it.
+
 Hence :data:`DIRECT_MAX`: on 2D lattices the direct solve up to ~1 M unknowns with CHOLMOD
 (first calls equal at 0.8 M) and 350 k with SuperLU (first calls cross between 120 k and
 800 k); on random and imported networks the direct solve up to 1 M unknowns (the algebraic
