@@ -232,12 +232,24 @@ print(json.dumps({"import": t1 - t0, "first_call": t2 - t1, "compile": eq.timing
 """
 
 
+#: fresh processes of the first-call measurement (its median is reported)
+FIRST_CALL_RUNS = 7
+
+
 def worker_first_call(cfg: dict) -> dict:
+    """The paper scene's first solve in ``FIRST_CALL_RUNS`` fresh processes: the median of
+    each timing, and every run's first call."""
     env = dict(os.environ)
     env.pop("XLA_FLAGS", None)
-    res = subprocess.run([sys.executable, "-c", FIRST_CALL], capture_output=True, text=True,
-                         check=True, env=env)
-    return json.loads(res.stdout.strip().splitlines()[-1])
+    runs = []
+    for _ in range(cfg.get("repeat", FIRST_CALL_RUNS)):
+        res = subprocess.run([sys.executable, "-c", FIRST_CALL], capture_output=True,
+                             text=True, check=True, env=env)
+        runs.append(json.loads(res.stdout.strip().splitlines()[-1]))
+    out = {k: statistics.median(r[k] for r in runs)
+           for k in ("import", "first_call", "compile", "solve")}
+    return {**out, "runs": [round(r["first_call"], 3) for r in runs],
+            "status": runs[-1]["status"], "solver_repr": runs[-1]["solver_repr"]}
 
 
 def worker_compile(cfg: dict) -> dict:
@@ -538,8 +550,11 @@ def markdown(data: dict) -> str:
     fc = [r for r in rows if r.get("section") == "first_call"]
     if fc:
         parts.append("## Paper scene, first call in a fresh process\n")
+        parts.append(f"Median of {FIRST_CALL_RUNS} fresh processes (every run's first call in "
+                     "the runs column).\n")
         parts.append(_bench.md_table(fc, [("import", "import s", ".3g"),
                                           ("first_call", "first jl.solve s", ".3g"),
+                                          ("runs", "runs s", ""),
                                           ("compile", "compile s", ".3g"),
                                           ("solve", "solve s", ".3g"),
                                           ("solver_repr", "solver", ""), ("load", "load", ".1f")]))
