@@ -316,18 +316,26 @@ def particle_spring_forces(f: jax.Array, n: jax.Array, model: Model) -> jax.Arra
     return (jax.ops.segment_sum(fv, model.bond_i, N) - jax.ops.segment_sum(fv, model.bond_j, N))
 
 
+#: regular lattices from this many particles on compute floor reactions by the stencil
+#: pass; below, by a scatter of the bond forces (the paper scene's first solve: 1.14 ->
+#: 1.01 s, median of 7 fresh processes each, interleaved; its compile is ~0.1 s shorter)
+STENCIL_REACTIONS_MIN = 20_000
+
+
 def floor_reactions(x: jax.Array, f: jax.Array, n: jax.Array, model: Model,
                     theta: dict) -> jax.Array:
     """Force the support exerts on each floor particle ``(Nf, D)`` (vertical part positive
     up). On held degrees of freedom it balances the springs and external forces; on a
     compliant floor it is the floor spring's force ``-k_f u``. ``f, n`` (from
-    :func:`bond_forces`) give the spring forces on bond-list models; regular lattices
-    recompute them by the stencil pass, which is faster than a scatter over the bonds."""
+    :func:`bond_forces`) give the spring forces on bond-list models and small lattices;
+    regular lattices of at least :data:`STENCIL_REACTIONS_MIN` particles recompute them by
+    the stencil pass, which runs faster than a scatter over the bonds but has many more
+    operations to compile."""
     N, D = model.positions.shape
     if model.compliant:
         U = displacement_field(x, model)[model.floor_index]
         return -theta["floor_stiffness"] * model.disp_scale * U
-    if model.block_vec:  # the stencil pass: no scatter over the bond list
+    if model.block_vec and N >= STENCIL_REACTIONS_MIN:  # no scatter over the bond list
         F = -model.force_scale * _stencil_springs(x, model, theta)[1].ravel()
     else:
         F = particle_spring_forces(f, n, model).ravel()

@@ -131,6 +131,32 @@ def test_stencil_energy_matches_bond_list(kind, springs, prestress):
     np.testing.assert_allclose(g1, g0, rtol=0, atol=1e-13 * float(jnp.max(jnp.abs(g0))))
 
 
+@pytest.mark.parametrize("kind, floor", [("triangular", "rough"), ("triangular",
+                                                                    "frictionless"),
+                                         ("cubic", "rough"), ("cubic", "frictionless")])
+def test_stencil_floor_reactions_match_bond_list(kind, floor, monkeypatch):
+    """Floor reactions by the stencil pass (lattices from STENCIL_REACTIONS_MIN particles)
+    against the scatter of the bond forces (smaller lattices, bond-list models), with
+    full springs, a load and gravity."""
+    lat = {"kind": kind, "width": 7, "layers": 5, **({"depth": 4} if kind == "cubic" else {})}
+    scene = jl.load_scene({"lattice": lat, "boundary": {"floor": floor},
+                           "springs": {"law": "harmonic", "linear": False},
+                           "load": {"force": 0.05, "gravity": 0.01},
+                           "solver": {"method": "lbfgs"}})
+    model, _ = jl.build_model(scene)
+    assert model.block_vec
+    theta = resolve_params(scene, {}, model)
+    rng = np.random.default_rng(5)
+    x = jnp.asarray(rng.normal(size=model.n_free) * 0.1)
+    f, n, _ = en.bond_forces(x, model, theta)
+    out = []
+    for smallest in (0, 10 ** 9):  # stencil, then scatter
+        monkeypatch.setattr(en, "STENCIL_REACTIONS_MIN", smallest)
+        out.append(np.asarray(en.floor_reactions(x, f, n, model, theta)))
+    np.testing.assert_allclose(out[0], out[1], rtol=0, atol=1e-13 * np.abs(out[1]).max())
+    assert np.abs(out[1]).max() > 1e-3
+
+
 def test_stencil_energy_keeps_float32():
     scene = jl.load_scene({"lattice": {"width": 6, "layers": 5}, "springs": {"linear": False},
                            "solver": {"method": "lbfgs", "dtype": "float32"}})
