@@ -149,15 +149,23 @@ def _cvxopt_lower(K):
                     (n, n))
 
 
+def _nd_order(structure: Structure, pat: Pattern) -> np.ndarray:
+    """This library's nested-dissection order of ``pat``'s unknowns (computed once per
+    pattern, shared by cvxopt's CHOLMOD and SuperLU)."""
+    from ._ordering import structure_order
+
+    if pat.cache.get("perm") is None:
+        pat.cache["perm"] = structure_order(structure)
+    return pat.cache["perm"]
+
+
 def _cvxopt_symbolic(structure: Structure, pat: Pattern, K, A):
     """A symbolic CHOLMOD factorisation of K's pattern (``A``: K's lower triangle in
     cvxopt): one from the pool when it has one of this pattern, else a new analysis, in
     this library's nested-dissection order (computed once per pattern)."""
     from cvxopt import cholmod, matrix
 
-    from ._ordering import structure_order
-
-    c = pat.cache.setdefault("cvxopt", {"pool": [], "perm": None})
+    c = pat.cache.setdefault("cvxopt", {"pool": []})
     for i, ((ip, ix), F) in enumerate(c["pool"]):
         if np.array_equal(ip, K.indptr) and np.array_equal(ix, K.indices):
             c["pool"].pop(i)
@@ -165,9 +173,45 @@ def _cvxopt_symbolic(structure: Structure, pat: Pattern, K, A):
     key = (K.indptr.copy(), K.indices.copy())
     if pat.n <= _AMD_MAX:  # small: CHOLMOD's own AMD does as well
         return cholmod.symbolic(A, uplo="L"), key
-    if c["perm"] is None:
-        c["perm"] = structure_order(structure)
-    return cholmod.symbolic(A, p=matrix(c["perm"]), uplo="L"), key
+    return cholmod.symbolic(A, p=matrix(_nd_order(structure, pat)), uplo="L"), key
+
+
+def _permuted(structure: Structure, pat: Pattern, K):
+    """``(P K P^T, p)`` in this library's nested-dissection order ``p`` (CSC): the map from
+    K's values to the permuted matrix's is built once per pattern of K."""
+    import scipy.sparse as sp
+
+    p = _nd_order(structure, pat)
+    c = pat.cache.setdefault("superlu", {})
+    hit = c.get("map")
+    if not (hit and np.array_equal(hit[0], K.indptr) and np.array_equal(hit[1], K.indices)):
+        ids = sp.csc_matrix((np.arange(1.0, K.nnz + 1.0), K.indices, K.indptr), K.shape)
+        Kp = ids[p][:, p].tocsc()
+        Kp.sort_indices()
+        c["map"] = hit = (K.indptr.copy(), K.indices.copy(), Kp.indptr, Kp.indices,
+                          Kp.data.astype(np.int64) - 1)
+    return sp.csc_matrix((K.data[hit[4]], hit[3], hit[2]), K.shape), p
+
+
+def _superlu(structure: Structure, pat: Pattern, K):
+    """SuperLU's factorisation of the SPD matrix K as a solver ``b -> K^{-1} b`` (``b (n,)``
+    or ``(n, k)``): symmetric mode without pivoting, ordered by minimum degree up to
+    :data:`_AMD_MAX` unknowns and by this library's nested dissection above (3D 21x21x10,
+    11 907 unknowns: 1.0 s against 16 s; 2D 401x150: 0.7 against 1.2 s, 2 cores)."""
+    from scipy.sparse.linalg import splu
+
+    opts = dict(diag_pivot_thresh=0.0, options=dict(SymmetricMode=True))
+    if pat.n <= _AMD_MAX:
+        return splu(K, permc_spec="MMD_AT_PLUS_A", **opts).solve
+    Kp, p = _permuted(structure, pat, K)
+    lu = splu(Kp, permc_spec="NATURAL", **opts)
+
+    def solve(b):
+        x = np.empty_like(b, dtype=np.float64)
+        x[p] = lu.solve(np.asarray(b, np.float64)[p])
+        return x
+
+    return solve
 
 
 def _analysis(pat: Pattern, K, cholmod):
@@ -191,11 +235,7 @@ def _factorise(structure: Structure, pat: Pattern, K, backend: str):
         F, key = _cvxopt_symbolic(structure, pat, K, A)
         cholmod.numeric(A, F)  # ArithmeticError: not positive definite (F is dropped)
         return _CvxoptFactor(F, pat.cache["cvxopt"]["pool"], key)
-    from scipy.sparse.linalg import splu
-
-    lu = splu(K, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-              options=dict(SymmetricMode=True))
-    return lu.solve
+    return _superlu(structure, pat, K)
 
 
 def _cached_factor(structure: Structure, kb: np.ndarray, kf: float, backend: str):
@@ -238,7 +278,8 @@ def residual(structure: Structure, kb: np.ndarray, kf: float, x: np.ndarray,
 
 def prepare(model: Model, theta: dict, backend: str = "auto") -> None:
     """Build the pattern of ``model``'s structure and CHOLMOD's symbolic analysis of its
-    stiffness for the constants in ``theta`` (concrete arrays): the per-lattice part of a
+    stiffness for the constants in ``theta`` (concrete arrays), or SuperLU's ordering and
+    permutation map: the per-lattice part of a
     direct solve, done when a solve is compiled, so that a run pays only the numeric
     factorisation."""
     if model.structure is None:
@@ -259,6 +300,8 @@ def prepare(model: Model, theta: dict, backend: str = "auto") -> None:
             F, key = _cvxopt_symbolic(structure=model.structure, pat=pat, K=K,
                                       A=_cvxopt_lower(K))
             pat.cache["cvxopt"]["pool"].append((key, F))
+    elif pat.n > _AMD_MAX:
+        _permuted(model.structure, pat, K)
 
 
 def clear_caches(patterns: bool = True) -> None:

@@ -90,7 +90,7 @@ def _analysis_of(pat, provider):
     """The object that holds the symbolic analysis a later factorisation reuses:
     scikit-sparse's analysis; for cvxopt the nested-dissection order (its symbolic
     objects are owned by the factorisations, see test_cvxopt_factor_objects_recycled)."""
-    return pat.symbolic[2] if provider == "sksparse" else pat.cache["cvxopt"]["perm"]
+    return pat.symbolic[2] if provider == "sksparse" else pat.cache["perm"]
 
 
 def test_symbolic_analysis_reused_and_refreshed(provider):
@@ -166,7 +166,7 @@ def test_cvxopt_small_systems_keep_cholmods_ordering(monkeypatch):
         sparse.clear_caches()
         monkeypatch.setattr(sparse, "_AMD_MAX", amd_max)
         xs.append(_solve(model, theta))
-        assert (model.structure.pattern().cache["cvxopt"]["perm"] is None) == (amd_max > 0)
+        assert (model.structure.pattern().cache.get("perm") is None) == (amd_max > 0)
     np.testing.assert_allclose(xs[0], _reference_x(scene, model, kb), rtol=1e-10, atol=1e-12)
     np.testing.assert_allclose(xs[1], xs[0], rtol=1e-11, atol=1e-13)
     sparse.clear_caches()
@@ -371,3 +371,46 @@ def test_reported_residual_is_the_energy_gradient_at_the_solution(kind):
         assert float(jnp.max(res)) < 1e-12
     res, grad, _ = both(1.0)
     assert float(res) == pytest.approx(float(grad), abs=1e-14)
+
+
+@pytest.mark.parametrize("kind", ["triangular", "random", "cubic"])
+def test_superlu_nested_dissection_matches_reference(kind, monkeypatch):
+    """Above _AMD_MAX unknowns SuperLU factorises K permuted into this library's nested-
+    dissection order (through a value map built once per pattern of K): the same solution
+    as the test's own assembly, for one and several right-hand sides, after a zero constant
+    changes K's pattern (a new map), and NaN (nonfinite) for a floppy network."""
+    monkeypatch.setattr(sparse, "_AMD_MAX", 0)
+    sparse.clear_caches()
+    scene = _scene(kind, **({"width": 5, "layers": 4} if kind == "cubic" else {}))
+    model, _ = jl.build_model(scene)
+    pat = model.structure.pattern()
+    rng = np.random.default_rng(11)
+    nb = model.bond_i.shape[0]
+    kb = rng.uniform(0.5, 2.0, nb)
+    theta = resolve_params(scene, {"k_bond": kb}, model)
+    b = external_force(model, theta)[model.free_dof]
+    x = np.asarray(sparse.direct_solve(model, theta, b, "superlu"))
+    np.testing.assert_allclose(x, _reference_x(scene, model, kb), rtol=1e-10, atol=1e-12)
+    perm, first_map = pat.cache["perm"], pat.cache["superlu"]["map"]
+    assert sorted(perm.tolist()) == list(range(pat.n))
+    solve = sparse.factor(model.structure, kb / model.k_scale, 0.0, "superlu")
+    K = _stiffness.stiffness_matrix(pat, kb / model.k_scale)
+    B = rng.normal(size=(pat.n, 3))
+    np.testing.assert_allclose(K @ solve(B), B, atol=1e-11)
+    kb2 = kb.copy()
+    K2 = None
+    for _ in range(50):  # two zero constants that leave the network rigid
+        kb2 = kb.copy()
+        kb2[rng.choice(nb, 2, replace=False)] = 0.0
+        K2 = _stiffness.stiffness_matrix(pat, kb2 / model.k_scale)
+        if np.linalg.eigvalsh(K2.toarray())[0] > 1e-6:
+            break
+    assert K2.nnz < K.nnz  # fewer entries in K: a new pattern
+    theta2 = resolve_params(scene, {"k_bond": kb2}, model)
+    x2 = np.asarray(sparse.direct_solve(model, theta2, b, "superlu"))
+    np.testing.assert_allclose(x2, _reference_x(scene, model, kb2), rtol=1e-9, atol=1e-11)
+    assert pat.cache["superlu"]["map"] is not first_map
+    assert pat.cache["perm"] is perm  # the ordering is per lattice, computed once
+    floppy = resolve_params(scene, {"k_bond": np.zeros(nb)}, model)
+    assert np.isnan(np.asarray(sparse.direct_solve(model, floppy, b, "superlu"))).all()
+    sparse.clear_caches()
