@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import threading
 import time
 import warnings
 
@@ -455,6 +456,28 @@ def _shardings(tree, mesh):
     return jax.tree.map(one, tree)
 
 
+class _Setup(threading.Thread):
+    """:func:`~jaxlattice.solvers._direct.prepare` on a thread of its own; :meth:`wait`
+    joins it and raises what it raised. Nothing else touches the structure's caches until
+    then (tracing and compiling a solve never read them)."""
+
+    def __init__(self, model: Model, theta: dict, backend: str):
+        super().__init__(name="jaxlattice-setup", daemon=True)
+        self.args, self.error = (model, theta, backend), None
+        self.start()
+
+    def run(self):
+        try:
+            prepare(*self.args)
+        except BaseException as e:  # re-raised by wait(), in the caller's thread
+            self.error = e
+
+    def wait(self) -> None:
+        self.join()
+        if self.error is not None:
+            raise self.error
+
+
 def solve(scene, params: dict | None = None, *, solver: Solver | None = None,
           throw: bool = False, devices=None, **overrides) -> Equilibrium:
     """Solve a scene: compile once (timed), run (timed), return the :class:`Equilibrium`.
@@ -498,19 +521,27 @@ def solve(scene, params: dict | None = None, *, solver: Solver | None = None,
            None if mesh is None else tuple(d.id for d in mesh.devices.flat))
     t0 = time.perf_counter()
     if key not in _COMPILED:
-        if mesh is None:
-            compiled = jax.jit(_entry(scene, solver, False)).lower(model, theta).compile(
-                compiler_options(solver))
-            # the model goes to the device once, not with every call
-            _COMPILED[key] = (compiled, jax.device_put(model))
-        else:
-            ms, ts = _shardings(model, mesh), _shardings(theta, mesh)
-            fn = jax.jit(_entry(scene, solver, False), in_shardings=(ms, ts))
-            _COMPILED[key] = (fn.lower(model, theta).compile(), jax.device_put(model, ms))
-            theta = jax.device_put(theta, ts)
-        if solver.uses_host:
-            # the per-lattice part of the host solve (pattern, ordering) belongs to set-up
-            prepare(model, theta, solver.direct_backend)
+        # the per-lattice part of the host solve (pattern, ordering, scipy's import) belongs
+        # to set-up: it runs beside the compile (XLA releases the GIL while it compiles)
+        setup = _Setup(model, theta, solver.direct_backend) if solver.uses_host else None
+        try:
+            if mesh is None:
+                compiled = jax.jit(_entry(scene, solver, False)).lower(model, theta).compile(
+                    compiler_options(solver))
+                # the model goes to the device once, not with every call
+                entry = (compiled, jax.device_put(model))
+            else:
+                ms, ts = _shardings(model, mesh), _shardings(theta, mesh)
+                fn = jax.jit(_entry(scene, solver, False), in_shardings=(ms, ts))
+                entry = (fn.lower(model, theta).compile(), jax.device_put(model, ms))
+                theta = jax.device_put(theta, ts)
+        except BaseException:
+            if setup is not None:  # the set-up ends before the error leaves
+                setup.join()
+            raise
+        if setup is not None:
+            setup.wait()
+        _COMPILED[key] = entry
         while len(_COMPILED) > _COMPILED_KEPT:
             _COMPILED.pop(next(iter(_COMPILED)))
     t1 = time.perf_counter()

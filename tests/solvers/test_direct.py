@@ -414,3 +414,33 @@ def test_superlu_nested_dissection_matches_reference(kind, monkeypatch):
     floppy = resolve_params(scene, {"k_bond": np.zeros(nb)}, model)
     assert np.isnan(np.asarray(sparse.direct_solve(model, floppy, b, "superlu"))).all()
     sparse.clear_caches()
+
+
+def test_setup_beside_the_compile_raises_in_the_caller(monkeypatch):
+    """jl.solve runs the host set-up (pattern, ordering) on a thread beside the compile: a
+    set-up that fails raises from jl.solve itself, and a working one leaves the pattern
+    built before the run (the same solution as the reference)."""
+    eqm = importlib.import_module("jaxlattice.solvers._equilibrium")
+    scene = _scene(width=7, layers=4)
+    model, _ = jl.build_model(scene)
+    sparse.clear_caches()
+    eqm._COMPILED.clear()
+
+    def broken(*_):
+        raise RuntimeError("set-up failed")
+
+    monkeypatch.setattr(eqm, "prepare", broken)
+    with pytest.raises(RuntimeError, match="set-up failed"):
+        jl.solve(scene)
+    monkeypatch.undo()
+    eqm._COMPILED.clear()
+    seen = []
+    monkeypatch.setattr(eqm, "prepare", lambda *a: (seen.append(eqm.threading.current_thread()),
+                                                    sparse.prepare(*a)))
+    eq = jl.solve(scene)
+    assert seen and seen[0].name == "jaxlattice-setup"
+    assert model.structure._pattern is not None and model.structure.pattern().kmap is not None
+    theta = resolve_params(scene, None, model)
+    np.testing.assert_allclose(np.asarray(eq.x), _reference_x(
+        scene, model, bond_constants(model, theta)), rtol=1e-11, atol=1e-12)
+    eqm._COMPILED.clear()

@@ -108,7 +108,11 @@ def test_jvp_vjp_vmap_agree():
     J = jax.jacrev(f)(k0)
     # the adjoint and tangent CG solves run to 1e-11 relative
     np.testing.assert_allclose(jv, J @ v, rtol=1e-8, atol=1e-12)
-    w = jnp.linspace(-1, 1, 9)
+    # w @ J = 0 exactly for w linear in x (the scene is mirror-symmetric and the total
+    # reaction is the load, whatever the constants): compare a quadratic w instead of
+    # two round-offs
+    w = jnp.linspace(-1, 1, 9) ** 2
+    assert float(jnp.min(jnp.abs(w @ J))) > 1e-6
     np.testing.assert_allclose(pull(w)[0], w @ J, rtol=1e-8, atol=1e-12)
     ks = jnp.stack([k0, k0 * 1.5, k0 * 0.5])
     batched = jax.vmap(f)(ks)
