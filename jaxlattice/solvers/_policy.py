@@ -51,7 +51,12 @@ Hence :data:`DIRECT_MAX`: on 2D lattices the direct solve up to ~1 M unknowns wi
 multigrid's iterations grow on near-isostatic networks, 110 at 401x150: it is the slower
 first call and warm solve at every size measured; above 1 M, not measured, it is taken for
 the factorisation's memory: SuperLU needed 7.4 GB at 0.8 M on the triangular lattice); in
-3D with SuperLU up to 8 k unknowns; in 3D with CHOLMOD up to :data:`AUTO_DIRECT_MAX_3D`
+3D with SuperLU up to 30 k unknowns (since SuperLU factorises in the nested-dissection
+order, 2026-12-22, quiet machine: numeric factorisation and solve of cubic 21x21x10, 11 907
+unknowns, 0.54 s against 5.9 s after minimum degree; 31x31x15, 40 362 unknowns, 5.7 s, where
+multigrid's first call is ~5 s; 2D 401x150 0.71 s against 1.10 s, 1001x400 8.4 s and
+3.5 GB against 19 s and 7.4 GB, still above multigrid's first call, 9.3 s, so the 2D limit
+stays); in 3D with CHOLMOD up to :data:`AUTO_DIRECT_MAX_3D`
 (kept from before, which tests/solvers/test_equilibrium.py asserts: multigrid's first call
 is already faster at 96 k, 6.3 against 7.9 s, so the measured limit is ~40 k). A nonlinear scene
 keeps plain L-BFGS up to :data:`LBFGS_PLAIN_MAX` unknowns (the first calls agree within a
@@ -81,7 +86,7 @@ DIRECT_MAX = {
     ("network", "cholmod"): 1_000_000,
     ("network", "superlu"): 1_000_000,
     ("3d", "cholmod"): AUTO_DIRECT_MAX_3D,
-    ("3d", "superlu"): 8_000,
+    ("3d", "superlu"): 30_000,
 }
 
 #: the most unknowns for which ``auto`` minimises a nonlinear scene by plain L-BFGS; above,
