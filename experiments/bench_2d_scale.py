@@ -221,6 +221,8 @@ def worker_lammps(cfg: dict) -> dict:
 
 FIRST_CALL = """
 import json, sys, time
+for blocked in sys.argv[1:]:
+    sys.modules[blocked] = None  # this install does not have it
 t0 = time.perf_counter()
 import jaxlattice as jl
 t1 = time.perf_counter()
@@ -243,8 +245,8 @@ def worker_first_call(cfg: dict) -> dict:
     env.pop("XLA_FLAGS", None)
     runs = []
     for _ in range(cfg.get("repeat", FIRST_CALL_RUNS)):
-        res = subprocess.run([sys.executable, "-c", FIRST_CALL], capture_output=True,
-                             text=True, check=True, env=env)
+        res = subprocess.run([sys.executable, "-c", FIRST_CALL, *INSTALLS[install(cfg)]],
+                             capture_output=True, text=True, check=True, env=env)
         runs.append(json.loads(res.stdout.strip().splitlines()[-1]))
     out = {k: statistics.median(r[k] for r in runs)
            for k in ("import", "first_call", "compile", "solve")}
@@ -369,7 +371,7 @@ def plan(mode: str) -> dict:
                            ["lbfgs-factor-cholmod", "lbfgs-factor-superlu", "lbfgs-mg",
                             "lbfgs"], TOL_FULL, full=True)
     out["first_call"] = [dict(case="paper-fig1 first call", worker="first_call",
-                              method="auto")]
+                              method="auto", install=i) for i in ("plain", "fast")]
     out["compile"] = [dict(case="compile", lattice=lat, method=m, tol=TOL_LINEAR_CG,
                            worker="compile", name=name)
                       for name, lat, m in (("2D 401x150 CG multigrid", t401, "cg-mg"),
@@ -552,12 +554,12 @@ def markdown(data: dict) -> str:
         parts.append("## Paper scene, first call in a fresh process\n")
         parts.append(f"Median of {FIRST_CALL_RUNS} fresh processes (every run's first call in "
                      "the runs column).\n")
-        parts.append(_bench.md_table(fc, [("import", "import s", ".3g"),
-                                          ("first_call", "first jl.solve s", ".3g"),
-                                          ("runs", "runs s", ""),
-                                          ("compile", "compile s", ".3g"),
-                                          ("solve", "solve s", ".3g"),
-                                          ("solver_repr", "solver", ""), ("load", "load", ".1f")]))
+        parts.append(_bench.md_table([{**r, "label": label(r)} for r in fc],
+                                     [("label", "install", ""), ("import", "import s", ".3g"),
+                                      ("first_call", "first jl.solve s", ".3g"),
+                                      ("runs", "runs s", ""), ("compile", "compile s", ".3g"),
+                                      ("solve", "solve s", ".3g"), ("solver_repr", "solver", ""),
+                                      ("load", "load", ".1f")]))
         parts.append("")
     cp = [r for r in rows if r.get("section") == "compile"]
     if cp:

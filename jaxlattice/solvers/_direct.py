@@ -12,6 +12,11 @@ symmetric ordering). CHOLMOD comes from whichever of two packages is installed:
 * scikit-sparse (needs the system's SuiteSparse, ``libsuitesparse-dev``), whose symbolic
   analysis is reused while the pattern is the same.
 
+Without either, SuperLU (scipy) factorises K in symmetric mode without pivoting, above
+:data:`_AMD_MAX` unknowns in the same nested-dissection order (K's values are carried to
+the permuted matrix by a map built once per pattern): 3D 21 x 21 x 10 in 0.54 s instead of
+5.9 s after SuperLU's minimum degree, 2D 401 x 150 in 0.71 s instead of 1.10 s.
+
 The factorisation is cached with the structure by the constants' values, so the same scene
 solved again, or the adjoint of a solve, reuses it. The solve is a JAX primitive
 whose CPU lowering calls Python directly (XLA hands it numpy views; cheaper than
@@ -300,8 +305,11 @@ def prepare(model: Model, theta: dict, backend: str = "auto") -> None:
             F, key = _cvxopt_symbolic(structure=model.structure, pat=pat, K=K,
                                       A=_cvxopt_lower(K))
             pat.cache["cvxopt"]["pool"].append((key, F))
-    elif pat.n > _AMD_MAX:
-        _permuted(model.structure, pat, K)
+    else:
+        import scipy.sparse.linalg  # noqa: F401  (SuperLU's import: 0.08 s of a first solve)
+
+        if pat.n > _AMD_MAX:
+            _permuted(model.structure, pat, K)
 
 
 def clear_caches(patterns: bool = True) -> None:

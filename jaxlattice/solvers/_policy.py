@@ -7,62 +7,42 @@ run``, a script). A fit or a sweep solves one scene many times with the compiled
 there multigrid CG is faster from ~10 k unknowns on (the "warm" column below): ask for it
 with ``method = "cg"``, ``precondition = "multigrid"``.
 
-Measured (``experiments/results/bench_2d_scale.md``, "earlier run" sections: AMD EPYC, 2
-cores, CPU, jax 0.10.2, load average 1.3 - 2.2; the later run of the same code, at load 3 -
-6, gives the same order; first call / warm solve, seconds; multigrid CG at tol 1e-9, floor
-errors ~1e-10):
+Measured (``experiments/results/bench_2d_scale.md``, one run of 2026-12-22: AMD EPYC, 2
+cores, CPU, jax 0.10.2, load average 1.1 - 2.1; first call / warm solve, seconds; multigrid
+CG at tol 1e-9, floor errors ~1e-10; SuperLU in the nested-dissection order above 4 000
+unknowns):
 
-=========================  ========  =============  =============  ==============
-lattice                    dofs      CHOLMOD        SuperLU        multigrid CG
-=========================  ========  =============  =============  ==============
-triangular 41x15           1 148     0.84 / 0.002   0.87 / 0.004   2.25 / 0.004
-triangular 201x75          29 748    1.17 / 0.16    1.26 / 0.19    3.26 / 0.066
-triangular 401x150         119 498   2.82 / 0.73    2.45 / 1.02    4.56 / 0.21
-triangular 1001x400 (*)    798 798   13.4 / 4.2     18.7 / 19.4    14.1 / 1.8
-random 401x150 (AMG)       119 336   4.16 / 0.25    4.66 / 0.93    11.7 / 3.3
-cubic 11x11x5              1 452     1.13 / 0.009   1.07 / 0.020   3.44 / 0.004
-cubic 21x21x10             11 907    1.45 / 0.15    6.38 / 5.3     4.78 / 0.029
-cubic 41x41x20             95 817    7.88 / 3.8     > 300          6.27 / 0.21
-cubic 61x61x25             267 912   26.9 / 20.7    --             7.44 / 0.45
-=========================  ========  =============  =============  ==============
+=========================  ========  ==============  ==============  =============  =============
+lattice                    dofs      CHOLMOD cvxopt  scikit-sparse   SuperLU        multigrid CG
+=========================  ========  ==============  ==============  =============  =============
+triangular 41x15           1 148     0.65 / 0.002    0.68 / 0.002    0.64 / 0.004   3.90 / 0.002
+triangular 201x75          29 748    0.87 / 0.055    0.87 / 0.11     1.01 / 0.13    5.88 / 0.021
+triangular 401x150         119 498   1.87 / 0.27     1.93 / 0.86     2.19 / 0.71    6.96 / 0.049
+triangular 1001x400        798 798   7.42 / 2.48     16.7 / 6.0      10.8 / 9.0     7.93 / 0.46
+random 401x150 (AMG)       119 336   5.82 / 0.34     4.30 / 0.32     4.61 / 0.70    10.6 / 2.9
+cubic 11x11x5              1 452     0.84 / 0.008    1.15 / 0.015    0.86 / 0.021   5.80 / 0.004
+cubic 21x21x10             11 907    1.05 / 0.11     1.06 / 0.14     1.46 / 0.57    7.64 / 0.033
+cubic 41x41x20             95 817    7.18 / 4.45     7.49 / 4.17     34.9 / 36.8    8.95 / 0.13
+cubic 61x61x25             267 912   34.8 / 29.8     30.7 / 20.5     --             9.53 / 0.29
+=========================  ========  ==============  ==============  =============  =============
 
-(*) the targets section, load 4.8 - 5.2.
-
-Full springs (F = 1e-3, tol 1e-7), L-BFGS: none / factorised stiffness (CHOLMOD) /
-multigrid V-cycle as H0: triangular 201x75 3.96 / 3.05 / 4.96 s first call, 0.68 / 0.10 /
-0.081 s warm (769 / 3 / 14 iterations); random 201x75 (measured apart, load 0.9) 6.8 / 2.8 /
-5.3 (AMG) s first call, 3.6 / 0.063 / 1.07 s warm.
-
-The V-cycle has since become faster (stencil coarse levels, fields materialised before
-their readers, a smaller coarsest level; the targets section of the same file, load 1.1 -
-2.0): multigrid CG triangular 401x150 0.081 s warm, 7.2 s first call; 1001x400 0.48 / 9.3 s
-(direct: 4.6 / 12.9 s with CHOLMOD, 18.6 / 19.4 s with SuperLU). Its first calls grew by
-~1 s (more levels to compile), so they cross the direct solve's where they did or later.
-
-CHOLMOD in this table is scikit-sparse's. CHOLMOD from cvxopt's wheel (``pip install
-'jaxlattice[fast]'``, the "Crossovers" section of the same file, 2026-12-22, load 1.2 - 1.5)
-is as fast or faster at every size there: triangular 401x150 2.55 / 0.25 s, 1001x400 8.0 /
-2.4 s, random 401x150 5.3 / 0.20 s, cubic 41x41x20 8.3 / 4.4 s, 61x61x25 37 / 31 s; so
-"cholmod" keeps the limits below whichever package provides it.
+Full springs (F = 1e-3, tol 1e-7), L-BFGS: none / factorised stiffness / multigrid V-cycle as
+H0, the "triangular ... full springs" rows of the same file.
 
 Hence :data:`DIRECT_MAX`: on 2D lattices the direct solve up to ~1 M unknowns with CHOLMOD
-(first calls equal at 0.8 M) and 350 k with SuperLU (first calls cross between 120 k and
-800 k); on random and imported networks the direct solve up to 1 M unknowns (the algebraic
-multigrid's iterations grow on near-isostatic networks, 110 at 401x150: it is the slower
-first call and warm solve at every size measured; above 1 M, not measured, it is taken for
-the factorisation's memory: SuperLU needed 7.4 GB at 0.8 M on the triangular lattice); in
-3D with SuperLU up to 30 k unknowns (since SuperLU factorises in the nested-dissection
-order, 2026-12-22, quiet machine: numeric factorisation and solve of cubic 21x21x10, 11 907
-unknowns, 0.54 s against 5.9 s after minimum degree; 31x31x15, 40 362 unknowns, 5.7 s, where
-multigrid's first call is ~5 s; 2D 401x150 0.71 s against 1.10 s, 1001x400 8.4 s and
-3.5 GB against 19 s and 7.4 GB, still above multigrid's first call, 9.3 s, so the 2D limit
-stays); in 3D with CHOLMOD up to :data:`AUTO_DIRECT_MAX_3D`
-(kept from before, which tests/solvers/test_equilibrium.py asserts: multigrid's first call
-is already faster at 96 k, 6.3 against 7.9 s, so the measured limit is ~40 k). A nonlinear scene
-keeps plain L-BFGS up to :data:`LBFGS_PLAIN_MAX` unknowns (the first calls agree within a
-second there) and above gets the multigrid V-cycle as ``H_0`` on the lattices the geometric
-multigrid supports (pure JAX: it also runs split over devices), the factorised stiffness
-otherwise (networks).
+(first calls equal at 0.8 M with cvxopt's) and 350 k with SuperLU (first calls cross
+between 120 k and 800 k; SuperLU needs 6.8 GB at 0.8 M); on random and imported networks the
+direct solve up to 1 M unknowns (the algebraic multigrid's iterations grow on near-isostatic
+networks, 110 at 401x150: it is the slower first call and warm solve at every size
+measured; above 1 M, not measured, it is taken for the factorisation's memory); in 3D with
+SuperLU up to 40 k unknowns (its time grows as n^2: 0.57 s at 11.9 k, 37 s at 96 k, so its
+first call meets multigrid's, ~8 s, near 40 k); in 3D with CHOLMOD up to
+:data:`AUTO_DIRECT_MAX_3D` (kept from before, which tests/solvers/test_equilibrium.py
+asserts: the direct first call is faster at 96 k, 7.2 against 9.0 s, and far slower at
+268 k, 35 against 9.5 s). A nonlinear scene keeps plain L-BFGS up to :data:`LBFGS_PLAIN_MAX`
+unknowns (the first calls agree within a second there) and above gets the multigrid V-cycle
+as ``H_0`` on the lattices the geometric multigrid supports (pure JAX: it also runs split
+over devices), the factorised stiffness otherwise (networks).
 """
 
 
@@ -86,7 +66,7 @@ DIRECT_MAX = {
     ("network", "cholmod"): 1_000_000,
     ("network", "superlu"): 1_000_000,
     ("3d", "cholmod"): AUTO_DIRECT_MAX_3D,
-    ("3d", "superlu"): 30_000,
+    ("3d", "superlu"): 40_000,
 }
 
 #: the most unknowns for which ``auto`` minimises a nonlinear scene by plain L-BFGS; above,
