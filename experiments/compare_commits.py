@@ -20,6 +20,7 @@ its load average.
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import os
 import subprocess
@@ -119,9 +120,11 @@ def main(argv=None) -> int:
                                    for o in runs["old"] for n in runs["new"])})
     commit = lambda tree: subprocess.run(["git", "-C", tree, "rev-parse", "--short", "HEAD"],
                                          capture_output=True, text=True).stdout.strip()
+    # both versions run in this interpreter: its CHOLMOD packages decide their direct solves
+    cholmod = [m for m in ("cvxopt", "sksparse") if importlib.util.find_spec(m)]
     result = {"machine": _bench.machine(), "old": commit(args.old), "new": commit(NEW),
               "repeat": args.repeat, "rounds": args.rounds, "load": os.getloadavg(),
-              "rows": rows}
+              "cholmod_packages": cholmod, "rows": rows}
     for r in rows:
         r["old_ms"], r["new_ms"] = 1e3 * r["old"], 1e3 * r["new"]
         r["old_min_ms"], r["new_min_ms"] = 1e3 * r["old_min"], 1e3 * r["new_min"]
@@ -131,7 +134,9 @@ def main(argv=None) -> int:
     md = (f"Commits {result['old']} (old) and {result['new']} (new) side by side: "
           f"{args.rounds} fresh processes per version and configuration, alternating old / "
           f"new, {args.repeat} timed solves each; median and minimum over all "
-          f"{args.rounds * args.repeat}. Load average at the end: {load}.\n\n"
+          f"{args.rounds * args.repeat}. Load average at the end: {load}. CHOLMOD "
+          f"packages installed: {', '.join(cholmod) or 'none (SuperLU in both versions)'}."
+          "\n\n"
           + _bench.md_table(rows, [
               ("config", "configuration", ""), ("old_ms", "old (ms)", ".3g"),
               ("new_ms", "new (ms)", ".3g"), ("ratio", "new / old", ".2f"),
