@@ -183,8 +183,9 @@ class SpringSpec:
 class LoadSpec:
     """``[load]``: the point force (downward, on the middle top particle) and gravity.
 
-    ``offset`` moves the point of application horizontally by a fraction of ``d`` (the force
-    is shared linearly between the two nearest top particles), ``direction`` is the unit
+    ``offset`` moves the point of application horizontally by up to one ``d`` either way, in
+    [-1, 1] (the force is shared linearly between the middle top particle and its top-row
+    neighbour on that side; the parameter ``load_offset`` of :data:`jaxlattice.PARAMETERS`), ``direction`` is the unit
     direction of the force (default straight down).
     """
 
@@ -198,9 +199,10 @@ class LoadSpec:
         _finite(s, "force", self.force, nonneg=True)
         _finite(s, "gravity", self.gravity, nonneg=True)
         _finite(s, "offset", self.offset)
-        if abs(self.offset) > 0.5:
-            raise ValueError(f"[load] offset must be within [-0.5, 0.5] lattice spacings of "
-                             f"the middle top particle, got {self.offset}")
+        if abs(self.offset) > 1.0:
+            raise ValueError(f"[load] offset must be within [-1, 1] lattice spacings of the "
+                             f"middle top particle (the force is shared linearly with its "
+                             f"top-row neighbour), got {self.offset}")
         if self.direction is not None:
             d = tuple(_finite(s, "direction", v) for v in self.direction)
             if math.hypot(*d) == 0:

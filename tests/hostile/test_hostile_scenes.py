@@ -13,6 +13,7 @@ import copy
 import math
 import re
 
+import numpy as np
 import pytest
 
 import jaxlattice as jl
@@ -149,7 +150,7 @@ TOML_CASES = [
     ("[springs]\nk_oblique = nan\n", r"\[springs\] k_oblique must be finite, got nan"),
     ("[springs]\nk_horizontal = -inf\n", r"\[springs\] k_horizontal must be finite, got -inf"),
     ("[load]\ndirection = [0.0, 0.0]\n", r"\[load\] direction must be a non-zero vector"),
-    ("[load]\noffset = 0.75\n", r"\[load\] offset must be within \[-0\.5, 0\.5\]"),
+    ("[load]\noffset = 1.25\n", r"\[load\] offset must be within \[-1, 1\]"),
     ("[solver]\ntol = 0\n", r"\[solver\] tol must be > 0, got 0"),
     ("[solver]\nmax_steps = 1e3\n", r"\[solver\] max_steps must be an integer >= 1, got 1000\.0"),
     ("[lattice]\nwidht = 5\n", r"unknown key\(s\) in \[lattice\]: widht; allowed: amplitude,"),
@@ -239,16 +240,25 @@ def test_direction_refused(base, value, match):
     refused(scene_with("load", "direction", value, base), match)
 
 
-@pytest.mark.parametrize("offset", [0.5000001, -0.5000001, 0.75, -3.0, 1e300])
-def test_offset_beyond_half_refused(offset):
+@pytest.mark.parametrize("offset", [1.0000001, -1.0000001, 1.25, -3.0, 1e300])
+def test_offset_beyond_one_spacing_refused(offset):
     refused(scene_with("load", "offset", offset),
-            rf"\[load\] offset must be within \[-0\.5, 0\.5\] lattice spacings of the middle "
-            rf"top particle, got {re.escape(repr(offset))}")
+            rf"\[load\] offset must be within \[-1, 1\] lattice spacings of the middle top "
+            rf"particle \(the force is shared linearly with its top-row neighbour\), got "
+            rf"{re.escape(repr(offset))}")
 
 
-@pytest.mark.parametrize("offset", [0.5, -0.5, 0.0])
-def test_offset_at_the_edge_loads(offset):
+@pytest.mark.parametrize("offset", [1.0, -1.0, 0.8, 0.5, -0.5, 0.0])
+def test_offset_within_one_spacing_loads(offset):
     assert jl.load_scene(scene_with("load", "offset", offset)).load.offset == offset
+
+
+def test_offset_of_the_scene_is_the_load_offset_parameter():
+    """[load] offset = 0.8 solves as the parameter load_offset = 0.8 (the same range)."""
+    base = {"lattice": {"width": 7, "layers": 3}}
+    by_scene = jl.floor_reaction_z({**base, "load": {"offset": 0.8}})
+    by_param = jl.floor_reaction_z(base, {"load_offset": 0.8})
+    np.testing.assert_allclose(np.asarray(by_scene), np.asarray(by_param), rtol=0, atol=1e-13)
 
 
 # -- combinations ---------------------------------------------------------------------------

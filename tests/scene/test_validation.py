@@ -27,7 +27,7 @@ import jaxlattice as jl
     ({"load": {"force": math.nan}}, r"force must be finite"),
     ({"load": {"force": -1.0}}, r"force must be >= 0"),
     ({"load": {"force": 0.0}}, r"nothing loads the lattice"),
-    ({"load": {"offset": 0.8}}, r"offset must be within"),
+    ({"load": {"offset": 1.2}}, r"offset must be within \[-1, 1\]"),
     ({"boundary": {"floor": "sticky"}}, r"floor must be one of rough, frictionless, compliant"),
     ({"boundary": {"floor_stiffness": 0}}, r"floor_stiffness must be > 0"),
     ({"solver": {"method": "newton"}}, r"method must be one of auto, lbfgs, linear, cg"),
