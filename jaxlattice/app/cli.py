@@ -7,7 +7,7 @@ import json
 import os
 import sys
 
-from .._files import atomic_open, output_dir
+from .._files import atomic_open, check_output_dir
 from ._report import machine
 
 __all__ = ["main", "result_dict"]
@@ -74,14 +74,12 @@ def _summary(eq) -> str:
         where = [f"{x[i]:+.1f}: {R[i]:.5f}" for i in top]
         head = "top floor reactions (x - x_load: R_z): "
     lines = [
-        f"scene       {eq.scene.name or '(unnamed)'}: {eq.scene.lattice.kind} "
-        f"{'x'.join(map(str, _shape(eq.scene)))}, {eq.scene.springs.law}"
-        f"{' (linearised)' if eq.scene.springs.linear else ''}, floor "
+        f"scene       {eq.scene.name or '(unnamed)'}: {_lattice_text(eq)}, "
+        f"{eq.scene.springs.law}{' (linearised)' if eq.scene.springs.linear else ''}, floor "
         f"{eq.scene.boundary.floor}, walls {eq.scene.boundary.walls}",
         f"size        {eq.model.n_particles} particles, {len(eq.bonds)} bonds, "
         f"{eq.model.n_free} free dofs",
-        f"solver      {_method(eq.scene)} ({eq.scene.solver.backend}), "
-        f"status {eq.status}: {eq.message}",
+        f"solver      {_method(eq)}, status {eq.status}: {eq.message}",
         f"residual    {float(eq.residual):.3e} (tol {eq.scene.solver.tol:g})",
         f"time        compile {eq.timings['compile']:.3f} s, solve {eq.timings['solve']:.4f} s",
         f"sum R_z     {R.sum():.12g} (load {eq.scene.load.force:g}, gravity "
@@ -93,13 +91,28 @@ def _summary(eq) -> str:
     return "\n".join(lines)
 
 
-def _method(scene) -> str:
+def _lattice_text(eq) -> str:
+    """``triangular 41x15``, ``cubic 9x9x5``, or for a network from a file ``network of 18
+    particles (2D)``: a network has no width and layers."""
+    lat = eq.scene.lattice
+    if lat.kind == "network":
+        return f"network of {int(eq.model.n_particles)} particles ({lat.dim}D)"
+    return f"{lat.kind} {'x'.join(map(str, _shape(eq.scene)))}"
+
+
+def _method(eq) -> str:
+    """The solver that made ``eq``: its method, the preconditioner, the L-BFGS backend
+    (optax or jaxopt; only L-BFGS has one), and ``(auto)`` when the scene left it to auto."""
     from ..solvers import solver_for
 
-    m = solver_for(scene).method
-    pre = scene.solver.precondition
-    m = m + (f", precondition {pre}" if m == "lbfgs" and pre != "none" else "")
-    return f"{m} (auto)" if scene.solver.method == "auto" else m
+    solver = eq.solver if eq.solver is not None else solver_for(eq.scene)
+    text = solver.method
+    if solver.method == "lbfgs":
+        text += " (jaxopt)" if type(solver).__name__ == "JaxoptLBFGS" else " (optax)"
+    pre = solver.precondition
+    if pre is not None and solver.method in ("lbfgs", "cg"):
+        text += f", precondition {type(pre).__name__.lower()}"
+    return f"{text} (auto)" if eq.scene.solver.method == "auto" else text
 
 
 def _shape(scene):
@@ -107,53 +120,95 @@ def _shape(scene):
     return (s.width, s.depth or s.width, s.layers) if s.kind == "cubic" else (s.width, s.layers)
 
 
-def cmd_run(args) -> int:
-    import matplotlib
+def run_files() -> tuple[str, ...]:
+    """The names of the files ``jaxlattice run`` may write: an earlier run's files of these
+    names in ``--out`` are replaced as a set by a new run's (other files are left alone)."""
+    from .export import export_names
+    from .figures import FIGURE_STEMS
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    figures = tuple(f"{stem}.{ext}" for stem in ("force_chains", *FIGURE_STEMS)
+                    for ext in ("png", "pdf"))
+    return ("result.json", *export_names("result"), *figures)
 
-    from .. import solve
-    from ..plot import force_chains, save_figure
-    from ..scene import DEFAULT_SCENE
 
-    _enable_compile_cache()
+def _run_scene(args):
+    """The scene of ``jaxlattice run`` with ``--method`` / ``--tol`` applied, validated."""
+    from ..scene import DEFAULT_SCENE, load_scene, replace
+
+    scene = load_scene(args.scene or DEFAULT_SCENE)
     overrides = {}
     if args.method:
         overrides["method"] = args.method
     if args.tol is not None:
         overrides["tol"] = args.tol  # validated by the scene: tol = 0 is refused, not ignored
-    from .export import check_formats, export
+    return replace(scene, solver=overrides) if overrides else scene
+
+
+def _run_stress_grid(values, formats, dim: int):
+    """``--stress-grid``, checked against the formats and the scene's dimension."""
+    if values is None:
+        return None
+    if "vtu" not in formats:
+        raise ValueError("--stress-grid sets the grid of the vtu export's stress file "
+                         "(result_stress.vtu); add --format vtu, or leave --stress-grid out")
+    names = "NX NZ" if dim == 2 else "NX NY NZ"
+    if len(values) != dim or any(n < 1 for n in values):
+        raise ValueError(f"--stress-grid must be {dim} positive integers ({names}) for this "
+                         f"{dim}D scene, got {' '.join(map(str, values))}")
+    return tuple(values)
+
+
+def cmd_run(args) -> int:
+    """Check every argument, solve, write the whole set of files into a temporary folder
+    next to ``--out`` and move it in place (``jaxlattice._files.output_set``): an error or
+    Ctrl-C leaves ``--out`` as it was."""
+    from .. import solve
+    from .._files import output_set
+    from .export import check_formats
 
     try:  # before the solve, so that a mistake fails fast
         formats = check_formats(args.format) if args.format else ()
     except ImportError as err:
-        print(f"jaxlattice: error: {err}", file=sys.stderr)
-        return 1
-    output_dir(args.out)
-    eq = solve(args.scene or DEFAULT_SCENE, **overrides)
-    with atomic_open(os.path.join(args.out, "result.json")) as fh:
-        json.dump(result_dict(eq), fh, indent=1)
-    print(_summary(eq))
-    files = [os.path.join(args.out, "result.json")]
-    if formats:
-        files += export(eq, args.out, formats,
-                        stress_grid=tuple(args.stress_grid) if args.stress_grid else None)
-    if not args.no_figures:
-        fig, ax = plt.subplots(figsize=(7.5, 3.8), constrained_layout=True)
-        force_chains(eq, ax, title=f"force chains: {eq.scene.name or 'scene'}")
-        files += save_figure(fig, os.path.join(args.out, "force_chains"))
-        plt.close(fig)
-        files += _extra_figures(eq, args.out)
-    print("wrote       " + ", ".join(files))
+        raise ValueError(str(err)) from None
+    scene = _run_scene(args)
+    grid = _run_stress_grid(args.stress_grid, formats, scene.dim)
+    check_output_dir(args.out)
+    _enable_compile_cache()
+    with output_set(args.out, run_files()) as tmp:
+        eq = solve(scene)
+        names = _write_run(eq, tmp, formats, grid, figures=not args.no_figures)
+        print(_summary(eq))
+    print("wrote       " + ", ".join(os.path.join(args.out, n) for n in names))
     return 0 if eq.status == "converged" else 2
 
 
-def _extra_figures(eq, out: str) -> list[str]:
-    """Stress-map and floor-profile figures."""
+def _write_run(eq, folder: str, formats, grid, *, figures: bool) -> list[str]:
+    """Write ``result.json``, the exports and the figures of ``eq`` into ``folder``; the
+    file names, in the order written."""
+    from .export import export
+
+    with atomic_open(os.path.join(folder, "result.json")) as fh:
+        json.dump(result_dict(eq), fh, indent=1)
+    files = [os.path.join(folder, "result.json")]
+    if formats:
+        files += export(eq, folder, formats, stress_grid=grid)
+    if figures:
+        files += _figures(eq, folder)
+    return [os.path.relpath(f, folder) for f in files]
+
+
+def _figures(eq, out: str) -> list[str]:
+    """The force chains, stress-map and floor-profile figures."""
+    from ..plot import force_chains, save_figure
+    from ._report import pyplot
     from .figures import scene_figures
 
-    return scene_figures(eq, out)
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(7.5, 3.8), constrained_layout=True)
+    force_chains(eq, ax, title=f"force chains: {eq.scene.name or 'scene'}")
+    files = save_figure(fig, os.path.join(out, "force_chains"))
+    plt.close(fig)
+    return files + scene_figures(eq, out)
 
 
 def cmd_scenes(args) -> int:
@@ -176,8 +231,23 @@ def cmd_reproduce(args) -> int:
     return reproduce(only=args.only, out=args.out, quick=args.quick)
 
 
+#: exit codes of every command (docs/getting-started.md): 0 done (converged, every claim
+#: holds), 1 bad input or a file that cannot be written (argparse's usage errors included),
+#: 2 the work ran but did not converge (run, fit; the outputs are written), 130 Ctrl-C
+EXIT_OK, EXIT_BAD_INPUT, EXIT_UNCONVERGED, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse exits 2 on a usage error, the code of an unconverged run here: exit 1, the
+    code of every other bad input. (Sub-parsers are made of the same class.)"""
+
+    def error(self, message):
+        self.print_usage(sys.stderr)
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message}\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="jaxlattice", description="Differentiable lattice "
+    p = _Parser(prog="jaxlattice", description="Differentiable lattice "
                                 "mechanics: force chains, floor stress, continuum references.")
     sub = p.add_subparsers(dest="command", required=True)
     r = sub.add_parser("run", help="solve a scene and write result.json and figures",
@@ -235,7 +305,12 @@ def main(argv=None) -> int:
         return args.func(args)
     except (ValueError, OSError) as err:  # bad input, or a file that cannot be written
         print(f"jaxlattice: error: {err}", file=sys.stderr)
-        return 1
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:  # the outputs are written as a set: nothing half-written
+        out = getattr(args, "out", None)
+        where = f"; {out!r} is as it was" if out else ""
+        print(f"jaxlattice: interrupted (Ctrl-C){where}", file=sys.stderr)
+        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":  # pragma: no cover

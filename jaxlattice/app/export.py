@@ -31,13 +31,26 @@ import tempfile
 
 import numpy as np
 
-from .._files import atomic_open, output_dir
+from .._files import atomic_open, output_set
 
-__all__ = ["FORMATS", "export", "check_formats", "default_stress_grid", "stress_grid_points",
-           "vtk_vector", "vtk_tensor"]
+__all__ = ["FORMATS", "export", "export_names", "check_formats", "default_stress_grid",
+           "stress_grid_points", "vtk_vector", "vtk_tensor"]
 
 #: extra output formats of ``jaxlattice run --format`` (and :func:`export`)
 FORMATS = ("vtu", "csv", "npz")
+
+#: the files of each format, for a stem: an export replaces those of its formats as a set
+_SUFFIXES = {"vtu": (".vtu", "_stress.vtu"), "csv": ("_bonds.csv", "_floor.csv"),
+             "npz": (".npz",)}
+
+
+def export_names(stem: str = "result", formats=FORMATS) -> tuple[str, ...]:
+    """The names of the files :func:`export` may write for ``stem`` in ``formats``.
+
+    >>> export_names("result", ["vtu"])
+    ('result.vtu', 'result_stress.vtu')
+    """
+    return tuple(stem + suffix for f in _formats(formats) for suffix in _SUFFIXES[f])
 
 # default stress grid: spacing (in units of the kernel width w) and the most points
 _STEP = {2: 0.5, 3: 1.0}
@@ -464,7 +477,12 @@ def export(eq, out_dir, formats=("vtu",), *, stem: str = "result", stress_grid=N
         for the stress file; None: :func:`default_stress_grid`; False: no stress file.
       w: kernel width for the stress (in d; the paper's w = d).
 
-    Every file is written whole or not at all (:func:`jaxlattice._files.atomic_open`).
+    Every argument is checked before anything is written; the files are written into a
+    temporary folder next to ``out_dir`` and moved in place together
+    (:func:`jaxlattice._files.output_set`): an error leaves ``out_dir`` as it was. The files
+    of the chosen formats for ``stem`` from an earlier export are replaced as a set (an
+    earlier ``<stem>_stress.vtu`` is removed by a vtu export with ``stress_grid=False``);
+    other files in ``out_dir`` are left alone.
     Layouts, units and the 2D axis mapping: ``docs/export.md``.
     """
     fmts = _formats(formats)
@@ -473,15 +491,15 @@ def export(eq, out_dir, formats=("vtu",), *, stem: str = "result", stress_grid=N
     grid = _check_grid(stress_grid, eq.model.dim)
     w = _check_w(w)
     meshio = _require_meshio() if "vtu" in fmts else None
-    out = output_dir(out_dir, option="out_dir")
     a = _arrays(eq)
     prov = _provenance(eq, a)
-    files: list[str] = []
-    for f in fmts:
-        if f == "vtu":
-            files += _write_vtu(eq, a, out, stem, grid, w, meshio, prov)
-        elif f == "csv":
-            files += _write_csv(eq, a, out, stem, prov)
-        else:
-            files.append(_write_npz(eq, a, out, stem))
-    return files
+    names: list[str] = []
+    with output_set(out_dir, export_names(stem, fmts), option="out_dir") as tmp:
+        for f in fmts:
+            if f == "vtu":
+                names += _write_vtu(eq, a, tmp, stem, grid, w, meshio, prov)
+            elif f == "csv":
+                names += _write_csv(eq, a, tmp, stem, prov)
+            else:
+                names.append(_write_npz(eq, a, tmp, stem))
+    return [os.path.join(os.fspath(out_dir), os.path.basename(n)) for n in names]

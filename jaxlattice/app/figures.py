@@ -440,6 +440,11 @@ def _unloaded(eq):
     return base if base.status == "converged" else None
 
 
+#: the stems of the figures :func:`scene_figures` may write (each as ``.png`` and ``.pdf``)
+FIGURE_STEMS = ("force_chains_centre", "force_chains_response", "force_depths", "stress_map",
+                "floor_profile", "floor_map")
+
+
 def scene_figures(eq, out_dir, *, w=1.0, unloaded=None) -> list[str]:
     """Write the stress-field figures of a scene into ``out_dir``; return the paths.
 

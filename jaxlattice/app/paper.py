@@ -19,7 +19,7 @@ import warnings
 
 import numpy as np
 
-from .._files import atomic_open, output_dir
+from .._files import atomic_open, output_set
 from ._report import FigureResult, machine, md_table, pyplot, save_png_pdf
 
 __all__ = ["FigureResult", "FIGURES", "reproduce", "floor_profile_vs_depth",
@@ -827,20 +827,47 @@ def _load() -> str:
         return "n/a"
 
 
+#: the names (glob patterns) of the files :func:`reproduce` writes: an earlier
+#: reproduction's files in its folder are replaced as a set (other files are left alone)
+REPRODUCE_FILES = ("report.md", *(f"{p}*.{ext}" for p in ("fig", "shallow", "layers")
+                                  for ext in ("png", "pdf")))
+
+
 def reproduce(only=None, out="out/reproduce", quick=False) -> int:
     """Run the figures (all, or those in ``only``), write figures and ``report.md``.
+
+    Every file is written into a temporary folder next to ``out`` and the finished set is
+    moved in place (:func:`jaxlattice._files.output_set`): the figures and report of an
+    earlier reproduction in ``out`` are replaced as a whole, and an error or Ctrl-C leaves
+    ``out`` as it was.
 
     Returns 0 when every claim holds or, where our numbers contradict the paper, what the
     report states instead holds; 1 otherwise (so scripts can check it).
     """
-    from tqdm import tqdm
-
     _register_field_figures()
     names = list(FIGURES) if not only else [_renamed(n) for n in only]
     unknown = [n for n in names if n not in FIGURES]
     if unknown:
         raise ValueError(f"unknown figure(s) {unknown}; available: {', '.join(FIGURES)}")
-    output_dir(out)
+    with output_set(out, REPRODUCE_FILES) as tmp:
+        results, total, cpu, load0 = _run_figures(names, tmp, quick)
+        _write_report(results, tmp, quick, total, cpu, load0)
+    for r in results:  # where the files are now
+        r.files = [os.path.join(out, os.path.basename(f)) for f in r.files]
+    print(f"wrote {os.path.join(out, 'report.md')} ({len(results)} figures, {total:.1f} s wall, "
+          f"{cpu:.1f} s CPU)")
+    for r in results:
+        state = ("holds" if r.holds else "does not hold; what holds instead holds"
+                 if _accepted(r) else "DOES NOT HOLD")
+        print(f"  {r.name:11s} {state}  {r.seconds:6.1f} s")
+    return 0 if all(_accepted(r) for r in results) else 1
+
+
+def _run_figures(names, out, quick):
+    """Run the figures ``names`` writing into ``out``: (results, wall s, CPU s, load at the
+    start)."""
+    from tqdm import tqdm
+
     results = []
     load0 = _load()
     t_all, cpu0 = time.perf_counter(), time.process_time()
@@ -851,8 +878,11 @@ def reproduce(only=None, out="out/reproduce", quick=False) -> int:
             r = FIGURES[name](out, quick)
             r.seconds = time.perf_counter() - t
             results.append(r)
-    total, cpu = time.perf_counter() - t_all, time.process_time() - cpu0
+    return results, time.perf_counter() - t_all, time.process_time() - cpu0, load0
 
+
+def _write_report(results, out, quick, total, cpu, load0) -> None:
+    """``out/report.md``: the mode, the machine and, per figure, claim, table and verdict."""
     m = machine()
     mode = ("quick (smaller depth sweeps, fewer random networks, coarser map grids; each "
             "section states its size)" if quick else "full (the paper's sizes where it states "
@@ -874,10 +904,3 @@ def reproduce(only=None, out="out/reproduce", quick=False) -> int:
                   "Figures: " + ", ".join(os.path.basename(f) for f in r.files), ""]
     with atomic_open(os.path.join(out, "report.md")) as fh:
         fh.write("\n".join(lines))
-    print(f"wrote {os.path.join(out, 'report.md')} ({len(results)} figures, {total:.1f} s wall, "
-          f"{cpu:.1f} s CPU)")
-    for r in results:
-        state = ("holds" if r.holds else "does not hold; what holds instead holds"
-                 if _accepted(r) else "DOES NOT HOLD")
-        print(f"  {r.name:11s} {state}  {r.seconds:6.1f} s")
-    return 0 if all(_accepted(r) for r in results) else 1

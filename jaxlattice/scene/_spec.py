@@ -185,8 +185,8 @@ class LoadSpec:
 
     ``offset`` moves the point of application horizontally by up to one ``d`` either way, in
     [-1, 1] (the force is shared linearly between the middle top particle and its top-row
-    neighbour on that side; the parameter ``load_offset`` of :data:`jaxlattice.PARAMETERS`), ``direction`` is the unit
-    direction of the force (default straight down).
+    neighbour on that side; the parameter ``load_offset`` of :data:`jaxlattice.PARAMETERS`),
+    ``direction`` is the unit direction of the force (default straight down).
     """
 
     force: float = 1.0

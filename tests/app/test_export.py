@@ -14,7 +14,7 @@ import pytest
 meshio = pytest.importorskip("meshio")
 
 import jaxlattice as jl  # noqa: E402
-from jaxlattice.app.export import FORMATS, default_stress_grid, export  # noqa: E402
+from jaxlattice.app.export import FORMATS, default_stress_grid, export, export_names  # noqa: E402
 from jaxlattice.scene import scene_to_dict  # noqa: E402
 
 TRI = {"lattice": {"kind": "triangular", "width": 9, "layers": 5},
@@ -293,3 +293,24 @@ def test_check_formats():
     assert check_formats([".csv", "npz", "csv"]) == ("csv", "npz")
     with pytest.raises(ValueError, match=r"unknown export format 'vtp'"):
         check_formats(["vtp"])
+
+
+def test_an_export_replaces_its_formats_files_as_a_set(small_eq, tmp_path):
+    """The files of the formats written for a stem are one set: a vtu export without a
+    stress grid removes the earlier one's stress file (it belonged to another export);
+    other formats, other stems and other files are left alone; nothing temporary stays."""
+    out = tmp_path / "out"
+    export(small_eq, out, ["vtu", "csv"])
+    export(small_eq, out, ["npz"], stem="other")
+    (out / "notes.txt").write_text("mine")
+    files = export(small_eq, out, ["vtu"], stress_grid=False)
+    assert files == [str(out / "result.vtu")]
+    assert sorted(os.listdir(out)) == ["notes.txt", "other.npz", "result.vtu",
+                                       "result_bonds.csv", "result_floor.csv"]
+    assert os.listdir(tmp_path) == ["out"]
+
+
+def test_export_names():
+    assert export_names("s") == ("s.vtu", "s_stress.vtu", "s_bonds.csv", "s_floor.csv",
+                                 "s.npz")
+    assert export_names("s", "npz") == ("s.npz",)

@@ -3,6 +3,7 @@ fig4-dem, fig7-random, fig9-floor, shallow), as numbers on small lattices, and t
 verdicts.  Where our numbers contradict the paper the test asserts what holds instead."""
 
 import math
+import os
 import warnings
 
 import numpy as np
@@ -180,3 +181,47 @@ def test_fig8_at_the_papers_40_layers_a_flat_top_is_not_a_double_peak():
     assert res[4.0]["double"] and res[4.0]["dip"] > 0.05
     assert res[4.0]["peaks"][1] == pytest.approx(-res[4.0]["peaks"][0], abs=1e-6)
     assert 0.25 < res[4.0]["peaks"][1] < math.tan(math.radians(30))
+
+
+def _writing(name, stem):
+    """A figure that writes ``stem.png`` (a stand-in for its PNG and PDF)."""
+    def fn(out, quick):
+        path = os.path.join(out, f"{stem}.png")
+        with open(path, "w") as fh:
+            fh.write(f"{name} figure")
+        return FigureResult(name, "a claim", "the paper says so", "| a |\n|---|\n| 1 |",
+                            True, [path])
+    return fn
+
+
+def _files(folder):
+    return {n: (folder / n).read_text() for n in sorted(os.listdir(folder))}
+
+
+def test_reproduce_writes_its_files_as_a_set(tmp_path, monkeypatch):
+    """A new reproduction replaces the earlier one's figures and report as a whole (the
+    figures it does not run again are removed: the report no longer lists them); files of
+    the user's stay; an interrupted one leaves the folder as it was."""
+    figs = {"fig1": _writing("fig1", "fig1_force_chains"),
+            "fig3": _writing("fig3", "fig3_forces_at_depth")}
+    monkeypatch.setattr(paper, "FIGURES", figs)
+    monkeypatch.setattr(paper, "_register_field_figures", lambda: None)
+    out = tmp_path / "rep"
+    assert paper.reproduce(out=str(out)) == 0
+    (out / "notes.txt").write_text("mine")
+    assert sorted(os.listdir(out)) == ["fig1_force_chains.png", "fig3_forces_at_depth.png",
+                                       "notes.txt", "report.md"]
+    assert paper.reproduce(only=["fig3"], out=str(out)) == 0
+    assert sorted(os.listdir(out)) == ["fig3_forces_at_depth.png", "notes.txt", "report.md"]
+    assert "## fig1" not in (out / "report.md").read_text()
+    before = _files(out)
+
+    def interrupted(out_, quick):
+        _writing("fig1", "fig1_force_chains")(out_, quick)
+        raise KeyboardInterrupt
+
+    figs["fig1"] = interrupted
+    with pytest.raises(KeyboardInterrupt):
+        paper.reproduce(out=str(out))
+    assert _files(out) == before
+    assert sorted(os.listdir(tmp_path)) == ["rep"]  # no temporary folder left

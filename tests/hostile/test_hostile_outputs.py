@@ -183,17 +183,31 @@ def test_run_bad_tol(cli, tmp_path, tol, what):
     assert not (tmp_path / "o" / "result.json").exists()
 
 
-@pytest.mark.parametrize("argv, what", [
-    (("run", "s.toml", "--tol", "abc"), "argument --tol: invalid float value: 'abc'"),
-    (("run", "s.toml", "--method", "bogus"), "argument --method: invalid choice: 'bogus'"),
-    (("run", "s.toml", "--bogus"), "unrecognized arguments: --bogus"),
-    (("bogus",), "argument command: invalid choice: 'bogus'"),
-    ((), "the following arguments are required: command"),
+@pytest.mark.parametrize("argv, line", [
+    (("run", "s.toml", "--tol", "abc"),
+     "jaxlattice run: error: argument --tol: invalid float value: 'abc'"),
+    (("run", "s.toml", "--method", "bogus"),
+     "jaxlattice run: error: argument --method: invalid choice: 'bogus' (choose from 'auto', "
+     "'lbfgs', 'linear', 'cg')"),
+    (("run", "s.toml", "--bogus"), "jaxlattice: error: unrecognized arguments: --bogus"),
+    (("bogus",), "jaxlattice: error: argument command: invalid choice: 'bogus' (choose from "
+                 "'run', 'scenes', 'fit', 'reproduce')"),
+    ((), "jaxlattice: error: the following arguments are required: command"),
 ], ids=["tol-text", "method", "option", "command", "none"])
-def test_argparse_errors_exit_2(cli, argv, what):
-    code, _, err = cli(*argv)
-    assert code == 2
-    assert what in err
+def test_argparse_errors_exit_1(cli, argv, line):
+    """A usage error is bad input: exit 1 as documented (argparse's own 2 is the code of an
+    unconverged run here)."""
+    code, out, err = cli(*argv)
+    assert code == 1
+    assert out == ""
+    assert err.splitlines()[0].startswith("usage: jaxlattice")
+    assert err.splitlines()[-1] == line
+
+
+def test_help_exits_0(cli):
+    code, out, _ = cli("run", "--help")
+    assert code == 0
+    assert out.startswith("usage: jaxlattice run")
 
 
 def test_run_out_is_a_file(cli, tmp_path):
@@ -209,8 +223,9 @@ def test_run_out_under_a_file(cli, tmp_path):
     (tmp_path / "afile").write_text("keep me")
     code, _, err = cli("run", "s.toml", "--out", "afile/sub")
     assert code == 1
-    assert _error_line(err).startswith("jaxlattice: error: --out 'afile/sub': cannot create the "
-                                       "folder ([Errno 20] Not a directory")
+    assert _error_line(err) == ("jaxlattice: error: --out 'afile/sub': cannot create the "
+                                "folder: 'afile' is a file, not a folder")
+    assert (tmp_path / "afile").read_text() == "keep me"
 
 
 @pytest.mark.parametrize("text, line", [
@@ -290,6 +305,193 @@ def _can_create(folder) -> bool:
         return False
     os.remove(os.path.join(folder, ".probe"))
     return True
+
+
+# -- jaxlattice run: outputs as a set, Ctrl-C, the summary ------------------------------------
+
+def _snapshot(folder):
+    """{name: bytes} of every file in ``folder``."""
+    return {n: (folder / n).read_bytes() for n in sorted(os.listdir(folder))}
+
+
+@pytest.fixture
+def earlier(cli, tmp_path):
+    """Folder ``o`` holding an earlier run (result.json and its csv and npz exports) and a
+    file of the user's; its content."""
+    code, _, err = cli("run", "s.toml", "--out", "o", "--no-figures", "--format", "csv", "npz")
+    assert code == 0, err
+    (tmp_path / "o" / "notes.txt").write_text("mine")
+    return _snapshot(tmp_path / "o")
+
+
+def _no_staging_left(tmp_path):
+    left = [n for n in os.listdir(tmp_path) if ".partial-" in n]
+    left += [n for n in os.listdir(tmp_path / "o") if ".partial-" in n or n.endswith(".tmp")]
+    assert left == []
+
+
+@pytest.mark.parametrize("argv, line", [
+    (("--format", "vtu", "--stress-grid", "0", "0"),
+     "--stress-grid must be 2 positive integers (NX NZ) for this 2D scene, got 0 0"),
+    (("--format", "vtu", "--stress-grid", "4", "4", "4"),
+     "--stress-grid must be 2 positive integers (NX NZ) for this 2D scene, got 4 4 4"),
+    (("--stress-grid", "4", "4"),
+     "--stress-grid sets the grid of the vtu export's stress file (result_stress.vtu); add "
+     "--format vtu, or leave --stress-grid out"),
+    (("--format", "csv", "--stress-grid", "4", "4"),
+     "--stress-grid sets the grid of the vtu export's stress file (result_stress.vtu); add "
+     "--format vtu, or leave --stress-grid out"),
+    (("--format", "xls"), "unknown export format 'xls'; the formats are vtu, csv, npz"),
+    (("--tol", "0"), "[solver] tol must be > 0, got 0"),
+], ids=["grid-zero", "grid-3-in-2d", "grid-without-vtu", "grid-with-csv", "format", "tol"])
+def test_bad_argument_leaves_an_earlier_run_intact(cli, tmp_path, earlier, argv, line):
+    """Every argument is checked before anything is written: the earlier run's files stay
+    as they were, byte for byte (issue 30: --stress-grid 0 0 rewrote result.json first)."""
+    code, out, err = cli("run", "s.toml", "--out", "o", "--no-figures", *argv)
+    assert code == 1
+    assert out == ""
+    assert _error_line(err) == "jaxlattice: error: " + line
+    assert _snapshot(tmp_path / "o") == earlier
+    _no_staging_left(tmp_path)
+
+
+def test_new_run_replaces_the_earlier_set(cli, tmp_path, earlier):
+    """A new run's files replace the earlier run's as a set: the exports it does not write
+    again are removed (they belong to the other run), the user's own file stays."""
+    code, _, err = cli("run", "s.toml", "--out", "o", "--no-figures", "--tol", "1e-9")
+    assert code == 0, err
+    assert _listing(tmp_path / "o") == ["notes.txt", "result.json"]
+    assert (tmp_path / "o" / "notes.txt").read_text() == "mine"
+    assert json.loads((tmp_path / "o" / "result.json").read_text())["scene"]["solver"][
+        "tol"] == 1e-9
+    _no_staging_left(tmp_path)
+
+
+def test_run_into_a_new_folder_moves_the_set_in_place(cli, tmp_path):
+    code, out, err = cli("run", "s.toml", "--out", "new/run", "--no-figures", "--format", "csv")
+    assert code == 0, err
+    assert _listing(tmp_path / "new" / "run") == ["result.json", "result_bonds.csv",
+                                                  "result_floor.csv"]
+    assert _listing(tmp_path / "new") == ["run"]  # no staging folder left beside it
+    assert out.splitlines()[-1] == ("wrote       new/run/result.json, new/run/result_bonds.csv, "
+                                    "new/run/result_floor.csv")
+
+
+@pytest.mark.parametrize("where", ["solve", "write"])
+def test_keyboard_interrupt_exits_130_with_one_line(cli, tmp_path, earlier, monkeypatch, where):
+    """Ctrl-C during the solve or half-way through the writes: one line on stderr, exit
+    130, the earlier run's files as they were, no temporary folder left."""
+    import jaxlattice.app.cli as cli_module
+
+    def interrupt(*args, **kwargs):
+        if where == "write":  # result.json is written, then Ctrl-C
+            with atomic_open(os.path.join(args[1], "result.json")) as fh:
+                fh.write("{}")
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(jl, "solve", interrupt) if where == "solve" else \
+        monkeypatch.setattr(cli_module, "_write_run", interrupt)
+    code, out, err = cli("run", "s.toml", "--out", "o", "--no-figures")
+    assert code == 130
+    assert err == "jaxlattice: interrupted (Ctrl-C); 'o' is as it was\n"
+    assert _snapshot(tmp_path / "o") == earlier
+    _no_staging_left(tmp_path)
+
+
+def test_keyboard_interrupt_into_a_new_folder_leaves_nothing(cli, tmp_path, monkeypatch):
+    def interrupt(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(jl, "solve", interrupt)
+    code, _, err = cli("run", "s.toml", "--out", "o", "--no-figures")
+    assert code == 130
+    assert err == "jaxlattice: interrupted (Ctrl-C); 'o' is as it was\n"
+    assert _listing(tmp_path) == ["s.toml"]
+
+
+def test_failing_write_leaves_an_earlier_run_intact(cli, tmp_path, earlier, monkeypatch):
+    import jaxlattice.app.export as export_module
+
+    def full_disk(*args, **kwargs):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(export_module, "_write_npz", full_disk)
+    code, _, err = cli("run", "s.toml", "--out", "o", "--no-figures", "--format", "csv", "npz")
+    assert code == 1
+    assert _error_line(err) == "jaxlattice: error: [Errno 28] No space left on device"
+    assert _snapshot(tmp_path / "o") == earlier
+    _no_staging_left(tmp_path)
+
+
+SLOW_SOLVE = """
+import sys, threading, jaxlattice as jl
+from jaxlattice.app.cli import main
+def slow(*args, **kwargs):
+    print("solving", flush=True)
+    threading.Event().wait(120)  # Ctrl-C arrives here
+jl.solve = slow
+sys.exit(main(["run", "s.toml", "--out", "o", "--no-figures"]))
+"""
+
+
+def test_sigint_in_a_subprocess(tmp_path, earlier):
+    """A real SIGINT (Ctrl-C at the terminal) during the solve of `jaxlattice run`."""
+    import signal
+    import sys
+
+    env = {**os.environ, "JAXLATTICE_CACHE_DIR": "none"}
+    proc = subprocess.Popen([sys.executable, "-c", SLOW_SOLVE], cwd=tmp_path, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert proc.stdout.readline() == "solving\n"
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130
+    assert err == "jaxlattice: interrupted (Ctrl-C); 'o' is as it was\n"
+    assert _snapshot(tmp_path / "o") == earlier
+    _no_staging_left(tmp_path)
+
+
+def test_unconverged_run_exits_2_and_writes(cli, tmp_path):
+    (tmp_path / "short.toml").write_text(SCENE_TOML + '[solver]\nmethod = "cg"\nmax_steps = 1\n')
+    code, out, _ = cli("run", "short.toml", "--out", "o", "--no-figures")
+    assert code == 2
+    assert json.loads((tmp_path / "o" / "result.json").read_text())["status"] == "max_steps"
+    assert "status max_steps" in out
+
+
+def _summary_line(out, key):
+    return next(ln for ln in out.splitlines() if ln.startswith(key))
+
+
+@pytest.mark.parametrize("toml, line", [
+    ("", "solver      linear (auto), status converged"),
+    ('[solver]\nmethod = "cg"\n', "solver      cg, precondition jacobi, status converged"),
+    ('[solver]\nmethod = "lbfgs"\n', "solver      lbfgs (optax), status converged"),
+    ('[solver]\nmethod = "lbfgs"\nprecondition = "jacobi"\n',
+     "solver      lbfgs (optax), precondition jacobi, status converged"),
+], ids=["direct", "cg", "lbfgs", "lbfgs-jacobi"])
+def test_summary_names_the_solver_that_ran(cli, tmp_path, toml, line):
+    """No L-BFGS backend after a direct or CG solve (issue 30: 'linear (auto) (optax)')."""
+    (tmp_path / "m.toml").write_text(SCENE_TOML + toml)
+    code, out, err = cli("run", "m.toml", "--out", "o", "--no-figures")
+    assert code == 0, err
+    assert _summary_line(out, "solver ").startswith(line + ": ")
+
+
+def test_summary_of_a_network_counts_particles(cli, tmp_path):
+    """A network has no width x layers (issue 30: 'network 41x2' for 18 particles)."""
+    rows = ["id,x,z,radius", *(f"{3 * r + c},{c + 0.5 * (r % 2)},{0.866 * r},0.5"
+                                for r in range(6) for c in range(3))]
+    (tmp_path / "net.csv").write_text("\n".join(rows) + "\n")
+    (tmp_path / "n.toml").write_text('[lattice]\nkind = "network"\nfile = "net.csv"\n'
+                                     'contact_tolerance = 0.05\nfloor_below = 0.1\n')
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # floppy corner particles are dropped
+        code, out, err = cli("run", "n.toml", "--out", "o", "--no-figures")
+    assert code == 0, err
+    n = json.loads((tmp_path / "o" / "result.json").read_text())["n_particles"]
+    assert _summary_line(out, "scene ") == (f"scene       n: network of {n} particles (2D), "
+                                            f"harmonic (linearised), floor rough, walls free")
 
 
 # -- numerical extremes ------------------------------------------------------------------------
