@@ -128,6 +128,9 @@ class MeasuredCurve:
         has no ``error`` column (then ``has_error`` is False).
       h: layer thickness in d (static).
       w: sensor / smoothing width in d, 0 for point values (static).
+      bin: width (d) of the window each value averages over (binned data), 0 otherwise
+        (static). The data kind: point values (w = bin = 0), smoothed (w > 0), binned
+        (bin > 0); see :attr:`kind`.
       dim: 2 (stress per length) or 3 (per area, axisymmetric) (static).
       has_error: whether ``error`` came from the data (static).
       meta: the header as ``((key, value), ...)`` (static).
@@ -138,6 +141,7 @@ class MeasuredCurve:
     error: np.ndarray
     h: float = dataclasses.field(metadata=dict(static=True), default=1.0)
     w: float = dataclasses.field(metadata=dict(static=True), default=0.0)
+    bin: float = dataclasses.field(metadata=dict(static=True), default=0.0)
     dim: int = dataclasses.field(metadata=dict(static=True), default=2)
     has_error: bool = dataclasses.field(metadata=dict(static=True), default=True)
     meta: tuple = dataclasses.field(metadata=dict(static=True), default=())
@@ -145,6 +149,11 @@ class MeasuredCurve:
     @property
     def n(self) -> int:
         return int(np.shape(self.x)[0])
+
+    @property
+    def kind(self) -> str:
+        """``"point"`` (w = bin = 0), ``"smoothed"`` (w > 0) or ``"binned"`` (bin > 0)."""
+        return "binned" if self.bin > 0 else ("smoothed" if self.w > 0 else "point")
 
     @property
     def source(self) -> str:
@@ -174,14 +183,16 @@ class Dimensionless(NamedTuple):
     w: float
 
 
-def make_curve(x, stress, h, error=None, *, w: float = 0.0, dim: int = 2,
-               meta=()) -> MeasuredCurve:
+def make_curve(x, stress, h, error=None, *, w: float = 0.0, dim: int = 2, meta=(),
+               bin: float = 0.0) -> MeasuredCurve:
     """A validated :class:`MeasuredCurve` from arrays already in internal units.
 
     Args:
       x: ``(n,)`` positions relative to the load, d. stress: ``(n,)`` per unit force.
       h: thickness, d (> 0). error: ``(n,)`` standard deviations (> 0) or None (unweighted).
       w: sensor / smoothing width, d (>= 0). dim: 2 or 3. meta: header pairs or a dict.
+      bin: width (d, >= 0) of the window each value is the mean over (binned data, 2D);
+        0 for point values or smoothed curves.
     """
     x = np.asarray(x, float)
     stress = np.asarray(stress, float)
@@ -200,6 +211,14 @@ def make_curve(x, stress, h, error=None, *, w: float = 0.0, dim: int = 2,
         raise ValueError(f"w (sensor / smoothing width) must be finite and >= 0; got {w}")
     if dim not in (2, 3):
         raise ValueError(f"dim must be 2 or 3; got {dim!r}")
+    if not (math.isfinite(float(bin)) and float(bin) >= 0):
+        raise ValueError(f"bin (window width of binned data) must be finite and >= 0; got {bin}")
+    if float(bin) > 0 and float(w) > 0:
+        raise ValueError(f"a curve is smoothed (w = {w}) or binned (bin = {bin}), not both; "
+                         f"give one of them")
+    if float(bin) > 0 and dim == 3:
+        raise ValueError("binned curves are 2D only (a 3D curve of the radius has no "
+                         "axisymmetric bins here); give point values or a smoothing width w")
     has_error = error is not None
     if has_error:
         error = np.broadcast_to(np.asarray(error, float), x.shape).copy()
@@ -211,7 +230,8 @@ def make_curve(x, stress, h, error=None, *, w: float = 0.0, dim: int = 2,
     else:
         error = np.ones_like(x)
     meta = tuple(meta.items()) if isinstance(meta, dict) else tuple(meta)
-    return MeasuredCurve(x=x, stress=stress, error=error, h=float(h), w=float(w), dim=int(dim),
+    return MeasuredCurve(x=x, stress=stress, error=error, h=float(h), w=float(w),
+                         bin=float(bin), dim=int(dim),
                          has_error=has_error, meta=tuple((str(k), str(v)) for k, v in meta))
 
 
@@ -418,6 +438,14 @@ def parse_curves(text: str, name: str = "<string>") -> tuple[MeasuredCurve, ...]
         w = _number(name, meta_line["w"], "w", meta["w"])
         if w < 0:
             raise _err(name, meta_line["w"], f"w must be >= 0 (0 for point values); got {w}")
+    bin_w = 0.0
+    if "bin" in meta:
+        bin_w = _number(name, meta_line["bin"], "bin", meta["bin"])
+        if bin_w < 0:
+            raise _err(name, meta_line["bin"], f"bin must be >= 0 (0: not binned); got {bin_w}")
+        if bin_w > 0 and w > 0:
+            raise _err(name, meta_line["bin"], f"bin = {bin_w:g} and w = {w:g}: a curve is "
+                                               f"binned or smoothed, not both; drop one line")
     header_h = None
     if "h" in meta:
         header_h = [_number(name, meta_line["h"], "h", t) for t in meta["h"].split(",")
@@ -447,7 +475,8 @@ def parse_curves(text: str, name: str = "<string>") -> tuple[MeasuredCurve, ...]
         sel = hs == hv
         err = values["error"][sel] * s_scale if "error" in values else None
         curves.append(make_curve(values["x"][sel] * x_scale, values["stress"][sel] * s_scale,
-                                 hv * x_scale, err, w=w * x_scale, dim=dim, meta=clean))
+                                 hv * x_scale, err, w=w * x_scale, dim=dim, meta=clean,
+                                 bin=bin_w * x_scale))
     return tuple(curves)
 
 
@@ -498,16 +527,18 @@ def format_curves(curves, *, source: str, note: str = "", extra: dict | None = N
         raise ValueError("source must say where the numbers come from (e.g. 'synthetic: "
                          "generated by ...' or the paper and figure)")
     dims = {c.dim for c in curves}
-    ws = {c.w for c in curves}
+    ws = {(c.w, c.bin) for c in curves}
     if len(dims) != 1 or len(ws) != 1:
-        raise ValueError("all curves of one file must share dim and w")
-    dim, w = dims.pop(), ws.pop()
+        raise ValueError("all curves of one file must share dim, w and bin")
+    dim, (w, bin_w) = dims.pop(), ws.pop()
     has_err = all(c.has_error for c in curves)
     hs = [c.h for c in curves]
     lines = [f"# source: {source}",
              f"# units: x=d, stress=1/d{'^2' if dim == 3 else ''}",
              f"# h: {', '.join(f'{h:.12g}' for h in hs)}",
              "# force: 1.0", f"# w: {w:.{digits}g}"]
+    if bin_w > 0:
+        lines.append(f"# bin: {bin_w:.{digits}g}")
     if dim == 3:
         lines.append("# dim: 3")
     for k, v in (extra or {}).items():

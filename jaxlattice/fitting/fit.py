@@ -1,29 +1,34 @@
-r"""Weighted least-squares fits of floor-stress curves, with Gauss-Newton uncertainties.
+r"""Weighted least-squares fits of floor-stress curves, with trustworthy statuses.
 
-The loss of parameters theta (unconstrained, see :mod:`~jaxlattice.fitting.models`) over one
-or several curves c (different thicknesses h fitted jointly) with points i is
+The loss of the flat unconstrained parameters x (:mod:`~jaxlattice.fitting.models`) over
+one or several curves c (different thicknesses h fitted jointly) with points i is
 
-.. math::  L(\theta) = \sum_c \sum_i r_{ci}^2 + \sum_g \rho_g^2, \qquad
-           r_{ci} = \frac{\hat\sigma_c(x_{ci};\theta) - \sigma_{ci}}{e_{ci}},
+.. math::  L(x) = \sum_c \sum_i r_{ci}^2 + \sum_g \rho_g^2, \qquad
+           r_{ci} = \frac{\hat\sigma_c(x_{ci};x) - \sigma_{ci}}{e_{ci}},
 
 the chi-square of the weighted residuals plus the smoothness penalty residuals rho
-(``models.penalty_residuals``). It is minimised with optax's L-BFGS (zoom line search;
-the default) or Adam, one jitted step at a time under a tqdm progress bar, with early
-stopping. Gradients of the lattice forward come by implicit differentiation
-(:func:`jaxlattice.floor_reaction_z`), of the continuum by plain autodiff.
+(``models.penalty_residuals``), minimised inside the box of the parameters' ranges
+(:mod:`~jaxlattice.fitting.bounds`). Steps:
 
-Uncertainties: with J the Jacobian of the stacked residuals (r, rho) with respect to the
-flat theta at the optimum (forward mode, one JVP per parameter), the Gauss-Newton
-covariance is ``C = (J^T J)^+``, multiplied by chi2/dof when the data have no error column
-(the scatter then estimates the noise). Physical parameters get ``J_p C J_p^T`` (delta
-method), J_p = d phys / d theta; e.g. sigma(K2/K1) = (K2/K1) sigma(log K2/K1). dof = number
-of points minus number of fitted parameters.
-
-Stopping: ``converged`` when the gradient norm falls below ``gtol (1 + L)`` or the loss
-improves by less than ``ftol (1 + L)`` for ``patience`` steps in a row; ``max_steps``
-otherwise; ``nonfinite`` when the loss becomes NaN/inf (for the lattice: an unconverged
-equilibrium, which :func:`jaxlattice.floor_reaction_z` flags as NaN). The result keeps the
-best parameters seen.
+1. **start** (:mod:`~jaxlattice.fitting.starts`): the given start or the scene's constants,
+   and a coarse log scan of the shape parameters; the best candidate starts
+2. **the local solve** (:mod:`~jaxlattice.fitting.engines`, ``optimizer=``): ``"trf"``
+   (scipy trust-region reflective with bounds; the default), ``"lm"`` (optimistix
+   Levenberg-Marquardt), or optax ``"lbfgs"`` / ``"adam"``. The Jacobian of the residuals
+   is exact: ``jax.linearize`` + one tangent per parameter, through the implicit
+   differentiation of :func:`jaxlattice.floor_reaction_z` for the lattice;
+3. **the verdict** (:mod:`~jaxlattice.fitting.verdict`), the same for every engine:
+   ``converged`` only at first-order optimality (scaled gradient <= gtol) with a
+   Gauss-Newton step below xtol sigma; otherwise ``stalled``, ``max_steps``, ``at_bound``,
+   ``not_identifiable`` or ``nonfinite``. The start is never called a solution unless it
+   passes this test;
+4. **layered inversions** with more groups than the data resolve (and smoothness 0):
+   regularised by GCV (:mod:`~jaxlattice.fitting.regularise`) and refitted; the singular
+   values of the data Jacobian and the effective number of parameters are reported;
+5. **uncertainties**: ``C = (J^T J)^+`` at the solution (with a penalty its posterior
+   covariance); physical parameters by the delta method. Scaled by sqrt(chi2/dof) when the
+   data have no error column or the chi-square is improbably large (probability below
+   :data:`POOR_FIT_P`); ``uncertainty_scaling`` says which (``none`` | ``sqrt(chi2/dof)``).
 
 Example
 -------
@@ -52,13 +57,25 @@ import numpy as np
 import optax
 from jax.flatten_util import ravel_pytree
 
-from ..solvers import Status, UnconvergedError
+from ..solvers import UnconvergedError
+from . import bounds as fb
+from . import engines as fe
 from . import models as fm
+from . import regularise as fr
+from . import starts as fs
+from . import verdict as fv
 
 __all__ = ["FitResult", "FitQualityWarning", "fit", "residuals", "loss", "gauss_newton",
-           "OPTIMIZERS", "PARAMETER_RANGE"]
+           "OPTIMIZERS", "PARAMETER_RANGE", "UNCERTAINTY_SCALINGS", "REGULARISATION_RULES"]
 
-OPTIMIZERS = ("lbfgs", "adam")
+#: the engines of ``fit(optimizer=...)``; the first is the default
+OPTIMIZERS = fe.ENGINES
+#: the range of the elastic parameters (K2/K1, layer factors): ``bounds.RANGES``
+PARAMETER_RANGE = fb.RANGES["k_ratio"]
+UNCERTAINTY_SCALINGS = ("none", "sqrt(chi2/dof)", "bootstrap")
+REGULARISATION_RULES = ("gcv", "none")
+#: a chi-square with a smaller probability (given dof) flags a poor fit
+POOR_FIT_P = 1e-3
 
 
 @jax.tree_util.register_dataclass
@@ -69,23 +86,33 @@ class FitResult:
     Attributes:
       params: physical fitted values (``k_ratio`` or ``layer_factors``, ``amplitude``,
         ``thickness_offset``, ``shift``; unfitted nuisance parameters at their fixed value).
-      uncertainty: one standard deviation of each entry of ``params`` (0 for fixed ones).
+      uncertainty: one standard deviation of each entry of ``params`` (0 for fixed ones),
+        scaled as ``uncertainty_scaling`` says.
       theta: unconstrained optimum (the optimiser's variables).
-      covariance: ``(P, P)`` Gauss-Newton covariance of the flat ``theta`` (``names``).
+      covariance: ``(P, P)`` covariance of the flat ``theta`` (``names``), same scaling.
       predictions: per curve ``(n_c,)`` fitted stress per unit force at the data x.
       residuals: per curve ``(n_c,)`` normalised residuals (data - fit) / error.
       chi2: sum of squared normalised residuals (no penalty); loss: chi2 + penalty.
-      history: ``(steps,)`` loss at each step; grad_history: ``(steps,)`` gradient norms.
-      dof: points minus fitted parameters. status: a :class:`~jaxlattice.solvers.Status`
-        name (converged | max_steps | nonfinite).
-      steps: optimiser steps taken. names: flat parameter names. optimizer: lbfgs | adam.
-      message: how the fit ended. timing: ``(("compile", s), ("fit", s), ("covariance", s))``.
-      scaled: whether the covariance was scaled by chi2/dof (no error column).
-      quality: warnings that the model does not describe the data (chi2/dof far above 1,
-        a parameter at the edge of its range); empty for a good fit. Each is also issued as
-        a :class:`FitQualityWarning`.
-      uncertainty_scaling: ``"none"``, ``"chi2/dof (no error column)"`` or
-        ``"sqrt(chi2/dof)"`` (errors inflated by the Birge ratio of a poor fit).
+      history: ``(iterations,)`` loss per engine iteration; grad_history: gradient norms.
+      singular_values: ``(P,)`` singular values of the data Jacobian (whitened residuals,
+        flat theta), largest first.
+      dof: points minus fitted parameters.
+      status: ``converged | stalled | max_steps | at_bound | not_identifiable | nonfinite``
+        (:mod:`~jaxlattice.fitting.verdict`).
+      steps: engine steps (trf: residual evaluations). names: flat parameter names.
+      optimizer: the engine. message: how the fit ended.
+      timing: ``(("compile", s), ("fit", s), ("covariance", s))``.
+      scaled: whether the uncertainties are scaled (``uncertainty_scaling != "none"``).
+      quality: notes that the model does not describe the data or the fit determined
+        little; empty for a good fit. Each is also issued as a :class:`FitQualityWarning`.
+      uncertainty_scaling: ``"none"`` or ``"sqrt(chi2/dof)"`` (no error column, or a
+        chi-square improbably large) or ``"bootstrap"``.
+      effective_parameters: ``tr(J_d C J_d^T)``: the rank of the Jacobian without penalty,
+        fewer with one.
+      regularisation: ``(("rule", "gcv" | "none" | "user"), ("smoothness", w), ...)``.
+      at_bound: names of the flat coordinates that ended on a bound.
+      scaled_gradient, gn_step_sigma: the convergence test's two numbers.
+      starts: candidates tried before the local solve (1: no scan).
     """
 
     params: dict
@@ -98,16 +125,23 @@ class FitResult:
     loss: jax.Array
     history: jax.Array
     grad_history: jax.Array
+    singular_values: jax.Array = None
     dof: int = dataclasses.field(metadata=dict(static=True), default=0)
     status: str = dataclasses.field(metadata=dict(static=True), default="")
     steps: int = dataclasses.field(metadata=dict(static=True), default=0)
     names: tuple = dataclasses.field(metadata=dict(static=True), default=())
-    optimizer: str = dataclasses.field(metadata=dict(static=True), default="lbfgs")
+    optimizer: str = dataclasses.field(metadata=dict(static=True), default="trf")
     message: str = dataclasses.field(metadata=dict(static=True), default="")
     timing: tuple = dataclasses.field(metadata=dict(static=True), default=())
     scaled: bool = dataclasses.field(metadata=dict(static=True), default=False)
     quality: tuple = dataclasses.field(metadata=dict(static=True), default=())
     uncertainty_scaling: str = dataclasses.field(metadata=dict(static=True), default="none")
+    effective_parameters: float = dataclasses.field(metadata=dict(static=True), default=0.0)
+    regularisation: tuple = dataclasses.field(metadata=dict(static=True), default=())
+    at_bound: tuple = dataclasses.field(metadata=dict(static=True), default=())
+    scaled_gradient: float = dataclasses.field(metadata=dict(static=True), default=math.nan)
+    gn_step_sigma: float = dataclasses.field(metadata=dict(static=True), default=math.nan)
+    starts: int = dataclasses.field(metadata=dict(static=True), default=1)
 
     @property
     def good(self) -> bool:
@@ -127,10 +161,10 @@ class FitResult:
 
     @property
     def converged(self) -> bool:
-        return self.status == Status.CONVERGED.label
+        return self.status == "converged"
 
     def summary(self) -> str:
-        """Fitted values +- one sigma, chi2/dof and the status, one per line."""
+        """Fitted values +- one sigma, chi2/dof, the status and the notes, one per line."""
         lines = []
         fitted = fm.fitted_params(self.theta)
         for k, v in self.params.items():
@@ -143,9 +177,17 @@ class FitResult:
             lines.append(f"{k} = {vals}")
         lines.append(f"chi2/dof = {self.chi2_dof:.4g} (chi2 {float(self.chi2):.5g}, dof "
                      f"{self.dof}); loss {float(self.loss):.6g}")
-        lines.append(f"status: {self.status} ({self.message})")
-        if self.uncertainty_scaling != "none":
-            lines.append(f"uncertainties scaled by {self.uncertainty_scaling}")
+        sv = np.asarray(self.singular_values if self.singular_values is not None else [])
+        lines.append(f"singular values of the Jacobian: "
+                     f"{', '.join(f'{a:.3g}' for a in sv)}; effective parameters "
+                     f"{self.effective_parameters:.3g}")
+        reg = dict(self.regularisation)
+        if reg.get("rule") == "gcv":
+            lines.append(f"regularised: smoothness {reg['smoothness']:.3g} chosen by "
+                         f"generalised cross-validation ({reg.get('reason', '')})")
+        lines.append(f"status: {self.status} ({self.message}; {self.optimizer}, "
+                     f"{self.steps} steps)")
+        lines.append(f"uncertainty scaling: {self.uncertainty_scaling}")
         lines += [f"WARNING: {q}" for q in self.quality]
         return "\n".join(lines)
 
@@ -170,56 +212,395 @@ class FitQualityWarning(UserWarning):
     """The fitted model does not describe the data (see :attr:`FitResult.quality`)."""
 
 
-#: the physical range of the elastic parameters: a fit that leaves it has not found the
-#: moduli (pure noise, a model that cannot describe the data)
-PARAMETER_RANGE = (1e-3, 1e3)
-#: a chi-square with a smaller probability (given dof) flags a poor fit
-POOR_FIT_P = 1e-3
+# -- jitted pieces: curves are arguments (pytrees whose static fields -- h, w, bin, dim -- key
+# the compilation), so fits of new data at the same thicknesses and shapes reuse the code; the
+# smoothness weight is traced, so a scan over weights compiles once.
+
+def _static(model: fm.FitModel) -> fm.FitModel:
+    return dataclasses.replace(model, smoothness=0.0)
 
 
-def _quality(chi2, dof, scaled, phys, sig, C, th, model, curves):
-    """The honesty rules of a finished fit: (notes, sigma, scaling). A chi-square far above
-    its dof (probability below :data:`POOR_FIT_P`) inflates the uncertainties by
-    sqrt(chi2/dof); an elastic parameter outside :data:`PARAMETER_RANGE` is flagged and its
-    uncertainty set to NaN (not determined)."""
+def _unravel(model: fm.FitModel):
+    return ravel_pytree(fm.init_params(model))[1]
+
+
+def _stacked_raw(flat, curves, weight, model):
+    th = _unravel(model)(flat)
+    return jnp.concatenate([residuals(th, model, curves),
+                            fm.penalty_residuals(model, th, weight)])
+
+
+@functools.partial(jax.jit, static_argnames=("model",))
+def _stacked(flat, curves, weight, *, model):
+    return _stacked_raw(flat, curves, weight, model)
+
+
+@functools.partial(jax.jit, static_argnames=("model",))
+def _stacked_and_jac(flat, curves, weight, *, model):
+    """(r (M,), J (M, P)): one forward solve and one tangent per parameter."""
+    r, tangent = jax.linearize(lambda f: _stacked_raw(f, curves, weight, model), flat)
+    J = jax.vmap(tangent, out_axes=1)(jnp.eye(flat.size, dtype=flat.dtype))
+    return r, J
+
+
+@functools.partial(jax.jit, static_argnames=("model",))
+def _predictions(flat, curves, *, model):
+    return tuple(fm.predict_many(model, _unravel(model)(flat), curves))
+
+
+@functools.lru_cache(maxsize=32)
+def _lm_fn(model: fm.FitModel):
+    """The residual function of the LM engine for ``model`` (one object per model, so that
+    its compilation is cached)."""
+    return lambda flat, a: _stacked_raw(flat, a[0], a[1], model)
+
+
+def _optax_opt(cfg):
+    name, lr = cfg
+    if name == "lbfgs":
+        return optax.lbfgs()
+    # Adam with a learning rate halving every 200 steps
+    return optax.adam(optax.exponential_decay(lr, transition_steps=200, decay_rate=0.5))
+
+
+@functools.partial(jax.jit, static_argnames=("model", "cfg"))
+def _optax_step(flat, state, curves, weight, *, model, cfg):
+    opt = _optax_opt(cfg)
+    fun = lambda f: jnp.sum(_stacked_raw(f, curves, weight, model) ** 2)
+    if cfg[0] == "lbfgs":
+        value, grad = optax.value_and_grad_from_state(fun)(flat, state=state)
+        upd, state = opt.update(grad, state, flat, value=value, grad=grad, value_fn=fun)
+    else:
+        value, grad = jax.value_and_grad(fun)(flat)
+        upd, state = opt.update(grad, state, flat)
+    return optax.apply_updates(flat, upd), state, value, grad
+
+
+@functools.partial(jax.jit, static_argnames=("model",))
+def _penalty_matrix(flat, *, model):
+    """L ``(G-1, P)``: the penalty residuals with weight 1 are ``L x`` (linear in x)."""
+    return jax.jacfwd(lambda f: fm.penalty_residuals(model, _unravel(model)(f), 1.0))(flat)
+
+
+def _physical_flat(model, flat):
+    return ravel_pytree(fm.physical(model, _unravel(model)(flat)))[0]
+
+
+def _log_shape(model, flat):
+    ph = fm.physical(model, _unravel(model)(flat))
+    return jnp.log(jnp.atleast_1d(ph["k_ratio"] if model.kind == "anisotropy"
+                                  else ph["layer_factors"]))
+
+
+# -- the pieces of a fit ------------------------------------------------------------------------
+
+def _check_args(model, curves, optimizer, max_steps, learning_rate, regularise, gtol, xtol):
+    if optimizer not in OPTIMIZERS:
+        raise ValueError(f"optimizer must be one of {', '.join(OPTIMIZERS)}; got {optimizer!r}")
+    if isinstance(max_steps, bool) or not isinstance(max_steps, (int, np.integer)) \
+            or max_steps < 1:
+        raise ValueError(f"max_steps must be an integer >= 1; got {max_steps!r}")
+    if not (learning_rate > 0 and math.isfinite(learning_rate)):
+        raise ValueError(f"learning_rate must be > 0; got {learning_rate}")
+    if regularise not in REGULARISATION_RULES:
+        raise ValueError(f"regularise must be one of {', '.join(REGULARISATION_RULES)}; got "
+                         f"{regularise!r}")
+    for name, v in (("gtol", gtol), ("xtol", xtol)):
+        if not (isinstance(v, (int, float)) and v > 0 and math.isfinite(v)):
+            raise ValueError(f"{name} must be a finite number > 0; got {v!r}")
+
+
+def _start(model, params0, lo, hi, names):
+    ref = fm.init_params(model)
+    if params0 is None:
+        th = fs.scene_start(model)
+    else:
+        th = jax.tree.map(lambda a: jnp.asarray(a, jnp.float64), dict(params0))
+        if jax.tree_util.tree_structure(th) != jax.tree_util.tree_structure(ref) or any(
+                np.shape(a) != np.shape(b) for a, b in zip(jax.tree.leaves(th),
+                                                            jax.tree.leaves(ref), strict=True)):
+            raise ValueError(f"params0 must have the keys and shapes of models.init_params("
+                             f"model): { {k: np.shape(v) for k, v in ref.items()} }")
+    x = np.asarray(ravel_pytree(th)[0], float)
+    bad = [f"{n} = {v:.4g} (range [{a:.4g}, {b:.4g}])" for n, v, a, b in
+           zip(names, x, lo, hi, strict=True) if not a <= v <= b]
+    if bad:
+        raise ValueError(f"the start is outside the parameters' ranges (fitting.bounds.RANGES): "
+                         f"{'; '.join(bad)}; start inside the range")
+    return th
+
+
+def _scan(model, th0, curves, weight, lo, hi):
+    """The best start among :func:`starts.scan_candidates` (amplitude profiled out)."""
+    cands = fs.scan_candidates(model, th0)
+    if len(cands) == 1:
+        return th0, 1
+    key = _static(model)
+    ys = np.concatenate([np.asarray(c.stress) / np.asarray(c.error) for c in curves])
+    n = ys.size
+    amp = "log_amplitude" in th0
+    a_lo, a_hi = fb.RANGES["amplitude"]
+    best, best_th = math.inf, th0
+    for th in cands:
+        if amp:
+            th = dict(th, log_amplitude=jnp.asarray(0.0, jnp.float64))
+        flat = ravel_pytree(th)[0]
+        if not np.all((np.asarray(flat) >= lo) & (np.asarray(flat) <= hi)):
+            continue
+        r = np.asarray(_stacked(flat, curves, weight, model=key))
+        if not np.all(np.isfinite(r)):
+            continue
+        pen = float(np.sum(r[n:] ** 2))
+        if amp:
+            p = r[:n] + ys
+            A = float(np.clip(p @ ys / max(float(p @ p), 1e-300), a_lo, a_hi))
+            chi = float(np.sum((A * p - ys) ** 2)) + pen
+            th = dict(th, log_amplitude=jnp.asarray(math.log(A), jnp.float64))
+        else:
+            chi = float(np.sum(r**2))
+        if chi < best:
+            best, best_th = chi, th
+    return best_th, len(cands)
+
+
+def _engine(optimizer, model, curves, weight, x0, lo, hi, max_steps, learning_rate, patience):
+    key = _static(model)
+    w = jnp.asarray(weight, jnp.float64)
+    if optimizer == "trf":
+        def rj(x):
+            r, J = _stacked_and_jac(jnp.asarray(x), curves, w, model=key)
+            return np.asarray(r), np.asarray(J)
+        return fe.trf(rj, x0, lo, hi, max_steps=max_steps)
+    if optimizer == "lm":
+        return fe.lm(_lm_fn(key), (curves, w), x0, lo, hi, max_steps=max_steps)
+    cfg = (optimizer, float(learning_rate))
+    opt = _optax_opt(cfg)
+
+    def init(x):  # strong dtypes, so that the second step does not compile again
+        return jax.tree.map(lambda a: jnp.asarray(a, dtype=jnp.asarray(a).dtype),
+                            opt.init(jnp.asarray(x)))
+
+    def step(x, state):
+        return _optax_step(jnp.asarray(x), state, curves, w, model=key, cfg=cfg)
+
+    patience = (5 if optimizer == "lbfgs" else 50) if patience is None else int(patience)
+    return fe.optax_loop(step, init, x0, lo, hi, max_steps=max_steps, patience=patience)
+
+
+def _examine(model, curves, weight, x, lo, hi, names, n_points, dof, has_errors, gtol, xtol,
+             hit_max):
+    """Everything the verdict needs at the flat point ``x``."""
+    key = _static(model)
+    r, J = _stacked_and_jac(jnp.asarray(x), curves, jnp.asarray(weight, jnp.float64),
+                            model=key)
+    r, J = np.asarray(r), np.asarray(J)
+    finite = fv.finite(r, J)
+    chi2 = float(np.sum(r[:n_points] ** 2))
+    total = float(np.sum(r**2))
+    if not finite:
+        return dict(r=r, J=J, finite=False, chi2=chi2, total=total, la=None, scale=1.0,
+                    status=fv.status_of(finite=False, bound_names=(), unresolved=(), la=None,
+                                        hit_max=hit_max), bound=(), unresolved=(), p=math.nan)
+    la = fv.linear_algebra(J, r, n_data=n_points)
     from scipy.stats import chi2 as chi2_dist
 
-    notes, sig = [], dict(sig)
-    scaling = "chi2/dof (no error column)" if scaled else "none"
-    if not scaled and dof > 0 and math.isfinite(chi2):
-        p = float(chi2_dist.sf(chi2, dof))
-        if p < POOR_FIT_P:
-            ratio = chi2 / dof
-            notes.append(f"chi2/dof = {ratio:.3g} is far above 1 (probability {p:.1e} for "
-                         f"dof {dof}): the model does not describe the data within their "
-                         f"errors; uncertainties scaled by sqrt(chi2/dof) = "
-                         f"{math.sqrt(ratio):.3g}")
-            scaling = "sqrt(chi2/dof)"
-            sig = {k: v * math.sqrt(ratio) for k, v in sig.items()}
+    p = float(chi2_dist.sf(chi2, dof)) if dof > 0 else math.nan
+    scale = chi2 / dof if dof > 0 and (not has_errors or p < POOR_FIT_P) else 1.0
+    bound = tuple(n for n, b in zip(names, fb.at_bound(x, lo, hi), strict=True) if b)
+    # shape coordinates resolved? (log K2/K1 or log factors, sigma with the scaling)
+    Jl = np.asarray(jax.jacfwd(lambda f: _log_shape(model, f))(jnp.asarray(x)))
+    s_log = np.sqrt(np.clip(np.diag(Jl @ la.covariance @ Jl.T) * scale, 0.0, None))
+    inf_cols = np.isinf(la.sigma)
+    if inf_cols.any():
+        s_log = np.where((np.abs(Jl[:, inf_cols]) > 0).any(1), np.inf, s_log)
+    shape_names = (("k_ratio",) if model.kind == "anisotropy" else
+                   tuple(f"layer_factors[{g}]" for g in range(model.n_groups)))
+    unresolved = tuple(n for n, s in zip(shape_names, s_log, strict=True)
+                       if not s < fv.RESOLVED_SIGMA)
+    status = fv.status_of(finite=True, bound_names=bound, unresolved=unresolved, la=la,
+                          hit_max=hit_max, gtol=gtol, xtol=xtol)
+    return dict(r=r, J=J, finite=True, chi2=chi2, total=total, la=la, scale=scale,
+                status=status, bound=bound, unresolved=unresolved, p=p)
+
+
+def _needs_regularisation(model, ex, regularise):
+    if regularise != "gcv" or model.kind != "layers" or model.smoothness > 0 \
+            or model.n_groups < 2 or not ex["finite"]:
+        return ""
+    if ex["status"][0] in ("not_identifiable", "at_bound"):
+        return f"the unregularised fit is {ex['status'][0]}"
+    return ""
+
+
+def fit(curves, model: fm.FitModel, params0: dict | None = None, *, optimizer: str = "trf",
+        max_steps: int = 200, learning_rate: float = 0.05, gtol: float = fv.GTOL,
+        xtol: float = fv.XTOL, patience: int | None = None, scan: bool = True,
+        regularise: str = "gcv", progress: bool = False) -> FitResult:
+    """Fit ``model`` to ``curves`` (one or several :class:`MeasuredCurve`, fitted jointly).
+
+    Args:
+      curves: sequence of curves (e.g. ``data.load_curves(path)``); every curve contributes
+        its chi-square with its own thickness h.
+      model: a :class:`~jaxlattice.fitting.models.FitModel` (``models.make_model``).
+      params0: unconstrained start (``models.init_params``), inside the ranges of
+        :mod:`~jaxlattice.fitting.bounds`; default the scene's constants
+        (:func:`~jaxlattice.fitting.starts.scene_start`).
+      optimizer: ``"trf"`` (default), ``"lm"``, ``"lbfgs"`` or ``"adam"``
+        (:mod:`~jaxlattice.fitting.engines`).
+      max_steps: step limit (>= 1; trf: residual evaluations, lm: iterations, optax: steps).
+      learning_rate: Adam's initial rate (log params), halved every 200 steps.
+      gtol, xtol: the convergence test (:mod:`~jaxlattice.fitting.verdict`): scaled
+        gradient <= gtol and Gauss-Newton step <= xtol sigma.
+      patience: optax engines: steps without progress before they stop (5 / 50).
+      scan: try the log scan of the shape parameters before the local solve.
+      regularise: ``"gcv"`` (default): a layers fit with smoothness 0 that is
+        ``not_identifiable`` or ``at_bound`` is regularised by generalised cross-validation
+        and refitted; ``"none"``: never.
+      progress: print one line per stage (scan, solve, regularisation) to stderr.
+
+    Returns a :class:`FitResult`.
+    """
+    curves = fm.check_curves(model, curves)
+    _check_args(model, curves, optimizer, max_steps, learning_rate, regularise, gtol, xtol)
+    ref = fm.init_params(model)
+    names = fm.param_names(ref)
+    lo_d, hi_d = fb.theta_bounds(model, curves)
+    lo = np.asarray(ravel_pytree({k: jnp.asarray(v) for k, v in lo_d.items()})[0], float)
+    hi = np.asarray(ravel_pytree({k: jnp.asarray(v) for k, v in hi_d.items()})[0], float)
+    th0 = _start(model, params0, lo, hi, names)
+    n_points = sum(c.n for c in curves)
+    n_par = len(names)
+    dof = n_points - n_par
+    if dof <= 0:
+        raise ValueError(f"{n_points} data point(s) for {n_par} fitted parameter(s) "
+                         f"({', '.join(names)}): a fit needs more points than "
+                         f"parameters; add data or fit fewer nuisance parameters "
+                         f"(nuisance=() / --nuisance none)")
+    has_errors = all(c.has_error for c in curves)
+    say = _say if progress else (lambda *a: None)
+
+    t0 = time.perf_counter()
+    weight = float(model.smoothness)
+    starts = 1
+    if scan:
+        th0, starts = _scan(model, th0, curves, jnp.asarray(weight), lo, hi)
+        say(f"fit: scanned {starts} start(s)")
+    t_compile = time.perf_counter() - t0
+    x0 = np.asarray(ravel_pytree(th0)[0], float)
+    out = _engine(optimizer, model, curves, weight, x0, lo, hi, max_steps, learning_rate,
+                  patience)
+    say(f"fit: {out.reason} ({out.steps} steps)")
+    steps, hist, ghist = out.steps, list(out.history), list(out.grad_history)
+    t_fit = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    ex = _examine(model, curves, weight, out.x, lo, hi, names, n_points, dof, has_errors,
+                  gtol, xtol, out.hit_max)
+    x = out.x
+    regul = (("rule", "user" if weight > 0 else "none"), ("smoothness", weight))
+    reason = _needs_regularisation(model, ex, regularise)
+    if reason:
+        L = np.asarray(_penalty_matrix(jnp.asarray(x), model=_static(model)))
+        lam, table = fr.gcv_weight(ex["J"][:n_points], ex["r"][:n_points], L, x)
+        say(f"fit: {reason}; GCV smoothness {lam:.3g}")
+        inner = np.clip(x, lo + 1e-6 * (hi - lo), hi - 1e-6 * (hi - lo))
+        out2 = _engine(optimizer, model, curves, lam, inner, lo, hi, max_steps,
+                       learning_rate, patience)
+        weight, x = lam, out2.x
+        steps += out2.steps
+        hist += list(out2.history)
+        ghist += list(out2.grad_history)
+        ex = _examine(model, curves, weight, x, lo, hi, names, n_points, dof, has_errors,
+                      gtol, xtol, out2.hit_max)
+        regul = (("rule", "gcv"), ("smoothness", lam), ("reason", reason),
+                 ("gcv_min", float(table[:, 1].min())))
+    status, message = ex["status"]
+    if out.nonfinite and status != "nonfinite":
+        message += f" ({out.reason})"
+    th = _unravel(model)(jnp.asarray(x))
+    phys = fm.physical(model, th)
+    scale = ex["scale"]
+    P = len(names)
+    if ex["la"] is not None:
+        C = ex["la"].covariance * scale
+        Jp = np.asarray(jax.jacfwd(lambda f: _physical_flat(model, f))(jnp.asarray(x)))
+        sig_flat = np.sqrt(np.clip(np.diag(Jp @ C @ Jp.T), 0.0, None))
+        inf = np.isinf(ex["la"].sigma)
+        if inf.any():
+            sig_flat = np.where(np.any(np.abs(Jp[:, inf]) > 0, axis=1), np.inf, sig_flat)
+        sig = ravel_pytree(phys)[1](jnp.asarray(sig_flat))
+        sv, p_eff = ex["la"].singular_values, ex["la"].effective_parameters
+        sgrad, gn = ex["la"].scaled_gradient, ex["la"].gn_step_sigma
+    else:
+        C = np.full((P, P), np.nan)
+        sig = jax.tree.map(lambda a: jnp.full_like(a, jnp.nan), phys)
+        sv, p_eff, sgrad, gn = np.full(P, np.nan), math.nan, math.nan, math.nan
+    sig = dict(sig)
+    for n in fm.NUISANCE:
+        if n not in model.nuisance:
+            sig[n] = jnp.zeros_like(phys[n])
+    scaling = "sqrt(chi2/dof)" if scale != 1.0 else "none"
+    preds_all = _predictions(jnp.asarray(x), curves, model=_static(model))
+    preds, res = [], []
+    for c, p in zip(curves, preds_all, strict=True):
+        p = np.asarray(p)
+        preds.append(p)
+        res.append((np.asarray(c.stress) - p) / np.asarray(c.error))
+    notes = _quality(model, curves, th, phys, sig, ex, dof, has_errors, status)
+    t_cov = time.perf_counter() - t1
+    for note in notes:
+        warnings.warn(note, FitQualityWarning, stacklevel=2)
+    return FitResult(params=dict(phys), uncertainty=sig, theta=th, covariance=jnp.asarray(C),
+                     predictions=tuple(preds), residuals=tuple(res),
+                     chi2=jnp.asarray(ex["chi2"]), loss=jnp.asarray(ex["total"]),
+                     history=jnp.asarray(hist), grad_history=jnp.asarray(ghist),
+                     singular_values=jnp.asarray(sv), dof=int(dof), status=status,
+                     steps=int(steps), names=names, optimizer=optimizer, message=message,
+                     timing=(("compile", t_compile), ("fit", t_fit), ("covariance", t_cov)),
+                     scaled=scaling != "none", quality=tuple(notes),
+                     uncertainty_scaling=scaling, effective_parameters=float(p_eff),
+                     regularisation=regul, at_bound=ex["bound"], scaled_gradient=float(sgrad),
+                     gn_step_sigma=float(gn), starts=int(starts))
+
+
+def _say(msg: str) -> None:
+    import sys
+
+    print(msg, file=sys.stderr)
+
+
+def _quality(model, curves, th, phys, sig, ex, dof, has_errors, status):
+    """The notes of a finished fit (each also a :class:`FitQualityWarning`)."""
+    notes = []
+    chi2, p = ex["chi2"], ex["p"]
+    if has_errors and dof > 0 and math.isfinite(chi2) and p < POOR_FIT_P:
+        ratio = chi2 / dof
+        notes.append(f"chi2/dof = {ratio:.3g} is far above 1 (probability {p:.1e} for dof "
+                     f"{dof}): the model does not describe the data within their errors; "
+                     f"uncertainties scaled by sqrt(chi2/dof) = {math.sqrt(ratio):.3g}")
     if "amplitude" in model.nuisance:
         a, s = float(phys["amplitude"]), float(sig["amplitude"])
         if not abs(a) > 2.0 * s:
             notes.append(f"amplitude = {a:.3g} +- {s:.2g} is consistent with 0: the data show "
                          f"no significant response, so the elastic parameters are not "
                          f"determined by them")
-    note = _discreteness(model, th, curves)
-    if note:
-        notes.append(note)
-    lo, hi = PARAMETER_RANGE
-    for key in ("k_ratio", "layer_factors"):
-        if key not in phys:
-            continue
+    for n in ex["bound"]:
+        key = "k_ratio" if "k_ratio" in n else ("layer_factors" if "factors" in n else
+                                                n.replace("log_", ""))
         v = np.atleast_1d(np.asarray(phys[key], float))
-        out = (v < lo) | (v > hi) | ~np.isfinite(v)
-        if out.any():
-            notes.append(f"{key} = {np.array2string(v[out], precision=3)} is at the edge of "
-                         f"its range [{lo:g}, {hi:g}]: the data do not determine it (noise, "
-                         f"or a model that cannot describe them); its uncertainty is not "
-                         f"meaningful (NaN)")
-            s = np.array(np.broadcast_to(np.asarray(sig[key], float), v.shape))
-            s[out] = np.nan
-            sig[key] = jnp.asarray(s.reshape(np.shape(phys[key])))
-    return notes, sig, scaling
+        notes.append(f"{n} ended on the bound of its range ({key} = "
+                     f"{np.array2string(v, precision=4)}, range "
+                     f"{fb.range_text(key, curves)}): the data push it out of the physical "
+                     f"range (noise, or a model that cannot describe them); the value is a "
+                     f"bound, not an estimate")
+    if ex["unresolved"]:
+        notes.append(f"{', '.join(ex['unresolved'])} not resolved by the data (sigma of its "
+                     f"log above {fv.RESOLVED_SIGMA:g}): fit fewer layer groups, give a "
+                     f"smoothness or add data")
+    if status == "converged":
+        note = _discreteness(model, th, curves)
+        if note:
+            notes.append(note)
+    return notes
 
 
 #: thickest slab (d) whose continuum fit is checked against the lattice (discreteness is a
@@ -235,15 +616,14 @@ def _discreteness(model, th, curves) -> str:
     if model.forward != "continuum" or model.kind != "anisotropy" or any(
             c.dim != 2 or c.h > _DISCRETE_H for c in curves):
         return ""
-    k = float(fm.physical(model, th)["k_ratio"])
-    if not PARAMETER_RANGE[0] <= k <= PARAMETER_RANGE[1]:
-        return ""  # flagged as out of range already
     lattice = dataclasses.replace(model, forward="lattice", nuisance=tuple(
         n for n in model.nuisance if n != "thickness_offset"))
     th_l = {k: v for k, v in th.items() if k != "thickness_offset"}
     try:
-        diff = [np.asarray(fm.predict(model, th, c)) - np.asarray(fm.predict(lattice, th_l, c))
-                for c in curves]
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            diff = [np.asarray(fm.predict(model, th, c))
+                    - np.asarray(fm.predict(lattice, th_l, c)) for c in curves]
     except (ValueError, UnconvergedError):  # no lattice for these curves: nothing to compare
         return ""
     d2 = float(sum(np.sum((d / np.asarray(c.error)) ** 2) for d, c in zip(diff, curves,
@@ -258,227 +638,21 @@ def _discreteness(model, th, curves) -> str:
             f"lattice's spring ratio; fit with forward = 'lattice' for the lattice's constants")
 
 
-def gauss_newton(th: dict, model: fm.FitModel, curves, *, scale: float = 1.0, jac=None):
-    """Gauss-Newton covariance of the flat unconstrained parameters and of the physical ones.
-
-    Returns ``(C_theta (P, P), phys dict, sigma dict)``; ``scale`` multiplies C (chi2/dof for
-    unweighted data); ``jac`` is the Jacobian of the stacked residuals if already known.
-    Degenerate directions (a singular J^T J) get infinite sigma and a warning.
-    """
-    flat, unravel = ravel_pytree(th)
-    if jac is None:
-        jac = _finish(th, tuple(curves), jnp.asarray(model.smoothness),
-                      model=_static(model))[2]
-    J = np.asarray(jac)
-    A = J.T @ J
-    evals, evecs = np.linalg.eigh(A)
-    top = max(float(evals.max(initial=0.0)), 1e-300)
-    ok = evals > 1e-12 * top
-    inv = np.where(ok, 1.0 / np.where(ok, evals, 1.0), 0.0)
-    C = (evecs * inv) @ evecs.T * scale
-    degenerate = ~ok
-    if np.any(degenerate):
-        warnings.warn("the fit does not determine every parameter (singular J^T J); their "
-                      "uncertainties are set to inf: fix a nuisance parameter or add data",
-                      stacklevel=2)
-    pflat, punravel = ravel_pytree(fm.physical(model, th))
-    Jp = np.asarray(jax.jacfwd(lambda f: ravel_pytree(fm.physical(model, unravel(f)))[0])(flat))
-    Cp = Jp @ C @ Jp.T
-    sig = np.sqrt(np.clip(np.diag(Cp), 0.0, None))
-    if np.any(degenerate):
-        null = evecs[:, degenerate]
-        bad = np.any(np.abs(Jp @ null) > 1e-9, axis=1)
-        sig = np.where(bad, np.inf, sig)
-    return C, punravel(jnp.asarray(pflat)), punravel(jnp.asarray(sig))
-
-
-# -- jitted pieces: curves are arguments (pytrees whose static fields -- h, w, dim -- key the
-# compilation), so fits of new data at the same thicknesses and shapes reuse the compiled code.
-
-def _optimizer(cfg):
-    name, lr = cfg
-    if name == "lbfgs":
-        return optax.lbfgs()
-    # Adam with a learning rate halving every 200 steps: a constant rate leaves Adam
-    # oscillating about the minimum at an amplitude ~ the rate
-    return optax.adam(optax.exponential_decay(lr, transition_steps=200, decay_rate=0.5))
-
-
-def _static(model: fm.FitModel) -> fm.FitModel:
-    """The model as a compile-time key: the smoothness weight travels as a traced argument,
-    so a scan over weights compiles once."""
-    return dataclasses.replace(model, smoothness=0.0)
-
-
-@functools.partial(jax.jit, static_argnames=("model", "cfg"))
-def _step(th, state, curves, weight, *, model, cfg):
-    opt = _optimizer(cfg)
-    fun = lambda t: loss(t, model, curves, weight)
-    if cfg[0] == "lbfgs":
-        value, grad = optax.value_and_grad_from_state(fun)(th, state=state)
-        upd, state = opt.update(grad, state, th, value=value, grad=grad, value_fn=fun)
-    else:
-        value, grad = jax.value_and_grad(fun)(th)
-        upd, state = opt.update(grad, state, th)
-    return optax.apply_updates(th, upd), state, value, grad
-
-
-@functools.partial(jax.jit, static_argnames=("model",))
-def _finish(th, curves, weight, *, model):
-    """Predictions per curve, the stacked residuals (r, rho) and their Jacobian (flat th)."""
-    flat, unravel = ravel_pytree(th)
-
-    def stacked(f):
-        t = unravel(f)
-        return jnp.concatenate([residuals(t, model, curves),
-                                fm.penalty_residuals(model, t, weight)])
-
-    preds = tuple(fm.predict_many(model, th, curves))
-    return preds, stacked(flat), jax.jacfwd(stacked)(flat)
-
-
-def fit(curves, model: fm.FitModel, params0: dict | None = None, *, optimizer: str = "lbfgs",
-        max_steps: int = 200, learning_rate: float = 0.05, gtol: float = 1e-6,
-        ftol: float = 1e-12, patience: int | None = None, progress: bool = True) -> FitResult:
-    """Fit ``model`` to ``curves`` (one or several :class:`MeasuredCurve`, fitted jointly).
-
-    Args:
-      curves: sequence of curves (e.g. ``data.load_curves(path)``); every curve contributes
-        its chi-square with its own thickness h.
-      model: a :class:`~jaxlattice.fitting.models.FitModel` (``models.make_model``).
-      params0: unconstrained start (``models.init_params``); default all physical values at
-        1 (K2/K1 = 1, factors 1, amplitude 1, offset 0, shift 0).
-      optimizer: ``"lbfgs"`` (optax.lbfgs with zoom line search) or ``"adam"``.
-      max_steps: step limit (>= 1). learning_rate: Adam's initial rate (in units of the log
-        params), halved every 200 steps.
-      gtol, ftol, patience: stopping rule (module docstring); patience defaults to 5 for
-        L-BFGS, 50 for Adam.
-      progress: show a tqdm progress bar.
-
-    Returns a :class:`FitResult`.
-    """
-    curves = fm.check_curves(model, curves)
-    if optimizer not in OPTIMIZERS:
-        raise ValueError(f"optimizer must be one of {', '.join(OPTIMIZERS)}; got {optimizer!r}")
-    if isinstance(max_steps, bool) or not isinstance(max_steps, (int, np.integer)) \
-            or max_steps < 1:
-        raise ValueError(f"max_steps must be an integer >= 1; got {max_steps!r}")
-    if not (learning_rate > 0 and math.isfinite(learning_rate)):
-        raise ValueError(f"learning_rate must be > 0; got {learning_rate}")
-    patience = (5 if optimizer == "lbfgs" else 50) if patience is None else int(patience)
-    th = fm.init_params(model) if params0 is None else jax.tree.map(
-        lambda a: jnp.asarray(a, jnp.float64), dict(params0))
-    ref = fm.init_params(model)
-    if jax.tree_util.tree_structure(th) != jax.tree_util.tree_structure(ref) or any(
-            np.shape(a) != np.shape(b) for a, b in zip(jax.tree.leaves(th),
-                                                        jax.tree.leaves(ref), strict=True)):
-        raise ValueError(f"params0 must have the keys and shapes of models.init_params(model): "
-                         f"{ {k: np.shape(v) for k, v in ref.items()} }")
-    n_points = sum(c.n for c in curves)
-    n_par = ravel_pytree(th)[0].size
-    dof = n_points - n_par
-    if dof <= 0:
-        raise ValueError(f"{n_points} data point(s) for {n_par} fitted parameter(s) "
-                         f"({', '.join(fm.param_names(th))}): a fit needs more points than "
-                         f"parameters; add data or fit fewer nuisance parameters "
-                         f"(nuisance=() / --nuisance none)")
-
-    cfg = (optimizer, float(learning_rate))
-    opt = _optimizer(cfg)
-    key, weight = _static(model), jnp.asarray(model.smoothness, jnp.float64)
-    from tqdm.auto import tqdm
-
-    # strong dtypes everywhere, so that the second step does not compile again
-    state = jax.tree.map(lambda a: jnp.asarray(a, dtype=jnp.asarray(a).dtype), opt.init(th))
-    hist, ghist = [], []
-    best = (math.inf, th)
-    status = Status.MAX_STEPS.label
-    message = f"stopped after max_steps = {max_steps}; raise --max-steps"
-    flat_count = 0
-    t0 = time.perf_counter()
-    t_compile = 0.0
-    bar = tqdm(total=max_steps, disable=not progress, desc=f"fit {model.kind}/{model.forward}",
-               leave=False)
-    try:
-        for k in range(max_steps):
-            new, state, value, grad = _step(th, state, curves, weight, model=key, cfg=cfg)
-            value = float(value)
-            gnorm = float(optax.tree.norm(grad)) if hasattr(optax, "tree") else float(
-                optax.global_norm(grad))
-            if k == 0:
-                t_compile = time.perf_counter() - t0
-            elif k == 1:
-                per_step = time.perf_counter() - t0 - t_compile
-                if per_step * max_steps > 30.0:
-                    bar.write(f"fit: {n_points} points, {per_step:.2g} s per step: up to "
-                              f"~{per_step * max_steps:.0f} s for max_steps = {max_steps} "
-                              f"(bin the data, or lower max_steps, to go faster)")
-            if not (math.isfinite(value) and math.isfinite(gnorm)):
-                status = Status.NONFINITE.label
-                message = (f"the loss or its gradient became non-finite at step {k} (for the "
-                           "lattice: an unconverged equilibrium); the best parameters so far "
-                           "are returned")
-                break
-            hist.append(value)
-            ghist.append(gnorm)
-            if value < best[0]:
-                improved = best[0] - value > ftol * (1.0 + abs(value))
-                best = (value, th)
-            else:
-                improved = False
-            flat_count = 0 if improved else flat_count + 1
-            bar.update(1)
-            bar.set_postfix(loss=f"{value:.6g}", grad=f"{gnorm:.2e}")
-            if gnorm <= gtol * (1.0 + abs(value)):
-                status = Status.CONVERGED.label
-                message = f"gradient norm {gnorm:.2e} <= gtol (1 + loss) after {k} steps"
-                break
-            if k > 0 and flat_count >= patience:
-                status = Status.CONVERGED.label
-                message = (f"loss improved by < ftol (1 + loss) for {patience} steps "
-                           f"(step {k})")
-                break
-            th = new
-    finally:
-        bar.close()
-    t_fit = time.perf_counter() - t0
-    th = best[1]
-    steps = len(hist)
-
-    t1 = time.perf_counter()
-    preds_all, r_all, J = _finish(th, curves, weight, model=key)
-    r_all = np.asarray(r_all)
-    chi2 = float(np.sum(r_all[:n_points] ** 2))
-    total = float(np.sum(r_all**2))
-    scaled = not all(c.has_error for c in curves)
-    scale = chi2 / dof if (scaled and dof > 0) else 1.0
-    if math.isfinite(total):
-        C, phys, sig = gauss_newton(th, model, curves, scale=scale, jac=J)
-    else:
-        P = ravel_pytree(th)[0].size
-        C = np.full((P, P), np.nan)
-        phys = fm.physical(model, th)
-        sig = jax.tree.map(lambda a: jnp.full_like(a, jnp.nan), phys)
-    t_cov = time.perf_counter() - t1
-    preds, res = [], []
-    for c, p in zip(curves, preds_all, strict=True):
-        p = np.asarray(p)
-        preds.append(p)
-        res.append((np.asarray(c.stress) - p) / np.asarray(c.error))
-    fixed = [n for n in fm.NUISANCE if n not in model.nuisance]
-    sig = dict(sig)
-    for n in fixed:
-        sig[n] = jnp.zeros_like(phys[n])
-    notes, sig, scaling = _quality(chi2, dof, scaled, phys, sig, C, th, model, curves)
-    if scaling == "sqrt(chi2/dof)":
-        C = np.asarray(C) * (chi2 / dof)
-    for note in notes:
-        warnings.warn(note, FitQualityWarning, stacklevel=2)
-    return FitResult(params=dict(phys), uncertainty=sig, theta=th, covariance=jnp.asarray(C),
-                     predictions=tuple(preds), residuals=tuple(res), chi2=jnp.asarray(chi2),
-                     loss=jnp.asarray(total), history=jnp.asarray(hist),
-                     grad_history=jnp.asarray(ghist), dof=int(dof), status=status,
-                     steps=steps, names=fm.param_names(th), optimizer=optimizer,
-                     message=message,
-                     timing=(("compile", t_compile), ("fit", t_fit), ("covariance", t_cov)),
-                     scaled=scaled, quality=tuple(notes), uncertainty_scaling=scaling)
+def gauss_newton(th: dict, model: fm.FitModel, curves, *, scale: float = 1.0):
+    """Gauss-Newton covariance of the flat unconstrained parameters and of the physical ones
+    at ``th``: ``(C_theta (P, P), phys dict, sigma dict)``; ``scale`` multiplies C.
+    Undetermined directions get infinite sigma."""
+    curves = tuple(curves)
+    flat = ravel_pytree(th)[0]
+    r, J = _stacked_and_jac(flat, curves, jnp.asarray(model.smoothness, jnp.float64),
+                            model=_static(model))
+    la = fv.linear_algebra(np.asarray(J), np.asarray(r), n_data=sum(c.n for c in curves))
+    C = la.covariance * scale
+    Jp = np.asarray(jax.jacfwd(lambda f: _physical_flat(model, f))(flat))
+    sig = np.sqrt(np.clip(np.diag(Jp @ C @ Jp.T), 0.0, None))
+    inf = np.isinf(la.sigma)
+    if inf.any():
+        sig = np.where(np.any(np.abs(Jp[:, inf]) > 0, axis=1), np.inf, sig)
+    phys = fm.physical(model, th)
+    unravel = ravel_pytree(phys)[1]
+    return C, phys, unravel(jnp.asarray(sig))

@@ -35,10 +35,15 @@ with P the compressive floor stress per unit force of the forward model:
   (scene, params)`` (implicit differentiation; the exact sparse "linear" solver for linear
   scenes), smeared with :func:`jaxlattice.fields.smear_reactions` of the curve's width w.
   Point-value data (w = 0: e.g. the floor reactions of a simulation, per site) are compared
-  with the lattice's own point values: in 2D the reaction of each floor site divided by the
-  site spacing, linearly interpolated between sites (exact at the sites); in 3D, and when
-  ``lattice_w`` is given, both are instead compared after smearing the lattice's reactions
-  with ``lattice_w`` (3D default 1 d). The scene of each
+  with the lattice's own point values: the reaction of each floor site divided by the site
+  spacing (2D; per site area a^2 in 3D, along the row of sites through the load), with a
+  C1 cubic (Catmull-Rom) interpolant in between -- exact at the sites and smooth in the
+  shift x0 (:mod:`~jaxlattice.fitting._interp`). When ``lattice_w`` is given the
+  lattice's reactions are instead smeared with ``lattice_w``. Binned data (``bin`` = b > 0)
+  are compared with the bin means of the lattice: differences of the C1 interpolant of the
+  reactions' cumulative sum over cell boundaries, exact for bins whose edges are cell
+  boundaries; the continuum's point profile is averaged over each bin (8-point
+  Gauss-Legendre). The scene of each
   curve is the template scene with ``layers = round(h / dz) + 1`` (dz = sqrt(3)/2 d for
   triangular rows, d for cubic layers). When h is not a lattice height, h_L = (layers - 1)
   dz, the lattice profile is rescaled to h: ``sigma(x) = s^p sigma_L(x s)``, s = h_L / h
@@ -85,6 +90,7 @@ from ..fields import smear_reactions
 from ..network import build_model
 from ..scene import Scene, load_scene, replace
 from ..solvers import floor_reaction_z
+from ._interp import bin_means, hermite
 from .data import MeasuredCurve
 
 __all__ = ["FitModel", "make_model", "init_params", "physical", "predict", "penalty_residuals",
@@ -101,12 +107,27 @@ DEFAULT_NUISANCE = ("amplitude", "shift")
 
 
 def default_nuisance(curves=()) -> tuple[str, ...]:
-    """The default nuisance parameters for ``curves``: :data:`DEFAULT_NUISANCE`, without
-    ``shift`` when a curve is 3D (a horizontal shift is not defined for axisymmetric
-    curves of the radius)."""
-    if any(c.dim == 3 for c in curves):
+    """The default nuisance parameters for ``curves``, per data kind (identifiable ones):
+
+    * smoothed 2D curves (``w > 0``): :data:`DEFAULT_NUISANCE` (amplitude and shift: a
+      sensor's position relative to the load is uncertain by a fraction of its width);
+    * point values (``w = 0``, e.g. a simulation's floor reactions per site) and binned
+      curves: amplitude only -- their x are the sites (bins) relative to the loaded site,
+      so a shift is not a property of the data (it can still be asked for; the lattice's
+      values are then a C1 interpolant of the sites, smooth in the shift);
+    * 3D curves (of the radius): amplitude only (a horizontal shift is not defined).
+
+    >>> from jaxlattice.fitting import data
+    >>> default_nuisance([data.make_curve([0.0, 1.0], [1.0, 0.5], h=4.0, w=1.0)])
+    ('amplitude', 'shift')
+    >>> default_nuisance([data.make_curve([0.0, 1.0], [1.0, 0.5], h=4.0)])
+    ('amplitude',)
+    """
+    if any(c.dim == 3 or c.kind != "smoothed" for c in curves):
         return tuple(n for n in DEFAULT_NUISANCE if n != "shift")
     return DEFAULT_NUISANCE
+
+
 _UNCONSTRAINED = {"amplitude": "log_amplitude", "thickness_offset": "thickness_offset",
                   "shift": "shift"}
 
@@ -444,15 +465,45 @@ def _lattice_profile(model: FitModel, phys: dict, curve: MeasuredCurve, x) -> ja
     R = R / scene.load.force  # per unit applied force
     s = h_l / curve.h
     xs = (jnp.asarray(x) - phys["shift"]) * s
-    if curve.w == 0 and model.lattice_w is None and curve.dim == 2:
-        # point values: the reaction of each floor site per site spacing, linear in between
+    if curve.bin > 0:  # binned: the C1 cumulative of the reactions, differenced per bin
         order = np.argsort(floor_pos)
-        xf = np.asarray(floor_pos)[order]
+        return bin_means(xs, np.asarray(floor_pos)[order], R[order], curve.bin * s)
+    if curve.w == 0 and model.lattice_w is None:
+        # point values: the reaction of each floor site per site area, C1 (Catmull-Rom)
+        # in between (exact at the sites, smooth in the shift)
+        xf, Rf = _point_row(floor_pos, curve.dim)
         spacing = float(np.median(np.diff(xf)))
-        return s * jnp.interp(xs, jnp.asarray(xf), R[order] / spacing, left=0.0, right=0.0)
+        dens = Rf(R) / spacing ** (curve.dim - 1)
+        if curve.dim == 3:  # the radius r along the row of sites through the load
+            xs = jnp.abs(xs)
+        return s ** (curve.dim - 1) * hermite(xs, xf, dens)
     w = curve.w * s if curve.w > 0 else (model.lattice_w or 1.0)
     pts = xs if curve.dim == 2 else jnp.stack([xs, jnp.zeros_like(xs)], -1)
     return s ** (curve.dim - 1) * smear_reactions(floor_pos, R, pts, w)
+
+
+def _point_row(floor_pos, dim):
+    """(sorted site positions (n,), a function picking their reactions from the floor's):
+    every floor site in 2D; in 3D the sites on the x axis through the load (y = 0), x >= 0
+    (the radius of an axisymmetric curve)."""
+    fp = np.asarray(floor_pos)
+    if dim == 2:
+        order = np.argsort(fp)
+        return fp[order], lambda R: R[order]
+    sel = np.flatnonzero((np.abs(fp[:, 1]) < 1e-9) & (fp[:, 0] > -1e-9))
+    sel = sel[np.argsort(fp[sel, 0])]
+    if sel.size < 2:
+        raise ValueError("3D point values need a row of floor sites through the load (an "
+                         "odd lattice width); use a smoothing width (lattice_w) instead")
+    return fp[sel, 0], lambda R: R[sel]
+
+
+def _bin_average(profile, x, b, nodes: int = 8):
+    """Mean of ``profile`` (a function of positions) over ``[x - b/2, x + b/2]`` by
+    ``nodes``-point Gauss-Legendre quadrature: ``(n,)``."""
+    t, wq = np.polynomial.legendre.leggauss(nodes)
+    X = jnp.asarray(x)[:, None] + 0.5 * b * jnp.asarray(t)[None, :]
+    return (profile(X.ravel()).reshape(X.shape) * (0.5 * jnp.asarray(wq))).sum(-1)
 
 
 # -- continuum forward --------------------------------------------------------------------------
@@ -478,10 +529,16 @@ def _continuum_profile(model: FitModel, phys: dict, curve: MeasuredCurve, x, h=N
         if curve.dim != 2:
             raise ValueError("the anisotropy model (K2/K1 of a triangular lattice) is 2D; "
                              "this curve is 3D: use the layers model")
-        return jc.floor_profile(xs, h, jc.triangular_moduli(1.0, phys["k_ratio"]), model.floor,
-                                dim=2, w=curve.w)
-    layers = jc.layers_from_factors(h, _base_moduli(model, curve.dim), phys["layer_factors"])
-    return jc.layered_floor_profile(xs, layers, model.floor, dim=curve.dim, w=curve.w)
+        moduli = jc.triangular_moduli(1.0, phys["k_ratio"])
+        prof = lambda q: jc.floor_profile(q, h, moduli, model.floor, dim=2, w=curve.w)
+    else:
+        layers = jc.layers_from_factors(h, _base_moduli(model, curve.dim),
+                                        phys["layer_factors"])
+        prof = lambda q: jc.layered_floor_profile(q, layers, model.floor, dim=curve.dim,
+                                                  w=curve.w)
+    if curve.bin > 0:  # binned: the point profile averaged over each bin (smooth in x0)
+        return _bin_average(prof, xs, curve.bin)
+    return prof(xs)
 
 
 def predict(model: FitModel, th: dict, curve: MeasuredCurve, x=None) -> jax.Array:

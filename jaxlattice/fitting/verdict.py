@@ -1,0 +1,130 @@
+r"""What a finished fit is: the status test, the same for every engine, and the linear
+algebra of the Jacobian at the solution.
+
+With r ``(M,)`` the stacked residuals (normalised data residuals, then the smoothness
+penalty's), J = dr/dx ``(M, P)`` at the returned flat parameters x, J_d its data rows, L its
+penalty rows, and g = J^T r:
+
+* **scaled gradient** ``max_i |g_i| / (||J_i|| ||r||)``: the cosine between r and each
+  column of J (invariant to the units of r and of each parameter; MINPACK's gtol).
+* **Gauss-Newton step** ``delta = -(J^T J)^+ g`` and its size in standard deviations,
+  ``max_i |delta_i| / sigma_i``: the step one more iteration would take.
+* **converged** = scaled gradient <= ``gtol`` and Gauss-Newton step <= ``xtol`` sigma.
+* **covariance** ``C = (J^T J)^+`` (with a penalty: its posterior covariance, the penalty
+  as a Gaussian prior), eigen-directions below ``RCOND`` of the largest dropped.
+* **singular values** of J_d (the data are whitened by their errors: 1/s_k is the standard
+  deviation of the parameter combination along the k-th right singular vector).
+* **effective number of parameters** ``tr(J_d (J^T J)^+ J_d^T)``: the rank without penalty,
+  fewer with one.
+* **resolved**: a shape coordinate (log K2/K1, log layer factors) is resolved when its
+  sigma is below :data:`RESOLVED_SIGMA` (a factor e at one sigma); a fit with an
+  unresolved one, or a numerically rank-deficient J (column-scaled condition above
+  1/RCOND), is ``not_identifiable``.
+
+Status, first that applies: ``nonfinite`` (r or J not finite), ``at_bound`` (a coordinate
+on a face of the box), ``not_identifiable``, ``converged``, ``max_steps`` (the engine hit
+its limit), ``stalled`` (the engine stopped elsewhere).
+
+Example
+-------
+>>> import numpy as np
+>>> J = np.array([[1.0, 0.0], [0.0, 2.0], [1.0, 1.0]]); r = np.array([0.1, -0.1, 0.0])
+>>> la = linear_algebra(J, J @ np.linalg.lstsq(J, -r, rcond=None)[0] + r, n_data=3)
+>>> bool(la.scaled_gradient < 1e-12), round(la.effective_parameters, 6)
+(True, 2.0)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+__all__ = ["STATUSES", "LinearAlgebra", "linear_algebra", "status_of", "RCOND",
+           "RESOLVED_SIGMA", "GTOL", "XTOL"]
+
+STATUSES = ("converged", "stalled", "max_steps", "at_bound", "not_identifiable", "nonfinite")
+#: eigenvalues of J^T J below RCOND^2 x the largest are not determined (pseudo-inverse)
+RCOND = 1e-10
+#: a shape coordinate (log scale) with sigma above this is not resolved by the data
+RESOLVED_SIGMA = 1.0
+#: default tolerances of the convergence test
+GTOL, XTOL = 1e-6, 1e-3
+
+
+@dataclasses.dataclass(frozen=True)
+class LinearAlgebra:
+    """Quantities of the Jacobian at a point (module docstring); arrays are numpy."""
+
+    covariance: np.ndarray
+    sigma: np.ndarray
+    scaled_gradient: float
+    gn_step_sigma: float
+    singular_values: np.ndarray
+    effective_parameters: float
+    rank_deficient: bool
+
+
+def linear_algebra(J, r, *, n_data: int) -> LinearAlgebra:
+    """:class:`LinearAlgebra` of the stacked Jacobian ``J`` ``(M, P)`` and residuals ``r``
+    ``(M,)``, whose first ``n_data`` rows are the data's."""
+    J, r = np.asarray(J, float), np.asarray(r, float)
+    P = J.shape[1]
+    A = J.T @ J
+    evals, evecs = np.linalg.eigh(A)
+    top = max(float(evals.max(initial=0.0)), 1e-300)
+    ok = evals > RCOND**2 * top
+    inv = np.where(ok, 1.0 / np.where(ok, evals, 1.0), 0.0)
+    C = (evecs * inv) @ evecs.T
+    sigma = np.sqrt(np.clip(np.diag(C), 0.0, None))
+    if not ok.all():  # directions the data do not determine: infinite sigma along them
+        null = evecs[:, ~ok]
+        sigma = np.where(np.any(np.abs(null) > 1e-9, axis=1), np.inf, sigma)
+    g = J.T @ r
+    cn = np.linalg.norm(J, axis=0)
+    rn = float(np.linalg.norm(r))
+    if rn < 1e-300:
+        sg = 0.0
+    else:
+        sg = float(np.max(np.abs(g) / np.maximum(cn * rn, 1e-300), initial=0.0))
+    delta = -C @ g
+    with np.errstate(divide="ignore", invalid="ignore"):
+        gn = float(np.max(np.where(sigma > 0, np.abs(delta) / sigma, 0.0), initial=0.0))
+    Jd = J[:n_data]
+    sv = np.linalg.svd(Jd, compute_uv=False) if Jd.size else np.zeros(0)
+    p_eff = float(np.trace(Jd @ C @ Jd.T)) if P else 0.0
+    Js = J / np.maximum(cn, 1e-300)
+    s = np.linalg.svd(Js, compute_uv=False) if P else np.ones(1)
+    deficient = bool(P and (cn.min() == 0.0 or s.min() < RCOND * s.max()))
+    return LinearAlgebra(covariance=C, sigma=sigma, scaled_gradient=sg, gn_step_sigma=gn,
+                         singular_values=sv, effective_parameters=p_eff,
+                         rank_deficient=deficient)
+
+
+def status_of(*, finite: bool, bound_names, unresolved, la: LinearAlgebra, hit_max: bool,
+              gtol: float = GTOL, xtol: float = XTOL) -> tuple[str, str]:
+    """(status, message) by the rules of the module docstring."""
+    if not finite:
+        return "nonfinite", ("the residuals or their Jacobian are not finite at the end (for "
+                             "the lattice: an unconverged equilibrium)")
+    if bound_names:
+        return "at_bound", (f"{', '.join(bound_names)} ended on the bound of its range "
+                            f"(fitting.bounds.RANGES): the data push it out of the physical "
+                            f"range; the value is a bound, not an estimate")
+    if la.rank_deficient or unresolved:
+        what = ", ".join(unresolved) if unresolved else "a combination of the parameters"
+        return "not_identifiable", (f"the data do not determine {what} (Jacobian rank-"
+                                    f"deficient or sigma > {RESOLVED_SIGMA:g} in log scale); "
+                                    f"fit fewer groups, regularise (smoothness) or add data")
+    test = (f"scaled gradient {la.scaled_gradient:.1e} (tol {gtol:g}), Gauss-Newton step "
+            f"{la.gn_step_sigma:.1e} sigma (tol {xtol:g})")
+    if la.scaled_gradient <= gtol and la.gn_step_sigma <= xtol:
+        return "converged", f"first-order optimal: {test}"
+    if hit_max:
+        return "max_steps", f"stopped by max_steps before optimality: {test}; raise max_steps"
+    return "stalled", f"the engine stopped short of optimality: {test}"
+
+
+def finite(*arrays) -> bool:
+    return all(np.all(np.isfinite(np.asarray(a))) for a in arrays)
+
