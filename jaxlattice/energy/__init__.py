@@ -1,6 +1,9 @@
 """The energy of a spring network as a JAX function of the scaled unknowns, with its bond
-forces and floor reactions (harmonic or one-sided springs, linearised or full)."""
+forces and floor reactions (harmonic or one-sided springs, linearised or full), and
+:class:`Stiffness`, its Hessian at the reference configuration: the one linear operator every
+solver consumes."""
 
+from ._operator import Stiffness
 from ._springs import (
     bond_extension,
     bond_forces,
@@ -11,5 +14,6 @@ from ._springs import (
     particle_spring_forces,
 )
 
-__all__ = ["bond_extension", "bond_forces", "displacement_field", "energy", "energy_and_grad",
+__all__ = ["Stiffness", "bond_extension", "bond_forces", "displacement_field", "energy",
+           "energy_and_grad",
            "floor_reactions", "particle_spring_forces"]

@@ -8,12 +8,26 @@ displacement form,
 .. math::  e_b = \frac{2 X_b\cdot du_b + s |du_b|^2}{|X_b + s\,du_b| + |X_b|}
                + \frac{|X_b| - l_b}{s},
 
-so that no large numbers cancel however small the load. The linearised form is
-``e_b = n_b . du_b + (|X_b| - l_b)/s`` with ``n_b = X_b / |X_b|`` (the last term, the
-prestress, is zero unless a network's rest lengths differ from its lengths). The scaled energy is
+so that no large numbers cancel however small the load. The scaled energy is
 
 .. math::  \hat E(x) = \sum_b \tfrac12 \frac{k_b}{k} \epsilon(e_b)^2
            - \hat f\cdot x \;[+\; \tfrac12 \frac{k_f}{k} \sum_{floor} |x_i|^2],
+
+The linear model (``linear = true``) is the exact second-order expansion of this energy
+about the reference configuration: with ``n_b = X_b / |X_b|``, ``e^0_b = (|X_b| - l_b)/s``
+(the prestrain, zero unless a network's rest lengths differ from its lengths) and the
+transverse part ``du_perp = du - (n_b . du) n_b``,
+
+.. math::  e_b = e^0_b + n_b\cdot du_b + \frac{s}{2|X_b|} |du_\perp|^2 + O(du^3)
+   \;\Rightarrow\;
+   \tfrac12 e_b^2 \simeq \tfrac12 (e^0_b + n_b\cdot du_b)^2 + \tfrac12 c_b |du_\perp|^2,
+
+``c_b = s e^0_b / |X_b| = (|X_b| - l_b)/|X_b|`` (:func:`~jaxlattice.network.stress_ratio`):
+the axial spring plus the stress (geometric) stiffness ``-(f_b/|X_b|)(I - n_b n_b)`` of the
+bond's reference force, which makes the linear response of a prestressed network (a packing
+carrying its weight) the exact small-load limit of the full one. One-sided springs take
+``epsilon`` of the axial part and the stress stiffness of the bonds compressed at the
+reference.
 
 with ``epsilon(e) = e`` (harmonic) or ``min(e, 0)`` (one-sided: compression only), ``f^ =
 f/F`` the load and gravity, and the last term only for a compliant floor. Its gradient is
@@ -45,8 +59,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.custom_derivatives import SymbolicZero
 
-from ..network._lattice import block_layers
-from ..network._model import Model, bond_constants, external_force
+from ..network import Model, block_constants, bond_constants, external_force
 
 __all__ = ["displacement_field", "bond_extension", "energy", "energy_and_grad", "bond_forces",
            "particle_spring_forces", "floor_reactions"]
@@ -70,8 +83,12 @@ def _safe_norm(v: jax.Array) -> jax.Array:
 def bond_extension(U: jax.Array, model: Model) -> tuple[jax.Array, jax.Array]:
     """Scaled extensions ``e (B,)`` (positive when stretched) and bond directions ``(B, D)``
     (unit vectors along ``r_i - r_j``: reference for linearised springs, deformed otherwise).
-    """
-    du = _bond_differences(U, model)
+    For the linear model ``e`` is the axial part ``e^0 + n . du`` (module docstring)."""
+    return _extension(_bond_differences(U, model), model)
+
+
+def _extension(du: jax.Array, model: Model) -> tuple[jax.Array, jax.Array]:
+    """:func:`bond_extension` of the bond differences ``du (B, D)``."""
     X, L0 = model.ref_vec, model.ref_len
     if model.linear:
         n = X / L0[:, None]
@@ -105,13 +122,30 @@ def _active(e: jax.Array, model: Model) -> jax.Array:
     return jnp.minimum(e, 0.0) if model.law == "one-sided" else e
 
 
+def _stress_stiffness(model: Model) -> bool:
+    """Whether the energy has the stress-stiffness term (the linear model of a prestressed
+    network)."""
+    return model.linear and model.stress_ratio is not None
+
+
+def _transverse(du: jax.Array, n: jax.Array, kb: jax.Array, model: Model):
+    """The stress stiffness's energy ``sum_b c_b kb_b |du_perp|^2 / 2`` and its gradient on
+    the bonds ``(B, D)`` (module docstring)."""
+    g = kb * model.stress_ratio
+    perp = du - jnp.sum(n * du, axis=1, keepdims=True) * n
+    return 0.5 * jnp.sum(g * jnp.sum(perp * perp, axis=1)), g[:, None] * perp
+
+
 def _energy_formula(x: jax.Array, model: Model, theta: dict) -> jax.Array:
     """Scaled energy ``E^(x)`` by its definition (see module docstring)."""
     U = displacement_field(x, model)
-    e, _ = bond_extension(U, model)
+    du = _bond_differences(U, model)
+    e, n = _extension(du, model)
     e = _active(e, model)
     kb = bond_constants(model, theta) / model.k_scale
     E = 0.5 * jnp.sum(kb * e * e) - jnp.dot(external_force(model, theta)[model.free_dof], x)
+    if _stress_stiffness(model):
+        E = E + _transverse(du, n, kb, model)[0]
     if model.compliant:
         xf = x[model.floor_free]
         E = E + 0.5 * theta["floor_stiffness"] / model.k_scale * jnp.sum(xf * xf)
@@ -179,11 +213,11 @@ def _stencil_springs(x: jax.Array, model: Model, theta: dict):
     G = displacement_field(x, model).reshape(model.grid + (D,))
     comps = [G[..., c] for c in range(D)]
     s = model.disp_scale
-    kb_all = theta["k_bond"] / model.k_scale if "k_bond" in theta else None
+    consts = block_constants(model, theta)
     E = jnp.zeros((), x.dtype)
     acc = [jnp.zeros(model.grid, x.dtype) for _ in range(D)]
     off = 0
-    for (fam, ea, eb), rows in zip(model.blocks, model.block_vec, strict=True):
+    for (_, ea, eb), rows, (kb, _) in zip(model.blocks, model.block_vec, consts, strict=True):
         shape = tuple(len(range(*t)) for t in ea)
         m = int(np.prod(shape))
         if m == 0:
@@ -209,12 +243,6 @@ def _stencil_springs(x: jax.Array, model: Model, theta: dict):
             inv = 1.0 / L
             n = [bc * inv for bc in b]
         e = _active(e, model)
-        if kb_all is not None:
-            kb = kb_all[off:off + m].reshape(shape)
-        else:
-            layer = block_layers(ea, eb)
-            kb = (theta["k_family"][fam] / model.k_scale
-                  * theta["layer_factors"][layer].reshape((-1,) + (1,) * (len(shape) - 1)))
         ke = kb * e
         E = E + 0.5 * jnp.sum(ke * e)
         pa, pb = _pad_config(ea, model.grid), _pad_config(eb, model.grid)
@@ -239,21 +267,33 @@ def _stencil_energy_and_grad(x: jax.Array, model: Model, theta: dict):
 
 def _bond_list_energy_and_grad(x: jax.Array, model: Model, theta: dict):
     """:func:`energy_and_grad` over the bond list (any network), without the floor term."""
-    # the directions bond_extension returns are d e_b / d du_b (reference n_b when
+    E, V = _bond_list_springs(x, model, theta)
+    fext = external_force(model, theta)[model.free_dof]
+    return E - jnp.dot(fext, x), _free_part(V, model) - fext
+
+
+def _bond_list_springs(x: jax.Array, model: Model, theta: dict):
+    """Spring energy and its gradient ``V (N, D)`` with respect to every particle's scaled
+    displacement, over the bond list (any network; with the stress stiffness of a
+    prestressed linear model)."""
+    # the directions _extension returns are d e_b / d du_b (reference n_b when
     # linearised, the deformed unit vector otherwise)
-    e, n = bond_extension(displacement_field(x, model), model)
+    du = _bond_differences(displacement_field(x, model), model)
+    e, n = _extension(du, model)
     e = _active(e, model)
     kb = bond_constants(model, theta) / model.k_scale
     ke = kb * e
-    fext = external_force(model, theta)[model.free_dof]
-    E = 0.5 * jnp.sum(ke * e) - jnp.dot(fext, x)
-    return E, _free_part(_bond_scatter(ke[:, None] * n, model), model) - fext
+    E, F = 0.5 * jnp.sum(ke * e), ke[:, None] * n
+    if _stress_stiffness(model):
+        Et, Ft = _transverse(du, n, kb, model)
+        E, F = E + Et, F + Ft
+    return E, _bond_scatter(F, model)
 
 
 def energy_and_grad(x: jax.Array, model: Model, theta: dict):
     """Scaled energy and its gradient with respect to ``x`` in one pass (see module
     docstring): ``(E^ (), dE^/dx (n,))``, the gradient being minus the residual force / F."""
-    if model.block_vec:
+    if model.block_vec and not _stress_stiffness(model):
         E, g = _stencil_energy_and_grad(x, model, theta)
     else:
         E, g = _bond_list_energy_and_grad(x, model, theta)
@@ -335,7 +375,9 @@ def floor_reactions(x: jax.Array, f: jax.Array, n: jax.Array, model: Model,
     if model.compliant:
         U = displacement_field(x, model)[model.floor_index]
         return -theta["floor_stiffness"] * model.disp_scale * U
-    if model.block_vec and N >= STENCIL_REACTIONS_MIN:  # no scatter over the bond list
+    if _stress_stiffness(model):  # the linear response includes the bond forces' rotation
+        F = -model.force_scale * _bond_list_springs(x, model, theta)[1].ravel()
+    elif model.block_vec and N >= STENCIL_REACTIONS_MIN:  # no scatter over the bond list
         F = -model.force_scale * _stencil_springs(x, model, theta)[1].ravel()
     else:
         F = particle_spring_forces(f, n, model).ravel()

@@ -28,18 +28,22 @@ from ._lattice import (
 from ._model import (
            FloppyWarning,
            Model,
+           block_constants,
            bond_constants,
            build_lattice,
            build_model,
            external_force,
+           floor_constant,
            gather_form,
+           stress_ratio,
 )
 from ._packing import packing_network
 from ._params import PARAM_KEYS, PARAMETERS, default_params, resolve_params
 from ._rigidity import drop_particles, floppy_particles, mechanism_particles
-from ._stiffness import Structure, stiffness_matrix
+from ._stiffness import Structure, stiffness_matrix, transverse_basis
 
-__all__ = ["bond_constants", "build_lattice", "build_model", "CONTACT_LAWS", "cubic",
+__all__ = ["block_constants", "bond_constants", "build_lattice", "floor_constant",
+           "stress_ratio", "transverse_basis", "build_model", "CONTACT_LAWS", "cubic",
            "default_params", "DIAGONAL", "drop_particles", "external_force", "floppy_particles",
            "FloppyWarning", "gather_form", "HORIZONTAL", "Lattice", "mechanism_particles",
            "Model", "NEAREST", "network", "network_from_file", "NetworkData",

@@ -37,7 +37,7 @@ CONTACT_LAWS = _contacts.CONTACT_LAWS
 
 
 def network(positions, bonds, *, floor, load=None, rest_length=None, k_bond=None,
-            mass=None, source: str = "network") -> Lattice:
+            mass=None, source: str = "network", plane=None) -> Lattice:
     """A network lattice from arrays.
 
     Args:
@@ -51,6 +51,8 @@ def network(positions, bonds, *, floor, load=None, rest_length=None, k_bond=None
       mass: ``(N,)`` particle masses (> 0; gravity pulls on particle i with ``gravity *
         mass[i]``); default all 1.
       source: a name for error messages.
+      plane: ``(B,)`` bool, the bonds that stand for contacts with a plane wall (no stress
+        stiffness; :class:`~jaxlattice.network.NetworkData`); default none.
     """
     pos = np.asarray(positions, np.float64)
     if pos.ndim != 2 or pos.shape[1] not in (2, 3) or not np.all(np.isfinite(pos)):
@@ -94,7 +96,17 @@ def network(positions, bonds, *, floor, load=None, rest_length=None, k_bond=None
                    bond_layer=np.minimum(row[bonds[:, 0]], row[bonds[:, 1]]).astype(np.int32),
                    rest_length=rest, site=np.arange(N, dtype=np.int64), kind="network",
                    shape=(N, 2), spacing=1.0, blocks=(), load_site=load, bond_factor=factor,
-                   mass=mass)
+                   mass=mass, plane=_plane_mask(plane, len(bonds), source))
+
+
+def _plane_mask(plane, n_bonds: int, source: str):
+    """The bonds to planes as a ``(B,)`` bool array, or None when there are none."""
+    if plane is None:
+        return None
+    plane = np.asarray(plane)
+    if plane.shape != (n_bonds,) or plane.dtype != bool:
+        raise ValueError(f"{source}: plane must be a ({n_bonds},) bool array")
+    return plane if plane.any() else None
 
 
 def file_stamp(path: str):
@@ -152,4 +164,5 @@ def network_from_file(path: str, *, format: str = "", dim: int = 2, floor_type=N
                                  stored=data.floor)
     load = _contacts.load_index(data.ids, data.positions, floor, load_id, radii=data.radii)
     return network(data.positions, bonds, floor=floor, load=load, rest_length=rest, k_bond=k,
-                   mass=data.mass, source=src)
+                   mass=data.mass, source=src,
+                   plane=None if data.bonds is None else data.plane)

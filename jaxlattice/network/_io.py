@@ -95,6 +95,10 @@ class NetworkData:
       rest_length: ``(B,)`` float64 spring rest lengths (>= 0), or None.
       k_bond: ``(B,)`` float64 spring constants (> 0), or None.
       bond_types: ``(B,)`` int64 bond types, or None.
+      plane: ``(B,)`` bool: bonds that stand for a contact with a plane (a wall, its
+        mirror particle the bond's fixed end), which acts along its normal only: their
+        prestress has no stress stiffness (:func:`~jaxlattice.network.stress_ratio`); or
+        None (every bond a contact between two particles).
       floor: ``(N,)`` bool stored floor mask (NPZ / CSV ``floor``), or None.
       box: ``(D, 2)`` float64 box bounds (lo, hi) per library axis, or None.
       source: the file the data came from (for messages).
@@ -109,6 +113,7 @@ class NetworkData:
     rest_length: np.ndarray | None = None
     k_bond: np.ndarray | None = None
     bond_types: np.ndarray | None = None
+    plane: np.ndarray | None = None
     floor: np.ndarray | None = None
     box: np.ndarray | None = None
     source: str = "network"
@@ -162,6 +167,16 @@ def _shaped(src: str, name: str, a: np.ndarray, shape: tuple) -> np.ndarray:
     return np.array(a)  # a copy the caller owns
 
 
+def _booleans(src: str, name: str, value, shape) -> np.ndarray:
+    """``value`` as a bool array of ``shape`` (booleans or 0 / 1), or NetworkFormatError."""
+    f = np.asarray(value)
+    if f.shape != shape:
+        raise NetworkFormatError(src, None, name, f"expected shape {shape}, got {f.shape}")
+    if f.dtype != bool and not (np.issubdtype(f.dtype, np.integer) and np.isin(f, (0, 1)).all()):
+        raise NetworkFormatError(src, None, name, "expected booleans (or 0 / 1)")
+    return f.astype(bool)
+
+
 def _validated(d: NetworkData) -> dict:
     """The fields of ``d`` converted to their dtypes, or :class:`NetworkFormatError`."""
     src = d.source
@@ -207,6 +222,11 @@ def _validated(d: NetworkData) -> dict:
         i = int(np.argmax(out["k_bond"] <= 0))
         raise NetworkFormatError(src, None, "k_bond", f"bond {i} has a spring constant <= 0 "
                                  f"({out['k_bond'][i]})")
+    out["plane"] = None
+    if d.plane is not None:
+        if B is None:
+            raise NetworkFormatError(src, None, "plane", "given without bonds")
+        out["plane"] = _booleans(src, "plane", d.plane, (B,))
     out["floor"] = None
     if d.floor is not None:
         f = np.asarray(d.floor)
@@ -292,7 +312,7 @@ def _check_dim(src: str, dim: int | None, got: int, why: str) -> None:
 # ----------------------------------------------------------------------------- NPZ
 
 _NPZ_KEYS = ("positions", "ids", "types", "radii", "mass", "bonds", "rest_length", "k_bond",
-             "bond_types", "floor", "box")
+             "bond_types", "plane", "floor", "box")
 
 
 def read_npz(path, *, dim: int | None = None) -> NetworkData:

@@ -79,6 +79,9 @@ class Lattice:
     load_site: int = dataclasses.field(metadata=dict(static=True), default=-1)
     bond_factor: np.ndarray | None = None
     mass: np.ndarray | None = None
+    #: networks: bonds that stand for contacts with a plane wall (no stress stiffness), or
+    #: None
+    plane: np.ndarray | None = None
 
     @property
     def dim(self) -> int:

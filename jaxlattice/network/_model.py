@@ -31,7 +31,8 @@ from ._rigidity import drop_particles, floppy_particles, mechanism_particles
 from ._stiffness import Structure
 
 __all__ = ["Model", "build_model", "gather_form", "build_lattice", "external_force",
-           "bond_constants", "FloppyWarning"]
+           "bond_constants", "block_constants", "floor_constant", "stress_ratio",
+           "FloppyWarning"]
 
 
 
@@ -88,6 +89,11 @@ class Model:
     # relative spring constant of each bond (networks: Hertz contacts, a file's constants);
     # None: every bond has its family's constant
     bond_factor: np.ndarray | None = None
+    # prestressed networks: the prestrain ratio c_b = (|X_b| - l_b) / |X_b| of each bond
+    # (its active part for one-sided springs), which sets the stress stiffness
+    # c_b k_b (I - n_b n_b) of the linear model (jaxlattice.energy.Stiffness); None: no
+    # prestress
+    stress_ratio: np.ndarray | None = None
 
     @property
     def dim(self) -> int:
@@ -254,26 +260,28 @@ def _build(scene: Scene, stamp=None) -> tuple[Model, lat.Lattice, np.ndarray, in
 
     ref_vec = lattice.bond_vectors()
     ref_len = np.linalg.norm(ref_vec, axis=1)
+    ratio = stress_ratio(ref_len, lattice.rest_length, scene.springs.law, lattice.plane)
     arrays = dict(ref_vec=ref_vec.astype(dtype), ref_len=ref_len.astype(dtype),
                   bond_i=lattice.bonds[:, 0].astype(np.int32),
                   bond_j=lattice.bonds[:, 1].astype(np.int32),
                   free_dof=free_dof.astype(np.int32),
                   floor_free=(floor_free.astype(np.int32) if compliant
                               else np.zeros(0, np.int32)))
-    structure = Structure(*arrays.values(), N)
+    structure = Structure(*arrays.values(), N, ratio)
     model = Model(
         **arrays, structure=structure,
         positions=lattice.positions.astype(dtype), rest_len=lattice.rest_length.astype(dtype),
         family=lattice.family.astype(np.int32), bond_layer=lattice.bond_layer.astype(np.int32),
         bond_factor=(None if lattice.bond_factor is None
                      else lattice.bond_factor.astype(dtype)),
+        stress_ratio=None if ratio is None else ratio.astype(dtype),
         fixed_dof=fixed_dof.astype(np.int32),
         fext_base=(fext.ravel() / force_scale).astype(dtype),
         load_nodes=load_nodes, load_vec=(ld.force * direction / force_scale).astype(dtype),
         floor_index=floor_index.astype(np.int32),
         load_position=load_pos.astype(dtype),
         law=scene.springs.law, linear=scene.springs.linear,
-        prestressed=bool(np.any(ref_len != lattice.rest_length)), compliant=compliant,
+        prestressed=ratio is not None, compliant=compliant,
         force_scale=float(force_scale), k_scale=float(k_scale), dtype=scene.solver.dtype,
         n_layers=lattice.layers, load_offset=float(ld.offset),
         grid=(tuple(reversed(lattice.shape)) if lattice.blocks else ()),
@@ -282,6 +290,26 @@ def _build(scene: Scene, stamp=None) -> tuple[Model, lat.Lattice, np.ndarray, in
                     if len(free_dof) and free_dof[-1] - free_dof[0] + 1 == len(free_dof)
                     else ()))
     return model, lattice, kept, n_sites
+
+
+def stress_ratio(length: np.ndarray, rest: np.ndarray, law: str,
+                 plane: np.ndarray | None = None) -> np.ndarray | None:
+    r"""The prestrain ratio of each bond, ``c_b = (|X_b| - l_b) / |X_b|`` (``(B,)``; for
+    one-sided springs its active part ``min(c_b, 0)``: a stretched one carries nothing), or
+    None when every bond is at its rest length (a stress-free network). Bonds marked in
+    ``plane`` (contacts with a plane wall, whose normal does not turn) get 0.
+
+    A bond of constant k prestressed to the force ``f = -k (|X| - l)`` (compression positive)
+    has the Hessian ``k n n^T + k c (I - n n^T)`` at the reference: the second term, the
+    stress (geometric) stiffness ``-(f / |X|)(I - n n^T)``, is ``c`` times the constant in
+    each direction normal to the bond (negative for a compressed bond)."""
+    length, rest = np.asarray(length, np.float64), np.asarray(rest, np.float64)
+    if not np.any(length != rest):
+        return None
+    c = (length - rest) / length
+    if plane is not None:
+        c = np.where(plane, 0.0, c)
+    return np.minimum(c, 0.0) if law == "one-sided" else c
 
 
 def gather_form(model: Model) -> Model:
@@ -351,3 +379,35 @@ def bond_constants(model: Model, theta: dict, host: bool = False) -> jax.Array:
     k = get(theta["k_family"])[get(model.family)] * get(theta["layer_factors"])[
         get(model.bond_layer)]
     return k if model.bond_factor is None else k * get(model.bond_factor)
+
+
+def floor_constant(model: Model, theta: dict):
+    """The compliant floor's scaled spring constant ``k_f / k`` (a scalar), or None when the
+    floor is not compliant."""
+    return theta["floor_stiffness"] / model.k_scale if model.compliant else None
+
+
+def block_constants(model: Model, theta: dict, blocks: tuple | None = None) -> list:
+    """The scaled constants ``k_b / k`` of a regular lattice's stencil blocks (the bonds of
+    ``model.blocks``, or of ``blocks`` with the same bond order), one ``(kb, per_row)`` pair
+    per block: ``kb`` broadcastable to the block's shape (``(rows, 1, ...)`` from family
+    constants and layer factors, the full shape from per-bond constants) and ``per_row``
+    ``(rows,)`` its mean over each row (layer) of the block. Bond constants are
+    :func:`bond_constants`' in stencil form: the one rule, for the energy and the
+    multigrids."""
+    from ._lattice import block_layers
+
+    out, off = [], 0
+    for fam, ea, eb in (model.blocks if blocks is None else blocks):
+        shape = tuple(len(range(*t)) for t in ea)
+        m = int(np.prod(shape))
+        if "k_bond" in theta or model.bond_factor is not None:
+            kb = bond_constants(model, theta)[off:off + m].reshape(shape) / model.k_scale
+            row = jnp.mean(kb.reshape(shape[0], -1), axis=1) if m else jnp.zeros(shape[0])
+        else:
+            layer = block_layers(ea, eb)
+            row = theta["k_family"][fam] / model.k_scale * theta["layer_factors"][layer]
+            kb = row.reshape((-1,) + (1,) * (len(shape) - 1))
+        out.append((kb, row))
+        off += m
+    return out

@@ -11,16 +11,22 @@ of linear springs with the tangent stiffness
 
 .. math::  k_c = \frac{dF}{d\delta} = \tfrac32\, k_n \sqrt{R_{eff}\,\delta} = \tfrac32 F/\delta,
 
-about the packing's geometry, up to the geometric stiffness ``F/l`` of the contact forces
-(``F/(l k_c) = 2 delta / (3 l)``, ~1e-3 for typical overlaps). :func:`packing_network`
-builds that network: its springs' rest lengths are ``l + F / k_c = l + 2 delta / 3`` (a
-linearised spring compressed by ``2 delta / 3`` carries F), so that at the packing's
-positions, under the packing's gravity (particle masses from the file), the network is in
-equilibrium to the packing's own relaxation; a frictionless wall at ``x = x_w`` contacts a
-grain of radius R at distance ``|x - x_w| < R`` with overlap ``R - |x - x_w|`` and the
-sphere-on-plane Hertz law (``R_eff = R``), modelled as a horizontal spring to a fixed
-mirror particle at ``2 x_w - x``. With one-sided springs (compression only) the same
-network lets weakly loaded contacts open under the extra load, as they do in the packing.
+about the packing's geometry, plus the stress (geometric) stiffness ``-(F/l)(I - n n)`` of
+each contact force, which the linear model adds for prestressed bonds
+(:func:`~jaxlattice.network.stress_ratio`; ``F/(l k_c) = 2 delta / (3 l)``, ~1e-3 for typical
+overlaps, but it is what holds the packing's weakly connected grains: without it the
+disordered shipped packing's response was 24 % of the peak away from its own DEM response,
+with it 2e-4). :func:`packing_network` builds that network: its springs' rest lengths are
+``l + F / k_c = l + 2 delta / 3`` (a linearised spring compressed by ``2 delta / 3`` carries
+F), so that at the packing's positions, under the packing's gravity (particle masses from the
+file), the network is in equilibrium to the packing's own relaxation; a frictionless wall at
+``x = x_w`` contacts a grain of radius R at distance ``|x - x_w| < R`` with overlap ``R - |x -
+x_w|`` and the sphere-on-plane Hertz law (``R_eff = R``), modelled as a horizontal spring to a
+fixed mirror particle at ``2 x_w - x`` marked as a plane contact (``NetworkData.plane``): it
+acts along the wall normal only, without the stress stiffness a spring to a particle would
+have (``-F_w / (2 gap)`` sideways, a 3.9 % error on the disordered packing). With one-sided
+springs (compression only) the same network lets weakly loaded contacts open under the
+extra load, as they do in the packing.
 
 Only normal (central) forces are modelled: a frictional packing's tangential contact forces
 are not, and its contact network is usually floppy without them (jaxlattice drops floppy
@@ -67,7 +73,8 @@ def packing_network(data: NetworkData, *, kn: float, floor_type: int | None = No
     Returns a :class:`NetworkData` (write it with :func:`~jaxlattice.network.write_npz` and
     solve it as ``[lattice] kind = "network"``): the particles, then one fixed mirror particle
     per wall contact (type ``max(types) + 1``), the contacts and wall springs as bonds with
-    ``k_bond`` and ``rest_length``, ``floor`` marking the floor particles and the mirrors.
+    ``k_bond`` and ``rest_length``, ``plane`` marking the wall springs, ``floor`` marking
+    the floor particles and the mirrors.
     """
     if data.radii is None:
         raise ValueError(f"{data.source}: packing_network needs the particles' radii (atom "
@@ -112,5 +119,6 @@ def packing_network(data: NetworkData, *, kn: float, floor_type: int | None = No
         radii=np.concatenate([r, np.zeros(nm)]), mass=mass,
         bonds=np.vstack([bonds, np.asarray(mb, np.int64).reshape(nm, 2)]),
         rest_length=np.concatenate([rest, mrest]), k_bond=np.concatenate([k, mk]),
+        plane=np.concatenate([np.zeros(len(bonds), bool), np.ones(nm, bool)]),
         floor=np.concatenate([floor, np.ones(nm, bool)]),
         source=f"{data.source} (contact network)")

@@ -155,5 +155,6 @@ def drop_particles(lattice: lat.Lattice, drop: np.ndarray) -> tuple[lat.Lattice,
         bond_layer=lattice.bond_layer[ok], rest_length=lattice.rest_length[ok],
         site=lattice.site[keep], blocks=(),
         bond_factor=None if lattice.bond_factor is None else lattice.bond_factor[ok],
+        plane=None if lattice.plane is None else lattice.plane[ok],
         mass=None if lattice.mass is None else lattice.mass[keep])
     return new, keep

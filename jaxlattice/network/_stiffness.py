@@ -1,12 +1,18 @@
 r"""The linear stiffness of a network assembled on the host: its structure, sparsity pattern
 and values (scipy sparse matrices).
 
-The scaled linear stiffness on the free dofs is
+The scaled linear stiffness on the free dofs is the Hessian of the energy at the reference
+configuration (:class:`jaxlattice.energy.Stiffness` defines it; this module assembles it):
 
-.. math::  K = A^T \operatorname{diag}(k_b / k) A \;[+\; k_f / k \text{ on the floor dofs}],
+.. math::  K = A^T \operatorname{diag}(w) A \;[+\; k_f / k \text{ on the floor dofs}],
 
-with ``A (B, n)`` the bond-dof incidence (``+n_b`` on the free dofs of i, ``-n_b`` on those of
-j, ``n_b`` the reference bond direction).
+with ``A (R, n)`` the incidence of the bonds' directions: one row per bond along its
+reference direction ``n_b`` (``+n_b`` on the free dofs of i, ``-n_b`` on those of j) with
+weight ``w = k_b / k``, and for a prestressed network also one row per bond and transverse
+direction ``t`` (an orthonormal basis of the plane normal to ``n_b``: ``D - 1`` rows) with
+weight ``c_b k_b / k``, ``c_b = (|X_b| - l_b) / |X_b|`` the bond's prestrain ratio (its
+stress stiffness ``-(f_b / |X_b|)(I - n_b n_b)``; :attr:`Structure.transverse`). K is linear
+in the constants ``k_b`` either way: :meth:`Pattern.weights` expands them to the rows.
 
 A :class:`Structure` holds the arrays that fix K's pattern (bond vectors and ends, free and
 floor dofs). It is hashed and compared by their content, so it can be a static field of a
@@ -25,7 +31,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ["Structure", "Pattern", "stiffness_matrix", "stiffness_to_factorise", "build_map",
+__all__ = ["Structure", "Pattern", "transverse_basis", "stiffness_matrix",
+           "stiffness_to_factorise", "build_map",
            "live_structures"]
 
 #: the largest number of incidence products (sum over bonds of (nonzero dofs)^2, 16 per
@@ -42,7 +49,8 @@ class Structure:
     reference bond vectors ``ref_vec (B, D)`` and lengths ``ref_len (B,)``, bond ends
     ``bond_i, bond_j (B,)``, free dofs ``free_dof (n,)`` (flat indices into the ``N * D``
     displacements), the free-dof positions of a compliant floor's springs ``floor_free``,
-    and ``n_particles`` N.
+    ``n_particles`` N, and ``transverse``: the prestrain ratios ``c_b (B,)`` of the bonds'
+    stress stiffness (None: a stress-free network, no transverse rows).
 
     Hashable and compared by content (:attr:`key`, a 64-bit hash stable across processes),
     so equal lattices share compiled solves. :meth:`pattern` is built on first use and kept
@@ -50,19 +58,24 @@ class Structure:
     """
 
     __slots__ = ("ref_vec", "ref_len", "bond_i", "bond_j", "free_dof", "floor_free",
-                 "n_particles", "key", "_pattern", "__weakref__")
+                 "n_particles", "transverse", "key", "_pattern", "__weakref__")
 
     def __init__(self, ref_vec, ref_len, bond_i, bond_j, free_dof, floor_free,
-                 n_particles: int):
+                 n_particles: int, transverse=None):
         arrays = [np.asarray(a) for a in (ref_vec, ref_len, bond_i, bond_j, free_dof,
                                         floor_free)]
+        if transverse is not None:
+            transverse = np.asarray(transverse, np.float64)
+            arrays.append(transverse)
         for a in arrays:
             a.setflags(write=False)
         (self.ref_vec, self.ref_len, self.bond_i, self.bond_j, self.free_dof,
-         self.floor_free) = arrays
+         self.floor_free) = arrays[:6]
+        self.transverse = transverse
         self.n_particles = int(n_particles)
         h = hashlib.blake2b(digest_size=8)
-        for a in (self.ref_vec, self.bond_i, self.bond_j, self.free_dof, self.floor_free):
+        for a in (self.ref_vec, self.bond_i, self.bond_j, self.free_dof, self.floor_free,
+                  *(() if transverse is None else (transverse,))):
             a = np.ascontiguousarray(a)
             h.update(str((a.dtype, a.shape)).encode())
             h.update(a.tobytes())
@@ -124,11 +137,20 @@ class Pattern(NamedTuple):
     * ``factors``: the factorisations of K for the last few sets of constants (by value).
     """
 
-    A: object  # scipy CSR (B, n)
-    At: object  # scipy CSR (n, B)
+    A: object  # scipy CSR (R, n): R = B rows, or B D rows with transverse directions
+    At: object  # scipy CSR (n, R)
     floor: np.ndarray
     n: int
     cache: dict
+    transverse: np.ndarray | None = None  # (B,) prestrain ratios c_b, or None
+
+    def weights(self, kb: np.ndarray) -> np.ndarray:
+        """The rows' weights ``(R,)`` for bond constants ``kb (B,)`` (module docstring)."""
+        kb = np.asarray(kb, np.float64)
+        if self.transverse is None:
+            return kb
+        t = kb * self.transverse
+        return np.concatenate([kb] + [t] * (self.A.shape[0] // len(kb) - 1))
 
     @property
     def symbolic(self) -> list:
@@ -150,18 +172,33 @@ def _pattern(structure: Structure) -> Pattern:
     B, D = ref_vec.shape
     nf = len(free_dof)
     unit = ref_vec / ref_len[:, None]
+    if s.transverse is not None:  # the rows of the stress stiffness (module docstring)
+        unit = np.concatenate([unit] + list(transverse_basis(unit)), axis=0)
+        bi, bj = np.tile(bi, D), np.tile(bj, D)
     pos = -np.ones(N * D, np.int64)
     pos[free_dof] = np.arange(nf)
     a = np.arange(D)
-    cols = pos[np.concatenate([bi[:, None] * D + a, bj[:, None] * D + a], axis=1)]  # (B, 2D)
+    cols = pos[np.concatenate([bi[:, None] * D + a, bj[:, None] * D + a], axis=1)]  # (R, 2D)
     vals = np.concatenate([unit, -unit], axis=1)
     ok = (cols >= 0) & (vals != 0)  # exact zeros (axis-aligned bonds) add no fill
     indptr = np.concatenate([[0], np.cumsum(ok.sum(axis=1))])
-    A = sp.csr_matrix((vals[ok], cols[ok], indptr), shape=(B, nf))
+    A = sp.csr_matrix((vals[ok], cols[ok], indptr), shape=(len(unit), nf))
     cache = {"symbolic": [], "kmap": None, "template": [], "assembled": 0,
              "factors": OrderedDict()}
-    pat = Pattern(A, A.T.tocsr(), floor_free, nf, cache)
+    pat = Pattern(A, A.T.tocsr(), floor_free, nf, cache, s.transverse)
     return pat
+
+
+def transverse_basis(unit: np.ndarray) -> tuple[np.ndarray, ...]:
+    """An orthonormal basis of the plane normal to each unit vector ``unit (B, D)``: one
+    ``(B, D)`` array in 2D (``n`` turned by 90 degrees), two in 3D (``t1`` from the axis
+    least aligned with ``n``, ``t2 = n x t1``); ``sum_t t t^T = I - n n^T``."""
+    if unit.shape[1] == 2:
+        return (np.stack([-unit[:, 1], unit[:, 0]], axis=1),)
+    axis = np.eye(3)[np.argmin(np.abs(unit), axis=1)]
+    t1 = axis - np.sum(axis * unit, axis=1, keepdims=True) * unit
+    t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
+    return t1, np.cross(unit, t1)
 
 
 def _value_map(A, nf: int):
@@ -206,7 +243,7 @@ def _mapped_values(pat: Pattern, kb: np.ndarray, kf: float, shift: float):
     """K's values on the mapped structure (:attr:`Pattern.kmap`) and the mask of the
     nonzeros."""
     indptr, indices, M, diag = pat.kmap
-    data = M @ kb
+    data = M @ pat.weights(kb)
     if len(pat.floor) and kf:
         data[diag[pat.floor]] += kf
     if shift:
@@ -237,7 +274,7 @@ def stiffness_matrix(pat: Pattern, kb: np.ndarray, kf: float = 0.0, shift: float
     kb = np.asarray(kb, np.float64)
     if pat.kmap is not None:
         return _mapped_matrix(pat, *_mapped_values(pat, kb, kf, shift))
-    K = pat.At @ sp.diags(kb) @ pat.A
+    K = pat.At @ sp.diags(pat.weights(kb)) @ pat.A
     diag = np.full(pat.n, float(shift))
     if len(pat.floor) and kf:
         diag[pat.floor] += kf

@@ -65,7 +65,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..network._model import bond_constants
+from ..energy import Stiffness
 from . import _multigrid as _mg
 from ._ordering import structure_positions
 
@@ -433,9 +433,7 @@ def fine_values(p: Plan, model, theta: dict) -> jax.Array:
     plan's fine pattern (held dofs' rows and columns zero)."""
     dt = model.fext_base.dtype
     lv = p.levels[0]
-    kb = (bond_constants(model, theta) / model.k_scale).astype(dt)
-    nn = jnp.asarray(p.unit, dt)
-    w = kb[:, None, None] * nn[:, :, None] * nn[:, None, :]
+    w = Stiffness(model, theta).bond_blocks().astype(dt)
     vals = jnp.zeros((len(lv.rows), p.dim, p.dim), dt)
     idx = jnp.asarray(p.fine_pos)
     vals = vals.at[idx[0]].add(w).at[idx[1]].add(w).at[idx[2]].add(-w).at[idx[3]].add(-w)
@@ -445,7 +443,7 @@ def fine_values(p: Plan, model, theta: dict) -> jax.Array:
         node, comp = np.divmod(p.floor_dof, p.dim)
         diag = np.searchsorted(lv.rows.astype(np.int64) * p.n_nodes + lv.cols,
                                node.astype(np.int64) * p.n_nodes + node)
-        kf = jnp.asarray(theta["floor_stiffness"] / model.k_scale, dt)
+        kf = jnp.asarray(Stiffness(model, theta).floor_constant(), dt)
         vals = vals.at[diag, comp, comp].add(kf)
     return vals
 

@@ -6,7 +6,8 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from ..network._model import Model, bond_constants
+from ..energy import Stiffness
+from ..network import Model
 from ._status import SolveInfo, final_status
 
 __all__ = ["conjugate_gradient", "stiffness_diagonal"]
@@ -54,12 +55,5 @@ def conjugate_gradient(matvec, b: jax.Array, tol: float, max_steps: int,
 
 def stiffness_diagonal(model: Model, theta: dict) -> jax.Array:
     """Diagonal of the scaled linear stiffness on the free dofs ``(n,)`` (for Jacobi
-    preconditioning): ``sum_b k_b/k n_b n_b`` on both ends (+ floor springs)."""
-    N, D = model.positions.shape
-    n = model.ref_vec / model.ref_len[:, None]
-    w = (bond_constants(model, theta) / model.k_scale)[:, None] * n * n
-    d = (jax.ops.segment_sum(w, model.bond_i, N) + jax.ops.segment_sum(w, model.bond_j, N))
-    d = d.ravel()[model.free_dof]
-    if model.compliant:
-        d = d.at[model.floor_free].add(theta["floor_stiffness"] / model.k_scale)
-    return d
+    preconditioning): :meth:`jaxlattice.energy.Stiffness.diagonal`."""
+    return Stiffness(model, theta).diagonal()

@@ -40,7 +40,8 @@ import numpy as np
 from jax.extend.core import Primitive
 from jax.interpreters import batching, mlir
 
-from ..network._model import Model, bond_constants
+from ..energy import Stiffness
+from ..network._model import Model
 from ..network._stiffness import (
     Pattern,
     Structure,
@@ -275,7 +276,7 @@ def residual(structure: Structure, kb: np.ndarray, kf: float, x: np.ndarray,
         r = K @ x - b
     else:
         pat = structure.pattern()
-        r = pat.At @ (kb * (pat.A @ x)) - b
+        r = pat.At @ (pat.weights(kb) * (pat.A @ x)) - b
         if len(pat.floor) and kf:
             r[pat.floor] += kf * x[pat.floor]
     return float(np.max(np.abs(r))) if r.size else 0.0
@@ -291,10 +292,7 @@ def prepare(model: Model, theta: dict, backend: str = "auto") -> None:
         return
     pat = model.structure.pattern()
     build_map(pat)
-    k_scale = float(np.asarray(model.k_scale))
-    kb = np.asarray(bond_constants(model, theta, host=True) / k_scale, np.float64)
-    kf = float(np.asarray(theta["floor_stiffness"]) / k_scale) if model.compliant else 0.0
-    K = stiffness_to_factorise(pat, kb, kf)
+    K = stiffness_to_factorise(pat, *Stiffness(model, theta).host_constants())
     provider = _provider(backend)
     if provider == "sksparse":
         _analysis(pat, K, _cholmod(backend))
@@ -356,12 +354,12 @@ def _solve_one(structure: Structure, kbf, rhs, backend: str, with_residual: bool
 def _host_solve(*args, structure, N: int, nbatch: int, backend: str, with_residual: bool):
     """The host side of :func:`direct_solve` on numpy arrays -> ``(x, residual)``: operands
     ``(kbf, rhs)`` for a model with a ``structure``, else ``(ref_vec, ref_len, bond_i,
-    bond_j, free_dof, floor_free, kbf, rhs)``; ``kbf = [kb..., kf]``. ``nbatch`` leading
-    axes of ``kbf`` and ``rhs`` are a batch (vmap), solved one after the other;
+    bond_j, free_dof, floor_free[, stress_ratio], kbf, rhs)``; ``kbf = [kb..., kf]``.
+    ``nbatch`` leading axes of ``kbf`` and ``rhs`` are a batch (vmap), solved one after the other;
     ``with_residual=False``: the residual is not computed (NaN; a preconditioner's solves)."""
     *struct, kbf, rhs = (np.asarray(a) for a in args)
-    if structure is None:
-        structure = Structure(*struct, N)
+    if structure is None:  # the arrays of Structure (the stress ratios last, if any)
+        structure = Structure(*struct[:6], N, *struct[6:])
     if not nbatch:
         x, res = _solve_one(structure, kbf, rhs, backend, with_residual)
         return x, np.asarray(res, rhs.dtype)
@@ -427,15 +425,15 @@ def direct_solve(model: Model, theta: dict, rhs: jax.Array, backend: str = "auto
     ``max |K x - rhs|`` (computed on the host, bond by bond). ``backend``: one
     of :data:`BACKENDS`."""
     _cholmod(backend)  # a bad backend name fails here, at trace time
-    kb = jax.lax.stop_gradient(bond_constants(model, theta) / model.k_scale)
-    kf = (jax.lax.stop_gradient(theta["floor_stiffness"]) / model.k_scale if model.compliant
-          else jnp.zeros((), kb.dtype))
+    op = Stiffness(model, jax.lax.stop_gradient(theta))
+    kb, kf = op.bond_constants(), op.floor_constant()
+    kf = jnp.zeros((), kb.dtype) if kf is None else kf
     kbf = jnp.concatenate([kb, jnp.reshape(kf, (1,)).astype(kb.dtype)])
     rhs = jax.lax.stop_gradient(rhs)
     params = dict(structure=model.structure, N=model.n_particles, nbatch=0, backend=backend,
                   with_residual=bool(residual))
     struct = () if model.structure is not None else (
         model.ref_vec, model.ref_len, model.bond_i, model.bond_j, model.free_dof,
-        model.floor_free)
+        model.floor_free) + (() if model.stress_ratio is None else (model.stress_ratio,))
     x, res = _host_solve_p.bind(*struct, kbf, rhs, **params)
     return (x, res) if residual else x

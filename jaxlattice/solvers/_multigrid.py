@@ -51,6 +51,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..energy import Stiffness
 from ..energy._springs import _free_part, _pad_config, displacement_field
 from ..network._lattice import block_layers, cubic_blocks
 
@@ -309,24 +310,12 @@ def hierarchy(model, theta: dict, degree: tuple = _DEGREE, coarse_dofs: int = CO
     free = jnp.zeros(N * D, dt).at[model.free_dof].set(1.0).reshape(grid + (D,))
     mask = tuple(free[..., c] for c in range(D))
     blocks = cubic_blocks(grid[2], grid[1], grid[0])
-    k = model.k_scale
-    kf = jnp.asarray(theta["floor_stiffness"] / k, dt) if model.compliant else None
+    op = Stiffness(model, theta)
+    kf = None if op.floor_constant() is None else jnp.asarray(op.floor_constant(), dt)
     # spring constants per block on level 0, and per block and row for the coarse levels
-    kb0, rows = [], []
-    off = 0
-    for fam, ea, eb in blocks:
-        shape = tuple(len(range(*t)) for t in ea)
-        m = int(np.prod(shape))
-        if "k_bond" in theta:
-            kb = (theta["k_bond"][off:off + m] / k).reshape(shape)
-            r = jnp.mean(kb, axis=(1, 2))
-        else:
-            layer = block_layers(ea, eb)
-            r = theta["k_family"][fam] / k * theta["layer_factors"][layer]
-            kb = r.reshape(-1, 1, 1)
-        kb0.append(kb.astype(dt))
-        rows.append(r.astype(dt))
-        off += m
+    consts = op.block_constants(blocks)
+    kb0 = [kb.astype(dt) for kb, _ in consts]
+    rows = [r.astype(dt) for _, r in consts]
     levels, kb, scale, stencil = [], kb0, 1.0, True
     while True:
         kl = kb if stencil else (_flat_constants(grid, kb, dt),)

@@ -80,8 +80,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..energy import Stiffness
 from ..energy._springs import _pad_config
-from ..network._lattice import block_layers, triangular_blocks
+from ..network._lattice import triangular_blocks
 from . import _multigrid as _mg
 
 __all__ = ["Hierarchy", "Level", "hierarchy", "vcycle", "preconditioner", "supports",
@@ -562,23 +563,17 @@ def hierarchy(model, theta: dict, degree: tuple = _DEGREE, coarse_dofs: int = _m
     L, W = grid
     free = jnp.zeros(N * D, dt).at[model.free_dof].set(1.0).reshape(grid + (D,))
     mask = tuple(free[..., c] for c in range(D))
-    k = model.k_scale
-    kf = (jnp.broadcast_to(jnp.asarray(theta["floor_stiffness"] / k, dt), (W,))
-          if model.compliant else None)
+    op = Stiffness(model, theta)
+    kf = (None if op.floor_constant() is None
+          else jnp.broadcast_to(jnp.asarray(op.floor_constant(), dt), (W,)))
     # spring constants per block on level 0 (rows broadcast unless per bond), and flat
-    kb, flat, off = [], [], 0
-    for fam, ea, eb in triangular_blocks(W, L):
+    kb, flat = [], []
+    blocks = triangular_blocks(W, L)
+    for (_, ea, _), (b, _) in zip(blocks, op.block_constants(blocks), strict=True):
         shape = _shape(ea)
-        m = int(np.prod(shape))
-        if "k_bond" in theta:
-            b = (theta["k_bond"][off:off + m] / k).reshape(shape)
-        else:
-            lay = block_layers(ea, eb)
-            b = (theta["k_family"][fam] / k * theta["layer_factors"][lay]).reshape(-1, 1)
         b = b.astype(dt)
         kb.append(b)
         flat.append(jnp.broadcast_to(b, shape).reshape(-1))
-        off += m
     kflat = jnp.concatenate(flat)
     levels, stencil = [], True
     while True:

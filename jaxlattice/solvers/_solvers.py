@@ -48,6 +48,7 @@ import jax
 import jax.numpy as jnp
 
 from .. import _check as _checks
+from ..energy import Stiffness
 from ..energy import _springs as en
 from . import _amg, _multigrid, _multigrid_tri
 from ._cg import conjugate_gradient, stiffness_diagonal
@@ -322,10 +323,6 @@ class Direct(Solver):
         return lambda _, b: direct_solve(model, theta, b, self.backend)
 
 
-def _hvp(model, theta, x):
-    """Hessian-vector product of the scaled energy at x (the stiffness for a linear scene)."""
-    g = lambda y: jax.grad(en.energy)(y, model, theta)
-    return lambda v: jax.jvp(g, (x,), (v,))[1]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -345,7 +342,7 @@ class CG(Solver):
                              f"{self.precondition!r}")
 
     def run(self, model, theta):
-        return conjugate_gradient(_hvp(model, theta, _x0(model)), _rhs(model, theta), self.tol,
+        return conjugate_gradient(Stiffness(model, theta).mv, _rhs(model, theta), self.tol,
                                   self.max_steps, self.precondition.build(model, theta),
                                   bound=self.divergence_bound)
 

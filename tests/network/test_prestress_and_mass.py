@@ -32,8 +32,11 @@ def _scene(path, law="harmonic", force=0.5, gravity=1.0, method="linear", **solv
 
 
 def _reference(tri, rest, mass, force, gravity, k=None):
-    """Independent: K u = f_ext - A^T diag(k) (l - l0) on the free dofs (linear theory),
-    displacements and bond forces (positive in compression)."""
+    """Independent: K u = f_ext - A^T diag(k) (l - l0) on the free dofs (linear theory: the
+    second-order expansion of the energy, so K holds each bond's stress stiffness
+    k (l - l0) / l (I - n n) beside its axial k n n), displacements and bond forces
+    (positive in compression, axial)."""
+    import scipy.sparse as sp
     from scipy.sparse.linalg import spsolve
 
     N, D = tri.positions.shape
@@ -45,6 +48,12 @@ def _reference(tri, rest, mass, force, gravity, k=None):
     length = np.linalg.norm(vec, axis=1)
     n = vec / length[:, None]
     e0 = length - rest  # initial extension (negative: compressed)
+    G = np.zeros((N * D, N * D))  # the stress stiffness, bond by bond
+    for b, (i, j) in enumerate(tri.bonds):
+        blk = kb[b] * e0[b] / length[b] * (np.eye(D) - np.outer(n[b], n[b]))
+        for p, q, sgn in ((i, i, 1), (j, j, 1), (i, j, -1), (j, i, -1)):
+            G[p * D:(p + 1) * D, q * D:(q + 1) * D] += sgn * blk
+    K = sp.csr_matrix(K.toarray() + G)
     f = np.zeros((N, D))
     f[~fixed[:, -1], -1] -= gravity * mass[~fixed[:, -1]]
     f[tri.load_index, -1] -= force
@@ -211,21 +220,19 @@ def _shipped_response(case):
     return int(meta["load_id"]), a[:, 0] - float(meta["x_load"]), amps, resp
 
 
-def test_dem_packing_network_reproduces_the_packings_own_response(tmp_path):
-    """The closure of experiments/dem/closure.py, in small: the ordered LAMMPS packing's
-    contact network (Hertz tangent stiffness, contact forces as prestress, walls as mirror
-    springs) is at rest under the packing's gravity, and its linear response to a point force
-    on the DEM's loaded grain matches the DEM's own, extrapolated to F -> 0, grain by grain
-    (the DEM response itself changes by ~10 % of the peak between F = 0.02 and 0.04 m g:
-    the weak horizontal contacts make it nonlinear)."""
+def _network_response(tmp_path, case):
+    """The linear response of the shipped packing's contact network to a unit force on the
+    DEM's loaded grain, loaded minus unloaded under the packing's gravity, at the DEM's
+    floor grains; and the DEM's own response (F -> 0 from its two amplitudes, and at
+    each)."""
     from importlib import resources
 
-    d = _io.read_network(resources.files("jaxlattice") / "data" / "dem" / "ordered_h20.data")
+    d = _io.read_network(resources.files("jaxlattice") / "data" / "dem" / f"{case}_h20.data")
     net = jl.network.packing_network(d, kn=1e6, floor_type=2, walls=(0.0, 60.0))
-    _io.write_npz(tmp_path / "ordered.npz", net)
-    load_id, x_dem, amps, resp = _shipped_response("ordered")
+    _io.write_npz(tmp_path / f"{case}.npz", net)
+    load_id, x_dem, amps, resp = _shipped_response(case)
     dem0 = (amps[1] * resp[0] - amps[0] * resp[1]) / (amps[1] - amps[0])
-    scene = {"lattice": {"kind": "network", "file": str(tmp_path / "ordered.npz"),
+    scene = {"lattice": {"kind": "network", "file": str(tmp_path / f"{case}.npz"),
                          "load_id": load_id},
              "springs": {"k": float(net.k_bond.mean())}, "solver": {"method": "linear"}}
     rest = jl.solve(scene | {"load": {"force": 0.0, "gravity": 1.0}})
@@ -233,13 +240,37 @@ def test_dem_packing_network_reproduces_the_packings_own_response(tmp_path):
     assert float(rest.floor_reaction[:, -1].sum()) == pytest.approx(d.mass[grains].sum(),
                                                                       rel=1e-9)
     assert float(np.abs(np.asarray(rest.displacement)).max()) < 1e-8  # the DEM's state
-    eq = jl.solve(scene | {"load": {"force": 1.0}})
+    eq = jl.solve(scene | {"load": {"force": 1.0, "gravity": 1.0}})
+    assert eq.status == "converged"
     m = eq.model
     fl = np.asarray(m.positions)[np.asarray(m.floor_index)]
     on_floor = np.abs(fl[:, 1]) < 1e-9           # the floor grains, not the wall mirrors
     x = fl[on_floor, 0] - float(np.asarray(m.load_position)[0])
-    r = np.asarray(eq.floor_reaction[:, -1])[on_floor]
+    r = np.asarray(eq.floor_reaction[:, -1] - rest.floor_reaction[:, -1])[on_floor]
+    # the plane walls take no vertical force: the floor grains carry the whole unit load
+    assert float(r.sum()) == pytest.approx(1.0, abs=1e-9)
     r = np.interp(x_dem, x[np.argsort(x)], r[np.argsort(x)])
+    return r, dem0, resp
+
+
+def test_dem_packing_network_reproduces_the_packings_own_response(tmp_path):
+    """The closure of experiments/dem/closure.py, in small: the disordered LAMMPS packing's
+    contact network (Hertz tangent stiffness, contact forces as prestress with their stress
+    stiffness, frictionless walls as planes) is at rest under the packing's gravity, and its
+    linear response to a point force on the DEM's loaded grain matches the DEM's own,
+    extrapolated to F -> 0, grain by grain, to 1 % of the peak (measured: 1.7e-4; without
+    the stress stiffness it was 24 %, with mirror-spring walls 3.9 %)."""
+    r, dem0, resp = _network_response(tmp_path, "disordered")
+    peak = np.abs(dem0).max()
+    assert np.abs(r - dem0).max() < 0.01 * peak
+    assert np.abs(r - resp[0]).max() < 0.01 * peak  # and at F = 0.02 m g itself
+
+
+def test_ordered_packing_network_follows_its_nonlinear_dem_response(tmp_path):
+    """The ordered packing's DEM response is itself nonlinear (its weak horizontal contacts:
+    ~15 % of the peak between F = 0.02 and 0.04 m g), so its F -> 0 extrapolation from two
+    amplitudes is rough: the network's linear response agrees with it to 6 % of the peak."""
+    r, dem0, resp = _network_response(tmp_path, "ordered")
     peak = np.abs(dem0).max()
     assert np.abs(r - dem0).max() < 0.06 * peak
     assert np.corrcoef(r, dem0)[0, 1] > 0.995
