@@ -24,11 +24,41 @@ __all__ = ["find_contacts", "contact_stiffness", "rest_lengths", "floor_mask", "
 CONTACT_LAWS = ("constant", "hertz")
 
 
+#: the largest coordinate or radius, in d (as for the network files: larger ones overflow
+#: float64 in squared distances)
+LENGTH_BOUND = 1e100
+
+
 def _radii(radii, n: int) -> np.ndarray:
     r = np.broadcast_to(np.asarray(radii, np.float64), (n,))
     if not np.all(np.isfinite(r)) or (r < 0).any():
         raise ValueError("radii must be finite and >= 0")
+    if (r > LENGTH_BOUND).any():
+        i = int(np.argmax(r > LENGTH_BOUND))
+        raise ValueError(f"radius of particle {i} ({r[i]:g}) is beyond {LENGTH_BOUND:g} d; "
+                         f"lengths are in lattice spacings d: rescale to units of the "
+                         f"particle diameter")
     return r
+
+
+def _check_positions(pos: np.ndarray) -> None:
+    if not np.all(np.isfinite(pos)):
+        i = int(np.argmax(~np.all(np.isfinite(pos), axis=1)))
+        raise ValueError(f"positions must be finite; particle {i} is at {pos[i].tolist()}")
+    big = np.any(np.abs(pos) > LENGTH_BOUND, axis=1)
+    if big.any():
+        i = int(np.argmax(big))
+        raise ValueError(f"particle {i} is at {pos[i].tolist()}, beyond +-{LENGTH_BOUND:g} d "
+                         f"(far larger lengths overflow float64 in squared distances); "
+                         f"lengths are in lattice spacings d: rescale to units of the "
+                         f"particle diameter")
+
+
+def _distance(d: np.ndarray) -> np.ndarray:
+    """Row norms of ``d`` without overflow or underflow in the squares."""
+    s = np.max(np.abs(d), axis=1, initial=0.0)
+    safe = np.where(s > 0, s, 1.0)
+    return s * np.linalg.norm(d / safe[:, None], axis=1)
 
 
 def find_contacts(positions, radii, tolerance: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
@@ -49,16 +79,16 @@ def find_contacts(positions, radii, tolerance: float = 0.0) -> tuple[np.ndarray,
       ``j``; ``overlaps`` ``(B,)`` float64 ``delta = R_i + R_j - |r_ij|`` (positive when the
       particles interpenetrate, in ``(-tolerance, R_i + R_j]``).
 
-    Raises ValueError for non-finite positions or coincident centres in contact (their bond
-    would have no direction).
+    Raises ValueError for non-finite positions, coordinates or radii beyond 1e100 d (far
+    larger ones overflow in squared distances), or centres in contact that coincide, or
+    nearly, within round-off of their coordinates (their bond would have no direction).
     """
     from scipy.spatial import cKDTree
 
     pos = np.asarray(positions, np.float64)
     if pos.ndim != 2 or pos.shape[1] not in (2, 3):
         raise ValueError(f"positions must have shape (N, 2 or 3), got {pos.shape}")
-    if not np.all(np.isfinite(pos)):
-        raise ValueError("positions must be finite")
+    _check_positions(pos)
     r = _radii(radii, len(pos))
     tolerance = float(tolerance)
     if not np.isfinite(tolerance):
@@ -74,9 +104,16 @@ def find_contacts(positions, radii, tolerance: float = 0.0) -> tuple[np.ndarray,
     pairs, dist, reach_ij = pairs[keep], dist[keep], reach_ij[keep]
     order = np.lexsort((pairs[:, 1], pairs[:, 0]))
     pairs, dist, reach_ij = pairs[order], dist[order], reach_ij[order]
-    if (dist == 0).any():
-        i, j = pairs[np.argmax(dist == 0)]
-        raise ValueError(f"particles {i} and {j} have the same centre")
+    scale = np.maximum(np.abs(pos[pairs[:, 0]]).max(1, initial=0.0),
+                       np.abs(pos[pairs[:, 1]]).max(1, initial=0.0))
+    close = dist <= 1e-10 * scale
+    if close.any():
+        b = int(np.argmax(close))
+        i, j = pairs[b]
+        gap = float(_distance((pos[i] - pos[j])[None])[0])  # without underflow
+        what = "have the same centre" if gap == 0 else f"are {gap:.3g} d apart, at"
+        raise ValueError(f"particles {i} and {j} {what} {pos[i].tolist()}: their contact has "
+                         f"no direction (a duplicated particle?); remove one or move it apart")
     return pairs, reach_ij - dist
 
 
@@ -210,7 +247,9 @@ def load_index(ids, positions, floor, load_id: int | None = None, *,
         return int(hit[0])
     free = np.flatnonzero(~floor)
     if not len(free):
-        raise ValueError("every particle is floor: no particle to load")
+        raise ValueError(f"no particle to load: each of the {len(floor)} particles given is a "
+                         f"floor particle; choose a floor that leaves some free (floor_type, "
+                         f"floor_below)")
     diameter = 1.0 if radii is None else 2.0 * float(np.mean(radii))
     z = pos[free, -1]
     near_top = free[z >= z.max() - diameter]

@@ -58,6 +58,12 @@ def network(positions, bonds, *, floor, load=None, rest_length=None, k_bond=None
     if pos.ndim != 2 or pos.shape[1] not in (2, 3) or not np.all(np.isfinite(pos)):
         raise ValueError(f"{source}: positions must be a finite (N, 2) or (N, 3) array, got "
                          f"shape {pos.shape}")
+    if (np.abs(pos) > _io.LENGTH_BOUND).any():
+        i = int(np.argmax((np.abs(pos) > _io.LENGTH_BOUND).any(axis=1)))
+        raise ValueError(f"{source}: particle {i} is at {pos[i].tolist()}, beyond "
+                         f"+-{_io.LENGTH_BOUND:g} d (far larger lengths overflow float64 in "
+                         f"squared distances); lengths are in lattice spacings d: rescale to "
+                         f"units of the particle diameter (or the bond length)")
     N = len(pos)
     bonds = np.asarray(bonds, np.int64).reshape(-1, 2)
     if len(bonds) == 0:
@@ -69,9 +75,15 @@ def network(positions, bonds, *, floor, load=None, rest_length=None, k_bond=None
         raise ValueError(f"{source}: floor must mark some (not all) of the {N} particles")
     vec = pos[bonds[:, 0]] - pos[bonds[:, 1]]
     length = np.linalg.norm(vec, axis=1)
-    if np.any(length == 0):
-        b = bonds[np.argmax(length == 0)]
-        raise ValueError(f"{source}: bonded particles {b[0]} and {b[1]} have the same centre")
+    scale = np.maximum(np.abs(pos[bonds[:, 0]]).max(1), np.abs(pos[bonds[:, 1]]).max(1))
+    if np.any(length <= _io.ROUND_OFF * scale):
+        k = int(np.argmax(length <= _io.ROUND_OFF * scale))
+        b = bonds[k]
+        gap = float(_io._robust_norm(vec[k:k + 1])[0])  # without underflow
+        what = "have the same centre" if gap == 0 else (
+            f"are {gap:.3g} d apart, within round-off of their coordinates")
+        raise ValueError(f"{source}: bonded particles {b[0]} and {b[1]} {what} (bond {k} has "
+                         f"no direction); remove the bond or move the particles apart")
     rest = length if rest_length is None else np.asarray(rest_length, np.float64)
     if rest.shape != length.shape or not np.all(rest > 0):
         raise ValueError(f"{source}: rest_length must be ({len(bonds)},) positive lengths")

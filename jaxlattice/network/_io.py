@@ -31,7 +31,8 @@ import numpy as np
 
 from .._files import atomic_open
 
-__all__ = ["NetworkData", "NetworkFormatError", "FORMATS", "ATOM_STYLES", "format_from_path",
+__all__ = ["NetworkData", "NetworkFormatError", "FORMATS", "ATOM_STYLES", "LENGTH_BOUND",
+           "format_from_path",
            "read_network", "read_npz", "read_csv", "read_lammps_data", "read_lammps_dump",
            "write_npz", "write_csv"]
 
@@ -185,6 +186,7 @@ def _validated(d: NetworkData) -> dict:
     if D not in (2, 3) or N < 1:
         raise NetworkFormatError(src, None, "positions", f"expected shape (N >= 1, 2 or 3), "
                                  f"got {pos.shape}")
+    _check_positions(src, "positions", pos, None, "", distinct=False)
     out = dict(positions=pos)
     out["ids"] = (np.arange(N, dtype=np.int64) if d.ids is None
                   else _integers(src, "ids", d.ids, (N,)))
@@ -199,6 +201,15 @@ def _validated(d: NetworkData) -> dict:
         i = int(np.argmax(out["radii"] < 0))
         raise NetworkFormatError(src, None, "radii", f"radius of particle {i} is negative "
                                  f"({out['radii'][i]})")
+    for name in ("radii",):
+        r = out[name]
+        bad = [] if r is None else np.flatnonzero((r > LENGTH_BOUND) | ((r > 0) &
+                                                                     (r < RADIUS_FLOOR)))
+        if len(bad):
+            i = int(bad[0])
+            raise NetworkFormatError(src, None, name, f"radius of particle {i} ({r[i]:g}) is "
+                                     f"outside [{RADIUS_FLOOR:g}, {LENGTH_BOUND:g}] d (or 0); "
+                                     f"{_RESCALE}")
     out["mass"] = None if d.mass is None else _floats(src, "mass", d.mass, (N,))
     if out["mass"] is not None and (out["mass"] <= 0).any():
         i = int(np.argmax(out["mass"] <= 0))
@@ -218,6 +229,11 @@ def _validated(d: NetworkData) -> dict:
         i = int(np.argmax(out["rest_length"] < 0))
         raise NetworkFormatError(src, None, "rest_length", f"bond {i} has a negative rest "
                                  f"length ({out['rest_length'][i]})")
+    if out["rest_length"] is not None and (out["rest_length"] > LENGTH_BOUND).any():
+        i = int(np.argmax(out["rest_length"] > LENGTH_BOUND))
+        raise NetworkFormatError(src, None, "rest_length", f"bond {i}: rest length "
+                                 f"{out['rest_length'][i]:g} is beyond {LENGTH_BOUND:g} d; "
+                                 f"{_RESCALE}")
     if out["k_bond"] is not None and (out["k_bond"] <= 0).any():
         i = int(np.argmax(out["k_bond"] <= 0))
         raise NetworkFormatError(src, None, "k_bond", f"bond {i} has a spring constant <= 0 "
@@ -334,7 +350,18 @@ def read_npz(path, *, dim: int | None = None) -> NetworkData:
         raise NetworkFormatError(src, None, "key 'positions'", "missing (required)")
     data = NetworkData(**arrays, source=src)
     _check_dim(src, dim, data.dim, "the shape of positions")
+    _check_geometry(data, "key 'positions'")
     return data
+
+
+def _check_geometry(data: NetworkData, section: str) -> None:
+    """No two particles at one centre and no bond too short to have a direction (the text
+    readers check the same line by line)."""
+    _check_positions(data.source, section, data.positions, None, "")
+    if data.bonds is not None:
+        bonds = data.bonds
+        _check_bond_lengths(data.source, "key 'bonds'", data.positions, bonds, None,
+                            lambda b: f"bond {b} = {bonds[b].tolist()}")
 
 
 def write_npz(path, data: NetworkData, *, compressed: bool = False) -> None:
@@ -364,10 +391,30 @@ def _read_lines(path) -> list[str]:
         raise NetworkFormatError(src, line, "file", "not UTF-8 text") from None
 
 
+#: the largest length (coordinate, radius, rest length) a file may hold, in d: lengths are
+#: in lattice spacings, and the squared distances of larger ones overflow float64
+LENGTH_BOUND = 1e100
+#: the smallest positive radius, in d (smaller ones underflow in the contact search)
+RADIUS_FLOOR = 1e-100
+#: a bond shorter than this fraction of its ends' coordinates has a round-off direction
+ROUND_OFF = 1e-10
+_LENGTH_FIELDS = {"x", "y", "z", "xu", "yu", "zu", "xs", "ys", "zs", "xsu", "ysu", "zsu",
+                  "radius", "diameter", "rest_length", "r0", "bounds"}
+_RESCALE_FIX = ("write the file in units of the particle diameter (or the bond length), so "
+                "that lengths are about 1")
+_RESCALE = "lengths are read in lattice spacings d: " + _RESCALE_FIX
+
+
+def _too_large(field: str, token: str) -> str:
+    return (f"{field}: {token} is beyond +-{LENGTH_BOUND:g} d (far larger lengths overflow "
+            f"float64 in squared distances); {_RESCALE}")
+
+
 def _column(src: str, section: str, field: str, tokens: list[str], lines: list[int],
             kind: type) -> np.ndarray:
     """Tokens of one column as an int64 (``kind=int``) or finite float64 array; the first
-    bad token raises with its line."""
+    bad token raises with its line. A length column (coordinates, radii, rest lengths) must
+    stay within :data:`LENGTH_BOUND`."""
     dtype = np.int64 if kind is int else np.float64
     try:
         a = np.array(tokens, dtype=dtype)
@@ -384,8 +431,73 @@ def _column(src: str, section: str, field: str, tokens: list[str], lines: list[i
         bad = np.flatnonzero(~np.isfinite(a))
         if len(bad):
             raise NetworkFormatError(src, lines[bad[0]], section, f"{field}: not finite "
-                                     f"({tokens[bad[0]]})")
+                                     f"({tokens[bad[0]]}); give a finite number")
+        if field in _LENGTH_FIELDS:
+            big = np.flatnonzero(np.abs(a) > LENGTH_BOUND)
+            if len(big):
+                raise NetworkFormatError(src, lines[big[0]], section,
+                                         _too_large(field, tokens[big[0]]))
     return a
+
+
+def _tiny_radii(src: str, section: str, field: str, radii: np.ndarray, tokens,
+                lines) -> None:
+    """A positive radius (or diameter) below :data:`RADIUS_FLOOR` raises with its line."""
+    bad = np.flatnonzero((radii > 0) & (radii < RADIUS_FLOOR))
+    if len(bad):
+        raise NetworkFormatError(src, lines[bad[0]], section, f"{field}: {tokens[bad[0]]} is "
+                                 f"below {RADIUS_FLOOR:g} d, where the contact search "
+                                 f"underflows; {_RESCALE} (0 is a point particle)")
+
+
+def _robust_norm(d: np.ndarray) -> np.ndarray:
+    """Row norms of ``d`` without overflow or underflow in the squares."""
+    s = np.max(np.abs(d), axis=1)
+    safe = np.where(s > 0, s, 1.0)
+    return s * np.linalg.norm(d / safe[:, None], axis=1)
+
+
+def _check_positions(src: str, section: str, pos: np.ndarray, lines, axes: str, *,
+                     distinct: bool = True) -> None:
+    """Positions (file order, after unwrapping or scaling) within :data:`LENGTH_BOUND` and
+    (``distinct``) no two particles at the same centre; the first bad one raises with its
+    line (``lines`` None: with its index)."""
+    where = (lambda i: None) if lines is None else (lambda i: lines[i])
+    name = lambda i: f"particle {i}" if lines is None else "this atom"
+    axes = f"{axes}: " if axes else ""
+    big = np.flatnonzero(np.any(np.abs(pos) > LENGTH_BOUND, axis=1))
+    if len(big):
+        i = int(big[0])
+        raise NetworkFormatError(src, where(i), section, f"{axes}{pos[i].tolist()} (of "
+                                 f"{name(i)}, after unwrapping or scaling) is beyond "
+                                 f"+-{LENGTH_BOUND:g} d (far larger lengths overflow float64 "
+                                 f"in squared distances); {_RESCALE}")
+    dup = _first_duplicate(pos) if distinct else None
+    if dup:
+        other = (f"particle {dup[0]}" if lines is None else f"the atom on line "
+                 f"{lines[dup[0]]}")
+        raise NetworkFormatError(src, where(dup[1]), section, f"{axes}{name(dup[1])} has "
+                                 f"the same centre {pos[dup[1]].tolist()} as {other} (a "
+                                 f"duplicated particle?); remove one or move it apart")
+
+
+def _check_bond_lengths(src: str, section: str, pos: np.ndarray, bonds: np.ndarray, lines,
+                        what) -> None:
+    """Every bond longer than :data:`ROUND_OFF` times its ends' coordinates (its direction
+    is not round-off) and than 1/LENGTH_BOUND; ``what(b)`` names bond b."""
+    if not len(bonds):
+        return
+    d = pos[bonds[:, 0]] - pos[bonds[:, 1]]
+    length = _robust_norm(d)
+    scale = np.maximum(np.abs(pos[bonds[:, 0]]).max(1), np.abs(pos[bonds[:, 1]]).max(1))
+    bad = np.flatnonzero((length <= ROUND_OFF * scale) | (length < 1.0 / LENGTH_BOUND))
+    if len(bad):
+        b = int(bad[0])
+        raise NetworkFormatError(src, None if lines is None else lines[b], section,
+                                 f"{what(b)} is {length[b]:.3g} d long, at coordinates of "
+                                 f"{scale[b]:.3g} d: its direction is lost in round-off (a "
+                                 f"zero-length bond); remove the bond, or "
+                                 f"{_RESCALE_FIX}, with the origin near the particles")
 
 
 def _positive(src: str, section: str, field: str, values: np.ndarray, tokens: list[str],
@@ -421,9 +533,11 @@ def _indices(src: str, section: str, field: str, ids_sorted: np.ndarray,
 
 
 def _bond_rows(src: str, section: str, ids: np.ndarray, ends_i: np.ndarray,
-               ends_j: np.ndarray, lines: list[int], names=("i", "j")) -> np.ndarray:
+               ends_j: np.ndarray, lines: list[int], names=("i", "j"),
+               positions: np.ndarray | None = None) -> np.ndarray:
     """(B, 2) 0-based bond ends from the file ids of their ends, checked: known ids, no
-    bond of a particle to itself, no pair twice."""
+    bond of a particle to itself, no pair twice, and (given the particles' ``positions``,
+    rows in the order of ``ids``) no bond too short to have a direction."""
     order = np.argsort(ids, kind="stable")
     s = ids[order]
     bi = _indices(src, section, names[0], s, order, ends_i, lines)
@@ -435,6 +549,10 @@ def _bond_rows(src: str, section: str, ids: np.ndarray, ends_i: np.ndarray,
     bonds = np.stack([bi, bj], axis=1).astype(np.int64)
     _no_repeats(src, section, f"{names[0]}, {names[1]}", _sorted_pairs(
         np.stack([ends_i, ends_j], axis=1)), lines, "bond between atoms")
+    if positions is not None:
+        _check_bond_lengths(src, section, positions, bonds, lines,
+                            lambda b: f"{names[0]}, {names[1]}: the bond of atoms "
+                                      f"{ends_i[b]} and {ends_j[b]}")
     return bonds
 
 
@@ -501,6 +619,7 @@ def read_csv(path, *, dim: int | None = None) -> NetworkData:
     axes = ("x", "y", "z") if "y" in header else ("x", "z")
     _check_dim(src, dim, len(axes), "its coordinate columns")
     pos = np.stack([get(a, float) for a in axes], axis=1)
+    _check_positions(src, "particles", pos, lines, ", ".join(axes))
     ids = get("id", int) if "id" in cols else np.arange(len(rows), dtype=np.int64)
     if "id" in cols:
         _no_repeats(src, "particles", "id", ids, lines, "id")
@@ -509,6 +628,8 @@ def read_csv(path, *, dim: int | None = None) -> NetworkData:
         i = int(np.argmax(radii < 0))
         raise NetworkFormatError(src, lines[i], "particles", f"radius: negative "
                                  f"({cols['radius'][i]})")
+    if radii is not None:
+        _tiny_radii(src, "particles", "radius", radii, cols["radius"], lines)
     mass = (_positive(src, "particles", "mass", get("mass", float), cols["mass"], lines)
             if "mass" in cols else None)
     floor = None
@@ -521,11 +642,11 @@ def read_csv(path, *, dim: int | None = None) -> NetworkData:
     kw = dict(positions=pos, ids=ids, radii=radii, mass=mass, floor=floor,
               types=get("type", int) if "type" in cols else None)
     if sec["bonds"] is not None:
-        kw.update(_csv_bonds(src, sec["bonds"], ids))
+        kw.update(_csv_bonds(src, sec["bonds"], ids, pos))
     return NetworkData(**kw, source=src)
 
 
-def _csv_bonds(src: str, section: tuple, ids: np.ndarray) -> dict:
+def _csv_bonds(src: str, section: tuple, ids: np.ndarray, pos: np.ndarray) -> dict:
     header, hline, rows, lines = section
     if not header:
         raise NetworkFormatError(src, hline, "bonds", "no bonds header line after '# bonds'")
@@ -535,7 +656,7 @@ def _csv_bonds(src: str, section: tuple, ids: np.ndarray) -> dict:
     cols = {h: [r[c] for r in rows] for c, h in enumerate(header)}
     get = lambda h, kind: _column(src, "bonds", h, cols[h], lines, kind)
     ei, ej = get("i", int), get("j", int)
-    out = dict(bonds=_bond_rows(src, "bonds", ids, ei, ej, lines))
+    out = dict(bonds=_bond_rows(src, "bonds", ids, ei, ej, lines, positions=pos))
     if "rest_length" in cols:
         out["rest_length"] = r = get("rest_length", float)
         if (r < 0).any():
@@ -732,12 +853,14 @@ def read_lammps_data(path, *, dim: int | None = None,
             i = int(np.argmax(diameter < 0))
             raise NetworkFormatError(src, lines[i], "Atoms", f"diameter: negative "
                                      f"({cols['diameter'][i]})")
+        _tiny_radii(src, "Atoms", "diameter", diameter, cols["diameter"], lines)
         radii = diameter / 2
     mass = _data_masses(src, sections, cols, types, get, lines)
     pos, box = _axes(src, "Atoms", xyz, dim, lines, _data_box(header))
+    _check_positions(src, "Atoms", pos, lines, "x, y" if pos.shape[1] == 2 else "x, y, z")
     kw = dict(positions=pos, ids=ids, types=types, radii=radii, mass=mass, box=box)
     if "Bonds" in sections:
-        kw.update(_data_bonds(src, sections, header, ids))
+        kw.update(_data_bonds(src, sections, header, ids, pos))
     order = np.argsort(ids, kind="stable")
     kw = _reorder(kw, order)
     return NetworkData(**kw, source=src)
@@ -753,7 +876,16 @@ def _data_masses(src: str, sections: dict, cols: dict, types: np.ndarray, get,
         rho = _positive(src, "Atoms", "density", get("density", float), cols["density"],
                         lines)
         d = get("diameter", float)
-        return np.where(d > 0, rho * np.pi * d ** 3 / 6.0, rho)
+        with np.errstate(over="ignore", under="ignore"):
+            mass = np.where(d > 0, rho * np.pi * d ** 3 / 6.0, rho)
+        bad = np.flatnonzero(~(np.isfinite(mass) & (mass > 0)))
+        if len(bad):
+            i = int(bad[0])
+            raise NetworkFormatError(src, lines[i], "Atoms", f"density, diameter: the mass "
+                                     f"density * pi diameter^3 / 6 = {cols['density'][i]} * "
+                                     f"pi {cols['diameter'][i]}^3 / 6 is {mass[i]:g} in "
+                                     f"float64; {_RESCALE}")
+        return mass
     sec = sections.get("Masses")
     if sec is None:
         return None
@@ -863,7 +995,8 @@ def _axes(src: str, section: str, xyz: np.ndarray, dim: int | None, lines,
     return xyz, box
 
 
-def _data_bonds(src: str, sections: dict, header: dict, ids: np.ndarray) -> dict:
+def _data_bonds(src: str, sections: dict, header: dict, ids: np.ndarray,
+                pos: np.ndarray) -> dict:
     sec = sections["Bonds"]
     for row, ln in zip(sec.rows, sec.lines, strict=True):
         if len(row) != 4:
@@ -875,7 +1008,7 @@ def _data_bonds(src: str, sections: dict, header: dict, ids: np.ndarray) -> dict
     _no_repeats(src, "Bonds", "id", bid, sec.lines, "bond id")
     _type_check(src, "Bonds", btype, header.get("bond types"), sec.lines)
     bonds = _bond_rows(src, "Bonds", ids, get("atom1"), get("atom2"), sec.lines,
-                       names=("atom1", "atom2"))
+                       names=("atom1", "atom2"), positions=pos)
     out = dict(bonds=bonds, bond_types=btype)
     coeffs = sections.get("Bond Coeffs")
     if coeffs is not None and coeffs.hint.split()[:1] == ["harmonic"]:
@@ -1015,8 +1148,10 @@ def read_lammps_dump(path, *, dim: int | None = None, snapshot: int = -1) -> Net
                 i = int(np.argmax(radii < 0))
                 raise NetworkFormatError(src, lines[i], "ATOMS", f"{c}: negative "
                                          f"({cols[c][i]})")
+            _tiny_radii(src, "ATOMS", c, radii / f, cols[c], lines)
     pos, box = _axes(src, "ATOMS", np.stack(xyz, axis=1), dim, lines,
                      None if box is None else box[0])
+    _check_positions(src, "ATOMS", pos, lines, "x, y" if pos.shape[1] == 2 else "x, y, z")
     mass = (_positive(src, "ATOMS", "mass", get("mass", float), cols["mass"], lines)
             if "mass" in cols else None)
     kw = dict(positions=pos, ids=ids, radii=radii, mass=mass, box=box,
