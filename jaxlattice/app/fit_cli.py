@@ -6,7 +6,12 @@ Called by ``jaxlattice/cli.py`` as ``run_fit(args)``. Outputs in ``args.out``:
   (bottom group first) for the layers model, and the nuisance parameters ``amplitude``,
   ``thickness_offset`` (d), ``shift`` (d)), ``uncertainty`` (one standard deviation, same
   keys; 0 for parameters held fixed), ``loss``, ``chi2``, ``dof``, ``chi2_dof``,
-  ``status`` (converged | max_steps | nonfinite), ``message``, ``steps``, ``history``
+  ``status`` (converged | stalled | max_steps | at_bound | not_identifiable | nonfinite),
+  ``message``, ``steps``, ``optimizer``, ``singular_values`` (of the data Jacobian, largest
+  first), ``effective_parameters``, ``uncertainty_scaling`` (none | sqrt(chi2/dof) |
+  bootstrap; ``uncertainty_scaled_by_chi2_dof`` is the same as a bool), ``regularisation``
+  (rule gcv | none | user, smoothness), ``at_bound``, ``quality`` (the list of notes, as
+  ``FitResult.quality``; empty for a good fit), ``good``, ``history``
   (``loss`` and ``grad_norm`` per step), ``covariance`` (flat unconstrained parameters,
   with ``names``), ``data`` and ``fit`` (per curve: h, x, stress, error; fitted stress and
   normalised residuals (data - fit)/error), ``model``, ``scene`` and timing. Internal
@@ -19,15 +24,20 @@ Nuisance parameters fitted by default: those of the Python API
 amplitude for 3D ones. An ``args.nuisance`` attribute (comma-separated names, or "none"),
 when present, overrides this (e.g. ``amplitude,shift,thickness_offset`` for the continuum
 with several thicknesses). The exit code is 0 when the fit converged, 2 when
-it stopped otherwise (the outputs are still written).
+it ended with any other status (the outputs are still written), 1 on bad input.
+
+:func:`configure_parser` adds the ``fit`` options (with their defaults in ``--help``) to an
+argparse parser.
 """
 
 from __future__ import annotations
 
+import argparse
 import functools
 import json
 import os
 import sys
+import warnings
 
 import jax
 import jax.numpy as jnp
@@ -36,10 +46,44 @@ import numpy as np
 from .._files import atomic_open, check_output_dir, output_dir
 from ..fitting import models as fm
 from ..fitting.data import dimensionless, load_curves
-from ..fitting.fit import FitResult, fit
+from ..fitting.fit import OPTIMIZERS, REGULARISATION_RULES, FitQualityWarning, FitResult, fit
 from ..scene import scene_to_dict
 
-__all__ = ["run_fit", "result_to_json", "plot_fit"]
+__all__ = ["run_fit", "result_to_json", "plot_fit", "configure_parser"]
+
+
+def configure_parser(f: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """Add the ``jaxlattice fit`` arguments to ``f`` (a parser or subparser), with every
+    default shown by ``--help``; returns ``f``."""
+    f.formatter_class = argparse.ArgumentDefaultsHelpFormatter
+    f.add_argument("data", help="measured curve (CSV; the format: docs/fitting.md)")
+    f.add_argument("--scene", default=None,
+                   help="scene file or built-in name for the lattice forward model (its "
+                   "constants are the start)")
+    f.add_argument("--model", choices=list(fm.KINDS), default="anisotropy",
+                   help="what is fitted: K2/K1, or one modulus factor per layer group")
+    f.add_argument("--forward", choices=list(fm.FORWARDS), default="continuum",
+                   help="forward model of the floor profile")
+    f.add_argument("--out", default="out", help="output folder")
+    f.add_argument("--optimizer", choices=list(OPTIMIZERS), default=OPTIMIZERS[0],
+                   help="trf: scipy trust-region reflective with bounds; lm: optimistix "
+                   "Levenberg-Marquardt; lbfgs, adam: optax")
+    f.add_argument("--n-layers", type=int, default=4, help="layer groups (layers model)")
+    f.add_argument("--smoothness", type=float, default=0.0,
+                   help="weight of the smoothness penalty on log layer factors (0: chosen by "
+                   "--regularise when the data do not resolve the groups)")
+    f.add_argument("--regularise", choices=list(REGULARISATION_RULES), default="gcv",
+                   help="rule for the smoothness of an unresolved layers fit")
+    f.add_argument("--max-steps", type=int, default=200,
+                   help="engine step limit (trf: residual evaluations)")
+    f.add_argument("--no-scan", dest="scan", action="store_false",
+                   help="start the local solve from the scene's constants, without the "
+                   "coarse log scan of the shape parameters")
+    f.add_argument("--nuisance", default=None,
+                   help="nuisance parameters to fit, comma-separated (amplitude, shift, "
+                   "thickness_offset) or 'none'; default per data kind: amplitude,shift for "
+                   "smoothed 2D curves, amplitude for point values, binned and 3D curves")
+    return f
 
 
 def _parse_nuisance(value) -> tuple[str, ...] | None:
@@ -81,9 +125,17 @@ def result_to_json(result: FitResult, model: fm.FitModel, curves, *, data_path: 
         "message": result.message,
         "steps": result.steps,
         "optimizer": result.optimizer,
-        "uncertainty_scaled_by_chi2_dof": result.scaled,
+        "uncertainty_scaled_by_chi2_dof": result.uncertainty_scaling == "sqrt(chi2/dof)",
         "uncertainty_scaling": result.uncertainty_scaling,
-        "quality": "good" if not result.quality else "poor",
+        "singular_values": _tolist(result.singular_values),
+        "effective_parameters": result.effective_parameters,
+        "regularisation": dict(result.regularisation),
+        "at_bound": list(result.at_bound),
+        "convergence_test": {"scaled_gradient": result.scaled_gradient,
+                             "gauss_newton_step_sigma": result.gn_step_sigma},
+        "starts": result.starts,
+        "quality": list(result.quality),
+        "good": result.good,
         "warnings": list(result.quality),
         "fixed": [n for n in result.params if n in ("amplitude", "thickness_offset", "shift")
                   and n not in model.nuisance],
@@ -197,10 +249,12 @@ def run_fit(args) -> int:
 
     ``args`` attributes: ``data`` (CSV path or shipped name), ``scene`` (path / built-in
     name / None), ``model`` ("anisotropy" | "layers"), ``forward`` ("lattice" |
-    "continuum"), ``out`` (folder), ``optimizer`` ("lbfgs" | "adam"), ``n_layers`` (layer
-    groups), ``smoothness`` (>= 0), ``max_steps`` (>= 1); optional ``nuisance``.
-    Returns 0 (converged) or 2 (not converged; outputs written). Bad input raises
-    ``ValueError`` (the CLI prints it and exits with 1).
+    "continuum"), ``out`` (folder), ``optimizer`` (trf | lm | lbfgs | adam), ``n_layers``
+    (layer groups), ``smoothness`` (>= 0), ``max_steps`` (>= 1); optional ``nuisance``,
+    ``scan`` (default True), ``regularise`` (default "gcv").
+    Returns 0 (converged) or 2 (any other status; outputs written). Bad input raises
+    ``ValueError`` (the CLI prints it and exits with 1). The quality notes are printed once,
+    in the summary (not also as Python warnings).
     """
     curves = load_curves(args.data)
     check_output_dir(args.out)  # before the fit: a bad --out fails fast
@@ -211,8 +265,11 @@ def run_fit(args) -> int:
                           n_groups=args.n_layers if args.model == "layers" else None,
                           smoothness=float(args.smoothness or 0.0), nuisance=nuisance)
     progress = bool(getattr(args, "progress", True)) and sys.stderr.isatty()
-    result = fit(curves, model, optimizer=args.optimizer, max_steps=int(args.max_steps),
-                 progress=progress)
+    with warnings.catch_warnings():  # the summary prints them: once
+        warnings.simplefilter("ignore", FitQualityWarning)
+        result = fit(curves, model, optimizer=args.optimizer, max_steps=int(args.max_steps),
+                     progress=progress, scan=bool(getattr(args, "scan", True)),
+                     regularise=getattr(args, "regularise", "gcv"))
     output_dir(args.out)
     dense = dense_predictions(result, model, curves)
     payload = result_to_json(result, model, curves, data_path=str(args.data), dense=dense)

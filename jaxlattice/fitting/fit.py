@@ -238,9 +238,7 @@ def _stacked(flat, curves, weight, *, model):
 @functools.partial(jax.jit, static_argnames=("model",))
 def _stacked_and_jac(flat, curves, weight, *, model):
     """(r (M,), J (M, P)): one forward solve and one tangent per parameter."""
-    r, tangent = jax.linearize(lambda f: _stacked_raw(f, curves, weight, model), flat)
-    J = jax.vmap(tangent, out_axes=1)(jnp.eye(flat.size, dtype=flat.dtype))
-    return r, J
+    return _jac_raw(flat, curves, weight, model)
 
 
 @functools.partial(jax.jit, static_argnames=("model",))
@@ -248,11 +246,28 @@ def _predictions(flat, curves, *, model):
     return tuple(fm.predict_many(model, _unravel(model)(flat), curves))
 
 
+def _jac_raw(flat, curves, weight, model):
+    r, tangent = jax.linearize(lambda f: _stacked_raw(f, curves, weight, model), flat)
+    return r, jax.vmap(tangent, out_axes=1)(jnp.eye(flat.size, dtype=flat.dtype))
+
+
 @functools.lru_cache(maxsize=32)
 def _lm_fn(model: fm.FitModel):
     """The residual function of the LM engine for ``model`` (one object per model, so that
-    its compilation is cached)."""
-    return lambda flat, a: _stacked_raw(flat, a[0], a[1], model)
+    its compilation is cached). Its JVP is the materialised forward-mode Jacobian times the
+    tangent: optimistix then transposes a dense matrix, never the equilibrium solve."""
+
+    @jax.custom_jvp
+    def fn(flat, a):
+        return _stacked_raw(flat, a[0], a[1], model)
+
+    @fn.defjvp
+    def fn_jvp(primals, tangents):
+        flat, a = primals
+        r, J = _jac_raw(flat, a[0], a[1], model)
+        return r, J @ tangents[0]
+
+    return fn
 
 
 def _optax_opt(cfg):
@@ -499,20 +514,30 @@ def fit(curves, model: fm.FitModel, params0: dict | None = None, *, optimizer: s
     regul = (("rule", "user" if weight > 0 else "none"), ("smoothness", weight))
     reason = _needs_regularisation(model, ex, regularise)
     if reason:
-        L = np.asarray(_penalty_matrix(jnp.asarray(x), model=_static(model)))
-        lam, table = fr.gcv_weight(ex["J"][:n_points], ex["r"][:n_points], L, x)
-        say(f"fit: {reason}; GCV smoothness {lam:.3g}")
-        inner = np.clip(x, lo + 1e-6 * (hi - lo), hi - 1e-6 * (hi - lo))
-        out2 = _engine(optimizer, model, curves, lam, inner, lo, hi, max_steps,
-                       learning_rate, patience)
-        weight, x = lam, out2.x
-        steps += out2.steps
-        hist += list(out2.history)
-        ghist += list(out2.grad_history)
-        ex = _examine(model, curves, weight, x, lo, hi, names, n_points, dof, has_errors,
-                      gtol, xtol, out2.hit_max)
-        regul = (("rule", "gcv"), ("smoothness", lam), ("reason", reason),
-                 ("gcv_min", float(table[:, 1].min())))
+        rows, xw = [], np.clip(x, lo + 1e-6 * (hi - lo), hi - 1e-6 * (hi - lo))
+        for lam in fr.GRID:
+            o = _engine(optimizer, model, curves, float(lam), xw, lo, hi, max_steps,
+                        learning_rate, patience)
+            e = _examine(model, curves, float(lam), o.x, lo, hi, names, n_points, dof,
+                         has_errors, gtol, xtol, o.hit_max)
+            steps += o.steps
+            p_eff = e["la"].effective_parameters if e["la"] is not None else np.nan
+            ok = e["finite"] and not e["bound"]
+            rows.append((float(lam), e["chi2"], p_eff, ok, o, e))
+            if e["finite"]:
+                xw = np.clip(o.x, lo + 1e-6 * (hi - lo), hi - 1e-6 * (hi - lo))
+        scores = fr.gcv_scores(n_points, [r_[1] for r_ in rows], [r_[2] for r_ in rows])
+        scores = np.where([r_[3] for r_ in rows], scores, np.inf)
+        if np.isfinite(scores).any():
+            k = int(np.argmin(scores))
+            lam, _, _, _, o, ex = rows[k]
+            weight, x = lam, o.x
+            hist += list(o.history)
+            ghist += list(o.grad_history)
+            say(f"fit: {reason}; GCV smoothness {lam:.3g}")
+            regul = (("rule", "gcv"), ("smoothness", lam), ("reason", reason),
+                     ("gcv", float(scores[k])),
+                     ("grid", tuple((r_[0], r_[1], r_[2]) for r_ in rows)))
     status, message = ex["status"]
     if out.nonfinite and status != "nonfinite":
         message += f" ({out.reason})"

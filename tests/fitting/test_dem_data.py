@@ -31,7 +31,10 @@ def test_joint_fit_over_the_heights_runs_with_a_finite_chi2():
     curves = [c.every(3) for c in data.load_curves("dem/frictional")]  # ~1.5 d apart
     model = models.make_model("anisotropy", "continuum", nuisance=("amplitude",))
     res = fit(curves, model, max_steps=60, progress=False)
-    assert res.status in ("converged", "max_steps")
+    # the frictional packing's K2/K1 runs to the lower bound of its range: said, not hidden
+    assert res.status in ("converged", "max_steps", "at_bound")
+    if res.status == "at_bound":
+        assert any("bound of its range" in q for q in res.quality) and not res.good
     assert np.isfinite(float(res.chi2)) and res.dof > 100
     assert np.isfinite(float(res.params["k_ratio"]))
     # the verdict is stated either way: a good fit has no quality warning
