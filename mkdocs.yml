@@ -57,7 +57,11 @@ plugins:
             members_order: source
             heading_level: 2
             show_signature_annotations: false
+            # signatures on their own line, formatted by ruff (in the [test] extra, which
+            # .ci/run installs with [docs]) to the project's line length; without ruff
+            # they stay as written (mkdocstrings says so once, in an info line)
             separate_signature: true
+            line_length: 100
             merge_init_into_class: true
             filters: ["!^_"]
 
@@ -75,6 +79,7 @@ nav:
       - Export: export.md
       - Scale: scale.md
   - The paper: paper.md
+  - Writing the docs: contributing-docs.md
   - Tutorials:
       - tutorials/index.md
       - tutorials/01_force_chains_and_stress.ipynb

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import tomllib
 from importlib import resources
 
@@ -24,8 +25,8 @@ DEPRECATED = {"paper-fig12": "paper-fig11", "paper-fig12-deep": "paper-fig11-dee
 def builtin_path(name: str) -> str | None:
     """Path of the built-in scene ``name`` (without ``.toml``), or None. A deprecated name
     (:data:`DEPRECATED`) gives its new scene with a DeprecationWarning."""
-    if "/" in name or name.endswith(".toml"):
-        return None
+    if not re.fullmatch(r"[\w.-]{1,200}", name) or name.endswith(".toml"):
+        return None  # a path or a TOML string (a multi-line one made the name too long)
     if name in DEPRECATED:
         import warnings
 

@@ -447,3 +447,13 @@ def test_network_file_relative_to_scene_file(tmp_path):
                                          rf"{re.escape(repr(str(tmp_path / 'gone.npz')))}: "
                                          rf"no such file"):
         jl.solve(str(path))
+
+
+def test_multi_line_toml_string_is_a_scene_not_a_file_name():
+    """A TOML string longer than a file name may be (issue 30's doc test: the example
+    scene file of scene-format.md, passed as a string, raised 'File name too long')."""
+    text = "name = \"long\"\n" + "".join(f"# comment line {i} to make it long\n"
+                                           for i in range(20)) + "[lattice]\nwidth = 7\n"
+    assert len(text) > 300
+    scene = jl.load_scene(text)
+    assert (scene.name, scene.lattice.width) == ("long", 7)
