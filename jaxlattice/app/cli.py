@@ -248,7 +248,12 @@ class _Parser(argparse.ArgumentParser):
 
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="jaxlattice", description="Differentiable lattice "
-                                "mechanics: force chains, floor stress, continuum references.")
+                "mechanics: force chains, floor stress, continuum references.",
+                epilog="exit status: 0 done (converged; every claim holds), 1 bad input (a "
+                "usage error included) or a claim that does not hold, 2 did not converge "
+                "(the outputs are written), 130 interrupted (Ctrl-C). run and reproduce "
+                "write their files as a set: into a temporary folder next to --out, moved "
+                "in place when all are written.")
     sub = p.add_subparsers(dest="command", required=True)
     r = sub.add_parser("run", help="solve a scene and write result.json and figures",
                        description="Solve SCENE (a TOML file or a built-in name; default: the "
