@@ -156,7 +156,7 @@ def _floats(src: str, name: str, value, shape: tuple) -> np.ndarray:
     bad = np.flatnonzero(~np.isfinite(a).reshape(len(a), -1).all(axis=1)) if a.size else []
     if len(bad):
         raise NetworkFormatError(src, None, name, f"entry {bad[0]} is not finite "
-                                 f"({a[bad[0]]})")
+                                 f"({a[bad[0]]}); give finite numbers")
     return a
 
 

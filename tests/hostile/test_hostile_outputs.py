@@ -426,21 +426,29 @@ def test_failing_write_leaves_an_earlier_run_intact(cli, tmp_path, earlier, monk
 SLOW_SOLVE = """
 import sys, threading, jaxlattice as jl
 from jaxlattice.app.cli import main
-def slow(*args, **kwargs):
+solve = jl.solve
+def waiting(*args, **kwargs):
     print("solving", flush=True)
     threading.Event().wait(120)  # Ctrl-C arrives here
-jl.solve = slow
+def solving(scene, **kwargs):  # real solves, one after the other, until Ctrl-C
+    solve(scene, method="cg")
+    print("solving", flush=True)
+    while True:
+        solve(scene, method="cg")
+jl.solve = waiting if sys.argv[1] == "wait" else solving
 sys.exit(main(["run", "s.toml", "--out", "o", "--no-figures"]))
 """
 
 
-def test_sigint_in_a_subprocess(tmp_path, earlier):
-    """A real SIGINT (Ctrl-C at the terminal) during the solve of `jaxlattice run`."""
+@pytest.mark.parametrize("how", ["wait", "jax"])
+def test_sigint_in_a_subprocess(tmp_path, earlier, how):
+    """A real SIGINT (Ctrl-C at the terminal) during the solve of `jaxlattice run`: in a
+    wait, or amid JAX's dispatch and the solver's host code."""
     import signal
     import sys
 
     env = {**os.environ, "JAXLATTICE_CACHE_DIR": "none"}
-    proc = subprocess.Popen([sys.executable, "-c", SLOW_SOLVE], cwd=tmp_path, env=env,
+    proc = subprocess.Popen([sys.executable, "-c", SLOW_SOLVE, how], cwd=tmp_path, env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     assert proc.stdout.readline() == "solving\n"
     proc.send_signal(signal.SIGINT)
