@@ -100,9 +100,13 @@ def _extension(du: jax.Array, model: Model) -> tuple[jax.Array, jax.Array]:
     b = X + s * du
     L = _safe_norm(b)
     e = (2.0 * jnp.sum(X * du, axis=1) + s * jnp.sum(du * du, axis=1)) / (L + L0)
+    n = b / jnp.where(L > 0, L, 1.0)[:, None]
+    if model.plane is not None:  # a contact with a plane: along its fixed normal
+        n0 = X / L0[:, None]
+        e = jnp.where(model.plane, jnp.sum(n0 * du, axis=1), e)
+        n = jnp.where(model.plane[:, None], n0, n)
     if model.prestressed:
         e = e + (L0 - model.rest_len) / s
-    n = b / jnp.where(L > 0, L, 1.0)[:, None]
     return e, n
 
 

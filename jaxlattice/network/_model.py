@@ -94,6 +94,9 @@ class Model:
     # c_b k_b (I - n_b n_b) of the linear model (jaxlattice.energy.Stiffness); None: no
     # prestress
     stress_ratio: np.ndarray | None = None
+    # networks: bonds that stand for contacts with a plane wall (bool (B,)): their extension
+    # is measured along the wall's fixed normal, in the full energy too; None: none
+    plane: np.ndarray | None = None
 
     @property
     def dim(self) -> int:
@@ -198,7 +201,7 @@ def _build(scene: Scene, stamp=None) -> tuple[Model, lat.Lattice, np.ndarray, in
         from ._contacts import load_index
 
         ok = np.flatnonzero(~drop)
-        pick = load_index(ok, lattice.positions[ok], (lattice.row == 0)[ok])
+        pick = ok[load_index(ok, lattice.positions[ok], (lattice.row == 0)[ok])]  # a row of ok
         lattice = dataclasses.replace(lattice, load_site=int(lattice.site[pick]))
         load_idx = lattice.load_index
     if drop.any() and drop[load_idx]:
@@ -275,6 +278,7 @@ def _build(scene: Scene, stamp=None) -> tuple[Model, lat.Lattice, np.ndarray, in
         bond_factor=(None if lattice.bond_factor is None
                      else lattice.bond_factor.astype(dtype)),
         stress_ratio=None if ratio is None else ratio.astype(dtype),
+        plane=lattice.plane,
         fixed_dof=fixed_dof.astype(np.int32),
         fext_base=(fext.ravel() / force_scale).astype(dtype),
         load_nodes=load_nodes, load_vec=(ld.force * direction / force_scale).astype(dtype),

@@ -258,11 +258,46 @@ class UnphysicalWarning(UserWarning):
 # ----------------------------------------------------------------------------------------
 
 
-def _solve_x(model: Model, theta: dict, solver: Solver, differentiable: bool = True):
+def _raise_adjoint(ok, residual, iterations) -> None:
+    """Host side of a failed adjoint check (``throw=True``): raise with the tangent solve's
+    numbers."""
+    ok = np.asarray(ok)
+    if not ok.all():
+        bad = np.flatnonzero(~ok.ravel())
+        res = np.asarray(residual).ravel()[bad[0]]
+        it = np.asarray(iterations).ravel()[bad[0]]
+        where = f" (batch entries {bad[:10].tolist()})" if ok.size > 1 else ""
+        raise UnconvergedError(
+            f"the adjoint (tangent) solve of implicit differentiation did not converge: "
+            f"residual {float(res):.2e} after {int(it)} steps{where}; the gradient would be "
+            f"wrong. Use a solver with a tighter adjoint_tol or more "
+            f"adjoint_max_steps, a preconditioner (Jacobi, Multigrid, AMG), or method = "
+            f"'linear'; throw=False gives NaN gradients instead")
+
+
+def _checked_tangent(tangent, throw: bool):
+    """The tangent solve ``(matvec, b) -> y`` that reports its status: NaN where it did not
+    converge (``throw=False``), or a raise (``throw=True``: eagerly an
+    :class:`UnconvergedError`, under ``jit`` a runtime error with the same message)."""
+
+    def inner(mv, b):
+        y, info = tangent(mv, b)
+        ok = info.status == Status.CONVERGED
+        if throw:  # a NaN cotangent is already flagged (an unconverged forward solve)
+            flagged = ~jnp.all(jnp.isfinite(b))
+            jax.debug.callback(_raise_adjoint, ok | flagged, info.residual, info.iterations)
+        return jnp.where(ok, y, jnp.nan)
+
+    return inner
+
+
+def _solve_x(model: Model, theta: dict, solver: Solver, differentiable: bool = True,
+             throw: bool = False):
     """Scaled solution with implicit derivatives (custom_root) -> (x, SolveInfo).
     ``differentiable=False`` (:func:`solve`, whose compiled result is never differentiated):
     the solver's forward run only, without tracing the optimality condition and the tangent
-    solve that custom_root needs (about half the tracing of a direct solve)."""
+    solve that custom_root needs (about half the tracing of a direct solve). ``throw``: how
+    an unconverged tangent solve (the gradient's) is reported (:func:`_checked_tangent`)."""
     if not solver.implicit:
         return solver.run(model, theta)  # the solver differentiates itself
     as_int = lambda a: jnp.asarray(a, jnp.int32)
@@ -282,8 +317,8 @@ def _solve_x(model: Model, theta: dict, solver: Solver, differentiable: bool = T
         return x, jax.tree.map(lambda a: jnp.asarray(a, x.dtype), info)
 
     def tangent_solve(matvec, y):
-        return jax.lax.custom_linear_solve(matvec, y, solver.tangent(model, th0),
-                                           symmetric=True)
+        return jax.lax.custom_linear_solve(
+            matvec, y, _checked_tangent(solver.tangent(model, th0), throw), symmetric=True)
 
     x0 = jnp.zeros(model.n_free, model.fext_base.dtype)
     x, info = jax.lax.custom_root(optimality, x0, solve, tangent_solve, has_aux=True)
@@ -292,10 +327,11 @@ def _solve_x(model: Model, theta: dict, solver: Solver, differentiable: bool = T
                         as_int(info.evaluations))
 
 
-def _fields(model: Model, theta: dict, solver: Solver, differentiable: bool = True) -> dict:
+def _fields(model: Model, theta: dict, solver: Solver, differentiable: bool = True,
+            throw: bool = False) -> dict:
     """The result arrays of an equilibrium (everything but the model and the static
-    fields); ``differentiable``: see :func:`_solve_x`."""
-    x, info = _solve_x(model, theta, solver, differentiable)
+    fields); ``differentiable``, ``throw``: see :func:`_solve_x`."""
+    x, info = _solve_x(model, theta, solver, differentiable, throw)
     f, n, e = en.bond_forces(x, model, theta)
     R = en.floor_reactions(x, f, n, model, theta)
     U = en.displacement_field(x, model) * model.disp_scale
@@ -313,7 +349,7 @@ def _fields(model: Model, theta: dict, solver: Solver, differentiable: bool = Tr
                 residual=info.residual, status_code=status)
 
 
-_fields_jit = jax.jit(_fields, static_argnames=("solver", "differentiable"))
+_fields_jit = jax.jit(_fields, static_argnames=("solver", "differentiable", "throw"))
 
 
 @functools.lru_cache(maxsize=16)
@@ -324,12 +360,14 @@ def _host_constant_entry(scene: Scene, solver: Solver):
     return jax.jit(lambda _model, theta: _fields(model, theta, solver))
 
 
-def _entry(scene: Scene, solver: Solver, differentiable: bool = True):
+def _entry(scene: Scene, solver: Solver, differentiable: bool = True, throw: bool = False):
     """The jitted function ``(model, theta) -> result arrays`` for a scene and solver
-    (``differentiable=False``: for :func:`solve`, see :func:`_solve_x`)."""
+    (``differentiable=False``: for :func:`solve`; ``throw``: of the adjoint; see
+    :func:`_solve_x`)."""
     if not solver.implicit:
         return _host_constant_entry(scene, solver)
-    return functools.partial(_fields_jit, solver=solver, differentiable=differentiable)
+    return functools.partial(_fields_jit, solver=solver, differentiable=differentiable,
+                             throw=throw)
 
 
 def resolve_solver(scene, solver: Solver | None = None, **overrides) -> tuple[Scene, Solver]:
@@ -352,7 +390,7 @@ def resolve_solver(scene, solver: Solver | None = None, **overrides) -> tuple[Sc
 
 
 def equilibrium(scene, params: dict | None = None, *, solver: Solver | None = None,
-                **overrides) -> Equilibrium:
+                throw: bool = False, **overrides) -> Equilibrium:
     """The equilibrium of ``scene`` as a differentiable function of ``params``.
 
     Args:
@@ -363,14 +401,18 @@ def equilibrium(scene, params: dict | None = None, *, solver: Solver | None = No
       solver: a solver object (:mod:`jaxlattice.solvers`), or None for the scene's own.
       **overrides: ``[solver]`` keys overriding the scene's (``method``, ``tol``, ...).
 
-    Works inside ``jax.jit``, ``jax.grad``, ``jax.jvp`` and ``jax.vmap``; the status travels
-    with the result (``status_code``), see :func:`floor_reaction_z` for refusing gradients at
-    unconverged solutions.
+      throw: the gradients' tangent (adjoint) solve, when it does not converge: False
+        (default) gives NaN gradients; True raises :class:`UnconvergedError` (eagerly; under
+        ``jit`` a runtime error with the same message). The forward status travels with the
+        result (``status_code``) either way.
+
+    Works inside ``jax.jit``, ``jax.grad``, ``jax.jvp`` and ``jax.vmap``; see
+    :func:`floor_reaction_z` for refusing values and gradients at unconverged solutions.
     """
     scene, solver = resolve_solver(scene, solver, **overrides)
     model, _ = build_model(scene)
     theta = resolve_params(scene, params, model)
-    fields = _entry(scene, solver)(model, theta)
+    fields = _entry(scene, solver, throw=bool(throw))(model, theta)
     return Equilibrium(**fields, model=model, scene=scene, solver=solver)
 
 
@@ -384,6 +426,9 @@ def floor_reaction_z(scene, params: dict | None = None, *, throw: bool = True,
     ``jit``/``grad``/``vmap``) returns NaN where the solve did not converge -- value and
     gradient, only for the entries of a batch that did not -- so a fit never follows a
     silent wrong gradient. With ``throw=False`` it never raises: NaN where unconverged.
+    The gradient's own tangent (adjoint) solve is checked too: ``throw=True`` raises when it
+    does not converge, ``throw=False`` gives NaN gradients (under ``vmap``, the choice that
+    keeps the other entries).
 
     Example:
       >>> import jax, jaxlattice as jl
@@ -393,7 +438,7 @@ def floor_reaction_z(scene, params: dict | None = None, *, throw: bool = True,
       >>> dR.shape
       (9,)
     """
-    eq = equilibrium(scene, params, solver=solver, **overrides)
+    eq = equilibrium(scene, params, solver=solver, throw=throw, **overrides)
     code = eq.status_code
     traced = isinstance(code, jax.core.Tracer)  # eager jax.grad: the status is concrete
     if throw and not traced:

@@ -54,10 +54,14 @@ from . import _amg, _multigrid, _multigrid_tri
 from ._cg import conjugate_gradient, stiffness_diagonal
 from ._direct import BACKENDS, _cholmod, direct_solve
 from ._lbfgs import lbfgs, lbfgs_optax
-from ._status import SolveInfo, final_status
+from ._status import SolveInfo, Status, final_status
 
-__all__ = ["Solver", "Direct", "CG", "LBFGS", "JaxoptLBFGS", "Jacobi", "Factor", "Multigrid",
-           "AMG"]
+#: the loosest adjoint_tol a solver accepts (a relative tangent residual of 1e-2 gave
+#: gradients of the wrong sign, 1e-1 ones 6x too large, on the paper's lattice)
+ADJOINT_TOL_MAX = 1e-6
+
+__all__ = ["ADJOINT_TOL_MAX", "Solver", "Direct", "CG", "LBFGS", "JaxoptLBFGS", "Jacobi",
+           "Factor", "Multigrid", "AMG"]
 
 
 def _check(cls_name: str, name: str, value, *, positive=False, integer=False, choices=None):
@@ -222,12 +226,21 @@ class Solver:
     max_steps: int = 100000
     divergence_bound: float = 1e8
     adjoint_tol: float = 1e-11
+    adjoint_max_steps: int | None = None
 
     def __post_init__(self):
         name = type(self).__name__
         for key in ("tol", "divergence_bound", "adjoint_tol"):
             _check(name, key, getattr(self, key), positive=True)
         _check(name, "max_steps", self.max_steps, positive=True, integer=True)
+        if self.adjoint_max_steps is not None:
+            _check(name, "adjoint_max_steps", self.adjoint_max_steps, positive=True,
+                   integer=True)
+        if self.adjoint_tol > ADJOINT_TOL_MAX:
+            raise ValueError(f"{name}(adjoint_tol={self.adjoint_tol!r}): a tangent solve "
+                             f"this loose gives gradients wrong by about that fraction (even "
+                             f"of the wrong sign); use at most {ADJOINT_TOL_MAX:g} (default "
+                             f"1e-11)")
 
     @property
     def precondition(self):
@@ -247,9 +260,10 @@ class Solver:
         raise NotImplementedError
 
     def tangent(self, model, theta):
-        """The adjoint's linear solve ``(matvec, b) -> y`` with the Hessian at the minimum:
-        CG preconditioned by this solver's preconditioner (the inverse diagonal without
-        one)."""
+        """The adjoint's linear solve ``(matvec, b) -> (y, SolveInfo)`` with the Hessian at
+        the minimum: CG preconditioned by this solver's preconditioner (the inverse diagonal
+        without one), to ``max|K y - b| <= adjoint_tol max|b|`` within ``adjoint_max_steps``
+        (default ``20 n + 1000``); the status says whether it got there."""
         pre = self.precondition
         pre = (pre if pre is not None and not isinstance(pre, Jacobi) else Jacobi()).build(
             model, theta)
@@ -257,8 +271,8 @@ class Solver:
         def inner(mv, b):
             scale = jnp.max(jnp.abs(b))
             tol = self.adjoint_tol * jnp.where(scale > 0, scale, 1.0)
-            return conjugate_gradient(mv, b, tol, 20 * b.shape[0] + 1000, pre,
-                                      bound=float("inf"))[0]
+            steps = self.adjoint_max_steps or 20 * b.shape[0] + 1000
+            return conjugate_gradient(mv, b, tol, steps, pre, bound=float("inf"))
 
         return inner
 
@@ -320,7 +334,14 @@ class Direct(Solver):
         return x, SolveInfo(status, one, res, one)
 
     def tangent(self, model, theta):
-        return lambda _, b: direct_solve(model, theta, b, self.backend)
+        def inner(_, b):
+            y = direct_solve(model, theta, b, self.backend)
+            one = jnp.asarray(1, jnp.int32)
+            ok = jnp.all(jnp.isfinite(y))
+            code = jnp.where(ok, Status.CONVERGED, Status.NONFINITE).astype(jnp.int32)
+            return y, SolveInfo(code, one, jnp.zeros((), b.dtype), one)
+
+        return inner
 
 
 
