@@ -7,8 +7,11 @@ the shift x0 (its derivative jumps whenever a data point crosses a site, and the
 through a cubic Hermite interpolant with Catmull-Rom slopes (C1, exact at the knots):
 
 * :func:`hermite` -- ``y(x)`` through ``(xk, yk)``, slopes
-  ``m_i = (y_{i+1} - y_{i-1}) / (x_{i+1} - x_{i-1})`` (one-sided at the ends), ``left`` /
-  ``right`` outside the knots.
+  ``m_i = (y_{i+1} - y_{i-1}) / (x_{i+1} - x_{i-1})`` (0 at the end knots), ``left`` /
+  ``right`` outside the knots: C1 everywhere when they equal the end values.
+* :func:`site_values` -- the point values of reactions at sites: knots at the sites plus one
+  zero knot a spacing beyond each end (the lattice ends there), so the values fall
+  smoothly to 0 past the last site instead of jumping.
 * :func:`bin_means` -- mean over ``[x - b/2, x + b/2]`` of the density whose cumulative is
   interpolated through the exact cell sums: ``C(x_i + a/2) = sum_{j <= i} R_j`` (cell
   boundaries half-way between sites of spacing a). Exact for bins whose edges are cell
@@ -30,14 +33,13 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["hermite", "bin_means"]
+__all__ = ["hermite", "bin_means", "site_values"]
 
 
 def _slopes(xk, yk):
-    dx = jnp.diff(xk)
-    d = jnp.diff(yk) / dx
     inner = (yk[2:] - yk[:-2]) / (xk[2:] - xk[:-2])
-    return jnp.concatenate([d[:1], inner, d[-1:]])
+    zero = jnp.zeros(1, inner.dtype)
+    return jnp.concatenate([zero, inner, zero])
 
 
 def hermite(x, xk, yk, left=0.0, right=0.0):
@@ -65,10 +67,23 @@ def bin_means(x, sites, R, b):
     interpolated cumulative (module docstring) divided by ``b``."""
     sites = np.asarray(sites, float)
     a = float(np.median(np.diff(sites)))
-    edges = np.concatenate([sites[:1] - a / 2, sites + a / 2])
-    C = jnp.concatenate([jnp.zeros(1, jnp.asarray(R).dtype), jnp.cumsum(jnp.asarray(R))])
+    edges = np.concatenate([sites[:1] - 3 * a / 2, sites[:1] - a / 2, sites + a / 2,
+                            sites[-1:] + 3 * a / 2])
+    z = jnp.zeros(1, jnp.asarray(R).dtype)
+    C = jnp.cumsum(jnp.asarray(R))
+    C = jnp.concatenate([z, z, C, C[-1:]])
     total = C[-1]
     x = jnp.asarray(x)
     hi = hermite(x + b / 2, edges, C, left=0.0, right=total)
     lo = hermite(x - b / 2, edges, C, left=0.0, right=total)
     return (hi - lo) / b
+
+
+def site_values(x, sites, values):
+    """C1 interpolant ``(n,)`` at ``x`` of ``values`` ``(Ns,)`` given at increasing
+    ``sites`` (numpy), 0 from one spacing beyond the end sites on."""
+    sites = np.asarray(sites, float)
+    a = float(np.median(np.diff(sites)))
+    xk = np.concatenate([sites[:1] - a, sites, sites[-1:] + a])
+    z = jnp.zeros(1, jnp.asarray(values).dtype)
+    return hermite(x, xk, jnp.concatenate([z, jnp.asarray(values), z]))

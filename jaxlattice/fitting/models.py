@@ -90,7 +90,7 @@ from ..fields import smear_reactions
 from ..network import build_model
 from ..scene import Scene, load_scene, replace
 from ..solvers import floor_reaction_z
-from ._interp import bin_means, hermite
+from ._interp import bin_means, site_values
 from .data import MeasuredCurve
 
 __all__ = ["FitModel", "make_model", "init_params", "physical", "predict", "penalty_residuals",
@@ -476,7 +476,7 @@ def _lattice_profile(model: FitModel, phys: dict, curve: MeasuredCurve, x) -> ja
         dens = Rf(R) / spacing ** (curve.dim - 1)
         if curve.dim == 3:  # the radius r along the row of sites through the load
             xs = jnp.abs(xs)
-        return s ** (curve.dim - 1) * hermite(xs, xf, dens)
+        return s ** (curve.dim - 1) * site_values(xs, xf, dens)
     w = curve.w * s if curve.w > 0 else (model.lattice_w or 1.0)
     pts = xs if curve.dim == 2 else jnp.stack([xs, jnp.zeros_like(xs)], -1)
     return s ** (curve.dim - 1) * smear_reactions(floor_pos, R, pts, w)

@@ -16,7 +16,7 @@ homogeneous stack (p_eff -> the nuisance parameters + 1); lambda -> 0 the unregu
 Example
 -------
 >>> [round(float(v), 3) for v in gcv_scores(100, np.array([120.0, 95.0]), np.array([2.0, 6.0]))]
-[0.0125, 0.0108]
+[1.249, 1.075]
 """
 
 from __future__ import annotations

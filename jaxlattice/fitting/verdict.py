@@ -5,8 +5,10 @@ With r ``(M,)`` the stacked residuals (normalised data residuals, then the smoot
 penalty's), J = dr/dx ``(M, P)`` at the returned flat parameters x, J_d its data rows, L its
 penalty rows, and g = J^T r:
 
-* **scaled gradient** ``max_i |g_i| / (||J_i|| ||r||)``: the cosine between r and each
-  column of J (invariant to the units of r and of each parameter; MINPACK's gtol).
+* **scaled gradient** ``max_i |g_i| / (||J_i|| max(||r||, 1))``: the cosine between r and
+  each column of J (invariant to the units of each parameter; MINPACK's gtol), with ||r||
+  floored at 1 -- the residuals are in units of the data's errors, so an exact fit (r ~
+  round-off) is measured against one standard deviation, not against its round-off.
 * **Gauss-Newton step** ``delta = -(J^T J)^+ g`` and its size in standard deviations,
   ``max_i |delta_i| / sigma_i``: the step one more iteration would take.
 * **converged** = scaled gradient <= ``gtol`` and Gauss-Newton step <= ``xtol`` sigma.
@@ -82,11 +84,8 @@ def linear_algebra(J, r, *, n_data: int) -> LinearAlgebra:
         sigma = np.where(np.any(np.abs(null) > 1e-9, axis=1), np.inf, sigma)
     g = J.T @ r
     cn = np.linalg.norm(J, axis=0)
-    rn = float(np.linalg.norm(r))
-    if rn < 1e-300:
-        sg = 0.0
-    else:
-        sg = float(np.max(np.abs(g) / np.maximum(cn * rn, 1e-300), initial=0.0))
+    rn = max(float(np.linalg.norm(r)), 1.0)
+    sg = float(np.max(np.abs(g) / np.maximum(cn * rn, 1e-300), initial=0.0))
     delta = -C @ g
     with np.errstate(divide="ignore", invalid="ignore"):
         gn = float(np.max(np.where(sigma > 0, np.abs(delta) / sigma, 0.0), initial=0.0))

@@ -6,8 +6,9 @@ spring constant of each bond written out here (family K1 / K2, times the factor 
 group: group g of bond layer r is floor(G (r + 1/2) / (L - 1)), capped at G - 1). Continuum
 data: ``jaxlattice.continuum`` directly. Data kinds: point values at the floor sites (per
 site spacing, 3D per site area, along the row of sites through the load), Gaussian-smoothed
-(w = 1 d, the kernel written out here), binned (bins of 3 sites centred on every inner site, edges
-half-way between sites; continuum: 32-point Gauss-Legendre means). Noise: 1 % of each curve's peak, seeded.
+(w = 1 d, the kernel written out here), binned (bins of 3 sites centred on every inner
+site, edges half-way between sites; continuum: 32-point Gauss-Legendre means). Noise: 1 %
+of each curve's peak, seeded.
 Also used by ``experiments/bench_fitting.py`` (the full matrix).
 """
 
