@@ -93,3 +93,23 @@ def test_lower_layers_import_only_below(layer, allowed):
                      and d != "jaxlattice")
            for m in mods}
     assert {m: d for m, d in bad.items() if d} == {}
+
+
+def _private(mod: str) -> bool:
+    return any(part.startswith("_") for part in mod.split(".")[1:])
+
+
+def _subpackage(mod: str) -> str:
+    return ".".join(mod.split(".")[:2])
+
+
+def test_no_import_of_another_subpackages_private_module():
+    """A subpackage's private modules are its own: every other module imports what it needs
+    from the subpackage's ``__init__`` (the utilities of every layer, ``jaxlattice._check``,
+    ``_files``, ``_x64``, ``_cache``, are top-level modules, not a subpackage's)."""
+    bad = {}
+    for mod, deps in GRAPH.items():
+        for d in deps:
+            if d.count(".") >= 2 and _private(d) and _subpackage(d) != _subpackage(mod):
+                bad.setdefault(mod, []).append(d)
+    assert bad == {}

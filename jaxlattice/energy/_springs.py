@@ -59,7 +59,14 @@ import jax.numpy as jnp
 import numpy as np
 from jax.custom_derivatives import SymbolicZero
 
-from ..network import Model, block_constants, bond_constants, external_force
+from ..network import (
+    Model,
+    block_constants,
+    bond_constants,
+    external_force,
+    free_part,
+    pad_config,
+)
 
 __all__ = ["displacement_field", "bond_extension", "energy", "energy_and_grad", "bond_forces",
            "particle_spring_forces", "floor_reactions"]
@@ -175,25 +182,6 @@ def _bond_scatter(F: jax.Array, model: Model) -> jax.Array:
     return G.reshape(N, D)
 
 
-def _free_part(V: jax.Array, model: Model) -> jax.Array:
-    """``(N, D)`` per-particle vectors -> their free dofs ``(n,)`` (transpose of
-    :func:`displacement_field`)."""
-    flat = V.reshape(-1)
-    if model.free_range:
-        a, b = model.free_range
-        return flat[a:b]
-    return flat[model.free_dof]
-
-
-def _pad_config(ends: tuple, grid: tuple) -> list:
-    """``lax.pad`` widths that put a stencil block's values on its end sites of the grid."""
-    cfg = []
-    for (a, b, step), n in zip(ends, grid, strict=True):
-        last = a + (len(range(a, b, step)) - 1) * step
-        cfg.append((a, n - 1 - last, step - 1))
-    return cfg
-
-
 def _row_constant(values, ndim: int, dtype):
     """Per-row constants of a stencil block: a float when all rows agree, else an array
     ``(rows, 1, ...)`` of ``dtype`` that broadcasts over the block."""
@@ -249,7 +237,7 @@ def _stencil_springs(x: jax.Array, model: Model, theta: dict):
         e = _active(e, model)
         ke = kb * e
         E = E + 0.5 * jnp.sum(ke * e)
-        pa, pb = _pad_config(ea, model.grid), _pad_config(eb, model.grid)
+        pa, pb = pad_config(ea, model.grid), pad_config(eb, model.grid)
         zero = jnp.zeros((), x.dtype)
         for c in range(D):
             if _is_const_zero(n[c]):
@@ -265,15 +253,15 @@ def _stencil_energy_and_grad(x: jax.Array, model: Model, theta: dict):
     the floor term."""
     E, V = _stencil_springs(x, model, theta)
     N, D = model.positions.shape
-    fext = _free_part(external_force(model, theta).reshape(N, D), model)
-    return E - jnp.dot(fext, x), _free_part(V, model) - fext
+    fext = free_part(external_force(model, theta).reshape(N, D), model)
+    return E - jnp.dot(fext, x), free_part(V, model) - fext
 
 
 def _bond_list_energy_and_grad(x: jax.Array, model: Model, theta: dict):
     """:func:`energy_and_grad` over the bond list (any network), without the floor term."""
     E, V = _bond_list_springs(x, model, theta)
     fext = external_force(model, theta)[model.free_dof]
-    return E - jnp.dot(fext, x), _free_part(V, model) - fext
+    return E - jnp.dot(fext, x), free_part(V, model) - fext
 
 
 def _bond_list_springs(x: jax.Array, model: Model, theta: dict):

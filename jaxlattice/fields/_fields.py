@@ -112,7 +112,7 @@ def _is_concrete(*arrays) -> bool:
 
 def _lattice(eq):
     """The (post-drop) lattice of an equilibrium's scene (cached by build_model)."""
-    from ..network._model import build_model
+    from ..network import build_model
 
     return build_model(eq.scene)[1]
 
@@ -122,7 +122,7 @@ def host_model(eq):
     scene's (the structure arrays depend on the scene only; under ``jit`` they are traced)."""
     if _is_concrete(eq.model.positions, eq.model.bond_i, eq.model.load_position):
         return eq.model
-    from ..network._model import build_model
+    from ..network import build_model
 
     return build_model(eq.scene)[0]
 

@@ -16,38 +16,52 @@
 from ._import import CONTACT_LAWS, network, network_from_file
 from ._io import NetworkData, NetworkFormatError, read_network, write_csv, write_npz
 from ._lattice import (
-           DIAGONAL,
-           HORIZONTAL,
-           NEAREST,
-           OBLIQUE,
-           Lattice,
-           cubic,
-           random_network,
-           triangular,
+    DIAGONAL,
+    HORIZONTAL,
+    NEAREST,
+    OBLIQUE,
+    Lattice,
+    block_layers,
+    cubic,
+    cubic_blocks,
+    pad_config,
+    random_network,
+    triangular,
+    triangular_blocks,
 )
 from ._model import (
-           FloppyWarning,
-           Model,
-           block_constants,
-           bond_constants,
-           build_lattice,
-           build_model,
-           external_force,
-           floor_constant,
-           gather_form,
-           stress_ratio,
+    FloppyWarning,
+    Model,
+    block_constants,
+    bond_constants,
+    build_lattice,
+    build_model,
+    external_force,
+    floor_constant,
+    free_part,
+    gather_form,
+    stress_ratio,
 )
 from ._packing import packing_network
 from ._params import PARAM_KEYS, PARAMETERS, default_params, resolve_params
 from ._rigidity import drop_particles, floppy_particles, mechanism_particles
-from ._stiffness import Structure, stiffness_matrix, transverse_basis
+from ._stiffness import (
+    Pattern,
+    Structure,
+    build_map,
+    live_structures,
+    stiffness_matrix,
+    stiffness_to_factorise,
+    transverse_basis,
+)
 
-__all__ = ["block_constants", "bond_constants", "build_lattice", "floor_constant",
-           "stress_ratio", "transverse_basis", "build_model", "CONTACT_LAWS", "cubic",
-           "default_params", "DIAGONAL", "drop_particles", "external_force", "floppy_particles",
-           "FloppyWarning", "gather_form", "HORIZONTAL", "Lattice", "mechanism_particles",
-           "Model", "NEAREST", "network", "network_from_file", "NetworkData",
-           "NetworkFormatError", "OBLIQUE", "packing_network", "PARAM_KEYS", "PARAMETERS",
-           "random_network",
-           "read_network", "resolve_params", "stiffness_matrix", "Structure", "triangular",
-           "write_csv", "write_npz"]
+__all__ = ["block_constants", "block_layers", "bond_constants", "build_lattice", "build_map",
+           "build_model", "CONTACT_LAWS", "cubic", "cubic_blocks", "default_params",
+           "DIAGONAL", "drop_particles", "external_force", "floor_constant", "floppy_particles",
+           "FloppyWarning", "free_part", "gather_form", "HORIZONTAL", "Lattice",
+           "live_structures", "mechanism_particles", "Model", "NEAREST", "network",
+           "network_from_file", "NetworkData", "NetworkFormatError", "OBLIQUE",
+           "packing_network", "pad_config", "PARAM_KEYS", "PARAMETERS", "Pattern",
+           "random_network", "read_network", "resolve_params", "stiffness_matrix",
+           "stiffness_to_factorise", "stress_ratio", "Structure", "transverse_basis",
+           "triangular", "triangular_blocks", "write_csv", "write_npz"]

@@ -29,7 +29,8 @@ import jax
 import numpy as np
 
 __all__ = ["Lattice", "triangular", "random_network", "cubic", "HORIZONTAL", "OBLIQUE",
-           "NEAREST", "DIAGONAL"]
+           "NEAREST", "DIAGONAL", "block_layers", "cubic_blocks", "triangular_blocks",
+           "pad_config"]
 
 HORIZONTAL = 0  #: triangular family of in-row bonds (K1)
 OBLIQUE = 1  #: triangular family of between-row bonds (K2)
@@ -303,3 +304,12 @@ def cubic(nx: int, ny: int, layers: int, spacing: float = 1.0) -> Lattice:
     blocks = cubic_blocks(nx, ny, layers)
     bonds, family = _bonds_from_blocks((layers, ny, nx), blocks)
     return _finish(pos, row, bonds, family, "cubic", (nx, ny, layers), spacing, blocks=blocks)
+
+
+def pad_config(ends: tuple, grid: tuple) -> list:
+    """``lax.pad`` widths that put a stencil block's values on its end sites of the grid."""
+    cfg = []
+    for (a, b, step), n in zip(ends, grid, strict=True):
+        last = a + (len(range(a, b, step)) - 1) * step
+        cfg.append((a, n - 1 - last, step - 1))
+    return cfg

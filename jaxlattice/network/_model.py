@@ -25,13 +25,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..scene._spec import Scene
+from ..scene import Scene
 from . import _lattice as lat
 from ._rigidity import drop_particles, floppy_particles, mechanism_particles
 from ._stiffness import Structure
 
 __all__ = ["Model", "build_model", "gather_form", "build_lattice", "external_force",
-           "bond_constants", "block_constants", "floor_constant", "stress_ratio",
+           "bond_constants", "block_constants", "floor_constant", "free_part", "stress_ratio",
            "FloppyWarning"]
 
 
@@ -415,3 +415,13 @@ def block_constants(model: Model, theta: dict, blocks: tuple | None = None) -> l
         out.append((kb, row))
         off += m
     return out
+
+
+def free_part(V: jax.Array, model: Model) -> jax.Array:
+    """``(N, D)`` per-particle vectors -> their free dofs ``(n,)`` (transpose of
+    :func:`displacement_field`)."""
+    flat = V.reshape(-1)
+    if model.free_range:
+        a, b = model.free_range
+        return flat[a:b]
+    return flat[model.free_dof]

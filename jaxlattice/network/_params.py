@@ -18,7 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import _check
-from ..scene._spec import Scene
+from ..scene import Scene
 from ._model import Model
 
 __all__ = ["PARAMETERS", "PARAM_KEYS", "default_params", "resolve_params"]

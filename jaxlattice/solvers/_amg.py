@@ -72,10 +72,11 @@ from ._ordering import structure_positions
 __all__ = ["Plan", "plan", "hierarchy", "preconditioner", "vcycle", "clear_cache",
            "check_supported"]
 
+# the defaults of jaxlattice.solvers.AMG (the class takes them from here: one place)
 #: lower end of the smoother's Chebyshev interval [lower, 1] for D_1^-1 A
 _LOWER = 1.0 / 30.0
 #: degrees of the Chebyshev smoother (finest level, coarser levels)
-_DEGREE = (1, 2)
+_DEGREE = (2, 2)
 #: coarsening stops at this many dofs (the coarsest level is solved by dense Cholesky)
 _COARSE_DOFS = 600
 #: most dofs the dense coarsest solve accepts

@@ -41,8 +41,8 @@ from jax.extend.core import Primitive
 from jax.interpreters import batching, mlir
 
 from ..energy import Stiffness
-from ..network._model import Model
-from ..network._stiffness import (
+from ..network import (
+    Model,
     Pattern,
     Structure,
     build_map,

@@ -33,10 +33,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import _check
-from ..energy import _springs as en
-from ..network._model import Model, build_model
-from ..network._params import resolve_params
-from ..scene._spec import Scene, load_scene, replace
+from .. import energy as en
+from ..network import Model, build_model, resolve_params
+from ..scene import Scene, load_scene, replace
 from ._direct import prepare
 from ._policy import solver_for
 from ._solvers import Multigrid, Solver
@@ -561,7 +560,12 @@ def solve(scene, params: dict | None = None, *, solver: Solver | None = None,
             solver = dataclasses.replace(solver, precondition=None)
     model, _ = build_model(scene)
     theta = resolve_params(scene, params, model)
-    key = (scene, solver, jax.tree_util.tree_structure(theta),
+    # the model's tree structure (its static fields, the structure's content hash among
+    # them) and leaf shapes are part of the key: a network file rewritten on disk gives a
+    # new model, which reuses an executable only where it has the same structure
+    key = (scene, solver, jax.tree_util.tree_structure(model),
+           tuple(np.shape(v) for v in jax.tree_util.tree_leaves(model)),
+           jax.tree_util.tree_structure(theta),
            tuple(np.shape(v) for v in jax.tree_util.tree_leaves(theta)),
            None if mesh is None else tuple(d.id for d in mesh.devices.flat))
     t0 = time.perf_counter()
@@ -574,11 +578,11 @@ def solve(scene, params: dict | None = None, *, solver: Solver | None = None,
                 compiled = jax.jit(_entry(scene, solver, False)).lower(model, theta).compile(
                     compiler_options(solver))
                 # the model goes to the device once, not with every call
-                entry = (compiled, jax.device_put(model))
+                entry = [compiled, model, jax.device_put(model)]
             else:
                 ms, ts = _shardings(model, mesh), _shardings(theta, mesh)
                 fn = jax.jit(_entry(scene, solver, False), in_shardings=(ms, ts))
-                entry = (fn.lower(model, theta).compile(), jax.device_put(model, ms))
+                entry = [fn.lower(model, theta).compile(), model, jax.device_put(model, ms)]
                 theta = jax.device_put(theta, ts)
         except BaseException:
             if setup is not None:  # the set-up ends before the error leaves
@@ -590,7 +594,11 @@ def solve(scene, params: dict | None = None, *, solver: Solver | None = None,
         while len(_COMPILED) > _COMPILED_KEPT:
             _COMPILED.pop(next(iter(_COMPILED)))
     t1 = time.perf_counter()
-    compiled, device_model = _COMPILED[key]
+    entry = _COMPILED[key]
+    if entry[1] is not model:  # the same structure with new values (a rewritten file)
+        entry[1:] = [model, jax.device_put(model, None if mesh is None
+                                           else _shardings(model, mesh))]
+    compiled, _, device_model = entry
     if mesh is not None:
         theta = jax.device_put(theta, _shardings(theta, mesh))
     fields = compiled(device_model, theta)

@@ -51,9 +51,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..energy import Stiffness
-from ..energy._springs import _free_part, _pad_config, displacement_field
-from ..network._lattice import block_layers, cubic_blocks
+from ..energy import Stiffness, displacement_field
+from ..network import block_layers, cubic_blocks, free_part, pad_config
 
 __all__ = ["Hierarchy", "Level", "hierarchy", "vcycle", "preconditioner", "supports",
            "coarsest_grid", "check_supported"]
@@ -101,7 +100,7 @@ class Hierarchy:
 
     levels: tuple
     chol: jax.Array
-    degree: tuple = dataclasses.field(metadata=dict(static=True), default=(1, 2))
+    degree: tuple = dataclasses.field(metadata=dict(static=True), default=_DEGREE)
     lower: float = dataclasses.field(metadata=dict(static=True), default=_LOWER)
 
 
@@ -192,7 +191,7 @@ def _apply(level: Level, U: tuple) -> tuple:
         sa, sb = tuple(slice(*t) for t in ea), tuple(slice(*t) for t in eb)
         e = sum(nc * (U[c][sa] - U[c][sb]) for c, nc in enumerate(n) if nc != 0.0)
         ke = kb * e
-        pa, pb = _pad_config(ea, grid), _pad_config(eb, grid)
+        pa, pb = pad_config(ea, grid), pad_config(eb, grid)
         for c, nc in enumerate(n):
             if nc != 0.0:
                 F = ke * nc
@@ -221,7 +220,7 @@ def _l1_diagonal(grid, kb, kf, mask, dtype, stencil=True) -> tuple:
     zero = jnp.zeros((), dtype)
     for (_, ea, eb), n, k in zip(blocks, _normals(blocks), kb, strict=True):
         shape = tuple(len(range(*t)) for t in ea)
-        pa, pb = _pad_config(ea, grid), _pad_config(eb, grid)
+        pa, pb = pad_config(ea, grid), pad_config(eb, grid)
         for c, nc in enumerate(n):
             if nc != 0.0:
                 # |K| row sum: k |n_c| |n_c'| over both ends' columns of the bond
@@ -442,7 +441,7 @@ def apply_vcycle(model, h, ops: tuple | None = None):
     def apply(r):
         G = displacement_field(r, model).reshape(model.grid + (D,))
         y = vcycle(h, tuple(G[..., c] for c in range(D)), 0, ops)
-        return _free_part(jnp.stack(y, axis=-1).reshape(N, D), model)
+        return free_part(jnp.stack(y, axis=-1).reshape(N, D), model)
 
     return apply
 

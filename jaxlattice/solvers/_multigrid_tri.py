@@ -81,8 +81,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..energy import Stiffness
-from ..energy._springs import _pad_config
-from ..network._lattice import triangular_blocks
+from ..network import pad_config, triangular_blocks
 from . import _multigrid as _mg
 
 __all__ = ["Hierarchy", "Level", "hierarchy", "vcycle", "preconditioner", "supports",
@@ -375,7 +374,7 @@ def _pull_constants(grid: tuple, kb: list, dtype) -> tuple:
         ends = blocks[b][1 + end]
         shape = _shape(ends)
         k = jnp.broadcast_to(jnp.asarray(kb[b], dtype), shape)
-        out.append(jax.lax.pad(k, zero, _pad_config(ends, grid)) if min(shape) > 0
+        out.append(jax.lax.pad(k, zero, pad_config(ends, grid)) if min(shape) > 0
                    else jnp.zeros(grid, dtype))
     return tuple(out)
 
@@ -436,7 +435,7 @@ def _l1_diagonal(grid, kb, kf, mask, dtype, stencil=True) -> tuple:
             if int(np.prod(shape)) == 0:
                 continue
             n1 = sum(np.abs(nc) for nc in n)
-            pa, pb = _pad_config(ea, grid), _pad_config(eb, grid)
+            pa, pb = pad_config(ea, grid), pad_config(eb, grid)
             for c, nc in enumerate(n):
                 if not _is_zero(nc):
                     w = jnp.broadcast_to(k * jnp.asarray(2.0 * np.abs(nc) * n1, dtype), shape)

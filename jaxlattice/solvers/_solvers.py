@@ -48,8 +48,9 @@ import jax
 import jax.numpy as jnp
 
 from .. import _check as _checks
+from .. import energy as en
 from ..energy import Stiffness
-from ..energy import _springs as en
+from ..network import external_force
 from . import _amg, _multigrid, _multigrid_tri
 from ._cg import conjugate_gradient, stiffness_diagonal
 from ._direct import BACKENDS, _cholmod, direct_solve
@@ -144,10 +145,10 @@ class AMG:
     (dense) coarsest solve; ``strength``: pyamg's symmetric strength-of-connection
     threshold (0: every bond is a strong connection)."""
 
-    degree: tuple = (2, 2)
-    lower: float = 1.0 / 30.0
-    coarse_dofs: int = 600
-    max_coarsest: int = 4000
+    degree: tuple = _amg._DEGREE
+    lower: float = _amg._LOWER
+    coarse_dofs: int = _amg._COARSE_DOFS
+    max_coarsest: int = _amg._MAX_COARSEST
     strength: float = 0.0
 
     def __post_init__(self):
@@ -176,10 +177,10 @@ class Multigrid:
     ``D_1^{-1} K``; ``coarse_dofs``: coarsening stops at this many dofs;
     ``max_coarsest``: the most dofs of the exact (dense) coarsest solve."""
 
-    degree: tuple = (1, 2)
-    lower: float = 1.0 / 30.0
+    degree: tuple = _multigrid._DEGREE
+    lower: float = _multigrid._LOWER
     coarse_dofs: int = _multigrid.COARSE_DOFS
-    max_coarsest: int = 4000
+    max_coarsest: int = _multigrid._MAX_COARSEST
 
     def __post_init__(self):
         _check_multigrid_options("Multigrid", self)
@@ -293,7 +294,7 @@ def _rhs(model, theta):
     network the springs' forces at zero displacement (b = -grad E(0))."""
     if model.prestressed:
         return -jax.grad(en.energy)(_x0(model), model, theta)
-    return en.external_force(model, theta)[model.free_dof]
+    return external_force(model, theta)[model.free_dof]
 
 
 def _x0(model):

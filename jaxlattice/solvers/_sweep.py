@@ -23,7 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..scene._spec import load_scene
+from ..scene import load_scene
 from ._equilibrium import Equilibrium, equilibrium, resolve_solver
 from ._solvers import CG
 
