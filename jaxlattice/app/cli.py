@@ -273,23 +273,12 @@ def build_parser() -> argparse.ArgumentParser:
     r.set_defaults(func=cmd_run)
     s = sub.add_parser("scenes", help="list the built-in scenes")
     s.set_defaults(func=cmd_scenes)
-    f = sub.add_parser("fit", help="fit anisotropy or layered moduli to a measured curve",
-                       description="Fit a model to DATA.csv (the format: docs/fitting.md) "
-                       "and write DIR/fit.json and a figure of data, fit and residuals.")
-    f.add_argument("data", help="measured curve (CSV)")
-    f.add_argument("--scene", help="scene file or built-in name for the lattice forward model")
-    f.add_argument("--model", choices=["anisotropy", "layers"], default="anisotropy")
-    f.add_argument("--forward", choices=["lattice", "continuum"], default="continuum")
-    f.add_argument("--out", default="out", help="output folder")
-    f.add_argument("--optimizer", choices=["lbfgs", "adam"], default="lbfgs")
-    f.add_argument("--n-layers", type=int, default=4, help="layer groups (layers model)")
-    f.add_argument("--smoothness", type=float, default=0.0,
-                   help="weight of the smoothness penalty on log layer factors")
-    f.add_argument("--max-steps", type=int, default=200)
-    f.add_argument("--nuisance", default=None,
-                   help="nuisance parameters to fit, comma-separated (amplitude, shift, "
-                   "thickness_offset) or 'none' (default: amplitude,shift, as "
-                   "jaxlattice.fitting.make_model; amplitude for 3D curves)")
+    from .fit_cli import configure_parser  # its arguments, with their defaults in --help
+
+    f = configure_parser(sub.add_parser(
+        "fit", help="fit anisotropy or layered moduli to a measured curve",
+        description="Fit a model to DATA.csv (the format: docs/fitting.md) and write "
+        "DIR/fit.json and a figure of data, fit and residuals."))
     f.set_defaults(func=cmd_fit)
     q = sub.add_parser("reproduce", help="reproduce the paper's figures and claims",
                        description="Run every figure of the paper, write PNG/PDF figures "
