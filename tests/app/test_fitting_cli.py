@@ -106,3 +106,69 @@ def test_cli_main_continuum_layers_and_exit_codes(tmp_path, capsys):
     bad.write_text("# h: 4\nx,stress\n0,1\n1,oops\n")
     assert main(["fit", str(bad), "--out", str(tmp_path / "bad")]) == 1
     assert "line 4" in capsys.readouterr().err
+
+
+def test_fit_help_shows_defaults(capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main(["fit", "--help"])
+    assert exit_.value.code == 0
+    out = " ".join(capsys.readouterr().out.split())  # help wraps lines
+    for text in ("(default: trf)", "(default: anisotropy)", "(default: continuum)",
+                 "(default: 200)", "(default: gcv)"):
+        assert text in out, text
+
+
+def test_point_values_with_the_cli_defaults_recover_k_ratio(tmp_path, capsys):
+    """Issue 26's first case, small: point values at the floor sites (w = 0) of an
+    independent sparse solve (K2/K1 = 1.7, 21 x 10, 1 % noise) with the CLI's defaults and
+    the lattice forward: recovered, converged, exit 0; the quality notes (none here) and the
+    keys the issue asks for are in fit.json; no FitQualityWarning is printed twice."""
+    import sys
+
+    sys.path.insert(0, str(__import__("pathlib").Path(__file__).parents[1] / "fitting"))
+    from matrix_data import lattice_curve
+
+    curves = [lattice_curve("point", 2, 21, L, 30 + L, k_ratio=1.7) for L in (7, 10)]
+    path = data.write_curves(tmp_path / "point.csv", curves,
+                             source="synthetic: sparse-solve floor reactions, K2/K1 = 1.7")
+    scene = tmp_path / "s.toml"
+    scene.write_text('[lattice]\nkind = "triangular"\nwidth = 21\nlayers = 5\n'
+                     '[solver]\nmethod = "linear"\n')
+    out = tmp_path / "out"
+    rc = main(["fit", str(path), "--scene", str(scene), "--forward", "lattice", "--out",
+               str(out)])
+    js = json.loads((out / "fit.json").read_text())
+    r, s = js["params"]["k_ratio"], js["uncertainty"]["k_ratio"]
+    print(f"CLI point values: K2/K1 = {r:.4f} +- {s:.4f} (true 1.7), {js['status']}")
+    assert rc == 0 and js["status"] == "converged"
+    assert abs(r - 1.7) < 2 * s
+    assert js["model"]["nuisance"] == ["amplitude"]  # no shift on point values by default
+    for key in ("singular_values", "effective_parameters", "uncertainty_scaling",
+                "regularisation", "quality"):
+        assert key in js, key
+    assert isinstance(js["quality"], list) and js["quality"] == []
+    assert js["uncertainty_scaling"] == "none" and js["uncertainty_scaled_by_chi2_dof"] is False
+    assert len(js["singular_values"]) == 2
+
+
+def test_flagged_fit_says_so_once_and_consistently(tmp_path, capsys):
+    """A curve of another shape: the terminal, fit.json and the exit code agree; each
+    warning line appears once."""
+    x = np.linspace(-10.0, 10.0, 41)
+    s = np.where(np.abs(x) < 4.0, 1 / 8.0, 0.0) + np.random.default_rng(5).normal(0, 1e-3, 41)
+    path = data.write_curves(tmp_path / "box.csv",
+                             [data.make_curve(x, s, h=4.0, error=1e-3, w=1.0)],
+                             source="synthetic: a box, not a floor profile")
+    out = tmp_path / "out"
+    rc = main(["fit", str(path), "--out", str(out)])
+    cap = capsys.readouterr()
+    js = json.loads((out / "fit.json").read_text())
+    assert js["quality"] and not js["good"]
+    assert rc == (0 if js["status"] == "converged" else 2)
+    assert js["uncertainty_scaling"] == "sqrt(chi2/dof)"
+    assert js["uncertainty_scaled_by_chi2_dof"] is True
+    assert "uncertainty scaling: sqrt(chi2/dof)" in cap.out
+    text = cap.out + cap.err
+    for note in js["quality"]:
+        assert text.count(note) == 1, note
+    assert "FitQualityWarning" not in cap.err

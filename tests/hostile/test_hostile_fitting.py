@@ -241,7 +241,7 @@ def test_fit_layers_fewer_points_than_groups():
 
 
 @pytest.mark.parametrize("kwargs, match", [
-    ({"optimizer": "sgd"}, r"optimizer must be one of lbfgs, adam; got 'sgd'"),
+    ({"optimizer": "sgd"}, r"optimizer must be one of trf, lm, lbfgs, adam; got 'sgd'"),
     ({"max_steps": 0}, r"max_steps must be an integer >= 1; got 0"),
     ({"max_steps": True}, r"max_steps must be an integer >= 1; got True"),
     ({"max_steps": 2.5}, r"max_steps must be an integer >= 1; got 2\.5"),
@@ -294,11 +294,15 @@ def test_pure_noise_fit_says_so(seed):
     assert not result.good
     warned = [str(w.message) for w in record if issubclass(w.category, FitQualityWarning)]
     assert sorted(warned) == sorted(result.quality)
-    assert any("consistent with 0" in q or "at the edge of its range" in q
+    assert any("consistent with 0" in q or "bound of its range" in q or "not resolved" in q
                for q in result.quality)
+    assert not any("edge of its range" in q for q in result.quality)
+    assert result.status != "converged" or result.quality
     k, dk = float(result.params["k_ratio"]), float(result.uncertainty["k_ratio"])
-    # not absurdly small: undetermined (NaN) or at least half the value itself
-    assert math.isnan(dk) or dk >= 0.5 * k, (k, dk)
+    # never outside its range; the uncertainty not absurdly small: undetermined (NaN / inf),
+    # at least half the value itself, or the value a bound (status at_bound)
+    assert 1e-3 <= k <= 1e3
+    assert math.isnan(dk) or dk >= 0.5 * k or result.status == "at_bound", (k, dk)
     a, da = float(result.params["amplitude"]), float(result.uncertainty["amplitude"])
     assert da > 0 and abs(a) <= 2.0 * da  # the amplitude is consistent with no response
 
@@ -337,12 +341,12 @@ def test_fit_cli_missing_csv(cli):
 @pytest.mark.parametrize("bom", [True, False], ids=["bom", "plain"])
 def test_fit_cli_one_row_refused(cli, tmp_path, bom):
     # with a BOM the header must still be read (else: "no thickness"): the refusal that comes
-    # is the one of the fit, fewer points than parameters
+    # is the one of the fit, fewer points than parameters (point values: amplitude only)
     write(tmp_path, HEADER + "x,stress,error\n0.0,0.2,0.01\n", name="one.csv", bom=bom)
     code, _, err = cli("fit", "one.csv", "--out", "o")
     assert code == 1
-    assert _error_line(err).startswith("jaxlattice: error: 1 data point(s) for 3 fitted "
-                                       "parameter(s) (log_amplitude, log_k_ratio, shift): a fit "
+    assert _error_line(err).startswith("jaxlattice: error: 1 data point(s) for 2 fitted "
+                                       "parameter(s) (log_amplitude, log_k_ratio): a fit "
                                        "needs more points than parameters")
     assert not (tmp_path / "o").exists()
 
@@ -383,9 +387,10 @@ def test_fit_cli_bad_options_exit_1(cli, tmp_path, argv, match):
     (("--forward", "fem"), "argument --forward: invalid choice: 'fem'"),
     (("--optimizer", "sgd"), "argument --optimizer: invalid choice: 'sgd'"),
 ], ids=["steps", "model", "forward", "optimizer"])
-def test_fit_cli_argparse_exit_2(cli, argv, what):
+def test_fit_cli_argparse_exit_1(cli, argv, what):
+    """Bad input, argparse's included, exits 1 (2 means: the fit ran and did not converge)."""
     code, _, err = cli("fit", "good.csv", *argv)
-    assert code == 2
+    assert code == 1
     assert what in err
 
 
