@@ -367,6 +367,17 @@ def test_new_run_replaces_the_earlier_set(cli, tmp_path, earlier):
     _no_staging_left(tmp_path)
 
 
+def test_run_without_figures_removes_the_earlier_runs_figures(cli, tmp_path):
+    """The figures of an earlier run are not left beside a new run's result.json."""
+    code, _, err = cli("run", "s.toml", "--out", "o")
+    assert code == 0, err
+    figures = [n for n in _listing(tmp_path / "o") if n.endswith((".png", ".pdf"))]
+    assert "force_chains.png" in figures and "floor_profile.pdf" in figures
+    code, _, err = cli("run", "s.toml", "--out", "o", "--no-figures")
+    assert code == 0, err
+    assert _listing(tmp_path / "o") == ["result.json"]
+
+
 def test_run_into_a_new_folder_moves_the_set_in_place(cli, tmp_path):
     code, out, err = cli("run", "s.toml", "--out", "new/run", "--no-figures", "--format", "csv")
     assert code == 0, err
