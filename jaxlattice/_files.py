@@ -155,6 +155,9 @@ def _move_set(staging: str, path: str, patterns, option: str) -> None:
         with _sigint_deferred():
             if not os.path.exists(path) and os.path.dirname(os.path.abspath(staging)) == \
                     os.path.dirname(os.path.abspath(path)):
+                umask = os.umask(0)  # mkdtemp made it 0700: give what os.makedirs would
+                os.umask(umask)
+                os.chmod(staging, 0o777 & ~umask)
                 os.rename(staging, path)  # the whole set at once
                 return
             stale = [n for n in earlier_files(path, patterns) if n not in new]

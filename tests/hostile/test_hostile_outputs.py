@@ -367,6 +367,15 @@ def test_new_run_replaces_the_earlier_set(cli, tmp_path, earlier):
     _no_staging_left(tmp_path)
 
 
+def test_a_new_output_folder_has_the_permissions_of_makedirs(cli, tmp_path):
+    """The temporary folder (made 0700) becomes --out with what os.makedirs would give."""
+    code, _, err = cli("run", "s.toml", "--out", "o", "--no-figures")
+    assert code == 0, err
+    os.makedirs(tmp_path / "plain")
+    mode = lambda p: os.stat(p).st_mode & 0o777
+    assert mode(tmp_path / "o") == mode(tmp_path / "plain")
+
+
 def test_run_without_figures_removes_the_earlier_runs_figures(cli, tmp_path):
     """The figures of an earlier run are not left beside a new run's result.json."""
     code, _, err = cli("run", "s.toml", "--out", "o")
