@@ -101,7 +101,7 @@ def dense_stiffness(model, theta):
             K[D * s:D * s + D, D * t:D * t + D] += sg * B
     if model.compliant:
         floor = np.asarray(model.free_dof)[np.asarray(model.floor_free)]
-        K[floor, floor] += float(theta["floor_stiffness"]) / model.k_scale
+        K[floor, floor] += float(theta.floor_stiffness) / model.k_scale
     m = np.zeros(N * D)
     m[np.asarray(model.free_dof)] = 1.0
     return K * m[:, None] * m[None, :]

@@ -47,9 +47,6 @@ EXCEPTIONS: dict[tuple[str, str], tuple[str, str]] = {
     ("docs/fitting.md", "jaxlattice fit jaxlattice/data/synthetic_wide.csv --model anisotropy "
                         "--forward continuum --out fit_wide"):
         ("output not compared", "the time per step is the machine's"),
-    ("docs/solvers.md", 'pip install -e ".[fast]"     # cvxopt\'s wheel: SuiteSparse and '
-                        'OpenBLAS inside, no system packages'):
-        ("not run", "an install"),
 }
 
 
@@ -301,8 +298,7 @@ def _cited_names():
 
 #: names in pages this test's owner may not edit that do not exist (the page's owner, or
 #: the code's, fixes them)
-MISSING_ELSEWHERE = {("docs/solvers.md", "jl.solvers.direct_limit"),
-                     ("docs/solvers.md", "jaxlattice.solvers.direct_limit")}
+MISSING_ELSEWHERE: set = set()
 
 
 def test_every_cited_name_exists():

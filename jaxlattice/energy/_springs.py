@@ -159,7 +159,7 @@ def _energy_formula(x: jax.Array, model: Model, theta: dict) -> jax.Array:
         E = E + _transverse(du, n, kb, model)[0]
     if model.compliant:
         xf = x[model.floor_free]
-        E = E + 0.5 * theta["floor_stiffness"] / model.k_scale * jnp.sum(xf * xf)
+        E = E + 0.5 * theta.floor_stiffness / model.k_scale * jnp.sum(xf * xf)
     return E
 
 
@@ -290,7 +290,7 @@ def energy_and_grad(x: jax.Array, model: Model, theta: dict):
     else:
         E, g = _bond_list_energy_and_grad(x, model, theta)
     if model.compliant:
-        kf = theta["floor_stiffness"] / model.k_scale
+        kf = theta.floor_stiffness / model.k_scale
         xf = x[model.floor_free]
         E = E + 0.5 * kf * jnp.sum(xf * xf)
         g = g.at[model.floor_free].add(kf * xf)
@@ -366,7 +366,7 @@ def floor_reactions(x: jax.Array, f: jax.Array, n: jax.Array, model: Model,
     N, D = model.positions.shape
     if model.compliant:
         U = displacement_field(x, model)[model.floor_index]
-        return -theta["floor_stiffness"] * model.disp_scale * U
+        return -theta.floor_stiffness * model.disp_scale * U
     if _stress_stiffness(model):  # the linear response includes the bond forces' rotation
         F = -model.force_scale * _bond_list_springs(x, model, theta)[1].ravel()
     elif model.block_vec and N >= STENCIL_REACTIONS_MIN:  # no scatter over the bond list

@@ -37,7 +37,7 @@ CONTACT_LAWS = _contacts.CONTACT_LAWS
 
 
 def network(positions, bonds, *, floor, load=None, rest_length=None, k_bond=None,
-            mass=None, source: str = "network", plane=None) -> Lattice:
+            mass=None, source: str = "network", plane=None, ids=None) -> Lattice:
     """A network lattice from arrays.
 
     Args:
@@ -53,6 +53,7 @@ def network(positions, bonds, *, floor, load=None, rest_length=None, k_bond=None
       source: a name for error messages.
       plane: ``(B,)`` bool, the bonds that stand for contacts with a plane wall (no stress
         stiffness; :class:`~jaxlattice.network.NetworkData`); default none.
+      ids: ``(N,)`` the particles' ids in their file, for messages; default none.
     """
     pos = np.asarray(positions, np.float64)
     if pos.ndim != 2 or pos.shape[1] not in (2, 3) or not np.all(np.isfinite(pos)):
@@ -108,7 +109,8 @@ def network(positions, bonds, *, floor, load=None, rest_length=None, k_bond=None
                    bond_layer=np.minimum(row[bonds[:, 0]], row[bonds[:, 1]]).astype(np.int32),
                    rest_length=rest, site=np.arange(N, dtype=np.int64), kind="network",
                    shape=(N, 2), spacing=1.0, blocks=(), load_site=load, bond_factor=factor,
-                   mass=mass, plane=_plane_mask(plane, len(bonds), source))
+                   mass=mass, plane=_plane_mask(plane, len(bonds), source),
+                   ids=None if ids is None else np.asarray(ids, np.int64))
 
 
 def _plane_mask(plane, n_bonds: int, source: str):
@@ -177,4 +179,4 @@ def network_from_file(path: str, *, format: str = "", dim: int = 2, floor_type=N
     load = _contacts.load_index(data.ids, data.positions, floor, load_id, radii=data.radii)
     return network(data.positions, bonds, floor=floor, load=load, rest_length=rest, k_bond=k,
                    mass=data.mass, source=src,
-                   plane=None if data.bonds is None else data.plane)
+                   plane=None if data.bonds is None else data.plane, ids=data.ids)

@@ -83,6 +83,8 @@ class Lattice:
     #: networks: bonds that stand for contacts with a plane wall (no stress stiffness), or
     #: None
     plane: np.ndarray | None = None
+    #: networks from files: the file's particle ids (for messages), or None
+    ids: np.ndarray | None = None
 
     @property
     def dim(self) -> int:

@@ -178,9 +178,10 @@ def _pin_rigid_motions(lattice: lat.Lattice, fixed: np.ndarray) -> None:
 
 
 @functools.lru_cache(maxsize=64)
-def _build(scene: Scene, stamp=None) -> tuple[Model, lat.Lattice, np.ndarray, int]:
+def _build(scene: Scene, stamp=None) -> tuple[Model, lat.Lattice, np.ndarray, int, object]:
     # ``stamp``: a network file's (path, mtime, size), so that an edited file is read again
     lattice = build_lattice(scene)
+    ids = lattice.ids  # the file's ids of every particle, before any is dropped
     compliant = scene.boundary.floor == "compliant"
     fixed = _fixed_mask(lattice, scene)
     load_idx = lattice.load_index
@@ -198,9 +199,14 @@ def _build(scene: Scene, stamp=None) -> tuple[Model, lat.Lattice, np.ndarray, in
     if drop.any() and drop[load_idx] and lattice.kind == "network" and \
             scene.lattice.load_id is None:
         # the grain nearest the top centre is a rattler: load the nearest one held rigidly
-        from ._contacts import load_index
+        from ._contacts import load_index  # a module of this package
 
         ok = np.flatnonzero(~drop)
+        if not (lattice.row[ok] > 0).any():
+            raise ValueError(f"every free particle of {scene.lattice.file} is floppy (not held "
+                             f"rigidly by the floor): {int(drop.sum())} dropped, none left to "
+                             f"load; check the floor (floor_type, floor_below) and the "
+                             f"contacts (contact_tolerance)")
         pick = ok[load_index(ok, lattice.positions[ok], (lattice.row == 0)[ok])]  # a row of ok
         lattice = dataclasses.replace(lattice, load_site=int(lattice.site[pick]))
         load_idx = lattice.load_index
@@ -293,7 +299,7 @@ def _build(scene: Scene, stamp=None) -> tuple[Model, lat.Lattice, np.ndarray, in
         free_range=((int(free_dof[0]), int(free_dof[-1]) + 1)
                     if len(free_dof) and free_dof[-1] - free_dof[0] + 1 == len(free_dof)
                     else ()))
-    return model, lattice, kept, n_sites
+    return model, lattice, kept, n_sites, ids
 
 
 def stress_ratio(length: np.ndarray, rest: np.ndarray, law: str,
@@ -350,22 +356,39 @@ def build_model(scene: Scene) -> tuple[Model, lat.Lattice]:
         from ._import import file_stamp
 
         stamp = file_stamp(scene.lattice.file)
-    model, lattice, kept, n_sites = _build(scene, stamp)
+    model, lattice, kept, n_sites, ids = _build(scene, stamp)
     if len(kept) < n_sites:
         where = np.setdiff1d(np.arange(n_sites), kept)
-        warnings.warn(f"dropping {len(where)} particle(s) that are not held rigidly "
+        what = "particle(s)"
+        if ids is not None:  # a file's particles: name them by the file's ids
+            where, what = ids[where], f"particle(s) of {scene.lattice.file} (file ids)"
+        warnings.warn(f"dropping {len(where)} {what} that are not held rigidly "
                       f"(floppy or disconnected from the floor): {where[:20].tolist()}"
-                      f"{' ...' if len(where) > 20 else ''}", FloppyWarning, stacklevel=2)
+                      f"{' ...' if len(where) > 20 else ''}", FloppyWarning,
+                      stacklevel=_user_stacklevel())
     return model, lattice
+
+
+def _user_stacklevel() -> int:
+    """The ``stacklevel`` of a warning that points at the first frame outside jaxlattice
+    (the user's call), not at the library's own lines."""
+    import os
+    import sys
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    frame, level = sys._getframe(1), 1
+    while frame is not None and os.path.abspath(frame.f_code.co_filename).startswith(root):
+        frame, level = frame.f_back, level + 1
+    return level
 
 
 def external_force(model: Model, theta: dict) -> jax.Array:
     """External force / F on every dof ``(N * D,)``: gravity plus the point load, shared
     linearly between the loaded particle and its top-row neighbour when the load sits
-    ``load_offset`` d to the side (``theta["load_offset"]`` if given, differentiable; the
+    ``load_offset`` d to the side (``theta.load_offset`` if given, differentiable; the
     derivative at offset 0 is the one-sided one towards +x)."""
     N, D = model.positions.shape
-    o = theta.get("load_offset", model.load_offset)
+    o = model.load_offset if theta.load_offset is None else theta.load_offset
     o = jnp.clip(jnp.asarray(o, model.fext_base.dtype), -1.0, 1.0)
     w = jnp.stack([jnp.maximum(-o, 0.0), 1.0 - jnp.abs(o), jnp.maximum(o, 0.0)])
     nodes = jnp.where(model.load_nodes < 0, model.load_nodes[1], model.load_nodes)
@@ -378,9 +401,9 @@ def bond_constants(model: Model, theta: dict, host: bool = False) -> jax.Array:
     (per-bond constants, which replace both) when given. ``host=True``: concrete inputs,
     computed in numpy (no JAX operation is dispatched, so nothing is compiled)."""
     get = (lambda a: np.asarray(a)) if host else (lambda a: a)
-    if "k_bond" in theta:
-        return get(theta["k_bond"])
-    k = get(theta["k_family"])[get(model.family)] * get(theta["layer_factors"])[
+    if theta.k_bond is not None:
+        return get(theta.k_bond)
+    k = get(theta.k_family)[get(model.family)] * get(theta.layer_factors)[
         get(model.bond_layer)]
     return k if model.bond_factor is None else k * get(model.bond_factor)
 
@@ -388,7 +411,7 @@ def bond_constants(model: Model, theta: dict, host: bool = False) -> jax.Array:
 def floor_constant(model: Model, theta: dict):
     """The compliant floor's scaled spring constant ``k_f / k`` (a scalar), or None when the
     floor is not compliant."""
-    return theta["floor_stiffness"] / model.k_scale if model.compliant else None
+    return theta.floor_stiffness / model.k_scale if model.compliant else None
 
 
 def block_constants(model: Model, theta: dict, blocks: tuple | None = None) -> list:
@@ -405,12 +428,12 @@ def block_constants(model: Model, theta: dict, blocks: tuple | None = None) -> l
     for fam, ea, eb in (model.blocks if blocks is None else blocks):
         shape = tuple(len(range(*t)) for t in ea)
         m = int(np.prod(shape))
-        if "k_bond" in theta or model.bond_factor is not None:
+        if theta.k_bond is not None or model.bond_factor is not None:
             kb = bond_constants(model, theta)[off:off + m].reshape(shape) / model.k_scale
             row = jnp.mean(kb.reshape(shape[0], -1), axis=1) if m else jnp.zeros(shape[0])
         else:
             layer = block_layers(ea, eb)
-            row = theta["k_family"][fam] / model.k_scale * theta["layer_factors"][layer]
+            row = theta.k_family[fam] / model.k_scale * theta.layer_factors[layer]
             kb = row.reshape((-1,) + (1,) * (len(shape) - 1))
         out.append((kb, row))
         off += m

@@ -4,16 +4,20 @@ This is the one place the parameter vocabulary is defined. A user's ``params`` d
 :func:`jaxlattice.equilibrium`, :func:`jaxlattice.floor_reaction_z`, :func:`jaxlattice.sweep`)
 and the ``[springs]`` table of a scene use the names of :data:`PARAMETERS`; the fits derive
 theirs from them (``k_ratio = k_oblique / k_horizontal``, i.e. K2/K1 of the paper).
-Internally (:func:`resolve_params`) the two family constants of a lattice are stacked as
-``theta["k_family"] = [K1, K2]`` (triangular) or ``[k1, k2]`` (cubic), in the order of the
-bond families of :mod:`jaxlattice.network._lattice` (``HORIZONTAL``/``NEAREST`` = 0,
-``OBLIQUE``/``DIAGONAL`` = 1).
+Internally (:func:`resolve_params`) they become a typed pytree, :class:`Params`, with one
+field per quantity: the two family constants of a lattice stacked as ``k_family = [K1, K2]``
+(triangular) or ``[k1, k2]`` (cubic), in the order of the bond families
+(``HORIZONTAL``/``NEAREST`` = 0, ``OBLIQUE``/``DIAGONAL`` = 1), ``layer_factors`` one per row,
+and the optional per-bond constants, compliant-floor stiffness and load offset. Every
+solver, the energy and the stiffness operator read them by attribute, never by a string.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -21,7 +25,7 @@ from .. import _check
 from ..scene import Scene
 from ._model import Model
 
-__all__ = ["PARAMETERS", "PARAM_KEYS", "default_params", "resolve_params"]
+__all__ = ["PARAMETERS", "PARAM_KEYS", "Params", "default_params", "resolve_params"]
 
 #: name -> physical meaning (units: spring constants in units of the scene's k, lengths in d)
 PARAMETERS = {
@@ -42,6 +46,40 @@ PARAMETERS = {
 PARAM_KEYS = tuple(PARAMETERS)
 
 
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Params:
+    """The spring parameters of a model, typed (a pytree: arrays or tracers; None fields
+    are absent). Units: spring constants in the scene's units (force / d), the load offset
+    in d.
+
+    Attributes:
+      k_family: ``(2,)`` the two bond families' constants: ``[K1, K2]`` (triangular:
+        horizontal, oblique) or ``[k1, k2]`` (cubic: nearest, face diagonal); for networks
+        the scene's ``[springs] k`` twice.
+      layer_factors: ``(L,)`` one factor per row (layer), multiplying the constants of the
+        bonds whose lower end is in it (the fits' layer groups map onto rows by
+        :func:`jaxlattice.fitting.layer_groups`).
+      k_bond: ``(B,)`` per-bond constants replacing family constants and layer factors, or
+        None.
+      floor_stiffness: ``()`` the compliant floor's spring constant ``k_f``, or None (the
+        floor is not compliant).
+      load_offset: ``()`` the load's horizontal offset from the middle top particle, in
+        [-1, 1] d, or None (the scene's ``[load] offset``).
+    """
+
+    k_family: jax.Array
+    layer_factors: jax.Array
+    k_bond: jax.Array | None = None
+    floor_stiffness: jax.Array | None = None
+    load_offset: jax.Array | None = None
+
+    def leaves(self) -> list:
+        """The arrays that are set, in field order."""
+        return [v for v in (self.k_family, self.layer_factors, self.k_bond,
+                            self.floor_stiffness, self.load_offset) if v is not None]
+
+
 def _family_names(kind: str) -> tuple[str, ...]:
     """The params keys of a lattice kind's two bond families (none for a network: its
     contacts are one family, set by ``[springs] k`` and per contact by ``k_bond``)."""
@@ -60,9 +98,9 @@ def default_params(scene: Scene) -> dict:
     return out
 
 
-def resolve_params(scene: Scene, params: dict | None, model: Model) -> dict:
-    """Internal parameter pytree ``{"k_family": (2,), "layer_factors": (L,), "k_bond": (B,)
-    or absent, "floor_stiffness": ()}`` from a user params dict that overrides the scene.
+def resolve_params(scene: Scene, params: dict | None, model: Model) -> Params:
+    """The :class:`Params` of a model from a user params dict (the names of
+    :data:`PARAMETERS`) that overrides the scene's values.
 
     Raises ValueError for unknown keys, keys that do not belong to the scene's lattice,
     values of the wrong shape, strings, and (concrete) constants that are negative or not
@@ -101,17 +139,17 @@ def resolve_params(scene: Scene, params: dict | None, model: Model) -> dict:
           [jnp.asarray(k0, dt), jnp.asarray(k1, dt)])
     # concrete constants are stacked on the host (an eager jnp.stack compiles a program)
     kf = jnp.stack(kf) if _check.is_traced(*kf) else jnp.asarray(np.stack(kf), dt)
-    theta = {"k_family": kf,
-             "layer_factors": value("layer_factors", (model.n_layers,), base["layer_factors"])}
+    k_bond = offset = kfloor = None
     if "k_bond" in params:
-        theta["k_bond"] = value("k_bond", tuple(model.bond_i.shape), None)
+        k_bond = value("k_bond", tuple(model.bond_i.shape), None)
     if "load_offset" in params:
-        theta["load_offset"] = value("load_offset", (), None, stiffness=False)
-        if not _check.is_traced(params["load_offset"]) and abs(float(
-                theta["load_offset"])) > 1.0:
+        offset = value("load_offset", (), None, stiffness=False)
+        if not _check.is_traced(params["load_offset"]) and abs(float(offset)) > 1.0:
             raise ValueError(f"parameter load_offset must be within [-1, 1] (d), got "
-                             f"{float(theta['load_offset']):g}")
+                             f"{float(offset):g}")
     if model.compliant:
-        theta["floor_stiffness"] = value("floor_stiffness", (),
-                                         scene.boundary.floor_stiffness)
-    return theta
+        kfloor = value("floor_stiffness", (), scene.boundary.floor_stiffness)
+    return Params(k_family=kf,
+                  layer_factors=value("layer_factors", (model.n_layers,),
+                                      base["layer_factors"]),
+                  k_bond=k_bond, floor_stiffness=kfloor, load_offset=offset)

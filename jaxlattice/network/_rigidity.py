@@ -156,5 +156,6 @@ def drop_particles(lattice: lat.Lattice, drop: np.ndarray) -> tuple[lat.Lattice,
         site=lattice.site[keep], blocks=(),
         bond_factor=None if lattice.bond_factor is None else lattice.bond_factor[ok],
         plane=None if lattice.plane is None else lattice.plane[ok],
+        ids=None if lattice.ids is None else lattice.ids[keep],
         mass=None if lattice.mass is None else lattice.mass[keep])
     return new, keep

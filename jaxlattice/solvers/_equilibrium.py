@@ -339,8 +339,8 @@ def _fields(model: Model, theta: dict, solver: Solver, differentiable: bool = Tr
                bond_extension=e * model.disp_scale, floor_reaction=R, energy=E)
     # constants given traced could not be checked in Python: an invalid one (negative or
     # not finite) makes every result NaN with status "invalid", for its batch entry only
-    ok = _check.valid(jnp.concatenate([jnp.ravel(theta[k]) for k in sorted(theta)
-                                       if k != "load_offset"]), nonneg=True)
+    ok = _check.valid(jnp.concatenate([jnp.ravel(v) for v in dataclasses.replace(
+        theta, load_offset=None).leaves()]), nonneg=True)
     nan = jnp.where(ok, 1.0, jnp.nan)
     out = {k: v * nan.astype(v.dtype) for k, v in out.items()}
     status = jnp.where(ok, info.status, int(Status.INVALID)).astype(jnp.int32)
@@ -544,6 +544,12 @@ def solve(scene, params: dict | None = None, *, solver: Solver | None = None,
       >>> eq.status, eq.floor_x.shape
       ('converged', (41,))
     """
+    if params is not None and any(isinstance(v, jax.core.Tracer)
+                                  for v in jax.tree_util.tree_leaves(params)):
+        raise TypeError("jl.solve compiles and runs one solve eagerly (timed) and cannot be "
+                        "traced: inside jax.grad / jax.jit / jax.vmap use jl.equilibrium "
+                        "(the same solve as a pure JAX function of params) or "
+                        "jl.floor_reaction_z")
     mesh = _mesh(devices)
     explicit = solver is not None
     scene, solver = resolve_solver(scene, solver, **overrides)

@@ -31,7 +31,7 @@ Degree 1 is damped l1-Jacobi with weight ``2 / (1 + 1/30) < 2``: convergent, sin
 the coarse correction makes the V-cycle a symmetric positive-definite operator, as CG and
 L-BFGS require.
 
-Spring constants per bond (``theta["k_bond"]``) enter level 0 exactly; coarser levels use
+Spring constants per bond (``theta.k_bond``) enter level 0 exactly; coarser levels use
 their per-row means.
 
 Example:

@@ -35,7 +35,7 @@ at any spacing; the 3D module doubles them per level, which here would differ fr
 ``P^T K P`` by 100 %); layer factors are averaged over the fine rows a coarse bond spans
 (horizontal bonds of coarse row ``m``: weights 1/4, 1/2, 1/4 on fine rows ``2m - 1, 2m,
 2m + 1``; oblique bonds 1/2, 1/2 on layers ``2m, 2m + 1``); per-bond constants
-(``theta["k_bond"]``) are carried bond by bond. A compliant floor's springs are carried as
+(``theta.k_bond``) are carried bond by bond. A compliant floor's springs are carried as
 ``P^T k_f`` on the floor row (the lumped Galerkin product: 2 ``k_f`` per coarse floor site,
 the floor length it stands for).
 

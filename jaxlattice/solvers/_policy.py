@@ -52,8 +52,8 @@ __all__ = ["solver_for", "AUTO_DIRECT_MAX_3D", "DIRECT_MAX", "LBFGS_PLAIN_MAX",
            "have_cholmod", "direct_backend", "direct_limit", "lbfgs_preconditioner"]
 
 #: the largest number of unknowns (3D) for which ``method = "auto"`` picks the direct solve
-#: with CHOLMOD: above it a sparse factorisation of a 3D lattice needs several GB (README,
-#: "Choosing a solver")
+#: with CHOLMOD: above it a sparse factorisation of a 3D lattice needs several GB
+#: (docs/solvers.md, "Choosing a solver")
 AUTO_DIRECT_MAX_3D = 150_000
 
 #: the most unknowns for which ``auto`` solves a linear scene by the direct factorisation,

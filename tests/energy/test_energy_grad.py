@@ -125,7 +125,8 @@ def test_stencil_energy_matches_bond_list(kind, springs, prestress):
     np.testing.assert_allclose(E1, E0, rtol=1e-13)
     np.testing.assert_allclose(g1, g0, rtol=0, atol=1e-13 * float(jnp.max(jnp.abs(g0))))
     # and per-bond constants (k_bond) take the sliced path
-    theta["k_bond"] = jnp.asarray(rng.uniform(0.5, 1.5, model.bond_i.shape[0]))
+    theta = dataclasses.replace(theta, k_bond=jnp.asarray(rng.uniform(0.5, 1.5,
+                                                                     model.bond_i.shape[0])))
     _, g1 = en.energy_and_grad(x, model, theta)
     _, g0 = en.energy_and_grad(x, gather_form(model), theta)
     np.testing.assert_allclose(g1, g0, rtol=0, atol=1e-13 * float(jnp.max(jnp.abs(g0))))

@@ -6,6 +6,7 @@ reproduces the direct solve on every boundary, with per-bond constants and layer
 jit and vmap, in a number of iterations that does not grow with the lattice, and unsupported
 models are refused with a clear message."""
 
+import dataclasses
 import functools
 import warnings
 
@@ -231,7 +232,7 @@ def test_multigrid_under_jit_and_vmap_over_k_oblique():
     @jax.jit
     @jax.vmap
     def solve(k2):
-        th = dict(theta, k_family=theta["k_family"].at[1].set(k2))
+        th = dataclasses.replace(theta, k_family=theta.k_family.at[1].set(k2))
         x0 = jnp.zeros_like(b)
         mv = lambda v: jax.jvp(jax.grad(lambda x: energy(x, model, th)), (x0,), (v,))[1]
         pre = mgt.preconditioner(model, th, coarse_dofs=60)
@@ -240,7 +241,7 @@ def test_multigrid_under_jit_and_vmap_over_k_oblique():
     ks = jnp.array([0.3, 1.0, 3.0])
     xs = solve(ks)
     for k2, x in zip(ks, xs, strict=True):
-        th = dict(theta, k_family=theta["k_family"].at[1].set(k2))
+        th = dataclasses.replace(theta, k_family=theta.k_family.at[1].set(k2))
         ref = np.asarray(direct_solve(model, th, b))
         assert np.abs(np.asarray(x) - ref).max() < 1e-10 * np.abs(ref).max()
 
