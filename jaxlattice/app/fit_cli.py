@@ -156,9 +156,12 @@ def result_to_json(result: FitResult, model: fm.FitModel, curves, *, data_path: 
     if model.forward == "lattice":
         out["lattice"] = []
     for i, c in enumerate(curves):
-        out["data"].append({"h": c.h, "w": c.w, "dim": c.dim, "x": _tolist(c.x),
-                            "stress": _tolist(c.stress),
-                            "error": _tolist(c.error) if c.has_error else None})
+        out["data"].append({"h": c.h, "w": c.w, "bin": c.bin, "kind": c.kind, "dim": c.dim,
+                            "x": _tolist(c.x), "stress": _tolist(c.stress),
+                            "error": _tolist(c.error) if c.has_error else None,
+                            "covariance": c.covariance is not None,
+                            "realisations": None if c.realisations is None
+                            else int(np.shape(c.realisations)[0])})
         entry = {"h": c.h, "x": _tolist(c.x), "stress": _tolist(result.predictions[i]),
                  "residual": _tolist(result.residuals[i])}
         if dense is not None:

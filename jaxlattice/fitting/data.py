@@ -30,7 +30,13 @@ File format
   Other keys are kept as metadata. Other ``#`` lines are comments.
 * Columns (comma separated, any order): ``x`` and ``stress`` (required), ``error`` (one
   standard deviation of ``stress``, same unit, > 0; optional), ``h`` (optional; one curve per
-  distinct value). Unknown columns are ignored with a warning.
+  distinct value), ``realisation`` (optional: an id per row for per-realisation curves, e.g.
+  one per packing, all at the same x; the curve is their mean, its errors their scatter over
+  sqrt(R), and the fit's uncertainties a bootstrap over them; no ``error`` column then).
+  Unknown columns are ignored with a warning.
+* Correlated points: ``# covariance: FILE`` names a file (relative to the data file) of N
+  lines of N comma-separated numbers, the covariance of the N data rows in file order, in
+  the stress unit squared (zero between thicknesses); the fit whitens its residuals with it.
 * ``units``: comma-separated ``name=unit`` pairs for ``x`` (also used by ``h``, ``w``, ``d``),
   ``stress`` (also ``error``) and ``force``. Length units: ``d`` (lattice spacings),
   ``m``, ``cm``, ``mm``, ``um``. Force units: ``N``, ``mN``, ``kN``, ``F`` (units of the
@@ -112,7 +118,7 @@ LENGTH_UNITS = {"d": None, "m": 1.0, "cm": 1e-2, "mm": 1e-3, "um": 1e-6, "µm": 
 FORCE_UNITS = {"N": 1.0, "mN": 1e-3, "kN": 1e3, "F": None, "1": None}
 PRESSURE_UNITS = {"Pa": 1.0, "kPa": 1e3, "MPa": 1e6}
 COLUMNS_REQUIRED = ("x", "stress")
-COLUMNS_OPTIONAL = ("error", "h")
+COLUMNS_OPTIONAL = ("error", "h", "realisation")
 
 
 @jax.tree_util.register_dataclass
@@ -126,6 +132,11 @@ class MeasuredCurve:
         3D); positive in compression.
       error: ``(n,)`` one standard deviation of ``stress`` (same unit); all ones when the file
         has no ``error`` column (then ``has_error`` is False).
+      covariance: ``(n, n)`` covariance of ``stress`` (correlated points: smoothed curves,
+        the same packings), or None (independent points with ``error``). The fit whitens
+        the residuals with its Cholesky factor.
+      realisations: ``(R, n)`` the per-realisation curves whose mean is ``stress`` (e.g. one
+        per packing), or None; the fit's uncertainties then come from a bootstrap over them.
       h: layer thickness in d (static).
       w: sensor / smoothing width in d, 0 for point values (static).
       bin: width (d) of the window each value averages over (binned data), 0 otherwise
@@ -139,6 +150,8 @@ class MeasuredCurve:
     x: np.ndarray
     stress: np.ndarray
     error: np.ndarray
+    covariance: np.ndarray | None = None
+    realisations: np.ndarray | None = None
     h: float = dataclasses.field(metadata=dict(static=True), default=1.0)
     w: float = dataclasses.field(metadata=dict(static=True), default=0.0)
     bin: float = dataclasses.field(metadata=dict(static=True), default=0.0)
@@ -170,8 +183,11 @@ class MeasuredCurve:
         """
         if isinstance(step, bool) or not isinstance(step, (int, np.integer)) or step < 1:
             raise ValueError(f"step must be an integer >= 1; got {step!r}")
+        cov = None if self.covariance is None else self.covariance[::step, ::step]
+        real = None if self.realisations is None else self.realisations[:, ::step]
         return dataclasses.replace(self, x=self.x[::step], stress=self.stress[::step],
-                                   error=self.error[::step])
+                                   error=self.error[::step], covariance=cov,
+                                   realisations=real)
 
 
 class Dimensionless(NamedTuple):
@@ -184,7 +200,7 @@ class Dimensionless(NamedTuple):
 
 
 def make_curve(x, stress, h, error=None, *, w: float = 0.0, dim: int = 2, meta=(),
-               bin: float = 0.0) -> MeasuredCurve:
+               bin: float = 0.0, covariance=None, realisations=None) -> MeasuredCurve:
     """A validated :class:`MeasuredCurve` from arrays already in internal units.
 
     Args:
@@ -193,6 +209,11 @@ def make_curve(x, stress, h, error=None, *, w: float = 0.0, dim: int = 2, meta=(
       w: sensor / smoothing width, d (>= 0). dim: 2 or 3. meta: header pairs or a dict.
       bin: width (d, >= 0) of the window each value is the mean over (binned data, 2D);
         0 for point values or smoothed curves.
+      covariance: ``(n, n)`` covariance of ``stress`` (symmetric positive definite), or
+        None; without ``error`` the errors are the square roots of its diagonal.
+      realisations: ``(R, n)`` per-realisation curves (R >= 2), whose mean ``stress``
+        should be; without ``error`` and ``covariance`` the errors are their standard
+        deviations over sqrt(R).
     """
     x = np.asarray(x, float)
     stress = np.asarray(stress, float)
@@ -219,6 +240,30 @@ def make_curve(x, stress, h, error=None, *, w: float = 0.0, dim: int = 2, meta=(
     if float(bin) > 0 and dim == 3:
         raise ValueError("binned curves are 2D only (a 3D curve of the radius has no "
                          "axisymmetric bins here); give point values or a smoothing width w")
+    if realisations is not None:
+        realisations = np.asarray(realisations, float)
+        if realisations.ndim != 2 or realisations.shape[1] != x.size or \
+                realisations.shape[0] < 2:
+            raise ValueError(f"realisations must have shape (R, {x.size}) with R >= 2; got "
+                             f"{realisations.shape}")
+        if not np.all(np.isfinite(realisations)):
+            raise ValueError("realisations must be finite")
+        if error is None and covariance is None:
+            error = realisations.std(0, ddof=1) / math.sqrt(realisations.shape[0])
+    if covariance is not None:
+        covariance = np.asarray(covariance, float)
+        if covariance.shape != (x.size, x.size) or not np.all(np.isfinite(covariance)) or \
+                not np.allclose(covariance, covariance.T, rtol=1e-10, atol=0.0):
+            raise ValueError(f"covariance must be a finite symmetric ({x.size}, {x.size}) "
+                             f"matrix; got shape {covariance.shape}")
+        try:
+            np.linalg.cholesky(covariance)
+        except np.linalg.LinAlgError:
+            raise ValueError("covariance must be positive definite (a matrix of one standard "
+                             "deviation squared on the diagonal); it is singular or "
+                             "indefinite") from None
+        if error is None:
+            error = np.sqrt(np.diag(covariance))
     has_error = error is not None
     if has_error:
         error = np.broadcast_to(np.asarray(error, float), x.shape).copy()
@@ -230,7 +275,8 @@ def make_curve(x, stress, h, error=None, *, w: float = 0.0, dim: int = 2, meta=(
     else:
         error = np.ones_like(x)
     meta = tuple(meta.items()) if isinstance(meta, dict) else tuple(meta)
-    return MeasuredCurve(x=x, stress=stress, error=error, h=float(h), w=float(w),
+    return MeasuredCurve(x=x, stress=stress, error=error, covariance=covariance,
+                         realisations=realisations, h=float(h), w=float(w),
                          bin=float(bin), dim=int(dim),
                          has_error=has_error, meta=tuple((str(k), str(v)) for k, v in meta))
 
@@ -313,9 +359,11 @@ def _stress_unit(where, line, unit):
     return FORCE_UNITS[num], den, p
 
 
-def parse_curves(text: str, name: str = "<string>") -> tuple[MeasuredCurve, ...]:
+def parse_curves(text: str, name: str = "<string>",
+                 base_dir: str | None = None) -> tuple[MeasuredCurve, ...]:
     """Parse CSV text (the format of the module docstring) into curves, one per thickness,
-    sorted by h. ``name`` is used in error messages."""
+    sorted by h. ``name`` is used in error messages; ``base_dir`` resolves a relative
+    ``# covariance:`` file (default: the working directory)."""
     meta: dict[str, str] = {}
     meta_line: dict[str, int] = {}
     header = None
@@ -470,14 +518,78 @@ def parse_curves(text: str, name: str = "<string>") -> tuple[MeasuredCurve, ...]
         hs = np.full(len(rows), header_h[0])
 
     clean = {k: v for k, v in meta.items()}
+    linenos = np.array([ln for ln, _ in rows])
+    cov_all = None
+    if "covariance" in meta:
+        if "realisation" in values:
+            raise _err(name, meta_line["covariance"], "give a covariance file or a "
+                       "realisation column, not both (the covariance of realisations is "
+                       "their scatter)")
+        cov_all = _covariance_file(name, meta_line["covariance"], meta["covariance"],
+                                   len(rows), hs, base_dir) * s_scale**2
     curves = []
     for hv in np.unique(hs):
         sel = hs == hv
+        kw = dict(w=w * x_scale, dim=dim, meta=clean, bin=bin_w * x_scale)
+        if "realisation" in values:
+            if "error" in values:
+                raise _err(name, header_line, "a realisation column gives the errors (the "
+                           "scatter of the realisations): drop the error column")
+            x, mean, real = _realisations(name, values["x"][sel], values["stress"][sel],
+                                          values["realisation"][sel], linenos[sel])
+            curves.append(make_curve(x * x_scale, mean * s_scale, hv * x_scale,
+                                     realisations=real * s_scale, **kw))
+            continue
         err = values["error"][sel] * s_scale if "error" in values else None
+        cov = None if cov_all is None else cov_all[np.ix_(sel, sel)]
         curves.append(make_curve(values["x"][sel] * x_scale, values["stress"][sel] * s_scale,
-                                 hv * x_scale, err, w=w * x_scale, dim=dim, meta=clean,
-                                 bin=bin_w * x_scale))
+                                 hv * x_scale, err, covariance=cov, **kw))
     return tuple(curves)
+
+
+def _realisations(name, x, stress, ids, linenos):
+    """(x (n,), mean (n,), realisations (R, n)) of one thickness's rows: every realisation
+    must have the same x."""
+    real, xs = [], None
+    for rid in np.unique(ids):
+        sel = ids == rid
+        order = np.argsort(x[sel], kind="stable")
+        xr = x[sel][order]
+        if xs is None:
+            xs = xr
+        elif xr.shape != xs.shape or not np.allclose(xr, xs, rtol=1e-9, atol=1e-12):
+            raise _err(name, int(linenos[sel][0]), f"realisation {rid:g} has other x than the "
+                       f"first one: every realisation of a thickness needs the same x")
+        real.append(stress[sel][order])
+    if len(real) < 2:
+        raise _err(name, int(linenos[0]), "a realisation column needs at least two "
+                   "realisations per thickness")
+    R = np.asarray(real)
+    return xs, R.mean(0), R
+
+
+def _covariance_file(name, line, value, n_rows, hs, base_dir):
+    """The ``(N, N)`` covariance of all data rows, in file order, from ``# covariance: FILE``
+    (N lines of N comma-separated numbers; zero between different thicknesses)."""
+    path = value.strip()
+    if base_dir is not None and not os.path.isabs(path):
+        path = os.path.join(base_dir, path)
+    if not os.path.exists(path):
+        raise _err(name, line, f"covariance file {value.strip()!r} not found (a path relative "
+                   f"to the data file)")
+    try:
+        C = np.loadtxt(path, delimiter=",", ndmin=2)
+    except ValueError as err:
+        raise _err(name, line, f"covariance file {path!r}: {err}") from None
+    if C.shape != (n_rows, n_rows):
+        raise _err(name, line, f"covariance file {path!r} is {C.shape[0]} x {C.shape[1]}; the "
+                   f"data have {n_rows} rows: give an {n_rows} x {n_rows} matrix in row order")
+    if not np.all(np.isfinite(C)):
+        raise _err(name, line, f"covariance file {path!r} has non-finite entries")
+    if np.any((hs[:, None] != hs[None, :]) & (C != 0.0)):
+        raise _err(name, line, f"covariance file {path!r} correlates rows of different "
+                   f"thicknesses: curves are fitted as independent, give zero there")
+    return C
 
 
 def load_curves(path: str | os.PathLike) -> tuple[MeasuredCurve, ...]:
@@ -500,7 +612,7 @@ def load_curves(path: str | os.PathLike) -> tuple[MeasuredCurve, ...]:
             raise ValueError(f"data file {os.fspath(path)!r} not found (shipped examples: "
                              f"{', '.join(shipped_curves())})")
     with open(p, encoding="utf-8-sig") as fh:  # a UTF-8 BOM is not part of the header
-        return parse_curves(fh.read(), name=p)
+        return parse_curves(fh.read(), name=p, base_dir=os.path.dirname(os.path.abspath(p)))
 
 
 def shipped_curves() -> list[str]:

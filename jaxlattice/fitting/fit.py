@@ -192,11 +192,20 @@ class FitResult:
         return "\n".join(lines)
 
 
+def whiten(curve, d):
+    """``d / error`` ``(n,)``, or ``L^-1 d`` with ``C = L L^T`` the Cholesky factor of the
+    curve's covariance when it has one (then ``sum whiten(d)^2 = d^T C^-1 d``)."""
+    if curve.covariance is None:
+        return d / jnp.asarray(curve.error)
+    L = jnp.linalg.cholesky(jnp.asarray(curve.covariance))
+    return jax.scipy.linalg.solve_triangular(L, d, lower=True)
+
+
 def residuals(th: dict, model: fm.FitModel, curves) -> jax.Array:
-    """Stacked normalised residuals ``(sum n_c,)``: (prediction - data) / error."""
+    """Stacked normalised residuals ``(sum n_c,)``: (prediction - data) / error, whitened
+    by the covariance for curves that have one (:func:`whiten`)."""
     preds = fm.predict_many(model, th, curves)
-    out = [(p - jnp.asarray(c.stress)) / jnp.asarray(c.error)
-           for p, c in zip(preds, curves, strict=True)]
+    out = [whiten(c, p - jnp.asarray(c.stress)) for p, c in zip(preds, curves, strict=True)]
     return jnp.concatenate(out)
 
 
@@ -351,7 +360,7 @@ def _scan(model, th0, curves, weight, lo, hi):
     if len(cands) == 1:
         return th0, 1
     key = _static(model)
-    ys = np.concatenate([np.asarray(c.stress) / np.asarray(c.error) for c in curves])
+    ys = np.concatenate([np.asarray(whiten(c, jnp.asarray(c.stress))) for c in curves])
     n = ys.size
     amp = "log_amplitude" in th0
     a_lo, a_hi = fb.RANGES["amplitude"]
@@ -450,7 +459,8 @@ def _needs_regularisation(model, ex, regularise):
 def fit(curves, model: fm.FitModel, params0: dict | None = None, *, optimizer: str = "trf",
         max_steps: int = 200, learning_rate: float = 0.05, gtol: float = fv.GTOL,
         xtol: float = fv.XTOL, patience: int | None = None, scan: bool = True,
-        regularise: str = "gcv", progress: bool = False) -> FitResult:
+        regularise: str = "gcv", bootstrap: int | None = None, seed: int = 0,
+        progress: bool = False) -> FitResult:
     """Fit ``model`` to ``curves`` (one or several :class:`MeasuredCurve`, fitted jointly).
 
     Args:
@@ -471,6 +481,9 @@ def fit(curves, model: fm.FitModel, params0: dict | None = None, *, optimizer: s
       regularise: ``"gcv"`` (default): a layers fit with smoothness 0 that is
         ``not_identifiable`` or ``at_bound`` is regularised by generalised cross-validation
         and refitted; ``"none"``: never.
+      bootstrap: resamples of the realisations (curves with ``realisations``: per-packing
+        curves) refitted for the uncertainties (``uncertainty_scaling = "bootstrap"``);
+        None: 50 when a curve has realisations, else 0. seed: the resampling's seed.
       progress: print one line per stage (scan, solve, regularisation) to stderr.
 
     Returns a :class:`FitResult`.
@@ -564,13 +577,29 @@ def fit(curves, model: fm.FitModel, params0: dict | None = None, *, optimizer: s
         if n not in model.nuisance:
             sig[n] = jnp.zeros_like(phys[n])
     scaling = "sqrt(chi2/dof)" if scale != 1.0 else "none"
+    n_boot = (50 if any(c.realisations is not None for c in curves) else 0) \
+        if bootstrap is None else int(bootstrap)
+    boot_note = ""
+    if n_boot > 0 and ex["finite"]:
+        samples, failed = _bootstrap(model, curves, weight, x, lo, hi, optimizer, max_steps,
+                                     learning_rate, patience, n_boot, seed)
+        if len(samples) >= 2:
+            C = np.cov(np.asarray(samples).T).reshape(P, P)
+            ph = np.asarray([np.asarray(_physical_flat(model, jnp.asarray(b)))
+                             for b in samples])
+            sig = dict(ravel_pytree(phys)[1](jnp.asarray(ph.std(0, ddof=1))))
+            scaling = "bootstrap"
+            boot_note = (f"; uncertainties from a bootstrap over the realisations "
+                         f"({len(samples)} resamples")
+            boot_note += f", {failed} not finite)" if failed else ")"
+            message += boot_note
     preds_all = _predictions(jnp.asarray(x), curves, model=_static(model))
     preds, res = [], []
     for c, p in zip(curves, preds_all, strict=True):
         p = np.asarray(p)
         preds.append(p)
-        res.append((np.asarray(c.stress) - p) / np.asarray(c.error))
-    notes = _quality(model, curves, th, phys, sig, ex, dof, has_errors, status)
+        res.append(np.asarray(whiten(c, jnp.asarray(np.asarray(c.stress) - p))))
+    notes = _quality(model, curves, th, phys, sig, ex, dof, has_errors, status, scaling)
     t_cov = time.perf_counter() - t1
     for note in notes:
         warnings.warn(note, FitQualityWarning, stacklevel=2)
@@ -587,21 +616,49 @@ def fit(curves, model: fm.FitModel, params0: dict | None = None, *, optimizer: s
                      gn_step_sigma=float(gn), starts=int(starts))
 
 
+def _bootstrap(model, curves, weight, x, lo, hi, optimizer, max_steps, learning_rate,
+               patience, n, seed):
+    """Flat optima of ``n`` refits (from ``x``, no scan) to curves whose realisations are
+    resampled with replacement (weights kept); returns (finite optima, number not finite)."""
+    rng = np.random.default_rng(seed)
+    xs, failed = [], 0
+    inner = np.clip(x, lo + 1e-9 * (hi - lo), hi - 1e-9 * (hi - lo))
+    for _ in range(n):
+        cs = []
+        for c in curves:
+            if c.realisations is None:
+                cs.append(c)
+                continue
+            R = np.asarray(c.realisations)
+            pick = R[rng.integers(0, R.shape[0], R.shape[0])]
+            cs.append(dataclasses.replace(c, stress=pick.mean(0), realisations=pick))
+        o = _engine(optimizer, model, tuple(cs), weight, inner, lo, hi, max_steps,
+                    learning_rate, patience)
+        if o.nonfinite or not np.all(np.isfinite(o.x)):
+            failed += 1
+        else:
+            xs.append(np.asarray(o.x))
+    return xs, failed
+
+
 def _say(msg: str) -> None:
     import sys
 
     print(msg, file=sys.stderr)
 
 
-def _quality(model, curves, th, phys, sig, ex, dof, has_errors, status):
+def _quality(model, curves, th, phys, sig, ex, dof, has_errors, status, scaling):
     """The notes of a finished fit (each also a :class:`FitQualityWarning`)."""
     notes = []
     chi2, p = ex["chi2"], ex["p"]
     if has_errors and dof > 0 and math.isfinite(chi2) and p < POOR_FIT_P:
         ratio = chi2 / dof
+        how = ("uncertainties from the bootstrap over the realisations" if
+               scaling == "bootstrap" else
+               f"uncertainties scaled by sqrt(chi2/dof) = {math.sqrt(ratio):.3g}")
         notes.append(f"chi2/dof = {ratio:.3g} is far above 1 (probability {p:.1e} for dof "
                      f"{dof}): the model does not describe the data within their errors; "
-                     f"uncertainties scaled by sqrt(chi2/dof) = {math.sqrt(ratio):.3g}")
+                     f"{how}")
     if "amplitude" in model.nuisance:
         a, s = float(phys["amplitude"]), float(sig["amplitude"])
         if not abs(a) > 2.0 * s:
