@@ -10,9 +10,15 @@ thickness h, for several h. This package fits elastic models of the layer to suc
   per layer group (smoothness penalty of user-set weight), with nuisance parameters
   amplitude A, effective-thickness offset dh and horizontal shift x0; the profile from the
   lattice (implicit differentiation through the equilibrium) or the continuum slab.
-* ``fit``: weighted least squares over one or several curves (different h, fitted jointly),
-  optax L-BFGS or Adam, progress bar, early stopping, loss history, Gauss-Newton
-  uncertainties; returns an immutable :class:`FitResult`.
+* ``fit``: weighted least squares over one or several curves (different h, fitted jointly)
+  inside the parameters' ranges (``bounds``: one table), from the best of the scene's
+  constants and a coarse log scan (``starts``), by a trust-region engine (``engines``:
+  scipy ``trf`` by default, optimistix ``lm``, optax ``lbfgs`` / ``adam``), with one verdict
+  for every engine (``verdict``: ``converged`` only at first-order optimality; ``stalled``,
+  ``max_steps``, ``at_bound``, ``not_identifiable``, ``nonfinite``), GCV regularisation of
+  unresolved layer groups (``regularise``), uncertainties from the Jacobian (scaled by
+  sqrt(chi2/dof) when flagged) or a bootstrap over per-realisation curves; returns an
+  immutable :class:`FitResult`.
 * ``cli``: ``jaxlattice fit DATA.csv --model anisotropy|layers --forward lattice|continuum
   --out DIR`` writes ``DIR/fit.json`` and ``DIR/fit.png`` / ``.pdf``.
 
@@ -22,14 +28,17 @@ compression and per unit applied force, x relative to the point of application.
 API
 ---
 ``load_curves(path) -> tuple[MeasuredCurve, ...]`` (one per thickness),
-``make_curve(x, stress, h, error=None, *, w=0, dim=2)``, ``write_curves(path, curves, *,
+``make_curve(x, stress, h, error=None, *, w=0, dim=2, bin=0, covariance=None,
+realisations=None)``, ``write_curves(path, curves, *,
 source, note="")``, ``dimensionless(curve) -> Dimensionless(xi, P, dP, w)``;
 ``make_model(kind, forward, *, scene=None, n_groups=None, smoothness=0.0,
 nuisance=("amplitude", "shift"), fixed=None, floor=None) -> FitModel``,
 ``init_params(model, *, k_ratio=1, layer_factors=None, amplitude=1, thickness_offset=0,
 shift=0) -> dict``, ``predict(model, params, curve, x=None)``, ``physical(model, params)``;
-``fit(curves, model, params0=None, *, optimizer="lbfgs", max_steps=200, ...) -> FitResult``
-(``.params``, ``.uncertainty``, ``.residuals``, ``.chi2_dof``, ``.status``, ``.history``).
+``fit(curves, model, params0=None, *, optimizer="trf", max_steps=200, scan=True,
+regularise="gcv", bootstrap=None, ...) -> FitResult`` (``.params``, ``.uncertainty``,
+``.residuals``, ``.chi2_dof``, ``.status``, ``.singular_values``,
+``.effective_parameters``, ``.uncertainty_scaling``, ``.quality``, ``.history``).
 
 Measured curves: what is shipped, and how to add yours
 ------------------------------------------------------
@@ -57,8 +66,8 @@ points over |x| <= 2.5 h determines K2/K1 to about 2 % at K2/K1 = 2.5, 5 % at 1 
 like 1/sqrt(N). A free thickness offset is separable from the moduli only with two or more
 thicknesses. Layer factors: two groups are determined to a few per cent; three or more need
 the smoothness penalty or many thicknesses. Check ``chi2_dof``: far above 1 means the model
-(or the error bars) does not describe the data, and the quoted uncertainties are then too
-small.
+(or the error bars) does not describe the data; the uncertainties are then scaled by
+sqrt(chi2/dof) and ``uncertainty_scaling`` says so.
 
 Example
 -------
@@ -95,6 +104,7 @@ from .models import (
 )
 
 __all__ = [
+    "RANGES", "bounds", "engines", "regularise", "starts", "verdict",
     "DEFAULT_NUISANCE", "Dimensionless", "FitModel", "FitQualityWarning", "FitResult",
     "MeasuredCurve", "default_nuisance", "dimensionless", "fit",
     "gauss_newton", "init_params", "load_curves", "loss", "make_curve", "make_model",

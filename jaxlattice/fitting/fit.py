@@ -101,7 +101,9 @@ class FitResult:
         (:mod:`~jaxlattice.fitting.verdict`).
       steps: engine steps (trf: residual evaluations). names: flat parameter names.
       optimizer: the engine. message: how the fit ended.
-      timing: ``(("compile", s), ("fit", s), ("covariance", s))``.
+      timing: ``(("start", s), ("solve", s), ("verdict", s))``: the start scan (with its
+        compilation), the local solve(s) including any regularisation refits, and the
+        verdict, uncertainties and bootstrap.
       scaled: whether the uncertainties are scaled (``uncertainty_scaling != "none"``).
       quality: notes that the model does not describe the data or the fit determined
         little; empty for a good fit. Each is also issued as a :class:`FitQualityWarning`.
@@ -513,14 +515,12 @@ def fit(curves, model: fm.FitModel, params0: dict | None = None, *, optimizer: s
     if scan:
         th0, starts = _scan(model, th0, curves, jnp.asarray(weight), lo, hi)
         say(f"fit: scanned {starts} start(s)")
-    t_compile = time.perf_counter() - t0
+    t_start = time.perf_counter() - t0
     x0 = np.asarray(ravel_pytree(th0)[0], float)
     out = _engine(optimizer, model, curves, weight, x0, lo, hi, max_steps, learning_rate,
                   patience)
     say(f"fit: {out.reason} ({out.steps} steps)")
     steps, hist, ghist = out.steps, list(out.history), list(out.grad_history)
-    t_fit = time.perf_counter() - t0
-    t1 = time.perf_counter()
     ex = _examine(model, curves, weight, out.x, lo, hi, names, n_points, dof, has_errors,
                   gtol, xtol, out.hit_max)
     x = out.x
@@ -551,6 +551,8 @@ def fit(curves, model: fm.FitModel, params0: dict | None = None, *, optimizer: s
             regul = (("rule", "gcv"), ("smoothness", lam), ("reason", reason),
                      ("gcv", float(scores[k])),
                      ("grid", tuple((r_[0], r_[1], r_[2]) for r_ in rows)))
+    t1 = time.perf_counter()
+    t_solve = t1 - t0 - t_start
     status, message = ex["status"]
     if out.nonfinite and status != "nonfinite":
         message += f" ({out.reason})"
@@ -600,7 +602,7 @@ def fit(curves, model: fm.FitModel, params0: dict | None = None, *, optimizer: s
         preds.append(p)
         res.append(np.asarray(whiten(c, jnp.asarray(np.asarray(c.stress) - p))))
     notes = _quality(model, curves, th, phys, sig, ex, dof, has_errors, status, scaling)
-    t_cov = time.perf_counter() - t1
+    t_verdict = time.perf_counter() - t1
     for note in notes:
         warnings.warn(note, FitQualityWarning, stacklevel=2)
     return FitResult(params=dict(phys), uncertainty=sig, theta=th, covariance=jnp.asarray(C),
@@ -609,7 +611,7 @@ def fit(curves, model: fm.FitModel, params0: dict | None = None, *, optimizer: s
                      history=jnp.asarray(hist), grad_history=jnp.asarray(ghist),
                      singular_values=jnp.asarray(sv), dof=int(dof), status=status,
                      steps=int(steps), names=names, optimizer=optimizer, message=message,
-                     timing=(("compile", t_compile), ("fit", t_fit), ("covariance", t_cov)),
+                     timing=(("start", t_start), ("solve", t_solve), ("verdict", t_verdict)),
                      scaled=scaling != "none", quality=tuple(notes),
                      uncertainty_scaling=scaling, effective_parameters=float(p_eff),
                      regularisation=regul, at_bound=ex["bound"], scaled_gradient=float(sgrad),

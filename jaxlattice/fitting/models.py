@@ -199,7 +199,9 @@ def make_model(kind: str = "anisotropy", forward: str = "continuum", *, scene=No
         ``"anisotropy"``.
       smoothness: penalty weight (>= 0) on squared differences of neighbouring log factors.
       nuisance: fitted nuisance parameters, a subset of ``("amplitude",
-        "thickness_offset", "shift")``.
+        "thickness_offset", "shift")``; default :data:`DEFAULT_NUISANCE` (amplitude, shift).
+        ``default_nuisance(curves)`` gives the identifiable defaults per data kind (what
+        ``jaxlattice fit`` uses): amplitude only for point values, binned and 3D curves.
       fixed: values of nuisance parameters that are not fitted, e.g.
         ``{"thickness_offset": 0.27}``.
       floor: ``"rough"`` | ``"frictionless"`` for the continuum; default the scene's floor

@@ -18,7 +18,7 @@ REQUIRED = ("params", "uncertainty", "loss", "status", "history", "data", "fit",
 
 def _args(**kw):
     base = dict(data=None, scene=None, model="anisotropy", forward="continuum", out=None,
-                optimizer="lbfgs", n_layers=4, smoothness=0.0, max_steps=200)
+                optimizer="trf", n_layers=4, smoothness=0.0, max_steps=200)
     base.update(kw)
     return argparse.Namespace(**base)
 

@@ -98,7 +98,7 @@ def test_smoothness_penalty_pulls_factors_together(layered_data):
     r_f = fit(layered_data, free, progress=False)
     fs, ff = np.asarray(r_s.params["layer_factors"]), np.asarray(r_f.params["layer_factors"])
     print(f"smooth {fs} loss {float(r_s.loss):.1f}; free {ff} chi2 {float(r_f.chi2):.1f}; "
-          f"steps {r_s.steps}, {r_f.steps}; compile {dict(r_s.timing)['compile']:.2f} s")
+          f"steps {r_s.steps}, {r_f.steps}; timing {dict(r_s.timing)}")
     assert r_s.converged and r_f.converged
     assert np.ptp(np.log(fs)) < 1e-3
     assert ff[0] > 1.5 * ff[1]                   # the free fit sees the stiff bottom
