@@ -10,7 +10,10 @@ chi2/dof; per engine the medians and the status counts; the machine and
 ``os.getloadavg()`` before and after (the machine may be shared), and the CPU time.
 
 Run: ``python experiments/bench_fitting.py [--starts low,high] [--engines trf,lm]``;
-writes ``experiments/results/bench_fitting.{json,md}``. Never part of the test suite.
+writes ``experiments/results/bench_fitting.{json,md}``. Also five misspecified cases (pure
+noise, a box-shaped curve, lattice data with the continuum forward, the DEM frictional
+packing, four layer groups on ``synthetic_layered``): none may be a plain converged
+(``good``). Never part of the test suite.
 """
 
 from __future__ import annotations
@@ -49,14 +52,65 @@ def cases(starts):
             yield i, (model, fwd, kind, dim, start)
 
 
+def misspecified():
+    """(name, curves, model): data the models cannot describe, or that determine little."""
+    from jaxlattice.fitting import data, load_curves, make_model
+
+    rng = np.random.default_rng(0)
+    x = np.linspace(-4.0, 4.0, 9)
+    noise = [data.make_curve(x, rng.normal(0.0, 0.01, x.size), h=3**0.5, error=0.01)]
+    tiny = {"lattice": {"width": 9, "layers": 2}, "solver": {"method": "linear"}}
+    xb = np.linspace(-10.0, 10.0, 41)
+    box = [data.make_curve(xb, np.where(np.abs(xb) < 4, 0.125, 0.0)
+                           + rng.normal(0, 1e-3, xb.size), h=4.0, error=1e-3, w=1.0)]
+    wide = load_curves("synthetic_wide")
+    dem = [c.every(3) for c in load_curves("dem/frictional")]
+    layered = load_curves("synthetic_layered")
+    return [("pure noise, lattice forward", noise,
+             make_model("anisotropy", "lattice", scene=tiny, nuisance=("amplitude",))),
+            ("box-shaped curve, continuum", box, make_model("anisotropy", "continuum")),
+            ("lattice data (K2/K1 2.2), continuum forward", wide,
+             make_model("anisotropy", "continuum")),
+            ("DEM frictional, continuum anisotropy", dem,
+             make_model("anisotropy", "continuum", nuisance=("amplitude",))),
+            ("synthetic_layered, 4 groups, continuum", layered,
+             make_model("layers", "continuum", n_groups=4))]
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--starts", default="near,low,high")
     ap.add_argument("--engines", default="trf,lm")
+    ap.add_argument("--misspecified-only", action="store_true",
+                    help="only the misspecified cases (appended to the existing results)")
     args = ap.parse_args()
     starts, engines = args.starts.split(","), args.engines.split(",")
     load0, cpu0, wall0 = os.getloadavg(), time.process_time(), time.perf_counter()
     rows = []
+    for name, curves, m in misspecified():
+        for eng in engines:
+            t = time.perf_counter()
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                r = fit(curves, m, optimizer=eng)
+            key = "k_ratio" if m.kind == "anisotropy" else "layer_factors"
+            v = np.atleast_1d(np.asarray(r.params[key]))
+            rows.append({"case": f"misspecified: {name}", "engine": eng, "status": r.status,
+                         "steps": r.steps, "wall_s": time.perf_counter() - t,
+                         "chi2_dof": r.chi2_dof, "max_pull": float("nan"),
+                         "params": ", ".join(f"{a:.3g}" for a in v), "truth": "",
+                         "regularisation": dict(r.regularisation)["rule"],
+                         "p_eff": r.effective_parameters, "good": r.good,
+                         "notes": len(r.quality)})
+            print(rows[-1], flush=True)
+    if args.misspecified_only:
+        import json
+
+        old = json.load(open(os.path.join(_bench.RESULTS, "bench_fitting.json")))
+        rows = [r for r in old["fits"] if not r["case"].startswith("misspecified")] + rows
+        starts = old["starts"]
+        write(rows, starts, engines, load0, cpu0, wall0, final=True)
+        return
     for i, case in cases(starts):
         model, fwd, kind, dim, start = case
         curves, m, truth = make_case(model, fwd, kind, dim, seed=1000 + 10 * i)
@@ -89,7 +143,7 @@ def main():
 def write(rows, starts, engines, load0, cpu0, wall0, final=False):
     summary = []
     for eng in engines:
-        e = [r for r in rows if r["engine"] == eng]
+        e = [r for r in rows if r["engine"] == eng and not r["case"].startswith("misspec")]
         ok = [r for r in e if r["status"] == "converged"]
         counts = {s: sum(r["status"] == s for r in e) for s in sorted({r["status"] for r in e})}
         summary.append({"engine": eng, "fits": len(e), "converged": len(ok),
@@ -111,7 +165,7 @@ def write(rows, starts, engines, load0, cpu0, wall0, final=False):
         ("case", "case", ""), ("engine", "engine", ""), ("status", "status", ""),
         ("steps", "steps", "d"), ("wall_s", "wall (s)", ".2f"), ("params", "fitted", ""),
         ("truth", "truth", ""), ("max_pull", "max pull", ".2f"),
-        ("chi2_dof", "chi2/dof", ".2f")])
+        ("chi2_dof", "chi2/dof", ".2f"), ("good", "good (no note)", "")])
     done = "" if final else f" PARTIAL: {len(rows)} fits so far."
     table = (f"Fit matrix{done} (tests/fitting/matrix_data.py sizes: lattices 21 wide, <= 10 rows; "
              f"cubic 9 x 9), starts {', '.join(starts)}, engines {', '.join(engines)}. "
