@@ -302,12 +302,6 @@ def _optax_step(flat, state, curves, weight, *, model, cfg):
     return optax.apply_updates(flat, upd), state, value, grad
 
 
-@functools.partial(jax.jit, static_argnames=("model",))
-def _penalty_matrix(flat, *, model):
-    """L ``(G-1, P)``: the penalty residuals with weight 1 are ``L x`` (linear in x)."""
-    return jax.jacfwd(lambda f: fm.penalty_residuals(model, _unravel(model)(f), 1.0))(flat)
-
-
 def _physical_flat(model, flat):
     return ravel_pytree(fm.physical(model, _unravel(model)(flat)))[0]
 
