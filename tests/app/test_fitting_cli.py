@@ -61,7 +61,8 @@ def test_run_fit_lattice_writes_fit_json_and_figure(lattice_csv, tmp_path):
     assert [e["layers"] for e in js["lattice"]] == [6, 8]
     assert len(js["data"]) == 2 and len(js["fit"]) == 2
     assert len(js["fit"][0]["stress"]) == len(js["data"][0]["x"]) == 61
-    assert len(js["history"]["loss"]) == js["steps"]
+    # trf: one history entry per accepted iteration, steps = residual evaluations
+    assert 1 <= len(js["history"]["loss"]) <= js["steps"]
     assert js["loss"] == pytest.approx(min(js["history"]["loss"]), rel=1e-9)
     for ext in ("png", "pdf"):
         assert (out / f"fit.{ext}").stat().st_size > 10_000
