@@ -179,15 +179,24 @@ def _pin_rigid_motions(lattice: lat.Lattice, fixed: np.ndarray) -> None:
 
 @functools.lru_cache(maxsize=64)
 def _build(scene: Scene, stamp=None) -> tuple[Model, lat.Lattice, np.ndarray, int, object]:
-    # ``stamp``: a network file's (path, mtime, size), so that an edited file is read again
+    """The model of a scene, in steps: the lattice, its boundary, the particles held rigidly,
+    the loads, the scales and the arrays. ``stamp``: a network file's (path, mtime, size),
+    so that an edited file is read again. Returns the model, the lattice of the kept
+    particles, their indices among the lattice's, the lattice's size and its file ids."""
     lattice = build_lattice(scene)
     ids = lattice.ids  # the file's ids of every particle, before any is dropped
-    compliant = scene.boundary.floor == "compliant"
-    fixed = _fixed_mask(lattice, scene)
-    load_idx = lattice.load_index
-    drop = floppy_particles(lattice, fixed, compliant)
     n_sites = lattice.n_particles
-    if lattice.kind in ("random", "network"):  # regular lattices are rigid by construction
+    fixed = _fixed_mask(lattice, scene)
+    lattice, fixed, kept = _rigid_part(lattice, fixed, scene)
+    loads = _loads(lattice, fixed, scene)
+    return _assemble(lattice, fixed, scene, loads), lattice, kept, n_sites, ids
+
+
+def _floppy_mask(lattice: lat.Lattice, fixed: np.ndarray, compliant: bool) -> np.ndarray:
+    """(N,) bool: the particles not held rigidly (floppy, or moved by a mechanism: random and
+    imported networks; the regular lattices are rigid by construction)."""
+    drop = floppy_particles(lattice, fixed, compliant)
+    if lattice.kind in ("random", "network"):
         while True:
             sub, keep = drop_particles(lattice, drop)
             mech = mechanism_particles(sub, fixed[keep], compliant)
@@ -196,6 +205,15 @@ def _build(scene: Scene, stamp=None) -> tuple[Model, lat.Lattice, np.ndarray, in
             drop[keep[mech]] = True
             sub, keep = drop_particles(lattice, drop)
             drop[keep[floppy_particles(sub, fixed[keep], compliant)]] = True
+    return drop
+
+
+def _rigid_part(lattice: lat.Lattice, fixed: np.ndarray, scene: Scene):
+    """The lattice without its floppy particles (``[lattice] floppy = 'raise'``: an error
+    naming them), the load moved off a rattler of an imported packing: ``(lattice, fixed,
+    kept indices)``."""
+    drop = _floppy_mask(lattice, fixed, scene.boundary.floor == "compliant")
+    load_idx = lattice.load_index
     if drop.any() and drop[load_idx] and lattice.kind == "network" and \
             scene.lattice.load_id is None:
         # the grain nearest the top centre is a rattler: load the nearest one held rigidly
@@ -223,12 +241,16 @@ def _build(scene: Scene, stamp=None) -> tuple[Model, lat.Lattice, np.ndarray, in
                              f"floppy = 'drop' to remove them, or change the lattice")
         lattice, kept = drop_particles(lattice, drop)
         fixed = fixed[kept]
-        load_idx = lattice.load_index
-    N, D = lattice.positions.shape
-    dtype = np.float32 if scene.solver.dtype == "float32" else np.float64
+    return lattice, fixed, kept
 
-    # loads: the point force (shared between two top particles when offset) and gravity
+
+def _loads(lattice: lat.Lattice, fixed: np.ndarray, scene: Scene) -> dict:
+    """The point force (shared between two top particles when offset) and gravity: the
+    load's direction, nodes and point of application, the external forces ``(N, D)`` and
+    the force scale F."""
+    N, D = lattice.positions.shape
     ld = scene.load
+    load_idx = lattice.load_index
     direction = np.zeros(D)
     direction[-1] = -1.0
     if ld.direction is not None:
@@ -236,10 +258,12 @@ def _build(scene: Scene, stamp=None) -> tuple[Model, lat.Lattice, np.ndarray, in
     load_pos = lattice.positions[load_idx].copy()
     # top-row neighbours of the loaded particle (by site), for a load between particles
     col = lattice.column[load_idx]
+
     def neighbour(step):
         hit = np.flatnonzero(lattice.site == lattice.site[load_idx] + step)
         ok = 0 <= col + step < lattice.shape[0] and len(hit) == 1
         return int(hit[0]) if ok else -1
+
     load_nodes = np.array([neighbour(-1), load_idx, neighbour(+1)], np.int32)
     if ld.offset != 0.0 and load_nodes[2 if ld.offset > 0 else 0] < 0:
         raise ValueError("[load] offset: the loaded particle has no top-row neighbour on "
@@ -250,14 +274,25 @@ def _build(scene: Scene, stamp=None) -> tuple[Model, lat.Lattice, np.ndarray, in
         mass = np.ones(N) if lattice.mass is None else lattice.mass
         free_z = ~fixed[:, -1]
         fext[free_z, -1] -= ld.gravity * mass[free_z]
-    force_scale = ld.force if ld.force > 0 else ld.gravity
+    return dict(direction=direction, load_pos=load_pos, load_nodes=load_nodes, fext=fext,
+                force_scale=ld.force if ld.force > 0 else ld.gravity)
 
-    k0, k1 = scene.springs.family_constants(lattice.kind)
-    lf = scene.springs.layer_factors or (1.0,)
-    k_scale = max(k0, k1) * max(lf)
-    if compliant:
-        k_scale = max(k_scale, scene.boundary.floor_stiffness)
 
+def _k_scale(scene: Scene, kind: str) -> float:
+    """k: the largest spring constant of the scene (the unknowns' scale ``s = F / k``)."""
+    k0, k1 = scene.springs.family_constants(kind)
+    k = max(k0, k1) * max(scene.springs.layer_factors or (1.0,))
+    if scene.boundary.floor == "compliant":
+        k = max(k, scene.boundary.floor_stiffness)
+    return float(k)
+
+
+def _assemble(lattice: lat.Lattice, fixed: np.ndarray, scene: Scene, loads: dict) -> Model:
+    """The :class:`Model`: degrees of freedom, bond arrays, their structure, loads, flags."""
+    N, D = lattice.positions.shape
+    dtype = np.float32 if scene.solver.dtype == "float32" else np.float64
+    compliant = scene.boundary.floor == "compliant"
+    force_scale = loads["force_scale"]
     free_dof = np.flatnonzero(~fixed.ravel())
     fixed_dof = np.flatnonzero(fixed.ravel())
     floor_index = np.flatnonzero(lattice.row == 0)
@@ -277,7 +312,8 @@ def _build(scene: Scene, stamp=None) -> tuple[Model, lat.Lattice, np.ndarray, in
                   floor_free=(floor_free.astype(np.int32) if compliant
                               else np.zeros(0, np.int32)))
     structure = Structure(*arrays.values(), N, ratio)
-    model = Model(
+    ld = scene.load
+    return Model(
         **arrays, structure=structure,
         positions=lattice.positions.astype(dtype), rest_len=lattice.rest_length.astype(dtype),
         family=lattice.family.astype(np.int32), bond_layer=lattice.bond_layer.astype(np.int32),
@@ -286,20 +322,20 @@ def _build(scene: Scene, stamp=None) -> tuple[Model, lat.Lattice, np.ndarray, in
         stress_ratio=None if ratio is None else ratio.astype(dtype),
         plane=lattice.plane,
         fixed_dof=fixed_dof.astype(np.int32),
-        fext_base=(fext.ravel() / force_scale).astype(dtype),
-        load_nodes=load_nodes, load_vec=(ld.force * direction / force_scale).astype(dtype),
+        fext_base=(loads["fext"].ravel() / force_scale).astype(dtype),
+        load_nodes=loads["load_nodes"],
+        load_vec=(ld.force * loads["direction"] / force_scale).astype(dtype),
         floor_index=floor_index.astype(np.int32),
-        load_position=load_pos.astype(dtype),
+        load_position=loads["load_pos"].astype(dtype),
         law=scene.springs.law, linear=scene.springs.linear,
         prestressed=ratio is not None, compliant=compliant,
-        force_scale=float(force_scale), k_scale=float(k_scale), dtype=scene.solver.dtype,
-        n_layers=lattice.layers, load_offset=float(ld.offset),
+        force_scale=float(force_scale), k_scale=_k_scale(scene, lattice.kind),
+        dtype=scene.solver.dtype, n_layers=lattice.layers, load_offset=float(ld.offset),
         grid=(tuple(reversed(lattice.shape)) if lattice.blocks else ()),
         blocks=lattice.blocks, block_vec=_block_vectors(ref_vec, lattice.blocks),
         free_range=((int(free_dof[0]), int(free_dof[-1]) + 1)
                     if len(free_dof) and free_dof[-1] - free_dof[0] + 1 == len(free_dof)
                     else ()))
-    return model, lattice, kept, n_sites, ids
 
 
 def stress_ratio(length: np.ndarray, rest: np.ndarray, law: str,

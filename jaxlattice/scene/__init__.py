@@ -3,6 +3,7 @@ solver), loaded from TOML files, TOML strings, mappings or the built-in scenes. 
 their meaning are documented in ``docs/scene-format.md``."""
 
 from ._builtin import DEFAULT_SCENE, DEPRECATED, builtin_path, list_scenes
+from ._rules import MULTIGRID_FLOOR_FIX, check_engine, check_linear, multigrid_floor_ok
 from ._spec import (
            BoundarySpec,
            LatticeSpec,
@@ -15,7 +16,7 @@ from ._spec import (
            scene_to_dict,
 )
 
-__all__ = ["BoundarySpec", "DEFAULT_SCENE", "DEPRECATED", "LatticeSpec", "LoadSpec", "Scene",
-           "SolverSpec",
-           "SpringSpec", "builtin_path", "list_scenes", "load_scene", "replace",
-           "scene_to_dict"]
+__all__ = ["BoundarySpec", "DEFAULT_SCENE", "DEPRECATED", "LatticeSpec", "LoadSpec",
+           "MULTIGRID_FLOOR_FIX", "Scene", "SolverSpec", "SpringSpec", "builtin_path",
+           "check_engine", "check_linear", "list_scenes", "load_scene", "multigrid_floor_ok",
+           "replace", "scene_to_dict"]

@@ -21,6 +21,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from .. import _check
+from . import _rules
 
 __all__ = ["Scene", "LatticeSpec", "SpringSpec", "LoadSpec", "BoundarySpec", "SolverSpec",
            "load_scene", "scene_to_dict", "replace"]
@@ -277,9 +278,8 @@ class SolverSpec:
         _choice(s, "direct_backend", self.direct_backend, ("auto", "cholmod", "superlu"))
         _choice(s, "engine", self.engine, ("compact", "optax"))
         _finite(s, "divergence_bound", self.divergence_bound, positive=True)
-        if self.engine == "optax" and self.precondition not in ("none", "jacobi"):
-            raise ValueError("[solver] engine = 'optax' takes no preconditioner but 'jacobi'; "
-                             "use engine = 'compact'")
+        _rules.check_engine(self.engine, self.precondition not in ("none", "jacobi"),
+                            "[solver] engine = 'optax'", "'jacobi'", "engine = 'compact'")
         if self.precondition in ("multigrid", "amg") and self.method == "linear":
             raise ValueError(f"[solver] precondition = {self.precondition!r} applies to method "
                              f"= 'cg' or 'lbfgs' (the direct solve needs none)")
@@ -313,9 +313,8 @@ class Scene:
         if spr.layer_factors and len(spr.layer_factors) != lat.layers:
             raise ValueError(f"[springs] layer_factors must have one entry per layer "
                              f"({lat.layers}), got {len(spr.layer_factors)}")
-        if self.solver.method in ("linear", "cg") and not self.is_linear:
-            raise ValueError(f"[solver] method = {self.solver.method!r} needs a linear scene "
-                             f"(law = 'harmonic' and linear = true); use method = 'lbfgs'")
+        _rules.check_linear(self.solver.method in ("linear", "cg"), self.is_linear,
+                            f"[solver] method = {self.solver.method!r}", "method = 'lbfgs'")
         if spr.law == "one-sided" and self.load.gravity > 0 and self.boundary.walls == "free" \
                 and lat.kind != "network":  # a packing's walls are its own fixed particles
             raise ValueError("one-sided springs under gravity with free side walls have no "
@@ -324,12 +323,10 @@ class Scene:
         if self.solver.precondition == "multigrid":
             # geometric on the regular lattices; on random and imported networks it is the
             # algebraic multigrid (precondition = "amg")
-            if lat.kind == "cubic" and self.boundary.floor == "frictionless" and \
-                    self.boundary.walls == "free":
-                raise ValueError("[solver] precondition = 'multigrid' does not support a "
-                                 "frictionless floor with free walls (the pins that remove "
-                                 "its rigid motions have no coarse counterpart); use "
-                                 "walls = 'frictionless' or precondition = 'factor'")
+            if not _rules.multigrid_floor_ok(lat.kind, self.boundary.floor,
+                                             self.boundary.walls):
+                raise ValueError(f"[solver] precondition = 'multigrid' does not support "
+                                 f"{_rules.MULTIGRID_FLOOR_FIX}")
         if lat.kind == "network":
             if self.boundary.walls != "free":
                 raise ValueError("[boundary] walls = 'frictionless' is not defined for a "

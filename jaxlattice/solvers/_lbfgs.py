@@ -21,6 +21,9 @@ from ._status import SolveInfo, final_status
 
 __all__ = ["lbfgs", "lbfgs_optax"]
 
+#: the energy's round-off band of the approximate Wolfe test, in units of eps |E|
+_APPROX_EPS = 100.0
+
 
 def _running(x, it, res, stall, tol, max_steps, stall_steps, bound):
     """The minimisers' loop condition: not converged, within max_steps, finite, bounded and
@@ -92,7 +95,9 @@ def lbfgs(fun, x0: jax.Array, tol: float, max_steps: int, precond=None, memory: 
     ``M y`` of the history taken from differences of successive ``M g``.
 
     Each step tries the full step ``x + d`` first and keeps it when it
-    satisfies the strong Wolfe conditions (``c1 = 1e-4``, ``c2 = 0.9``): one evaluation, no
+    satisfies the strong Wolfe conditions (``c1 = 1e-4``, ``c2 = 0.9``), or, where the
+    energy's change is within its round-off (``100 eps |E|``), Hager & Zhang's approximate
+    Wolfe conditions on the slope, ``(2 c1 - 1) g.d >= g_1.d >= c2 g.d``: one evaluation, no
     line-search bookkeeping. Otherwise optax's zoom line search (strong Wolfe, first guess
     1) finds the step. Pairs with ``s.y <= 1e-12 |s| |y|`` are not stored (``H_k`` stays
     positive definite); a direction that is not a descent direction is replaced by
@@ -156,8 +161,16 @@ def lbfgs(fun, x0: jax.Array, tol: float, max_steps: int, precond=None, memory: 
         gd = jnp.vdot(g, d)
         x1 = x + d
         v1, g1 = vg(x1)
-        wolfe = ((v1 <= v + 1e-4 * gd) & (jnp.abs(jnp.vdot(g1, d)) <= 0.9 * jnp.abs(gd))
+        g1d = jnp.vdot(g1, d)
+        wolfe = ((v1 <= v + 1e-4 * gd) & (jnp.abs(g1d) <= 0.9 * jnp.abs(gd))
                  & jnp.isfinite(v1))
+        # near the minimum of a heavily loaded scene (gravity) the energy's decrease falls
+        # below its round-off (|E| eps) long before the forces reach tol: then the step is
+        # judged by its slope, Hager & Zhang's approximate Wolfe conditions (2005)
+        approx = ((v1 <= v + _APPROX_EPS * jnp.finfo(dt).eps * jnp.abs(v))
+                  & ((2 * 1e-4 - 1) * gd >= g1d) & (g1d >= 0.9 * gd) & jnp.isfinite(v1)
+                  & jnp.all(jnp.isfinite(g1)))
+        wolfe = wolfe | approx
 
         def zoom():
             lss = ls.init(x)

@@ -53,6 +53,7 @@ import numpy as np
 
 from ..energy import Stiffness, displacement_field
 from ..network import block_layers, cubic_blocks, free_part, pad_config
+from ..scene import multigrid_floor_ok
 
 __all__ = ["Hierarchy", "Level", "hierarchy", "vcycle", "preconditioner", "supports",
            "coarsest_grid", "check_supported"]
@@ -281,7 +282,7 @@ def supports(scene, coarse_dofs: int = COARSE_DOFS, max_coarsest: int = _MAX_COA
     that coarsens to at most ``max_coarsest`` dofs, not a frictionless floor with free
     walls)."""
     lat, bnd = scene.lattice, scene.boundary
-    if lat.kind != "cubic" or (bnd.floor == "frictionless" and bnd.walls == "free"):
+    if lat.kind != "cubic" or not multigrid_floor_ok(lat.kind, bnd.floor, bnd.walls):
         return False
     grid = coarsest_grid((lat.layers, lat.depth or lat.width, lat.width), coarse_dofs)
     return int(np.prod(grid)) * 3 <= max_coarsest

@@ -51,6 +51,7 @@ from .. import _check as _checks
 from .. import energy as en
 from ..energy import Stiffness
 from ..network import external_force
+from ..scene import MULTIGRID_FLOOR_FIX, check_engine, check_linear, multigrid_floor_ok
 from . import _amg, _multigrid, _multigrid_tri
 from ._cg import conjugate_gradient, stiffness_diagonal
 from ._direct import BACKENDS, _cholmod, direct_solve
@@ -279,14 +280,17 @@ class Solver:
 
     def check(self, scene) -> None:
         """Raise a ValueError when this solver cannot solve ``scene``."""
-        if self.linear_only and not scene.is_linear:
-            raise ValueError(f"{type(self).__name__} needs a linear scene ([springs] law = "
-                             f"'harmonic' and linear = true); use LBFGS (method = 'lbfgs')")
+        check_linear(self.linear_only, scene.is_linear, type(self).__name__,
+                     "LBFGS (method = 'lbfgs')")
         pre = self.precondition
         if isinstance(pre, Multigrid) and not pre.supports(scene):
-            raise ValueError("precondition Multigrid() does not support this scene (a cubic "
-                             "frictionless floor with free walls, or a lattice that does not "
-                             "coarsen); use AMG(), Factor() or Direct()")
+            b = scene.boundary
+            if not multigrid_floor_ok(scene.lattice.kind, b.floor, b.walls):
+                raise ValueError(f"precondition Multigrid() does not support "
+                                 f"{MULTIGRID_FLOOR_FIX}")
+            raise ValueError("precondition Multigrid() does not support this scene (a lattice "
+                             "that does not coarsen to max_coarsest dofs); use AMG(), Factor() "
+                             "or Direct()")
 
 
 def _rhs(model, theta):
@@ -383,7 +387,7 @@ class LBFGS(Solver):
     memory: int = 10
     precondition: Jacobi | Factor | Multigrid | AMG | None = None
     engine: str = "compact"
-    stall_steps: int = 50
+    stall_steps: int = 200
 
     def __post_init__(self):
         super().__post_init__()
@@ -394,9 +398,8 @@ class LBFGS(Solver):
                 or isinstance(self.precondition, (Jacobi, Factor, Multigrid, AMG))):
             raise ValueError(f"LBFGS(precondition=...): None, Jacobi(), Factor(), Multigrid() "
                              f"or AMG(), got {self.precondition!r}")
-        if self.engine == "optax" and self.precondition not in (None, Jacobi()):
-            raise ValueError("LBFGS(engine='optax') takes no preconditioner but Jacobi(); use "
-                             "engine='compact'")
+        check_engine(self.engine, self.precondition not in (None, Jacobi()),
+                     "LBFGS(engine='optax')", "Jacobi()", "engine='compact'")
 
     def run(self, model, theta):
         x0 = _x0(model)

@@ -125,5 +125,7 @@ def message(status, iterations: int, residual: float, *, solver: str | None = No
     if solver == "cg":
         return (f"conjugate gradients stopped improving the true residual at {res:.2e} "
                 f"(round-off floor; float32 or a tolerance below precision)")
-    return (f"the line search made no more progress at residual {res:.2e} (round-off floor; "
-            f"float32 or a tolerance below precision)")
+    return (f"the line search made no more progress at residual {res:.2e} for stall_steps "
+            f"steps: the energy's rounding hides its decrease (float32 or a tolerance below "
+            f"its precision; in float64 an energy far above the point load's work, e.g. "
+            f"gravity's weight many times the load); raise stall_steps or loosen tol")

@@ -78,13 +78,13 @@ def test_energy_theta_derivatives_match_autodiff(name):
     ref = lambda th: en._energy_formula(x, model, th)
     new = lambda th: en.energy(x, model, th)
     d1, d0 = jax.grad(new)(theta), jax.grad(ref)(theta)
-    for k in d0:
-        np.testing.assert_allclose(d1[k], d0[k], rtol=1e-12, atol=1e-14)
+    for a, b in zip(jax.tree.leaves(d1), jax.tree.leaves(d0), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-14)
     # the mixed derivative d/dtheta (v . dE/dx) used by implicit differentiation
     mix = lambda f: jax.grad(lambda th: jnp.vdot(jax.grad(f)(x, model, th), v))(theta)
     m1, m0 = mix(en.energy), mix(en._energy_formula)
-    for k in m0:
-        np.testing.assert_allclose(m1[k], m0[k], rtol=1e-11, atol=1e-13)
+    for a, b in zip(jax.tree.leaves(m1), jax.tree.leaves(m0), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-11, atol=1e-13)
     # and forward mode in theta
     t = jax.tree.map(jnp.ones_like, theta)
     np.testing.assert_allclose(jax.jvp(new, (theta,), (t,))[1], jax.jvp(ref, (theta,), (t,))[1],

@@ -377,8 +377,9 @@ def test_solver_object_and_overrides_refused(call):
     (FULL, {"solver": jl.Direct()}, r"Direct needs a linear scene"),
     (FULL, {"solver": jl.CG()}, r"CG needs a linear scene"),
     (CUBIC_FRICTIONLESS_FREE, {"solver": jl.CG(precondition=jl.Multigrid())},
-     r"precondition Multigrid\(\) does not support this scene \(a cubic frictionless floor "
-     r"with free walls"),
+     r"precondition Multigrid\(\) does not support a frictionless floor with free walls "
+     r"\(the pins that remove its rigid motions have no coarse counterpart\); use walls = "
+     r"'frictionless' or precondition = 'factor'"),
     (SCENE, {"tol": -1.0}, r"\[solver\] tol must be > 0, got -1"),
     (SCENE, {"tol": 0}, r"\[solver\] tol must be > 0, got 0"),
     (SCENE, {"max_steps": 2.0}, r"\[solver\] max_steps must be an integer >= 1, got 2\.0"),

@@ -86,7 +86,9 @@ def test_packing_rattlers_are_dropped_and_named(tmp_path):
     _write_sphere_file(path, pos, radii, types)
     scene = {"lattice": {"kind": "network", "file": str(path), "floor_type": 2,
                          "contact_tolerance": 1e-9}}
-    with pytest.warns(jl.FloppyWarning, match=r"dropping 2 particle\(s\).*\[45, 46\]"):
+    # named by the file's atom ids (1-based in the LAMMPS file: rows 45, 46)
+    with pytest.warns(jl.FloppyWarning,
+                      match=r"dropping 2 particle\(s\) of .*pack.data \(file ids\).*\[46, 47\]"):
         eq = jl.solve(scene)
     assert eq.status == "converged" and eq.model.n_particles == 45
     # the contact network of the remaining disks is the triangular lattice
