@@ -407,3 +407,46 @@ def test_fit_cli_out_is_a_file_refused_before_fitting(cli, tmp_path, monkeypatch
     assert code == 1
     assert _error_line(err).startswith("jaxlattice: error: --out 'afile' exists and is a file")
     assert (tmp_path / "afile").read_text() == "keep"
+
+
+# -- issue 26: new inputs refused with the parameter named ---------------------------------------
+
+@pytest.mark.parametrize("text, match", [
+    (HEADER + "# bin: -1\nx,stress\n0,1\n", r"line 3: bin must be >= 0 \(0: not binned\); got -1"),
+    (HEADER + "# w: 1\n# bin: 3\nx,stress\n0,1\n", r"line 4: bin = 3 and w = 1: a curve is "
+                                                    r"binned or smoothed, not both"),
+    (HEADER + "# bin: abc\nx,stress\n0,1\n", r"line 3: 'bin' must be a number, got 'abc'"),
+    (HEADER + "x,stress,realisation\n0,1,0\n1,1,0\n", r"line 4: a realisation column needs "
+                                                      r"at least two realisations"),
+], ids=["bin-neg", "bin-and-w", "bin-text", "one-realisation"])
+def test_load_curves_new_headers_refused(tmp_path, text, match):
+    path = write(tmp_path, text)
+    with pytest.raises(ValueError, match=re.escape(str(path)) + ", " + match):
+        load_curves(path)
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"gtol": 0.0}, r"gtol must be a finite number > 0; got 0\.0"),
+    ({"xtol": NAN}, r"xtol must be a finite number > 0; got nan"),
+    ({"regularise": "lcurve"}, r"regularise must be one of gcv, none; got 'lcurve'"),
+    ({"params0": {"log_k_ratio": 10.0, "log_amplitude": 0.0, "shift": 0.0}},
+     r"the start is outside the parameters' ranges \(fitting\.bounds\.RANGES\): "
+     r"log_k_ratio = 10 \(range \[-6\.908, 6\.908\]\)"),
+], ids=["gtol", "xtol", "regularise", "start-outside"])
+def test_fit_new_options_refused(kwargs, match):
+    model = make_model("anisotropy", "continuum")
+    with pytest.raises(ValueError, match=match):
+        fitting.fit([_curve(9)], model, **kwargs)
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"bin": -1.0}, r"bin \(window width of binned data\) must be finite and >= 0"),
+    ({"bin": 2.0, "w": 1.0}, r"a curve is smoothed \(w = 1\.0\) or binned \(bin = 2\.0\), not "
+                             r"both"),
+    ({"bin": 2.0, "dim": 3}, r"binned curves are 2D only"),
+    ({"covariance": np.eye(2)}, r"covariance must be a finite symmetric \(3, 3\) matrix"),
+    ({"covariance": -np.eye(3)}, r"covariance must be positive definite"),
+], ids=["bin-neg", "bin-and-w", "bin-3d", "cov-shape", "cov-indefinite"])
+def test_make_curve_new_arguments_refused(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        make_curve(X3, S3, 4.0, 0.01, **kwargs)
