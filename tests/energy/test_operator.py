@@ -126,9 +126,9 @@ def test_operator_views_equal_the_hessian_of_the_full_energy(case):
 
 
 def _solvers(name):
-    # tol is relative to the point force; the packing's weight is 1368 times larger, and
-    # L-BFGS's line search reaches its round-off floor near 4e-9 there
-    t = 1e-7 if name == "packing" else 1e-10
+    # tol is relative to the point force; the packing's weight is 1368 times larger: the
+    # default tol (the energy's rounding, which L-BFGS's line search meets near 4e-9 there)
+    t = 1e-8 if name == "packing" else 1e-10
     out = [Direct(tol=1e-9), CG(tol=1e-11, precondition=Jacobi()),
            CG(tol=1e-11, precondition=AMG()), LBFGS(tol=t),
            LBFGS(tol=t, precondition=Jacobi()), LBFGS(tol=t, precondition=Factor()),
