@@ -81,8 +81,73 @@ def lbfgs_optax(fun, x0: jax.Array, tol: float, max_steps: int, memory: int = 10
     return x, SolveInfo(status, it, res, evals)
 
 
+def _accept_full_step(v, gd, v1, g1, d) -> jax.Array:
+    """Whether the full step (energy ``v1``, gradient ``g1`` at ``x + d``; ``v``, ``gd = g.d``
+    at x) is kept: strong Wolfe (``c1 = 1e-4``, ``c2 = 0.9``), or, where the energy's change
+    is within its rounding, the approximate Wolfe conditions on the slope (Hager & Zhang
+    2005): near the minimum of a heavily loaded scene (gravity) the energy's decrease falls
+    below ``eps |E|`` long before the forces reach tol."""
+    g1d = jnp.vdot(g1, d)
+    finite = jnp.isfinite(v1) & jnp.all(jnp.isfinite(g1))
+    wolfe = (v1 <= v + 1e-4 * gd) & (jnp.abs(g1d) <= 0.9 * jnp.abs(gd))
+    band = _APPROX_EPS * jnp.finfo(g1.dtype).eps * jnp.abs(v)
+    approx = (v1 <= v + band) & ((2 * 1e-4 - 1) * gd >= g1d) & (g1d >= 0.9 * gd)
+    return finite & (wolfe | approx)
+
+
+def _store_pair(s, y, d, S, Y, SY, YMY, k, gamma, m: int, pre: bool):
+    """The step's pair ``(s, y)`` into the history (slot ``k mod m``) when it has curvature
+    (``s.y > 1e-12 |s| |y|``), the small matrices ``S Y^T`` (and ``Y Y^T`` without a
+    preconditioner) updated by one row and column, and H_0's scale: ``s.y / y.y`` of the
+    newest pair without a preconditioner; when no pair can be stored (no curvature along d:
+    a flat or unbounded direction) and the line search went further than d, H_0 grows by
+    that factor, so an unbounded energy is followed geometrically and reported diverged
+    instead of crawling to max_steps. Returns ``(S, Y, SY, YMY, keep, gamma)``."""
+    sy, yy, ns = jnp.vdot(s, y), jnp.vdot(y, y), jnp.linalg.norm(s)
+    keep = sy > 1e-12 * ns * jnp.sqrt(yy)
+    slot = k % m
+    # in-place updates of the history (a where over the whole buffer would copy it)
+    S = S.at[slot].set(jnp.where(keep, s, S[slot]))
+    Y = Y.at[slot].set(jnp.where(keep, y, Y[slot]))
+    ys, sy_col = Y @ s, S @ y
+    SY = jnp.where(keep, SY.at[slot, :].set(ys).at[:, slot].set(sy_col), SY)
+    if not pre:
+        yy_col = Y @ y
+        YMY = jnp.where(keep, YMY.at[slot, :].set(yy_col).at[:, slot].set(yy_col), YMY)
+    alpha = ns / jnp.maximum(jnp.linalg.norm(d), jnp.finfo(s.dtype).tiny)
+    grown = jnp.where(alpha > 1.0, gamma * alpha, gamma)
+    if pre:
+        gamma = jnp.where(keep, gamma, grown)
+    else:
+        gamma = jnp.where(keep, sy / jnp.where(keep, yy, 1.0), grown)
+    return S, Y, SY, YMY, keep, gamma
+
+
+def _compact_direction(g, Mg, S, MY, SY, YMY, k, gamma, m: int):
+    """``H_k g`` from the compact representation (see :func:`lbfgs`)."""
+    # Byrd, Nocedal & Schnabel (1994), eq. (2.6) with H_0 = gamma M (M = I without a
+    # preconditioner), in chronological order (empty slots first; their rows are zero and
+    # decouple):
+    #   H g = gamma M g + S^T u - gamma (M Y)^T t,  t = R^{-1} S g,
+    #   u = R^{-T} ((D + gamma Y M Y^T) t - gamma (M Y) g),
+    # R = triu(S Y^T), D = diag(S Y^T): seven matrix-vector products with the (m, n)
+    # history, one application of M (the rows M y come from differences of M g), instead
+    # of the two-loop recursion's 4m dependent dot/axpy passes
+    idx = (k + jnp.arange(m)) % m
+    empty = jnp.arange(m) < m - jnp.minimum(k, m)
+    a, b = (S @ g)[idx], (MY @ g)[idx]
+    SYc, YYc = SY[idx][:, idx], YMY[idx][:, idx]
+    R = jnp.triu(SYc) + jnp.diag(empty.astype(g.dtype))
+    t = jax.scipy.linalg.solve_triangular(R, a, lower=False)
+    u = jax.scipy.linalg.solve_triangular(
+        R, jnp.diag(SYc) * t + gamma * (YYc @ t) - gamma * b, trans="T", lower=False)
+    us = jnp.zeros(m, g.dtype).at[idx].set(u)
+    ws = jnp.zeros(m, g.dtype).at[idx].set(-t)
+    return gamma * Mg + us @ S + gamma * (ws @ MY)
+
+
 def lbfgs(fun, x0: jax.Array, tol: float, max_steps: int, precond=None, memory: int = 10,
-          stall_steps: int = 50, start=None, bound: float = 1e8
+          stall_steps: int = 200, start=None, bound: float = 1e8
           ) -> tuple[jax.Array, SolveInfo]:
     r"""Minimise ``fun`` by L-BFGS (Nocedal & Wright, Alg. 7.4/7.5) with the initial inverse
     Hessian ``H_0 = M`` (``precond``: a symmetric positive-definite linear map ``r -> M r``)
@@ -117,27 +182,6 @@ def lbfgs(fun, x0: jax.Array, tol: float, max_steps: int, precond=None, memory: 
     vg = jax.value_and_grad(fun)
     pre = precond is not None
 
-    def compact(g, Mg, S, Y, MY, SY, YMY, k, gamma):
-        # Byrd, Nocedal & Schnabel (1994), eq. (2.6) with H_0 = gamma M (M = I without a
-        # preconditioner), in chronological order (empty slots first; their rows are zero and
-        # decouple):
-        #   H g = gamma M g + S^T u - gamma (M Y)^T t,  t = R^{-1} S g,
-        #   u = R^{-T} ((D + gamma Y M Y^T) t - gamma (M Y) g),
-        # R = triu(S Y^T), D = diag(S Y^T): seven matrix-vector products with the (m, n)
-        # history, one application of M (the rows M y come from differences of M g), instead
-        # of the two-loop recursion's 4m dependent dot/axpy passes
-        idx = (k + jnp.arange(m)) % m
-        empty = jnp.arange(m) < m - jnp.minimum(k, m)
-        a, b = (S @ g)[idx], (MY @ g)[idx]
-        SYc, YYc = SY[idx][:, idx], YMY[idx][:, idx]
-        R = jnp.triu(SYc) + jnp.diag(empty.astype(dt))
-        t = jax.scipy.linalg.solve_triangular(R, a, lower=False)
-        u = jax.scipy.linalg.solve_triangular(
-            R, jnp.diag(SYc) * t + gamma * (YYc @ t) - gamma * b, trans="T", lower=False)
-        us = jnp.zeros(m, dt).at[idx].set(u)
-        ws = jnp.zeros(m, dt).at[idx].set(-t)
-        return gamma * Mg + us @ S + gamma * (ws @ MY)
-
     def cond(c):
         x, v, g, Mg, S, Y, MY, SY, YMY, k, gamma, pend, it, res, stall, best, evals = c
         return _running(x, it, res, stall, tol, max_steps, stall_steps, bound)
@@ -155,22 +199,13 @@ def lbfgs(fun, x0: jax.Array, tol: float, max_steps: int, precond=None, memory: 
             YMY = jnp.where(pend, YMY.at[slot, :].set(col).at[:, slot].set(col), YMY)
         else:
             Mg = g
-        d = -compact(g, Mg, S, Y, MY, SY, YMY, k, gamma)
+        d = -_compact_direction(g, Mg, S, MY, SY, YMY, k, gamma, m)
         # not a descent direction (round-off in the history): -gamma g
         d = jnp.where(jnp.vdot(d, g) < 0, d, -gamma * g)
         gd = jnp.vdot(g, d)
         x1 = x + d
         v1, g1 = vg(x1)
-        g1d = jnp.vdot(g1, d)
-        wolfe = ((v1 <= v + 1e-4 * gd) & (jnp.abs(g1d) <= 0.9 * jnp.abs(gd))
-                 & jnp.isfinite(v1))
-        # near the minimum of a heavily loaded scene (gravity) the energy's decrease falls
-        # below its round-off (|E| eps) long before the forces reach tol: then the step is
-        # judged by its slope, Hager & Zhang's approximate Wolfe conditions (2005)
-        approx = ((v1 <= v + _APPROX_EPS * jnp.finfo(dt).eps * jnp.abs(v))
-                  & ((2 * 1e-4 - 1) * gd >= g1d) & (g1d >= 0.9 * gd) & jnp.isfinite(v1)
-                  & jnp.all(jnp.isfinite(g1)))
-        wolfe = wolfe | approx
+        wolfe = _accept_full_step(v, gd, v1, g1, d)
 
         def zoom():
             lss = ls.init(x)
@@ -180,29 +215,8 @@ def lbfgs(fun, x0: jax.Array, tol: float, max_steps: int, precond=None, memory: 
 
         no_ls = jnp.asarray(0, jnp.int32)
         x_new, v_new, g_new, n_ls = jax.lax.cond(wolfe, lambda: (x1, v1, g1, no_ls), zoom)
-        s, y = x_new - x, g_new - g
-        sy, yy, ns = jnp.vdot(s, y), jnp.vdot(y, y), jnp.linalg.norm(s)
-        keep = sy > 1e-12 * ns * jnp.sqrt(yy)
-        slot = k % m
-        # in-place updates of the history (a where over the whole buffer would copy it)
-        S = S.at[slot].set(jnp.where(keep, s, S[slot]))
-        Y = Y.at[slot].set(jnp.where(keep, y, Y[slot]))
-        # the small matrices, one row/column per pair
-        ys, sy_col = Y @ s, S @ y
-        SY = jnp.where(keep, SY.at[slot, :].set(ys).at[:, slot].set(sy_col), SY)
-        if not pre:
-            yy_col = Y @ y
-            YMY = jnp.where(keep, YMY.at[slot, :].set(yy_col).at[:, slot].set(yy_col), YMY)
-        # H_0's scale: s.y / y.y from the newest pair (no preconditioner); when no pair can
-        # be stored (no curvature along d: a flat or unbounded direction) and the line search
-        # went further than d, H_0 grows by that factor, so an unbounded energy is followed
-        # geometrically and reported diverged instead of crawling to max_steps
-        alpha = ns / jnp.maximum(jnp.linalg.norm(d), jnp.finfo(dt).tiny)
-        grown = jnp.where(alpha > 1.0, gamma * alpha, gamma)
-        if pre:
-            gamma = jnp.where(keep, gamma, grown)
-        else:
-            gamma = jnp.where(keep, sy / jnp.where(keep, yy, 1.0), grown)
+        S, Y, SY, YMY, keep, gamma = _store_pair(x_new - x, g_new - g, d, S, Y, SY, YMY, k,
+                                                 gamma, m, pre)
         k = k + keep.astype(k.dtype)
         res_new = jnp.max(jnp.abs(g_new))
         best, stall = _progress(best, stall, v_new, res_new)

@@ -49,7 +49,7 @@ def test_lbfgs_reports_nonfinite_and_diverged():
     # NaN beyond x0 = 0.5, minimum at x0 = 1 inside it: the line search keeps the iterate
     # finite and the solver stops at the edge with "stalled", not a silent answer
     wall = lambda x: jnp.sum(x ** 2) + jnp.where(x[0] > 0.5, jnp.nan, 0.0) - 2.0 * x[0]
-    x, info = solvers.lbfgs(wall, jnp.zeros(3), 1e-10, 100)
+    x, info = solvers.lbfgs(wall, jnp.zeros(3), 1e-10, 1000)  # > stall_steps
     assert status_names(info.status) == "stalled"
     assert np.all(np.isfinite(x)) and 0.4 < float(x[0]) <= 0.5
     bad = lambda x: jnp.sum(x ** 2) + jnp.sqrt(x[0] - 1.0)  # NaN at the start
