@@ -75,7 +75,7 @@ def theta_bounds(model: fm.FitModel, curves) -> tuple[dict, dict]:
             a, b = RANGES["layer_factors"]
             if model.normalised:
                 q = fm._zero_sum_basis(model.n_groups)
-                box = math.log(b) / float(np.abs(q).sum(1).max())
+                box = math.log(b) / max(float(np.abs(q).sum(1).max(initial=0.0)), 1e-300)
                 lo[key], hi[key] = np.full(shape, -box), np.full(shape, box)
             else:
                 lo[key], hi[key] = np.full(shape, math.log(a)), np.full(shape, math.log(b))

@@ -105,8 +105,10 @@ class FitResult:
         compilation), the local solve(s) including any regularisation refits, and the
         verdict, uncertainties and bootstrap.
       scaled: whether the uncertainties are scaled (``uncertainty_scaling != "none"``).
-      quality: notes that the model does not describe the data or the fit determined
-        little; empty for a good fit. Each is also issued as a :class:`FitQualityWarning`.
+      quality: notes that the model does not describe the data (chi2/dof improbably far
+        above 1, or below it: errors overestimated), a parameter on a bound or unresolved,
+        no significant amplitude, a model error; empty for a good fit. Each is also issued
+        as a :class:`FitQualityWarning`.
       uncertainty_scaling: ``"none"`` or ``"sqrt(chi2/dof)"`` (no error column, or a
         chi-square improbably large) or ``"bootstrap"``.
       effective_parameters: ``tr(J_d C J_d^T)``: the rank of the Jacobian without penalty,
@@ -655,6 +657,15 @@ def _quality(model, curves, th, phys, sig, ex, dof, has_errors, status, scaling)
         notes.append(f"chi2/dof = {ratio:.3g} is far above 1 (probability {p:.1e} for dof "
                      f"{dof}): the model does not describe the data within their errors; "
                      f"{how}")
+    if has_errors and dof > 0 and math.isfinite(chi2):
+        from scipy.stats import chi2 as chi2_dist
+
+        low = float(chi2_dist.cdf(chi2, dof))
+        if low < POOR_FIT_P:
+            notes.append(f"chi2/dof = {chi2 / dof:.3g} is far below 1 (probability {low:.1e} "
+                         f"for dof {dof}): the error bars are larger than the scatter "
+                         f"(overestimated, or correlated points: give a covariance or the "
+                         f"realisations); the uncertainties are then too large")
     if "amplitude" in model.nuisance:
         a, s = float(phys["amplitude"]), float(sig["amplitude"])
         if not abs(a) > 2.0 * s:

@@ -167,8 +167,9 @@ class FitModel:
 
     @property
     def normalised(self) -> bool:
-        """Layer factors on the sum-zero log subspace (rigid floor; see module docstring)."""
-        return self.kind == "layers" and self.floor != "compliant" and self.n_groups > 1
+        """Layer factors on the sum-zero log subspace (rigid floor; see module docstring): one
+        group then has no free factor (the homogeneous slab: only the nuisances are fitted)."""
+        return self.kind == "layers" and self.floor != "compliant"
 
     def fixed_value(self, name: str) -> float:
         return dict(self.fixed).get(name, _NUISANCE_DEFAULT[name])

@@ -91,3 +91,35 @@ def test_too_few_points_refused():
     curve = data.make_curve(x, np.array([0.1]), h=6.0, error=0.01, w=1.0)
     with pytest.raises(ValueError, match="more points than parameters"):
         fit([curve], models.make_model("anisotropy", "continuum"), progress=False)
+
+
+def test_overestimated_errors_are_flagged():
+    """Error bars ten times the noise: chi2/dof ~ 0.01, said (the uncertainties are too
+    large), so the fit is not called good."""
+    import jaxlattice.continuum as jc
+
+    x = np.linspace(-12.0, 12.0, 41)
+    p = np.asarray(jc.anisotropic_floor_profile(x, 6.0, 2.0, w=1.0))
+    rng = np.random.default_rng(9)
+    c = data.make_curve(x, p + rng.normal(0, 0.01 * p.max(), x.size), h=6.0,
+                        error=0.1 * p.max(), w=1.0)
+    with pytest.warns(FitQualityWarning, match="far below 1"):
+        res = fit([c], models.make_model("anisotropy", "continuum"))
+    assert res.chi2_dof < 0.1 and not res.good
+
+
+def test_one_layer_group_fits_only_the_nuisances():
+    """One group on a rigid floor: the profile does not depend on the factor, so it is not
+    a fitted parameter (geometric mean 1), and the homogeneous slab converges."""
+    import jaxlattice.continuum as jc
+
+    x = np.linspace(-10.0, 10.0, 41)
+    p = np.asarray(jc.floor_profile(x, 4.0, jc.triangular_moduli(1.0, 1.0), "rough", w=1.0))
+    rng = np.random.default_rng(2)
+    c = data.make_curve(x, 1.3 * p + rng.normal(0, 0.01 * p.max(), x.size), h=4.0,
+                        error=0.01 * p.max(), w=1.0)
+    res = fit([c], models.make_model("layers", "continuum", n_groups=1))
+    assert res.status == "converged" and res.names == ("log_amplitude", "shift")
+    assert float(res.params["layer_factors"][0]) == 1.0
+    assert abs(float(res.params["amplitude"]) - 1.3) < 3 * float(res.uncertainty["amplitude"])
+    assert "(fixed)" in res.summary().splitlines()[0]
