@@ -253,13 +253,37 @@ def _segment_rows(vals, rows, nb):
 
 
 def _build_plan(structure, strength: float, coarse_dofs: int, max_coarsest: int) -> Plan:
-    """The host set-up (module docstring) of a :class:`~jaxlattice.network.Structure`."""
-    import scipy.sparse as sp
-    from pyamg.aggregation import fit_candidates, standard_aggregation
-    from pyamg.strength import symmetric_strength_of_connection
-    from pyamg.util.linalg import approximate_spectral_radius
+    """The host set-up (module docstring) of a :class:`~jaxlattice.network.Structure`: the
+    fine level's pattern, then aggregation level by level until ``coarse_dofs``."""
+    fine = _fine_level(structure)
+    rows, cols, vals, mask, modes = (fine[k] for k in ("rows", "cols", "vals", "mask",
+                                                        "modes"))
+    levels, nb, b = [], fine["N"], fine["D"]
+    while True:
+        lev = dict(rows=rows.astype(np.int32), cols=cols.astype(np.int32), nb=nb, b=b,
+                   mask=mask.copy())
+        coarse = None if int(mask.sum()) <= coarse_dofs else _coarsen(
+            rows, cols, vals, nb, b, mask, modes, strength)
+        if coarse is None:  # small enough, or aggregation stagnates
+            levels.append(LevelPlan(**lev))
+            break
+        extra, (rows, cols, vals, nb, b, mask, modes) = coarse
+        levels.append(LevelPlan(**lev, **extra))
+    size = levels[-1].nb * levels[-1].b
+    if size > max_coarsest:
+        raise ValueError(f"precondition AMG(): the network coarsens only to {size} dofs "
+                         f"(aggregation stops reducing it), more than max_coarsest = "
+                         f"{max_coarsest} for the dense coarsest solve; raise "
+                         f"AMG(max_coarsest=...) or use the direct solve (method = 'linear')")
+    return Plan(n_nodes=fine["N"], dim=fine["D"], free_dof=fine["free_dof"].astype(np.int32),
+                floor_dof=fine["floor_dof"].astype(np.int32), unit=fine["unit"],
+                fine_pos=fine["fine_pos"], levels=tuple(levels))
 
-    s = structure
+
+def _fine_level(s) -> dict:
+    """Level 0 of a structure: node blocks (every diagonal, both orders of every bond),
+    row-major, their values at unit constants (and a compliant floor's 1), the live-dof
+    mask, the rigid-body modes and the positions of each bond's four blocks."""
     N = s.n_particles
     vec = np.asarray(s.ref_vec, np.float64)
     D = vec.shape[1]
@@ -270,14 +294,12 @@ def _build_plan(structure, strength: float, coarse_dofs: int, max_coarsest: int)
     mask0[free_dof] = 1.0
     floor_dof = free_dof[np.asarray(s.floor_free, np.int64)] if len(s.floor_free) else \
         np.zeros(0, np.int64)
-    # level 0: node blocks (every diagonal, both orders of every bond), row-major
     diag = np.arange(N, dtype=np.int64)
     keys = np.concatenate([diag * N + diag, bi * N + bj, bj * N + bi])
     uniq, inv = np.unique(keys, return_inverse=True)
     B = len(bi)
     fine_pos = np.stack([inv[bi], inv[bj], inv[N:N + B], inv[N + B:]]).astype(np.int32)
     rows, cols = uniq // N, uniq % N
-    # reference values: every constant 1 (and a compliant floor's 1)
     nn = unit[:, :, None] * unit[:, None, :]
     vals = np.zeros((len(uniq), D, D))
     for p, sign in zip(fine_pos, (1.0, 1.0, -1.0, -1.0), strict=True):
@@ -287,83 +309,76 @@ def _build_plan(structure, strength: float, coarse_dofs: int, max_coarsest: int)
     if len(floor_dof):
         node, comp = np.divmod(floor_dof, D)
         vals[inv[node], comp, comp] += 1.0
-    Bmodes = _rigid_modes(structure_positions(s)) * mask0[:, None]
+    return dict(N=N, D=D, unit=unit, free_dof=free_dof, floor_dof=floor_dof,
+                fine_pos=fine_pos, rows=rows, cols=cols, vals=vals, mask=m,
+                modes=_rigid_modes(structure_positions(s)) * mask0[:, None])
 
-    levels = []
-    nb, b, mask = N, D, m
-    while True:
-        n_live = int(mask.sum())
-        lev = dict(rows=rows.astype(np.int32), cols=cols.astype(np.int32), nb=nb, b=b,
-                   mask=mask.copy())
-        if n_live <= coarse_dofs:
-            levels.append(LevelPlan(**lev))
-            break
-        A = _bsr(rows, cols, vals, nb, b, b)
-        dead = (mask.reshape(-1) == 0).astype(float)
-        A_agg = (A + sp.diags(dead)).tobsr(blocksize=(b, b))
-        C = symmetric_strength_of_connection(A_agg, strength)
-        AggOp = standard_aggregation(C)[0].tocsr()
-        T, R = fit_candidates(AggOp, Bmodes)
-        T = T.tobsr(blocksize=(b, Bmodes.shape[1]))
-        mc = Bmodes.shape[1]
-        n_agg = AggOp.shape[1]
-        agg = np.full(nb, -1, np.int64)
-        has = np.diff(AggOp.indptr) > 0
-        agg[has] = AggOp.indices
-        tv = np.zeros((nb, b, mc))
-        trow = np.repeat(np.arange(nb), np.diff(T.indptr))
-        tv[trow] = T.data
-        live_c = np.zeros(n_agg * mc)
-        np.add.at(live_c, (agg[has][:, None] * mc + np.arange(mc)).ravel(),
-                  (tv[has] ** 2).sum(axis=1).ravel())
-        mask_c = (live_c > 1e-20).astype(float).reshape(n_agg, mc)
-        if mask_c.sum() > _STAGNATION * n_live:
-            levels.append(LevelPlan(**lev))
-            break
-        # A T: block (r, c) of A times T's block of node c -> (r, agg[c])
-        ok = agg[cols] >= 0
-        k = np.flatnonzero(ok)
-        at = _finish_product(k, cols[k], rows[k], agg[cols[k]], n_agg)
-        # the tentative block of node r inside P's pattern (A's diagonal block exists)
-        t_pos = np.full(nb, -1, np.int64)
-        key_at = at.rows.astype(np.int64) * n_agg + at.cols
-        hk = np.flatnonzero(has)
-        t_pos[hk] = np.searchsorted(key_at, hk * n_agg + agg[hk])
-        assert np.all(key_at[t_pos[hk]] == hk * n_agg + agg[hk])
-        # the smoothing weight from the spectral radius of D_1^-1 A (unit constants)
-        d1 = _segment_rows(vals, rows, nb).reshape(-1)
-        dinv = np.where(d1 > 0, 1.0 / np.where(d1 > 0, d1, 1.0), 0.0)
-        rho = float(approximate_spectral_radius(sp.diags(dinv) @ A.tocsr(), maxiter=30,
-                                                symmetric=False)) if n_live else 1.0
-        omega = 4.0 / (3.0 * max(rho, 1e-3))
-        at_v = _level_values_ref(at, vals, tv)
-        pv = -omega * dinv.reshape(nb, b)[at.rows][:, :, None] * at_v
-        pv[t_pos[hk]] += tv[hk]
-        p_ptr = _row_ptr(at.rows, nb)
-        y = _product(rows.astype(np.int64), cols.astype(np.int64), p_ptr,
-                     at.cols.astype(np.int64), n_agg)
-        yv = _level_values_ref(y, vals, pv)
-        c = _transposed_product(p_ptr, at.cols.astype(np.int64), _row_ptr(y.rows, nb),
-                                y.cols.astype(np.int64), nb, n_agg)
-        cv = _level_values_ref(c, pv, yv)
-        by_col = np.argsort(at.cols, kind="stable").astype(np.int32)
-        levels.append(LevelPlan(**lev, t=tv, agg=agg.astype(np.int32),
-                                t_pos=t_pos.astype(np.int32), omega=omega, at=at, y=y, c=c,
-                                by_col=by_col, n_coarse=n_agg))
-        # the next level: the Galerkin product at unit constants, its modes R
-        rows, cols = c.rows.astype(np.int64), c.cols.astype(np.int64)
-        vals = 0.5 * (cv + np.swapaxes(cv, 1, 2)[_transpose_index(rows, cols, n_agg)])
-        nb, b, mask = n_agg, mc, mask_c
-        Bmodes = R * mask.reshape(-1)[:, None]
-    size = levels[-1].nb * levels[-1].b
-    if size > max_coarsest:
-        raise ValueError(f"precondition AMG(): the network coarsens only to {size} dofs "
-                         f"(aggregation stops reducing it), more than max_coarsest = "
-                         f"{max_coarsest} for the dense coarsest solve; raise "
-                         f"AMG(max_coarsest=...) or use the direct solve (method = 'linear')")
-    return Plan(n_nodes=N, dim=D, free_dof=free_dof.astype(np.int32),
-                floor_dof=floor_dof.astype(np.int32), unit=unit, fine_pos=fine_pos,
-                levels=tuple(levels))
+
+def _coarsen(rows, cols, vals, nb: int, b: int, mask, modes, strength: float):
+    """One level of smoothed aggregation at unit constants: pyamg's aggregates and
+    tentative prolongator, the smoothing weight, the patterns of ``A T``, ``A P`` and the
+    Galerkin product. Returns ``(the level's plan fields, (rows, cols, vals, nb, b, mask,
+    modes) of the next level)``, or None when aggregation stagnates."""
+    import scipy.sparse as sp
+    from pyamg.aggregation import fit_candidates, standard_aggregation
+    from pyamg.strength import symmetric_strength_of_connection
+    from pyamg.util.linalg import approximate_spectral_radius
+
+    n_live = int(mask.sum())
+    A = _bsr(rows, cols, vals, nb, b, b)
+    dead = (mask.reshape(-1) == 0).astype(float)
+    A_agg = (A + sp.diags(dead)).tobsr(blocksize=(b, b))
+    C = symmetric_strength_of_connection(A_agg, strength)
+    AggOp = standard_aggregation(C)[0].tocsr()
+    T, R = fit_candidates(AggOp, modes)
+    T = T.tobsr(blocksize=(b, modes.shape[1]))
+    mc = modes.shape[1]
+    n_agg = AggOp.shape[1]
+    agg = np.full(nb, -1, np.int64)
+    has = np.diff(AggOp.indptr) > 0
+    agg[has] = AggOp.indices
+    tv = np.zeros((nb, b, mc))
+    trow = np.repeat(np.arange(nb), np.diff(T.indptr))
+    tv[trow] = T.data
+    live_c = np.zeros(n_agg * mc)
+    np.add.at(live_c, (agg[has][:, None] * mc + np.arange(mc)).ravel(),
+              (tv[has] ** 2).sum(axis=1).ravel())
+    mask_c = (live_c > 1e-20).astype(float).reshape(n_agg, mc)
+    if mask_c.sum() > _STAGNATION * n_live:
+        return None
+    # A T: block (r, c) of A times T's block of node c -> (r, agg[c])
+    ok = agg[cols] >= 0
+    k = np.flatnonzero(ok)
+    at = _finish_product(k, cols[k], rows[k], agg[cols[k]], n_agg)
+    # the tentative block of node r inside P's pattern (A's diagonal block exists)
+    t_pos = np.full(nb, -1, np.int64)
+    key_at = at.rows.astype(np.int64) * n_agg + at.cols
+    hk = np.flatnonzero(has)
+    t_pos[hk] = np.searchsorted(key_at, hk * n_agg + agg[hk])
+    assert np.all(key_at[t_pos[hk]] == hk * n_agg + agg[hk])
+    # the smoothing weight from the spectral radius of D_1^-1 A (unit constants)
+    d1 = _segment_rows(vals, rows, nb).reshape(-1)
+    dinv = np.where(d1 > 0, 1.0 / np.where(d1 > 0, d1, 1.0), 0.0)
+    rho = float(approximate_spectral_radius(sp.diags(dinv) @ A.tocsr(), maxiter=30,
+                                            symmetric=False)) if n_live else 1.0
+    omega = 4.0 / (3.0 * max(rho, 1e-3))
+    at_v = _level_values_ref(at, vals, tv)
+    pv = -omega * dinv.reshape(nb, b)[at.rows][:, :, None] * at_v
+    pv[t_pos[hk]] += tv[hk]
+    p_ptr = _row_ptr(at.rows, nb)
+    y = _product(rows.astype(np.int64), cols.astype(np.int64), p_ptr,
+                 at.cols.astype(np.int64), n_agg)
+    yv = _level_values_ref(y, vals, pv)
+    c = _transposed_product(p_ptr, at.cols.astype(np.int64), _row_ptr(y.rows, nb),
+                            y.cols.astype(np.int64), nb, n_agg)
+    cv = _level_values_ref(c, pv, yv)
+    by_col = np.argsort(at.cols, kind="stable").astype(np.int32)
+    extra = dict(t=tv, agg=agg.astype(np.int32), t_pos=t_pos.astype(np.int32), omega=omega,
+                 at=at, y=y, c=c, by_col=by_col, n_coarse=n_agg)
+    # the next level: the Galerkin product at unit constants, its modes R
+    rows, cols = c.rows.astype(np.int64), c.cols.astype(np.int64)
+    vals = 0.5 * (cv + np.swapaxes(cv, 1, 2)[_transpose_index(rows, cols, n_agg)])
+    return extra, (rows, cols, vals, n_agg, mc, mask_c, R * mask_c.reshape(-1)[:, None])
 
 
 def _transpose_index(rows, cols, n) -> np.ndarray:
