@@ -530,7 +530,10 @@ def solve(scene, params: dict | None = None, *, solver: Solver | None = None,
     ``[solver]`` table with ``**overrides`` of its keys. The compiled solve is kept per
     (scene, solver, parameter shapes): every solver option is part of that key.
     ``throw``: raise :class:`UnconvergedError` (with the status's message) unless the solve
-    converged; by default the status is returned in the result (``eq.status``).
+    converged; by default the status is returned in the result (``eq.status``). The rule
+    for ``throw`` across the library: what returns a result with its status (``solve``,
+    ``equilibrium``, ``sweep``, ``fit``) defaults to False; what returns bare arrays
+    (``floor_reaction_z``) has no status to carry and defaults to True.
     ``devices``: ``"all"`` or a list of devices to split the one lattice over (its arrays
     sharded along particles and bonds, the computation partitioned by XLA); the solver must
     be pure JAX (``cg``, ``lbfgs`` without ``factor``): ``auto`` then picks CG (with the

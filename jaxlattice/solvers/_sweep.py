@@ -30,7 +30,8 @@ from ._solvers import CG
 __all__ = ["sweep"]
 
 
-def sweep(scene, params: dict, devices=None, *, solver=None, **overrides) -> Equilibrium:
+def sweep(scene, params: dict, devices=None, *, solver=None, throw: bool = False,
+          **overrides) -> Equilibrium:
     """Solve ``scene`` for a batch of parameters (leading axis of every array in
     ``params``), vmapped, sharded over ``devices`` when more than one is given.
 
@@ -41,6 +42,10 @@ def sweep(scene, params: dict, devices=None, *, solver=None, **overrides) -> Equ
       devices: None (the default device), ``"all"`` (every local device) or a list of
         devices. The batch size must be divisible by the number of devices.
       solver: a solver object (:mod:`jaxlattice.solvers`), or None for the scene's own.
+      throw: False (default, as :func:`~jaxlattice.solve` and :func:`~jaxlattice.equilibrium`,
+        which return statuses): each entry's status is in the result and one bad entry
+        never loses the others; True raises :class:`UnconvergedError` unless every entry
+        converged.
       **overrides: ``[solver]`` keys overriding the scene's.
     Returns:
       an :class:`~jaxlattice.Equilibrium` whose array leaves have the batch axis first.
@@ -79,7 +84,7 @@ def sweep(scene, params: dict, devices=None, *, solver=None, **overrides) -> Equ
                              "method = 'cg' or 'lbfgs' for a sharded sweep")
     fn = jax.vmap(lambda p: equilibrium(scene, p, solver=chosen))
     if devs is None or len(devs) == 1:
-        return fn(leaves)
+        return _thrown(fn(leaves), throw)
     if n % len(devs):
         raise ValueError(f"batch size {n} must be divisible by the number of devices "
                          f"({len(devs)}); pad the sweep")
@@ -88,4 +93,9 @@ def sweep(scene, params: dict, devices=None, *, solver=None, **overrides) -> Equ
     mesh = Mesh(np.asarray(devs), ("batch",))
     shard = NamedSharding(mesh, PartitionSpec("batch"))
     leaves = {k: jax.device_put(v, shard) for k, v in leaves.items()}
-    return jax.jit(fn)(leaves)
+    return _thrown(jax.jit(fn)(leaves), throw)
+
+
+def _thrown(eqs: Equilibrium, throw: bool) -> Equilibrium:
+    """``eqs``, or (``throw``) an :class:`UnconvergedError` naming the unconverged entries."""
+    return eqs.raise_unless_converged() if throw else eqs

@@ -1,0 +1,40 @@
+"""One rule for ``throw``: what returns a result with its status (solve, equilibrium, sweep)
+defaults to False and keeps every batch entry; what returns bare arrays
+(floor_reaction_z) defaults to True."""
+
+import inspect
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxlattice as jl
+
+SCENE = {"lattice": {"width": 9, "layers": 4}, "solver": {"method": "cg", "max_steps": 3}}
+
+
+def test_defaults_follow_the_rule():
+    default = lambda f: inspect.signature(f).parameters["throw"].default
+    assert default(jl.solve) is False
+    assert default(jl.equilibrium) is False
+    assert default(jl.sweep) is False
+    assert default(jl.floor_reaction_z) is True
+
+
+def test_sweep_keeps_every_entry_and_throws_when_asked():
+    ks = jnp.array([0.5, 1.0, 2.0])
+    eqs = jl.sweep(SCENE, {"k_oblique": ks})
+    assert list(eqs.status) == ["max_steps"] * 3
+    good = jl.sweep({**SCENE, "solver": {"method": "cg"}}, {"k_oblique": ks}, throw=True)
+    assert list(good.status) == ["converged"] * 3
+    with pytest.raises(jl.UnconvergedError, match="max_steps"):
+        jl.sweep(SCENE, {"k_oblique": ks}, throw=True)
+
+
+def test_solve_and_floor_reaction_z():
+    assert jl.solve(SCENE).status == "max_steps"
+    with pytest.raises(jl.UnconvergedError):
+        jl.solve(SCENE, throw=True)
+    with pytest.raises(jl.UnconvergedError):
+        jl.floor_reaction_z(SCENE)
+    assert np.isnan(np.asarray(jl.floor_reaction_z(SCENE, throw=False))).all()
