@@ -175,7 +175,8 @@ def cmd_run(args) -> int:
     check_output_dir(args.out)
     _enable_compile_cache()
     with output_set(args.out, run_files()) as tmp:
-        eq = solve(scene)
+        # an iterative solve longer than a few seconds shows its progress on stderr
+        eq = solve(scene, progress=True)
         names = _write_run(eq, tmp, formats, grid, figures=not args.no_figures)
         print(_summary(eq))
     print("wrote       " + ", ".join(os.path.join(args.out, n) for n in names))

@@ -123,12 +123,39 @@ def _plane_mask(plane, n_bonds: int, source: str):
     return plane if plane.any() else None
 
 
+#: files up to this size are hashed on every use; larger ones once per (mtime, ctime, size)
+_HASH_ALWAYS_BYTES = 16 * 2 ** 20
+
+
 def file_stamp(path: str):
-    """``(absolute path, mtime, size)`` of a network file, or a ValueError naming it."""
+    """``(absolute path, size, content hash)`` of a network file, or a ValueError naming it:
+    what every cache of a model read from it is keyed by, so that a file rewritten on disk
+    (of the same size or not, within the file system's time resolution or not) is read
+    again. Files above 16 MiB are hashed once per (mtime, ctime, size)."""
     if not os.path.isfile(path):
         raise ValueError(f"[lattice] file {path!r}: no such file")
     st = os.stat(path)
-    return (os.path.abspath(path), st.st_mtime_ns, st.st_size)
+    full = os.path.abspath(path)
+    if st.st_size <= _HASH_ALWAYS_BYTES:
+        digest = _digest(full)
+    else:
+        digest = _digest_cached(full, st.st_mtime_ns, st.st_ctime_ns, st.st_size)
+    return (full, st.st_size, digest)
+
+
+def _digest(path: str) -> str:
+    import hashlib
+
+    h = hashlib.blake2b(digest_size=16)
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+@functools.lru_cache(maxsize=64)
+def _digest_cached(path: str, mtime_ns: int, ctime_ns: int, size: int) -> str:
+    return _digest(path)
 
 
 @functools.lru_cache(maxsize=16)
@@ -137,8 +164,8 @@ def _read(stamp, fmt: str, dim: int) -> _io.NetworkData:
 
 
 def read(path: str, fmt: str = "", dim: int = 2) -> _io.NetworkData:
-    """The file's :class:`NetworkData` (cached by path, modification time and size, so an
-    edited file is read again)."""
+    """The file's :class:`NetworkData` (cached by path, size and content hash, so an edited
+    file is read again)."""
     return _read(file_stamp(path), fmt, dim)
 
 

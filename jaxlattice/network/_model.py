@@ -180,8 +180,8 @@ def _pin_rigid_motions(lattice: lat.Lattice, fixed: np.ndarray) -> None:
 @functools.lru_cache(maxsize=64)
 def _build(scene: Scene, stamp=None) -> tuple[Model, lat.Lattice, np.ndarray, int, object]:
     """The model of a scene, in steps: the lattice, its boundary, the particles held rigidly,
-    the loads, the scales and the arrays. ``stamp``: a network file's (path, mtime, size),
-    so that an edited file is read again. Returns the model, the lattice of the kept
+    the loads, the scales and the arrays. ``stamp``: a network file's (path, size, content
+    hash), so that an edited file is read again. Returns the model, the lattice of the kept
     particles, their indices among the lattice's, the lattice's size and its file ids."""
     lattice = build_lattice(scene)
     ids = lattice.ids  # the file's ids of every particle, before any is dropped

@@ -8,6 +8,7 @@ import jax.numpy as jnp
 
 from ..energy import Stiffness
 from ..network import Model
+from ._progress import monitor_in_loop
 from ._status import SolveInfo, final_status
 
 __all__ = ["conjugate_gradient", "stiffness_diagonal"]
@@ -15,13 +16,15 @@ __all__ = ["conjugate_gradient", "stiffness_diagonal"]
 
 def conjugate_gradient(matvec, b: jax.Array, tol: float, max_steps: int,
                        precond: jax.Array | None = None, x0: jax.Array | None = None,
-                       bound: float = 1e8) -> tuple[jax.Array, SolveInfo]:
+                       bound: float = 1e8, progress: bool = False
+                       ) -> tuple[jax.Array, SolveInfo]:
     """Solve ``A x = b`` for a symmetric positive-definite operator ``matvec`` by
     preconditioned conjugate gradients, stopping when ``max|b - A x| <= tol``.
 
     ``precond``: None, an array (Jacobi: the inverse diagonal, applied elementwise) or a
     callable ``r -> M r`` (any SPD approximation of ``A^{-1}``). When the recursive residual
-    meets ``tol`` but the true one does not (round-off floor) the status is ``stalled``."""
+    meets ``tol`` but the true one does not (round-off floor) the status is ``stalled``.
+    ``progress``: report the iteration and residual to :mod:`._progress` as it goes."""
     if precond is None:
         M = lambda r: r
     elif callable(precond):
@@ -45,6 +48,8 @@ def conjugate_gradient(matvec, b: jax.Array, tol: float, max_steps: int,
         p = z + jnp.where(it > 0, rz_new / rz, 0.0) * p
         Ap = matvec(p)
         alpha = rz_new / jnp.vdot(p, Ap)
+        if progress:
+            monitor_in_loop(it, jnp.max(jnp.abs(r)))
         return x + alpha * p, r - alpha * Ap, p, rz_new, it + 1
 
     x, r, _, _, it = jax.lax.while_loop(cond, body, c)

@@ -22,6 +22,7 @@ Example:
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import threading
@@ -38,6 +39,7 @@ from ..network import Model, build_model, resolve_params
 from ..scene import Scene, load_scene, replace
 from ._direct import prepare
 from ._policy import solver_for
+from ._progress import DELAY, Report
 from ._solvers import Multigrid, Solver
 from ._status import SolveInfo, Status, UnconvergedError, message, status_names
 
@@ -291,17 +293,18 @@ def _checked_tangent(tangent, throw: bool):
 
 
 def _solve_x(model: Model, theta: dict, solver: Solver, differentiable: bool = True,
-             throw: bool = False):
+             throw: bool = False, progress: bool = False):
     """Scaled solution with implicit derivatives (custom_root) -> (x, SolveInfo).
     ``differentiable=False`` (:func:`solve`, whose compiled result is never differentiated):
     the solver's forward run only, without tracing the optimality condition and the tangent
     solve that custom_root needs (about half the tracing of a direct solve). ``throw``: how
-    an unconverged tangent solve (the gradient's) is reported (:func:`_checked_tangent`)."""
+    an unconverged tangent solve (the gradient's) is reported (:func:`_checked_tangent`);
+    ``progress``: the forward loop reports its iterations (:mod:`._progress`)."""
     if not solver.implicit:
         return solver.run(model, theta)  # the solver differentiates itself
     as_int = lambda a: jnp.asarray(a, jnp.int32)
     if not differentiable:
-        x, info = solver.run(model, jax.lax.stop_gradient(theta))
+        x, info = solver.run(model, jax.lax.stop_gradient(theta), progress=progress)
         return x, SolveInfo(as_int(info.status), as_int(info.iterations), info.residual,
                             as_int(info.evaluations))
 
@@ -311,7 +314,7 @@ def _solve_x(model: Model, theta: dict, solver: Solver, differentiable: bool = T
     th0 = jax.lax.stop_gradient(theta)
 
     def solve(_, x0):
-        x, info = solver.run(model, th0)
+        x, info = solver.run(model, th0, progress=progress)
         # custom_root's aux must be float (integer aux trips its JVP rule)
         return x, jax.tree.map(lambda a: jnp.asarray(a, x.dtype), info)
 
@@ -327,10 +330,10 @@ def _solve_x(model: Model, theta: dict, solver: Solver, differentiable: bool = T
 
 
 def _fields(model: Model, theta: dict, solver: Solver, differentiable: bool = True,
-            throw: bool = False) -> dict:
+            throw: bool = False, progress: bool = False) -> dict:
     """The result arrays of an equilibrium (everything but the model and the static
-    fields); ``differentiable``, ``throw``: see :func:`_solve_x`."""
-    x, info = _solve_x(model, theta, solver, differentiable, throw)
+    fields); ``differentiable``, ``throw``, ``progress``: see :func:`_solve_x`."""
+    x, info = _solve_x(model, theta, solver, differentiable, throw, progress)
     f, n, e = en.bond_forces(x, model, theta)
     R = en.floor_reactions(x, f, n, model, theta)
     U = en.displacement_field(x, model) * model.disp_scale
@@ -348,7 +351,8 @@ def _fields(model: Model, theta: dict, solver: Solver, differentiable: bool = Tr
                 residual=info.residual, status_code=status)
 
 
-_fields_jit = jax.jit(_fields, static_argnames=("solver", "differentiable", "throw"))
+_fields_jit = jax.jit(_fields, static_argnames=("solver", "differentiable", "throw",
+                                                "progress"))
 
 
 @functools.lru_cache(maxsize=16)
@@ -359,14 +363,15 @@ def _host_constant_entry(scene: Scene, solver: Solver):
     return jax.jit(lambda _model, theta: _fields(model, theta, solver))
 
 
-def _entry(scene: Scene, solver: Solver, differentiable: bool = True, throw: bool = False):
+def _entry(scene: Scene, solver: Solver, differentiable: bool = True, throw: bool = False,
+           progress: bool = False):
     """The jitted function ``(model, theta) -> result arrays`` for a scene and solver
     (``differentiable=False``: for :func:`solve`; ``throw``: of the adjoint; see
     :func:`_solve_x`)."""
     if not solver.implicit:
         return _host_constant_entry(scene, solver)
     return functools.partial(_fields_jit, solver=solver, differentiable=differentiable,
-                             throw=throw)
+                             throw=throw, progress=progress)
 
 
 def resolve_solver(scene, solver: Solver | None = None, **overrides) -> tuple[Scene, Solver]:
@@ -523,7 +528,8 @@ class _Setup(threading.Thread):
 
 
 def solve(scene, params: dict | None = None, *, solver: Solver | None = None,
-          throw: bool = False, devices=None, **overrides) -> Equilibrium:
+          throw: bool = False, devices=None, progress: bool | float = False,
+          **overrides) -> Equilibrium:
     """Solve a scene: compile once (timed), run (timed), return the :class:`Equilibrium`.
 
     ``solver``: a solver object (:mod:`jaxlattice.solvers`), or None for the scene's
@@ -540,6 +546,10 @@ def solve(scene, params: dict | None = None, *, solver: Solver | None = None,
     multigrid preconditioner where it applies) instead of the host's direct solve. Several
     hosts: start JAX's distributed runtime first (``jax.distributed.initialize``) and pass
     ``devices=jax.devices()`` (see ``docs/scale.md``).
+    ``progress``: an iterative solve (CG, L-BFGS) that runs longer than a few seconds
+    (:data:`~jaxlattice.solvers._progress.DELAY`; a number: that many seconds) shows its
+    iteration, residual and an estimate of the time left on stderr, one line rewritten in
+    place (``jaxlattice run`` turns it on). Part of the compile key, like every option.
 
     Example:
       >>> import jaxlattice as jl
@@ -572,7 +582,8 @@ def solve(scene, params: dict | None = None, *, solver: Solver | None = None,
     # the model's tree structure (its static fields, the structure's content hash among
     # them) and leaf shapes are part of the key: a network file rewritten on disk gives a
     # new model, which reuses an executable only where it has the same structure
-    key = (scene, solver, jax.tree_util.tree_structure(model),
+    show = progress is not False and progress is not None and solver.method != "linear"
+    key = (scene, solver, show, jax.tree_util.tree_structure(model),
            tuple(np.shape(v) for v in jax.tree_util.tree_leaves(model)),
            jax.tree_util.tree_structure(theta),
            tuple(np.shape(v) for v in jax.tree_util.tree_leaves(theta)),
@@ -584,13 +595,13 @@ def solve(scene, params: dict | None = None, *, solver: Solver | None = None,
         setup = _Setup(model, theta, solver.direct_backend) if solver.uses_host else None
         try:
             if mesh is None:
-                compiled = jax.jit(_entry(scene, solver, False)).lower(model, theta).compile(
-                    compiler_options(solver))
+                compiled = jax.jit(_entry(scene, solver, False, progress=show)).lower(
+                    model, theta).compile(compiler_options(solver))
                 # the model goes to the device once, not with every call
                 entry = [compiled, model, jax.device_put(model)]
             else:
                 ms, ts = _shardings(model, mesh), _shardings(theta, mesh)
-                fn = jax.jit(_entry(scene, solver, False), in_shardings=(ms, ts))
+                fn = jax.jit(_entry(scene, solver, False, progress=show), in_shardings=(ms, ts))
                 entry = [fn.lower(model, theta).compile(), model, jax.device_put(model, ms)]
                 theta = jax.device_put(theta, ts)
         except BaseException:
@@ -610,8 +621,10 @@ def solve(scene, params: dict | None = None, *, solver: Solver | None = None,
     compiled, _, device_model = entry
     if mesh is not None:
         theta = jax.device_put(theta, _shardings(theta, mesh))
-    fields = compiled(device_model, theta)
-    jax.block_until_ready(fields)
+    delay = DELAY if progress is True else float(progress or 0.0)
+    with Report(solver.tol, delay) if show else contextlib.nullcontext():
+        fields = compiled(device_model, theta)
+        jax.block_until_ready(fields)
     t2 = time.perf_counter()
     eq = Equilibrium(**fields, model=device_model, scene=scene, solver=solver,
                      timing=(("compile", t1 - t0), ("solve", t2 - t1)))

@@ -17,6 +17,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
+from ._progress import monitor_in_loop
 from ._status import SolveInfo, final_status
 
 __all__ = ["lbfgs", "lbfgs_optax"]
@@ -40,8 +41,8 @@ def _progress(best, stall, v, res):
 
 
 def lbfgs_optax(fun, x0: jax.Array, tol: float, max_steps: int, memory: int = 10,
-                stall_steps: int = 50, weight: jax.Array | None = None, bound: float = 1e8
-                ) -> tuple[jax.Array, SolveInfo]:
+                stall_steps: int = 200, weight: jax.Array | None = None, bound: float = 1e8,
+                progress: bool = False) -> tuple[jax.Array, SolveInfo]:
     """Minimise ``fun`` from ``x0`` with ``optax.lbfgs`` (zoom line search).
 
     Stops when ``max|grad| <= tol`` (converged), after ``max_steps`` iterations, on a
@@ -69,6 +70,8 @@ def lbfgs_optax(fun, x0: jax.Array, tol: float, max_steps: int, memory: int = 10
         g_new = optax.tree.get(state, "grad")
         res_new = res_of(g_new)
         best, stall = _progress(best, stall, v_new, res_new)
+        if progress:
+            monitor_in_loop(it + 1, res_new)
         evals = evals + jnp.asarray(optax.tree.get(state, "num_linesearch_steps"), jnp.int32)
         return (x, state, it + 1, res_new, stall, best, evals)
 
@@ -147,7 +150,7 @@ def _compact_direction(g, Mg, S, MY, SY, YMY, k, gamma, m: int):
 
 
 def lbfgs(fun, x0: jax.Array, tol: float, max_steps: int, precond=None, memory: int = 10,
-          stall_steps: int = 200, start=None, bound: float = 1e8
+          stall_steps: int = 200, start=None, bound: float = 1e8, progress: bool = False
           ) -> tuple[jax.Array, SolveInfo]:
     r"""Minimise ``fun`` by L-BFGS (Nocedal & Wright, Alg. 7.4/7.5) with the initial inverse
     Hessian ``H_0 = M`` (``precond``: a symmetric positive-definite linear map ``r -> M r``)
@@ -174,7 +177,8 @@ def lbfgs(fun, x0: jax.Array, tol: float, max_steps: int, precond=None, memory: 
     Stops as :func:`lbfgs_optax` (``max|grad| <= tol``, ``max_steps``, non-finite, diverged,
     stalled after ``stall_steps`` steps without progress). ``start``: the value and gradient
     of ``fun`` at ``x0`` when the caller knows them (an unstressed network at zero
-    displacement: 0 and minus the load), saving one evaluation.
+    displacement: 0 and minus the load), saving one evaluation. ``progress``: report the
+    iteration and residual to :mod:`._progress` as it goes.
     """
     m = int(memory)
     ls = optax.scale_by_zoom_linesearch(max_linesearch_steps=15, initial_guess_strategy="one")
@@ -220,6 +224,8 @@ def lbfgs(fun, x0: jax.Array, tol: float, max_steps: int, precond=None, memory: 
         k = k + keep.astype(k.dtype)
         res_new = jnp.max(jnp.abs(g_new))
         best, stall = _progress(best, stall, v_new, res_new)
+        if progress:
+            monitor_in_loop(it + 1, res_new)
         evals = evals + 1 + n_ls
         return (x_new, v_new, g_new, Mg, S, Y, MY if pre else Y, SY, YMY, k, gamma, keep,
                 it + 1, res_new, stall, best, evals)

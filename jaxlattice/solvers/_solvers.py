@@ -258,7 +258,9 @@ class Solver:
         pre = self.precondition
         return pre.backend if isinstance(pre, Factor) else "auto"
 
-    def run(self, model, theta) -> tuple[jax.Array, SolveInfo]:
+    def run(self, model, theta, progress: bool = False) -> tuple[jax.Array, SolveInfo]:
+        """The forward solve ``-> (x, SolveInfo)``; ``progress``: iterative solvers report
+        their iteration and residual as they go (:mod:`jaxlattice.solvers._progress`)."""
         raise NotImplementedError
 
     def tangent(self, model, theta):
@@ -329,7 +331,7 @@ class Direct(Solver):
     def direct_backend(self) -> str:
         return self.backend
 
-    def run(self, model, theta):
+    def run(self, model, theta, progress: bool = False):  # one factorisation: nothing to show
         _cholmod(self.backend)
         # the residual max |K x - b| is measured on the host with the factorised K (the
         # executable then needs no pass over the bonds for it)
@@ -367,10 +369,10 @@ class CG(Solver):
             raise ValueError(f"CG(precondition=...): Jacobi(), Multigrid() or AMG(), got "
                              f"{self.precondition!r}")
 
-    def run(self, model, theta):
+    def run(self, model, theta, progress: bool = False):
         return conjugate_gradient(Stiffness(model, theta).mv, _rhs(model, theta), self.tol,
                                   self.max_steps, self.precondition.build(model, theta),
-                                  bound=self.divergence_bound)
+                                  bound=self.divergence_bound, progress=progress)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -401,12 +403,13 @@ class LBFGS(Solver):
         check_engine(self.engine, self.precondition not in (None, Jacobi()),
                      "LBFGS(engine='optax')", "Jacobi()", "engine='compact'")
 
-    def run(self, model, theta):
+    def run(self, model, theta, progress: bool = False):
         x0 = _x0(model)
         b = _rhs(model, theta)
         fun = lambda x: en.energy(x, model, theta)
         opts = dict(tol=self.tol, max_steps=self.max_steps, memory=self.memory,
-                    stall_steps=self.stall_steps, bound=self.divergence_bound)
+                    stall_steps=self.stall_steps, bound=self.divergence_bound,
+                    progress=progress)
         pre = self.precondition
         if isinstance(pre, Jacobi):
             D = 1.0 / jnp.sqrt(stiffness_diagonal(model, theta))
@@ -437,7 +440,7 @@ class JaxoptLBFGS(Solver):
         super().__post_init__()
         _check("JaxoptLBFGS", "memory", self.memory, positive=True, integer=True)
 
-    def run(self, model, theta):
+    def run(self, model, theta, progress: bool = False):  # jaxopt's loop shows nothing
         from ._jaxopt import lbfgs_jaxopt
 
         return lbfgs_jaxopt(lambda x, th: en.energy(x, model, th), _x0(model), theta, self.tol,

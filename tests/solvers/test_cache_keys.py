@@ -44,3 +44,25 @@ def test_solve_sees_a_rewritten_network_file(tmp_path, method):
     eq = jl.solve(scene)
     assert eq.floor_reaction_z.shape == (9,)
     assert float(eq.floor_reaction_z.sum()) == pytest.approx(1.0, abs=1e-10)
+
+
+def test_a_rewrite_that_keeps_size_and_mtime_is_seen(tmp_path):
+    """The file's content keys what was read from it: a same-size rewrite with the old
+    modification time restored (as a copy tool or a coarse clock gives) is read again."""
+    import os
+
+    path = tmp_path / "net.npz"
+    scene = {"lattice": {"kind": "network", "file": str(path)}, "solver": {"method": "linear"}}
+    tri = jl.triangular(7, 4)
+    _write(path, tri, np.ones(len(tri.bonds)))
+    st = os.stat(path)
+    a = np.asarray(jl.solve(scene).floor_reaction_z)
+    k = np.ones(len(tri.bonds))
+    k[::3] = 2.0
+    _write(path, tri, k)
+    assert os.stat(path).st_size == st.st_size
+    os.utime(path, ns=(st.st_atime_ns, st.st_mtime_ns))
+    b = np.asarray(jl.solve(scene).floor_reaction_z)
+    c = np.asarray(jl.floor_reaction_z(scene))
+    assert np.abs(a - b).max() > 1e-3
+    np.testing.assert_allclose(b, c, atol=1e-12)
