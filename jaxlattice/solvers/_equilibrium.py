@@ -505,6 +505,34 @@ def _shardings(tree, mesh):
     return jax.tree.map(one, tree)
 
 
+def _replicated(mesh):
+    from jax.sharding import NamedSharding, PartitionSpec
+
+    return NamedSharding(mesh, PartitionSpec())
+
+
+def put_global(tree, shardings):
+    """The host arrays of ``tree`` as global ``jax.Array`` s with ``shardings`` (a matching
+    tree): placed directly where every device is this process's, else assembled from each
+    process's own part of the same host data (``jax.make_array_from_callback``: with JAX's
+    distributed runtime every process holds the whole input and gives its devices their
+    slices)."""
+
+    def one(a, s):
+        if s.is_fully_addressable:
+            return jax.device_put(a, s)
+        host = np.asarray(a)
+        return jax.make_array_from_callback(host.shape, s, lambda idx: host[idx])
+
+    return jax.tree.map(one, tree, shardings)
+
+
+def local_copy(tree):
+    """This process's copy of every replicated global array of ``tree`` (a local array)."""
+    return jax.tree.map(lambda a: a.addressable_data(0) if isinstance(a, jax.Array) else a,
+                        tree)
+
+
 class _Setup(threading.Thread):
     """:func:`~jaxlattice.solvers._direct.prepare` on a thread of its own; :meth:`wait`
     joins it and raises what it raised. Nothing else touches the structure's caches until
@@ -601,9 +629,11 @@ def solve(scene, params: dict | None = None, *, solver: Solver | None = None,
                 entry = [compiled, model, jax.device_put(model)]
             else:
                 ms, ts = _shardings(model, mesh), _shardings(theta, mesh)
-                fn = jax.jit(_entry(scene, solver, False, progress=show), in_shardings=(ms, ts))
-                entry = [fn.lower(model, theta).compile(), model, jax.device_put(model, ms)]
-                theta = jax.device_put(theta, ts)
+                # every process gets the whole result (replicated): what one process gives
+                fn = jax.jit(_entry(scene, solver, False, progress=show), in_shardings=(ms, ts),
+                             out_shardings=_replicated(mesh))
+                gm, gt = put_global(model, ms), put_global(theta, ts)
+                entry = [fn.lower(gm, gt).compile(), model, gm]
         except BaseException:
             if setup is not None:  # the set-up ends before the error leaves
                 setup.join()
@@ -616,16 +646,18 @@ def solve(scene, params: dict | None = None, *, solver: Solver | None = None,
     t1 = time.perf_counter()
     entry = _COMPILED[key]
     if entry[1] is not model:  # the same structure with new values (a rewritten file)
-        entry[1:] = [model, jax.device_put(model, None if mesh is None
-                                           else _shardings(model, mesh))]
+        entry[1:] = [model, jax.device_put(model) if mesh is None
+                     else put_global(model, _shardings(model, mesh))]
     compiled, _, device_model = entry
     if mesh is not None:
-        theta = jax.device_put(theta, _shardings(theta, mesh))
+        theta = put_global(theta, _shardings(theta, mesh))
     delay = DELAY if progress is True else float(progress or 0.0)
     with Report(solver.tol, delay) if show else contextlib.nullcontext():
         fields = compiled(device_model, theta)
         jax.block_until_ready(fields)
     t2 = time.perf_counter()
+    if mesh is not None and jax.process_count() > 1:  # this process's copy, and host arrays
+        fields, device_model = local_copy(fields), model
     eq = Equilibrium(**fields, model=device_model, scene=scene, solver=solver,
                      timing=(("compile", t1 - t0), ("solve", t2 - t1)))
     if any(eq.unphysical.values()):

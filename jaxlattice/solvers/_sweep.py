@@ -24,7 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..scene import load_scene
-from ._equilibrium import Equilibrium, equilibrium, resolve_solver
+from ._equilibrium import Equilibrium, equilibrium, local_copy, put_global, resolve_solver
 from ._solvers import CG
 
 __all__ = ["sweep"]
@@ -92,8 +92,12 @@ def sweep(scene, params: dict, devices=None, *, solver=None, throw: bool = False
 
     mesh = Mesh(np.asarray(devs), ("batch",))
     shard = NamedSharding(mesh, PartitionSpec("batch"))
-    leaves = {k: jax.device_put(v, shard) for k, v in leaves.items()}
-    return _thrown(jax.jit(fn)(leaves), throw)
+    leaves = put_global(leaves, {k: shard for k in leaves})
+    if jax.process_count() == 1:
+        return _thrown(jax.jit(fn)(leaves), throw)
+    # several processes: every one gets the whole batch (replicated), as one process would
+    eqs = jax.jit(fn, out_shardings=NamedSharding(mesh, PartitionSpec()))(leaves)
+    return _thrown(local_copy(eqs), throw)
 
 
 def _thrown(eqs: Equilibrium, throw: bool) -> Equilibrium:
