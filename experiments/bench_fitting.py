@@ -81,13 +81,18 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--starts", default="near,low,high")
     ap.add_argument("--engines", default="trf,lm")
+    ap.add_argument("--size", choices=["small", "realistic"], default="small",
+                    help="lattice sizes: small = the test suite's (21 wide, 7 and 10 rows; cubic "
+                    "9 x 9, 5 and 7 layers), realistic = 41 wide, 14 and 20 rows; cubic 15 x "
+                    "15, 8 and 12 layers")
+    ap.add_argument("--only", default="", help="run only cases whose name contains this")
     ap.add_argument("--misspecified-only", action="store_true",
                     help="only the misspecified cases (appended to the existing results)")
     args = ap.parse_args()
     starts, engines = args.starts.split(","), args.engines.split(",")
     load0, cpu0, wall0 = os.getloadavg(), time.process_time(), time.perf_counter()
     rows = []
-    for name, curves, m in misspecified():
+    for name, curves, m in (misspecified() if args.size == "small" and not args.only else ()):
         for eng in engines:
             t = time.perf_counter()
             with warnings.catch_warnings():
@@ -106,14 +111,17 @@ def main():
     if args.misspecified_only:
         import json
 
-        old = json.load(open(os.path.join(_bench.RESULTS, "bench_fitting.json")))
+        with open(os.path.join(_bench.RESULTS, "bench_fitting.json")) as fh:
+            old = json.load(fh)
         rows = [r for r in old["fits"] if not r["case"].startswith("misspecified")] + rows
         starts = old["starts"]
         write(rows, starts, engines, load0, cpu0, wall0, final=True)
         return
     for i, case in cases(starts):
         model, fwd, kind, dim, start = case
-        curves, m, truth = make_case(model, fwd, kind, dim, seed=1000 + 10 * i)
+        if args.only not in "-".join(map(str, case)):
+            continue
+        curves, m, truth = make_case(model, fwd, kind, dim, seed=1000 + 10 * i, size=args.size)
         for eng in engines:
             t = time.perf_counter()
             with warnings.catch_warnings():
@@ -136,11 +144,11 @@ def main():
                          "regularisation": dict(r.regularisation)["rule"],
                          "p_eff": r.effective_parameters, "good": r.good})
             print(rows[-1], flush=True)
-        write(rows, starts, engines, load0, cpu0, wall0)  # after every case: partial results
-    write(rows, starts, engines, load0, cpu0, wall0, final=True)
+        write(rows, starts, engines, load0, cpu0, wall0, size=args.size)  # partial results
+    write(rows, starts, engines, load0, cpu0, wall0, final=True, size=args.size)
 
 
-def write(rows, starts, engines, load0, cpu0, wall0, final=False):
+def write(rows, starts, engines, load0, cpu0, wall0, final=False, size="small"):
     summary = []
     for eng in engines:
         e = [r for r in rows if r["engine"] == eng and not r["case"].startswith("misspec")]
@@ -152,7 +160,7 @@ def write(rows, starts, engines, load0, cpu0, wall0, final=False):
                         "median_wall_s": statistics.median([r["wall_s"] for r in e]) if e
                         else 0.0, "statuses": str(counts)})
     cpu, wall = time.process_time() - cpu0, time.perf_counter() - wall0
-    payload = {"machine": _bench.machine(), "load_before": load0,
+    payload = {"machine": _bench.machine(), "size": size, "load_before": load0,
                "load_after": os.getloadavg(), "cpu_s": cpu, "wall_s": wall,
                "peak_rss_mb": _bench.peak_rss_mb(), "starts": starts, "engines": engines,
                "summary": summary, "fits": rows}
@@ -167,12 +175,15 @@ def write(rows, starts, engines, load0, cpu0, wall0, final=False):
         ("truth", "truth", ""), ("max_pull", "max pull", ".2f"),
         ("chi2_dof", "chi2/dof", ".2f"), ("good", "good (no note)", "")])
     done = "" if final else f" PARTIAL: {len(rows)} fits so far."
-    table = (f"Fit matrix{done} (tests/fitting/matrix_data.py sizes: lattices 21 wide, <= 10 rows; "
-             f"cubic 9 x 9), starts {', '.join(starts)}, engines {', '.join(engines)}. "
+    sizes = ("lattices 21 wide, 7 and 10 rows; cubic 9 x 9, 5 and 7 layers" if size == "small"
+             else "lattices 41 wide, 14 and 20 rows; cubic 15 x 15, 8 and 12 layers")
+    table = (f"Fit matrix{done} ({size} sizes: {sizes}), starts {', '.join(starts)}, "
+             f"engines {', '.join(engines)}. "
              f"CPU {cpu:.0f} s, wall {wall:.0f} s; load average {load0[0]:.1f} before, "
              f"{os.getloadavg()[0]:.1f} after (shared machine; wall times include "
              f"compilation).\n\n{t1}\n\n{t2}\n")
-    jp, mp = _bench.write("bench_fitting", payload, table)
+    name = "bench_fitting" if size == "small" else "bench_fitting_realistic"
+    jp, mp = _bench.write(name, payload, table)
     if final:
         print(table)
         print("wrote", jp, mp)

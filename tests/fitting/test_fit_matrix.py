@@ -16,12 +16,17 @@ from jaxlattice.fitting import default_nuisance, fit, init_params, make_model
 START = {"near": 1.1, "low": 0.1, "high": 10.0}
 
 
-def make_case(model, forward, kind, dim, seed=100):
+#: lattice sizes: (2D width, 2D rows, cubic width, cubic rows); "realistic" for the benchmark
+SIZES = {"small": (21, (7, 10), 9, (5, 7)), "realistic": (41, (14, 20), 15, (8, 12))}
+
+
+def make_case(model, forward, kind, dim, seed=100, size="small"):
     """(curves, FitModel, true shape values)."""
+    w2, rows2, w3, rows3 = SIZES[size]
     if model == "anisotropy":
         k = TRUTH["anisotropy"][dim]
         if forward == "lattice":
-            width, rows = (21, (7, 10)) if dim == 2 else (9, (5, 7))
+            width, rows = (w2, rows2) if dim == 2 else (w3, rows3)
             curves = [lattice_curve(kind, dim, width, L, seed + i, k_ratio=k)
                       for i, L in enumerate(rows)]
         else:
@@ -32,7 +37,7 @@ def make_case(model, forward, kind, dim, seed=100):
         f = TRUTH[model]
         G = len(f)
         if forward == "lattice":
-            width, rows = (21, (7, 10)) if dim == 2 else (9, (5, 7))
+            width, rows = (w2, rows2) if dim == 2 else (w3, rows3)
             curves = [lattice_curve(kind, dim, width, L, seed + i, factors=f)
                       for i, L in enumerate(rows)]
         else:
@@ -45,7 +50,7 @@ def make_case(model, forward, kind, dim, seed=100):
     scene = None
     if forward == "lattice":
         scene = jl.load_scene({"lattice": {"kind": "triangular" if dim == 2 else "cubic",
-                                           "width": 21 if dim == 2 else 9, "layers": 5},
+                                           "width": w2 if dim == 2 else w3, "layers": 5},
                                "solver": {"method": "linear"}})
     m = make_model("anisotropy" if model == "anisotropy" else "layers", forward, scene=scene,
                    n_groups=G, nuisance=default_nuisance(curves))
