@@ -14,17 +14,19 @@ Called by ``jaxlattice/cli.py`` as ``run_fit(args)``. Outputs in ``args.out``:
   ``FitResult.quality``; empty for a good fit), ``good``, ``history``
   (``loss`` and ``grad_norm`` per step), ``covariance`` (flat unconstrained parameters,
   with ``names``), ``data`` and ``fit`` (per curve: h, x, stress, error; fitted stress and
-  normalised residuals (data - fit)/error), ``model``, ``scene`` and timing. Internal
+  normalised residuals (data - fit)/error; whitened by the covariance when the data have
+  one), ``model``, ``scene`` and ``timing`` (start, solve, verdict). Internal
   units: lengths in lattice spacings d, stress per unit applied force (1/d, 2D).
 * ``fit.png`` and ``fit.pdf``: data (error bars) and fit in the scaled form h sigma_zz / F
   against (x - x_load)/h, and the normalised residuals.
 
-Nuisance parameters fitted by default: those of the Python API
-(:func:`jaxlattice.fitting.models.default_nuisance`): amplitude and shift for 2D curves,
-amplitude for 3D ones. An ``args.nuisance`` attribute (comma-separated names, or "none"),
-when present, overrides this (e.g. ``amplitude,shift,thickness_offset`` for the continuum
-with several thicknesses). The exit code is 0 when the fit converged, 2 when
-it ended with any other status (the outputs are still written), 1 on bad input.
+Nuisance parameters fitted by default, per data kind
+(:func:`jaxlattice.fitting.models.default_nuisance`): amplitude and shift for smoothed 2D
+curves, the amplitude alone for point values, binned and 3D curves. An ``args.nuisance``
+attribute (comma-separated names, or "none"), when present, overrides this (e.g.
+``amplitude,shift,thickness_offset`` for the continuum with several thicknesses). The exit
+code is 0 when the fit converged, 2 when it ended with any other status (the outputs are
+still written), 1 on bad input.
 
 :func:`configure_parser` adds the ``fit`` options (with their defaults in ``--help``) to an
 argparse parser.
