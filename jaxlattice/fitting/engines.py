@@ -79,16 +79,28 @@ def trf(rj, x0, lo, hi, *, max_steps: int, tol: float = 1e-12) -> EngineOutcome:
         return EngineOutcome(x=x0, steps=1, hit_max=False, nonfinite=True,
                              reason="the residuals are not finite at the start (for the "
                                     "lattice: an unconverged equilibrium)")
+    kw = {"callback": callback} if _has_callback() else {}  # scipy >= 1.16: the history
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         res = least_squares(lambda x: both(x)[0], x0, jac=lambda x: both(x)[1],
                             bounds=(lo, hi), method="trf", x_scale="jac", ftol=tol, xtol=tol,
-                            gtol=tol * 1e-2, max_nfev=max_steps, callback=callback)
+                            gtol=tol * 1e-2, max_nfev=max_steps, **kw)
+    if not hist:  # no callback: the end point only
+        callback(res)
     last = float(np.max(np.abs(xs[-1] - xs[-2]))) if len(xs) >= 2 else (
         float(np.max(np.abs(res.x - x0))) if xs else math.nan)
     return EngineOutcome(x=np.asarray(res.x, float), steps=int(res.nfev),
                          hit_max=res.status == 0, reason=f"scipy trf: {res.message}",
                          history=tuple(hist), grad_history=tuple(ghist), last_step=last)
+
+
+@functools.lru_cache(maxsize=1)
+def _has_callback() -> bool:
+    import inspect
+
+    from scipy.optimize import least_squares
+
+    return "callback" in inspect.signature(least_squares).parameters
 
 
 def _logit(p):
