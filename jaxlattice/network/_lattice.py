@@ -28,9 +28,9 @@ import dataclasses
 import jax
 import numpy as np
 
-__all__ = ["Lattice", "triangular", "random_network", "cubic", "HORIZONTAL", "OBLIQUE",
-           "NEAREST", "DIAGONAL", "block_layers", "cubic_blocks", "triangular_blocks",
-           "pad_config"]
+__all__ = ["Lattice", "triangular", "random_network", "cubic", "periodic", "minimum_image",
+           "HORIZONTAL", "OBLIQUE", "NEAREST", "DIAGONAL", "block_layers", "cubic_blocks",
+           "triangular_blocks", "pad_config"]
 
 HORIZONTAL = 0  #: triangular family of in-row bonds (K1)
 OBLIQUE = 1  #: triangular family of between-row bonds (K2)
@@ -85,6 +85,9 @@ class Lattice:
     plane: np.ndarray | None = None
     #: networks from files: the file's particle ids (for messages), or None
     ids: np.ndarray | None = None
+    #: periodic lattices: the period along each axis (0.0: not periodic), in d; bond
+    #: vectors are minimum images. ``()``: no periodic axis
+    period: tuple = dataclasses.field(metadata=dict(static=True), default=())
 
     @property
     def dim(self) -> int:
@@ -146,8 +149,76 @@ class Lattice:
         return self.site % self.shape[0]
 
     def bond_vectors(self) -> np.ndarray:
-        """Reference bond vectors ``r_ij = r_i - r_j``, shape ``(B, D)``."""
-        return self.positions[self.bonds[:, 0]] - self.positions[self.bonds[:, 1]]
+        """Reference bond vectors ``r_ij = r_i - r_j``, shape ``(B, D)`` (the minimum image
+        across a periodic side)."""
+        v = self.positions[self.bonds[:, 0]] - self.positions[self.bonds[:, 1]]
+        return minimum_image(v, self.period)
+
+
+def minimum_image(v: np.ndarray, period: tuple) -> np.ndarray:
+    """Vectors ``v (..., D)`` wrapped into ``[-L/2, L/2)`` along each periodic axis (period
+    ``L > 0``; ``()`` or 0: not periodic)."""
+    if not period:
+        return v
+    v = np.array(v, np.float64)
+    for ax, L in enumerate(period):
+        if L > 0:
+            v[..., ax] -= L * np.round(v[..., ax] / L)
+    return v
+
+
+def periodic(lattice: Lattice, cutoff: float | None = None) -> Lattice:
+    """The lattice made periodic along x (and y in 3D), the period its width (depth) in
+    lattice spacings: its bonds found again by minimum image, so that the bonds across the
+    side join the first and last columns. Regular lattices keep their families (triangular:
+    horizontal = same row; cubic: nearest = distance d, diagonal = sqrt 2 d); the random
+    network joins every pair closer than ``cutoff`` d (its own), rest lengths the minimum-image
+    distances (stress-free). A periodic lattice has no stencil form (bond-list evaluation;
+    the geometric multigrid gives way to the algebraic one).
+
+    Example:
+      >>> lat = periodic(triangular(8, 3))
+      >>> lat.n_bonds, lat.period            # 3 rows x 8 horizontal + 2 x 16 oblique
+      (56, (8.0, 0.0))
+    """
+    from scipy.spatial import cKDTree
+
+    if lattice.kind not in ("triangular", "random", "cubic"):
+        raise ValueError(f"periodic: a built-in lattice (triangular, random, cubic), got "
+                         f"{lattice.kind!r}")
+    d = lattice.spacing
+    D = lattice.dim
+    nper = 2 if D == 3 else 1
+    period = tuple(float(n) * d for n in lattice.shape[:nper]) + (0.0,) * (D - nper)
+    if min(lattice.shape[:nper]) < 3:
+        raise ValueError(f"a periodic lattice needs at least 3 particles per row along each "
+                         f"periodic axis (no bond may meet its own image), got shape "
+                         f"{lattice.shape}")
+    pos = lattice.positions
+    reach = {"triangular": 1.0, "cubic": np.sqrt(2.0)}.get(lattice.kind, cutoff) * d
+    if reach is None:
+        raise ValueError("periodic(random network): give its cutoff (c_max, in d)")
+    # a box periodic in every axis, the vertical one far larger than the lattice
+    top = float(pos[:, -1].max() - pos[:, -1].min()) + 4 * reach + d
+    box = np.array([L if L > 0 else top for L in period])
+    shifted = pos - np.where(np.asarray(period) > 0, 0.0, pos.min(axis=0) - reach)
+    shifted = np.mod(shifted, box)
+    tol = 1e-9 * d
+    pairs = np.array(sorted(cKDTree(shifted, boxsize=box).query_pairs(reach + tol)),
+                     np.int64).reshape(-1, 2)
+    vec = minimum_image(pos[pairs[:, 0]] - pos[pairs[:, 1]], period)
+    length = np.linalg.norm(vec, axis=1)
+    row = lattice.row
+    if lattice.kind == "triangular":
+        family = np.where(np.abs(vec[:, -1]) < tol, HORIZONTAL, OBLIQUE)
+    elif lattice.kind == "cubic":
+        family = np.where(length < d * (1 + 1e-6), NEAREST, DIAGONAL)
+    else:
+        family = np.where(row[pairs[:, 0]] == row[pairs[:, 1]], HORIZONTAL, OBLIQUE)
+    return dataclasses.replace(
+        lattice, bonds=pairs.astype(np.int32), family=np.asarray(family, np.int8),
+        bond_layer=np.minimum(row[pairs[:, 0]], row[pairs[:, 1]]).astype(np.int32),
+        rest_length=length, blocks=(), period=period)
 
 
 def _check_int(name: str, value, minimum: int) -> int:

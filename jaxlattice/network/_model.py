@@ -117,7 +117,15 @@ class Model:
 
 
 def build_lattice(scene: Scene) -> lat.Lattice:
-    """The lattice a scene describes (before floppy particles are dropped)."""
+    """The lattice a scene describes (before floppy particles are dropped); periodic along
+    x (and y) with ``[boundary] walls = "periodic"``."""
+    s = scene.lattice
+    if s.kind != "network" and scene.boundary.walls == "periodic":
+        return lat.periodic(_built_in(scene), cutoff=s.cutoff)
+    return _built_in(scene)
+
+
+def _built_in(scene: Scene) -> lat.Lattice:
     s = scene.lattice
     if s.kind == "triangular":
         return lat.triangular(s.width, s.layers, s.spacing)
@@ -146,7 +154,7 @@ def _fixed_mask(lattice: lat.Lattice, scene: Scene) -> np.ndarray:
     if bc.walls == "frictionless":
         _wall_mask(lattice, fixed)
     elif bc.floor == "frictionless":
-        _pin_rigid_motions(lattice, fixed)
+        _pin_rigid_motions(lattice, fixed, periodic=bc.walls == "periodic")
     return fixed
 
 
@@ -161,14 +169,19 @@ def _wall_mask(lattice: lat.Lattice, fixed: np.ndarray) -> None:
         fixed[(j == 0) | (j == ny - 1), 1] = True
 
 
-def _pin_rigid_motions(lattice: lat.Lattice, fixed: np.ndarray) -> None:
-    """A frictionless floor with free sides leaves rigid horizontal motions: pin the fewest
-    horizontal degrees of freedom (they carry no load)."""
+def _pin_rigid_motions(lattice: lat.Lattice, fixed: np.ndarray, periodic: bool = False
+                       ) -> None:
+    """A frictionless floor with free (or periodic) sides leaves rigid horizontal motions:
+    pin the fewest horizontal degrees of freedom (they carry no load): the translations,
+    and with free sides in 3D the rotation about the vertical (periodic sides allow no
+    rotation)."""
     floor = lattice.floor_index
     if lattice.kind == "cubic":
         nx, ny, _ = lattice.shape
         c = (ny // 2) * nx + nx // 2
         fixed[c, 0] = fixed[c, 1] = True
+        if periodic:
+            return
         if nx > 1:  # rotation about z: hold y of the neighbour in x
             fixed[c + (1 if nx // 2 + 1 < nx else -1), 1] = True
         elif ny > 1:

@@ -216,7 +216,8 @@ class LoadSpec:
 
 @dataclasses.dataclass(frozen=True)
 class BoundarySpec:
-    """``[boundary]``: floor rough | frictionless | compliant, side walls free | frictionless."""
+    """``[boundary]``: floor rough | frictionless | compliant, side walls free | frictionless |
+    periodic (the lattice repeats along x, and y in 3D, its period the width and depth)."""
 
     floor: str = "rough"
     floor_stiffness: float = 1.0
@@ -226,7 +227,7 @@ class BoundarySpec:
         s = "boundary"
         _choice(s, "floor", self.floor, ("rough", "frictionless", "compliant"))
         _finite(s, "floor_stiffness", self.floor_stiffness, positive=True)
-        _choice(s, "walls", self.walls, ("free", "frictionless"))
+        _choice(s, "walls", self.walls, ("free", "frictionless", "periodic"))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -329,8 +330,10 @@ class Scene:
                                  f"{_rules.MULTIGRID_FLOOR_FIX}")
         if lat.kind == "network":
             if self.boundary.walls != "free":
-                raise ValueError("[boundary] walls = 'frictionless' is not defined for a "
-                                 "network (no rows); use walls = 'free'")
+                raise ValueError(f"[boundary] walls = {self.boundary.walls!r} is not defined "
+                                 f"for a network read from a file (no rows; a packing's "
+                                 f"walls are its own contacts: packing_network(walls=...)); "
+                                 f"use walls = 'free'")
             if self.load.offset != 0:
                 raise ValueError("[load] offset is not defined for a network (no top row); "
                                  "use offset = 0")
