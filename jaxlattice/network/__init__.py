@@ -44,7 +44,7 @@ from ._model import (
     gather_form,
     stress_ratio,
 )
-from ._packing import packing_network
+from ._packing import PACKING_LAWS, packing_network
 from ._params import PARAM_KEYS, PARAMETERS, Params, default_params, resolve_params
 from ._rigidity import drop_particles, floppy_particles, mechanism_particles
 from ._stiffness import (
@@ -63,7 +63,8 @@ __all__ = ["block_constants", "block_layers", "bond_constants", "build_lattice",
            "FloppyWarning", "free_part", "gather_form", "HORIZONTAL", "Lattice",
            "live_structures", "mechanism_particles", "minimum_image", "Model", "NEAREST",
            "network", "network_from_file", "NetworkData", "NetworkFormatError", "OBLIQUE",
-           "packing_network", "pad_config", "PARAM_KEYS", "PARAMETERS", "Params", "Pattern",
-           "periodic", "random_network", "read_network", "resolve_params", "stiffness_matrix",
-           "stiffness_to_factorise", "stress_ratio", "Structure", "transverse_basis",
-           "triangular", "triangular_blocks", "write_csv", "write_npz"]
+           "PACKING_LAWS", "packing_network", "pad_config", "PARAM_KEYS", "PARAMETERS",
+           "Params", "Pattern", "periodic", "random_network", "read_network",
+           "resolve_params", "stiffness_matrix", "stiffness_to_factorise", "stress_ratio",
+           "Structure", "transverse_basis", "triangular", "triangular_blocks", "write_csv",
+           "write_npz"]

@@ -48,21 +48,40 @@ import numpy as np
 from . import _contacts
 from ._io import NetworkData
 
-__all__ = ["packing_network"]
+__all__ = ["packing_network", "PACKING_LAWS"]
+
+#: the normal contact laws of :func:`packing_network` and the LAMMPS pair styles they match
+PACKING_LAWS = {
+    "hertz": "F = kn sqrt(R_eff) delta^(3/2): pair_style granular 'hertz', gran/hertz/history",
+    "hooke": "F = kn delta: pair_style granular 'hooke', gran/hooke, gran/hooke/history",
+}
 
 
-def packing_network(data: NetworkData, *, kn: float, floor_type: int | None = None,
-                    floor_below: float | None = None, walls=None,
-                    prestress: bool = True) -> NetworkData:
+def _law(law: str, kn: float, reff: np.ndarray, delta: np.ndarray):
+    """``(F, k_c)``: the normal force and its tangent stiffness ``dF/d delta`` of each
+    contact of overlap ``delta`` (d) and effective radius ``reff`` (d)."""
+    if law == "hertz":
+        F = kn * np.sqrt(reff) * delta ** 1.5
+        return F, 1.5 * kn * np.sqrt(reff * delta)
+    return kn * delta, np.full_like(delta, kn)
+
+
+def packing_network(data: NetworkData, *, kn: float, law: str = "hertz",
+                    floor_type: int | None = None, floor_below: float | None = None,
+                    walls=None, prestress: bool = True) -> NetworkData:
     """The linear-response contact network of a packing (module docstring).
 
     Args:
       data: the packing: positions and radii (e.g. a LAMMPS ``atom_style sphere`` data file);
         masses (``data.mass``) are kept for gravity.
-      kn: the Hertz constant of ``F = kn sqrt(R_eff) delta^(3/2)`` (force / length^2, in the
-        units of the file: m g / d^2 for the shipped DEM packings); the spring constants
-        ``k_bond`` are the physical tangent stiffnesses (force / length), so a scene with
-        ``[springs] k`` = their mean reproduces them.
+      kn: the normal constant of the contact law, in the units of the file: for ``hertz``
+        ``F = kn sqrt(R_eff) delta^(3/2)`` (force / length^2: m g / d^2 for the shipped DEM
+        packings), for ``hooke`` ``F = kn delta`` (force / length). The spring constants
+        ``k_bond`` are the physical tangent stiffnesses ``dF/d delta`` (force / length), so
+        a scene with ``[springs] k`` = their mean reproduces them.
+      law: ``"hertz"`` (LAMMPS ``pair_style granular`` ``hertz``, ``gran/hertz/history``)
+        or ``"hooke"`` (``granular`` ``hooke``, ``gran/hooke``, ``gran/hooke/history``);
+        :data:`PACKING_LAWS`. Walls use the same law with ``R_eff = R`` (sphere on plane).
       floor_type, floor_below: the floor (fixed) particles, as for
         :func:`~jaxlattice.network._contacts.floor_mask`; contacts between two floor
         particles are left out (they carry nothing).
@@ -81,6 +100,8 @@ def packing_network(data: NetworkData, *, kn: float, floor_type: int | None = No
                          f"style sphere, or a radius column)")
     if not (np.isfinite(kn) and kn > 0):
         raise ValueError(f"kn must be a finite force constant > 0; got {kn!r}")
+    if law not in PACKING_LAWS:
+        raise ValueError(f"packing_network(law={law!r}): use one of {', '.join(PACKING_LAWS)}")
     pos, r = data.positions, data.radii
     floor = _contacts.floor_mask(data.types, pos, floor_type, floor_below, stored=data.floor)
     bonds, delta = _contacts.find_contacts(pos, r, 0.0)
@@ -89,10 +110,10 @@ def packing_network(data: NetworkData, *, kn: float, floor_type: int | None = No
     if not len(bonds):
         raise ValueError(f"{data.source}: no overlapping contacts between mobile particles")
     ri, rj = r[bonds[:, 0]], r[bonds[:, 1]]
-    reff = ri * rj / (ri + rj)
-    k = 1.5 * kn * np.sqrt(reff * delta)
+    F, k = _law(law, kn, ri * rj / (ri + rj), delta)
     length = np.linalg.norm(pos[bonds[:, 0]] - pos[bonds[:, 1]], axis=1)
-    rest = length + (2.0 / 3.0) * delta if prestress else length
+    # a linearised spring of the tangent stiffness compressed by F / k carries F
+    rest = length + F / k if prestress else length
     mirrors, mb, mk, mrest = [], [], [], []
     if walls is not None:
         lo, hi = (float(w) for w in walls)
@@ -107,8 +128,9 @@ def packing_network(data: NetworkData, *, kn: float, floor_type: int | None = No
                     m[0] = 2 * xw - pos[i, 0]
                     mirrors.append(m)
                     mb.append((i, len(pos) + len(mirrors) - 1))
-                    mk.append(1.5 * kn * np.sqrt(r[i] * dw))
-                    mrest.append(2 * gap + ((2.0 / 3.0) * dw if prestress else 0.0))
+                    Fw, kw = _law(law, kn, np.array([r[i]]), np.array([dw]))
+                    mk.append(float(kw[0]))
+                    mrest.append(2 * gap + (float(Fw[0] / kw[0]) if prestress else 0.0))
     nm = len(mirrors)
     D = pos.shape[1]
     mass = None if data.mass is None else np.concatenate([data.mass, np.ones(nm)])
