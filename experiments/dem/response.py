@@ -149,17 +149,17 @@ def case_params(case: str, args) -> dict:
     friction = case == "frictional"
     return dict(case=case, friction=friction, mu=args.mu if friction else 0.0,
                 spread=0.0 if case == "ordered" else args.spread, kn=args.kn,
-                restitution=args.restitution)
+                restitution=args.restitution, law=getattr(args, "law", "hertz"))
 
 
 def pair_coeff_args(p: dict) -> str:
     """The pair_coeff (and wall) model string of pair_style granular."""
     tang = (f"tangential mindlin {p['kn']:g} 1.0 {p['mu']:g}" if p["friction"]
             else "tangential linear_nohistory 0.0 0.0")
-    return f"hertz {p['kn']:g} {p['restitution']:g} {tang} damping tsuji"
+    return f"{p.get('law', 'hertz')} {p['kn']:g} {p['restitution']:g} {tang} damping tsuji"
 
 
-WALL_ARGS = "hertz {kn:g} {e:g} tangential linear_nohistory 0.0 0.0 damping tsuji"
+WALL_ARGS = "{law} {kn:g} {e:g} tangential linear_nohistory 0.0 0.0 damping tsuji"
 
 
 # -- packings --------------------------------------------------------------------------------
@@ -257,7 +257,8 @@ class Sim:
         L("fix integ mobile nve/sphere disc")
         L("fix grav mobile gravity 1.0 vector 0.0 -1.0 0.0")
         L(f"fix walls mobile wall/gran granular "
-          f"{WALL_ARGS.format(kn=p['kn'], e=p['restitution'])} xplane 0.0 {W:g}")
+          f"{WALL_ARGS.format(law=p.get('law', 'hertz'), kn=p['kn'], e=p['restitution'])} "
+          f"xplane 0.0 {W:g}")
         L("fix e2d all enforce2d")
         L(f"timestep {dt:g}")
         L("thermo 0")
@@ -758,7 +759,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--spread", type=float, default=0.2,
                     help="full relative diameter spread (uniform in [1-s/2, 1+s/2])")
     ap.add_argument("--mu", type=float, default=0.5)
-    ap.add_argument("--kn", type=float, default=1e6, help="Hertz kn (m g / d^2)")
+    ap.add_argument("--kn", type=float, default=1e6,
+                    help="kn of the normal law (hertz: m g / d^2; hooke: m g / d)")
+    ap.add_argument("--law", choices=("hertz", "hooke"), default="hertz",
+                    help="the normal contact law of pair_style granular")
     ap.add_argument("--restitution", type=float, default=0.3, help="tsuji damping e")
     ap.add_argument("--perturb", type=float, default=1e-3)
     ap.add_argument("--dt-dep", type=float, default=1e-3, help="timestep while depositing")
@@ -895,7 +899,8 @@ def main(argv=None) -> int:
             "engine": engine,
             "pair_style": f"granular; pair_coeff * * {pair_coeff_args(p)}",
             "walls": "fix wall/gran granular "
-                     f"{WALL_ARGS.format(kn=p['kn'], e=p['restitution'])} xplane 0 W "
+                     f"{WALL_ARGS.format(law=p['law'], kn=p['kn'], e=p['restitution'])} "
+                     f"xplane 0 W "
                      "(frictionless)",
             "model": "2D (dimension 2, atom_style sphere, fix enforce2d, fix nve/sphere disc),"
                      " units d = 1 (mean diameter), m = 1 (mass = d^2), g = 1; floor = fixed "
