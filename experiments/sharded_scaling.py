@@ -7,8 +7,11 @@ the largest difference of the floor reactions from the 1-device solve. Note that
 devices share the machine's cores: on a 2-core machine 4 host devices cannot be faster
 than 2; the numbers say what the partitioning costs there.
 
-Run: ``python experiments/sharded_scaling.py [--repeat 5] [--out DIR]``; writes
-``DIR/sharded_scaling.{json,md}``.
+``--processes 2`` adds the 2D multigrid case over two processes of one device each (JAX's
+distributed runtime over the loopback, ``experiments/two_processes.py``).
+
+Run: ``python experiments/sharded_scaling.py [--repeat 5] [--processes 2] [--out DIR]``;
+writes ``DIR/sharded_scaling.{json,md}``.
 """
 
 from __future__ import annotations
@@ -56,11 +59,45 @@ print(json.dumps(out))
 """
 
 
+def _processes_row(args, runs, env) -> dict:
+    """The 2D multigrid case over ``args.processes`` processes of one device each."""
+    import socket
+    import tempfile
+
+    import numpy as np
+
+    name = "2D 400x150 cg multigrid, tol 1e-8"
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    with tempfile.TemporaryDirectory() as tmp:
+        cmd = lambda r: [sys.executable, os.path.join(HERE, "two_processes.py"), "--rank",
+                         str(r), "--processes", str(args.processes), "--port", str(port),
+                         "--out", tmp, "--width", "400", "--layers", "150", "--tol", "1e-8",
+                         "--repeat", str(args.repeat)]
+        procs = [subprocess.Popen(cmd(r), env=env, stdout=subprocess.DEVNULL,
+                                  stderr=subprocess.PIPE, text=True)
+                 for r in range(args.processes)]
+        errs = [p.communicate()[1] for p in procs]
+        if any(p.returncode for p in procs):
+            raise RuntimeError("the processes failed:\n" + "\n".join(errs))
+        got = np.load(os.path.join(tmp, "rank0.npz"))
+        R = got["solve"]
+    base = runs[args.counts[0]][name]
+    return {"case": name, "devices": f"{args.processes} processes x 1", "device": "cpu",
+            "compile": float(got["compile_s"]), "time": float(got["median_s"]),
+            "speedup": base["median"] / float(got["median_s"]), "status": str(got["status"]),
+            "iterations": int(got["iterations"]),
+            "max_dR": float(np.max(np.abs(np.subtract(R, base["R"]))))}
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--repeat", type=int, default=5)
     p.add_argument("--counts", type=int, nargs="+", default=[1, 2, 4])
     p.add_argument("--gpu", action="store_true", help="use the machine's own devices")
+    p.add_argument("--processes", type=int, default=0,
+                   help="also run the 2D multigrid case over this many processes")
     p.add_argument("--out", default=_bench.RESULTS)
     args = p.parse_args(argv)
     import numpy as np
@@ -83,6 +120,8 @@ def main(argv=None) -> int:
                          "speedup": base["median"] / r["median"], "status": r["status"],
                          "iterations": r["iterations"],
                          "max_dR": float(np.max(np.abs(np.subtract(r["R"], base["R"]))))})
+    if args.processes > 1:
+        rows.append(_processes_row(args, runs, env))
     result = {"machine": _bench.machine(), "repeat": args.repeat, "rows": rows}
     md = (f"One lattice over {', '.join(map(str, args.counts))} devices (median of "
           f"{args.repeat} solves; each count in a fresh process).\n\n"

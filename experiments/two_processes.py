@@ -28,6 +28,9 @@ def main() -> None:
     p.add_argument("--out", required=True)
     p.add_argument("--width", type=int, default=41)
     p.add_argument("--layers", type=int, default=16)
+    p.add_argument("--repeat", type=int, default=0,
+                   help="timed solves after the first (compiling) one; their median is saved")
+    p.add_argument("--tol", type=float, default=1e-12)
     a = p.parse_args()
 
     import jax
@@ -42,10 +45,11 @@ def main() -> None:
     import jaxlattice as jl
 
     scene = {"lattice": {"width": a.width, "layers": a.layers},
-             "solver": {"method": "cg", "precondition": "multigrid", "tol": 1e-12}}
+             "solver": {"method": "cg", "precondition": "multigrid", "tol": a.tol}}
     t0 = time.perf_counter()
     eq = jl.solve(scene, devices=jax.devices())
     t1 = time.perf_counter()
+    times = [jl.solve(scene, devices=jax.devices()).timings["solve"] for _ in range(a.repeat)]
     ks = jnp.linspace(0.5, 2.0, 2 * a.processes)
     eqs = jl.sweep({**scene, "solver": {"method": "cg", "tol": 1e-12}}, {"k_oblique": ks},
                    devices=jax.devices())
@@ -54,7 +58,9 @@ def main() -> None:
     np.savez(os.path.join(a.out, f"rank{a.rank}.npz"),
              solve=np.asarray(eq.floor_reaction_z), status=str(eq.status),
              sweep=np.asarray(eqs.floor_reaction_z), sweep_status=np.asarray(eqs.status, str),
-             devices=len(jax.devices()), solve_s=t1 - t0, sweep_s=t2 - t1)
+             devices=len(jax.devices()), solve_s=t1 - t0, sweep_s=t2 - t1,
+             compile_s=eq.timings["compile"], iterations=int(eq.iterations),
+             median_s=float(np.median(times)) if times else float("nan"))
     jax.distributed.shutdown()
 
 
