@@ -289,6 +289,8 @@ def _checked_tangent(tangent, throw: bool):
 
     def inner(mv, b):
         y, info = tangent(mv, b)
+        if info is None:  # an exact (factorised) solve: NaN is its only failure
+            return y
         ok = info.status == Status.CONVERGED
         if throw:  # a NaN cotangent is already flagged (an unconverged forward solve)
             flagged = ~jnp.all(jnp.isfinite(b))

@@ -56,7 +56,7 @@ from . import _amg, _multigrid, _multigrid_tri
 from ._cg import conjugate_gradient, stiffness_diagonal
 from ._direct import BACKENDS, _cholmod, direct_solve
 from ._lbfgs import lbfgs, lbfgs_optax
-from ._status import SolveInfo, Status, final_status
+from ._status import SolveInfo, final_status
 
 #: the loosest adjoint_tol a solver accepts (a relative tangent residual of 1e-2 gave
 #: gradients of the wrong sign, 1e-1 ones 6x too large, on the paper's lattice)
@@ -264,10 +264,11 @@ class Solver:
         raise NotImplementedError
 
     def tangent(self, model, theta):
-        """The adjoint's linear solve ``(matvec, b) -> (y, SolveInfo)`` with the Hessian at
-        the minimum: CG preconditioned by this solver's preconditioner (the inverse diagonal
-        without one), to ``max|K y - b| <= adjoint_tol max|b|`` within ``adjoint_max_steps``
-        (default ``20 n + 1000``); the status says whether it got there."""
+        """The adjoint's linear solve ``(matvec, b) -> (y, SolveInfo or None)`` with the
+        Hessian at the minimum: CG preconditioned by this solver's preconditioner (the
+        inverse diagonal without one), to ``max|K y - b| <= adjoint_tol max|b|`` within
+        ``adjoint_max_steps`` (default ``20 n + 1000``); the status says whether it got
+        there (None: an exact solve, nothing to check)."""
         pre = self.precondition
         pre = (pre if pre is not None and not isinstance(pre, Jacobi) else Jacobi()).build(
             model, theta)
@@ -341,14 +342,9 @@ class Direct(Solver):
         return x, SolveInfo(status, one, res, one)
 
     def tangent(self, model, theta):
-        def inner(_, b):
-            y = direct_solve(model, theta, b, self.backend)
-            one = jnp.asarray(1, jnp.int32)
-            ok = jnp.all(jnp.isfinite(y))
-            code = jnp.where(ok, Status.CONVERGED, Status.NONFINITE).astype(jnp.int32)
-            return y, SolveInfo(code, one, jnp.zeros((), b.dtype), one)
-
-        return inner
+        # the factorisation of the forward solve: exact, or NaN (a singular stiffness), which
+        # the gradient carries by itself; no status to check (None)
+        return lambda _, b: (direct_solve(model, theta, b, self.backend), None)
 
 
 
