@@ -363,7 +363,21 @@ def parse_curves(text: str, name: str = "<string>",
                  base_dir: str | None = None) -> tuple[MeasuredCurve, ...]:
     """Parse CSV text (the format of the module docstring) into curves, one per thickness,
     sorted by h. ``name`` is used in error messages; ``base_dir`` resolves a relative
-    ``# covariance:`` file (default: the working directory)."""
+    ``# covariance:`` file (default: the working directory). The steps: the header lines
+    and the table, the numbers of each column, the units' scales, the smoothing or binning,
+    the thickness of each row, the curves."""
+    meta, meta_line, header, header_line, rows = _read_table(text, name)
+    values = _column_values(name, header, rows)
+    x_scale, s_scale, dim = _unit_scales(name, meta, meta_line)
+    w, bin_w = _smoothing(name, meta, meta_line)
+    hs = _thicknesses(name, meta, meta_line, values, header_line, len(rows))
+    return _make_curves(name, meta, meta_line, values, rows, hs, header_line, base_dir,
+                        x_scale=x_scale, s_scale=s_scale, dim=dim, w=w, bin_w=bin_w)
+
+
+def _read_table(text: str, name: str):
+    """The ``# key: value`` header lines (and the line of each), the column header (and its
+    line) and the data rows ``(line, fields)``."""
     meta: dict[str, str] = {}
     meta_line: dict[str, int] = {}
     header = None
@@ -409,6 +423,11 @@ def parse_curves(text: str, name: str = "<string>",
     if not rows:
         raise _err(name, None, "no data rows after the column header")
 
+    return meta, meta_line, header, header_line, rows
+
+
+def _column_values(name: str, header, rows) -> dict:
+    """Every known column as a float array, each value checked (finite; error, h > 0)."""
     cols = {c: header.index(c) for c in COLUMNS_REQUIRED + COLUMNS_OPTIONAL if c in header}
     values = {c: np.empty(len(rows)) for c in cols}
     for r, (lineno, fields) in enumerate(rows):
@@ -428,8 +447,12 @@ def parse_curves(text: str, name: str = "<string>",
             if c == "h" and v <= 0:
                 raise _err(name, lineno, f"h (thickness) must be > 0; got {t}")
             values[c][r] = v
+    return values
 
-    # -- units -------------------------------------------------------------------------------
+
+def _unit_scales(name: str, meta: dict, meta_line: dict):
+    """``(x_scale, s_scale, dim)``: the factors that bring x to lattice spacings and the
+    stress to stress per unit applied force, and the dimension the stress unit implies."""
     ul = meta_line.get("units")
     units = {"x": "d", "stress": None, "force": None}
     if "units" in meta:
@@ -480,7 +503,12 @@ def parse_curves(text: str, name: str = "<string>",
     elif units["force"] not in (None, "F", "1") and units["force"] not in FORCE_UNITS:
         raise _err(name, ul, f"unknown force unit {units['force']!r}; use "
                              f"{', '.join(FORCE_UNITS)}")
+    return x_scale, s_scale, dim
 
+
+def _smoothing(name: str, meta: dict, meta_line: dict):
+    """``(w, bin)``: the Gaussian width of smoothed curves and the bin width of binned
+    ones (0: point values), in the file's length unit."""
     w = 0.0
     if "w" in meta:
         w = _number(name, meta_line["w"], "w", meta["w"])
@@ -494,6 +522,11 @@ def parse_curves(text: str, name: str = "<string>",
         if bin_w > 0 and w > 0:
             raise _err(name, meta_line["bin"], f"bin = {bin_w:g} and w = {w:g}: a curve is "
                                                f"binned or smoothed, not both; drop one line")
+    return w, bin_w
+
+
+def _thicknesses(name: str, meta: dict, meta_line: dict, values: dict, header_line, n: int):
+    """The thickness h of each row, from the ``h`` column or the ``# h:`` line."""
     header_h = None
     if "h" in meta:
         header_h = [_number(name, meta_line["h"], "h", t) for t in meta["h"].split(",")
@@ -515,8 +548,14 @@ def parse_curves(text: str, name: str = "<string>",
         if len(header_h) != 1:
             raise _err(name, meta_line["h"], "several thicknesses in '# h:' need an 'h' "
                                              "column saying which row has which")
-        hs = np.full(len(rows), header_h[0])
+        hs = np.full(n, header_h[0])
+    return hs
 
+
+def _make_curves(name, meta, meta_line, values, rows, hs, header_line, base_dir, *,
+                 x_scale, s_scale, dim, w, bin_w) -> tuple[MeasuredCurve, ...]:
+    """One :class:`MeasuredCurve` per thickness, in the library's units, with errors, a
+    covariance (``# covariance:``) or realisations (a ``realisation`` column)."""
     clean = {k: v for k, v in meta.items()}
     linenos = np.array([ln for ln, _ in rows])
     cov_all = None

@@ -523,30 +523,16 @@ def fit(curves, model: fm.FitModel, params0: dict | None = None, *, optimizer: s
     regul = (("rule", "user" if weight > 0 else "none"), ("smoothness", weight))
     reason = _needs_regularisation(model, ex, regularise)
     if reason:
-        rows, xw = [], np.clip(x, lo + 1e-6 * (hi - lo), hi - 1e-6 * (hi - lo))
-        for lam in fr.GRID:
-            o = _engine(optimizer, model, curves, float(lam), xw, lo, hi, max_steps,
-                        learning_rate, patience)
-            e = _examine(model, curves, float(lam), o.x, lo, hi, names, n_points, dof,
-                         has_errors, gtol, xtol, o.hit_max)
-            steps += o.steps
-            p_eff = e["la"].effective_parameters if e["la"] is not None else np.nan
-            ok = e["finite"] and not e["bound"]
-            rows.append((float(lam), e["chi2"], p_eff, ok, o, e))
-            if e["finite"]:
-                xw = np.clip(o.x, lo + 1e-6 * (hi - lo), hi - 1e-6 * (hi - lo))
-        scores = fr.gcv_scores(n_points, [r_[1] for r_ in rows], [r_[2] for r_ in rows])
-        scores = np.where([r_[3] for r_ in rows], scores, np.inf)
-        if np.isfinite(scores).any():
-            k = int(np.argmin(scores))
-            lam, _, _, _, o, ex = rows[k]
-            weight, x = lam, o.x
-            hist += list(o.history)
-            ghist += list(o.grad_history)
-            say(f"fit: {reason}; GCV smoothness {lam:.3g}")
-            regul = (("rule", "gcv"), ("smoothness", lam), ("reason", reason),
-                     ("gcv", float(scores[k])),
-                     ("grid", tuple((r_[0], r_[1], r_[2]) for r_ in rows)))
+        reg = _regularised(model, curves, optimizer, x, lo, hi, names, n_points, dof,
+                           has_errors, gtol, xtol, max_steps, learning_rate, patience)
+        steps += reg["steps"]
+        if reg["found"]:
+            weight, x, ex = reg["weight"], reg["x"], reg["ex"]
+            hist += reg["history"]
+            ghist += reg["grad_history"]
+            say(f"fit: {reason}; GCV smoothness {weight:.3g}")
+            regul = (("rule", "gcv"), ("smoothness", weight), ("reason", reason),
+                     ("gcv", reg["score"]), ("grid", reg["grid"]))
     t1 = time.perf_counter()
     t_solve = t1 - t0 - t_start
     status, message = ex["status"]
@@ -556,47 +542,16 @@ def fit(curves, model: fm.FitModel, params0: dict | None = None, *, optimizer: s
     phys = fm.physical(model, th)
     scale = ex["scale"]
     P = len(names)
-    if ex["la"] is not None:
-        C = ex["la"].covariance * scale
-        Jp = np.asarray(jax.jacfwd(lambda f: _physical_flat(model, f))(jnp.asarray(x)))
-        sig_flat = np.sqrt(np.clip(np.diag(Jp @ C @ Jp.T), 0.0, None))
-        inf = np.isinf(ex["la"].sigma)
-        if inf.any():
-            sig_flat = np.where(np.any(np.abs(Jp[:, inf]) > 0, axis=1), np.inf, sig_flat)
-        sig = ravel_pytree(phys)[1](jnp.asarray(sig_flat))
-        sv, p_eff = ex["la"].singular_values, ex["la"].effective_parameters
-        sgrad, gn = ex["la"].scaled_gradient, ex["la"].gn_step_sigma
-    else:
-        C = np.full((P, P), np.nan)
-        sig = jax.tree.map(lambda a: jnp.full_like(a, jnp.nan), phys)
-        sv, p_eff, sgrad, gn = np.full(P, np.nan), math.nan, math.nan, math.nan
-    sig = dict(sig)
-    for n in fm.NUISANCE:
-        if n not in model.nuisance:
-            sig[n] = jnp.zeros_like(phys[n])
+    C, sig, sv, p_eff, sgrad, gn = _uncertainties(model, x, phys, ex, P)
     scaling = "sqrt(chi2/dof)" if scale != 1.0 else "none"
-    n_boot = (50 if any(c.realisations is not None for c in curves) else 0) \
-        if bootstrap is None else int(bootstrap)
-    boot_note = ""
-    if n_boot > 0 and ex["finite"]:
-        samples, failed = _bootstrap(model, curves, weight, x, lo, hi, optimizer, max_steps,
-                                     learning_rate, patience, n_boot, seed)
-        if len(samples) >= 2:
-            C = np.cov(np.asarray(samples).T).reshape(P, P)
-            ph = np.asarray([np.asarray(_physical_flat(model, jnp.asarray(b)))
-                             for b in samples])
-            sig = dict(ravel_pytree(phys)[1](jnp.asarray(ph.std(0, ddof=1))))
+    if ex["finite"]:
+        boot = _bootstrap_uncertainty(model, curves, weight, x, lo, hi, phys, optimizer,
+                                      max_steps, learning_rate, patience, bootstrap, seed, P)
+        if boot is not None:
+            C, sig, note = boot
             scaling = "bootstrap"
-            boot_note = (f"; uncertainties from a bootstrap over the realisations "
-                         f"({len(samples)} resamples")
-            boot_note += f", {failed} not finite)" if failed else ")"
-            message += boot_note
-    preds_all = _predictions(jnp.asarray(x), curves, model=_static(model))
-    preds, res = [], []
-    for c, p in zip(curves, preds_all, strict=True):
-        p = np.asarray(p)
-        preds.append(p)
-        res.append(np.asarray(whiten(c, jnp.asarray(np.asarray(c.stress) - p))))
+            message += note
+    preds, res = _predictions_and_residuals(model, curves, x)
     notes = _quality(model, curves, th, phys, sig, ex, dof, has_errors, status, scaling)
     t_verdict = time.perf_counter() - t1
     for note in notes:
@@ -612,6 +567,91 @@ def fit(curves, model: fm.FitModel, params0: dict | None = None, *, optimizer: s
                      uncertainty_scaling=scaling, effective_parameters=float(p_eff),
                      regularisation=regul, at_bound=ex["bound"], scaled_gradient=float(sgrad),
                      gn_step_sigma=float(gn), starts=int(starts))
+
+
+def _bootstrap_uncertainty(model, curves, weight, x, lo, hi, phys, optimizer, max_steps,
+                           learning_rate, patience, bootstrap, seed, P: int):
+    """``(covariance, standard deviations, note)`` from refits of resampled realisations
+    (``bootstrap`` resamples; None: 50 when a curve has realisations, else none), or None
+    when there is no bootstrap or fewer than two resamples ended finite."""
+    n_boot = (50 if any(c.realisations is not None for c in curves) else 0) \
+        if bootstrap is None else int(bootstrap)
+    if n_boot <= 0:
+        return None
+    samples, failed = _bootstrap(model, curves, weight, x, lo, hi, optimizer, max_steps,
+                                 learning_rate, patience, n_boot, seed)
+    if len(samples) < 2:
+        return None
+    C = np.cov(np.asarray(samples).T).reshape(P, P)
+    ph = np.asarray([np.asarray(_physical_flat(model, jnp.asarray(b))) for b in samples])
+    sig = dict(ravel_pytree(phys)[1](jnp.asarray(ph.std(0, ddof=1))))
+    note = (f"; uncertainties from a bootstrap over the realisations ({len(samples)} "
+            f"resamples")
+    note += f", {failed} not finite)" if failed else ")"
+    return C, sig, note
+
+
+def _regularised(model, curves, optimizer, x, lo, hi, names, n_points, dof, has_errors,
+                 gtol, xtol, max_steps, learning_rate, patience) -> dict:
+    """The layers fit refitted over the smoothness grid (:data:`regularise.GRID`, each fit
+    started from the last finite one) and the weight generalised cross-validation picks
+    among the fits that end inside the range: ``found`` (False: none did), ``weight``,
+    ``x``, ``ex`` (its examination), ``score``, ``grid`` (weight, chi2, effective
+    parameters per weight), ``steps`` and the histories."""
+    rows, xw = [], np.clip(x, lo + 1e-6 * (hi - lo), hi - 1e-6 * (hi - lo))
+    steps = 0
+    for lam in fr.GRID:
+        o = _engine(optimizer, model, curves, float(lam), xw, lo, hi, max_steps,
+                    learning_rate, patience)
+        e = _examine(model, curves, float(lam), o.x, lo, hi, names, n_points, dof,
+                     has_errors, gtol, xtol, o.hit_max)
+        steps += o.steps
+        p_eff = e["la"].effective_parameters if e["la"] is not None else np.nan
+        ok = e["finite"] and not e["bound"]
+        rows.append((float(lam), e["chi2"], p_eff, ok, o, e))
+        if e["finite"]:
+            xw = np.clip(o.x, lo + 1e-6 * (hi - lo), hi - 1e-6 * (hi - lo))
+    scores = fr.gcv_scores(n_points, [r_[1] for r_ in rows], [r_[2] for r_ in rows])
+    scores = np.where([r_[3] for r_ in rows], scores, np.inf)
+    out = {"found": bool(np.isfinite(scores).any()), "steps": steps}
+    if out["found"]:
+        k = int(np.argmin(scores))
+        lam, _, _, _, o, e = rows[k]
+        out.update(weight=lam, x=o.x, ex=e, score=float(scores[k]),
+                   history=list(o.history), grad_history=list(o.grad_history),
+                   grid=tuple((r_[0], r_[1], r_[2]) for r_ in rows))
+    return out
+
+
+def _uncertainties(model, x, phys, ex, P: int):
+    """The covariance of the fitted parameters from the Jacobian at the solution (scaled
+    by ``ex["scale"]``), the physical parameters' standard deviations (infinite where an
+    unresolved direction reaches them), the singular values, the effective number of
+    parameters, the scaled gradient and the Gauss-Newton step (NaN without a Jacobian)."""
+    if ex["la"] is not None:
+        C = ex["la"].covariance * ex["scale"]
+        Jp = np.asarray(jax.jacfwd(lambda f: _physical_flat(model, f))(jnp.asarray(x)))
+        sig_flat = np.sqrt(np.clip(np.diag(Jp @ C @ Jp.T), 0.0, None))
+        inf = np.isinf(ex["la"].sigma)
+        if inf.any():
+            sig_flat = np.where(np.any(np.abs(Jp[:, inf]) > 0, axis=1), np.inf, sig_flat)
+        sig = ravel_pytree(phys)[1](jnp.asarray(sig_flat))
+        la = ex["la"]
+        return (C, sig, la.singular_values, la.effective_parameters, la.scaled_gradient,
+                la.gn_step_sigma)
+    sig = jax.tree.map(lambda a: jnp.full_like(a, jnp.nan), phys)
+    return (np.full((P, P), np.nan), sig, np.full(P, np.nan), math.nan, math.nan, math.nan)
+
+
+def _predictions_and_residuals(model, curves, x):
+    """The model's prediction of each curve at the solution and its whitened residuals."""
+    preds_all = _predictions(jnp.asarray(x), curves, model=_static(model))
+    preds, res = [], []
+    for c, p in zip(curves, preds_all, strict=True):
+        p = np.asarray(p)
+        preds.append(p)
+        res.append(np.asarray(whiten(c, jnp.asarray(np.asarray(c.stress) - p))))
+    return preds, res
 
 
 def _bootstrap(model, curves, weight, x, lo, hi, optimizer, max_steps, learning_rate,

@@ -563,6 +563,34 @@ class _Setup(threading.Thread):
             raise self.error
 
 
+def _compile(scene: Scene, solver: Solver, model: Model, theta, mesh, show: bool) -> list:
+    """``[executable, model, device model]`` of a :func:`solve`: compiled once per key, the
+    per-lattice part of the host solve (pattern, ordering, scipy's import) on a thread
+    beside the compile (XLA releases the GIL while it compiles); over a mesh, the inputs as
+    global arrays and the result replicated to every process."""
+    setup = _Setup(model, theta, solver.direct_backend) if solver.uses_host else None
+    try:
+        if mesh is None:
+            compiled = jax.jit(_entry(scene, solver, False, progress=show)).lower(
+                model, theta).compile(compiler_options(solver))
+            # the model goes to the device once, not with every call
+            entry = [compiled, model, jax.device_put(model)]
+        else:
+            ms, ts = _shardings(model, mesh), _shardings(theta, mesh)
+            # every process gets the whole result (replicated): what one process gives
+            fn = jax.jit(_entry(scene, solver, False, progress=show), in_shardings=(ms, ts),
+                         out_shardings=_replicated(mesh))
+            gm, gt = put_global(model, ms), put_global(theta, ts)
+            entry = [fn.lower(gm, gt).compile(), model, gm]
+    except BaseException:
+        if setup is not None:  # the set-up ends before the error leaves
+            setup.join()
+        raise
+    if setup is not None:
+        setup.wait()
+    return entry
+
+
 def solve(scene, params: dict | None = None, *, solver: Solver | None = None,
           throw: bool = False, devices=None, progress: bool | float = False,
           **overrides) -> Equilibrium:
@@ -626,28 +654,7 @@ def solve(scene, params: dict | None = None, *, solver: Solver | None = None,
            None if mesh is None else tuple(d.id for d in mesh.devices.flat))
     t0 = time.perf_counter()
     if key not in _COMPILED:
-        # the per-lattice part of the host solve (pattern, ordering, scipy's import) belongs
-        # to set-up: it runs beside the compile (XLA releases the GIL while it compiles)
-        setup = _Setup(model, theta, solver.direct_backend) if solver.uses_host else None
-        try:
-            if mesh is None:
-                compiled = jax.jit(_entry(scene, solver, False, progress=show)).lower(
-                    model, theta).compile(compiler_options(solver))
-                # the model goes to the device once, not with every call
-                entry = [compiled, model, jax.device_put(model)]
-            else:
-                ms, ts = _shardings(model, mesh), _shardings(theta, mesh)
-                # every process gets the whole result (replicated): what one process gives
-                fn = jax.jit(_entry(scene, solver, False, progress=show), in_shardings=(ms, ts),
-                             out_shardings=_replicated(mesh))
-                gm, gt = put_global(model, ms), put_global(theta, ts)
-                entry = [fn.lower(gm, gt).compile(), model, gm]
-        except BaseException:
-            if setup is not None:  # the set-up ends before the error leaves
-                setup.join()
-            raise
-        if setup is not None:
-            setup.wait()
+        entry = _compile(scene, solver, model, theta, mesh, show)
         _COMPILED[key] = entry
         while len(_COMPILED) > _COMPILED_KEPT:
             _COMPILED.pop(next(iter(_COMPILED)))
