@@ -113,3 +113,17 @@ def test_no_import_of_another_subpackages_private_module():
             if d.count(".") >= 2 and _private(d) and _subpackage(d) != _subpackage(mod):
                 bad.setdefault(mod, []).append(d)
     assert bad == {}
+
+
+def test_no_function_over_100_lines():
+    """Long functions are split into steps that read as the algorithm (the fit, the CSV
+    parser, L-BFGS, the model build, the AMG set-up, the solve were)."""
+    long = []
+    for path in ROOT.rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                n = node.end_lineno - node.lineno + 1
+                if n > 100:
+                    long.append(f"{path.relative_to(ROOT.parent)}:{node.lineno} {node.name} "
+                                f"({n} lines)")
+    assert long == []
