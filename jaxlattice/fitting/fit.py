@@ -488,20 +488,7 @@ def fit(curves, model: fm.FitModel, params0: dict | None = None, *, optimizer: s
     """
     curves = fm.check_curves(model, curves)
     _check_args(model, curves, optimizer, max_steps, learning_rate, regularise, gtol, xtol)
-    ref = fm.init_params(model)
-    names = fm.param_names(ref)
-    lo_d, hi_d = fb.theta_bounds(model, curves)
-    lo = np.asarray(ravel_pytree({k: jnp.asarray(v) for k, v in lo_d.items()})[0], float)
-    hi = np.asarray(ravel_pytree({k: jnp.asarray(v) for k, v in hi_d.items()})[0], float)
-    th0 = _start(model, params0, lo, hi, names)
-    n_points = sum(c.n for c in curves)
-    n_par = len(names)
-    dof = n_points - n_par
-    if dof <= 0:
-        raise ValueError(f"{n_points} data point(s) for {n_par} fitted parameter(s) "
-                         f"({', '.join(names)}): a fit needs more points than "
-                         f"parameters; add data or fit fewer nuisance parameters "
-                         f"(nuisance=() / --nuisance none)")
+    names, lo, hi, th0, n_points, dof = _problem(model, curves, params0)
     has_errors = all(c.has_error for c in curves)
     say = _say if progress else (lambda *a: None)
 
@@ -567,6 +554,24 @@ def fit(curves, model: fm.FitModel, params0: dict | None = None, *, optimizer: s
                      uncertainty_scaling=scaling, effective_parameters=float(p_eff),
                      regularisation=regul, at_bound=ex["bound"], scaled_gradient=float(sgrad),
                      gn_step_sigma=float(gn), starts=int(starts))
+
+
+def _problem(model, curves, params0):
+    """The fit's parameters: their names, bounds (flat), start, the number of points and
+    the degrees of freedom (a ValueError when there are fewer points than parameters)."""
+    names = fm.param_names(fm.init_params(model))
+    lo_d, hi_d = fb.theta_bounds(model, curves)
+    lo = np.asarray(ravel_pytree({k: jnp.asarray(v) for k, v in lo_d.items()})[0], float)
+    hi = np.asarray(ravel_pytree({k: jnp.asarray(v) for k, v in hi_d.items()})[0], float)
+    th0 = _start(model, params0, lo, hi, names)
+    n_points = sum(c.n for c in curves)
+    dof = n_points - len(names)
+    if dof <= 0:
+        raise ValueError(f"{n_points} data point(s) for {len(names)} fitted parameter(s) "
+                         f"({', '.join(names)}): a fit needs more points than "
+                         f"parameters; add data or fit fewer nuisance parameters "
+                         f"(nuisance=() / --nuisance none)")
+    return names, lo, hi, th0, n_points, dof
 
 
 def _bootstrap_uncertainty(model, curves, weight, x, lo, hi, phys, optimizer, max_steps,
