@@ -458,7 +458,7 @@ def fit(curves, model: fm.FitModel, params0: dict | None = None, *, optimizer: s
         max_steps: int = 200, learning_rate: float = 0.05, gtol: float = fv.GTOL,
         xtol: float = fv.XTOL, patience: int | None = None, scan: bool = True,
         regularise: str = "gcv", bootstrap: int | None = None, seed: int = 0,
-        progress: bool = False) -> FitResult:
+        progress: bool = False, throw: bool = False) -> FitResult:
     """Fit ``model`` to ``curves`` (one or several :class:`MeasuredCurve`, fitted jointly).
 
     Args:
@@ -483,6 +483,8 @@ def fit(curves, model: fm.FitModel, params0: dict | None = None, *, optimizer: s
         curves) refitted for the uncertainties (``uncertainty_scaling = "bootstrap"``);
         None: 50 when a curve has realisations, else 0. seed: the resampling's seed.
       progress: print one line per stage (scan, solve, regularisation) to stderr.
+      throw: False (default, as every entry point whose result carries its status);
+        True raises :class:`~jaxlattice.solvers.UnconvergedError` unless ``converged``.
 
     Returns a :class:`FitResult`.
     """
@@ -521,16 +523,14 @@ def fit(curves, model: fm.FitModel, params0: dict | None = None, *, optimizer: s
             regul = (("rule", "gcv"), ("smoothness", weight), ("reason", reason),
                      ("gcv", reg["score"]), ("grid", reg["grid"]))
     t1 = time.perf_counter()
-    t_solve = t1 - t0 - t_start
     status, message = ex["status"]
     if out.nonfinite and status != "nonfinite":
         message += f" ({out.reason})"
     th = _unravel(model)(jnp.asarray(x))
     phys = fm.physical(model, th)
-    scale = ex["scale"]
     P = len(names)
     C, sig, sv, p_eff, sgrad, gn = _uncertainties(model, x, phys, ex, P)
-    scaling = "sqrt(chi2/dof)" if scale != 1.0 else "none"
+    scaling = "sqrt(chi2/dof)" if ex["scale"] != 1.0 else "none"
     if ex["finite"]:
         boot = _bootstrap_uncertainty(model, curves, weight, x, lo, hi, phys, optimizer,
                                       max_steps, learning_rate, patience, bootstrap, seed, P)
@@ -541,19 +541,28 @@ def fit(curves, model: fm.FitModel, params0: dict | None = None, *, optimizer: s
     preds, res = _predictions_and_residuals(model, curves, x)
     notes = _quality(model, curves, th, phys, sig, ex, dof, has_errors, status, scaling)
     t_verdict = time.perf_counter() - t1
-    for note in notes:
-        warnings.warn(note, FitQualityWarning, stacklevel=2)
+    _announce(notes, throw, status, message)
     return FitResult(params=dict(phys), uncertainty=sig, theta=th, covariance=jnp.asarray(C),
                      predictions=tuple(preds), residuals=tuple(res),
                      chi2=jnp.asarray(ex["chi2"]), loss=jnp.asarray(ex["total"]),
                      history=jnp.asarray(hist), grad_history=jnp.asarray(ghist),
                      singular_values=jnp.asarray(sv), dof=int(dof), status=status,
                      steps=int(steps), names=names, optimizer=optimizer, message=message,
-                     timing=(("start", t_start), ("solve", t_solve), ("verdict", t_verdict)),
+                     timing=(("start", t_start), ("solve", t1 - t0 - t_start),
+                             ("verdict", t_verdict)),
                      scaled=scaling != "none", quality=tuple(notes),
                      uncertainty_scaling=scaling, effective_parameters=float(p_eff),
                      regularisation=regul, at_bound=ex["bound"], scaled_gradient=float(sgrad),
                      gn_step_sigma=float(gn), starts=int(starts))
+
+
+def _announce(notes, throw: bool, status: str, message: str) -> None:
+    """The quality notes as :class:`FitQualityWarning` s (attributed to the caller of
+    :func:`fit`); with ``throw``, an :class:`UnconvergedError` unless converged."""
+    for note in notes:
+        warnings.warn(note, FitQualityWarning, stacklevel=3)
+    if throw and status != "converged":
+        raise UnconvergedError(f"fit: {status}: {message}")
 
 
 def _problem(model, curves, params0):

@@ -19,6 +19,22 @@ def test_defaults_follow_the_rule():
     assert default(jl.equilibrium) is False
     assert default(jl.sweep) is False
     assert default(jl.floor_reaction_z) is True
+    from jaxlattice import fitting
+
+    assert default(fitting.fit) is False
+
+
+def test_fit_reports_its_status_or_raises_when_asked():
+    from importlib import resources
+
+    from jaxlattice import fitting
+
+    curves = fitting.load_curves(resources.files("jaxlattice") / "data" / "synthetic_wide.csv")
+    model = fitting.make_model("anisotropy", "continuum")
+    res = fitting.fit(curves, model, max_steps=2, scan=False)
+    assert res.status == "max_steps"
+    with pytest.raises(jl.UnconvergedError, match="fit: max_steps"):
+        fitting.fit(curves, model, max_steps=2, scan=False, throw=True)
 
 
 def test_sweep_keeps_every_entry_and_throws_when_asked():
