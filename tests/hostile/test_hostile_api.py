@@ -405,9 +405,13 @@ _EQ = {}
 
 
 def eq0():
+    # computed eagerly even when first asked for inside a jit trace (which test asks first
+    # depends on how the tests are distributed over workers): no tracer may be cached
     if "eq" not in _EQ:
-        _EQ["eq"] = jl.equilibrium(SCENE)
-        assert _EQ["eq"].status == "converged"
+        with jax.ensure_compile_time_eval():
+            eq = jl.equilibrium(SCENE)
+        assert eq.status == "converged"
+        _EQ["eq"] = eq
     return _EQ["eq"]
 
 
