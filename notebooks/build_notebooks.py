@@ -317,7 +317,7 @@ force on top, per unit force. Two kinds of curves are shipped, and neither is an
   header says what it is).
 
 Every fit reports a verdict: `res.status`, and `res.quality`, the reasons the model does not
-describe the data (chi2/dof far above 1, a parameter at the edge of its range, a model
+describe the data (chi2/dof far above 1, a parameter at a bound of its range (status at_bound), a model
 error against the lattice); uncertainties are then scaled by sqrt(chi2/dof). Units: grain
 (or lattice) spacing d, stress per unit applied force (1/d)."""),
         code("""
