@@ -20,13 +20,13 @@ from ._equilibrium import (
     resolve_solver,
     solve,
 )
-from ._policy import AUTO_DIRECT_MAX_3D, direct_limit, solver_for
+from ._policy import AUTO_DIRECT_MAX_3D, REPEATED_MULTIGRID_MIN, direct_limit, solver_for
 from ._solvers import AMG, CG, LBFGS, Direct, Factor, Jacobi, JaxoptLBFGS, Multigrid, Solver
 from ._status import STATUS, SolveInfo, Status, UnconvergedError, message
 from ._sweep import sweep
 
 __all__ = ["AMG", "AUTO_DIRECT_MAX_3D", "CG", "Direct", "direct_limit", "Equilibrium", "Factor",
-           "Jacobi", "JaxoptLBFGS", "LBFGS", "Multigrid", "STATUS", "SolveInfo", "Solver", "Status",
-           "UnconvergedError", "UnphysicalWarning", "clear_caches", "equilibrium",
-           "floor_reaction_z", "message", "prepare", "resolve_solver", "solve", "solver_for",
-           "sweep"]
+           "Jacobi", "JaxoptLBFGS", "LBFGS", "Multigrid", "REPEATED_MULTIGRID_MIN", "STATUS",
+           "SolveInfo", "Solver", "Status", "UnconvergedError", "UnphysicalWarning",
+           "clear_caches", "equilibrium", "floor_reaction_z", "message", "prepare",
+           "resolve_solver", "solve", "solver_for", "sweep"]

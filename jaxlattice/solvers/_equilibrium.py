@@ -382,10 +382,13 @@ def _entry(scene: Scene, solver: Solver, differentiable: bool = True, throw: boo
                              throw=throw, progress=progress)
 
 
-def resolve_solver(scene, solver: Solver | None = None, **overrides) -> tuple[Scene, Solver]:
+def resolve_solver(scene, solver: Solver | None = None, *, use: str = "once",
+                   **overrides) -> tuple[Scene, Solver]:
     """The scene (with ``[solver]`` keys overridden, validated like a scene file) and the
     solver object that solves it: ``solver`` when given (then no overrides), else
-    :func:`~jaxlattice.solvers.solver_for` of the scene."""
+    :func:`~jaxlattice.solvers.solver_for` of the scene for ``use`` (``"once"``: a
+    :func:`solve`; ``"repeated"``: :func:`equilibrium`, :func:`floor_reaction_z`,
+    :func:`~jaxlattice.sweep` and the fits, which solve one scene many times)."""
     scene = load_scene(scene)
     if solver is not None:
         if overrides:
@@ -398,7 +401,7 @@ def resolve_solver(scene, solver: Solver | None = None, **overrides) -> tuple[Sc
         return scene, solver
     if overrides:
         scene = replace(scene, solver=overrides)
-    return scene, solver_for(scene)
+    return scene, solver_for(scene, use)
 
 
 def equilibrium(scene, params: dict | None = None, *, solver: Solver | None = None,
@@ -421,7 +424,7 @@ def equilibrium(scene, params: dict | None = None, *, solver: Solver | None = No
     Works inside ``jax.jit``, ``jax.grad``, ``jax.jvp`` and ``jax.vmap``; see
     :func:`floor_reaction_z` for refusing values and gradients at unconverged solutions.
     """
-    scene, solver = resolve_solver(scene, solver, **overrides)
+    scene, solver = resolve_solver(scene, solver, use="repeated", **overrides)
     model, _ = build_model(scene)
     theta = resolve_params(scene, params, model)
     fields = _entry(scene, solver, throw=bool(throw))(model, theta)

@@ -3,9 +3,28 @@
 ``method = "auto"`` picks, among the paths the installed packages allow, the one whose
 *first* solve in a fresh process (model, compile and solve) is fastest on a CPU: the
 compile is paid once per process and scene, and most scenes are solved once (``jaxlattice
-run``, a script). A fit or a sweep solves one scene many times with the compiled solve;
-there multigrid CG is faster from ~10 k unknowns on (the "warm" column below): ask for it
-with ``method = "cg"``, ``precondition = "multigrid"``.
+run``, ``jl.solve``: ``use="once"``). A fit, a sweep or a jitted ``jl.equilibrium`` solves
+one scene many times with new constants (``use="repeated"``): each direct solve then
+factorises anew, and CG with the multigrid preconditioner takes over on the regular
+lattices from :data:`REPEATED_MULTIGRID_MIN` unknowns, where 50 repeated solves repay its
+longer compile. Measured (``experiments/results/bench_policy.md``, 2026-12-24, AMD EPYC, 2
+cores, CHOLMOD from cvxopt, a jitted ``jl.equilibrium`` with new constants each call;
+first call / warm call, seconds; break-even: repeated solves that repay the compile):
+
+=====================  ========  =============  ===============  ==========
+lattice                dofs      direct         multigrid CG     break-even
+=====================  ========  =============  ===============  ==========
+triangular 41x15       1 230     0.43 / 0.0011  1.95 / 0.0011    ~40 000
+triangular 101x40      8 080     0.50 / 0.0084  2.52 / 0.0053    650
+triangular 201x80      32 160    0.58 / 0.038   2.88 / 0.0094    80
+triangular 401x150     120 300   0.87 / 0.19    4.22 / 0.027     21
+cubic 9x9x6            1 458     0.58 / 0.0040  2.45 / 0.0015    750
+cubic 15x15x10         6 750     0.55 / 0.028   2.62 / 0.0073    100
+cubic 21x21x10         13 230    0.73 / 0.081   3.31 / 0.013     39
+cubic 31x31x15         43 245    1.31 / 0.63    3.64 / 0.024     4
+=====================  ========  =============  ===============  ==========
+
+For one-shot solves the table below decides.
 
 Measured (``experiments/results/bench_2d_scale.md``, one run of 2026-12-22: AMD EPYC, 2
 cores, CPU, jax 0.10.2, load average 1.1 - 2.1; first call / warm solve, seconds; multigrid
@@ -49,6 +68,7 @@ over devices), the factorised stiffness otherwise (networks).
 from ._solvers import AMG, CG, LBFGS, Direct, Factor, Jacobi, JaxoptLBFGS, Multigrid, Solver
 
 __all__ = ["solver_for", "AUTO_DIRECT_MAX_3D", "DIRECT_MAX", "LBFGS_PLAIN_MAX",
+           "REPEATED_MULTIGRID_MIN", "USES",
            "have_cholmod", "direct_backend", "direct_limit", "lbfgs_preconditioner"]
 
 #: the largest number of unknowns (3D) for which ``method = "auto"`` picks the direct solve
@@ -117,9 +137,23 @@ def lbfgs_preconditioner(scene):
     return Factor(scene.solver.direct_backend)
 
 
-def _auto(scene, pre):
+#: the fewest unknowns from which ``auto`` takes multigrid CG for repeated solves of a
+#: linear regular lattice (``use="repeated"``), 2D and 3D: where 50 solves repay its
+#: compile (the module docstring's measurements)
+REPEATED_MULTIGRID_MIN = {"2d": 50_000, "3d": 10_000}
+
+#: what a solve is for: one solve (fastest first call) or many (fastest warm call)
+USES = ("once", "repeated")
+
+
+def _auto(scene, pre, use: str = "once"):
     """``(method, preconditioner)`` of ``method = "auto"`` (``pre``: the scene's own)."""
     s = scene.solver
+    if use == "repeated" and scene.is_linear and pre is None and s.backend != "jaxopt" \
+            and scene.lattice.kind in ("triangular", "cubic") and Multigrid().supports(scene):
+        key = "3d" if scene.lattice.kind == "cubic" else "2d"
+        if scene.n_dof >= REPEATED_MULTIGRID_MIN[key]:
+            return "cg", Multigrid()
     if isinstance(pre, (Multigrid, AMG)):
         return ("cg" if scene.is_linear else "lbfgs"), pre
     if s.backend == "jaxopt":
@@ -132,8 +166,13 @@ def _auto(scene, pre):
     return "cg", (mg if mg.supports(scene) else Jacobi())
 
 
-def solver_for(scene) -> Solver:
+def solver_for(scene, use: str = "once") -> Solver:
     """The solver object of ``scene``'s ``[solver]`` table, ``method = "auto"`` resolved.
+
+    ``use``: ``"once"`` (default: the fastest first call, :func:`jaxlattice.solve`) or
+    ``"repeated"`` (the fastest warm call with new constants each time: fits, sweeps, a
+    jitted :func:`jaxlattice.equilibrium`); they differ on large linear regular lattices
+    (:data:`REPEATED_MULTIGRID_MIN`), where repeated use takes multigrid CG.
 
     ``auto`` (module docstring): a linear scene is solved directly (:class:`Direct`, CHOLMOD
     when installed, else SuperLU) up to :func:`direct_limit` unknowns, by CG with the
@@ -151,9 +190,11 @@ def solver_for(scene) -> Solver:
     s = scene.solver
     pre = {"none": None, "jacobi": Jacobi(), "factor": Factor(s.direct_backend),
            "multigrid": Multigrid(), "amg": AMG()}[s.precondition]
+    if use not in USES:
+        raise ValueError(f"solver_for(use={use!r}): one of {', '.join(USES)}")
     method = s.method
     if method == "auto":
-        method, pre = _auto(scene, pre)
+        method, pre = _auto(scene, pre, use)
     common = dict(tol=s.tol, max_steps=s.max_steps, divergence_bound=s.divergence_bound)
     if method == "linear":
         return Direct(backend=s.direct_backend, **common)

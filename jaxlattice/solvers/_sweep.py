@@ -68,7 +68,7 @@ def sweep(scene, params: dict, devices=None, *, solver=None, throw: bool = False
     n = next(iter(sizes.values()))
     devs = None if devices is None else (list(jax.devices()) if devices == "all"
                                          else list(devices))
-    scene, chosen = resolve_solver(scene, solver, **overrides)
+    scene, chosen = resolve_solver(scene, solver, use="repeated", **overrides)
     if devs is not None and len(devs) > 1 and chosen.uses_host:
         if solver is None and scene.solver.method == "auto" and chosen.method == "linear":
             # the automatic choice for a sharded linear sweep: pure-JAX conjugate gradients
