@@ -10,16 +10,16 @@ response of its contact network solved in jaxlattice.
 Both network models have one spring per contact, linearised and central, with the Hertz
 tangent stiffness at its DEM overlap, ``k_c = dF/d delta = 1.5 kn sqrt(R_eff delta)``
 (LAMMPS' ``hertz`` law ``F = kn sqrt(R_eff) delta^1.5``), prestressed (rest length ``l +
-delta / 1.5``, so that each spring carries the DEM contact force at the DEM positions); the
-frictionless walls are springs to fixed mirror particles (the Hertz wall stiffness and
-force at the wall overlap), the floor grains are fixed, and gravity pulls on the grains'
+delta / 1.5``, so that each spring carries the DEM contact force at the DEM positions) with
+the stress stiffness of that force; the frictionless walls are plane contacts (springs to
+fixed mirror particles along the wall normal, the Hertz wall stiffness and force at the wall
+overlap), the floor grains are fixed, and gravity pulls on the grains'
 masses from the file (g = 1): the DEM state is then, to its relaxation (~1e-8 m g), the
 network's equilibrium under gravity. Response = (R(gravity + F) - R(gravity)) / F with
 F = 0.02 m g, the DEM's smaller amplitude:
 
 * ``harmonic``: two-sided springs: the DEM's own linear response (F -> 0) for
-  frictionless grains, up to the geometric stiffness F/l of the contact forces (~1e-3 of k
-  here);
+  frictionless grains, the stress stiffness F/l of the contact forces included;
 * ``one-sided``: compression-only springs: the load may open weakly loaded contacts, as
   it does in the DEM.
 
@@ -243,14 +243,20 @@ def write_markdown(path: str, report: dict) -> None:
     L += ["", "## Disordered packings: isotropic, anisotropic and layered continuum", "",
           "Joint fits over the three heights (DEM curves `dem/<case>`, nuisance amplitude and "
           "shift).", "",
-          "| case | model | parameters | chi2/dof | status |", "| --- | --- | --- | --- | --- |"]
+          "status: how the optimisation ended; verdict: whether the model describes the data "
+          "(a fit can converge to a model that does not: chi2/dof far above 1).", "",
+          "| case | model | parameters | chi2/dof | status | verdict |",
+          "| --- | --- | --- | --- | --- | --- |"]
     for case in CASES:
         for name, f in report[case]["fits"].items():
             ps = "; ".join(
                 f"{k} = " + (", ".join(f"{a:.3g}" for a in np.atleast_1d(v)))
                 for k, v in f["params"].items() if k in ("k_ratio", "layer_factors"))
+            verdict = ("describes the data" if not f["quality"] else
+                       "does not describe the data: " + "; ".join(
+                           q.split(":")[0] for q in f["quality"]))
             L.append(f"| {case} | {name} | {ps or '—'} | {f['chi2_dof']:.3g} | "
-                     f"{f['status']} |")
+                     f"{f['status']} | {verdict} |")
     L += ["", "## Findings", ""] + [f"- {t}" for t in report["findings"]]
     with atomic_open(path, "w") as fh:
         fh.write("\n".join(L) + "\n")
