@@ -2,7 +2,20 @@
 solvers): the linear stiffness of a spring network assembled one bond at a time and its
 sparse solve, the boundary masks and loads of the built-in geometry, and a quadrature rule."""
 
+import contextlib
+import warnings
+
 import numpy as np
+
+
+@contextlib.contextmanager
+def no_floppy_warning():
+    """Silence the FloppyWarning of scenes whose dropped particles a test does not check."""
+    import jaxlattice as jl
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", jl.network.FloppyWarning)
+        yield
 
 
 def _assemble(lattice, k, fixed_mask, floor_k=None):

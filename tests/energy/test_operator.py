@@ -12,6 +12,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from problems import no_floppy_warning
 
 import jaxlattice as jl
 from jaxlattice.energy import Stiffness, energy
@@ -69,22 +70,10 @@ def _models(spec):
     out = []
     for linear in (True, False):
         sc = jl.load_scene({**spec, "springs": {**spec.get("springs", {}), "linear": linear}})
-        with _quiet():
+        with no_floppy_warning():
             m, _ = build_model(sc)
         out += [sc, m, resolve_params(sc, None, m)]
     return out
-
-
-class _quiet:
-    def __enter__(self):
-        import warnings
-
-        self._w = warnings.catch_warnings()
-        self._w.__enter__()
-        warnings.simplefilter("ignore", jl.network.FloppyWarning)
-
-    def __exit__(self, *a):
-        self._w.__exit__(*a)
 
 
 @pytest.fixture(params=list(SCENES))
@@ -181,7 +170,7 @@ def test_every_solver_solves_the_hessian_system(name, tmp_path):
         H = np.asarray(jax.jit(jax.hessian(energy))(jnp.zeros(mf.n_free), mf, thf))
         x_ref = np.linalg.solve(H, b)
     for solver in _solvers(name):
-        with _quiet():
+        with no_floppy_warning():
             eq = jl.solve(sc, solver=solver)
         assert eq.status == "converged", (solver, eq.message)
         err = np.abs(np.asarray(eq.x) - x_ref).max() / np.abs(x_ref).max()
@@ -224,7 +213,7 @@ def test_prestressed_linear_response_is_the_small_load_limit_of_the_full_one(tmp
     assert np.abs(limit - lin).max() < 1e-6 * peak
     assert np.abs(resp[0] - lin).max() > 10 * np.abs(limit - lin).max()  # F matters
     # the stress stiffness is what makes them agree: the axial-only response differs
-    with _quiet():
+    with no_floppy_warning():
         sc = jl.load_scene({**spec, "load": {"force": 1.0, "gravity": g},
                             "solver": {"method": "linear"}})
         m, _ = build_model(sc)

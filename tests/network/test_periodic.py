@@ -9,6 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 import scipy.sparse as sp
+from problems import no_floppy_warning
 from scipy.sparse.linalg import spsolve
 
 import jaxlattice as jl
@@ -93,7 +94,7 @@ def test_periodic_response_is_mirror_symmetric_about_the_load():
 def test_periodic_operator_is_the_hessian_and_the_sum_rule_holds(spec):
     full = {**spec, "springs": {"linear": False}}
     lin = {**spec, "springs": {"linear": True}}
-    with _no_floppy_warning():
+    with no_floppy_warning():
         sc, scf = jl.load_scene(lin), jl.load_scene(full)
         m, _ = build_model(sc)
         mf, _ = build_model(scf)
@@ -108,18 +109,6 @@ def test_periodic_operator_is_the_hessian_and_the_sum_rule_holds(spec):
     n_pinned = m.positions.size - m.n_free - (np.asarray(m.positions)[:, -1] == 0).sum()
     if spec["boundary"].get("floor") == "frictionless":
         assert n_pinned == m.dim - 1
-
-
-class _no_floppy_warning:
-    def __enter__(self):
-        import warnings
-
-        self._w = warnings.catch_warnings()
-        self._w.__enter__()
-        warnings.simplefilter("ignore", jl.network.FloppyWarning)
-
-    def __exit__(self, *a):
-        self._w.__exit__(*a)
 
 
 def test_periodic_needs_three_particles_per_row():
