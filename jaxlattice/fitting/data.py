@@ -140,7 +140,8 @@ class MeasuredCurve:
       h: layer thickness in d (static).
       w: sensor / smoothing width in d, 0 for point values (static).
       bin: width (d) of the window each value averages over (binned data), 0 otherwise
-        (static). The data kind: point values (w = bin = 0), smoothed (w > 0), binned
+        (static); in 3D the annulus ``[r - bin/2, r + bin/2]`` around the radius r (from 0
+        for r < bin/2), the value the force per annulus area. The data kind: point values (w = bin = 0), smoothed (w > 0), binned
         (bin > 0); see :attr:`kind`.
       dim: 2 (stress per length) or 3 (per area, axisymmetric) (static).
       has_error: whether ``error`` came from the data (static).
@@ -207,7 +208,8 @@ def make_curve(x, stress, h, error=None, *, w: float = 0.0, dim: int = 2, meta=(
       x: ``(n,)`` positions relative to the load, d. stress: ``(n,)`` per unit force.
       h: thickness, d (> 0). error: ``(n,)`` standard deviations (> 0) or None (unweighted).
       w: sensor / smoothing width, d (>= 0). dim: 2 or 3. meta: header pairs or a dict.
-      bin: width (d, >= 0) of the window each value is the mean over (binned data, 2D);
+      bin: width (d, >= 0) of the window each value is the mean over (binned data; 3D:
+        the annulus around the radius, force per its area);
         0 for point values or smoothed curves.
       covariance: ``(n, n)`` covariance of ``stress`` (symmetric positive definite), or
         None; without ``error`` the errors are the square roots of its diagonal.
@@ -237,9 +239,6 @@ def make_curve(x, stress, h, error=None, *, w: float = 0.0, dim: int = 2, meta=(
     if float(bin) > 0 and float(w) > 0:
         raise ValueError(f"a curve is smoothed (w = {w}) or binned (bin = {bin}), not both; "
                          f"give one of them")
-    if float(bin) > 0 and dim == 3:
-        raise ValueError("binned curves are 2D only (a 3D curve of the radius has no "
-                         "axisymmetric bins here); give point values or a smoothing width w")
     if realisations is not None:
         realisations = np.asarray(realisations, float)
         if realisations.ndim != 2 or realisations.shape[1] != x.size or \

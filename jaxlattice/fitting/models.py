@@ -90,7 +90,7 @@ from ..fields import smear_reactions
 from ..network import build_model
 from ..scene import Scene, load_scene, replace
 from ..solvers import floor_reaction_z
-from ._interp import bin_means, site_values
+from ._interp import annulus_average, annulus_means, bin_means, site_values
 from .data import MeasuredCurve
 
 __all__ = ["FitModel", "make_model", "init_params", "physical", "predict", "penalty_residuals",
@@ -468,9 +468,11 @@ def _lattice_profile(model: FitModel, phys: dict, curve: MeasuredCurve, x) -> ja
     R = R / scene.load.force  # per unit applied force
     s = h_l / curve.h
     xs = (jnp.asarray(x) - phys["shift"]) * s
+    if curve.bin > 0 and curve.dim == 3:  # annular bins: force per annulus area
+        return s ** 2 * annulus_means(jnp.abs(xs), floor_pos, R, curve.bin * s)
     if curve.bin > 0:  # binned: the C1 cumulative of the reactions, differenced per bin
         order = np.argsort(floor_pos)
-        return bin_means(xs, np.asarray(floor_pos)[order], R[order], curve.bin * s)
+        return s * bin_means(xs, np.asarray(floor_pos)[order], R[order], curve.bin * s)
     if curve.w == 0 and model.lattice_w is None:
         # point values: the reaction of each floor site per site area, C1 (Catmull-Rom)
         # in between (exact at the sites, smooth in the shift)
@@ -539,6 +541,8 @@ def _continuum_profile(model: FitModel, phys: dict, curve: MeasuredCurve, x, h=N
                                         phys["layer_factors"])
         prof = lambda q: jc.layered_floor_profile(q, layers, model.floor, dim=curve.dim,
                                                   w=curve.w)
+    if curve.bin > 0 and curve.dim == 3:  # annular bins: the area-weighted mean
+        return annulus_average(prof, jnp.abs(xs), curve.bin)
     if curve.bin > 0:  # binned: the point profile averaged over each bin (smooth in x0)
         return _bin_average(prof, xs, curve.bin)
     return prof(xs)

@@ -72,8 +72,12 @@ def lattice_curve(kind, dim, width, layers, seed, k_ratio=1.0, factors=None):
             x = np.linspace(0.0, pos[:, 0].max() - 0.5, 9)
             d2 = (x[:, None] - pos[None, :, 0]) ** 2 + pos[None, :, 1] ** 2
             s = (R[None, :] * np.exp(-d2 / W**2)).sum(1) / (math.pi * W**2)
-        else:
-            raise ValueError("no binned 3D curves")
+        else:  # annuli of width BIN around the radii, force per annulus area
+            x = np.arange(0.0, pos[:, 0].max() - BIN / 2 + 1e-9, 1.0)
+            rho = np.hypot(pos[:, 0], pos[:, 1])
+            r1, r2 = np.maximum(x - BIN / 2, 0.0), x + BIN / 2
+            s = np.array([R[(rho >= a) & (rho < b)].sum() / (math.pi * (b * b - a * a))
+                          for a, b in zip(r1, r2, strict=True)])
     return _noisy(x, s, h, kind, dim, seed)
 
 
@@ -98,7 +102,13 @@ def continuum_curve(kind, dim, h, n, seed, k_ratio=None, factors=None):
                                                   base.C55 * f)) for f in factors[::-1]]
         return np.asarray(jc.layered_floor_profile(q, top_first, "rough", dim=dim, w=w))
 
-    if kind == "binned":
+    if kind == "binned" and dim == 3:  # annuli: the area-weighted mean, 32-point rule
+        t, wq = np.polynomial.legendre.leggauss(32)
+        r1, r2 = np.maximum(x - BIN / 2, 0.0), x + BIN / 2
+        q = 0.5 * (r1 + r2)[:, None] + 0.5 * (r2 - r1)[:, None] * t[None, :]
+        wts = wq[None, :] * q
+        s = (prof(q.ravel()).reshape(q.shape) * wts).sum(1) / wts.sum(1)
+    elif kind == "binned":
         t, wq = np.polynomial.legendre.leggauss(32)
         q = x[:, None] + 0.5 * BIN * t[None, :]
         s = (prof(q.ravel()).reshape(q.shape) * 0.5 * wq).sum(1)

@@ -84,6 +84,7 @@ CASES = [
     ("layers2", "lattice", "smoothed", 3, "high"),
     ("layers3", "continuum", "binned", 2, "near"),
     ("layers2", "continuum", "smoothed", 3, "low"),
+    ("layers2", "continuum", "binned", 3, "high"),
 ]
 
 
