@@ -141,8 +141,8 @@ class MeasuredCurve:
       w: sensor / smoothing width in d, 0 for point values (static).
       bin: width (d) of the window each value averages over (binned data), 0 otherwise
         (static); in 3D the annulus ``[r - bin/2, r + bin/2]`` around the radius r (from 0
-        for r < bin/2), the value the force per annulus area. The data kind: point values (w = bin = 0), smoothed (w > 0), binned
-        (bin > 0); see :attr:`kind`.
+        for r < bin/2), the value the force per annulus area. The data kind: point values
+        (w = bin = 0), smoothed (w > 0), binned (bin > 0); see :attr:`kind`.
       dim: 2 (stress per length) or 3 (per area, axisymmetric) (static).
       has_error: whether ``error`` came from the data (static).
       meta: the header as ``((key, value), ...)`` (static).
