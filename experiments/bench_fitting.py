@@ -1,8 +1,8 @@
 """Fit benchmark: the issue-26 fit matrix, engines side by side.
 
 {anisotropy, layers with 2 and 3 groups} x {continuum, lattice} forward x {point values,
-smoothed, binned} x {2D, 3D cubic} x {start near, 10x low, 10x high} (3D binned curves and
-the 3D continuum anisotropy model do not exist), each fitted by every engine asked for
+smoothed, binned (3D: annuli)} x {2D, 3D cubic} x {start near, 10x low, 10x high} (the 3D
+continuum anisotropy model does not exist), each fitted by every engine asked for
 (default trf and lm), with the data of ``tests/fitting/matrix_data.py`` (independent
 sparse-lattice or continuum solves, 1 % noise, seed fixed per case). Recorded per fit:
 status, steps, wall time, recovered shape parameters and their pulls (value - truth)/sigma,
@@ -46,7 +46,7 @@ DIMS = (2, 3)
 def cases(starts):
     for i, (model, fwd, kind, dim) in enumerate(itertools.product(MODELS, FORWARDS, KINDS,
                                                                   DIMS)):
-        if dim == 3 and (kind == "binned" or (model == "anisotropy" and fwd == "continuum")):
+        if dim == 3 and model == "anisotropy" and fwd == "continuum":
             continue
         for start in starts:
             yield i, (model, fwd, kind, dim, start)

@@ -545,8 +545,7 @@ def fit(curves, model: fm.FitModel, params0: dict | None = None, *, optimizer: s
     return FitResult(params=dict(phys), uncertainty=sig, theta=th, covariance=jnp.asarray(C),
                      predictions=tuple(preds), residuals=tuple(res),
                      chi2=jnp.asarray(ex["chi2"]), loss=jnp.asarray(ex["total"]),
-                     history=jax.device_put(np.asarray(hist, np.float64)),
-                     grad_history=jax.device_put(np.asarray(ghist, np.float64)),
+                     history=_host(hist), grad_history=_host(ghist),
                      singular_values=jnp.asarray(sv), dof=int(dof), status=status,
                      steps=int(steps), names=names, optimizer=optimizer, message=message,
                      timing=(("start", t_start), ("solve", t1 - t0 - t_start),
@@ -555,6 +554,12 @@ def fit(curves, model: fm.FitModel, params0: dict | None = None, *, optimizer: s
                      uncertainty_scaling=scaling, effective_parameters=float(p_eff),
                      regularisation=regul, at_bound=ex["bound"], scaled_gradient=float(sgrad),
                      gn_step_sigma=float(gn), starts=int(starts))
+
+
+def _host(values) -> jax.Array:
+    """A float64 array of a list of numbers, placed without a compiled conversion (a list
+    of a new length would compile one: a second fit must compile nothing)."""
+    return jax.device_put(np.asarray(values, np.float64))
 
 
 def _announce(notes, throw: bool, status: str, message: str) -> None:
