@@ -443,10 +443,15 @@ def test_fit_new_options_refused(kwargs, match):
     ({"bin": -1.0}, r"bin \(window width of binned data\) must be finite and >= 0"),
     ({"bin": 2.0, "w": 1.0}, r"a curve is smoothed \(w = 1\.0\) or binned \(bin = 2\.0\), not "
                              r"both"),
-    ({"bin": 2.0, "dim": 3}, r"binned curves are 2D only"),
     ({"covariance": np.eye(2)}, r"covariance must be a finite symmetric \(3, 3\) matrix"),
     ({"covariance": -np.eye(3)}, r"covariance must be positive definite"),
-], ids=["bin-neg", "bin-and-w", "bin-3d", "cov-shape", "cov-indefinite"])
+], ids=["bin-neg", "bin-and-w", "cov-shape", "cov-indefinite"])
 def test_make_curve_new_arguments_refused(kwargs, match):
     with pytest.raises(ValueError, match=match):
         make_curve(X3, S3, 4.0, 0.01, **kwargs)
+
+
+def test_binned_3d_curves_are_annular_bins():
+    """3D binned curves exist now (annuli around the radius), no longer refused."""
+    c = make_curve([0.0, 1.0, 2.0], S3, 4.0, 0.01, bin=2.0, dim=3)  # radii
+    assert c.kind == "binned" and c.dim == 3 and c.bin == 2.0
