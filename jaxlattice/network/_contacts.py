@@ -61,8 +61,10 @@ def _distance(d: np.ndarray) -> np.ndarray:
     return s * np.linalg.norm(d / safe[:, None], axis=1)
 
 
-def find_contacts(positions, radii, tolerance: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-    """Every pair in contact: ``|r_i - r_j| < R_i + R_j + tolerance``.
+def find_contacts(positions, radii, tolerance: float = 0.0,
+                  period: tuple = ()) -> tuple[np.ndarray, np.ndarray]:
+    """Every pair in contact: ``|r_i - r_j| < R_i + R_j + tolerance`` (the minimum image
+    along each axis of positive ``period``, in d: periodic sides).
 
     A k-d tree (``scipy.spatial.cKDTree``) finds the candidate pairs within
     ``2 max(R) + tolerance``; O(N log N), about half a second for 1e5 particles.
@@ -96,9 +98,23 @@ def find_contacts(positions, radii, tolerance: float = 0.0) -> tuple[np.ndarray,
     reach = 2.0 * float(r.max(initial=0.0)) + tolerance
     if len(pos) < 2 or reach <= 0:
         return np.zeros((0, 2), np.int64), np.zeros(0)
-    pairs = cKDTree(pos).query_pairs(reach, output_type="ndarray").astype(np.int64)
+    if any(L > 0 for L in period):
+        from ._lattice import minimum_image
+
+        # a box periodic in every axis; the free ones far larger than the packing
+        span = pos.max(axis=0) - pos.min(axis=0) + 4 * reach + 1.0
+        box = np.array([L if L > 0 else s for L, s in zip(period, span, strict=True)])
+        shifted = np.mod(pos - np.where(np.asarray(period) > 0, 0.0, pos.min(axis=0) - reach),
+                         box)
+        tree = cKDTree(shifted, boxsize=box)
+    else:
+        tree = cKDTree(pos)
+    pairs = tree.query_pairs(reach, output_type="ndarray").astype(np.int64)
     pairs = np.sort(pairs, axis=1)
-    dist = np.linalg.norm(pos[pairs[:, 0]] - pos[pairs[:, 1]], axis=1)
+    vec = pos[pairs[:, 0]] - pos[pairs[:, 1]]
+    if any(L > 0 for L in period):
+        vec = minimum_image(vec, period)
+    dist = np.linalg.norm(vec, axis=1)
     reach_ij = r[pairs[:, 0]] + r[pairs[:, 1]]
     keep = dist < reach_ij + tolerance
     pairs, dist, reach_ij = pairs[keep], dist[keep], reach_ij[keep]

@@ -29,7 +29,7 @@ import os
 import numpy as np
 
 from . import _contacts, _io
-from ._lattice import Lattice
+from ._lattice import Lattice, minimum_image
 
 __all__ = ["network", "network_from_file", "CONTACT_LAWS"]
 
@@ -37,7 +37,8 @@ CONTACT_LAWS = _contacts.CONTACT_LAWS
 
 
 def network(positions, bonds, *, floor, load=None, rest_length=None, k_bond=None,
-            mass=None, source: str = "network", plane=None, ids=None) -> Lattice:
+            mass=None, source: str = "network", plane=None, ids=None,
+            period: tuple = ()) -> Lattice:
     """A network lattice from arrays.
 
     Args:
@@ -54,6 +55,8 @@ def network(positions, bonds, *, floor, load=None, rest_length=None, k_bond=None
       plane: ``(B,)`` bool, the bonds that stand for contacts with a plane wall (no stress
         stiffness; :class:`~jaxlattice.network.NetworkData`); default none.
       ids: ``(N,)`` the particles' ids in their file, for messages; default none.
+      period: the period along each axis in d (0: not periodic; ``()``: none): bond
+        vectors and lengths are then minimum images.
     """
     pos = np.asarray(positions, np.float64)
     if pos.ndim != 2 or pos.shape[1] not in (2, 3) or not np.all(np.isfinite(pos)):
@@ -74,7 +77,7 @@ def network(positions, bonds, *, floor, load=None, rest_length=None, k_bond=None
     floor = np.asarray(floor, bool)
     if floor.shape != (N,) or not floor.any() or floor.all():
         raise ValueError(f"{source}: floor must mark some (not all) of the {N} particles")
-    vec = pos[bonds[:, 0]] - pos[bonds[:, 1]]
+    vec = minimum_image(pos[bonds[:, 0]] - pos[bonds[:, 1]], tuple(period))
     length = np.linalg.norm(vec, axis=1)
     scale = np.maximum(np.abs(pos[bonds[:, 0]]).max(1), np.abs(pos[bonds[:, 1]]).max(1))
     if np.any(length <= _io.ROUND_OFF * scale):
@@ -110,7 +113,8 @@ def network(positions, bonds, *, floor, load=None, rest_length=None, k_bond=None
                    rest_length=rest, site=np.arange(N, dtype=np.int64), kind="network",
                    shape=(N, 2), spacing=1.0, blocks=(), load_site=load, bond_factor=factor,
                    mass=mass, plane=_plane_mask(plane, len(bonds), source),
-                   ids=None if ids is None else np.asarray(ids, np.int64))
+                   ids=None if ids is None else np.asarray(ids, np.int64),
+                   period=tuple(float(p) for p in period))
 
 
 def _plane_mask(plane, n_bonds: int, source: str):
@@ -171,16 +175,18 @@ def read(path: str, fmt: str = "", dim: int = 2) -> _io.NetworkData:
 
 def network_from_file(path: str, *, format: str = "", dim: int = 2, floor_type=None,
                       floor_below=None, load_id=None, contact_tolerance: float = 0.0,
-                      contact_law: str = "constant") -> Lattice:
+                      contact_law: str = "constant", periodic: bool = False) -> Lattice:
     """A network lattice from a file (see the module docstring and
     ``docs/network-format.md``): its bonds, or the contacts of its particles' radii; the
     floor by atom type or height (or the file's own floor mask); the load on the particle
-    with file id ``load_id`` or the one nearest the top centre."""
+    with file id ``load_id`` or the one nearest the top centre. ``periodic``: the file's box
+    is periodic along x (and y in 3D): bonds and contacts by minimum image."""
     if contact_law not in CONTACT_LAWS:
         raise ValueError(f"[lattice] contact_law must be one of {', '.join(CONTACT_LAWS)}; "
                          f"got {contact_law!r}")
     data = read(path, format, dim)
     src = data.source
+    period = _period(data) if periodic else ()
     if data.bonds is not None:
         bonds = data.bonds
         rest = data.rest_length
@@ -191,7 +197,8 @@ def network_from_file(path: str, *, format: str = "", dim: int = 2, floor_type=N
     else:
         if data.radii is None:
             raise ValueError(f"{src}: no bonds and no radii: cannot find contacts")
-        bonds, delta = _contacts.find_contacts(data.positions, data.radii, contact_tolerance)
+        bonds, delta = _contacts.find_contacts(data.positions, data.radii, contact_tolerance,
+                                               period)
         if not len(bonds):
             raise ValueError(f"{src}: no contacts found (contact_tolerance = "
                              f"{contact_tolerance})")
@@ -206,4 +213,21 @@ def network_from_file(path: str, *, format: str = "", dim: int = 2, floor_type=N
     load = _contacts.load_index(data.ids, data.positions, floor, load_id, radii=data.radii)
     return network(data.positions, bonds, floor=floor, load=load, rest_length=rest, k_bond=k,
                    mass=data.mass, source=src,
-                   plane=None if data.bonds is None else data.plane, ids=data.ids)
+                   plane=None if data.bonds is None else data.plane, ids=data.ids,
+                   period=period)
+
+
+def _period(data: _io.NetworkData) -> tuple:
+    """The periods of a network file's box along x (and y in 3D), or a ValueError saying
+    that a periodic network needs its box."""
+    if data.box is None:
+        raise ValueError(f"{data.source}: [boundary] walls = 'periodic' needs the box of the "
+                         f"network (LAMMPS data and dump files carry it; in NPZ the key "
+                         f"'box', shape (D, 2): lo, hi per axis)")
+    box = np.asarray(data.box, np.float64)
+    n = 2 if data.dim == 3 else 1
+    L = tuple(float(box[a, 1] - box[a, 0]) for a in range(n))
+    if not all(np.isfinite(v) and v > 0 for v in L):
+        raise ValueError(f"{data.source}: the box's periodic side(s) must have a positive "
+                         f"length, got {L}")
+    return L + (0.0,) * (data.dim - n)

@@ -137,7 +137,8 @@ def _built_in(scene: Scene) -> lat.Lattice:
         return network_from_file(s.file, format=s.format, dim=s.dim, floor_type=s.floor_type,
                                  floor_below=s.floor_below, load_id=s.load_id,
                                  contact_tolerance=s.contact_tolerance,
-                                 contact_law=s.contact_law)
+                                 contact_law=s.contact_law,
+                                 periodic=scene.boundary.walls == "periodic")
     return lat.cubic(s.width, s.depth or s.width, s.layers, s.spacing)
 
 

@@ -329,11 +329,11 @@ class Scene:
                 raise ValueError(f"[solver] precondition = 'multigrid' does not support "
                                  f"{_rules.MULTIGRID_FLOOR_FIX}")
         if lat.kind == "network":
-            if self.boundary.walls != "free":
+            if self.boundary.walls not in ("free", "periodic"):
                 raise ValueError(f"[boundary] walls = {self.boundary.walls!r} is not defined "
                                  f"for a network read from a file (no rows; a packing's "
                                  f"walls are its own contacts: packing_network(walls=...)); "
-                                 f"use walls = 'free'")
+                                 f"use walls = 'free' or 'periodic' (the file's box)")
             if self.load.offset != 0:
                 raise ValueError("[load] offset is not defined for a network (no top row); "
                                  "use offset = 0")

@@ -114,3 +114,40 @@ def test_periodic_operator_is_the_hessian_and_the_sum_rule_holds(spec):
 def test_periodic_needs_three_particles_per_row():
     with pytest.raises(ValueError, match="at least 3 particles per row"):
         jl.solve({"lattice": {"width": 2, "layers": 3}, "boundary": {"walls": "periodic"}})
+
+
+def _periodic_triangle_reactions(W, L):
+    eq = jl.solve({"lattice": {"width": W, "layers": L}, "boundary": {"walls": "periodic"},
+                   "solver": {"method": "linear"}})
+    return np.asarray(eq.floor_reaction_z)
+
+
+@pytest.mark.parametrize("with_bonds", [True, False], ids=["bonds", "contacts-from-radii"])
+def test_periodic_network_file_equals_the_periodic_lattice(tmp_path, with_bonds):
+    """A network file of the triangular sites with its box, periodic: its bonds by minimum
+    image (given, or found from touching radii across the side) give the built-in periodic
+    lattice's answer; without its box the scene says what is missing."""
+    from jaxlattice.network import _io
+
+    W, L = 10, 5
+    tri = jl.triangular(W, L)
+    box = np.array([[0.0, float(W)], [-1.0, float(L)]])
+    if with_bonds:  # the periodic lattice's bonds, the seam's among them
+        seam = jl.network.periodic(tri).bonds
+        data = _io.NetworkData(positions=tri.positions, bonds=seam.astype(np.int64),
+                               floor=tri.row == 0, box=box)
+    else:
+        data = _io.NetworkData(positions=tri.positions, radii=np.full(tri.n_particles, 0.5),
+                               floor=tri.row == 0, box=box)
+    _io.write_npz(tmp_path / "net.npz", data)
+    scene = {"lattice": {"kind": "network", "file": str(tmp_path / "net.npz"),
+                         "contact_tolerance": 1e-9, "load_id": int(tri.load_index)},
+             "boundary": {"walls": "periodic"}, "solver": {"method": "linear"}}
+    eq = jl.solve(scene)
+    assert eq.bond_force.shape == (jl.network.periodic(tri).n_bonds,)
+    np.testing.assert_allclose(np.asarray(eq.floor_reaction_z),
+                               _periodic_triangle_reactions(W, L), atol=1e-12)
+    _io.write_npz(tmp_path / "nobox.npz", _io.NetworkData(
+        positions=tri.positions, radii=np.full(tri.n_particles, 0.5), floor=tri.row == 0))
+    with pytest.raises(ValueError, match=r"walls = 'periodic' needs the box of the network"):
+        jl.solve({**scene, "lattice": {**scene["lattice"], "file": str(tmp_path / "nobox.npz")}})
