@@ -2,6 +2,7 @@
 nothing (JAX's own compile events counted), and gives its own answer."""
 
 import numpy as np
+import pytest
 from jax import monitoring
 
 import jaxlattice as jl
@@ -15,10 +16,18 @@ def _listener(event, duration, **kw):
         _COMPILES["n"] += 1
 
 
-monitoring.register_event_duration_secs_listener(_listener)
+@pytest.fixture
+def count_compiles():
+    """JAX's backend-compile events, counted while the test runs (the listener is removed
+    afterwards: nothing else in the worker sees it)."""
+    monitoring.register_event_duration_secs_listener(_listener)
+    try:
+        yield _COMPILES
+    finally:
+        monitoring.unregister_event_duration_listener(_listener)
 
 
-def test_second_fit_of_the_same_shape_does_not_compile():
+def test_second_fit_of_the_same_shape_does_not_compile(count_compiles):
     truth = jl.load_scene({"lattice": {"width": 21, "layers": 10},
                            "springs": {"k_oblique": 1.5}, "solver": {"method": "linear"}})
     R = np.asarray(jl.floor_reaction_z(truth))
