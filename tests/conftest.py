@@ -9,6 +9,11 @@ _FAST_COMPILE = "--xla_backend_optimization_level=0"
 if _FAST_COMPILE not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {_FAST_COMPILE}".strip()
 
+# no persistent compilation cache from the tests: the CLI switches it on in its process,
+# and the suite runs the CLI in-process in two workers that would share one folder (a worker
+# crashed with a segfault reading an entry of that folder). Subprocesses inherit it.
+os.environ["JAXLATTICE_CACHE_DIR"] = "none"
+
 import jax  # noqa: E402
 import pytest  # noqa: E402
 from problems import reference_linear_response  # noqa: E402
