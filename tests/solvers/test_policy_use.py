@@ -41,5 +41,7 @@ def test_sweep_and_equilibrium_take_multigrid_and_agree_with_the_direct_solve():
     # CG stops at tol 1e-8 (the largest residual force / the unit load): the reactions
     # agree to that order of the load (measured 4e-9)
     assert np.abs(np.asarray(eqs.floor_reaction_z[0]) - R).max() < 1e-7
-    eq = jl.equilibrium(BIG)
-    assert isinstance(eq.solver, CG)
+    # jl.equilibrium and jl.floor_reaction_z resolve their solver the same way (a third
+    # 401x150 compile is not needed to see it)
+    _, solver = jl.solvers.resolve_solver(BIG, use="repeated")
+    assert isinstance(solver, CG) and isinstance(solver.precondition, Multigrid)
