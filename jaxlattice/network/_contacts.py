@@ -98,21 +98,17 @@ def find_contacts(positions, radii, tolerance: float = 0.0,
     reach = 2.0 * float(r.max(initial=0.0)) + tolerance
     if len(pos) < 2 or reach <= 0:
         return np.zeros((0, 2), np.int64), np.zeros(0)
-    if any(L > 0 for L in period):
-        from ._lattice import minimum_image
+    periodic = any(L > 0 for L in period)
+    if periodic:
+        from ._lattice import minimum_image, periodic_tree
 
-        # a box periodic in every axis; the free ones far larger than the packing
-        span = pos.max(axis=0) - pos.min(axis=0) + 4 * reach + 1.0
-        box = np.array([L if L > 0 else s for L, s in zip(period, span, strict=True)])
-        shifted = np.mod(pos - np.where(np.asarray(period) > 0, 0.0, pos.min(axis=0) - reach),
-                         box)
-        tree = cKDTree(shifted, boxsize=box)
+        tree = periodic_tree(pos, period, reach)
     else:
         tree = cKDTree(pos)
     pairs = tree.query_pairs(reach, output_type="ndarray").astype(np.int64)
     pairs = np.sort(pairs, axis=1)
     vec = pos[pairs[:, 0]] - pos[pairs[:, 1]]
-    if any(L > 0 for L in period):
+    if periodic:
         vec = minimum_image(vec, period)
     dist = np.linalg.norm(vec, axis=1)
     reach_ij = r[pairs[:, 0]] + r[pairs[:, 1]]

@@ -167,6 +167,18 @@ def minimum_image(v: np.ndarray, period: tuple) -> np.ndarray:
     return v
 
 
+def periodic_tree(pos: np.ndarray, period: tuple, reach: float):
+    """A ``scipy.spatial.cKDTree`` of ``pos (N, D)`` that measures distances by minimum image
+    along each axis of positive ``period``: a box periodic in every axis, the free ones far
+    larger than the positions' span plus ``reach`` (the largest distance to be queried)."""
+    from scipy.spatial import cKDTree
+
+    per = np.asarray(period, np.float64) > 0
+    span = pos.max(axis=0) - pos.min(axis=0) + 4 * reach + 1.0
+    box = np.where(per, np.asarray(period, np.float64), span)
+    return cKDTree(np.mod(pos - np.where(per, 0.0, pos.min(axis=0) - reach), box), boxsize=box)
+
+
 def periodic(lattice: Lattice, cutoff: float | None = None) -> Lattice:
     """The lattice made periodic along x (and y in 3D), the period its width (depth) in
     lattice spacings: its bonds found again by minimum image, so that the bonds across the
@@ -181,7 +193,6 @@ def periodic(lattice: Lattice, cutoff: float | None = None) -> Lattice:
       >>> lat.n_bonds, lat.period            # 3 rows x 8 horizontal + 2 x 16 oblique
       (56, (8.0, 0.0))
     """
-    from scipy.spatial import cKDTree
 
     if lattice.kind not in ("triangular", "random", "cubic"):
         raise ValueError(f"periodic: a built-in lattice (triangular, random, cubic), got "
@@ -198,13 +209,8 @@ def periodic(lattice: Lattice, cutoff: float | None = None) -> Lattice:
     reach = {"triangular": 1.0, "cubic": np.sqrt(2.0)}.get(lattice.kind, cutoff) * d
     if reach is None:
         raise ValueError("periodic(random network): give its cutoff (c_max, in d)")
-    # a box periodic in every axis, the vertical one far larger than the lattice
-    top = float(pos[:, -1].max() - pos[:, -1].min()) + 4 * reach + d
-    box = np.array([L if L > 0 else top for L in period])
-    shifted = pos - np.where(np.asarray(period) > 0, 0.0, pos.min(axis=0) - reach)
-    shifted = np.mod(shifted, box)
     tol = 1e-9 * d
-    pairs = np.array(sorted(cKDTree(shifted, boxsize=box).query_pairs(reach + tol)),
+    pairs = np.array(sorted(periodic_tree(pos, period, reach + tol).query_pairs(reach + tol)),
                      np.int64).reshape(-1, 2)
     vec = minimum_image(pos[pairs[:, 0]] - pos[pairs[:, 1]], period)
     length = np.linalg.norm(vec, axis=1)
