@@ -27,3 +27,13 @@ warnings.filterwarnings("ignore", category=DeprecationWarning, module="jaxopt")
 @pytest.fixture
 def ref_solve():
     return reference_linear_response
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _release_compiled_programs():
+    """Every test module's compiled programs are dropped when it ends: each executable holds
+    about three memory mappings, and a worker that runs half the suite (~2000 programs)
+    otherwise passes the kernel's 65530 mappings per process, where XLA's compiler
+    segfaults (measured: 4000 new mappings a minute per worker)."""
+    yield
+    jaxlattice.solvers.clear_caches(patterns=False, compiled=True)

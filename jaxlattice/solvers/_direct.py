@@ -310,16 +310,34 @@ def prepare(model: Model, theta: dict, backend: str = "auto") -> None:
             _permuted(model.structure, pat, K)
 
 
-def clear_caches(patterns: bool = True) -> None:
+def clear_caches(patterns: bool = True, compiled: bool = False) -> None:
     """Forget every structure's cached factorisations (and, by default, patterns with their
     symbolic analyses and the algebraic multigrid's host set-ups): benchmarks time cold
-    solves this way. Never needed for correctness."""
+    solves this way. Never needed for correctness.
+
+    ``compiled=True`` also drops every compiled executable (``jax.clear_caches()``): each
+    one holds about three memory mappings of machine code, and a process that compiles
+    thousands of distinct programs (a long notebook session over many lattice sizes, a
+    test suite) reaches the kernel's limit of 65530 mappings per process
+    (``/proc/sys/vm/max_map_count``), where XLA's compiler crashes the process instead of
+    raising. The next solve of each scene compiles again.
+
+    Example::
+
+        >>> import jaxlattice as jl
+        >>> jl.solvers.clear_caches(compiled=True)
+    """
     for s in live_structures():
         s.forget(patterns)
     if patterns:
         from . import _amg  # the AMG set-ups are per structure too
 
         _amg.clear_cache()
+    if compiled:
+        import gc
+
+        jax.clear_caches()
+        gc.collect()  # the executables go with their last reference
 
 
 def _solve_one(structure: Structure, kbf, rhs, backend: str, with_residual: bool = True):
