@@ -1,0 +1,544 @@
+"""A small 2D frictional granular packing, simulated with LAMMPS (DEM), with its exact contact
+network and its own DEM floor response.
+
+NOT an experiment: a discrete-element SIMULATION with an established engine (LAMMPS,
+GRANULAR package, ``pair_style gran/hooke/history``), made to give a library everything it
+needs to rebuild the packing's frictional contact network exactly (positions, radii, the
+period, and every contact's normal and tangential force as LAMMPS computed it) and to compare
+that network's floor response with the packing's own DEM response.
+
+Units: grain diameter d = 1, grain mass m = 1 (for d = 1), gravity g = 1; forces in m g,
+lengths in d, times in sqrt(d / g), torques in m g d.
+
+Protocol (every number is a command-line option; the defaults made the shipped data):
+
+1. Model. ``dimension 2``, ``units lj``, ``atom_style sphere``, ``boundary p f p``: PERIODIC
+   in x with period W = 16 d (``--width``, an integer), no side walls; ``fix enforce2d``;
+   disks with per-atom density 6 / (pi d), so that LAMMPS' sphere mass pi rho d^3 / 6 is d^2
+   (as in ``experiments/dem/response.py``); ``fix nve/sphere disc`` (disk inertia m d^2 / 8);
+   ``fix gravity 1.0 vector 0 -1 0`` on the grains only.
+2. Contacts. ``pair_style gran/hooke/history kn kt gamma_n gamma_t xmu 1`` with kn = 1e4
+   m g / d, kt = 2/7 kn, gamma_n = 100 (1/time; normal restitution ~0.3 for two grains),
+   gamma_t = gamma_n / 2, xmu = 0.5, dampflag 1: normal force F_n = kn delta (delta = overlap)
+   minus the normal velocity damping m_eff gamma_n v_n; tangential force = -(kt s + m_eff
+   gamma_t v_t) with s the shear displacement history, capped at the Coulomb limit
+   xmu |F_n|.
+3. Floor. A fixed row of W grains of diameter d at x = 0.5, 1.5, ..., W - 0.5, y = 0 (it tiles
+   the period), atom type 2, not integrated, no gravity, floor-floor pairs excluded
+   (``neigh_modify exclude type 2 2``), exactly like ``response.py``'s floor.
+4. Packing. N = 0.8 W H / <pi d^2 / 4> grains (H = 6 d, ``--height``: 97 grains) with
+   diameters uniform in [0.9, 1.1] d, started on a jittered loose grid above the floor
+   (``response.initial_config``, seed 11) and poured under gravity WITH friction
+   (dt = 1e-3, ``fix viscous 0.5``) until the kinetic energy per grain is below 1e-3 m g d.
+5. Relaxation (after deposition and after every load change): damped dynamics, dt = 1e-3,
+   contact damping plus ``fix viscous 2.0`` (translations) and ``fix viscous/sphere 0.1``
+   (rotations; ``fix viscous`` does not damp rotation), in chunks of 1000 steps, until
+   (i) the kinetic energy (translational + rotational) per grain is below 1e-22 m g d,
+   (ii) no floor force changed by more than 1e-6 F_min = 2e-8 m g over the last chunk, and
+   (iii) the total floor force equals the weight plus the applied force to 1e-6 F_min =
+   2e-8 m g (``response.Sim.relax``). These are ``response.py``'s criteria tightened
+   (there: 1e-14 m g d, 1e-4 F_min, 1e-3 F_min): this run is cheap, and they make the
+   shipped equilibrium exact to ~1e-10 m g per grain.
+6. Outputs of the relaxed UNLOADED packing, written by LAMMPS itself:
+   ``write_data friction_h6.data nocoeff nofix`` (its ``xlo xhi`` line, ``0 16``, is the
+   period), and ``dump local`` of ``compute property/local patom1 patom2`` and
+   ``compute pair/local dist fx fy fz p1 p2 p3`` (``friction_h6_contacts.dump``, one
+   ``run 0``, float format %.17g), with ``dump_modify colname`` so that the header reads
+   ``ITEM: ENTRIES id1 id2 dist fx fy fz ftx fty ftz``:
+
+   * ``id1``, ``id2``: the LAMMPS atom ids of the pair (patom1, patom2);
+   * ``dist``: centre distance (d), the minimum image across the periodic x boundary;
+   * ``fx fy fz``: the NORMAL (central) force ON id1 exerted by id2 (m g): (x1 - x2) times
+     the pair's ``single()`` force (elastic minus normal damping); positive along
+     x1 - x2 = repulsion;
+   * ``ftx fty ftz``: p1 p2 p3 = ``svector[0..2]`` of ``PairGranHookeHistory::single()``,
+     the TANGENTIAL (shear, friction) force ON id1 exerted by id2 (m g), capped at
+     xmu |F_n|; the force on id2 is minus both. Verified below: the contact forces of the
+     file, plus gravity, balance on every grain, and equal LAMMPS' own total force and torque
+     on every atom (to 2e-15); read as -ft the grains' balance fails by up to 13 m g,
+     without ft by up to 6 m g. fx fy fz include the normal damping term, ~0 at rest: the
+     normal forces equal kn (r1 + r2 - dist) to 6e-11 m g.
+   * The contact torque on id1 is r1 (-n) x ft with n = (x1 - x2) / dist (lever arm = the
+     grain's radius along the contact normal, as LAMMPS applies it), on id2 r2 (+n) x (-ft).
+   * The file lists every pair within the pair cutoff (r_i,max + r_j,max of the types,
+     1.1 d grain-grain, 1.05 d grain-floor), including pairs that do NOT touch
+     (dist >= r1 + r2): those have all forces exactly 0. Floor-floor pairs are absent.
+
+7. Checks (printed, and stored in the CSV header): force balance on every grain from the dump
+   (max and rms residual, m g), torque balance, agreement with LAMMPS' per-atom forces and
+   torques, the floor forces from the dump against LAMMPS', the number of contacts at the
+   Coulomb limit (|f_t| >= (1 - 1e-6) xmu f_n) and the distribution of |f_t| / (xmu f_n).
+8. DEM response: ``fix addforce 0 -F 0`` on the surface grain nearest x = W / 2
+   (``response.surface_grain``), F = 0.02 m g, relax, record the floor forces; then
+   F = 0.04 m g (sequential), relax, record. The vertical force each floor grain receives is
+   minus the y component of LAMMPS' total force on that frozen atom (as in ``response.py``).
+   ``friction_h6_response.csv`` has the format of ``hooke_h6_response.csv``
+   (``response.write_packing_response``): ``# key: value`` header lines (source, engine,
+   date, load_id, x_load, h, amplitudes, units, then provenance), then rows
+   ``x,f0,f_0.02,f_0.04``.
+
+All three files are written to temporary files first and moved into place (os.replace) only
+when every relaxation converged and every check passed: whole or not at all. The script prints
+its CPU time (LAMMPS runs in this process, 1 MPI rank, 1 thread).
+
+    python experiments/dem/friction.py            # under a second of CPU (41k steps)
+    python experiments/dem/friction.py --out /tmp/friction   # elsewhere
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import json
+import math
+import os
+import shlex
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(os.path.dirname(HERE))
+sys.path.insert(0, HERE)
+import response  # noqa: E402
+
+COLNAMES = ("id1", "id2", "dist", "fx", "fy", "fz", "ftx", "fty", "ftz")
+COULOMB_REL = 1e-6  # |f_t| >= (1 - COULOMB_REL) mu f_n counts as "at the Coulomb limit"
+
+
+# -- LAMMPS ----------------------------------------------------------------------------------
+
+def pair_style_args(a) -> str:
+    return (f"{a.kn:.17g} {a.kt:.17g} {a.gamma_n:.17g} {a.gamma_t:.17g} {a.mu:.17g} 1")
+
+
+class FrictionSim(response.Sim):
+    """One LAMMPS instance: the periodic frictional packing (reuses ``response.Sim``'s
+    relaxation, state and drag helpers; only the set-up differs)."""
+
+    def __init__(self, lammps_mod, a, datafile: str, log: str = "none"):
+        self.lmp = lammps_mod.lammps(cmdargs=["-log", log, "-screen", "none", "-nocite"])
+        self.p = {}
+        self.W = float(a.width)
+        self.steps = 0
+        self.applied = 0.0
+        self._visc = False
+        L = self.lmp.command
+        L("dimension 2")
+        L("units lj")
+        L("atom_style sphere")
+        L("atom_modify map array")
+        L("boundary p f p")
+        L("comm_modify vel yes")
+        L(f"read_data {datafile}")
+        L("group floor type 2")
+        L("group mobile type 1")
+        L("velocity all set 0.0 0.0 0.0")
+        L(f"pair_style gran/hooke/history {pair_style_args(a)}")
+        L("pair_coeff * *")
+        L("neighbor 0.25 bin")
+        L("neigh_modify delay 0 every 1 check yes exclude type 2 2")
+        L("fix integ mobile nve/sphere disc")
+        L("fix grav mobile gravity 1.0 vector 0.0 -1.0 0.0")
+        L("fix e2d all enforce2d")
+        if a.rot_drag > 0:
+            L(f"fix vrot mobile viscous/sphere {a.rot_drag:g}")
+        L(f"timestep {a.dt_dep:g}")
+        L("thermo 0")
+        L("run 0 post no")
+
+    def torque(self):
+        nloc = self.lmp.extract_global("nlocal")
+        return np.array(self.lmp.numpy.extract_atom("torque"))[:nloc]
+
+    def dump_contacts(self, path: str):
+        """``dump local`` of the contacts (LAMMPS writes the file) during one ``run 0``."""
+        L = self.lmp.command
+        L("compute pl all pair/local dist fx fy fz p1 p2 p3")
+        L("compute pp all property/local patom1 patom2")
+        L(f"dump dl all local 1 {path} c_pp[1] c_pp[2] " +
+          " ".join(f"c_pl[{k}]" for k in range(1, 8)))
+        L("dump_modify dl " + " ".join(f"colname {k} {n}" for k, n in
+                                       enumerate(COLNAMES, start=1)) + " format float %.17g")
+        L("run 0 post no")
+        L("undump dl")
+        L("uncompute pl")
+        L("uncompute pp")
+
+
+def write_init_data(path: str, W: float, ytop: float, floor, grains) -> None:
+    """Initial LAMMPS data file, periodic box 0 <= x < W (atom_style sphere)."""
+    fx, fy, fd = floor
+    x, y, d = grains
+    n = fx.size + x.size
+    lines = ["LAMMPS data file: periodic 2D packing (experiments/dem/friction.py)", "",
+             f"{n} atoms", "2 atom types", "",
+             f"0 {W:.17g} xlo xhi", f"-1 {ytop:.17g} ylo yhi", "-0.5 0.5 zlo zhi", "",
+             "Atoms # sphere", ""]
+    k = 1
+    for t, (xx, yy, dd) in ((2, (fx, fy, fd)), (1, (x, y, d))):
+        for xi, yi, di in zip(xx, yy, dd, strict=True):
+            rho = 6.0 / (math.pi * di)  # mass = rho pi d^3 / 6 = d^2
+            lines.append(f"{k} {t} {di:.17g} {rho:.17g} {xi:.17g} {yi:.17g} 0")
+            k += 1
+    response.atomic_write(path, "\n".join(lines) + "\n")
+
+
+# -- the dump and the checks -----------------------------------------------------------------
+
+def read_dump_local(path: str):
+    """(column names, rows as float array, box bounds) of a one-snapshot LAMMPS dump local."""
+    with open(path, encoding="utf-8") as fh:
+        lines = fh.read().splitlines()
+    i = lines.index("ITEM: NUMBER OF ENTRIES")
+    n = int(lines[i + 1])
+    j = next(k for k, ln in enumerate(lines) if ln.startswith("ITEM: BOX BOUNDS"))
+    box = np.array([[float(v) for v in lines[j + 1 + k].split()[:2]] for k in range(3)])
+    k = next(k for k, ln in enumerate(lines) if ln.startswith("ITEM: ENTRIES"))
+    cols = lines[k].split()[2:]
+    rows = np.array([[float(v) for v in ln.split()] for ln in lines[k + 1:k + 1 + n]])
+    return cols, rows.reshape(n, len(cols)), box, lines[k]
+
+
+def read_data_atoms(path: str) -> dict:
+    """id -> (type, diameter, x, y, ix) from the Atoms section of a ``write_data`` file."""
+    with open(path, encoding="utf-8") as fh:
+        lines = fh.read().splitlines()
+    k = next(i for i, ln in enumerate(lines) if ln.startswith("Atoms"))
+    out = {}
+    for ln in lines[k + 2:]:
+        if not ln.strip():
+            break
+        t = ln.split()
+        out[int(t[0])] = (int(t[1]), float(t[2]), float(t[4]), float(t[5]), int(t[7]))
+    return out
+
+
+def check_contacts(dump_path: str, a0: dict, torque0: np.ndarray, W: float, mu: float,
+                   drag: float, rot_drag: float, kn: float, data_path: str) -> dict:
+    """Force and torque balance of every grain from the dump's contact forces; agreement
+    with LAMMPS' own per-atom forces and torques; Coulomb statistics."""
+    cols, rows, box, header = read_dump_local(dump_path)
+    c = {n: rows[:, k] for k, n in enumerate(cols)}
+    idx = {int(i): k for k, i in enumerate(a0["id"])}
+    i1 = np.array([idx[int(v)] for v in c["id1"]])
+    i2 = np.array([idx[int(v)] for v in c["id2"]])
+    x = a0["x"][:, :2]
+    r = a0["radius"]
+    d = x[i1] - x[i2]
+    d[:, 0] -= W * np.rint(d[:, 0] / W)  # minimum image: n points from id2 to id1
+    dist = np.hypot(d[:, 0], d[:, 1])
+    n = d / dist[:, None]
+    fn = np.stack([c["fx"], c["fy"]], 1)
+    ft = np.stack([c["ftx"], c["fty"]], 1)
+    touching = dist < r[i1] + r[i2]
+    nat = len(a0["id"])
+    mob = a0["type"] == 1
+    grav = np.zeros((nat, 2))
+    grav[mob, 1] = -a0["rmass"][mob]
+
+    def sums(ftan_sign=1.0, with_t=True):
+        f = fn + (ftan_sign * ft if with_t else 0.0)
+        tot = np.zeros((nat, 2))
+        np.add.at(tot, i1, f)
+        np.add.at(tot, i2, -f)
+        return tot
+
+    def torques(ftan_sign=1.0):
+        fts = ftan_sign * ft
+        rc1 = -r[i1][:, None] * n  # from the centre of id1 to the contact
+        rc2 = r[i2][:, None] * n
+        t1 = rc1[:, 0] * fts[:, 1] - rc1[:, 1] * fts[:, 0]
+        t2 = rc2[:, 0] * (-fts[:, 1]) - rc2[:, 1] * (-fts[:, 0])
+        tq = np.zeros(nat)
+        np.add.at(tq, i1, t1)
+        np.add.at(tq, i2, t2)
+        return tq
+
+    contact = sums()
+    res = contact + grav  # zero at equilibrium, for every mobile grain
+    resn = np.hypot(res[mob, 0], res[mob, 1])
+    # LAMMPS' own total force = contacts + gravity + viscous drag (-drag v) on the grains
+    lmp_contact = a0["f"][:, :2] - grav
+    lmp_contact[mob] += drag * a0["v"][mob, :2]
+    dev = np.abs(contact - lmp_contact).max()
+    tq = torques()
+    # LAMMPS' own torque = contact torques + rotational drag (-rot_drag omega) on the grains
+    lmp_torque = torque0[:, 2].copy()
+    lmp_torque[mob] += rot_drag * a0["omega"][mob, 2]
+    out = dict(
+        header=header, box_x=box[0].tolist(), entries=int(len(rows)),
+        touching=int(touching.sum()), non_touching=int((~touching).sum()),
+        non_touching_max_abs_force=float(np.abs(rows[~touching][:, 3:]).max())
+        if (~touching).any() else 0.0,
+        dist_max_dev_from_positions=float(np.abs(dist - c["dist"]).max()),
+        fn_parallel_check=float(np.abs(fn[:, 0] * n[:, 1] - fn[:, 1] * n[:, 0]).max()),
+        ft_normal_component_max=float(np.abs(np.sum(ft * n, 1)).max()),
+        z_components_max=float(max(np.abs(c["fz"]).max(), np.abs(c["ftz"]).max())),
+        force_residual_max=float(resn.max()), force_residual_rms=float(np.sqrt(np.mean(
+            resn ** 2))),
+        force_vs_lammps_max=float(dev),
+        torque_residual_max=float(np.abs(tq[mob]).max()),
+        torque_residual_rms=float(np.sqrt(np.mean(tq[mob] ** 2))),
+        torque_vs_lammps_max=float(np.abs(tq - lmp_torque).max()),
+        floor_vs_lammps_max=float(np.abs(contact[~mob] - a0["f"][~mob, :2]).max()),
+    )
+    # the wrong readings fail: tangential force of the opposite sign, or none
+    for lab, s, w in (("sign_flipped", -1.0, True), ("without_tangential", 1.0, False)):
+        rr = sums(s, w) + grav
+        out[f"force_residual_max_{lab}"] = float(np.hypot(rr[mob, 0], rr[mob, 1]).max())
+    # Hooke's law F_n = kn (r1 + r2 - dist) on the touching pairs (damping ~ 0 at rest)
+    fnm_all = np.hypot(fn[:, 0], fn[:, 1])
+    ov = r[i1] + r[i2] - dist
+    out["hooke_max_abs_dev"] = float(np.abs(fnm_all - kn * ov)[touching].max())
+    out["repulsive_all"] = bool(np.all(np.sum(fn * n, 1)[touching] > 0))
+    # the written data file gives the same pair distances (minimum image, period W)
+    at = read_data_atoms(data_path)
+    p1 = np.array([at[int(v)][2:4] for v in c["id1"]])
+    p2 = np.array([at[int(v)][2:4] for v in c["id2"]])
+    dd = p1 - p2
+    dd[:, 0] -= W * np.rint(dd[:, 0] / W)
+    out["data_file_dist_max_dev"] = float(np.abs(np.hypot(dd[:, 0], dd[:, 1]) - c["dist"])
+                                          .max())
+    out["data_file_image_flags_nonzero"] = int(sum(v[4] != 0 for v in at.values()))
+    key = np.sort(np.stack([c["id1"], c["id2"]], 1), 1)
+    out["duplicate_pairs"] = int(len(key) - len(np.unique(key, axis=0)))
+    out["pairs_across_period"] = int((np.abs(x[i1, 0] - x[i2, 0]) > W / 2).sum())
+    out["touching_across_period"] = int((touching & (np.abs(x[i1, 0] - x[i2, 0]) > W / 2))
+                                        .sum())
+    # Coulomb statistics over the touching pairs
+    fnm = np.hypot(fn[:, 0], fn[:, 1])[touching]
+    ftm = np.hypot(ft[:, 0], ft[:, 1])[touching]
+    ratio = ftm / (mu * fnm)
+    floor_pair = (a0["type"][i1] == 2) | (a0["type"][i2] == 2)
+    at_lim = ftm >= (1.0 - COULOMB_REL) * mu * fnm
+    edges = [0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 0.99, 1.0 - COULOMB_REL,
+             np.inf]
+    hist = np.histogram(ratio, bins=edges)[0]
+    out.update(
+        touching_grain_grain=int((touching & ~floor_pair).sum()),
+        touching_grain_floor=int((touching & floor_pair).sum()),
+        at_coulomb_limit=int(at_lim.sum()),
+        at_coulomb_limit_floor=int((at_lim & floor_pair[touching]).sum()),
+        ratio_max=float(ratio.max()), ratio_mean=float(ratio.mean()),
+        ratio_median=float(np.median(ratio)),
+        ratio_histogram={f"[{lo:g},{hi:g})": int(h) for lo, hi, h in
+                         zip(edges[:-1], edges[1:], hist, strict=True)},
+        fn_min=float(fnm.min()), fn_max=float(fnm.max()),
+        overlap_max=float((r[i1] + r[i2] - dist)[touching].max()),
+        contacts_per_grain=float(2 * (touching & ~floor_pair).sum() + (touching &
+                                                                       floor_pair).sum())
+        / int(mob.sum()),
+    )
+    # grains with fewer than 2 touching contacts (rattlers) carry nothing
+    zc = np.zeros(nat, int)
+    np.add.at(zc, i1[touching], 1)
+    np.add.at(zc, i2[touching], 1)
+    out["grains_with_lt2_contacts"] = int((zc[mob] < 2).sum())
+    return out
+
+
+# -- main ------------------------------------------------------------------------------------
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0],
+                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    ap.add_argument("--width", type=int, default=16, help="lateral period W (d), an integer")
+    ap.add_argument("--height", type=float, default=6.0, help="target height H (d)")
+    ap.add_argument("--spread", type=float, default=0.2,
+                    help="full diameter spread: uniform in [1 - s/2, 1 + s/2] d")
+    ap.add_argument("--seed", type=int, default=11)
+    ap.add_argument("--kn", type=float, default=1e4, help="normal stiffness (m g / d)")
+    ap.add_argument("--kt", type=float, default=None, help="tangential stiffness "
+                    "(default 2/7 kn)")
+    ap.add_argument("--gamma-n", type=float, default=100.0, help="normal damping (1/time)")
+    ap.add_argument("--gamma-t", type=float, default=None, help="tangential damping "
+                    "(default gamma_n / 2)")
+    ap.add_argument("--mu", type=float, default=0.5, help="Coulomb friction coefficient xmu")
+    ap.add_argument("--amps", nargs=2, type=float, default=[0.02, 0.04],
+                    help="applied forces (m g), sequential")
+    ap.add_argument("--dt-dep", type=float, default=1e-3, help="timestep while pouring")
+    ap.add_argument("--dt", type=float, default=1e-3, help="timestep while relaxing")
+    ap.add_argument("--drag-dep", type=float, default=0.5, help="fix viscous while pouring")
+    ap.add_argument("--drag", type=float, default=2.0, help="fix viscous while relaxing")
+    ap.add_argument("--rot-drag", type=float, default=0.1,
+                    help="fix viscous/sphere (rotational drag) throughout; 0: none")
+    ap.add_argument("--check", type=int, default=1000, help="steps between checks")
+    ap.add_argument("--ke-dep", type=float, default=1e-3, help="KE/grain ending the pour")
+    ap.add_argument("--min-dep", type=int, default=4000)
+    ap.add_argument("--max-dep", type=int, default=400000)
+    ap.add_argument("--ke-tol", type=float, default=1e-22, help="KE/grain (m g d)")
+    ap.add_argument("--f-tol", type=float, default=1e-6,
+                    help="floor-force change between checks, in units of the smallest F")
+    ap.add_argument("--sum-tol", type=float, default=1e-6,
+                    help="|sum of floor forces - weight - F|, in units of the smallest F")
+    ap.add_argument("--max-relax", type=int, default=1000000)
+    ap.add_argument("--out", default=os.path.join(ROOT, "jaxlattice", "data", "dem"))
+    ap.add_argument("--stem", default=None, help="file stem (default friction_h<H>)")
+    return ap
+
+
+def main(argv=None) -> int:
+    ap = build_parser()
+    a = ap.parse_args(argv)
+    if a.kt is None:
+        a.kt = 2.0 / 7.0 * a.kn
+    if a.gamma_t is None:
+        a.gamma_t = 0.5 * a.gamma_n
+    stem = a.stem or f"friction_h{a.height:g}"
+    cmdline = " ".join(["python experiments/dem/friction.py"] + [
+        shlex.quote(s) for s in (sys.argv[1:] if argv is None else argv)])
+    c0 = time.process_time()
+    t0 = time.time()
+    lammps_mod = response.import_lammps()
+    eng = response.engine_info(lammps_mod)
+    if not eng["has_GRANULAR"]:
+        print("LAMMPS lacks the GRANULAR package", file=sys.stderr)
+        return 2
+    W = float(a.width)
+    rng = np.random.default_rng(a.seed)
+    fx, fy, fd, x, y, d = response.initial_config("disordered", a.height, a.width, a.spread,
+                                                  rng)
+    ytop = float(y.max() + 5.0 + 0.1 * a.height)
+    os.makedirs(a.out, exist_ok=True)
+    final = {k: os.path.join(a.out, f"{stem}{suf}") for k, suf in
+             (("data", ".data"), ("dump", "_contacts.dump"), ("csv", "_response.csv"))}
+    tmps = {k: os.path.join(a.out, f".{os.path.basename(p)}.{os.getpid()}.tmp")
+            for k, p in final.items()}
+    amps = [float(v) for v in a.amps]
+    rel = dict(ke_tol=a.ke_tol, f_tol=a.f_tol * min(amps), check=a.check,
+               max_steps=a.max_relax, sum_tol=a.sum_tol * min(amps))
+    log = {}
+    try:
+        with tempfile.TemporaryDirectory(prefix="friction_") as td:
+            init = os.path.join(td, "init.data")
+            write_init_data(init, W, ytop, (fx, fy, fd), (x, y, d))
+            sim = FrictionSim(lammps_mod, a, init)
+            try:
+                sim.set_drag(a.drag_dep)
+                log["pour"] = sim.relax(ke_tol=a.ke_dep, f_tol=float("inf"), check=a.check,
+                                        max_steps=a.max_dep, min_steps=a.min_dep)
+                print(f"poured: {log['pour']}  CPU {time.process_time() - c0:.1f} s",
+                      flush=True)
+                sim.set_dt(a.dt)
+                sim.set_drag(a.drag)
+                log["relax0"] = sim.relax(**rel)
+                print(f"relaxed F=0: {log['relax0']}  CPU {time.process_time() - c0:.1f} s",
+                      flush=True)
+                sim.dump_contacts(tmps["dump"])
+                floor_x, f0, ke0, a0 = sim.state()
+                torque0 = sim.torque()
+                sim.lmp.command(f"write_data {tmps['data']} nocoeff nofix")
+                steps0 = sim.steps
+                iload = response.surface_grain(a0, W / 2.0)
+                load_id = int(a0["id"][iload])
+                x_load, h_load = (float(v) for v in a0["x"][iload, :2])
+                sim.lmp.command(f"group load id {load_id}")
+                fls = []
+                for ia, amp in enumerate(amps):
+                    if ia > 0:
+                        sim.lmp.command("unfix fload")
+                    sim.lmp.command(f"fix fload load addforce 0.0 {-amp:.17g} 0.0")
+                    sim.applied = amp
+                    log[f"relax_{amp:g}"] = sim.relax(**rel)
+                    print(f"relaxed F={amp:g}: {log[f'relax_{amp:g}']}  CPU "
+                          f"{time.process_time() - c0:.1f} s", flush=True)
+                    _, fl, _, _ = sim.state()
+                    fls.append(fl)
+                total_steps = sim.steps
+            finally:
+                sim.close()
+        cpu = time.process_time() - c0
+        wall = time.time() - t0
+        converged = all(v["converged"] for v in log.values())
+        weight = float(a0["rmass"][a0["type"] == 1].sum())
+        n_grains = int((a0["type"] == 1).sum())
+        chk = check_contacts(tmps["dump"], a0, torque0, W, a.mu, a.drag, a.rot_drag, a.kn,
+                             tmps["data"])
+        resp = [(fl - f0) / amp for fl, amp in zip(fls, amps, strict=True)]
+        sums = [float(r.sum()) for r in resp]
+        peak = float(np.abs(resp[0]).max())
+        lin = float(np.abs(resp[1] - resp[0]).max() / peak)
+        with open(tmps["data"], encoding="utf-8") as fh:
+            xline = next(ln for ln in fh if ln.strip().endswith("xlo xhi"))
+        xlo, xhi = (float(v) for v in xline.split()[:2])
+        summary = dict(grains=n_grains, weight=weight, period=xhi - xlo, ke0=ke0,
+                       f0_sum=float(f0.sum()), load_id=load_id, x_load=x_load, h=h_load,
+                       response_sums=sums, peak=peak, x_peak=float(floor_x[np.argmax(
+                           np.abs(resp[0]))]), linearity_maxdiff_over_peak=lin,
+                       response_0p02_sum_abs=float(np.abs(resp[0]).sum()),
+                       steps_unloaded=steps0, steps_total=total_steps, cpu_s=cpu,
+                       wall_s=wall, converged=converged, **{k: v for k, v in chk.items()})
+        print(json.dumps(summary, indent=1), flush=True)
+        ok = (converged and chk["header"] == "ITEM: ENTRIES " + " ".join(COLNAMES)
+              and abs(xhi - xlo - W) < 1e-12 and chk["force_vs_lammps_max"] < 1e-8
+              and chk["torque_vs_lammps_max"] < 1e-8 and chk["floor_vs_lammps_max"] < 1e-8
+              and chk["dist_max_dev_from_positions"] < 1e-9
+              and chk["data_file_dist_max_dev"] < 1e-9 and chk["repulsive_all"]
+              and chk["non_touching_max_abs_force"] == 0.0 and chk["duplicate_pairs"] == 0
+              and all(abs(s - 1.0) < 2 * a.sum_tol * (1 + amps[-1] / amps[0]) for s in sums))
+        if not ok:
+            print("NOT WRITING: a relaxation did not converge or a check failed",
+                  file=sys.stderr)
+            return 1
+        date = _dt.date.today().isoformat()
+        engine = (f"LAMMPS {eng['lammps_version']} (PyPI lammps {eng['pypi_lammps']}, 1 MPI "
+                  f"rank); pair_style gran/hooke/history {pair_style_args(a)}")
+        hist = ", ".join(f"{k} {v}" for k, v in chk["ratio_histogram"].items())
+        head = [
+            f"# source: LAMMPS DEM simulation (NOT an experiment): floor forces of the "
+            f"packing {stem}.data (seed {a.seed}), experiments/dem/friction.py",
+            f"# engine: {engine}", f"# date: {date}", f"# load_id: {load_id}",
+            f"# x_load: {x_load:.12g}", f"# h: {h_load:.12g}",
+            f"# amplitudes: {' '.join(f'{v:g}' for v in amps)}",
+            "# units: x in d; forces in m g (vertical force each floor grain receives from "
+            "the grains above)",
+            f"# pair_style: gran/hooke/history kn = {a.kn:g} m g/d, kt = {a.kt:.10g} (2/7 kn), "
+            f"gamma_n = {a.gamma_n:g}, gamma_t = {a.gamma_t:g} (1/time), xmu = {a.mu:g}, "
+            "dampflag 1",
+            "# model: 2D (dimension 2, atom_style sphere, fix enforce2d, fix nve/sphere disc), "
+            "d = 1, m = 1 (mass = d^2, density 6/(pi d)), g = 1; boundary p f p",
+            f"# period: {xhi - xlo:g} (x, periodic, no side walls; floor = fixed type-2 "
+            f"grains of diameter 1 at x = 0.5, ..., {W - 0.5:g}, y = 0)",
+            f"# grains: {n_grains} (diameters uniform in [{1 - a.spread / 2:g}, "
+            f"{1 + a.spread / 2:g}] d, target height {a.height:g} d, poured with friction)",
+            f"# seed: {a.seed}",
+            f"# relaxation: dt = {a.dt:g}, contact damping, fix viscous {a.drag:g}, fix "
+            f"viscous/sphere {a.rot_drag:g}, chunks of {a.check} steps, until KE/grain < "
+            f"{a.ke_tol:g} m g d, max floor-force change per chunk < {a.f_tol:g} F_min, "
+            f"|sum floor - weight - F| < {a.sum_tol:g} F_min (pour: dt = {a.dt_dep:g}, fix "
+            f"viscous {a.drag_dep:g}, until KE/grain < {a.ke_dep:g}); all converged: "
+            f"{converged}",
+            f"# contacts: {stem}_contacts.dump (LAMMPS dump local of the unloaded packing): "
+            f"{chk['touching']} touching pairs ({chk['touching_grain_floor']} on the floor), "
+            f"{chk['non_touching']} listed pairs not touching (zero force), "
+            f"{chk['at_coulomb_limit']} at the Coulomb limit; |f_t|/(mu f_n): {hist}",
+            f"# checks: grain force balance from the dump max {chk['force_residual_max']:.2g}"
+            f" rms {chk['force_residual_rms']:.2g} m g, torque max "
+            f"{chk['torque_residual_max']:.2g} m g d; response sums "
+            f"{' '.join(f'{s:.6f}' for s in sums)}; max|R({amps[1]:g}) - R({amps[0]:g})| / "
+            f"peak = {lin:.3g}",
+            f"# cpu_time: {cpu:.1f} s CPU of one core ({wall:.1f} s wall), "
+            f"{total_steps} steps",
+            f"# regenerate: {cmdline}",
+            "x,f0," + ",".join(f"f_{v:g}" for v in amps)]
+        rows = [",".join([f"{xv:.17g}", f"{fv:.17g}"] + [f"{fl[i]:.17g}" for fl in fls])
+                for i, (xv, fv) in enumerate(zip(floor_x, f0, strict=True))]
+        response.atomic_write(tmps["csv"], "\n".join(head + rows) + "\n")
+        for k in ("data", "dump", "csv"):
+            os.chmod(tmps[k], 0o644)
+        for k in ("data", "dump", "csv"):
+            os.replace(tmps[k], final[k])
+        print("wrote " + ", ".join(os.path.relpath(final[k], ROOT) for k in final))
+        print(f"CPU time {cpu:.1f} s (wall {wall:.1f} s)")
+        return 0
+    finally:
+        for p in tmps.values():
+            if os.path.exists(p):
+                os.unlink(p)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
