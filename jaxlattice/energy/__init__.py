@@ -12,8 +12,10 @@ from ._springs import (
     energy_and_grad,
     floor_reactions,
     particle_spring_forces,
+    rotation_field,
+    tangential_forces,
 )
 
 __all__ = ["Stiffness", "bond_extension", "bond_forces", "displacement_field", "energy",
            "energy_and_grad",
-           "floor_reactions", "particle_spring_forces"]
+           "floor_reactions", "particle_spring_forces", "rotation_field", "tangential_forces"]

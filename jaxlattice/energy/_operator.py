@@ -8,7 +8,9 @@ derived in one place from the energy's definition (:mod:`jaxlattice.energy._spri
            \;[+\; \tfrac{k_f}{k} \text{ on a compliant floor}],
 
 bond b acting on its two ends with the block ``+K_b`` on (i, i) and (j, j) and ``-K_b`` on
-(i, j) and (j, i), restricted to the free degrees of freedom; ``n_b`` is the reference bond
+(i, j) and (j, i), restricted to the free degrees of freedom (plus, for a frictional
+network, its tangential springs on the translations and rotations,
+:mod:`jaxlattice.network._friction`); ``n_b`` is the reference bond
 direction and ``c_b`` (:func:`~jaxlattice.network.stress_ratio`) the prestrain ratio of a
 prestressed network (its stress stiffness; zero for the stress-free lattices). The scaled
 units are those of the energy: ``K`` is dimensionless, ``x = u k / F``.
@@ -131,8 +133,14 @@ class Stiffness:
         return self.mv(v)
 
     def bond_blocks(self) -> jax.Array:
-        """Per-bond blocks ``K_b = (k_b/k) [n n^T + c_b (I - n n^T)]`` ``(B, D, D)``."""
+        """Per-bond blocks ``K_b = (k_b/k) [n n^T + c_b (I - n n^T)]`` ``(B, D, D)`` (central
+        springs: a frictional network's blocks couple rotations, which the algebraic
+        multigrid does not model)."""
         m = self.model
+        if m.friction is not None:
+            raise ValueError("a frictional network's stiffness couples translations and "
+                             "rotations: it has no (D, D) bond blocks for the algebraic "
+                             "multigrid; solve it with Direct() or CG()")
         n = m.ref_vec / m.ref_len[:, None]
         kb = self.bond_constants()
         nn = n[:, :, None] * n[:, None, :]
@@ -152,8 +160,18 @@ class Stiffness:
         t = self.transverse_constants()
         if t is not None:
             w = w + t[:, None] * (1.0 - n * n)
+        fr = m.friction
+        if fr is not None:  # the tangential springs' translational part
+            kt = self.bond_constants() * fr.ratio
+            w = w + kt[:, None] * jnp.sum(fr.t * fr.t, axis=1)
         d = jax.ops.segment_sum(w, m.bond_i, N) + jax.ops.segment_sum(w, m.bond_j, N)
         d = d.ravel()[m.free_dof]
+        if fr is not None:  # and their rotational part: kt (w_a R)^2 on each end
+            rot = (jax.ops.segment_sum(kt[:, None] * jnp.sum(fr.arm_i ** 2, axis=1),
+                                       m.bond_i, N)
+                   + jax.ops.segment_sum(kt[:, None] * jnp.sum(fr.arm_j ** 2, axis=1),
+                                         m.bond_j, N))
+            d = jnp.concatenate([d, rot.ravel()[fr.free_rot]])
         kf = self.floor_constant()
         return d if kf is None else d.at[m.floor_free].add(kf)
 

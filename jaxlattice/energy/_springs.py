@@ -68,17 +68,82 @@ from ..network import (
     pad_config,
 )
 
-__all__ = ["displacement_field", "bond_extension", "energy", "energy_and_grad", "bond_forces",
-           "particle_spring_forces", "floor_reactions"]
+__all__ = ["displacement_field", "rotation_field", "bond_extension", "energy",
+           "energy_and_grad", "bond_forces", "tangential_forces", "particle_spring_forces",
+           "floor_reactions"]
 
 
 def displacement_field(x: jax.Array, model: Model) -> jax.Array:
-    """Scaled free unknowns ``(n,)`` -> scaled displacement of every particle ``(N, D)``."""
+    """Scaled free unknowns ``(n,)`` -> scaled displacement of every particle ``(N, D)``
+    (a frictional network's rotations, which follow the translations, left out)."""
     N, D = model.positions.shape
+    if model.friction is not None:
+        x = x[:model.n_translations]
     if model.free_range:  # contiguous free dofs (rough floor): a pad, no scatter
         a, b = model.free_range
         return jnp.pad(x, (a, N * D - b)).reshape(N, D)
     return jnp.zeros(N * D, x.dtype).at[model.free_dof].set(x).reshape(N, D)
+
+
+def rotation_field(x: jax.Array, model: Model) -> jax.Array:
+    """Scaled free unknowns ``(n,)`` -> scaled rotation of every particle ``(N, R)`` (R = 1
+    in 2D: the angle about z, counter-clockwise; 3 in 3D: the rotation vector), zero where
+    the model has no rotation (frictionless networks: ``(N, R)`` zeros). Radians times
+    ``1 / s``: the physical rotation is ``s`` times it."""
+    N, D = model.positions.shape
+    R = 1 if D == 2 else 3
+    z = jnp.zeros(N * R, x.dtype)
+    if model.friction is None:
+        return z.reshape(N, R)
+    return z.at[model.friction.free_rot].set(x[model.n_translations:]).reshape(N, R)
+
+
+def free_external(model: Model, theta) -> jax.Array:
+    """The external force / F on the unknowns ``(n,)`` (zero on a frictional network's
+    rotations: no external torque)."""
+    f = external_force(model, theta)[model.free_dof]
+    if model.friction is None:
+        return f
+    return jnp.concatenate([f, jnp.zeros(model.friction.n_rot, f.dtype)])
+
+
+def _tangential_slips(x: jax.Array, du: jax.Array, model: Model) -> jax.Array:
+    """The scaled tangential displacements of the contact points ``(B, D-1)`` (module
+    docstring of :mod:`jaxlattice.network._friction`)."""
+    fr = model.friction
+    phi = rotation_field(x, model)
+    return (jnp.einsum("bad,bd->ba", fr.t, du)
+            + jnp.einsum("bar,br->ba", fr.arm_i, phi[model.bond_i])
+            + jnp.einsum("bar,br->ba", fr.arm_j, phi[model.bond_j]))
+
+
+def _friction_term(x: jax.Array, du: jax.Array, kb: jax.Array, model: Model):
+    """A frictional network's tangential springs: their scaled energy ``sum 1/2 kt d^2 -
+    T d``, the forces on the bonds' translations ``(B, D)`` (as the axial ones: ``+`` on
+    i, ``-`` on j) and the gradient on the free rotations ``(n_r,)``."""
+    fr = model.friction
+    N, D = model.positions.shape
+    d = _tangential_slips(x, du, model)
+    kt = (kb * fr.ratio)[:, None]
+    q = kt * d - fr.force  # dE/d(slip) per bond and direction
+    E = jnp.sum(0.5 * kt * d * d - fr.force * d)
+    F = jnp.einsum("ba,bad->bd", q, fr.t)
+    tor = (jax.ops.segment_sum(jnp.einsum("ba,bar->br", q, fr.arm_i), model.bond_i, N)
+           + jax.ops.segment_sum(jnp.einsum("ba,bar->br", q, fr.arm_j), model.bond_j, N))
+    return E, F, tor.reshape(-1)[fr.free_rot]
+
+
+def tangential_forces(x: jax.Array, model: Model, theta) -> jax.Array:
+    """Tangential contact force on each bond's first particle ``(B, D)`` (physical units;
+    zero on a frictionless network): ``-(k_t d - T)`` along the tangent basis."""
+    N, D = model.positions.shape
+    if model.friction is None:
+        return jnp.zeros((model.bond_i.shape[0], D), x.dtype)
+    du = _bond_differences(displacement_field(x, model), model)
+    kb = bond_constants(model, theta) / model.k_scale
+    d = _tangential_slips(x, du, model)
+    q = (kb * model.friction.ratio)[:, None] * d - model.friction.force
+    return -model.force_scale * jnp.einsum("ba,bad->bd", q, model.friction.t)
 
 
 def _safe_norm(v: jax.Array) -> jax.Array:
@@ -154,9 +219,11 @@ def _energy_formula(x: jax.Array, model: Model, theta: dict) -> jax.Array:
     e, n = _extension(du, model)
     e = _active(e, model)
     kb = bond_constants(model, theta) / model.k_scale
-    E = 0.5 * jnp.sum(kb * e * e) - jnp.dot(external_force(model, theta)[model.free_dof], x)
+    E = 0.5 * jnp.sum(kb * e * e) - jnp.dot(free_external(model, theta), x)
     if _stress_stiffness(model):
         E = E + _transverse(du, n, kb, model)[0]
+    if model.friction is not None:
+        E = E + _friction_term(x, du, kb, model)[0]
     if model.compliant:
         xf = x[model.floor_free]
         E = E + 0.5 * theta.floor_stiffness / model.k_scale * jnp.sum(xf * xf)
@@ -259,15 +326,19 @@ def _stencil_energy_and_grad(x: jax.Array, model: Model, theta: dict):
 
 def _bond_list_energy_and_grad(x: jax.Array, model: Model, theta: dict):
     """:func:`energy_and_grad` over the bond list (any network), without the floor term."""
-    E, V = _bond_list_springs(x, model, theta)
-    fext = external_force(model, theta)[model.free_dof]
-    return E - jnp.dot(fext, x), free_part(V, model) - fext
+    E, V, rot = _bond_list_springs(x, model, theta)
+    fext = free_external(model, theta)
+    g = free_part(V, model)
+    if rot is not None:
+        g = jnp.concatenate([g, rot])
+    return E - jnp.dot(fext, x), g - fext
 
 
 def _bond_list_springs(x: jax.Array, model: Model, theta: dict):
-    """Spring energy and its gradient ``V (N, D)`` with respect to every particle's scaled
-    displacement, over the bond list (any network; with the stress stiffness of a
-    prestressed linear model)."""
+    """Spring energy, its gradient ``V (N, D)`` with respect to every particle's scaled
+    displacement and (frictional networks; else None) its gradient on the free rotations
+    ``(n_r,)``, over the bond list (any network; with the stress stiffness of a prestressed
+    linear model)."""
     # the directions _extension returns are d e_b / d du_b (reference n_b when
     # linearised, the deformed unit vector otherwise)
     du = _bond_differences(displacement_field(x, model), model)
@@ -279,13 +350,17 @@ def _bond_list_springs(x: jax.Array, model: Model, theta: dict):
     if _stress_stiffness(model):
         Et, Ft = _transverse(du, n, kb, model)
         E, F = E + Et, F + Ft
-    return E, _bond_scatter(F, model)
+    rot = None
+    if model.friction is not None:
+        Ef, Ff, rot = _friction_term(x, du, kb, model)
+        E, F = E + Ef, F + Ff
+    return E, _bond_scatter(F, model), rot
 
 
 def energy_and_grad(x: jax.Array, model: Model, theta: dict):
     """Scaled energy and its gradient with respect to ``x`` in one pass (see module
     docstring): ``(E^ (), dE^/dx (n,))``, the gradient being minus the residual force / F."""
-    if model.block_vec and not _stress_stiffness(model):
+    if model.block_vec and not _stress_stiffness(model) and model.friction is None:
         E, g = _stencil_energy_and_grad(x, model, theta)
     else:
         E, g = _bond_list_energy_and_grad(x, model, theta)
@@ -367,7 +442,8 @@ def floor_reactions(x: jax.Array, f: jax.Array, n: jax.Array, model: Model,
     if model.compliant:
         U = displacement_field(x, model)[model.floor_index]
         return -theta.floor_stiffness * model.disp_scale * U
-    if _stress_stiffness(model):  # the linear response includes the bond forces' rotation
+    if _stress_stiffness(model) or model.friction is not None:
+        # the linear response includes the bond forces' rotation; the tangential forces
         F = -model.force_scale * _bond_list_springs(x, model, theta)[1].ravel()
     elif model.block_vec and N >= STENCIL_REACTIONS_MIN:  # no scatter over the bond list
         F = -model.force_scale * _stencil_springs(x, model, theta)[1].ravel()

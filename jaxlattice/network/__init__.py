@@ -8,11 +8,15 @@
   :func:`resolve_params` turns a user's params dict into the internal pytree;
 * :func:`network` / :func:`network_from_file` make a network from arrays or a file (NPZ,
   CSV, LAMMPS data or dump; ``docs/network-format.md``), :func:`read_network` reads one;
-* :func:`packing_network` makes a granular packing's linear-response network (Hertz
-  tangent stiffness, the contact forces as prestress, frictionless walls);
+* :func:`packing_network` makes a granular packing's linear-response network (the contact
+  law's tangent stiffness, the contact forces as prestress, frictional contacts with
+  rotations, frictionless walls or periodic sides); :func:`read_contact_forces` reads a
+  packing's contact forces from a LAMMPS dump local;
 * :class:`Structure` is the hashable owner of a network's host-side sparse stiffness.
 """
 
+from ._contact_dump import CONTACT_COLUMNS, ContactForces, read_contact_forces
+from ._friction import Friction
 from ._import import CONTACT_LAWS, network, network_from_file
 from ._io import NetworkData, NetworkFormatError, read_network, write_csv, write_npz
 from ._lattice import (
@@ -44,7 +48,7 @@ from ._model import (
     gather_form,
     stress_ratio,
 )
-from ._packing import PACKING_LAWS, packing_network
+from ._packing import PACKING_LAWS, SlidingWarning, packing_network
 from ._params import PARAM_KEYS, PARAMETERS, Params, default_params, resolve_params
 from ._rigidity import drop_particles, floppy_particles, mechanism_particles
 from ._stiffness import (
@@ -57,7 +61,9 @@ from ._stiffness import (
     transverse_basis,
 )
 
-__all__ = ["block_constants", "block_layers", "bond_constants", "build_lattice", "build_map",
+__all__ = ["CONTACT_COLUMNS", "ContactForces", "Friction", "read_contact_forces",
+           "SlidingWarning", "block_constants", "block_layers", "bond_constants",
+           "build_lattice", "build_map",
            "build_model", "CONTACT_LAWS", "cubic", "cubic_blocks", "default_params",
            "DIAGONAL", "drop_particles", "external_force", "floor_constant", "floppy_particles",
            "FloppyWarning", "free_part", "gather_form", "HORIZONTAL", "Lattice",

@@ -38,7 +38,8 @@ CONTACT_LAWS = _contacts.CONTACT_LAWS
 
 def network(positions, bonds, *, floor, load=None, rest_length=None, k_bond=None,
             mass=None, source: str = "network", plane=None, ids=None,
-            period: tuple = ()) -> Lattice:
+            period: tuple = (), k_tangential=None, tangential_force=None,
+            radii=None) -> Lattice:
     """A network lattice from arrays.
 
     Args:
@@ -57,6 +58,13 @@ def network(positions, bonds, *, floor, load=None, rest_length=None, k_bond=None
       ids: ``(N,)`` the particles' ids in their file, for messages; default none.
       period: the period along each axis in d (0: not periodic; ``()``: none): bond
         vectors and lengths are then minimum images.
+      k_tangential: ``(B,)`` tangential (frictional) contact stiffnesses (>= 0, in the
+        units of ``k_bond``, which they need: the model keeps their ratio to the normal
+        constants); default none (frictionless). See :mod:`jaxlattice.network._friction`.
+      tangential_force: ``(B, D)`` reference tangential force on each bond's first
+        particle (frictional networks); default zero.
+      radii: ``(N,)`` the particles' radii, the lever arms of the tangential forces
+        (required with ``k_tangential``).
     """
     pos = np.asarray(positions, np.float64)
     if pos.ndim != 2 or pos.shape[1] not in (2, 3) or not np.all(np.isfinite(pos)):
@@ -106,6 +114,8 @@ def network(positions, bonds, *, floor, load=None, rest_length=None, k_bond=None
     load = int(load)
     if not 0 <= load < N or floor[load]:
         raise ValueError(f"{source}: the loaded particle {load} must be a non-floor particle")
+    friction = _friction_arrays(source, k_tangential, k_bond, tangential_force, radii,
+                                len(bonds), pos.shape)
     row = np.where(floor, 0, 1).astype(np.int32)
     return Lattice(positions=pos, row=row, bonds=bonds.astype(np.int32),
                    family=np.zeros(len(bonds), np.int32),
@@ -114,7 +124,37 @@ def network(positions, bonds, *, floor, load=None, rest_length=None, k_bond=None
                    shape=(N, 2), spacing=1.0, blocks=(), load_site=load, bond_factor=factor,
                    mass=mass, plane=_plane_mask(plane, len(bonds), source),
                    ids=None if ids is None else np.asarray(ids, np.int64),
-                   period=tuple(float(p) for p in period))
+                   period=tuple(float(p) for p in period), **friction)
+
+
+def _friction_arrays(source: str, kt, kn, force, radii, B: int, shape: tuple) -> dict:
+    """The lattice's frictional fields (``tangential_ratio``, ``tangential_force``,
+    ``radii``) from a network's tangential stiffnesses, or a ValueError naming the
+    problem."""
+    if kt is None:
+        if force is not None:
+            raise ValueError(f"{source}: tangential_force needs k_tangential (the tangential "
+                             f"stiffness of the frictional contacts)")
+        return {}
+    kt = np.asarray(kt, np.float64)
+    if kt.shape != (B,) or not np.all(np.isfinite(kt) & (kt >= 0)):
+        raise ValueError(f"{source}: k_tangential must be ({B},) finite constants >= 0")
+    if kn is None:
+        raise ValueError(f"{source}: k_tangential needs k_bond (the normal constants, in the "
+                         f"same units; packing_network writes both)")
+    if radii is None:
+        raise ValueError(f"{source}: k_tangential needs the particles' radii (the lever "
+                         f"arms of the tangential forces)")
+    radii = np.asarray(radii, np.float64)
+    if radii.shape != (shape[0],):
+        raise ValueError(f"{source}: radii must be ({shape[0]},)")
+    if force is not None:
+        force = np.asarray(force, np.float64)
+        if force.shape != (B, shape[1]) or not np.all(np.isfinite(force)):
+            raise ValueError(f"{source}: tangential_force must be finite, shape "
+                             f"({B}, {shape[1]})")
+    return dict(tangential_ratio=kt / np.asarray(kn, np.float64), tangential_force=force,
+                radii=radii)
 
 
 def _plane_mask(plane, n_bonds: int, source: str):
@@ -214,7 +254,9 @@ def network_from_file(path: str, *, format: str = "", dim: int = 2, floor_type=N
     return network(data.positions, bonds, floor=floor, load=load, rest_length=rest, k_bond=k,
                    mass=data.mass, source=src,
                    plane=None if data.bonds is None else data.plane, ids=data.ids,
-                   period=period)
+                   period=period, k_tangential=data.k_tangential,
+                   tangential_force=data.tangential_force,
+                   radii=None if data.k_tangential is None else data.radii)
 
 
 def _period(data: _io.NetworkData) -> tuple:

@@ -100,6 +100,16 @@ class NetworkData:
         mirror particle the bond's fixed end), which acts along its normal only: their
         prestress has no stress stiffness (:func:`~jaxlattice.network.stress_ratio`); or
         None (every bond a contact between two particles).
+      k_tangential: ``(B,)`` float64 tangential (frictional) contact stiffnesses (>= 0,
+        force / length; 0: a frictionless or sliding contact), or None: a frictionless
+        network (central springs only). Its tangential springs act on the relative
+        displacement of the two particles' contact points, so the particles' rotations
+        become degrees of freedom (lever arms: the ``radii``).
+      tangential_force: ``(B, D)`` float64 tangential contact force on each bond's first
+        particle in the reference state (normal to the bond; force units), or None (zero):
+        the prestress of a frictional packing's contacts.
+      sliding: ``(B,)`` bool: contacts at the Coulomb limit (:func:`packing_network` drops
+        their tangential stiffness), or None.
       floor: ``(N,)`` bool stored floor mask (NPZ / CSV ``floor``), or None.
       box: ``(D, 2)`` float64 box bounds (lo, hi) per library axis, or None.
       source: the file the data came from (for messages).
@@ -118,6 +128,9 @@ class NetworkData:
     floor: np.ndarray | None = None
     box: np.ndarray | None = None
     source: str = "network"
+    k_tangential: np.ndarray | None = None
+    tangential_force: np.ndarray | None = None
+    sliding: np.ndarray | None = None
 
     def __post_init__(self):
         for name, value in _validated(self).items():
@@ -243,6 +256,7 @@ def _validated(d: NetworkData) -> dict:
         if B is None:
             raise NetworkFormatError(src, None, "plane", "given without bonds")
         out["plane"] = _booleans(src, "plane", d.plane, (B,))
+    _friction_fields(d, out, B)
     out["floor"] = None
     if d.floor is not None:
         f = np.asarray(d.floor)
@@ -255,6 +269,27 @@ def _validated(d: NetworkData) -> dict:
     if out["box"] is not None and (out["box"][:, 0] > out["box"][:, 1]).any():
         raise NetworkFormatError(src, None, "box", f"lo > hi: {out['box'].tolist()}")
     return out
+
+
+def _friction_fields(d: NetworkData, out: dict, B: int | None) -> None:
+    """The frictional fields of ``d`` (``k_tangential``, ``tangential_force``, ``sliding``)
+    validated into ``out``."""
+    src, D = d.source, out["positions"].shape[1]
+    for name, conv, shape in (("k_tangential", _floats, (B,)),
+                              ("tangential_force", _floats, (B, D)),
+                              ("sliding", _booleans, (B,))):
+        value = getattr(d, name)
+        if value is not None and B is None:
+            raise NetworkFormatError(src, None, name, "given without bonds")
+        out[name] = None if value is None else conv(src, name, value, shape)
+    kt = out["k_tangential"]
+    if kt is not None and (kt < 0).any():
+        i = int(np.argmax(kt < 0))
+        raise NetworkFormatError(src, None, "k_tangential", f"bond {i} has a negative "
+                                 f"tangential stiffness ({kt[i]})")
+    if kt is not None and out["radii"] is None:
+        raise NetworkFormatError(src, None, "k_tangential", "given without radii (the lever "
+                                 "arms of the tangential contact forces)")
 
 
 def _check_bonds(src: str, bonds: np.ndarray, N: int) -> None:
@@ -328,7 +363,8 @@ def _check_dim(src: str, dim: int | None, got: int, why: str) -> None:
 # ----------------------------------------------------------------------------- NPZ
 
 _NPZ_KEYS = ("positions", "ids", "types", "radii", "mass", "bonds", "rest_length", "k_bond",
-             "bond_types", "plane", "floor", "box")
+             "bond_types", "plane", "floor", "box", "k_tangential", "tangential_force",
+             "sliding")
 
 
 def read_npz(path, *, dim: int | None = None) -> NetworkData:

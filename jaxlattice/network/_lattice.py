@@ -88,6 +88,12 @@ class Lattice:
     #: periodic lattices: the period along each axis (0.0: not periodic), in d; bond
     #: vectors are minimum images. ``()``: no periodic axis
     period: tuple = dataclasses.field(metadata=dict(static=True), default=())
+    #: frictional networks: tangential / normal constant of each bond ``(B,)``, the
+    #: reference tangential force on each bond's first particle ``(B, D)`` (or None: zero)
+    #: and the particles' radii ``(N,)`` (the lever arms); None: frictionless
+    tangential_ratio: np.ndarray | None = None
+    tangential_force: np.ndarray | None = None
+    radii: np.ndarray | None = None
 
     @property
     def dim(self) -> int:

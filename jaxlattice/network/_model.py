@@ -27,6 +27,7 @@ import numpy as np
 
 from ..scene import Scene
 from . import _lattice as lat
+from ._friction import Friction, build_friction
 from ._rigidity import drop_particles, floppy_particles, mechanism_particles
 from ._stiffness import Structure
 
@@ -97,6 +98,9 @@ class Model:
     # networks: bonds that stand for contacts with a plane wall (bool (B,)): their extension
     # is measured along the wall's fixed normal, in the full energy too; None: none
     plane: np.ndarray | None = None
+    # frictional networks: tangential springs and the free rotations, which follow the
+    # translations in the unknowns (jaxlattice.network._friction); None: frictionless
+    friction: Friction | None = None
 
     @property
     def dim(self) -> int:
@@ -108,6 +112,14 @@ class Model:
 
     @property
     def n_free(self) -> int:
+        """The number of unknowns: the free translations, then the free rotations of a
+        frictional network."""
+        n = int(self.free_dof.shape[0])
+        return n if self.friction is None else n + self.friction.n_rot
+
+    @property
+    def n_translations(self) -> int:
+        """The free translations (the first unknowns)."""
         return int(self.free_dof.shape[0])
 
     @property
@@ -325,7 +337,8 @@ def _assemble(lattice: lat.Lattice, fixed: np.ndarray, scene: Scene, loads: dict
                   free_dof=free_dof.astype(np.int32),
                   floor_free=(floor_free.astype(np.int32) if compliant
                               else np.zeros(0, np.int32)))
-    structure = Structure(*arrays.values(), N, ratio)
+    friction = _friction(lattice, fixed, scene, force_scale, dtype)
+    structure = Structure(*arrays.values(), N, ratio, friction)
     ld = scene.load
     return Model(
         **arrays, structure=structure,
@@ -334,7 +347,7 @@ def _assemble(lattice: lat.Lattice, fixed: np.ndarray, scene: Scene, loads: dict
         bond_factor=(None if lattice.bond_factor is None
                      else lattice.bond_factor.astype(dtype)),
         stress_ratio=None if ratio is None else ratio.astype(dtype),
-        plane=lattice.plane,
+        plane=lattice.plane, friction=friction,
         fixed_dof=fixed_dof.astype(np.int32),
         fext_base=(loads["fext"].ravel() / force_scale).astype(dtype),
         load_nodes=loads["load_nodes"],
@@ -350,6 +363,21 @@ def _assemble(lattice: lat.Lattice, fixed: np.ndarray, scene: Scene, loads: dict
         free_range=((int(free_dof[0]), int(free_dof[-1]) + 1)
                     if len(free_dof) and free_dof[-1] - free_dof[0] + 1 == len(free_dof)
                     else ()))
+
+
+def _friction(lattice: lat.Lattice, fixed: np.ndarray, scene: Scene, force_scale: float,
+              dtype) -> Friction | None:
+    """The frictional contacts of a network (None: frictionless), or a ValueError for a
+    scene that cannot model them."""
+    if lattice.tangential_ratio is None:
+        return None
+    if not scene.springs.linear or scene.springs.law != "harmonic":
+        raise ValueError(f"{scene.lattice.file}: a frictional network (k_tangential) is "
+                         f"modelled in its linear response about the packing: set [springs] "
+                         f"linear = true and law = 'harmonic' (got linear = "
+                         f"{scene.springs.linear}, law = {scene.springs.law!r})")
+    return build_friction(lattice.bond_vectors(), lattice.bonds, lattice.tangential_ratio,
+                          lattice.tangential_force, lattice.radii, fixed, force_scale, dtype)
 
 
 def stress_ratio(length: np.ndarray, rest: np.ndarray, law: str,

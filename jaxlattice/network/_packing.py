@@ -28,9 +28,15 @@ have (``-F_w / (2 gap)`` sideways, a 3.9 % error on the disordered packing). Wit
 springs (compression only) the same network lets weakly loaded contacts open under the
 extra load, as they do in the packing.
 
-Only normal (central) forces are modelled: a frictional packing's tangential contact forces
-are not, and its contact network is usually floppy without them (jaxlattice drops floppy
-particles with a :class:`~jaxlattice.network.FloppyWarning`).
+Friction (``kt``): each contact also gets a tangential spring on the relative displacement of
+its two contact points, with the pair style's tangential stiffness, and the particles'
+rotations become unknowns (:mod:`jaxlattice.network._friction`); the packing's tangential
+contact forces, read from a LAMMPS dump local (``contacts``,
+:func:`~jaxlattice.network.read_contact_forces`), are their prestress, so the network is at
+rest in the packing's state. Contacts at the Coulomb limit (``mu``) keep their force and lose
+their tangential stiffness (sliding). Without ``kt`` only normal (central) forces are
+modelled, and a frictional packing's contact network is usually floppy (jaxlattice drops
+floppy particles with a :class:`~jaxlattice.network.FloppyWarning`).
 
 Example:
   >>> from importlib import resources
@@ -43,12 +49,15 @@ Example:
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
 from . import _contacts
 from ._io import NetworkData
+from ._lattice import minimum_image
 
-__all__ = ["packing_network", "PACKING_LAWS"]
+__all__ = ["packing_network", "PACKING_LAWS", "SlidingWarning"]
 
 #: the normal contact laws of :func:`packing_network` and the LAMMPS pair styles they match
 PACKING_LAWS = {
@@ -66,9 +75,15 @@ def _law(law: str, kn: float, reff: np.ndarray, delta: np.ndarray):
     return kn * delta, np.full_like(delta, kn)
 
 
+class SlidingWarning(UserWarning):
+    """Contacts of a packing at the Coulomb limit, modelled as sliding."""
+
+
 def packing_network(data: NetworkData, *, kn: float, law: str = "hertz",
                     floor_type: int | None = None, floor_below: float | None = None,
-                    walls=None, prestress: bool = True) -> NetworkData:
+                    walls=None, prestress: bool = True, kt: float | None = None,
+                    mu: float | None = None, contacts=None,
+                    slip_tolerance: float = 1e-6) -> NetworkData:
     """The linear-response contact network of a packing (module docstring).
 
     Args:
@@ -85,16 +100,60 @@ def packing_network(data: NetworkData, *, kn: float, law: str = "hertz",
       floor_type, floor_below: the floor (fixed) particles, as for
         :func:`~jaxlattice.network._contacts.floor_mask`; contacts between two floor
         particles are left out (they carry nothing).
-      walls: ``(x_lo, x_hi)`` of frictionless side walls (the first coordinate), or None.
+      walls: ``(x_lo, x_hi)`` of frictionless side walls (the first coordinate);
+        ``"periodic"``: periodic sides (x, and y in 3D), the period from the file's box,
+        contacts by minimum image; or None.
       prestress: rest lengths that make each spring carry its contact force (default); False
         gives stress-free springs (rest length = length).
+      kt: the tangential constant of the pair style (frictional contacts; None:
+        frictionless): for ``hooke`` the ``kt`` of ``gran/hooke/history`` (force / length),
+        for ``hertz`` that of ``gran/hertz/history`` or ``granular ... tangential mindlin
+        kt`` (force / length^2; the contact's stiffness is ``kt sqrt(R_eff delta)``, the
+        Mindlin ``8 G* a`` when ``kt = 8 G*``). The particles' rotations become unknowns
+        (:mod:`jaxlattice.network._friction`). Walls stay frictionless.
+      mu: the friction coefficient: contacts with ``|f_t| >= (1 - slip_tolerance) mu f_n``
+        (forces from ``contacts``) are at the Coulomb limit: they are reported (a
+        :class:`SlidingWarning`, the ``sliding`` mask) and modelled as sliding -- their
+        tangential force kept, their tangential stiffness dropped.
+      contacts: the packing's contact forces (:class:`~jaxlattice.network.ContactForces`,
+        e.g. :func:`~jaxlattice.network.read_contact_forces` of a LAMMPS dump local):
+        their tangential parts are the tangential prestress of the network (without them
+        it is zero). Pairs that do not touch (zero force) are ignored.
+      slip_tolerance: the relative margin of the Coulomb test.
 
     Returns a :class:`NetworkData` (write it with :func:`~jaxlattice.network.write_npz` and
     solve it as ``[lattice] kind = "network"``): the particles, then one fixed mirror particle
     per wall contact (type ``max(types) + 1``), the contacts and wall springs as bonds with
     ``k_bond`` and ``rest_length``, ``plane`` marking the wall springs, ``floor`` marking
-    the floor particles and the mirrors.
+    the floor particles and the mirrors; with ``kt`` also ``k_tangential``,
+    ``tangential_force`` and ``sliding``; with periodic walls the file's ``box``.
     """
+    _check_args(data, kn, law, kt, mu, contacts)
+    pos, r = data.positions, data.radii
+    period = _period(data) if isinstance(walls, str) else ()
+    floor = _contacts.floor_mask(data.types, pos, floor_type, floor_below, stored=data.floor)
+    bonds, delta = _contacts.find_contacts(pos, r, 0.0, period)
+    keep = ~(floor[bonds[:, 0]] & floor[bonds[:, 1]])
+    bonds, delta = bonds[keep], delta[keep]
+    if not len(bonds):
+        raise ValueError(f"{data.source}: no overlapping contacts between mobile particles")
+    ri, rj = r[bonds[:, 0]], r[bonds[:, 1]]
+    reff = ri * rj / (ri + rj)
+    F, k = _law(law, kn, reff, delta)
+    vec = minimum_image(pos[bonds[:, 0]] - pos[bonds[:, 1]], period)
+    length = np.linalg.norm(vec, axis=1)
+    # a linearised spring of the tangent stiffness compressed by F / k carries F
+    rest = length + F / k if prestress else length
+    friction = None
+    if kt is not None:
+        friction = _frictional(data, bonds, vec / length[:, None], F, reff, delta, law, kt,
+                               mu, contacts, slip_tolerance)
+    mirrors = _walls(data, floor, walls, law, kn, prestress) if walls is not None and \
+        not isinstance(walls, str) else _no_mirrors(pos.shape[1])
+    return _assemble(data, floor, bonds, rest, k, mirrors, friction, box=data.box)
+
+
+def _check_args(data: NetworkData, kn, law, kt, mu, contacts) -> None:
     if data.radii is None:
         raise ValueError(f"{data.source}: packing_network needs the particles' radii (atom "
                          f"style sphere, or a radius column)")
@@ -102,45 +161,136 @@ def packing_network(data: NetworkData, *, kn: float, law: str = "hertz",
         raise ValueError(f"kn must be a finite force constant > 0; got {kn!r}")
     if law not in PACKING_LAWS:
         raise ValueError(f"packing_network(law={law!r}): use one of {', '.join(PACKING_LAWS)}")
+    if kt is not None and not (np.isfinite(kt) and kt >= 0):
+        raise ValueError(f"packing_network(kt={kt!r}): the tangential constant must be "
+                         f"finite and >= 0")
+    if (mu is not None or contacts is not None) and kt is None:
+        raise ValueError("packing_network: mu and contacts describe frictional contacts; "
+                         "give their tangential constant kt too")
+    if mu is not None and not (np.isfinite(mu) and mu > 0):
+        raise ValueError(f"packing_network(mu={mu!r}): the friction coefficient must be > 0")
+    if mu is not None and contacts is None:
+        raise ValueError("packing_network(mu=...): the Coulomb test needs the contact forces "
+                         "(contacts=read_contact_forces(dump))")
+
+
+def _period(data: NetworkData) -> tuple:
+    from ._import import _period as period_of
+
+    return period_of(data)
+
+
+def _frictional(data: NetworkData, bonds, unit, F, reff, delta, law, kt, mu, contacts,
+                slip_tolerance) -> dict:
+    """``k_tangential``, ``tangential_force`` and ``sliding`` of the contacts."""
+    ktb = np.full(len(bonds), float(kt)) if law == "hooke" else kt * np.sqrt(reff * delta)
+    T = np.zeros((len(bonds), data.dim))
+    sliding = np.zeros(len(bonds), bool)
+    if contacts is not None:
+        f = _bond_forces(data, bonds, contacts)
+        fn = np.sum(f * unit, axis=1)
+        T = f - fn[:, None] * unit
+        if mu is not None:
+            sliding = np.linalg.norm(T, axis=1) >= (1.0 - slip_tolerance) * mu * np.abs(fn)
+            sliding &= np.abs(fn) > 0
+            if sliding.any():
+                warnings.warn(f"{data.source}: {int(sliding.sum())} of {len(bonds)} contacts "
+                              f"are at the Coulomb limit (|f_t| >= mu f_n, mu = {mu:g}): "
+                              f"modelled as sliding (tangential force kept, tangential "
+                              f"stiffness dropped)", SlidingWarning, stacklevel=3)
+    return dict(k_tangential=np.where(sliding, 0.0, ktb), tangential_force=T,
+                sliding=sliding)
+
+
+def _bond_forces(data: NetworkData, bonds, contacts) -> np.ndarray:
+    """The contact force on each bond's first particle ``(B, D)`` from ``contacts`` (zero
+    for a bond the file does not list), or a ValueError for a touching pair of the file
+    that is not a contact of the packing."""
+    if contacts.force.shape[1] != data.dim:
+        raise ValueError(f"{contacts.source}: {contacts.force.shape[1]}D forces for the "
+                         f"{data.dim}D packing {data.source}")
+    ids = data.ids
+    order = np.argsort(ids)
+    where = lambda a: order[np.clip(np.searchsorted(ids, a, sorter=order), 0, len(ids) - 1)]
+    ci, cj = where(contacts.ids[:, 0]), where(contacts.ids[:, 1])
+    known = (ids[ci] == contacts.ids[:, 0]) & (ids[cj] == contacts.ids[:, 1])
+    touching = np.abs(contacts.force).max(axis=1) > 0
+    if (touching & ~known).any():
+        c = int(np.argmax(touching & ~known))
+        raise ValueError(f"{contacts.source}: contact {c} joins ids {contacts.ids[c].tolist()}, "
+                         f"not both particles of {data.source}; give the dump of this packing")
+    N = len(ids)
+    key = lambda i, j: np.minimum(i, j) * N + np.maximum(i, j)
+    sign = np.where(ci < cj, 1.0, -1.0)[:, None]  # the force on the smaller index
+    table = dict(zip(key(ci, cj)[touching].tolist(), (sign * contacts.force)[touching],
+                     strict=True))
+    out = np.zeros((len(bonds), data.dim))
+    bk = key(bonds[:, 0], bonds[:, 1]).tolist()
+    for b, kk in enumerate(bk):
+        f = table.pop(kk, None)
+        if f is not None:
+            out[b] = f if bonds[b, 0] < bonds[b, 1] else -f
+    if table:
+        raise ValueError(f"{contacts.source}: {len(table)} pair(s) carry a force but do not "
+                         f"overlap in {data.source} (e.g. ids "
+                         f"{[int(ids[v]) for v in divmod(next(iter(table)), N)]}): the dump and "
+                         f"the data file are not the same state (or the sides are periodic: "
+                         f"walls='periodic')")
+    return out
+
+
+def _no_mirrors(D: int) -> dict:
+    return dict(pos=np.zeros((0, D)), bonds=np.zeros((0, 2), np.int64), k=np.zeros(0),
+                rest=np.zeros(0))
+
+
+def _walls(data: NetworkData, floor, walls, law, kn, prestress) -> dict:
+    """The wall contacts of frictionless plane walls as springs to fixed mirror particles
+    (module docstring)."""
     pos, r = data.positions, data.radii
-    floor = _contacts.floor_mask(data.types, pos, floor_type, floor_below, stored=data.floor)
-    bonds, delta = _contacts.find_contacts(pos, r, 0.0)
-    keep = ~(floor[bonds[:, 0]] & floor[bonds[:, 1]])
-    bonds, delta = bonds[keep], delta[keep]
-    if not len(bonds):
-        raise ValueError(f"{data.source}: no overlapping contacts between mobile particles")
-    ri, rj = r[bonds[:, 0]], r[bonds[:, 1]]
-    F, k = _law(law, kn, ri * rj / (ri + rj), delta)
-    length = np.linalg.norm(pos[bonds[:, 0]] - pos[bonds[:, 1]], axis=1)
-    # a linearised spring of the tangent stiffness compressed by F / k carries F
-    rest = length + F / k if prestress else length
+    lo, hi = (float(w) for w in walls)
+    if not lo < hi:
+        raise ValueError(f"walls must be (x_lo, x_hi) with x_lo < x_hi, or 'periodic'; got "
+                         f"{walls!r}")
     mirrors, mb, mk, mrest = [], [], [], []
-    if walls is not None:
-        lo, hi = (float(w) for w in walls)
-        if not lo < hi:
-            raise ValueError(f"walls must be (x_lo, x_hi) with x_lo < x_hi; got {walls!r}")
-        for i in np.flatnonzero(~floor):
-            for xw in (lo, hi):
-                gap = abs(pos[i, 0] - xw)
-                dw = r[i] - gap
-                if dw > 0:
-                    m = pos[i].copy()
-                    m[0] = 2 * xw - pos[i, 0]
-                    mirrors.append(m)
-                    mb.append((i, len(pos) + len(mirrors) - 1))
-                    Fw, kw = _law(law, kn, np.array([r[i]]), np.array([dw]))
-                    mk.append(float(kw[0]))
-                    mrest.append(2 * gap + (float(Fw[0] / kw[0]) if prestress else 0.0))
-    nm = len(mirrors)
+    for i in np.flatnonzero(~floor):
+        for xw in (lo, hi):
+            gap = abs(pos[i, 0] - xw)
+            dw = r[i] - gap
+            if dw > 0:
+                m = pos[i].copy()
+                m[0] = 2 * xw - pos[i, 0]
+                mirrors.append(m)
+                mb.append((i, len(pos) + len(mirrors) - 1))
+                Fw, kw = _law(law, kn, np.array([r[i]]), np.array([dw]))
+                mk.append(float(kw[0]))
+                mrest.append(2 * gap + (float(Fw[0] / kw[0]) if prestress else 0.0))
     D = pos.shape[1]
+    return dict(pos=np.asarray(mirrors, float).reshape(-1, D),
+                bonds=np.asarray(mb, np.int64).reshape(-1, 2), k=np.asarray(mk, float),
+                rest=np.asarray(mrest, float))
+
+
+def _assemble(data: NetworkData, floor, bonds, rest, k, mirrors: dict, friction, box):
+    """The network's :class:`NetworkData`: the particles and the mirrors, the contacts and
+    the wall springs."""
+    nm = len(mirrors["pos"])
     mass = None if data.mass is None else np.concatenate([data.mass, np.ones(nm)])
+    extra = {}
+    if friction is not None:  # wall springs: frictionless
+        z = np.zeros(nm)
+        extra = dict(k_tangential=np.concatenate([friction["k_tangential"], z]),
+                     tangential_force=np.vstack([friction["tangential_force"],
+                                                 np.zeros((nm, data.dim))]),
+                     sliding=np.concatenate([friction["sliding"], z.astype(bool)]))
     return NetworkData(
-        positions=np.vstack([pos, np.asarray(mirrors, float).reshape(nm, D)]),
+        positions=np.vstack([data.positions, mirrors["pos"]]),
         ids=np.concatenate([data.ids, data.ids.max() + 1 + np.arange(nm)]),
         types=np.concatenate([data.types, np.full(nm, data.types.max() + 1)]),
-        radii=np.concatenate([r, np.zeros(nm)]), mass=mass,
-        bonds=np.vstack([bonds, np.asarray(mb, np.int64).reshape(nm, 2)]),
-        rest_length=np.concatenate([rest, mrest]), k_bond=np.concatenate([k, mk]),
+        radii=np.concatenate([data.radii, np.zeros(nm)]), mass=mass,
+        bonds=np.vstack([bonds, mirrors["bonds"]]),
+        rest_length=np.concatenate([rest, mirrors["rest"]]),
+        k_bond=np.concatenate([k, mirrors["k"]]),
         plane=np.concatenate([np.zeros(len(bonds), bool), np.ones(nm, bool)]),
-        floor=np.concatenate([floor, np.ones(nm, bool)]),
-        source=f"{data.source} (contact network)")
+        floor=np.concatenate([floor, np.ones(nm, bool)]), box=box,
+        source=f"{data.source} (contact network)", **extra)

@@ -35,8 +35,12 @@ def floppy_particles(lattice: lat.Lattice, fixed: np.ndarray, compliant: bool) -
         held[comp[anchored & alive]] = True
         drop = alive & ~held[comp]
         # local rigidity: the bond stiffness on the free dofs of each particle is regular
-        drop |= alive & (_local_min_eigenvalue(b, n if every else n[ok], N, free, compliant,
-                                               lattice.row) < 1e-9)
+        if lattice.tangential_ratio is None:
+            low = _local_min_eigenvalue(b, n if every else n[ok], N, free, compliant,
+                                        lattice.row)
+        else:
+            low = _local_min_eigenvalue_frictional(lattice, ok, free, compliant)
+        drop |= alive & (low < 1e-9)
         if not drop.any():
             return ~alive
         alive &= ~drop
@@ -105,6 +109,43 @@ def _local_min_eigenvalue(b, n, N, free, compliant, row):
     return np.linalg.eigvalsh(A)[:, 0]
 
 
+def _local_min_eigenvalue_frictional(lattice: lat.Lattice, ok: np.ndarray, free: np.ndarray,
+                                     compliant: bool) -> np.ndarray:
+    """:func:`_local_min_eigenvalue` of a frictional network: each particle's own block of
+    translations and rotation(s) ``(D + R)``, from its bonds' normal rows and, for bonds
+    with tangential stiffness, their tangential rows (``t_a`` on the translation, ``w_a R``
+    on the rotation; :mod:`jaxlattice.network._friction`). A rotation that no frictional
+    bond turns, or of a particle held in every direction, is not an unknown."""
+    from ._friction import rotation_dim, tangential_rows
+
+    N, D = lattice.positions.shape
+    R = rotation_dim(D)
+    bonds = lattice.bonds[ok]
+    vec = lattice.bond_vectors()[ok]
+    unit = vec / np.linalg.norm(vec, axis=1, keepdims=True)
+    ratio = lattice.tangential_ratio[ok]
+    t, w = tangential_rows(unit)
+    r = lattice.radii
+    A = np.zeros((N, D + R, D + R))
+    turned = np.zeros(N, bool)
+    for end in (0, 1):
+        p = bonds[:, end]
+        rows = [np.concatenate([unit, np.zeros((len(unit), R))], axis=1)]
+        fr = ratio > 0
+        turned[p[fr]] = True
+        for a in range(D - 1):
+            rows.append(np.where(fr[:, None], np.concatenate(
+                [t[:, a], w[:, a] * r[p][:, None]], axis=1), 0.0))
+        for row in rows:
+            np.add.at(A, p, row[:, :, None] * row[:, None, :])
+    if compliant:
+        A[lattice.row == 0, :D, :D] += np.eye(D)
+    f = np.concatenate([free, np.repeat((turned & free.any(axis=1))[:, None], R, axis=1)],
+                       axis=1).astype(float)
+    A = A * f[:, :, None] * f[:, None, :] + np.eye(D + R) * (1 - f)[:, None, :]
+    return np.linalg.eigvalsh(A)[:, 0]
+
+
 def mechanism_particles(lattice: lat.Lattice, fixed: np.ndarray, compliant: bool,
                          eps: float = 1e-12, threshold: float = 1e7) -> np.ndarray:
     """Particles that move in a zero-energy mode (a global mechanism the local check misses:
@@ -129,15 +170,27 @@ def mechanism_particles(lattice: lat.Lattice, fixed: np.ndarray, compliant: bool
         floor_free = pos[(np.flatnonzero(lattice.row == 0)[:, None] * D + np.arange(D)).ravel()]
         floor_free = floor_free[floor_free >= 0]
     vec = lattice.bond_vectors()
+    friction = None
+    if lattice.tangential_ratio is not None:
+        from ._friction import build_friction
+
+        friction = build_friction(vec, lattice.bonds, lattice.tangential_ratio, None,
+                                  lattice.radii, fixed, 1.0, np.float64)
     pat = Structure(vec, np.linalg.norm(vec, axis=1), lattice.bonds[:, 0], lattice.bonds[:, 1],
-                    free_dof, floor_free, N).pattern()
+                    free_dof, floor_free, N, None, friction).pattern()
     K = stiffness_matrix(pat, np.ones(len(vec)), kf=1.0, shift=eps)
     rhs = np.random.default_rng(0).standard_normal((pat.n, 4))
     x = splu(K, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
              options=dict(SymmetricMode=True)).solve(rhs)
     amp = np.zeros((N * D, 4))
-    amp[free_dof] = x
-    return np.abs(amp).reshape(N, D, 4).max(axis=(1, 2)) > threshold
+    amp[free_dof] = x[:len(free_dof)]
+    out = np.abs(amp).reshape(N, D, 4).max(axis=(1, 2))
+    if friction is not None:  # a particle that turns in a mechanism moves in it
+        R = friction.arm_i.shape[2]
+        rot = np.zeros((N * R, 4))
+        rot[friction.free_rot] = x[len(free_dof):]
+        out = np.maximum(out, np.abs(rot).reshape(N, R, 4).max(axis=(1, 2)))
+    return out > threshold
 
 
 def drop_particles(lattice: lat.Lattice, drop: np.ndarray) -> tuple[lat.Lattice, np.ndarray]:
@@ -156,6 +209,13 @@ def drop_particles(lattice: lat.Lattice, drop: np.ndarray) -> tuple[lat.Lattice,
         site=lattice.site[keep], blocks=(),
         bond_factor=None if lattice.bond_factor is None else lattice.bond_factor[ok],
         plane=None if lattice.plane is None else lattice.plane[ok],
+        tangential_ratio=_kept(lattice.tangential_ratio, ok),
+        tangential_force=_kept(lattice.tangential_force, ok),
+        radii=_kept(lattice.radii, keep),
         ids=None if lattice.ids is None else lattice.ids[keep],
         mass=None if lattice.mass is None else lattice.mass[keep])
     return new, keep
+
+
+def _kept(a, which):
+    return None if a is None else a[which]

@@ -11,8 +11,12 @@ reference direction ``n_b`` (``+n_b`` on the free dofs of i, ``-n_b`` on those o
 weight ``w = k_b / k``, and for a prestressed network also one row per bond and transverse
 direction ``t`` (an orthonormal basis of the plane normal to ``n_b``: ``D - 1`` rows) with
 weight ``c_b k_b / k``, ``c_b = (|X_b| - l_b) / |X_b|`` the bond's prestrain ratio (its
-stress stiffness ``-(f_b / |X_b|)(I - n_b n_b)``; :attr:`Structure.transverse`). K is linear
-in the constants ``k_b`` either way: :meth:`Pattern.weights` expands them to the rows.
+stress stiffness ``-(f_b / |X_b|)(I - n_b n_b)``; :attr:`Structure.transverse`), and for a
+frictional network one row per frictional bond and tangent direction ``t_a`` on the
+translations and the rotations (``+t_a`` on i, ``-t_a`` on j, the lever arms ``w_a R_i``,
+``w_a R_j`` on the rotations of i and j; :mod:`jaxlattice.network._friction`) with weight
+``ratio_b k_b / k``; the rotations' columns follow the translations'. K is linear in the
+constants ``k_b`` either way: :meth:`Pattern.weights` expands them to the rows.
 
 A :class:`Structure` holds the arrays that fix K's pattern (bond vectors and ends, free and
 floor dofs). It is hashed and compared by their content, so it can be a static field of a
@@ -58,10 +62,10 @@ class Structure:
     """
 
     __slots__ = ("ref_vec", "ref_len", "bond_i", "bond_j", "free_dof", "floor_free",
-                 "n_particles", "transverse", "key", "_pattern", "__weakref__")
+                 "n_particles", "transverse", "friction", "key", "_pattern", "__weakref__")
 
     def __init__(self, ref_vec, ref_len, bond_i, bond_j, free_dof, floor_free,
-                 n_particles: int, transverse=None):
+                 n_particles: int, transverse=None, friction=None):
         arrays = [np.asarray(a) for a in (ref_vec, ref_len, bond_i, bond_j, free_dof,
                                         floor_free)]
         if transverse is not None:
@@ -72,10 +76,15 @@ class Structure:
         (self.ref_vec, self.ref_len, self.bond_i, self.bond_j, self.free_dof,
          self.floor_free) = arrays[:6]
         self.transverse = transverse
+        # frictional networks: (ratio (B,), t, arm_i, arm_j, free_rot) as numpy, read-only
+        self.friction = None if friction is None else tuple(
+            np.asarray(getattr(friction, k)) for k in ("ratio", "t", "arm_i", "arm_j",
+                                                         "free_rot"))
         self.n_particles = int(n_particles)
         h = hashlib.blake2b(digest_size=8)
         for a in (self.ref_vec, self.bond_i, self.bond_j, self.free_dof, self.floor_free,
-                  *(() if transverse is None else (transverse,))):
+                  *(() if transverse is None else (transverse,)),
+                  *(self.friction or ())):
             a = np.ascontiguousarray(a)
             h.update(str((a.dtype, a.shape)).encode())
             h.update(a.tobytes())
@@ -143,14 +152,20 @@ class Pattern(NamedTuple):
     n: int
     cache: dict
     transverse: np.ndarray | None = None  # (B,) prestrain ratios c_b, or None
+    # frictional networks: (bonds (Bf,), ratios (Bf,)) of the tangential rows, or None
+    tangential: tuple | None = None
+    dim: int = 2
 
     def weights(self, kb: np.ndarray) -> np.ndarray:
         """The rows' weights ``(R,)`` for bond constants ``kb (B,)`` (module docstring)."""
         kb = np.asarray(kb, np.float64)
-        if self.transverse is None:
-            return kb
-        t = kb * self.transverse
-        return np.concatenate([kb] + [t] * (self.A.shape[0] // len(kb) - 1))
+        parts = [kb]
+        if self.transverse is not None:
+            parts += [kb * self.transverse] * (self.dim - 1)
+        if self.tangential is not None:
+            bonds, ratio = self.tangential
+            parts += [kb[bonds] * ratio] * (self.dim - 1)
+        return parts[0] if len(parts) == 1 else np.concatenate(parts)
 
     @property
     def symbolic(self) -> list:
@@ -172,21 +187,55 @@ def _pattern(structure: Structure) -> Pattern:
     B, D = ref_vec.shape
     nf = len(free_dof)
     unit = ref_vec / ref_len[:, None]
+    ends_i, ends_j = bi, bj
     if s.transverse is not None:  # the rows of the stress stiffness (module docstring)
         unit = np.concatenate([unit] + list(transverse_basis(unit)), axis=0)
-        bi, bj = np.tile(bi, D), np.tile(bj, D)
+        ends_i, ends_j = np.tile(bi, D), np.tile(bj, D)
     pos = -np.ones(N * D, np.int64)
     pos[free_dof] = np.arange(nf)
     a = np.arange(D)
-    cols = pos[np.concatenate([bi[:, None] * D + a, bj[:, None] * D + a], axis=1)]  # (R, 2D)
+    cols = pos[np.concatenate([ends_i[:, None] * D + a, ends_j[:, None] * D + a], axis=1)]
     vals = np.concatenate([unit, -unit], axis=1)
+    tangential, n = None, nf
+    if s.friction is not None:
+        tcols, tvals, tangential, n = _tangential_rows(s, pos, nf)
+        width = max(cols.shape[1], tcols.shape[1])
+        cols = np.concatenate([_pad(cols, width, -1), _pad(tcols, width, -1)])
+        vals = np.concatenate([_pad(vals, width, 0.0), _pad(tvals, width, 0.0)])
     ok = (cols >= 0) & (vals != 0)  # exact zeros (axis-aligned bonds) add no fill
     indptr = np.concatenate([[0], np.cumsum(ok.sum(axis=1))])
-    A = sp.csr_matrix((vals[ok], cols[ok], indptr), shape=(len(unit), nf))
+    A = sp.csr_matrix((vals[ok], cols[ok], indptr), shape=(len(cols), n))
     cache = {"symbolic": [], "kmap": None, "template": [], "assembled": 0,
              "factors": OrderedDict()}
-    pat = Pattern(A, A.T.tocsr(), floor_free, nf, cache, s.transverse)
-    return pat
+    return Pattern(A, A.T.tocsr(), floor_free, n, cache, s.transverse, tangential, D)
+
+
+def _pad(a: np.ndarray, width: int, fill) -> np.ndarray:
+    return np.pad(a, ((0, 0), (0, width - a.shape[1])), constant_values=fill)
+
+
+def _tangential_rows(s: Structure, pos: np.ndarray, nf: int):
+    """The incidence rows of a frictional structure's tangential springs (module
+    docstring): ``(cols, vals, (bonds, ratios), n)``, one row per frictional bond and
+    tangent direction (direction-major), ``n`` the unknowns with the rotations."""
+    ratio, t, arm_i, arm_j, free_rot = s.friction
+    D = t.shape[2]
+    R = arm_i.shape[2]
+    N = s.n_particles
+    rpos = -np.ones(N * R, np.int64)
+    rpos[free_rot] = nf + np.arange(len(free_rot))
+    fb = np.flatnonzero(ratio > 0)
+    bi, bj = np.asarray(s.bond_i)[fb], np.asarray(s.bond_j)[fb]
+    a, r = np.arange(D), np.arange(R)
+    cols, vals = [], []
+    for d in range(D - 1):  # direction-major, as Pattern.weights repeats the ratios
+        cols.append(np.concatenate([pos[bi[:, None] * D + a], pos[bj[:, None] * D + a],
+                                    rpos[bi[:, None] * R + r], rpos[bj[:, None] * R + r]],
+                                   axis=1))
+        tt = t[fb, d]
+        vals.append(np.concatenate([tt, -tt, arm_i[fb, d], arm_j[fb, d]], axis=1))
+    return (np.concatenate(cols), np.concatenate(vals).astype(np.float64),
+            (fb, ratio[fb].astype(np.float64)), nf + len(free_rot))
 
 
 def transverse_basis(unit: np.ndarray) -> tuple[np.ndarray, ...]:

@@ -443,6 +443,9 @@ def direct_solve(model: Model, theta: dict, rhs: jax.Array, backend: str = "auto
     ``max |K x - rhs|`` (computed on the host, bond by bond). ``backend``: one
     of :data:`BACKENDS`."""
     _cholmod(backend)  # a bad backend name fails here, at trace time
+    if model.structure is None and model.friction is not None:
+        raise ValueError("direct_solve: a frictional model needs its structure (build it "
+                         "with build_model)")
     op = Stiffness(model, jax.lax.stop_gradient(theta))
     kb, kf = op.bond_constants(), op.floor_constant()
     kf = jnp.zeros((), kb.dtype) if kf is None else kf

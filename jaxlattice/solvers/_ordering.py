@@ -84,6 +84,9 @@ def structure_order(structure, leaf: int = LEAF) -> np.ndarray:
 
     D = np.asarray(structure.ref_vec).shape[1]
     node = np.asarray(structure.free_dof, np.int64) // D
+    if structure.friction is not None:  # the free rotations follow, with their particles'
+        free_rot = np.asarray(structure.friction[4], np.int64)
+        node = np.concatenate([node, free_rot // np.asarray(structure.friction[2]).shape[2]])
     alive, local = np.unique(node, return_inverse=True)
     where = np.full(structure.n_particles, -1, np.int64)
     where[alive] = np.arange(len(alive))

@@ -298,8 +298,9 @@ class Solver:
 
 def _rhs(model, theta):
     """Right-hand side b of the linear equilibrium K x = b: the load, and for a prestressed
-    network the springs' forces at zero displacement (b = -grad E(0))."""
-    if model.prestressed:
+    network the springs' forces at zero displacement (b = -grad E(0)), with a frictional
+    network's tangential prestress."""
+    if model.prestressed or model.friction is not None:
         return -jax.grad(en.energy)(_x0(model), model, theta)
     return external_force(model, theta)[model.free_dof]
 
