@@ -62,6 +62,9 @@ class Equilibrium:
       bond_extension: ``(B,)`` change of bond length (positive when stretched).
       floor_reaction: ``(Nf, D)`` force of the support on each floor particle (vertical
         part positive up), floor particles in increasing x (then y).
+      tangential_force: a frictional network's tangential contact force on each bond's
+        first particle ``(B, D)`` (prestress plus response); None for a frictionless one.
+        Its rotations: :attr:`rotation`.
       energy: physical energy at the solution, ``E^ F^2 / k``. It is the one field that can
         overflow: beyond |E| ~ 1.8e308 (loads above ~1e154 k d) it is -inf, while the
         scaled solve and every force and displacement stay exact.
@@ -90,6 +93,9 @@ class Equilibrium:
     scene: Scene = dataclasses.field(metadata=dict(static=True), default=Scene())
     solver: Solver | None = dataclasses.field(metadata=dict(static=True), default=None)
     timing: tuple = dataclasses.field(metadata=dict(static=True), default=())
+    #: a frictional network's tangential contact force on each bond's first particle
+    #: ``(B, D)``, in the load's units (the prestress plus the response); None otherwise
+    tangential_force: jax.Array | None = None
 
     # -- batches (jaxlattice.sweep) --------------------------------------------------------
     @property
@@ -159,6 +165,14 @@ class Equilibrium:
     @property
     def deformed_positions(self):
         return self.model.positions + self.displacement
+
+    @property
+    def rotation(self):
+        """Rotation of every particle ``(N, R)`` in radians (R = 1 in 2D: the angle about z,
+        counter-clockwise; 3 in 3D: the rotation vector): a frictional network's rotation
+        unknowns, zero where a particle has none (every particle of a frictionless
+        network)."""
+        return en.rotation_field(self.x, self.model) * self.model.disp_scale
 
     @property
     def bonds(self):
@@ -348,6 +362,8 @@ def _fields(model: Model, theta: dict, solver: Solver, differentiable: bool = Tr
     E = en.energy(x, model, theta) * model.force_scale * model.disp_scale
     out = dict(x=x, displacement=U, bond_force=f, bond_direction=n,
                bond_extension=e * model.disp_scale, floor_reaction=R, energy=E)
+    if model.friction is not None:
+        out["tangential_force"] = en.tangential_forces(x, model, theta)
     # constants given traced could not be checked in Python: an invalid one (negative or
     # not finite) makes every result NaN with status "invalid", for its batch entry only
     ok = _check.valid(jnp.concatenate([jnp.ravel(v) for v in dataclasses.replace(

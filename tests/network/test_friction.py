@@ -1,0 +1,309 @@
+"""Frictional contacts: tangential springs on the contact points and particle rotations.
+
+References written here, independent of the library: a three-disk cluster solved with the
+contact points' kinematics (each point moves with its disk's translation and rotation) and
+scipy; the operator against ``jax.hessian`` of the energy; the shipped frictional LAMMPS
+packing (gran/hooke/history, periodic sides) against its own DEM run; gradients against
+finite differences."""
+
+from importlib import resources
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import scipy.linalg
+
+import jaxlattice as jl
+from jaxlattice.energy import Stiffness, energy
+from jaxlattice.network import (
+    NetworkData,
+    NetworkFormatError,
+    SlidingWarning,
+    build_model,
+    packing_network,
+    read_contact_forces,
+    read_network,
+    resolve_params,
+    write_npz,
+)
+
+DEM = resources.files("jaxlattice") / "data" / "dem"
+KN, KT = 1e4, 1e4 * 2 / 7  # the shipped run's gran/hooke/history constants (m g / d)
+
+
+# -- a hand-made cluster -------------------------------------------------------------------
+
+def _cluster():
+    """Two fixed floor disks, two disks on them and one on top of those (radius 0.5, the
+    contacts at their centres' distance: stress-free), with normal constant 1 and
+    tangential 0.4 on every contact."""
+    pos = np.array([[0.0, 0.0], [2.0, 0.0], [0.0, 1.0], [2.0, 1.0], [1.0, 1.0 + np.sqrt(3)]])
+    bonds = np.array([[2, 0], [3, 1], [4, 2], [4, 3], [2, 3]])
+    radii = np.array([0.5, 0.5, 0.5, 0.5, 1.0])  # the top one larger: its lever arm differs
+    floor = np.array([True, True, False, False, False])
+    kn = np.array([1.0, 1.3, 0.8, 1.1, 0.9])
+    kt = 0.4 * kn
+    return NetworkData(positions=pos, radii=radii, bonds=bonds, k_bond=kn, k_tangential=kt,
+                       floor=floor, source="cluster")
+
+
+def _reference(data: NetworkData, load: np.ndarray):
+    """Displacements, rotations and floor reactions of ``data`` under ``load`` (N, 2) by
+    the contact points' kinematics: the point of contact on i is at ``-R_i n`` from its
+    centre and moves with ``u_i + theta_i e_z x (-R_i n)``; the contact's springs act on
+    the relative displacement of its two points, normal ``kn`` and tangential ``kt``."""
+    N = data.n_particles
+    ndof = 3 * N  # (ux, uy, theta) per particle
+    K = np.zeros((ndof, ndof))
+    maps = []
+    for b, (i, j) in enumerate(data.bonds):
+        n = data.positions[i] - data.positions[j]
+        n /= np.linalg.norm(n)
+
+        def point(p, arm):  # the contact point's displacement as a (2, ndof) map
+            m = np.zeros((2, ndof))
+            m[:, 3 * p:3 * p + 2] = np.eye(2)
+            m[:, 3 * p + 2] = [-arm[1], arm[0]]  # theta e_z x arm
+            return m
+
+        rel = point(i, -data.radii[i] * n) - point(j, data.radii[j] * n)
+        P_n = np.outer(n, n)
+        Kc = data.k_bond[b] * P_n + data.k_tangential[b] * (np.eye(2) - P_n)
+        K += rel.T @ Kc @ rel
+        maps.append((i, j, rel, Kc))
+    free = np.concatenate([[3 * p, 3 * p + 1, 3 * p + 2] for p in range(N)
+                           if not data.floor[p]])
+    f = np.zeros(ndof)
+    f[0::3], f[1::3] = load[:, 0], load[:, 1]
+    u = np.zeros(ndof)
+    u[free] = scipy.linalg.solve(K[np.ix_(free, free)], f[free], assume_a="sym")
+    # the force on each floor particle from its contacts, and the support's reaction
+    R = np.zeros((N, 2))
+    for i, j, rel, Kc in maps:
+        fc = -Kc @ (rel @ u)  # the force on i's contact point
+        R[i] += fc
+        R[j] -= fc
+    return u.reshape(N, 3)[:, :2], u.reshape(N, 3)[:, 2], -R[data.floor]
+
+
+def _scene(path, **load):
+    # [springs] k: the mean of the file's constants, which the model normalises to it
+    return {"lattice": {"kind": "network", "file": str(path), "load_id": 4},
+            "springs": {"k": float(_cluster().k_bond.mean())}, "solver": {"method": "linear"},
+            "load": {"force": 1.0, "gravity": 0.0} | load}
+
+
+@pytest.mark.parametrize("direction", [[0.0, -1.0], [0.6, -0.8]])
+def test_cluster_against_the_contact_point_kinematics(tmp_path, direction):
+    data = _cluster()
+    write_npz(tmp_path / "c.npz", data)
+    eq = jl.solve(_scene(tmp_path / "c.npz", direction=direction))
+    assert eq.status == "converged"
+    load = np.zeros((5, 2))
+    load[4] = direction
+    u, theta, R = _reference(data, load)
+    assert np.abs(np.asarray(eq.displacement) - u).max() < 1e-10 * np.abs(u).max()
+    assert np.abs(np.asarray(eq.rotation)[:, 0] - theta).max() < 1e-10 * np.abs(theta).max()
+    assert np.abs(np.asarray(eq.floor_reaction) - R).max() < 1e-10
+    assert np.abs(theta).max() > 1e-3  # the disks do turn
+    # the sum rule: the floor carries the load
+    assert np.allclose(np.asarray(eq.floor_reaction).sum(axis=0), -np.asarray(direction),
+                       atol=1e-12)
+
+
+def test_cluster_without_friction_is_floppy(tmp_path):
+    d = _cluster()
+    frictionless = NetworkData(positions=d.positions, radii=d.radii, bonds=d.bonds,
+                               k_bond=d.k_bond, floor=d.floor, source="cluster")
+    write_npz(tmp_path / "c.npz", frictionless)
+    # two contacts each, on the same line through the lower disks' centres: no shear
+    # stiffness without friction
+    with pytest.raises(ValueError, match="not held rigidly"):
+        jl.solve(_scene(tmp_path / "c.npz"))
+
+
+def test_operator_is_the_energys_hessian(tmp_path):
+    data = _cluster()
+    force = np.array([[0.1, 0.0], [-0.05, 0.0], [0.0, 0.02], [0.01, 0.0], [0.03, 0.04]])
+    n = data.positions[data.bonds[:, 0]] - data.positions[data.bonds[:, 1]]
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    T = force - np.sum(force * n, axis=1, keepdims=True) * n  # tangential prestress
+    pre = NetworkData(positions=data.positions, radii=data.radii, bonds=data.bonds,
+                      k_bond=data.k_bond, k_tangential=data.k_tangential, floor=data.floor,
+                      tangential_force=T, rest_length=np.linalg.norm(
+                          data.positions[data.bonds[:, 0]] - data.positions[data.bonds[:, 1]],
+                          axis=1) * 0.999, source="cluster")
+    write_npz(tmp_path / "p.npz", pre)
+    model, _ = build_model(jl.load_scene(_scene(tmp_path / "p.npz")))
+    theta = resolve_params(jl.load_scene(_scene(tmp_path / "p.npz")), None, model)
+    assert model.friction is not None and model.n_free == 9  # 3 disks x (2 + 1)
+    K = Stiffness(model, theta)
+    H = jax.hessian(energy)(jnp.zeros(model.n_free), model, theta)
+    assert np.allclose(K.as_matrix().toarray(), H, atol=1e-12)
+    assert np.allclose(K.diagonal(), np.diag(H), atol=1e-12)
+    v = np.random.default_rng(0).standard_normal(model.n_free)
+    assert np.allclose(K.mv(jnp.asarray(v)), H @ v, atol=1e-12)
+    # the tangential prestress: the force on i's contact at zero displacement
+    x0 = jnp.zeros(model.n_free)
+    assert np.allclose(jl.energy.tangential_forces(x0, model, theta), T, atol=1e-12)
+    eq = jl.solve(_scene(tmp_path / "p.npz"))
+    assert eq.status == "converged" and np.all(np.isfinite(np.asarray(eq.tangential_force)))
+    with pytest.raises(ValueError, match="bond blocks"):
+        K.bond_blocks()
+
+
+def test_cg_and_direct_agree(tmp_path):
+    write_npz(tmp_path / "c.npz", _cluster())
+    s = _scene(tmp_path / "c.npz", direction=[0.6, -0.8])
+    a = jl.solve(s)
+    b = jl.solve(s | {"solver": {"method": "cg", "tol": 1e-12}})
+    assert b.status == "converged"
+    assert np.abs(np.asarray(a.x) - np.asarray(b.x)).max() < 1e-8 * np.abs(np.asarray(a.x)).max()
+
+
+def test_gradient_with_respect_to_the_contact_constants(tmp_path):
+    write_npz(tmp_path / "c.npz", _cluster())
+    scene = jl.load_scene(_scene(tmp_path / "c.npz", direction=[0.6, -0.8]))
+    k0 = np.asarray(_cluster().k_bond)
+
+    def f(kb):
+        return jl.floor_reaction_z(scene, {"k_bond": kb})[0]
+
+    g = jax.grad(f)(jnp.asarray(k0))
+    h = 1e-6
+    for b in range(len(k0)):
+        e = np.zeros_like(k0)
+        e[b] = h
+        fd = (f(jnp.asarray(k0 + e)) - f(jnp.asarray(k0 - e))) / (2 * h)
+        assert abs(float(g[b]) - float(fd)) < 1e-6 * max(1.0, abs(float(fd)))
+
+
+def test_nonlinear_frictional_scene_is_refused(tmp_path):
+    write_npz(tmp_path / "c.npz", _cluster())
+    with pytest.raises(ValueError, match="linear response"):
+        jl.solve(_scene(tmp_path / "c.npz") | {"springs": {"k": 1.02, "linear": False},
+                                               "solver": {"method": "lbfgs"}})
+
+
+def test_npz_round_trip_keeps_the_frictional_fields(tmp_path):
+    d = _cluster()
+    write_npz(tmp_path / "c.npz", d)
+    back = read_network(tmp_path / "c.npz")
+    assert np.array_equal(back.k_tangential, d.k_tangential)
+    with pytest.raises(NetworkFormatError, match="negative tangential"):
+        NetworkData(positions=d.positions, radii=d.radii, bonds=d.bonds, k_bond=d.k_bond,
+                    k_tangential=-d.k_tangential, source="x")
+    with pytest.raises(NetworkFormatError, match="without radii"):
+        NetworkData(positions=d.positions, bonds=d.bonds, k_bond=d.k_bond,
+                    k_tangential=d.k_tangential, source="x")
+
+
+# -- the shipped frictional LAMMPS packing ----------------------------------------------------
+
+def _dem_response(stem):
+    lines = (DEM / f"{stem}_response.csv").read_text().splitlines()
+    meta = {k.strip(): v.strip() for k, _, v in (ln[1:].partition(":") for ln in lines
+                                                   if ln.startswith("#"))}
+    a = np.loadtxt([ln for ln in lines if ln and ln[0].isdigit()], delimiter=",")
+    amps = [float(t) for t in meta["amplitudes"].split()]
+    resp = [(a[:, 2 + i] - a[:, 1]) / amp for i, amp in enumerate(amps)]
+    return int(meta["load_id"]), a[:, 0], a[:, 1], resp, amps
+
+
+def _packing_solve(tmp_path, stem, net, load_id):
+    write_npz(tmp_path / f"{stem}.npz", net)
+    scene = {"lattice": {"kind": "network", "file": str(tmp_path / f"{stem}.npz"),
+                         "load_id": load_id},
+             "boundary": {"walls": "periodic"},
+             "springs": {"k": float(net.k_bond.mean())}, "solver": {"method": "linear"}}
+    rest = jl.solve(scene | {"load": {"force": 0.0, "gravity": 1.0}})
+    eq = jl.solve(scene | {"load": {"force": 1.0, "gravity": 1.0}})
+    assert rest.status == eq.status == "converged"
+    fl = np.asarray(eq.model.positions)[np.asarray(eq.model.floor_index)]
+    order = np.argsort(fl[:, 0])
+    on = lambda v: np.asarray(v)[order]
+    return fl[order, 0], on(rest.floor_reaction[:, -1]), on(eq.floor_reaction[:, -1] -
+                                                            rest.floor_reaction[:, -1]), rest
+
+
+def test_shipped_frictional_packing_reproduces_its_dem_response(tmp_path):
+    data = read_network(DEM / "friction_h6.data")
+    contacts = read_contact_forces(DEM / "friction_h6_contacts.dump")
+    load_id, x_dem, f0_dem, resp, amps = _dem_response("friction_h6")
+    dem = (amps[1] * resp[0] - amps[0] * resp[1]) / (amps[1] - amps[0])  # F -> 0
+    net = packing_network(data, kn=KN, law="hooke", kt=KT, mu=0.5, contacts=contacts,
+                          floor_type=2, walls="periodic")
+    assert not net.sliding.any()  # this packing has no contact at the Coulomb limit
+    x, f0, r, rest = _packing_solve(tmp_path, "friction", net, load_id)
+    assert np.allclose(x, x_dem)
+    # at rest in the DEM's state: no displacement, the DEM's floor forces
+    assert float(np.abs(np.asarray(rest.displacement)).max()) < 1e-8
+    assert np.abs(f0 - f0_dem).max() < 1e-6 * np.abs(f0_dem).max()   # measured 7e-10 m g
+    peak = np.abs(dem).max()
+    assert np.abs(r - dem).max() < 1e-3 * peak   # measured 3.1e-5 of the peak
+    assert abs(r.sum() - 1.0) < 1e-9
+
+
+def test_shipped_frictional_packing_needs_its_friction(tmp_path):
+    data = read_network(DEM / "friction_h6.data")
+    net = packing_network(data, kn=KN, law="hooke", floor_type=2, walls="periodic")
+    write_npz(tmp_path / "n.npz", net)
+    scene = {"lattice": {"kind": "network", "file": str(tmp_path / "n.npz"), "load_id": 101},
+             "boundary": {"walls": "periodic"}, "springs": {"k": 1e4},
+             "solver": {"method": "linear"}}
+    # without tangential springs most of its grains are floppy, the loaded one among them
+    with pytest.raises(ValueError, match="not held rigidly"):
+        jl.solve(scene)
+
+
+def test_coulomb_limit_is_reported_and_slides():
+    data = read_network(DEM / "friction_h6.data")
+    contacts = read_contact_forces(DEM / "friction_h6_contacts.dump")
+    # the largest |f_t| / f_n of this packing is 0.93 mu: with mu = 0.3 many are beyond it
+    with pytest.warns(SlidingWarning, match="Coulomb limit"):
+        net = packing_network(data, kn=KN, law="hooke", kt=KT, mu=0.3, contacts=contacts,
+                              floor_type=2, walls="periodic")
+    tang = np.linalg.norm(net.tangential_force, axis=1)
+    assert net.sliding.any() and not net.sliding.all()
+    assert np.all(net.k_tangential[net.sliding] == 0)
+    assert np.all(net.k_tangential[~net.sliding & ~net.plane] == KT)
+    assert np.all(tang[net.sliding] > 0)  # their force is kept
+    # the same contacts as the Coulomb test on the dump's own forces
+    n = data.positions[net.bonds[:, 0]] - data.positions[net.bonds[:, 1]]
+    n[:, 0] -= 16.0 * np.round(n[:, 0] / 16.0)
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    fn = np.array([_pair_force(contacts, data.ids[i], data.ids[j]) @ nb
+                   for (i, j), nb in zip(net.bonds, n, strict=True)])
+    assert np.array_equal(net.sliding, tang >= (1 - 1e-6) * 0.3 * np.abs(fn))
+
+
+def _pair_force(contacts, a, b):
+    """The force on the particle with id ``a`` from the dump's pair (a, b) (zero: none)."""
+    for (p, q), f in zip(contacts.ids, contacts.force, strict=True):
+        if (p, q) == (a, b):
+            return f
+        if (p, q) == (b, a):
+            return -f
+    return np.zeros(contacts.force.shape[1])
+
+
+def test_contact_dump_errors_name_the_fix(tmp_path):
+    text = (DEM / "friction_h6_contacts.dump").read_text()
+    bad = tmp_path / "bad.dump"
+    bad.write_text(text.replace("id1 id2", "c_p[1] c_p[2]"))
+    with pytest.raises(NetworkFormatError, match="columns=") as e:
+        read_contact_forces(bad)
+    assert "bad.dump" in str(e.value) and "id1" in str(e.value)
+    c = read_contact_forces(bad, columns={"id1": "c_p[1]", "id2": "c_p[2]"})
+    ref = read_contact_forces(DEM / "friction_h6_contacts.dump")
+    assert np.array_equal(c.ids, ref.ids) and np.array_equal(c.force, ref.force)
+    # the total force is the normal plus the tangential part
+    lines = [ln.split() for ln in text.splitlines()[9:] if ln.strip()]
+    a = np.array(lines, float)
+    assert np.allclose(ref.force, a[:, 3:5] + a[:, 6:8])
+    other = tmp_path / "other.data"
+    other.write_text((DEM / "hooke_h6.data").read_text())
+    with pytest.raises(ValueError, match="not the same state|not both particles"):
+        packing_network(read_network(other), kn=KN, law="hooke", kt=KT, contacts=ref,
+                        floor_type=2, walls=(0.0, 14.0))
