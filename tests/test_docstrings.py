@@ -8,7 +8,8 @@ import pytest
 
 MODULES = ["jaxlattice._check", "jaxlattice._files", "jaxlattice.scene._spec",
            "jaxlattice.network._lattice", "jaxlattice.network._import",
-           "jaxlattice.network._packing", "jaxlattice.fitting.data",
+           "jaxlattice.network._packing", "jaxlattice.network._contact_dump",
+           "jaxlattice.solvers._direct", "jaxlattice.fitting.data",
            "jaxlattice.solvers._policy", "jaxlattice.solvers._solvers",
            "jaxlattice.solvers._equilibrium", "jaxlattice.solvers._sweep",
            "jaxlattice.solvers._ordering"]
