@@ -48,43 +48,62 @@ def _cluster():
                        floor=floor, source="cluster")
 
 
+def _cluster3d():
+    """Three fixed floor spheres (a triangle of side 1), three touching spheres on them and
+    a larger one on top of those, stress-free, normal constants around 1, tangential 0.3
+    of them."""
+    tri = np.array([[0.0, 0.0], [1.0, 0.0], [0.5, np.sqrt(3) / 2]])
+    top = np.r_[tri.mean(axis=0), 1.0 + np.sqrt(1.1 ** 2 - 1 / 3)]
+    pos = np.vstack([np.c_[tri, np.zeros(3)], np.c_[tri, np.ones(3)], top])
+    bonds = np.array([[3, 0], [4, 1], [5, 2], [3, 4], [4, 5], [5, 3], [6, 3], [6, 4], [6, 5]])
+    radii = np.r_[np.full(6, 0.5), 0.6]
+    kn = 1.0 + 0.1 * np.arange(len(bonds)) / len(bonds)
+    return NetworkData(positions=pos, radii=radii, bonds=bonds, k_bond=kn,
+                       k_tangential=0.3 * kn, floor=np.arange(7) < 3, source="cluster3d")
+
+
 def _reference(data: NetworkData, load: np.ndarray):
-    """Displacements, rotations and floor reactions of ``data`` under ``load`` (N, 2) by
+    """Displacements, rotations and floor reactions of ``data`` under ``load`` (N, D) by
     the contact points' kinematics: the point of contact on i is at ``-R_i n`` from its
-    centre and moves with ``u_i + theta_i e_z x (-R_i n)``; the contact's springs act on
-    the relative displacement of its two points, normal ``kn`` and tangential ``kt``."""
-    N = data.n_particles
-    ndof = 3 * N  # (ux, uy, theta) per particle
-    K = np.zeros((ndof, ndof))
+    centre and moves with ``u_i + theta_i x (-R_i n)`` (2D: ``theta_i e_z x``); the
+    contact's springs act on the relative displacement of its two points, normal ``kn`` and
+    tangential ``kt``."""
+    N, D = data.positions.shape
+    R = 1 if D == 2 else 3
+    q = D + R  # (u, theta) per particle
+    K = np.zeros((N * q, N * q))
     maps = []
     for b, (i, j) in enumerate(data.bonds):
         n = data.positions[i] - data.positions[j]
         n /= np.linalg.norm(n)
 
-        def point(p, arm):  # the contact point's displacement as a (2, ndof) map
-            m = np.zeros((2, ndof))
-            m[:, 3 * p:3 * p + 2] = np.eye(2)
-            m[:, 3 * p + 2] = [-arm[1], arm[0]]  # theta e_z x arm
+        def point(p, arm):  # the contact point's displacement as a (D, N q) map
+            m = np.zeros((D, N * q))
+            m[:, q * p:q * p + D] = np.eye(D)
+            if D == 2:
+                m[:, q * p + D] = [-arm[1], arm[0]]  # theta e_z x arm
+            else:  # theta x arm = sum_k theta_k (e_k x arm)
+                m[:, q * p + D:q * p + q] = np.cross(np.eye(3), arm).T
             return m
 
         rel = point(i, -data.radii[i] * n) - point(j, data.radii[j] * n)
         P_n = np.outer(n, n)
-        Kc = data.k_bond[b] * P_n + data.k_tangential[b] * (np.eye(2) - P_n)
+        Kc = data.k_bond[b] * P_n + data.k_tangential[b] * (np.eye(D) - P_n)
         K += rel.T @ Kc @ rel
         maps.append((i, j, rel, Kc))
-    free = np.concatenate([[3 * p, 3 * p + 1, 3 * p + 2] for p in range(N)
-                           if not data.floor[p]])
-    f = np.zeros(ndof)
-    f[0::3], f[1::3] = load[:, 0], load[:, 1]
-    u = np.zeros(ndof)
-    u[free] = scipy.linalg.solve(K[np.ix_(free, free)], f[free], assume_a="sym")
+    free = np.concatenate([q * p + np.arange(q) for p in range(N) if not data.floor[p]])
+    f = np.zeros((N, q))
+    f[:, :D] = load
+    u = np.zeros(N * q)
+    u[free] = scipy.linalg.solve(K[np.ix_(free, free)], f.ravel()[free], assume_a="sym")
     # the force on each floor particle from its contacts, and the support's reaction
-    R = np.zeros((N, 2))
+    Rf = np.zeros((N, D))
     for i, j, rel, Kc in maps:
         fc = -Kc @ (rel @ u)  # the force on i's contact point
-        R[i] += fc
-        R[j] -= fc
-    return u.reshape(N, 3)[:, :2], u.reshape(N, 3)[:, 2], -R[data.floor]
+        Rf[i] += fc
+        Rf[j] -= fc
+    u = u.reshape(N, q)
+    return u[:, :D], u[:, D:], -Rf[data.floor]
 
 
 def _scene(path, **load):
@@ -94,22 +113,25 @@ def _scene(path, **load):
             "load": {"force": 1.0, "gravity": 0.0} | load}
 
 
-@pytest.mark.parametrize("direction", [[0.0, -1.0], [0.6, -0.8]])
-def test_cluster_against_the_contact_point_kinematics(tmp_path, direction):
-    data = _cluster()
+@pytest.mark.parametrize("make, direction", [(_cluster, [0.0, -1.0]), (_cluster, [0.6, -0.8]),
+                                             (_cluster3d, [0.3, 0.2, -1.0])])
+def test_cluster_against_the_contact_point_kinematics(tmp_path, make, direction):
+    data = make()
     write_npz(tmp_path / "c.npz", data)
-    eq = jl.solve(_scene(tmp_path / "c.npz", direction=direction))
+    scene = _scene(tmp_path / "c.npz", direction=direction)
+    scene["lattice"] |= {"load_id": data.n_particles - 1, "dimension": data.dim}
+    scene["springs"] = {"k": float(data.k_bond.mean())}
+    eq = jl.solve(scene)
     assert eq.status == "converged"
-    load = np.zeros((5, 2))
-    load[4] = direction
+    load = np.zeros(data.positions.shape)
+    load[-1] = np.asarray(direction) / np.linalg.norm(direction)
     u, theta, R = _reference(data, load)
     assert np.abs(np.asarray(eq.displacement) - u).max() < 1e-10 * np.abs(u).max()
-    assert np.abs(np.asarray(eq.rotation)[:, 0] - theta).max() < 1e-10 * np.abs(theta).max()
+    assert np.abs(np.asarray(eq.rotation) - theta).max() < 1e-10 * np.abs(theta).max()
     assert np.abs(np.asarray(eq.floor_reaction) - R).max() < 1e-10
-    assert np.abs(theta).max() > 1e-3  # the disks do turn
+    assert np.abs(theta).max() > 1e-3  # the particles do turn
     # the sum rule: the floor carries the load
-    assert np.allclose(np.asarray(eq.floor_reaction).sum(axis=0), -np.asarray(direction),
-                       atol=1e-12)
+    assert np.allclose(np.asarray(eq.floor_reaction).sum(axis=0), -load[-1], atol=1e-12)
 
 
 def test_cluster_without_friction_is_floppy(tmp_path):
