@@ -76,12 +76,40 @@ Protocol (every number is a command-line option; the defaults made the shipped d
    (``response.write_packing_response``): ``# key: value`` header lines (source, engine,
    date, load_id, x_load, h, amplitudes, units, then provenance), then rows
    ``x,f0,f_0.02,f_0.04``.
+9. Sliding packing (``--slide-mu 0.25``: ``sliding_h6.data``, ``sliding_h6_contacts.dump``,
+   ``sliding_h6_response.csv``), a packing with many contacts exactly AT the Coulomb limit.
+   Steps 1-5 as above (the same packing at xmu = 0.5), then xmu is lowered to mu' = 0.25:
+   ``pair_style gran/hooke/history ... 0.25 1`` is re-issued (xmu is a pair_style argument
+   of this style; re-issuing the same style only calls ``settings()``, so the pair and its
+   ``fix NEIGH_HISTORY`` with the shear history survive) and ``pair_coeff * *``. Verified
+   (``history_check``): a ``run 0`` just after the change leaves f_t of every contact with
+   |f_t| <= mu' f_n bit-identical and puts the others on the new cap mu' f_n in the same
+   direction; none has f_t = 0, as it would were the history dropped. Then the packing relaxes
+   again to the same criteria, OVERDAMPED: ``fix viscous 50`` and ``fix viscous/sphere 6.25``
+   (``--slide-drag``, ``--slide-rot-drag``; 6.25 = 50/8 is the same damping rate for the
+   rotation of a disk, moment of inertia m d^2 / 8). With the default drags (2, 0.1) every
+   contact that slides overshoots and ends below the cap (0 of ~175 at the limit for any mu'
+   in 0.15-0.4); overdamped, the contacts that slide creep to rest on the cap (26 of 175 at
+   mu' = 0.25; the same 26 with drag 100). The loads of the sliding packing (default F =
+   0.002, 0.004, 0.02, 0.04 m g, sequential) are ramped linearly over 10000 steps
+   (``--load-ramp``; applied at once, the transient made 3 more contacts slip a little once),
+   each then relaxed with the same drags. Each loaded state is dumped too (not shipped) and
+   compared with the unloaded one: (a) by the cap: a contact at the limit unloaded that is
+   still at it (same sense of shear) "slid", one below it "stuck"; (b) by the measured slip:
+   the relative tangential displacement of the two contact points, d(x1 - x2) . t -
+   (r1 dtheta1 + r2 dtheta2) (the rotation angles integrated by ``fix ave/atom`` of omega_z
+   over every relaxation chunk), less its elastic part -d(f_t . t) / kt; a contact slipped
+   where |slip| > 1e-10 d (stuck contacts measure <= 5e-11 d against elastic displacements up
+   to 2e-6 d). (b) is the physical one: LAMMPS caps the spring plus the tangential dashpot,
+   so a contact that slid can come to rest slightly below mu' f_n (here by up to 2.2e-6
+   relative, more without the ramp) and (a) then counts it stuck.
 
 All three files are written to temporary files first and moved into place (os.replace) only
 when every relaxation converged and every check passed: whole or not at all. The script prints
 its CPU time (LAMMPS runs in this process, 1 MPI rank, 1 thread).
 
-    python experiments/dem/friction.py            # under a second of CPU (41k steps)
+    python experiments/dem/friction.py            # under a second of CPU (56k steps)
+    python experiments/dem/friction.py --slide-mu 0.25   # sliding_h6.*: ~3 s CPU
     python experiments/dem/friction.py --out /tmp/friction   # elsewhere
 """
 
@@ -106,12 +134,14 @@ import response  # noqa: E402
 
 COLNAMES = ("id1", "id2", "dist", "fx", "fy", "fz", "ftx", "fty", "ftz")
 COULOMB_REL = 1e-6  # |f_t| >= (1 - COULOMB_REL) mu f_n counts as "at the Coulomb limit"
+SLIP_TOL = 1e-10  # d: a measured tangential slip above this is a slip (sliding_h6 only)
 
 
 # -- LAMMPS ----------------------------------------------------------------------------------
 
-def pair_style_args(a) -> str:
-    return (f"{a.kn:.17g} {a.kt:.17g} {a.gamma_n:.17g} {a.gamma_t:.17g} {a.mu:.17g} 1")
+def pair_style_args(a, mu: float | None = None) -> str:
+    mu = a.mu if mu is None else mu
+    return (f"{a.kn:.17g} {a.kt:.17g} {a.gamma_n:.17g} {a.gamma_t:.17g} {mu:.17g} 1")
 
 
 class FrictionSim(response.Sim):
@@ -143,11 +173,58 @@ class FrictionSim(response.Sim):
         L("fix integ mobile nve/sphere disc")
         L("fix grav mobile gravity 1.0 vector 0.0 -1.0 0.0")
         L("fix e2d all enforce2d")
+        self._vrot = a.rot_drag > 0
         if a.rot_drag > 0:
             L(f"fix vrot mobile viscous/sphere {a.rot_drag:g}")
         L(f"timestep {a.dt_dep:g}")
         L("thermo 0")
         L("run 0 post no")
+
+    def set_mu(self, a, mu: float):
+        """Lower (or raise) the friction coefficient of the running packing. For
+        ``gran/hooke/history`` xmu is a ``pair_style`` argument: re-issuing ``pair_style`` with
+        the SAME style only calls the pair's ``settings()`` (LAMMPS' ``Input::pair_style``), so
+        the pair object and its ``fix NEIGH_HISTORY`` (the shear history) survive; the
+        ``pair_coeff`` is re-issued too. Verified by ``history_check``."""
+        self.lmp.command(f"pair_style gran/hooke/history {pair_style_args(a, mu)}")
+        self.lmp.command("pair_coeff * *")
+
+    def track_rotation(self, check: int):
+        """From now on, accumulate each grain's rotation angle theta = integral of omega_z dt
+        (LAMMPS' ``atom_style sphere`` has no orientation): ``fix ave/atom 1 check check`` of
+        omega_z gives its mean over every ``check``-step chunk of ``relax`` (the timestep is a
+        multiple of ``check`` at every chunk's start), times check dt. ``self.theta``: id ->
+        angle since the call."""
+        L = self.lmp.command
+        L("compute omz mobile property/atom omegaz")
+        L(f"fix theta mobile ave/atom 1 {check} {check} c_omz")
+        self._track = int(check)
+        self.theta = {}
+
+    def run(self, n: int, setup: bool = False):
+        ts0 = self.lmp.extract_global("ntimestep")
+        super().run(n, setup)
+        if getattr(self, "_track", 0) and n > 0:
+            from lammps import LMP_STYLE_ATOM, LMP_TYPE_VECTOR  # noqa: PLC0415
+
+            if n != self._track or int(ts0) % n:
+                raise RuntimeError("rotation tracking needs chunks of exactly check steps")
+            nloc = self.lmp.extract_global("nlocal")
+            om = np.array(self.lmp.numpy.extract_fix("theta", LMP_STYLE_ATOM,
+                                                     LMP_TYPE_VECTOR))[:nloc]
+            ids = np.array(self.lmp.numpy.extract_atom("id"))[:nloc].astype(int)
+            dt = self.lmp.extract_global("dt")
+            for i, w in zip(ids, om, strict=True):
+                self.theta[int(i)] = self.theta.get(int(i), 0.0) + float(w) * n * dt
+
+    def set_rot_drag(self, gamma: float):
+        """Replace ``fix viscous/sphere`` (rotational drag; 0: none)."""
+        L = self.lmp.command
+        if getattr(self, "_vrot", False):
+            L("unfix vrot")
+        self._vrot = gamma > 0
+        if gamma > 0:
+            L(f"fix vrot mobile viscous/sphere {gamma:g}")
 
     def torque(self):
         nloc = self.lmp.extract_global("nlocal")
@@ -217,9 +294,12 @@ def read_data_atoms(path: str) -> dict:
 
 
 def check_contacts(dump_path: str, a0: dict, torque0: np.ndarray, W: float, mu: float,
-                   drag: float, rot_drag: float, kn: float, data_path: str) -> dict:
+                   drag: float, rot_drag: float, kn: float, data_path: str | None,
+                   load: tuple[int, float] | None = None) -> dict:
     """Force and torque balance of every grain from the dump's contact forces; agreement
-    with LAMMPS' own per-atom forces and torques; Coulomb statistics."""
+    with LAMMPS' own per-atom forces and torques; Coulomb statistics. ``load`` = (atom
+    index, F): the loaded grain also carries -F in y (fix addforce); ``data_path`` None:
+    no data file to compare with."""
     cols, rows, box, header = read_dump_local(dump_path)
     c = {n: rows[:, k] for k, n in enumerate(cols)}
     idx = {int(i): k for k, i in enumerate(a0["id"])}
@@ -238,6 +318,8 @@ def check_contacts(dump_path: str, a0: dict, torque0: np.ndarray, W: float, mu: 
     mob = a0["type"] == 1
     grav = np.zeros((nat, 2))
     grav[mob, 1] = -a0["rmass"][mob]
+    if load is not None:
+        grav[load[0], 1] -= load[1]  # the external force of fix addforce
 
     def sums(ftan_sign=1.0, with_t=True):
         f = fn + (ftan_sign * ft if with_t else 0.0)
@@ -295,14 +377,15 @@ def check_contacts(dump_path: str, a0: dict, torque0: np.ndarray, W: float, mu: 
     out["hooke_max_abs_dev"] = float(np.abs(fnm_all - kn * ov)[touching].max())
     out["repulsive_all"] = bool(np.all(np.sum(fn * n, 1)[touching] > 0))
     # the written data file gives the same pair distances (minimum image, period W)
-    at = read_data_atoms(data_path)
-    p1 = np.array([at[int(v)][2:4] for v in c["id1"]])
-    p2 = np.array([at[int(v)][2:4] for v in c["id2"]])
-    dd = p1 - p2
-    dd[:, 0] -= W * np.rint(dd[:, 0] / W)
-    out["data_file_dist_max_dev"] = float(np.abs(np.hypot(dd[:, 0], dd[:, 1]) - c["dist"])
-                                          .max())
-    out["data_file_image_flags_nonzero"] = int(sum(v[4] != 0 for v in at.values()))
+    if data_path is not None:
+        at = read_data_atoms(data_path)
+        p1 = np.array([at[int(v)][2:4] for v in c["id1"]])
+        p2 = np.array([at[int(v)][2:4] for v in c["id2"]])
+        dd = p1 - p2
+        dd[:, 0] -= W * np.rint(dd[:, 0] / W)
+        out["data_file_dist_max_dev"] = float(np.abs(np.hypot(dd[:, 0], dd[:, 1])
+                                                     - c["dist"]).max())
+        out["data_file_image_flags_nonzero"] = int(sum(v[4] != 0 for v in at.values()))
     key = np.sort(np.stack([c["id1"], c["id2"]], 1), 1)
     out["duplicate_pairs"] = int(len(key) - len(np.unique(key, axis=0)))
     out["pairs_across_period"] = int((np.abs(x[i1, 0] - x[i2, 0]) > W / 2).sum())
@@ -318,6 +401,8 @@ def check_contacts(dump_path: str, a0: dict, torque0: np.ndarray, W: float, mu: 
              np.inf]
     hist = np.histogram(ratio, bins=edges)[0]
     out.update(
+        at_limit_by_eps={f"{e:g}": int((ftm >= (1.0 - e) * mu * fnm).sum())
+                         for e in (1e-3, 1e-6, 1e-9, 1e-12)},
         touching_grain_grain=int((touching & ~floor_pair).sum()),
         touching_grain_floor=int((touching & floor_pair).sum()),
         at_coulomb_limit=int(at_lim.sum()),
@@ -340,6 +425,184 @@ def check_contacts(dump_path: str, a0: dict, torque0: np.ndarray, W: float, mu: 
     return out
 
 
+# -- lowering the friction coefficient: history and stick / slip ------------------------------
+
+def contact_table(dump_path: str, radius_by_id: dict) -> dict:
+    """(lower id, higher id) -> (touching, f_n vector, f_t vector), forces on the LOWER id
+    (a pair listed the other way round has its forces negated)."""
+    cols, rows, _, _ = read_dump_local(dump_path)
+    c = {n: rows[:, k] for k, n in enumerate(cols)}
+    out = {}
+    for k in range(len(rows)):
+        i, j = int(c["id1"][k]), int(c["id2"][k])
+        fn = np.array([c["fx"][k], c["fy"][k]])
+        ft = np.array([c["ftx"][k], c["fty"][k]])
+        if i > j:
+            i, j, fn, ft = j, i, -fn, -ft
+        touch = bool(c["dist"][k] < radius_by_id[i] + radius_by_id[j])
+        out[(i, j)] = (touch, fn, ft)
+    return out
+
+
+def at_limit(fn: np.ndarray, ft: np.ndarray, mu: float) -> bool:
+    return bool(np.hypot(*ft) >= (1.0 - COULOMB_REL) * mu * np.hypot(*fn))
+
+
+def tangential_sign(fn: np.ndarray, ft: np.ndarray) -> float:
+    """Sign of f_t along t = n rotated by +90 deg (n along the repulsive f_n on the lower id):
+    the sense in which the contact is sheared."""
+    return float(np.sign(fn[0] * ft[1] - fn[1] * ft[0]))
+
+
+def history_check(pre: dict, post: dict, mu_old: float, mu_new: float) -> dict:
+    """The dump just before lowering xmu (``pre``) against the dump of a ``run 0`` just after
+    (``post``, the same positions): with the shear history kept, every contact's f_t is
+    unchanged where |f_t| <= mu_new f_n and scaled onto the new cap (same direction) where it
+    exceeded it; f_n is unchanged. Had the history been dropped, every f_t would be 0."""
+    assert pre.keys() == post.keys()
+    dev_below = dev_capped = dev_dir = dev_fn = 0.0
+    n_below = n_capped = n_zero_post = 0
+    for k, (touch, fn0, ft0) in pre.items():
+        t1, fn1, ft1 = post[k]
+        assert touch == t1
+        if not touch:
+            continue
+        dev_fn = max(dev_fn, float(np.abs(fn1 - fn0).max()))
+        m0, m1, cap = np.hypot(*ft0), np.hypot(*ft1), mu_new * np.hypot(*fn0)
+        n_zero_post += int(m1 == 0.0)
+        if m0 <= cap:
+            n_below += 1
+            dev_below = max(dev_below, float(np.abs(ft1 - ft0).max()))
+        else:
+            n_capped += 1
+            dev_capped = max(dev_capped, float(abs(m1 - cap) / cap))
+            dev_dir = max(dev_dir, float(np.abs(ft1 / m1 - ft0 / m0).max()))
+    return dict(mu_old=mu_old, mu_new=mu_new, contacts_below_new_cap=n_below,
+                contacts_above_new_cap=n_capped,
+                below_cap_max_abs_change_ft=dev_below,
+                above_cap_max_rel_dev_from_new_cap=dev_capped,
+                above_cap_max_direction_change=dev_dir, max_abs_change_fn=dev_fn,
+                touching_with_zero_ft_after=n_zero_post,
+                kept=bool(dev_below < 1e-12 and dev_capped < 1e-12 and dev_dir < 1e-12
+                          and n_zero_post == 0 and dev_fn < 1e-12))
+
+
+def kinematics(a: dict, theta: dict) -> dict:
+    """id -> (x, y, radius, theta) of a state (theta: accumulated rotation angle)."""
+    return {int(i): (float(p[0]), float(p[1]), float(r), theta.get(int(i), 0.0))
+            for i, p, r in zip(a["id"], a["x"], a["radius"], strict=True)}
+
+
+def slips(ref: dict, cur: dict, kin0: dict, kin1: dict, kt: float, W: float) -> dict:
+    """Tangential slip of every contact touching in both states: the relative tangential
+    displacement of the two contact points, du_t = d(x1 - x2) . t - (r1 dtheta1 + r2
+    dtheta2) (what LAMMPS integrates into the shear history, t = n rotated by +90 deg, n from
+    the higher id to the lower), less its elastic part -d(f_t . t) / kt (f_t = -kt s at rest):
+    0 for a contact that stuck, the plastic slip where it slid. Returns key -> (slip,
+    du_t, sign of f_t . t in ref)."""
+    out = {}
+    for k, (touch0, _fn0, ft0) in ref.items():
+        touch1, _fn1, ft1 = cur.get(k, (False, None, None))
+        if not (touch0 and touch1):
+            continue
+        i, j = k
+        dd = []
+        for kin in (kin0, kin1):
+            d = np.array([kin[i][0] - kin[j][0], kin[i][1] - kin[j][1]])
+            d[0] -= W * np.rint(d[0] / W)
+            dd.append(d)
+        n0, n1 = dd[0] / np.hypot(*dd[0]), dd[1] / np.hypot(*dd[1])
+        t0, t1 = np.array([-n0[1], n0[0]]), np.array([-n1[1], n1[0]])
+        tm = 0.5 * (t0 + t1)
+        du = float((dd[1] - dd[0]) @ tm - (kin1[i][2] * (kin1[i][3] - kin0[i][3])
+                                           + kin1[j][2] * (kin1[j][3] - kin0[j][3])))
+        dft = float(ft1 @ t1 - ft0 @ t0)
+        out[k] = (du + dft / kt, du, float(np.sign(ft0 @ t0)))
+    return out
+
+
+def slip_summary(ref: dict, cur: dict, sp: dict, mu: float) -> dict:
+    """Stick or slip of every contact touching in both states, by its measured slip
+    (``slips``; |slip| > SLIP_TOL: it slipped). For the contacts at the Coulomb limit in
+    ``ref``: ``slipped`` (forward: in the sense of their shear, i.e. further), ``slipped_back``
+    and ``stuck``; of those that slipped, how many still end at the limit; for the others
+    (below the limit in ``ref``): how many slipped. ``stuck_max_abs_slip`` is the measured
+    slip of the stuck contacts (the noise floor, against the elastic displacements
+    ``stuck_max_abs_du``)."""
+    lim = {k for k in sp if at_limit(ref[k][1], ref[k][2], mu)}
+    fwd = {k: -sp[k][2] * sp[k][0] for k in sp}  # > 0: slip in the sense of the shear
+    slid = {k for k in sp if abs(sp[k][0]) > SLIP_TOL}
+    lim_cur = {k for k in sp if at_limit(cur[k][1], cur[k][2], mu)}
+    stuck = set(sp) - slid
+    out = dict(
+        touching_both=len(sp), at_limit_ref=len(lim),
+        slipped=len({k for k in lim & slid if fwd[k] > 0}),
+        slipped_back=len({k for k in lim & slid if fwd[k] < 0}),
+        stuck=len(lim - slid),
+        slipped_still_at_limit=len(lim & slid & lim_cur),
+        stuck_still_at_limit=len((lim - slid) & lim_cur),
+        below_limit_ref_slipped=len(slid - lim),
+        below_limit_ref_slipped_ending_at_limit=len((slid - lim) & lim_cur),
+        slip_min_max=([float(min(abs(sp[k][0]) for k in slid)),
+                       float(max(abs(sp[k][0]) for k in slid))] if slid else None),
+        slipped_deficit_max=(float(max(1 - np.hypot(*cur[k][2]) / (mu * np.hypot(*cur[k][1]))
+                                       for k in lim & slid)) if lim & slid else None),
+        slip_over_du_min=(float(min(abs(sp[k][0]) / max(abs(sp[k][1]), 1e-300)
+                                    for k in slid)) if slid else None),
+        stuck_max_abs_slip=float(max(abs(sp[k][0]) for k in stuck)),
+        stuck_max_abs_slip_pair=[int(v) for v in max(stuck, key=lambda k: abs(sp[k][0]))],
+        stuck_max_abs_du=float(max(abs(sp[k][1]) for k in stuck)),
+        below_limit_max_abs_slip=float(max(abs(sp[k][0]) for k in set(sp) - lim)),
+        slipped_pairs=sorted([int(i), int(j)] for i, j in slid),
+    )
+    return out
+
+
+def stick_slip(ref: dict, cur: dict, mu: float) -> dict:
+    """Fate under loading of the contacts at the Coulomb limit in ``ref``: ``slid`` = still
+    at the limit in ``cur``, sheared in the same sense (it slipped further: at the cap the
+    trial force exceeded the cap again), ``stuck`` = below the limit in ``cur`` (the contact
+    holds elastically), ``reversed`` = at the limit with the opposite sense, ``opened`` = no
+    longer touching; and the contacts not at the limit in ``ref`` that are in ``cur``
+    (``newly_at_limit``, of which ``new_contacts`` were not touching in ``ref``)."""
+    out = dict(at_limit_ref=0, slid=0, stuck=0, reversed=0, opened=0, newly_at_limit=0,
+               new_contacts=0, new_contacts_at_limit=0, lost_contacts=0, at_limit_cur=0)
+    stuck_ratio = []
+    dfn_slid = []
+    slid_ratio = []
+    for k, (touch0, fn0, ft0) in ref.items():
+        touch1, fn1, ft1 = cur.get(k, (False, None, None))
+        if touch0 and not touch1:
+            out["lost_contacts"] += 1
+        lim1 = touch1 and at_limit(fn1, ft1, mu)
+        if touch0 and at_limit(fn0, ft0, mu):
+            out["at_limit_ref"] += 1
+            if not touch1:
+                out["opened"] += 1
+            elif not lim1:
+                out["stuck"] += 1
+                stuck_ratio.append(np.hypot(*ft1) / (mu * np.hypot(*fn1)))
+            elif tangential_sign(fn0, ft0) == tangential_sign(fn1, ft1):
+                out["slid"] += 1
+                dfn_slid.append(np.hypot(*fn1) - np.hypot(*fn0))
+                slid_ratio.append(np.hypot(*ft1) / (mu * np.hypot(*fn1)))
+            else:
+                out["reversed"] += 1
+    for k, (touch1, fn1, ft1) in cur.items():
+        lim1 = touch1 and at_limit(fn1, ft1, mu)
+        out["at_limit_cur"] += int(lim1)
+        if touch1 and not ref.get(k, (False,))[0]:
+            out["new_contacts"] += 1
+            out["new_contacts_at_limit"] += int(lim1)
+    out["newly_at_limit"] = out["at_limit_cur"] - out["slid"] - out["reversed"]
+    out["stuck_ratio_min"] = float(min(stuck_ratio)) if stuck_ratio else None
+    out["stuck_ratio_max"] = float(max(stuck_ratio)) if stuck_ratio else None
+    out["slid_ratio_min"] = float(min(slid_ratio)) if slid_ratio else None
+    out["slid_fn_change_range"] = ([float(min(dfn_slid)), float(max(dfn_slid))]
+                                   if dfn_slid else None)
+    return out
+
+
 # -- main ------------------------------------------------------------------------------------
 
 def build_parser() -> argparse.ArgumentParser:
@@ -357,8 +620,22 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--gamma-t", type=float, default=None, help="tangential damping "
                     "(default gamma_n / 2)")
     ap.add_argument("--mu", type=float, default=0.5, help="Coulomb friction coefficient xmu")
-    ap.add_argument("--amps", nargs=2, type=float, default=[0.02, 0.04],
-                    help="applied forces (m g), sequential")
+    ap.add_argument("--slide-mu", type=float, default=None,
+                    help="second packing with sliding contacts: after the relaxation at "
+                    "--mu, lower xmu to this value and relax again (files sliding_h<H>.*)")
+    ap.add_argument("--slide-drag", type=float, default=50.0,
+                    help="with --slide-mu: fix viscous from the change of xmu on (the "
+                    "relaxation at the new xmu and every load): overdamped")
+    ap.add_argument("--slide-rot-drag", type=float, default=None,
+                    help="with --slide-mu: fix viscous/sphere from the change of xmu on "
+                    "(default slide_drag / 8: the same damping rate as the translations for "
+                    "a disk of mass 1, moment of inertia 1/8)")
+    ap.add_argument("--load-ramp", type=int, default=10000,
+                    help="with --slide-mu: each load change is ramped linearly over this many "
+                    "steps (0: applied at once), then relaxed")
+    ap.add_argument("--amps", nargs="+", type=float, default=None,
+                    help="applied forces (m g), sequential (default 0.02 0.04; with "
+                    "--slide-mu 0.002 0.004 0.02 0.04)")
     ap.add_argument("--dt-dep", type=float, default=1e-3, help="timestep while pouring")
     ap.add_argument("--dt", type=float, default=1e-3, help="timestep while relaxing")
     ap.add_argument("--drag-dep", type=float, default=0.5, help="fix viscous while pouring")
@@ -387,7 +664,17 @@ def main(argv=None) -> int:
         a.kt = 2.0 / 7.0 * a.kn
     if a.gamma_t is None:
         a.gamma_t = 0.5 * a.gamma_n
-    stem = a.stem or f"friction_h{a.height:g}"
+    slide = a.slide_mu is not None
+    if a.amps is None:
+        a.amps = [0.002, 0.004, 0.02, 0.04] if slide else [0.02, 0.04]
+    if len(a.amps) < 2:
+        ap.error("--amps needs at least two forces")
+    mu_f = a.slide_mu if slide else a.mu  # the friction coefficient of the shipped state
+    if a.slide_rot_drag is None:
+        a.slide_rot_drag = a.slide_drag / 8.0
+    # the drags of the shipped state's relaxation and of the loads
+    drag_f, rot_f = (a.slide_drag, a.slide_rot_drag) if slide else (a.drag, a.rot_drag)
+    stem = a.stem or f"{'sliding' if slide else 'friction'}_h{a.height:g}"
     cmdline = " ".join(["python experiments/dem/friction.py"] + [
         shlex.quote(s) for s in (sys.argv[1:] if argv is None else argv)])
     c0 = time.process_time()
@@ -427,6 +714,28 @@ def main(argv=None) -> int:
                 log["relax0"] = sim.relax(**rel)
                 print(f"relaxed F=0: {log['relax0']}  CPU {time.process_time() - c0:.1f} s",
                       flush=True)
+                if slide:
+                    pre = os.path.join(td, "pre_slide.dump")
+                    sim.dump_contacts(pre)
+                    _, _, _, a_pre = sim.state()
+                    rad = {int(i): float(r) for i, r in zip(a_pre["id"], a_pre["radius"],
+                                                           strict=True)}
+                    chk_pre = check_contacts(pre, a_pre, sim.torque(), W, a.mu, a.drag,
+                                             a.rot_drag, a.kn, None)
+                    sim.set_mu(a, a.slide_mu)
+                    sim.set_drag(a.slide_drag)
+                    sim.set_rot_drag(a.slide_rot_drag)
+                    post = os.path.join(td, "switched.dump")
+                    sim.dump_contacts(post)
+                    tab_pre = contact_table(pre, rad)
+                    hist_chk = history_check(tab_pre, contact_table(post, rad), a.mu,
+                                             a.slide_mu)
+                    hist_chk["at_limit_before_switch"] = chk_pre["at_coulomb_limit"]
+                    hist_chk["touching_before_switch"] = chk_pre["touching"]
+                    print(f"history check: {hist_chk}", flush=True)
+                    log["relax_slide"] = sim.relax(**rel)
+                    print(f"relaxed F=0 at xmu={a.slide_mu:g}: {log['relax_slide']}  CPU "
+                          f"{time.process_time() - c0:.1f} s", flush=True)
                 sim.dump_contacts(tmps["dump"])
                 floor_x, f0, ke0, a0 = sim.state()
                 torque0 = sim.torque()
@@ -436,17 +745,39 @@ def main(argv=None) -> int:
                 load_id = int(a0["id"][iload])
                 x_load, h_load = (float(v) for v in a0["x"][iload, :2])
                 sim.lmp.command(f"group load id {load_id}")
+                if slide:
+                    sim.track_rotation(a.check)
+                    kin0 = kinematics(a0, {})
                 fls = []
+                loaded = []  # slide: (contacts, checks, kinematics) of each loaded state
                 for ia, amp in enumerate(amps):
                     if ia > 0:
                         sim.lmp.command("unfix fload")
-                    sim.lmp.command(f"fix fload load addforce 0.0 {-amp:.17g} 0.0")
+                    if slide and a.load_ramp > 0:  # from the previous force to F, linearly
+                        s0 = int(sim.lmp.extract_global("ntimestep"))
+                        f_prev = amps[ia - 1] if ia > 0 else 0.0
+                        u = f"(step-{s0})/{a.load_ramp}"  # ramp variable, clamped at 1
+                        sim.lmp.command(
+                            f"variable fload equal -({f_prev:.17g}+({amp:.17g}-{f_prev:.17g})"
+                            f"*(({u}<1.0)*{u}+({u}>=1.0)))")
+                        sim.lmp.command("fix fload load addforce 0.0 v_fload 0.0")
+                    else:
+                        sim.lmp.command(f"fix fload load addforce 0.0 {-amp:.17g} 0.0")
                     sim.applied = amp
-                    log[f"relax_{amp:g}"] = sim.relax(**rel)
+                    log[f"relax_{amp:g}"] = sim.relax(
+                        **rel, min_steps=a.load_ramp if slide else 0)
                     print(f"relaxed F={amp:g}: {log[f'relax_{amp:g}']}  CPU "
                           f"{time.process_time() - c0:.1f} s", flush=True)
                     _, fl, _, _ = sim.state()
                     fls.append(fl)
+                    if slide:  # the loaded contacts too (checked, compared, not shipped)
+                        ld = os.path.join(td, f"loaded_{amp:g}.dump")
+                        sim.dump_contacts(ld)
+                        _, _, _, aF = sim.state()
+                        iF = int(np.flatnonzero(aF["id"] == load_id)[0])
+                        loaded.append((contact_table(ld, rad), check_contacts(
+                            ld, aF, sim.torque(), W, mu_f, drag_f, rot_f, a.kn, None,
+                            load=(iF, amp)), kinematics(aF, dict(sim.theta))))
                 total_steps = sim.steps
             finally:
                 sim.close()
@@ -455,12 +786,51 @@ def main(argv=None) -> int:
         converged = all(v["converged"] for v in log.values())
         weight = float(a0["rmass"][a0["type"] == 1].sum())
         n_grains = int((a0["type"] == 1).sum())
-        chk = check_contacts(tmps["dump"], a0, torque0, W, a.mu, a.drag, a.rot_drag, a.kn,
+        chk = check_contacts(tmps["dump"], a0, torque0, W, mu_f, drag_f, rot_f, a.kn,
                              tmps["data"])
         resp = [(fl - f0) / amp for fl, amp in zip(fls, amps, strict=True)]
         sums = [float(r.sum()) for r in resp]
         peak = float(np.abs(resp[0]).max())
         lin = float(np.abs(resp[1] - resp[0]).max() / peak)
+        # max |R(b) - R(a)| / max |R(a)| for consecutive amplitudes and against the smallest
+        lin_pairs = sorted({(i, i + 1) for i in range(len(amps) - 1)} |
+                           {(0, j) for j in range(1, len(amps))})
+        lins = {f"{amps[j]:g} vs {amps[i]:g}": float(np.abs(resp[j] - resp[i]).max()
+                                                     / np.abs(resp[i]).max())
+                for i, j in lin_pairs}
+        extra = {}
+        if slide:
+            tab0 = contact_table(tmps["dump"], rad)
+            ids0 = {int(i): k for k, i in enumerate(a0["id"])}
+            ipre = np.array([ids0[int(i)] for i in a_pre["id"]])
+            dx = a0["x"][ipre, :2] - a_pre["x"][:, :2]
+            dx[:, 0] -= W * np.rint(dx[:, 0] / W)
+            moved = np.hypot(dx[:, 0], dx[:, 1])
+            ss_switch = stick_slip(tab_pre, tab0, mu_f)
+            extra["history_check"] = hist_chk
+            extra["slide_relaxation"] = dict(
+                max_displacement=float(moved.max()),
+                mean_displacement=float(moved[a_pre["type"] == 1].mean()),
+                contacts_lost=ss_switch["lost_contacts"],
+                contacts_gained=ss_switch["new_contacts"],
+                at_limit_before=chk_pre["at_coulomb_limit"],
+                ratio_max_before_in_units_of_new_mu=chk_pre["ratio_max"] * a.mu / mu_f)
+            extra["loaded"] = {}
+            prev, kprev = tab0, kin0
+            for amp, (tabF, cF, kinF) in zip(amps, loaded, strict=True):
+                sl = {lab: slip_summary(rt, tabF, slips(rt, tabF, rk, kinF, a.kt, W), mu_f)
+                      for lab, (rt, rk) in (("vs_unloaded", (tab0, kin0)),
+                                            ("vs_previous", (prev, kprev)))}
+                kprev = kinF
+                extra["loaded"][f"{amp:g}"] = dict(
+                    vs_unloaded=stick_slip(tab0, tabF, mu_f),
+                    vs_previous=stick_slip(prev, tabF, mu_f),
+                    touching=cF["touching"], at_coulomb_limit=cF["at_coulomb_limit"],
+                    force_residual_max=cF["force_residual_max"],
+                    torque_residual_max=cF["torque_residual_max"],
+                    force_vs_lammps_max=cF["force_vs_lammps_max"],
+                    torque_vs_lammps_max=cF["torque_vs_lammps_max"], slip=sl)
+                prev = tabF
         with open(tmps["data"], encoding="utf-8") as fh:
             xline = next(ln for ln in fh if ln.strip().endswith("xlo xhi"))
         xlo, xhi = (float(v) for v in xline.split()[:2])
@@ -470,22 +840,27 @@ def main(argv=None) -> int:
                            np.abs(resp[0]))]), linearity_maxdiff_over_peak=lin,
                        response_0p02_sum_abs=float(np.abs(resp[0]).sum()),
                        steps_unloaded=steps0, steps_total=total_steps, cpu_s=cpu,
-                       wall_s=wall, converged=converged, **{k: v for k, v in chk.items()})
+                       wall_s=wall, converged=converged, linearity=lins,
+                       **{k: v for k, v in chk.items()}, **extra)
         print(json.dumps(summary, indent=1), flush=True)
+        loaded_ok = (not slide) or (hist_chk["kept"] and all(
+            v["force_vs_lammps_max"] < 1e-8 and v["torque_vs_lammps_max"] < 1e-8
+            and v["force_residual_max"] < 1e-6 for v in extra["loaded"].values()))
         ok = (converged and chk["header"] == "ITEM: ENTRIES " + " ".join(COLNAMES)
               and abs(xhi - xlo - W) < 1e-12 and chk["force_vs_lammps_max"] < 1e-8
               and chk["torque_vs_lammps_max"] < 1e-8 and chk["floor_vs_lammps_max"] < 1e-8
               and chk["dist_max_dev_from_positions"] < 1e-9
               and chk["data_file_dist_max_dev"] < 1e-9 and chk["repulsive_all"]
               and chk["non_touching_max_abs_force"] == 0.0 and chk["duplicate_pairs"] == 0
-              and all(abs(s - 1.0) < 2 * a.sum_tol * (1 + amps[-1] / amps[0]) for s in sums))
+              and all(abs(s - 1.0) < 2 * a.sum_tol * (1 + amps[-1] / amps[0]) for s in sums)
+              and loaded_ok)
         if not ok:
             print("NOT WRITING: a relaxation did not converge or a check failed",
                   file=sys.stderr)
             return 1
         date = _dt.date.today().isoformat()
         engine = (f"LAMMPS {eng['lammps_version']} (PyPI lammps {eng['pypi_lammps']}, 1 MPI "
-                  f"rank); pair_style gran/hooke/history {pair_style_args(a)}")
+                  f"rank); pair_style gran/hooke/history {pair_style_args(a, mu_f)}")
         hist = ", ".join(f"{k} {v}" for k, v in chk["ratio_histogram"].items())
         head = [
             f"# source: LAMMPS DEM simulation (NOT an experiment): floor forces of the "
@@ -496,7 +871,7 @@ def main(argv=None) -> int:
             "# units: x in d; forces in m g (vertical force each floor grain receives from "
             "the grains above)",
             f"# pair_style: gran/hooke/history kn = {a.kn:g} m g/d, kt = {a.kt:.10g} (2/7 kn), "
-            f"gamma_n = {a.gamma_n:g}, gamma_t = {a.gamma_t:g} (1/time), xmu = {a.mu:g}, "
+            f"gamma_n = {a.gamma_n:g}, gamma_t = {a.gamma_t:g} (1/time), xmu = {mu_f:g}, "
             "dampflag 1",
             "# model: 2D (dimension 2, atom_style sphere, fix enforce2d, fix nve/sphere disc), "
             "d = 1, m = 1 (mass = d^2, density 6/(pi d)), g = 1; boundary p f p",
@@ -518,8 +893,52 @@ def main(argv=None) -> int:
             f"# checks: grain force balance from the dump max {chk['force_residual_max']:.2g}"
             f" rms {chk['force_residual_rms']:.2g} m g, torque max "
             f"{chk['torque_residual_max']:.2g} m g d; response sums "
-            f"{' '.join(f'{s:.6f}' for s in sums)}; max|R({amps[1]:g}) - R({amps[0]:g})| / "
-            f"peak = {lin:.3g}",
+            f"{' '.join(f'{s:.6f}' for s in sums)}; " + (
+                f"max|R({amps[1]:g}) - R({amps[0]:g})| / peak = {lin:.3g}" if len(amps) == 2
+                else "max|R(b) - R(a)| / max|R(a)|: " + ", ".join(
+                    f"({k}) {v:.3g}" for k, v in lins.items())),
+        ]
+        if slide:
+            hc, sr = extra["history_check"], extra["slide_relaxation"]
+            head += [
+                f"# protocol: poured and relaxed at xmu = {a.mu:g} as friction_h6, then xmu "
+                f"lowered to {mu_f:g} (pair_style gran/hooke/history re-issued with the same "
+                f"style, and pair_coeff * *: settings only, the shear history in fix "
+                f"NEIGH_HISTORY is kept) and relaxed again to the same criteria, overdamped: "
+                f"fix viscous {a.slide_drag:g}, fix viscous/sphere {a.slide_rot_drag:g} from "
+                f"the change on (the loads too); each load change ramped linearly over "
+                f"{a.load_ramp} steps, then relaxed; the data, the dump and every load are at "
+                f"xmu = {mu_f:g}",
+                f"# history_check: run 0 just after the change: {hc['contacts_below_new_cap']}"
+                f" contacts with |f_t| <= {mu_f:g} f_n keep f_t to "
+                f"{hc['below_cap_max_abs_change_ft']:.2g} m g, the "
+                f"{hc['contacts_above_new_cap']} above are put on the new cap (rel. dev. "
+                f"{hc['above_cap_max_rel_dev_from_new_cap']:.2g}, direction change "
+                f"{hc['above_cap_max_direction_change']:.2g}); none has f_t = 0: kept",
+                f"# slide_relaxation: max grain displacement {sr['max_displacement']:.3g} d "
+                f"(mean {sr['mean_displacement']:.3g} d), {sr['contacts_lost']} contacts lost, "
+                f"{sr['contacts_gained']} gained; at the limit |f_t| >= (1 - eps) mu f_n: "
+                + ", ".join(f"{v} for eps = {k}" for k, v in chk["at_limit_by_eps"].items()),
+                "# stick_slip_cap: of the contacts at the Coulomb limit unloaded, at each "
+                "load: slid = at the limit (1e-6), same sense; stuck = below it; reversed; "
+                "opened; new = others at the limit: " + "; ".join(
+                    f"F = {k}: " + ", ".join(f"{n} {v['vs_unloaded'][n]}" for n in (
+                        "at_limit_ref", "slid", "stuck", "reversed", "opened",
+                        "newly_at_limit")) for k, v in extra["loaded"].items()),
+                "# stick_slip_measured: slip = relative tangential displacement of the contact "
+                "points (positions and integrated rotations) less f_t change / kt, unloaded to "
+                f"loaded; slipped = |slip| > {SLIP_TOL:g} d: " + "; ".join(
+                    f"F = {k}: {u['slipped']} of {u['at_limit_ref']} at the limit slipped "
+                    f"forward ({u['slipped_still_at_limit']} end at the limit), "
+                    f"{u['slipped_back']} back, {u['stuck']} stuck, "
+                    f"{u['below_limit_ref_slipped']} others slipped; slips "
+                    f"{u['slip_min_max'][0]:.3g} to {u['slip_min_max'][1]:.3g} d, stuck "
+                    f"|slip| <= {u['stuck_max_abs_slip']:.2g} d (elastic |du_t| <= "
+                    f"{u['stuck_max_abs_du']:.2g} d)"
+                    for k, u in ((k, v["slip"]["vs_unloaded"])
+                                 for k, v in extra["loaded"].items())),
+            ]
+        head += [
             f"# cpu_time: {cpu:.1f} s CPU of one core ({wall:.1f} s wall), "
             f"{total_steps} steps",
             f"# regenerate: {cmdline}",
