@@ -24,10 +24,15 @@ A tangential spring of stiffness ``k_t`` prestressed with the reference tangenti
 at ``delta = 0`` it pushes i with ``T`` and turns it with the torque ``-R_i n \times T``,
 the DEM's state. ``k_t`` is ``ratio * k_b``, the bond's normal constant times its
 tangential ratio (a fit that scales the normal constants scales the tangential ones with
-them). Sliding contacts (``|T| = mu f_n``, :func:`~jaxlattice.network.packing_network`)
-keep their force and lose their stiffness (``ratio = 0``), which keeps the stiffness
-symmetric; the exact incremental law of a sliding contact (``dT = mu s df_n``) is not.
-Left out, as in the reference solves the DEM comparisons check: the rotation of the
+them).
+
+Contacts at the Coulomb limit (``|T| = mu f_n``, :func:`~jaxlattice.network.packing_network`)
+are elastic in the energy (sticking). Under a load each either sticks or slips; a slipping
+contact's tangential force follows its normal force along its direction ``s = T / |T|``,
+``dT . s = mu df_n`` (elastic across ``s`` in 3D), which no energy gives (the incremental
+stiffness is not symmetric): :func:`jaxlattice.solvers.unit_responses` solves it, deciding
+stick or slip for each such contact consistently (:attr:`Friction.slide`). Left out, as in
+the reference solves the DEM comparisons check: the rotation of the
 tangential prestress with the contact (a term ``|T| / l`` against ``k_t``, ~1e-3 for the
 shipped packings) and, for Hertz laws, the change of the tangential stiffness with the
 overlap.
@@ -82,6 +87,8 @@ class Friction:
       force: ``(B, D-1)`` the reference tangential force on i along each ``t_a``, in units
         of the model's force scale.
       free_rot: ``(n_r,)`` flat indices (into the ``N * R`` rotations) of the free rotations.
+      slide: ``(B, D-1)`` for contacts at the Coulomb limit, ``mu s`` in the tangent basis
+        (``s`` the unit direction of the tangential force on i), zero elsewhere; or None.
     """
 
     ratio: np.ndarray
@@ -90,6 +97,7 @@ class Friction:
     arm_j: np.ndarray
     force: np.ndarray
     free_rot: np.ndarray
+    slide: np.ndarray | None = None
 
     @property
     def n_rot(self) -> int:
@@ -97,7 +105,8 @@ class Friction:
 
 
 def build_friction(ref_vec: np.ndarray, bonds: np.ndarray, ratio, force, radii,
-                   fixed: np.ndarray, force_scale: float, dtype) -> Friction | None:
+                   fixed: np.ndarray, force_scale: float, dtype,
+                   slide=None) -> Friction | None:
     """The :class:`Friction` of a network's bonds, or None when no bond has tangential
     stiffness or prestress. ``ratio (B,)``, ``force (B, D)`` (physical, on the bond's first
     particle; None: zero), ``radii (N,)``, ``fixed (N, D)`` the held translations (a
@@ -122,8 +131,14 @@ def build_friction(ref_vec: np.ndarray, bonds: np.ndarray, ratio, force, radii,
     turned[bi[fr]] = turned[bj[fr]] = True
     free = turned & ~fixed.all(axis=1)
     free_rot = (np.flatnonzero(free)[:, None] * R + np.arange(R)).ravel()
+    Tt = np.einsum("bad,bd->ba", t, force)
+    s = None
+    if slide is not None and np.any(slide > 0):
+        norm = np.linalg.norm(Tt, axis=1, keepdims=True)
+        s = (np.asarray(slide, np.float64)[:, None] * Tt / np.where(norm > 0, norm, 1.0)
+             ).astype(dtype)
     return Friction(ratio=ratio.astype(dtype), t=t.astype(dtype),
                     arm_i=(w * r[bi][:, None, None]).astype(dtype),
                     arm_j=(w * r[bj][:, None, None]).astype(dtype),
-                    force=(np.einsum("bad,bd->ba", t, force) / force_scale).astype(dtype),
-                    free_rot=free_rot.astype(np.int32))
+                    force=(Tt / force_scale).astype(dtype),
+                    free_rot=free_rot.astype(np.int32), slide=s)

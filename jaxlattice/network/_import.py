@@ -39,7 +39,7 @@ CONTACT_LAWS = _contacts.CONTACT_LAWS
 def network(positions, bonds, *, floor, load=None, rest_length=None, k_bond=None,
             mass=None, source: str = "network", plane=None, ids=None,
             period: tuple = (), k_tangential=None, tangential_force=None,
-            radii=None) -> Lattice:
+            radii=None, slide=None) -> Lattice:
     """A network lattice from arrays.
 
     Args:
@@ -65,6 +65,8 @@ def network(positions, bonds, *, floor, load=None, rest_length=None, k_bond=None
         particle (frictional networks); default zero.
       radii: ``(N,)`` the particles' radii, the lever arms of the tangential forces
         (required with ``k_tangential``).
+      slide: ``(B,)`` the Coulomb coefficient of each contact at the Coulomb limit (0: not
+        at the limit); default none.
     """
     pos = np.asarray(positions, np.float64)
     if pos.ndim != 2 or pos.shape[1] not in (2, 3) or not np.all(np.isfinite(pos)):
@@ -116,6 +118,8 @@ def network(positions, bonds, *, floor, load=None, rest_length=None, k_bond=None
         raise ValueError(f"{source}: the loaded particle {load} must be a non-floor particle")
     friction = _friction_arrays(source, k_tangential, k_bond, tangential_force, radii,
                                 len(bonds), pos.shape)
+    if slide is not None and friction:
+        friction["slide"] = np.asarray(slide, np.float64)
     row = np.where(floor, 0, 1).astype(np.int32)
     return Lattice(positions=pos, row=row, bonds=bonds.astype(np.int32),
                    family=np.zeros(len(bonds), np.int32),
@@ -155,6 +159,14 @@ def _friction_arrays(source: str, kt, kn, force, radii, B: int, shape: tuple) ->
                              f"({B}, {shape[1]})")
     return dict(tangential_ratio=kt / np.asarray(kn, np.float64), tangential_force=force,
                 radii=radii)
+
+
+def _slide(data: _io.NetworkData):
+    """The Coulomb coefficient of a file's contacts at the Coulomb limit (0 elsewhere), or
+    None."""
+    if data.sliding is None or not data.sliding.any():
+        return None
+    return np.where(data.sliding, data.friction_coefficient, 0.0)
 
 
 def _plane_mask(plane, n_bonds: int, source: str):
@@ -256,7 +268,8 @@ def network_from_file(path: str, *, format: str = "", dim: int = 2, floor_type=N
                    plane=None if data.bonds is None else data.plane, ids=data.ids,
                    period=period, k_tangential=data.k_tangential,
                    tangential_force=data.tangential_force,
-                   radii=None if data.k_tangential is None else data.radii)
+                   radii=None if data.k_tangential is None else data.radii,
+                   slide=_slide(data))
 
 
 def _period(data: _io.NetworkData) -> tuple:

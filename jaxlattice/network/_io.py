@@ -108,8 +108,10 @@ class NetworkData:
       tangential_force: ``(B, D)`` float64 tangential contact force on each bond's first
         particle in the reference state (normal to the bond; force units), or None (zero):
         the prestress of a frictional packing's contacts.
-      sliding: ``(B,)`` bool: contacts at the Coulomb limit (:func:`packing_network` drops
-        their tangential stiffness), or None.
+      sliding: ``(B,)`` bool: contacts at the Coulomb limit (``|f_t| = mu f_n``), or None.
+      friction_coefficient: ``(B,)`` float64 the Coulomb coefficient mu of each contact
+        (>= 0), or None: what the sliding contacts' tangential force follows
+        (:func:`jaxlattice.solvers.unit_responses`).
       floor: ``(N,)`` bool stored floor mask (NPZ / CSV ``floor``), or None.
       box: ``(D, 2)`` float64 box bounds (lo, hi) per library axis, or None.
       source: the file the data came from (for messages).
@@ -131,6 +133,7 @@ class NetworkData:
     k_tangential: np.ndarray | None = None
     tangential_force: np.ndarray | None = None
     sliding: np.ndarray | None = None
+    friction_coefficient: np.ndarray | None = None
 
     def __post_init__(self):
         for name, value in _validated(self).items():
@@ -277,7 +280,8 @@ def _friction_fields(d: NetworkData, out: dict, B: int | None) -> None:
     src, D = d.source, out["positions"].shape[1]
     for name, conv, shape in (("k_tangential", _floats, (B,)),
                               ("tangential_force", _floats, (B, D)),
-                              ("sliding", _booleans, (B,))):
+                              ("sliding", _booleans, (B,)),
+                              ("friction_coefficient", _floats, (B,))):
         value = getattr(d, name)
         if value is not None and B is None:
             raise NetworkFormatError(src, None, name, "given without bonds")
@@ -287,6 +291,15 @@ def _friction_fields(d: NetworkData, out: dict, B: int | None) -> None:
         i = int(np.argmax(kt < 0))
         raise NetworkFormatError(src, None, "k_tangential", f"bond {i} has a negative "
                                  f"tangential stiffness ({kt[i]})")
+    mu = out["friction_coefficient"]
+    if mu is not None and (mu < 0).any():
+        i = int(np.argmax(mu < 0))
+        raise NetworkFormatError(src, None, "friction_coefficient", f"bond {i}: negative "
+                                 f"({mu[i]})")
+    if out["sliding"] is not None and out["sliding"].any() and (
+            mu is None or out["tangential_force"] is None):
+        raise NetworkFormatError(src, None, "sliding", "sliding contacts need their "
+                                 "friction_coefficient and tangential_force")
     if kt is not None and out["radii"] is None:
         raise NetworkFormatError(src, None, "k_tangential", "given without radii (the lever "
                                  "arms of the tangential contact forces)")
@@ -364,7 +377,7 @@ def _check_dim(src: str, dim: int | None, got: int, why: str) -> None:
 
 _NPZ_KEYS = ("positions", "ids", "types", "radii", "mass", "bonds", "rest_length", "k_bond",
              "bond_types", "plane", "floor", "box", "k_tangential", "tangential_force",
-             "sliding")
+             "sliding", "friction_coefficient")
 
 
 def read_npz(path, *, dim: int | None = None) -> NetworkData:

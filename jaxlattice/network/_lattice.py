@@ -94,6 +94,9 @@ class Lattice:
     tangential_ratio: np.ndarray | None = None
     tangential_force: np.ndarray | None = None
     radii: np.ndarray | None = None
+    #: frictional networks: the Coulomb coefficient of each contact at the Coulomb limit
+    #: ``(B,)`` (0: not at the limit), or None
+    slide: np.ndarray | None = None
 
     @property
     def dim(self) -> int:

@@ -377,7 +377,8 @@ def _friction(lattice: lat.Lattice, fixed: np.ndarray, scene: Scene, force_scale
                          f"linear = true and law = 'harmonic' (got linear = "
                          f"{scene.springs.linear}, law = {scene.springs.law!r})")
     return build_friction(lattice.bond_vectors(), lattice.bonds, lattice.tangential_ratio,
-                          lattice.tangential_force, lattice.radii, fixed, force_scale, dtype)
+                          lattice.tangential_force, lattice.radii, fixed, force_scale, dtype,
+                          lattice.slide)
 
 
 def stress_ratio(length: np.ndarray, rest: np.ndarray, law: str,

@@ -33,10 +33,10 @@ its two contact points, with the pair style's tangential stiffness, and the part
 rotations become unknowns (:mod:`jaxlattice.network._friction`); the packing's tangential
 contact forces, read from a LAMMPS dump local (``contacts``,
 :func:`~jaxlattice.network.read_contact_forces`), are their prestress, so the network is at
-rest in the packing's state. Contacts at the Coulomb limit (``mu``) keep their force and lose
-their tangential stiffness (sliding). Without ``kt`` only normal (central) forces are
-modelled, and a frictional packing's contact network is usually floppy (jaxlattice drops
-floppy particles with a :class:`~jaxlattice.network.FloppyWarning`).
+rest in the packing's state. Contacts at the Coulomb limit (``mu``) slip or stick under a
+load (:func:`jaxlattice.solvers.unit_responses` decides which). Without ``kt`` only normal
+(central) forces are modelled, and a frictional packing's contact network is usually floppy
+(jaxlattice drops floppy particles with a :class:`~jaxlattice.network.FloppyWarning`).
 
 Example:
   >>> from importlib import resources
@@ -113,8 +113,11 @@ def packing_network(data: NetworkData, *, kn: float, law: str = "hertz",
         (:mod:`jaxlattice.network._friction`). Walls stay frictionless.
       mu: the friction coefficient: contacts with ``|f_t| >= (1 - slip_tolerance) mu f_n``
         (forces from ``contacts``) are at the Coulomb limit: they are reported (a
-        :class:`SlidingWarning`, the ``sliding`` mask) and modelled as sliding -- their
-        tangential force kept, their tangential stiffness dropped.
+        :class:`SlidingWarning`, the ``sliding`` mask, ``friction_coefficient``). Under a
+        load each of them either slips (its tangential force follows ``mu`` times its
+        normal force) or sticks (elastic): :func:`jaxlattice.solvers.unit_responses` finds
+        which, consistently; the energy, and so :func:`jaxlattice.solve`, keeps them
+        sticking.
       contacts: the packing's contact forces (:class:`~jaxlattice.network.ContactForces`,
         e.g. :func:`~jaxlattice.network.read_contact_forces` of a LAMMPS dump local):
         their tangential parts are the tangential prestress of the network (without them
@@ -196,10 +199,11 @@ def _frictional(data: NetworkData, bonds, unit, F, reff, delta, law, kt, mu, con
             if sliding.any():
                 warnings.warn(f"{data.source}: {int(sliding.sum())} of {len(bonds)} contacts "
                               f"are at the Coulomb limit (|f_t| >= mu f_n, mu = {mu:g}): "
-                              f"modelled as sliding (tangential force kept, tangential "
-                              f"stiffness dropped)", SlidingWarning, stacklevel=3)
-    return dict(k_tangential=np.where(sliding, 0.0, ktb), tangential_force=T,
-                sliding=sliding)
+                              f"jaxlattice.solvers.unit_responses decides for each whether it "
+                              f"slips or sticks under the load; the energy (jaxlattice.solve) "
+                              f"keeps them sticking", SlidingWarning, stacklevel=3)
+    return dict(k_tangential=ktb, tangential_force=T, sliding=sliding,
+                friction_coefficient=None if mu is None else np.full(len(bonds), float(mu)))
 
 
 def _bond_forces(data: NetworkData, bonds, contacts) -> np.ndarray:
@@ -279,10 +283,12 @@ def _assemble(data: NetworkData, floor, bonds, rest, k, mirrors: dict, friction,
     extra = {}
     if friction is not None:  # wall springs: frictionless
         z = np.zeros(nm)
+        mu = friction["friction_coefficient"]
         extra = dict(k_tangential=np.concatenate([friction["k_tangential"], z]),
                      tangential_force=np.vstack([friction["tangential_force"],
                                                  np.zeros((nm, data.dim))]),
-                     sliding=np.concatenate([friction["sliding"], z.astype(bool)]))
+                     sliding=np.concatenate([friction["sliding"], z.astype(bool)]),
+                     friction_coefficient=None if mu is None else np.concatenate([mu, z]))
     return NetworkData(
         positions=np.vstack([data.positions, mirrors["pos"]]),
         ids=np.concatenate([data.ids, data.ids.max() + 1 + np.arange(nm)]),

@@ -8,6 +8,8 @@
   preconditioners (:class:`Jacobi`, :class:`Factor`, :class:`Multigrid`, :class:`AMG`):
   frozen, hashable, every option a field; :func:`solver_for` turns a scene's ``[solver]``
   table into one.
+* :func:`unit_responses`: the floor's response to a unit force on each of many particles
+  (one factorisation, many right-hand sides).
 * :class:`Status`: how a solve ended (one enumeration for every solver and the fits).
 """
 
@@ -21,6 +23,7 @@ from ._equilibrium import (
     solve,
 )
 from ._policy import AUTO_DIRECT_MAX_3D, REPEATED_MULTIGRID_MIN, direct_limit, solver_for
+from ._responses import UnitResponses, unit_responses
 from ._solvers import AMG, CG, LBFGS, Direct, Factor, Jacobi, JaxoptLBFGS, Multigrid, Solver
 from ._status import STATUS, SolveInfo, Status, UnconvergedError, message
 from ._sweep import sweep
@@ -29,4 +32,5 @@ __all__ = ["AMG", "AUTO_DIRECT_MAX_3D", "CG", "Direct", "direct_limit", "Equilib
            "Jacobi", "JaxoptLBFGS", "LBFGS", "Multigrid", "REPEATED_MULTIGRID_MIN", "STATUS",
            "SolveInfo", "Solver", "Status", "UnconvergedError", "UnphysicalWarning",
            "clear_caches", "equilibrium", "floor_reaction_z", "message", "prepare",
-           "resolve_solver", "solve", "solver_for", "sweep"]
+           "resolve_solver", "solve", "solver_for", "sweep", "unit_responses",
+           "UnitResponses"]

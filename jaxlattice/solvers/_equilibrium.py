@@ -351,6 +351,20 @@ def _solve_x(model: Model, theta: dict, solver: Solver, differentiable: bool = T
                         as_int(info.evaluations))
 
 
+def _warn_sliding(model: Model, scene: Scene) -> None:
+    """A frictional network with contacts at the Coulomb limit: say that the solve keeps
+    them sticking."""
+    fr = model.friction
+    if fr is not None and fr.slide is not None and np.any(np.asarray(fr.slide) != 0):
+        from ..network import SlidingWarning
+
+        n = int(np.any(np.asarray(fr.slide) != 0, axis=1).sum())
+        warnings.warn(f"{scene.lattice.file}: {n} contact(s) at the Coulomb limit are kept "
+                      f"sticking by solve (the energy's linear model); "
+                      f"jaxlattice.solvers.unit_responses lets each slip or stick, "
+                      f"consistently with the load", SlidingWarning, stacklevel=3)
+
+
 def _fields(model: Model, theta: dict, solver: Solver, differentiable: bool = True,
             throw: bool = False, progress: bool = False) -> dict:
     """The result arrays of an equilibrium (everything but the model and the static
@@ -661,6 +675,7 @@ def solve(scene, params: dict | None = None, *, solver: Solver | None = None,
         else:  # auto gave L-BFGS the host's factorisation as H0: pure-JAX L-BFGS instead
             solver = dataclasses.replace(solver, precondition=None)
     model, _ = build_model(scene)
+    _warn_sliding(model, scene)
     theta = resolve_params(scene, params, model)
     # the model's tree structure (its static fields, the structure's content hash among
     # them) and leaf shapes are part of the key: a network file rewritten on disk gives a

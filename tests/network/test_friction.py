@@ -279,7 +279,7 @@ def test_shipped_frictional_packing_needs_its_friction(tmp_path):
         jl.solve(scene)
 
 
-def test_coulomb_limit_is_reported_and_slides():
+def test_coulomb_limit_is_reported():
     data = read_network(DEM / "friction_h6.data")
     contacts = read_contact_forces(DEM / "friction_h6_contacts.dump")
     # the largest |f_t| / f_n of this packing is 0.93 mu: with mu = 0.3 many are beyond it
@@ -288,9 +288,8 @@ def test_coulomb_limit_is_reported_and_slides():
                               floor_type=2, walls="periodic")
     tang = np.linalg.norm(net.tangential_force, axis=1)
     assert net.sliding.any() and not net.sliding.all()
-    assert np.all(net.k_tangential[net.sliding] == 0)
-    assert np.all(net.k_tangential[~net.sliding & ~net.plane] == KT)
-    assert np.all(tang[net.sliding] > 0)  # their force is kept
+    assert np.all(net.k_tangential[~net.plane] == KT)  # the energy keeps them sticking
+    assert np.all(net.friction_coefficient[~net.plane] == 0.3)
     # the same contacts as the Coulomb test on the dump's own forces
     n = data.positions[net.bonds[:, 0]] - data.positions[net.bonds[:, 1]]
     n[:, 0] -= 16.0 * np.round(n[:, 0] / 16.0)
@@ -298,6 +297,89 @@ def test_coulomb_limit_is_reported_and_slides():
     fn = np.array([_pair_force(contacts, data.ids[i], data.ids[j]) @ nb
                    for (i, j), nb in zip(net.bonds, n, strict=True)])
     assert np.array_equal(net.sliding, tang >= (1 - 1e-6) * 0.3 * np.abs(fn))
+
+
+def _sliding_scene(tmp_path):
+    data = read_network(DEM / "sliding_h6.data")
+    contacts = read_contact_forces(DEM / "sliding_h6_contacts.dump")
+    with pytest.warns(SlidingWarning):
+        net = packing_network(data, kn=KN, law="hooke", kt=KT, mu=0.25, contacts=contacts,
+                              floor_type=2, walls="periodic")
+    write_npz(tmp_path / "s.npz", net)
+    load_id = _dem_response("sliding_h6")[0]
+    scene = jl.load_scene({"lattice": {"kind": "network", "file": str(tmp_path / "s.npz"),
+                                       "load_id": load_id},
+                           "boundary": {"walls": "periodic"},
+                           "springs": {"k": float(net.k_bond.mean())},
+                           "solver": {"method": "linear"}, "load": {"gravity": 1.0}})
+    return net, scene, load_id
+
+
+def test_sliding_packing_slips_or_sticks_as_its_dem_run(tmp_path):
+    """26 contacts of the shipped packing are at the Coulomb limit (mu = 0.25); in its DEM
+    run 13 of them slip under the load and 13 stick (measured from the contact kinematics,
+    the same at every amplitude)."""
+    net, scene, load_id = _sliding_scene(tmp_path)
+    assert int(net.sliding.sum()) == 26
+    _, x_dem, _, resp, amps = _dem_response("sliding_h6")
+    model, lattice = build_model(scene)
+    p = int(np.flatnonzero(np.asarray(lattice.ids) == load_id)[0])
+    out = {}
+    for mode in ("consistent", "stick"):
+        r = jl.solvers.unit_responses(scene, [p], sliding=mode)
+        order = np.argsort(r.floor_positions[:, 0])
+        out[mode] = np.interp(x_dem, r.floor_positions[order, 0], r.reactions[0, order, -1])
+        assert r.residual.max() < 1e-10
+    r = jl.solvers.unit_responses(scene, [p])
+    assert r.slipping.shape == (1, 26) and int(r.slipping.sum()) == 13 and r.rounds[0] > 0
+    for dem in resp:  # every amplitude, 0.002 to 0.04 m g
+        peak = np.abs(dem).max()
+        assert np.abs(out["consistent"] - dem).max() < 1e-3 * peak   # measured 1.2-2.3e-4
+        assert np.abs(out["stick"] - dem).max() > 0.05 * peak        # measured 9.5e-2
+    assert abs(out["consistent"].sum() - 1.0) < 1e-9
+    # jaxlattice.solve keeps them sticking, and says so
+    with pytest.warns(SlidingWarning, match="kept sticking"):
+        eq = jl.solve(jl.replace(scene, load={"force": 1.0, "gravity": 1.0}))
+        rest = jl.solve(jl.replace(scene, load={"force": 0.0, "gravity": 1.0}))
+    fl = np.asarray(eq.model.positions)[np.asarray(eq.model.floor_index)]
+    order = np.argsort(fl[:, 0])
+    stick = np.interp(x_dem, fl[order, 0],
+                      np.asarray(eq.floor_reaction - rest.floor_reaction)[order, -1])
+    assert np.allclose(stick, out["stick"], atol=1e-9)
+
+
+def test_shipped_3d_frictional_packing_reproduces_its_dem_response(tmp_path):
+    lines = (DEM / "friction3d_h4_response.csv").read_text().splitlines()
+    meta = {k.strip(): v.strip() for k, _, v in (ln[1:].partition(":") for ln in lines
+                                                   if ln.startswith("#"))}
+    a = np.loadtxt([ln for ln in lines if ln and ln[0].isdigit()], delimiter=",")
+    amps = [float(t) for t in meta["amplitudes"].split()]
+    resp = [(a[:, 3 + i] - a[:, 2]) / amp for i, amp in enumerate(amps)]
+    dem = (amps[1] * resp[0] - amps[0] * resp[1]) / (amps[1] - amps[0])
+    data = read_network(DEM / "friction3d_h4.data", dim=3)
+    contacts = read_contact_forces(DEM / "friction3d_h4_contacts.dump", dim=3)
+    net = packing_network(data, kn=KN, law="hooke", kt=KT, mu=0.5, contacts=contacts,
+                          floor_type=2, walls="periodic")
+    write_npz(tmp_path / "f3.npz", net)
+    scene = jl.load_scene({"lattice": {"kind": "network", "file": str(tmp_path / "f3.npz"),
+                                       "load_id": int(meta["load_id"]), "dimension": 3},
+                           "boundary": {"walls": "periodic"},
+                           "springs": {"k": float(net.k_bond.mean())},
+                           "solver": {"method": "linear"},
+                           "load": {"force": 0.0, "gravity": 1.0}})
+    rest = jl.solve(scene)
+    assert rest.status == "converged"
+    assert float(np.abs(np.asarray(rest.displacement)).max()) < 1e-8   # measured 2.6e-11
+    model, lattice = build_model(scene)
+    p = int(np.flatnonzero(np.asarray(lattice.ids) == int(meta["load_id"]))[0])
+    r = jl.solvers.unit_responses(scene, [p])
+    fl = r.floor_positions
+    idx = [int(np.argmin(np.hypot(fl[:, 0] - x, fl[:, 1] - y))) for x, y in a[:, :2]]
+    f0 = np.asarray(rest.floor_reaction[:, -1])[idx]
+    assert np.abs(f0 - a[:, 2]).max() < 1e-6 * np.abs(a[:, 2]).max()   # measured 8e-9 m g
+    peak = np.abs(dem).max()
+    assert np.abs(r.reactions[0, idx, -1] - dem).max() < 3e-3 * peak    # measured 4.3e-4
+    assert abs(r.reactions[0, :, -1].sum() - 1.0) < 1e-9
 
 
 def _pair_force(contacts, a, b):
