@@ -3,7 +3,8 @@
 Called by ``jaxlattice/cli.py`` as ``run_fit(args)``. Outputs in ``args.out``:
 
 * ``fit.json``: ``params`` (``k_ratio`` = K2/K1 for the anisotropy model, ``layer_factors``
-  (bottom group first) for the layers model, and the nuisance parameters ``amplitude``,
+  (bottom group first) for the layers model, ``nu`` for the isotropic model, and the
+  nuisance parameters ``amplitude``,
   ``thickness_offset`` (d), ``shift`` (d)), ``uncertainty`` (one standard deviation, same
   keys; 0 for parameters held fixed), ``loss``, ``chi2``, ``dof``, ``chi2_dof``,
   ``status`` (converged | stalled | max_steps | at_bound | not_identifiable | nonfinite),
@@ -63,7 +64,9 @@ def configure_parser(f: argparse.ArgumentParser) -> argparse.ArgumentParser:
                    help="scene file or built-in name for the lattice forward model (its "
                    "constants are the start)")
     f.add_argument("--model", choices=list(fm.KINDS), default="anisotropy",
-                   help="what is fitted: K2/K1, or one modulus factor per layer group")
+                   help="what is fitted: K2/K1 (anisotropy), one modulus factor per layer "
+                   "group (layers), or the Poisson ratio of an isotropic slab (isotropic, "
+                   "continuum forward; 2D or 3D)")
     f.add_argument("--forward", choices=list(fm.FORWARDS), default="continuum",
                    help="forward model of the floor profile")
     f.add_argument("--out", default="out", help="output folder")
@@ -181,6 +184,8 @@ def _label(result: FitResult, model: fm.FitModel) -> str:
     p, u = result.params, result.uncertainty
     if model.kind == "anisotropy":
         s = rf"$K_2/K_1 = {float(p['k_ratio']):.4g} \pm {float(u['k_ratio']):.2g}$"
+    elif model.kind == "isotropic":
+        s = rf"$\nu = {float(p['nu']):.3g} \pm {float(u['nu']):.2g}$"
     else:
         f = np.atleast_1d(np.asarray(p["layer_factors"]))
         e = np.atleast_1d(np.asarray(u["layer_factors"]))
@@ -253,7 +258,7 @@ def run_fit(args) -> int:
     """Run ``jaxlattice fit`` from parsed arguments (see module docstring).
 
     ``args`` attributes: ``data`` (CSV path or shipped name), ``scene`` (path / built-in
-    name / None), ``model`` ("anisotropy" | "layers"), ``forward`` ("lattice" |
+    name / None), ``model`` ("anisotropy" | "layers" | "isotropic"), ``forward`` ("lattice" |
     "continuum"), ``out`` (folder), ``optimizer`` (trf | lm | lbfgs | adam), ``n_layers``
     (layer groups), ``smoothness`` (>= 0), ``max_steps`` (>= 1); optional ``nuisance``,
     ``scan`` (default True), ``regularise`` (default "gcv").

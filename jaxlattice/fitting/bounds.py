@@ -11,6 +11,9 @@ physical parameter     range                       why
 ``amplitude``          [1e-3, 1e3]                 calibration A of the stress
 ``thickness_offset``   [-h_min/2, h_min/2] (d)     dh, h_min the thinnest curve's h
 ``shift``              [-h_min/2, h_min/2] (d)     x0 of the load
+``nu``                 [-0.95, 0.495]              the isotropic Poisson ratio: positive-
+                                                   definite moduli need -1 < nu < 1/2 (the
+                                                   limits, where a modulus vanishes, left out)
 =====================  ==========================  ==========================================
 
 The optimiser works on the unconstrained coordinates of :mod:`~jaxlattice.fitting.models`
@@ -41,7 +44,7 @@ __all__ = ["RANGES", "theta_bounds", "at_bound", "range_text"]
 
 #: physical ranges; a ``None`` bound is ``h_min / 2`` (d) of the fitted curves, signed
 RANGES = {"k_ratio": (1e-3, 1e3), "layer_factors": (1e-3, 1e3), "amplitude": (1e-3, 1e3),
-          "thickness_offset": (None, None), "shift": (None, None)}
+          "thickness_offset": (None, None), "shift": (None, None), "nu": (-0.95, 0.495)}
 _LOG = {"log_k_ratio": "k_ratio", "log_amplitude": "amplitude"}
 #: a coordinate within this fraction of its box's width from a face is at the bound
 AT_BOUND_RTOL = 1e-6
@@ -79,6 +82,8 @@ def theta_bounds(model: fm.FitModel, curves) -> tuple[dict, dict]:
                 lo[key], hi[key] = np.full(shape, -box), np.full(shape, box)
             else:
                 lo[key], hi[key] = np.full(shape, math.log(a)), np.full(shape, math.log(b))
+        elif key == "nu":  # a box on the value itself
+            lo[key], hi[key] = (np.full(shape, float(v)) for v in RANGES["nu"])
         else:  # thickness_offset, shift (d)
             L = _length_bound(curves)
             lo[key], hi[key] = np.full(shape, -L), np.full(shape, L)

@@ -309,7 +309,11 @@ def _physical_flat(model, flat):
 
 
 def _log_shape(model, flat):
+    """The shape coordinates whose resolution a fit reports: log K2/K1, the log layer
+    factors, or nu itself (a difference of Poisson ratios, not a ratio)."""
     ph = fm.physical(model, _unravel(model)(flat))
+    if model.kind == "isotropic":
+        return jnp.atleast_1d(ph["nu"] / fv.NU_SIGMA_SCALE)
     return jnp.log(jnp.atleast_1d(ph["k_ratio"] if model.kind == "anisotropy"
                                   else ph["layer_factors"]))
 
@@ -435,8 +439,7 @@ def _examine(model, curves, weight, x, lo, hi, names, n_points, dof, has_errors,
     inf_cols = np.isinf(la.sigma)
     if inf_cols.any():
         s_log = np.where((np.abs(Jl[:, inf_cols]) > 0).any(1), np.inf, s_log)
-    shape_names = (("k_ratio",) if model.kind == "anisotropy" else
-                   tuple(f"layer_factors[{g}]" for g in range(model.n_groups)))
+    shape_names = fm.shape_names(model)
     unresolved = tuple(n for n, s in zip(shape_names, s_log, strict=True)
                        if not s < fv.RESOLVED_SIGMA)
     status = fv.status_of(finite=True, bound_names=bound, unresolved=unresolved, la=la,

@@ -97,7 +97,7 @@ __all__ = ["FitModel", "make_model", "init_params", "physical", "predict", "pena
            "predict_many", "lattice_scene", "layer_groups", "param_names", "check_curves", "KINDS",
            "FORWARDS", "NUISANCE", "DEFAULT_NUISANCE", "default_nuisance", "default_scene"]
 
-KINDS = ("anisotropy", "layers")
+KINDS = ("anisotropy", "layers", "isotropic")
 FORWARDS = ("lattice", "continuum")
 NUISANCE = ("amplitude", "thickness_offset", "shift")
 _NUISANCE_DEFAULT = {"amplitude": 1.0, "thickness_offset": 0.0, "shift": 0.0}
@@ -138,7 +138,8 @@ class FitModel:
     docstring). Make it with :func:`make_model`, which validates.
 
     Attributes:
-      kind: ``"anisotropy"`` (K2/K1) or ``"layers"`` (one factor per layer group).
+      kind: ``"anisotropy"`` (K2/K1), ``"layers"`` (one factor per layer group) or
+        ``"isotropic"`` (the Poisson ratio nu of an isotropic continuum slab, 2D or 3D).
       forward: ``"continuum"`` or ``"lattice"``.
       n_groups: number of layer groups G (layers model; 1 for anisotropy).
       smoothness: weight of the penalty on differences of log layer factors (>= 0).
@@ -192,7 +193,7 @@ def make_model(kind: str = "anisotropy", forward: str = "continuum", *, scene=No
     """A validated :class:`FitModel`.
 
     Args:
-      kind: ``"anisotropy"`` | ``"layers"``.
+      kind: ``"anisotropy"`` | ``"layers"`` | ``"isotropic"`` (continuum only).
       forward: ``"continuum"`` | ``"lattice"``.
       scene: template scene (path, built-in name, mapping or Scene) for the lattice forward;
         its K1, K2 are the base moduli of the layered continuum. Default None.
@@ -216,10 +217,14 @@ def make_model(kind: str = "anisotropy", forward: str = "continuum", *, scene=No
         raise ValueError(f"forward must be one of {', '.join(FORWARDS)}; got {forward!r}")
     if scene is not None:
         scene = load_scene(scene)
-    if kind == "anisotropy":
+    if kind == "isotropic" and forward != "continuum":
+        raise ValueError("the isotropic model (Poisson ratio nu) is a continuum slab's: use "
+                         "forward='continuum' (a lattice's nu is fixed by its springs: fit "
+                         "K2/K1 with the anisotropy model)")
+    if kind in ("anisotropy", "isotropic"):
         if n_groups not in (None, 1):
             raise ValueError(f"n_groups (--n-layers) applies to the layers model only; got "
-                             f"{n_groups} with model 'anisotropy'")
+                             f"{n_groups} with model {kind!r}")
         n_groups = 1
     else:
         n_groups = 4 if n_groups is None else n_groups
@@ -289,15 +294,20 @@ def _zero_sum_basis(G: int) -> np.ndarray:
 
 
 def init_params(model: FitModel, *, k_ratio=1.0, layer_factors=None, amplitude=1.0,
-                thickness_offset=0.0, shift=0.0) -> dict:
+                thickness_offset=0.0, shift=0.0, nu=0.25) -> dict:
     """Unconstrained start parameters from physical start values.
 
     Args: start K2/K1 (> 0), layer factors ``(G,)`` (> 0, bottom first; default all 1;
     normalised to geometric mean 1 on a rigid floor), amplitude (> 0), thickness offset (d),
-    shift (d). Only the fitted nuisance parameters appear in the dict.
+    shift (d), Poisson ratio nu (isotropic model; -1 < nu < 1/2). Only the fitted nuisance
+    parameters appear in the dict.
     """
     th = {}
-    if model.kind == "anisotropy":
+    if model.kind == "isotropic":
+        if not -1.0 < float(nu) < 0.5:
+            raise ValueError(f"start nu must satisfy -1 < nu < 1/2; got {nu}")
+        th["nu"] = jnp.asarray(float(nu), jnp.float64)
+    elif model.kind == "anisotropy":
         if not float(k_ratio) > 0:
             raise ValueError(f"start k_ratio must be > 0; got {k_ratio}")
         th["log_k_ratio"] = jnp.log(jnp.asarray(k_ratio, jnp.float64))
@@ -324,6 +334,19 @@ def init_params(model: FitModel, *, k_ratio=1.0, layer_factors=None, amplitude=1
     return th
 
 
+def shape_key(model: FitModel) -> str:
+    """The unconstrained key of the model's elastic (shape) parameters: ``log_k_ratio``,
+    ``log_factors`` or ``nu``."""
+    return {"anisotropy": "log_k_ratio", "layers": "log_factors", "isotropic": "nu"}[model.kind]
+
+
+def shape_names(model: FitModel) -> tuple[str, ...]:
+    """The physical names of the shape coordinates, as fits report them."""
+    if model.kind == "layers":
+        return tuple(f"layer_factors[{g}]" for g in range(model.n_groups))
+    return ("k_ratio",) if model.kind == "anisotropy" else ("nu",)
+
+
 def fitted_params(th: dict) -> set:
     """The physical parameters that the unconstrained ``th`` fits (the others are held at
     their fixed values): ``k_ratio`` or ``layer_factors`` (not when a single normalised
@@ -331,6 +354,8 @@ def fitted_params(th: dict) -> set:
     out = {n for n, key in _UNCONSTRAINED.items() if key in th}
     if "log_k_ratio" in th:
         out.add("k_ratio")
+    if "nu" in th:
+        out.add("nu")
     if "log_factors" in th and np.size(th["log_factors"]) > 0:
         out.add("layer_factors")
     return out
@@ -344,11 +369,13 @@ def _log_factors(model: FitModel, th: dict):
 
 
 def physical(model: FitModel, th: dict) -> dict:
-    """Physical parameters from unconstrained ones (differentiable): ``k_ratio`` or
-    ``layer_factors`` ``(G,)``, and ``amplitude``, ``thickness_offset``, ``shift`` (fitted or
-    fixed)."""
+    """Physical parameters from unconstrained ones (differentiable): ``k_ratio``,
+    ``layer_factors`` ``(G,)`` or ``nu``, and ``amplitude``, ``thickness_offset``, ``shift``
+    (fitted or fixed)."""
     out = {}
-    if model.kind == "anisotropy":
+    if model.kind == "isotropic":
+        out["nu"] = jnp.asarray(th["nu"], jnp.float64)
+    elif model.kind == "anisotropy":
         out["k_ratio"] = jnp.exp(th["log_k_ratio"])
     else:
         out["layer_factors"] = jnp.exp(_log_factors(model, th))
@@ -530,7 +557,11 @@ def _base_moduli(model: FitModel, dim: int):
 def _continuum_profile(model: FitModel, phys: dict, curve: MeasuredCurve, x, h=None):
     h = (curve.h if h is None else h) + phys["thickness_offset"]
     xs = jnp.asarray(x) - phys["shift"]
-    if model.kind == "anisotropy":
+    if model.kind == "isotropic":
+        moduli = jc.isotropic(nu=phys["nu"])
+        prof = lambda q: jc.floor_profile(q, h, moduli, model.floor, dim=curve.dim,
+                                          w=curve.w)
+    elif model.kind == "anisotropy":
         if curve.dim != 2:
             raise ValueError("the anisotropy model (K2/K1 of a triangular lattice) is 2D; "
                              "this curve is 3D: use the layers model")

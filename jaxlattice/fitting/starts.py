@@ -49,7 +49,7 @@ def scene_start(model: fm.FitModel) -> dict:
 
 
 def _shape_key(model: fm.FitModel) -> str:
-    return "log_k_ratio" if model.kind == "anisotropy" else "log_factors"
+    return fm.shape_key(model)
 
 
 def scan_candidates(model: fm.FitModel, th0: dict) -> list[dict]:
@@ -60,6 +60,12 @@ def scan_candidates(model: fm.FitModel, th0: dict) -> list[dict]:
     n = v0.size
     if n == 0 or n > 3:
         return [th0]
+    if key == "nu":  # a linear grid over the physical range, inside the box
+        from .bounds import RANGES
+
+        lo, hi = RANGES["nu"]
+        grid = np.linspace(lo, hi, _POINTS[1] + 2)[1:-1]
+        return [th0] + [dict(th0, nu=jnp.asarray(float(v), jnp.float64)) for v in grid]
     span = SCAN_DECADES * math.log(10.0)
     if model.normalised:  # ratios of neighbouring factors over the span: v = Q^T log f
         span = span / max(1.0, float(np.abs(fm._zero_sum_basis(model.n_groups)).sum(1).max()))

@@ -19,7 +19,9 @@ penalty rows, and g = J^T r:
 * **effective number of parameters** ``tr(J_d (J^T J)^+ J_d^T)``: the rank without penalty,
   fewer with one.
 * **resolved**: a shape coordinate (log K2/K1, log layer factors) is resolved when its
-  sigma is below :data:`RESOLVED_SIGMA` (a factor e at one sigma); a fit with an
+  sigma is below :data:`RESOLVED_SIGMA` (a factor e at one sigma; the Poisson ratio nu when
+  its sigma is below ``RESOLVED_SIGMA * NU_SIGMA_SCALE`` = 0.25, a sixth of its range); a
+  fit with an
   unresolved one, or a numerically rank-deficient J (column-scaled condition above
   1/RCOND), is ``not_identifiable``.
 
@@ -43,13 +45,16 @@ import dataclasses
 import numpy as np
 
 __all__ = ["STATUSES", "LinearAlgebra", "linear_algebra", "status_of", "RCOND",
-           "RESOLVED_SIGMA", "GTOL", "XTOL"]
+           "RESOLVED_SIGMA", "NU_SIGMA_SCALE", "GTOL", "XTOL"]
 
 STATUSES = ("converged", "stalled", "max_steps", "at_bound", "not_identifiable", "nonfinite")
 #: eigenvalues of J^T J below RCOND^2 x the largest are not determined (pseudo-inverse)
 RCOND = 1e-10
 #: a shape coordinate (log scale) with sigma above this is not resolved by the data
 RESOLVED_SIGMA = 1.0
+#: the Poisson ratio's resolution is measured in units of this (nu is not a ratio: its
+#: sigma over 0.25 is the "log scale" sigma the rule above compares)
+NU_SIGMA_SCALE = 0.25
 #: default tolerances of the convergence test
 GTOL, XTOL = 1e-6, 1e-3
 

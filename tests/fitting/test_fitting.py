@@ -163,7 +163,7 @@ def test_bad_fit_arguments_raise():
     with pytest.raises(ValueError, match="params0"):
         fit([c], m, params0={"log_k_ratio": 0.0})
     with pytest.raises(ValueError, match="model must be one of"):
-        models.make_model("isotropic", "continuum")
+        models.make_model("elastic", "continuum")
     with pytest.raises(ValueError, match="forward must be one of"):
         models.make_model("anisotropy", "fem")
     with pytest.raises(ValueError, match="thickness_offset applies to the continuum"):
