@@ -10,7 +10,8 @@ Entry points (stable public API; formulas in docs/continuum.md)
 floor_profile(x, h, moduli, floor="rough", dim=2, *, width=None, w=0.0, ...)
 layered_floor_profile(x, layers, floor="rough", dim=2, *, floor_stiffness=None, ...)
 isotropic(nu=None, E=1.0, *, lam=None, mu=None), triangular_moduli(k_horizontal, k_oblique)
-cubic_moduli(k_nearest, k_diagonal), born_moduli(bond_vectors, k, volume)
+cubic_moduli(k_nearest, k_diagonal), hcp_moduli(k_inplane, k_interlayer) (transversely
+isotropic), born_moduli(bond_vectors, k, volume)
 anisotropic_floor_profile(x, h, k_ratio, floor="rough")
 smooth_profile, peak_height, fwhm, peak_positions, is_double_peaked, load_curvature
 
@@ -47,6 +48,7 @@ from .moduli import (
     born_moduli,
     cubic_from_tensor,
     cubic_moduli,
+    hcp_moduli,
     isotropic,
     kittel_anisotropy,
     moduli_from_tensor,
@@ -83,6 +85,7 @@ __all__ = [
     "characteristic_roots",
     "cubic_from_tensor",
     "cubic_moduli",
+    "hcp_moduli",
     "fft_floor_map",
     "flamant",
     "floor_profile",

@@ -259,6 +259,32 @@ def triangular_moduli(k_horizontal=1.0, k_oblique=1.0) -> Moduli:
     return Moduli(c11, c33, c13, c13, kind="orthotropic")
 
 
+def hcp_moduli(k_inplane=1.0, k_interlayer=1.0) -> Moduli:
+    """3D moduli of the hexagonal close-packed spring lattice (nearest-neighbour distance 1,
+    force per area): springs K1 = ``k_inplane`` between the 6 neighbours within a
+    close-packed (horizontal) layer, K2 = ``k_interlayer`` to the 3 + 3 neighbours in the
+    layers above and below. Its affine (Born) moduli are transversely isotropic about z,
+    the symmetry of a sedimented granular layer; with ``V = 1/sqrt2`` per particle:
+
+        C11 = sqrt2 (9 K1 + K2) / 8,  C33 = 4 sqrt2 K2 / 3,  C13 = C44 = sqrt2 K2 / 3,
+
+    (C12 = sqrt2 (9 K1 + K2) / 24 = C66 = (C11 - C12) / 2). Returned as the axisymmetric
+    (x, z) :class:`Moduli` (C11, C33, C13, C55 = C44) of a 3D floor profile. K1 = K2 is not
+    isotropic (C33 / C11 = 32 / 30); C33 = C11 at K2 / K1 = 27 / 29. Both constants > 0.
+
+    >>> m = hcp_moduli(1.0, 1.0)
+    >>> [round(float(m[k]), 6) for k in ("C11", "C33", "C13", "C55")]
+    [1.767767, 1.885618, 0.471405, 0.471405]
+    """
+    check_positive("k_inplane", k_inplane)
+    check_positive("k_interlayer", k_interlayer)
+    k1, k2 = asarray(k_inplane), asarray(k_interlayer)
+    r2 = np.sqrt(2.0)
+    c13 = r2 * k2 / 3.0
+    return Moduli(r2 * (9.0 * k1 + k2) / 8.0, 4.0 * r2 * k2 / 3.0, c13, c13,
+                  kind="orthotropic")
+
+
 def cubic_moduli(k_nearest=1.0, k_diagonal=1.0, spacing=1.0) -> CubicModuli:
     """Simple-cubic spring lattice, nearest k1 and face-diagonal k2, spacing a:
 

@@ -1,4 +1,4 @@
-r"""Forward models for fitting floor-stress curves: anisotropy and layered moduli.
+r"""Forward models for fitting floor-stress curves: anisotropy, isotropy and layered moduli.
 
 A :class:`FitModel` (static, hashable) says *what* is fitted and *how* the floor profile is
 computed; the fitted quantities live in an unconstrained parameter dict (a pytree of float64
@@ -27,7 +27,9 @@ The prediction for a curve of thickness h at positions x (relative to the nomina
 with P the compressive floor stress per unit force of the forward model:
 
 * ``forward="continuum"``: the anisotropic slab ``continuum.floor_profile(x, h, triangular_
-  moduli(1, K2/K1), floor, w=w)`` or the layered slab ``continuum.layered_floor_profile``
+  moduli(1, K2/K1), floor, w=w)`` (3D: the transversely isotropic slab of the hexagonal
+  close-packed lattice, ``hcp_moduli(1, K2/K1)``: K1 within a horizontal layer, K2
+  between layers; radial profiles), the isotropic slab ``isotropic(nu)``, or the layered slab ``continuum.layered_floor_profile``
   with ``layers_from_factors(h + dh, base, factors)`` (G equal sublayers; base = the scene's
   triangular moduli, isotropic nu = 1/4 by default), smoothed with the curve's Gaussian
   width w. Fast (milliseconds per profile), the right first step for thick layers.
@@ -561,12 +563,11 @@ def _continuum_profile(model: FitModel, phys: dict, curve: MeasuredCurve, x, h=N
         moduli = jc.isotropic(nu=phys["nu"])
         prof = lambda q: jc.floor_profile(q, h, moduli, model.floor, dim=curve.dim,
                                           w=curve.w)
-    elif model.kind == "anisotropy":
-        if curve.dim != 2:
-            raise ValueError("the anisotropy model (K2/K1 of a triangular lattice) is 2D; "
-                             "this curve is 3D: use the layers model")
-        moduli = jc.triangular_moduli(1.0, phys["k_ratio"])
-        prof = lambda q: jc.floor_profile(q, h, moduli, model.floor, dim=2, w=curve.w)
+    elif model.kind == "anisotropy":  # 2D: the triangular lattice's; 3D: the hcp lattice's
+        moduli = (jc.triangular_moduli(1.0, phys["k_ratio"]) if curve.dim == 2
+                  else jc.hcp_moduli(1.0, phys["k_ratio"]))
+        prof = lambda q: jc.floor_profile(q, h, moduli, model.floor, dim=curve.dim,
+                                          w=curve.w)
     else:
         layers = jc.layers_from_factors(h, _base_moduli(model, curve.dim),
                                         phys["layer_factors"])
@@ -629,8 +630,6 @@ def check_curves(model: FitModel, curves) -> tuple[MeasuredCurve, ...]:
         if c.dim == 3 and "shift" in model.nuisance:
             raise ValueError("a horizontal shift is not defined for axisymmetric (3D) curves "
                              "of the radius r; drop 'shift' from nuisance")
-        if model.kind == "anisotropy" and c.dim == 3 and model.forward == "continuum":
-            raise ValueError("the continuum anisotropy model (K2/K1) is 2D; this curve is 3D")
         if model.forward == "lattice":
             scene, h_l = lattice_scene(model, c)
             if abs(h_l - c.h) > 1e-6 * c.h:

@@ -65,3 +65,41 @@ def test_cli_fits_nu_on_a_3d_radial_curve(tmp_path):
     js = json.loads((out / "fit.json").read_text())
     assert js["status"] == "converged"
     assert abs(js["params"]["nu"] - 0.2) < 3 * js["uncertainty"]["nu"]
+
+
+def test_hcp_moduli_are_the_born_sums_of_the_hcp_lattice():
+    """The closed form against born_moduli of the hcp bonds (6 per particle: 3 in the
+    layer, 3 to the layer above), and transversely isotropic: C11 = C22, C66 = (C11 -
+    C12) / 2, no coupling between the axes."""
+    k1, k2 = 1.3, 0.7
+    a = np.deg2rad([0.0, 60.0, 120.0])
+    inplane = np.stack([np.cos(a), np.sin(a), np.zeros(3)], 1)
+    b = np.deg2rad([30.0, 150.0, 270.0])
+    up = np.stack([np.cos(b) / np.sqrt(3), np.sin(b) / np.sqrt(3), np.full(3, np.sqrt(2 / 3))],
+                  1)
+    C = np.asarray(jc.born_moduli(np.vstack([inplane, up]), np.r_[np.full(3, k1),
+                                                                    np.full(3, k2)],
+                                  1 / np.sqrt(2)))
+    m = jc.hcp_moduli(k1, k2)
+    assert np.allclose([C[0, 0, 0, 0], C[2, 2, 2, 2], C[0, 0, 2, 2], C[0, 2, 0, 2]],
+                       [m.C11, m.C33, m.C13, m.C55], atol=1e-12)
+    assert np.isclose(C[1, 1, 1, 1], C[0, 0, 0, 0])
+    assert np.isclose(C[0, 1, 0, 1], 0.5 * (C[0, 0, 0, 0] - C[0, 0, 1, 1]))
+    assert np.isclose(C[0, 0, 0, 2], 0.0, atol=1e-12)
+
+
+def test_3d_anisotropy_recovers_the_hcp_ratio():
+    rng = np.random.default_rng(9)
+    curves = []
+    for h in (4.0, 8.0):
+        x = np.linspace(0.0, 2.5 * h, 41)
+        y = np.asarray(jc.floor_profile(jnp.asarray(x), h, jc.hcp_moduli(1.0, 0.5), "rough",
+                                        dim=3, w=1.0))
+        err = 0.01 * np.abs(y).max() * np.ones_like(y)
+        curves.append(data.make_curve(x, y + err * rng.standard_normal(len(x)), h=h, w=1.0,
+                                      error=err, dim=3))
+    m = models.make_model("anisotropy", "continuum", nuisance=("amplitude",))
+    r = fit(curves, m, progress=False)
+    assert r.status == "converged"
+    s = float(r.uncertainty["k_ratio"])
+    assert abs(float(r.params["k_ratio"]) - 0.5) < 3 * s and s < 0.2
