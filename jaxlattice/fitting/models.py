@@ -29,10 +29,11 @@ with P the compressive floor stress per unit force of the forward model:
 * ``forward="continuum"``: the anisotropic slab ``continuum.floor_profile(x, h, triangular_
   moduli(1, K2/K1), floor, w=w)`` (3D: the transversely isotropic slab of the hexagonal
   close-packed lattice, ``hcp_moduli(1, K2/K1)``: K1 within a horizontal layer, K2
-  between layers; radial profiles), the isotropic slab ``isotropic(nu)``, or the layered slab ``continuum.layered_floor_profile``
-  with ``layers_from_factors(h + dh, base, factors)`` (G equal sublayers; base = the scene's
-  triangular moduli, isotropic nu = 1/4 by default), smoothed with the curve's Gaussian
-  width w. Fast (milliseconds per profile), the right first step for thick layers.
+  between layers; radial profiles), the isotropic slab ``isotropic(nu)``, or the layered
+  slab ``continuum.layered_floor_profile`` with ``layers_from_factors(h + dh, base,
+  factors)`` (G equal sublayers; base = the scene's triangular moduli, isotropic nu =
+  1/4 by default), smoothed with the curve's Gaussian width w. Fast (milliseconds per
+  profile), the right first step for thick layers.
 * ``forward="lattice"``: the floor reactions of the lattice, ``jaxlattice.floor_reaction_z
   (scene, params)`` (implicit differentiation; the exact sparse "linear" solver for linear
   scenes), smeared with :func:`jaxlattice.fields.smear_reactions` of the curve's width w.
