@@ -12,7 +12,8 @@ MODULES = ["jaxlattice._check", "jaxlattice._files", "jaxlattice.scene._spec",
            "jaxlattice.solvers._direct", "jaxlattice.fitting.data",
            "jaxlattice.solvers._policy", "jaxlattice.solvers._solvers",
            "jaxlattice.solvers._equilibrium", "jaxlattice.solvers._sweep",
-           "jaxlattice.solvers._ordering", "jaxlattice.solvers._responses"]
+           "jaxlattice.solvers._ordering", "jaxlattice.solvers._responses",
+           "jaxlattice.fields._profiles", "jaxlattice.continuum.moduli"]
 
 
 @pytest.mark.parametrize("name", MODULES)

@@ -41,9 +41,10 @@ from ._fields import (
     stress,
 )
 from ._kernel import kernel, line_integral, truncated_mass
-from ._profiles import floor_profile, response_profile, smear_reactions
+from ._profiles import annuli, floor_profile, radial_profile, response_profile, smear_reactions
 
-__all__ = ["bond_cells", "bond_cells_for", "bond_force_vectors", "BondCells", "bulk_floor_bound",
+__all__ = ["annuli", "radial_profile", "bond_cells", "bond_cells_for", "bond_force_vectors",
+           "BondCells", "bulk_floor_bound",
            "bulk_floor_profile", "chain_lengths", "ChainStatistics", "DEFAULT_CUTOFF",
            "floor_height", "floor_map", "floor_profile", "floor_profiles", "FloorProfile",
            "force_distribution", "force_statistics", "ForceProfile", "ForceStatistics",

@@ -22,7 +22,7 @@ import numpy as np
 
 from .. import _check
 
-__all__ = ["smear_reactions", "floor_profile", "response_profile"]
+__all__ = ["smear_reactions", "floor_profile", "response_profile", "annuli", "radial_profile"]
 
 
 def smear_reactions(floor_pos, reaction_z, x, w: float = 1.0) -> jax.Array:
@@ -55,6 +55,57 @@ def smear_reactions(floor_pos, reaction_z, x, w: float = 1.0) -> jax.Array:
         d2 = jnp.sum((x[:, None, :] - floor_pos[None, :, :]) ** 2, axis=-1)
         phi = jnp.exp(-d2 / w**2) / (jnp.pi * w**2)
     return jnp.einsum("...f,nf->...n", jnp.asarray(reaction_z), phi) * bad_w
+
+
+def annuli(r, b):
+    """Inner and outer radii ``(r1, r2)`` of the annular bins of width ``b`` centred on the
+    radii ``r`` (numpy or JAX, ``(n,)``), the inner one clipped at 0 (a bin at ``r < b/2``
+    is the disk of radius ``r + b/2``); their areas are ``pi (r2^2 - r1^2)``."""
+    r = jnp.asarray(r)
+    return jnp.maximum(r - 0.5 * b, 0.0), r + 0.5 * b
+
+
+def radial_profile(floor_xy, reaction_z, r, b: float = 1.0, *, center=(0.0, 0.0),
+                   period=()) -> jax.Array:
+    r"""The floor stress of a 3D network as the experiments report it: the vertical floor
+    reactions binned in annuli around the load, per unit area.
+
+    .. math::  \sigma_{zz}(r_k) = \frac{\sum_{i:\ r_{k1} \le \rho_i < r_{k2}} R_{i,z}}
+                                      {\pi (r_{k2}^2 - r_{k1}^2)},
+
+    ``rho_i`` the horizontal distance of floor site i from ``center`` (the minimum image
+    along each axis of positive ``period``), ``[r_k1, r_k2)`` the annulus of width ``b``
+    centred on ``r_k`` (:func:`annuli`). A uniform force density integrates to the total
+    force over annuli that tile the floor.
+
+    Args:
+      floor_xy: ``(Ns, 2)`` floor site positions (d).
+      reaction_z: ``(Ns,)`` their vertical reactions (force), or ``(L, Ns)`` for L loads.
+      r: ``(n,)`` the annuli's centre radii (d).
+      b: the annuli's width (d).
+      center: ``(2,)`` the load's horizontal position, or ``(L, 2)`` one per load.
+      period: the periods along x and y (d; 0 or ``()``: not periodic).
+
+    Returns ``(n,)`` (or ``(L, n)``): force per unit area (force / d^2).
+
+    >>> import numpy as np
+    >>> xy = np.stack(np.meshgrid(np.arange(-5.0, 6.0), np.arange(-5.0, 6.0)), -1).reshape(-1, 2)
+    >>> s = radial_profile(xy, np.ones(len(xy)), np.array([0.0, 1.0, 2.0]), 1.0)
+    >>> [round(float(v), 3) for v in s]             # unit force per unit cell: ~1 / d^2
+    [1.273, 1.273, 0.955]
+    """
+    xy = np.asarray(floor_xy, np.float64)
+    c = np.asarray(center, np.float64)
+    rel = xy[None] - c.reshape(-1, 1, 2)
+    for ax, L in enumerate(tuple(period)[:2]):
+        if L:
+            rel[..., ax] -= L * np.round(rel[..., ax] / L)
+    rho = jnp.asarray(np.hypot(rel[..., 0], rel[..., 1]))  # (L or 1, Ns)
+    r1, r2 = annuli(r, b)
+    inside = (rho[:, None, :] >= r1[None, :, None]) & (rho[:, None, :] < r2[None, :, None])
+    R = jnp.asarray(reaction_z)
+    out = (inside * jnp.atleast_2d(R)[:, None, :]).sum(-1) / (jnp.pi * (r2 ** 2 - r1 ** 2))
+    return out if (R.ndim == 2 or c.ndim == 2) else out[0]
 
 
 def _floor_pos(eq):

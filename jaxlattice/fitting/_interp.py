@@ -33,6 +33,8 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
+from ..fields import annuli, radial_profile
+
 __all__ = ["hermite", "bin_means", "site_values"]
 
 
@@ -79,24 +81,11 @@ def bin_means(x, sites, R, b):
     return (hi - lo) / b
 
 
-def annuli(r, b):
-    """Inner and outer radii ``(r1, r2)`` of the annular bins of width ``b`` centred on the
-    radii ``r`` (numpy or JAX, ``(n,)``), the inner one clipped at 0 (a bin at ``r < b/2``
-    is the disk of radius ``r + b/2``); their areas are ``pi (r2^2 - r1^2)``."""
-    r = jnp.asarray(r)
-    return jnp.maximum(r - 0.5 * b, 0.0), r + 0.5 * b
-
-
 def annulus_means(r, floor_xy, R, b):
     """Force per unit area in the annular bins of width ``b`` centred on the radii ``r``
-    ``(n,)`` (3D, :func:`annuli`): the reactions ``R`` ``(Ns,)`` of the floor sites at
-    ``floor_xy`` ``(Ns, 2)`` (relative to the load) whose distance from the load is in
-    ``[r1, r2)``, summed and divided by the annulus area ``pi (r2^2 - r1^2)``. A uniform
-    force density integrates to the total force over bins that tile the floor."""
-    rho = jnp.asarray(np.hypot(np.asarray(floor_xy)[:, 0], np.asarray(floor_xy)[:, 1]))
-    r1, r2 = annuli(r, b)
-    inside = (rho[None, :] >= r1[:, None]) & (rho[None, :] < r2[:, None])
-    return (inside * jnp.asarray(R)[None, :]).sum(1) / (jnp.pi * (r2 ** 2 - r1 ** 2))
+    ``(n,)`` (3D): the reactions ``R`` ``(Ns,)`` of the floor sites at ``floor_xy``
+    ``(Ns, 2)`` (relative to the load): :func:`jaxlattice.fields.radial_profile`."""
+    return radial_profile(floor_xy, R, r, b)
 
 
 def annulus_average(profile, r, b, nodes: int = 8):

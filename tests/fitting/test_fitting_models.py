@@ -101,8 +101,12 @@ def test_3d_continuum_layers_prediction():
     np.testing.assert_allclose(models.predict(m, th, c), ref, rtol=1e-9)
     with pytest.raises(ValueError, match="shift is not defined"):
         models.check_curves(models.make_model("layers", "continuum", n_groups=2), [c])
-    with pytest.raises(ValueError, match="2D"):
-        models.check_curves(models.make_model("anisotropy", "continuum", nuisance=()), [c])
+    # 3D anisotropy: the hcp lattice's transversely isotropic slab
+    ma = models.make_model("anisotropy", "continuum", nuisance=())
+    models.check_curves(ma, [c])
+    ref = jc.floor_profile(r, 4.0, jc.hcp_moduli(1.0, 2.0), "rough", dim=3, w=1.0)
+    np.testing.assert_allclose(models.predict(ma, models.init_params(ma, k_ratio=2.0), c), ref,
+                               rtol=1e-9)
 
 
 def test_cubic_lattice_prediction_matches_core():
