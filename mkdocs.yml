@@ -87,6 +87,7 @@ nav:
       - tutorials/03_anisotropy_and_layers.ipynb
       - tutorials/04_inverse_fitting.ipynb
       - tutorials/05_speed_accuracy.ipynb
+      - tutorials/06_packings_3d.ipynb
   - API reference:
       - api/index.md
       - api/scene.md

@@ -312,9 +312,10 @@ force on top, per unit force. Two kinds of curves are shipped, and neither is an
 * **synthetic** curves made by the library's own lattice (`jaxlattice/data/*.csv`, made by
   `experiments/make_synthetic_curves.py`): the true parameters are known;
 * **DEM** curves: 2D granular packings simulated by LAMMPS (a discrete-element engine none
-  of us wrote), loaded and measured the way Reydellet & Clément and Geng et al. measured
-  real packings (`jaxlattice/data/dem/`, made by `experiments/dem/response.py`; each file's
-  header says what it is).
+  of us wrote), loaded analogously to the experiments of Reydellet & Clément and Geng et
+  al. (2D disks with LAMMPS' Hertz law, one small load amplitude, the change of the floor
+  forces; `jaxlattice/data/dem/`, made by `experiments/dem/response.py`; each file's header
+  says what it is).
 
 Every fit reports a verdict: `res.status`, and `res.quality`, the reasons the model does not
 describe the data (chi2/dof far above 1, a parameter at a bound of its range (status at_bound), a model
@@ -475,6 +476,172 @@ plt.legend(fontsize=8, frameon=False, loc="upper left", bbox_to_anchor=(1.0, 1.0
 rn = np.interp(xd, np.sort(x), np.asarray(eq.floor_reaction[:, -1])[on][np.argsort(x)])
 print(f"max |network - DEM(F->0)| = {np.abs(rn - r0).max() / np.abs(r0).max():.1%} of the peak; "
       f"the DEM itself changes by {np.abs(r2 - r1).max() / np.abs(r0).max():.1%} between its two amplitudes")"""),
+        md("""
+## 4. Friction: a frictional packing's network, rotations included
+
+A frictional packing's central-force network is floppy. With tangential springs on the
+contact points (the pair style's `kt`), the grains' rotations as unknowns and the packing's
+tangential contact forces as prestress (read from LAMMPS' `dump local`), the network of
+the shipped frictional periodic packing (`gran/hooke/history`, mu = 0.5) is at rest in the
+DEM's state and responds as the DEM does. `unit_responses` gives the response of every
+surface grain from one factorisation."""),
+        code("""
+from jaxlattice.network import read_contact_forces
+fr = read_network(dem_dir / "friction_h6.data")
+net_f = packing_network(fr, kn=1e4, law="hooke", kt=1e4 * 2 / 7, mu=0.5,
+                        contacts=read_contact_forces(dem_dir / "friction_h6_contacts.dump"),
+                        floor_type=2, walls="periodic")
+write_npz(os.path.join(tmp, "friction.npz"), net_f)
+lines = (dem_dir / "friction_h6_response.csv").read_text().splitlines()
+meta = {k.strip(): v.strip() for k, _, v in (l[1:].partition(":") for l in lines if l.startswith("#"))}
+a = np.loadtxt([l for l in lines if l and l[0].isdigit()], delimiter=",")
+amps = [float(t) for t in meta["amplitudes"].split()]
+dem_f = (a[:, 2] - a[:, 1]) / amps[0]
+scene_f = jl.load_scene({"lattice": {"kind": "network", "file": os.path.join(tmp, "friction.npz"),
+                                     "load_id": int(meta["load_id"])},
+                         "boundary": {"walls": "periodic"}, "springs": {"k": float(net_f.k_bond.mean())},
+                         "solver": {"method": "linear"}, "load": {"gravity": 1.0}})
+model_f, lat_f = jl.build_model(scene_f)
+p = int(np.flatnonzero(np.asarray(lat_f.ids) == int(meta["load_id"]))[0])
+r = jl.solvers.unit_responses(scene_f, [p])
+order = np.argsort(r.floor_positions[:, 0])
+net_resp = np.interp(a[:, 0], r.floor_positions[order, 0], r.reactions[0, order, -1])
+print(f"{model_f.n_free} unknowns ({model_f.friction.n_rot} rotations); "
+      f"max |network - DEM| = {np.abs(net_resp - dem_f).max() / np.abs(dem_f).max():.1e} of the peak")
+plt.figure(figsize=(6.4, 3.0), constrained_layout=True)
+plt.plot(a[:, 0], dem_f, "o", ms=4, color="k", label="DEM (LAMMPS), F = 0.02 m g")
+plt.plot(a[:, 0], net_resp, "-", color="C0", label="frictional contact network")
+plt.xlabel("x (d)"); plt.ylabel("floor force per unit force"); plt.legend(fontsize=8, frameon=False);"""),
+    ]
+
+
+@notebook("06_packings_3d")
+def _():
+    return [
+        md("""
+# A 3D frictional packing: its exact network, its radial floor response, and 3D fits
+
+The experiments (Reydellet & Clément 2001; Serero et al. 2001) are 3D: a layer of beads on
+a rigid floor, a small vertical force on top, the vertical stress on the floor against the
+distance r from below the load. Here the stand-in is a 3D granular packing **simulated** by
+LAMMPS (not an experiment): 252 frictional spheres (`gran/hooke/history`, kt = 2/7 kn, mu =
+0.5, diameters in [0.9, 1.1] d) poured on a rough floor of fixed grains, periodic in x and y
+(8 x 8 d), shipped with its contact forces (`dump local`: normal and tangential force of
+every contact) and its own DEM floor response to a force on one surface grain
+(`experiments/dem/pour3d.py`). Units: d = 1, m = 1, g = 1."""),
+        code("""
+import os
+import tempfile
+import warnings
+from importlib import resources
+
+import numpy as np
+import matplotlib.pyplot as plt
+import jaxlattice as jl
+import jaxlattice.fitting as F
+from jaxlattice.network import packing_network, read_contact_forces, read_network, write_npz
+
+dem_dir = resources.files("jaxlattice") / "data" / "dem"
+data = read_network(dem_dir / "friction3d_h4.data", dim=3)
+contacts = read_contact_forces(dem_dir / "friction3d_h4_contacts.dump", dim=3)
+net = packing_network(data, kn=1e4, law="hooke", kt=1e4 * 2 / 7, mu=0.5, contacts=contacts,
+                      floor_type=2, walls="periodic")
+tmp = tempfile.mkdtemp()
+write_npz(os.path.join(tmp, "p3d.npz"), net)
+scene = jl.load_scene({"lattice": {"kind": "network", "file": os.path.join(tmp, "p3d.npz"),
+                                   "dimension": 3},
+                       "boundary": {"walls": "periodic"}, "springs": {"k": float(net.k_bond.mean())},
+                       "solver": {"method": "linear"}, "load": {"force": 0.0, "gravity": 1.0}})
+rest = jl.solve(scene)
+model, lattice = jl.build_model(scene)
+print(f"{net.n_bonds} contacts, {int(net.sliding.sum())} at the Coulomb limit; {model.n_free} unknowns "
+      f"({model.friction.n_rot} rotations); under gravity alone the largest displacement is "
+      f"{float(np.abs(rest.displacement).max()):.1e} d: the DEM state is the network's equilibrium")"""),
+        md("""
+## The response of every surface grain, from one factorisation
+
+`unit_responses` solves the network once per loaded grain with one factorisation of its
+stiffness. The surface grains: those with no grain centre above them within 0.5 d
+horizontally (in the period)."""),
+        code("""
+pos = np.asarray(model.positions)
+free = np.flatnonzero(np.asarray(lattice.row) > 0)
+L = 8.0
+def covered(i):
+    d = pos[free, :2] - pos[i, :2]
+    d -= L * np.round(d / L)
+    return np.any((np.hypot(d[:, 0], d[:, 1]) < 0.5) & (pos[free, 2] > pos[i, 2] + 0.1))
+surface = np.array([i for i in free if not covered(i)])
+r = jl.solvers.unit_responses(scene, surface)
+print(f"{len(surface)} surface grains; every response carries its unit force: "
+      f"{np.abs(r.reactions[:, :, 2].sum(axis=1) - 1).max():.1e}; largest residual {r.residual.max():.1e}")"""),
+        md("""
+The shipped DEM run loaded one of them: the network's response to it against the DEM's,
+floor grain by floor grain."""),
+        code("""
+lines = (dem_dir / "friction3d_h4_response.csv").read_text().splitlines()
+meta = {k.strip(): v.strip() for k, _, v in (l[1:].partition(":") for l in lines if l.startswith("#"))}
+a = np.loadtxt([l for l in lines if l and l[0].isdigit()], delimiter=",")
+amps = [float(t) for t in meta["amplitudes"].split()]
+dem = (a[:, 3] - a[:, 2]) / amps[0]
+p = int(np.flatnonzero(np.asarray(lattice.ids) == int(meta["load_id"]))[0])
+k = int(np.flatnonzero(surface == p)[0]) if p in surface else None
+one = r.reactions[k] if k is not None else jl.solvers.unit_responses(scene, [p]).reactions[0]
+fl = r.floor_positions
+idx = [int(np.argmin(np.hypot(fl[:, 0] - x, fl[:, 1] - y))) for x, y in a[:, :2]]
+print(f"max |network - DEM| = {np.abs(one[idx, 2] - dem).max() / np.abs(dem).max():.1e} of the peak")
+fig, ax = plt.subplots(1, 2, figsize=(9, 3.6), constrained_layout=True)
+for axi, vals, title in ((ax[0], dem, "DEM (LAMMPS), F = 0.02 m g"),
+                         (ax[1], one[idx, 2], "frictional contact network")):
+    sc = axi.scatter(a[:, 0], a[:, 1], c=vals, s=90, cmap="viridis", vmin=0, vmax=dem.max())
+    axi.plot(float(meta["x_load"]), float(meta["y_load"]), "r+", ms=10)
+    axi.set_aspect("equal"); axi.set_title(title, fontsize=10); axi.set_xlabel("x (d)")
+ax[0].set_ylabel("y (d)"); fig.colorbar(sc, ax=ax, label="floor force per unit force");"""),
+        md("""
+## The radial profile, as the experiments report it
+
+Per loaded grain, the floor reactions binned in annuli of width 1 d around the point below
+it (minimum images across the periodic sides), per unit area (`fields.radial_profile`);
+the mean over the surface grains, and their spread. The grains of one packing are
+correlated, so this spread is not an ensemble error: `experiments/dem/statistics3d.py`
+averages over pours."""),
+        code("""
+rr = np.arange(0.0, 4.01, 1.0)
+prof = np.asarray(jl.fields.radial_profile(fl[:, :2], r.reactions[:, :, 2], rr, 1.0,
+                                           center=r.load_positions[:, :2], period=(L, L)))
+h = float(np.mean(r.load_positions[:, 2] - fl[:, 2].mean()))
+mean, spread = prof.mean(axis=0), prof.std(axis=0, ddof=1)
+curve = F.make_curve(rr, mean, h=h, bin=1.0, dim=3, error=spread / np.sqrt(len(prof)))
+plt.figure(figsize=(5.6, 3.4), constrained_layout=True)
+plt.errorbar(rr / h, h * h * mean, yerr=h * h * spread, fmt="o", color="k", capsize=2,
+             label=f"{len(prof)} surface grains (bars: their spread)")
+plt.xlabel("$r/h$"); plt.ylabel(r"$h^2\,\sigma_{zz}/F$"); plt.legend(fontsize=8, frameon=False)
+print(f"h = {h:.2f} d; the annuli carry {np.sum(mean * np.pi * (np.r_[rr[1:] - 0.5, rr[-1] + 0.5] ** 2 - np.r_[0.0, rr[1:] - 0.5] ** 2)):.3f} of the unit force within r <= 4.5 d")"""),
+        md("""
+## 3D fits: isotropic elasticity (Poisson ratio) and transverse isotropy
+
+The isotropic slab on a rough floor with its Poisson ratio nu fitted, and the transversely
+isotropic slab of the hexagonal close-packed spring lattice (K2/K1: between-layer over
+in-layer springs), amplitude fitted, against this one packing's curve (the models averaged
+over the same annuli). The verdicts say what one small packing can and cannot decide: five
+annuli of one 8 x 8 d packing do not determine nu, and neither slab describes the curve
+within the spread of its grains."""),
+        code("""
+with warnings.catch_warnings():
+    warnings.simplefilter("ignore")
+    iso = F.fit([curve], m_iso := F.make_model("isotropic", "continuum", nuisance=("amplitude",)),
+                progress=False)
+    ani = F.fit([curve], m_ani := F.make_model("anisotropy", "continuum", nuisance=("amplitude",)),
+                progress=False)
+print(iso.summary()); print(); print(ani.summary())
+plt.figure(figsize=(5.6, 3.4), constrained_layout=True)
+plt.errorbar(rr / h, h * h * mean, yerr=h * h * np.asarray(curve.error), fmt="o", color="k", capsize=2,
+             label="network of the packing (annulus means)")
+for res, lab in ((iso, f"isotropic, nu = {float(iso.params['nu']):.2f}: {iso.status}"),
+                 (ani, f"hcp, K2/K1 = {float(ani.params['k_ratio']):.2f}: {ani.status}")):
+    plt.plot(rr / h, h * h * np.asarray(res.predictions[0]), "-s", ms=3, label=lab)
+plt.xlabel("$r/h$"); plt.ylabel(r"$h^2\,\sigma_{zz}/F$ (annulus means)")
+plt.legend(fontsize=8, frameon=False);"""),
     ]
 
 

@@ -745,9 +745,9 @@ def _quality(model, curves, th, phys, sig, ex, dof, has_errors, status, scaling)
                      f"range (noise, or a model that cannot describe them); the value is a "
                      f"bound, not an estimate")
     if ex["unresolved"]:
-        notes.append(f"{', '.join(ex['unresolved'])} not resolved by the data (sigma of its "
-                     f"log above {fv.RESOLVED_SIGMA:g}): fit fewer layer groups, give a "
-                     f"smoothness or add data")
+        names = ", ".join(ex["unresolved"])
+        notes.append(f"{names} not resolved by the data ({fv.unresolved_rule(names)}): "
+                     f"{fv.unresolved_fix(names)}")
     if status == "converged":
         note = _discreteness(model, th, curves)
         if note:

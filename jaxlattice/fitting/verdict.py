@@ -105,6 +105,20 @@ def linear_algebra(J, r, *, n_data: int) -> LinearAlgebra:
                          rank_deficient=deficient)
 
 
+def unresolved_rule(names: str) -> str:
+    """The resolution rule the names were held to, in words."""
+    if names == "nu":
+        return f"sigma of nu above {RESOLVED_SIGMA * NU_SIGMA_SCALE:g}"
+    return f"sigma of its log above {RESOLVED_SIGMA:g}"
+
+
+def unresolved_fix(names: str) -> str:
+    """What to do about unresolved shape parameters."""
+    if "layer_factors" in names:
+        return "fit fewer layer groups, give a smoothness or add data"
+    return "add data (more thicknesses, more points, or curves with smaller errors)"
+
+
 def status_of(*, finite: bool, bound_names, unresolved, la: LinearAlgebra, hit_max: bool,
               gtol: float = GTOL, xtol: float = XTOL) -> tuple[str, str]:
     """(status, message) by the rules of the module docstring."""
@@ -117,9 +131,9 @@ def status_of(*, finite: bool, bound_names, unresolved, la: LinearAlgebra, hit_m
                             f"range; the value is a bound, not an estimate")
     if la.rank_deficient or unresolved:
         what = ", ".join(unresolved) if unresolved else "a combination of the parameters"
-        return "not_identifiable", (f"the data do not determine {what} (Jacobian rank-"
-                                    f"deficient or sigma > {RESOLVED_SIGMA:g} in log scale); "
-                                    f"fit fewer groups, regularise (smoothness) or add data")
+        return "not_identifiable", (f"the data do not determine {what} ({unresolved_rule(what)}"
+                                    f"; Jacobian rank-deficient otherwise); "
+                                    f"{unresolved_fix(what)}")
     test = (f"scaled gradient {la.scaled_gradient:.1e} (tol {gtol:g}), Gauss-Newton step "
             f"{la.gn_step_sigma:.1e} sigma (tol {xtol:g})")
     if la.scaled_gradient <= gtol and la.gn_step_sigma <= xtol:
