@@ -32,7 +32,7 @@ import dataclasses
 
 import numpy as np
 
-from ._io import NetworkFormatError, _read_lines
+from ._io import NetworkFormatError, _read_lines, dump_snapshot
 
 __all__ = ["ContactForces", "read_contact_forces", "CONTACT_COLUMNS"]
 
@@ -77,16 +77,8 @@ def read_contact_forces(path, *, dim: int = 2, snapshot: int = -1,
     if dim not in (2, 3):
         raise ValueError(f"read_contact_forces: dim must be 2 or 3, got {dim!r}")
     text = _read_lines(path)
-    starts = [n for n, s in enumerate(text) if s.strip() == "ITEM: TIMESTEP"]
-    if not starts:
-        raise NetworkFormatError(src, None, "TIMESTEP", "no 'ITEM: TIMESTEP' line (not a "
-                                 "LAMMPS dump file)")
-    if not -len(starts) <= snapshot < len(starts):
-        raise NetworkFormatError(src, None, "snapshot", f"index {snapshot} out of range: the "
-                                 f"file has {len(starts)} snapshot(s)")
-    k = snapshot % len(starts)
-    stop = starts[k + 1] if k + 1 < len(starts) else len(text)
-    head, names, rows, lines = _entries(src, text, starts[k], stop)
+    start, stop = dump_snapshot(src, text, snapshot)
+    head, names, rows, lines = _entries(src, text, start, stop)
     cols = _column_map(src, head, names, columns, dim)
     table = _numbers(src, rows, lines, len(names))
     ids = table[:, [cols["id1"], cols["id2"]]]

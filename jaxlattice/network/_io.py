@@ -1129,6 +1129,24 @@ def _single_int(src: str, items: dict, name: str, snap_line: int) -> int:
     return int(_column(src, name, "value", rows[0], lines, int)[0])
 
 
+def dump_snapshot(src: str, text: list[str], snapshot: int) -> tuple[int, int]:
+    """The line range ``(start, stop)`` of snapshot ``snapshot`` (0 the first, -1 the
+    last) of a LAMMPS dump's lines, or a :class:`NetworkFormatError` naming the problem."""
+    starts = [n for n, s in enumerate(text) if s.strip().startswith("ITEM: TIMESTEP")]
+    if not starts:
+        raise NetworkFormatError(src, None, "TIMESTEP", "no 'ITEM: TIMESTEP' line (not a "
+                                 "LAMMPS dump file)")
+    first = next((n for n, s in enumerate(text) if s.strip()), starts[0])
+    if first < starts[0]:
+        raise NetworkFormatError(src, first + 1, "TIMESTEP", "the file must start with "
+                                 "'ITEM: TIMESTEP'")
+    if not -len(starts) <= snapshot < len(starts):
+        raise NetworkFormatError(src, None, "snapshot", f"index {snapshot} out of range: the "
+                                 f"file has {len(starts)} snapshot(s)")
+    k = snapshot % len(starts)
+    return starts[k], starts[k + 1] if k + 1 < len(starts) else len(text)
+
+
 def read_lammps_dump(path, *, dim: int | None = None, snapshot: int = -1) -> NetworkData:
     """Read one snapshot of a LAMMPS text dump (``docs/network-format.md``).
 
@@ -1143,24 +1161,12 @@ def read_lammps_dump(path, *, dim: int | None = None, snapshot: int = -1) -> Net
     """
     src = str(path)
     text = _read_lines(path)
-    starts = [n for n, s in enumerate(text) if s.strip().startswith("ITEM: TIMESTEP")]
-    if not starts:
-        raise NetworkFormatError(src, None, "TIMESTEP", "no 'ITEM: TIMESTEP' line (not a "
-                                 "LAMMPS dump file)")
-    first = next((n for n, s in enumerate(text) if s.strip()), starts[0])
-    if first < starts[0]:
-        raise NetworkFormatError(src, first + 1, "TIMESTEP", "the file must start with "
-                                 "'ITEM: TIMESTEP'")
-    if not -len(starts) <= snapshot < len(starts):
-        raise NetworkFormatError(src, None, "snapshot", f"index {snapshot} out of range: the "
-                                 f"file has {len(starts)} snapshot(s)")
-    k = snapshot % len(starts)
-    stop = starts[k + 1] if k + 1 < len(starts) else len(text)
-    items = _dump_items(src, text, starts[k], stop)
-    _single_int(src, items, "TIMESTEP", starts[k] + 1)
-    n_atoms = _single_int(src, items, "NUMBER OF ATOMS", starts[k] + 1)
+    start, stop = dump_snapshot(src, text, snapshot)
+    items = _dump_items(src, text, start, stop)
+    _single_int(src, items, "TIMESTEP", start + 1)
+    n_atoms = _single_int(src, items, "NUMBER OF ATOMS", start + 1)
     if "ATOMS" not in items:
-        raise NetworkFormatError(src, starts[k] + 1, "ATOMS", "the snapshot has no "
+        raise NetworkFormatError(src, start + 1, "ATOMS", "the snapshot has no "
                                  "'ITEM: ATOMS' line")
     aline, names, rows, lines = items["ATOMS"]
     if len(set(names)) != len(names):
