@@ -34,8 +34,11 @@ stiffness is not symmetric): :func:`jaxlattice.solvers.unit_responses` solves it
 stick or slip for each such contact consistently (:attr:`Friction.slide`). Left out, as in
 the reference solves the DEM comparisons check: the rotation of the
 tangential prestress with the contact (a term ``|T| / l`` against ``k_t``, ~1e-3 for the
-shipped packings) and, for Hertz laws, the change of the tangential stiffness with the
-overlap.
+shipped packings) and, for the Hertz pair styles whose tangential force scales with the
+current contact radius (``gran/hertz/history``, ``granular ... tangential mindlin``), the
+coupling ``dT = T d(delta) / (2 delta)`` to the normal approach (non-symmetric, of the
+order of ``k_t`` near the Coulomb limit). Exact to first order for ``gran/hooke/history``
+and ``granular ... tangential mindlin_rescale``.
 
 Unknowns: the rotations are degrees of freedom only where a scene needs them -- a particle
 that is not held by the boundary and has at least one frictional contact; a frictionless
