@@ -168,8 +168,12 @@ def response(loaded, unloaded):
         np.asarray(loaded.floor_x).shape != np.asarray(unloaded.floor_x).shape
     ):
         raise ValueError("loaded and unloaded equilibria must share the lattice")
+    tangential = loaded.tangential_force
+    if tangential is not None:  # a frictional network's tangential contact forces
+        tangential = tangential - unloaded.tangential_force
     return dataclasses.replace(
         loaded,
+        tangential_force=tangential,
         bond_force=loaded.bond_force - unloaded.bond_force,
         floor_reaction=loaded.floor_reaction - unloaded.floor_reaction,
         displacement=loaded.displacement - unloaded.displacement,

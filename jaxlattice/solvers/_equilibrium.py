@@ -233,17 +233,20 @@ class Equilibrium:
 
     def bond_geometry(self):
         """``(r_i, r_j, f_ij)``: bond end positions ``(B, D)`` and the force on i exerted by
-        j ``(B, D)`` (compression: along ``r_i - r_j``), for the stress formula. Reference
-        positions for a linear scene, deformed positions otherwise. ``r_j`` is ``r_i`` minus
-        the bond vector, so that a bond across a periodic side keeps its length (the image
-        of j next to i)."""
+        j ``(B, D)`` (compression: along ``r_i - r_j``; a frictional network's tangential
+        contact force added), for the stress formula. Reference positions for a linear
+        scene, deformed positions otherwise. ``r_j`` is ``r_i`` minus the bond vector, so
+        that a bond across a periodic side keeps its length (the image of j next to i)."""
         m = self.model
         pos = m.positions if m.linear else self.deformed_positions
         r_i = pos[m.bond_i]
         vec = m.ref_vec
         if not m.linear:
             vec = vec + self.displacement[m.bond_i] - self.displacement[m.bond_j]
-        return r_i, r_i - vec, self.bond_force[:, None] * self.bond_direction
+        f = self.bond_force[:, None] * self.bond_direction
+        if self.tangential_force is not None:
+            f = f + self.tangential_force
+        return r_i, r_i - vec, f
 
     @property
     def unphysical(self) -> dict:

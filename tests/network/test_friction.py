@@ -411,3 +411,23 @@ def test_contact_dump_errors_name_the_fix(tmp_path):
     with pytest.raises(ValueError, match="not the same state|not both particles"):
         packing_network(read_network(other), kn=KN, law="hooke", kt=KT, contacts=ref,
                         floor_type=2, walls=(0.0, 14.0))
+
+
+def test_coarse_grained_stress_includes_the_tangential_forces(tmp_path):
+    """The stress of a frictional equilibrium integrates its contact forces, tangential parts
+    included: over the whole cluster its integral is the virial sum_c f_c (x) r_c written
+    here, and the response's is the loaded minus the unloaded one."""
+    data = _cluster()
+    write_npz(tmp_path / "c.npz", data)
+    eq = jl.solve(_scene(tmp_path / "c.npz", direction=[0.6, -0.8]))
+    r_i, r_j, f = (np.asarray(a) for a in eq.bond_geometry())
+    n = np.asarray(eq.bond_direction)
+    ref = np.asarray(eq.bond_force)[:, None] * n + np.asarray(eq.tangential_force)
+    assert np.allclose(f, ref) and np.abs(np.asarray(eq.tangential_force)).max() > 1e-3
+    virial = np.einsum("ba,bc->ac", ref, r_i - r_j)
+    assert np.allclose(np.asarray(jl.fields.virial(r_i, r_j, f)), virial, atol=1e-12)
+    # the response of a loaded to an unloaded state carries the tangential forces' change
+    half = jl.solve(_scene(tmp_path / "c.npz", direction=[0.6, -0.8], force=0.5))
+    d = jl.response(eq, half)
+    assert np.allclose(np.asarray(d.tangential_force), 0.5 * np.asarray(eq.tangential_force),
+                       atol=1e-12)
