@@ -62,12 +62,13 @@ def _cluster3d():
                        k_tangential=0.3 * kn, floor=np.arange(7) < 3, source="cluster3d")
 
 
-def _reference(data: NetworkData, load: np.ndarray):
+def _reference(data: NetworkData, load: np.ndarray, stress=None):
     """Displacements, rotations and floor reactions of ``data`` under ``load`` (N, D) by
     the contact points' kinematics: the point of contact on i is at ``-R_i n`` from its
     centre and moves with ``u_i + theta_i x (-R_i n)`` (2D: ``theta_i e_z x``); the
     contact's springs act on the relative displacement of its two points, normal ``kn`` and
-    tangential ``kt``."""
+    tangential ``kt``. ``stress = (kn, rest lengths)``: each contact also has the stress
+    stiffness ``-(F / l)(I - n n)`` of its force ``F = kn (rest - l)`` on the translations."""
     N, D = data.positions.shape
     R = 1 if D == 2 else 3
     q = D + R  # (u, theta) per particle
@@ -90,6 +91,13 @@ def _reference(data: NetworkData, load: np.ndarray):
         P_n = np.outer(n, n)
         Kc = data.k_bond[b] * P_n + data.k_tangential[b] * (np.eye(D) - P_n)
         K += rel.T @ Kc @ rel
+        if stress is not None:  # on the centres' relative displacement
+            length = np.linalg.norm(data.positions[i] - data.positions[j])
+            F = stress[0] * (stress[1][b] - length)
+            c = point(i, np.zeros(D)) - point(j, np.zeros(D))
+            Kg = -(F / length) * (np.eye(D) - P_n)
+            K += c.T @ Kg @ c
+            maps.append((i, j, c, Kg))
         maps.append((i, j, rel, Kc))
     free = np.concatenate([q * p + np.arange(q) for p in range(N) if not data.floor[p]])
     f = np.zeros((N, q))
@@ -431,3 +439,39 @@ def test_coarse_grained_stress_includes_the_tangential_forces(tmp_path):
     d = jl.response(eq, half)
     assert np.allclose(np.asarray(d.tangential_force), 0.5 * np.asarray(eq.tangential_force),
                        atol=1e-12)
+
+
+def test_3d_sphere_packing_from_overlaps_against_a_solve_written_here(tmp_path):
+    """A hand-made 3D sphere packing: packing_network finds the contacts by overlap (hooke
+    law, kt), the network's response to a force on the top sphere against the contact
+    points' kinematics with each contact's stress stiffness -(F / l)(I - n n) on the
+    translations (F = kn delta, the overlap's force)."""
+    base = _cluster3d()
+    squeeze = 0.995  # every contact of the cluster overlaps by ~0.5 % of its length
+    pos = base.positions.copy()
+    pos[3:] = pos[3:] * np.array([1.0, 1.0, squeeze])
+    pos[3:6, :2] = (pos[3:6, :2] - pos[3:6, :2].mean(0)) * squeeze + pos[3:6, :2].mean(0)
+    data = NetworkData(positions=pos, radii=base.radii, types=np.r_[2, 2, 2, 1, 1, 1, 1],
+                       source="spheres")
+    kn, kt = 100.0, 30.0
+    net = packing_network(data, kn=kn, law="hooke", kt=kt, floor_type=2)
+    assert net.n_bonds == 9  # the cluster's contacts, found from the radii
+    write_npz(tmp_path / "s.npz", net)
+    scene = {"lattice": {"kind": "network", "file": str(tmp_path / "s.npz"), "load_id": 6,
+                         "dimension": 3},
+             "springs": {"k": kn}, "solver": {"method": "linear"}}
+    direction = np.array([0.3, -0.2, -1.0]) / np.linalg.norm([0.3, -0.2, -1.0])
+    eq = jl.solve(scene | {"load": {"force": 1.0, "direction": direction.tolist()}})
+    # the prestress alone (a vanishing force: the scene needs a load): the response is the
+    # difference, linear in the force
+    rest = jl.solve(scene | {"load": {"force": 1e-300, "gravity": 0.0}})
+    # the reference: kinematics plus the stress stiffness of each contact's force
+    ref = NetworkData(positions=pos, radii=base.radii, bonds=net.bonds, k_bond=net.k_bond,
+                      k_tangential=net.k_tangential, floor=net.floor, source="ref")
+    load = np.zeros((7, 3))
+    load[6] = direction
+    u, theta, R = _reference(ref, load, stress=(kn, net.rest_length))
+    got_u = np.asarray(eq.displacement) - np.asarray(rest.displacement)
+    assert np.abs(got_u - u).max() < 1e-8 * np.abs(u).max()
+    got_R = np.asarray(eq.floor_reaction) - np.asarray(rest.floor_reaction)
+    assert np.abs(got_R - R).max() < 1e-8
