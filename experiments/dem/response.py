@@ -1,10 +1,10 @@
 """Floor response of 2D granular packings simulated with LAMMPS (DEM): the data the fits face.
 
 NOT an experiment: a discrete-element simulation with an established engine (LAMMPS,
-GRANULAR package), measured the way Reydellet & Clement (PRL 86, 3308, 2001) and Geng et al.
-(PRL 87, 035506, 2001) measured real packings: the change of the vertical force on the floor
-caused by a small vertical point force on one top grain, per unit applied force, averaged over
-realisations.
+GRANULAR package), analogous to the experiments of Reydellet & Clement (PRL 86, 3308, 2001)
+and Geng et al. (PRL 87, 035506, 2001) on real packings: the change of the vertical force on
+the floor caused by a small vertical point force on one top grain, per unit applied force,
+averaged over realisations.
 
 Model (units: grain diameter d = 1, grain mass m = 1 for d = 1, gravity g = 1, so forces are in
 m g and times in sqrt(d/g)):
