@@ -128,14 +128,14 @@ def _local_min_eigenvalue_frictional(lattice: lat.Lattice, ok: np.ndarray, free:
     r = lattice.radii
     A = np.zeros((N, D + R, D + R))
     turned = np.zeros(N, bool)
-    for end in (0, 1):
+    for end, sign in ((0, 1.0), (1, -1.0)):  # the rows' translation part: +n, +t on i; -n, -t on j
         p = bonds[:, end]
-        rows = [np.concatenate([unit, np.zeros((len(unit), R))], axis=1)]
+        rows = [np.concatenate([sign * unit, np.zeros((len(unit), R))], axis=1)]
         fr = ratio > 0
         turned[p[fr]] = True
         for a in range(D - 1):
             rows.append(np.where(fr[:, None], np.concatenate(
-                [t[:, a], w[:, a] * r[p][:, None]], axis=1), 0.0))
+                [sign * t[:, a], w[:, a] * r[p][:, None]], axis=1), 0.0))
         for row in rows:
             np.add.at(A, p, row[:, :, None] * row[:, None, :])
     if compliant:
