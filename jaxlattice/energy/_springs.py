@@ -136,14 +136,12 @@ def _friction_term(x: jax.Array, du: jax.Array, kb: jax.Array, model: Model):
 def tangential_forces(x: jax.Array, model: Model, theta) -> jax.Array:
     """Tangential contact force on each bond's first particle ``(B, D)`` (physical units;
     zero on a frictionless network): ``-(k_t d - T)`` along the tangent basis."""
-    N, D = model.positions.shape
     if model.friction is None:
-        return jnp.zeros((model.bond_i.shape[0], D), x.dtype)
+        return jnp.zeros((model.bond_i.shape[0], model.dim), x.dtype)
     du = _bond_differences(displacement_field(x, model), model)
     kb = bond_constants(model, theta) / model.k_scale
-    d = _tangential_slips(x, du, model)
-    q = (kb * model.friction.ratio)[:, None] * d - model.friction.force
-    return -model.force_scale * jnp.einsum("ba,bad->bd", q, model.friction.t)
+    # the translational gradient on the bonds is minus the force on i, in units of F
+    return -model.force_scale * _friction_term(x, du, kb, model)[1]
 
 
 def _safe_norm(v: jax.Array) -> jax.Array:

@@ -103,6 +103,21 @@ class Structure:
         return (f"Structure({len(self.bond_i)} bonds, {len(self.free_dof)} free dofs, "
                 f"key={self.key:016x})")
 
+    def unknown_index(self) -> tuple[np.ndarray, np.ndarray | None]:
+        """``(pos (N*D,), rpos (N*R,) or None)``: the column of each translation (and of a
+        frictional network's rotations, which follow the translations) among the unknowns,
+        -1 where it is held."""
+        D = self.ref_vec.shape[1]
+        nf = len(self.free_dof)
+        pos = -np.ones(self.n_particles * D, np.int64)
+        pos[np.asarray(self.free_dof)] = np.arange(nf)
+        if self.friction is None:
+            return pos, None
+        free_rot = self.friction[4]
+        rpos = -np.ones(self.n_particles * self.friction[2].shape[2], np.int64)
+        rpos[free_rot] = nf + np.arange(len(free_rot))
+        return pos, rpos
+
     def pattern(self) -> Pattern:
         """The :class:`Pattern` of K (built once, kept with the structure)."""
         if self._pattern is None:
@@ -182,23 +197,22 @@ def _pattern(structure: Structure) -> Pattern:
 
     s = structure
     ref_vec, ref_len = np.asarray(s.ref_vec, np.float64), np.asarray(s.ref_len, np.float64)
-    bi, bj, free_dof = np.asarray(s.bond_i), np.asarray(s.bond_j), np.asarray(s.free_dof)
-    floor_free, N = np.asarray(s.floor_free), s.n_particles
-    B, D = ref_vec.shape
-    nf = len(free_dof)
+    bi, bj = np.asarray(s.bond_i), np.asarray(s.bond_j)
+    floor_free = np.asarray(s.floor_free)
+    D = ref_vec.shape[1]
+    nf = len(s.free_dof)
     unit = ref_vec / ref_len[:, None]
     ends_i, ends_j = bi, bj
     if s.transverse is not None:  # the rows of the stress stiffness (module docstring)
         unit = np.concatenate([unit] + list(transverse_basis(unit)), axis=0)
         ends_i, ends_j = np.tile(bi, D), np.tile(bj, D)
-    pos = -np.ones(N * D, np.int64)
-    pos[free_dof] = np.arange(nf)
+    pos, rpos = s.unknown_index()
     a = np.arange(D)
     cols = pos[np.concatenate([ends_i[:, None] * D + a, ends_j[:, None] * D + a], axis=1)]
     vals = np.concatenate([unit, -unit], axis=1)
     tangential, n = None, nf
     if s.friction is not None:
-        tcols, tvals, tangential, n = _tangential_rows(s, pos, nf)
+        tcols, tvals, tangential, n = _tangential_rows(s, pos, rpos)
         width = max(cols.shape[1], tcols.shape[1])
         cols = np.concatenate([_pad(cols, width, -1), _pad(tcols, width, -1)])
         vals = np.concatenate([_pad(vals, width, 0.0), _pad(tvals, width, 0.0)])
@@ -214,16 +228,15 @@ def _pad(a: np.ndarray, width: int, fill) -> np.ndarray:
     return np.pad(a, ((0, 0), (0, width - a.shape[1])), constant_values=fill)
 
 
-def _tangential_rows(s: Structure, pos: np.ndarray, nf: int):
+def _tangential_rows(s: Structure, pos: np.ndarray, rpos: np.ndarray):
     """The incidence rows of a frictional structure's tangential springs (module
     docstring): ``(cols, vals, (bonds, ratios), n)``, one row per frictional bond and
-    tangent direction (direction-major), ``n`` the unknowns with the rotations."""
+    tangent direction (direction-major), ``n`` the unknowns with the rotations; ``pos``,
+    ``rpos``: :meth:`Structure.unknown_index`."""
     ratio, t, arm_i, arm_j, free_rot = s.friction
     D = t.shape[2]
     R = arm_i.shape[2]
-    N = s.n_particles
-    rpos = -np.ones(N * R, np.int64)
-    rpos[free_rot] = nf + np.arange(len(free_rot))
+    nf = len(s.free_dof)
     fb = np.flatnonzero(ratio > 0)
     bi, bj = np.asarray(s.bond_i)[fb], np.asarray(s.bond_j)[fb]
     a, r = np.arange(D), np.arange(R)

@@ -50,12 +50,9 @@ def sliding_rows(model) -> dict | None:
     s = np.einsum("ca,cad->cd", sh, t)
     vec = np.asarray(model.ref_vec, np.float64)[S]
     n = vec / np.linalg.norm(vec, axis=1, keepdims=True)
-    N, D = model.positions.shape
+    D = model.dim
     R = arm_i.shape[2]
-    pos = -np.ones(N * D, np.int64)
-    pos[np.asarray(model.free_dof)] = np.arange(model.n_translations)
-    rpos = -np.ones(N * R, np.int64)
-    rpos[np.asarray(fr.free_rot)] = model.n_translations + np.arange(fr.n_rot)
+    pos, rpos = model.structure.unknown_index()
     bi, bj = np.asarray(model.bond_i)[S], np.asarray(model.bond_j)[S]
     a, r = np.arange(D), np.arange(R)
     tcols = np.concatenate([pos[bi[:, None] * D + a], pos[bj[:, None] * D + a]], axis=1)
