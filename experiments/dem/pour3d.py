@@ -249,6 +249,51 @@ def surface_grain3d(a: dict, xc: float, yc: float, L: float) -> int:
     return int(mob[best])
 
 
+def rolling_grain(data: str, dump: str, a) -> dict | None:
+    """The grain with exactly two contacts carrying the largest contact force, among those
+    the library's network holds in their rolling (``jaxlattice.network.RollingWarning``):
+    ``{"id": atom id, "force": the larger of its two contact forces (m g)}``, or None."""
+    import warnings  # noqa: PLC0415
+
+    import jaxlattice as jl  # noqa: PLC0415
+    from jaxlattice.network import (  # noqa: PLC0415
+        build_model,
+        packing_network,
+        read_contact_forces,
+        read_network,
+        write_npz,
+    )
+
+    net = packing_network(read_network(data, format="lammps-data", dim=3), kn=a.kn,
+                          law="hooke", kt=a.kt, mu=a.mu,
+                          contacts=read_contact_forces(dump, dim=3), floor_type=2,
+                          walls="periodic")
+    with tempfile.TemporaryDirectory(prefix="rolling_") as td:
+        npz = os.path.join(td, "net.npz")
+        write_npz(npz, net)
+        scene = jl.load_scene({"lattice": {"kind": "network", "file": npz, "dimension": 3},
+                               "boundary": {"walls": "periodic"},
+                               "springs": {"k": float(np.mean(net.k_bond))},
+                               "solver": {"method": "linear"},
+                               "load": {"gravity": 1.0, "force": 0.0}})
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            model, lattice = build_model(scene)
+    fr = model.friction
+    if fr is None or fr.hold_particle is None:
+        return None
+    ids = np.asarray(lattice.ids)
+    _, rows, _, _ = read_dump_local(dump)
+    f = np.linalg.norm(rows[:, 3:9], axis=1)
+    best = None
+    for p in np.unique(np.asarray(fr.hold_particle)):
+        gid = int(ids[p])
+        on = ((rows[:, 0] == gid) | (rows[:, 1] == gid)) & (f > 0)
+        if on.sum() == 2 and (best is None or f[on].max() > best["force"]):
+            best = {"id": gid, "force": float(f[on].max())}
+    return best
+
+
 # -- the dump and the checks -----------------------------------------------------------------
 
 def read_dump_local(path: str):
@@ -434,6 +479,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--max-relax", type=int, default=1000000)
     ap.add_argument("--out", default=os.path.join(ROOT, "jaxlattice", "data", "dem"))
     ap.add_argument("--stem", default=None, help="file stem (default friction3d_h<H>)")
+    ap.add_argument("--load-near-rolling", action="store_true",
+                    help="load the surface grain above the force-carrying grain with two "
+                         "contacts (which can only roll); exit 3 if the pour has none")
     return ap
 
 
@@ -488,7 +536,17 @@ def main(argv=None) -> int:
                 torque0 = sim.torque()
                 sim.lmp.command(f"write_data {tmps['data']} nocoeff nofix")
                 steps0 = sim.steps
-                iload = surface_grain3d(a0, L / 2.0, L / 2.0, L)
+                rolling = None
+                if a.load_near_rolling:
+                    rolling = rolling_grain(tmps["data"], tmps["dump"], a)
+                    if rolling is None:
+                        print("NOT WRITING: no force-carrying grain with two contacts "
+                              "(--load-near-rolling); try another --seed", file=sys.stderr)
+                        return 3
+                    xr = a0["x"][np.flatnonzero(a0["id"] == rolling["id"])[0]]
+                    iload = surface_grain3d(a0, float(xr[0]), float(xr[1]), L)
+                else:
+                    iload = surface_grain3d(a0, L / 2.0, L / 2.0, L)
                 load_id = int(a0["id"][iload])
                 x_load, y_load, h_load = (float(v) for v in a0["x"][iload])
                 sim.lmp.command(f"group load id {load_id}")
@@ -582,6 +640,10 @@ def main(argv=None) -> int:
             f"{a.height:g} d, poured with friction; top of the pile at z = "
             f"{float(zg.max()):.3f})",
             f"# seed: {a.seed}",
+            *([f"# rolling_id: {rolling['id']} (a grain with two contacts carrying "
+               f"{rolling['force']:.4g} m g, which can only roll about its contact points; "
+               f"the loaded grain is the surface grain above it, --load-near-rolling)"]
+              if rolling else []),
             f"# relaxation: dt = {a.dt:g}, contact damping, fix viscous {a.drag:g}, fix "
             f"viscous/sphere {a.rot_drag:g}, chunks of {a.check} steps, until KE/grain < "
             f"{a.ke_tol:g} m g d, max floor-force change per chunk < {a.f_tol:g} F_min, "

@@ -9,8 +9,8 @@ derived in one place from the energy's definition (:mod:`jaxlattice.energy._spri
 
 bond b acting on its two ends with the block ``+K_b`` on (i, i) and (j, j) and ``-K_b`` on
 (i, j) and (j, i), restricted to the free degrees of freedom (plus, for a frictional
-network, its tangential springs on the translations and rotations,
-:mod:`jaxlattice.network._friction`); ``n_b`` is the reference bond
+network, its tangential springs on the translations and rotations and the holds of its
+rolling modes, :mod:`jaxlattice.network._friction`); ``n_b`` is the reference bond
 direction and ``c_b`` (:func:`~jaxlattice.network.stress_ratio`) the prestrain ratio of a
 prestressed network (its stress stiffness; zero for the stress-free lattices). The scaled
 units are those of the energy: ``K`` is dimensionless, ``x = u k / F``.
@@ -56,7 +56,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..network import Model, block_constants, bond_constants, floor_constant, stiffness_matrix
+from ..network import (
+    ROLLING_HOLD,
+    Model,
+    block_constants,
+    bond_constants,
+    floor_constant,
+    stiffness_matrix,
+)
 from . import _springs
 
 __all__ = ["Stiffness"]
@@ -172,6 +179,9 @@ class Stiffness:
                    + jax.ops.segment_sum(kt[:, None] * jnp.sum(fr.arm_j ** 2, axis=1),
                                          m.bond_j, N))
             d = jnp.concatenate([d, rot.ravel()[fr.free_rot]])
+            if fr.hold_bond is not None:  # the rolling holds: k_h g^2 on their columns
+                kh = self.bond_constants()[fr.hold_bond] * ROLLING_HOLD
+                d = d.at[jnp.maximum(fr.hold_cols, 0)].add(kh[:, None] * fr.hold_vals ** 2)
         kf = self.floor_constant()
         return d if kf is None else d.at[m.floor_free].add(kf)
 

@@ -60,6 +60,7 @@ import numpy as np
 from jax.custom_derivatives import SymbolicZero
 
 from ..network import (
+    ROLLING_HOLD,
     Model,
     block_constants,
     bond_constants,
@@ -131,6 +132,20 @@ def _friction_term(x: jax.Array, du: jax.Array, kb: jax.Array, model: Model):
     tor = (jax.ops.segment_sum(jnp.einsum("ba,bar->br", q, fr.arm_i), model.bond_i, N)
            + jax.ops.segment_sum(jnp.einsum("ba,bar->br", q, fr.arm_j), model.bond_j, N))
     return E, F, tor.reshape(-1)[fr.free_rot]
+
+
+def _rolling_holds(x: jax.Array, kb: jax.Array, model: Model):
+    """The springs that hold the rolling modes of a frictional network's particles that can
+    only roll (:mod:`jaxlattice.network._friction`): their scaled energy ``sum 1/2 k_h
+    (g . x)^2`` and its gradient ``(n,)``; ``(0, None)`` when there is none."""
+    fr = model.friction
+    if fr is None or fr.hold_bond is None:
+        return 0.0, None
+    cols = jnp.maximum(fr.hold_cols, 0)  # a held dof's column (-1) has a zero coefficient
+    kh = kb[fr.hold_bond] * ROLLING_HOLD
+    s = jnp.sum(fr.hold_vals * x[cols], axis=1)
+    g = jnp.zeros_like(x).at[cols].add((kh * s)[:, None] * fr.hold_vals)
+    return 0.5 * jnp.sum(kh * s * s), g
 
 
 def tangential_forces(x: jax.Array, model: Model, theta) -> jax.Array:
@@ -221,7 +236,7 @@ def _energy_formula(x: jax.Array, model: Model, theta: dict) -> jax.Array:
     if _stress_stiffness(model):
         E = E + _transverse(du, n, kb, model)[0]
     if model.friction is not None:
-        E = E + _friction_term(x, du, kb, model)[0]
+        E = E + _friction_term(x, du, kb, model)[0] + _rolling_holds(x, kb, model)[0]
     if model.compliant:
         xf = x[model.floor_free]
         E = E + 0.5 * theta.floor_stiffness / model.k_scale * jnp.sum(xf * xf)
@@ -329,6 +344,9 @@ def _bond_list_energy_and_grad(x: jax.Array, model: Model, theta: dict):
     g = free_part(V, model)
     if rot is not None:
         g = jnp.concatenate([g, rot])
+        Eh, gh = _rolling_holds(x, bond_constants(model, theta) / model.k_scale, model)
+        if gh is not None:
+            E, g = E + Eh, g + gh
     return E - jnp.dot(fext, x), g - fext
 
 

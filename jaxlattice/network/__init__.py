@@ -16,7 +16,7 @@
 """
 
 from ._contact_dump import CONTACT_COLUMNS, ContactForces, read_contact_forces
-from ._friction import Friction
+from ._friction import ROLLING_HOLD, Friction, RollingWarning
 from ._import import CONTACT_LAWS, network, network_from_file
 from ._io import NetworkData, NetworkFormatError, read_network, write_csv, write_npz
 from ._lattice import (
@@ -62,6 +62,7 @@ from ._stiffness import (
 )
 
 __all__ = ["CONTACT_COLUMNS", "ContactForces", "Friction", "read_contact_forces",
+           "ROLLING_HOLD", "RollingWarning",
            "SlidingWarning", "block_constants", "block_layers", "bond_constants",
            "build_lattice", "build_map",
            "build_model", "CONTACT_LAWS", "cubic", "cubic_blocks", "default_params",

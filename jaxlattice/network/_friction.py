@@ -40,6 +40,26 @@ coupling ``dT = T d(delta) / (2 delta)`` to the normal approach (non-symmetric, 
 order of ``k_t`` near the Coulomb limit). Exact to first order for ``gran/hooke/history``
 and ``granular ... tangential mindlin_rescale``.
 
+Rolling: a particle whose contact points all lie on one line -- one contact (2D or 3D), or
+two in 3D -- can turn about that line without moving any contact point: no spring resists it
+to first order (LAMMPS' granular pair styles have no rolling resistance either, unless one is
+chosen). Its stiffness is then the stress stiffness alone, of the order of the left-out
+terms above, and of either sign (a grain balanced on one other, or in the groove between
+two, is a saddle of the energy). In the DEM such a grain stays at rest; a force chain may
+pass through it. The model keeps it and *holds* its rolling: each of its frictional contacts
+gets a rolling spring on the contact's relative rotation about the axes its rolling modes
+(the null vectors of its own block of contact rows, :func:`rolling_modes`) turn it about,
+
+.. math::  E_h = \tfrac12\, k_h R_p^2 \sum_a \big(a \cdot (\theta_p - \theta_j)\big)^2,
+   \qquad k_h = \mathrm{ROLLING\_HOLD}\; k_b,
+
+(:data:`ROLLING_HOLD` times the contact's normal constant; like LAMMPS' ``rolling sds``, an
+internal spring: equal and opposite torques, so the floor still carries every load). It
+changes no force at the reference, and the linear response only through what couples to the
+rolling mode (the stress stiffness and a load that does work on it). Such grains are reported by a
+:class:`~jaxlattice.network.RollingWarning`. (Dropping them, as a frictionless network drops
+its floppy particles, would cut the force chains through them.)
+
 Unknowns: the rotations are degrees of freedom only where a scene needs them -- a particle
 that is not held by the boundary and has at least one frictional contact; a frictionless
 network keeps its translations alone. They follow the translations in the unknowns, scaled
@@ -54,7 +74,22 @@ import dataclasses
 import jax
 import numpy as np
 
-__all__ = ["Friction", "tangential_rows", "rotation_dim", "build_friction"]
+__all__ = ["Friction", "tangential_rows", "rotation_dim", "build_friction", "local_blocks",
+           "rolling_modes", "ROLLING_HOLD", "RollingWarning"]
+
+#: the stiffness of a rolling hold (module docstring), in units of the normal constant of one
+#: of the held particle's frictional contacts
+ROLLING_HOLD = 1.0
+
+#: a local eigenvalue below this (unit constants, lengths in units of the radius) is a
+#: rolling mode
+_ROLLING_EIG = 1e-9
+
+
+class RollingWarning(UserWarning):
+    """Particles of a frictional network that can only roll about their contact points
+    (collinear contact points: one contact, or two in 3D); their rolling is held
+    (:mod:`jaxlattice.network._friction`)."""
 
 
 def rotation_dim(D: int) -> int:
@@ -92,6 +127,14 @@ class Friction:
       free_rot: ``(n_r,)`` flat indices (into the ``N * R`` rotations) of the free rotations.
       slide: ``(B, D-1)`` for contacts at the Coulomb limit, ``mu s`` in the tangent basis
         (``s`` the unit direction of the tangential force on i), zero elsewhere; or None.
+      hold_particle: ``(H,)`` for each rolling hold (module docstring), the particle that
+        can only roll; or None (no particle rolls).
+      hold_bond: ``(H,)`` its contact, whose normal constant (times :data:`ROLLING_HOLD`)
+        is the hold's.
+      hold_cols: ``(H, 2R)`` the columns of the rotations of the particle and of its
+        contact partner among the unknowns (-1: not an unknown).
+      hold_vals: ``(H, 2R)`` ``(R_p a, -R_p a)`` on them (``a`` a unit axis; zero where
+        the column is -1): the hold's energy is ``1/2 k_h (hold_vals . x[hold_cols])^2``.
     """
 
     ratio: np.ndarray
@@ -101,10 +144,63 @@ class Friction:
     force: np.ndarray
     free_rot: np.ndarray
     slide: np.ndarray | None = None
+    hold_particle: np.ndarray | None = None
+    hold_bond: np.ndarray | None = None
+    hold_cols: np.ndarray | None = None
+    hold_vals: np.ndarray | None = None
 
     @property
     def n_rot(self) -> int:
         return int(self.free_rot.shape[0])
+
+
+def local_blocks(unit: np.ndarray, bonds: np.ndarray, ratio: np.ndarray,
+                 N: int) -> tuple[np.ndarray, np.ndarray]:
+    """Each particle's own block of its contact rows with unit constants, ``A (N, D+R,
+    D+R)`` in the coordinates ``(u, R theta)`` (lever arms of 1: lengths in units of the
+    particle's radius), and ``turned (N,)``: whether a frictional contact turns it.
+
+    A bond contributes its normal row (``+n`` on i's translation, ``-n`` on j's) and, where
+    ``ratio > 0``, its tangential rows (``+t_a`` on i, ``-t_a`` on j, ``w_a`` on the
+    rotations of both; module docstring). ``unit (B, D)`` reference unit normals, ``bonds
+    (B, 2)``, ``ratio (B,)``."""
+    D = unit.shape[1]
+    R = rotation_dim(D)
+    t, w = tangential_rows(unit)
+    fr = ratio > 0
+    A = np.zeros((N, D + R, D + R))
+    turned = np.zeros(N, bool)
+    for end, sign in ((0, 1.0), (1, -1.0)):
+        p = bonds[:, end]
+        turned[p[fr]] = True
+        rows = [np.concatenate([sign * unit, np.zeros((len(unit), R))], axis=1)]
+        for a in range(D - 1):
+            rows.append(np.where(fr[:, None], np.concatenate([sign * t[:, a], w[:, a]],
+                                                             axis=1), 0.0))
+        for row in rows:
+            np.add.at(A, p, row[:, :, None] * row[:, None, :])
+    return A, turned
+
+
+def rolling_modes(A: np.ndarray, unknown: np.ndarray, which: np.ndarray):
+    """The rolling modes of the particles ``which (P,)``: the null vectors of their blocks
+    ``A`` (:func:`local_blocks`) restricted to their unknowns ``unknown (N, D+R)`` (bool),
+    unit vectors in ``(u, R theta)`` with zeros on the held dofs. Returns ``(particle (H,),
+    g (H, D+R))``."""
+    parts, modes = [], []
+    for p in which:
+        f = np.flatnonzero(unknown[p])
+        if not len(f):
+            continue
+        lam, vec = np.linalg.eigh(A[p][np.ix_(f, f)])
+        for k in np.flatnonzero(lam < _ROLLING_EIG):
+            g = np.zeros(A.shape[1])
+            g[f] = vec[:, k]
+            parts.append(p)
+            modes.append(g)
+    if not parts:
+        return np.zeros(0, np.int64), np.zeros((0, A.shape[1]))
+    return np.asarray(parts, np.int64), np.asarray(modes)
 
 
 def build_friction(ref_vec: np.ndarray, bonds: np.ndarray, ratio, force, radii,
@@ -140,8 +236,44 @@ def build_friction(ref_vec: np.ndarray, bonds: np.ndarray, ratio, force, radii,
         norm = np.linalg.norm(Tt, axis=1, keepdims=True)
         s = (np.asarray(slide, np.float64)[:, None] * Tt / np.where(norm > 0, norm, 1.0)
              ).astype(dtype)
+    hold = _holds(unit, bonds, ratio, r, fixed, free, free_rot, dtype)
     return Friction(ratio=ratio.astype(dtype), t=t.astype(dtype),
                     arm_i=(w * r[bi][:, None, None]).astype(dtype),
                     arm_j=(w * r[bj][:, None, None]).astype(dtype),
                     force=(Tt / force_scale).astype(dtype),
-                    free_rot=free_rot.astype(np.int32), slide=s)
+                    free_rot=free_rot.astype(np.int32), slide=s, **hold)
+
+
+def _holds(unit, bonds, ratio, r, fixed, free, free_rot, dtype) -> dict:
+    """The rolling holds of the particles with rotation unknowns ``free (N,)`` (module
+    docstring): the :class:`Friction` fields ``hold_particle``, ``hold_bond``,
+    ``hold_cols``, ``hold_vals`` (none when no particle rolls). One hold per rolling
+    particle p, frictional contact b = (p, j) and axis a of an orthonormal basis of the
+    rotations its rolling modes turn it about: ``1/2 k_b ROLLING_HOLD R_p^2 (a . (theta_p -
+    theta_j))^2``, a rolling spring on the contact's relative rotation (no net force or
+    torque: the floor still carries every load)."""
+    N, D = fixed.shape
+    R = rotation_dim(D)
+    A, _ = local_blocks(unit, bonds, ratio, N)
+    unknown = np.concatenate([~fixed, np.repeat(free[:, None], R, axis=1)], axis=1)
+    part, g = rolling_modes(A, unknown, np.flatnonzero(free))
+    if not len(part):
+        return {}
+    rpos = -np.ones(N * R, np.int64)
+    rpos[free_rot] = int((~fixed).sum()) + np.arange(len(free_rot))
+    fb = np.flatnonzero(ratio > 0)
+    rows = []  # (particle, bond, cols (2R,), vals (2R,))
+    for p in np.unique(part):
+        # an orthonormal basis of the axes its rolling modes turn it about
+        u, sv, _ = np.linalg.svd(g[part == p, D:].T, full_matrices=False)
+        axes = u[:, sv > 1e-6 * sv.max()].T
+        for b in fb[(bonds[fb, 0] == p) | (bonds[fb, 1] == p)]:
+            j = bonds[b, 1] if bonds[b, 0] == p else bonds[b, 0]
+            cols = np.concatenate([rpos[p * R + np.arange(R)], rpos[j * R + np.arange(R)]])
+            for ax in axes:
+                vals = np.concatenate([ax, -ax]) * r[p]
+                rows.append((p, b, cols, np.where(cols >= 0, vals, 0.0)))
+    return dict(hold_particle=np.array([q[0] for q in rows], np.int32),
+                hold_bond=np.array([q[1] for q in rows], np.int32),
+                hold_cols=np.array([q[2] for q in rows], np.int32),
+                hold_vals=np.array([q[3] for q in rows]).astype(dtype))

@@ -27,7 +27,7 @@ import numpy as np
 
 from ..scene import Scene
 from . import _lattice as lat
-from ._friction import Friction, build_friction
+from ._friction import ROLLING_HOLD, Friction, RollingWarning, build_friction
 from ._rigidity import drop_particles, floppy_particles, mechanism_particles
 from ._stiffness import Structure
 
@@ -445,6 +445,18 @@ def build_model(scene: Scene) -> tuple[Model, lat.Lattice]:
                       f"(floppy or disconnected from the floor): {where[:20].tolist()}"
                       f"{' ...' if len(where) > 20 else ''}", FloppyWarning,
                       stacklevel=_user_stacklevel())
+    fr = model.friction
+    if fr is not None and fr.hold_bond is not None:
+        rolls = np.unique(np.asarray(fr.hold_particle))
+        name = rolls if lattice.ids is None else np.asarray(lattice.ids)[rolls]
+        what = ("" if lattice.ids is None
+                else f" of {scene.lattice.file} (file ids)")
+        warnings.warn(f"{len(rolls)} particle(s){what} can only roll about their contact "
+                      f"points (collinear contact points: one contact, or two in 3D); their "
+                      f"rolling is held by rolling springs of ROLLING_HOLD = "
+                      f"{ROLLING_HOLD:g} times the contacts' normal constants: "
+                      f"{name[:20].tolist()}{' ...' if len(name) > 20 else ''}",
+                      RollingWarning, stacklevel=_user_stacklevel())
     return model, lattice
 
 

@@ -39,7 +39,8 @@ def floppy_particles(lattice: lat.Lattice, fixed: np.ndarray, compliant: bool) -
             low = _local_min_eigenvalue(b, n if every else n[ok], N, free, compliant,
                                         lattice.row)
         else:
-            low = _local_min_eigenvalue_frictional(lattice, ok, free, compliant)
+            low = _local_min_eigenvalue_frictional(b, n[ok], N, free, compliant, lattice.row,
+                                                   lattice.tangential_ratio[ok])
         drop |= alive & (low < 1e-9)
         if not drop.any():
             return ~alive
@@ -109,41 +110,17 @@ def _local_min_eigenvalue(b, n, N, free, compliant, row):
     return np.linalg.eigvalsh(A)[:, 0]
 
 
-def _local_min_eigenvalue_frictional(lattice: lat.Lattice, ok: np.ndarray, free: np.ndarray,
-                                     compliant: bool) -> np.ndarray:
-    """:func:`_local_min_eigenvalue` of a frictional network: each particle's own block of
-    translations and rotation(s) ``(D + R)``, from its bonds' normal rows and, for bonds
-    with tangential stiffness, their tangential rows (``t_a`` on the translation, ``w_a R``
-    on the rotation; :mod:`jaxlattice.network._friction`). A rotation that no frictional
-    bond turns, or of a particle held in every direction, is not an unknown."""
-    from ._friction import rotation_dim, tangential_rows
-
-    N, D = lattice.positions.shape
-    R = rotation_dim(D)
-    bonds = lattice.bonds[ok]
-    vec = lattice.bond_vectors()[ok]
-    unit = vec / np.linalg.norm(vec, axis=1, keepdims=True)
-    ratio = lattice.tangential_ratio[ok]
-    t, w = tangential_rows(unit)
-    r = lattice.radii
-    A = np.zeros((N, D + R, D + R))
+def _local_min_eigenvalue_frictional(b, n, N, free, compliant, row, ratio) -> np.ndarray:
+    """:func:`_local_min_eigenvalue` of a frictional network: a particle that a frictional
+    contact turns (and the boundary does not hold) is held by it: its only local zero modes
+    are rolling about its contact points, which the model holds
+    (:func:`~jaxlattice.network._friction.rolling_modes`); the others (frictionless
+    contacts alone) are checked on their translations."""
+    low = _local_min_eigenvalue(b, n, N, free, compliant, row)
     turned = np.zeros(N, bool)
-    for end, sign in ((0, 1.0), (1, -1.0)):  # the rows' translation part: +n, +t on i; -n, -t on j
-        p = bonds[:, end]
-        rows = [np.concatenate([sign * unit, np.zeros((len(unit), R))], axis=1)]
-        fr = ratio > 0
-        turned[p[fr]] = True
-        for a in range(D - 1):
-            rows.append(np.where(fr[:, None], np.concatenate(
-                [sign * t[:, a], w[:, a] * r[p][:, None]], axis=1), 0.0))
-        for row in rows:
-            np.add.at(A, p, row[:, :, None] * row[:, None, :])
-    if compliant:
-        A[lattice.row == 0, :D, :D] += np.eye(D)
-    f = np.concatenate([free, np.repeat((turned & free.any(axis=1))[:, None], R, axis=1)],
-                       axis=1).astype(float)
-    A = A * f[:, :, None] * f[:, None, :] + np.eye(D + R) * (1 - f)[:, None, :]
-    return np.linalg.eigvalsh(A)[:, 0]
+    fr = ratio > 0
+    turned[b[fr, 0]] = turned[b[fr, 1]] = True
+    return np.where(turned & free.any(axis=1), np.inf, low)
 
 
 def mechanism_particles(lattice: lat.Lattice, fixed: np.ndarray, compliant: bool,

@@ -15,8 +15,10 @@ stress stiffness ``-(f_b / |X_b|)(I - n_b n_b)``; :attr:`Structure.transverse`),
 frictional network one row per frictional bond and tangent direction ``t_a`` on the
 translations and the rotations (``+t_a`` on i, ``-t_a`` on j, the lever arms ``w_a R_i``,
 ``w_a R_j`` on the rotations of i and j; :mod:`jaxlattice.network._friction`) with weight
-``ratio_b k_b / k``; the rotations' columns follow the translations'. K is linear in the
-constants ``k_b`` either way: :meth:`Pattern.weights` expands them to the rows.
+``ratio_b k_b / k``, and one row per held rolling mode of a particle that can only roll
+(the mode ``g`` on its own unknowns, weight ``ROLLING_HOLD k_b / k`` of one of its contacts;
+:mod:`jaxlattice.network._friction`); the rotations' columns follow the translations'.
+K is linear in the constants ``k_b`` either way: :meth:`Pattern.weights` expands them to the rows.
 
 A :class:`Structure` holds the arrays that fix K's pattern (bond vectors and ends, free and
 floor dofs). It is hashed and compared by their content, so it can be a static field of a
@@ -34,6 +36,8 @@ from collections import OrderedDict
 from typing import NamedTuple
 
 import numpy as np
+
+from ._friction import ROLLING_HOLD
 
 __all__ = ["Structure", "Pattern", "transverse_basis", "stiffness_matrix",
            "stiffness_to_factorise", "build_map",
@@ -62,7 +66,8 @@ class Structure:
     """
 
     __slots__ = ("ref_vec", "ref_len", "bond_i", "bond_j", "free_dof", "floor_free",
-                 "n_particles", "transverse", "friction", "key", "_pattern", "__weakref__")
+                 "n_particles", "transverse", "friction", "holds", "key", "_pattern",
+                 "__weakref__")
 
     def __init__(self, ref_vec, ref_len, bond_i, bond_j, free_dof, floor_free,
                  n_particles: int, transverse=None, friction=None):
@@ -80,11 +85,14 @@ class Structure:
         self.friction = None if friction is None else tuple(
             np.asarray(getattr(friction, k)) for k in ("ratio", "t", "arm_i", "arm_j",
                                                          "free_rot"))
+        # their held rolling modes: (hold_bond (H,), hold_cols, hold_vals), or None
+        self.holds = None if friction is None or friction.hold_bond is None else tuple(
+            np.asarray(getattr(friction, k)) for k in ("hold_bond", "hold_cols", "hold_vals"))
         self.n_particles = int(n_particles)
         h = hashlib.blake2b(digest_size=8)
         for a in (self.ref_vec, self.bond_i, self.bond_j, self.free_dof, self.floor_free,
                   *(() if transverse is None else (transverse,)),
-                  *(self.friction or ())):
+                  *(self.friction or ()), *(self.holds or ())):
             a = np.ascontiguousarray(a)
             h.update(str((a.dtype, a.shape)).encode())
             h.update(a.tobytes())
@@ -170,6 +178,8 @@ class Pattern(NamedTuple):
     # frictional networks: (bonds (Bf,), ratios (Bf,)) of the tangential rows, or None
     tangential: tuple | None = None
     dim: int = 2
+    # their rolling holds: the bond of each hold row (H,), or None
+    hold: np.ndarray | None = None
 
     def weights(self, kb: np.ndarray) -> np.ndarray:
         """The rows' weights ``(R,)`` for bond constants ``kb (B,)`` (module docstring)."""
@@ -180,6 +190,8 @@ class Pattern(NamedTuple):
         if self.tangential is not None:
             bonds, ratio = self.tangential
             parts += [kb[bonds] * ratio] * (self.dim - 1)
+        if self.hold is not None:
+            parts.append(kb[self.hold] * ROLLING_HOLD)
         return parts[0] if len(parts) == 1 else np.concatenate(parts)
 
     @property
@@ -210,18 +222,23 @@ def _pattern(structure: Structure) -> Pattern:
     a = np.arange(D)
     cols = pos[np.concatenate([ends_i[:, None] * D + a, ends_j[:, None] * D + a], axis=1)]
     vals = np.concatenate([unit, -unit], axis=1)
-    tangential, n = None, nf
+    tangential, hold, n = None, None, nf
     if s.friction is not None:
         tcols, tvals, tangential, n = _tangential_rows(s, pos, rpos)
-        width = max(cols.shape[1], tcols.shape[1])
-        cols = np.concatenate([_pad(cols, width, -1), _pad(tcols, width, -1)])
-        vals = np.concatenate([_pad(vals, width, 0.0), _pad(tvals, width, 0.0)])
+        parts = [(cols, vals), (tcols, tvals)]
+        if s.holds is not None:  # one row per held rolling mode (its own columns)
+            hold = np.asarray(s.holds[0], np.int64)
+            parts.append((np.asarray(s.holds[1], np.int64),
+                          np.asarray(s.holds[2], np.float64)))
+        width = max(c.shape[1] for c, _ in parts)
+        cols = np.concatenate([_pad(c, width, -1) for c, _ in parts])
+        vals = np.concatenate([_pad(v, width, 0.0) for _, v in parts])
     ok = (cols >= 0) & (vals != 0)  # exact zeros (axis-aligned bonds) add no fill
     indptr = np.concatenate([[0], np.cumsum(ok.sum(axis=1))])
     A = sp.csr_matrix((vals[ok], cols[ok], indptr), shape=(len(cols), n))
     cache = {"symbolic": [], "kmap": None, "template": [], "assembled": 0,
              "factors": OrderedDict()}
-    return Pattern(A, A.T.tocsr(), floor_free, n, cache, s.transverse, tangential, D)
+    return Pattern(A, A.T.tocsr(), floor_free, n, cache, s.transverse, tangential, D, hold)
 
 
 def _pad(a: np.ndarray, width: int, fill) -> np.ndarray:

@@ -17,8 +17,10 @@ import scipy.linalg
 import jaxlattice as jl
 from jaxlattice.energy import Stiffness, energy
 from jaxlattice.network import (
+    ROLLING_HOLD,
     NetworkData,
     NetworkFormatError,
+    RollingWarning,
     SlidingWarning,
     build_model,
     packing_network,
@@ -62,18 +64,49 @@ def _cluster3d():
                        k_tangential=0.3 * kn, floor=np.arange(7) < 3, source="cluster3d")
 
 
-def _reference(data: NetworkData, load: np.ndarray, stress=None):
+def _rolling_clusters():
+    """Stress-free clusters with particles that can only roll (normal constants 1 on their
+    contacts, tangential 0.3): in 3D a sphere in the groove of two floor spheres (two
+    contacts: it can turn about the line through its contact points), and a sphere resting
+    on one sphere (one contact: three rolling modes); in 2D a disk on one disk. Returns
+    ``[(data, loaded particle, direction, the particles that roll)]``."""
+    h = np.sqrt(0.75)
+    groove = NetworkData(positions=np.array([[-0.5, 0, 0], [0.5, 0, 0], [0, 0, h]]),
+                         radii=np.full(3, 0.5), bonds=np.array([[2, 0], [2, 1]]),
+                         k_bond=np.ones(2), k_tangential=np.full(2, 0.3),
+                         floor=np.array([True, True, False]), source="groove")
+    # a sphere on three floor spheres (held), and one resting on it alone
+    tri = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.5, h, 0.0]])
+    mid = np.r_[tri.mean(axis=0)[:2], np.sqrt(2 / 3)]
+    tower = NetworkData(positions=np.vstack([tri, mid, mid + [0.3, 0.2, np.sqrt(0.87)]]),
+                        radii=np.full(5, 0.5), bonds=np.array([[3, 0], [3, 1], [3, 2], [4, 3]]),
+                        k_bond=np.array([0.9, 1.2, 1.1, 1.0]), k_tangential=np.full(4, 0.3),
+                        floor=np.arange(5) < 3, source="tower")
+    disks = NetworkData(positions=np.array([[0.0, 0], [1, 0], [0.5, h], [0.1, h + np.sqrt(
+                            1 - 0.16)]]), radii=np.full(4, 0.5),
+                        bonds=np.array([[2, 0], [2, 1], [3, 2]]),
+                        k_bond=np.array([0.9, 1.2, 1.0]), k_tangential=np.full(3, 0.3),
+                        floor=np.array([True, True, False, False]), source="disks")
+    return [(groove, 2, [0.2, 0.3, -1.0], [2]), (tower, 4, [0.2, 0.3, -1.0], [4]),
+            (disks, 3, [0.6, -0.8], [3])]
+
+
+def _reference(data: NetworkData, load: np.ndarray, stress=None, hold=None):
     """Displacements, rotations and floor reactions of ``data`` under ``load`` (N, D) by
     the contact points' kinematics: the point of contact on i is at ``-R_i n`` from its
     centre and moves with ``u_i + theta_i x (-R_i n)`` (2D: ``theta_i e_z x``); the
     contact's springs act on the relative displacement of its two points, normal ``kn`` and
     tangential ``kt``. ``stress = (kn, rest lengths)``: each contact also has the stress
-    stiffness ``-(F / l)(I - n n)`` of its force ``F = kn (rest - l)`` on the translations."""
+    stiffness ``-(F / l)(I - n n)`` of its force ``F = kn (rest - l)`` on the translations.
+    ``hold = (particles, k)``: each of these particles' contacts gets a rolling spring k
+    on the relative rotation ``R_p (theta_p - theta_j)`` about the axes that its motions
+    moving none of its contact points (the null space of its contact points'
+    displacement, in ``(u, R theta)``) turn it about (the rolling holds)."""
     N, D = data.positions.shape
     R = 1 if D == 2 else 3
     q = D + R  # (u, theta) per particle
     K = np.zeros((N * q, N * q))
-    maps = []
+    maps, points = [], []
     for b, (i, j) in enumerate(data.bonds):
         n = data.positions[i] - data.positions[j]
         n /= np.linalg.norm(n)
@@ -99,6 +132,20 @@ def _reference(data: NetworkData, load: np.ndarray, stress=None):
             K += c.T @ Kg @ c
             maps.append((i, j, c, Kg))
         maps.append((i, j, rel, Kc))
+        points.append((i, j, rel))
+    for p in (hold or ((), 0))[0]:
+        own = [rel[:, q * p:q * p + q] for i, j, rel in points if p in (i, j)]
+        S = np.diag(np.r_[np.ones(D), np.full(R, data.radii[p])])  # (u, theta) -> (u, R theta)
+        null = scipy.linalg.null_space(np.vstack(own) @ np.linalg.inv(S))
+        axes = scipy.linalg.orth(null[D:])  # the axes the rolling modes turn p about
+        assert axes.shape[1] > 0
+        for i, j, _ in points:  # a rolling spring on each contact's relative rotation
+            if p in (i, j):
+                other = j if i == p else i
+                row = np.zeros((axes.shape[1], N * q))
+                row[:, q * p + D:q * p + q] = data.radii[p] * axes.T
+                row[:, q * other + D:q * other + q] = -data.radii[p] * axes.T
+                K += hold[1] * row.T @ row
     free = np.concatenate([q * p + np.arange(q) for p in range(N) if not data.floor[p]])
     f = np.zeros((N, q))
     f[:, :D] = load
@@ -140,6 +187,52 @@ def test_cluster_against_the_contact_point_kinematics(tmp_path, make, direction)
     assert np.abs(theta).max() > 1e-3  # the particles do turn
     # the sum rule: the floor carries the load
     assert np.allclose(np.asarray(eq.floor_reaction).sum(axis=0), -load[-1], atol=1e-12)
+
+
+@pytest.mark.parametrize("case", range(3), ids=["groove", "tower", "disks"])
+def test_particles_that_can_only_roll_are_held_not_dropped(tmp_path, case):
+    """A particle whose contact points are collinear (one contact; two in 3D) turns about
+    them at no first-order energy: the model keeps it and holds those modes with
+    rolling springs of ROLLING_HOLD times its contacts' normal constant (1 here) on their
+    relative rotations, reported by a RollingWarning; the solve equals the contact-point
+    kinematics with those springs, the floor carries the load, and the operator is the
+    energy's Hessian."""
+    data, load_id, direction, rolls = _rolling_clusters()[case]
+    write_npz(tmp_path / "r.npz", data)
+    scene = _scene(tmp_path / "r.npz", direction=direction)
+    scene["lattice"] |= {"load_id": load_id, "dimension": data.dim}
+    scene["springs"] = {"k": float(data.k_bond.mean())}
+    with pytest.warns(RollingWarning, match=r"1 particle\(s\) .*can only roll") as rec:
+        eq = jl.solve(scene)
+    assert f"{rolls}" in str(rec[0].message)
+    assert eq.status == "converged"
+    load = np.zeros(data.positions.shape)
+    load[load_id] = np.asarray(direction) / np.linalg.norm(direction)
+    k_hold = ROLLING_HOLD * 1.0  # every contact of a rolling particle has kn = 1
+    u, theta, R = _reference(data, load, hold=(rolls, k_hold))
+    assert np.abs(np.asarray(eq.displacement) - u).max() < 1e-10 * np.abs(u).max()
+    assert np.abs(np.asarray(eq.rotation) - theta).max() < 1e-10 * np.abs(theta).max()
+    assert np.abs(np.asarray(eq.floor_reaction) - R).max() < 1e-10
+    assert np.allclose(np.asarray(eq.floor_reaction).sum(axis=0), -load[load_id], atol=1e-12)
+    with pytest.warns(RollingWarning):
+        model, _ = build_model(jl.load_scene(scene))
+    assert model.friction.hold_particle is not None
+    theta_p = resolve_params(jl.load_scene(scene), None, model)
+    K = Stiffness(model, theta_p)
+    H = jax.hessian(energy)(jnp.zeros(model.n_free), model, theta_p)
+    assert np.allclose(K.as_matrix().toarray(), H, atol=1e-12)
+    assert np.allclose(K.diagonal(), np.diag(H), atol=1e-12)
+    v = np.random.default_rng(1).standard_normal(model.n_free)
+    assert np.allclose(K.mv(jnp.asarray(v)), H @ v, atol=1e-12)
+    assert np.linalg.eigvalsh(H).min() > 1e-3  # held: K is positive definite
+    # the hold changes nothing where the load does no work on the rolling mode: the groove
+    # loaded straight down
+    if case == 0:
+        down = _scene(tmp_path / "r.npz", direction=[0.0, 0.0, -1.0])
+        down["lattice"] |= {"load_id": 2, "dimension": 3}
+        with pytest.warns(RollingWarning):
+            eq = jl.solve(down)
+        assert np.abs(np.asarray(eq.floor_reaction)[:, 2] - 0.5).max() < 1e-12
 
 
 def test_cluster_without_friction_is_floppy(tmp_path):
