@@ -325,8 +325,9 @@ def _solve_x(model: Model, theta: dict, solver: Solver, differentiable: bool = T
     solve that custom_root needs (about half the tracing of a direct solve). ``throw``: how
     an unconverged tangent solve (the gradient's) is reported (:func:`_checked_tangent`);
     ``progress``: the forward loop reports its iterations (:mod:`._progress`)."""
-    if not solver.implicit:
-        return solver.run(model, theta)  # the solver differentiates itself
+    if not solver.implicit:  # the solver differentiates itself, with the checked tangent
+        return solver.run(model, theta,
+                          adjoint=_checked_tangent(solver.tangent(model, theta), throw))
     as_int = lambda a: jnp.asarray(a, jnp.int32)
     if not differentiable:
         x, info = solver.run(model, jax.lax.stop_gradient(theta), progress=progress)
@@ -396,21 +397,47 @@ _fields_jit = jax.jit(_fields, static_argnames=("solver", "differentiable", "thr
                                                 "progress"))
 
 
-@functools.lru_cache(maxsize=16)
-def _host_constant_entry(scene: Scene, solver: Solver):
-    # jaxopt's implicit differentiation (a custom_vjp) cannot close over traced arrays, so its
-    # entry point keeps the model's (host) arrays as compile-time constants.
-    model, _ = build_model(scene)
-    return jax.jit(lambda _model, theta: _fields(model, theta, solver))
+def _model_key(model: Model, solver: Solver) -> tuple:
+    """What of ``model`` every cache of compiled solves is keyed by (the one rule): its tree
+    structure (the static fields, the structure's content hash among them) and leaf shapes,
+    for a solver whose program takes the model's arrays as arguments (an entry then gets a
+    new model's values with each call); for a solver that differentiates itself (jaxopt's
+    implicit differentiation, a custom_vjp, cannot close over traced arrays, so its program
+    holds the model's arrays as constants) also the model object itself, which its entry
+    keeps alive. :func:`~jaxlattice.network.build_model` gives one model per scene and
+    network-file content (path, size, hash), so a file rewritten on disk, of the same size
+    or not, is never solved by the old one's program."""
+    key = (jax.tree_util.tree_structure(model),
+           tuple(np.shape(v) for v in jax.tree_util.tree_leaves(model)))
+    return key if solver.implicit else key + (id(model),)
+
+
+_HOST_CONSTANT: dict = {}
+_HOST_CONSTANT_KEPT = 16
+
+
+def _host_constant_entry(scene: Scene, solver: Solver, model: Model, throw: bool = False):
+    """The jitted ``(model, theta) -> result arrays`` of a solver that differentiates itself,
+    with ``model``'s (host) arrays as compile-time constants; kept per (scene, solver,
+    throw, :func:`_model_key`)."""
+    key = (scene, solver, bool(throw), _model_key(model, solver))
+    if key not in _HOST_CONSTANT:
+        fn = jax.jit(lambda _model, theta: _fields(model, theta, solver, throw=throw))
+        _HOST_CONSTANT[key] = (model, fn)  # the model lives as long as its entry
+        while len(_HOST_CONSTANT) > _HOST_CONSTANT_KEPT:
+            _HOST_CONSTANT.pop(next(iter(_HOST_CONSTANT)))
+    return _HOST_CONSTANT[key][1]
 
 
 def _entry(scene: Scene, solver: Solver, differentiable: bool = True, throw: bool = False,
-           progress: bool = False):
-    """The jitted function ``(model, theta) -> result arrays`` for a scene and solver
+           progress: bool = False, *, model: Model | None = None):
+    """The jitted function ``(model, theta) -> result arrays`` for a scene, its ``model``
+    (None: :func:`~jaxlattice.network.build_model` of the scene) and a solver
     (``differentiable=False``: for :func:`solve`; ``throw``: of the adjoint; see
     :func:`_solve_x`)."""
     if not solver.implicit:
-        return _host_constant_entry(scene, solver)
+        model = build_model(scene)[0] if model is None else model
+        return _host_constant_entry(scene, solver, model, throw)
     return functools.partial(_fields_jit, solver=solver, differentiable=differentiable,
                              throw=throw, progress=progress)
 
@@ -460,7 +487,7 @@ def equilibrium(scene, params: dict | None = None, *, solver: Solver | None = No
     scene, solver = resolve_solver(scene, solver, use="repeated", **overrides)
     model, _ = build_model(scene)
     theta = resolve_params(scene, params, model)
-    fields = _entry(scene, solver, throw=bool(throw))(model, theta)
+    fields = _entry(scene, solver, throw=bool(throw), model=model)(model, theta)
     return Equilibrium(**fields, model=model, scene=scene, solver=solver)
 
 
@@ -607,15 +634,16 @@ def _compile(scene: Scene, solver: Solver, model: Model, theta, mesh, show: bool
     setup = _Setup(model, theta, solver.direct_backend) if solver.uses_host else None
     try:
         if mesh is None:
-            compiled = jax.jit(_entry(scene, solver, False, progress=show)).lower(
+            compiled = jax.jit(_entry(scene, solver, False, progress=show,
+                                      model=model)).lower(
                 model, theta).compile(compiler_options(solver))
             # the model goes to the device once, not with every call
             entry = [compiled, model, jax.device_put(model)]
         else:
             ms, ts = _shardings(model, mesh), _shardings(theta, mesh)
             # every process gets the whole result (replicated): what one process gives
-            fn = jax.jit(_entry(scene, solver, False, progress=show), in_shardings=(ms, ts),
-                         out_shardings=_replicated(mesh))
+            fn = jax.jit(_entry(scene, solver, False, progress=show, model=model),
+                         in_shardings=(ms, ts), out_shardings=_replicated(mesh))
             gm, gt = put_global(model, ms), put_global(theta, ts)
             entry = [fn.lower(gm, gt).compile(), model, gm]
     except BaseException:
@@ -680,12 +708,11 @@ def solve(scene, params: dict | None = None, *, solver: Solver | None = None,
     model, _ = build_model(scene)
     _warn_sliding(model, scene)
     theta = resolve_params(scene, params, model)
-    # the model's tree structure (its static fields, the structure's content hash among
-    # them) and leaf shapes are part of the key: a network file rewritten on disk gives a
-    # new model, which reuses an executable only where it has the same structure
+    # the model's part of the key (_model_key): a network file rewritten on disk gives a
+    # new model, which reuses an executable only where it has the same structure (and, for
+    # a program holding the model as constants, only its own)
     show = progress is not False and progress is not None and solver.method != "linear"
-    key = (scene, solver, show, jax.tree_util.tree_structure(model),
-           tuple(np.shape(v) for v in jax.tree_util.tree_leaves(model)),
+    key = (scene, solver, show, _model_key(model, solver),
            jax.tree_util.tree_structure(theta),
            tuple(np.shape(v) for v in jax.tree_util.tree_leaves(theta)),
            None if mesh is None else tuple(d.id for d in mesh.devices.flat))

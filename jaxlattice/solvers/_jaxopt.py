@@ -37,16 +37,21 @@ def available() -> bool:
 
 
 def lbfgs_jaxopt(fun, x0, theta, tol: float, max_steps: int, memory: int = 10,
-                 adjoint_tol: float = 1e-10, bound: float = 1e8):
+                 adjoint_tol: float = 1e-10, bound: float = 1e8, solve=None):
     """Minimise ``fun(x, theta)`` with ``jaxopt.LBFGS`` (zoom line search).
 
     Differentiable with respect to ``theta`` by jaxopt's own implicit differentiation
-    (``implicit_diff=True``), with conjugate gradients at ``adjoint_tol`` as its linear solve
-    (jaxopt's default normal-equation CG was measured slow and inaccurate here).
+    (``implicit_diff=True``) with ``solve`` ``(matvec, b) -> y`` as its linear solve (called
+    in the backward pass; it may close over no traced array). None: jaxopt's CG at
+    ``adjoint_tol``, which reports no status (jaxopt's default normal-equation CG was
+    measured slow and inaccurate here); :class:`~jaxlattice.solvers.JaxoptLBFGS` passes the
+    library's checked tangent solve instead.
     jaxopt stops on the 2-norm of the gradient, which bounds the max-norm used elsewhere.
     """
     jaxopt = _module()
-    solve = functools.partial(jaxopt.linear_solve.solve_cg, tol=adjoint_tol, maxiter=100000)
+    if solve is None:
+        solve = functools.partial(jaxopt.linear_solve.solve_cg, tol=adjoint_tol,
+                                  maxiter=100000)
     opt = jaxopt.LBFGS(fun=fun, maxiter=max_steps, tol=tol, history_size=memory,
                        implicit_diff=True, implicit_diff_solve=solve, linesearch="zoom")
     x, state = opt.run(x0, theta)

@@ -220,7 +220,8 @@ class Solver:
     relative tolerance of the tangent solve of implicit differentiation)."""
 
     method: ClassVar[str] = ""
-    #: False when the solver differentiates itself (no custom_root around it)
+    #: False when the solver differentiates itself (no custom_root around it): its
+    #: ``run`` then takes ``adjoint=``, the status-checked :meth:`tangent` to use
     implicit: ClassVar[bool] = True
     #: whether the solver needs a linear (quadratic) energy
     linear_only: ClassVar[bool] = False
@@ -272,6 +273,11 @@ class Solver:
         pre = self.precondition
         pre = (pre if pre is not None and not isinstance(pre, Jacobi) else Jacobi()).build(
             model, theta)
+        return self._cg_tangent(pre)
+
+    def _cg_tangent(self, pre):
+        """CG ``(mv, b) -> (y, SolveInfo)`` preconditioned by ``pre`` (see :meth:`tangent`),
+        to ``max|K y - b| <= adjoint_tol max|b|`` within ``adjoint_max_steps``."""
 
         def inner(mv, b):
             scale = jnp.max(jnp.abs(b))
@@ -424,9 +430,10 @@ class LBFGS(Solver):
 @dataclasses.dataclass(frozen=True)
 class JaxoptLBFGS(Solver):
     """``jaxopt.LBFGS`` (zoom line search), differentiated by jaxopt's own implicit
-    differentiation with CG at ``adjoint_tol``. jaxopt is archived upstream and warns on
-    import: it is imported only when this solver runs (``pip install
-    'jaxlattice[jaxopt]'``)."""
+    differentiation, whose linear solve is this library's tangent solve (:meth:`tangent`:
+    CG to ``adjoint_tol`` within ``adjoint_max_steps``, its status checked like every
+    solver's). jaxopt is archived upstream and warns on import: it is imported only when
+    this solver runs (``pip install 'jaxlattice[jaxopt]'``)."""
 
     method: ClassVar[str] = "lbfgs"
     implicit: ClassVar[bool] = False
@@ -437,9 +444,22 @@ class JaxoptLBFGS(Solver):
         super().__post_init__()
         _check("JaxoptLBFGS", "memory", self.memory, positive=True, integer=True)
 
-    def run(self, model, theta, progress: bool = False):  # jaxopt's loop shows nothing
+    def tangent(self, model, theta):
+        """The tangent solve of jaxopt's implicit differentiation: unpreconditioned CG
+        (jaxopt's custom_vjp calls it in its backward pass, where no array traced from
+        ``theta``, such as a Jacobi diagonal, may be closed over), with the stopping rule
+        and status of :meth:`Solver.tangent`."""
+        return self._cg_tangent(None)
+
+    def run(self, model, theta, progress: bool = False, adjoint=None):
+        """The forward solve (jaxopt's loop shows no progress). ``adjoint``: the linear
+        solve ``(matvec, b) -> y`` of jaxopt's implicit differentiation (the equilibrium
+        passes :meth:`tangent` with its status checked); None: :meth:`tangent` unchecked."""
         from ._jaxopt import lbfgs_jaxopt
 
+        if adjoint is None:
+            tangent = self.tangent(model, theta)
+            adjoint = lambda mv, b: tangent(mv, b)[0]
         return lbfgs_jaxopt(lambda x, th: en.energy(x, model, th), _x0(model), theta, self.tol,
-                            self.max_steps, self.memory, self.adjoint_tol,
-                            self.divergence_bound)
+                            self.max_steps, self.memory, bound=self.divergence_bound,
+                            solve=adjoint)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import jaxlattice as jl
-from jaxlattice.solvers import CG, LBFGS
+from jaxlattice.solvers import CG, LBFGS, Direct, JaxoptLBFGS
 
 SCENE = jl.load_scene({"lattice": {"width": 9, "layers": 4}, "solver": {"method": "cg"}})
 
@@ -48,8 +48,54 @@ def test_unconverged_adjoint_gives_nan_gradients_without_throw():
     assert np.isfinite(np.asarray(good)).all()
 
 
-@pytest.mark.parametrize("cls", [CG, LBFGS])
+@pytest.mark.parametrize("cls", [CG, LBFGS, JaxoptLBFGS])
 def test_loose_adjoint_tolerance_is_refused(cls):
     with pytest.raises(ValueError, match=r"adjoint_tol=0.01\): a tangent solve this loose"):
         cls(adjoint_tol=1e-2)
     assert cls(adjoint_tol=1e-6).adjoint_tol == 1e-6
+
+
+# --- the jaxopt backend: jaxopt's implicit differentiation with the checked tangent solve ---
+
+def test_jaxopt_converged_adjoint_gives_the_finite_difference_gradient():
+    # the finite differences of the exact direct solve (an L-BFGS forward at tol 1e-11 is
+    # too noisy for them: 5e-6 relative), and our own implicit gradient
+    g = float(jax.grad(_dR)(1.0, JaxoptLBFGS(tol=1e-11), True))
+    h = 1e-5
+    fd = (_dR(1.0 + h, Direct(), True) - _dR(1.0 - h, Direct(), True)) / (2 * h)
+    assert abs(g - float(fd)) < 1e-7 * abs(float(fd))
+    assert abs(g - float(jax.grad(_dR)(1.0, CG(tol=1e-11), True))) < 1e-8 * abs(g)
+
+
+def test_jaxopt_unconverged_adjoint_raises_with_throw():
+    solver = JaxoptLBFGS(tol=1e-11, adjoint_max_steps=1)  # honoured: the adjoint cannot
+    assert jl.solve(SCENE, solver=solver).status == "converged"
+    with pytest.raises(Exception, match="adjoint .tangent. solve .* did not converge"):
+        jax.grad(_dR)(1.0, solver, True)
+    with pytest.raises(Exception, match="adjoint .tangent. solve .* did not converge"):
+        jax.jit(jax.grad(_dR), static_argnums=(1, 2))(1.0, solver, True)
+    with pytest.raises(Exception, match="adjoint .tangent. solve .* did not converge"):
+        jax.grad(jax.jit(_dR, static_argnums=(1, 2)))(1.0, solver, True)
+
+
+def test_jaxopt_unconverged_adjoint_gives_nan_gradients_without_throw():
+    solver = JaxoptLBFGS(tol=1e-11, adjoint_max_steps=1)
+    assert np.isfinite(float(_dR(1.0, solver, False)))  # the value is fine
+    assert np.isnan(float(jax.grad(_dR)(1.0, solver, False)))
+    assert np.isnan(float(jax.jit(jax.grad(_dR), static_argnums=(1, 2))(1.0, solver, False)))
+
+
+def test_jaxopt_vmap_keeps_the_entries_whose_adjoint_converged():
+    """Unpreconditioned CG takes about 50 steps here at k_oblique 1 - 1.3 and about 100 at
+    0.02 (measured): with 75 allowed, only the soft entry's adjoint fails, and only its
+    gradient is NaN (throw=False) while the others keep the converged value."""
+    solver = JaxoptLBFGS(tol=1e-11, adjoint_max_steps=75)
+    ks = jnp.array([0.02, 1.0, 1.3])
+    grad = jax.vmap(jax.grad(_dR), in_axes=(0, None, None))
+    g = np.asarray(grad(ks, solver, False))
+    assert np.isnan(g[0]) and np.isfinite(g[1:]).all()
+    ref = np.array([float(jax.grad(_dR)(k, CG(tol=1e-11), True)) for k in ks[1:]])
+    np.testing.assert_allclose(g[1:], ref, rtol=1e-8)
+    assert np.isfinite(float(jax.grad(_dR)(0.02, JaxoptLBFGS(tol=1e-11), True)))  # 0.02 is fine
+    with pytest.raises(Exception, match="adjoint .tangent. solve .* did not converge"):
+        grad(ks, solver, True)
