@@ -42,12 +42,11 @@ FENCE = re.compile(r"^(\s*)```(.*)$")
 
 #: the blocks of pages this test's owner may not edit (docs/fitting.md, docs/solvers.md)
 #: that cannot be run or compared as they stand: (page, first line of the block's code) ->
-#: reason. They belong in the page as <!-- ... --> marks; the page's owner moves them there.
-EXCEPTIONS: dict[tuple[str, str], tuple[str, str]] = {
-    ("docs/fitting.md", "jaxlattice fit jaxlattice/data/synthetic_wide.csv --model anisotropy "
-                        "--forward continuum --out fit_wide"):
-        ("output not compared", "the time per step is the machine's"),
-}
+#: ("not run" | "output not compared", reason). They belong in the page as <!-- ... -->
+#: marks; the page's owner moves them there. None now: docs/fitting.md's `jaxlattice fit`
+#: transcript (its line 47) shows no time and is compared whole (its numbers are those of a
+#: converged fit, the same on every machine to the digits shown).
+EXCEPTIONS: dict[tuple[str, str], tuple[str, str]] = {}
 
 
 @dataclasses.dataclass
@@ -257,6 +256,18 @@ def test_shell_examples_run(block, tmp_path):
     assert proc.returncode == 0, (f"{block.page}:{block.line} exited {proc.returncode}:\n"
                                   f"{proc.stderr[-3000:]}")
     _check_output(block, proc.stdout)
+
+
+def test_the_fit_transcript_is_compared():
+    """docs/fitting.md's `jaxlattice fit` transcript is run and its output compared whole
+    (it was exempt, for a time per step it no longer shows): a change in what the command
+    prints, or in the fit, fails here."""
+    fits = [b for b in ALL if b.page == "docs/fitting.md" and b.lang in ("bash", "sh", "shell")
+            and b.code.startswith("jaxlattice fit ")]
+    assert fits, "docs/fitting.md shows no `jaxlattice fit` run"
+    b = fits[0]
+    assert b.skip is None and b.output is not None and b.not_compared is None
+    assert "wrote fit_wide/fit.json, fit_wide/fit.png, fit_wide/fit.pdf" in b.output
 
 
 def test_every_not_run_block_says_why():

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import sys
+import warnings
 
 from .._files import atomic_open, check_output_dir
 from ._report import machine
@@ -163,7 +165,7 @@ def cmd_run(args) -> int:
     next to ``--out`` and move it in place (``jaxlattice._files.output_set``): an error or
     Ctrl-C leaves ``--out`` as it was."""
     from .. import solve
-    from .._files import output_set
+    from .._files import output_set, plain_unless_tty
     from .export import check_formats
 
     try:  # before the solve, so that a mistake fails fast
@@ -175,8 +177,10 @@ def cmd_run(args) -> int:
     check_output_dir(args.out)
     _enable_compile_cache()
     with output_set(args.out, run_files()) as tmp:
-        # an iterative solve longer than a few seconds shows its progress on stderr
-        eq = solve(scene, progress=True)
+        # an iterative solve longer than a few seconds shows its progress on stderr: one
+        # line rewritten in place on a terminal, plain lines into a log file or a pipe
+        with plain_unless_tty():
+            eq = solve(scene, progress=True)
         names = _write_run(eq, tmp, formats, grid, figures=not args.no_figures)
         print(_summary(eq))
     print("wrote       " + ", ".join(os.path.join(args.out, n) for n in names))
@@ -252,9 +256,9 @@ def build_parser() -> argparse.ArgumentParser:
                 "mechanics: force chains, floor stress, continuum references.",
                 epilog="exit status: 0 done (converged; every claim holds), 1 bad input (a "
                 "usage error included) or a claim that does not hold, 2 did not converge "
-                "(the outputs are written), 130 interrupted (Ctrl-C). run and reproduce "
-                "write their files as a set: into a temporary folder next to --out, moved "
-                "in place when all are written.")
+                "(the outputs are written), 130 interrupted (Ctrl-C). run, fit and "
+                "reproduce write their files as a set: into a temporary folder next to "
+                "--out, moved in place when all are written.")
     sub = p.add_subparsers(dest="command", required=True)
     r = sub.add_parser("run", help="solve a scene and write result.json and figures",
                        description="Solve SCENE (a TOML file or a built-in name; default: the "
@@ -294,8 +298,40 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _is_library_warning(category) -> bool:
+    return getattr(category, "__module__", "").split(".")[0] == "jaxlattice"
+
+
+@contextlib.contextmanager
+def _one_line_warnings():
+    """Inside the block, the library's warnings print as one line ``jaxlattice: warning:
+    MESSAGE (CATEGORY)``, without the file, line number and source line that Python shows
+    (they would point into the command line's own code); other warnings print as Python
+    prints them. Only the formatting changes (filters, ``catch_warnings(record=True)`` and
+    ``pytest.warns`` work as before); the previous ``warnings.formatwarning`` is put back
+    when the block ends."""
+    previous = warnings.formatwarning
+
+    def formatwarning(message, category, filename, lineno, line=None):
+        if _is_library_warning(category):
+            return f"jaxlattice: warning: {message} ({category.__name__})\n"
+        return previous(message, category, filename, lineno, line)
+
+    warnings.formatwarning = formatwarning
+    try:
+        yield
+    finally:
+        warnings.formatwarning = previous
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    with _one_line_warnings():
+        return _run_command(args)
+
+
+def _run_command(args) -> int:
+    """``args.func(args)`` with the exit codes of bad input and Ctrl-C."""
     try:
         return args.func(args)
     except (ValueError, OSError) as err:  # bad input, or a file that cannot be written

@@ -21,6 +21,11 @@ Called by ``jaxlattice/cli.py`` as ``run_fit(args)``. Outputs in ``args.out``:
 * ``fit.png`` and ``fit.pdf``: data (error bars) and fit in the scaled form h sigma_zz / F
   against (x - x_load)/h, and the normalised residuals.
 
+The three are written as one set (:func:`jaxlattice._files.output_set`, as ``jaxlattice
+run`` writes its files): into a temporary folder next to ``args.out``, moved in place when
+all are written; an earlier fit's files there (:func:`fit_files`) are replaced together, and
+an error or Ctrl-C before the move leaves the folder as it was.
+
 Nuisance parameters fitted by default, per data kind
 (:func:`jaxlattice.fitting.models.default_nuisance`): amplitude and shift for smoothed 2D
 curves, the amplitude alone for point values, binned and 3D curves. An ``args.nuisance``
@@ -46,19 +51,30 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._files import atomic_open, check_output_dir, output_dir
+from .._files import atomic_open, check_output_dir, output_set
 from ..fitting import models as fm
 from ..fitting.data import dimensionless, load_curves
 from ..fitting.fit import OPTIMIZERS, REGULARISATION_RULES, FitQualityWarning, FitResult, fit
 from ..scene import scene_to_dict
 
-__all__ = ["run_fit", "result_to_json", "plot_fit", "configure_parser"]
+__all__ = ["run_fit", "result_to_json", "plot_fit", "configure_parser", "fit_files"]
+
+
+class _DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Every option's default in ``--help``, except for a flag (an option that takes no
+    value), whose ``(default: True)`` would read backwards: its help says what it turns
+    off or on."""
+
+    def _get_help_string(self, action):
+        if action.nargs == 0:
+            return action.help
+        return super()._get_help_string(action)
 
 
 def configure_parser(f: argparse.ArgumentParser) -> argparse.ArgumentParser:
     """Add the ``jaxlattice fit`` arguments to ``f`` (a parser or subparser), with every
     default shown by ``--help``; returns ``f``."""
-    f.formatter_class = argparse.ArgumentDefaultsHelpFormatter
+    f.formatter_class = _DefaultsHelpFormatter
     f.add_argument("data", help="measured curve (CSV; the format: docs/fitting.md)")
     f.add_argument("--scene", default=None,
                    help="scene file or built-in name for the lattice forward model (its "
@@ -82,8 +98,9 @@ def configure_parser(f: argparse.ArgumentParser) -> argparse.ArgumentParser:
     f.add_argument("--max-steps", type=int, default=200,
                    help="engine step limit (trf: residual evaluations)")
     f.add_argument("--no-scan", dest="scan", action="store_false",
-                   help="start the local solve from the scene's constants, without the "
-                   "coarse log scan of the shape parameters")
+                   help="skip the coarse log scan of the shape parameters (by default the "
+                   "scan runs and the local solve starts from its best point) and start "
+                   "from the scene's constants")
     f.add_argument("--nuisance", default=None,
                    help="nuisance parameters to fit, comma-separated (amplitude, shift, "
                    "thickness_offset) or 'none'; default per data kind: amplitude,shift for "
@@ -262,6 +279,8 @@ def run_fit(args) -> int:
     "continuum"), ``out`` (folder), ``optimizer`` (trf | lm | lbfgs | adam), ``n_layers``
     (layer groups), ``smoothness`` (>= 0), ``max_steps`` (>= 1); optional ``nuisance``,
     ``scan`` (default True), ``regularise`` (default "gcv").
+    The outputs are written as one set (module docstring): a Ctrl-C or an error before the
+    end leaves ``args.out`` as it was.
     Returns 0 (converged) or 2 (any other status; outputs written). Bad input raises
     ``ValueError`` (the CLI prints it and exits with 1). The quality notes are printed once,
     in the summary (not also as Python warnings).
@@ -280,13 +299,19 @@ def run_fit(args) -> int:
         result = fit(curves, model, optimizer=args.optimizer, max_steps=int(args.max_steps),
                      progress=progress, scan=bool(getattr(args, "scan", True)),
                      regularise=getattr(args, "regularise", "gcv"))
-    output_dir(args.out)
     dense = dense_predictions(result, model, curves)
     payload = result_to_json(result, model, curves, data_path=str(args.data), dense=dense)
-    path = os.path.join(args.out, "fit.json")
-    with atomic_open(path) as fh:
-        json.dump(_finite(payload), fh, indent=1)
-    figs = plot_fit(result, model, curves, os.path.join(args.out, "fit"), dense=dense)
-    print(result.summary())
-    print(f"wrote {path}, {', '.join(figs)}")
+    with output_set(args.out, fit_files()) as tmp:  # fit.json and the figures: one set
+        with atomic_open(os.path.join(tmp, "fit.json")) as fh:
+            json.dump(_finite(payload), fh, indent=1)
+        figs = plot_fit(result, model, curves, os.path.join(tmp, "fit"), dense=dense)
+        print(result.summary())
+    names = ["fit.json", *(os.path.basename(f) for f in figs)]
+    print(f"wrote {', '.join(os.path.join(args.out, n) for n in names)}")
     return 0 if result.converged else 2
+
+
+def fit_files() -> tuple[str, ...]:
+    """The names of the files ``jaxlattice fit`` writes: an earlier fit's files of these
+    names in ``--out`` are replaced as a set by a new fit's (other files are left alone)."""
+    return ("fit.json", "fit.png", "fit.pdf")

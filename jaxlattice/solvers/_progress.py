@@ -5,7 +5,11 @@ The loops (:func:`~jaxlattice.solvers._cg.conjugate_gradient`, the L-BFGS minimi
 :func:`report` every :data:`EVERY` iterations through ``jax.debug.callback`` when a solve
 was compiled with progress on (``jl.solve(..., progress=True)``, ``jaxlattice run``); the
 host side prints one line, rewritten in place, once the solve has run longer than its delay
-(a few seconds: short solves stay silent), and ends it when the solve returns.
+(a few seconds: short solves stay silent), and ends it when the solve returns. Inside
+:func:`jaxlattice._files.plain_unless_tty` (the command line's choice) a stream that is not
+a terminal (a log file, a pipe) gets plain lines instead, one every :data:`PLAIN_EVERY`
+seconds: a log keeps one line per report and no carriage returns. Elsewhere the line is
+rewritten in place, as a terminal and a notebook show it.
 
 The estimate assumes the residual keeps falling at its average logarithmic rate so far:
 ``t_left = t (log r - log tol) / (log r_0 - log r)``.
@@ -21,12 +25,17 @@ import sys
 import threading
 import time
 
-__all__ = ["EVERY", "DELAY", "Report", "report"]
+from .._files import plain_lines
+
+__all__ = ["EVERY", "DELAY", "PLAIN_EVERY", "Report", "report"]
 
 #: iterations between two reports from inside the loop
 EVERY = 25
 #: seconds a solve runs before its progress is shown (``progress=True``)
 DELAY = 3.0
+#: seconds between two plain lines (a stream that is not a terminal, inside
+#: :func:`jaxlattice._files.plain_unless_tty`)
+PLAIN_EVERY = 10.0
 
 _LOCK = threading.Lock()
 _OPEN: list = []  # the reports of the solves running now (innermost last)
@@ -34,14 +43,20 @@ _OPEN: list = []  # the reports of the solves running now (innermost last)
 
 class Report:
     """The progress line of one solve (a context manager): ``tol`` is the solve's target,
-    ``delay`` the seconds before anything is printed, ``stream`` where (stderr)."""
+    ``delay`` the seconds before anything is printed, ``stream`` where (stderr). ``plain``:
+    newline-terminated lines, one every :data:`PLAIN_EVERY` seconds, instead of one line
+    rewritten in place; ``None``: plain where :func:`jaxlattice._files.plain_unless_tty`
+    is on and ``stream`` is not a terminal."""
 
-    def __init__(self, tol: float, delay: float = DELAY, stream=None, label: str = ""):
+    def __init__(self, tol: float, delay: float = DELAY, stream=None, label: str = "",
+                 plain: bool | None = None):
         self.tol, self.delay, self.label = float(tol), float(delay), label
         self.stream = sys.stderr if stream is None else stream
+        self.plain = plain_lines(self.stream) if plain is None else bool(plain)
         self.start = time.perf_counter()
         self.first = None
         self.shown = False
+        self.last = None  # when the last plain line was written
 
     def __enter__(self) -> Report:
         with _LOCK:
@@ -52,7 +67,7 @@ class Report:
         with _LOCK:
             if self in _OPEN:
                 _OPEN.remove(self)
-        if self.shown:
+        if self.shown and not self.plain:  # close the line rewritten in place
             self.stream.write("\n")
             self.stream.flush()
 
@@ -71,10 +86,17 @@ class Report:
     def show(self, iteration: int, residual: float) -> None:
         if self.first is None and math.isfinite(residual) and residual > 0:
             self.first = residual
-        if time.perf_counter() - self.start < self.delay:
+        now = time.perf_counter()
+        if now - self.start < self.delay:
             return
+        if self.plain:
+            if self.last is not None and now - self.last < PLAIN_EVERY:
+                return
+            self.last = now
+            self.stream.write(self.line(iteration, residual) + "\n")
+        else:
+            self.stream.write("\r" + self.line(iteration, residual).ljust(72))
         self.shown = True
-        self.stream.write("\r" + self.line(iteration, residual).ljust(72))
         self.stream.flush()
 
 

@@ -2,6 +2,7 @@
 
 import argparse
 import json
+import os
 
 import numpy as np
 import pytest
@@ -117,6 +118,11 @@ def test_fit_help_shows_defaults(capsys):
     for text in ("(default: trf)", "(default: anisotropy)", "(default: continuum)",
                  "(default: 200)", "(default: gcv)"):
         assert text in out, text
+    # a flag shows no "(default: True)", which read backwards for --no-scan: it says the
+    # scan is on by default
+    assert "(default: True)" not in out and "(default: False)" not in out
+    assert "--no-scan skip the coarse log scan of the shape parameters (by default the scan " \
+           "runs" in out
 
 
 def test_point_values_with_the_cli_defaults_recover_k_ratio(tmp_path, capsys):
@@ -173,3 +179,54 @@ def test_flagged_fit_says_so_once_and_consistently(tmp_path, capsys):
     for note in js["quality"]:
         assert text.count(note) == 1, note
     assert "FitQualityWarning" not in cap.err
+
+
+def _files(folder):
+    """{name: bytes} of every file in ``folder``."""
+    return {n: (folder / n).read_bytes() for n in sorted(os.listdir(folder))}
+
+
+def test_fit_writes_fit_json_and_figures_as_a_set(tmp_path, capsys, monkeypatch):
+    """fit.json and the figures are one set (``output_set``, as for ``jaxlattice run``): a
+    completed fit replaces an earlier fit's three files together (the user's other files
+    stay); a Ctrl-C while the figures are drawn (fit.json already written) exits 130 with one
+    line and leaves the earlier fit's files byte for byte, no temporary folder left."""
+    import jaxlattice.app.fit_cli as fit_cli
+
+    x = np.linspace(-10.0, 10.0, 41)
+    s = np.asarray(jc.floor_profile(x, 4.0, jc.triangular_moduli(1.0, 1.5), "rough", w=1.0))
+    path = data.write_curves(tmp_path / "c.csv",
+                             [data.make_curve(x, s, h=4.0, error=1e-3, w=1.0)],
+                             source="synthetic: one curve for the outputs-as-a-set test")
+    out = tmp_path / "out"
+    out.mkdir()
+    earlier = {"fit.json": b'{"status": "an earlier fit"}', "fit.pdf": b"earlier pdf",
+               "fit.png": b"earlier png", "notes.txt": b"mine"}
+    for name, content in earlier.items():
+        (out / name).write_bytes(content)
+    rc = main(["fit", str(path), "--out", str(out), "--max-steps", "20"])
+    assert rc in (0, 2)
+    assert capsys.readouterr().out.splitlines()[-1] == (
+        f"wrote {out}/fit.json, {out}/fit.png, {out}/fit.pdf")
+    done = _files(out)
+    assert sorted(done) == ["fit.json", "fit.pdf", "fit.png", "notes.txt"]
+    assert done["notes.txt"] == b"mine"
+    for name in ("fit.json", "fit.pdf", "fit.png"):  # every file of the earlier set replaced
+        assert done[name] != earlier[name], name
+    assert json.loads(done["fit.json"])["data_file"] == str(path)
+    assert done["fit.png"].startswith(b"\x89PNG") and done["fit.pdf"].startswith(b"%PDF")
+
+    def interrupted(result, model, curves, path_base, **kwargs):
+        assert os.path.isfile(os.path.join(os.path.dirname(path_base), "fit.json"))
+        with open(path_base + ".png", "wb") as fh:  # one figure half-written, then Ctrl-C
+            fh.write(b"\x89PNG half")
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(fit_cli, "plot_fit", interrupted)
+    rc = main(["fit", str(path), "--out", str(out), "--max-steps", "2"])
+    cap = capsys.readouterr()
+    assert rc == 130
+    assert cap.err == f"jaxlattice: interrupted (Ctrl-C); {str(out)!r} is as it was\n"
+    assert "wrote" not in cap.out
+    assert _files(out) == done  # not a new fit.json beside the old figures
+    assert sorted(os.listdir(tmp_path)) == ["c.csv", "out"]  # no temporary folder left

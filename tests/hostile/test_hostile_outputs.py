@@ -9,6 +9,8 @@ content, the status, or the values.
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import math
 import os
@@ -16,15 +18,17 @@ import re
 import shutil
 import stat
 import subprocess
+import sys
+import types
 import warnings
 
 import numpy as np
 import pytest
 
 import jaxlattice as jl
-from jaxlattice._files import atomic_open, output_dir
+from jaxlattice._files import atomic_open, output_dir, plain_unless_tty
 from jaxlattice.app.cli import main
-from jaxlattice.solvers import UnphysicalWarning
+from jaxlattice.solvers import UnphysicalWarning, _progress
 
 SCENE = jl.load_scene({"lattice": {"width": 5, "layers": 3}})            # linear: direct
 FULL = jl.load_scene({"lattice": {"width": 5, "layers": 3}, "springs": {"linear": False}})
@@ -520,6 +524,135 @@ def test_summary_of_a_network_counts_particles(cli, tmp_path):
     n = json.loads((tmp_path / "o" / "result.json").read_text())["n_particles"]
     assert _summary_line(out, "scene ") == (f"scene       n: network of {n} particles (2D), "
                                             f"harmonic (linearised), floor rough, walls free")
+
+
+# -- jaxlattice run: warnings and progress on stderr --------------------------------------------
+
+CONSOLE = """import sys
+from jaxlattice.app.cli import main
+if __name__ == "__main__":
+    sys.exit(main())
+"""  # what pip's console script `jaxlattice` holds
+
+
+def _dangling_network(path):
+    """A 5 x 3 triangular network (file ids 101, 102, ...) with one particle hanging on a
+    single bond: floppy, dropped with a FloppyWarning."""
+    from jaxlattice.network import _io
+
+    tri = jl.triangular(5, 3)
+    pos = np.vstack([tri.positions, tri.positions[-1] + [0.0, 1.0]])
+    bonds = np.vstack([tri.bonds, [[len(pos) - 1, len(pos) - 2]]]).astype(np.int64)
+    _io.write_npz(path, _io.NetworkData(positions=pos, ids=101 + np.arange(len(pos)),
+                                        bonds=bonds, floor=np.r_[tri.row == 0, False]))
+    return 101 + len(pos) - 1
+
+
+def test_cli_prints_a_library_warning_as_one_line(tmp_path):
+    """Issue 30: the floppy warning showed `.../bin/jaxlattice:6: FloppyWarning: ...` and the
+    console script's source line `sys.exit(main())`. Through a copy of the console script,
+    in a fresh interpreter with Python's own warning display: one line, no source line."""
+    dangling = _dangling_network(tmp_path / "net.npz")
+    (tmp_path / "d.toml").write_text('[lattice]\nkind = "network"\nfile = "net.npz"\n'
+                                     '[solver]\nmethod = "linear"\n')
+    (tmp_path / "jaxlattice_script.py").write_text(CONSOLE)
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONWARNINGS"}
+    env["JAXLATTICE_CACHE_DIR"] = "none"
+    proc = subprocess.run([sys.executable, "jaxlattice_script.py", "run", "d.toml", "--out",
+                           "o", "--no-figures"], cwd=tmp_path, env=env, capture_output=True,
+                          text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert "status converged" in proc.stdout
+    floppy = [ln for ln in proc.stderr.splitlines() if "FloppyWarning" in ln]
+    assert len(floppy) == 1, proc.stderr
+    assert floppy[0].startswith("jaxlattice: warning: dropping 1 particle(s) of ")
+    assert floppy[0].endswith(f"[{dangling}] (FloppyWarning)")
+    assert "sys.exit(main())" not in proc.stderr
+    assert not re.search(r"\.py:\d+: ", proc.stderr), proc.stderr
+
+
+def test_cli_warning_format_only_inside_main(cli, monkeypatch):
+    """The one-line form is the command line's, installed by main and put back after it:
+    a library warning is one line, another warning keeps Python's form, and after main
+    (even one ended by an error) warnings.formatwarning is what it was."""
+    import jaxlattice.app.cli as cli_module
+
+    before = warnings.formatwarning
+    seen = {}
+
+    def scenes(args):
+        seen["floppy"] = warnings.formatwarning("dropping 1 particle(s)",
+                                                jl.FloppyWarning, "x.py", 3, "code()")
+        seen["user"] = warnings.formatwarning("other", UserWarning, "x.py", 3, "code()")
+        raise ValueError("bad")
+
+    monkeypatch.setattr(cli_module, "cmd_scenes", scenes)
+    code, _, err = cli("scenes")
+    assert code == 1 and err == "jaxlattice: error: bad\n"
+    assert seen["floppy"] == "jaxlattice: warning: dropping 1 particle(s) (FloppyWarning)\n"
+    assert seen["user"] == before("other", UserWarning, "x.py", 3, "code()")
+    assert warnings.formatwarning is before
+
+
+def test_run_progress_into_a_pipe_is_plain_lines(cli, tmp_path, monkeypatch):
+    """`jaxlattice run` whose stderr is not a terminal (here pytest's capture): the progress
+    of an iterative solve is newline-terminated lines, no carriage return (the delay set to
+    0 so that this short solve reports)."""
+    init = _progress.Report.__init__
+
+    def no_delay(self, tol, delay=_progress.DELAY, *args, **kwargs):
+        init(self, tol, 0.0, *args, **kwargs)
+
+    monkeypatch.setattr(_progress.Report, "__init__", no_delay)
+    (tmp_path / "cg.toml").write_text(SCENE_TOML + '[solver]\nmethod = "cg"\n')
+    code, out, err = cli("run", "cg.toml", "--out", "o", "--no-figures")
+    assert code == 0, err
+    assert "status converged" in out
+    assert "\r" not in err
+    lines = [ln for ln in err.splitlines() if ln.startswith("iteration ")]
+    assert lines and lines[0].startswith("iteration 0, residual ")
+    assert "(tol 1e-08)" in lines[0]
+    assert err.endswith("\n")
+
+
+class _Stream(io.StringIO):
+    def __init__(self, tty: bool):
+        super().__init__()
+        self.tty = tty
+
+    def isatty(self):
+        return self.tty
+
+
+@pytest.mark.parametrize("tty, cli_run, plain", [(False, True, True), (True, True, False),
+                                                 (False, False, False)],
+                         ids=["cli-pipe", "cli-terminal", "python"])
+def test_progress_plain_lines_unless_a_terminal(monkeypatch, tty, cli_run, plain):
+    """Inside `plain_unless_tty` (`jaxlattice run`) a stream that is not a terminal gets one
+    plain line every PLAIN_EVERY seconds (on a clock set by the test); a terminal, and
+    Python outside it (a notebook renders the carriage return), one line rewritten in place
+    and closed when the solve ends."""
+    clock = [100.0]
+    monkeypatch.setattr(_progress, "time", types.SimpleNamespace(perf_counter=lambda: clock[0]))
+    stream = _Stream(tty)
+    with plain_unless_tty() if cli_run else contextlib.nullcontext():
+        rep = _progress.Report(1e-8, delay=0.0, stream=stream)
+    assert rep.plain is plain
+    with rep:
+        for it, res in ((0, 1.0), (25, 1e-2), (50, 1e-3)):  # 0 s, 0 s, PLAIN_EVERY s
+            rep.show(it, res)
+            clock[0] += _progress.PLAIN_EVERY / 2
+    text = stream.getvalue()
+    if plain:
+        assert "\r" not in text
+        assert [ln.split(",")[0] for ln in text.splitlines()] == ["iteration 0", "iteration 50"]
+        assert text.endswith(" s left\n")
+    else:
+        parts = text.split("\r")
+        assert parts[0] == "" and len(parts) == 4
+        assert [p.split(",")[0] for p in parts[1:]] == ["iteration 0", "iteration 25",
+                                                        "iteration 50"]
+        assert text.endswith("\n") and text.count("\n") == 1
 
 
 # -- numerical extremes ------------------------------------------------------------------------
