@@ -57,7 +57,6 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..network import (
-    ROLLING_HOLD,
     Model,
     block_constants,
     bond_constants,
@@ -180,7 +179,7 @@ class Stiffness:
                                          m.bond_j, N))
             d = jnp.concatenate([d, rot.ravel()[fr.free_rot]])
             if fr.hold_bond is not None:  # the rolling holds: k_h g^2 on their columns
-                kh = self.bond_constants()[fr.hold_bond] * ROLLING_HOLD
+                kh = self.bond_constants()[fr.hold_bond] * fr.hold_ratio
                 d = d.at[jnp.maximum(fr.hold_cols, 0)].add(kh[:, None] * fr.hold_vals ** 2)
         kf = self.floor_constant()
         return d if kf is None else d.at[m.floor_free].add(kf)

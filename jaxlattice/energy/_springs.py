@@ -60,7 +60,6 @@ import numpy as np
 from jax.custom_derivatives import SymbolicZero
 
 from ..network import (
-    ROLLING_HOLD,
     Model,
     block_constants,
     bond_constants,
@@ -142,7 +141,7 @@ def _rolling_holds(x: jax.Array, kb: jax.Array, model: Model):
     if fr is None or fr.hold_bond is None:
         return 0.0, None
     cols = jnp.maximum(fr.hold_cols, 0)  # a held dof's column (-1) has a zero coefficient
-    kh = kb[fr.hold_bond] * ROLLING_HOLD
+    kh = kb[fr.hold_bond] * fr.hold_ratio
     s = jnp.sum(fr.hold_vals * x[cols], axis=1)
     g = jnp.zeros_like(x).at[cols].add((kh * s)[:, None] * fr.hold_vals)
     return 0.5 * jnp.sum(kh * s * s), g

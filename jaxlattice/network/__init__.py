@@ -60,9 +60,10 @@ from ._stiffness import (
     stiffness_to_factorise,
     transverse_basis,
 )
+from ._turning import turning_stiffness
 
 __all__ = ["CONTACT_COLUMNS", "ContactForces", "Friction", "read_contact_forces",
-           "ROLLING_HOLD", "RollingWarning",
+           "ROLLING_HOLD", "RollingWarning", "turning_stiffness",
            "SlidingWarning", "block_constants", "block_layers", "bond_constants",
            "build_lattice", "build_map",
            "build_model", "CONTACT_LAWS", "cubic", "cubic_blocks", "default_params",

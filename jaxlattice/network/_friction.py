@@ -77,9 +77,12 @@ import numpy as np
 __all__ = ["Friction", "tangential_rows", "rotation_dim", "build_friction", "local_blocks",
            "rolling_modes", "ROLLING_HOLD", "RollingWarning"]
 
-#: the stiffness of a rolling hold (module docstring), in units of the normal constant of one
-#: of the held particle's frictional contacts
-ROLLING_HOLD = 1.0
+#: the stiffness of a rolling hold (module docstring), in units of its contact's normal
+#: constant: small, so that it only defines a rolling mode that nothing else stiffens (a
+#: stress-free network; a spin about a line through the centre) and leaves the others to
+#: their stress stiffness (changes of < 1e-6 of the peak in the shipped 3D packings' floor
+#: responses)
+ROLLING_HOLD = 1e-9
 
 #: a local eigenvalue below this (unit constants, lengths in units of the radius) is a
 #: rolling mode
@@ -135,6 +138,8 @@ class Friction:
         contact partner among the unknowns (-1: not an unknown).
       hold_vals: ``(H, 2R)`` ``(R_p a, -R_p a)`` on them (``a`` a unit axis; zero where
         the column is -1): the hold's energy is ``1/2 k_h (hold_vals . x[hold_cols])^2``.
+      hold_ratio: ``(H,)`` ``k_h`` over its contact's normal constant
+        (:data:`ROLLING_HOLD`).
     """
 
     ratio: np.ndarray
@@ -148,6 +153,7 @@ class Friction:
     hold_bond: np.ndarray | None = None
     hold_cols: np.ndarray | None = None
     hold_vals: np.ndarray | None = None
+    hold_ratio: np.ndarray | None = None
 
     @property
     def n_rot(self) -> int:
@@ -205,11 +211,12 @@ def rolling_modes(A: np.ndarray, unknown: np.ndarray, which: np.ndarray):
 
 def build_friction(ref_vec: np.ndarray, bonds: np.ndarray, ratio, force, radii,
                    fixed: np.ndarray, force_scale: float, dtype,
-                   slide=None) -> Friction | None:
+                   slide=None, hold_ratio: float = ROLLING_HOLD) -> Friction | None:
     """The :class:`Friction` of a network's bonds, or None when no bond has tangential
     stiffness or prestress. ``ratio (B,)``, ``force (B, D)`` (physical, on the bond's first
     particle; None: zero), ``radii (N,)``, ``fixed (N, D)`` the held translations (a
-    particle held in every direction keeps its rotation too)."""
+    particle held in every direction keeps its rotation too); ``hold_ratio``: the rolling
+    holds' constant over their contacts' (module docstring)."""
     if ratio is None:
         return None
     B, D = ref_vec.shape
@@ -236,7 +243,7 @@ def build_friction(ref_vec: np.ndarray, bonds: np.ndarray, ratio, force, radii,
         norm = np.linalg.norm(Tt, axis=1, keepdims=True)
         s = (np.asarray(slide, np.float64)[:, None] * Tt / np.where(norm > 0, norm, 1.0)
              ).astype(dtype)
-    hold = _holds(unit, bonds, ratio, r, fixed, free, free_rot, dtype)
+    hold = _holds(unit, bonds, ratio, r, fixed, free, free_rot, dtype, hold_ratio)
     return Friction(ratio=ratio.astype(dtype), t=t.astype(dtype),
                     arm_i=(w * r[bi][:, None, None]).astype(dtype),
                     arm_j=(w * r[bj][:, None, None]).astype(dtype),
@@ -244,12 +251,12 @@ def build_friction(ref_vec: np.ndarray, bonds: np.ndarray, ratio, force, radii,
                     free_rot=free_rot.astype(np.int32), slide=s, **hold)
 
 
-def _holds(unit, bonds, ratio, r, fixed, free, free_rot, dtype) -> dict:
+def _holds(unit, bonds, ratio, r, fixed, free, free_rot, dtype, hold_ratio) -> dict:
     """The rolling holds of the particles with rotation unknowns ``free (N,)`` (module
     docstring): the :class:`Friction` fields ``hold_particle``, ``hold_bond``,
-    ``hold_cols``, ``hold_vals`` (none when no particle rolls). One hold per rolling
+    ``hold_cols``, ``hold_vals``, ``hold_ratio`` (none when no particle rolls). One hold per rolling
     particle p, frictional contact b = (p, j) and axis a of an orthonormal basis of the
-    rotations its rolling modes turn it about: ``1/2 k_b ROLLING_HOLD R_p^2 (a . (theta_p -
+    rotations its rolling modes turn it about: ``1/2 k_b hold_ratio R_p^2 (a . (theta_p -
     theta_j))^2``, a rolling spring on the contact's relative rotation (no net force or
     torque: the floor still carries every load)."""
     N, D = fixed.shape
@@ -276,4 +283,5 @@ def _holds(unit, bonds, ratio, r, fixed, free, free_rot, dtype) -> dict:
     return dict(hold_particle=np.array([q[0] for q in rows], np.int32),
                 hold_bond=np.array([q[1] for q in rows], np.int32),
                 hold_cols=np.array([q[2] for q in rows], np.int32),
-                hold_vals=np.array([q[3] for q in rows]).astype(dtype))
+                hold_vals=np.array([q[3] for q in rows]).astype(dtype),
+                hold_ratio=np.full(len(rows), hold_ratio).astype(dtype))

@@ -452,9 +452,10 @@ def build_model(scene: Scene) -> tuple[Model, lat.Lattice]:
         what = ("" if lattice.ids is None
                 else f" of {scene.lattice.file} (file ids)")
         warnings.warn(f"{len(rolls)} particle(s){what} can only roll about their contact "
-                      f"points (collinear contact points: one contact, or two in 3D); their "
-                      f"rolling is held by rolling springs of ROLLING_HOLD = "
-                      f"{ROLLING_HOLD:g} times the contacts' normal constants: "
+                      f"points (collinear contact points: one contact, or two in 3D); kept: "
+                      f"the stress stiffness of their contacts (and rolling springs of "
+                      f"ROLLING_HOLD = {ROLLING_HOLD:g} times the contacts' normal "
+                      f"constants) decide their rolling: "
                       f"{name[:20].tolist()}{' ...' if len(name) > 20 else ''}",
                       RollingWarning, stacklevel=_user_stacklevel())
     return model, lattice

@@ -151,8 +151,10 @@ def mechanism_particles(lattice: lat.Lattice, fixed: np.ndarray, compliant: bool
     if lattice.tangential_ratio is not None:
         from ._friction import build_friction
 
+        # rolling holds of unit stiffness: a particle that can only roll is held (its
+        # rolling is the model's to stiffen), not a mechanism
         friction = build_friction(vec, lattice.bonds, lattice.tangential_ratio, None,
-                                  lattice.radii, fixed, 1.0, np.float64)
+                                  lattice.radii, fixed, 1.0, np.float64, hold_ratio=1.0)
     pat = Structure(vec, np.linalg.norm(vec, axis=1), lattice.bonds[:, 0], lattice.bonds[:, 1],
                     free_dof, floor_free, N, None, friction).pattern()
     K = stiffness_matrix(pat, np.ones(len(vec)), kf=1.0, shift=eps)

@@ -16,7 +16,7 @@ frictional network one row per frictional bond and tangent direction ``t_a`` on 
 translations and the rotations (``+t_a`` on i, ``-t_a`` on j, the lever arms ``w_a R_i``,
 ``w_a R_j`` on the rotations of i and j; :mod:`jaxlattice.network._friction`) with weight
 ``ratio_b k_b / k``, and one row per held rolling mode of a particle that can only roll
-(the mode ``g`` on its own unknowns, weight ``ROLLING_HOLD k_b / k`` of one of its contacts;
+(the mode ``g`` on its own unknowns, weight ``hold_ratio k_b / k`` of its contact;
 :mod:`jaxlattice.network._friction`); the rotations' columns follow the translations'.
 K is linear in the constants ``k_b`` either way: :meth:`Pattern.weights` expands them to the rows.
 
@@ -36,8 +36,6 @@ from collections import OrderedDict
 from typing import NamedTuple
 
 import numpy as np
-
-from ._friction import ROLLING_HOLD
 
 __all__ = ["Structure", "Pattern", "transverse_basis", "stiffness_matrix",
            "stiffness_to_factorise", "build_map",
@@ -85,9 +83,10 @@ class Structure:
         self.friction = None if friction is None else tuple(
             np.asarray(getattr(friction, k)) for k in ("ratio", "t", "arm_i", "arm_j",
                                                          "free_rot"))
-        # their held rolling modes: (hold_bond (H,), hold_cols, hold_vals), or None
+        # their rolling holds: (hold_bond (H,), hold_cols, hold_vals, hold_ratio), or None
         self.holds = None if friction is None or friction.hold_bond is None else tuple(
-            np.asarray(getattr(friction, k)) for k in ("hold_bond", "hold_cols", "hold_vals"))
+            np.asarray(getattr(friction, k)) for k in ("hold_bond", "hold_cols", "hold_vals",
+                                                         "hold_ratio"))
         self.n_particles = int(n_particles)
         h = hashlib.blake2b(digest_size=8)
         for a in (self.ref_vec, self.bond_i, self.bond_j, self.free_dof, self.floor_free,
@@ -178,8 +177,8 @@ class Pattern(NamedTuple):
     # frictional networks: (bonds (Bf,), ratios (Bf,)) of the tangential rows, or None
     tangential: tuple | None = None
     dim: int = 2
-    # their rolling holds: the bond of each hold row (H,), or None
-    hold: np.ndarray | None = None
+    # their rolling holds: (bonds (H,), ratios (H,)) of the hold rows, or None
+    hold: tuple | None = None
 
     def weights(self, kb: np.ndarray) -> np.ndarray:
         """The rows' weights ``(R,)`` for bond constants ``kb (B,)`` (module docstring)."""
@@ -191,7 +190,8 @@ class Pattern(NamedTuple):
             bonds, ratio = self.tangential
             parts += [kb[bonds] * ratio] * (self.dim - 1)
         if self.hold is not None:
-            parts.append(kb[self.hold] * ROLLING_HOLD)
+            bonds, ratio = self.hold
+            parts.append(kb[bonds] * ratio)
         return parts[0] if len(parts) == 1 else np.concatenate(parts)
 
     @property
@@ -227,7 +227,7 @@ def _pattern(structure: Structure) -> Pattern:
         tcols, tvals, tangential, n = _tangential_rows(s, pos, rpos)
         parts = [(cols, vals), (tcols, tvals)]
         if s.holds is not None:  # one row per held rolling mode (its own columns)
-            hold = np.asarray(s.holds[0], np.int64)
+            hold = (np.asarray(s.holds[0], np.int64), np.asarray(s.holds[3], np.float64))
             parts.append((np.asarray(s.holds[1], np.int64),
                           np.asarray(s.holds[2], np.float64)))
         width = max(c.shape[1] for c, _ in parts)

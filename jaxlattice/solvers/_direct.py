@@ -230,17 +230,28 @@ def _analysis(pat: Pattern, K, cholmod):
 
 
 def _factorise(structure: Structure, pat: Pattern, K, backend: str):
-    """A solver ``b -> K^{-1} b`` for the SPD matrix K with ``pat``'s pattern."""
+    """A solver ``b -> K^{-1} b`` for the symmetric matrix K with ``pat``'s pattern: a
+    Cholesky factorisation (CHOLMOD) where K is positive definite, SuperLU otherwise. A
+    network with compressive prestress (``Stiffness.positive_definite`` False: the stress
+    stiffness of compressed contacts) may be indefinite and still regular -- a particle
+    that can only roll, whose rolling only that stress stiffness decides -- and is factorised
+    by SuperLU when CHOLMOD finds K not positive definite."""
     provider = _provider(backend)
-    if provider == "sksparse":
-        return _analysis(pat, K, _cholmod(backend)).cholesky(K)
-    if provider == "cvxopt":
-        from cvxopt import cholmod
+    compressed = structure.transverse is not None and bool(np.any(structure.transverse < 0))
+    try:
+        if provider == "sksparse":
+            return _analysis(pat, K, _cholmod(backend)).cholesky(K)
+        if provider == "cvxopt":
+            from cvxopt import cholmod
 
-        A = _cvxopt_lower(K)
-        F, key = _cvxopt_symbolic(structure, pat, K, A)
-        cholmod.numeric(A, F)  # ArithmeticError: not positive definite (F is dropped)
-        return _CvxoptFactor(F, pat.cache["cvxopt"]["pool"], key)
+            A = _cvxopt_lower(K)
+            F, key = _cvxopt_symbolic(structure, pat, K, A)
+            cholmod.numeric(A, F)  # ArithmeticError: not positive definite (F is dropped)
+            return _CvxoptFactor(F, pat.cache["cvxopt"]["pool"], key)
+    except Exception as err:  # CHOLMOD: not positive definite
+        if not compressed or "positive definite" not in f"{type(err).__name__} {err}" \
+                and not isinstance(err, ArithmeticError):
+            raise
     return _superlu(structure, pat, K)
 
 

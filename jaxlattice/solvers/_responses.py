@@ -9,7 +9,10 @@ For a linear scene the floor reactions are linear in the load: the reaction of f
 ``R_f`` the floor reaction of a displacement (:meth:`jaxlattice.energy.Stiffness.
 floor_reaction`, which for a prestressed network includes the turning of its bond forces).
 This is what ensemble statistics of a packing need -- the response of every surface grain --
-at the price of one factorisation (DEM needs one relaxation per grain).
+at the price of one factorisation (DEM needs one relaxation per grain). For a frictional
+packing ``K`` also carries, by default, the turning of the tangential prestress with its
+contacts (:mod:`jaxlattice.network._turning`; not symmetric, a sparse LU), which makes it the
+DEM's incremental stiffness.
 
 Example:
   >>> import jaxlattice as jl
@@ -31,7 +34,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..energy import Stiffness
-from ..network import build_model, resolve_params
+from ..network import build_model, resolve_params, turning_stiffness
 from ..scene import Scene
 from ._direct import factor, residual
 from ._sliding import consistent_solve, sliding_rows, slip_reaction
@@ -70,7 +73,8 @@ class UnitResponses(NamedTuple):
 
 
 def unit_responses(scene: Scene, particles=None, *, direction=None, params=None,
-                   backend: str = "auto", sliding: str = "consistent") -> UnitResponses:
+                   backend: str = "auto", sliding: str = "consistent",
+                   turning: bool = True) -> UnitResponses:
     """The floor reactions per unit force on each of ``particles`` (module docstring).
 
     Args:
@@ -85,6 +89,10 @@ def unit_responses(scene: Scene, particles=None, *, direction=None, params=None,
         ``"consistent"`` (default) lets each of them slip or stick, whichever is consistent
         with the load (:mod:`jaxlattice.solvers._sliding`; a sparse LU per load);
         ``"stick"`` keeps them elastic, as the energy does.
+      turning: for a frictional network with tangential prestress: include the turning of
+        each contact's tangential force with its normal (:mod:`jaxlattice.network._turning`:
+        the DEM's incremental stiffness, exact for ``gran/hooke/history``; a sparse LU);
+        False: the energy's symmetric Hessian alone (what :func:`jaxlattice.solve` solves).
     """
     if sliding not in ("consistent", "stick"):
         raise ValueError(f"unit_responses(sliding={sliding!r}): use 'consistent' or 'stick'")
@@ -120,32 +128,43 @@ def unit_responses(scene: Scene, particles=None, *, direction=None, params=None,
                          f"held along the force's direction (floor or wall): load free "
                          f"particles")
     rows = sliding_rows(model) if sliding == "consistent" else None
-    return _solve(model, theta, particles, e, where.reshape(N, D), backend, rows)
+    turn = turning_stiffness(model) if turning else None
+    return _solve(model, theta, particles, e, where.reshape(N, D), backend, rows, turn)
 
 
-def _solve(model, theta, particles, e, where, backend, rows) -> UnitResponses:
+def _solve(model, theta, particles, e, where, backend, rows, turn) -> UnitResponses:
     """The factorisation, the right-hand sides and the reactions of :func:`unit_responses`
-    (``rows``: the contacts at the Coulomb limit, :func:`~._sliding.sliding_rows`)."""
+    (``rows``: the contacts at the Coulomb limit, :func:`~._sliding.sliding_rows`;
+    ``turn``: the turning term, :func:`~jaxlattice.network.turning_stiffness`, or None)."""
+    from scipy.sparse.linalg import splu
+
     op = Stiffness(model, theta)
     kb, kf = op.host_constants()
     B = np.zeros((model.n_free, len(particles)))
     for c in np.flatnonzero(e):
         B[where[particles, c], np.arange(len(particles))] = e[c] / model.force_scale
     extra = {}
-    if rows is None:
+    if rows is None and turn is None:
         X = np.asarray(factor(model.structure, kb, kf, backend)(B)).reshape(B.shape)
         res = np.array([residual(model.structure, kb, kf, X[:, k], B[:, k])
                         for k in range(len(particles))])
+    elif rows is None:  # the turning term: not symmetric
+        K = (op.as_matrix() + turn[0]).tocsc()
+        X = splu(K).solve(B) if B.size else np.zeros(B.shape)
+        res = np.abs(K @ X - B).max(axis=0, initial=0.0)
     else:
         kn = kb[rows["bonds"]]
         kt = kn * np.asarray(model.friction.ratio, np.float64)[rows["bonds"]]
-        X, slipping, rounds, res = consistent_solve(op.as_matrix(), rows, kn, kt, B)
+        K = op.as_matrix() if turn is None else op.as_matrix() + turn[0]
+        X, slipping, rounds, res = consistent_solve(K, rows, kn, kt, B)
         extra = dict(sliding_bonds=rows["bonds"], slipping=slipping, rounds=rounds)
     dtype = jnp.float32 if model.dtype == "float32" else jnp.float64
     R0 = op.floor_reaction(jnp.zeros(model.n_free, dtype))
     R = np.asarray(jax.vmap(op.floor_reaction)(jnp.asarray(X.T, dtype)) - R0)
     if rows is not None:
         R = R + slip_reaction(model, rows, kn, kt, X, extra["slipping"])
+    if turn is not None:
+        R = R + turn[1](X)
     pos = np.asarray(model.positions)
     return UnitResponses(particles=particles, load_positions=pos[particles],
                          floor_positions=pos[np.asarray(model.floor_index)],

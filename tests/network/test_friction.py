@@ -87,11 +87,13 @@ def _rolling_clusters():
                         bonds=np.array([[2, 0], [2, 1], [3, 2]]),
                         k_bond=np.array([0.9, 1.2, 1.0]), k_tangential=np.full(3, 0.3),
                         floor=np.array([True, True, False, False]), source="disks")
-    return [(groove, 2, [0.2, 0.3, -1.0], [2]), (tower, 4, [0.2, 0.3, -1.0], [4]),
-            (disks, 3, [0.6, -0.8], [3])]
+    # each loaded along a direction that does no work on its rolling modes: straight down
+    # into the groove, along the contact normal for the others
+    return [(groove, 2, [0.0, 0.0, -1.0], [2]), (tower, 4, [-0.3, -0.2, -np.sqrt(0.87)], [4]),
+            (disks, 3, [0.4, -np.sqrt(0.84)], [3])]
 
 
-def _reference(data: NetworkData, load: np.ndarray, stress=None, hold=None):
+def _reference(data: NetworkData, load: np.ndarray, stress=None, hold=None, turning=False):
     """Displacements, rotations and floor reactions of ``data`` under ``load`` (N, D) by
     the contact points' kinematics: the point of contact on i is at ``-R_i n`` from its
     centre and moves with ``u_i + theta_i x (-R_i n)`` (2D: ``theta_i e_z x``); the
@@ -101,7 +103,11 @@ def _reference(data: NetworkData, load: np.ndarray, stress=None, hold=None):
     ``hold = (particles, k)``: each of these particles' contacts gets a rolling spring k
     on the relative rotation ``R_p (theta_p - theta_j)`` about the axes that its motions
     moving none of its contact points (the null space of its contact points'
-    displacement, in ``(u, R theta)``) turn it about (the rolling holds)."""
+    displacement, in ``(u, R theta)``) turn it about (the rolling holds). ``turning``: each
+    contact's tangential force T (``data.tangential_force``, on i) turns with its normal
+    ``dn = (I - n n)(u_i - u_j) / l``, as LAMMPS' shear history: the force on i changes by
+    ``-(T . dn) n`` (minus that on j) and the torques ``-R n x T`` by ``-R dn x T``; the
+    reactions are then ``K u`` on the floor's translations."""
     N, D = data.positions.shape
     R = 1 if D == 2 else 3
     q = D + R  # (u, theta) per particle
@@ -126,13 +132,27 @@ def _reference(data: NetworkData, load: np.ndarray, stress=None, hold=None):
         K += rel.T @ Kc @ rel
         if stress is not None:  # on the centres' relative displacement
             length = np.linalg.norm(data.positions[i] - data.positions[j])
-            F = stress[0] * (stress[1][b] - length)
+            F = np.broadcast_to(stress[0], len(data.bonds))[b] * (stress[1][b] - length)
             c = point(i, np.zeros(D)) - point(j, np.zeros(D))
             Kg = -(F / length) * (np.eye(D) - P_n)
             K += c.T @ Kg @ c
             maps.append((i, j, c, Kg))
         maps.append((i, j, rel, Kc))
         points.append((i, j, rel))
+        if turning:
+            T = np.asarray(data.tangential_force[b], np.float64)
+            length = np.linalg.norm(data.positions[i] - data.positions[j])
+            c = point(i, np.zeros(D)) - point(j, np.zeros(D))  # du (D, N q)
+            dn = (np.eye(D) - P_n) @ c / length
+            dF = -np.outer(n, T) @ dn  # the force on i per unit q
+            T3, dn3 = np.r_[T, np.zeros(3 - D)], np.vstack([dn, np.zeros((3 - D, N * q))])
+            dtau = -np.cross(dn3.T, T3).T  # -(dn x T) per unit q, (3, N q)
+            rows = np.zeros((N * q, N * q))
+            rows[q * i:q * i + D] -= dF
+            rows[q * j:q * j + D] += dF
+            for p, radius in ((i, data.radii[i]), (j, data.radii[j])):
+                rows[q * p + D:q * p + q] -= radius * (dtau if D == 3 else dtau[2:])
+            K += rows
     for p in (hold or ((), 0))[0]:
         own = [rel[:, q * p:q * p + q] for i, j, rel in points if p in (i, j)]
         S = np.diag(np.r_[np.ones(D), np.full(R, data.radii[p])])  # (u, theta) -> (u, R theta)
@@ -150,13 +170,17 @@ def _reference(data: NetworkData, load: np.ndarray, stress=None, hold=None):
     f = np.zeros((N, q))
     f[:, :D] = load
     u = np.zeros(N * q)
-    u[free] = scipy.linalg.solve(K[np.ix_(free, free)], f.ravel()[free], assume_a="sym")
+    u[free] = scipy.linalg.solve(K[np.ix_(free, free)], f.ravel()[free],
+                                 assume_a="gen" if turning else "sym")
     # the force on each floor particle from its contacts, and the support's reaction
     Rf = np.zeros((N, D))
     for i, j, rel, Kc in maps:
         fc = -Kc @ (rel @ u)  # the force on i's contact point
         Rf[i] += fc
         Rf[j] -= fc
+    if turning:
+        return (u.reshape(N, q)[:, :D], u.reshape(N, q)[:, D:],
+                (K @ u).reshape(N, q)[data.floor, :D])
     u = u.reshape(N, q)
     return u[:, :D], u[:, D:], -Rf[data.floor]
 
@@ -192,11 +216,12 @@ def test_cluster_against_the_contact_point_kinematics(tmp_path, make, direction)
 @pytest.mark.parametrize("case", range(3), ids=["groove", "tower", "disks"])
 def test_particles_that_can_only_roll_are_held_not_dropped(tmp_path, case):
     """A particle whose contact points are collinear (one contact; two in 3D) turns about
-    them at no first-order energy: the model keeps it and holds those modes with
-    rolling springs of ROLLING_HOLD times its contacts' normal constant (1 here) on their
-    relative rotations, reported by a RollingWarning; the solve equals the contact-point
-    kinematics with those springs, the floor carries the load, and the operator is the
-    energy's Hessian."""
+    them at no first-order energy: the model keeps it, with rolling springs of ROLLING_HOLD
+    times its contacts' normal constant (1 here) on their relative rotations, reported by
+    a RollingWarning. Loaded so that the load does no work on its rolling, the solve equals
+    the contact-point kinematics with those springs, the floor carries the load, and the
+    operator is the energy's Hessian; loaded obliquely, a stress-free grain in a groove
+    rolls away: the solve says it diverged instead of calling an answer converged."""
     data, load_id, direction, rolls = _rolling_clusters()[case]
     write_npz(tmp_path / "r.npz", data)
     scene = _scene(tmp_path / "r.npz", direction=direction)
@@ -210,9 +235,10 @@ def test_particles_that_can_only_roll_are_held_not_dropped(tmp_path, case):
     load[load_id] = np.asarray(direction) / np.linalg.norm(direction)
     k_hold = ROLLING_HOLD * 1.0  # every contact of a rolling particle has kn = 1
     u, theta, R = _reference(data, load, hold=(rolls, k_hold))
-    assert np.abs(np.asarray(eq.displacement) - u).max() < 1e-10 * np.abs(u).max()
-    assert np.abs(np.asarray(eq.rotation) - theta).max() < 1e-10 * np.abs(theta).max()
-    assert np.abs(np.asarray(eq.floor_reaction) - R).max() < 1e-10
+    # (the rolling springs of 1e-9 make K's condition number ~1e9: round-off grows with it)
+    assert np.abs(np.asarray(eq.displacement) - u).max() < 1e-6 * np.abs(u).max()
+    assert np.abs(np.asarray(eq.rotation) - theta).max() <= 1e-6 * np.abs(u).max()
+    assert np.abs(np.asarray(eq.floor_reaction) - R).max() < 1e-8
     assert np.allclose(np.asarray(eq.floor_reaction).sum(axis=0), -load[load_id], atol=1e-12)
     with pytest.warns(RollingWarning):
         model, _ = build_model(jl.load_scene(scene))
@@ -224,15 +250,14 @@ def test_particles_that_can_only_roll_are_held_not_dropped(tmp_path, case):
     assert np.allclose(K.diagonal(), np.diag(H), atol=1e-12)
     v = np.random.default_rng(1).standard_normal(model.n_free)
     assert np.allclose(K.mv(jnp.asarray(v)), H @ v, atol=1e-12)
-    assert np.linalg.eigvalsh(H).min() > 1e-3  # held: K is positive definite
-    # the hold changes nothing where the load does no work on the rolling mode: the groove
-    # loaded straight down
-    if case == 0:
-        down = _scene(tmp_path / "r.npz", direction=[0.0, 0.0, -1.0])
-        down["lattice"] |= {"load_id": 2, "dimension": 3}
-        with pytest.warns(RollingWarning):
-            eq = jl.solve(down)
+    assert np.linalg.eigvalsh(H).min() > 0  # held: K is positive definite
+    if case == 0:  # by symmetry the two floor spheres share the load
         assert np.abs(np.asarray(eq.floor_reaction)[:, 2] - 0.5).max() < 1e-12
+        oblique = _scene(tmp_path / "r.npz", direction=[0.2, 0.3, -1.0])
+        oblique["lattice"] |= {"load_id": 2, "dimension": 3}
+        oblique["springs"] = scene["springs"]
+        with pytest.warns(RollingWarning):
+            assert jl.solve(oblique).status == "diverged"
 
 
 def test_cluster_without_friction_is_floppy(tmp_path):
@@ -274,6 +299,98 @@ def test_operator_is_the_energys_hessian(tmp_path):
     assert eq.status == "converged" and np.all(np.isfinite(np.asarray(eq.tangential_force)))
     with pytest.raises(ValueError, match="bond blocks"):
         K.bond_blocks()
+
+
+def _prestressed(make):
+    """``make()``'s cluster with a tangential prestress on every contact and its normal
+    springs compressed (rest lengths 1.001 times the distances)."""
+    d = make()
+    n = d.positions[d.bonds[:, 0]] - d.positions[d.bonds[:, 1]]
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    f = np.random.default_rng(3).standard_normal((len(d.bonds), d.dim)) * 0.05
+    T = f - np.sum(f * n, axis=1, keepdims=True) * n
+    return NetworkData(positions=d.positions, radii=d.radii, bonds=d.bonds, k_bond=d.k_bond,
+                       k_tangential=d.k_tangential, floor=d.floor, tangential_force=T,
+                       rest_length=1.001 * np.linalg.norm(d.positions[d.bonds[:, 0]]
+                                                          - d.positions[d.bonds[:, 1]], axis=1),
+                       source=d.source)
+
+
+@pytest.mark.parametrize("make", [_cluster, _cluster3d])
+def test_turning_of_the_tangential_prestress_against_the_contact_kinematics(tmp_path, make):
+    """unit_responses' default stiffness (the energy's Hessian plus the turning of the
+    tangential prestress, not symmetric) against the contact-point kinematics written
+    above with the stress stiffness and the turning terms; turning=False is the energy's."""
+    data = _prestressed(make)
+    write_npz(tmp_path / "t.npz", data)
+    top = data.n_particles - 1
+    scene = _scene(tmp_path / "t.npz")
+    scene["lattice"] |= {"load_id": top, "dimension": data.dim}
+    scene["springs"] = {"k": float(data.k_bond.mean())}
+    scene = jl.load_scene(scene)
+    model, _ = build_model(scene)
+    E, _ = jl.network.turning_stiffness(model)
+    assert abs(E - E.T).max() > 1e-6  # not symmetric
+    load = np.zeros(data.positions.shape)
+    load[top, -1] = -1.0
+    lengths = np.linalg.norm(data.positions[data.bonds[:, 0]] - data.positions[data.bonds[:, 1]],
+                             axis=1)
+    stress = (data.k_bond, 1.001 * lengths)
+    for turning in (True, False):
+        r = jl.solvers.unit_responses(scene, [top], turning=turning)
+        _, _, R = _reference(data, load, stress=stress, turning=turning)
+        assert np.abs(r.reactions[0] - R).max() < 1e-10
+        assert abs(r.reactions[0, :, -1].sum() - 1.0) < 1e-12
+    with_t = jl.solvers.unit_responses(scene, [top]).reactions
+    without = jl.solvers.unit_responses(scene, [top], turning=False).reactions
+    assert np.abs(with_t - without).max() > 1e-4  # the term matters here
+
+
+def test_shipped_packing_with_a_rolling_grain_reproduces_its_dem_response(tmp_path):
+    """``rolling3d_h5``: a LAMMPS pour with a force-carrying grain of two contacts (it can
+    only roll). The library keeps it, the network is at rest, and with the turning of the
+    tangential prestress its floor response is the DEM's (measured 6e-7 of the peak; 3e-4
+    with the energy's Hessian alone; dropping the grain: 1e-1)."""
+    lines = (DEM / "rolling3d_h5_response.csv").read_text().splitlines()
+    meta = {k.strip(): v.strip() for k, _, v in (ln[1:].partition(":") for ln in lines
+                                                   if ln.startswith("#"))}
+    a = np.loadtxt([ln for ln in lines if ln and ln[0].isdigit()], delimiter=",")
+    amps = [float(t) for t in meta["amplitudes"].split()]
+    resp = [(a[:, 3 + i] - a[:, 2]) / amp for i, amp in enumerate(amps)]
+    dem = (amps[1] * resp[0] - amps[0] * resp[1]) / (amps[1] - amps[0])
+    rolling = int(meta["rolling_id"].split()[0])
+    net = packing_network(read_network(DEM / "rolling3d_h5.data", dim=3), kn=KN, law="hooke",
+                          kt=KT, mu=0.5, floor_type=2, walls="periodic",
+                          contacts=read_contact_forces(DEM / "rolling3d_h5_contacts.dump",
+                                                       dim=3))
+    write_npz(tmp_path / "r.npz", net)
+    scene = jl.load_scene({"lattice": {"kind": "network", "file": str(tmp_path / "r.npz"),
+                                       "load_id": int(meta["load_id"]), "dimension": 3},
+                           "boundary": {"walls": "periodic"},
+                           "springs": {"k": float(net.k_bond.mean())},
+                           "solver": {"method": "linear"},
+                           "load": {"force": 0.0, "gravity": 1.0}})
+    with pytest.warns(RollingWarning, match="can only roll") as rec:
+        rest = jl.solve(scene)
+    assert str(rolling) in str(rec[0].message)
+    assert rest.status == "converged"
+    assert float(np.abs(np.asarray(rest.displacement)).max()) < 1e-8   # measured 1.2e-9
+    with pytest.warns(RollingWarning):
+        model, lattice = build_model(scene)
+    ids = np.asarray(lattice.ids)
+    assert rolling in ids  # kept, not dropped
+    p = int(np.flatnonzero(ids == int(meta["load_id"]))[0])
+    peak = np.abs(dem).max()
+    err = {}
+    for turning in (True, False):
+        r = jl.solvers.unit_responses(scene, [p], turning=turning)
+        fl = r.floor_positions
+        idx = [int(np.argmin(np.hypot(fl[:, 0] - x, fl[:, 1] - y))) for x, y in a[:, :2]]
+        err[turning] = np.abs(r.reactions[0, idx, -1] - dem).max() / peak
+        assert abs(r.reactions[0, :, -1].sum() - 1.0) < 1e-9
+    assert err[True] < 2e-5        # measured 5.9e-7
+    assert err[False] < 2e-3       # measured 3.0e-4
+    assert err[False] > 20 * err[True]
 
 
 def test_cg_and_direct_agree(tmp_path):
@@ -431,6 +548,8 @@ def test_sliding_packing_slips_or_sticks_as_its_dem_run(tmp_path):
         order = np.argsort(r.floor_positions[:, 0])
         out[mode] = np.interp(x_dem, r.floor_positions[order, 0], r.reactions[0, order, -1])
         assert r.residual.max() < 1e-10
+    r = jl.solvers.unit_responses(scene, [p], sliding="stick", turning=False)
+    energy_stick = np.interp(x_dem, r.floor_positions[order, 0], r.reactions[0, order, -1])
     r = jl.solvers.unit_responses(scene, [p])
     assert r.slipping.shape == (1, 26) and int(r.slipping.sum()) == 13 and r.rounds[0] > 0
     for dem in resp:  # every amplitude, 0.002 to 0.04 m g
@@ -446,7 +565,7 @@ def test_sliding_packing_slips_or_sticks_as_its_dem_run(tmp_path):
     order = np.argsort(fl[:, 0])
     stick = np.interp(x_dem, fl[order, 0],
                       np.asarray(eq.floor_reaction - rest.floor_reaction)[order, -1])
-    assert np.allclose(stick, out["stick"], atol=1e-9)
+    assert np.allclose(stick, energy_stick, atol=1e-9)
 
 
 def test_shipped_3d_frictional_packing_reproduces_its_dem_response(tmp_path):
@@ -479,7 +598,9 @@ def test_shipped_3d_frictional_packing_reproduces_its_dem_response(tmp_path):
     f0 = np.asarray(rest.floor_reaction[:, -1])[idx]
     assert np.abs(f0 - a[:, 2]).max() < 1e-6 * np.abs(a[:, 2]).max()   # measured 8e-9 m g
     peak = np.abs(dem).max()
-    assert np.abs(r.reactions[0, idx, -1] - dem).max() < 3e-3 * peak    # measured 4.3e-4
+    # with the turning of the tangential prestress (the default): measured 1.5e-5; the
+    # energy's Hessian alone 4.3e-4
+    assert np.abs(r.reactions[0, idx, -1] - dem).max() < 1e-4 * peak
     assert abs(r.reactions[0, :, -1].sum() - 1.0) < 1e-9
 
 
