@@ -31,11 +31,11 @@ are elastic in the energy (sticking). Under a load each either sticks or slips; 
 contact's tangential force follows its normal force along its direction ``s = T / |T|``,
 ``dT . s = mu df_n`` (elastic across ``s`` in 3D), which no energy gives (the incremental
 stiffness is not symmetric): :func:`jaxlattice.solvers.unit_responses` solves it, deciding
-stick or slip for each such contact consistently (:attr:`Friction.slide`). Left out, as in
-the reference solves the DEM comparisons check: the rotation of the
-tangential prestress with the contact (a term ``|T| / l`` against ``k_t``, ~1e-3 for the
-shipped packings) and, for the Hertz pair styles whose tangential force scales with the
-current contact radius (``gran/hertz/history``, ``granular ... tangential mindlin``), the
+stick or slip for each such contact consistently (:attr:`Friction.slide`). The turning of
+the tangential prestress with the contact (a term ``|T| / l`` against ``k_t``, ~1e-3 for the
+shipped packings; not symmetric either) is :mod:`jaxlattice.network._turning`'s, which
+``unit_responses`` adds and the energy leaves out. Left out everywhere: for the Hertz pair
+styles whose tangential force scales with the current contact radius (``gran/hertz/history``, ``granular ... tangential mindlin``), the
 coupling ``dT = T d(delta) / (2 delta)`` to the normal approach (non-symmetric, of the
 order of ``k_t`` near the Coulomb limit). Exact to first order for ``gran/hooke/history``
 and ``granular ... tangential mindlin_rescale``.
