@@ -35,9 +35,10 @@ stick or slip for each such contact consistently (:attr:`Friction.slide`). The t
 the tangential prestress with the contact (a term ``|T| / l`` against ``k_t``, ~1e-3 for the
 shipped packings; not symmetric either) is :mod:`jaxlattice.network._turning`'s, which
 ``unit_responses`` adds and the energy leaves out. Left out everywhere: for the Hertz pair
-styles whose tangential force scales with the current contact radius (``gran/hertz/history``, ``granular ... tangential mindlin``), the
-coupling ``dT = T d(delta) / (2 delta)`` to the normal approach (non-symmetric, of the
-order of ``k_t`` near the Coulomb limit). Exact to first order for ``gran/hooke/history``
+styles whose tangential force scales with the current contact radius
+(``gran/hertz/history``, ``granular ... tangential mindlin``), the coupling
+``dT = T d(delta) / (2 delta)`` to the normal approach (non-symmetric, of the order of
+``k_t`` near the Coulomb limit). Exact to first order for ``gran/hooke/history``
 and ``granular ... tangential mindlin_rescale``.
 
 Rolling: a particle whose contact points all lie on one line -- one contact (2D or 3D), or
