@@ -162,8 +162,7 @@ def worker_pyamg(cfg: dict) -> dict:
 
     import jaxlattice as jl
     from jaxlattice.energy import _springs as en
-    from jaxlattice.network import bond_constants, external_force, resolve_params
-    from jaxlattice.network._stiffness import stiffness_matrix
+    from jaxlattice.network import bond_constants, external_force, resolve_params, stiffness_matrix
 
     scene = jl.load_scene(scene_dict(cfg))
     model = jl.build_model(scene)[0]

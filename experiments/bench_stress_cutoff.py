@@ -34,7 +34,7 @@ import scipy.sparse.linalg as spla
 from scipy.spatial import cKDTree
 
 import jaxlattice  # noqa: F401  (float64)
-from jaxlattice.fields._coarse_grain import (
+from jaxlattice.fields import (
     DEFAULT_CUTOFF,
     bond_cells,
     grid_points,

@@ -16,6 +16,7 @@
 """
 
 from ._contact_dump import CONTACT_COLUMNS, ContactForces, read_contact_forces
+from ._contacts import contact_stiffness, find_contacts, floor_mask, load_index, rest_lengths
 from ._friction import ROLLING_HOLD, Friction, RollingWarning
 from ._import import CONTACT_LAWS, network, network_from_file
 from ._io import NetworkData, NetworkFormatError, read_network, write_csv, write_npz
@@ -63,7 +64,8 @@ from ._stiffness import (
 from ._turning import turning_stiffness
 
 __all__ = ["CONTACT_COLUMNS", "ContactForces", "Friction", "read_contact_forces",
-           "ROLLING_HOLD", "RollingWarning", "turning_stiffness",
+           "ROLLING_HOLD", "RollingWarning", "turning_stiffness", "find_contacts",
+           "contact_stiffness", "rest_lengths", "floor_mask", "load_index",
            "SlidingWarning", "block_constants", "block_layers", "bond_constants",
            "build_lattice", "build_map",
            "build_model", "CONTACT_LAWS", "cubic", "cubic_blocks", "default_params",
