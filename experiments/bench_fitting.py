@@ -1,8 +1,11 @@
 """Fit benchmark: the issue-26 fit matrix, engines side by side.
 
 {anisotropy, layers with 2 and 3 groups} x {continuum, lattice} forward x {point values,
-smoothed, binned (3D: annuli)} x {2D, 3D cubic} x {start near, 10x low, 10x high} (the 3D
-continuum anisotropy model does not exist), each fitted by every engine asked for
+smoothed, binned (3D: annuli)} x {2D, 3D cubic} x {start near, 10x low, 10x high}, less
+the 3D continuum anisotropy cases: that model exists (the transversely isotropic slab of
+the hcp lattice, ``continuum.hcp_moduli``), but the matrix's 3D data are cubic lattices,
+and ``make_case`` makes its continuum anisotropy data in 2D only; each case fitted by
+every engine asked for
 (default trf and lm), with the data of ``tests/fitting/matrix_data.py`` (independent
 sparse-lattice or continuum solves, 1 % noise, seed fixed per case). Recorded per fit:
 status, steps, wall time, recovered shape parameters and their pulls (value - truth)/sigma,

@@ -32,13 +32,15 @@ API
 realisations=None)``, ``write_curves(path, curves, *,
 source, note="")``, ``dimensionless(curve) -> Dimensionless(xi, P, dP, w)``;
 ``make_model(kind, forward, *, scene=None, n_groups=None, smoothness=0.0,
-nuisance=("amplitude", "shift"), fixed=None, floor=None) -> FitModel``,
+nuisance=None, fixed=None, floor=None) -> FitModel`` (``nuisance=None``: decided by the
+data when fitted, ``default_nuisance(curves)``, the rule of ``jaxlattice fit``),
 ``init_params(model, *, k_ratio=1, layer_factors=None, amplitude=1, thickness_offset=0,
 shift=0) -> dict``, ``predict(model, params, curve, x=None)``, ``physical(model, params)``;
 ``fit(curves, model, params0=None, *, optimizer="trf", max_steps=200, scan=True,
 regularise="gcv", bootstrap=None, ...) -> FitResult`` (``.params``, ``.uncertainty``,
 ``.residuals``, ``.chi2_dof``, ``.status``, ``.singular_values``,
-``.effective_parameters``, ``.uncertainty_scaling``, ``.quality``, ``.history``).
+``.effective_parameters``, ``.uncertainty_scaling``, ``.quality``, ``.history``,
+``.model``: the model fitted, its nuisances decided).
 
 Measured curves: what is shipped, and how to add yours
 ------------------------------------------------------

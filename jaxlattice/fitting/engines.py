@@ -10,7 +10,16 @@ parameters (:mod:`~jaxlattice.fitting.bounds`) from ``x0`` and returns an
   (forward mode through the equilibrium: one tangent solve per parameter) from one jitted
   call per point. ``steps`` = residual evaluations (``max_nfev``).
 * ``"lm"``: ``optimistix.LevenbergMarquardt`` on ``x = lo + (hi - lo) sigmoid(z)`` (the box as
-  a smooth map: LM has no bounds); the whole solve is one jitted JAX loop.
+  a smooth map: LM has no bounds); the whole solve is one jitted JAX loop. The map only
+  approaches a face: a coordinate the data push out of the box creeps towards it while
+  the map's slope ``(hi - lo) sigmoid'(z)`` vanishes. A coordinate whose slope is below
+  :data:`LM_SATURATION` x its largest value ``(hi - lo) / 4`` (``4 s (1 - s) <
+  LM_SATURATION``, s = sigmoid(z): within about ``LM_SATURATION / 4`` of the box width of a
+  face; for log K2/K1 in [log 1e-3, log 1e3], K2/K1 beyond about 966 or below 1.035e-3) is
+  *saturated* (``EngineOutcome.saturated``); the verdict calls it ``at_bound`` when the
+  Gauss-Newton step from there leaves the box through that face
+  (:func:`~jaxlattice.fitting.verdict.pushing_out`: the data push it out), as trf, which
+  stops on the face itself, does.
 * ``"lbfgs"`` / ``"adam"``: optax on the loss, one jitted step at a time, each step projected
   on the box; they stop when the gradient is small or the loss stops improving (``ftol``,
   ``patience``), and the verdict then says whether that is convergence.
@@ -25,9 +34,13 @@ import warnings
 
 import numpy as np
 
-__all__ = ["ENGINES", "EngineOutcome", "trf", "lm", "optax_loop"]
+__all__ = ["ENGINES", "EngineOutcome", "trf", "lm", "optax_loop", "LM_SATURATION",
+           "saturated"]
 
 ENGINES = ("trf", "lm", "lbfgs", "adam")
+#: lm: a coordinate whose map slope ``4 sigmoid(z) (1 - sigmoid(z))`` (1 at the centre of
+#: the box) is below this is saturated on a face of the box (module docstring)
+LM_SATURATION = 1e-2
 
 
 @dataclasses.dataclass(frozen=True)
@@ -35,7 +48,9 @@ class EngineOutcome:
     """What an engine returns: the final flat parameters ``x`` ``(P,)``, ``steps`` (residual
     or loss evaluations), ``hit_max`` (stopped by the step limit), ``reason`` (the engine's
     own words), ``history`` / ``grad_history`` (loss and gradient norm per iteration),
-    ``last_step`` (max-norm of the last accepted step, NaN if unknown)."""
+    ``last_step`` (max-norm of the last accepted step, NaN if unknown), ``nonfinite``, and
+    ``saturated``: lm's mask ``(P,)`` of coordinates on a saturated end of its map
+    (:func:`saturated`; empty for the engines with true bounds)."""
 
     x: np.ndarray
     steps: int
@@ -45,6 +60,19 @@ class EngineOutcome:
     grad_history: tuple = ()
     last_step: float = math.nan
     nonfinite: bool = False
+    saturated: tuple = ()
+
+
+def saturated(z, threshold: float = LM_SATURATION) -> np.ndarray:
+    """Mask ``(P,)`` of the coordinates of lm's map ``x = lo + (hi - lo) sigmoid(z)`` whose
+    slope, relative to its largest, ``4 sigmoid(z) (1 - sigmoid(z))``, is below
+    ``threshold``: the map is saturated there and the coordinate sits on a face.
+
+    >>> saturated(np.array([0.0, 3.0, -6.0, 8.0])).tolist()
+    [False, False, True, True]
+    """
+    a = np.exp(-np.abs(np.asarray(z, float)))
+    return 4.0 * a / (1.0 + a) ** 2 < threshold
 
 
 def trf(rj, x0, lo, hi, *, max_steps: int, tol: float = 1e-12) -> EngineOutcome:
@@ -123,12 +151,16 @@ def lm(fn, args, x0, lo, hi, *, max_steps: int, tol: float = 1e-10) -> EngineOut
     z = np.asarray(sol.value)
     x = np.asarray(lo + (hi - lo) * (1.0 / (1.0 + np.exp(-z))))
     steps = int(sol.stats["num_steps"])
-    hit_max = bool(sol.result == optx.RESULTS.max_steps_reached)
     ok = bool(sol.result == optx.RESULTS.successful)
+    # optimistix says nonlinear_max_steps_reached (least_squares) or max_steps_reached
+    hit_max = not ok and (bool(sol.result == optx.RESULTS.nonlinear_max_steps_reached)
+                          or bool(sol.result == optx.RESULTS.max_steps_reached)
+                          or steps >= int(max_steps))
     reason = "optimistix LM: " + ("converged (rtol/atol)" if ok else
                                   "max_steps reached" if hit_max else "stopped")
     return EngineOutcome(x=x, steps=steps, hit_max=hit_max, reason=reason,
-                         nonfinite=not np.all(np.isfinite(x)))
+                         nonfinite=not np.all(np.isfinite(x)),
+                         saturated=tuple(bool(b) for b in saturated(z)))
 
 
 def _lm_solve(fn, z0, args, max_steps, tol):

@@ -10,6 +10,8 @@ the chi-square of the weighted residuals plus the smoothness penalty residuals r
 (``models.penalty_residuals``), minimised inside the box of the parameters' ranges
 (:mod:`~jaxlattice.fitting.bounds`). Steps:
 
+0. **nuisances**: a model made without ``nuisance`` gets those of the data kind
+   (:func:`~jaxlattice.fitting.models.resolve_nuisance`, the rule of ``jaxlattice fit``);
 1. **start** (:mod:`~jaxlattice.fitting.starts`): the given start or the scene's constants,
    and a coarse log scan of the shape parameters; the best candidate starts
 2. **the local solve** (:mod:`~jaxlattice.fitting.engines`, ``optimizer=``): ``"trf"``
@@ -23,7 +25,8 @@ the chi-square of the weighted residuals plus the smoothness penalty residuals r
    ``not_identifiable`` or ``nonfinite``. The start is never called a solution unless it
    passes this test;
 4. **layered inversions** with more groups than the data resolve (and smoothness 0):
-   regularised by GCV (:mod:`~jaxlattice.fitting.regularise`) and refitted; the singular
+   regularised by GCV (:mod:`~jaxlattice.fitting.regularise`) and refitted; a weight at an
+   end of the grid extends it once, and one still at an end is noted; the singular
    values of the data Jacobian and the effective number of parameters are reported;
 5. **uncertainties**: ``C = (J^T J)^+`` at the solution (with a penalty its posterior
    covariance); physical parameters by the delta method. Scaled by sqrt(chi2/dof) when the
@@ -113,10 +116,19 @@ class FitResult:
         chi-square improbably large) or ``"bootstrap"``.
       effective_parameters: ``tr(J_d C J_d^T)``: the rank of the Jacobian without penalty,
         fewer with one.
-      regularisation: ``(("rule", "gcv" | "none" | "user"), ("smoothness", w), ...)``.
-      at_bound: names of the flat coordinates that ended on a bound.
+      regularisation: ``(("rule", "gcv" | "none" | "user"), ("smoothness", w), ...)``;
+        with GCV also ``("reason", ...)``, ``("gcv", score)``, ``("grid", ((w, chi2,
+        p_eff), ...))``, ``("extended", "" | "low" | "high")`` (the end the grid was
+        extended beyond) and ``("edge", "" | "low" | "high")`` (the weight is still at
+        that end of the grid: also a quality note).
+      at_bound: names of the flat coordinates that ended on a bound (lm: on a saturated
+        end of its map, pushed outwards; :mod:`~jaxlattice.fitting.verdict`).
       scaled_gradient, gn_step_sigma: the convergence test's two numbers.
       starts: candidates tried before the local solve (1: no scan).
+      model: the :class:`~jaxlattice.fitting.models.FitModel` that was fitted: the one
+        given, with its nuisance parameters decided by the data kind when it was made
+        without ``nuisance`` (:func:`~jaxlattice.fitting.models.resolve_nuisance`); use it
+        with ``theta`` (``models.predict(res.model, res.theta, curve)``).
     """
 
     params: dict
@@ -146,6 +158,7 @@ class FitResult:
     scaled_gradient: float = dataclasses.field(metadata=dict(static=True), default=math.nan)
     gn_step_sigma: float = dataclasses.field(metadata=dict(static=True), default=math.nan)
     starts: int = dataclasses.field(metadata=dict(static=True), default=1)
+    model: fm.FitModel | None = dataclasses.field(metadata=dict(static=True), default=None)
 
     @property
     def good(self) -> bool:
@@ -187,8 +200,10 @@ class FitResult:
                      f"{self.effective_parameters:.3g}")
         reg = dict(self.regularisation)
         if reg.get("rule") == "gcv":
+            edge = {"low": "; the weakest of its grid", "high": "; the strongest of its grid"}
             lines.append(f"regularised: smoothness {reg['smoothness']:.3g} chosen by "
-                         f"generalised cross-validation ({reg.get('reason', '')})")
+                         f"generalised cross-validation ({reg.get('reason', '')}"
+                         f"{edge.get(reg.get('edge', ''), '')})")
         lines.append(f"status: {self.status} ({self.message}; {self.optimizer}, "
                      f"{self.steps} steps)")
         lines.append(f"uncertainty scaling: {self.uncertainty_scaling}")
@@ -292,11 +307,17 @@ def _optax_opt(cfg):
 
 
 @functools.partial(jax.jit, static_argnames=("model", "cfg"))
-def _optax_step(flat, state, curves, weight, *, model, cfg):
+def _optax_step(flat, state, curves, weight, fresh=True, *, model, cfg):
+    """One optax step at ``flat``. L-BFGS reuses the loss and gradient its line search
+    stored at the point it proposed, unless ``fresh`` (traced): the engine's projection
+    moved ``flat`` off that point (or there is none), and the stored pair is another
+    point's."""
     opt = _optax_opt(cfg)
     fun = lambda f: jnp.sum(_stacked_raw(f, curves, weight, model) ** 2)
     if cfg[0] == "lbfgs":
-        value, grad = optax.value_and_grad_from_state(fun)(flat, state=state)
+        value, grad = jax.lax.cond(
+            fresh, lambda f: jax.value_and_grad(fun)(f),
+            lambda f: optax.value_and_grad_from_state(fun)(f, state=state), flat)
         upd, state = opt.update(grad, state, flat, value=value, grad=grad, value_fn=fun)
     else:
         value, grad = jax.value_and_grad(fun)(flat)
@@ -406,16 +427,25 @@ def _engine(optimizer, model, curves, weight, x0, lo, hi, max_steps, learning_ra
         return jax.tree.map(lambda a: jnp.asarray(a, dtype=jnp.asarray(a).dtype),
                             opt.init(jnp.asarray(x)))
 
+    proposed = [None]  # the point the last step proposed (before the projection)
+
     def step(x, state):
-        return _optax_step(jnp.asarray(x), state, curves, w, model=key, cfg=cfg)
+        x = np.asarray(x, float)
+        fresh = proposed[0] is None or not np.array_equal(proposed[0], x)
+        out = _optax_step(jnp.asarray(x), state, curves, w, jnp.asarray(fresh), model=key,
+                          cfg=cfg)
+        proposed[0] = np.asarray(out[0], float)
+        return out
 
     patience = (5 if optimizer == "lbfgs" else 50) if patience is None else int(patience)
     return fe.optax_loop(step, init, x0, lo, hi, max_steps=max_steps, patience=patience)
 
 
 def _examine(model, curves, weight, x, lo, hi, names, n_points, dof, has_errors, gtol, xtol,
-             hit_max):
-    """Everything the verdict needs at the flat point ``x``."""
+             hit_max, saturated=()):
+    """Everything the verdict needs at the flat point ``x``; ``saturated``: lm's mask of
+    coordinates on a saturated end of its map (``EngineOutcome.saturated``), at a bound
+    when the data push them outwards (:func:`verdict.pushing_out`)."""
     key = _static(model)
     r, J = _stacked_and_jac(jnp.asarray(x), curves, jnp.asarray(weight, jnp.float64),
                             model=key)
@@ -432,7 +462,11 @@ def _examine(model, curves, weight, x, lo, hi, names, n_points, dof, has_errors,
 
     p = float(chi2_dist.sf(chi2, dof)) if dof > 0 else math.nan
     scale = chi2 / dof if dof > 0 and (not has_errors or p < POOR_FIT_P) else 1.0
-    bound = tuple(n for n, b in zip(names, fb.at_bound(x, lo, hi), strict=True) if b)
+    on_face = fb.at_bound(x, lo, hi)
+    if len(saturated):
+        step = -la.covariance @ (J.T @ r)
+        on_face = on_face | (np.asarray(saturated, bool) & fv.pushing_out(x, step, lo, hi))
+    bound = tuple(n for n, b in zip(names, on_face, strict=True) if b)
     # shape coordinates resolved? (log K2/K1 or log factors, sigma with the scaling)
     Jl = np.asarray(jax.jacfwd(lambda f: _log_shape(model, f))(jnp.asarray(x)))
     s_log = np.sqrt(np.clip(np.diag(Jl @ la.covariance @ Jl.T) * scale, 0.0, None))
@@ -467,10 +501,19 @@ def fit(curves, model: fm.FitModel, params0: dict | None = None, *, optimizer: s
     Args:
       curves: sequence of curves (e.g. ``data.load_curves(path)``); every curve contributes
         its chi-square with its own thickness h.
-      model: a :class:`~jaxlattice.fitting.models.FitModel` (``models.make_model``).
+      model: a :class:`~jaxlattice.fitting.models.FitModel` (``models.make_model``). A
+        model made without ``nuisance`` (``model.auto_nuisance``) gets the nuisance
+        parameters of the data kind, :func:`~jaxlattice.fitting.models.default_nuisance`
+        ``(curves)`` -- the rule ``jaxlattice fit`` applies without ``--nuisance``:
+        amplitude and shift for smoothed 2D curves, the amplitude alone for point values
+        (``w = 0``), binned and 3D curves (:func:`~jaxlattice.fitting.models.
+        resolve_nuisance`; ``FitResult.model`` is the model fitted). Nuisances given to
+        ``make_model`` are fitted as given.
       params0: unconstrained start (``models.init_params``), inside the ranges of
         :mod:`~jaxlattice.fitting.bounds`; default the scene's constants
-        (:func:`~jaxlattice.fitting.starts.scene_start`).
+        (:func:`~jaxlattice.fitting.starts.scene_start`). For a model whose nuisances the
+        data decide, entries of nuisances the data kind does not fit (a shift of point
+        values) are dropped.
       optimizer: ``"trf"`` (default), ``"lm"``, ``"lbfgs"`` or ``"adam"``
         (:mod:`~jaxlattice.fitting.engines`).
       max_steps: step limit (>= 1; trf: residual evaluations, lm: iterations, optax: steps).
@@ -481,7 +524,9 @@ def fit(curves, model: fm.FitModel, params0: dict | None = None, *, optimizer: s
       scan: try the log scan of the shape parameters before the local solve.
       regularise: ``"gcv"`` (default): a layers fit with smoothness 0 that is
         ``not_identifiable`` or ``at_bound`` is regularised by generalised cross-validation
-        and refitted; ``"none"``: never.
+        and refitted (a weight at an end of the grid extends it once; one still at an end
+        is said: ``regularisation`` ``("edge", "low" | "high")`` and a quality note);
+        ``"none"``: never.
       bootstrap: resamples of the realisations (curves with ``realisations``: per-packing
         curves) refitted for the uncertainties (``uncertainty_scaling = "bootstrap"``);
         None: 50 when a curve has realisations, else 0. seed: the resampling's seed.
@@ -491,6 +536,8 @@ def fit(curves, model: fm.FitModel, params0: dict | None = None, *, optimizer: s
 
     Returns a :class:`FitResult`.
     """
+    curves = tuple(curves)
+    model, params0 = _resolved(model, curves, params0)
     curves = fm.check_curves(model, curves)
     _check_args(model, curves, optimizer, max_steps, learning_rate, regularise, gtol, xtol)
     names, lo, hi, th0, n_points, dof = _problem(model, curves, params0)
@@ -510,7 +557,7 @@ def fit(curves, model: fm.FitModel, params0: dict | None = None, *, optimizer: s
     say(f"fit: {out.reason} ({out.steps} steps)")
     steps, hist, ghist = out.steps, list(out.history), list(out.grad_history)
     ex = _examine(model, curves, weight, out.x, lo, hi, names, n_points, dof, has_errors,
-                  gtol, xtol, out.hit_max)
+                  gtol, xtol, out.hit_max, out.saturated)
     x = out.x
     regul = (("rule", "user" if weight > 0 else "none"), ("smoothness", weight))
     reason = _needs_regularisation(model, ex, regularise)
@@ -524,7 +571,8 @@ def fit(curves, model: fm.FitModel, params0: dict | None = None, *, optimizer: s
             ghist += reg["grad_history"]
             say(f"fit: {reason}; GCV smoothness {weight:.3g}")
             regul = (("rule", "gcv"), ("smoothness", weight), ("reason", reason),
-                     ("gcv", reg["score"]), ("grid", reg["grid"]))
+                     ("gcv", reg["score"]), ("grid", reg["grid"]), ("edge", reg["edge"]),
+                     ("extended", reg["extended"]))
     t1 = time.perf_counter()
     status, message = ex["status"]
     if out.nonfinite and status != "nonfinite":
@@ -542,7 +590,8 @@ def fit(curves, model: fm.FitModel, params0: dict | None = None, *, optimizer: s
             scaling = "bootstrap"
             message += note
     preds, res = _predictions_and_residuals(model, curves, x)
-    notes = _quality(model, curves, th, phys, sig, ex, dof, has_errors, status, scaling)
+    notes = _quality(model, curves, th, phys, sig, ex, dof, has_errors, status, scaling,
+                     regul)
     t_verdict = time.perf_counter() - t1
     _announce(notes, throw, status, message)
     return FitResult(params=dict(phys), uncertainty=sig, theta=th, covariance=jnp.asarray(C),
@@ -556,7 +605,23 @@ def fit(curves, model: fm.FitModel, params0: dict | None = None, *, optimizer: s
                      scaled=scaling != "none", quality=tuple(notes),
                      uncertainty_scaling=scaling, effective_parameters=float(p_eff),
                      regularisation=regul, at_bound=ex["bound"], scaled_gradient=float(sgrad),
-                     gn_step_sigma=float(gn), starts=int(starts))
+                     gn_step_sigma=float(gn), starts=int(starts), model=model)
+
+
+def _resolved(model, curves, params0):
+    """The model with its nuisances decided by the data (:func:`models.resolve_nuisance`)
+    and ``params0`` restricted to its keys (a start made by ``init_params`` of the
+    unresolved model carries a shift that point values do not fit)."""
+    if not isinstance(model, fm.FitModel) or not model.auto_nuisance:
+        return model, params0
+    if not all(isinstance(c, fm.MeasuredCurve) for c in curves):
+        return model, params0  # check_curves says what is wrong
+    resolved = fm.resolve_nuisance(model, curves)
+    if params0 is not None:
+        keep = set(fm.init_params(resolved))
+        params0 = {k: v for k, v in dict(params0).items()
+                   if k in keep or k not in set(fm.init_params(model))}
+    return resolved, params0
 
 
 def _host(values) -> jax.Array:
@@ -618,31 +683,52 @@ def _regularised(model, curves, optimizer, x, lo, hi, names, n_points, dof, has_
                  gtol, xtol, max_steps, learning_rate, patience) -> dict:
     """The layers fit refitted over the smoothness grid (:data:`regularise.GRID`, each fit
     started from the last finite one) and the weight generalised cross-validation picks
-    among the fits that end inside the range: ``found`` (False: none did), ``weight``,
-    ``x``, ``ex`` (its examination), ``score``, ``grid`` (weight, chi2, effective
-    parameters per weight), ``steps`` and the histories."""
-    rows, xw = [], np.clip(x, lo + 1e-6 * (hi - lo), hi - 1e-6 * (hi - lo))
+    among the fits that end inside the range; a pick at an end of the grid extends it once
+    beyond that end (:func:`regularise.extension`). Returns ``found`` (False: no fit ended
+    inside the range), ``weight``, ``x``, ``ex`` (its examination), ``score``, ``grid``
+    (weight, chi2, effective parameters per weight, largest first), ``edge`` (``"low"`` |
+    ``"high"`` when the pick is still at an end of the extended grid, else ``""``),
+    ``extended`` (the side extended, or ``""``), ``steps`` and the histories."""
+    inner = lambda v: np.clip(v, lo + 1e-6 * (hi - lo), hi - 1e-6 * (hi - lo))  # noqa: E731
     steps = 0
-    for lam in fr.GRID:
-        o = _engine(optimizer, model, curves, float(lam), xw, lo, hi, max_steps,
-                    learning_rate, patience)
-        e = _examine(model, curves, float(lam), o.x, lo, hi, names, n_points, dof,
-                     has_errors, gtol, xtol, o.hit_max)
-        steps += o.steps
-        p_eff = e["la"].effective_parameters if e["la"] is not None else np.nan
-        ok = e["finite"] and not e["bound"]
-        rows.append((float(lam), e["chi2"], p_eff, ok, o, e))
-        if e["finite"]:
-            xw = np.clip(o.x, lo + 1e-6 * (hi - lo), hi - 1e-6 * (hi - lo))
-    scores = fr.gcv_scores(n_points, [r_[1] for r_ in rows], [r_[2] for r_ in rows])
-    scores = np.where([r_[3] for r_ in rows], scores, np.inf)
-    out = {"found": bool(np.isfinite(scores).any()), "steps": steps}
+
+    def sweep(weights, xw):
+        nonlocal steps
+        rows = []
+        for lam in weights:
+            o = _engine(optimizer, model, curves, float(lam), xw, lo, hi, max_steps,
+                        learning_rate, patience)
+            e = _examine(model, curves, float(lam), o.x, lo, hi, names, n_points, dof,
+                         has_errors, gtol, xtol, o.hit_max, o.saturated)
+            steps += o.steps
+            p_eff = e["la"].effective_parameters if e["la"] is not None else np.nan
+            rows.append((float(lam), e["chi2"], p_eff, e["finite"] and not e["bound"], o, e))
+            if e["finite"]:
+                xw = inner(o.x)
+        return rows
+
+    def pick(rows):
+        scores = fr.gcv_scores(n_points, [r_[1] for r_ in rows], [r_[2] for r_ in rows])
+        scores = np.where([r_[3] for r_ in rows], scores, np.inf)
+        return (int(np.argmin(scores)), scores) if np.isfinite(scores).any() else (-1, scores)
+
+    rows = sweep(fr.GRID, inner(x))
+    k, scores = pick(rows)
+    extended = fr.edge(k, len(rows)) if k >= 0 else ""
+    if extended == "low":  # onwards from the weakest penalty's solution
+        last = next((r_[4].x for r_ in rows[::-1] if r_[5]["finite"]), x)
+        rows = rows + sweep(fr.extension(fr.GRID, "low"), inner(last))
+    elif extended == "high":  # upwards from the strongest penalty's solution
+        rows = sweep(fr.extension(fr.GRID, "high"), inner(rows[0][4].x))[::-1] + rows
+    if extended:
+        k, scores = pick(rows)
+    out = {"found": k >= 0, "steps": steps, "extended": extended}
     if out["found"]:
-        k = int(np.argmin(scores))
         lam, _, _, _, o, e = rows[k]
         out.update(weight=lam, x=o.x, ex=e, score=float(scores[k]),
                    history=list(o.history), grad_history=list(o.grad_history),
-                   grid=tuple((r_[0], r_[1], r_[2]) for r_ in rows))
+                   grid=tuple((r_[0], r_[1], r_[2]) for r_ in rows),
+                   edge=fr.edge(k, len(rows)))
     return out
 
 
@@ -708,9 +794,13 @@ def _say(msg: str) -> None:
     print(msg, file=sys.stderr)
 
 
-def _quality(model, curves, th, phys, sig, ex, dof, has_errors, status, scaling):
+def _quality(model, curves, th, phys, sig, ex, dof, has_errors, status, scaling,
+             regularisation=()):
     """The notes of a finished fit (each also a :class:`FitQualityWarning`)."""
     notes = []
+    gcv_note = _gcv_edge_note(dict(regularisation))
+    if gcv_note:
+        notes.append(gcv_note)
     chi2, p = ex["chi2"], ex["p"]
     if has_errors and dof > 0 and math.isfinite(chi2) and p < POOR_FIT_P:
         ratio = chi2 / dof
@@ -753,6 +843,25 @@ def _quality(model, curves, th, phys, sig, ex, dof, has_errors, status, scaling)
         if note:
             notes.append(note)
     return notes
+
+
+def _gcv_edge_note(reg: dict) -> str:
+    """The note of a GCV weight at an end of its (once extended) grid, or ``""``."""
+    side = reg.get("edge", "")
+    if reg.get("rule") != "gcv" or not side:
+        return ""
+    grid = [g[0] for g in reg.get("grid", ())]
+    span = f"grid {max(grid):.3g} .. {min(grid):.3g}" if grid else "its grid"
+    ext = " (extended once)" if reg.get("extended") == side else ""
+    lam = reg["smoothness"]
+    if side == "low":
+        return (f"GCV chose smoothness {lam:.3g}, the weakest penalty of its {span}{ext}: "
+                f"its minimum may lie at a weaker one, towards the unregularised fit that "
+                f"the data do not resolve; the weight is the grid's limit, not the rule's "
+                f"optimum (give a smoothness, or fit fewer layer groups)")
+    return (f"GCV chose smoothness {lam:.3g}, the strongest penalty of its {span}{ext}: the "
+            f"data prefer a homogeneous stack (all layer factors alike); they do not resolve "
+            f"the groups (fit fewer layer groups)")
 
 
 #: thickest slab (d) whose continuum fit is checked against the lattice (discreteness is a

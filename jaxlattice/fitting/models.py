@@ -98,19 +98,24 @@ from .data import MeasuredCurve
 
 __all__ = ["FitModel", "make_model", "init_params", "physical", "predict", "penalty_residuals",
            "predict_many", "lattice_scene", "layer_groups", "param_names", "check_curves", "KINDS",
-           "FORWARDS", "NUISANCE", "DEFAULT_NUISANCE", "default_nuisance", "default_scene"]
+           "FORWARDS", "NUISANCE", "DEFAULT_NUISANCE", "default_nuisance", "default_scene",
+           "resolve_nuisance"]
 
 KINDS = ("anisotropy", "layers", "isotropic")
 FORWARDS = ("lattice", "continuum")
 NUISANCE = ("amplitude", "thickness_offset", "shift")
 _NUISANCE_DEFAULT = {"amplitude": 1.0, "thickness_offset": 0.0, "shift": 0.0}
-#: the nuisance parameters fitted unless told otherwise, by :func:`make_model` and by
-#: ``jaxlattice fit`` alike
+#: the nuisance parameters of smoothed 2D curves, and of a model made without curves
+#: (:func:`make_model` without ``nuisance``) until :func:`resolve_nuisance` sees the data
 DEFAULT_NUISANCE = ("amplitude", "shift")
 
 
 def default_nuisance(curves=()) -> tuple[str, ...]:
-    """The default nuisance parameters for ``curves``, per data kind (identifiable ones):
+    """The default nuisance parameters for ``curves``, per data kind (identifiable ones).
+
+    The one rule: ``jaxlattice fit`` without ``--nuisance`` and :func:`~jaxlattice.fitting.fit`
+    of a model made without ``nuisance`` (:func:`make_model`, :func:`resolve_nuisance`) both
+    use it.
 
     * smoothed 2D curves (``w > 0``): :data:`DEFAULT_NUISANCE` (amplitude and shift: a
       sensor's position relative to the load is uncertain by a fraction of its width);
@@ -131,6 +136,26 @@ def default_nuisance(curves=()) -> tuple[str, ...]:
     return DEFAULT_NUISANCE
 
 
+def resolve_nuisance(model: FitModel, curves) -> FitModel:
+    """``model`` with its nuisance parameters decided by the data: a model made without
+    ``nuisance`` (``model.auto_nuisance``) gets :func:`default_nuisance` ``(curves)``
+    (amplitude only for point values, binned and 3D curves); a model whose nuisances were
+    given is returned unchanged. :func:`~jaxlattice.fitting.fit` calls it first.
+
+    >>> from jaxlattice.fitting import data
+    >>> points = [data.make_curve([0.0, 1.0], [1.0, 0.5], h=4.0)]  # w = 0: point values
+    >>> m = make_model("anisotropy", "continuum")
+    >>> m.auto_nuisance, m.nuisance, resolve_nuisance(m, points).nuisance
+    (True, ('amplitude', 'shift'), ('amplitude',))
+    >>> resolve_nuisance(make_model(nuisance=("amplitude", "shift")), points).nuisance
+    ('amplitude', 'shift')
+    """
+    if not model.auto_nuisance:
+        return model
+    nuisance = tuple(n for n in default_nuisance(tuple(curves)) if n not in dict(model.fixed))
+    return dataclasses.replace(model, nuisance=nuisance, auto_nuisance=False)
+
+
 _UNCONSTRAINED = {"amplitude": "log_amplitude", "thickness_offset": "thickness_offset",
                   "shift": "shift"}
 
@@ -147,6 +172,10 @@ class FitModel:
       n_groups: number of layer groups G (layers model; 1 for anisotropy).
       smoothness: weight of the penalty on differences of log layer factors (>= 0).
       nuisance: names of the nuisance parameters that are fitted (subset of NUISANCE).
+      auto_nuisance: True when :func:`make_model` was given no ``nuisance``: the fit then
+        replaces ``nuisance`` by :func:`default_nuisance` of its curves
+        (:func:`resolve_nuisance`); until then ``nuisance`` is :data:`DEFAULT_NUISANCE`
+        (less any fixed ones).
       fixed: ``((name, value), ...)`` values of the nuisance parameters (start values of the
         fitted ones are given to :func:`init_params`); defaults amplitude 1, offset 0,
         shift 0.
@@ -168,6 +197,7 @@ class FitModel:
     floor: str = "rough"
     scene: Scene | None = None
     lattice_w: float | None = None
+    auto_nuisance: bool = False
 
     @property
     def normalised(self) -> bool:
@@ -191,7 +221,7 @@ def default_scene(width: int = 41, floor: str = "rough") -> Scene:
 
 def make_model(kind: str = "anisotropy", forward: str = "continuum", *, scene=None,
                n_groups: int | None = None, smoothness: float = 0.0,
-               nuisance=DEFAULT_NUISANCE, fixed: dict | None = None,
+               nuisance=None, fixed: dict | None = None,
                floor: str | None = None, lattice_w: float | None = None) -> FitModel:
     """A validated :class:`FitModel`.
 
@@ -204,9 +234,12 @@ def make_model(kind: str = "anisotropy", forward: str = "continuum", *, scene=No
         ``"anisotropy"``.
       smoothness: penalty weight (>= 0) on squared differences of neighbouring log factors.
       nuisance: fitted nuisance parameters, a subset of ``("amplitude",
-        "thickness_offset", "shift")``; default :data:`DEFAULT_NUISANCE` (amplitude, shift).
-        ``default_nuisance(curves)`` gives the identifiable defaults per data kind (what
-        ``jaxlattice fit`` uses): amplitude only for point values, binned and 3D curves.
+        "thickness_offset", "shift")`` (``()``: none). Default None: decided by the data
+        when the model is fitted, by the rule ``jaxlattice fit`` uses too,
+        :func:`default_nuisance` ``(curves)`` (amplitude and shift for smoothed 2D curves,
+        the amplitude alone for point values, binned and 3D curves; see
+        :func:`resolve_nuisance`). Until then the model carries :data:`DEFAULT_NUISANCE`
+        (less any ``fixed`` ones) with ``auto_nuisance = True``.
       fixed: values of nuisance parameters that are not fitted, e.g.
         ``{"thickness_offset": 0.27}``.
       floor: ``"rough"`` | ``"frictionless"`` for the continuum; default the scene's floor
@@ -238,6 +271,9 @@ def make_model(kind: str = "anisotropy", forward: str = "continuum", *, scene=No
     if not (isinstance(smoothness, (int, float)) and math.isfinite(smoothness)
             and smoothness >= 0):
         raise ValueError(f"smoothness must be a finite number >= 0; got {smoothness!r}")
+    auto = nuisance is None
+    if auto:
+        nuisance = tuple(n for n in DEFAULT_NUISANCE if n not in dict(fixed or {}))
     nuisance = tuple(nuisance or ())
     bad = [n for n in nuisance if n not in NUISANCE]
     if bad:
@@ -283,7 +319,8 @@ def make_model(kind: str = "anisotropy", forward: str = "continuum", *, scene=No
                     nuisance=nuisance, fixed=tuple(sorted((k, float(v)) for k, v in
                                                           fixed.items())),
                     floor=floor, scene=scene,
-                    lattice_w=None if lattice_w is None else float(lattice_w))
+                    lattice_w=None if lattice_w is None else float(lattice_w),
+                    auto_nuisance=auto)
 
 
 # -- parameters --------------------------------------------------------------------------------
@@ -374,7 +411,9 @@ def _log_factors(model: FitModel, th: dict):
 def physical(model: FitModel, th: dict) -> dict:
     """Physical parameters from unconstrained ones (differentiable): ``k_ratio``,
     ``layer_factors`` ``(G,)`` or ``nu``, and ``amplitude``, ``thickness_offset``, ``shift``
-    (fitted or fixed)."""
+    (fitted or fixed). With a model whose nuisances the data decide (``auto_nuisance``), a
+    nuisance missing from ``th`` (a fit's ``theta`` of point values: no shift) is at its
+    fixed value."""
     out = {}
     if model.kind == "isotropic":
         out["nu"] = jnp.asarray(th["nu"], jnp.float64)
@@ -384,7 +423,7 @@ def physical(model: FitModel, th: dict) -> dict:
         out["layer_factors"] = jnp.exp(_log_factors(model, th))
     for n in NUISANCE:
         key = _UNCONSTRAINED[n]
-        if n in model.nuisance:
+        if n in model.nuisance and (key in th or not model.auto_nuisance):
             v = th[key]
             out[n] = jnp.exp(v) if n == "amplitude" else v
         else:
@@ -628,7 +667,7 @@ def check_curves(model: FitModel, curves) -> tuple[MeasuredCurve, ...]:
         if not isinstance(c, MeasuredCurve):
             raise ValueError(f"curves must be MeasuredCurve objects (data.load_curves / "
                              f"data.make_curve); got {type(c).__name__}")
-        if c.dim == 3 and "shift" in model.nuisance:
+        if c.dim == 3 and "shift" in model.nuisance and not model.auto_nuisance:
             raise ValueError("a horizontal shift is not defined for axisymmetric (3D) curves "
                              "of the radius r; drop 'shift' from nuisance")
         if model.forward == "lattice":

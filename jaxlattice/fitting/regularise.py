@@ -13,6 +13,14 @@ solution), and
 minimised over the fits that end inside the parameters' ranges. Large lambda gives a
 homogeneous stack (p_eff -> the nuisance parameters + 1); lambda -> 0 the unregularised fit.
 
+**The edge of the grid.** When the minimum is at an end of the grid, the grid is extended
+once beyond that end by :data:`EXTENSION` more weights, one per decade
+(:func:`extension`; each fit from its neighbour's solution), and the minimum taken again.
+If it is still at an end, the result says so (``regularisation`` ``("edge", "low" |
+"high")`` and a quality note): at the low end the GCV minimum may lie at a weaker penalty,
+towards the unregularised fit the data do not resolve (the weight is the grid's limit,
+not the rule's optimum); at the high end the data prefer a homogeneous stack.
+
 Example
 -------
 >>> [round(float(v), 3) for v in gcv_scores(100, np.array([120.0, 95.0]), np.array([2.0, 6.0]))]
@@ -23,10 +31,39 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["GRID", "gcv_scores"]
+__all__ = ["GRID", "EXTENSION", "gcv_scores", "extension", "edge"]
 
 #: smoothness weights tried by GCV, largest first
 GRID = np.logspace(6.0, -2.0, 9)
+#: weights (one per decade) added once beyond the end of the grid where GCV's minimum is
+EXTENSION = 2
+
+
+def extension(grid, side: str, n: int = EXTENSION) -> np.ndarray:
+    """``n`` weights beyond the ``side`` (``"low"`` | ``"high"``) end of ``grid`` (largest
+    first), one per decade, ordered as they are tried: away from the grid.
+
+    >>> extension(GRID, "low").tolist(), extension(GRID, "high").tolist()
+    ([0.001, 0.0001], [10000000.0, 100000000.0])
+    """
+    grid = np.asarray(grid, float)
+    if side == "low":
+        return grid[-1] * 10.0 ** -np.arange(1, n + 1)
+    return grid[0] * 10.0 ** np.arange(1, n + 1)
+
+
+def edge(k: int, n: int) -> str:
+    """``"high"`` when index ``k`` of a grid of ``n`` weights (largest first) is its first,
+    ``"low"`` when its last, else ``""``.
+
+    >>> edge(0, 9), edge(8, 9), edge(3, 9)
+    ('high', 'low', '')
+    """
+    if n > 1 and k == 0:
+        return "high"
+    if n > 1 and k == n - 1:
+        return "low"
+    return ""
 
 
 def gcv_scores(n: int, chi2, p_eff) -> np.ndarray:

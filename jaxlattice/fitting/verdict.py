@@ -25,8 +25,15 @@ penalty rows, and g = J^T r:
   unresolved one, or a numerically rank-deficient J (column-scaled condition above
   1/RCOND), is ``not_identifiable``.
 
+* **at a bound**: a coordinate within ``bounds.AT_BOUND_RTOL`` of the box width of a face
+  (trf and the projected optax engines stop on the face itself), or -- lm, whose smooth map
+  of the box only approaches a face -- a coordinate on a saturated end of the map
+  (``engines.saturated``: slope below ``engines.LM_SATURATION`` of its largest) that the
+  data push outwards (:func:`pushing_out`: the Gauss-Newton step delta takes it beyond
+  that face).
+
 Status, first that applies: ``nonfinite`` (r or J not finite), ``at_bound`` (a coordinate
-on a face of the box), ``not_identifiable``, ``converged``, ``max_steps`` (the engine hit
+at a bound, above), ``not_identifiable``, ``converged``, ``max_steps`` (the engine hit
 its limit), ``stalled`` (the engine stopped elsewhere).
 
 Example
@@ -45,7 +52,7 @@ import dataclasses
 import numpy as np
 
 __all__ = ["STATUSES", "LinearAlgebra", "linear_algebra", "status_of", "RCOND",
-           "RESOLVED_SIGMA", "NU_SIGMA_SCALE", "GTOL", "XTOL"]
+           "RESOLVED_SIGMA", "NU_SIGMA_SCALE", "GTOL", "XTOL", "pushing_out"]
 
 STATUSES = ("converged", "stalled", "max_steps", "at_bound", "not_identifiable", "nonfinite")
 #: eigenvalues of J^T J below RCOND^2 x the largest are not determined (pseudo-inverse)
@@ -105,6 +112,25 @@ def linear_algebra(J, r, *, n_data: int) -> LinearAlgebra:
                          rank_deficient=deficient)
 
 
+def pushing_out(x, step, lo, hi) -> np.ndarray:
+    """Mask ``(P,)`` of the coordinates that the Gauss-Newton step ``step`` (``delta`` of
+    the module docstring, ``-(J^T J)^+ J^T r`` at ``x``) takes out of the box through the
+    face nearer to them: the local quadratic model of the loss has its minimum beyond that
+    bound. (An interior optimum near a face, where lm merely stopped short, is not pushed:
+    its step ends inside.)
+
+    >>> lo, hi = np.zeros(2), np.ones(2)
+    >>> pushing_out(np.array([0.01, 0.99]), np.array([-0.5, 0.2]), lo, hi).tolist()
+    [True, True]
+    >>> pushing_out(np.array([0.01, 0.99]), np.array([-0.005, -0.2]), lo, hi).tolist()
+    [False, False]
+    """
+    x, step, lo, hi = (np.asarray(a, float) for a in (x, step, lo, hi))
+    end = x + step
+    lower = x < 0.5 * (lo + hi)
+    return np.where(lower, end < lo, end > hi)
+
+
 def unresolved_rule(names: str) -> str:
     """The resolution rule the names were held to, in words."""
     if names == "nu":
@@ -127,8 +153,9 @@ def status_of(*, finite: bool, bound_names, unresolved, la: LinearAlgebra, hit_m
                              "the lattice: an unconverged equilibrium)")
     if bound_names:
         return "at_bound", (f"{', '.join(bound_names)} ended on the bound of its range "
-                            f"(fitting.bounds.RANGES): the data push it out of the physical "
-                            f"range; the value is a bound, not an estimate")
+                            f"(fitting.bounds.RANGES; lm: on a saturated end of its map of "
+                            f"the range): the data push it out of the physical range; the "
+                            f"value is a bound, not an estimate")
     if la.rank_deficient or unresolved:
         what = ", ".join(unresolved) if unresolved else "a combination of the parameters"
         return "not_identifiable", (f"the data do not determine {what} ({unresolved_rule(what)}"

@@ -100,7 +100,12 @@ def test_3d_continuum_layers_prediction():
     ref = jc.layered_floor_profile(r, lay, "rough", dim=3, w=1.0)
     np.testing.assert_allclose(models.predict(m, th, c), ref, rtol=1e-9)
     with pytest.raises(ValueError, match="shift is not defined"):
-        models.check_curves(models.make_model("layers", "continuum", n_groups=2), [c])
+        models.check_curves(models.make_model("layers", "continuum", n_groups=2,
+                                              nuisance=("amplitude", "shift")), [c])
+    # without nuisance the data decide: no shift for 3D curves
+    auto = models.make_model("layers", "continuum", n_groups=2)
+    models.check_curves(auto, [c])
+    assert models.resolve_nuisance(auto, [c]).nuisance == ("amplitude",)
     # 3D anisotropy: the hcp lattice's transversely isotropic slab
     ma = models.make_model("anisotropy", "continuum", nuisance=())
     models.check_curves(ma, [c])
