@@ -351,13 +351,7 @@ def test_shipped_packing_with_a_rolling_grain_reproduces_its_dem_response(tmp_pa
     only roll). The library keeps it, the network is at rest, and with the turning of the
     tangential prestress its floor response is the DEM's (measured 6e-7 of the peak; 3e-4
     with the energy's Hessian alone; dropping the grain: 1e-1)."""
-    lines = (DEM / "rolling3d_h5_response.csv").read_text().splitlines()
-    meta = {k.strip(): v.strip() for k, _, v in (ln[1:].partition(":") for ln in lines
-                                                   if ln.startswith("#"))}
-    a = np.loadtxt([ln for ln in lines if ln and ln[0].isdigit()], delimiter=",")
-    amps = [float(t) for t in meta["amplitudes"].split()]
-    resp = [(a[:, 3 + i] - a[:, 2]) / amp for i, amp in enumerate(amps)]
-    dem = (amps[1] * resp[0] - amps[0] * resp[1]) / (amps[1] - amps[0])
+    meta, a, dem = _dem_response3d("rolling3d_h5")
     rolling = int(meta["rolling_id"].split()[0])
     net = packing_network(read_network(DEM / "rolling3d_h5.data", dim=3), kn=KN, law="hooke",
                           kt=KT, mu=0.5, floor_type=2, walls="periodic",
@@ -449,6 +443,19 @@ def _dem_response(stem):
     amps = [float(t) for t in meta["amplitudes"].split()]
     resp = [(a[:, 2 + i] - a[:, 1]) / amp for i, amp in enumerate(amps)]
     return int(meta["load_id"]), a[:, 0], a[:, 1], resp, amps
+
+
+def _dem_response3d(stem):
+    """``(header, rows x,y,f0,f_F..., the DEM response extrapolated to F -> 0 from its two
+    amplitudes)`` of a shipped 3D response CSV."""
+    lines = (DEM / f"{stem}_response.csv").read_text().splitlines()
+    meta = {k.strip(): v.strip() for k, _, v in (ln[1:].partition(":") for ln in lines
+                                                   if ln.startswith("#"))}
+    a = np.loadtxt([ln for ln in lines if ln and ln[0].isdigit()], delimiter=",")
+    amps = [float(t) for t in meta["amplitudes"].split()]
+    resp = [(a[:, 3 + i] - a[:, 2]) / amp for i, amp in enumerate(amps)]
+    dem = (amps[1] * resp[0] - amps[0] * resp[1]) / (amps[1] - amps[0])
+    return meta, a, dem
 
 
 def _packing_solve(tmp_path, stem, net, load_id):
@@ -569,13 +576,7 @@ def test_sliding_packing_slips_or_sticks_as_its_dem_run(tmp_path):
 
 
 def test_shipped_3d_frictional_packing_reproduces_its_dem_response(tmp_path):
-    lines = (DEM / "friction3d_h4_response.csv").read_text().splitlines()
-    meta = {k.strip(): v.strip() for k, _, v in (ln[1:].partition(":") for ln in lines
-                                                   if ln.startswith("#"))}
-    a = np.loadtxt([ln for ln in lines if ln and ln[0].isdigit()], delimiter=",")
-    amps = [float(t) for t in meta["amplitudes"].split()]
-    resp = [(a[:, 3 + i] - a[:, 2]) / amp for i, amp in enumerate(amps)]
-    dem = (amps[1] * resp[0] - amps[0] * resp[1]) / (amps[1] - amps[0])
+    meta, a, dem = _dem_response3d("friction3d_h4")
     data = read_network(DEM / "friction3d_h4.data", dim=3)
     contacts = read_contact_forces(DEM / "friction3d_h4_contacts.dump", dim=3)
     net = packing_network(data, kn=KN, law="hooke", kt=KT, mu=0.5, contacts=contacts,
