@@ -8,11 +8,12 @@ compiled energies contain only the terms a scene asks for.
 Only free degrees of freedom are unknowns: fixed ones (the floor, frictionless walls, the
 pins that remove rigid horizontal motions of a frictionless floor) are removed, not masked.
 
-Scaling. The unknowns are ``x = u / s`` with ``s = F / k`` (``F`` the load scale: the point
-force, or the weight per particle without one; ``k`` the largest spring constant of the
-scene). The scaled energy ``E(s x) k / F^2`` has gradient = residual force / F, so ``tol``
-is a force relative to the load, and a load of 1e-9 is solved as accurately, relative to
-itself, as a load of 1.
+Scaling. The unknowns are ``x = u / s`` with ``s = F / k`` (``F`` the load scale of
+:func:`load_scale`: the largest force applied to one particle, the point force or the
+heaviest particle's weight; ``k`` the largest spring constant of the scene). The scaled
+energy ``E(s x) k / F^2`` has gradient = residual force / F, so ``tol`` is a force relative
+to the applied load, gravity included, and a load of 1e-9 is solved as accurately,
+relative to itself, as a load of 1.
 """
 
 from __future__ import annotations
@@ -59,7 +60,7 @@ class Model:
     bond_layer: np.ndarray  # (B,) int
     free_dof: np.ndarray  # (n,) flat indices into the (N * D) displacement vector
     fixed_dof: np.ndarray  # (N*D - n,) flat indices of fixed degrees of freedom
-    fext_base: np.ndarray  # (N * D,) gravity / F
+    fext_base: np.ndarray  # (N * D,) gravity / F (F: load_scale)
     load_nodes: np.ndarray  # (3,) left neighbour, loaded particle, right neighbour (-1: none)
     load_vec: np.ndarray  # (D,) point force / F
     floor_index: np.ndarray  # (Nf,) particle indices of the floor row
@@ -301,7 +302,28 @@ def _loads(lattice: lat.Lattice, fixed: np.ndarray, scene: Scene) -> dict:
         free_z = ~fixed[:, -1]
         fext[free_z, -1] -= ld.gravity * mass[free_z]
     return dict(direction=direction, load_pos=load_pos, load_nodes=load_nodes, fext=fext,
-                force_scale=ld.force if ld.force > 0 else ld.gravity)
+                force_scale=load_scale(ld.force, fext))
+
+
+def load_scale(force: float, weight: np.ndarray) -> float:
+    """The load scale F of a scene, its one definition: the largest force applied to one
+    particle, ``max(point force, max |weight|)`` (``weight`` ``(N, D)``: gravity's force on
+    each particle whose vertical displacement is free; on fixed ones it goes straight into
+    the floor), i.e. the max-norm of the external force vector up to the point force's share.
+
+    The unknowns are ``u k / F``, and ``tol`` (on the max-norm of the residual force) and
+    ``divergence_bound`` are relative to it: the residual and its scale are measured in the
+    same norm. A scale set by the point force alone put ``tol`` below float64's reach when
+    gravity dominates (a 41 x 15 lattice, gravity 1, force 1e-6: every solver ``stalled``;
+    force 1e-7 and 1e-9: ``diverged``, ``max|x|`` beyond 1e8). Not the total weight
+    ``g sum m``: ``tol`` would then grow with the number of particles, and a response
+    (loaded minus unloaded) with it: on the one-sided 601 x 200 scene (gravity 1, force 1,
+    L-BFGS) the floor reactions summed to the load plus weight within 0.37, 37 % of the
+    point force (2e-6 with this scale), and on 41 x 15 the response lost 6e-5 of the
+    force. With this scale a scene whose point force is at least every particle's weight
+    keeps the point force as its scale exactly (the same numbers as without gravity)."""
+    heaviest = float(np.max(np.abs(weight))) if weight.size else 0.0
+    return max(float(force), heaviest) or 1.0  # 0: nothing is loaded, any scale will do
 
 
 def _k_scale(scene: Scene, kind: str) -> float:

@@ -23,7 +23,8 @@ class Status(enum.IntEnum):
     """How a solve ended.
 
     * ``converged``: the largest residual force on a free degree of freedom, relative to the
-      load scale, is at or below ``tol``.
+      load scale (the largest force applied to one particle: the point force or the heaviest
+      particle's weight), is at or below ``tol``.
     * ``max_steps``: the iteration limit was reached first.
     * ``nonfinite``: the energy, its gradient or the solution became NaN or infinite.
     * ``diverged``: the displacements grew without bound (the energy is unbounded below).
@@ -112,20 +113,28 @@ def message(status, iterations: int, residual: float, *, solver: str | None = No
         return ("invalid input: a spring constant, layer factor or floor stiffness is negative "
                 "or not finite; the results are NaN")
     if st is Status.DIVERGED:
-        if direct:
-            return ("the displacements grew without bound (beyond divergence_bound): the "
-                    "stiffness is (nearly) singular -- zero spring constants, layer factors or "
-                    "floor stiffness leave the network floppy -- or the bound is too small")
+        if direct or solver == "cg":  # a quadratic energy: only a singular stiffness
+            return ("the displacements grew without bound (max|u| k / F beyond "
+                    "divergence_bound, F the largest applied force): the stiffness is (nearly) "
+                    "singular -- zero spring constants, layer factors or floor stiffness leave "
+                    "the network floppy -- or the bound is too small")
         return ("the displacements grew without bound: the energy is unbounded below (for "
                 "one-sided springs: the loaded particle or a cluster lost all support)")
+    # stalled: the residual and tol are relative to the load scale, the largest force on one
+    # particle (the point force or the heaviest weight), so float64 reaches the default tol;
+    # what is left is the dtype's round-off for this stiffness, or a tol below it
     if direct:
-        return (f"the direct solve's residual {res:.2e} is above tol: the factorisation's "
-                f"round-off for this stiffness (ill-conditioned: spring constants many orders "
-                f"apart, or float32); loosen [solver] tol")
+        return (f"the direct solve's residual {res:.2e} (relative to the largest applied "
+                f"force) is above tol: the factorisation's round-off for this stiffness "
+                f"(float32, spring constants many orders apart, or a tol below the dtype's "
+                f"precision); loosen [solver] tol")
     if solver == "cg":
         return (f"conjugate gradients stopped improving the true residual at {res:.2e} "
-                f"(round-off floor; float32 or a tolerance below precision)")
-    return (f"the line search made no more progress at residual {res:.2e} for stall_steps "
-            f"steps: the energy's rounding hides its decrease (float32 or a tolerance below "
-            f"its precision; in float64 an energy far above the point load's work, e.g. "
-            f"gravity's weight many times the load); raise stall_steps or loosen tol")
+                f"(relative to the largest applied force): the round-off floor for this "
+                f"stiffness (float32, spring constants many orders apart, or a tol below the "
+                f"dtype's precision); loosen [solver] tol")
+    return (f"the line search made no more progress at residual {res:.2e} (relative to the "
+            f"largest applied force) for stall_steps steps: the energy's rounding hides its "
+            f"decrease (float32, or a tol below the dtype's precision for an energy this "
+            f"large, e.g. very many particles under gravity); raise stall_steps or loosen "
+            f"tol")
