@@ -155,7 +155,7 @@ def test_one_sided_active_set_derivative():
     # derivative is that of the active set; finite differences agree while no bond switches
     scene = jl.load_scene({"lattice": {"width": 9, "layers": 5}, "springs": {"law": "one-sided"},
                            "load": {"force": 0.2, "gravity": 1.0},
-                           "boundary": {"walls": "frictionless"}, "solver": {"tol": 1e-11}})
+                           "boundary": {"walls": "frictionless"}, "solver": {"tol": 1e-12}})
     eq = jl.solve(scene)
     assert eq.status == "converged" and eq.at_switch == 0
     f = lambda k: jl.floor_reaction_z(scene, {"k_oblique": k})
