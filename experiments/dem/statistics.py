@@ -94,8 +94,8 @@ Protocol (every number is a command-line option; the defaults made the shipped d
 
 Outputs: ``jaxlattice/data/dem/stats/<case>.csv`` (the measured-curve format of
 ``jaxlattice.fitting.data``, read by ``load_curves``): columns ``x,stress,h,realisation``,
-a realisation being the mean of m consecutive pours (m = 1 up to 40 pours; above, the
-largest divisor of n in [20, 40] is the number of realisations), so that the fit bootstraps
+a realisation being the mean of m consecutive pours (m = 1 up to 40 pours; above, R in
+[20, 40] realisations of n // R pours, R leaving the fewest over), so that the fit bootstraps
 over them; for pours whose curves all agree (``ordered``: to ~1e-14) their mean, ``x,stress,h``
 without errors. ``experiments/results/dem_statistics.json`` and ``.md``,
 ``experiments/dem/figures/statistics_<case>.png``, raw per-pour results in
@@ -364,12 +364,13 @@ def round_n(n: int) -> int:
 
 
 def batches(n: int) -> int:
-    """Number of realisations in the CSV for n pours: n up to 40, else the largest divisor
-    of n in [20, 40] (each realisation the mean of n / R consecutive pours)."""
+    """Number of realisations in the CSV for n pours: n up to 40, else the R in [20, 40]
+    that leaves the fewest of them over (the largest such R), each realisation the mean of
+    n // R consecutive pours; the n mod R last pours are not in the CSV (they are in the
+    statistics of the results)."""
     if n <= 40:
         return n
-    return max([r for r in range(20, 41) if n % r == 0] or
-               [r for r in range(1, 41) if n % r == 0])
+    return min(range(40, 19, -1), key=lambda r: n % r)
 
 
 def load_amps(a) -> list[float]:
@@ -587,7 +588,8 @@ def write_csv(path: str, case: str, groups: dict, a, meta: dict) -> None:
         for H in Hs:
             g = groups[H]
             R = batches(g["n"])
-            Cb = g["C"].reshape(R, g["n"] // R, -1).mean(axis=1)
+            m = g["n"] // R
+            Cb = g["C"][:R * m].reshape(R, m, -1).mean(axis=1)
             for k, curve in enumerate(Cb):
                 for xv, s in zip(g["grid"], curve, strict=True):
                     lines.append(f"{xv:.1f},{s:.6f},{hstr[H]},{k}")
@@ -725,6 +727,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="a pour is used only if its network's largest displacement under "
                     "gravity alone is below this (d) and no particle was dropped as floppy")
     ap.add_argument("--resume", action="store_true", help="reuse finished pours")
+    ap.add_argument("--reuse-only", action="store_true",
+                    help="use every finished pour on disk (in seed order) and pour no new one: "
+                         "the outputs of an interrupted run")
     ap.add_argument("--runs", default=os.path.join(HERE, "runs_stats"))
     ap.add_argument("--out", default=os.path.join(ROOT, "jaxlattice", "data", "dem", "stats"))
     ap.add_argument("--results", default=os.path.join(ROOT, "experiments", "results",
@@ -773,9 +778,11 @@ def main(argv=None) -> int:
     def seed_of(H, k):
         return a.seed + 1000 * a.heights.index(H) + k
 
+    on_disk: dict = {}  # --reuse-only: every finished pour of a case and height, by seed
+
     def get(case, H, k, bar):
         nonlocal spent, reused, computed, library_cpu
-        seed = seed_of(H, k)
+        seed = on_disk[(case, H)][k] if a.reuse_only else seed_of(H, k)
         path = pour_path(a, case, H, seed)
         res = None
         if a.resume and os.path.exists(path):
@@ -820,8 +827,15 @@ def main(argv=None) -> int:
         bar.set_postfix_str(f"LAMMPS {spent:.0f}/{a.budget:.0f} s")
         bar.update(1)
 
-    # round 0: the minimum number of pours everywhere
+    # round 0: the minimum number of pours everywhere (--reuse-only: every pour on disk)
     want = {k: a.min_pours for k in keys}
+    if a.reuse_only:  # whatever seeds they were poured with (the seeds follow --heights)
+        a.resume = True
+        for c, H in keys:
+            stem = os.path.basename(pour_path(a, c, H, 0))[:-len("0.npz")]
+            on_disk[(c, H)] = sorted(int(f[len(stem):-4]) for f in os.listdir(a.runs)
+                                     if f.startswith(stem) and f.endswith(".npz"))
+            want[(c, H)] = len(on_disk[(c, H)])
     cost = {}
     rounds = []
     limited = False
@@ -847,7 +861,8 @@ def main(argv=None) -> int:
         print("after round", len(rounds) - 1, ": " + ", ".join(
             f"{c} H={H:g} n={len(pours[(c, H)])} rel={st[(c, H)]['rel_err']:.3f}"
             for c, H in keys if (c, H) in st) + f"; LAMMPS CPU {spent:.0f} s", flush=True)
-        if limited:
+        if limited or a.reuse_only:
+            limited = limited or any(st.get(k, {}).get("rel_err", 0.0) > a.target for k in keys)
             break
         more, full = {}, {}
         for k in keys:

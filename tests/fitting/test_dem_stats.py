@@ -13,7 +13,8 @@ from jaxlattice.fitting.data import load_curves
 def test_frictional_statistics_load_and_fit():
     path = resources.files("jaxlattice") / "data" / "dem" / "stats" / "frictional.csv"
     curves = load_curves(str(path))
-    assert len(curves) == 3 and all(c.realisations is not None for c in curves)
+    # at least three heights per case (issue 27), each with its realisations
+    assert len(curves) >= 3 and all(c.realisations is not None for c in curves)
     assert "LAMMPS" in dict(curves[0].meta)["source"]
     m = models.make_model("anisotropy", "continuum", nuisance=models.default_nuisance(curves))
     r = fit(curves, m, max_steps=5, scan=False, progress=False)
