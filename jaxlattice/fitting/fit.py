@@ -491,6 +491,35 @@ def _needs_regularisation(model, ex, regularise):
     return ""
 
 
+def _final_uncertainties(model, curves, weight, x, lo, hi, phys, ex, optimizer, max_steps,
+                         learning_rate, patience, bootstrap, seed, P):
+    """The uncertainties of the end point: from the Jacobian (:func:`_uncertainties`,
+    scaled by sqrt(chi2/dof) where the examination says so) or, for curves with
+    realisations, the bootstrap. Returns ``(C, sigma, singular values, effective
+    parameters, scaled gradient, Gauss-Newton step, scaling, note for the message)``."""
+    C, sig, sv, p_eff, sgrad, gn = _uncertainties(model, x, phys, ex, P)
+    scaling, note = ("sqrt(chi2/dof)" if ex["scale"] != 1.0 else "none"), ""
+    if ex["finite"]:
+        boot = _bootstrap_uncertainty(model, curves, weight, x, lo, hi, phys, optimizer,
+                                      max_steps, learning_rate, patience, bootstrap, seed, P)
+        if boot is not None:
+            C, sig, note = boot
+            scaling = "bootstrap"
+    return C, sig, sv, p_eff, sgrad, gn, scaling, note
+
+
+def _adopt(reg: dict, reason: str, hist: list, ghist: list, say):
+    """The regularised fit ``reg`` (:func:`_regularised`) taken: its histories appended to
+    ``hist``, ``ghist``; returns ``(weight, x, examination, regularisation record)``."""
+    hist += reg["history"]
+    ghist += reg["grad_history"]
+    say(f"fit: {reason}; GCV smoothness {reg['weight']:.3g}")
+    regul = (("rule", "gcv"), ("smoothness", reg["weight"]), ("reason", reason),
+             ("gcv", reg["score"]), ("grid", reg["grid"]), ("edge", reg["edge"]),
+             ("extended", reg["extended"]))
+    return reg["weight"], reg["x"], reg["ex"], regul
+
+
 def fit(curves, model: fm.FitModel, params0: dict | None = None, *, optimizer: str = "trf",
         max_steps: int = 200, learning_rate: float = 0.05, gtol: float = fv.GTOL,
         xtol: float = fv.XTOL, patience: int | None = None, scan: bool = True,
@@ -501,14 +530,10 @@ def fit(curves, model: fm.FitModel, params0: dict | None = None, *, optimizer: s
     Args:
       curves: sequence of curves (e.g. ``data.load_curves(path)``); every curve contributes
         its chi-square with its own thickness h.
-      model: a :class:`~jaxlattice.fitting.models.FitModel` (``models.make_model``). A
-        model made without ``nuisance`` (``model.auto_nuisance``) gets the nuisance
-        parameters of the data kind, :func:`~jaxlattice.fitting.models.default_nuisance`
-        ``(curves)`` -- the rule ``jaxlattice fit`` applies without ``--nuisance``:
-        amplitude and shift for smoothed 2D curves, the amplitude alone for point values
-        (``w = 0``), binned and 3D curves (:func:`~jaxlattice.fitting.models.
-        resolve_nuisance`; ``FitResult.model`` is the model fitted). Nuisances given to
-        ``make_model`` are fitted as given.
+      model: a :class:`~jaxlattice.fitting.models.FitModel` (``models.make_model``); one
+        made without ``nuisance`` gets those of the data kind,
+        :func:`~jaxlattice.fitting.models.resolve_nuisance` (the rule of ``jaxlattice
+        fit``; ``FitResult.model`` is the model fitted).
       params0: unconstrained start (``models.init_params``), inside the ranges of
         :mod:`~jaxlattice.fitting.bounds`; default the scene's constants
         (:func:`~jaxlattice.fitting.starts.scene_start`). For a model whose nuisances the
@@ -566,29 +591,17 @@ def fit(curves, model: fm.FitModel, params0: dict | None = None, *, optimizer: s
                            has_errors, gtol, xtol, max_steps, learning_rate, patience)
         steps += reg["steps"]
         if reg["found"]:
-            weight, x, ex = reg["weight"], reg["x"], reg["ex"]
-            hist += reg["history"]
-            ghist += reg["grad_history"]
-            say(f"fit: {reason}; GCV smoothness {weight:.3g}")
-            regul = (("rule", "gcv"), ("smoothness", weight), ("reason", reason),
-                     ("gcv", reg["score"]), ("grid", reg["grid"]), ("edge", reg["edge"]),
-                     ("extended", reg["extended"]))
+            weight, x, ex, regul = _adopt(reg, reason, hist, ghist, say)
     t1 = time.perf_counter()
     status, message = ex["status"]
     if out.nonfinite and status != "nonfinite":
         message += f" ({out.reason})"
     th = _unravel(model)(jnp.asarray(x))
     phys = fm.physical(model, th)
-    P = len(names)
-    C, sig, sv, p_eff, sgrad, gn = _uncertainties(model, x, phys, ex, P)
-    scaling = "sqrt(chi2/dof)" if ex["scale"] != 1.0 else "none"
-    if ex["finite"]:
-        boot = _bootstrap_uncertainty(model, curves, weight, x, lo, hi, phys, optimizer,
-                                      max_steps, learning_rate, patience, bootstrap, seed, P)
-        if boot is not None:
-            C, sig, note = boot
-            scaling = "bootstrap"
-            message += note
+    C, sig, sv, p_eff, sgrad, gn, scaling, note = _final_uncertainties(
+        model, curves, weight, x, lo, hi, phys, ex, optimizer, max_steps, learning_rate,
+        patience, bootstrap, seed, len(names))
+    message += note
     preds, res = _predictions_and_residuals(model, curves, x)
     notes = _quality(model, curves, th, phys, sig, ex, dof, has_errors, status, scaling,
                      regul)

@@ -219,6 +219,32 @@ def default_scene(width: int = 41, floor: str = "rough") -> Scene:
                        "solver": {"method": "linear"}})
 
 
+def _checked_nuisance(nuisance, fixed) -> tuple[tuple, dict, bool]:
+    """``make_model``'s nuisance and fixed parameters, checked: ``(nuisance, fixed, auto)``
+    (``auto``: none given, the data decide; :data:`DEFAULT_NUISANCE` less the fixed ones
+    until then)."""
+    auto = nuisance is None
+    if auto:
+        nuisance = tuple(n for n in DEFAULT_NUISANCE if n not in dict(fixed or {}))
+    nuisance = tuple(nuisance or ())
+    bad = [n for n in nuisance if n not in NUISANCE]
+    if bad:
+        raise ValueError(f"unknown nuisance parameter(s) {bad}; allowed: {', '.join(NUISANCE)}")
+    if len(set(nuisance)) != len(nuisance):
+        raise ValueError(f"nuisance parameters listed twice: {list(nuisance)}")
+    fixed = dict(fixed or {})
+    bad = [n for n in fixed if n not in NUISANCE]
+    if bad:
+        raise ValueError(f"unknown fixed parameter(s) {bad}; allowed: {', '.join(NUISANCE)}")
+    both = [n for n in fixed if n in nuisance]
+    if both:
+        raise ValueError(f"{both} are both fitted (nuisance) and fixed; give their start "
+                         f"values to init_params instead")
+    if "amplitude" in fixed and not float(fixed["amplitude"]) > 0:
+        raise ValueError(f"fixed amplitude must be > 0; got {fixed['amplitude']}")
+    return nuisance, fixed, auto
+
+
 def make_model(kind: str = "anisotropy", forward: str = "continuum", *, scene=None,
                n_groups: int | None = None, smoothness: float = 0.0,
                nuisance=None, fixed: dict | None = None,
@@ -271,25 +297,7 @@ def make_model(kind: str = "anisotropy", forward: str = "continuum", *, scene=No
     if not (isinstance(smoothness, (int, float)) and math.isfinite(smoothness)
             and smoothness >= 0):
         raise ValueError(f"smoothness must be a finite number >= 0; got {smoothness!r}")
-    auto = nuisance is None
-    if auto:
-        nuisance = tuple(n for n in DEFAULT_NUISANCE if n not in dict(fixed or {}))
-    nuisance = tuple(nuisance or ())
-    bad = [n for n in nuisance if n not in NUISANCE]
-    if bad:
-        raise ValueError(f"unknown nuisance parameter(s) {bad}; allowed: {', '.join(NUISANCE)}")
-    if len(set(nuisance)) != len(nuisance):
-        raise ValueError(f"nuisance parameters listed twice: {list(nuisance)}")
-    fixed = dict(fixed or {})
-    bad = [n for n in fixed if n not in NUISANCE]
-    if bad:
-        raise ValueError(f"unknown fixed parameter(s) {bad}; allowed: {', '.join(NUISANCE)}")
-    both = [n for n in fixed if n in nuisance]
-    if both:
-        raise ValueError(f"{both} are both fitted (nuisance) and fixed; give their start "
-                         f"values to init_params instead")
-    if "amplitude" in fixed and not float(fixed["amplitude"]) > 0:
-        raise ValueError(f"fixed amplitude must be > 0; got {fixed['amplitude']}")
+    nuisance, fixed, auto = _checked_nuisance(nuisance, fixed)
     scene_floor = scene.boundary.floor if scene is not None else None
     if floor is None:
         floor = scene_floor or "rough"
