@@ -137,6 +137,7 @@ ROOT = os.path.dirname(os.path.dirname(HERE))
 sys.path.insert(0, HERE)
 import friction  # noqa: E402
 import response  # noqa: E402
+from pour_store import bootstrap, jsonable, load_pour, save_pour  # noqa: E402
 
 CASES = ("ordered", "disordered", "frictional")
 SQ3 = math.sqrt(3.0)
@@ -472,52 +473,7 @@ def run_pour(lm, jl, case, H, seed, a, validate: bool) -> dict:
         return res
 
 
-def save_pour(path: str, meta: dict, arrays: dict | None) -> None:
-    response.atomic_savez(path, meta=np.array(json.dumps(meta, default=_jsonable)),
-                          **(arrays or {}))
-
-
-def load_pour(path: str) -> dict:
-    z = np.load(path)
-    meta = json.loads(str(z["meta"]))
-    for k in z.files:
-        if k != "meta":
-            meta[k] = z[k]
-    return meta
-
-
-def _jsonable(v):
-    if isinstance(v, (np.integer,)):
-        return int(v)
-    if isinstance(v, (np.floating,)):
-        return float(v)
-    if isinstance(v, np.ndarray):
-        return v.tolist()
-    if isinstance(v, (np.bool_,)):
-        return bool(v)
-    raise TypeError(type(v))
-
-
 # -- statistics ------------------------------------------------------------------------------
-
-def bootstrap(C: np.ndarray, B: int, seed: int) -> dict:
-    """Bootstrap over the rows (pours) of ``C (n, X)``: the mean, the standard deviation
-    and covariance of the resampled means, the relative error at the peak."""
-    n = C.shape[0]
-    rng = np.random.default_rng(seed)
-    Wt = rng.multinomial(n, np.full(n, 1.0 / n), size=B) / n  # (B, n) resampling weights
-    M = Wt @ C
-    mean = C.mean(axis=0)
-    err = M.std(axis=0, ddof=1)
-    cov = np.cov(M, rowvar=False)
-    ip = int(np.argmax(mean))
-    peak_boot = M.max(axis=1)
-    return dict(mean=mean, err=err, cov=cov, ip=ip, peak=float(mean[ip]),
-                rel_err=float(err[ip] / mean[ip]),
-                rel_err_peak_height=float(peak_boot.std(ddof=1) / mean[ip]),
-                sem_rel=float(C[:, ip].std(ddof=1) / math.sqrt(n) / mean[ip]),
-                pour_std_over_peak=float(C[:, ip].std(ddof=1) / mean[ip]))
-
 
 def stats_of(pours: list[dict], a) -> dict:
     C = np.array([p["curve"] for p in pours])
@@ -1068,7 +1024,7 @@ def main(argv=None) -> int:
         not_used=failures,
         fit_checks=fits, csv_bytes=sizes,
         threads="OMP/OPENBLAS 1, XLA single-threaded (XLA_FLAGS), LAMMPS 1 MPI rank")
-    response.atomic_write(a.results + ".json", json.dumps(out, indent=1, default=_jsonable)
+    response.atomic_write(a.results + ".json", json.dumps(out, indent=1, default=jsonable)
                           + "\n")
     response.atomic_write(a.results + ".md", markdown(out, a))
     print(f"wrote {a.out}/*.csv, {a.results}.json/.md, figures; LAMMPS CPU {spent:.0f} s, "

@@ -152,6 +152,7 @@ ROOT = os.path.dirname(os.path.dirname(HERE))
 sys.path.insert(0, HERE)
 import pour3d  # noqa: E402
 import response  # noqa: E402
+from pour_store import bootstrap, jsonable, load_pour, save_pour  # noqa: E402
 
 CASES = ("frictional", "frictionless")
 PARAM_KEYS = ("kn", "kt", "gamma_n", "gamma_t", "mu", "spread", "phi", "dt", "drag_dep",
@@ -742,24 +743,31 @@ def info_from_files(data: str, dump: str, L: int) -> dict:
                 dump=dump)
 
 
+def unpacked(path: str, work: str) -> dict:
+    """A finished pour's saved ``write_data`` file and contact dump (``<pour>.data.gz``,
+    ``<pour>.dump.gz`` beside its ``.npz``) unpacked into ``work``: ``{"data": path,
+    "dump": path}``."""
+    import gzip  # noqa: PLC0415
+    import shutil  # noqa: PLC0415
+
+    files = {}
+    for ext, name in (("data", "packing.data"), ("dump", "contacts.dump")):
+        files[ext] = os.path.join(work, name)
+        with gzip.open(path[:-4] + f".{ext}.gz", "rb") as fi, open(files[ext], "wb") as fo:
+            shutil.copyfileobj(fi, fo)
+    return files
+
+
 def rebuild(jl, case, H, seed, a) -> dict:
     """Rebuild a finished pour's network with the current library from its saved files
     (no LAMMPS): the curves, the diagnostics, the pinned variant; its earlier DEM
     validation, if any, is kept as ``validation_old_library`` (its residuals were those of
     the earlier network). Returns the updated pour."""
-    import gzip  # noqa: PLC0415
-    import shutil  # noqa: PLC0415
-
     path = pour_path(a, case, H, seed)
     old = load_pour(path)
     clock = Clock()
     with tempfile.TemporaryDirectory(prefix="dem_stats3d_rebuild_") as work:
-        files = {}
-        for ext, name in (("data", "packing.data"), ("dump", "contacts.dump")):
-            files[ext] = os.path.join(work, name)
-            with gzip.open(path[:-4] + f".{ext}.gz", "rb") as fi, \
-                    open(files[ext], "wb") as fo:
-                shutil.copyfileobj(fi, fo)
+        files = unpacked(path, work)
         info = info_from_files(files["data"], files["dump"], period_of(H, a))
         net = network(jl, case, info, work, a, clock, np.random.default_rng(seed + 7919))
     res = {k: v for k, v in old.items() if not isinstance(v, np.ndarray)}
@@ -794,21 +802,13 @@ def revalidate(lm, jl, case, H, seed, a) -> dict:
     history, so reading the file restores it (positions to the last bit; the relaxation
     to the criteria of 3 then converges in its first chunk). The network is rebuilt from
     the saved files too (its curve must come back identical). Returns the updated pour."""
-    import gzip  # noqa: PLC0415
-    import shutil  # noqa: PLC0415
-
     if case != "frictionless":
         raise ValueError("revalidate: only frictionless pours (no tangential history)")
     path = pour_path(a, case, H, seed)
     old = load_pour(path)
     clock = Clock()
     with tempfile.TemporaryDirectory(prefix="dem_stats3d_reval_") as work:
-        files = {}
-        for ext, name in (("data", "packing.data"), ("dump", "contacts.dump")):
-            files[ext] = os.path.join(work, name)
-            with gzip.open(path[:-4] + f".{ext}.gz", "rb") as fi, \
-                    open(files[ext], "wb") as fo:
-                shutil.copyfileobj(fi, fo)
+        files = unpacked(path, work)
         L = period_of(H, a)
         c0 = time.process_time()
         sim = pour3d.Pour3DSim(lm, sim_args(case, L, a), files["data"])
@@ -864,51 +864,7 @@ def gz_copy(src: str, dst: str) -> None:
     os.replace(tmp, dst)
 
 
-def save_pour(path: str, meta: dict, arrays: dict | None) -> None:
-    response.atomic_savez(path, meta=np.array(json.dumps(meta, default=_jsonable)),
-                          **(arrays or {}))
-
-
-def load_pour(path: str) -> dict:
-    z = np.load(path)
-    meta = json.loads(str(z["meta"]))
-    for k in z.files:
-        if k != "meta":
-            meta[k] = z[k]
-    return meta
-
-
-def _jsonable(v):
-    if isinstance(v, (np.integer,)):
-        return int(v)
-    if isinstance(v, (np.floating,)):
-        return float(v)
-    if isinstance(v, np.ndarray):
-        return v.tolist()
-    if isinstance(v, (np.bool_,)):
-        return bool(v)
-    raise TypeError(type(v))
-
-
 # -- statistics ------------------------------------------------------------------------------
-
-def bootstrap(C: np.ndarray, B: int, seed: int) -> dict:
-    """Bootstrap over the rows (pours) of ``C (n, K)``: the mean, the standard deviation
-    and covariance of the resampled means, the relative error at the peak."""
-    n = C.shape[0]
-    rng = np.random.default_rng(seed)
-    Wt = rng.multinomial(n, np.full(n, 1.0 / n), size=B) / n
-    M = Wt @ C
-    mean = C.mean(axis=0)
-    err = M.std(axis=0, ddof=1)
-    cov = np.cov(M, rowvar=False)
-    ip = int(np.argmax(mean))
-    return dict(mean=mean, err=err, cov=cov, ip=ip, peak=float(mean[ip]),
-                rel_err=float(err[ip] / mean[ip]),
-                rel_err_peak_height=float(M.max(axis=1).std(ddof=1) / mean[ip]),
-                sem_rel=float(C[:, ip].std(ddof=1) / math.sqrt(n) / mean[ip]),
-                pour_std_over_peak=float(C[:, ip].std(ddof=1) / mean[ip]))
-
 
 def stats_of(pours: list[dict], a) -> dict:
     C = np.array([p["curve"] for p in pours])
@@ -1553,7 +1509,7 @@ def main(argv=None) -> int:
             fr = fit_check(csv, a.fit_bootstrap)
             print(f"fit check {c}: " + json.dumps({k: v for k, v in fr.items()
                                                    if not k.startswith("_")},
-                                                  default=_jsonable)
+                                                  default=jsonable)
                   + f" ({time.process_time() - c0:.0f} s CPU)", flush=True)
             fits[c] = {k: v for k, v in fr.items() if not k.startswith("_")}
         plot_case(os.path.join(a.figures, f"statistics3d_{c}.png"), c, g, fr, a)
@@ -1574,7 +1530,7 @@ def main(argv=None) -> int:
         heights={c: heights_of(c, a) for c in a.cases}, rounds=rounds, cases=summary,
         fit_checks=fits, convention_check=conv, files_bytes=sizes, pin_eps=a.pin_eps,
         threads="OMP/OPENBLAS 1, XLA single-threaded (XLA_FLAGS), LAMMPS 1 MPI rank")
-    response.atomic_write(a.results + ".json", json.dumps(out, indent=1, default=_jsonable)
+    response.atomic_write(a.results + ".json", json.dumps(out, indent=1, default=jsonable)
                           + "\n")
     response.atomic_write(a.results + ".md", markdown(out, a))
     print(f"wrote {a.out}/*.csv, {a.results}.json/.md, figures; LAMMPS CPU {spent:.0f} s, "
