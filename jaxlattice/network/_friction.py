@@ -76,7 +76,8 @@ import jax
 import numpy as np
 
 __all__ = ["Friction", "tangential_rows", "rotation_dim", "build_friction", "local_blocks",
-           "rolling_modes", "ROLLING_HOLD", "RollingWarning"]
+           "rolling_modes", "turned_particles", "rotation_columns", "ROLLING_HOLD",
+           "RollingWarning"]
 
 #: the stiffness of a rolling hold (module docstring), in units of its contact's normal
 #: constant: small, so that it only defines a rolling mode that nothing else stiffens (a
@@ -161,11 +162,29 @@ class Friction:
         return int(self.free_rot.shape[0])
 
 
+def turned_particles(bonds: np.ndarray, ratio: np.ndarray, N: int) -> np.ndarray:
+    """``(N,)`` bool: the particles a frictional contact (``ratio > 0``) turns -- those
+    whose rotation is an unknown unless the boundary holds them in every direction."""
+    turned = np.zeros(N, bool)
+    fr = np.asarray(ratio) > 0
+    turned[bonds[fr, 0]] = turned[bonds[fr, 1]] = True
+    return turned
+
+
+def rotation_columns(n_translations: int, free_rot: np.ndarray, size: int) -> np.ndarray:
+    """The column of each of the ``size`` (N R) rotations among the unknowns, -1 where it
+    is not one: the free rotations ``free_rot`` follow the ``n_translations`` free
+    translations, in order (the rule of the unknowns, module docstring)."""
+    cols = -np.ones(size, np.int64)
+    cols[np.asarray(free_rot)] = n_translations + np.arange(len(free_rot))
+    return cols
+
+
 def local_blocks(unit: np.ndarray, bonds: np.ndarray, ratio: np.ndarray,
-                 N: int) -> tuple[np.ndarray, np.ndarray]:
+                 N: int) -> np.ndarray:
     """Each particle's own block of its contact rows with unit constants, ``A (N, D+R,
     D+R)`` in the coordinates ``(u, R theta)`` (lever arms of 1: lengths in units of the
-    particle's radius), and ``turned (N,)``: whether a frictional contact turns it.
+    particle's radius).
 
     A bond contributes its normal row (``+n`` on i's translation, ``-n`` on j's) and, where
     ``ratio > 0``, its tangential rows (``+t_a`` on i, ``-t_a`` on j, ``w_a`` on the
@@ -176,17 +195,15 @@ def local_blocks(unit: np.ndarray, bonds: np.ndarray, ratio: np.ndarray,
     t, w = tangential_rows(unit)
     fr = ratio > 0
     A = np.zeros((N, D + R, D + R))
-    turned = np.zeros(N, bool)
     for end, sign in ((0, 1.0), (1, -1.0)):
         p = bonds[:, end]
-        turned[p[fr]] = True
         rows = [np.concatenate([sign * unit, np.zeros((len(unit), R))], axis=1)]
         for a in range(D - 1):
             rows.append(np.where(fr[:, None], np.concatenate([sign * t[:, a], w[:, a]],
                                                              axis=1), 0.0))
         for row in rows:
             np.add.at(A, p, row[:, :, None] * row[:, None, :])
-    return A, turned
+    return A
 
 
 def rolling_modes(A: np.ndarray, unknown: np.ndarray, which: np.ndarray):
@@ -233,10 +250,7 @@ def build_friction(ref_vec: np.ndarray, bonds: np.ndarray, ratio, force, radii,
     R = rotation_dim(D)
     # a rotation is an unknown where a frictional contact turns it and the boundary does not
     # hold the particle
-    turned = np.zeros(N, bool)
-    fr = ratio > 0
-    turned[bi[fr]] = turned[bj[fr]] = True
-    free = turned & ~fixed.all(axis=1)
+    free = turned_particles(bonds, ratio, N) & ~fixed.all(axis=1)
     free_rot = (np.flatnonzero(free)[:, None] * R + np.arange(R)).ravel()
     Tt = np.einsum("bad,bd->ba", t, force)
     s = None
@@ -255,20 +269,19 @@ def build_friction(ref_vec: np.ndarray, bonds: np.ndarray, ratio, force, radii,
 def _holds(unit, bonds, ratio, r, fixed, free, free_rot, dtype, hold_ratio) -> dict:
     """The rolling holds of the particles with rotation unknowns ``free (N,)`` (module
     docstring): the :class:`Friction` fields ``hold_particle``, ``hold_bond``,
-    ``hold_cols``, ``hold_vals``, ``hold_ratio`` (none when no particle rolls). One hold per rolling
-    particle p, frictional contact b = (p, j) and axis a of an orthonormal basis of the
+    ``hold_cols``, ``hold_vals``, ``hold_ratio`` (none when no particle rolls). One hold
+    per rolling particle p, frictional contact b = (p, j) and axis a of an orthonormal basis of the
     rotations its rolling modes turn it about: ``1/2 k_b hold_ratio R_p^2 (a . (theta_p -
     theta_j))^2``, a rolling spring on the contact's relative rotation (no net force or
     torque: the floor still carries every load)."""
     N, D = fixed.shape
     R = rotation_dim(D)
-    A, _ = local_blocks(unit, bonds, ratio, N)
+    A = local_blocks(unit, bonds, ratio, N)
     unknown = np.concatenate([~fixed, np.repeat(free[:, None], R, axis=1)], axis=1)
     part, g = rolling_modes(A, unknown, np.flatnonzero(free))
     if not len(part):
         return {}
-    rpos = -np.ones(N * R, np.int64)
-    rpos[free_rot] = int((~fixed).sum()) + np.arange(len(free_rot))
+    rpos = rotation_columns(int((~fixed).sum()), free_rot, N * R)
     fb = np.flatnonzero(ratio > 0)
     rows = []  # (particle, bond, cols (2R,), vals (2R,))
     for p in np.unique(part):

@@ -116,11 +116,10 @@ def _local_min_eigenvalue_frictional(b, n, N, free, compliant, row, ratio) -> np
     are rolling about its contact points, which the model holds
     (:func:`~jaxlattice.network._friction.rolling_modes`); the others (frictionless
     contacts alone) are checked on their translations."""
+    from ._friction import turned_particles
+
     low = _local_min_eigenvalue(b, n, N, free, compliant, row)
-    turned = np.zeros(N, bool)
-    fr = ratio > 0
-    turned[b[fr, 0]] = turned[b[fr, 1]] = True
-    return np.where(turned & free.any(axis=1), np.inf, low)
+    return np.where(turned_particles(b, ratio, N) & free.any(axis=1), np.inf, low)
 
 
 def mechanism_particles(lattice: lat.Lattice, fixed: np.ndarray, compliant: bool,

@@ -120,10 +120,10 @@ class Structure:
         pos[np.asarray(self.free_dof)] = np.arange(nf)
         if self.friction is None:
             return pos, None
-        free_rot = self.friction[4]
-        rpos = -np.ones(self.n_particles * self.friction[2].shape[2], np.int64)
-        rpos[free_rot] = nf + np.arange(len(free_rot))
-        return pos, rpos
+        from ._friction import rotation_columns
+
+        return pos, rotation_columns(nf, self.friction[4],
+                                     self.n_particles * self.friction[2].shape[2])
 
     def pattern(self) -> Pattern:
         """The :class:`Pattern` of K (built once, kept with the structure)."""

@@ -249,8 +249,9 @@ def _factorise(structure: Structure, pat: Pattern, K, backend: str):
             cholmod.numeric(A, F)  # ArithmeticError: not positive definite (F is dropped)
             return _CvxoptFactor(F, pat.cache["cvxopt"]["pool"], key)
     except Exception as err:  # CHOLMOD: not positive definite
-        if not compressed or "positive definite" not in f"{type(err).__name__} {err}" \
-                and not isinstance(err, ArithmeticError):
+        not_definite = (isinstance(err, ArithmeticError) or "PositiveDefinite" in
+                        type(err).__name__ or "positive definite" in str(err))
+        if not (compressed and not_definite):
             raise
     return _superlu(structure, pat, K)
 
