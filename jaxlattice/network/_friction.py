@@ -76,8 +76,7 @@ import jax
 import numpy as np
 
 __all__ = ["Friction", "tangential_rows", "rotation_dim", "build_friction", "local_blocks",
-           "rolling_modes", "turned_particles", "rotation_columns", "ROLLING_HOLD",
-           "RollingWarning"]
+           "rolling_modes", "turned_particles", "ROLLING_HOLD", "RollingWarning"]
 
 #: the stiffness of a rolling hold (module docstring), in units of its contact's normal
 #: constant: small, so that it only defines a rolling mode that nothing else stiffens (a
@@ -169,15 +168,6 @@ def turned_particles(bonds: np.ndarray, ratio: np.ndarray, N: int) -> np.ndarray
     fr = np.asarray(ratio) > 0
     turned[bonds[fr, 0]] = turned[bonds[fr, 1]] = True
     return turned
-
-
-def rotation_columns(n_translations: int, free_rot: np.ndarray, size: int) -> np.ndarray:
-    """The column of each of the ``size`` (N R) rotations among the unknowns, -1 where it
-    is not one: the free rotations ``free_rot`` follow the ``n_translations`` free
-    translations, in order (the rule of the unknowns, module docstring)."""
-    cols = -np.ones(size, np.int64)
-    cols[np.asarray(free_rot)] = n_translations + np.arange(len(free_rot))
-    return cols
 
 
 def local_blocks(unit: np.ndarray, bonds: np.ndarray, ratio: np.ndarray,
@@ -281,6 +271,8 @@ def _holds(unit, bonds, ratio, r, fixed, free, free_rot, dtype, hold_ratio) -> d
     part, g = rolling_modes(A, unknown, np.flatnonzero(free))
     if not len(part):
         return {}
+    from ._stiffness import rotation_columns
+
     rpos = rotation_columns(int((~fixed).sum()), free_rot, N * R)
     fb = np.flatnonzero(ratio > 0)
     rows = []  # (particle, bond, cols (2R,), vals (2R,))

@@ -120,8 +120,6 @@ class Structure:
         pos[np.asarray(self.free_dof)] = np.arange(nf)
         if self.friction is None:
             return pos, None
-        from ._friction import rotation_columns
-
         return pos, rotation_columns(nf, self.friction[4],
                                      self.n_particles * self.friction[2].shape[2])
 
@@ -143,6 +141,15 @@ class Structure:
             factors.clear()
         if patterns:
             self._pattern = None
+
+
+def rotation_columns(n_translations: int, free_rot: np.ndarray, size: int) -> np.ndarray:
+    """The column of each of the ``size`` (N R) rotations among the unknowns, -1 where it
+    is not one: the free rotations ``free_rot`` follow the ``n_translations`` free
+    translations, in order (the rule of the unknowns, :mod:`jaxlattice.network._friction`)."""
+    cols = -np.ones(size, np.int64)
+    cols[np.asarray(free_rot)] = n_translations + np.arange(len(free_rot))
+    return cols
 
 
 def live_structures() -> list:
