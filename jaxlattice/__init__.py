@@ -53,6 +53,7 @@ from .solvers import (
     CG,
     LBFGS,
     STATUS,
+    AdjointWarning,
     Direct,
     Equilibrium,
     Factor,
@@ -71,7 +72,8 @@ from .solvers import (
 __version__ = "0.1.0"
 
 __all__ = [
-    "AMG", "CG", "Direct", "Equilibrium", "Factor", "FloppyWarning", "Jacobi", "JaxoptLBFGS",
+    "AMG", "AdjointWarning", "CG", "Direct", "Equilibrium", "Factor", "FloppyWarning",
+    "Jacobi", "JaxoptLBFGS",
     "LBFGS", "Lattice", "Multigrid", "PARAMETERS", "STATUS", "Scene", "Status",
     "UnconvergedError", "build_model", "bulk_floor_profile", "chain_lengths", "cubic",
     "default_params", "enable_compile_cache", "equilibrium", "floor_map", "floor_profile",

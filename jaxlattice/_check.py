@@ -26,12 +26,14 @@ from __future__ import annotations
 
 import math
 import numbers
+import os
+import sys
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["number", "integer", "choice", "array", "is_traced", "valid"]
+__all__ = ["number", "integer", "choice", "array", "is_traced", "valid", "user_stacklevel"]
 
 
 def _kind(value) -> str:
@@ -149,3 +151,16 @@ def valid(value, *, positive: bool = False, nonneg: bool = False) -> jax.Array:
     if nonneg:
         ok &= jnp.all(v >= 0)
     return ok
+
+
+def user_stacklevel() -> int:
+    """The ``stacklevel`` of a warning that points at the first frame outside jaxlattice
+    (the user's call), not at the library's own lines nor at the ``__init__`` a dataclass
+    generates (file ``<string>``)."""
+    root = os.path.dirname(os.path.abspath(__file__))
+    frame, level = sys._getframe(1), 1
+    inside = lambda f: (f.f_code.co_filename == "<string>"
+                        or os.path.abspath(f.f_code.co_filename).startswith(root))
+    while frame is not None and inside(frame):
+        frame, level = frame.f_back, level + 1
+    return level

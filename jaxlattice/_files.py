@@ -7,15 +7,14 @@ next to the output folder, moved in place when every file is written. An earlier
 in that folder are replaced as a whole, never mixed with a new run's; an error or Ctrl-C
 before the move leaves the folder as it was.
 
-A command's progress lines on stderr are an output too: where stderr is a log file or a pipe
-(not a terminal) they are written as plain lines inside :func:`plain_unless_tty` (the
-command line's choice), not as one line rewritten in place with carriage returns.
+Progress lines on stderr are an output too: where stderr is a log file or a pipe (neither a
+terminal nor a notebook) they are written as plain lines (:func:`plain_lines`), not as one
+line rewritten in place with carriage returns.
 """
 
 from __future__ import annotations
 
 import contextlib
-import contextvars
 import fnmatch
 import os
 import shutil
@@ -24,9 +23,7 @@ import tempfile
 import threading
 
 __all__ = ["atomic_open", "output_dir", "check_output_dir", "output_set", "earlier_files",
-           "plain_unless_tty", "plain_lines"]
-
-_PLAIN_UNLESS_TTY = contextvars.ContextVar("jaxlattice_plain_unless_tty", default=False)
+           "plain_lines"]
 
 
 @contextlib.contextmanager
@@ -215,34 +212,18 @@ def output_set(path: str | os.PathLike, patterns=("*",), option: str = "--out"):
             shutil.rmtree(staging, ignore_errors=True)
 
 
-@contextlib.contextmanager
-def plain_unless_tty():
-    """Inside the block, the progress of a solve that starts there
-    (:mod:`jaxlattice.solvers._progress`) goes to a stream that is not a terminal (a log
-    file, a pipe) as plain newline-terminated lines at a lower rate, with no carriage
-    returns; a terminal still gets one line rewritten in place. ``jaxlattice run`` solves
-    inside it; elsewhere (Python, a notebook, which renders the carriage return) the line
-    is rewritten in place. A context variable: put back when the block ends.
+def plain_lines(stream) -> bool:
+    """Whether progress on ``stream`` is written as plain newline-terminated lines (at a
+    lower rate, no carriage returns) rather than one line rewritten in place: True unless
+    ``stream`` is a terminal or a Jupyter notebook's output stream (ipykernel's, which
+    renders the carriage return). One rule for the command line and Python.
 
     Example:
       >>> import io
-      >>> with plain_unless_tty():
-      ...     plain_lines(io.StringIO())
+      >>> plain_lines(io.StringIO())  # a log file, a pipe, a redirected stderr
       True
-      >>> plain_lines(io.StringIO())
-      False
     """
-    token = _PLAIN_UNLESS_TTY.set(True)
-    try:
-        yield
-    finally:
-        _PLAIN_UNLESS_TTY.reset(token)
-
-
-def plain_lines(stream) -> bool:
-    """Whether progress on ``stream`` is written as plain lines: inside
-    :func:`plain_unless_tty` and ``stream`` not a terminal."""
-    if not _PLAIN_UNLESS_TTY.get():
+    if type(stream).__module__.split(".")[0] == "ipykernel":
         return False
     try:
         return not stream.isatty()

@@ -165,7 +165,7 @@ def cmd_run(args) -> int:
     next to ``--out`` and move it in place (``jaxlattice._files.output_set``): an error or
     Ctrl-C leaves ``--out`` as it was."""
     from .. import solve
-    from .._files import output_set, plain_unless_tty
+    from .._files import output_set
     from .export import check_formats
 
     try:  # before the solve, so that a mistake fails fast
@@ -179,8 +179,7 @@ def cmd_run(args) -> int:
     with output_set(args.out, run_files()) as tmp:
         # an iterative solve longer than a few seconds shows its progress on stderr: one
         # line rewritten in place on a terminal, plain lines into a log file or a pipe
-        with plain_unless_tty():
-            eq = solve(scene, progress=True)
+        eq = solve(scene, progress=True)
         names = _write_run(eq, tmp, formats, grid, figures=not args.no_figures)
         print(_summary(eq))
     print("wrote       " + ", ".join(os.path.join(args.out, n) for n in names))

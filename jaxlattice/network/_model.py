@@ -26,6 +26,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .. import _check
 from ..scene import Scene
 from . import _lattice as lat
 from ._friction import ROLLING_HOLD, Friction, RollingWarning, build_friction
@@ -466,7 +467,7 @@ def build_model(scene: Scene) -> tuple[Model, lat.Lattice]:
         warnings.warn(f"dropping {len(where)} {what} that are not held rigidly "
                       f"(floppy or disconnected from the floor): {where[:20].tolist()}"
                       f"{' ...' if len(where) > 20 else ''}", FloppyWarning,
-                      stacklevel=_user_stacklevel())
+                      stacklevel=_check.user_stacklevel())
     fr = model.friction
     if fr is not None and fr.hold_bond is not None:
         rolls = np.unique(np.asarray(fr.hold_particle))
@@ -479,21 +480,8 @@ def build_model(scene: Scene) -> tuple[Model, lat.Lattice]:
                       f"ROLLING_HOLD = {ROLLING_HOLD:g} times the contacts' normal "
                       f"constants) decide their rolling: "
                       f"{name[:20].tolist()}{' ...' if len(name) > 20 else ''}",
-                      RollingWarning, stacklevel=_user_stacklevel())
+                      RollingWarning, stacklevel=_check.user_stacklevel())
     return model, lattice
-
-
-def _user_stacklevel() -> int:
-    """The ``stacklevel`` of a warning that points at the first frame outside jaxlattice
-    (the user's call), not at the library's own lines."""
-    import os
-    import sys
-
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    frame, level = sys._getframe(1), 1
-    while frame is not None and os.path.abspath(frame.f_code.co_filename).startswith(root):
-        frame, level = frame.f_back, level + 1
-    return level
 
 
 def external_force(model: Model, theta: dict) -> jax.Array:

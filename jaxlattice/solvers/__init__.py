@@ -24,11 +24,24 @@ from ._equilibrium import (
 )
 from ._policy import AUTO_DIRECT_MAX_3D, REPEATED_MULTIGRID_MIN, direct_limit, solver_for
 from ._responses import UnitResponses, unit_responses
-from ._solvers import AMG, CG, LBFGS, Direct, Factor, Jacobi, JaxoptLBFGS, Multigrid, Solver
-from ._status import STATUS, SolveInfo, Status, UnconvergedError, message
+from ._solvers import (
+    ADJOINT_TOL,
+    ADJOINT_TOL_MAX,
+    AMG,
+    CG,
+    LBFGS,
+    Direct,
+    Factor,
+    Jacobi,
+    JaxoptLBFGS,
+    Multigrid,
+    Solver,
+)
+from ._status import STATUS, AdjointWarning, SolveInfo, Status, UnconvergedError, message
 from ._sweep import sweep
 
-__all__ = ["AMG", "AUTO_DIRECT_MAX_3D", "CG", "Direct", "direct_limit", "Equilibrium", "Factor",
+__all__ = ["ADJOINT_TOL", "ADJOINT_TOL_MAX", "AdjointWarning", "AMG", "AUTO_DIRECT_MAX_3D",
+           "CG", "Direct", "direct_limit", "Equilibrium", "Factor",
            "Jacobi", "JaxoptLBFGS", "LBFGS", "Multigrid", "REPEATED_MULTIGRID_MIN", "STATUS",
            "SolveInfo", "Solver", "Status", "UnconvergedError", "UnphysicalWarning",
            "clear_caches", "equilibrium", "floor_reaction_z", "message", "prepare",

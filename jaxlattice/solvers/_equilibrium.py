@@ -41,7 +41,7 @@ from ._direct import prepare
 from ._policy import solver_for
 from ._progress import DELAY, Report
 from ._solvers import Multigrid, Solver
-from ._status import SolveInfo, Status, UnconvergedError, message, status_names
+from ._status import AdjointWarning, SolveInfo, Status, UnconvergedError, message, status_names
 
 __all__ = ["Equilibrium", "UnphysicalWarning", "solve", "equilibrium", "floor_reaction_z",
            "UnconvergedError", "resolve_solver"]
@@ -282,36 +282,49 @@ class UnphysicalWarning(UserWarning):
 # ----------------------------------------------------------------------------------------
 
 
-def _raise_adjoint(ok, residual, iterations) -> None:
-    """Host side of a failed adjoint check (``throw=True``): raise with the tangent solve's
-    numbers."""
-    ok = np.asarray(ok)
-    if not ok.all():
+def _adjoint_report(throw: bool):
+    """Host side of the adjoint check: ``(ok, residual, iterations)`` (arrays, one entry per
+    batch entry) -> nothing where every entry converged; else an :class:`UnconvergedError`
+    (``throw``) or an :class:`AdjointWarning` (the gradient of those entries is NaN), with
+    the tangent solve's relative residual, its steps and the entries."""
+
+    def host(ok, residual, iterations) -> None:
+        ok = np.asarray(ok)
+        if ok.all():
+            return
         bad = np.flatnonzero(~ok.ravel())
         res = np.asarray(residual).ravel()[bad[0]]
         it = np.asarray(iterations).ravel()[bad[0]]
         where = f" (batch entries {bad[:10].tolist()})" if ok.size > 1 else ""
-        raise UnconvergedError(
-            f"the adjoint (tangent) solve of implicit differentiation did not converge: "
-            f"residual {float(res):.2e} after {int(it)} steps{where}; the gradient would be "
-            f"wrong. Use a solver with a tighter adjoint_tol or more "
-            f"adjoint_max_steps, a preconditioner (Jacobi, Multigrid, AMG), or method = "
-            f"'linear'; throw=False gives NaN gradients instead")
+        text = (f"the adjoint (tangent) solve of implicit differentiation did not converge: "
+                f"relative residual {float(res):.2e} after {int(it)} steps{where}; ")
+        fix = ("Use a solver with a tighter adjoint_tol or more adjoint_max_steps, a "
+               "preconditioner (Jacobi, Multigrid, AMG), or method = 'linear'")
+        if throw:
+            raise UnconvergedError(text + f"the gradient would be wrong. {fix}; throw=False "
+                                          f"gives NaN gradients instead")
+        warnings.warn(text + f"its gradient is NaN. {fix}", AdjointWarning, stacklevel=2)
+
+    return host
 
 
 def _checked_tangent(tangent, throw: bool):
-    """The tangent solve ``(matvec, b) -> y`` that reports its status: NaN where it did not
-    converge (``throw=False``), or a raise (``throw=True``: eagerly an
-    :class:`UnconvergedError`, under ``jit`` a runtime error with the same message)."""
+    """The tangent solve ``(matvec, b) -> y`` that reports its status like the forward
+    solve: where it did not converge, NaN and an :class:`AdjointWarning` with its residual
+    (``throw=False``), or a raise (``throw=True``: eagerly an :class:`UnconvergedError`,
+    under ``jit`` a runtime error with the same message); eagerly, under ``jit`` and per
+    ``vmap`` entry (the others keep their gradients)."""
 
     def inner(mv, b):
         y, info = tangent(mv, b)
         if info is None:  # an exact (factorised) solve: NaN is its only failure
             return y
         ok = info.status == Status.CONVERGED
-        if throw:  # a NaN cotangent is already flagged (an unconverged forward solve)
-            flagged = ~jnp.all(jnp.isfinite(b))
-            jax.debug.callback(_raise_adjoint, ok | flagged, info.residual, info.iterations)
+        # a NaN cotangent is already flagged (an unconverged forward solve)
+        flagged = ~jnp.all(jnp.isfinite(b))
+        scale = jnp.max(jnp.abs(b))
+        rel = info.residual / jnp.where(scale > 0, scale, 1.0)
+        jax.debug.callback(_adjoint_report(throw), ok | flagged, rel, info.iterations)
         return jnp.where(ok, y, jnp.nan)
 
     return inner
@@ -442,6 +455,19 @@ def _entry(scene: Scene, solver: Solver, differentiable: bool = True, throw: boo
                              throw=throw, progress=progress)
 
 
+def _progress(progress, solver: Solver, label: str = "", batched: bool = False):
+    """``(show, report)``: whether the loop of ``solver`` reports its iterations for
+    ``progress`` (True; a number: the delay in seconds; False or None: off), and the
+    context of the report (:class:`~jaxlattice.solvers._progress.Report`, or a null one)
+    to open around the call. Direct solves and solvers that differentiate themselves
+    (jaxopt's loop) have nothing to show."""
+    show = progress is not False and progress is not None and solver.method != "linear" \
+        and solver.implicit
+    delay = DELAY if progress is True else float(progress or 0.0)
+    return show, (Report(solver.tol, delay, label=label, batched=batched) if show
+                  else contextlib.nullcontext())
+
+
 def resolve_solver(scene, solver: Solver | None = None, *, use: str = "once",
                    **overrides) -> tuple[Scene, Solver]:
     """The scene (with ``[solver]`` keys overridden, validated like a scene file) and the
@@ -465,7 +491,8 @@ def resolve_solver(scene, solver: Solver | None = None, *, use: str = "once",
 
 
 def equilibrium(scene, params: dict | None = None, *, solver: Solver | None = None,
-                throw: bool = False, **overrides) -> Equilibrium:
+                throw: bool = False, progress: bool | float = False,
+                **overrides) -> Equilibrium:
     """The equilibrium of ``scene`` as a differentiable function of ``params``.
 
     Args:
@@ -480,6 +507,10 @@ def equilibrium(scene, params: dict | None = None, *, solver: Solver | None = No
         (default) gives NaN gradients; True raises :class:`UnconvergedError` (eagerly; under
         ``jit`` a runtime error with the same message). The forward status travels with the
         result (``status_code``) either way.
+      progress: an iterative solve (CG, L-BFGS) called eagerly that runs longer than a few
+        seconds shows its iteration, residual and the time left on stderr, as
+        :func:`solve` does (a number: that many seconds' delay). Inside a ``jit`` of the
+        caller's nothing is shown (the call returns before the solve runs).
 
     Works inside ``jax.jit``, ``jax.grad``, ``jax.jvp`` and ``jax.vmap``; see
     :func:`floor_reaction_z` for refusing values and gradients at unconverged solutions.
@@ -487,12 +518,20 @@ def equilibrium(scene, params: dict | None = None, *, solver: Solver | None = No
     scene, solver = resolve_solver(scene, solver, use="repeated", **overrides)
     model, _ = build_model(scene)
     theta = resolve_params(scene, params, model)
-    fields = _entry(scene, solver, throw=bool(throw), model=model)(model, theta)
+    show, report = _progress(progress, solver)
+    if _check.is_traced(theta):
+        report = contextlib.nullcontext()
+    with report:
+        fields = _entry(scene, solver, throw=bool(throw), progress=show, model=model)(
+            model, theta)
+        if show:
+            jax.block_until_ready(fields)
     return Equilibrium(**fields, model=model, scene=scene, solver=solver)
 
 
 def floor_reaction_z(scene, params: dict | None = None, *, throw: bool = True,
-                     solver: Solver | None = None, **overrides) -> jax.Array:
+                     solver: Solver | None = None, progress: bool | float = False,
+                     **overrides) -> jax.Array:
     """Vertical floor reactions ``(Nf,)`` (positive up, floor particles in increasing x),
     differentiable with respect to ``params`` (see :func:`equilibrium`).
 
@@ -502,8 +541,9 @@ def floor_reaction_z(scene, params: dict | None = None, *, throw: bool = True,
     gradient, only for the entries of a batch that did not -- so a fit never follows a
     silent wrong gradient. With ``throw=False`` it never raises: NaN where unconverged.
     The gradient's own tangent (adjoint) solve is checked too: ``throw=True`` raises when it
-    does not converge, ``throw=False`` gives NaN gradients (under ``vmap``, the choice that
-    keeps the other entries).
+    does not converge, ``throw=False`` gives NaN gradients and an :class:`AdjointWarning`
+    (under ``vmap``, the choice that keeps the other entries). ``progress``: as for
+    :func:`equilibrium`.
 
     Example:
       >>> import jax, jaxlattice as jl
@@ -513,7 +553,8 @@ def floor_reaction_z(scene, params: dict | None = None, *, throw: bool = True,
       >>> dR.shape
       (9,)
     """
-    eq = equilibrium(scene, params, solver=solver, throw=throw, **overrides)
+    eq = equilibrium(scene, params, solver=solver, throw=throw, progress=progress,
+                     **overrides)
     code = eq.status_code
     traced = isinstance(code, jax.core.Tracer)  # eager jax.grad: the status is concrete
     if throw and not traced:
@@ -711,7 +752,7 @@ def solve(scene, params: dict | None = None, *, solver: Solver | None = None,
     # the model's part of the key (_model_key): a network file rewritten on disk gives a
     # new model, which reuses an executable only where it has the same structure (and, for
     # a program holding the model as constants, only its own)
-    show = progress is not False and progress is not None and solver.method != "linear"
+    show, report = _progress(progress, solver)
     key = (scene, solver, show, _model_key(model, solver),
            jax.tree_util.tree_structure(theta),
            tuple(np.shape(v) for v in jax.tree_util.tree_leaves(theta)),
@@ -730,8 +771,7 @@ def solve(scene, params: dict | None = None, *, solver: Solver | None = None,
     compiled, _, device_model = entry
     if mesh is not None:
         theta = put_global(theta, _shardings(theta, mesh))
-    delay = DELAY if progress is True else float(progress or 0.0)
-    with Report(solver.tol, delay) if show else contextlib.nullcontext():
+    with report:
         fields = compiled(device_model, theta)
         jax.block_until_ready(fields)
     t2 = time.perf_counter()

@@ -5,11 +5,12 @@ The loops (:func:`~jaxlattice.solvers._cg.conjugate_gradient`, the L-BFGS minimi
 :func:`report` every :data:`EVERY` iterations through ``jax.debug.callback`` when a solve
 was compiled with progress on (``jl.solve(..., progress=True)``, ``jaxlattice run``); the
 host side prints one line, rewritten in place, once the solve has run longer than its delay
-(a few seconds: short solves stay silent), and ends it when the solve returns. Inside
-:func:`jaxlattice._files.plain_unless_tty` (the command line's choice) a stream that is not
-a terminal (a log file, a pipe) gets plain lines instead, one every :data:`PLAIN_EVERY`
-seconds: a log keeps one line per report and no carriage returns. Elsewhere the line is
-rewritten in place, as a terminal and a notebook show it.
+(a few seconds: short solves stay silent), and ends it when the solve returns. The line
+is rewritten in place on a terminal and in a Jupyter notebook, which render the carriage
+return; any other stream (a log file, a pipe, a script's redirected stderr) gets plain
+lines instead, one every :data:`PLAIN_EVERY` seconds: a log keeps one line per report and
+no carriage returns (:func:`jaxlattice._files.plain_lines`, the one rule for the command
+line and Python).
 
 The estimate assumes the residual keeps falling at its average logarithmic rate so far:
 ``t_left = t (log r - log tol) / (log r_0 - log r)``.
@@ -33,8 +34,7 @@ __all__ = ["EVERY", "DELAY", "PLAIN_EVERY", "Report", "report"]
 EVERY = 25
 #: seconds a solve runs before its progress is shown (``progress=True``)
 DELAY = 3.0
-#: seconds between two plain lines (a stream that is not a terminal, inside
-#: :func:`jaxlattice._files.plain_unless_tty`)
+#: seconds between two plain lines (a stream that is neither a terminal nor a notebook)
 PLAIN_EVERY = 10.0
 
 _LOCK = threading.Lock()
@@ -45,16 +45,21 @@ class Report:
     """The progress line of one solve (a context manager): ``tol`` is the solve's target,
     ``delay`` the seconds before anything is printed, ``stream`` where (stderr). ``plain``:
     newline-terminated lines, one every :data:`PLAIN_EVERY` seconds, instead of one line
-    rewritten in place; ``None``: plain where :func:`jaxlattice._files.plain_unless_tty`
-    is on and ``stream`` is not a terminal."""
+    rewritten in place; ``None``: :func:`jaxlattice._files.plain_lines` of ``stream``.
+    ``batched``: the reports come from the entries of a vmapped solve (a sweep), each
+    entry calling on its own: the line shows the highest iteration and the largest
+    residual of the entries at it (the entries that have stopped are left out)."""
 
     def __init__(self, tol: float, delay: float = DELAY, stream=None, label: str = "",
-                 plain: bool | None = None):
+                 plain: bool | None = None, batched: bool = False):
         self.tol, self.delay, self.label = float(tol), float(delay), label
+        self.batched = bool(batched)
+        self.top = (-1, 0.0)  # batched: the highest iteration reported, its worst residual
         self.stream = sys.stderr if stream is None else stream
         self.plain = plain_lines(self.stream) if plain is None else bool(plain)
         self.start = time.perf_counter()
         self.first = None
+        self.started = False  # whether the loop has reported yet
         self.shown = False
         self.last = None  # when the last plain line was written
 
@@ -84,9 +89,17 @@ class Report:
         return text
 
     def show(self, iteration: int, residual: float) -> None:
+        if self.batched:
+            top, worst = self.top
+            if iteration < top:  # an entry that has stopped (its count is frozen)
+                return
+            residual = max(residual, worst) if iteration == top else residual
+            self.top = (iteration, residual)
+        now = time.perf_counter()
+        if not self.started:  # the clock starts with the loop (a compile before it is
+            self.started, self.start = True, now  # not the solve's time)
         if self.first is None and math.isfinite(residual) and residual > 0:
             self.first = residual
-        now = time.perf_counter()
         if now - self.start < self.delay:
             return
         if self.plain:

@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import warnings
 from typing import ClassVar
 
 import jax
@@ -56,14 +57,16 @@ from . import _amg, _multigrid, _multigrid_tri
 from ._cg import conjugate_gradient, stiffness_diagonal
 from ._direct import BACKENDS, _cholmod, direct_solve
 from ._lbfgs import lbfgs, lbfgs_optax
-from ._status import SolveInfo, final_status
+from ._status import AdjointWarning, SolveInfo, final_status
 
 #: the loosest adjoint_tol a solver accepts (a relative tangent residual of 1e-2 gave
 #: gradients of the wrong sign, 1e-1 ones 6x too large, on the paper's lattice)
 ADJOINT_TOL_MAX = 1e-6
+#: the adjoint_tol of a solver given none: this, or the forward ``tol`` where that is tighter
+ADJOINT_TOL = 1e-11
 
-__all__ = ["ADJOINT_TOL_MAX", "Solver", "Direct", "CG", "LBFGS", "JaxoptLBFGS", "Jacobi",
-           "Factor", "Multigrid", "AMG"]
+__all__ = ["ADJOINT_TOL", "ADJOINT_TOL_MAX", "Solver", "Direct", "CG", "LBFGS", "JaxoptLBFGS",
+           "Jacobi", "Factor", "Multigrid", "AMG"]
 
 
 def _check(cls_name: str, name: str, value, *, positive=False, integer=False, choices=None):
@@ -217,7 +220,16 @@ class Solver:
     """Options every solver has: ``tol`` (the largest residual force on a free degree of
     freedom relative to the load scale), ``max_steps``, ``divergence_bound`` (the largest
     scaled displacement ``max|u| k / F`` not reported ``diverged``) and ``adjoint_tol`` (the
-    relative tolerance of the tangent solve of implicit differentiation)."""
+    relative tolerance of the tangent solve of implicit differentiation,
+    ``max|K y - b| <= adjoint_tol max|b|``).
+
+    ``adjoint_tol`` ties the gradient's accuracy to the solution's: None (default) means
+    :data:`ADJOINT_TOL` (1e-11) or ``tol`` where that is tighter (:attr:`adjoint_rtol`, the
+    tolerance used), so that a gradient is never less accurate than the solution it
+    differentiates. A value above
+    :data:`ADJOINT_TOL_MAX` is refused (a relative tangent residual of 1e-2 gave gradients
+    of the wrong sign); a value above ``tol`` gives an :class:`AdjointWarning` (the
+    gradient is then less accurate than the solution)."""
 
     method: ClassVar[str] = ""
     #: False when the solver differentiates itself (no custom_root around it): its
@@ -228,22 +240,38 @@ class Solver:
     tol: float = 1e-8
     max_steps: int = 100000
     divergence_bound: float = 1e8
-    adjoint_tol: float = 1e-11
+    adjoint_tol: float | None = None
     adjoint_max_steps: int | None = None
 
     def __post_init__(self):
         name = type(self).__name__
-        for key in ("tol", "divergence_bound", "adjoint_tol"):
+        for key in ("tol", "divergence_bound"):
             _check(name, key, getattr(self, key), positive=True)
         _check(name, "max_steps", self.max_steps, positive=True, integer=True)
         if self.adjoint_max_steps is not None:
             _check(name, "adjoint_max_steps", self.adjoint_max_steps, positive=True,
                    integer=True)
+        if self.adjoint_tol is None:
+            return
+        _check(name, "adjoint_tol", self.adjoint_tol, positive=True)
         if self.adjoint_tol > ADJOINT_TOL_MAX:
             raise ValueError(f"{name}(adjoint_tol={self.adjoint_tol!r}): a tangent solve "
                              f"this loose gives gradients wrong by about that fraction (even "
-                             f"of the wrong sign); use at most {ADJOINT_TOL_MAX:g} (default "
-                             f"1e-11)")
+                             f"of the wrong sign); use at most {ADJOINT_TOL_MAX:g} (default: "
+                             f"{ADJOINT_TOL:g}, or tol where that is tighter)")
+        if self.adjoint_tol > self.tol:
+            warnings.warn(f"{name}(adjoint_tol={self.adjoint_tol!r}) is looser than its "
+                          f"tol={self.tol!r}: gradients will be less accurate than the "
+                          f"solution; leave adjoint_tol unset (it follows tol) or give at "
+                          f"most tol", AdjointWarning, stacklevel=_checks.user_stacklevel())
+
+    @property
+    def adjoint_rtol(self) -> float:
+        """The relative tolerance of the tangent solve: ``adjoint_tol``, or (None) the
+        tighter of :data:`ADJOINT_TOL` and ``tol``."""
+        if self.adjoint_tol is None:
+            return min(ADJOINT_TOL, float(self.tol))
+        return float(self.adjoint_tol)
 
     @property
     def precondition(self):
@@ -281,7 +309,7 @@ class Solver:
 
         def inner(mv, b):
             scale = jnp.max(jnp.abs(b))
-            tol = self.adjoint_tol * jnp.where(scale > 0, scale, 1.0)
+            tol = self.adjoint_rtol * jnp.where(scale > 0, scale, 1.0)
             steps = self.adjoint_max_steps or 20 * b.shape[0] + 1000
             return conjugate_gradient(mv, b, tol, steps, pre, bound=float("inf"))
 
@@ -438,7 +466,6 @@ class JaxoptLBFGS(Solver):
     method: ClassVar[str] = "lbfgs"
     implicit: ClassVar[bool] = False
     memory: int = 10
-    adjoint_tol: float = 1e-11
 
     def __post_init__(self):
         super().__post_init__()

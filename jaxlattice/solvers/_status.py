@@ -15,8 +15,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["Status", "STATUS", "SolveInfo", "UnconvergedError", "final_status", "message",
-           "status_names"]
+__all__ = ["Status", "STATUS", "SolveInfo", "UnconvergedError", "AdjointWarning",
+           "final_status", "message", "status_names"]
 
 
 class Status(enum.IntEnum):
@@ -53,6 +53,13 @@ STATUS = {int(s): s.label for s in Status}
 
 class UnconvergedError(RuntimeError):
     """A result (or gradient) was asked of an equilibrium or fit that did not converge."""
+
+
+class AdjointWarning(UserWarning):
+    """A gradient is less accurate than asked: the tangent (adjoint) solve of implicit
+    differentiation did not converge (``throw=False``: the gradient is NaN, and the warning
+    gives the solve's residual, steps and batch entries), or a solver's ``adjoint_tol`` is
+    looser than its forward ``tol``."""
 
 
 class SolveInfo(NamedTuple):

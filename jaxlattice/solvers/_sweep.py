@@ -24,14 +24,21 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..scene import load_scene
-from ._equilibrium import Equilibrium, equilibrium, local_copy, put_global, resolve_solver
+from ._equilibrium import (
+    Equilibrium,
+    _progress,
+    equilibrium,
+    local_copy,
+    put_global,
+    resolve_solver,
+)
 from ._solvers import CG
 
 __all__ = ["sweep"]
 
 
 def sweep(scene, params: dict, devices=None, *, solver=None, throw: bool = False,
-          **overrides) -> Equilibrium:
+          progress: bool | float = False, **overrides) -> Equilibrium:
     """Solve ``scene`` for a batch of parameters (leading axis of every array in
     ``params``), vmapped, sharded over ``devices`` when more than one is given.
 
@@ -46,6 +53,10 @@ def sweep(scene, params: dict, devices=None, *, solver=None, throw: bool = False
         which return statuses): each entry's status is in the result and one bad entry
         never loses the others; True raises :class:`UnconvergedError` unless every entry
         converged.
+      progress: an iterative sweep (CG, L-BFGS) that runs longer than a few seconds shows
+        on stderr the highest iteration of its entries and the largest residual among the
+        entries still running (a number: that many seconds' delay); as
+        :func:`~jaxlattice.solve` shows one solve's.
       **overrides: ``[solver]`` keys overriding the scene's.
     Returns:
       an :class:`~jaxlattice.Equilibrium` whose array leaves have the batch axis first.
@@ -82,9 +93,11 @@ def sweep(scene, params: dict, devices=None, *, solver=None, throw: bool = False
             raise ValueError("the direct solve (method = 'linear', precondition = 'factor') "
                              "runs on the host and cannot be sharded over devices; use "
                              "method = 'cg' or 'lbfgs' for a sharded sweep")
-    fn = jax.vmap(lambda p: equilibrium(scene, p, solver=chosen))
+    show, report = _progress(progress, chosen, label=f"sweep of {n}: ", batched=True)
+    fn = jax.vmap(lambda p: equilibrium(scene, p, solver=chosen, progress=show))
     if devs is None or len(devs) == 1:
-        return _thrown(fn(leaves), throw)
+        with report:
+            return _thrown(jax.block_until_ready(fn(leaves)), throw)
     if n % len(devs):
         raise ValueError(f"batch size {n} must be divisible by the number of devices "
                          f"({len(devs)}); pad the sweep")
@@ -93,11 +106,12 @@ def sweep(scene, params: dict, devices=None, *, solver=None, throw: bool = False
     mesh = Mesh(np.asarray(devs), ("batch",))
     shard = NamedSharding(mesh, PartitionSpec("batch"))
     leaves = put_global(leaves, {k: shard for k in leaves})
-    if jax.process_count() == 1:
-        return _thrown(jax.jit(fn)(leaves), throw)
-    # several processes: every one gets the whole batch (replicated), as one process would
-    eqs = jax.jit(fn, out_shardings=NamedSharding(mesh, PartitionSpec()))(leaves)
-    return _thrown(local_copy(eqs), throw)
+    with report:
+        if jax.process_count() == 1:
+            return _thrown(jax.block_until_ready(jax.jit(fn)(leaves)), throw)
+        # several processes: every one gets the whole batch (replicated), as one would
+        eqs = jax.jit(fn, out_shardings=NamedSharding(mesh, PartitionSpec()))(leaves)
+        return _thrown(local_copy(jax.block_until_ready(eqs)), throw)
 
 
 def _thrown(eqs: Equilibrium, throw: bool) -> Equilibrium:

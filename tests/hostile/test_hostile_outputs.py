@@ -9,7 +9,6 @@ content, the status, or the values.
 
 from __future__ import annotations
 
-import contextlib
 import io
 import json
 import math
@@ -26,7 +25,7 @@ import numpy as np
 import pytest
 
 import jaxlattice as jl
-from jaxlattice._files import atomic_open, output_dir, plain_unless_tty
+from jaxlattice._files import atomic_open, output_dir
 from jaxlattice.app.cli import main
 from jaxlattice.solvers import UnphysicalWarning, _progress
 
@@ -624,19 +623,27 @@ class _Stream(io.StringIO):
         return self.tty
 
 
-@pytest.mark.parametrize("tty, cli_run, plain", [(False, True, True), (True, True, False),
-                                                 (False, False, False)],
-                         ids=["cli-pipe", "cli-terminal", "python"])
-def test_progress_plain_lines_unless_a_terminal(monkeypatch, tty, cli_run, plain):
-    """Inside `plain_unless_tty` (`jaxlattice run`) a stream that is not a terminal gets one
-    plain line every PLAIN_EVERY seconds (on a clock set by the test); a terminal, and
-    Python outside it (a notebook renders the carriage return), one line rewritten in place
-    and closed when the solve ends."""
+class _NotebookStream(_Stream):
+    """Stands for ipykernel's output stream (a notebook: not a terminal, renders \\r)."""
+
+
+_NotebookStream.__module__ = "ipykernel.iostream"
+
+
+@pytest.mark.parametrize("stream_type, tty, plain", [(_Stream, False, True),
+                                                     (_Stream, True, False),
+                                                     (_NotebookStream, False, False)],
+                         ids=["pipe", "terminal", "notebook"])
+def test_progress_plain_lines_unless_a_terminal(monkeypatch, stream_type, tty, plain):
+    """One rule for the command line and Python: a stream that is neither a terminal nor a
+    notebook (a log file, a pipe, a script's redirected stderr) gets one plain line every
+    PLAIN_EVERY seconds (on a clock set by the test); a terminal and a notebook (which
+    render the carriage return), one line rewritten in place and closed when the solve
+    ends."""
     clock = [100.0]
     monkeypatch.setattr(_progress, "time", types.SimpleNamespace(perf_counter=lambda: clock[0]))
-    stream = _Stream(tty)
-    with plain_unless_tty() if cli_run else contextlib.nullcontext():
-        rep = _progress.Report(1e-8, delay=0.0, stream=stream)
+    stream = stream_type(tty)
+    rep = _progress.Report(1e-8, delay=0.0, stream=stream)
     assert rep.plain is plain
     with rep:
         for it, res in ((0, 1.0), (25, 1e-2), (50, 1e-3)):  # 0 s, 0 s, PLAIN_EVERY s

@@ -36,12 +36,22 @@ def test_unconverged_adjoint_raises_with_throw():
 
 
 def test_unconverged_adjoint_gives_nan_gradients_without_throw():
+    """NaN gradients and an AdjointWarning with the tangent solve's relative residual and
+    steps: eagerly, under jit and for every vmap entry."""
     solver = CG(tol=1e-11, adjoint_max_steps=1)
     assert np.isfinite(float(_dR(1.0, solver, False)))  # the value is fine
-    assert np.isnan(float(jax.grad(_dR)(1.0, solver, False)))
-    assert np.isnan(float(jax.jit(jax.grad(_dR), static_argnums=(1, 2))(1.0, solver, False)))
-    g = jax.vmap(jax.grad(_dR), in_axes=(0, None, None))(jnp.array([0.8, 1.3]), solver, False)
+    said = r"did not converge: relative residual \d\.\d\de[-+]\d+ after 1 steps; its gradient is NaN"
+    with pytest.warns(jl.AdjointWarning, match=said):
+        assert np.isnan(float(jax.grad(_dR)(1.0, solver, False)))
+    with pytest.warns(jl.AdjointWarning, match=said):
+        g = jax.jit(jax.grad(_dR), static_argnums=(1, 2))(1.0, solver, False)
+        assert np.isnan(float(g))
+    with pytest.warns(jl.AdjointWarning, match=said) as seen:
+        g = jax.vmap(jax.grad(_dR), in_axes=(0, None, None))(jnp.array([0.8, 1.3]), solver,
+                                                             False)
+        jax.block_until_ready(g)
     assert np.isnan(np.asarray(g)).all()
+    assert sum(w.category is jl.AdjointWarning for w in seen) >= 2  # each entry says it
     # the same batch with a converging adjoint: every entry finite (nothing is lost)
     good = jax.vmap(jax.grad(_dR), in_axes=(0, None, None))(jnp.array([0.8, 1.3]),
                                                            CG(tol=1e-11), False)
@@ -52,7 +62,27 @@ def test_unconverged_adjoint_gives_nan_gradients_without_throw():
 def test_loose_adjoint_tolerance_is_refused(cls):
     with pytest.raises(ValueError, match=r"adjoint_tol=0.01\): a tangent solve this loose"):
         cls(adjoint_tol=1e-2)
-    assert cls(adjoint_tol=1e-6).adjoint_tol == 1e-6
+    with pytest.warns(jl.AdjointWarning, match=r"adjoint_tol=1e-06\) is looser than its "
+                                               r"tol=1e-08: gradients will be less accurate"):
+        assert cls(adjoint_tol=1e-6).adjoint_tol == 1e-6
+
+
+@pytest.mark.parametrize("cls", [CG, LBFGS, JaxoptLBFGS, Direct])
+def test_adjoint_tolerance_follows_the_forward_tolerance(cls, recwarn):
+    """Unset, adjoint_tol is 1e-11 or tol where that is tighter (also after
+    dataclasses.replace of tol); the defaults warn nothing; a looser explicit one warns,
+    pointing at the caller's line."""
+    import dataclasses
+
+    assert cls().adjoint_tol is None and cls().adjoint_rtol == jl.solvers.ADJOINT_TOL == 1e-11
+    assert cls(tol=1e-13).adjoint_rtol == 1e-13
+    assert dataclasses.replace(cls(), tol=1e-13).adjoint_rtol == 1e-13
+    assert cls(tol=1e-13, adjoint_tol=1e-14).adjoint_rtol == 1e-14
+    assert not [w for w in recwarn if w.category is jl.AdjointWarning]
+    with pytest.warns(jl.AdjointWarning) as seen:
+        cls(tol=1e-12)  # the default 1e-11 would be looser: it follows tol instead
+        cls(tol=1e-12, adjoint_tol=1e-11)
+    assert len(seen) == 1 and seen[0].filename == __file__
 
 
 # --- the jaxopt backend: jaxopt's implicit differentiation with the checked tangent solve ---
