@@ -137,6 +137,20 @@ def _geometric(model) -> bool:
 
 
 @dataclasses.dataclass(frozen=True)
+class _GeometricOptions:
+    """The options of the geometric multigrids (:class:`Multigrid` on a regular lattice),
+    with their defaults (one set for the cubic and the triangular multigrid)."""
+
+    degree: tuple | int = _multigrid._DEGREE
+    lower: float = _multigrid._LOWER
+    coarse_dofs: int = _multigrid.COARSE_DOFS
+    max_coarsest: int = _multigrid._MAX_COARSEST
+
+    def __post_init__(self):
+        _check_multigrid_options("Multigrid", self)
+
+
+@dataclasses.dataclass(frozen=True)
 class AMG:
     """One smoothed-aggregation algebraic-multigrid V-cycle of the linear stiffness
     (:mod:`jaxlattice.solvers._amg`): aggregates and tentative prolongators from pyamg on
@@ -179,20 +193,35 @@ class Multigrid:
     on random and imported networks. ``degree``: Chebyshev smoother degrees (finest level,
     coarser levels); ``lower``: lower end of the smoother's interval ``[lower, 1]`` of
     ``D_1^{-1} K``; ``coarse_dofs``: coarsening stops at this many dofs;
-    ``max_coarsest``: the most dofs of the exact (dense) coarsest solve."""
+    ``max_coarsest``: the most dofs of the exact (dense) coarsest solve. An option left
+    None takes the default of the multigrid it becomes (:attr:`geometric` or
+    :attr:`algebraic`), defined beside that multigrid: ``Multigrid()`` on a network is
+    ``AMG()``."""
 
-    degree: tuple = _multigrid._DEGREE
-    lower: float = _multigrid._LOWER
-    coarse_dofs: int = _multigrid.COARSE_DOFS
-    max_coarsest: int = _multigrid._MAX_COARSEST
+    degree: tuple | int | None = None
+    lower: float | None = None
+    coarse_dofs: int | None = None
+    max_coarsest: int | None = None
 
     def __post_init__(self):
-        _check_multigrid_options("Multigrid", self)
+        g = self.geometric  # checks the options given
+        if self.degree is not None:  # one degree stands for both (equal objects)
+            object.__setattr__(self, "degree", g.degree)
+
+    def _given(self) -> dict:
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)
+                if getattr(self, f.name) is not None}
+
+    @property
+    def geometric(self) -> _GeometricOptions:
+        """The options of the geometric multigrid (those left None: its defaults)."""
+        return _GeometricOptions(**self._given())
 
     @property
     def algebraic(self) -> AMG:
-        """The :class:`AMG` this preconditioner is on networks without a lattice grid."""
-        return AMG(self.degree, self.lower, self.coarse_dofs, self.max_coarsest)
+        """The :class:`AMG` this preconditioner is on networks without a lattice grid
+        (the options left None: AMG's defaults)."""
+        return AMG(**self._given())
 
     def supports(self, scene) -> bool:
         """Whether this preconditioner applies to ``scene``: a simple cubic or triangular
@@ -201,15 +230,16 @@ class Multigrid:
         if kind in ("random", "network"):
             return True
         module = {"cubic": _multigrid, "triangular": _multigrid_tri}.get(kind)
-        return module is not None and module.supports(scene, self.coarse_dofs,
-                                                      self.max_coarsest)
+        g = self.geometric
+        return module is not None and module.supports(scene, g.coarse_dofs, g.max_coarsest)
 
     def build(self, model, theta):
         if not _geometric(model):
             return self.algebraic.build(model, theta)
+        g = self.geometric
         module = _multigrid_tri if model.dim == 2 else _multigrid
-        return module.preconditioner(model, theta, self.degree, self.coarse_dofs,
-                                     self.lower, self.max_coarsest)
+        return module.preconditioner(model, theta, g.degree, g.coarse_dofs, g.lower,
+                                     g.max_coarsest)
 
 
 # -- solvers -----------------------------------------------------------------------------

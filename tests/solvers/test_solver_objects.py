@@ -181,3 +181,31 @@ def test_solve_throw_raises_with_the_message():
         jl.solve(scene, max_steps=2, throw=True)
     assert jl.solve(scene, max_steps=2).status == "max_steps"
     assert jl.solve(scene, throw=True).status == "converged"
+
+
+@pytest.mark.filterwarnings("ignore::jaxlattice.FloppyWarning")
+def test_multigrid_defaults_are_those_of_the_multigrid_it_becomes():
+    """One place per default: ``Multigrid()`` on a network is ``AMG()`` (its defaults live
+    beside AMG), on a regular lattice the geometric multigrid with the geometric defaults;
+    an option given reaches both."""
+    from jaxlattice.solvers import _amg, _multigrid
+
+    assert jl.Multigrid().algebraic == jl.AMG()
+    g = jl.Multigrid().geometric
+    assert (g.degree, g.lower, g.coarse_dofs, g.max_coarsest) == (
+        _multigrid._DEGREE, _multigrid._LOWER, _multigrid.COARSE_DOFS, _multigrid._MAX_COARSEST)
+    assert jl.AMG().degree == _amg._DEGREE and jl.AMG().coarse_dofs == _amg._COARSE_DOFS
+    m = jl.Multigrid(degree=3, coarse_dofs=50)
+    assert m.algebraic == jl.AMG(degree=(3, 3), coarse_dofs=50)
+    assert (m.geometric.degree, m.geometric.coarse_dofs) == ((3, 3), 50)
+    # on a random network the two objects precondition alike (the same V-cycle)
+    import jax.numpy as jnp
+
+    scene = jl.load_scene({"lattice": {"kind": "random", "width": 9, "layers": 5, "seed": 3},
+                           "solver": {"method": "cg"}})
+    model, _ = jl.build_model(scene)
+    theta = jl.network.resolve_params(scene, None, model)
+    r = jnp.linspace(-1.0, 1.0, model.n_free)
+    a = jl.Multigrid().build(model, theta)(r)
+    b = jl.AMG().build(model, theta)(r)
+    assert float(jnp.max(jnp.abs(a - b))) == 0.0
