@@ -61,6 +61,7 @@ from jax.custom_derivatives import SymbolicZero
 
 from ..network import (
     Model,
+    Params,
     block_constants,
     bond_constants,
     external_force,
@@ -224,7 +225,7 @@ def _transverse(du: jax.Array, n: jax.Array, kb: jax.Array, model: Model):
     return 0.5 * jnp.sum(g * jnp.sum(perp * perp, axis=1)), g[:, None] * perp
 
 
-def _energy_formula(x: jax.Array, model: Model, theta: dict) -> jax.Array:
+def _energy_formula(x: jax.Array, model: Model, theta: Params) -> jax.Array:
     """Scaled energy ``E^(x)`` by its definition (see module docstring)."""
     U = displacement_field(x, model)
     du = _bond_differences(U, model)
@@ -274,7 +275,7 @@ def _is_const_zero(c) -> bool:
     return isinstance(c, float) and c == 0.0
 
 
-def _stencil_springs(x: jax.Array, model: Model, theta: dict):
+def _stencil_springs(x: jax.Array, model: Model, theta: Params):
     """Spring energy and ``V (N, D)``, its gradient with respect to every particle's scaled
     displacement, on a regular lattice: every stencil block is a shifted slice of the site
     grid, with one array per displacement component (no ``(B, D)`` arrays, whose short
@@ -327,7 +328,7 @@ def _stencil_springs(x: jax.Array, model: Model, theta: dict):
     return E, jnp.stack(acc, axis=-1).reshape(N, D)
 
 
-def _stencil_energy_and_grad(x: jax.Array, model: Model, theta: dict):
+def _stencil_energy_and_grad(x: jax.Array, model: Model, theta: Params):
     """:func:`energy_and_grad` on a regular lattice (see :func:`_stencil_springs`), without
     the floor term."""
     E, V = _stencil_springs(x, model, theta)
@@ -336,7 +337,7 @@ def _stencil_energy_and_grad(x: jax.Array, model: Model, theta: dict):
     return E - jnp.dot(fext, x), free_part(V, model) - fext
 
 
-def _bond_list_energy_and_grad(x: jax.Array, model: Model, theta: dict):
+def _bond_list_energy_and_grad(x: jax.Array, model: Model, theta: Params):
     """:func:`energy_and_grad` over the bond list (any network), without the floor term."""
     E, V, rot = _bond_list_springs(x, model, theta)
     fext = free_external(model, theta)
@@ -349,7 +350,7 @@ def _bond_list_energy_and_grad(x: jax.Array, model: Model, theta: dict):
     return E - jnp.dot(fext, x), g - fext
 
 
-def _bond_list_springs(x: jax.Array, model: Model, theta: dict):
+def _bond_list_springs(x: jax.Array, model: Model, theta: Params):
     """Spring energy, its gradient ``V (N, D)`` with respect to every particle's scaled
     displacement and (frictional networks; else None) its gradient on the free rotations
     ``(n_r,)``, over the bond list (any network; with the stress stiffness of a prestressed
@@ -372,7 +373,7 @@ def _bond_list_springs(x: jax.Array, model: Model, theta: dict):
     return E, _bond_scatter(F, model), rot
 
 
-def energy_and_grad(x: jax.Array, model: Model, theta: dict):
+def energy_and_grad(x: jax.Array, model: Model, theta: Params):
     """Scaled energy and its gradient with respect to ``x`` in one pass (see module
     docstring): ``(E^ (), dE^/dx (n,))``, the gradient being minus the residual force / F."""
     if model.block_vec and not _stress_stiffness(model) and model.friction is None:
@@ -388,7 +389,7 @@ def energy_and_grad(x: jax.Array, model: Model, theta: dict):
 
 
 @jax.custom_jvp
-def energy(x: jax.Array, model: Model, theta: dict) -> jax.Array:
+def energy(x: jax.Array, model: Model, theta: Params) -> jax.Array:
     """Scaled energy ``E^(x)`` (see module docstring); ``x`` has shape ``(n_free,)``.
     Differentiable in ``x`` (to any order) and in ``theta``; not in the model's arrays."""
     return energy_and_grad(x, model, theta)[0]  # (the unused gradient is dead code)
@@ -421,7 +422,7 @@ def _energy_jvp(primals, tangents):
 energy.defjvp(_energy_jvp, symbolic_zeros=True)
 
 
-def bond_forces(x: jax.Array, model: Model, theta: dict):
+def bond_forces(x: jax.Array, model: Model, theta: Params):
     """Bond forces ``f (B,)`` (physical units, positive in compression), directions
     ``(B, D)`` and scaled extensions ``e (B,)`` at the scaled unknowns ``x``."""
     U = displacement_field(x, model)
@@ -445,7 +446,7 @@ STENCIL_REACTIONS_MIN = 20_000
 
 
 def floor_reactions(x: jax.Array, f: jax.Array, n: jax.Array, model: Model,
-                    theta: dict) -> jax.Array:
+                    theta: Params) -> jax.Array:
     """Force the support exerts on each floor particle ``(Nf, D)`` (vertical part positive
     up). On held degrees of freedom it balances the springs and external forces; on a
     compliant floor it is the floor spring's force ``-k_f u``. ``f, n`` (from

@@ -7,7 +7,7 @@ import jax
 import jax.numpy as jnp
 
 from ..energy import Stiffness
-from ..network import Model
+from ..network import Model, Params
 from ._progress import monitor_in_loop
 from ._status import SolveInfo, final_status
 
@@ -58,7 +58,7 @@ def conjugate_gradient(matvec, b: jax.Array, tol: float, max_steps: int,
     return x, SolveInfo(status, it, res, it + 1)
 
 
-def stiffness_diagonal(model: Model, theta: dict) -> jax.Array:
+def stiffness_diagonal(model: Model, theta: Params) -> jax.Array:
     """Diagonal of the scaled linear stiffness on the free dofs ``(n,)`` (for Jacobi
     preconditioning): :meth:`jaxlattice.energy.Stiffness.diagonal`."""
     return Stiffness(model, theta).diagonal()

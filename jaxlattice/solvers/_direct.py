@@ -43,6 +43,7 @@ from jax.interpreters import batching, mlir
 from ..energy import Stiffness
 from ..network import (
     Model,
+    Params,
     Pattern,
     Structure,
     build_map,
@@ -294,7 +295,7 @@ def residual(structure: Structure, kb: np.ndarray, kf: float, x: np.ndarray,
     return float(np.max(np.abs(r))) if r.size else 0.0
 
 
-def prepare(model: Model, theta: dict, backend: str = "auto") -> None:
+def prepare(model: Model, theta: Params, backend: str = "auto") -> None:
     """Build the pattern of ``model``'s structure and CHOLMOD's symbolic analysis of its
     stiffness for the constants in ``theta`` (concrete arrays), or SuperLU's ordering and
     permutation map: the per-lattice part of a
@@ -446,7 +447,7 @@ mlir.register_lowering(_host_solve_p, _host_solve_lowering, platform="cpu", cach
 batching.primitive_batchers[_host_solve_p] = _host_solve_batch
 
 
-def direct_solve(model: Model, theta: dict, rhs: jax.Array, backend: str = "auto",
+def direct_solve(model: Model, theta: Params, rhs: jax.Array, backend: str = "auto",
                  residual: bool = False):
     """Solve ``K x = rhs`` with the assembled scaled linear stiffness K (free dofs), by a
     sparse direct factorisation on the host (not differentiable by itself; the equilibrium

@@ -35,7 +35,7 @@ import numpy as np
 
 from .. import _check
 from .. import energy as en
-from ..network import Model, build_model, resolve_params
+from ..network import Model, Params, build_model, resolve_params
 from ..scene import Scene, load_scene, replace
 from ._direct import prepare
 from ._policy import solver_for
@@ -330,7 +330,7 @@ def _checked_tangent(tangent, throw: bool):
     return inner
 
 
-def _solve_x(model: Model, theta: dict, solver: Solver, differentiable: bool = True,
+def _solve_x(model: Model, theta: Params, solver: Solver, differentiable: bool = True,
              throw: bool = False, progress: bool = False):
     """Scaled solution with implicit derivatives (custom_root) -> (x, SolveInfo).
     ``differentiable=False`` (:func:`solve`, whose compiled result is never differentiated):
@@ -382,7 +382,7 @@ def _warn_sliding(model: Model, scene: Scene) -> None:
                       f"consistently with the load", SlidingWarning, stacklevel=3)
 
 
-def _fields(model: Model, theta: dict, solver: Solver, differentiable: bool = True,
+def _fields(model: Model, theta: Params, solver: Solver, differentiable: bool = True,
             throw: bool = False, progress: bool = False) -> dict:
     """The result arrays of an equilibrium (everything but the model and the static
     fields); ``differentiable``, ``throw``, ``progress``: see :func:`_solve_x`."""
@@ -650,7 +650,7 @@ class _Setup(threading.Thread):
     joins it and raises what it raised. Nothing else touches the structure's caches until
     then (tracing and compiling a solve never read them)."""
 
-    def __init__(self, model: Model, theta: dict, backend: str):
+    def __init__(self, model: Model, theta: Params, backend: str):
         super().__init__(name="jaxlattice-setup", daemon=True)
         self.args, self.error = (model, theta, backend), None
         self.start()
