@@ -40,7 +40,8 @@ def test_unconverged_adjoint_gives_nan_gradients_without_throw():
     steps: eagerly, under jit and for every vmap entry."""
     solver = CG(tol=1e-11, adjoint_max_steps=1)
     assert np.isfinite(float(_dR(1.0, solver, False)))  # the value is fine
-    said = r"did not converge: relative residual \d\.\d\de[-+]\d+ after 1 steps; its gradient is NaN"
+    said = (r"did not converge: relative residual \d\.\d\de[-+]\d+ after 1 steps; its gradient "
+            r"is NaN")
     with pytest.warns(jl.AdjointWarning, match=said):
         assert np.isnan(float(jax.grad(_dR)(1.0, solver, False)))
     with pytest.warns(jl.AdjointWarning, match=said):
