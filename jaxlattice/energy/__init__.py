@@ -3,7 +3,7 @@ forces and floor reactions (harmonic or one-sided springs, linearised or full), 
 :class:`Stiffness`, its Hessian at the reference configuration: the one linear operator every
 solver consumes."""
 
-from ._operator import Stiffness
+from ._operator import BlockStiffness, LatticeLevel, Stiffness
 from ._springs import (
     bond_extension,
     bond_forces,
@@ -16,6 +16,6 @@ from ._springs import (
     tangential_forces,
 )
 
-__all__ = ["Stiffness", "bond_extension", "bond_forces", "displacement_field", "energy",
-           "energy_and_grad",
-           "floor_reactions", "particle_spring_forces", "rotation_field", "tangential_forces"]
+__all__ = ["BlockStiffness", "LatticeLevel", "Stiffness", "bond_extension", "bond_forces",
+           "displacement_field", "energy", "energy_and_grad", "floor_reactions",
+           "particle_spring_forces", "rotation_field", "tangential_forces"]

@@ -28,8 +28,10 @@ floor's dofs -- with every spring constant 1:
 
 Inside JAX, from the traced spring constants (so the preconditioner follows ``theta`` under
 ``jit``, ``vmap`` and in fits, with no host call): the fine matrix ``A_0 = K`` in node
-blocks, and per level the smoothed prolongator ``P_l = T_l - omega_l D_1^{-1} A_l T_l`` and
-the Galerkin product ``A_{l+1} = P_l^T A_l P_l`` -- block products on the precomputed
+blocks (the operator's view :meth:`jaxlattice.energy.Stiffness.node_blocks`), and per level
+the smoothed prolongator ``P_l = T_l - omega_l D_1^{-1} A_l T_l`` (this module's choice) and
+the Galerkin product ``A_{l+1} = P_l^T A_l P_l`` (the view
+:meth:`jaxlattice.energy.BlockStiffness.galerkin`) -- block products on the precomputed
 patterns (gathers, small matrix products and sorted segment sums). Each ``A_{l+1}`` is
 symmetric positive definite on its live dofs whenever ``K`` is. The coarsest level is
 solved exactly (dense Cholesky of ``A_L + (I - M)``, ``M`` the live-dof mask).
@@ -65,7 +67,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..energy import Stiffness
+from ..energy import BlockStiffness, Stiffness
+from ..network import Params
 from . import _multigrid as _mg
 from ._ordering import structure_positions
 
@@ -92,9 +95,11 @@ _PLANS_KEPT = 4
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class Product:
-    """A block product ``C = X Y`` on fixed patterns: ``C[out[t]] += X[xi[t]] @ Y[yi[t]]``
-    over the triples ``t`` (sorted by ``out``), ``C`` with ``n_out`` blocks at rows
-    ``rows``, columns ``cols`` (row-major). ``x_transposed``: ``X[xi]^T`` instead."""
+    """The plan of a block product ``C = X Y`` on fixed patterns: ``C[out[t]] += X[xi[t]]
+    @ Y[yi[t]]`` over the triples ``t`` (sorted by ``out``), ``C`` with ``n_out`` blocks at
+    rows ``rows``, columns ``cols`` (row-major). ``x_transposed``: ``X[xi]^T`` instead.
+    The products of the operator's values are its views
+    (:class:`~jaxlattice.energy.BlockStiffness`)."""
 
     xi: np.ndarray
     yi: np.ndarray
@@ -106,13 +111,6 @@ class Product:
     @property
     def n_out(self) -> int:
         return len(self.rows)
-
-    def __call__(self, X, Y):
-        a = X[self.xi]
-        if self.x_transposed:
-            a = jnp.swapaxes(a, -1, -2)
-        return jax.ops.segment_sum(a @ Y[self.yi], self.out, self.n_out,
-                                   indices_are_sorted=True)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -439,29 +437,22 @@ class Level:
     index: int = dataclasses.field(metadata=dict(static=True), default=0)
 
 
-def _l1_inverse(vals, rows, nb, mask):
-    d1 = jax.ops.segment_sum(jnp.abs(vals).sum(-1), rows, nb, indices_are_sorted=True)
+def _inverse(d1, mask):
     return jnp.where(d1 > 0, 1.0 / jnp.where(d1 > 0, d1, 1.0), 0.0) * mask
 
 
-def fine_values(p: Plan, model, theta: dict) -> jax.Array:
-    """The scaled linear stiffness of ``model`` in node blocks ``(blocks, D, D)`` on the
-    plan's fine pattern (held dofs' rows and columns zero)."""
-    dt = model.fext_base.dtype
+def fine_operator(p: Plan, model, theta: Params) -> BlockStiffness:
+    """The scaled linear stiffness of ``model`` in node blocks on the plan's fine pattern
+    (held dofs' rows and columns zero): the operator's view
+    :meth:`~jaxlattice.energy.Stiffness.node_blocks`."""
     lv = p.levels[0]
-    w = Stiffness(model, theta).bond_blocks().astype(dt)
-    vals = jnp.zeros((len(lv.rows), p.dim, p.dim), dt)
-    idx = jnp.asarray(p.fine_pos)
-    vals = vals.at[idx[0]].add(w).at[idx[1]].add(w).at[idx[2]].add(-w).at[idx[3]].add(-w)
-    m = jnp.asarray(lv.mask, dt)
-    vals = vals * m[lv.rows][:, :, None] * m[lv.cols][:, None, :]
-    if len(p.floor_dof) and model.compliant:
-        node, comp = np.divmod(p.floor_dof, p.dim)
-        diag = np.searchsorted(lv.rows.astype(np.int64) * p.n_nodes + lv.cols,
-                               node.astype(np.int64) * p.n_nodes + node)
-        kf = jnp.asarray(Stiffness(model, theta).floor_constant(), dt)
-        vals = vals.at[diag, comp, comp].add(kf)
-    return vals
+    return Stiffness(model, theta).node_blocks(lv.rows, lv.cols, p.fine_pos, lv.mask,
+                                               p.floor_dof)
+
+
+def fine_values(p: Plan, model, theta: Params) -> jax.Array:
+    """:func:`fine_operator`'s block values ``(blocks, D, D)``."""
+    return fine_operator(p, model, theta).vals
 
 
 @jax.tree_util.register_dataclass
@@ -477,44 +468,48 @@ class Hierarchy:
     plan: Plan | None = dataclasses.field(metadata=dict(static=True), default=None)
 
 
-def hierarchy(model, theta: dict, degree: tuple = _DEGREE, lower: float = _LOWER,
+def _smoothed_prolongator(lv: LevelPlan, A: BlockStiffness, dinv, dt) -> jax.Array:
+    """``P = T - omega D_1^-1 A T`` in blocks on the pattern of ``A T`` (the solver's
+    choice of prolongator, from the operator's values)."""
+    t = jnp.asarray(lv.t, dt)
+    P = -lv.omega * dinv[lv.at.rows][:, :, None] * A.product(t, lv.at)
+    has = np.flatnonzero(lv.t_pos >= 0)
+    return P.at[lv.t_pos[has]].add(t[has])
+
+
+def hierarchy(model, theta: Params, degree: tuple = _DEGREE, lower: float = _LOWER,
               coarse_dofs: int = _COARSE_DOFS, max_coarsest: int = _MAX_COARSEST,
               strength: float = 0.0) -> Hierarchy:
     """The AMG hierarchy of the scaled linear stiffness of ``model`` with spring constants
     ``theta`` (traceable: built inside the jitted solve from the host plan of the model's
-    structure). Options as for :class:`jaxlattice.solvers.AMG`."""
+    structure). Options as for :class:`jaxlattice.solvers.AMG`. Every level's operator is
+    a view of the stiffness operator: the fine one
+    :meth:`~jaxlattice.energy.Stiffness.node_blocks`, each coarser one the Galerkin
+    product :meth:`~jaxlattice.energy.BlockStiffness.galerkin` of the one above with its
+    smoothed prolongator; the plan (patterns, aggregates, tentative prolongators, weights)
+    is this module's."""
     check_supported(model)
     p = plan(model.structure, strength, coarse_dofs, max_coarsest)
     dt = model.fext_base.dtype
-    vals = fine_values(p, model, theta)
+    A = fine_operator(p, model, theta)
     levels = []
     for i, lv in enumerate(p.levels):
         mask = jnp.asarray(lv.mask, dt)
-        dinv = _l1_inverse(vals, lv.rows, lv.nb, mask)
+        dinv = _inverse(A.l1_rows(lv.rows, lv.nb), mask)
         if lv.at is None:
-            levels.append(Level(mask=(mask,), dinv=(dinv,), vals=vals, p=None, p_by_col=None,
-                                grid=(lv.nb, lv.b), index=i))
+            levels.append(Level(mask=(mask,), dinv=(dinv,), vals=A.vals, p=None,
+                                p_by_col=None, grid=(lv.nb, lv.b), index=i))
             break
-        t = jnp.asarray(lv.t, dt)
-        at = lv.at(vals, t)
-        P = -lv.omega * dinv[lv.at.rows][:, :, None] * at
-        has = np.flatnonzero(lv.t_pos >= 0)
-        P = P.at[lv.t_pos[has]].add(t[has])
-        levels.append(Level(mask=(mask,), dinv=(dinv,), vals=vals, p=P, p_by_col=P[lv.by_col],
-                            grid=(lv.nb, lv.b), index=i))
-        c = lv.c(P, lv.y(vals, P))
+        P = _smoothed_prolongator(lv, A, dinv, dt)
+        levels.append(Level(mask=(mask,), dinv=(dinv,), vals=A.vals, p=P,
+                            p_by_col=P[lv.by_col], grid=(lv.nb, lv.b), index=i))
         # symmetric to rounding; made exactly symmetric
         tr = _transpose_index(lv.c.rows.astype(np.int64), lv.c.cols.astype(np.int64),
                               lv.n_coarse)
-        vals = 0.5 * (c + jnp.swapaxes(c[tr], 1, 2))
+        A = A.galerkin(P, lv.y, lv.c, tr)
     last = p.levels[-1]
-    n = last.nb * last.b
-    r = (last.rows[:, None, None] * last.b + np.arange(last.b)[None, :, None])
-    cidx = (last.cols[:, None, None] * last.b + np.arange(last.b)[None, None, :])
-    r, cidx = np.broadcast_arrays(r, cidx)
-    Kc = jnp.zeros((n, n), dt).at[r.ravel(), cidx.ravel()].add(vals.reshape(-1))
     m = levels[-1].mask[0].reshape(-1)
-    Kc = Kc * m[:, None] * m[None, :] + jnp.diag(1.0 - m)
+    Kc = A.matrix(last.rows, last.cols, last.nb) * m[:, None] * m[None, :] + jnp.diag(1.0 - m)
     degree = (degree, degree) if isinstance(degree, int) else tuple(degree)
     return Hierarchy(levels=tuple(levels), chol=jnp.linalg.cholesky(Kc),
                      degree=(int(degree[0]), int(degree[1])), lower=float(lower), plan=p)
@@ -556,7 +551,7 @@ def vcycle(h: Hierarchy, b: jax.Array) -> jax.Array:
     return _mg.vcycle(h, (b,), 0, _ops(h.plan))[0]
 
 
-def preconditioner(model, theta: dict, degree: tuple = _DEGREE, lower: float = _LOWER,
+def preconditioner(model, theta: Params, degree: tuple = _DEGREE, lower: float = _LOWER,
                    coarse_dofs: int = _COARSE_DOFS, max_coarsest: int = _MAX_COARSEST,
                    strength: float = 0.0):
     """``r -> M r`` on the free dofs ``(n,)``: one V-cycle of :func:`hierarchy` (built once,

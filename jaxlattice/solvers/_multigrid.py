@@ -32,7 +32,11 @@ the coarse correction makes the V-cycle a symmetric positive-definite operator, 
 L-BFGS require.
 
 Spring constants per bond (``theta.k_bond``) enter level 0 exactly; coarser levels use
-their per-row means.
+their per-row means. Every level's operator -- its constants, the smoother's l1 diagonal,
+the coarsest level's matrix -- is a view of the stiffness operator
+(:meth:`jaxlattice.energy.Stiffness.rediscretised`, one
+:class:`~jaxlattice.energy.LatticeLevel` per grid); this module chooses the grids, the
+coarse dofs' boundary conditions, the transfers and the smoother, and applies each level.
 
 Example:
   >>> import jaxlattice as jl
@@ -45,14 +49,13 @@ Example:
 from __future__ import annotations
 
 import dataclasses
-import functools
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..energy import Stiffness, displacement_field
-from ..network import block_layers, cubic_blocks, free_part, pad_config
+from ..energy import LatticeLevel, Stiffness, displacement_field
+from ..network import Params, cubic_blocks, free_part, pad_config
 from ..scene import multigrid_floor_ok
 
 __all__ = ["Hierarchy", "Level", "hierarchy", "vcycle", "preconditioner", "supports",
@@ -105,54 +108,10 @@ class Hierarchy:
     lower: float = dataclasses.field(metadata=dict(static=True), default=_LOWER)
 
 
-def _normals(blocks) -> list:
-    """Unit vectors (x, y, z) of the cubic stencil blocks, from their slice offsets."""
-    out = []
-    for _, ea, eb in blocks:
-        d = np.array([ea[2][0] - eb[2][0], ea[1][0] - eb[1][0], ea[0][0] - eb[0][0]], float)
-        out.append(tuple(float(c) for c in d / np.linalg.norm(d)))
-    return out
-
-
-@functools.lru_cache(maxsize=64)
 def _bond_list(grid: tuple) -> tuple:
     """Flat site indices of both ends and unit vectors (x, y, z) of every bond of the
-    ``(layers, ny, nx)`` grid, in block order."""
-    blocks = cubic_blocks(grid[2], grid[1], grid[0])
-    idx = np.arange(int(np.prod(grid))).reshape(grid)
-    ia, ib, nv = [], [], []
-    for (_, ea, eb), n in zip(blocks, _normals(blocks), strict=True):
-        a = idx[tuple(slice(*t) for t in ea)].ravel()
-        ia.append(a)
-        ib.append(idx[tuple(slice(*t) for t in eb)].ravel())
-        nv.append(np.broadcast_to(np.asarray(n), (len(a), 3)))
-    n = np.concatenate(nv)
-    return np.concatenate(ia), np.concatenate(ib), n[:, 0], n[:, 1], n[:, 2]
-
-
-@functools.lru_cache(maxsize=64)
-def _dense_pattern(grid: tuple) -> tuple:
-    """Rows, columns ``(B, 36)`` (dof = site * 3 + component) and coefficients of every
-    bond's entries in the stiffness matrix, ``+-k n n^T`` on its two ends."""
-    ia, ib, *n = _bond_list(grid)
-    rows, cols, coef = [], [], []
-    for p, q, sign in ((ia, ia, 1.0), (ib, ib, 1.0), (ia, ib, -1.0), (ib, ia, -1.0)):
-        for c in range(3):
-            for d in range(3):
-                rows.append(3 * p + c)
-                cols.append(3 * q + d)
-                coef.append(sign * n[c] * n[d])
-    return np.stack(rows, 1), np.stack(cols, 1), np.stack(coef, 1)
-
-
-def _flat_constants(grid: tuple, kb: list, dtype) -> jax.Array:
-    """The constants of every bond ``(B,)`` in block order from per-block ones."""
-    blocks = cubic_blocks(grid[2], grid[1], grid[0])
-    out = []
-    for (_, ea, _), k in zip(blocks, kb, strict=True):
-        shape = tuple(len(range(*t)) for t in ea)
-        out.append(jnp.broadcast_to(jnp.asarray(k, dtype), shape).reshape(-1))
-    return jnp.concatenate(out)
+    ``(layers, ny, nx)`` grid, in block order (:meth:`LatticeLevel.bonds`)."""
+    return LatticeLevel.bonds("cubic", grid)
 
 
 def _apply_bonds(level: Level, U: tuple) -> tuple:
@@ -188,7 +147,8 @@ def _apply(level: Level, U: tuple) -> tuple:
     U = [u * mk for u, mk in zip(U, level.mask, strict=True)]
     acc = [jnp.zeros(grid, U[0].dtype) for _ in U]
     zero = jnp.zeros((), U[0].dtype)
-    for (_, ea, eb), n, kb in zip(blocks, _normals(blocks), level.kb, strict=True):
+    for (_, ea, eb), n, kb in zip(blocks, LatticeLevel.normals("cubic", grid), level.kb,
+                                  strict=True):
         sa, sb = tuple(slice(*t) for t in ea), tuple(slice(*t) for t in eb)
         e = sum(nc * (U[c][sa] - U[c][sb]) for c, nc in enumerate(n) if nc != 0.0)
         ke = kb * e
@@ -202,35 +162,11 @@ def _apply(level: Level, U: tuple) -> tuple:
     return tuple(a * mk for a, mk in zip(acc, level.mask, strict=True))
 
 
-def _l1_diagonal(grid, kb, kf, mask, dtype, stencil=True) -> tuple:
-    """Inverse row sums of ``|K|`` (0 on held dofs): ``sum_b 2 k_b |n_c| |n|_1`` per dof."""
-    if not stencil:
-        ia, ib, *n = _bond_list(grid)
-        n1 = sum(np.abs(nc) for nc in n)
-        size = int(np.prod(grid))
-        acc = []
-        for nc in n:
-            w = kb[0] * jnp.asarray(2.0 * np.abs(nc) * n1, dtype)
-            acc.append(jnp.zeros(size, dtype).at[ia].add(w).at[ib].add(w).reshape(grid))
-        if kf is not None:
-            acc = [a.at[0].add(kf) for a in acc]
-        return tuple(jnp.where(mk > 0, 1.0 / jnp.where(a > 0, a, 1.0), 0.0) * mk
-                     for a, mk in zip(acc, mask, strict=True))
-    blocks = cubic_blocks(grid[2], grid[1], grid[0])
-    acc = [jnp.zeros(grid, dtype) for _ in range(3)]
-    zero = jnp.zeros((), dtype)
-    for (_, ea, eb), n, k in zip(blocks, _normals(blocks), kb, strict=True):
-        shape = tuple(len(range(*t)) for t in ea)
-        pa, pb = pad_config(ea, grid), pad_config(eb, grid)
-        for c, nc in enumerate(n):
-            if nc != 0.0:
-                # |K| row sum: k |n_c| |n_c'| over both ends' columns of the bond
-                w = jnp.broadcast_to(k * (2.0 * abs(nc) * sum(map(abs, n))), shape).astype(dtype)
-                acc[c] = acc[c] + jax.lax.pad(w, zero, pa) + jax.lax.pad(w, zero, pb)
-    if kf is not None:
-        acc = [a.at[0].add(kf) for a in acc]
+def _inverse_l1(rows: tuple, mask: tuple) -> tuple:
+    """The smoother's inverse l1 diagonal from the operator's absolute row sums
+    (:meth:`~jaxlattice.energy.LatticeLevel.l1_rows`), 0 on held dofs."""
     return tuple(jnp.where(mk > 0, 1.0 / jnp.where(a > 0, a, 1.0), 0.0) * mk
-                 for a, mk in zip(acc, mask, strict=True))
+                 for a, mk in zip(rows, mask, strict=True))
 
 
 def _coarse_size(n: int) -> int:
@@ -296,75 +232,67 @@ def check_supported(model) -> None:
                          "'factor' (lbfgs) or method = 'linear'")
 
 
-def hierarchy(model, theta: dict, degree: tuple = _DEGREE, coarse_dofs: int = COARSE_DOFS,
+def _grids(grid: tuple, coarse_dofs: int, dim: int) -> tuple:
+    """The site grids of the levels, finest first (see module docstring)."""
+    grids = [tuple(grid)]
+    while int(np.prod(grids[-1])) * dim > coarse_dofs and min(grids[-1]) >= 3:
+        grids.append(tuple(_coarse_size(n) for n in grids[-1]))
+    return tuple(grids)
+
+
+def _coarse_mask(mask: tuple, grid: tuple, cgrid: tuple) -> tuple:
+    """Free-dof masks of the coarse grid: a coarse dof is held where the fine one at the
+    same site is; a coarse site beyond the fine grid (even n) is free."""
+    idx = np.ix_(*[np.minimum(2 * np.arange(c), n - 1) for c, n in zip(cgrid, grid,
+                                                                      strict=True)])
+    inside = np.ones(cgrid, bool)
+    for ax, (c, n) in enumerate(zip(cgrid, grid, strict=True)):
+        sl = [slice(None)] * 3
+        sl[ax] = 2 * np.arange(c) > n - 1
+        inside[tuple(sl)] = False
+    return tuple(jnp.where(inside, mk[idx], 1.0).astype(mk.dtype) for mk in mask)
+
+
+def _coarsest_factor(op: LatticeLevel, mask: tuple) -> jax.Array:
+    """Cholesky factor of the coarsest level's ``M K M + (I - M)`` (``K``: the level
+    operator's assembled matrix)."""
+    m = jnp.stack(mask, axis=-1).reshape(-1)
+    Kc = op.matrix() * m[:, None] * m[None, :] + jnp.diag(1.0 - m)
+    return jnp.linalg.cholesky(Kc)
+
+
+def hierarchy(model, theta: Params, degree: tuple = _DEGREE, coarse_dofs: int = COARSE_DOFS,
               lower: float = _LOWER, max_coarsest: int = _MAX_COARSEST) -> Hierarchy:
     """The multigrid hierarchy of the scaled linear stiffness of ``model`` (a simple cubic
     lattice) with spring constants ``theta`` (traceable: built inside the jitted solve);
     ``degree``: the smoother's (finest, coarser) Chebyshev degrees, or one for all;
     ``coarse_dofs``: coarsening stops at this many dofs; ``lower``: the lower end of the
-    smoother's interval; ``max_coarsest``: the most dofs the exact coarse solve accepts."""
+    smoother's interval; ``max_coarsest``: the most dofs the exact coarse solve accepts.
+    Every level's operator is a view of the stiffness operator,
+    :meth:`~jaxlattice.energy.Stiffness.rediscretised`; this module chooses the grids,
+    the boundary conditions of the coarse dofs and the smoother."""
     check_supported(model)
     dt = model.fext_base.dtype
     N, D = model.positions.shape
-    grid = model.grid
-    free = jnp.zeros(N * D, dt).at[model.free_dof].set(1.0).reshape(grid + (D,))
-    mask = tuple(free[..., c] for c in range(D))
-    blocks = cubic_blocks(grid[2], grid[1], grid[0])
-    op = Stiffness(model, theta)
-    kf = None if op.floor_constant() is None else jnp.asarray(op.floor_constant(), dt)
-    # spring constants per block on level 0, and per block and row for the coarse levels
-    consts = op.block_constants(blocks)
-    kb0 = [kb.astype(dt) for kb, _ in consts]
-    rows = [r.astype(dt) for _, r in consts]
-    levels, kb, scale, stencil = [], kb0, 1.0, True
-    while True:
-        kl = kb if stencil else (_flat_constants(grid, kb, dt),)
-        dinv = _l1_diagonal(grid, kl, kf, mask, dt, stencil)
-        lev = Level(mask=mask, dinv=dinv, kb=tuple(kl), kf=kf, grid=grid, stencil=stencil)
-        size = int(np.prod(grid)) * D
-        if size <= coarse_dofs or min(grid) < 3:
-            break
-        levels.append(lev)
-        cgrid = tuple(_coarse_size(n) for n in grid)
-        idx = np.ix_(*[np.minimum(2 * np.arange(c), n - 1) for c, n in zip(cgrid, grid,
-                                                                          strict=True)])
-        # a coarse site beyond the fine grid (even n) is free
-        inside = np.ones(cgrid, bool)
-        for ax, (c, n) in enumerate(zip(cgrid, grid, strict=True)):
-            sl = [slice(None)] * 3
-            sl[ax] = 2 * np.arange(c) > n - 1
-            inside[tuple(sl)] = False
-        mask = tuple(jnp.where(inside, mk[idx], 1.0).astype(dt) for mk in mask)
-        # per-row constants: mean of the two fine rows of each coarse row
-        cblocks = cubic_blocks(cgrid[2], cgrid[1], cgrid[0])
-        new_rows = []
-        for (_, ea, eb), r in zip(cblocks, rows, strict=True):
-            lay = block_layers(ea, eb)
-            lo = np.minimum(2 * lay, r.shape[0] - 1)
-            hi = np.minimum(2 * lay + 1, r.shape[0] - 1)
-            new_rows.append(0.5 * (r[lo] + r[hi]))
-        rows = new_rows
-        scale *= 2.0
-        kb = [scale * r.reshape(-1, 1, 1) for r in rows]
-        kf = None if kf is None else 4.0 * kf
-        grid, stencil = cgrid, False
+    grids = _grids(model.grid, coarse_dofs, D)
+    size = int(np.prod(grids[-1])) * D
     if size > max_coarsest:
         raise ValueError(f"precondition = 'multigrid': the lattice coarsens only to "
-                         f"{grid[::-1]} sites ({size} dofs; an axis has fewer than 3 sites), "
-                         f"too many for the exact coarse solve; use precondition = 'factor' "
-                         f"or method = 'linear'")
-    # the coarsest matrix M K M + (I - M), assembled from its bonds
-    r_idx, c_idx, coef = _dense_pattern(grid)
-    kflat = kl[0] if not stencil else _flat_constants(grid, kb, dt)
-    Kc = jnp.zeros((size, size), dt).at[r_idx, c_idx].add(kflat[:, None] * coef.astype(dt))
-    if kf is not None:
-        floor = np.arange(3 * grid[1] * grid[2])
-        Kc = Kc.at[floor, floor].add(kf)
-    m = jnp.stack(lev.mask, axis=-1).reshape(-1)
-    Kc = Kc * m[:, None] * m[None, :] + jnp.diag(1.0 - m)
-    levels.append(lev)
+                         f"{grids[-1][::-1]} sites ({size} dofs; an axis has fewer than 3 "
+                         f"sites), too many for the exact coarse solve; use precondition = "
+                         f"'factor' or method = 'linear'")
+    free = jnp.zeros(N * D, dt).at[model.free_dof].set(1.0).reshape(grids[0] + (D,))
+    mask = tuple(free[..., c] for c in range(D))
+    levels = []
+    # level 0 as a stencil, the coarse levels by gathers over their bond lists
+    for i, op in enumerate(Stiffness(model, theta).rediscretised(grids)):
+        if i:
+            mask = _coarse_mask(mask, grids[i - 1], grids[i])
+            op = op.as_flat()
+        levels.append(Level(mask=mask, dinv=_inverse_l1(op.l1_rows(), mask), kb=op.kb,
+                            kf=op.kf, grid=op.grid, stencil=i == 0))
     degree = (degree, degree) if isinstance(degree, int) else tuple(degree)
-    return Hierarchy(levels=tuple(levels), chol=jnp.linalg.cholesky(Kc),
+    return Hierarchy(levels=tuple(levels), chol=_coarsest_factor(op, mask),
                      degree=(int(degree[0]), int(degree[1])), lower=float(lower))
 
 
@@ -447,7 +375,7 @@ def apply_vcycle(model, h, ops: tuple | None = None):
     return apply
 
 
-def preconditioner(model, theta: dict, degree: tuple = _DEGREE, coarse_dofs: int = COARSE_DOFS,
+def preconditioner(model, theta: Params, degree: tuple = _DEGREE, coarse_dofs: int = COARSE_DOFS,
                    lower: float = _LOWER, max_coarsest: int = _MAX_COARSEST):
     """``r -> M r`` on the free dofs ``(n,)``: one V-cycle of :func:`hierarchy` (built once,
     here; ``theta`` is not differentiated through). Options as for :func:`hierarchy`."""

@@ -37,7 +37,11 @@ at any spacing; the 3D module doubles them per level, which here would differ fr
 2m + 1``; oblique bonds 1/2, 1/2 on layers ``2m, 2m + 1``); per-bond constants
 (``theta.k_bond``) are carried bond by bond. A compliant floor's springs are carried as
 ``P^T k_f`` on the floor row (the lumped Galerkin product: 2 ``k_f`` per coarse floor site,
-the floor length it stands for).
+the floor length it stands for). These operators are views of the stiffness operator,
+:meth:`jaxlattice.energy.Stiffness.lumped_galerkin`, given this module's plan (the
+fine-bond -> coarse-bond map :func:`_bond_map` and the interpolation's floor parents), as
+are each level's l1 diagonal and the coarsest level's matrix
+(:class:`~jaxlattice.energy.LatticeLevel`).
 
 Boundary conditions. A coarse dof is held where the fine dof at the same site is held (the
 floor, frictionless walls); a coarse site beyond the fine grid takes the condition of the
@@ -80,8 +84,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..energy import Stiffness
-from ..network import pad_config, triangular_blocks
+from ..energy import LatticeLevel, Stiffness
+from ..network import Params, pad_config, triangular_blocks
 from . import _multigrid as _mg
 
 __all__ = ["Hierarchy", "Level", "hierarchy", "vcycle", "preconditioner", "supports",
@@ -93,7 +97,6 @@ _LOWER = 1.0 / 30.0
 _MAX_COARSEST = 4000
 #: degrees of the Chebyshev smoother (finest level, coarser levels)
 _DEGREE = (1, 2)
-_H = np.sqrt(3.0) / 2.0
 
 
 # The hierarchy's pytrees are the cubic module's. On this lattice a stencil level's ``kb``
@@ -119,25 +122,11 @@ def _shape(ends: tuple) -> tuple:
     return tuple(len(range(*t)) for t in ends)
 
 
-@functools.lru_cache(maxsize=64)
 def _block_normals(grid: tuple) -> tuple:
     """Unit vectors (x, z) of ``r_i - r_j`` of every stencil block: per block, per component,
     a float (the same on every row) or a ``(rows, 1)`` array (the parity-dependent oblique
-    block)."""
-    L, W = grid
-    out = []
-    for _, ea, eb in triangular_blocks(W, L):
-        ra, rb = np.arange(*ea[0]), np.arange(*eb[0])
-        dx = (ea[1][0] + (ra % 2) / 2.0) - (eb[1][0] + (rb % 2) / 2.0)
-        dz = (ra - rb) * _H
-        comps = []
-        for v in (dx, dz):
-            if len(v) == 0 or np.all(v == v[0]):
-                comps.append(float(v[0]) if len(v) else 0.0)
-            else:
-                comps.append(v.reshape(-1, 1))
-        out.append(tuple(comps))
-    return tuple(out)
+    block): the operator's geometry, :meth:`LatticeLevel.normals`."""
+    return LatticeLevel.normals("triangular", grid)
 
 
 def _bond_ends(grid: tuple, fine_units: bool) -> tuple:
@@ -291,40 +280,15 @@ def _bond_map(grid: tuple) -> tuple[np.ndarray, np.ndarray, int]:
 
 
 def _bond_count(grid: tuple) -> int:
+    """The number of bonds of the ``(layers, width)`` lattice."""
     L, W = grid
     return sum(int(np.prod(_shape(ea))) for _, ea, _ in triangular_blocks(W, L))
 
 
-@functools.lru_cache(maxsize=64)
 def _bond_list(grid: tuple) -> tuple:
-    """Flat site indices of both ends and unit vectors (x, z) of every bond, block order."""
-    L, W = grid
-    idx = np.arange(L * W, dtype=np.int32).reshape(L, W)
-    out = [[], [], [], []]
-    for (_, ea, eb), n in zip(triangular_blocks(W, L), _block_normals(grid), strict=True):
-        a = idx[tuple(slice(*t) for t in ea)]
-        b = idx[tuple(slice(*t) for t in eb)]
-        out[0].append(a.ravel())
-        out[1].append(b.ravel())
-        for c in range(2):
-            out[2 + c].append(np.broadcast_to(np.asarray(n[c], np.float64), a.shape).ravel())
-    return tuple(np.concatenate(o) for o in out)
-
-
-@functools.lru_cache(maxsize=64)
-def _dense_pattern(grid: tuple) -> tuple:
-    """Rows, columns ``(B, 16)`` (dof = site * 2 + component) and coefficients of every
-    bond's entries in the stiffness matrix, ``+-k n n^T`` on its two ends."""
-    ia, ib, nx, nz = _bond_list(grid)
-    n = (nx, nz)
-    rows, cols, coef = [], [], []
-    for p, q, sign in ((ia, ia, 1.0), (ib, ib, 1.0), (ia, ib, -1.0), (ib, ia, -1.0)):
-        for c in range(2):
-            for d in range(2):
-                rows.append(2 * p + c)
-                cols.append(2 * q + d)
-                coef.append(sign * n[c] * n[d])
-    return np.stack(rows, 1), np.stack(cols, 1), np.stack(coef, 1)
+    """Flat site indices of both ends and unit vectors (x, z) of every bond, block order
+    (:meth:`LatticeLevel.bonds`)."""
+    return LatticeLevel.bonds("triangular", grid)
 
 
 # -- operators on one level ------------------------------------------------------------------
@@ -423,35 +387,6 @@ def _apply_bonds(level: Level, U: tuple) -> tuple:
     return tuple(out)
 
 
-def _l1_diagonal(grid, kb, kf, mask, dtype, stencil=True) -> tuple:
-    """Inverse row sums of ``|K|`` (0 on held dofs): ``sum_b 2 k_b |n_c| |n|_1`` per dof."""
-    L, W = grid
-    acc = [jnp.zeros(grid, dtype) for _ in range(2)]
-    zero = jnp.zeros((), dtype)
-    if stencil:
-        for (_, ea, eb), n, k in zip(triangular_blocks(W, L), _block_normals(grid), kb,
-                                     strict=True):
-            shape = _shape(ea)
-            if int(np.prod(shape)) == 0:
-                continue
-            n1 = sum(np.abs(nc) for nc in n)
-            pa, pb = pad_config(ea, grid), pad_config(eb, grid)
-            for c, nc in enumerate(n):
-                if not _is_zero(nc):
-                    w = jnp.broadcast_to(k * jnp.asarray(2.0 * np.abs(nc) * n1, dtype), shape)
-                    acc[c] = acc[c] + jax.lax.pad(w, zero, pa) + jax.lax.pad(w, zero, pb)
-    else:
-        ia, ib, *n = _bond_list(grid)
-        n1 = np.abs(n[0]) + np.abs(n[1])
-        for c, nc in enumerate(n):
-            w = kb[0] * jnp.asarray(2.0 * np.abs(nc) * n1, dtype)
-            acc[c] = jnp.zeros(L * W, dtype).at[ia].add(w).at[ib].add(w).reshape(grid)
-    if kf is not None:
-        acc = [a.at[0].add(kf) for a in acc]
-    return tuple(jnp.where(mk > 0, 1.0 / jnp.where(a > 0, a, 1.0), 0.0) * mk
-                 for a, mk in zip(acc, mask, strict=True))
-
-
 def _prolong_raw(c: jax.Array, fine_grid: tuple) -> jax.Array:
     """``P c`` for one component (no masks)."""
     ia, ib = _prolong_map(fine_grid)
@@ -532,20 +467,16 @@ def check_supported(model) -> None:
                          "use precondition = 'factor' (lbfgs) or method = 'linear'")
 
 
-def _split_blocks(kflat: jax.Array, grid: tuple) -> list:
-    """Bond constants in block order ``(B,)`` -> one array per stencil block, shaped as the
-    block."""
-    L, W = grid
-    out, off = [], 0
-    for _, ea, _ in triangular_blocks(W, L):
-        shape = _shape(ea)
-        m = int(np.prod(shape))
-        out.append(kflat[off:off + m].reshape(shape))
-        off += m
-    return out
+def _maps(grid: tuple) -> tuple:
+    """The coarsening's plan for the operator's lumped Galerkin view
+    (:meth:`~jaxlattice.energy.Stiffness.lumped_galerkin`): the (fine, coarse) bond pairs
+    and the two interpolation parents of each floor site."""
+    src, dst, _ = _bond_map(grid)
+    ia, ib = _prolong_map(grid)
+    return src, dst, ia[:grid[1]], ib[:grid[1]]
 
 
-def hierarchy(model, theta: dict, degree: tuple = _DEGREE, coarse_dofs: int = _mg.COARSE_DOFS,
+def hierarchy(model, theta: Params, degree: tuple = _DEGREE, coarse_dofs: int = _mg.COARSE_DOFS,
               lower: float = _LOWER, max_coarsest: int = _MAX_COARSEST,
               stencil_sites: int = 2048) -> Hierarchy:
     """The multigrid hierarchy of the scaled linear stiffness of ``model`` (a triangular
@@ -554,61 +485,35 @@ def hierarchy(model, theta: dict, degree: tuple = _DEGREE, coarse_dofs: int = _m
     ``coarse_dofs``: coarsening stops at this many dofs; ``lower``: the lower end of the
     smoother's interval; ``max_coarsest``: the most dofs the exact coarse solve accepts;
     ``stencil_sites``: levels with at least this many sites are applied as stencils (see
-    the module docstring; the results agree to rounding)."""
+    the module docstring; the results agree to rounding). Every level's operator is a view
+    of the stiffness operator, :meth:`~jaxlattice.energy.Stiffness.lumped_galerkin`, on
+    this module's plan (grids, bond and interpolation maps); this module chooses the
+    boundary conditions of the coarse dofs and the smoother."""
     check_supported(model)
     dt = model.fext_base.dtype
     N, D = model.positions.shape
-    grid = tuple(model.grid)
-    L, W = grid
-    free = jnp.zeros(N * D, dt).at[model.free_dof].set(1.0).reshape(grid + (D,))
-    mask = tuple(free[..., c] for c in range(D))
-    op = Stiffness(model, theta)
-    kf = (None if op.floor_constant() is None
-          else jnp.broadcast_to(jnp.asarray(op.floor_constant(), dt), (W,)))
-    # spring constants per block on level 0 (rows broadcast unless per bond), and flat
-    kb, flat = [], []
-    blocks = triangular_blocks(W, L)
-    for (_, ea, _), (b, _) in zip(blocks, op.block_constants(blocks), strict=True):
-        shape = _shape(ea)
-        b = b.astype(dt)
-        kb.append(b)
-        flat.append(jnp.broadcast_to(b, shape).reshape(-1))
-    kflat = jnp.concatenate(flat)
-    levels, stencil = [], True
-    while True:
-        lev = Level(mask=mask, dinv=_l1_diagonal(grid, kb, kf, mask, dt, stencil),
-                    kb=_pull_constants(grid, kb, dt) if stencil else tuple(kb), kf=kf,
-                    grid=grid, stencil=stencil)
-        size = int(np.prod(grid)) * D
-        if size <= coarse_dofs or min(grid) < 3:
-            break
-        levels.append(lev)
-        cgrid = _coarse(grid)
-        mask = _coarse_mask(mask, grid)
-        src, dst, _ = _bond_map(grid)
-        kflat = jnp.zeros(_bond_count(cgrid), dt).at[dst].add(0.25 * kflat[src])
-        stencil = int(np.prod(cgrid)) >= stencil_sites
-        kb = _split_blocks(kflat, cgrid) if stencil else (kflat,)
-        if kf is not None:
-            kf = _restrict_raw(jnp.zeros(grid, dt).at[0].set(kf), grid)[0]
-        grid = cgrid
+    grids = _mg._grids(model.grid, coarse_dofs, D)
+    size = int(np.prod(grids[-1])) * D
     if size > max_coarsest:
         raise ValueError(f"precondition = 'multigrid': the lattice coarsens only to "
-                         f"{grid[1]} x {grid[0]} sites ({size} dofs; fewer than 3 rows or "
-                         f"columns), too many for the exact coarse solve; use precondition = "
-                         f"'factor' or method = 'linear'")
-
-    # the coarsest matrix M K M + (I - M), assembled from its bonds
-    rows, cols, coef = _dense_pattern(grid)
-    Kc = jnp.zeros((size, size), dt).at[rows, cols].add(kflat[:, None] * coef.astype(dt))
-    if kf is not None:
-        floor = np.arange(2 * grid[1])
-        Kc = Kc.at[floor, floor].add(jnp.repeat(kf, 2))
-    m = jnp.stack(lev.mask, axis=-1).reshape(-1)
-    Kc = Kc * m[:, None] * m[None, :] + jnp.diag(1.0 - m)
-    levels.append(lev)
+                         f"{grids[-1][1]} x {grids[-1][0]} sites ({size} dofs; fewer than 3 "
+                         f"rows or columns), too many for the exact coarse solve; use "
+                         f"precondition = 'factor' or method = 'linear'")
+    free = jnp.zeros(N * D, dt).at[model.free_dof].set(1.0).reshape(grids[0] + (D,))
+    mask = tuple(free[..., c] for c in range(D))
+    ops = Stiffness(model, theta).lumped_galerkin(grids, tuple(map(_maps, grids[:-1])))
+    levels = []
+    for i, op in enumerate(ops):
+        grid = op.grid
+        if i:
+            mask = _coarse_mask(mask, grids[i - 1])
+        stencil = i == 0 or int(np.prod(grid)) >= stencil_sites
+        op = op.as_blocks() if stencil else op.as_flat()
+        levels.append(Level(mask=mask, dinv=_mg._inverse_l1(op.l1_rows(), mask),
+                            kb=_pull_constants(grid, op.kb, dt) if stencil else op.kb,
+                            kf=op.kf, grid=grid, stencil=stencil))
     degree = (degree, degree) if isinstance(degree, int) else tuple(degree)
-    return Hierarchy(levels=tuple(levels), chol=jnp.linalg.cholesky(Kc),
+    return Hierarchy(levels=tuple(levels), chol=_mg._coarsest_factor(op, mask),
                      degree=(int(degree[0]), int(degree[1])), lower=float(lower))
 
 
@@ -621,8 +526,9 @@ def vcycle(h: Hierarchy, b: tuple, level: int = 0) -> tuple:
     return _mg.vcycle(h, b, level, _OPS)
 
 
-def preconditioner(model, theta: dict, degree: tuple = _DEGREE, coarse_dofs: int = _mg.COARSE_DOFS,
-                   lower: float = _LOWER, max_coarsest: int = _MAX_COARSEST):
+def preconditioner(model, theta: Params, degree: tuple = _DEGREE,
+                   coarse_dofs: int = _mg.COARSE_DOFS, lower: float = _LOWER,
+                   max_coarsest: int = _MAX_COARSEST):
     """``r -> M r`` on the free dofs ``(n,)``: one V-cycle of :func:`hierarchy` (built once,
     here; ``theta`` is not differentiated through). Options as for :func:`hierarchy`."""
     theta = jax.lax.stop_gradient(theta)

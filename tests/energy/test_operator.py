@@ -17,7 +17,7 @@ from problems import no_floppy_warning
 import jaxlattice as jl
 from jaxlattice.energy import Stiffness, energy
 from jaxlattice.network import _io, build_model, resolve_params
-from jaxlattice.solvers import AMG, CG, LBFGS, Direct, Factor, Jacobi, Multigrid
+from jaxlattice.solvers import AMG, CG, LBFGS, Direct, Factor, Jacobi, JaxoptLBFGS, Multigrid
 
 
 def _packing(tmp_path):
@@ -119,9 +119,9 @@ def _solvers(name):
     # default tol (the energy's rounding, which L-BFGS's line search meets near 4e-9 there)
     t = 1e-8 if name == "packing" else 1e-10
     out = [Direct(tol=1e-9), CG(tol=1e-11, precondition=Jacobi()),
-           CG(tol=1e-11, precondition=AMG()), LBFGS(tol=t),
+           CG(tol=1e-11, precondition=AMG()), LBFGS(tol=t), LBFGS(tol=t, engine="optax"),
            LBFGS(tol=t, precondition=Jacobi()), LBFGS(tol=t, precondition=Factor()),
-           LBFGS(tol=t, precondition=AMG())]
+           LBFGS(tol=t, precondition=AMG()), JaxoptLBFGS(tol=t)]
     if name in ("triangular", "cubic"):  # the geometric multigrids
         out += [CG(tol=1e-11, precondition=Multigrid()),
                 LBFGS(tol=t, precondition=Multigrid())]
