@@ -87,6 +87,7 @@ from ..network import (
     block_constants,
     block_layers,
     bond_constants,
+    compressed,
     cubic_blocks,
     floor_constant,
     pad_config,
@@ -118,8 +119,7 @@ class Stiffness:
         """Whether K may be assumed positive definite: no compressive prestress (a
         compressed bond's stress stiffness is negative; K stays definite while the network
         is far from buckling, which a factorisation or CG then has to find out)."""
-        r = self.model.stress_ratio
-        return r is None or not bool(np.any(np.asarray(r) < 0))
+        return not compressed(self.model.stress_ratio)
 
     @property
     def shape(self) -> tuple[int, int]:

@@ -43,6 +43,7 @@ from ._model import (
     bond_constants,
     build_lattice,
     build_model,
+    compressed,
     external_force,
     floor_constant,
     free_part,
@@ -75,6 +76,7 @@ __all__ = ["CONTACT_COLUMNS", "ContactForces", "Friction", "read_contact_forces"
            "network", "network_from_file", "NetworkData", "NetworkFormatError", "OBLIQUE",
            "PACKING_LAWS", "packing_network", "pad_config", "PARAM_KEYS", "PARAMETERS",
            "Params", "Pattern", "periodic", "random_network", "read_network",
-           "resolve_params", "stiffness_matrix", "stiffness_to_factorise", "stress_ratio",
+           "resolve_params", "compressed", "stiffness_matrix", "stiffness_to_factorise",
+           "stress_ratio",
            "Structure", "transverse_basis", "triangular", "triangular_blocks", "write_csv",
            "write_npz"]

@@ -34,7 +34,8 @@ from ._rigidity import drop_particles, floppy_particles, mechanism_particles
 from ._stiffness import Structure
 
 __all__ = ["Model", "build_model", "gather_form", "build_lattice", "external_force",
-           "bond_constants", "block_constants", "floor_constant", "free_part", "stress_ratio",
+           "bond_constants", "block_constants", "compressed", "floor_constant", "free_part",
+           "stress_ratio",
            "FloppyWarning"]
 
 
@@ -422,6 +423,14 @@ def stress_ratio(length: np.ndarray, rest: np.ndarray, law: str,
     if plane is not None:
         c = np.where(plane, 0.0, c)
     return np.minimum(c, 0.0) if law == "one-sided" else c
+
+
+def compressed(ratio) -> bool:
+    """Whether a network with the prestrain ratios ``ratio`` (:func:`stress_ratio`, None for
+    a stress-free network) has a compressed bond: its stress stiffness is negative, so the
+    stiffness may not be positive definite (the one rule for
+    ``Stiffness.positive_definite`` and the direct solve's choice of factorisation)."""
+    return ratio is not None and bool(np.any(np.asarray(ratio) < 0))
 
 
 def gather_form(model: Model) -> Model:

@@ -47,6 +47,7 @@ from ..network import (
     Pattern,
     Structure,
     build_map,
+    compressed,
     live_structures,
     stiffness_to_factorise,
 )
@@ -238,7 +239,7 @@ def _factorise(structure: Structure, pat: Pattern, K, backend: str):
     that can only roll, whose rolling only that stress stiffness decides -- and is factorised
     by SuperLU when CHOLMOD finds K not positive definite."""
     provider = _provider(backend)
-    compressed = structure.transverse is not None and bool(np.any(structure.transverse < 0))
+    indefinite = compressed(structure.transverse)  # Stiffness.positive_definite's rule
     try:
         if provider == "sksparse":
             return _analysis(pat, K, _cholmod(backend)).cholesky(K)
@@ -252,7 +253,7 @@ def _factorise(structure: Structure, pat: Pattern, K, backend: str):
     except Exception as err:  # CHOLMOD: not positive definite
         not_definite = (isinstance(err, ArithmeticError) or "PositiveDefinite" in
                         type(err).__name__ or "positive definite" in str(err))
-        if not (compressed and not_definite):
+        if not (indefinite and not_definite):
             raise
     return _superlu(structure, pat, K)
 
