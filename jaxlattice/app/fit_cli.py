@@ -30,9 +30,16 @@ Nuisance parameters fitted by default, per data kind
 (:func:`jaxlattice.fitting.models.default_nuisance`): amplitude and shift for smoothed 2D
 curves, the amplitude alone for point values, binned and 3D curves. An ``args.nuisance``
 attribute (comma-separated names, or "none"), when present, overrides this (e.g.
-``amplitude,shift,thickness_offset`` for the continuum with several thicknesses). The exit
-code is 0 when the fit converged, 2 when it ended with any other status (the outputs are
-still written), 1 on bad input.
+``amplitude,shift,thickness_offset`` for the continuum with several thicknesses).
+
+The exit code (:func:`jaxlattice.fitting.verdict.verdict_of`) is 0 only for a good fit:
+converged and without a quality note; 2 for a fit that converged but is flagged (a quality
+note: chi2/dof improbably far from 1, a model error of the continuum against the lattice, a
+parameter on a bound or unresolved, no significant amplitude, a GCV weight at the end of
+its grid) and for any other status (the outputs are still written, as one set; the status
+stays the optimizer's); 1 on bad input. The last line before ``wrote ...`` says which
+(``verdict: good | flagged | not converged``, and the notes' heads), and so do fit.json's
+``verdict``, ``flagged`` and ``exit_code``.
 
 :func:`configure_parser` adds the ``fit`` options (with their defaults in ``--help``) to an
 argparse parser.
@@ -53,11 +60,13 @@ import numpy as np
 
 from .._files import atomic_open, check_output_dir, output_set
 from ..fitting import models as fm
+from ..fitting import verdict as fv
 from ..fitting.data import dimensionless, load_curves
 from ..fitting.fit import OPTIMIZERS, REGULARISATION_RULES, FitQualityWarning, FitResult, fit
 from ..scene import scene_to_dict
 
-__all__ = ["run_fit", "result_to_json", "plot_fit", "configure_parser", "fit_files"]
+__all__ = ["run_fit", "result_to_json", "plot_fit", "configure_parser", "fit_files",
+           "verdict_line"]
 
 
 class _DefaultsHelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
@@ -158,6 +167,9 @@ def result_to_json(result: FitResult, model: fm.FitModel, curves, *, data_path: 
         "starts": result.starts,
         "quality": list(result.quality),
         "good": result.good,
+        "verdict": fv.verdict_of(result.status, result.quality)[0],
+        "flagged": bool(result.quality),
+        "exit_code": fv.verdict_of(result.status, result.quality)[1],
         "warnings": list(result.quality),
         "fixed": [n for n in result.params if n in ("amplitude", "thickness_offset", "shift")
                   and n not in model.nuisance],
@@ -281,9 +293,11 @@ def run_fit(args) -> int:
     ``scan`` (default True), ``regularise`` (default "gcv").
     The outputs are written as one set (module docstring): a Ctrl-C or an error before the
     end leaves ``args.out`` as it was.
-    Returns 0 (converged) or 2 (any other status; outputs written). Bad input raises
-    ``ValueError`` (the CLI prints it and exits with 1). The quality notes are printed once,
-    in the summary (not also as Python warnings).
+    Returns 0 (converged, no quality note) or 2 (converged but flagged by a quality note,
+    or any other status; outputs written: :func:`~jaxlattice.fitting.verdict.verdict_of`).
+    Bad input raises ``ValueError`` (the CLI prints it and exits with 1). The quality notes
+    are printed once, in the summary (not also as Python warnings), and one ``verdict:``
+    line says what the exit status says.
     """
     curves = load_curves(args.data)
     check_output_dir(args.out)  # before the fit: a bad --out fails fast
@@ -306,9 +320,26 @@ def run_fit(args) -> int:
             json.dump(_finite(payload), fh, indent=1)
         figs = plot_fit(result, model, curves, os.path.join(tmp, "fit"), dense=dense)
         print(result.summary())
+    print(verdict_line(result))
     names = ["fit.json", *(os.path.basename(f) for f in figs)]
     print(f"wrote {', '.join(os.path.join(args.out, n) for n in names)}")
-    return 0 if result.converged else 2
+    return fv.verdict_of(result.status, result.quality)[1]
+
+
+def verdict_line(result: FitResult) -> str:
+    """The terminal's one line of what the exit status says: ``verdict: good``, or
+    ``verdict: flagged`` / ``not converged`` with the status and the heads of the notes
+    (:func:`~jaxlattice.fitting.verdict.note_heads`; each note in full is a WARNING line
+    above)."""
+    verdict, code = fv.verdict_of(result.status, result.quality)
+    if verdict == "good":
+        return f"verdict: good (converged, no quality note; exit status {code})"
+    heads = fv.note_heads(result.quality)
+    why = (f"{len(heads)} quality note(s) above: {'; '.join(heads)}" if heads else
+           "no quality note")
+    if verdict == "flagged":
+        return f"verdict: flagged (exit status {code}): converged, but {why}"
+    return f"verdict: not converged (exit status {code}): status {result.status}; {why}"
 
 
 def fit_files() -> tuple[str, ...]:

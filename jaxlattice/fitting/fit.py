@@ -602,7 +602,7 @@ def fit(curves, model: fm.FitModel, params0: dict | None = None, *, optimizer: s
         model, curves, weight, x, lo, hi, phys, ex, optimizer, max_steps, learning_rate,
         patience, bootstrap, seed, len(names))
     message += note
-    preds, res = _predictions_and_residuals(model, curves, x)
+    preds, res = _predictions_and_residuals(model, curves, x, ex["r"] if ex["finite"] else None)
     notes = _quality(model, curves, th, phys, sig, ex, dof, has_errors, status, scaling,
                      regul)
     t_verdict = time.perf_counter() - t1
@@ -765,8 +765,24 @@ def _uncertainties(model, x, phys, ex, P: int):
     return (np.full((P, P), np.nan), sig, np.full(P, np.nan), math.nan, math.nan, math.nan)
 
 
-def _predictions_and_residuals(model, curves, x):
-    """The model's prediction of each curve at the solution and its whitened residuals."""
+def _predictions_and_residuals(model, curves, x, r=None):
+    """The model's prediction of each curve at the solution and its whitened residuals.
+    ``r``: the stacked residuals at ``x`` that the verdict computed (:func:`_examine`, data
+    rows first: ``whiten(c, prediction - data)``), when finite: the predictions are read off
+    them (data + error r, or data + L r with a covariance C = L L^T), so that the forward
+    model is not compiled once more for the end point."""
+    if r is not None and np.all(np.isfinite(r)):
+        preds, res, k = [], [], 0
+        for c in curves:
+            rc = np.asarray(r[k:k + c.n], float)
+            k += c.n
+            d = np.asarray(c.stress, float)
+            if c.covariance is None:
+                preds.append(d + np.asarray(c.error, float) * rc)
+            else:
+                preds.append(d + np.linalg.cholesky(np.asarray(c.covariance, float)) @ rc)
+            res.append(-rc)
+        return preds, res
     preds_all = _predictions(jnp.asarray(x), curves, model=_static(model))
     preds, res = [], []
     for c, p in zip(curves, preds_all, strict=True):
@@ -884,10 +900,15 @@ _DISCRETE_H = 30.0
 
 def _discreteness(model, th, curves) -> str:
     """The continuum forward's model error: at the fitted parameters, the triangular lattice
-    of the same K2/K1 and thickness against the continuum, in units of the data's errors.
-    When the two differ by more than the noise (chi2 between them above the points' number)
-    the continuum's K2/K1 is an effective value, not a lattice's spring ratio: say so."""
-    if model.forward != "continuum" or model.kind != "anisotropy" or any(
+    of the same K2/K1 (anisotropy) or the same layer factors (layers: the lattice's bond
+    layers in the groups of :func:`~jaxlattice.fitting.models.layer_groups`) and thickness
+    against the continuum, in units of the data's errors. When the two differ by more than
+    the noise (chi2 between them above the points' number) the continuum's parameters are
+    effective values, not a lattice's spring constants: say so
+    (:func:`~jaxlattice.fitting.verdict.model_error_note`). 2D only: in 3D the continuum
+    slabs (hcp for the anisotropy, an isotropic base for the layers) are not a cubic
+    lattice's, so there is no like-for-like lattice to compare with."""
+    if model.forward != "continuum" or model.kind not in ("anisotropy", "layers") or any(
             c.dim != 2 or c.h > _DISCRETE_H for c in curves):
         return ""
     lattice = dataclasses.replace(model, forward="lattice", nuisance=tuple(
@@ -905,11 +926,7 @@ def _discreteness(model, th, curves) -> str:
     n = sum(c.n for c in curves)
     if not d2 > n:
         return ""
-    hs = ", ".join(f"{c.h:.3g}" for c in curves)
-    return (f"model error: at these thicknesses (h = {hs} d) a triangular lattice with the "
-            f"fitted K2/K1 differs from the continuum by chi2 = {d2:.3g} over {n} points (more "
-            f"than the noise): the continuum's K2/K1 is an effective value, biased against a "
-            f"lattice's spring ratio; fit with forward = 'lattice' for the lattice's constants")
+    return fv.model_error_note(model.kind, [c.h for c in curves], d2, n)
 
 
 def gauss_newton(th: dict, model: fm.FitModel, curves, *, scale: float = 1.0):

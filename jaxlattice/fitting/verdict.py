@@ -52,7 +52,8 @@ import dataclasses
 import numpy as np
 
 __all__ = ["STATUSES", "LinearAlgebra", "linear_algebra", "status_of", "RCOND",
-           "RESOLVED_SIGMA", "NU_SIGMA_SCALE", "GTOL", "XTOL", "pushing_out"]
+           "RESOLVED_SIGMA", "NU_SIGMA_SCALE", "GTOL", "XTOL", "pushing_out",
+           "model_error_note", "verdict_of", "note_heads", "EXIT_GOOD", "EXIT_NOT_GOOD"]
 
 STATUSES = ("converged", "stalled", "max_steps", "at_bound", "not_identifiable", "nonfinite")
 #: eigenvalues of J^T J below RCOND^2 x the largest are not determined (pseudo-inverse)
@@ -64,6 +65,8 @@ RESOLVED_SIGMA = 1.0
 NU_SIGMA_SCALE = 0.25
 #: default tolerances of the convergence test
 GTOL, XTOL = 1e-6, 1e-3
+#: exit statuses of ``jaxlattice fit`` (1 is bad input, 130 Ctrl-C: the CLI's own)
+EXIT_GOOD, EXIT_NOT_GOOD = 0, 2
 
 
 @dataclasses.dataclass(frozen=True)
@@ -143,6 +146,55 @@ def unresolved_fix(names: str) -> str:
     if "layer_factors" in names:
         return "fit fewer layer groups, give a smoothness or add data"
     return "add data (more thicknesses, more points, or curves with smaller errors)"
+
+
+def model_error_note(kind: str, hs, chi2: float, n: int) -> str:
+    """The note of a continuum fit whose lattice counterpart (a triangular lattice with the
+    fitted K2/K1, or with the fitted layer factors on its bond layers) differs from the
+    continuum by ``chi2`` (in units of the data's errors) over ``n`` points, more than the
+    noise, at the thicknesses ``hs`` (d): the continuum's parameters are effective values.
+
+    >>> model_error_note("layers", [4.0, 6.0], 222.0, 62)[:48]
+    'model error: at these thicknesses (h = 4, 6 d) a'
+    """
+    where = f"at these thicknesses (h = {', '.join(f'{h:.3g}' for h in hs)} d)"
+    if kind == "layers":
+        return (f"model error: {where} a triangular lattice with the fitted layer factors "
+                f"differs from the layered continuum by chi2 = {chi2:.3g} over {n} points "
+                f"(more than the noise): the continuum's layer factors are effective values, "
+                f"biased against the spring constants of a lattice's layers; fit with "
+                f"forward = 'lattice' for the lattice's constants")
+    return (f"model error: {where} a triangular lattice with the "
+            f"fitted K2/K1 differs from the continuum by chi2 = {chi2:.3g} over {n} points (more "
+            f"than the noise): the continuum's K2/K1 is an effective value, biased against a "
+            f"lattice's spring ratio; fit with forward = 'lattice' for the lattice's constants")
+
+
+def verdict_of(status: str, quality) -> tuple[str, int]:
+    """``(verdict, exit status)`` of a finished fit: ``("good", 0)`` for a converged fit
+    with no quality note (``FitResult.good``); ``("flagged", 2)`` for a converged fit with
+    notes (the model does not describe the data, a model error, a parameter on a bound or
+    unresolved, ...: never a plain converged); ``("not converged", 2)`` for any other
+    status. The status itself stays the optimizer's.
+
+    >>> verdict_of("converged", ()), verdict_of("converged", ("model error: ...",))
+    (('good', 0), ('flagged', 2))
+    >>> verdict_of("max_steps", ())
+    ('not converged', 2)
+    """
+    if status != "converged":
+        return "not converged", EXIT_NOT_GOOD
+    return ("flagged", EXIT_NOT_GOOD) if quality else ("good", EXIT_GOOD)
+
+
+def note_heads(quality) -> list[str]:
+    """The head of each quality note (its text before the first ``": "``), for a one-line
+    summary of why a fit is flagged.
+
+    >>> note_heads(["model error: at these thicknesses ...", "k_ratio not resolved"])
+    ['model error', 'k_ratio not resolved']
+    """
+    return [q.split(": ", 1)[0] for q in quality]
 
 
 def status_of(*, finite: bool, bound_names, unresolved, la: LinearAlgebra, hit_max: bool,

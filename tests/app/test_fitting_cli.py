@@ -71,8 +71,10 @@ def test_run_fit_lattice_writes_fit_json_and_figure(lattice_csv, tmp_path):
 
 def test_cli_main_continuum_layers_and_exit_codes(tmp_path, capsys):
     """Through the real command line: the layered continuum model on a continuum two-layer
-    stack; ``max_steps`` too small gives exit code 2 with the outputs still written; a bad
-    file gives exit code 1 and a message naming the line."""
+    stack (recovered exactly; converged, but flagged by the model-error note -- a lattice
+    with these factors at h = 4, 8 d differs from the continuum by more than the errors --
+    so exit code 2); ``max_steps`` too small gives exit code 2 with the outputs still
+    written; a bad file gives exit code 1 and a message naming the line."""
     base = jc.triangular_moduli(1.0, 1.0)
     curves = []
     for h in (4.0, 8.0):
@@ -86,8 +88,10 @@ def test_cli_main_continuum_layers_and_exit_codes(tmp_path, capsys):
     rc = main(["fit", str(path), "--model", "layers", "--forward", "continuum", "--n-layers",
                "2", "--out", str(out), "--max-steps", "300",
                "--nuisance", "amplitude,shift,thickness_offset"])
-    assert rc == 0
     js = json.loads((out / "fit.json").read_text())
+    assert rc == 2 and js["status"] == "converged" and js["verdict"] == "flagged"
+    assert any(q.startswith("model error: ") for q in js["quality"])  # (noise-free data:
+    # chi2/dof is also far below 1, a note of its own)
     f = np.asarray(js["params"]["layer_factors"])
     print(f"CLI layers: factors {f}, offset {js['params']['thickness_offset']:.2e}")
     np.testing.assert_allclose(f, [2.0, 0.5], rtol=1e-4)     # noise-free: exact
@@ -171,7 +175,8 @@ def test_flagged_fit_says_so_once_and_consistently(tmp_path, capsys):
     cap = capsys.readouterr()
     js = json.loads((out / "fit.json").read_text())
     assert js["quality"] and not js["good"]
-    assert rc == (0 if js["status"] == "converged" else 2)
+    assert rc == 2  # flagged (or not converged): never exit 0 (issue 26)
+    assert js["exit_code"] == 2 and js["verdict"] in ("flagged", "not converged")
     assert js["uncertainty_scaling"] == "sqrt(chi2/dof)"
     assert js["uncertainty_scaled_by_chi2_dof"] is True
     assert "uncertainty scaling: sqrt(chi2/dof)" in cap.out

@@ -8,7 +8,12 @@ data: ``jaxlattice.continuum`` directly. Data kinds: point values at the floor s
 site spacing, 3D per site area, along the row of sites through the load), Gaussian-smoothed
 (w = 1 d, the kernel written out here), binned (bins of 3 sites centred on every inner
 site, edges half-way between sites; continuum: 32-point Gauss-Legendre means). Noise: 1 %
-of each curve's peak, seeded.
+of each curve's peak, seeded. ``fine3d`` (the fit matrix's 3D lattice curves): more points
+from the same small cubic lattice -- point values at every site of the two rows through
+the load (both sides; x = the distance to the load: the lattice's four-fold symmetry makes
+each site a measurement of the row's value at that radius), 17 smoothed samples, annuli
+centred every 0.25 d -- so that chi2/dof of a 9 x 9 slab is not a count of a handful of
+points.
 Also used by ``experiments/bench_fitting.py`` (the full matrix).
 """
 
@@ -46,7 +51,7 @@ def lattice_reactions(dim, width, layers, k_ratio=1.0, factors=None):
     return (rel[:, 0] if dim == 2 else rel), R[floor, -1]
 
 
-def lattice_curve(kind, dim, width, layers, seed, k_ratio=1.0, factors=None):
+def lattice_curve(kind, dim, width, layers, seed, k_ratio=1.0, factors=None, fine3d=False):
     pos, R = lattice_reactions(dim, width, layers, k_ratio, factors)
     h = (layers - 1) * (math.sqrt(3) / 2 if dim == 2 else 1.0)
     if dim == 2:
@@ -64,16 +69,19 @@ def lattice_curve(kind, dim, width, layers, seed, k_ratio=1.0, factors=None):
             s = np.array([Rs[i - 1:i + 2].sum() / BIN for i in centres])
     else:
         on_row = (np.abs(pos[:, 1]) < 1e-9) & (pos[:, 0] > -1e-9)
+        if fine3d:  # the cross through the load: both rows, both sides
+            on_row = (np.abs(pos[:, 1]) < 1e-9) | (np.abs(pos[:, 0]) < 1e-9)
         if kind == "point":
             sel = np.flatnonzero(on_row)
-            sel = sel[np.argsort(pos[sel, 0])]
-            x, s = pos[sel, 0], R[sel] / 1.0
+            r = np.hypot(pos[sel, 0], pos[sel, 1])
+            sel = sel[np.argsort(r, kind="stable")]
+            x, s = np.hypot(pos[sel, 0], pos[sel, 1]), R[sel] / 1.0
         elif kind == "smoothed":
-            x = np.linspace(0.0, pos[:, 0].max() - 0.5, 9)
+            x = np.linspace(0.0, pos[:, 0].max() - 0.5, 17 if fine3d else 9)
             d2 = (x[:, None] - pos[None, :, 0]) ** 2 + pos[None, :, 1] ** 2
             s = (R[None, :] * np.exp(-d2 / W**2)).sum(1) / (math.pi * W**2)
         else:  # annuli of width BIN around the radii, force per annulus area
-            x = np.arange(0.0, pos[:, 0].max() - BIN / 2 + 1e-9, 1.0)
+            x = np.arange(0.0, pos[:, 0].max() - BIN / 2 + 1e-9, 0.25 if fine3d else 1.0)
             rho = np.hypot(pos[:, 0], pos[:, 1])
             r1, r2 = np.maximum(x - BIN / 2, 0.0), x + BIN / 2
             s = np.array([R[(rho >= a) & (rho < b)].sum() / (math.pi * (b * b - a * a))
