@@ -118,3 +118,26 @@ def dense_stiffness(model, theta):
     m = np.zeros(N * D)
     m[np.asarray(model.free_dof)] = 1.0
     return K * m[:, None] * m[None, :]
+
+
+def prestressed_packing_scene(tmp_path) -> dict:
+    """A small prestressed packing's scene: the bottom rows of the shipped disordered LAMMPS
+    packing (grains up to z = 3.6 d) as its contact network with plane walls, carrying its
+    weight (every rest length differs from its contact distance), written to ``tmp_path``."""
+    from importlib import resources
+
+    import jaxlattice as jl
+    from jaxlattice.network import _io
+
+    d = _io.read_network(resources.files("jaxlattice") / "data" / "dem" /
+                         "disordered_h20.data")
+    keep = d.positions[:, 1] < 3.6
+    sub = _io.NetworkData(positions=d.positions[keep], ids=d.ids[keep], types=d.types[keep],
+                          radii=d.radii[keep], mass=d.mass[keep], source="bottom rows")
+    net = jl.network.packing_network(sub, kn=1e6, floor_type=2, walls=(0.0, 60.0))
+    assert net.plane.any() and (net.rest_length != np.linalg.norm(
+        net.positions[net.bonds[:, 0]] - net.positions[net.bonds[:, 1]], axis=1)).all()
+    path = tmp_path / "packing.npz"
+    _io.write_npz(path, net)
+    return {"lattice": {"kind": "network", "file": str(path)},
+            "springs": {"k": float(net.k_bond.mean())}, "load": {"gravity": 1.0}}

@@ -12,29 +12,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from problems import no_floppy_warning
+from problems import no_floppy_warning, prestressed_packing_scene
 
 import jaxlattice as jl
 from jaxlattice.energy import Stiffness, energy
 from jaxlattice.network import _io, build_model, resolve_params
 from jaxlattice.solvers import AMG, CG, LBFGS, Direct, Factor, Jacobi, JaxoptLBFGS, Multigrid
-
-
-def _packing(tmp_path):
-    """A small prestressed packing: the bottom rows of the shipped disordered LAMMPS
-    packing (its grains up to z = 3.6 d), as its contact network with plane walls."""
-    d = _io.read_network(resources.files("jaxlattice") / "data" / "dem" /
-                         "disordered_h20.data")
-    keep = d.positions[:, 1] < 3.6
-    sub = _io.NetworkData(positions=d.positions[keep], ids=d.ids[keep], types=d.types[keep],
-                          radii=d.radii[keep], mass=d.mass[keep], source="bottom rows")
-    net = jl.network.packing_network(sub, kn=1e6, floor_type=2, walls=(0.0, 60.0))
-    assert net.plane.any() and (net.rest_length != np.linalg.norm(
-        net.positions[net.bonds[:, 0]] - net.positions[net.bonds[:, 1]], axis=1)).all()
-    path = tmp_path / "packing.npz"
-    _io.write_npz(path, net)
-    return {"lattice": {"kind": "network", "file": str(path)},
-            "springs": {"k": float(net.k_bond.mean())}, "load": {"gravity": 1.0}}
 
 
 def _prestressed_triangle(tmp_path):
@@ -61,7 +44,7 @@ SCENES = {
                           "springs": {"k_diagonal": 0.6}},
     "random": lambda tmp: {"lattice": {"kind": "random", "width": 8, "layers": 5, "seed": 1}},
     "prestressed-triangle": _prestressed_triangle,
-    "packing": _packing,
+    "packing": prestressed_packing_scene,
 }
 
 

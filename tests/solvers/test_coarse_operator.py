@@ -19,18 +19,17 @@ matrix, its smoother's diagonal against the inverse absolute row sums."""
 
 import dataclasses
 import warnings
-from importlib import resources
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from problems import prestressed_packing_scene
 
 import jaxlattice as jl
 from jaxlattice.energy import BlockStiffness, LatticeLevel, Stiffness, energy
 from jaxlattice.network import (
     FloppyWarning,
-    _io,
     bond_constants,
     build_model,
     cubic_blocks,
@@ -358,22 +357,6 @@ def _dense_blocks(vals, rows, cols, nb, b):
     return A
 
 
-def _packing(tmp_path):
-    """A small prestressed packing: the bottom rows of the shipped disordered LAMMPS
-    packing (grains up to z = 3.6 d) as its contact network with plane walls, carrying its
-    weight (rest lengths differ from the contact distances)."""
-    d = _io.read_network(resources.files("jaxlattice") / "data" / "dem" /
-                         "disordered_h20.data")
-    keep = d.positions[:, 1] < 3.6
-    sub = _io.NetworkData(positions=d.positions[keep], ids=d.ids[keep], types=d.types[keep],
-                          radii=d.radii[keep], mass=d.mass[keep], source="bottom rows")
-    net = jl.network.packing_network(sub, kn=1e6, floor_type=2, walls=(0.0, 60.0))
-    path = tmp_path / "packing.npz"
-    _io.write_npz(path, net)
-    return {"lattice": {"kind": "network", "file": str(path)},
-            "springs": {"k": float(net.k_bond.mean())}, "load": {"gravity": 1.0}}
-
-
 def _random(boundary):
     return lambda tmp: {"lattice": {"kind": "random", "width": 17, "layers": 7,
                                     "amplitude": 0.25, "cutoff": 1.2, "seed": 1},
@@ -388,7 +371,7 @@ AMG_SCENES = {
     "random-walls": _random({"floor": "frictionless", "walls": "frictionless"}),
     "cubic": lambda tmp: {"lattice": {"kind": "cubic", "width": 6, "layers": 4},
                           "springs": {"k_diagonal": 0.6}, "load": {"force": 1.0}},
-    "packing": _packing,
+    "packing": prestressed_packing_scene,
 }
 
 
