@@ -146,9 +146,7 @@ import hashlib
 import json
 import math
 import os
-import platform
 import shutil
-import subprocess
 import sys
 import tempfile
 import time
@@ -165,8 +163,10 @@ import numpy as np  # noqa: E402
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(os.path.dirname(HERE))
 sys.path.insert(0, ROOT)
+sys.path.insert(0, HERE)
 
 import jax.numpy as jnp  # noqa: E402
+from pour_store import machine_info  # noqa: E402
 
 import jaxlattice.continuum as jc  # noqa: E402
 from jaxlattice._files import atomic_open  # noqa: E402
@@ -564,25 +564,6 @@ def strict_json(o):
     if isinstance(o, np.integer):
         return int(o)
     return o
-
-
-def machine_info() -> dict:
-    model = "?"
-    try:
-        with open("/proc/cpuinfo", encoding="utf-8") as fh:
-            model = next(ln.split(":", 1)[1].strip() for ln in fh if ln.startswith(
-                "model name"))
-    except (OSError, StopIteration):
-        pass
-    try:
-        up = subprocess.run(["uptime"], capture_output=True, text=True, timeout=10
-                            ).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        up = "?"
-    import jax  # noqa: PLC0415
-
-    return dict(cpu=model, cores=os.cpu_count(), python=platform.python_version(),
-                jax=jax.__version__, device=str(jax.devices()[0]), uptime=up)
 
 
 def pm(v, u, fmt=".3g") -> str:
@@ -1329,7 +1310,7 @@ def main(argv=None) -> int:
     def log(msg):
         print(f"[{time.process_time() - c0:6.0f} s CPU] {msg}", flush=True)
 
-    R = dict(machine=machine_info(), date=_dt.date.today().isoformat(),
+    R = dict(machine=machine_info(with_jax=True), date=_dt.date.today().isoformat(),
              regenerate="python experiments/dem/closure3d.py" + (
                  " --no-lattice" if a.no_lattice else ""),
              uptime_start=machine_info()["uptime"], source=[csv_path(c) for c in CASES])

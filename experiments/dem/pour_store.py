@@ -1,11 +1,15 @@
-"""What the statistics experiments (``statistics.py`` 2D, ``statistics3d.py`` 3D) share:
-one finished pour as an ``.npz`` (its JSON metadata plus its arrays, written whole by
-``response.atomic_savez``), and the bootstrap over pours."""
+"""What the DEM experiments (``statistics.py`` 2D, ``statistics3d.py`` 3D,
+``closure3d.py``) share: one finished pour as an ``.npz`` (its JSON metadata plus its
+arrays, written whole by ``response.atomic_savez``), the bootstrap over pours, and the
+record of the machine and its load."""
 
 from __future__ import annotations
 
 import json
 import math
+import os
+import platform
+import subprocess
 
 import numpy as np
 import response
@@ -57,3 +61,27 @@ def bootstrap(C: np.ndarray, B: int, seed: int) -> dict:
                 rel_err_peak_height=float(M.max(axis=1).std(ddof=1) / mean[ip]),
                 sem_rel=float(C[:, ip].std(ddof=1) / math.sqrt(n) / mean[ip]),
                 pour_std_over_peak=float(C[:, ip].std(ddof=1) / mean[ip]))
+
+
+def machine_info(with_jax: bool = False) -> dict:
+    """The machine and its load now: node, CPU model, cores, Python, ``uptime``'s line and
+    the load averages; ``with_jax``: also JAX's version and default device."""
+    model = "?"
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as fh:
+            model = next(ln.split(":", 1)[1].strip() for ln in fh if ln.startswith(
+                "model name"))
+    except (OSError, StopIteration):
+        pass
+    try:
+        up = subprocess.run(["uptime"], capture_output=True, text=True, timeout=10
+                            ).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        up = "?"
+    out = dict(node=platform.node(), cpu=model, cores=os.cpu_count(),
+               python=platform.python_version(), uptime=up, loadavg=list(os.getloadavg()))
+    if with_jax:
+        import jax
+
+        out.update(jax=jax.__version__, device=str(jax.devices()[0]))
+    return out

@@ -115,9 +115,7 @@ import datetime as _dt
 import json
 import math
 import os
-import platform
 import shlex
-import subprocess
 import sys
 import tempfile
 import time
@@ -137,7 +135,7 @@ ROOT = os.path.dirname(os.path.dirname(HERE))
 sys.path.insert(0, HERE)
 import friction  # noqa: E402
 import response  # noqa: E402
-from pour_store import bootstrap, jsonable, load_pour, save_pour  # noqa: E402
+from pour_store import bootstrap, jsonable, load_pour, machine_info, save_pour  # noqa: E402
 
 CASES = ("ordered", "disordered", "frictional")
 SQ3 = math.sqrt(3.0)
@@ -493,23 +491,6 @@ def stats_of(pours: list[dict], a) -> dict:
 
 
 # -- outputs ---------------------------------------------------------------------------------
-
-def machine_info() -> dict:
-    model = "?"
-    try:
-        with open("/proc/cpuinfo", encoding="utf-8") as fh:
-            model = next(ln.split(":", 1)[1].strip() for ln in fh if ln.startswith(
-                "model name"))
-    except (OSError, StopIteration):
-        pass
-    try:
-        up = subprocess.run(["uptime"], capture_output=True, text=True, timeout=10
-                            ).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        up = "?"
-    return dict(node=platform.node(), cpu=model, cores=os.cpu_count(),
-                python=platform.python_version(), uptime=up, loadavg=list(os.getloadavg()))
-
 
 def deterministic(groups: dict) -> bool:
     """The pours of every height agree to 1e-9 of the peak (the ordered case: the

@@ -129,7 +129,6 @@ import datetime as _dt
 import json
 import math
 import os
-import platform
 import shlex
 import subprocess
 import sys
@@ -152,7 +151,7 @@ ROOT = os.path.dirname(os.path.dirname(HERE))
 sys.path.insert(0, HERE)
 import pour3d  # noqa: E402
 import response  # noqa: E402
-from pour_store import bootstrap, jsonable, load_pour, save_pour  # noqa: E402
+from pour_store import bootstrap, jsonable, load_pour, machine_info, save_pour  # noqa: E402
 
 CASES = ("frictional", "frictionless")
 PARAM_KEYS = ("kn", "kt", "gamma_n", "gamma_t", "mu", "spread", "phi", "dt", "drag_dep",
@@ -881,23 +880,6 @@ def stats_of(pours: list[dict], a) -> dict:
 
 
 # -- outputs ---------------------------------------------------------------------------------
-
-def machine_info() -> dict:
-    model = "?"
-    try:
-        with open("/proc/cpuinfo", encoding="utf-8") as fh:
-            model = next(ln.split(":", 1)[1].strip() for ln in fh if ln.startswith(
-                "model name"))
-    except (OSError, StopIteration):
-        pass
-    try:
-        up = subprocess.run(["uptime"], capture_output=True, text=True, timeout=10
-                            ).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        up = "?"
-    return dict(node=platform.node(), cpu=model, cores=os.cpu_count(),
-                python=platform.python_version(), uptime=up, loadavg=list(os.getloadavg()))
-
 
 def pin_bias(summary_h: dict) -> float:
     """The largest difference of a pour's curve from its pinned variant's, over the peak
