@@ -95,23 +95,26 @@ def sweep(scene, params: dict, devices=None, *, solver=None, throw: bool = False
                              "method = 'cg' or 'lbfgs' for a sharded sweep")
     show, report = _progress(progress, chosen, label=f"sweep of {n}: ", batched=True)
     fn = jax.vmap(lambda p: equilibrium(scene, p, solver=chosen, progress=show))
-    if devs is None or len(devs) == 1:
-        with report:
-            return _thrown(jax.block_until_ready(fn(leaves)), throw)
-    if n % len(devs):
-        raise ValueError(f"batch size {n} must be divisible by the number of devices "
-                         f"({len(devs)}); pad the sweep")
-    from jax.sharding import Mesh, NamedSharding, PartitionSpec
+    call = fn
+    if devs is not None and len(devs) > 1:
+        if n % len(devs):
+            raise ValueError(f"batch size {n} must be divisible by the number of devices "
+                             f"({len(devs)}); pad the sweep")
+        from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-    mesh = Mesh(np.asarray(devs), ("batch",))
-    shard = NamedSharding(mesh, PartitionSpec("batch"))
-    leaves = put_global(leaves, {k: shard for k in leaves})
-    with report:
+        mesh = Mesh(np.asarray(devs), ("batch",))
+        shard = NamedSharding(mesh, PartitionSpec("batch"))
+        leaves = put_global(leaves, {k: shard for k in leaves})
         if jax.process_count() == 1:
-            return _thrown(jax.block_until_ready(jax.jit(fn)(leaves)), throw)
-        # several processes: every one gets the whole batch (replicated), as one would
-        eqs = jax.jit(fn, out_shardings=NamedSharding(mesh, PartitionSpec()))(leaves)
-        return _thrown(local_copy(jax.block_until_ready(eqs)), throw)
+            call = jax.jit(fn)
+        else:  # several processes: every one gets the whole batch (replicated), as one would
+            whole = jax.jit(fn, out_shardings=NamedSharding(mesh, PartitionSpec()))
+            call = lambda lv: local_copy(whole(lv))
+    with report:  # open while the loop runs (progress); a no-op otherwise
+        eqs = call(leaves)
+        if show:
+            eqs = jax.block_until_ready(eqs)
+    return _thrown(eqs, throw)
 
 
 def _thrown(eqs: Equilibrium, throw: bool) -> Equilibrium:
