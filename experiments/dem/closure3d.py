@@ -34,13 +34,13 @@ enter a floor profile per unit force).
      about 4 h_max, the library's own rule for its default scene), with a width check at
      2 ceil(3 h_max) + 1. Its bootstrap is off (each bootstrap refit costs a whole lattice
      fit): its uncertainties are those of the Jacobian, scaled as the fit says. Cost on the
-     2-core machine: 10-60 s CPU per joint fit (about 4 min for all of them). Caveat,
-     measured here (``lattice_binning_check``): the library's 3D lattice forward takes the
-     annulus means of the discrete floor sites for a load above a site, while the DEM's are
-     averaged over the load's position relative to the floor grid, so even the isotropic
-     cubic lattice (K2/K1 = 1) differs from the isotropic continuum on these 1 d annuli by
-     0.2-0.7 of the peak at r < ~3 d (0.1-0.3 once the lattice's reactions are averaged over
-     load positions in a floor cell): the lattice row carries that mismatch.
+     2-core machine: 10-60 s CPU per joint fit (about 4 min for all of them). Binning
+     (``lattice_binning_check``): the DEM's annuli are averaged over the load's position
+     relative to the floor grains, and so is the library's 3D lattice forward
+     (``lattice_bins="cell"``: each floor site's reaction spread over its floor cell, exact
+     areas); the check compares it with hard binning of a load above a site (what the forward
+     did before: 0.2-0.7 of the peak off the isotropic continuum at r < ~3 d on these 1 d
+     annuli) and with an independent average over random load positions in a cell.
    * ``Born (fabric) TI slab``: nothing elastic fitted: each height's continuum slab with the
      transversely isotropic Born moduli of that height's packing (item 3), the amplitude by
      generalised least squares; rough and frictionless floor.
@@ -274,6 +274,7 @@ def model_of(spec: dict):
     kw = dict(nuisance=("amplitude",))
     if spec["forward"] == "lattice":
         kw["scene"] = cube_scene(spec["width"])
+        kw["lattice_bins"] = spec.get("bins", "sites")
     else:
         kw["floor"] = spec["floor"]
     if spec["kind"] == "layers":
@@ -332,7 +333,8 @@ def joint_specs(widths: tuple[int, int] | None) -> list[dict]:
               floor="rough", n_groups=2)]
     if widths is not None:
         s.append(dict(name="cubic lattice (K2/K1), rough floor", kind="anisotropy",
-                      forward="lattice", floor="rough", width=int(widths[0]), bootstrap=0))
+                      forward="lattice", floor="rough", width=int(widths[0]), bootstrap=0,
+                      bins="cell"))
     return s
 
 
@@ -596,14 +598,16 @@ def short_quality(rec: dict) -> str:
 def lattice_binning_check(curves, width: int, n_offsets: int = 200) -> dict:
     """The isotropic cubic lattice (K2/K1 = 1, nu = 1/4) on the curves' annuli against the
     isotropic continuum (nu = 1/4, rough floor): max |difference| / continuum peak per h, for
-    the library's forward (annulus means of the floor sites of a load above a site, rescaled
-    to h) and for the same reactions averaged over ``n_offsets`` load positions uniform in a
-    floor cell (the DEM's binning: loads at random positions relative to the floor grid)."""
+    the annulus means of the floor sites of a load above a site (rescaled to h) and for the
+    same reactions averaged over ``n_offsets`` random load positions uniform in a floor cell
+    (the DEM's binning: loads at random positions relative to the floor grid);
+    ``forward_reproduced``: the library's forward (``lattice_bins="cell"``) against that
+    random average."""
     from jaxlattice.fitting._interp import annulus_means  # noqa: PLC0415
     from jaxlattice.network import build_model  # noqa: PLC0415
     from jaxlattice.solvers import floor_reaction_z  # noqa: PLC0415
 
-    m = model_of(dict(kind="anisotropy", forward="lattice", width=width))
+    m = model_of(dict(kind="anisotropy", forward="lattice", width=width, bins="cell"))
     rng = np.random.default_rng(5)
     offs = rng.uniform(-0.5, 0.5, (n_offsets, 2))
     centred, averaged, pred_dev = [], [], []
@@ -629,7 +633,7 @@ def lattice_binning_check(curves, width: int, n_offsets: int = 200) -> dict:
         avg = np.mean([means(o) for o in offs], axis=0)
         centred.append(float(np.abs(cen - q).max() / q.max()))
         averaged.append(float(np.abs(avg - q).max() / q.max()))
-        pred_dev.append(float(np.abs(cen - p).max() / q.max()))
+        pred_dev.append(float(np.abs(avg - p).max() / q.max()))
     return dict(centred=centred, offset_averaged=averaged, n_offsets=n_offsets,
                 forward_reproduced=max(pred_dev))
 
@@ -739,7 +743,7 @@ def analyse_case(case: str, a, log) -> tuple[dict, dict]:
         if widths is not None:  # the cubic lattice's counterpart (joint only: a lattice fit)
             spec = dict(name="cubic lattice fit to the Born slab, rough floor",
                         kind="anisotropy", forward="lattice", floor="rough",
-                        width=int(widths[0]), bootstrap=0)
+                        width=int(widths[0]), bootstrap=0, bins="cell")
             j = cached_fit(syn, spec, a.cache, a.resume, log)
             rec["born_response_cubic_K2K1"] = dict(value=j["params"]["k_ratio"],
                                                    status=j["status"],
@@ -923,15 +927,15 @@ def write_markdown(path: str, R: dict) -> None:
             L += ["", "Cubic lattice forward, binning: the isotropic cubic lattice (K2/K1 = 1, "
                   "nu = 1/4) against the isotropic continuum (nu = 1/4, rough) on these "
                   "annuli differs by max " + ", ".join(f"{v:.2f}" for v in lb["centred"])
-                  + " of the continuum's peak (per h) as the library's forward bins it (the "
-                  "floor sites of a load above a site: a handful of sites per annulus at "
-                  "small r, each all in or all out), and by "
+                  + " of the continuum's peak (per h) binned as for a load above a site (a "
+                  "handful of sites per annulus at small r, each all in or all out), and by "
                   + ", ".join(f"{v:.2f}" for v in lb["offset_averaged"])
-                  + f" when the same reactions are averaged over {lb['n_offsets']} load "
-                  "positions in a floor cell, as the DEM's are (the rest is the lattice's "
-                  "discreteness at these few layers). So the lattice row's chi2 and K2/K1 "
-                  "mostly measure the binning convention at r < ~3 d, not the physics "
-                  f"(forward reproduced by the check to {lb['forward_reproduced']:.0e})."]
+                  + f" when the same reactions are averaged over {lb['n_offsets']} random "
+                  "load positions in a floor cell, as the DEM's are (the rest is the "
+                  "lattice's discreteness at these few layers). The library's forward "
+                  "(lattice_bins = 'cell': the exact average over load positions in a cell) "
+                  f"equals that random average to {lb['forward_reproduced']:.0e} of the "
+                  "peak (the random average's own sampling error)."]
         L += ["", f"Isotropic slab on a frictionless floor: sigma_zz(r) does not depend on "
               f"nu (max |profile(nu = 0) - profile(nu = 0.49)| / peak = "
               f"{c['frictionless_floor_nu_dependence']:.1e} on these annuli), so that fit "

@@ -178,7 +178,7 @@ def result_to_json(result: FitResult, model: fm.FitModel, curves, *, data_path: 
         "model": {"kind": model.kind, "forward": model.forward, "n_groups": model.n_groups,
                   "smoothness": model.smoothness, "nuisance": list(model.nuisance),
                   "fixed": dict(model.fixed), "floor": model.floor,
-                  "lattice_w": model.lattice_w},
+                  "lattice_w": model.lattice_w, "lattice_bins": model.lattice_bins},
         "scene": scene_to_dict(model.scene) if model.scene is not None else None,
         "units": {"x": "d (lattice spacings)", "stress": "compressive floor stress per unit "
                   "applied force (1/d in 2D, 1/d^2 in 3D)"},

@@ -22,7 +22,8 @@ import numpy as np
 
 from .. import _check
 
-__all__ = ["smear_reactions", "floor_profile", "response_profile", "annuli", "radial_profile"]
+__all__ = ["smear_reactions", "floor_profile", "response_profile", "annuli", "radial_profile",
+           "disk_rectangle_area"]
 
 
 def smear_reactions(floor_pos, reaction_z, x, w: float = 1.0) -> jax.Array:
@@ -65,8 +66,50 @@ def annuli(r, b):
     return jnp.maximum(r - 0.5 * b, 0.0), r + 0.5 * b
 
 
+def _quadrant_disk_area(x, y, r):
+    """Area of ``{0 <= u <= x, 0 <= v <= y, u^2 + v^2 <= r^2}`` for ``x, y, r >= 0``
+    (broadcast): ``y u0 + F(u1) - F(u0)``, ``F(u) = (u sqrt(r^2 - u^2) + r^2 asin(u / r)) / 2``
+    the area under the circle, ``u1 = min(x, r)``, ``u0 = min(sqrt(max(r^2 - y^2, 0)), u1)``
+    where the circle leaves the line v = y."""
+    pos = r > 0
+    rs = jnp.where(pos, r, 1.0)
+    u1 = jnp.minimum(x, rs)
+    u0 = jnp.minimum(jnp.sqrt(jnp.maximum(rs * rs - y * y, 0.0)), u1)
+
+    def F(u):
+        return 0.5 * (u * jnp.sqrt(jnp.maximum(rs * rs - u * u, 0.0))
+                      + rs * rs * jnp.arcsin(jnp.clip(u / rs, -1.0, 1.0)))
+
+    return jnp.where(pos, y * u0 + F(u1) - F(u0), 0.0)
+
+
+def disk_rectangle_area(x0, x1, y0, y1, r):
+    """Exact area of the disk of radius ``r`` about the origin inside the rectangle
+    ``[x0, x1] x [y0, y1]`` (``x0 <= x1``, ``y0 <= y1``; broadcast; d^2): the signed quadrant
+    areas of the four corners, by inclusion-exclusion."""
+    def S(x, y):
+        return jnp.sign(x) * jnp.sign(y) * _quadrant_disk_area(jnp.abs(x), jnp.abs(y), r)
+
+    return S(x1, y1) - S(x0, y1) - S(x1, y0) + S(x0, y0)
+
+
+def _annulus_weights(rel, r1, r2, cell):
+    """``(L, n, Ns)`` share of each site in each annulus: 0 or 1 for point sites (``cell``
+    None; ``[r1, r2)``), else the fraction of its cell ``cell = (ax, ay)`` centred on it
+    inside the annulus (exact areas)."""
+    if cell is None:
+        rho = jnp.asarray(np.hypot(rel[..., 0], rel[..., 1]))
+        return (rho[:, None, :] >= r1[None, :, None]) & (rho[:, None, :] < r2[None, :, None])
+    ax, ay = (float(c) for c in cell)
+    x0, x1 = (jnp.asarray(rel[..., 0] + s * ax / 2)[:, None, :] for s in (-1, 1))
+    y0, y1 = (jnp.asarray(rel[..., 1] + s * ay / 2)[:, None, :] for s in (-1, 1))
+    inner = disk_rectangle_area(x0, x1, y0, y1, r1[None, :, None])
+    outer = disk_rectangle_area(x0, x1, y0, y1, r2[None, :, None])
+    return (outer - inner) / (ax * ay)
+
+
 def radial_profile(floor_xy, reaction_z, r, b: float = 1.0, *, center=(0.0, 0.0),
-                   period=()) -> jax.Array:
+                   period=(), cell=None) -> jax.Array:
     r"""The floor stress of a 3D network as the experiments report it: the vertical floor
     reactions binned in annuli around the load, per unit area.
 
@@ -85,6 +128,15 @@ def radial_profile(floor_xy, reaction_z, r, b: float = 1.0, *, center=(0.0, 0.0)
       b: the annuli's width (d).
       center: ``(2,)`` the load's horizontal position, or ``(L, 2)`` one per load.
       period: the periods along x and y (d; 0 or ``()``: not periodic).
+      cell: None (default: each reaction at its site, in the annulus or not), or ``(ax,
+        ay)`` the sides (d) of the floor cell of a site on a square or rectangular grid:
+        each reaction spread uniformly over its cell centred on the site, so that a site
+        counts in an annulus by the exact share of its cell's area inside it. This is the
+        profile averaged over load positions uniform in one floor cell (for a response
+        that moves with the load), which is what loads at random positions relative to
+        the floor grid -- grains of a packing, an experiment's sensor -- measure; without
+        it a load above a site puts a handful of sites wholly in or out of the small
+        annuli.
 
     Returns ``(n,)`` (or ``(L, n)``): force per unit area (force / d^2).
 
@@ -100,9 +152,12 @@ def radial_profile(floor_xy, reaction_z, r, b: float = 1.0, *, center=(0.0, 0.0)
     for ax, L in enumerate(tuple(period)[:2]):
         if L:
             rel[..., ax] -= L * np.round(rel[..., ax] / L)
-    rho = jnp.asarray(np.hypot(rel[..., 0], rel[..., 1]))  # (L or 1, Ns)
+    if cell is not None and not (np.shape(cell) == (2,) and np.all(np.isfinite(cell))
+                                 and np.all(np.asarray(cell, float) > 0)):
+        raise ValueError(f"radial_profile: cell must be None or (ax, ay), the floor cell's "
+                         f"two sides > 0 (d); got {cell!r}")
     r1, r2 = annuli(r, b)
-    inside = (rho[:, None, :] >= r1[None, :, None]) & (rho[:, None, :] < r2[None, :, None])
+    inside = _annulus_weights(rel, r1, r2, cell)  # (L or 1, n, Ns)
     R = jnp.asarray(reaction_z)
     out = (inside * jnp.atleast_2d(R)[:, None, :]).sum(-1) / (jnp.pi * (r2 ** 2 - r1 ** 2))
     return out if (R.ndim == 2 or c.ndim == 2) else out[0]

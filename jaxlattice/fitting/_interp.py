@@ -81,11 +81,12 @@ def bin_means(x, sites, R, b):
     return (hi - lo) / b
 
 
-def annulus_means(r, floor_xy, R, b):
+def annulus_means(r, floor_xy, R, b, cell=None):
     """Force per unit area in the annular bins of width ``b`` centred on the radii ``r``
     ``(n,)`` (3D): the reactions ``R`` ``(Ns,)`` of the floor sites at ``floor_xy``
-    ``(Ns, 2)`` (relative to the load): :func:`jaxlattice.fields.radial_profile`."""
-    return radial_profile(floor_xy, R, r, b)
+    ``(Ns, 2)`` (relative to the load), each at its site (``cell`` None) or spread over its
+    floor cell ``(ax, ay)``: :func:`jaxlattice.fields.radial_profile`."""
+    return radial_profile(floor_xy, R, r, b, cell=cell)
 
 
 def annulus_average(profile, r, b, nodes: int = 8):

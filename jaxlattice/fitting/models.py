@@ -45,7 +45,10 @@ with P the compressive floor stress per unit force of the forward model:
   lattice's reactions are instead smeared with ``lattice_w``. Binned data (``bin`` = b > 0)
   are compared with the bin means of the lattice: differences of the C1 interpolant of the
   reactions' cumulative sum over cell boundaries, exact for bins whose edges are cell
-  boundaries; the continuum's point profile is averaged over each bin (8-point
+  boundaries; 3D annuli take each floor site's reaction spread uniformly over its floor
+  cell (exact areas: the average over load positions in one cell, as loads at random
+  positions relative to the floor grains give; ``lattice_bins="sites"``: at the sites,
+  the load above one); the continuum's point profile is averaged over each bin (8-point
   Gauss-Legendre). The scene of each
   curve is the template scene with ``layers = round(h / dz) + 1`` (dz = sqrt(3)/2 d for
   triangular rows, d for cubic layers). When h is not a lattice height, h_L = (layers - 1)
@@ -103,6 +106,7 @@ __all__ = ["FitModel", "make_model", "init_params", "physical", "predict", "pena
 
 KINDS = ("anisotropy", "layers", "isotropic")
 FORWARDS = ("lattice", "continuum")
+LATTICE_BINS = ("cell", "sites")
 NUISANCE = ("amplitude", "thickness_offset", "shift")
 _NUISANCE_DEFAULT = {"amplitude": 1.0, "thickness_offset": 0.0, "shift": 0.0}
 #: the nuisance parameters of smoothed 2D curves, and of a model made without curves
@@ -186,6 +190,13 @@ class FitModel:
       lattice_w: lattice smoothing width (d) for curves with point values (w = 0), or
         None (default): the lattice's own point values in 2D (reaction per site spacing),
         1 d in 3D.
+      lattice_bins: how the cubic lattice's floor reactions fill the annuli of 3D binned
+        curves: ``"cell"`` (default) each site's reaction spread uniformly over its floor
+        cell (a x a), exact areas -- the average over load positions uniform in one cell,
+        as loads at random positions relative to the floor grains give (a packing, an
+        experiment); ``"sites"`` each reaction at its site with the load above a site, as
+        a lattice simulation's own output binned around its load. Imported networks' floors
+        have no grid: their reactions are at their sites.
     """
 
     kind: str = "anisotropy"
@@ -198,6 +209,7 @@ class FitModel:
     scene: Scene | None = None
     lattice_w: float | None = None
     auto_nuisance: bool = False
+    lattice_bins: str = "cell"
 
     @property
     def normalised(self) -> bool:
@@ -248,7 +260,8 @@ def _checked_nuisance(nuisance, fixed) -> tuple[tuple, dict, bool]:
 def make_model(kind: str = "anisotropy", forward: str = "continuum", *, scene=None,
                n_groups: int | None = None, smoothness: float = 0.0,
                nuisance=None, fixed: dict | None = None,
-               floor: str | None = None, lattice_w: float | None = None) -> FitModel:
+               floor: str | None = None, lattice_w: float | None = None,
+               lattice_bins: str = "cell") -> FitModel:
     """A validated :class:`FitModel`.
 
     Args:
@@ -272,6 +285,9 @@ def make_model(kind: str = "anisotropy", forward: str = "continuum", *, scene=No
         (or rough). Must match the scene's floor when both are given.
       lattice_w: smoothing width (d, > 0) of the lattice reactions for point-value curves,
         or None: the lattice's point values (2D; 1 d in 3D).
+      lattice_bins: ``"cell"`` (default) | ``"sites"``: the cubic lattice's reactions in
+        the annuli of 3D binned curves spread over their floor cells (the average over load
+        positions in a cell) or at their sites (see :class:`FitModel`).
     """
     if kind not in KINDS:
         raise ValueError(f"model must be one of {', '.join(KINDS)}; got {kind!r}")
@@ -323,12 +339,15 @@ def make_model(kind: str = "anisotropy", forward: str = "continuum", *, scene=No
                              "cubic) whose two spring families are K1 and K2")
     if lattice_w is not None and not (math.isfinite(lattice_w) and lattice_w > 0):
         raise ValueError(f"lattice_w must be > 0 (d) or None; got {lattice_w}")
+    if lattice_bins not in LATTICE_BINS:
+        raise ValueError(f"lattice_bins must be one of {', '.join(map(repr, LATTICE_BINS))}; "
+                         f"got {lattice_bins!r}")
     return FitModel(kind=kind, forward=forward, n_groups=n_groups, smoothness=float(smoothness),
                     nuisance=nuisance, fixed=tuple(sorted((k, float(v)) for k, v in
                                                           fixed.items())),
                     floor=floor, scene=scene,
                     lattice_w=None if lattice_w is None else float(lattice_w),
-                    auto_nuisance=auto)
+                    auto_nuisance=auto, lattice_bins=lattice_bins)
 
 
 # -- parameters --------------------------------------------------------------------------------
@@ -546,7 +565,8 @@ def _lattice_profile(model: FitModel, phys: dict, curve: MeasuredCurve, x) -> ja
     s = h_l / curve.h
     xs = (jnp.asarray(x) - phys["shift"]) * s
     if curve.bin > 0 and curve.dim == 3:  # annular bins: force per annulus area
-        return s ** 2 * annulus_means(jnp.abs(xs), floor_pos, R, curve.bin * s)
+        cell = _floor_cell(model, scene)
+        return s ** 2 * annulus_means(jnp.abs(xs), floor_pos, R, curve.bin * s, cell)
     if curve.bin > 0:  # binned: the C1 cumulative of the reactions, differenced per bin
         order = np.argsort(floor_pos)
         return s * bin_means(xs, np.asarray(floor_pos)[order], R[order], curve.bin * s)
@@ -562,6 +582,15 @@ def _lattice_profile(model: FitModel, phys: dict, curve: MeasuredCurve, x) -> ja
     w = curve.w * s if curve.w > 0 else (model.lattice_w or 1.0)
     pts = xs if curve.dim == 2 else jnp.stack([xs, jnp.zeros_like(xs)], -1)
     return s ** (curve.dim - 1) * smear_reactions(floor_pos, R, pts, w)
+
+
+def _floor_cell(model: FitModel, scene: Scene):
+    """The floor cell ``(a, a)`` over which a site's reaction is spread in annular bins
+    (``lattice_bins = "cell"`` on a cubic lattice), or None: at the site."""
+    if model.lattice_bins == "cell" and scene.lattice.kind == "cubic":
+        a = float(scene.lattice.spacing)
+        return (a, a)
+    return None
 
 
 def _point_row(floor_pos, dim):

@@ -7,7 +7,8 @@ group: group g of bond layer r is floor(G (r + 1/2) / (L - 1)), capped at G - 1)
 data: ``jaxlattice.continuum`` directly. Data kinds: point values at the floor sites (per
 site spacing, 3D per site area, along the row of sites through the load), Gaussian-smoothed
 (w = 1 d, the kernel written out here), binned (bins of 3 sites centred on every inner
-site, edges half-way between sites; continuum: 32-point Gauss-Legendre means). Noise: 1 %
+site, edges half-way between sites; 3D annuli averaged over a grid of load positions in one
+floor cell; continuum: 32-point Gauss-Legendre means). Noise: 1 %
 of each curve's peak, seeded. ``fine3d`` (the fit matrix's 3D lattice curves): more points
 from the same small cubic lattice -- point values at every site of the two rows through
 the load (both sides; x = the distance to the load: the lattice's four-fold symmetry makes
@@ -82,11 +83,29 @@ def lattice_curve(kind, dim, width, layers, seed, k_ratio=1.0, factors=None, fin
             s = (R[None, :] * np.exp(-d2 / W**2)).sum(1) / (math.pi * W**2)
         else:  # annuli of width BIN around the radii, force per annulus area
             x = np.arange(0.0, pos[:, 0].max() - BIN / 2 + 1e-9, 0.25 if fine3d else 1.0)
-            rho = np.hypot(pos[:, 0], pos[:, 1])
-            r1, r2 = np.maximum(x - BIN / 2, 0.0), x + BIN / 2
-            s = np.array([R[(rho >= a) & (rho < b)].sum() / (math.pi * (b * b - a * a))
-                          for a, b in zip(r1, r2, strict=True)])
+            s = offset_averaged_annuli(pos, R, x, BIN)
     return _noisy(x, s, h, kind, dim, seed)
+
+
+def hard_annuli(pos, R, x, b, load=(0.0, 0.0)):
+    """Force per annulus area: the reactions ``R`` of the sites at ``pos`` (Ns, 2) that lie
+    in ``[max(x - b/2, 0), x + b/2)`` around ``load``, each wholly in or out."""
+    rho = np.hypot(pos[:, 0] - load[0], pos[:, 1] - load[1])
+    r1, r2 = np.maximum(x - b / 2, 0.0), x + b / 2
+    return np.array([R[(rho >= a) & (rho < c)].sum() / (math.pi * (c * c - a * a))
+                     for a, c in zip(r1, r2, strict=True)])
+
+
+def offset_averaged_annuli(pos, R, x, b, m=120):
+    """:func:`hard_annuli` averaged over the m x m load positions of the midpoint grid of one
+    unit floor cell about the load (the response moved with the load): the binning of loads
+    at random positions relative to the floor grid."""
+    o = (np.arange(m) + 0.5) / m - 0.5
+    ox, oy = (a.ravel() for a in np.meshgrid(o, o))
+    rho = np.hypot(pos[None, :, 0] - ox[:, None], pos[None, :, 1] - oy[:, None])  # (m^2, Ns)
+    r1, r2 = np.maximum(x - b / 2, 0.0), x + b / 2
+    return np.array([(((rho >= a) & (rho < c)) @ R).mean() / (math.pi * (c * c - a * a))
+                     for a, c in zip(r1, r2, strict=True)])
 
 
 def _noisy(x, s, h, kind, dim, seed):

@@ -1,14 +1,16 @@
 """3D binned curves: annuli of width b around each radius (from 0 for r < b/2), force per
 annulus area. The bins' areas are exact, a uniform force density integrates to the total
 force, and the lattice forward model's binned prediction at the truth is the independent
-binning of an independent cubic lattice solve (tests/fitting/matrix_data.py)."""
+binning of an independent cubic lattice solve (tests/fitting/matrix_data.py): by default
+each site's reaction spread over its floor cell by exact areas, equal to the hard binning
+averaged over load positions in a cell; with ``lattice_bins="sites"`` the hard binning."""
 
 import math
 
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from matrix_data import BIN, lattice_curve, lattice_reactions
+from matrix_data import BIN, hard_annuli, lattice_curve, lattice_reactions, offset_averaged_annuli
 
 from jaxlattice.fitting import _interp, init_params, make_model, predict
 
@@ -38,18 +40,61 @@ def test_annulus_areas_are_exact_and_a_uniform_density_integrates_to_the_total()
     np.testing.assert_allclose(np.asarray(lin), exact, rtol=1e-12)
 
 
-def test_lattice_binned_3d_prediction_is_the_independent_binning():
+def _cubic_model(width, lattice_bins):
     import jaxlattice as jl
 
+    scene = jl.load_scene({"lattice": {"kind": "cubic", "width": width, "layers": 5},
+                           "solver": {"method": "linear"}})
+    return make_model("anisotropy", "lattice", scene=scene, nuisance=("amplitude",),
+                      lattice_bins=lattice_bins)
+
+
+def test_lattice_binned_3d_sites_is_the_independent_hard_binning():
     width, layers, k = 9, 5, 1.5
     curve = lattice_curve("binned", 3, width, layers, seed=0, k_ratio=k)
     pos, R = lattice_reactions(3, width, layers, k_ratio=k)
-    rho = np.hypot(pos[:, 0], pos[:, 1])
-    r1, r2 = np.maximum(curve.x - BIN / 2, 0.0), curve.x + BIN / 2
-    ref = np.array([R[(rho >= a) & (rho < b)].sum() / (math.pi * (b * b - a * a))
-                    for a, b in zip(r1, r2, strict=True)])
-    scene = jl.load_scene({"lattice": {"kind": "cubic", "width": width, "layers": 5},
-                           "solver": {"method": "linear"}})
-    model = make_model("anisotropy", "lattice", scene=scene, nuisance=("amplitude",))
+    ref = hard_annuli(pos, R, curve.x, BIN)
+    model = _cubic_model(width, "sites")
     got = np.asarray(predict(model, init_params(model, k_ratio=k), curve))
     np.testing.assert_allclose(got, ref, rtol=1e-9, atol=1e-12)
+
+
+def test_lattice_binned_3d_cell_is_the_average_over_load_positions_in_a_cell():
+    # the default: each site's reaction spread over its floor cell (exact areas) equals the
+    # hard binning averaged over a 120 x 120 grid of load positions in one cell, written
+    # independently in matrix_data (midpoint-rule error ~1e-4 of the peak)
+    width, layers, k = 9, 5, 1.5
+    curve = lattice_curve("binned", 3, width, layers, seed=0, k_ratio=k)
+    pos, R = lattice_reactions(3, width, layers, k_ratio=k)
+    ref = offset_averaged_annuli(pos, R, curve.x, BIN)
+    model = _cubic_model(width, "cell")
+    assert model.lattice_bins == "cell" and make_model("anisotropy").lattice_bins == "cell"
+    got = np.asarray(predict(model, init_params(model, k_ratio=k), curve))
+    np.testing.assert_allclose(got, ref, rtol=0, atol=5e-4 * ref.max())
+    hard = hard_annuli(pos, R, curve.x, BIN)
+    assert np.abs(hard - ref).max() > 20 * np.abs(got - ref).max()  # the two rules differ
+
+
+def test_cell_shares_are_exact_areas_and_conserve_the_force():
+    # the share of a cell in a disk: the exact area of a unit square inside a circle through
+    # its corners' symmetric cases, and Monte Carlo for a general one
+    from jaxlattice.fields._profiles import disk_rectangle_area as area
+
+    assert float(area(0.0, 1.0, 0.0, 1.0, 1.0)) == pytest.approx(math.pi / 4, rel=1e-14)
+    assert float(area(-2.0, 2.0, -2.0, 2.0, 1.0)) == pytest.approx(math.pi, rel=1e-14)
+    assert float(area(-0.5, 0.5, -0.5, 0.5, 5.0)) == pytest.approx(1.0, rel=1e-14)
+    assert float(area(0.0, 1.0, 0.0, 1.0, math.sqrt(2.0))) == pytest.approx(1.0, rel=1e-14)
+    # half-way: the disk of radius 1 in the strip 0 <= x <= 1: half the disk
+    assert float(area(0.0, 1.0, -1.0, 1.0, 1.0)) == pytest.approx(math.pi / 2, rel=1e-14)
+    rng = np.random.default_rng(3)
+    u, v = rng.uniform(0.2, 0.9, 2_000_000), rng.uniform(-0.3, 0.4, 2_000_000)
+    mc = np.mean(u * u + v * v <= 0.64) * 0.49
+    assert float(area(0.2, 0.9, -0.3, 0.4, 0.8)) == pytest.approx(mc, abs=4 * 0.49 * 3.5e-4)
+    # annuli tiling the floor carry every site's force, cells and all
+    g = np.arange(-6.0, 7.0)
+    xy = np.stack(np.meshgrid(g, g), -1).reshape(-1, 2)
+    R = rng.random(len(xy))
+    r = np.arange(0.0, 12.0, 1.0) + 0.5
+    s = np.asarray(_interp.annulus_means(r, xy + 0.3, R, 1.0, cell=(1.0, 1.0)))
+    r1, r2 = (np.asarray(a) for a in _interp.annuli(r, 1.0))
+    assert float(np.sum(s * np.pi * (r2**2 - r1**2))) == pytest.approx(R.sum(), rel=1e-12)
