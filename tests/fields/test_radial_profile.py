@@ -35,3 +35,12 @@ def test_annuli_that_tile_the_floor_carry_the_total_force():
     s = np.asarray(radial_profile(xy, R, r, 1.0, center=(10.0, 10.0)))
     r1, r2 = (np.asarray(a) for a in annuli(r, 1.0))
     assert np.isclose(np.sum(s * np.pi * (r2 ** 2 - r1 ** 2)), R.sum(), rtol=1e-12)
+
+
+def test_a_bad_cell_is_refused_by_name():
+    import pytest
+
+    xy = _grid(4)
+    for bad in [(0.0, 1.0), (1.0,), (1.0, float("nan"))]:
+        with pytest.raises(ValueError, match=r"radial_profile: cell must be None or \(ax, ay\)"):
+            radial_profile(xy, np.ones(len(xy)), np.array([0.5]), 1.0, cell=bad)
