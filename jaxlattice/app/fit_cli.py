@@ -11,7 +11,13 @@ Called by ``jaxlattice/cli.py`` as ``run_fit(args)``. Outputs in ``args.out``:
   ``message``, ``steps``, ``optimizer``, ``singular_values`` (of the data Jacobian, largest
   first), ``effective_parameters``, ``uncertainty_scaling`` (none | sqrt(chi2/dof) |
   bootstrap; ``uncertainty_scaled_by_chi2_dof`` is the same as a bool), ``regularisation``
-  (rule gcv | none | user, smoothness), ``at_bound``, ``quality`` (the list of notes, as
+  (rule gcv | none | user, smoothness), ``at_bound``, ``interval`` (the 68 %
+  profile-likelihood interval of each entry of ``params``, same keys: ``[lo, hi]``, a list
+  of them for ``layer_factors``, null where not computed; ``FitResult.interval``),
+  ``interval_method`` (the shape parameters profiled: their ``uncertainty`` is the
+  interval's half-width), ``interval_open`` (``[name, "lo" | "hi"]``: ends on the range's
+  bound), ``quadratic_check`` (``{name: [rise at -1 sigma, rise at +1 sigma]}``: the loss's
+  rise one Gauss-Newton sigma either side, 1 if quadratic), ``quality`` (the list of notes, as
   ``FitResult.quality``; empty for a good fit), ``good``, ``history``
   (``loss`` and ``grad_norm`` per step), ``covariance`` (flat unconstrained parameters,
   with ``names``), ``data`` and ``fit`` (per curve: h, x, stress, error; fitted stress and
@@ -62,7 +68,14 @@ from .._files import atomic_open, check_output_dir, output_set
 from ..fitting import models as fm
 from ..fitting import verdict as fv
 from ..fitting.data import dimensionless, load_curves
-from ..fitting.fit import OPTIMIZERS, REGULARISATION_RULES, FitQualityWarning, FitResult, fit
+from ..fitting.fit import (
+    INTERVALS,
+    OPTIMIZERS,
+    REGULARISATION_RULES,
+    FitQualityWarning,
+    FitResult,
+    fit,
+)
 from ..scene import scene_to_dict
 
 __all__ = ["run_fit", "result_to_json", "plot_fit", "configure_parser", "fit_files",
@@ -106,6 +119,10 @@ def configure_parser(f: argparse.ArgumentParser) -> argparse.ArgumentParser:
                    help="rule for the smoothness of an unresolved layers fit")
     f.add_argument("--max-steps", type=int, default=200,
                    help="engine step limit (trf: residual evaluations)")
+    f.add_argument("--intervals", choices=list(INTERVALS), default=INTERVALS[0],
+                   help="profile-likelihood intervals of the shape parameters: auto where "
+                   "the likelihood is not quadratic (the loss's rise at +-1 Gauss-Newton "
+                   "sigma), profile for all, none")
     f.add_argument("--no-scan", dest="scan", action="store_false",
                    help="skip the coarse log scan of the shape parameters (by default the "
                    "scan runs and the local solve starts from its best point) and start "
@@ -142,6 +159,18 @@ def _tolist(a):
     return a.tolist() if a.ndim else float(a)
 
 
+def _intervals(result: FitResult) -> dict:
+    """``interval`` of fit.json: per parameter ``[lo, hi]`` (a list of them for an array
+    parameter), None where not computed."""
+    out = {}
+    for k, v in (result.interval or {}).items():
+        a = np.asarray(v, float)
+        rows = [None if not np.isfinite(r).all() else [float(r[0]), float(r[1])]
+                for r in a.reshape(-1, 2)]
+        out[k] = rows if a.ndim > 1 else rows[0]
+    return out
+
+
 def result_to_json(result: FitResult, model: fm.FitModel, curves, *, data_path: str = "",
                    dense=None) -> dict:
     """The fit.json payload (plain Python types)."""
@@ -162,6 +191,10 @@ def result_to_json(result: FitResult, model: fm.FitModel, curves, *, data_path: 
         "effective_parameters": result.effective_parameters,
         "regularisation": dict(result.regularisation),
         "at_bound": list(result.at_bound),
+        "interval": _intervals(result),
+        "interval_method": list(result.interval_method),
+        "interval_open": [list(e) for e in result.interval_open],
+        "quadratic_check": {n: [a, b] for n, a, b in result.quadratic_check},
         "convergence_test": {"scaled_gradient": result.scaled_gradient,
                              "gauss_newton_step_sigma": result.gn_step_sigma},
         "starts": result.starts,
@@ -290,7 +323,8 @@ def run_fit(args) -> int:
     name / None), ``model`` ("anisotropy" | "layers" | "isotropic"), ``forward`` ("lattice" |
     "continuum"), ``out`` (folder), ``optimizer`` (trf | lm | lbfgs | adam), ``n_layers``
     (layer groups), ``smoothness`` (>= 0), ``max_steps`` (>= 1); optional ``nuisance``,
-    ``scan`` (default True), ``regularise`` (default "gcv").
+    ``scan`` (default True), ``regularise`` (default "gcv"), ``intervals`` (default
+    "auto").
     The outputs are written as one set (module docstring): a Ctrl-C or an error before the
     end leaves ``args.out`` as it was.
     Returns 0 (converged, no quality note) or 2 (converged but flagged by a quality note,
@@ -312,7 +346,8 @@ def run_fit(args) -> int:
         warnings.simplefilter("ignore", FitQualityWarning)
         result = fit(curves, model, optimizer=args.optimizer, max_steps=int(args.max_steps),
                      progress=progress, scan=bool(getattr(args, "scan", True)),
-                     regularise=getattr(args, "regularise", "gcv"))
+                     regularise=getattr(args, "regularise", "gcv"),
+                     intervals=getattr(args, "intervals", INTERVALS[0]))
     dense = dense_predictions(result, model, curves)
     payload = result_to_json(result, model, curves, data_path=str(args.data), dense=dense)
     with output_set(args.out, fit_files()) as tmp:  # fit.json and the figures: one set

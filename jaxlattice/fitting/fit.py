@@ -32,6 +32,14 @@ the chi-square of the weighted residuals plus the smoothness penalty residuals r
    covariance); physical parameters by the delta method. Scaled by sqrt(chi2/dof) when the
    data have no error column or the chi-square is improbably large (probability below
    :data:`POOR_FIT_P`); ``uncertainty_scaling`` says which (``none`` | ``sqrt(chi2/dof)``).
+6. **the quadratic check and profile intervals** (:mod:`~jaxlattice.fitting.profile`): the
+   loss is evaluated one Gauss-Newton sigma either side of the optimum along each shape
+   coordinate's covariance column (the other parameters following linearly); where its
+   rise is not the quadratic's (1, times the scale, within ``profile.QUADRATIC_RTOL``) the
+   likelihood is called non-quadratic, and (``intervals="auto"``) that shape parameter's
+   68 % profile-likelihood interval ``{t : min_{phi(x) = t} L(x) <= L_min + s}`` (s the
+   scale of step 5) is found by refits of the other parameters; its half-width replaces the
+   Gauss-Newton sigma (``interval_method`` names those parameters).
 
 Example
 -------
@@ -64,12 +72,14 @@ from ..solvers import UnconvergedError
 from . import bounds as fb
 from . import engines as fe
 from . import models as fm
+from . import profile as fp
 from . import regularise as fr
 from . import starts as fs
 from . import verdict as fv
 
 __all__ = ["FitResult", "FitQualityWarning", "fit", "residuals", "loss", "gauss_newton",
-           "OPTIMIZERS", "PARAMETER_RANGE", "UNCERTAINTY_SCALINGS", "REGULARISATION_RULES"]
+           "OPTIMIZERS", "PARAMETER_RANGE", "UNCERTAINTY_SCALINGS", "REGULARISATION_RULES",
+           "INTERVALS", "profile_rise"]
 
 #: the engines of ``fit(optimizer=...)``; the first is the default
 OPTIMIZERS = fe.ENGINES
@@ -77,6 +87,9 @@ OPTIMIZERS = fe.ENGINES
 PARAMETER_RANGE = fb.RANGES["k_ratio"]
 UNCERTAINTY_SCALINGS = ("none", "sqrt(chi2/dof)", "bootstrap")
 REGULARISATION_RULES = ("gcv", "none")
+#: ``fit(intervals=...)``: where profile-likelihood intervals replace the Gauss-Newton sigma
+#: (:mod:`~jaxlattice.fitting.profile`)
+INTERVALS = fp.INTERVALS
 #: a chi-square with a smaller probability (given dof) flags a poor fit
 POOR_FIT_P = 1e-3
 
@@ -90,7 +103,27 @@ class FitResult:
       params: physical fitted values (``k_ratio`` or ``layer_factors``, ``amplitude``,
         ``thickness_offset``, ``shift``; unfitted nuisance parameters at their fixed value).
       uncertainty: one standard deviation of each entry of ``params`` (0 for fixed ones),
-        scaled as ``uncertainty_scaling`` says.
+        scaled as ``uncertainty_scaling`` says; for the shape parameters named in
+        ``interval_method`` (unless ``bootstrap``), the half-width ``(hi - lo) / 2`` of
+        their profile interval in physical units instead of the Gauss-Newton sigma.
+      interval: per entry of ``params``, the 68 % profile-likelihood interval ``(lo, hi)``
+        in physical units (arrays of shape ``shape + (2,)``; NaN where not computed: the
+        nuisance parameters, and shape parameters not profiled). The interval of a shape
+        coordinate phi (log K2/K1, a log factor, nu) is where ``min_{x: phi(x) = t} L(x)
+        <= L_min + s`` (L the loss, chi2 plus any penalty; s the scale of the
+        uncertainties: 1, or chi2/dof where ``uncertainty_scaling`` is
+        ``sqrt(chi2/dof)``), mapped to the physical parameter (exp, or nu itself);
+        :mod:`~jaxlattice.fitting.profile`. An end that the profile does not reach inside
+        the parameter's range is the range's bound (``interval_open``).
+      interval_method: the shape parameters (``models.shape_names``) whose ``interval`` was
+        computed by the profile (``intervals="auto"``: those whose quadratic check fired).
+      interval_open: ``(name, "lo" | "hi")`` for each interval end that is a bound of the
+        range, not reached by the profile.
+      quadratic_check: ``(name, rise at -1 sigma, rise at +1 sigma)`` per shape parameter:
+        the loss's rise one Gauss-Newton sigma either side along its covariance column, over
+        the scale (1 for a quadratic loss; NaN where not evaluated); the likelihood is
+        non-quadratic in it where a rise differs from 1 by more than
+        ``profile.QUADRATIC_RTOL``.
       theta: unconstrained optimum (the optimiser's variables).
       covariance: ``(P, P)`` covariance of the flat ``theta`` (``names``), same scaling.
       predictions: per curve ``(n_c,)`` fitted stress per unit force at the data x.
@@ -142,6 +175,7 @@ class FitResult:
     history: jax.Array
     grad_history: jax.Array
     singular_values: jax.Array = None
+    interval: dict = None
     dof: int = dataclasses.field(metadata=dict(static=True), default=0)
     status: str = dataclasses.field(metadata=dict(static=True), default="")
     steps: int = dataclasses.field(metadata=dict(static=True), default=0)
@@ -159,6 +193,9 @@ class FitResult:
     gn_step_sigma: float = dataclasses.field(metadata=dict(static=True), default=math.nan)
     starts: int = dataclasses.field(metadata=dict(static=True), default=1)
     model: fm.FitModel | None = dataclasses.field(metadata=dict(static=True), default=None)
+    interval_method: tuple = dataclasses.field(metadata=dict(static=True), default=())
+    interval_open: tuple = dataclasses.field(metadata=dict(static=True), default=())
+    quadratic_check: tuple = dataclasses.field(metadata=dict(static=True), default=())
 
     @property
     def good(self) -> bool:
@@ -190,7 +227,11 @@ class FitResult:
             if k not in fitted:
                 lines.append(f"{k} = {', '.join(f'{a:.5g}' for a in v)} (fixed)")
                 continue
-            vals = ", ".join(f"{a:.5g} +- {b:.2g}" for a, b in zip(v, u, strict=True))
+            iv = np.full(v.shape + (2,), np.nan) if self.interval is None else \
+                np.reshape(np.asarray(self.interval[k], float), v.shape + (2,))
+            vals = ", ".join(f"{a:.5g} +- {b:.2g}" + (
+                f" (profile interval [{c[0]:.4g}, {c[1]:.4g}])" if np.isfinite(c).all() else "")
+                for a, b, c in zip(v, u, iv, strict=True))
             lines.append(f"{k} = {vals}")
         lines.append(f"chi2/dof = {self.chi2_dof:.4g} (chi2 {float(self.chi2):.5g}, dof "
                      f"{self.dof}); loss {float(self.loss):.6g}")
@@ -207,6 +248,10 @@ class FitResult:
         lines.append(f"status: {self.status} ({self.message}; {self.optimizer}, "
                      f"{self.steps} steps)")
         lines.append(f"uncertainty scaling: {self.uncertainty_scaling}")
+        if self.interval_method:
+            lines.append(f"profile intervals (68 %, the loss within {fp.DELTA:g} x the scale "
+                         f"of its minimum): {', '.join(self.interval_method)}; their "
+                         f"uncertainty is the interval's half-width")
         lines += [f"WARNING: {q}" for q in self.quality]
         return "\n".join(lines)
 
@@ -341,7 +386,10 @@ def _log_shape(model, flat):
 
 # -- the pieces of a fit ------------------------------------------------------------------------
 
-def _check_args(model, curves, optimizer, max_steps, learning_rate, regularise, gtol, xtol):
+def _check_args(model, curves, optimizer, max_steps, learning_rate, regularise, gtol, xtol,
+                intervals="auto"):
+    if intervals not in INTERVALS:
+        raise ValueError(f"intervals must be one of {', '.join(INTERVALS)}; got {intervals!r}")
     if optimizer not in OPTIMIZERS:
         raise ValueError(f"optimizer must be one of {', '.join(OPTIMIZERS)}; got {optimizer!r}")
     if isinstance(max_steps, bool) or not isinstance(max_steps, (int, np.integer)) \
@@ -461,7 +509,7 @@ def _examine(model, curves, weight, x, lo, hi, names, n_points, dof, has_errors,
     from scipy.stats import chi2 as chi2_dist
 
     p = float(chi2_dist.sf(chi2, dof)) if dof > 0 else math.nan
-    scale = chi2 / dof if dof > 0 and (not has_errors or p < POOR_FIT_P) else 1.0
+    scale = _scale(chi2, dof, has_errors)
     on_face = fb.at_bound(x, lo, hi)
     if len(saturated):
         step = -la.covariance @ (J.T @ r)
@@ -482,6 +530,15 @@ def _examine(model, curves, weight, x, lo, hi, names, n_points, dof, has_errors,
                 status=status, bound=bound, unresolved=unresolved, p=p)
 
 
+def _scale(chi2: float, dof: int, has_errors: bool) -> float:
+    """The covariance's scale: chi2/dof without an error column or for an improbably large
+    chi-square (probability below :data:`POOR_FIT_P`), else 1."""
+    from scipy.stats import chi2 as chi2_dist
+
+    poor = dof > 0 and float(chi2_dist.sf(chi2, dof)) < POOR_FIT_P
+    return chi2 / dof if dof > 0 and (not has_errors or poor) else 1.0
+
+
 def _needs_regularisation(model, ex, regularise):
     if regularise != "gcv" or model.kind != "layers" or model.smoothness > 0 \
             or model.n_groups < 2 or not ex["finite"]:
@@ -492,11 +549,12 @@ def _needs_regularisation(model, ex, regularise):
 
 
 def _final_uncertainties(model, curves, weight, x, lo, hi, phys, ex, optimizer, max_steps,
-                         learning_rate, patience, bootstrap, seed, P):
+                         learning_rate, patience, bootstrap, seed, P, intervals="none"):
     """The uncertainties of the end point: from the Jacobian (:func:`_uncertainties`,
     scaled by sqrt(chi2/dof) where the examination says so) or, for curves with
-    realisations, the bootstrap. Returns ``(C, sigma, singular values, effective
-    parameters, scaled gradient, Gauss-Newton step, scaling, note for the message)``."""
+    realisations, the bootstrap; then the quadratic check and the profile intervals
+    (:func:`_intervals`). Returns a dict: ``C``, ``sig``, ``sv``, ``p_eff``, ``sgrad``,
+    ``gn``, ``scaling``, ``note`` (for the message) and :func:`_intervals`' entries."""
     C, sig, sv, p_eff, sgrad, gn = _uncertainties(model, x, phys, ex, P)
     scaling, note = ("sqrt(chi2/dof)" if ex["scale"] != 1.0 else "none"), ""
     if ex["finite"]:
@@ -505,7 +563,32 @@ def _final_uncertainties(model, curves, weight, x, lo, hi, phys, ex, optimizer, 
         if boot is not None:
             C, sig, note = boot
             scaling = "bootstrap"
-    return C, sig, sv, p_eff, sgrad, gn, scaling, note
+    out = dict(C=C, sig=sig, sv=sv, p_eff=p_eff, sgrad=sgrad, gn=gn, scaling=scaling)
+    out.update(_intervals(model, curves, weight, x, lo, hi, phys, ex, sig, intervals,
+                          replace=scaling != "bootstrap"))
+    out["note"] = note + out.pop("message")
+    return out
+
+
+def _intervals(model, curves, weight, x, lo, hi, phys, ex, sig, intervals, *, replace=True):
+    """The quadratic check and the profile intervals at the end point
+    (:func:`profile.shape_intervals`) on the loss the covariance describes (chi2 plus the
+    penalty of ``weight``, the fit's compiled residuals and Jacobian), in its scaling."""
+    iv = {k: jnp.full(np.shape(v) + (2,), jnp.nan) for k, v in phys.items()}
+    if not ex["finite"] or ex["la"] is None:
+        return dict(sig=sig, interval=iv, method=(), open=(), check=(), message="",
+                    notes=[])
+    key, w = _static(model), jnp.asarray(weight, jnp.float64)
+    rj = fp.memo(lambda f: tuple(map(np.asarray, _stacked_and_jac(
+        jnp.asarray(f), curves, w, model=key))))
+    A = np.asarray(jax.jacfwd(lambda f: _log_shape(model, f))(jnp.asarray(x)))
+    resolved = ~np.any((np.abs(A) > 0) & np.isinf(ex["la"].sigma)[None, :], axis=1)
+    out = fp.shape_intervals(model, rj, x, ex["la"].covariance * ex["scale"], A, resolved,
+                             lo, hi, phys, sig, iv, scale=ex["scale"], loss_min=ex["total"],
+                             status=ex["status"][0], intervals=intervals, replace=replace)
+    for k in ("sig", "interval"):
+        out[k] = {n: jnp.asarray(v, jnp.float64) for n, v in out[k].items()}
+    return out
 
 
 def _adopt(reg: dict, reason: str, hist: list, ghist: list, say):
@@ -524,7 +607,7 @@ def fit(curves, model: fm.FitModel, params0: dict | None = None, *, optimizer: s
         max_steps: int = 200, learning_rate: float = 0.05, gtol: float = fv.GTOL,
         xtol: float = fv.XTOL, patience: int | None = None, scan: bool = True,
         regularise: str = "gcv", bootstrap: int | None = None, seed: int = 0,
-        progress: bool = False, throw: bool = False) -> FitResult:
+        intervals: str = "auto", progress: bool = False, throw: bool = False) -> FitResult:
     """Fit ``model`` to ``curves`` (one or several :class:`MeasuredCurve`, fitted jointly).
 
     Args:
@@ -555,6 +638,11 @@ def fit(curves, model: fm.FitModel, params0: dict | None = None, *, optimizer: s
       bootstrap: resamples of the realisations (curves with ``realisations``: per-packing
         curves) refitted for the uncertainties (``uncertainty_scaling = "bootstrap"``);
         None: 50 when a curve has realisations, else 0. seed: the resampling's seed.
+      intervals: ``"auto"`` (default): profile-likelihood intervals of the shape parameters
+        whose quadratic check fires (:mod:`~jaxlattice.fitting.profile`), for a fit ended
+        converged or on a bound: ``interval``, ``interval_method``, their ``uncertainty``
+        the interval's half-width (a bootstrap's stays) and a message part; ``"profile"``:
+        every shape parameter; ``"none"``: none (the check runs). A profile: 20-90 evaluations.
       progress: print one line per stage (scan, solve, regularisation) to stderr.
       throw: False (default, as every entry point whose result carries its status);
         True raises :class:`~jaxlattice.solvers.UnconvergedError` unless ``converged``.
@@ -564,7 +652,8 @@ def fit(curves, model: fm.FitModel, params0: dict | None = None, *, optimizer: s
     curves = tuple(curves)
     model, params0 = _resolved(model, curves, params0)
     curves = fm.check_curves(model, curves)
-    _check_args(model, curves, optimizer, max_steps, learning_rate, regularise, gtol, xtol)
+    _check_args(model, curves, optimizer, max_steps, learning_rate, regularise, gtol, xtol,
+                intervals)
     names, lo, hi, th0, n_points, dof = _problem(model, curves, params0)
     has_errors = all(c.has_error for c in curves)
     say = _say if progress else (lambda *a: None)
@@ -598,27 +687,35 @@ def fit(curves, model: fm.FitModel, params0: dict | None = None, *, optimizer: s
         message += f" ({out.reason})"
     th = _unravel(model)(jnp.asarray(x))
     phys = fm.physical(model, th)
-    C, sig, sv, p_eff, sgrad, gn, scaling, note = _final_uncertainties(
-        model, curves, weight, x, lo, hi, phys, ex, optimizer, max_steps, learning_rate,
-        patience, bootstrap, seed, len(names))
-    message += note
+    u = _final_uncertainties(model, curves, weight, x, lo, hi, phys, ex, optimizer,
+                             max_steps, learning_rate, patience, bootstrap, seed, len(names),
+                             intervals)
+    message += u["note"]
     preds, res = _predictions_and_residuals(model, curves, x, ex["r"] if ex["finite"] else None)
-    notes = _quality(model, curves, th, phys, sig, ex, dof, has_errors, status, scaling,
-                     regul)
+    notes = _quality(model, curves, th, phys, u["sig"], ex, dof, has_errors, status,
+                     u["scaling"], regul) + u["notes"]
     t_verdict = time.perf_counter() - t1
     _announce(notes, throw, status, message)
-    return FitResult(params=dict(phys), uncertainty=sig, theta=th, covariance=jnp.asarray(C),
-                     predictions=tuple(preds), residuals=tuple(res),
+    return _result(u, ex, params=dict(phys), theta=th, predictions=tuple(preds),
+                   residuals=tuple(res), history=_host(hist), grad_history=_host(ghist),
+                   dof=int(dof), status=status, steps=int(steps), names=names,
+                   optimizer=optimizer, message=message, quality=tuple(notes),
+                   timing=(("start", t_start), ("solve", t1 - t0 - t_start),
+                           ("verdict", t_verdict)),
+                   regularisation=regul, starts=int(starts), model=model)
+
+
+def _result(u: dict, ex: dict, **fields) -> FitResult:
+    """The :class:`FitResult` of ``fields`` and the end point's uncertainties ``u``
+    (:func:`_final_uncertainties`) and examination ``ex`` (:func:`_examine`)."""
+    return FitResult(uncertainty=u["sig"], covariance=jnp.asarray(u["C"]),
                      chi2=jnp.asarray(ex["chi2"]), loss=jnp.asarray(ex["total"]),
-                     history=_host(hist), grad_history=_host(ghist),
-                     singular_values=jnp.asarray(sv), dof=int(dof), status=status,
-                     steps=int(steps), names=names, optimizer=optimizer, message=message,
-                     timing=(("start", t_start), ("solve", t1 - t0 - t_start),
-                             ("verdict", t_verdict)),
-                     scaled=scaling != "none", quality=tuple(notes),
-                     uncertainty_scaling=scaling, effective_parameters=float(p_eff),
-                     regularisation=regul, at_bound=ex["bound"], scaled_gradient=float(sgrad),
-                     gn_step_sigma=float(gn), starts=int(starts), model=model)
+                     singular_values=jnp.asarray(u["sv"]), interval=u["interval"],
+                     scaled=u["scaling"] != "none", uncertainty_scaling=u["scaling"],
+                     effective_parameters=float(u["p_eff"]), at_bound=ex["bound"],
+                     scaled_gradient=float(u["sgrad"]), gn_step_sigma=float(u["gn"]),
+                     interval_method=u["method"], interval_open=u["open"],
+                     quadratic_check=u["check"], **fields)
 
 
 def _resolved(model, curves, params0):
@@ -927,6 +1024,38 @@ def _discreteness(model, th, curves) -> str:
     if not d2 > n:
         return ""
     return fv.model_error_note(model.kind, [c.h for c in curves], d2, n)
+
+
+def profile_rise(result: FitResult, curves, name: str, values) -> np.ndarray:
+    r"""The profile likelihood of a fit in one shape parameter, at physical values.
+
+    ``rise(v) = (min_{x: p(x) = v} L(x) - L(x_hat)) / s`` ``(n,)``: the other parameters
+    refitted (inside their ranges) with the shape parameter ``name`` (``models.shape_names``
+    of ``result.model``: ``"k_ratio"``, ``"layer_factors[g]"``, ``"nu"``) held at each of
+    ``values`` (its physical units), L the fit's loss (chi2 plus its penalty), x_hat its end
+    point and s the scale of its uncertainties (1, or chi2/dof where they are scaled). 1 at
+    the ends of ``result.interval``; ``sqrt(rise)`` is the profile's pull of a value, and
+    ``rise < 4`` puts it inside the 2-sigma (95 %) profile interval. ``curves``: the curves
+    that were fitted. NaN where a refit is not finite.
+    """
+    model, curves = result.model, fm.check_curves(result.model, tuple(curves))
+    names = fm.shape_names(model)
+    if name not in names:
+        raise ValueError(f"name must be one of {', '.join(names)}; got {name!r}")
+    weight = float(dict(result.regularisation).get("smoothness", model.smoothness))
+    _, lo, hi, _, n_points, dof = _problem(model, curves, result.theta)
+    x = np.asarray(ravel_pytree(result.theta)[0], float)
+    key = _static(model)
+    rj = fp.memo(lambda f: tuple(map(np.asarray, _stacked_and_jac(
+        jnp.asarray(f), curves, jnp.asarray(weight, jnp.float64), model=key))))
+    r, J = rj(x)
+    scale = _scale(float(np.sum(r[:n_points] ** 2)), dof, all(c.has_error for c in curves))
+    C = fv.linear_algebra(J, r, n_data=n_points).covariance * scale
+    A = np.asarray(jax.jacfwd(lambda f: _log_shape(model, f))(jnp.asarray(x)))
+    k = names.index(name)
+    v = np.atleast_1d(np.asarray(values, float))
+    phi = v / fv.NU_SIGMA_SCALE if model.kind == "isotropic" else np.log(v)
+    return (fp.profile_loss(rj, x, C, A[k], lo, hi, phi) - rj.loss(x)) / scale
 
 
 def gauss_newton(th: dict, model: fm.FitModel, curves, *, scale: float = 1.0):

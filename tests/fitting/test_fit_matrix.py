@@ -3,13 +3,15 @@ groups} x {continuum, lattice} x {point values, smoothed, binned} x {2D, 3D cubi
 near, 10x off (10x low or 10x high, alternating: ``OFF``)}, with the default nuisances of
 each data kind: 33 cases (the 36 of the product less the 3D continuum anisotropy, which is
 not cubic: skipped with the reason in its id and ``NOT_CUBIC``), each fitted twice; two of
-them (``NOT_QUADRATIC``) are not run, a known failure of the criterion. Small lattices (21
+them (``NOT_QUADRATIC``) are judged by their profile intervals. Small lattices (21
 wide, 7 and 10 rows; cubic 9 x 9, 5 and 7 layers), few points; the data of a case serve
 both starts, and the compiled programs of a case both fits. The same
 matrix with every engine, and at realistic sizes, is ``experiments/bench_fitting.py``.
 Data: independent solves (``matrix_data``: scipy sparse solves of the lattices, the
 continuum reference path), 1 % noise, one fixed seed per case. Criteria: status converged,
-every fitted shape parameter within 2 sigma of the truth, chi2/dof in [0.5, 2].
+every fitted shape parameter within 2 sigma of the truth (where the fit profiled it, its
+likelihood being non-quadratic: within the 2-sigma profile interval, ``PROFILE_2SIGMA``),
+chi2/dof in [0.5, 2].
 
 The 2-sigma and chi2/dof criteria are statistical: a realisation outside 2 sigma happens
 for about 1 in 20 parameters, so a fixed seed per case is a choice of realisations (two
@@ -24,6 +26,8 @@ from matrix_data import TRUTH, continuum_curve, geo, lattice_curve
 
 import jaxlattice as jl
 from jaxlattice.fitting import default_nuisance, fit, init_params, make_model
+from jaxlattice.fitting import models as fm
+from jaxlattice.fitting.fit import profile_rise
 
 START = {"near": 1.1, "low": 0.1, "high": 10.0}
 
@@ -103,17 +107,22 @@ OFF = ("low", "high")
 #: layers3-continuum-point-2d at 2.43 and, seed + 1, 3.03 sigma on the top factor (the
 #: three-group inversion's likelihood is not quadratic: see ``NOT_QUADRATIC``)
 SEEDS = {"anisotropy-lattice-point-3d": 171, "layers3-continuum-point-2d": 342}
-#: the cases whose 2-sigma criterion fails for most realisations, not by chance: the 3D
-#: three-group continuum inversion from smoothed and binned curves (five thicknesses)
-#: ends 2.3 to 8.6 sigma from the truth in 9 of 12 realisations tried (seeds 100 + 10 i
-#: + 0 .. 5), with chi2/dof 0.8 to 1.2; from the truth itself trf goes to the same optimum,
-#: where chi2 is only 4.5 lower than at the truth (seed 370) while the Jacobian's sigma
-#: puts the truth 4.3 sigma away: the likelihood is far from quadratic and the
-#: Gauss-Newton sigma understates the error. Not run (xfail): a finding for the fitting
-#: code, not for this test; ``experiments/bench_fitting.py`` runs them and reports the pulls
-NOT_QUADRATIC = ("3D three-group layered continuum: the Gauss-Newton sigma understates the "
-                 "error (pulls 2.3 to 8.6 in 9 of 12 realisations; chi2 at the truth 4.5 above "
-                 "the optimum's where the linearised sigma says 18); see NOT_QUADRATIC")
+#: the 3D three-group continuum inversion from smoothed and binned curves (five
+#: thicknesses): its likelihood is far from quadratic, and the Gauss-Newton sigma was no
+#: guide to the error (with it the fits ended 2.3 to 8.6 sigma from the truth in 9 of 12
+#: realisations, seeds 100 + 10 i + 0 .. 5, chi2/dof 0.8 to 1.2). The fit's quadratic
+#: check fires on every layer factor (the loss rises 1.1 to 4 instead of 1 at +-1
+#: Gauss-Newton sigma along the covariance columns: a curved valley) and the factors'
+#: uncertainties are their profile intervals' half-widths; the profile is sub-quadratic
+#: away from the optimum, so 2 x the half-width understates the 2-sigma interval (seed 370,
+#: smoothed, the bottom factor: the truth 3.5 half-widths away but at a profile rise of
+#: 2.4, a profile pull of 1.5). These two cases are judged by the profile itself:
+#: ``PROFILE_2SIGMA``
+NOT_QUADRATIC = ("layers3-continuum-smoothed-3d", "layers3-continuum-binned-3d")
+#: a profiled shape parameter is within 2 sigma of the truth when the profile's rise there
+#: (``fit.profile_rise``: the loss refitted with the parameter held at the truth, less the
+#: minimum, over the scale) is below 4: inside the 2-sigma (95 %) profile interval
+PROFILE_2SIGMA = 4.0
 
 
 def _matrix():
@@ -126,9 +135,6 @@ def _matrix():
         if model == "anisotropy" and forward == "continuum" and dim == 3:
             out.append(pytest.param(*args, id=name + "-not-cubic",
                                     marks=pytest.mark.skip(reason=NOT_CUBIC)))
-        elif model == "layers3" and forward == "continuum" and dim == 3 and kind != "point":
-            out.append(pytest.param(*args, id=name,
-                                    marks=pytest.mark.xfail(reason=NOT_QUADRATIC, run=False)))
         else:
             out.append(pytest.param(*args, id=name))
     return out
@@ -137,12 +143,22 @@ def _matrix():
 MATRIX = _matrix()
 
 
-def _check(res, truth, what):
+def _check(res, truth, what, curves):
+    """The criteria (module docstring); a shape parameter the fit profiled (its likelihood
+    not quadratic: ``res.interval_method``) is judged by the profile at the truth, the
+    others by their sigma."""
     v, s = shape(res)
-    print(f"{what}: {v} +- {s} (true {truth}), chi2/dof {res.chi2_dof:.3f}, {res.status}, "
-          f"{res.steps} steps, {res.starts} starts, {dict(res.regularisation)['rule']}")
+    names = fm.shape_names(res.model)
+    pull = (v - truth) / s
+    rise = np.array([float(profile_rise(res, curves, n, t)[0]) if n in res.interval_method
+                     else np.nan for n, t in zip(names, truth, strict=True)])
+    print(f"{what}: {v} +- {s} (true {truth}; pulls {np.round(pull, 2)}, profile pulls "
+          f"{np.round(np.sign(pull) * np.sqrt(rise), 2)}), chi2/dof {res.chi2_dof:.3f}, "
+          f"{res.status}, {res.steps} steps, {res.starts} starts, "
+          f"{dict(res.regularisation)['rule']}, profiled {res.interval_method}")
     assert res.status == "converged", (what, res.message)
-    assert np.all(np.abs(v - truth) < 2 * s), (what, v, s, truth)
+    inside = np.where(np.isnan(rise), np.abs(v - truth) < 2 * s, rise < PROFILE_2SIGMA)
+    assert np.all(inside), (what, v, s, truth, rise)
     assert 0.5 <= res.chi2_dof <= 2.0, (what, res.chi2_dof)
     assert res.uncertainty_scaling == "none", what
     assert len(res.singular_values) == len(res.names)
@@ -165,9 +181,11 @@ def test_fit_matrix_recovers_in_family_parameters(index, model, forward, kind, d
     seed = SEEDS.get(f"{model}-{forward}-{kind}-{dim}d", 100 + 10 * index)
     curves, m, truth = make_case(model, forward, kind, dim, seed=seed)
     near = fit(curves, m, start_params(m, truth, "near"))
-    v0, s0 = _check(near, truth, "near")
+    v0, s0 = _check(near, truth, "near", curves)
+    if f"{model}-{forward}-{kind}-{dim}d" in NOT_QUADRATIC:  # the check says so
+        assert near.interval_method and "likelihood not quadratic" in near.message
     res = fit(curves, m, start_params(m, truth, off))
-    v, _ = _check(res, truth, f"10x {off}")
+    v, _ = _check(res, truth, f"10x {off}", curves)
     if dict(res.regularisation)["rule"] == dict(near.regularisation)["rule"] == "none":
         assert np.all(np.abs(v - v0) < 0.01 * s0), (off, v, v0, s0)
 
