@@ -123,22 +123,24 @@ def resolve_params(scene: Scene, params: dict | None, model: Model) -> Params:
         raise ValueError(f"parameter(s) {wrong} do not apply to a {kind} lattice; use {use}")
     if "floor_stiffness" in params and not model.compliant:
         raise ValueError("parameter floor_stiffness needs [boundary] floor = 'compliant'")
-    dt = jnp.float32 if model.dtype == "float32" else jnp.float64
+    dt = np.float32 if model.dtype == "float32" else np.float64
     base = default_params(scene)
 
     def value(name, shape, default, *, stiffness=True):
         # one check for every parameter: a number (not a string or bool) of the right
         # shape; spring constants finite and >= 0 (zero is allowed: a floppy network is then
         # reported by the solve's status). Traced values are checked by the solve (NaN).
+        # Concrete values stay numpy arrays: a compiled solve takes them as they are (one
+        # transfer with the call, not one device put per parameter).
         v = params.get(name, default)
         checked = _check.array(f"parameter {name}", v, shape=shape, nonneg=stiffness)
-        return jnp.asarray(checked, dt)
+        return jnp.asarray(checked, dt) if _check.is_traced(checked) else np.asarray(checked,
+                                                                                     dt)
 
     k0, k1 = scene.springs.family_constants(kind)
     kf = ([value(n, (), base[n]) for n in own] if own else
-          [jnp.asarray(k0, dt), jnp.asarray(k1, dt)])
-    # concrete constants are stacked on the host (an eager jnp.stack compiles a program)
-    kf = jnp.stack(kf) if _check.is_traced(*kf) else jnp.asarray(np.stack(kf), dt)
+          [np.asarray(k0, dt), np.asarray(k1, dt)])
+    kf = jnp.stack(kf) if _check.is_traced(*kf) else np.stack(kf).astype(dt)
     k_bond = offset = kfloor = None
     if "k_bond" in params:
         k_bond = value("k_bond", tuple(model.bond_i.shape), None)

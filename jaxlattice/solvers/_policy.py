@@ -58,9 +58,13 @@ SuperLU up to 40 k unknowns (its time grows as n^2: 0.57 s at 11.9 k, 37 s at 96
 first call meets multigrid's, ~8 s, near 40 k); in 3D with CHOLMOD up to
 :data:`AUTO_DIRECT_MAX_3D` (kept from before, which tests/solvers/test_equilibrium.py
 asserts: the direct first call is faster at 96 k, 7.2 against 9.0 s, and far slower at
-268 k, 35 against 9.5 s). A nonlinear scene keeps plain L-BFGS up to :data:`LBFGS_PLAIN_MAX`
-unknowns (the first calls agree within a second there) and above gets the multigrid V-cycle
-as ``H_0`` on the lattices the geometric multigrid supports (pure JAX: it also runs split
+268 k, 35 against 9.5 s). A nonlinear scene with full springs takes the factorised linear
+stiffness as L-BFGS's ``H_0`` up to :data:`LBFGS_PLAIN_MAX` unknowns: on 41 x 15 at F = 1e-3
+it converges in 2-3 iterations instead of 150-240 plain, 2.6 against 12-15 ms a warm call
+(``experiments/results/bench_per_call.md``; first calls agree within a second), and one
+with one-sided springs keeps plain L-BFGS there (the open contacts make the linear
+stiffness a poor initial Hessian: no faster). Above, both get the multigrid V-cycle as
+``H_0`` on the lattices the geometric multigrid supports (pure JAX: it also runs split
 over devices), the factorised stiffness otherwise (networks).
 """
 
@@ -89,8 +93,9 @@ DIRECT_MAX = {
     ("3d", "superlu"): 40_000,
 }
 
-#: the most unknowns for which ``auto`` minimises a nonlinear scene by plain L-BFGS; above,
-#: L-BFGS gets an initial inverse Hessian (:func:`lbfgs_preconditioner`)
+#: the most unknowns for which ``auto`` minimises a nonlinear scene by L-BFGS without the
+#: multigrid V-cycle (one-sided springs plain, full springs with the factorised stiffness as
+#: H0); above, the V-cycle on the lattices it supports (:func:`lbfgs_preconditioner`)
 LBFGS_PLAIN_MAX = 20_000
 
 
@@ -126,12 +131,18 @@ def direct_limit(scene, cholmod: bool | None = None) -> int:
 
 
 def lbfgs_preconditioner(scene):
-    """The initial inverse Hessian ``auto`` gives L-BFGS on a nonlinear scene: none up to
-    :data:`LBFGS_PLAIN_MAX` unknowns; above, the geometric multigrid V-cycle on the
-    triangular and simple cubic lattices it supports, the factorised linear stiffness on
-    the others (module docstring); none with ``engine = "optax"`` (it takes none)."""
-    if scene.n_dof <= LBFGS_PLAIN_MAX or scene.solver.engine == "optax":
+    """The initial inverse Hessian ``auto`` gives L-BFGS on a nonlinear scene: up to
+    :data:`LBFGS_PLAIN_MAX` unknowns the factorised linear stiffness for full springs (a
+    mildly nonlinear energy: 3 iterations instead of ~200 on 41 x 15, module docstring)
+    and none for one-sided springs (the open contacts make the linear stiffness a poor
+    initial Hessian: no faster, and plain L-BFGS stays pure JAX); above, the geometric
+    multigrid V-cycle on the triangular and simple cubic lattices it supports, the
+    factorised linear stiffness on the others; none with ``engine = "optax"`` (it takes
+    none)."""
+    if scene.solver.engine == "optax":
         return None
+    if scene.n_dof <= LBFGS_PLAIN_MAX:
+        return None if scene.springs.law == "one-sided" else Factor(scene.solver.direct_backend)
     if scene.lattice.kind in ("triangular", "cubic") and Multigrid().supports(scene):
         return Multigrid()
     return Factor(scene.solver.direct_backend)

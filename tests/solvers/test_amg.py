@@ -268,8 +268,9 @@ def test_auto_policy_picks_what_it_says(monkeypatch):
     # random networks: the direct solve (the AMG's iterations grow on them)
     rand = jl.load_scene({"lattice": {"kind": "random", "width": 401, "layers": 150}})
     assert jl.solver_for(rand) == Direct()
-    # nonlinear: plain L-BFGS up to 20 k unknowns, the multigrid H0 above on lattices
-    assert jl.solver_for(tri(41, 15, linear=False)) == LBFGS()
+    # nonlinear full springs: the factorised stiffness as H0 up to 20 k unknowns, the
+    # multigrid H0 above on lattices
+    assert jl.solver_for(tri(41, 15, linear=False)) == LBFGS(precondition=jl.Factor())
     assert jl.solver_for(tri(401, 150, linear=False)) == LBFGS(precondition=Multigrid())
     big_random = jl.replace(rand, springs={"linear": False})
     assert jl.solver_for(big_random) == LBFGS(precondition=jl.Factor())

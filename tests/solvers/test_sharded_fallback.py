@@ -1,7 +1,7 @@
-"""auto's choice for a large nonlinear network (L-BFGS with the host's factorised stiffness
-as H0) cannot be split over devices: jl.solve and jl.sweep with devices= fall back to the
-pure-JAX L-BFGS and give the single-device answer (subprocess with 2 forced host devices;
-the size threshold lowered so that a small network takes that branch)."""
+"""auto's choice for a nonlinear network with full springs (L-BFGS with the host's
+factorised stiffness as H0) cannot be split over devices: jl.solve and jl.sweep with
+devices= fall back to the pure-JAX L-BFGS and give the single-device answer (subprocess with
+2 forced host devices)."""
 
 import json
 import os
@@ -13,8 +13,6 @@ SCRIPT = textwrap.dedent("""
     import json, os
     import jax.numpy as jnp, numpy as np
     import jaxlattice as jl
-    from jaxlattice.solvers import _policy
-    _policy.LBFGS_PLAIN_MAX = 10
     sc = jl.load_scene({"lattice": {"kind": "random", "width": 9, "layers": 5, "seed": 2},
                         "springs": {"linear": False}, "load": {"force": 1e-3}})
     auto = type(jl.solver_for(sc).precondition).__name__

@@ -19,7 +19,9 @@ def test_scene_table_maps_to_solver_objects():
     lin = jl.load_scene(SMALL)
     assert jl.solver_for(lin) == jl.Direct()
     full = jl.replace(lin, springs={"linear": False})
-    assert jl.solver_for(full) == jl.LBFGS()
+    # full springs: the factorised linear stiffness as H0; one-sided springs: plain
+    assert jl.solver_for(full) == jl.LBFGS(precondition=jl.Factor())
+    assert jl.solver_for(jl.replace(lin, springs={"law": "one-sided"})) == jl.LBFGS()
     s = jl.solver_for(jl.replace(lin, solver={"method": "lbfgs", "precondition": "factor",
                                               "direct_backend": "superlu", "memory": 4,
                                               "tol": 1e-9, "divergence_bound": 1e5}))
@@ -128,8 +130,9 @@ def test_status_enumeration_is_shared():
 def test_throw_false_returns_nan_instead_of_raising():
     scene = jl.load_scene({**SMALL, "springs": {"linear": False}})
     with pytest.raises(jl.UnconvergedError):
-        jl.floor_reaction_z(scene, max_steps=2)
-    R = jl.floor_reaction_z(scene, max_steps=2, throw=False)
+        jl.floor_reaction_z(scene, max_steps=2, throw=True)
+    with pytest.warns(jl.UnconvergedWarning, match=r"max_steps = 2.*NaN \(throw=True raises\)"):
+        R = jl.floor_reaction_z(scene, max_steps=2)  # the default: throw=False
     assert R.shape == (9,) and bool(jnp.all(jnp.isnan(R)))
 
 
