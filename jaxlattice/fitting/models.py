@@ -558,9 +558,9 @@ def _lattice_profile(model: FitModel, phys: dict, curve: MeasuredCurve, x) -> ja
     scene, h_l = lattice_scene(model, curve)
     floor_pos, n_layers = _geometry(scene)
     params = _lattice_params(model, scene, phys, n_layers)
-    R = floor_reaction_z(scene, params)
+    R = floor_reaction_z(scene, params, throw=True)
     if scene.load.gravity > 0:  # the response to the load: loaded minus unloaded
-        R = R - floor_reaction_z(_unloaded(scene), params)
+        R = R - floor_reaction_z(_unloaded(scene), params, throw=True)
     R = R / scene.load.force  # per unit applied force
     s = h_l / curve.h
     xs = (jnp.asarray(x) - phys["shift"]) * s

@@ -37,13 +37,22 @@ from ._solvers import (
     Multigrid,
     Solver,
 )
-from ._status import STATUS, AdjointWarning, SolveInfo, Status, UnconvergedError, message
+from ._status import (
+    STATUS,
+    AdjointWarning,
+    SolveInfo,
+    Status,
+    UnconvergedError,
+    UnconvergedWarning,
+    message,
+)
 from ._sweep import sweep
 
 __all__ = ["ADJOINT_TOL", "ADJOINT_TOL_MAX", "AdjointWarning", "AMG", "AUTO_DIRECT_MAX_3D",
            "CG", "Direct", "direct_limit", "Equilibrium", "Factor",
            "Jacobi", "JaxoptLBFGS", "LBFGS", "Multigrid", "REPEATED_MULTIGRID_MIN", "STATUS",
-           "SolveInfo", "Solver", "Status", "UnconvergedError", "UnphysicalWarning",
+           "SolveInfo", "Solver", "Status", "UnconvergedError", "UnconvergedWarning",
+           "UnphysicalWarning",
            "clear_caches", "equilibrium", "floor_reaction_z", "message", "prepare",
            "resolve_solver", "solve", "solver_for", "sweep", "unit_responses",
            "UnitResponses"]

@@ -41,7 +41,15 @@ from ._direct import prepare
 from ._policy import solver_for
 from ._progress import DELAY, Report
 from ._solvers import Multigrid, Solver
-from ._status import AdjointWarning, SolveInfo, Status, UnconvergedError, message, status_names
+from ._status import (
+    AdjointWarning,
+    SolveInfo,
+    Status,
+    UnconvergedError,
+    UnconvergedWarning,
+    message,
+    status_names,
+)
 
 __all__ = ["Equilibrium", "UnphysicalWarning", "solve", "equilibrium", "floor_reaction_z",
            "UnconvergedError", "resolve_solver"]
@@ -256,18 +264,22 @@ class Equilibrium:
         The spring energy has no contact with the floor, so a load beyond the springs'
         range can give such a "converged" minimum; :attr:`message` says so. Always zero for
         linearised springs (a linear response has no scale)."""
-        if self.model.linear or np.ndim(self.status_code):
+        m = self.model
+        if m.linear or np.ndim(self.status_code):
             return {"below_floor": 0, "inverted_bonds": 0}
-        pos = np.asarray(self.model.positions)
-        new = pos + np.asarray(self.displacement)
-        floor = np.asarray(self.model.floor_index)
-        z0 = pos[floor, -1].max()
-        free = np.ones(len(pos), bool)
+        z = np.asarray(m.positions)[:, -1]
+        U = np.asarray(self.displacement)
+        floor = np.asarray(m.floor_index)
+        free = np.ones(len(z), bool)
         free[floor] = False
-        bi, bj = np.asarray(self.model.bond_i), np.asarray(self.model.bond_j)
-        dots = np.sum((new[bi] - new[bj]) * (pos[bi] - pos[bj]), axis=1)
-        return {"below_floor": int(np.sum(free & (new[:, -1] < z0 - 1e-9))),
-                "inverted_bonds": int(np.sum(dots <= 0))}
+        # deformed . reference bond vector = l0^2 + (u_i - u_j) . r0 (r0 across a
+        # periodic side is the minimum image: Model.ref_vec)
+        r0 = np.asarray(m.ref_vec)
+        du = U[np.asarray(m.bond_i)] - U[np.asarray(m.bond_j)]
+        dots = np.einsum("bd,bd->b", r0, r0 + du)
+        return {"below_floor": int(np.count_nonzero(free & (z + U[:, -1] < z[floor].max()
+                                                            - 1e-9))),
+                "inverted_bonds": int(np.count_nonzero(dots <= 0))}
 
     def raise_unless_converged(self) -> Equilibrium:
         if not bool(np.all(self.converged)):
@@ -529,21 +541,22 @@ def equilibrium(scene, params: dict | None = None, *, solver: Solver | None = No
     return Equilibrium(**fields, model=model, scene=scene, solver=solver)
 
 
-def floor_reaction_z(scene, params: dict | None = None, *, throw: bool = True,
+def floor_reaction_z(scene, params: dict | None = None, *, throw: bool = False,
                      solver: Solver | None = None, progress: bool | float = False,
                      **overrides) -> jax.Array:
     """Vertical floor reactions ``(Nf,)`` (positive up, floor particles in increasing x),
     differentiable with respect to ``params`` (see :func:`equilibrium`).
 
-    An unconverged equilibrium is refused. With ``throw=True`` (default) a concrete
-    (eager) call raises :class:`UnconvergedError`; a traced one (inside
-    ``jit``/``grad``/``vmap``) returns NaN where the solve did not converge -- value and
-    gradient, only for the entries of a batch that did not -- so a fit never follows a
-    silent wrong gradient. With ``throw=False`` it never raises: NaN where unconverged.
-    The gradient's own tangent (adjoint) solve is checked too: ``throw=True`` raises when it
-    does not converge, ``throw=False`` gives NaN gradients and an :class:`AdjointWarning`
-    (under ``vmap``, the choice that keeps the other entries). ``progress``: as for
-    :func:`equilibrium`.
+    An unconverged equilibrium never gives numbers. With ``throw=False`` (the default, as
+    for every entry point) the entries that did not converge are NaN -- value and gradient,
+    only for the entries of a batch that did not -- so a fit never follows a silent wrong
+    gradient; a concrete (eager) call also issues an :class:`UnconvergedWarning` with the
+    status's message (a bare array has nowhere else to put it). With ``throw=True`` a
+    concrete call (eager, or eager ``jax.grad``) raises :class:`UnconvergedError` instead;
+    a traced one (inside ``jit``/``vmap``) gives NaN. The gradient's own tangent (adjoint)
+    solve is checked too: ``throw=True`` raises when it does not converge, ``throw=False``
+    gives NaN gradients and an :class:`AdjointWarning` (under ``vmap``, the choice that
+    keeps the other entries). ``progress``: as for :func:`equilibrium`.
 
     Example:
       >>> import jax, jaxlattice as jl
@@ -557,11 +570,14 @@ def floor_reaction_z(scene, params: dict | None = None, *, throw: bool = True,
                      **overrides)
     code = eq.status_code
     traced = isinstance(code, jax.core.Tracer)  # eager jax.grad: the status is concrete
-    if throw and not traced:
-        if not bool(np.all(np.asarray(code) == Status.CONVERGED)):
-            raise UnconvergedError(f"floor_reaction_z: equilibrium not converged "
-                                   f"({eq.message})")
-        return eq.floor_reaction_z
+    if not traced:
+        if bool(np.all(np.asarray(code) == Status.CONVERGED)):
+            return eq.floor_reaction_z
+        text = f"floor_reaction_z: equilibrium not converged ({eq.message})"
+        if throw:
+            raise UnconvergedError(text)
+        warnings.warn(f"{text}; its reactions are NaN (throw=True raises)",
+                      UnconvergedWarning, stacklevel=_check.user_stacklevel())
     flag = jnp.where(code == Status.CONVERGED, 1.0, jnp.nan)[..., None]
     return eq.floor_reaction_z * flag
 
@@ -706,9 +722,10 @@ def solve(scene, params: dict | None = None, *, solver: Solver | None = None,
     (scene, solver, parameter shapes): every solver option is part of that key.
     ``throw``: raise :class:`UnconvergedError` (with the status's message) unless the solve
     converged; by default the status is returned in the result (``eq.status``). The rule
-    for ``throw`` across the library: what returns a result with its status (``solve``,
-    ``equilibrium``, ``sweep``, ``fit``) defaults to False; what returns bare arrays
-    (``floor_reaction_z``) has no status to carry and defaults to True.
+    for ``throw`` across the library: False by default everywhere (``solve``,
+    ``equilibrium``, ``floor_reaction_z``, ``sweep``, ``fit``): a result carries its
+    status; bare arrays (``floor_reaction_z``) are NaN where unconverged, with an
+    :class:`UnconvergedWarning` when called eagerly; True raises.
     ``devices``: ``"all"`` or a list of devices to split the one lattice over (its arrays
     sharded along particles and bonds, the computation partitioned by XLA); the solver must
     be pure JAX (``cg``, ``lbfgs`` without ``factor``): ``auto`` then picks CG (with the

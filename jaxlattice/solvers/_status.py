@@ -55,6 +55,13 @@ class UnconvergedError(RuntimeError):
     """A result (or gradient) was asked of an equilibrium or fit that did not converge."""
 
 
+class UnconvergedWarning(UserWarning):
+    """An array was asked of an equilibrium that did not converge, with ``throw=False``
+    (:func:`jaxlattice.floor_reaction_z`): the entries that did not converge are NaN, and
+    the warning gives the status's message (``throw=True`` raises
+    :class:`UnconvergedError` instead)."""
+
+
 class AdjointWarning(UserWarning):
     """A gradient is less accurate than asked: the tangent (adjoint) solve of implicit
     differentiation did not converge (``throw=False``: the gradient is NaN, and the warning

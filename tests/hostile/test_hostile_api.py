@@ -232,7 +232,9 @@ def test_zero_constant_is_nonfinite_eagerly(params):
     with pytest.raises(jl.UnconvergedError, match=r"floor_reaction_z: equilibrium not "
                                                   r"converged \(the direct solve failed: the "
                                                   r"stiffness is singular"):
-        jl.floor_reaction_z(SCENE, params)
+        jl.floor_reaction_z(SCENE, params, throw=True)
+    with pytest.warns(jl.UnconvergedWarning, match=r"stiffness is singular"):
+        assert np.all(np.isnan(np.asarray(jl.floor_reaction_z(SCENE, params))))
 
 
 def test_zero_floor_stiffness_is_reported_singular():
@@ -278,17 +280,22 @@ def test_eager_grad_bad_is_refused():
     assert math.isnan(float(jax.grad(lambda k: _r2(k, throw=False))(-1.0)))
 
 
-# -- unconverged: floor_reaction_z refuses it --------------------------------------------------
+# -- unconverged: floor_reaction_z never gives numbers ---------------------------------------
 
-def test_floor_reaction_z_max_steps_raises_eagerly():
+def test_floor_reaction_z_max_steps_throw_raises_eagerly():
     with pytest.raises(jl.UnconvergedError, match=r"floor_reaction_z: equilibrium not converged "
                                                   r"\(stopped after max_steps = 2 with residual"):
-        jl.floor_reaction_z(FULL, max_steps=2)
+        jl.floor_reaction_z(FULL, max_steps=2, throw=True)
 
 
-def test_floor_reaction_z_max_steps_no_throw_is_nan():
-    R = np.asarray(jl.floor_reaction_z(FULL, max_steps=2, throw=False))
+def test_floor_reaction_z_max_steps_default_is_nan_and_warns():
+    with pytest.warns(jl.UnconvergedWarning, match=r"floor_reaction_z: equilibrium not "
+                                                   r"converged \(stopped after max_steps = 2 "
+                                                   r"with residual") as rec:
+        R = np.asarray(jl.floor_reaction_z(FULL, max_steps=2))
     assert R.shape == (5,) and np.all(np.isnan(R))
+    assert rec[0].filename == __file__  # points at the caller's line
+
 
 
 def test_equilibrium_max_steps_status_and_refusal():

@@ -730,8 +730,9 @@ def test_divergence_bound_reports_diverged():
     assert eq.status == "diverged"
     assert eq.message.startswith("the displacements grew without bound")
     with pytest.raises(jl.UnconvergedError, match=r"the displacements grew without bound"):
-        jl.floor_reaction_z(SCENE, divergence_bound=1e-6)
-    assert math.isnan(float(jl.floor_reaction_z(SCENE, divergence_bound=1e-6, throw=False)[0]))
+        jl.floor_reaction_z(SCENE, divergence_bound=1e-6, throw=True)
+    with pytest.warns(jl.UnconvergedWarning, match=r"the displacements grew without bound"):
+        assert math.isnan(float(jl.floor_reaction_z(SCENE, divergence_bound=1e-6)[0]))
 
 
 def test_atomic_open_gives_the_permissions_of_a_plain_open(tmp_path):

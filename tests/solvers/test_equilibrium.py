@@ -207,7 +207,9 @@ def test_one_sided_loaded_particle_without_support_diverges():
     assert eq.status == "diverged"
     assert "unbounded" in eq.message
     with pytest.raises(jl.UnconvergedError):
-        jl.floor_reaction_z(scene)
+        jl.floor_reaction_z(scene, throw=True)
+    with pytest.warns(jl.UnconvergedWarning, match="floor_reaction_z: equilibrium not converged"):
+        assert np.all(np.isnan(np.asarray(jl.floor_reaction_z(scene))))
 
 
 # --- backends and dtypes -------------------------------------------------------------------

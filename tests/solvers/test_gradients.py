@@ -145,7 +145,11 @@ def test_factor_preconditioned_gradient_vs_fd():
 def test_unconverged_gradient_refused():
     scene = jl.load_scene({**TRI, "solver": {"method": "lbfgs", "max_steps": 3}})
     with pytest.raises(jl.UnconvergedError, match="max_steps"):
-        jax.grad(lambda k: jnp.sum(jl.floor_reaction_z(scene, {"k_oblique": k})))(1.0)
+        jax.grad(lambda k: jnp.sum(jl.floor_reaction_z(scene, {"k_oblique": k},
+                                                       throw=True)))(1.0)
+    with pytest.warns(jl.UnconvergedWarning, match="max_steps"):  # the default: NaN
+        assert np.isnan(jax.grad(lambda k: jnp.sum(jl.floor_reaction_z(
+            scene, {"k_oblique": k})))(1.0))
     g = jax.jit(jax.grad(lambda k: jnp.sum(jl.floor_reaction_z(scene, {"k_oblique": k}))))(1.0)
     assert np.isnan(g)  # flagged under jit: value and gradient are NaN
 

@@ -1,6 +1,7 @@
-"""One rule for ``throw``: what returns a result with its status (solve, equilibrium, sweep)
-defaults to False and keeps every batch entry; what returns bare arrays
-(floor_reaction_z) defaults to True."""
+"""One rule for ``throw``: False by default at every entry point (solve, equilibrium,
+floor_reaction_z, sweep, fit); what returns a result carries its status and keeps every
+batch entry, what returns bare arrays (floor_reaction_z) is NaN where unconverged with an
+UnconvergedWarning; throw=True raises."""
 
 import inspect
 
@@ -13,15 +14,12 @@ import jaxlattice as jl
 SCENE = {"lattice": {"width": 9, "layers": 4}, "solver": {"method": "cg", "max_steps": 3}}
 
 
-def test_defaults_follow_the_rule():
-    default = lambda f: inspect.signature(f).parameters["throw"].default
-    assert default(jl.solve) is False
-    assert default(jl.equilibrium) is False
-    assert default(jl.sweep) is False
-    assert default(jl.floor_reaction_z) is True
+def test_defaults_agree_across_entry_points():
     from jaxlattice import fitting
 
-    assert default(fitting.fit) is False
+    default = lambda f: inspect.signature(f).parameters["throw"].default
+    for f in (jl.solve, jl.equilibrium, jl.floor_reaction_z, jl.sweep, fitting.fit):
+        assert default(f) is False, f.__name__
 
 
 def test_fit_reports_its_status_or_raises_when_asked():
@@ -52,5 +50,6 @@ def test_solve_and_floor_reaction_z():
     with pytest.raises(jl.UnconvergedError):
         jl.solve(SCENE, throw=True)
     with pytest.raises(jl.UnconvergedError):
-        jl.floor_reaction_z(SCENE)
-    assert np.isnan(np.asarray(jl.floor_reaction_z(SCENE, throw=False))).all()
+        jl.floor_reaction_z(SCENE, throw=True)
+    with pytest.warns(jl.UnconvergedWarning):
+        assert np.isnan(np.asarray(jl.floor_reaction_z(SCENE, throw=False))).all()
