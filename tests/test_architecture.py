@@ -1,6 +1,7 @@
 """The package's layering: no import cycle between modules, and the engine never imports an
 application module (``jaxlattice.app``, ``jaxlattice.plot``). Read from the source, so a lazy
-import inside a function counts as much as one at the top of a file."""
+import inside a function counts as much as one at the top of a file; an import under ``if
+TYPE_CHECKING:`` is never executed (annotations only) and does not count."""
 
 import ast
 import pathlib
@@ -18,6 +19,15 @@ def _module(path: pathlib.Path) -> str:
     return ".".join(parts)
 
 
+def _type_checking_only(tree) -> set[int]:
+    """ids of the import nodes inside ``if TYPE_CHECKING:`` blocks."""
+    out = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.If) and getattr(node.test, "id", None) == "TYPE_CHECKING":
+            out |= {id(n) for stmt in node.body for n in ast.walk(stmt)}
+    return out
+
+
 def _imports() -> dict[str, set[str]]:
     """module -> the jaxlattice modules it imports (``from pkg import mod`` resolved to the
     module when ``pkg.mod`` is one)."""
@@ -27,7 +37,11 @@ def _imports() -> dict[str, set[str]]:
         is_pkg = path.name == "__init__.py"
         here = mod.split(".") if is_pkg else mod.split(".")[:-1]
         out = set()
-        for node in ast.walk(ast.parse(path.read_text())):
+        tree = ast.parse(path.read_text())
+        typing_only = _type_checking_only(tree)
+        for node in ast.walk(tree):
+            if id(node) in typing_only:
+                continue
             if isinstance(node, ast.Import):
                 out |= {a.name for a in node.names if a.name.startswith("jaxlattice")}
             elif isinstance(node, ast.ImportFrom):

@@ -21,6 +21,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import warnings
+from typing import TYPE_CHECKING
 
 import jax
 import jax.numpy as jnp
@@ -28,6 +29,9 @@ import numpy as np
 
 from .. import _check
 from ..scene import Scene
+
+if TYPE_CHECKING:  # annotations only: _params imports this module
+    from ._params import Params
 from . import _lattice as lat
 from ._friction import ROLLING_HOLD, Friction, RollingWarning, build_friction
 from ._rigidity import drop_particles, floppy_particles, mechanism_particles
@@ -493,7 +497,7 @@ def build_model(scene: Scene) -> tuple[Model, lat.Lattice]:
     return model, lattice
 
 
-def external_force(model: Model, theta: dict) -> jax.Array:
+def external_force(model: Model, theta: Params) -> jax.Array:
     """External force / F on every dof ``(N * D,)``: gravity plus the point load, shared
     linearly between the loaded particle and its top-row neighbour when the load sits
     ``load_offset`` d to the side (``theta.load_offset`` if given, differentiable; the
@@ -507,7 +511,7 @@ def external_force(model: Model, theta: dict) -> jax.Array:
     return model.fext_base + f.ravel()
 
 
-def bond_constants(model: Model, theta: dict, host: bool = False) -> jax.Array:
+def bond_constants(model: Model, theta: Params, host: bool = False) -> jax.Array:
     """Per-bond spring constants ``(B,)``: family constant x layer factor, or ``k_bond``
     (per-bond constants, which replace both) when given. ``host=True``: concrete inputs,
     computed in numpy (no JAX operation is dispatched, so nothing is compiled)."""
@@ -519,13 +523,13 @@ def bond_constants(model: Model, theta: dict, host: bool = False) -> jax.Array:
     return k if model.bond_factor is None else k * get(model.bond_factor)
 
 
-def floor_constant(model: Model, theta: dict):
+def floor_constant(model: Model, theta: Params):
     """The compliant floor's scaled spring constant ``k_f / k`` (a scalar), or None when the
     floor is not compliant."""
     return theta.floor_stiffness / model.k_scale if model.compliant else None
 
 
-def block_constants(model: Model, theta: dict, blocks: tuple | None = None) -> list:
+def block_constants(model: Model, theta: Params, blocks: tuple | None = None) -> list:
     """The scaled constants ``k_b / k`` of a regular lattice's stencil blocks (the bonds of
     ``model.blocks``, or of ``blocks`` with the same bond order), one ``(kb, per_row)`` pair
     per block: ``kb`` broadcastable to the block's shape (``(rows, 1, ...)`` from family
