@@ -1299,6 +1299,49 @@ def docs_paragraph(R: dict) -> str:
             "covariance (chi2/dof and status in brackets): " + ". ".join(parts) + ".")
 
 
+# -- the fit-ready data: mean curves with their load-scatter covariance ----------------------
+
+def write_fit_data(case: str, log) -> list[str]:
+    """``jaxlattice/data/dem/stats3d/<case>_mean.csv`` (the CSV's mean curves, one block per
+    h, the provenance of the CSV's header) and ``<case>_mean_covariance.csv`` (the
+    covariance of the means from the loaded grains' scatter within each pour,
+    :func:`load_scatter_curves`; zero between heights), written as one set: the shipped
+    curves with errors a fit can use (the CSV's 2-pour errors cannot judge a model)."""
+    from jaxlattice._files import atomic_open as _open  # noqa: PLC0415
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        csv = fdata.load_curves(csv_path(case))
+    loads, extra = load_scatter_curves(case, csv, csv_meta(csv))
+    if loads is None:
+        raise SystemExit(f"--write-data needs the raw pours: missing {extra['missing']}")
+    head = [ln for ln in open(csv_path(case)).read().splitlines() if ln.startswith("#")]
+    skip = ("# realisation:", "# errors:", "# note:", "# regenerate:")
+    base = os.path.splitext(csv_path(case))[0]
+    cov_name = os.path.basename(base) + "_mean_covariance.csv"
+    n = sum(c.n for c in loads)
+    C = np.zeros((n, n))
+    rows, k = [], 0
+    for c in loads:
+        C[k:k + c.n, k:k + c.n] = c.covariance
+        rows += [f"{x:.6g},{y:.10g},{c.h:.6g}" for x, y in zip(c.x, c.stress, strict=True)]
+        k += c.n
+    head = [ln for ln in head if not ln.startswith(skip)] + [
+        f"# covariance: {cov_name}",
+        "# errors: covariance of the mean over each pour's loaded surface grains, from their "
+        "scatter (sum over pours of cov / loads, / pours^2); zero between heights; checked "
+        "against the pour-to-pour differences (experiments/results/dem_closure3d.md)",
+        f"# note: SIMULATION data: the mean curves of {os.path.basename(csv_path(case))} "
+        "with the load-scatter covariance, ready to fit",
+        "# regenerate: python experiments/dem/closure3d.py --write-data"]
+    with _open(base + "_mean.csv", "w") as fh, _open(
+            os.path.join(os.path.dirname(base), cov_name), "w") as fc:
+        fh.write("\n".join(head + ["x,stress,h"] + rows) + "\n")
+        fc.write("\n".join(",".join(f"{v:.10g}" for v in row) for row in C) + "\n")
+    log(f"wrote {base}_mean.csv and {cov_name} ({n} points)")
+    return [base + "_mean.csv", os.path.join(os.path.dirname(base), cov_name)]
+
+
 # -- main ------------------------------------------------------------------------------------
 
 def main(argv=None) -> int:
@@ -1308,11 +1351,19 @@ def main(argv=None) -> int:
     ap.add_argument("--resume", action="store_true", help="reuse cached fits")
     ap.add_argument("--no-lattice", action="store_true",
                     help="skip the cubic lattice forward fits")
+    ap.add_argument("--write-data", action="store_true",
+                    help="write the fit-ready mean curves with their load-scatter covariance "
+                         "into jaxlattice/data/dem/stats3d/ and stop")
     a = ap.parse_args(argv)
     t0, c0 = time.perf_counter(), time.process_time()
 
     def log(msg):
         print(f"[{time.process_time() - c0:6.0f} s CPU] {msg}", flush=True)
+
+    if a.write_data:
+        for case in CASES:
+            write_fit_data(case, log)
+        return 0
 
     R = dict(machine=machine_info(with_jax=True), date=_dt.date.today().isoformat(),
              regenerate="python experiments/dem/closure3d.py" + (
