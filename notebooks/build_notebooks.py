@@ -642,6 +642,86 @@ for res, lab in ((iso, f"isotropic, nu = {float(iso.params['nu']):.2f}: {iso.sta
     plt.plot(rr / h, h * h * np.asarray(res.predictions[0]), "-s", ms=3, label=lab)
 plt.xlabel("$r/h$"); plt.ylabel(r"$h^2\,\sigma_{zz}/F$ (annulus means)")
 plt.legend(fontsize=8, frameon=False);"""),
+        md("""
+## The closure over heights: which model describes the layer?
+
+One packing cannot decide; the pours' statistics can begin to. `stats3d/frictional_mean.csv`
+ships the mean curves of poured frictional packings at three heights (two pours each,
+`experiments/dem/statistics3d.py`) with the covariance of each mean from the scatter of its
+loaded grains (`_mean_covariance.csv`; the two-pour errors of `frictional.csv` cannot judge a
+model). Each model is fitted jointly over the heights, amplitude included, with the
+trust-region engine; the table gives chi2/dof and the fit's own status and notes. The same
+closure with the cubic lattice forward and the frictionless packings is
+`experiments/dem/closure3d.py` (its report: `experiments/results/dem_closure3d.md`)."""),
+        code("""
+curves3 = F.load_curves(dem_dir / "stats3d" / "frictional_mean.csv")
+specs = {"isotropic, rough floor": F.make_model("isotropic", "continuum", nuisance=("amplitude",)),
+         "isotropic, frictionless floor": F.make_model("isotropic", "continuum", floor="frictionless",
+                                                       nuisance=("amplitude",)),
+         "hcp transversely isotropic, rough": F.make_model("anisotropy", "continuum",
+                                                           nuisance=("amplitude",)),
+         "two layers (nu = 1/4), rough": F.make_model("layers", "continuum", n_groups=2,
+                                                      nuisance=("amplitude",))}
+fits = {}
+with warnings.catch_warnings():
+    warnings.simplefilter("ignore")
+    for name, m in specs.items():
+        fits[name] = F.fit(curves3, m, bootstrap=0)
+print(f"{'model':36s} {'fitted':34s} {'chi2/dof':>9s}  status")
+for name, res in fits.items():
+    shape = {k: v for k, v in res.params.items() if k in ("nu", "k_ratio", "layer_factors")}
+    txt = "; ".join(f"{k} = " + ", ".join(f"{float(x):.3g}" for x in np.ravel(v)) for k, v in shape.items())
+    print(f"{name:36s} {txt:34s} {res.chi2_dof:9.3g}  {res.status}{' (flagged)' if res.quality else ''}")"""),
+        md("""
+The data against the best model at each height, with the residuals in units of their
+errors (whitened by the covariance: correlated points are not independent errors)."""),
+        code("""
+best = min(fits, key=lambda n: fits[n].chi2_dof)
+res = fits[best]
+fig, ax = plt.subplots(2, 3, figsize=(10, 4.6), sharex="col", constrained_layout=True,
+                       gridspec_kw={"height_ratios": [3, 1.3]})
+for j, (c, pred, rw) in enumerate(zip(curves3, res.predictions, res.residuals)):
+    hh = c.h
+    ax[0, j].errorbar(c.x / hh, hh * hh * c.stress, yerr=hh * hh * c.error, fmt="o", ms=3,
+                      color="k", capsize=2, label="DEM statistics (2 pours)")
+    ax[0, j].plot(c.x / hh, hh * hh * np.asarray(pred), "-", color="C3", label=best)
+    ax[0, j].set_title(f"h = {hh:.2f} d", fontsize=10)
+    ax[1, j].axhline(0, color="0.6", lw=0.8)
+    ax[1, j].plot(c.x / hh, np.asarray(rw), "o", ms=3, color="C0")
+    ax[1, j].set_xlabel("$r/h$")
+ax[0, 0].set_ylabel(r"$h^2\,\sigma_{zz}/F$"); ax[1, 0].set_ylabel("whitened\\nresidual")
+ax[0, 0].legend(fontsize=7, frameon=False);"""),
+        md("""
+The experiments' own comparison: the width of the response over h against h, for the data
+and for isotropic elasticity on a rough and on a frictionless floor (the continuum
+profiles averaged over the same annuli). Width: the radius where the annulus means fall to
+half their value at the centre, interpolated linearly."""),
+        code("""
+from jaxlattice.fitting import models as fm
+
+def r_half(x, s):
+    k = int(np.argmax(s < 0.5 * s[0]))
+    return x[k - 1] + (0.5 * s[0] - s[k - 1]) * (x[k] - x[k - 1]) / (s[k] - s[k - 1])
+
+rows = []
+for c in curves3:
+    line = [c.h, r_half(c.x, c.stress) / c.h]
+    for nu, floor in ((0.25, "rough"), (0.0, "rough"), (0.25, "frictionless")):
+        m = F.make_model("isotropic", "continuum", floor=floor, nuisance=("amplitude",))
+        p = np.asarray(fm.predict(m, fm.init_params(m, nu=nu), c))
+        line.append(r_half(c.x, p) / c.h)
+    rows.append(line)
+print(f"{'h (d)':>7s} {'data':>7s} {'rough nu=1/4':>13s} {'rough nu=0':>11s} {'frictionless':>13s}")
+for row in rows:
+    print(f"{row[0]:7.2f} " + " ".join(f"{v:{w}.3f}" for v, w in zip(row[1:], (7, 13, 11, 13))))"""),
+        md("""
+What the closure says, and what it does not: the table's chi2/dof are far above 1 for every
+model, so none describes these curves within the loaded grains' scatter -- the verdicts flag
+it rather than call a fit good. The width of the thinnest layer is larger than isotropic
+elasticity gives at any nu, and the thicker layers come close to it on a rough floor, as the
+experiments found for their thicker layers. Two pours per height are few: the 3 % target of
+`experiments/dem/statistics3d.py` needs more, and the frictionless packings and the cubic
+lattice forward are in `experiments/results/dem_closure3d.md`."""),
     ]
 
 

@@ -144,7 +144,7 @@ def test_nonlinear_scene_per_unit_force_and_unconverged_status():
     m = models.make_model("anisotropy", "lattice", scene=sc, nuisance=())
     ref = np.asarray(jl.floor_profile(eq, x, w=1.0)) / 1e-3
     np.testing.assert_allclose(models.predict(m, models.init_params(m), c), ref, rtol=1e-6)
-    short = jl.load_scene({**base, "solver": {"max_steps": 3}})
+    short = jl.load_scene({**base, "solver": {"max_steps": 1}})
     r = fit([c], models.make_model("anisotropy", "lattice", scene=short, nuisance=()),
             progress=False)
     assert r.status == "nonfinite" and "unconverged" in r.message
