@@ -308,10 +308,33 @@ def _stacked(flat, curves, weight, *, model):
     return _stacked_raw(flat, curves, weight, model)
 
 
-@functools.partial(jax.jit, static_argnames=("model",))
+#: XLA options of the residual-and-Jacobian program of a lattice forward solved by the
+#: host's direct factorisation: its work is the host solve and the program only assembles
+#: and post-processes, so LLVM optimises it at level 0 (the rule of a direct ``jl.solve``,
+#: ``solvers.compiler_options``). Measured on the 41 x 20 K2/K1 fit (2 cores, load ~5):
+#: compile 1.16 s against 1.98 s at XLA's default, a call 2-4 ms against 1.7-2.4 ms.
+HOST_FORWARD_OPTIONS = {"xla_backend_optimization_level": 0}
+
+_jac_default = jax.jit(lambda flat, curves, weight, model: _jac_raw(flat, curves, weight,
+                                                                    model),
+                       static_argnames=("model",))
+_jac_host = jax.jit(lambda flat, curves, weight, model: _jac_raw(flat, curves, weight, model),
+                    static_argnames=("model",), compiler_options=HOST_FORWARD_OPTIONS)
+
+
+def _host_forward(model: fm.FitModel) -> bool:
+    """Whether the fit's forward is a lattice solved by the host's direct factorisation (a
+    linear scene: :func:`~jaxlattice.fitting.models.lattice_scene` gives it the exact
+    ``linear`` solver)."""
+    return model.forward == "lattice" and (model.scene is None or model.scene.is_linear)
+
+
 def _stacked_and_jac(flat, curves, weight, *, model):
-    """(r (M,), J (M, P)): one forward solve and one tangent per parameter."""
-    return _jac_raw(flat, curves, weight, model)
+    """(r (M,), J (M, P)): one forward solve and one tangent per parameter; one compiled
+    program per model (and data shapes), every evaluation of a fit -- the start scan, the
+    engine, the verdict, the profile -- calls it."""
+    fn = _jac_host if _host_forward(model) else _jac_default
+    return fn(flat, curves, weight, model=model)
 
 
 @functools.partial(jax.jit, static_argnames=("model",))
@@ -322,6 +345,27 @@ def _predictions(flat, curves, *, model):
 def _jac_raw(flat, curves, weight, model):
     r, tangent = jax.linearize(lambda f: _stacked_raw(f, curves, weight, model), flat)
     return r, jax.vmap(tangent, out_axes=1)(jnp.eye(flat.size, dtype=flat.dtype))
+
+
+# the small maps of the flat parameters, jitted: eager, each of their operations compiles a
+# program of its own the first time (tens of them in a fit, ~0.05 s each on 2 cores)
+@functools.partial(jax.jit, static_argnames=("model",))
+def _log_shape_jac(x, *, model):
+    """``d log-shape / d x`` ``(S, P)`` (:func:`_log_shape`)."""
+    return jax.jacfwd(lambda f: _log_shape(model, f))(x)
+
+
+@functools.partial(jax.jit, static_argnames=("model",))
+def _physical_jac(x, *, model):
+    """``d physical / d x`` (flat, :func:`_physical_flat`)."""
+    return jax.jacfwd(lambda f: _physical_flat(model, f))(x)
+
+
+@functools.partial(jax.jit, static_argnames=("model",))
+def _theta_and_physical(x, *, model):
+    """``(theta, physical)`` dicts of the flat point ``x``."""
+    th = _unravel(model)(x)
+    return th, fm.physical(model, th)
 
 
 @functools.lru_cache(maxsize=32)
@@ -442,7 +486,9 @@ def _scan(model, th0, curves, weight, lo, hi):
         flat = ravel_pytree(th)[0]
         if not np.all((np.asarray(flat) >= lo) & (np.asarray(flat) <= hi)):
             continue
-        r = np.asarray(_stacked(flat, curves, weight, model=key))
+        # the residuals of the program the engine runs next (one compile for the fit)
+        r = np.asarray(_stacked_and_jac(jnp.asarray(np.asarray(flat), jnp.float64), curves,
+                                        jnp.asarray(weight, jnp.float64), model=key)[0])
         if not np.all(np.isfinite(r)):
             continue
         pen = float(np.sum(r[n:] ** 2))
@@ -506,9 +552,9 @@ def _examine(model, curves, weight, x, lo, hi, names, n_points, dof, has_errors,
                     status=fv.status_of(finite=False, bound_names=(), unresolved=(), la=None,
                                         hit_max=hit_max), bound=(), unresolved=(), p=math.nan)
     la = fv.linear_algebra(J, r, n_data=n_points)
-    from scipy.stats import chi2 as chi2_dist
+    from scipy.special import chdtrc  # chi2 survival (scipy.stats imports in ~0.3-2 s)
 
-    p = float(chi2_dist.sf(chi2, dof)) if dof > 0 else math.nan
+    p = float(chdtrc(dof, chi2)) if dof > 0 else math.nan
     scale = _scale(chi2, dof, has_errors)
     on_face = fb.at_bound(x, lo, hi)
     if len(saturated):
@@ -516,7 +562,7 @@ def _examine(model, curves, weight, x, lo, hi, names, n_points, dof, has_errors,
         on_face = on_face | (np.asarray(saturated, bool) & fv.pushing_out(x, step, lo, hi))
     bound = tuple(n for n, b in zip(names, on_face, strict=True) if b)
     # shape coordinates resolved? (log K2/K1 or log factors, sigma with the scaling)
-    Jl = np.asarray(jax.jacfwd(lambda f: _log_shape(model, f))(jnp.asarray(x)))
+    Jl = np.asarray(_log_shape_jac(jnp.asarray(x, jnp.float64), model=model))
     s_log = np.sqrt(np.clip(np.diag(Jl @ la.covariance @ Jl.T) * scale, 0.0, None))
     inf_cols = np.isinf(la.sigma)
     if inf_cols.any():
@@ -533,9 +579,9 @@ def _examine(model, curves, weight, x, lo, hi, names, n_points, dof, has_errors,
 def _scale(chi2: float, dof: int, has_errors: bool) -> float:
     """The covariance's scale: chi2/dof without an error column or for an improbably large
     chi-square (probability below :data:`POOR_FIT_P`), else 1."""
-    from scipy.stats import chi2 as chi2_dist
+    from scipy.special import chdtrc  # chi2 survival (scipy.stats imports in ~0.3-2 s)
 
-    poor = dof > 0 and float(chi2_dist.sf(chi2, dof)) < POOR_FIT_P
+    poor = dof > 0 and float(chdtrc(dof, chi2)) < POOR_FIT_P
     return chi2 / dof if dof > 0 and (not has_errors or poor) else 1.0
 
 
@@ -581,7 +627,7 @@ def _intervals(model, curves, weight, x, lo, hi, phys, ex, sig, intervals, *, re
     key, w = _static(model), jnp.asarray(weight, jnp.float64)
     rj = fp.memo(lambda f: tuple(map(np.asarray, _stacked_and_jac(
         jnp.asarray(f), curves, w, model=key))))
-    A = np.asarray(jax.jacfwd(lambda f: _log_shape(model, f))(jnp.asarray(x)))
+    A = np.asarray(_log_shape_jac(jnp.asarray(x, jnp.float64), model=model))
     resolved = ~np.any((np.abs(A) > 0) & np.isinf(ex["la"].sigma)[None, :], axis=1)
     out = fp.shape_intervals(model, rj, x, ex["la"].covariance * ex["scale"], A, resolved,
                              lo, hi, phys, sig, iv, scale=ex["scale"], loss_min=ex["total"],
@@ -685,8 +731,7 @@ def fit(curves, model: fm.FitModel, params0: dict | None = None, *, optimizer: s
     status, message = ex["status"]
     if out.nonfinite and status != "nonfinite":
         message += f" ({out.reason})"
-    th = _unravel(model)(jnp.asarray(x))
-    phys = fm.physical(model, th)
+    th, phys = _theta_and_physical(jnp.asarray(x, jnp.float64), model=model)
     u = _final_uncertainties(model, curves, weight, x, lo, hi, phys, ex, optimizer,
                              max_steps, learning_rate, patience, bootstrap, seed, len(names),
                              intervals)
@@ -849,7 +894,7 @@ def _uncertainties(model, x, phys, ex, P: int):
     parameters, the scaled gradient and the Gauss-Newton step (NaN without a Jacobian)."""
     if ex["la"] is not None:
         C = ex["la"].covariance * ex["scale"]
-        Jp = np.asarray(jax.jacfwd(lambda f: _physical_flat(model, f))(jnp.asarray(x)))
+        Jp = np.asarray(_physical_jac(jnp.asarray(x, jnp.float64), model=model))
         sig_flat = np.sqrt(np.clip(np.diag(Jp @ C @ Jp.T), 0.0, None))
         inf = np.isinf(ex["la"].sigma)
         if inf.any():
@@ -937,9 +982,9 @@ def _quality(model, curves, th, phys, sig, ex, dof, has_errors, status, scaling,
                      f"{dof}): the model does not describe the data within their errors; "
                      f"{how}")
     if has_errors and dof > 0 and math.isfinite(chi2):
-        from scipy.stats import chi2 as chi2_dist
+        from scipy.special import chdtr  # chi2 cdf (scipy.stats imports in ~0.3-2 s)
 
-        low = float(chi2_dist.cdf(chi2, dof))
+        low = float(chdtr(dof, chi2))
         if low < POOR_FIT_P:
             notes.append(f"chi2/dof = {chi2 / dof:.3g} is far below 1 (probability {low:.1e} "
                          f"for dof {dof}): the error bars are larger than the scatter "
@@ -1051,7 +1096,7 @@ def profile_rise(result: FitResult, curves, name: str, values) -> np.ndarray:
     r, J = rj(x)
     scale = _scale(float(np.sum(r[:n_points] ** 2)), dof, all(c.has_error for c in curves))
     C = fv.linear_algebra(J, r, n_data=n_points).covariance * scale
-    A = np.asarray(jax.jacfwd(lambda f: _log_shape(model, f))(jnp.asarray(x)))
+    A = np.asarray(_log_shape_jac(jnp.asarray(x, jnp.float64), model=model))
     k = names.index(name)
     v = np.atleast_1d(np.asarray(values, float))
     phi = v / fv.NU_SIGMA_SCALE if model.kind == "isotropic" else np.log(v)
@@ -1068,7 +1113,7 @@ def gauss_newton(th: dict, model: fm.FitModel, curves, *, scale: float = 1.0):
                             model=_static(model))
     la = fv.linear_algebra(np.asarray(J), np.asarray(r), n_data=sum(c.n for c in curves))
     C = la.covariance * scale
-    Jp = np.asarray(jax.jacfwd(lambda f: _physical_flat(model, f))(flat))
+    Jp = np.asarray(_physical_jac(jnp.asarray(flat, jnp.float64), model=model))
     sig = np.sqrt(np.clip(np.diag(Jp @ C @ Jp.T), 0.0, None))
     inf = np.isinf(la.sigma)
     if inf.any():
