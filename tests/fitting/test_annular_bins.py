@@ -40,38 +40,35 @@ def test_annulus_areas_are_exact_and_a_uniform_density_integrates_to_the_total()
     np.testing.assert_allclose(np.asarray(lin), exact, rtol=1e-12)
 
 
-def _cubic_model(width, lattice_bins):
+def _binned(lattice_bins, width=9, layers=5, k=1.5):
+    """(the curve's radii, the independent floor sites and reactions, the forward's
+    prediction with ``lattice_bins``) for binned 3D data of a cubic lattice with K2/K1 = k."""
     import jaxlattice as jl
 
-    scene = jl.load_scene({"lattice": {"kind": "cubic", "width": width, "layers": 5},
+    curve = lattice_curve("binned", 3, width, layers, seed=0, k_ratio=k)
+    pos, R = lattice_reactions(3, width, layers, k_ratio=k)
+    scene = jl.load_scene({"lattice": {"kind": "cubic", "width": width, "layers": layers},
                            "solver": {"method": "linear"}})
-    return make_model("anisotropy", "lattice", scene=scene, nuisance=("amplitude",),
-                      lattice_bins=lattice_bins)
+    model = make_model("anisotropy", "lattice", scene=scene, nuisance=("amplitude",),
+                       lattice_bins=lattice_bins)
+    assert model.lattice_bins == lattice_bins
+    return curve.x, pos, R, np.asarray(predict(model, init_params(model, k_ratio=k), curve))
 
 
 def test_lattice_binned_3d_sites_is_the_independent_hard_binning():
-    width, layers, k = 9, 5, 1.5
-    curve = lattice_curve("binned", 3, width, layers, seed=0, k_ratio=k)
-    pos, R = lattice_reactions(3, width, layers, k_ratio=k)
-    ref = hard_annuli(pos, R, curve.x, BIN)
-    model = _cubic_model(width, "sites")
-    got = np.asarray(predict(model, init_params(model, k_ratio=k), curve))
-    np.testing.assert_allclose(got, ref, rtol=1e-9, atol=1e-12)
+    x, pos, R, got = _binned("sites")
+    np.testing.assert_allclose(got, hard_annuli(pos, R, x, BIN), rtol=1e-9, atol=1e-12)
 
 
 def test_lattice_binned_3d_cell_is_the_average_over_load_positions_in_a_cell():
     # the default: each site's reaction spread over its floor cell (exact areas) equals the
     # hard binning averaged over a 120 x 120 grid of load positions in one cell, written
     # independently in matrix_data (midpoint-rule error ~1e-4 of the peak)
-    width, layers, k = 9, 5, 1.5
-    curve = lattice_curve("binned", 3, width, layers, seed=0, k_ratio=k)
-    pos, R = lattice_reactions(3, width, layers, k_ratio=k)
-    ref = offset_averaged_annuli(pos, R, curve.x, BIN)
-    model = _cubic_model(width, "cell")
-    assert model.lattice_bins == "cell" and make_model("anisotropy").lattice_bins == "cell"
-    got = np.asarray(predict(model, init_params(model, k_ratio=k), curve))
+    assert make_model("anisotropy").lattice_bins == "cell"
+    x, pos, R, got = _binned("cell")
+    ref = offset_averaged_annuli(pos, R, x, BIN)
     np.testing.assert_allclose(got, ref, rtol=0, atol=5e-4 * ref.max())
-    hard = hard_annuli(pos, R, curve.x, BIN)
+    hard = hard_annuli(pos, R, x, BIN)
     assert np.abs(hard - ref).max() > 20 * np.abs(got - ref).max()  # the two rules differ
 
 
