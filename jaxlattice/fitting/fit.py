@@ -732,6 +732,7 @@ def fit(curves, model: fm.FitModel, params0: dict | None = None, *, optimizer: s
     if out.nonfinite and status != "nonfinite":
         message += f" ({out.reason})"
     th, phys = _theta_and_physical(jnp.asarray(x, jnp.float64), model=model)
+    phys = {k: phys[k] for k in fm.physical_names(model)}  # a jitted dict comes back sorted
     u = _final_uncertainties(model, curves, weight, x, lo, hi, phys, ex, optimizer,
                              max_steps, learning_rate, patience, bootstrap, seed, len(names),
                              intervals)

@@ -99,7 +99,8 @@ from ..solvers import floor_reaction_z
 from ._interp import annulus_average, annulus_means, bin_means, site_values
 from .data import MeasuredCurve
 
-__all__ = ["FitModel", "make_model", "init_params", "physical", "predict", "penalty_residuals",
+__all__ = ["FitModel", "make_model", "init_params", "physical", "physical_names", "predict",
+           "penalty_residuals",
            "predict_many", "lattice_scene", "layer_groups", "param_names", "check_curves", "KINDS",
            "FORWARDS", "NUISANCE", "DEFAULT_NUISANCE", "default_nuisance", "default_scene",
            "resolve_nuisance"]
@@ -433,6 +434,13 @@ def _log_factors(model: FitModel, th: dict):
     if model.normalised:
         return jnp.asarray(_zero_sum_basis(model.n_groups)) @ v
     return v
+
+
+def physical_names(model: FitModel) -> tuple[str, ...]:
+    """The keys of :func:`physical`, in its order: the shape parameter (``nu``, ``k_ratio``
+    or ``layer_factors``), then the nuisances of :data:`NUISANCE`."""
+    shape = {"isotropic": "nu", "anisotropy": "k_ratio"}.get(model.kind, "layer_factors")
+    return (shape, *NUISANCE)
 
 
 def physical(model: FitModel, th: dict) -> dict:

@@ -130,8 +130,8 @@ def resolve_params(scene: Scene, params: dict | None, model: Model) -> Params:
         # one check for every parameter: a number (not a string or bool) of the right
         # shape; spring constants finite and >= 0 (zero is allowed: a floppy network is then
         # reported by the solve's status). Traced values are checked by the solve (NaN).
-        # Concrete values stay numpy arrays: a compiled solve takes them as they are (one
-        # transfer with the call, not one device put per parameter).
+        # Concrete values are put on the device together at the end (one batched transfer,
+        # not one device put per parameter).
         v = params.get(name, default)
         checked = _check.array(f"parameter {name}", v, shape=shape, nonneg=stiffness)
         return jnp.asarray(checked, dt) if _check.is_traced(checked) else np.asarray(checked,
@@ -151,7 +151,7 @@ def resolve_params(scene: Scene, params: dict | None, model: Model) -> Params:
                              f"{float(offset):g}")
     if model.compliant:
         kfloor = value("floor_stiffness", (), scene.boundary.floor_stiffness)
-    return Params(k_family=kf,
-                  layer_factors=value("layer_factors", (model.n_layers,),
-                                      base["layer_factors"]),
-                  k_bond=k_bond, floor_stiffness=kfloor, load_offset=offset)
+    out = Params(k_family=kf,
+                 layer_factors=value("layer_factors", (model.n_layers,), base["layer_factors"]),
+                 k_bond=k_bond, floor_stiffness=kfloor, load_offset=offset)
+    return out if _check.is_traced(*out.leaves()) else jax.device_put(out)
