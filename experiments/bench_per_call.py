@@ -7,8 +7,7 @@ parameters' checks, the executable, the host solves, the result's checks), for
 
 * ``auto`` (what :func:`jaxlattice.solver_for` picks: L-BFGS with the factorised linear
   stiffness as H0 since issue 29; plain L-BFGS before),
-* L-BFGS without H0 (``precondition = "none"``), L-BFGS with the factorised stiffness
-  (``precondition = "factor"``),
+* L-BFGS without H0 (``precondition = "none"``: what ``auto`` gave before),
 
 at a ladder of tolerances, against LAMMPS ``minimize cg`` (``bond_style harmonic``, the same
 lattice and load: ``speed_accuracy.lammps_minimizer``; its time is the ``minimize`` command
@@ -41,8 +40,8 @@ import _bench  # noqa: E402
 import speed_accuracy as sa  # noqa: E402
 
 LATTICE = {"kind": "triangular", "width": 41, "layers": 15}
-LIB = {"auto": None, "lbfgs (no H0)": "none", "lbfgs factor": "factor"}
-LIB_TOLS = [1e-4, 1e-5, 1e-6, 1e-7, 1e-8]
+LIB = {"auto": None, "lbfgs (no H0)": "none"}
+LIB_TOLS = [1e-4, 1e-6, 1e-8]
 LAMMPS_TOLS = [1e-5, 1e-6, 1e-7, 3e-8, 1e-8]
 
 
@@ -97,46 +96,55 @@ def lammps_round(ref_path: str, tols, calls: int) -> list[dict]:
     return out
 
 
-def _lammps_subprocess(ref_path: str, calls: int) -> list[dict]:
+def lib_round(ref_path: str, calls: int) -> list[dict]:
+    """One round of library runs in a process of its own: every configuration compiled,
+    then ``calls`` warm calls of each."""
+    import numpy as np
+
+    prof = sa.Profile(ref_path)
+    out = []
+    for name, pre in LIB.items():
+        for tol in LIB_TOLS:
+            run, eq = _lib_runner(pre, tol)
+            times = []
+            for _ in range(calls):
+                t, R, e = run()
+                times.append(t)
+            out.append({"solver": name, "peer": False, "tol": tol, "times": times,
+                        "compile": eq.timing[0][1], "chosen": repr(eq.solver),
+                        "iterations": int(e.iterations), "status": e.status,
+                        "error": prof.error(np.asarray(R), "full")})
+    return out
+
+
+def _subprocess(flag: str, ref_path: str, calls: int) -> list[dict]:
     import json
     import subprocess
 
-    cmd = [sys.executable, os.path.abspath(__file__), "--lammps-worker", ref_path,
-           "--calls", str(calls)]
-    out = subprocess.run(cmd, capture_output=True, text=True, check=True, timeout=600)
+    cmd = [sys.executable, os.path.abspath(__file__), flag, ref_path, "--calls", str(calls)]
+    out = subprocess.run(cmd, capture_output=True, text=True, check=True, timeout=900)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
 def measure(rounds: int, calls: int, ref_path: str) -> list[dict]:
-    """Every configuration, ``rounds`` rounds: the library's runs in this process, then
-    LAMMPS's in a fresh one, ``calls`` calls of each configuration a round."""
-    import numpy as np
-
-    prof = sa.Profile(ref_path)
-    rows, runners = [], []
-    for name, pre in LIB.items():
-        for tol in LIB_TOLS:
-            run, eq = _lib_runner(pre, tol)
-            row = {"solver": name, "peer": False, "tol": tol, "times": [],
-                   "compile": eq.timing[0][1], "chosen": repr(eq.solver)}
-            runners.append((row, run))
-            rows.append(row)
-    peer = [{"solver": "LAMMPS minimize cg", "peer": True, "tol": tol, "times": []}
-            for tol in LAMMPS_TOLS]
+    """``rounds`` rounds, each the library's configurations in a fresh process and then
+    LAMMPS's in another (``calls`` calls of each configuration a round). Warm calls of
+    one process vary by up to 2x from process to process on this shared machine (its
+    medians are kept per process: ``process_medians``)."""
+    rows: dict = {}
     for _ in range(rounds):
-        for row, run in runners:
-            for _ in range(calls):
-                t, R, e = run()
-                row["times"].append(t)
-            row.update(iterations=int(e.iterations), status=e.status,
-                       error=prof.error(np.asarray(R), "full"))
-        for row, got in zip(peer, _lammps_subprocess(ref_path, calls), strict=True):
-            row["times"] += got.pop("times")
-            row.update(got)
-    rows += peer
-    for row in rows:
+        got = _subprocess("--lib-worker", ref_path, calls)
+        got += [{"solver": "LAMMPS minimize cg", "peer": True, **r}
+                for r in _subprocess("--lammps-worker", ref_path, calls)]
+        for r in got:
+            row = rows.setdefault((r["solver"], r["tol"]), {**r, "times": [],
+                                                            "process_medians": []})
+            row["times"] += r["times"]
+            row["process_medians"].append(statistics.median(r["times"]))
+    out = list(rows.values())
+    for row in out:
         row["time"] = statistics.median(row["times"])
-    return rows
+    return out
 
 
 def analyse(rows: list[dict], target: float) -> list[dict]:
@@ -154,9 +162,10 @@ def analyse(rows: list[dict], target: float) -> list[dict]:
 
 def table(rows, summary, target) -> str:
     cols = [("solver", "solver", ""), ("tol", "tol", ".0e"), ("ms", "median time (ms)", ".3f"),
-            ("iterations", "iter.", ""), ("status", "status", ""),
-            ("error", "floor error", ".1e")]
-    body = _bench.md_table([{**r, "ms": 1e3 * r["time"]} for r in rows], cols)
+            ("spread", "process medians (ms)", ""), ("iterations", "iter.", ""),
+            ("status", "status", ""), ("error", "floor error", ".1e")]
+    body = _bench.md_table([{**r, "ms": 1e3 * r["time"], "spread": ", ".join(
+        f"{1e3 * t:.2f}" for t in r["process_medians"])} for r in rows], cols)
     sc = [("solver", "solver", ""), ("ms", f"time to floor error {target:.0e} (ms)", ".3f"),
           ("lammps_over_this", "LAMMPS / this", ".2f")]
     summ = _bench.md_table([{**r, "ms": None if r["time_at_target"] is None
@@ -171,6 +180,7 @@ def main(argv=None) -> None:
     ap.add_argument("--calls", type=int, default=7, help="calls per configuration a round")
     ap.add_argument("--out", default=_bench.RESULTS)
     ap.add_argument("--lammps-worker", metavar="REF", help=argparse.SUPPRESS)
+    ap.add_argument("--lib-worker", metavar="REF", help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     import jax
 
@@ -180,20 +190,31 @@ def main(argv=None) -> None:
 
         print(json.dumps(lammps_round(a.lammps_worker, LAMMPS_TOLS, a.calls)))
         return
+    if a.lib_worker:
+        import json
+
+        print(json.dumps(lib_round(a.lib_worker, a.calls)))
+        return
+    import resource
+
     load0 = os.getloadavg()
-    cpu0 = time.process_time()
+    cpu = lambda: (time.process_time() + resource.getrusage(resource.RUSAGE_CHILDREN).ru_utime
+                   + resource.getrusage(resource.RUSAGE_CHILDREN).ru_stime)
+    cpu0 = cpu()
     with tempfile.TemporaryDirectory() as tmp:
         rows = measure(a.rounds, a.calls, _reference(tmp))
     summary = analyse(rows, a.target)
     payload = {"machine": _bench.machine(), "load_start": load0, "load_end": os.getloadavg(),
-               "cpu_s": time.process_time() - cpu0, "lattice": LATTICE,
+               "cpu_s": cpu() - cpu0, "lattice": LATTICE,
                "load_F": sa.FULL_LOAD, "target": a.target, "rows": rows, "summary": summary}
     head = (f"Load average (1 min) at the start {load0[0]:.2f}, at the end "
-            f"{payload['load_end'][0]:.2f}. CPU of this run {payload['cpu_s']:.0f} s."
+            f"{payload['load_end'][0]:.2f}. CPU of this run (its processes) "
+            f"{payload['cpu_s']:.0f} s."
             f" 2D triangular 41x15, full springs, F = {sa.FULL_LOAD}; median of "
-            f"{a.calls * a.rounds} warm calls (library: a whole `jl.solve`, compile excluded; "
-            f"LAMMPS: the `minimize` command, in a process of its own), library and LAMMPS "
-            f"alternating by rounds.\n\n")
+            f"{a.calls * a.rounds} warm calls in {a.rounds} fresh processes (library: a whole "
+            f"`jl.solve`, compile excluded; LAMMPS: the `minimize` command), library and "
+            f"LAMMPS processes alternating by rounds; 'process medians' = the median of each "
+            f"process (the spread between processes of this shared machine).\n\n")
     _bench.write("bench_per_call", payload, head + table(rows, summary, a.target), a.out)
 
 
