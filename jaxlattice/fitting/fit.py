@@ -1057,13 +1057,17 @@ def _discreteness(model, th, curves) -> str:
     lattice = dataclasses.replace(model, forward="lattice", nuisance=tuple(
         n for n in model.nuisance if n != "thickness_offset"))
     th_l = {k: v for k, v in th.items() if k != "thickness_offset"}
-    try:
+    flat = lambda t: jnp.asarray(ravel_pytree(t)[0], jnp.float64)
+    cs = tuple(curves)
+    try:  # jitted, both (eagerly each operation of the two forwards compiled on its own)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            diff = [np.asarray(fm.predict(model, th, c))
-                    - np.asarray(fm.predict(lattice, th_l, c)) for c in curves]
+            cont = _predictions(flat(th), cs, model=_static(model))
+            latt = _predictions(flat(th_l), cs, model=_static(lattice))
     except (ValueError, UnconvergedError):  # no lattice for these curves: nothing to compare
         return ""
+    # an unconverged lattice solve is NaN under jit: then there is nothing to compare either
+    diff = [np.asarray(a) - np.asarray(b) for a, b in zip(cont, latt, strict=True)]
     d2 = float(sum(np.sum((d / np.asarray(c.error)) ** 2) for d, c in zip(diff, curves,
                                                                            strict=True)))
     n = sum(c.n for c in curves)
