@@ -315,13 +315,6 @@ def _stacked(flat, curves, weight, *, model):
 #: compile 1.16 s against 1.98 s at XLA's default, a call 2-4 ms against 1.7-2.4 ms.
 HOST_FORWARD_OPTIONS = {"xla_backend_optimization_level": 0}
 
-_jac_default = jax.jit(lambda flat, curves, weight, model: _jac_raw(flat, curves, weight,
-                                                                    model),
-                       static_argnames=("model",))
-_jac_host = jax.jit(lambda flat, curves, weight, model: _jac_raw(flat, curves, weight, model),
-                    static_argnames=("model",), compiler_options=HOST_FORWARD_OPTIONS)
-
-
 def _host_forward(model: fm.FitModel) -> bool:
     """Whether the fit's forward is a lattice solved by the host's direct factorisation (a
     linear scene: :func:`~jaxlattice.fitting.models.lattice_scene` gives it the exact
@@ -345,6 +338,10 @@ def _predictions(flat, curves, *, model):
 def _jac_raw(flat, curves, weight, model):
     r, tangent = jax.linearize(lambda f: _stacked_raw(f, curves, weight, model), flat)
     return r, jax.vmap(tangent, out_axes=1)(jnp.eye(flat.size, dtype=flat.dtype))
+
+
+_jac_default = jax.jit(_jac_raw, static_argnames=("model",))
+_jac_host = jax.jit(_jac_raw, static_argnames=("model",), compiler_options=HOST_FORWARD_OPTIONS)
 
 
 # the small maps of the flat parameters, jitted: eager, each of their operations compiles a
