@@ -330,9 +330,20 @@ def _stacked_and_jac(flat, curves, weight, *, model):
     return fn(flat, curves, weight, model=model)
 
 
-@functools.partial(jax.jit, static_argnames=("model",))
-def _predictions(flat, curves, *, model):
+def _predictions_raw(flat, curves, model):
     return tuple(fm.predict_many(model, _unravel(model)(flat), curves))
+
+
+_predictions_default = jax.jit(_predictions_raw, static_argnames=("model",))
+_predictions_host = jax.jit(_predictions_raw, static_argnames=("model",),
+                            compiler_options=HOST_FORWARD_OPTIONS)
+
+
+def _predictions(flat, curves, *, model):
+    """The model's predictions of the curves (a tuple), jitted like
+    :func:`_stacked_and_jac` (LLVM level 0 for a host-solved lattice forward)."""
+    fn = _predictions_host if _host_forward(model) else _predictions_default
+    return fn(flat, curves, model=model)
 
 
 def _jac_raw(flat, curves, weight, model):
@@ -736,7 +747,7 @@ def fit(curves, model: fm.FitModel, params0: dict | None = None, *, optimizer: s
     message += u["note"]
     preds, res = _predictions_and_residuals(model, curves, x, ex["r"] if ex["finite"] else None)
     notes = _quality(model, curves, th, phys, u["sig"], ex, dof, has_errors, status,
-                     u["scaling"], regul) + u["notes"]
+                     u["scaling"], regul, preds) + u["notes"]
     t_verdict = time.perf_counter() - t1
     _announce(notes, throw, status, message)
     return _result(u, ex, params=dict(phys), theta=th, predictions=tuple(preds),
@@ -964,8 +975,9 @@ def _say(msg: str) -> None:
 
 
 def _quality(model, curves, th, phys, sig, ex, dof, has_errors, status, scaling,
-             regularisation=()):
-    """The notes of a finished fit (each also a :class:`FitQualityWarning`)."""
+             regularisation=(), preds=None):
+    """The notes of a finished fit (each also a :class:`FitQualityWarning`). ``preds``: the
+    model's predictions of the curves at ``th`` where they are known."""
     notes = []
     gcv_note = _gcv_edge_note(dict(regularisation))
     if gcv_note:
@@ -1008,7 +1020,7 @@ def _quality(model, curves, th, phys, sig, ex, dof, has_errors, status, scaling,
         notes.append(f"{names} not resolved by the data ({fv.unresolved_rule(names)}): "
                      f"{fv.unresolved_fix(names)}")
     if status == "converged":
-        note = _discreteness(model, th, curves)
+        note = _discreteness(model, th, curves, preds)
         if note:
             notes.append(note)
     return notes
@@ -1038,7 +1050,7 @@ def _gcv_edge_note(reg: dict) -> str:
 _DISCRETE_H = 30.0
 
 
-def _discreteness(model, th, curves) -> str:
+def _discreteness(model, th, curves, cont=None) -> str:
     """The continuum forward's model error: at the fitted parameters, the triangular lattice
     of the same K2/K1 (anisotropy) or the same layer factors (layers: the lattice's bond
     layers in the groups of :func:`~jaxlattice.fitting.models.layer_groups`) and thickness
@@ -1059,7 +1071,8 @@ def _discreteness(model, th, curves) -> str:
     try:  # jitted, both (eagerly each operation of the two forwards compiled on its own)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            cont = _predictions(flat(th), cs, model=_static(model))
+            if cont is None:
+                cont = _predictions(flat(th), cs, model=_static(model))
             latt = _predictions(flat(th_l), cs, model=_static(lattice))
     except (ValueError, UnconvergedError):  # no lattice for these curves: nothing to compare
         return ""

@@ -681,25 +681,29 @@ def predict(model: FitModel, th: dict, curve: MeasuredCurve, x=None) -> jax.Arra
 
 def predict_many(model: FitModel, th: dict, curves, xs=None) -> list:
     """:func:`predict` for several curves (``xs``: one x array per curve, default the
-    curves' x). For the continuum, curves with the same number of points, w and dim are
-    evaluated in one ``vmap`` over (x, h): one traced profile instead of one per thickness,
-    which cuts the compilation time of a joint fit several-fold."""
+    curves' x). For the continuum, curves with the same w, bin and dim are evaluated in one
+    ``vmap`` over (x, h), each x padded to the group's longest with its own last point (the
+    padding is sliced off): one traced profile instead of one per thickness, which cuts the
+    compilation time of a joint fit several-fold."""
     curves = tuple(curves)
     xs = [c.x for c in curves] if xs is None else list(xs)
     if model.forward == "lattice":
         return [predict(model, th, c, x) for c, x in zip(curves, xs, strict=True)]
     phys = physical(model, th)
     groups: dict = {}
-    for i, (c, x) in enumerate(zip(curves, xs, strict=True)):
-        groups.setdefault((int(np.shape(x)[0]), c.w, c.dim), []).append(i)
+    for i, c in enumerate(curves):
+        groups.setdefault((c.w, c.bin, c.dim), []).append(i)
     out: list = [None] * len(curves)
     for idx in groups.values():
         c0 = curves[idx[0]]
-        X = jnp.stack([jnp.asarray(xs[i], jnp.float64) for i in idx])
+        lens = [int(np.shape(xs[i])[0]) for i in idx]
+        n = max(lens)
+        X = jnp.stack([jnp.pad(jnp.asarray(xs[i], jnp.float64), (0, n - m), mode="edge")
+                       for i, m in zip(idx, lens, strict=True)])
         H = jnp.asarray([curves[i].h for i in idx], jnp.float64)
         P = jax.vmap(lambda x, h, c0=c0: _continuum_profile(model, phys, c0, x, h))(X, H)
-        for j, i in enumerate(idx):
-            out[i] = phys["amplitude"] * P[j]
+        for j, (i, m) in enumerate(zip(idx, lens, strict=True)):
+            out[i] = phys["amplitude"] * P[j, :m]
     return out
 
 

@@ -69,6 +69,32 @@ def test_continuum_prediction_with_offset_and_shift():
     np.testing.assert_allclose(models.predict(fixed, th, c), ref, rtol=1e-10, atol=1e-14)
 
 
+def test_predict_many_batches_curves_of_different_lengths_and_bins():
+    """Curves of one kind (w, bin, dim) but of different lengths go through one padded vmap;
+    each still equals its own closed-form profile, and a binned curve beside a smoothed one
+    of the same length keeps its bin average (the batch key includes the bin)."""
+    m = models.make_model("anisotropy", "continuum", nuisance=("amplitude", "shift"))
+    th = models.init_params(m, k_ratio=1.6, amplitude=1.1, shift=0.3)
+    xa, xb = np.linspace(-6, 6, 13), np.linspace(-11, 11, 45)
+    curves = [data.make_curve(xa, np.zeros_like(xa), h=3.0, w=1.0),
+              data.make_curve(xb, np.zeros_like(xb), h=7.5, w=1.0),
+              data.make_curve(xa, np.zeros_like(xa), h=3.0, w=0.0, bin=1.0),
+              data.make_curve(xa, np.zeros_like(xa), h=3.0, w=0.0)]
+    got = models.predict_many(m, th, curves)
+    assert [g.shape for g in got] == [(13,), (45,), (13,), (13,)]
+    for c, g in zip(curves, got, strict=True):
+        np.testing.assert_allclose(g, models.predict(m, th, c), rtol=1e-12, atol=1e-15)
+    ref = [1.1 * np.asarray(jc.anisotropic_floor_profile(x - 0.3, h, 1.6, w=1.0))
+           for x, h in ((xa, 3.0), (xb, 7.5))]
+    np.testing.assert_allclose(got[0], ref[0], rtol=1e-10, atol=1e-14)
+    np.testing.assert_allclose(got[1], ref[1], rtol=1e-10, atol=1e-14)
+    t, wq = np.polynomial.legendre.leggauss(8)  # the bin mean, written out
+    X = (xa - 0.3)[:, None] + 0.5 * t[None, :]
+    pts = np.asarray(jc.anisotropic_floor_profile(X.ravel(), 3.0, 1.6)).reshape(X.shape)
+    np.testing.assert_allclose(got[2], 1.1 * (pts * 0.5 * wq).sum(-1), rtol=1e-10, atol=1e-14)
+    assert np.max(np.abs(got[2] - got[3])) > 1e-4  # binned differs from the point values
+
+
 def test_layer_factor_normalisation_and_compliant_floor():
     m = models.make_model("layers", "continuum", n_groups=3)
     th = models.init_params(m, layer_factors=[2.0, 4.0, 8.0])
