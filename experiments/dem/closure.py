@@ -68,12 +68,33 @@ CASES = ("ordered", "disordered", "frictional")
 
 # -- the contact network of a DEM packing -----------------------------------------------------
 
+#: the frictional row: the h = 20 frictional data file carries no tangential contact forces
+#: (its network is floppy), so the frictional closure uses the shipped periodic frictional
+#: packing with its LAMMPS contact dump (gran/hooke/history, kn = 1e4 m g / d, kt = 2/7 kn,
+#: mu = 0.5; README ``friction_h6*``)
+FRICTION = dict(stem="friction_h6", kn=1.0e4, kt=1.0e4 * 2.0 / 7.0, mu=0.5)
+
+
+def _stem(case: str) -> str:
+    return FRICTION["stem"] if case == "frictional" else f"{case}_h20"
+
+
 def dem_network(case: str, path: str) -> dict:
-    """Write the contact network of ``<case>_h20.data`` (:func:`packing_network`: Hertz
-    tangent stiffnesses, the contact forces as prestress, the walls as mirror springs) as an
-    NPZ network at ``path``; return what was built."""
-    d = _io.read_network(os.path.join(DATA, f"{case}_h20.data"))
-    net = packing_network(d, kn=KN, floor_type=2, walls=(0.0, WIDTH))
+    """Write the contact network of the case's packing as an NPZ network at ``path``; return
+    what was built. ``<case>_h20.data`` (:func:`packing_network`: Hertz tangent stiffnesses,
+    the contact forces as prestress, the walls as plane contacts); for ``frictional`` the
+    periodic packing ``friction_h6`` with its contact dump (normal and tangential springs,
+    rotations, the tangential forces as prestress: :data:`FRICTION`)."""
+    d = _io.read_network(os.path.join(DATA, f"{_stem(case)}.data"))
+    if case == "frictional":
+        from jaxlattice.network import read_contact_forces
+
+        contacts = read_contact_forces(os.path.join(DATA, f"{FRICTION['stem']}_contacts.dump"))
+        net = packing_network(d, kn=FRICTION["kn"], law="hooke", kt=FRICTION["kt"],
+                              mu=FRICTION["mu"], contacts=contacts, floor_type=2,
+                              walls="periodic")
+    else:
+        net = packing_network(d, kn=KN, floor_type=2, walls=(0.0, WIDTH))
     _io.write_npz(path, net)
     n = d.n_particles
     grains = (net.bonds < n).all(axis=1) & ~net.floor[net.bonds].any(axis=1)
@@ -85,15 +106,18 @@ def dem_network(case: str, path: str) -> dict:
                 n_wall_contacts=int(net.n_particles - n), k_mean=float(net.k_bond.mean()),
                 k_oblique_over_horizontal=(float(k[~horiz].mean() / k[horiz].mean())
                                            if case == "ordered" else None),
-                weight=float(d.mass[d.types == 1].sum()))
+                weight=float(d.mass[d.types == 1].sum()),
+                periodic=case == "frictional",
+                sliding=int(np.asarray(net.sliding).sum()) if case == "frictional" else 0)
 
 
 def dem_response(case: str) -> dict:
     """The DEM's own response of the shipped packing (``<case>_h20_response.csv``, written by
-    ``response.py`` from the packing's run): per floor grain, per unit force, at both
-    amplitudes, and the linear extrapolation to F -> 0."""
+    ``response.py`` from the packing's run; ``friction_h6_response.csv`` for the frictional
+    case): per floor grain, per unit force, at both amplitudes, and the linear extrapolation
+    to F -> 0."""
     meta, rows = {}, []
-    with open(os.path.join(DATA, f"{case}_h20_response.csv")) as fh:
+    with open(os.path.join(DATA, f"{_stem(case)}_response.csv")) as fh:
         for line in fh:
             if line.startswith("#"):
                 key, _, value = line[1:].partition(":")
@@ -114,6 +138,8 @@ def network_response(net: dict, dem: dict, law: str, force: float) -> dict:
     base = {"lattice": {"kind": "network", "file": net["path"], "load_id": dem["load_id"],
                         "floppy": "drop"},
             "springs": {"law": law, "linear": True, "k": net["k_mean"]}}
+    if net["periodic"]:
+        base["boundary"] = {"walls": "periodic"}
     t0 = time.perf_counter()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
@@ -146,8 +172,11 @@ def network_response(net: dict, dem: dict, law: str, force: float) -> dict:
 
 
 def compare(dem_x, dem_r, x, r) -> dict:
-    """Agreement of a model's per-grain response with the DEM's (same grains)."""
-    ri = np.interp(dem_x, x, r, left=0.0, right=0.0)
+    """Agreement of a model's per-grain response with the DEM's (same grains: positions
+    that agree to 1e-6 d -- the DEM files round the load's x -- are the same grain)."""
+    xq = np.where(np.abs(dem_x - x.min()) < 1e-6, x.min(), dem_x)
+    xq = np.where(np.abs(xq - x.max()) < 1e-6, x.max(), xq)
+    ri = np.interp(xq, x, r, left=0.0, right=0.0)
     peak = float(np.max(np.abs(dem_r)))
     return dict(max_abs_diff_over_peak=float(np.max(np.abs(ri - dem_r)) / peak),
                 rms_diff_over_peak=float(np.sqrt(np.mean((ri - dem_r) ** 2)) / peak),
@@ -171,8 +200,18 @@ def _fit(curves, kind, forward, **kw):
                      warnings=sorted({str(w.message)[:200] for w in caught}))
 
 
+#: the curves each case's fits face: the ordered packing's own response curves at h ~ 10,
+#: 20, 40 (one packing per height: an ordered packing has no pour-to-pour scatter to average)
+#: and, for the disordered and frictional cases, the statistics over many pours with their
+#: realisations (``experiments/dem/statistics.py``)
+CURVES = {"ordered": "dem/ordered", "disordered": "dem/stats/disordered",
+          "frictional": "dem/stats/frictional"}
+
+
 def fits(case: str) -> tuple[dict, dict]:
-    curves = fdata.load_curves(f"dem/{case}")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the headers' provenance keys the parser reports
+        curves = fdata.load_curves(CURVES[case])
     out, results = {}, {}
     nu = ("amplitude", "shift")
     if case == "ordered":
@@ -180,8 +219,8 @@ def fits(case: str) -> tuple[dict, dict]:
                                                             nuisance=nu)
     results["continuum"], out["continuum_anisotropy"] = _fit(curves, "anisotropy",
                                                              "continuum", nuisance=nu)
-    results["isotropic"], out["continuum_isotropic"] = _fit(curves, "layers", "continuum",
-                                                            n_groups=1, nuisance=nu)
+    results["isotropic"], out["continuum_isotropic"] = _fit(curves, "isotropic", "continuum",
+                                                            nuisance=nu)
     if case != "ordered":
         results["layers"], out["continuum_layers"] = _fit(curves, "layers", "continuum",
                                                           n_groups=3, nuisance=nu,
@@ -219,7 +258,10 @@ def write_markdown(path: str, report: dict) -> None:
          f"| continuum forward fit (same data) | "
          f"{fmt_pm(con['params']['k_ratio'], con['uncertainty']['k_ratio'])} | chi2/dof = "
          f"{con['chi2_dof']:.3g}, {con['status']} |", "",
-         "## Imported contact network vs the same packing's DEM response (h ~ 20 d)", "",
+         "## Imported contact network vs the same packing's DEM response", "",
+         "The ordered and disordered packings at h ~ 20 d between frictionless plane walls; "
+         "the frictional one the periodic packing `friction_h6` with its contact forces "
+         "(the h = 20 frictional data file has no tangential forces).", "",
          "Per floor grain, per unit force; DEM at F = 0.02 and 0.04 m g and their linear "
          "extrapolation to F -> 0. Columns: max |model - DEM| / DEM peak, rms / peak, "
          "correlation.", "",
@@ -238,11 +280,17 @@ def write_markdown(path: str, report: dict) -> None:
                              f"{s['rms_diff_over_peak']:.3f}, {s['correlation']:.3f}")
             note = (f"{m.get('contacts_opened_by_load', 0)} contacts opened by the load"
                     if mname == "one-sided" else f"{m['particles']} particles held")
+            if c["network"].get("periodic"):
+                note += (f"; {FRICTION['stem']}: periodic, h = {c['h']:.1f} d, normal and "
+                         f"tangential springs with rotations, "
+                         f"{c['network']['sliding']} contacts at the Coulomb limit")
             L.append(f"| {case} | {mname} | " + " | ".join(cells)
                      + f" | {m['seconds']:.1f} s, {'/'.join(m['status'])} | {note} |")
     L += ["", "## Disordered packings: isotropic, anisotropic and layered continuum", "",
-          "Joint fits over the three heights (DEM curves `dem/<case>`, nuisance amplitude and "
-          "shift).", "",
+          "Joint fits over the heights (nuisance amplitude and shift) of the curves "
+          + ", ".join(f"`{c}`" for c in CURVES.values())
+          + " (the disordered and frictional ones: the statistics over many pours, "
+          "uncertainties from the bootstrap over their realisations).", "",
           "status: how the optimisation ended; verdict: whether the model describes the data "
           "(a fit can converge to a model that does not: chi2/dof far above 1).", "",
           "| case | model | parameters | chi2/dof | status | verdict |",
@@ -251,7 +299,7 @@ def write_markdown(path: str, report: dict) -> None:
         for name, f in report[case]["fits"].items():
             ps = "; ".join(
                 f"{k} = " + (", ".join(f"{a:.3g}" for a in np.atleast_1d(v)))
-                for k, v in f["params"].items() if k in ("k_ratio", "layer_factors"))
+                for k, v in f["params"].items() if k in ("k_ratio", "layer_factors", "nu"))
             verdict = ("describes the data" if not f["quality"] else
                        "does not describe the data: " + "; ".join(
                            q.split(":")[0] for q in f["quality"]))
@@ -268,8 +316,9 @@ def plot(path: str, report: dict, arrays: dict) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 3, figsize=(15, 5.2))
-    for ax, case in zip(axes[:2], ("ordered", "disordered"), strict=True):
+    fig, axes = plt.subplots(2, 2, figsize=(12, 10.4))
+    axes = axes.ravel()
+    for ax, case in zip(axes[[0, 1, 3]], ("ordered", "disordered", "frictional"), strict=True):
         a = arrays[case]
         dem = a["dem"]
         ax.plot(dem["x"], dem["resp"][0], "o", ms=3.5, color="k",
@@ -281,7 +330,7 @@ def plot(path: str, report: dict, arrays: dict) -> None:
             c, ls = style[name]
             ax.plot(m["x"], m["resp"], ls, color=c, lw=1.6,
                     label=f"contact network, {name}")
-        ax.set_xlim(-30, 30)
+        ax.set_xlim(-min(30.0, 2.5 * dem["h"]), min(30.0, 2.5 * dem["h"]))
         ax.set_xlabel("x - x_load (d)")
         ax.set_ylabel("floor response per unit force")
         ax.set_title(f"{case} packing, h = {dem['h']:.1f} d (one packing)")
@@ -324,7 +373,10 @@ def main(argv=None) -> int:
             arrays[case] = dict(dem=dem, models={})
             try:
                 models_out = {}
-                for law in ("harmonic", "one-sided"):
+                # one-sided springs model contacts that open: normal springs only (the
+                # frictional network's sticking contacts are two-sided, its exact response)
+                laws = ("harmonic",) if case == "frictional" else ("harmonic", "one-sided")
+                for law in laws:
                     m = network_response(net, dem, law, dem["amps"][0])
                     m["compare"] = {
                         "F0.02": compare(dem["x"], dem["resp"][0], m["x"], m["resp"]),
@@ -381,10 +433,17 @@ def findings(report: dict) -> list[str]:
                f"(~1e-4 of the peak) while the ordered response is not linear and the "
                f"stiffness ratio varies with depth, so a single K2/K1 cannot fit within them.")
     for case in ("disordered", "frictional"):
+        if "models" in report[case]:
+            h = report[case]["models"]["harmonic"]["compare"]["F->0"]
+            out.append(f"{case.capitalize()}, the contact network vs the same packing's DEM "
+                       f"response (F -> 0): max difference "
+                       f"{h['max_abs_diff_over_peak']:.1e} of the peak, rms "
+                       f"{h['rms_diff_over_peak']:.1e}.")
+    for case in ("disordered", "frictional"):
         f = report[case]["fits"]
         iso, lay = f["continuum_isotropic"], f["continuum_layers"]
         out.append(f"{case.capitalize()}: isotropic continuum chi2/dof = "
-                   f"{iso['chi2_dof']:.3g}, anisotropic "
+                   f"{iso['chi2_dof']:.3g} (nu = {iso['params']['nu']:.3g}), anisotropic "
                    f"{f['continuum_anisotropy']['chi2_dof']:.3g} (K2/K1 = "
                    f"{f['continuum_anisotropy']['params']['k_ratio']:.3g}), layered "
                    f"{lay['chi2_dof']:.3g}.")

@@ -634,8 +634,11 @@ def load_curves(path: str | os.PathLike) -> tuple[MeasuredCurve, ...]:
     """Load and validate a measured-curve CSV file (see the module docstring): one
     :class:`MeasuredCurve` per thickness, sorted by h, in internal units (d, per unit force).
 
-    A bare name such as ``"synthetic_wide"`` loads a file shipped in ``jaxlattice/data``, and
-    ``"dem/frictional"`` one of the LAMMPS DEM response functions in ``jaxlattice/data/dem``.
+    A bare name such as ``"synthetic_wide"`` loads a file shipped in ``jaxlattice/data``,
+    ``"dem/frictional"`` one of the LAMMPS DEM response functions in ``jaxlattice/data/dem``,
+    and ``"dem/stats/disordered"`` (``ordered``, ``frictional``) or
+    ``"dem/stats3d/frictional_mean"`` the DEM statistics over many pours (2D; 3D radial)
+    with their realisations or covariance (``jaxlattice/data/dem/README.md``).
     """
     p = os.fspath(path)
     if not os.path.exists(p):
@@ -643,7 +646,8 @@ def load_curves(path: str | os.PathLike) -> tuple[MeasuredCurve, ...]:
 
         shipped = resources.files("jaxlattice") / "data" / (
             p if p.endswith(".csv") else p + ".csv")
-        if (p.count("/") == 0 or (p.startswith("dem/") and p.count("/") == 1)) and \
+        if (p.count("/") == 0 or (p.startswith("dem/") and p.count("/") == 1) or
+                p.startswith(("dem/stats/", "dem/stats3d/")) and p.count("/") == 2) and \
                 shipped.is_file():
             p = str(shipped)
         else:
