@@ -47,6 +47,7 @@ import _bench  # noqa: E402
 from test_fit_matrix import make_case, shape, start_params  # noqa: E402
 
 from jaxlattice.fitting import fit  # noqa: E402
+from jaxlattice.solvers import clear_caches  # noqa: E402
 
 MODELS = ("anisotropy", "layers2", "layers3")
 FORWARDS = ("continuum", "lattice")
@@ -138,8 +139,9 @@ def run(size, starts, engines, only="", misspecified_too=True, forwards=FORWARDS
         resume=False):
     load0, cpu0, wall0 = os.getloadavg(), time.process_time(), time.perf_counter()
     rows, cpu_before, wall_before = _resumed(size, engines) if resume else ([], 0.0, 0.0)
-    rows = [r for r in rows if r["case"].startswith("misspec")
-            or r["case"].rsplit("-", 1)[-1] in starts]  # the starts asked for
+    rows = [r for r in rows if (r["case"].startswith("misspec")
+            or r["case"].rsplit("-", 1)[-1] in starts)  # the starts asked for
+            and not r["status"].startswith("error:")]  # a crashed fit runs again
     done = {(r["case"], r["engine"]) for r in rows}
     cpu0, wall0 = cpu0 - cpu_before, wall0 - wall_before  # the totals include the earlier run
     for name, curves, m in (misspecified() if misspecified_too and not only else ()):
@@ -166,6 +168,10 @@ def run(size, starts, engines, only="", misspecified_too=True, forwards=FORWARDS
             rows.append(row)
             print(row, flush=True)
         write(rows, starts, engines, load0, cpu0, wall0, size=size)  # partial results
+        # each case compiles its own programs: drop them, or a run of hundreds of fits
+        # reaches the kernel's limit of memory mappings per process and XLA aborts
+        # (jaxlattice.solvers.clear_caches)
+        clear_caches(compiled=True)
     write(rows, starts, engines, load0, cpu0, wall0, final=True, size=size)
 
 
