@@ -3,8 +3,10 @@
 Called by ``jaxlattice/cli.py`` as ``run_fit(args)``. Outputs in ``args.out``:
 
 * ``fit.json``: ``params`` (``k_ratio`` = K2/K1 for the anisotropy model, ``layer_factors``
-  (bottom group first) for the layers model, ``nu`` for the isotropic model, and the
-  nuisance parameters ``amplitude``,
+  (bottom group first) for the layers model, ``nu`` for the isotropic model,
+  ``c33_ratio``, ``c13_ratio``, ``c55_ratio`` (C33/C11, C13/C11, C55/C11) and
+  ``c13_coupling`` (C13/sqrt(C11 C33)) for the transverse model, and the nuisance
+  parameters ``amplitude``,
   ``thickness_offset`` (d), ``shift`` (d)), ``uncertainty`` (one standard deviation, same
   keys; 0 for parameters held fixed), ``loss``, ``chi2``, ``dof``, ``chi2_dof``,
   ``status`` (converged | stalled | max_steps | at_bound | not_identifiable | nonfinite),
@@ -103,8 +105,13 @@ def configure_parser(f: argparse.ArgumentParser) -> argparse.ArgumentParser:
                    "constants are the start)")
     f.add_argument("--model", choices=list(fm.KINDS), default="anisotropy",
                    help="what is fitted: K2/K1 (anisotropy), one modulus factor per layer "
-                   "group (layers), or the Poisson ratio of an isotropic slab (isotropic, "
-                   "continuum forward; 2D or 3D)")
+                   "group (layers), the Poisson ratio of an isotropic slab (isotropic, "
+                   "continuum forward; 2D or 3D), or C33/C11, C13/C11, C55/C11 of a "
+                   "transversely isotropic slab (transverse, continuum forward; 2D or 3D)")
+    f.add_argument("--cauchy", action="store_true",
+                   help="transverse model: tie C13 = C55 (the Cauchy relation of "
+                   "central-force networks without prestress) and fit two ratios, C33/C11 "
+                   "and C55/C11 (by default all three are fitted)")
     f.add_argument("--forward", choices=list(fm.FORWARDS), default="continuum",
                    help="forward model of the floor profile")
     f.add_argument("--out", default="out", help="output folder")
@@ -211,7 +218,8 @@ def result_to_json(result: FitResult, model: fm.FitModel, curves, *, data_path: 
         "model": {"kind": model.kind, "forward": model.forward, "n_groups": model.n_groups,
                   "smoothness": model.smoothness, "nuisance": list(model.nuisance),
                   "fixed": dict(model.fixed), "floor": model.floor,
-                  "lattice_w": model.lattice_w, "lattice_bins": model.lattice_bins},
+                  "lattice_w": model.lattice_w, "lattice_bins": model.lattice_bins,
+                  "cauchy": model.cauchy},
         "scene": scene_to_dict(model.scene) if model.scene is not None else None,
         "units": {"x": "d (lattice spacings)", "stress": "compressive floor stress per unit "
                   "applied force (1/d in 2D, 1/d^2 in 3D)"},
@@ -248,6 +256,9 @@ def _label(result: FitResult, model: fm.FitModel) -> str:
         s = rf"$K_2/K_1 = {float(p['k_ratio']):.4g} \pm {float(u['k_ratio']):.2g}$"
     elif model.kind == "isotropic":
         s = rf"$\nu = {float(p['nu']):.3g} \pm {float(u['nu']):.2g}$"
+    elif model.kind == "transverse":
+        s = ", ".join(rf"$C_{{{k[1:3]}}}/C_{{11}} = {float(p[k]):.3g} \pm {float(u[k]):.2g}$"
+                      for k in ("c33_ratio", "c13_ratio", "c55_ratio"))
     else:
         f = np.atleast_1d(np.asarray(p["layer_factors"]))
         e = np.atleast_1d(np.asarray(u["layer_factors"]))
@@ -320,11 +331,11 @@ def run_fit(args) -> int:
     """Run ``jaxlattice fit`` from parsed arguments (see module docstring).
 
     ``args`` attributes: ``data`` (CSV path or shipped name), ``scene`` (path / built-in
-    name / None), ``model`` ("anisotropy" | "layers" | "isotropic"), ``forward`` ("lattice" |
-    "continuum"), ``out`` (folder), ``optimizer`` (trf | lm | lbfgs | adam), ``n_layers``
-    (layer groups), ``smoothness`` (>= 0), ``max_steps`` (>= 1); optional ``nuisance``,
-    ``scan`` (default True), ``regularise`` (default "gcv"), ``intervals`` (default
-    "auto").
+    name / None), ``model`` ("anisotropy" | "layers" | "isotropic" | "transverse"),
+    ``forward`` ("lattice" | "continuum"), ``out`` (folder), ``optimizer`` (trf | lm |
+    lbfgs | adam), ``n_layers`` (layer groups), ``smoothness`` (>= 0), ``max_steps`` (>=
+    1); optional ``nuisance``, ``scan`` (default True), ``regularise`` (default "gcv"),
+    ``intervals`` (default "auto"), ``cauchy`` (default False; transverse model only).
     The outputs are written as one set (module docstring): a Ctrl-C or an error before the
     end leaves ``args.out`` as it was.
     Returns 0 (converged, no quality note) or 2 (converged but flagged by a quality note,
@@ -340,7 +351,8 @@ def run_fit(args) -> int:
         nuisance = fm.default_nuisance(curves)
     model = fm.make_model(args.model, args.forward, scene=args.scene,
                           n_groups=args.n_layers if args.model == "layers" else None,
-                          smoothness=float(args.smoothness or 0.0), nuisance=nuisance)
+                          smoothness=float(args.smoothness or 0.0), nuisance=nuisance,
+                          cauchy=bool(getattr(args, "cauchy", False)))
     progress = bool(getattr(args, "progress", True)) and sys.stderr.isatty()
     with warnings.catch_warnings():  # the summary prints them: once
         warnings.simplefilter("ignore", FitQualityWarning)

@@ -427,13 +427,10 @@ def _physical_flat(model, flat):
 
 
 def _log_shape(model, flat):
-    """The shape coordinates whose resolution a fit reports: log K2/K1, the log layer
-    factors, or nu itself (a difference of Poisson ratios, not a ratio)."""
-    ph = fm.physical(model, _unravel(model)(flat))
-    if model.kind == "isotropic":
-        return jnp.atleast_1d(ph["nu"] / fv.NU_SIGMA_SCALE)
-    return jnp.log(jnp.atleast_1d(ph["k_ratio"] if model.kind == "anisotropy"
-                                  else ph["layer_factors"]))
+    """The shape coordinates whose resolution a fit reports (``models.shape_coordinates``):
+    log K2/K1, the log layer factors, the transverse log ratios, or nu and the coupling
+    over their scales (differences of them, not ratios)."""
+    return fm.shape_coordinates(model, fm.physical(model, _unravel(model)(flat)))
 
 
 # -- the pieces of a fit ------------------------------------------------------------------------
@@ -1114,7 +1111,7 @@ def profile_rise(result: FitResult, curves, name: str, values) -> np.ndarray:
     A = np.asarray(_log_shape_jac(jnp.asarray(x, jnp.float64), model=model))
     k = names.index(name)
     v = np.atleast_1d(np.asarray(values, float))
-    phi = v / fv.NU_SIGMA_SCALE if model.kind == "isotropic" else np.log(v)
+    phi = fp.shape_coordinate(model, name, v)
     return (fp.profile_loss(rj, x, C, A[k], lo, hi, phi) - rj.loss(x)) / scale
 
 

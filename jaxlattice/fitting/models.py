@@ -1,4 +1,5 @@
-r"""Forward models for fitting floor-stress curves: anisotropy, isotropy and layered moduli.
+r"""Forward models for fitting floor-stress curves: anisotropy, isotropy, transverse isotropy
+and layered moduli.
 
 A :class:`FitModel` (static, hashable) says *what* is fitted and *how* the floor profile is
 computed; the fitted quantities live in an unconstrained parameter dict (a pytree of float64
@@ -18,6 +19,17 @@ physical            unconstrained           meaning
 ``thickness_offset`` ``thickness_offset``   dh: the continuum slab has h + dh (d); the
                                             lattice behaves like h + ~0.27 d
 ``shift``           ``shift``               horizontal offset x0 of the load (d)
+``nu``              ``nu``                  Poisson ratio of the isotropic slab, on the
+                                            value itself (-1 < nu < 1/2)
+``c33_ratio``       ``log_c33_ratio``       C33/C11 of the transverse model (vertical
+                                            over horizontal stiffness), > 0 via the log
+``c13_coupling``    ``c13_coupling``        t = C13/sqrt(C11 C33), on the value itself:
+                                            |t| < 1 is positive definiteness; with
+                                            ``cauchy``: ``log_c13_coupling`` (t > 0)
+``c13_ratio``       (t sqrt(c33_ratio))     C13/C11, derived: inside the positive-
+                                            definite range by construction
+``c55_ratio``       ``log_c55_ratio``       C55/C11 (3D: C44/C11, the vertical shear),
+                                            > 0 via the log; with ``cauchy``: = c13_ratio
 ==================  ======================  ==========================================
 
 The prediction for a curve of thickness h at positions x (relative to the nominal load) is
@@ -29,7 +41,9 @@ with P the compressive floor stress per unit force of the forward model:
 * ``forward="continuum"``: the anisotropic slab ``continuum.floor_profile(x, h, triangular_
   moduli(1, K2/K1), floor, w=w)`` (3D: the transversely isotropic slab of the hexagonal
   close-packed lattice, ``hcp_moduli(1, K2/K1)``: K1 within a horizontal layer, K2
-  between layers; radial profiles), the isotropic slab ``isotropic(nu)``, or the layered
+  between layers; radial profiles), the isotropic slab ``isotropic(nu)``, the
+  transversely isotropic slab of the moduli ``{C11: 1, C33: c33_ratio, C13: c13_ratio,
+  C55: c55_ratio}`` (see below), or the layered
   slab ``continuum.layered_floor_profile`` with ``layers_from_factors(h + dh, base,
   factors)`` (G equal sublayers; base = the scene's triangular moduli, isotropic nu =
   1/4 by default), smoothed with the curve's Gaussian width w. Fast (milliseconds per
@@ -68,6 +82,48 @@ unit force does not change when all moduli are multiplied by one number, so only
 the factors are determined: they are parameterised on the sum-zero subspace of log f
 (geometric mean 1). A compliant lattice floor fixes the scale: then all G are free.
 
+The transverse model
+--------------------
+``kind="transverse"`` (continuum forward, 2D and 3D) fits the stiffness of a medium that is
+transversely isotropic about z (3D; in 2D plane-strain orthotropic with the same four
+numbers, docs/continuum.md) through the ratios that a floor profile per unit force can
+depend on: the overall modulus scale cancels, so C11 = 1 and the shape parameters are
+``c33_ratio`` = C33/C11, ``c55_ratio`` = C55/C11 (log coordinates) and the coupling
+``c13_coupling`` t = C13/sqrt(C11 C33) (its value; C13/C11 = ``c13_ratio`` = t
+sqrt(c33_ratio) is derived). A box in these coordinates is positive definite at every point
+(C11 C33 - C13^2 = C11 C33 (1 - t^2) > 0 for |t| <= 0.95: :mod:`~jaxlattice.fitting.bounds`).
+In 3D C12 (and so C66) does not enter an axisymmetric floor profile: it is not fitted.
+``make_model("transverse", cauchy=True)`` ties C13 = C55 (the Cauchy relation that the
+central-force networks without prestress obey, the hcp and triangular lattices among them):
+then c33_ratio and the coupling t = C55/sqrt(C11 C33) (in log, t in [0.05, 0.95]) are
+fitted and c13_ratio = c55_ratio = t sqrt(c33_ratio).
+
+The default fits all three ratios (a Cauchy tie is a property of the network, not of the
+symmetry; prestress and friction break it), and the fit's resolution rule says when the data
+cannot resolve them. Measured (``FitResult.singular_values`` and the sigma of the fit; 1 %
+noise of each curve's peak, 41 points over |x| <= 2.5 h, or r in [0, 2.5 h] in 3D, the
+amplitude and (2D smoothed) the shift fitted, rough floor; the table of docs/fitting.md):
+
+* 2D, triangular_moduli(1, 1.7) (c33 1.577, c13 = c55 0.526, t 0.419), smoothed w = 1,
+  h = 4, 6, 10: singular values 579, 325, 115, 25.4, 13; sigma of log c33 0.041, of t
+  0.033, of log c55 0.069: all three resolved (point values alike); one thickness (h = 6):
+  0.069, 0.057, 0.126 -- a continuum slab's profile is scale-free (h P(x/h)), so more
+  thicknesses add points, not information: sigma falls like 1/sqrt(thicknesses). At strong
+  anisotropy less is resolved: curves of (C33, C13, C55)/C11 = (40, 1.5, 0.5) are fitted
+  as well (chi2/dof 0.99) by (7.3, -0.10, 0.094), ``not_identifiable``.
+* 3D, hcp_moduli(1, 1.7) (c33 1.695, c13 = c55 0.424), the same three thicknesses: singular
+  values 837, 167, 13, 1.93; sigma of log c33 0.17, of t 0.225, of log c55 0.44 (t just
+  resolved; point values: 0.248); one thickness: t's sigma 0.40, ``not_identifiable``;
+  hcp_moduli(1, 0.5): 648, 124, 3.6, 0.70, sigma 0.57, 0.73, 1.12, ``not_identifiable``.
+  The radial profile fixes about two combinations; ``cauchy=True`` resolves the remaining
+  two everywhere measured (hcp(1, 1.7): singular values 683, 157, 11.1, sigma of log c33
+  0.087, of log c55 0.067; hcp(1, 0.5): 545, 110, 2.9, sigma 0.32, 0.29).
+
+The anisotropy model is a one-parameter curve through this space: ``triangular_moduli(1,
+K2/K1)`` (2D) and ``hcp_moduli(1, K2/K1)`` (3D) obey the Cauchy relation (C13 = C55) with
+c33_ratio = 9 K/(8 + K), c55_ratio = 3 K/(8 + K) (2D) and 32 K/(3 (9 + K)), 8 K/(3 (9 + K))
+(3D), K = K2/K1; a transverse fit to a curve of either recovers those ratios.
+
 Example
 -------
 >>> import numpy as np
@@ -78,6 +134,10 @@ Example
 >>> p = models.predict(m, th, c)
 >>> p.shape, round(float(models.physical(m, th)["k_ratio"]), 6)
 ((5,), 2.0)
+>>> t = models.make_model("transverse", "continuum")
+>>> ph = models.physical(t, models.init_params(t, c33_ratio=4.0, c13_ratio=1.0))
+>>> [round(float(ph[k]), 6) for k in ("c33_ratio", "c13_ratio", "c55_ratio", "c13_coupling")]
+[4.0, 1.0, 0.333333, 0.5]
 """
 
 from __future__ import annotations
@@ -96,6 +156,7 @@ from ..fields import smear_reactions
 from ..network import build_model
 from ..scene import Scene, load_scene, replace
 from ..solvers import floor_reaction_z
+from . import verdict as fv
 from ._interp import annulus_average, annulus_means, bin_means, site_values
 from .data import MeasuredCurve
 
@@ -103,9 +164,9 @@ __all__ = ["FitModel", "make_model", "init_params", "physical", "physical_names"
            "penalty_residuals",
            "predict_many", "lattice_scene", "layer_groups", "param_names", "check_curves", "KINDS",
            "FORWARDS", "NUISANCE", "DEFAULT_NUISANCE", "default_nuisance", "default_scene",
-           "resolve_nuisance"]
+           "resolve_nuisance", "shape_keys", "shape_names", "shape_coordinates"]
 
-KINDS = ("anisotropy", "layers", "isotropic")
+KINDS = ("anisotropy", "layers", "isotropic", "transverse")
 FORWARDS = ("lattice", "continuum")
 LATTICE_BINS = ("cell", "sites")
 NUISANCE = ("amplitude", "thickness_offset", "shift")
@@ -171,8 +232,10 @@ class FitModel:
     docstring). Make it with :func:`make_model`, which validates.
 
     Attributes:
-      kind: ``"anisotropy"`` (K2/K1), ``"layers"`` (one factor per layer group) or
-        ``"isotropic"`` (the Poisson ratio nu of an isotropic continuum slab, 2D or 3D).
+      kind: ``"anisotropy"`` (K2/K1), ``"layers"`` (one factor per layer group),
+        ``"isotropic"`` (the Poisson ratio nu of an isotropic continuum slab, 2D or 3D) or
+        ``"transverse"`` (C33/C11, C13/C11, C55/C11 of a transversely isotropic continuum
+        slab, 2D or 3D; module docstring).
       forward: ``"continuum"`` or ``"lattice"``.
       n_groups: number of layer groups G (layers model; 1 for anisotropy).
       smoothness: weight of the penalty on differences of log layer factors (>= 0).
@@ -198,6 +261,8 @@ class FitModel:
         experiment); ``"sites"`` each reaction at its site with the load above a site, as
         a lattice simulation's own output binned around its load. Imported networks' floors
         have no grid: their reactions are at their sites.
+      cauchy: transverse model: C13 = C55 tied (the Cauchy relation; two ratios fitted,
+        c33_ratio and the coupling) instead of all three free (False, the default).
     """
 
     kind: str = "anisotropy"
@@ -211,6 +276,7 @@ class FitModel:
     lattice_w: float | None = None
     auto_nuisance: bool = False
     lattice_bins: str = "cell"
+    cauchy: bool = False
 
     @property
     def normalised(self) -> bool:
@@ -262,11 +328,12 @@ def make_model(kind: str = "anisotropy", forward: str = "continuum", *, scene=No
                n_groups: int | None = None, smoothness: float = 0.0,
                nuisance=None, fixed: dict | None = None,
                floor: str | None = None, lattice_w: float | None = None,
-               lattice_bins: str = "cell") -> FitModel:
+               lattice_bins: str = "cell", cauchy: bool = False) -> FitModel:
     """A validated :class:`FitModel`.
 
     Args:
-      kind: ``"anisotropy"`` | ``"layers"`` | ``"isotropic"`` (continuum only).
+      kind: ``"anisotropy"`` | ``"layers"`` | ``"isotropic"`` (continuum only) |
+        ``"transverse"`` (continuum only).
       forward: ``"continuum"`` | ``"lattice"``.
       scene: template scene (path, built-in name, mapping or Scene) for the lattice forward;
         its K1, K2 are the base moduli of the layered continuum. Default None.
@@ -289,6 +356,8 @@ def make_model(kind: str = "anisotropy", forward: str = "continuum", *, scene=No
       lattice_bins: ``"cell"`` (default) | ``"sites"``: the cubic lattice's reactions in
         the annuli of 3D binned curves spread over their floor cells (the average over load
         positions in a cell) or at their sites (see :class:`FitModel`).
+      cauchy: transverse model only: tie C13 = C55 (two ratios fitted; default False, all
+        three; module docstring).
     """
     if kind not in KINDS:
         raise ValueError(f"model must be one of {', '.join(KINDS)}; got {kind!r}")
@@ -300,7 +369,8 @@ def make_model(kind: str = "anisotropy", forward: str = "continuum", *, scene=No
         raise ValueError("the isotropic model (Poisson ratio nu) is a continuum slab's: use "
                          "forward='continuum' (a lattice's nu is fixed by its springs: fit "
                          "K2/K1 with the anisotropy model)")
-    if kind in ("anisotropy", "isotropic"):
+    _check_transverse(kind, forward, cauchy)
+    if kind in ("anisotropy", "isotropic", "transverse"):
         if n_groups not in (None, 1):
             raise ValueError(f"n_groups (--n-layers) applies to the layers model only; got "
                              f"{n_groups} with model {kind!r}")
@@ -348,7 +418,20 @@ def make_model(kind: str = "anisotropy", forward: str = "continuum", *, scene=No
                                                           fixed.items())),
                     floor=floor, scene=scene,
                     lattice_w=None if lattice_w is None else float(lattice_w),
-                    auto_nuisance=auto, lattice_bins=lattice_bins)
+                    auto_nuisance=auto, lattice_bins=lattice_bins, cauchy=bool(cauchy))
+
+
+def _check_transverse(kind: str, forward: str, cauchy) -> None:
+    """``make_model``'s checks of the transverse model and its ``cauchy`` flag."""
+    if not isinstance(cauchy, (bool, np.bool_)):
+        raise ValueError(f"cauchy must be True or False; got {cauchy!r}")
+    if cauchy and kind != "transverse":
+        raise ValueError(f"cauchy (C13 = C55) applies to the transverse model only; got model "
+                         f"{kind!r}")
+    if kind == "transverse" and forward != "continuum":
+        raise ValueError("the transverse model (C33/C11, C13/C11, C55/C11) is a continuum "
+                         "slab's: use forward='continuum' (a lattice's moduli are fixed by its "
+                         "springs: fit K2/K1 with the anisotropy model)")
 
 
 # -- parameters --------------------------------------------------------------------------------
@@ -362,16 +445,21 @@ def _zero_sum_basis(G: int) -> np.ndarray:
 
 
 def init_params(model: FitModel, *, k_ratio=1.0, layer_factors=None, amplitude=1.0,
-                thickness_offset=0.0, shift=0.0, nu=0.25) -> dict:
+                thickness_offset=0.0, shift=0.0, nu=0.25, c33_ratio=1.0, c13_ratio=None,
+                c55_ratio=1.0 / 3.0) -> dict:
     """Unconstrained start parameters from physical start values.
 
     Args: start K2/K1 (> 0), layer factors ``(G,)`` (> 0, bottom first; default all 1;
     normalised to geometric mean 1 on a rigid floor), amplitude (> 0), thickness offset (d),
-    shift (d), Poisson ratio nu (isotropic model; -1 < nu < 1/2). Only the fitted nuisance
-    parameters appear in the dict.
+    shift (d), Poisson ratio nu (isotropic model; -1 < nu < 1/2); the transverse model's
+    C33/C11 (> 0), C13/C11 (``c13_ratio^2 < c33_ratio``; default None: = c55_ratio) and
+    C55/C11 (> 0; with ``cauchy`` c13_ratio must equal it) -- the default, 1, 1/3, 1/3, is
+    the isotropic nu = 1/4. Only the fitted nuisance parameters appear in the dict.
     """
     th = {}
-    if model.kind == "isotropic":
+    if model.kind == "transverse":
+        th.update(_transverse_start(model, c33_ratio, c13_ratio, c55_ratio))
+    elif model.kind == "isotropic":
         if not -1.0 < float(nu) < 0.5:
             raise ValueError(f"start nu must satisfy -1 < nu < 1/2; got {nu}")
         th["nu"] = jnp.asarray(float(nu), jnp.float64)
@@ -402,17 +490,81 @@ def init_params(model: FitModel, *, k_ratio=1.0, layer_factors=None, amplitude=1
     return th
 
 
+def _transverse_start(model: FitModel, c33, c13, c55) -> dict:
+    """The transverse model's unconstrained start (:func:`init_params`): ``log_c33_ratio``
+    and ``c13_coupling``, ``log_c55_ratio`` (free) or ``log_c13_coupling`` (``cauchy``)."""
+    c33, c55 = float(c33), float(c55)
+    c13 = c55 if c13 is None else float(c13)
+    if not (c33 > 0 and c55 > 0):
+        raise ValueError(f"start c33_ratio and c55_ratio must be > 0; got {c33}, {c55}")
+    if not c13**2 < c33:
+        raise ValueError(f"start c13_ratio must satisfy c13_ratio^2 < c33_ratio (positive "
+                         f"definite: C13^2 < C11 C33); got c13_ratio = {c13}, c33_ratio = {c33}")
+    t = c13 / math.sqrt(c33)
+    out = {"log_c33_ratio": jnp.asarray(math.log(c33), jnp.float64)}
+    if model.cauchy:
+        if not math.isclose(c13, c55, rel_tol=1e-12):
+            raise ValueError(f"with cauchy (C13 = C55) the start c13_ratio must equal "
+                             f"c55_ratio; got {c13} and {c55} (leave c13_ratio out)")
+        out["log_c13_coupling"] = jnp.asarray(math.log(t), jnp.float64)
+    else:
+        out["c13_coupling"] = jnp.asarray(t, jnp.float64)
+        out["log_c55_ratio"] = jnp.asarray(math.log(c55), jnp.float64)
+    return out
+
+
+def shape_keys(model: FitModel) -> tuple[str, ...]:
+    """The unconstrained keys of the model's elastic (shape) parameters: ``log_k_ratio``,
+    ``log_factors`` or ``nu``; the transverse model's ``log_c33_ratio``, ``c13_coupling``,
+    ``log_c55_ratio`` (``cauchy``: ``log_c33_ratio``, ``log_c13_coupling``).
+
+    >>> shape_keys(make_model("transverse", cauchy=True))
+    ('log_c33_ratio', 'log_c13_coupling')
+    """
+    if model.kind == "transverse":
+        return (("log_c33_ratio", "log_c13_coupling") if model.cauchy else
+                ("log_c33_ratio", "c13_coupling", "log_c55_ratio"))
+    return ({"anisotropy": "log_k_ratio", "layers": "log_factors", "isotropic": "nu"}
+            [model.kind],)
+
+
 def shape_key(model: FitModel) -> str:
-    """The unconstrained key of the model's elastic (shape) parameters: ``log_k_ratio``,
-    ``log_factors`` or ``nu``."""
-    return {"anisotropy": "log_k_ratio", "layers": "log_factors", "isotropic": "nu"}[model.kind]
+    """The unconstrained key of the elastic (shape) parameters of a model with one key
+    (anisotropy ``log_k_ratio``, layers ``log_factors``, isotropic ``nu``); the transverse
+    model has several: :func:`shape_keys`."""
+    keys = shape_keys(model)
+    if len(keys) != 1:
+        raise ValueError(f"the {model.kind} model has several shape keys {keys}: use "
+                         f"shape_keys")
+    return keys[0]
 
 
 def shape_names(model: FitModel) -> tuple[str, ...]:
-    """The physical names of the shape coordinates, as fits report them."""
+    """The physical names of the shape coordinates, as fits report them (their resolution,
+    quadratic check and profile intervals), in the order of :func:`shape_coordinates`.
+
+    >>> shape_names(make_model("transverse"))
+    ('c33_ratio', 'c13_coupling', 'c55_ratio')
+    """
     if model.kind == "layers":
         return tuple(f"layer_factors[{g}]" for g in range(model.n_groups))
+    if model.kind == "transverse":
+        return (("c33_ratio", "c55_ratio") if model.cauchy else
+                ("c33_ratio", "c13_coupling", "c55_ratio"))
     return ("k_ratio",) if model.kind == "anisotropy" else ("nu",)
+
+
+def shape_coordinates(model: FitModel, phys: dict) -> jax.Array:
+    """The shape coordinates phi ``(K,)`` of the physical parameters ``phys``
+    (:func:`physical`), one per :func:`shape_names` entry: the log of a ratio (K2/K1, a
+    layer factor, C33/C11, C55/C11), or a value over its scale for the parameters of
+    ``verdict.LINEAR_SHAPES`` (nu, the coupling C13/sqrt(C11 C33)). Each is linear in the
+    unconstrained parameters (a fit's resolution rule compares their sigma with
+    ``verdict.RESOLVED_SIGMA``; the profile intervals are exact in them)."""
+    keys = ("layer_factors",) if model.kind == "layers" else shape_names(model)
+    out = [jnp.atleast_1d(jnp.asarray(phys[k], jnp.float64)) for k in keys]
+    return jnp.concatenate([v / fv.LINEAR_SHAPES[k] if k in fv.LINEAR_SHAPES else jnp.log(v)
+                            for k, v in zip(keys, out, strict=True)])
 
 
 def fitted_params(th: dict) -> set:
@@ -424,6 +576,8 @@ def fitted_params(th: dict) -> set:
         out.add("k_ratio")
     if "nu" in th:
         out.add("nu")
+    if "log_c33_ratio" in th:
+        out |= set(_TRANSVERSE)
     if "log_factors" in th and np.size(th["log_factors"]) > 0:
         out.add("layer_factors")
     return out
@@ -436,21 +590,42 @@ def _log_factors(model: FitModel, th: dict):
     return v
 
 
+#: the physical parameters of the transverse model, in :func:`physical`'s order
+_TRANSVERSE = ("c33_ratio", "c13_ratio", "c55_ratio", "c13_coupling")
+
+
 def physical_names(model: FitModel) -> tuple[str, ...]:
-    """The keys of :func:`physical`, in its order: the shape parameter (``nu``, ``k_ratio``
-    or ``layer_factors``), then the nuisances of :data:`NUISANCE`."""
+    """The keys of :func:`physical`, in its order: the shape parameters (``nu``,
+    ``k_ratio``, ``layer_factors``, or the transverse ``c33_ratio``, ``c13_ratio``,
+    ``c55_ratio``, ``c13_coupling``), then the nuisances of :data:`NUISANCE`."""
+    if model.kind == "transverse":
+        return (*_TRANSVERSE, *NUISANCE)
     shape = {"isotropic": "nu", "anisotropy": "k_ratio"}.get(model.kind, "layer_factors")
     return (shape, *NUISANCE)
 
 
+def _transverse_physical(model: FitModel, th: dict) -> dict:
+    """C33/C11, C13/C11, C55/C11 and the coupling t = C13/sqrt(C11 C33) (dimensionless
+    scalars) of the transverse model's unconstrained ``th``."""
+    c33 = jnp.exp(th["log_c33_ratio"])
+    t = jnp.exp(th["log_c13_coupling"]) if model.cauchy else jnp.asarray(th["c13_coupling"],
+                                                                          jnp.float64)
+    c13 = t * jnp.sqrt(c33)
+    c55 = c13 if model.cauchy else jnp.exp(th["log_c55_ratio"])
+    return {"c33_ratio": c33, "c13_ratio": c13, "c55_ratio": c55, "c13_coupling": t}
+
+
 def physical(model: FitModel, th: dict) -> dict:
     """Physical parameters from unconstrained ones (differentiable): ``k_ratio``,
-    ``layer_factors`` ``(G,)`` or ``nu``, and ``amplitude``, ``thickness_offset``, ``shift``
-    (fitted or fixed). With a model whose nuisances the data decide (``auto_nuisance``), a
-    nuisance missing from ``th`` (a fit's ``theta`` of point values: no shift) is at its
-    fixed value."""
+    ``layer_factors`` ``(G,)``, ``nu`` or the transverse ratios (``c33_ratio`` = C33/C11,
+    ``c13_ratio`` = C13/C11, ``c55_ratio`` = C55/C11, ``c13_coupling`` = C13/sqrt(C11
+    C33)), and ``amplitude``, ``thickness_offset``, ``shift`` (fitted or fixed). With a
+    model whose nuisances the data decide (``auto_nuisance``), a nuisance missing from
+    ``th`` (a fit's ``theta`` of point values: no shift) is at its fixed value."""
     out = {}
-    if model.kind == "isotropic":
+    if model.kind == "transverse":
+        out.update(_transverse_physical(model, th))
+    elif model.kind == "isotropic":
         out["nu"] = jnp.asarray(th["nu"], jnp.float64)
     elif model.kind == "anisotropy":
         out["k_ratio"] = jnp.exp(th["log_k_ratio"])
@@ -644,8 +819,10 @@ def _base_moduli(model: FitModel, dim: int):
 def _continuum_profile(model: FitModel, phys: dict, curve: MeasuredCurve, x, h=None):
     h = (curve.h if h is None else h) + phys["thickness_offset"]
     xs = jnp.asarray(x) - phys["shift"]
-    if model.kind == "isotropic":
-        moduli = jc.isotropic(nu=phys["nu"])
+    if model.kind in ("isotropic", "transverse"):
+        moduli = (jc.isotropic(nu=phys["nu"]) if model.kind == "isotropic" else
+                  jc.Moduli(jnp.ones_like(phys["c33_ratio"]), phys["c33_ratio"],
+                            phys["c13_ratio"], phys["c55_ratio"]))
         prof = lambda q: jc.floor_profile(q, h, moduli, model.floor, dim=curve.dim,
                                           w=curve.w)
     elif model.kind == "anisotropy":  # 2D: the triangular lattice's; 3D: the hcp lattice's

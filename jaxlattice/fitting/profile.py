@@ -7,9 +7,10 @@ assumption and, where it fails, measures the interval itself.
 Notation: ``L(x) = |r(x)|^2`` the fit's loss (chi-square plus any smoothness penalty) of the
 flat unconstrained parameters x inside the box ``lo <= x <= hi``, ``x_hat`` its minimum,
 ``s`` the fit's scale (1, or chi2/dof where the uncertainties are scaled: the covariance is
-``s (J^T J)^+``), and ``phi = a . x`` a shape coordinate (log K2/K1, a log layer factor, or
-the Poisson ratio over ``verdict.NU_SIGMA_SCALE``; each is linear in x, so ``a`` is a
-constant row).
+``s (J^T J)^+``), and ``phi = a . x`` a shape coordinate (log K2/K1, a log layer factor,
+log C33/C11 or log C55/C11, or the Poisson ratio or the coupling C13/sqrt(C11 C33) over its
+scale, ``verdict.LINEAR_SHAPES``: :func:`~jaxlattice.fitting.models.shape_coordinates`;
+each is linear in x, so ``a`` is a constant row).
 
 * **the check** (:func:`quadratic_check`): the Gauss-Newton sigma of phi is
   ``sigma = sqrt(a^T C a)``, and the step of one sigma along which the other coordinates
@@ -62,7 +63,7 @@ __all__ = ["INTERVALS", "QUADRATIC_RTOL", "DELTA", "CONSTRAINT_WEIGHT", "PROFILE
            "PROFILE_XTOL_ABS",
            "Interval", "memo", "quadratic_check", "non_quadratic", "profile_interval",
            "profile_loss",
-           "shape_intervals", "shape_value"]
+           "shape_intervals", "shape_value", "shape_coordinate"]
 
 #: ``fit(intervals=...)``: ``"auto"`` (default) profiles the shape parameters whose check
 #: fires, ``"profile"`` all of them, ``"none"`` none (the check still runs)
@@ -290,16 +291,41 @@ def profile_interval(rj, x, C, a, lo, hi, scale: float, *, delta: float = DELTA,
 
 # -- the shape parameters of a fit ------------------------------------------------------------
 
-def shape_value(model, phi) -> np.ndarray:
-    """The physical shape parameter of the shape coordinate phi: K2/K1 or the layer factor
-    ``exp(phi)``, or nu ``= phi * verdict.NU_SIGMA_SCALE`` (increasing in phi)."""
-    phi = np.asarray(phi, float)
-    return phi * fv.NU_SIGMA_SCALE if model.kind == "isotropic" else np.exp(phi)
+def _key(name: str) -> str:
+    """The physical parameter of a shape name (``layer_factors[g]`` -> ``layer_factors``)."""
+    return name.split("[", 1)[0]
 
 
-def _slope(model, phi: float) -> float:
+def _name(model, name) -> str:
+    return fm.shape_names(model)[0] if name is None else name
+
+
+def shape_value(model, phi, name: str | None = None) -> np.ndarray:
+    """The physical shape parameter ``name`` (one of ``models.shape_names(model)``; default
+    the first) of its shape coordinate phi: a ratio (K2/K1, a layer factor, C33/C11,
+    C55/C11) ``exp(phi)``; nu or the coupling C13/sqrt(C11 C33) ``phi`` times its scale
+    (``verdict.LINEAR_SHAPES``). Increasing in phi.
+
+    >>> from jaxlattice.fitting import models
+    >>> t = models.make_model("transverse")
+    >>> float(shape_value(t, 2.0, "c13_coupling")), float(shape_value(t, 0.0, "c55_ratio"))
+    (0.5, 1.0)
+    """
+    phi, key = np.asarray(phi, float), _key(_name(model, name))
+    return phi * fv.LINEAR_SHAPES[key] if key in fv.LINEAR_SHAPES else np.exp(phi)
+
+
+def shape_coordinate(model, name: str, value) -> np.ndarray:
+    """The inverse of :func:`shape_value`: the shape coordinate phi of physical values of
+    the shape parameter ``name``."""
+    v, key = np.asarray(value, float), _key(name)
+    return v / fv.LINEAR_SHAPES[key] if key in fv.LINEAR_SHAPES else np.log(v)
+
+
+def _slope(model, phi: float, name: str | None = None) -> float:
     """d(physical) / d(phi) of :func:`shape_value`."""
-    return fv.NU_SIGMA_SCALE if model.kind == "isotropic" else math.exp(phi)
+    key = _key(_name(model, name))
+    return fv.LINEAR_SHAPES[key] if key in fv.LINEAR_SHAPES else math.exp(phi)
 
 
 def shape_intervals(model, rj, x, C, A, resolved, lo, hi, phys, sig, interval, *,
@@ -335,30 +361,34 @@ def shape_intervals(model, rj, x, C, A, resolved, lo, hi, phys, sig, interval, *
         intervals == "profile" or (intervals == "auto" and fires[k] and minimum))]
     if not todo:
         return out
-    skey = next(k for k in ("k_ratio", "layer_factors", "nu") if k in phys)
-    iv = np.array(interval[skey], float).reshape(-1, 2)
-    s = np.array(sig[skey], float).reshape(-1)
+    # each shape name's physical entry and its index in it (layer_factors[g]: g)
+    where = [(_key(n), int(n[len(_key(n)) + 1:-1]) if "[" in n else 0) for n in names]
+    iv = {key: np.array(interval[key], float).reshape(-1, 2) for key, _ in where}
+    s = {key: np.array(sig[key], float).reshape(-1) for key, _ in where}
     parts, notes, opened, lowest = [], [], [], math.inf
     for k in todo:
         res = profile_interval(rj, x, C, A[k], lo, hi, scale)
         lowest = min(lowest, res.lowest)
-        iv[k] = shape_value(model, [res.lo, res.hi])
-        if replace and np.isfinite(iv[k]).all():
-            s[k] = 0.5 * (iv[k, 1] - iv[k, 0])
+        key, g = where[k]
+        iv[key][g] = shape_value(model, [res.lo, res.hi], names[k])
+        if replace and np.isfinite(iv[key][g]).all():
+            s[key][g] = 0.5 * (iv[key][g, 1] - iv[key][g, 0])
         ends = [e for e, o in (("lo", res.open_lo), ("hi", res.open_hi)) if o]
         opened += [(names[k], e) for e in ends]
         phi = float(A[k] @ x)
-        gn = _slope(model, phi) * math.sqrt(max(float(A[k] @ C @ A[k]), 0.0))
-        parts.append(_message_part(names[k], iv[k], ends, gn, rises[k] if fires[k] else None))
+        gn = _slope(model, phi, names[k]) * math.sqrt(max(float(A[k] @ C @ A[k]), 0.0))
+        parts.append(_message_part(names[k], iv[key][g], ends, gn,
+                                   rises[k] if fires[k] else None))
         if ends and status == "converged":
-            notes.append(_open_note(names[k], iv[k], ends))
+            notes.append(_open_note(names[k], iv[key][g], ends))
     if lowest < loss_min - 1e-2 * scale:
         notes.append(f"a lower minimum: a profile refit found the loss {loss_min - lowest:.3g} "
                      f"below the fit's end point: the fit ended in a local minimum (start "
                      f"elsewhere: params0, or the scan)")
     interval, sig = dict(interval), dict(sig)
-    interval[skey] = np.reshape(iv, np.shape(phys[skey]) + (2,))
-    sig[skey] = np.reshape(s, np.shape(phys[skey]))
+    for key in iv:
+        interval[key] = np.reshape(iv[key], np.shape(phys[key]) + (2,))
+        sig[key] = np.reshape(s[key], np.shape(phys[key]))
     return dict(out, sig=sig, interval=interval, method=tuple(names[k] for k in todo),
                 open=tuple(opened), message="; " + "; ".join(parts), notes=notes)
 

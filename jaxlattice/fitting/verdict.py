@@ -18,10 +18,13 @@ penalty rows, and g = J^T r:
   deviation of the parameter combination along the k-th right singular vector).
 * **effective number of parameters** ``tr(J_d (J^T J)^+ J_d^T)``: the rank without penalty,
   fewer with one.
-* **resolved**: a shape coordinate (log K2/K1, log layer factors) is resolved when its
-  sigma is below :data:`RESOLVED_SIGMA` (a factor e at one sigma; the Poisson ratio nu when
-  its sigma is below ``RESOLVED_SIGMA * NU_SIGMA_SCALE`` = 0.25, a sixth of its range); a
-  fit with an
+* **resolved**: a shape coordinate (log K2/K1, log layer factors, log C33/C11, log
+  C55/C11) is resolved when its sigma is below :data:`RESOLVED_SIGMA` (a factor e at one
+  sigma); the coordinates that are not ratios, :data:`LINEAR_SHAPES`, when their sigma is
+  below ``RESOLVED_SIGMA`` times their scale: the Poisson ratio nu below
+  ``NU_SIGMA_SCALE`` = 0.25 (a sixth of its range), the transverse model's coupling
+  C13/sqrt(C11 C33) below ``COUPLING_SIGMA_SCALE`` = 0.25 (an eighth of its range, a
+  quarter of the way from uncoupled axes to the positive-definite limit); a fit with an
   unresolved one, or a numerically rank-deficient J (column-scaled condition above
   1/RCOND), is ``not_identifiable``.
 
@@ -52,7 +55,8 @@ import dataclasses
 import numpy as np
 
 __all__ = ["STATUSES", "LinearAlgebra", "linear_algebra", "status_of", "RCOND",
-           "RESOLVED_SIGMA", "NU_SIGMA_SCALE", "GTOL", "XTOL", "pushing_out",
+           "RESOLVED_SIGMA", "NU_SIGMA_SCALE", "COUPLING_SIGMA_SCALE", "LINEAR_SHAPES", "GTOL",
+           "XTOL", "pushing_out",
            "model_error_note", "verdict_of", "note_heads", "EXIT_GOOD", "EXIT_NOT_GOOD"]
 
 STATUSES = ("converged", "stalled", "max_steps", "at_bound", "not_identifiable", "nonfinite")
@@ -63,6 +67,12 @@ RESOLVED_SIGMA = 1.0
 #: the Poisson ratio's resolution is measured in units of this (nu is not a ratio: its
 #: sigma over 0.25 is the "log scale" sigma the rule above compares)
 NU_SIGMA_SCALE = 0.25
+#: the same for the coupling C13 / sqrt(C11 C33) of the transverse model (in (-1, 1): the
+#: bound of positive definiteness; 0 for uncoupled axes)
+COUPLING_SIGMA_SCALE = 0.25
+#: the shape parameters fitted on their value, not their log: name -> the scale their sigma
+#: is measured in (the resolution rule and the shape coordinate phi = value / scale)
+LINEAR_SHAPES = {"nu": NU_SIGMA_SCALE, "c13_coupling": COUPLING_SIGMA_SCALE}
 #: default tolerances of the convergence test
 GTOL, XTOL = 1e-6, 1e-3
 #: exit statuses of ``jaxlattice fit`` (1 is bad input, 130 Ctrl-C: the CLI's own)
@@ -135,17 +145,32 @@ def pushing_out(x, step, lo, hi) -> np.ndarray:
 
 
 def unresolved_rule(names: str) -> str:
-    """The resolution rule the names were held to, in words."""
-    if names == "nu":
-        return f"sigma of nu above {RESOLVED_SIGMA * NU_SIGMA_SCALE:g}"
-    return f"sigma of its log above {RESOLVED_SIGMA:g}"
+    """The resolution rule the names (comma-separated shape names) were held to, in words.
+
+    >>> unresolved_rule("nu")
+    'sigma of nu above 0.25'
+    >>> unresolved_rule("c13_coupling, c55_ratio")
+    'sigma of c13_coupling above 0.25; of the log of the others above 1'
+    """
+    parts = [n.strip() for n in names.split(",")]
+    linear = [n for n in parts if n in LINEAR_SHAPES]
+    rules = [f"sigma of {n} above {RESOLVED_SIGMA * LINEAR_SHAPES[n]:g}" for n in linear]
+    if len(linear) < len(parts):
+        rules.append(f"of the log of the others above {RESOLVED_SIGMA:g}" if linear else
+                     f"sigma of its log above {RESOLVED_SIGMA:g}")
+    return "; ".join(rules)
 
 
 def unresolved_fix(names: str) -> str:
     """What to do about unresolved shape parameters."""
     if "layer_factors" in names:
         return "fit fewer layer groups, give a smoothness or add data"
-    return "add data (more thicknesses, more points, or curves with smaller errors)"
+    more = "add data (more thicknesses, more points, or curves with smaller errors)"
+    if "c13_coupling" in names:
+        return (f"tie C13 = C55 (the Cauchy relation of central-force networks without "
+                f"prestress: make_model('transverse', cauchy=True), jaxlattice fit --cauchy), "
+                f"fit the one-parameter anisotropy model, or {more}")
+    return more
 
 
 def model_error_note(kind: str, hs, chi2: float, n: int) -> str:
