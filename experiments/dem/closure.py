@@ -330,10 +330,12 @@ def plot(path: str, report: dict, arrays: dict) -> None:
             c, ls = style[name]
             ax.plot(m["x"], m["resp"], ls, color=c, lw=1.6,
                     label=f"contact network, {name}")
-        ax.set_xlim(-min(30.0, 2.5 * dem["h"]), min(30.0, 2.5 * dem["h"]))
+        lim = min(30.0, float(np.max(np.abs(dem["x"]))) + 0.5)
+        ax.set_xlim(-lim, lim)
         ax.set_xlabel("x - x_load (d)")
         ax.set_ylabel("floor response per unit force")
-        ax.set_title(f"{case} packing, h = {dem['h']:.1f} d (one packing)")
+        sides = "periodic" if case == "frictional" else "plane walls"
+        ax.set_title(f"{case} packing, h = {dem['h']:.1f} d (one packing, {sides})")
         ax.legend(fontsize=8, frameon=False, loc="upper center", bbox_to_anchor=(0.5, -0.14),
                   ncol=2)
     ax = axes[2]
