@@ -168,7 +168,7 @@ TINY = {"lattice": {"width": 9, "layers": 2}, "solver": {"method": "linear"}}
 
 @pytest.mark.parametrize("args, kwargs, match", [
     (("bogus", "continuum"), {},
-     r"model must be one of anisotropy, layers, isotropic; got 'bogus'"),
+     r"model must be one of anisotropy, layers, isotropic, transverse; got 'bogus'"),
     (("anisotropy", "fem"), {}, r"forward must be one of .*; got 'fem'"),
     (("anisotropy", "continuum"), {"n_groups": 3}, r"n_groups \(--n-layers\) applies to the "
                                                    r"layers model only"),
