@@ -10,6 +10,10 @@ specified in ``docs/network-format.md``:
   ``angle``, ``full``, ``charge`` and ``sphere`` (:func:`read_lammps_data`);
 * ``lammps-dump``: LAMMPS text dump files, one snapshot (:func:`read_lammps_dump`).
 
+The text formats (and the contact dumps of :func:`read_contact_forces`) may be
+gzip-compressed: the readers tell a gzip file by its first bytes and decompress it in memory
+(``packing.data.gz`` takes its format from the name without ``.gz``).
+
 Axes and units. Lengths are read as written and taken to be in lattice spacings d. The last
 library coordinate is vertical (up): 3D files map (x, y, z) to (x, y, z); a 2D network is
 (x, z) in the library, so a LAMMPS 2D file's (x, y) become the library's (x, z) (the file's
@@ -326,8 +330,12 @@ def _check_bonds(src: str, bonds: np.ndarray, N: int) -> None:
 def format_from_path(path) -> str:
     """The format of a file from its name: ``.npz`` -> npz, ``.csv`` -> csv, ``.data`` /
     ``.lmp`` / ``data.*`` -> lammps-data, ``.dump`` / ``.lammpstrj`` / ``dump.*`` ->
-    lammps-dump. Raises ValueError for another name."""
+    lammps-dump; a trailing ``.gz`` is looked through (``packing.data.gz`` -> lammps-data;
+    the text readers decompress gzip files by their content). Raises ValueError for another
+    name."""
     base = os.path.basename(str(path))
+    if base.lower().endswith(".gz"):
+        base = base[:-3]
     ext = os.path.splitext(base)[1].lower()
     if ext in _EXTENSIONS:
         return _EXTENSIONS[ext]
@@ -429,10 +437,25 @@ def _atomic_write(path, mode: str, write) -> None:
 # ----------------------------------------------------------------------------- text helpers
 
 
+#: the first two bytes of a gzip file (RFC 1952)
+_GZIP_MAGIC = b"\x1f\x8b"
+
+
 def _read_lines(path) -> list[str]:
+    """The lines of a UTF-8 text file, gzip-compressed or not (told by its content, not its
+    name); line numbers in errors count the decompressed text."""
     src = str(path)
     with open(path, "rb") as f:
         raw = f.read()
+    if raw[:2] == _GZIP_MAGIC:
+        import gzip
+        import zlib
+
+        try:
+            raw = gzip.decompress(raw)
+        except (OSError, EOFError, zlib.error) as e:
+            raise NetworkFormatError(src, None, "file", f"a damaged gzip file ({e}); "
+                                     f"decompress it again from its source") from None
     try:
         return raw.decode("utf-8").splitlines()
     except UnicodeDecodeError as e:

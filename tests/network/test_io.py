@@ -357,6 +357,41 @@ def test_format_from_path_and_dim():
         read_network("packing.txt", format="xyz")
 
 
+def test_gzip_files_read_as_their_text(tmp_path):
+    """A gzip-compressed data file, dump and contact dump read as their plain text does,
+    told by the content (a gzip file under a plain name too); the format from the name
+    without .gz; a damaged archive names the file and the fix."""
+    import gzip
+
+    from jaxlattice.network import read_contact_forces
+
+    lines = SPHERE_HEAD + DISKS
+    plain = read_lammps_data(_write(tmp_path / "disks.data", lines))
+    packed = tmp_path / "disks.data.gz"
+    packed.write_bytes(gzip.compress(("\n".join(lines) + "\n").encode()))
+    assert format_from_path(packed) == "lammps-data"
+    assert format_from_path("dump.contacts.gz") == "lammps-dump"
+    _same(read_network(packed), plain)
+    renamed = tmp_path / "renamed.data"
+    renamed.write_bytes(packed.read_bytes())
+    _same(read_lammps_data(renamed), plain)
+    dump = ["ITEM: TIMESTEP", "0", "ITEM: NUMBER OF ENTRIES", "2",
+            "ITEM: BOX BOUNDS pp pp ff", "0 4", "0 2", "-0.5 0.5",
+            "ITEM: ENTRIES patom1 patom2 fx fy fz", "11 12 0.25 -1.5 0", "14 15 2 0.5 0"]
+    text = tmp_path / "contacts.dump"
+    _write(text, dump)
+    gz = tmp_path / "contacts.dump.gz"
+    gz.write_bytes(gzip.compress(text.read_bytes()))
+    a, b = read_contact_forces(text), read_contact_forces(gz)
+    assert np.array_equal(a.ids, b.ids) and np.array_equal(a.force, b.force)
+    assert a.ids.tolist() == [[11, 12], [14, 15]]
+    damaged = tmp_path / "damaged.data.gz"
+    damaged.write_bytes(packed.read_bytes()[:40])
+    with pytest.raises(NetworkFormatError, match="damaged.data.gz.*damaged gzip file.*"
+                                                 "decompress it again"):
+        read_network(damaged)
+
+
 def test_dim_contradiction(tmp_path):
     write_csv(tmp_path / "n.csv", NetworkData(positions=np.zeros((1, 3))))
     with pytest.raises(ValueError, match=r"dim: dim=2 asked, but the file is 3D"):
