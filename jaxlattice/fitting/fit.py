@@ -326,24 +326,32 @@ def _stacked_and_jac(flat, curves, weight, *, model):
     """(r (M,), J (M, P)): one forward solve and one tangent per parameter; one compiled
     program per model (and data shapes), every evaluation of a fit -- the start scan, the
     engine, the verdict, the profile -- calls it."""
-    fn = _jac_host if _host_forward(model) else _jac_default
-    return fn(flat, curves, weight, model=model)
+    return _jitted(_JAC, model)(flat, curves, weight, model=model)
 
 
 def _predictions_raw(flat, curves, model):
     return tuple(fm.predict_many(model, _unravel(model)(flat), curves))
 
 
-_predictions_default = jax.jit(_predictions_raw, static_argnames=("model",))
-_predictions_host = jax.jit(_predictions_raw, static_argnames=("model",),
-                            compiler_options=HOST_FORWARD_OPTIONS)
+def _jit_pair(raw) -> tuple:
+    """``raw`` (keyword-only ``model``, static) jitted twice: XLA's defaults, and LLVM level
+    0 for a host-solved lattice forward (:data:`HOST_FORWARD_OPTIONS`)."""
+    return (jax.jit(raw, static_argnames=("model",)),
+            jax.jit(raw, static_argnames=("model",), compiler_options=HOST_FORWARD_OPTIONS))
+
+
+def _jitted(pair: tuple, model):
+    """The one of a :func:`_jit_pair` that suits ``model``'s forward."""
+    return pair[1] if _host_forward(model) else pair[0]
+
+
+_PREDICTIONS = _jit_pair(_predictions_raw)
 
 
 def _predictions(flat, curves, *, model):
     """The model's predictions of the curves (a tuple), jitted like
     :func:`_stacked_and_jac` (LLVM level 0 for a host-solved lattice forward)."""
-    fn = _predictions_host if _host_forward(model) else _predictions_default
-    return fn(flat, curves, model=model)
+    return _jitted(_PREDICTIONS, model)(flat, curves, model=model)
 
 
 def _jac_raw(flat, curves, weight, model):
@@ -351,8 +359,7 @@ def _jac_raw(flat, curves, weight, model):
     return r, jax.vmap(tangent, out_axes=1)(jnp.eye(flat.size, dtype=flat.dtype))
 
 
-_jac_default = jax.jit(_jac_raw, static_argnames=("model",))
-_jac_host = jax.jit(_jac_raw, static_argnames=("model",), compiler_options=HOST_FORWARD_OPTIONS)
+_JAC = _jit_pair(_jac_raw)
 
 
 # the small maps of the flat parameters, jitted: eager, each of their operations compiles a
