@@ -4,8 +4,8 @@ the packings' contact fabric predicts for the transversely isotropic (hcp) K2/K1
 
 NOT an experiment: the data are the LAMMPS (DEM) packings of ``experiments/dem/
 statistics3d.py`` (the shipped ``jaxlattice/data/dem/stats3d/<case>.csv``: sigma_zz(r) on the
-floor per unit force, binned in annuli of 1 d, the mean over the loaded surface grains of 2
-pours per height, frictional mu = 0.5 and frictionless, gran/hooke/history, kn = 1e4 m g/d,
+floor per unit force, binned in annuli of 1 d, the mean over the loaded surface grains of
+2-4 pours per height, frictional mu = 0.5 and frictionless, gran/hooke/history, kn = 1e4 m g/d,
 kt = 2/7 kn). They stand in for Reydellet & Clement, PRL 86, 3308 (2001) and Serero et al.,
 EPJE 6, 169 (2001).
 
@@ -47,20 +47,21 @@ enter a floor profile per unit force).
 
    Two error models, both reported:
 
-   * ``csv``: the shipped CSV as it is: its ``realisation`` column (2 pours per height), so
-     the fit weights each point by the std of the 2 pour curves / sqrt 2 and takes the
-     parameter uncertainties from a bootstrap over the pours. The CSV provides no covariance
-     (the bootstrap covariance of 2 pours has rank 1: not positive definite), and a 2-sample
-     std is a 1-degree-of-freedom estimate: at some radii the two pours agree by chance to
-     1e-4 of the peak, and those points dominate chi2.
+   * ``csv``: the shipped CSV as it is: its ``realisation`` column (P = 2-4 pours per
+     height), so the fit weights each point by the std of the P pour curves / sqrt P and
+     takes the parameter uncertainties from a bootstrap over the pours. The CSV provides no
+     covariance (the bootstrap covariance of P pours has rank P - 1: not positive definite),
+     and a P-sample std is an estimate of P - 1 degrees of freedom: at some radii the pours
+     agree by chance to 1e-4 of the peak, and those points dominate chi2.
    * ``loads`` (when the raw per-pour files ``experiments/dem/runs_stats3d/<case>_H<H>_s<seed>
      .npz`` of ``statistics3d.py`` are present; they are not committed): the same mean curve
      with the covariance of the mean from the scatter of the loaded grains' curves, sum_p
-     cov_p / n_p / P^2 (n_p ~ 100-200 loaded grains of pour p, P = 2 pours): a full,
-     well-determined covariance. It is checked against the pours: the two pours' mean curves
-     differ by chi2/point ~ 0.5-2.5 in its units (recorded), i.e. the load scatter explains
-     the pour-to-pour scatter. The fits then whiten with it (no bootstrap: uncertainties
-     from the covariance). The figure uses this error model when it is there.
+     cov_p / n_p / P^2 (n_p ~ 100-200 loaded grains of pour p, P pours): a full,
+     well-determined covariance. It is checked against the pours: the pours' mean curves
+     scatter about their weighted mean by a chi2 per point and degree of freedom of ~0.5-2.5
+     in its units (recorded), i.e. the load scatter explains the pour-to-pour scatter. The
+     fits then whiten with it (no bootstrap: uncertainties from the covariance). The figure
+     uses this error model when it is there.
 
 2. Response width / h against h. Two widths of a binned profile s_k (annulus k = [k, k+1) d,
    mid radius r_k = k + 1/2, the CSV's values):
@@ -233,12 +234,16 @@ def load_scatter_curves(case: str, curves, meta) -> tuple[list | None, dict]:
         P = len(S)
         cov = sum(np.cov(s, rowvar=False, ddof=1) / len(s) for s in S) / P ** 2
         var_p = [s.var(0, ddof=1) / len(s) for s in S]
-        z = (pm[0] - pm[1]) / np.sqrt(var_p[0] + var_p[1])
+        # the pours' means about their inverse-variance mean, per point and degree of
+        # freedom (for two pours: (m_0 - m_1)^2 / (v_0 + v_1))
+        w = 1.0 / np.array(var_p)
+        mw = (w * pm).sum(0) / w.sum(0)
+        z2 = ((pm - mw) ** 2 * w).sum(0) / (P - 1)
         out.append(fdata.make_curve(c.x, c.stress, c.h, covariance=cov, dim=3, bin=c.bin,
                                     meta=tuple(c.meta) + (("errors", "load scatter"),)))
         per_load.append(S)
         info[f"H{H}"] = dict(loads=[len(s) for s in S], realisation_check=dev,
-                             pour_difference_chi2_per_point=float(np.mean(z ** 2)),
+                             pour_difference_chi2_per_point=float(np.mean(z2)),
                              load_error_at_peak_over_peak=float(
                                  np.sqrt(cov[np.argmax(c.stress)].max()) / c.stress.max()),
                              csv_error_at_peak_over_peak=float(
@@ -749,7 +754,7 @@ def analyse_case(case: str, a, log) -> tuple[dict, dict]:
                                                    status=j["status"],
                                                    chi2_dof=j["chi2_dof"])
         arrays["born"] = born
-    # the CSV's smallest errors (where the two pours agree by chance)
+    # the CSV's smallest errors (where the pours agree by chance)
     k, i = min(((k, int(np.argmin(cv.error / cv.stress.max()))) for k, cv in enumerate(csv)),
                key=lambda t: csv[t[0]].error[t[1]] / csv[t[0]].stress.max())
     rec["csv_smallest_error"] = dict(
@@ -785,7 +790,7 @@ def analyse_case(case: str, a, log) -> tuple[dict, dict]:
 
 # -- markdown --------------------------------------------------------------------------------
 
-ERR_LABEL = {"csv": "CSV (2 pours)", "loads": "load-scatter cov."}
+ERR_LABEL = {"csv": "CSV (pours)", "loads": "load-scatter cov."}
 
 
 def closure_rows(c: dict) -> list[str]:
@@ -901,9 +906,10 @@ def write_markdown(path: str, R: dict) -> None:
         L += [f"## {case.capitalize()}: h = " + ", ".join(f"{h:.2f}" for h in c["heights"])
               + " d", "",
               f"Joint fits over the {len(c['heights'])} heights ({sum(c['points'])} points), "
-              f"trust-region engine, nuisance amplitude. Errors: `CSV (2 pours)` = the "
-              f"shipped realisation column (std of 2 pours / sqrt 2, bootstrap over the pours; "
-              f"the CSV carries no covariance: the 2-pour bootstrap covariance has rank 1); "
+              f"trust-region engine, nuisance amplitude. Errors: `CSV (pours)` = the "
+              f"shipped realisation column ({', '.join(str(len(q)) for q in c['seeds'])} pours "
+              f"per height: std of the P pours / sqrt P, bootstrap over the pours; the CSV "
+              f"carries no covariance: a P-pour bootstrap covariance has rank P - 1); "
               f"`load-scatter cov.` = the same mean curves with the full covariance from the "
               f"loaded grains' scatter (raw per-pour files). status = how the optimisation "
               f"ended (at_bound, not_identifiable are results); verdict = the fit's own "
@@ -918,7 +924,7 @@ def write_markdown(path: str, R: dict) -> None:
                   f"{main['spec']['width']}: {param_text(main)}."]
         se = c["csv_smallest_error"]
         L += ["", f"The CSV's smallest error: {se['error_over_peak']:.1e} of the peak at r = "
-              f"{se['r']:g} d, h = {se['h']:.2f} d (the two pours agree there by chance"
+              f"{se['r']:g} d, h = {se['h']:.2f} d (the pours agree there by chance"
               + (f"; the load-scatter error of that point is {se['load_error_over_peak']:.1e}"
                  f" of the peak)" if se["load_error_over_peak"] is not None else ")")
               + ": with the CSV's errors such points decide chi2 and the fitted values."]
@@ -955,8 +961,9 @@ def write_markdown(path: str, R: dict) -> None:
                   ""]
             L += width_rows(c, key)
         if c.get("load_scatter"):
-            L += ["", "Load-scatter error model, checked against the pours: chi2 per point of "
-                  "the difference of the two pours' mean curves in its units: "
+            L += ["", "Load-scatter error model, checked against the pours: chi2 per point and "
+                  "degree of freedom of the pours' mean curves about their weighted mean, in "
+                  "its units: "
                   + "; ".join(f"{k}: {v['pour_difference_chi2_per_point']:.2f} (error at the "
                               f"peak / peak: load scatter {v['load_error_at_peak_over_peak']:.3f}"
                               f", CSV {v['csv_error_at_peak_over_peak']:.3f})"
@@ -1287,11 +1294,11 @@ def docs_paragraph(R: dict) -> str:
             + " for isotropic elasticity (nu = 1/4, rough floor)")
         if "csv" in c["fits"] and ek != "csv":
             rc = ranked(c, "csv")
-            s += (f"; with the CSV's 2-pour errors the best is {rc[0][1]} at chi2/dof "
+            s += (f"; with the CSV's few-pour errors the best is {rc[0][1]} at chi2/dof "
                   f"{rc[0][0]:.3g}" + (" (the same model)" if rc[0][1] == rk[0][1] else
-                                       " (another model: the 2-pour errors are "
-                                       "1-degree-of-freedom estimates, and the points where "
-                                       "the two pours agree by chance decide)"))
+                                       " (another model: few-pour errors are estimates of "
+                                       "1-3 degrees of freedom, and the points where the "
+                                       "pours agree by chance decide)"))
         parts.append(s)
     return ("The 3D statistics (`jaxlattice/data/dem/stats3d/`: LAMMPS simulations, not "
             "experiments), fitted jointly over the heights with the trust-region engine by "
