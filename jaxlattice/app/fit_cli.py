@@ -205,6 +205,7 @@ def result_to_json(result: FitResult, model: fm.FitModel, curves, *, data_path: 
         "convergence_test": {"scaled_gradient": result.scaled_gradient,
                              "gauss_newton_step_sigma": result.gn_step_sigma},
         "starts": result.starts,
+        "restarts": result.restarts,
         "quality": list(result.quality),
         "good": result.good,
         "verdict": fv.verdict_of(result.status, result.quality)[0],

@@ -39,7 +39,11 @@ the chi-square of the weighted residuals plus the smoothness penalty residuals r
    likelihood is called non-quadratic, and (``intervals="auto"``) that shape parameter's
    68 % profile-likelihood interval ``{t : min_{phi(x) = t} L(x) <= L_min + s}`` (s the
    scale of step 5) is found by refits of the other parameters; its half-width replaces the
-   Gauss-Newton sigma (``interval_method`` names those parameters).
+   Gauss-Newton sigma (``interval_method`` names those parameters);
+7. **restarts**: a profile point below the end point's loss (by ``profile.LOWER_TOL``
+   times the scale) means the local solve ended in a local minimum: it restarts from that
+   point (steps 2-6 again, the same penalty weight), at most :data:`MAX_RESTARTS` times,
+   and a restart that ends lower is taken (``restarts``, and the message says the losses).
 
 Example
 -------
@@ -92,6 +96,9 @@ REGULARISATION_RULES = ("gcv", "none")
 INTERVALS = fp.INTERVALS
 #: a chi-square with a smaller probability (given dof) flags a poor fit
 POOR_FIT_P = 1e-3
+#: most restarts of the local solve from a lower point that its profile refits found
+#: (:func:`fit`: a fit that ended in a local minimum goes on from the lower basin)
+MAX_RESTARTS = 2
 
 
 @jax.tree_util.register_dataclass
@@ -158,6 +165,9 @@ class FitResult:
         end of its map, pushed outwards; :mod:`~jaxlattice.fitting.verdict`).
       scaled_gradient, gn_step_sigma: the convergence test's two numbers.
       starts: candidates tried before the local solve (1: no scan).
+      restarts: local solves restarted from a lower point that the profile refits found
+        (the fit had ended in a local minimum; at most ``MAX_RESTARTS``; the message says
+        the losses of those taken).
       model: the :class:`~jaxlattice.fitting.models.FitModel` that was fitted: the one
         given, with its nuisance parameters decided by the data kind when it was made
         without ``nuisance`` (:func:`~jaxlattice.fitting.models.resolve_nuisance`); use it
@@ -192,6 +202,7 @@ class FitResult:
     scaled_gradient: float = dataclasses.field(metadata=dict(static=True), default=math.nan)
     gn_step_sigma: float = dataclasses.field(metadata=dict(static=True), default=math.nan)
     starts: int = dataclasses.field(metadata=dict(static=True), default=1)
+    restarts: int = dataclasses.field(metadata=dict(static=True), default=0)
     model: fm.FitModel | None = dataclasses.field(metadata=dict(static=True), default=None)
     interval_method: tuple = dataclasses.field(metadata=dict(static=True), default=())
     interval_open: tuple = dataclasses.field(metadata=dict(static=True), default=())
@@ -635,7 +646,7 @@ def _intervals(model, curves, weight, x, lo, hi, phys, ex, sig, intervals, *, re
     iv = {k: jnp.full(np.shape(v) + (2,), jnp.nan) for k, v in phys.items()}
     if not ex["finite"] or ex["la"] is None:
         return dict(sig=sig, interval=iv, method=(), open=(), check=(), message="",
-                    notes=[])
+                    notes=[], lower=None)
     key, w = _static(model), jnp.asarray(weight, jnp.float64)
     rj = fp.memo(lambda f: tuple(map(np.asarray, _stacked_and_jac(
         jnp.asarray(f), curves, w, model=key))))
@@ -724,44 +735,99 @@ def fit(curves, model: fm.FitModel, params0: dict | None = None, *, optimizer: s
         say(f"fit: scanned {starts} start(s)")
     t_start = time.perf_counter() - t0
     x0 = np.asarray(ravel_pytree(th0)[0], float)
-    out = _engine(optimizer, model, curves, weight, x0, lo, hi, max_steps, learning_rate,
-                  patience)
+    cfg = dict(optimizer=optimizer, max_steps=max_steps, learning_rate=learning_rate,
+               patience=patience, gtol=gtol, xtol=xtol, regularise=regularise)
+    prob = (model, curves, lo, hi, names, n_points, dof, has_errors)
+    loc = _local(prob, cfg, weight, x0, say)
+    t1 = time.perf_counter()
+    u = _final_uncertainties(model, curves, loc["weight"], loc["x"], lo, hi, loc["phys"],
+                             loc["ex"], optimizer, max_steps, learning_rate, patience,
+                             bootstrap, seed, len(names), intervals)
+    loc, u, restarts, t_restart = _restarts(prob, cfg, loc, u, bootstrap, seed, intervals,
+                                            say)
+    ex, x, phys = loc["ex"], loc["x"], loc["phys"]
+    status, message = ex["status"]
+    message += loc["suffix"] + u["note"] + loc["restart_note"]
+    preds, res = _predictions_and_residuals(model, curves, x, ex["r"] if ex["finite"] else None)
+    notes = _quality(model, curves, loc["th"], phys, u["sig"], ex, dof, has_errors, status,
+                     u["scaling"], loc["regul"], preds) + u["notes"]
+    t_verdict = time.perf_counter() - t1 - t_restart
+    _announce(notes, throw, status, message)
+    return _result(u, ex, params=dict(phys), theta=loc["th"], predictions=tuple(preds),
+                   residuals=tuple(res), history=_host(loc["hist"]),
+                   grad_history=_host(loc["ghist"]), dof=int(dof), status=status,
+                   steps=int(loc["steps"]), names=names, optimizer=optimizer, message=message,
+                   quality=tuple(notes),
+                   timing=(("start", t_start), ("solve", t1 - t0 - t_start + t_restart),
+                           ("verdict", t_verdict)),
+                   regularisation=loc["regul"], starts=int(starts), restarts=int(restarts),
+                   model=model)
+
+
+
+def _local(prob, cfg, weight, x0, say, regularise=None) -> dict:
+    """The local solve from the flat start ``x0`` with the penalty weight ``weight``: the
+    engine, the examination of its end point and, where it asks for it
+    (:func:`_needs_regularisation`; ``regularise`` overrides ``cfg``'s rule), the GCV
+    regularisation. ``prob``: ``(model, curves, lo, hi, names, n_points, dof,
+    has_errors)``; ``cfg``: the engine's options. Returns a dict: ``x``, ``ex``, ``weight``,
+    ``regul``, ``th``, ``phys``, ``steps``, ``hist``, ``ghist``, ``suffix`` (the engine's
+    words for a nonfinite end), ``total0`` (the engine end's loss, before any
+    regularisation) and ``restart_note`` (empty)."""
+    model, curves, lo, hi, names, n_points, dof, has_errors = prob
+    out = _engine(cfg["optimizer"], model, curves, weight, x0, lo, hi, cfg["max_steps"],
+                  cfg["learning_rate"], cfg["patience"])
     say(f"fit: {out.reason} ({out.steps} steps)")
     steps, hist, ghist = out.steps, list(out.history), list(out.grad_history)
     ex = _examine(model, curves, weight, out.x, lo, hi, names, n_points, dof, has_errors,
-                  gtol, xtol, out.hit_max, out.saturated)
-    x = out.x
+                  cfg["gtol"], cfg["xtol"], out.hit_max, out.saturated)
+    x, total0 = out.x, ex["total"] if ex["finite"] else math.nan
     regul = (("rule", "user" if weight > 0 else "none"), ("smoothness", weight))
-    reason = _needs_regularisation(model, ex, regularise)
+    reason = _needs_regularisation(model, ex, cfg["regularise"] if regularise is None
+                                   else regularise)
     if reason:
-        reg = _regularised(model, curves, optimizer, x, lo, hi, names, n_points, dof,
-                           has_errors, gtol, xtol, max_steps, learning_rate, patience)
+        reg = _regularised(model, curves, cfg["optimizer"], x, lo, hi, names, n_points, dof,
+                           has_errors, cfg["gtol"], cfg["xtol"], cfg["max_steps"],
+                           cfg["learning_rate"], cfg["patience"])
         steps += reg["steps"]
         if reg["found"]:
             weight, x, ex, regul = _adopt(reg, reason, hist, ghist, say)
-    t1 = time.perf_counter()
-    status, message = ex["status"]
-    if out.nonfinite and status != "nonfinite":
-        message += f" ({out.reason})"
+    suffix = f" ({out.reason})" if out.nonfinite and ex["status"][0] != "nonfinite" else ""
     th, phys = _theta_and_physical(jnp.asarray(x, jnp.float64), model=model)
     phys = {k: phys[k] for k in fm.physical_names(model)}  # a jitted dict comes back sorted
-    u = _final_uncertainties(model, curves, weight, x, lo, hi, phys, ex, optimizer,
-                             max_steps, learning_rate, patience, bootstrap, seed, len(names),
-                             intervals)
-    message += u["note"]
-    preds, res = _predictions_and_residuals(model, curves, x, ex["r"] if ex["finite"] else None)
-    notes = _quality(model, curves, th, phys, u["sig"], ex, dof, has_errors, status,
-                     u["scaling"], regul, preds) + u["notes"]
-    t_verdict = time.perf_counter() - t1
-    _announce(notes, throw, status, message)
-    return _result(u, ex, params=dict(phys), theta=th, predictions=tuple(preds),
-                   residuals=tuple(res), history=_host(hist), grad_history=_host(ghist),
-                   dof=int(dof), status=status, steps=int(steps), names=names,
-                   optimizer=optimizer, message=message, quality=tuple(notes),
-                   timing=(("start", t_start), ("solve", t1 - t0 - t_start),
-                           ("verdict", t_verdict)),
-                   regularisation=regul, starts=int(starts), model=model)
+    return dict(x=x, ex=ex, weight=weight, regul=regul, th=th, phys=phys, steps=steps,
+                hist=hist, ghist=ghist, suffix=suffix, total0=total0, restart_note="")
 
+
+def _restarts(prob, cfg, loc, u, bootstrap, seed, intervals, say):
+    """A fit whose profile refits found a lower point than its end (``u["lower"]``,
+    :func:`profile.shape_intervals`) ended in a local minimum: its local solve restarts
+    from that point, with the same penalty weight, at most :data:`MAX_RESTARTS` times; a
+    restart whose end is lower is taken (its uncertainties and intervals recomputed; a fit
+    not yet regularised may be regularised from there). Returns ``(loc, u, restarts,
+    seconds)``; the taken restarts are said in ``loc["restart_note"]`` (the message)."""
+    model, curves, lo, hi, names = prob[:5]
+    t, restarts, said = time.perf_counter(), 0, []
+    while u.get("lower") is not None and restarts < MAX_RESTARTS:
+        restarts += 1
+        first = dict(loc["regul"]).get("rule") != "gcv"
+        new = _local(prob, cfg, loc["weight"], np.asarray(u["lower"], float), say,
+                     regularise=None if first else "none")
+        if not (new["ex"]["finite"] and new["total0"] < loc["ex"]["total"]):
+            break
+        said.append(f"{loc['ex']['total']:.6g} -> {new['total0']:.6g}")
+        say(f"fit: restarted from a lower point of a profile ({said[-1]})")
+        new.update(steps=loc["steps"] + new["steps"], hist=loc["hist"] + new["hist"],
+                   ghist=loc["ghist"] + new["ghist"])
+        loc = new
+        u = _final_uncertainties(model, curves, loc["weight"], loc["x"], lo, hi, loc["phys"],
+                                 loc["ex"], cfg["optimizer"], cfg["max_steps"],
+                                 cfg["learning_rate"], cfg["patience"], bootstrap, seed,
+                                 len(names), intervals)
+    if said:
+        loc = dict(loc, restart_note=f"; restarted {len(said)}x from a lower point a profile "
+                                     f"refit found (loss {', '.join(said)})")
+    return loc, u, restarts, time.perf_counter() - t
 
 def _result(u: dict, ex: dict, **fields) -> FitResult:
     """The :class:`FitResult` of ``fields`` and the end point's uncertainties ``u``

@@ -60,7 +60,7 @@ from . import models as fm
 from . import verdict as fv
 
 __all__ = ["INTERVALS", "QUADRATIC_RTOL", "DELTA", "CONSTRAINT_WEIGHT", "PROFILE_XTOL",
-           "PROFILE_XTOL_ABS",
+           "PROFILE_XTOL_ABS", "LOWER_TOL",
            "Interval", "memo", "quadratic_check", "non_quadratic", "profile_interval",
            "profile_loss",
            "shape_intervals", "shape_value", "shape_coordinate"]
@@ -84,6 +84,10 @@ PROFILE_XTOL, PROFILE_XTOL_ABS = 1e-3, 1e-4
 REFIT_TOL = 1e-8
 #: most outward steps of the bracketing search on one side (each at most 4x the last)
 MAX_EXPAND = 16
+#: a profile point whose loss is below the fit's minimum by more than this (times the
+#: scale) is *a lower minimum*: the fit ended in a local minimum (``shape_intervals``'
+#: ``lower``; :func:`~jaxlattice.fitting.fit` restarts its local solve from it)
+LOWER_TOL = 1e-2
 
 
 @dataclasses.dataclass(frozen=True)
@@ -91,8 +95,9 @@ class Interval:
     """A profile interval of one coordinate phi: ``lo``, ``hi`` (phi's units; NaN where a
     refit was not finite), ``open_lo`` / ``open_hi`` (that end is the bound of phi's reach in
     the box: the profile did not reach the threshold), ``evaluations`` (residual and
-    Jacobian evaluations of its refits), and ``lowest``: the smallest loss a profile point
-    found, below the fit's minimum when the fit did not end at the minimum of the loss."""
+    Jacobian evaluations of its refits), ``lowest``: the smallest loss a profile point
+    found, below the fit's minimum when the fit did not end at the minimum of the loss, and
+    ``lowest_x``: that point (flat, ``(P,)``; None where no point was finite)."""
 
     lo: float
     hi: float
@@ -100,6 +105,7 @@ class Interval:
     open_hi: bool
     evaluations: int
     lowest: float
+    lowest_x: np.ndarray | None = None
 
 
 class _Memo:
@@ -217,8 +223,10 @@ class _Profile:
         x2 = self.points[near[1]][0]
         return x1 + (x1 - x2) / (near[0] - near[1]) * (t - near[0])
 
-    def lowest(self) -> float:
-        return min((v for _, v in self.points.values() if math.isfinite(v)), default=math.nan)
+    def lowest(self) -> tuple[float, np.ndarray | None]:
+        """The smallest finite loss of the points found, and its point (NaN, None: none)."""
+        finite = [(v, y) for y, v in self.points.values() if math.isfinite(v)]
+        return min(finite, key=lambda p: p[0], default=(math.nan, None))
 
 
 def profile_loss(rj, x, C, a, lo, hi, values, *, max_steps: int = 50) -> np.ndarray:
@@ -285,8 +293,9 @@ def profile_interval(rj, x, C, a, lo, hi, scale: float, *, delta: float = DELTA,
     r_lo, r_hi = _reach(x, a, lo, hi)
     t_lo, open_lo = _side(prof, t_hat, target, r_lo)
     t_hi, open_hi = _side(prof, t_hat, target, r_hi)
+    lowest, lowest_x = prof.lowest()
     return Interval(lo=t_lo, hi=t_hi, open_lo=open_lo, open_hi=open_hi,
-                    evaluations=rj.calls - calls0, lowest=prof.lowest())
+                    evaluations=rj.calls - calls0, lowest=lowest, lowest_x=lowest_x)
 
 
 # -- the shape parameters of a fit ------------------------------------------------------------
@@ -344,16 +353,18 @@ def shape_intervals(model, rj, x, C, A, resolved, lo, hi, phys, sig, interval, *
     ``shape + (2,)``. ``replace``: an interval's half-width (physical units) becomes the
     uncertainty. Returns ``sig``, ``interval`` (physical units), ``method`` (the names
     profiled), ``open`` (``(name, "lo" | "hi")``), ``check`` (``(name, rise at -1, rise
-    at +1)``), ``message`` (a part for the fit's message, ``""`` when nothing was profiled)
-    and ``notes`` (quality notes: an interval end that is the range's, not the data's; a
-    profile point below the fit's minimum)."""
+    at +1)``), ``message`` (a part for the fit's message, ``""`` when nothing was profiled),
+    ``notes`` (quality notes: an interval end that is the range's, not the data's; a
+    profile point below the fit's minimum) and ``lower``: the flat point of the lowest
+    profile point where it is below ``loss_min`` by more than :data:`LOWER_TOL` times the
+    scale (a lower minimum's basin), else None."""
     rj = memo(rj)
     resolved = np.asarray(resolved, bool)
     rises = np.full((A.shape[0], 2), np.nan)
     rises[resolved] = quadratic_check(rj, x, C, A[resolved], lo, hi, scale)
     fires = non_quadratic(rises)
     names = fm.shape_names(model)
-    out = dict(sig=sig, interval=interval, method=(), open=(), message="", notes=[],
+    out = dict(sig=sig, interval=interval, method=(), open=(), message="", notes=[], lower=None,
                check=tuple((n, float(a), float(b)) for n, (a, b) in zip(names, rises,
                                                                           strict=True)))
     minimum = status in ("converged", "at_bound")
@@ -365,10 +376,11 @@ def shape_intervals(model, rj, x, C, A, resolved, lo, hi, phys, sig, interval, *
     where = [(_key(n), int(n[len(_key(n)) + 1:-1]) if "[" in n else 0) for n in names]
     iv = {key: np.array(interval[key], float).reshape(-1, 2) for key, _ in where}
     s = {key: np.array(sig[key], float).reshape(-1) for key, _ in where}
-    parts, notes, opened, lowest = [], [], [], math.inf
+    parts, notes, opened, lowest, lower = [], [], [], math.inf, None
     for k in todo:
         res = profile_interval(rj, x, C, A[k], lo, hi, scale)
-        lowest = min(lowest, res.lowest)
+        if res.lowest < lowest:
+            lowest, lower = res.lowest, res.lowest_x
         key, g = where[k]
         iv[key][g] = shape_value(model, [res.lo, res.hi], names[k])
         if replace and np.isfinite(iv[key][g]).all():
@@ -381,7 +393,9 @@ def shape_intervals(model, rj, x, C, A, resolved, lo, hi, phys, sig, interval, *
                                    rises[k] if fires[k] else None))
         if ends and status == "converged":
             notes.append(_open_note(names[k], iv[key][g], ends))
-    if lowest < loss_min - 1e-2 * scale:
+    if not lowest < loss_min - LOWER_TOL * scale:
+        lower = None
+    else:
         notes.append(f"a lower minimum: a profile refit found the loss {loss_min - lowest:.3g} "
                      f"below the fit's end point: the fit ended in a local minimum (start "
                      f"elsewhere: params0, or the scan)")
@@ -390,7 +404,8 @@ def shape_intervals(model, rj, x, C, A, resolved, lo, hi, phys, sig, interval, *
         interval[key] = np.reshape(iv[key], np.shape(phys[key]) + (2,))
         sig[key] = np.reshape(s[key], np.shape(phys[key]))
     return dict(out, sig=sig, interval=interval, method=tuple(names[k] for k in todo),
-                open=tuple(opened), message="; " + "; ".join(parts), notes=notes)
+                open=tuple(opened), message="; " + "; ".join(parts), notes=notes,
+                lower=lower)
 
 
 def _sides(ends) -> str:

@@ -215,6 +215,7 @@ def test_shape_intervals_open_end_note_and_lower_minimum():
     out = fp.shape_intervals(m, rj, x, C, np.eye(1), [True], lo, hi, phys,
                              {"k_ratio": np.asarray(0.2)}, {"k_ratio": np.full(2, np.nan)},
                              scale=1.0, loss_min=0.0, status="converged")
+    assert out["lower"] is None
     (_, minus, plus), = out["check"]
     assert minus == pytest.approx((5 / 4.5) ** 2) and plus == pytest.approx(
         0.81 * math.tanh(5 / 4.5) ** 2)
@@ -234,6 +235,39 @@ def test_shape_intervals_open_end_note_and_lower_minimum():
                              {"k_ratio": np.asarray(0.2)}, {"k_ratio": np.full(2, np.nan)},
                              scale=1.0, loss_min=4.0, status="converged", intervals="profile")
     assert any(n.startswith("a lower minimum") for n in out["notes"])
+    # the lower point itself, for the fit's restart: the lowest profile point, the first
+    # profile steps at phi = -+1/3 (one sigma) with the second coordinate refitted to its
+    # minimum 1, the loss 1 there against the start's 4; none in the first case
+    np.testing.assert_allclose(np.abs(out["lower"]), [1 / 3, 1.0], rtol=1e-6)
+
+
+def test_a_fit_ended_in_a_local_minimum_restarts_from_the_lower_point_its_profile_found():
+    """The 2D DEM disordered statistics (shipped), the continuum anisotropy model with
+    amplitude and shift, started at K2/K1 = 0.002 without the scan: the local solve ends on
+    the bound K2/K1 = 0.001, a local minimum; the profile of log K2/K1 (its check fires
+    there) passes into the basin of K2/K1 ~ 2 and finds a lower loss; the fit restarts from
+    that point and ends converged there, with a loss below that of the same fit without
+    intervals (which cannot restart: it stays on the bound, at_bound), and no lower-minimum
+    note is left."""
+    import warnings
+
+    from jaxlattice.fitting import init_params
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the headers' provenance keys the parser reports
+        curves = data.load_curves("dem/stats/disordered")
+        m = make_model("anisotropy", "continuum", nuisance=("amplitude", "shift"))
+        start = init_params(m, k_ratio=0.002)
+        stuck = fit(curves, m, start, scan=False, bootstrap=0, intervals="none")
+        res = fit(curves, m, start, scan=False, bootstrap=0)
+    assert stuck.status == "at_bound" and stuck.restarts == 0
+    assert float(stuck.params["k_ratio"]) == pytest.approx(1e-3, rel=1e-6)
+    assert res.restarts == 1 and res.status == "converged", res.message
+    assert float(res.params["k_ratio"]) > 1.0
+    assert float(res.loss) < float(stuck.loss) - 10.0
+    assert f"loss {float(stuck.loss):.6g} -> {float(res.loss):.6g}" in res.message
+    assert not any(q.startswith("a lower minimum") for q in res.quality)
+    assert res.steps > stuck.steps
 
 
 def test_profile_module_examples():
