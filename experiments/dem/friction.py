@@ -139,6 +139,16 @@ SLIP_TOL = 1e-10  # d: a measured tangential slip above this is a slip (sliding_
 
 # -- LAMMPS ----------------------------------------------------------------------------------
 
+#: ``--pair``: the pair style of each normal law (both with the shear history, dampflag 1)
+STYLES = {"hooke": "gran/hooke/history", "hertz": "gran/hertz/history"}
+#: ``--kn`` by default: m g / d for hooke, m g / d^2 for hertz (overlaps of ~1e-3 d at the floor)
+KN_DEFAULT = {"hooke": 1e4, "hertz": 1e6}
+
+
+def style(a) -> str:
+    return STYLES[a.pair]
+
+
 def pair_style_args(a, mu: float | None = None) -> str:
     mu = a.mu if mu is None else mu
     return (f"{a.kn:.17g} {a.kt:.17g} {a.gamma_n:.17g} {a.gamma_t:.17g} {mu:.17g} 1")
@@ -166,7 +176,7 @@ class FrictionSim(response.Sim):
         L("group floor type 2")
         L("group mobile type 1")
         L("velocity all set 0.0 0.0 0.0")
-        L(f"pair_style gran/hooke/history {pair_style_args(a)}")
+        L(f"pair_style {style(a)} {pair_style_args(a)}")
         L("pair_coeff * *")
         L("neighbor 0.25 bin")
         L("neigh_modify delay 0 every 1 check yes exclude type 2 2")
@@ -186,7 +196,7 @@ class FrictionSim(response.Sim):
         the SAME style only calls the pair's ``settings()`` (LAMMPS' ``Input::pair_style``), so
         the pair object and its ``fix NEIGH_HISTORY`` (the shear history) survive; the
         ``pair_coeff`` is re-issued too. Verified by ``history_check``."""
-        self.lmp.command(f"pair_style gran/hooke/history {pair_style_args(a, mu)}")
+        self.lmp.command(f"pair_style {style(a)} {pair_style_args(a, mu)}")
         self.lmp.command("pair_coeff * *")
 
     def track_rotation(self, check: int):
@@ -295,7 +305,7 @@ def read_data_atoms(path: str) -> dict:
 
 def check_contacts(dump_path: str, a0: dict, torque0: np.ndarray, W: float, mu: float,
                    drag: float, rot_drag: float, kn: float, data_path: str | None,
-                   load: tuple[int, float] | None = None) -> dict:
+                   load: tuple[int, float] | None = None, law: str = "hooke") -> dict:
     """Force and torque balance of every grain from the dump's contact forces; agreement
     with LAMMPS' own per-atom forces and torques; Coulomb statistics. ``load`` = (atom
     index, F): the loaded grain also carries -F in y (fix addforce); ``data_path`` None:
@@ -371,10 +381,13 @@ def check_contacts(dump_path: str, a0: dict, torque0: np.ndarray, W: float, mu: 
     for lab, s, w in (("sign_flipped", -1.0, True), ("without_tangential", 1.0, False)):
         rr = sums(s, w) + grav
         out[f"force_residual_max_{lab}"] = float(np.hypot(rr[mob, 0], rr[mob, 1]).max())
-    # Hooke's law F_n = kn (r1 + r2 - dist) on the touching pairs (damping ~ 0 at rest)
+    # the normal law on the touching pairs (damping ~ 0 at rest): Hooke's F_n = kn delta,
+    # Hertz's kn sqrt(R_eff) delta^1.5 (delta = r1 + r2 - dist)
     fnm_all = np.hypot(fn[:, 0], fn[:, 1])
     ov = r[i1] + r[i2] - dist
-    out["hooke_max_abs_dev"] = float(np.abs(fnm_all - kn * ov)[touching].max())
+    law_f = kn * ov if law == "hooke" else (
+        kn * np.sqrt(r[i1] * r[i2] / (r[i1] + r[i2])) * np.clip(ov, 0.0, None) ** 1.5)
+    out[f"{law}_max_abs_dev"] = float(np.abs(fnm_all - law_f)[touching].max())
     out["repulsive_all"] = bool(np.all(np.sum(fn * n, 1)[touching] > 0))
     # the written data file gives the same pair distances (minimum image, period W)
     if data_path is not None:
@@ -613,7 +626,12 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--spread", type=float, default=0.2,
                     help="full diameter spread: uniform in [1 - s/2, 1 + s/2] d")
     ap.add_argument("--seed", type=int, default=11)
-    ap.add_argument("--kn", type=float, default=1e4, help="normal stiffness (m g / d)")
+    ap.add_argument("--pair", choices=tuple(STYLES), default="hooke",
+                    help="normal law: hooke (gran/hooke/history) or hertz "
+                    "(gran/hertz/history: Hertz-Mindlin, the tangential stiffness kt "
+                    "sqrt(R_eff delta))")
+    ap.add_argument("--kn", type=float, default=None, help="normal constant (default 1e4 "
+                    "m g / d for hooke, 1e6 m g / d^2 for hertz)")
     ap.add_argument("--kt", type=float, default=None, help="tangential stiffness "
                     "(default 2/7 kn)")
     ap.add_argument("--gamma-n", type=float, default=100.0, help="normal damping (1/time)")
@@ -660,6 +678,10 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     ap = build_parser()
     a = ap.parse_args(argv)
+    if a.kn is None:
+        a.kn = KN_DEFAULT[a.pair]
+    if a.pair == "hertz" and a.slide_mu is not None:
+        ap.error("--slide-mu is made with --pair hooke (its slip measure uses the constant kt)")
     if a.kt is None:
         a.kt = 2.0 / 7.0 * a.kn
     if a.gamma_t is None:
@@ -674,7 +696,8 @@ def main(argv=None) -> int:
         a.slide_rot_drag = a.slide_drag / 8.0
     # the drags of the shipped state's relaxation and of the loads
     drag_f, rot_f = (a.slide_drag, a.slide_rot_drag) if slide else (a.drag, a.rot_drag)
-    stem = a.stem or f"{'sliding' if slide else 'friction'}_h{a.height:g}"
+    stem = a.stem or (f"mindlin_h{a.height:g}" if a.pair == "hertz" else
+                      f"{'sliding' if slide else 'friction'}_h{a.height:g}")
     cmdline = " ".join(["python experiments/dem/friction.py"] + [
         shlex.quote(s) for s in (sys.argv[1:] if argv is None else argv)])
     c0 = time.process_time()
@@ -721,7 +744,7 @@ def main(argv=None) -> int:
                     rad = {int(i): float(r) for i, r in zip(a_pre["id"], a_pre["radius"],
                                                            strict=True)}
                     chk_pre = check_contacts(pre, a_pre, sim.torque(), W, a.mu, a.drag,
-                                             a.rot_drag, a.kn, None)
+                                             a.rot_drag, a.kn, None, law=a.pair)
                     sim.set_mu(a, a.slide_mu)
                     sim.set_drag(a.slide_drag)
                     sim.set_rot_drag(a.slide_rot_drag)
@@ -777,7 +800,7 @@ def main(argv=None) -> int:
                         iF = int(np.flatnonzero(aF["id"] == load_id)[0])
                         loaded.append((contact_table(ld, rad), check_contacts(
                             ld, aF, sim.torque(), W, mu_f, drag_f, rot_f, a.kn, None,
-                            load=(iF, amp)), kinematics(aF, dict(sim.theta))))
+                            load=(iF, amp), law=a.pair), kinematics(aF, dict(sim.theta))))
                 total_steps = sim.steps
             finally:
                 sim.close()
@@ -787,7 +810,7 @@ def main(argv=None) -> int:
         weight = float(a0["rmass"][a0["type"] == 1].sum())
         n_grains = int((a0["type"] == 1).sum())
         chk = check_contacts(tmps["dump"], a0, torque0, W, mu_f, drag_f, rot_f, a.kn,
-                             tmps["data"])
+                             tmps["data"], law=a.pair)
         resp = [(fl - f0) / amp for fl, amp in zip(fls, amps, strict=True)]
         sums = [float(r.sum()) for r in resp]
         peak = float(np.abs(resp[0]).max())
@@ -860,7 +883,7 @@ def main(argv=None) -> int:
             return 1
         date = _dt.date.today().isoformat()
         engine = (f"LAMMPS {eng['lammps_version']} (PyPI lammps {eng['pypi_lammps']}, 1 MPI "
-                  f"rank); pair_style gran/hooke/history {pair_style_args(a, mu_f)}")
+                  f"rank); pair_style {style(a)} {pair_style_args(a, mu_f)}")
         hist = ", ".join(f"{k} {v}" for k, v in chk["ratio_histogram"].items())
         head = [
             f"# source: LAMMPS DEM simulation (NOT an experiment): floor forces of the "
@@ -870,9 +893,12 @@ def main(argv=None) -> int:
             f"# amplitudes: {' '.join(f'{v:g}' for v in amps)}",
             "# units: x in d; forces in m g (vertical force each floor grain receives from "
             "the grains above)",
-            f"# pair_style: gran/hooke/history kn = {a.kn:g} m g/d, kt = {a.kt:.10g} (2/7 kn), "
-            f"gamma_n = {a.gamma_n:g}, gamma_t = {a.gamma_t:g} (1/time), xmu = {mu_f:g}, "
-            "dampflag 1",
+            f"# pair_style: {style(a)} kn = {a.kn:g} m g/d{'^2' if a.pair == 'hertz' else ''}"
+            f", kt = {a.kt:.10g}{' (2/7 kn)' if abs(a.kt - 2 / 7 * a.kn) < 1e-9 * a.kn else ''}"
+            f", gamma_n = {a.gamma_n:g}, gamma_t = {a.gamma_t:g} "
+            f"({'1/(time distance)' if a.pair == 'hertz' else '1/time'}), xmu = {mu_f:g}, "
+            "dampflag 1" + ("; Hertz-Mindlin: F_n = kn sqrt(R_eff) delta^1.5, tangential "
+                            "stiffness kt sqrt(R_eff delta)" if a.pair == "hertz" else ""),
             "# model: 2D (dimension 2, atom_style sphere, fix enforce2d, fix nve/sphere disc), "
             "d = 1, m = 1 (mass = d^2, density 6/(pi d)), g = 1; boundary p f p",
             f"# period: {xhi - xlo:g} (x, periodic, no side walls; floor = fixed type-2 "

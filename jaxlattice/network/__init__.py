@@ -50,7 +50,7 @@ from ._model import (
     gather_form,
     stress_ratio,
 )
-from ._packing import PACKING_LAWS, SlidingWarning, packing_network
+from ._packing import PACKING_LAWS, TANGENTIAL_HISTORIES, SlidingWarning, packing_network
 from ._params import PARAM_KEYS, PARAMETERS, Params, default_params, resolve_params
 from ._rigidity import drop_particles, floppy_particles, mechanism_particles
 from ._stiffness import (
@@ -75,6 +75,7 @@ __all__ = ["CONTACT_COLUMNS", "ContactForces", "Friction", "read_contact_forces"
            "live_structures", "mechanism_particles", "minimum_image", "Model", "NEAREST",
            "network", "network_from_file", "NetworkData", "NetworkFormatError", "OBLIQUE",
            "PACKING_LAWS", "packing_network", "pad_config", "PARAM_KEYS", "PARAMETERS",
+           "TANGENTIAL_HISTORIES",
            "Params", "Pattern", "periodic", "random_network", "read_network",
            "resolve_params", "compressed", "stiffness_matrix", "stiffness_to_factorise",
            "stress_ratio",

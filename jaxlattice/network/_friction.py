@@ -34,12 +34,16 @@ stiffness is not symmetric): :func:`jaxlattice.solvers.unit_responses` solves it
 stick or slip for each such contact consistently (:attr:`Friction.slide`). The turning of
 the tangential prestress with the contact (a term ``|T| / l`` against ``k_t``, ~1e-3 for the
 shipped packings; not symmetric either) is :mod:`jaxlattice.network._turning`'s, which
-``unit_responses`` adds and the energy leaves out. Left out everywhere: for the Hertz pair
-styles whose tangential force scales with the current contact radius
-(``gran/hertz/history``, ``granular ... tangential mindlin``), the coupling
-``dT = T d(delta) / (2 delta)`` to the normal approach (non-symmetric, of the order of
-``k_t`` near the Coulomb limit). Exact to first order for ``gran/hooke/history``
-and ``granular ... tangential mindlin_rescale``.
+``unit_responses`` adds and the energy leaves out. So is, for the Hertz pair styles whose
+tangential force is the current contact radius times the shear history
+(``gran/hertz/history``, ``granular ... tangential mindlin``), its growth with the normal
+approach, ``dT = T d(delta) / (2 delta)`` (``NetworkData.tangential_growth``; not
+symmetric, of the order of ``k_t`` near the Coulomb limit: 4 % of the peak of the shipped
+``mindlin_h6`` packing's response). With both, the incremental stiffness is exact to first
+order for ``gran/hooke/history``, ``gran/hertz/history`` and ``granular ... tangential
+linear_history``, ``mindlin`` or ``mindlin/force`` (``packing_network(tangential=...)``);
+the ``mindlin_rescale`` variants rescale the history on unloading only, an incremental law
+that differs between loading and unloading.
 
 Rolling: a particle whose contact points all lie on one line -- one contact (2D or 3D), or
 two in 3D -- can turn about that line without moving any contact point: no spring resists it
@@ -141,6 +145,8 @@ class Friction:
         the column is -1): the hold's energy is ``1/2 k_h (hold_vals . x[hold_cols])^2``.
       hold_ratio: ``(H,)`` ``k_h`` over its contact's normal constant
         (:data:`ROLLING_HOLD`).
+      growth: ``(B,)`` ``d ln|T| / d delta`` of each contact's tangential force (1 /
+        length, physical; :mod:`jaxlattice.network._turning`), or None (0).
     """
 
     ratio: np.ndarray
@@ -155,6 +161,7 @@ class Friction:
     hold_cols: np.ndarray | None = None
     hold_vals: np.ndarray | None = None
     hold_ratio: np.ndarray | None = None
+    growth: np.ndarray | None = None
 
     @property
     def n_rot(self) -> int:
@@ -219,12 +226,14 @@ def rolling_modes(A: np.ndarray, unknown: np.ndarray, which: np.ndarray):
 
 def build_friction(ref_vec: np.ndarray, bonds: np.ndarray, ratio, force, radii,
                    fixed: np.ndarray, force_scale: float, dtype,
-                   slide=None, hold_ratio: float = ROLLING_HOLD) -> Friction | None:
+                   slide=None, hold_ratio: float = ROLLING_HOLD,
+                   growth=None) -> Friction | None:
     """The :class:`Friction` of a network's bonds, or None when no bond has tangential
     stiffness or prestress. ``ratio (B,)``, ``force (B, D)`` (physical, on the bond's first
     particle; None: zero), ``radii (N,)``, ``fixed (N, D)`` the held translations (a
     particle held in every direction keeps its rotation too); ``hold_ratio``: the rolling
-    holds' constant over their contacts' (module docstring)."""
+    holds' constant over their contacts' (module docstring); ``growth (B,)``: ``d ln|T| / d
+    delta`` of the tangential forces (None: 0)."""
     if ratio is None:
         return None
     B, D = ref_vec.shape
@@ -253,7 +262,9 @@ def build_friction(ref_vec: np.ndarray, bonds: np.ndarray, ratio, force, radii,
                     arm_i=(w * r[bi][:, None, None]).astype(dtype),
                     arm_j=(w * r[bj][:, None, None]).astype(dtype),
                     force=(Tt / force_scale).astype(dtype),
-                    free_rot=free_rot.astype(np.int32), slide=s, **hold)
+                    free_rot=free_rot.astype(np.int32), slide=s,
+                    growth=None if growth is None or not np.any(growth) else
+                    np.asarray(growth, np.float64), **hold)
 
 
 def _holds(unit, bonds, ratio, r, fixed, free, free_rot, dtype, hold_ratio) -> dict:

@@ -39,7 +39,7 @@ CONTACT_LAWS = _contacts.CONTACT_LAWS
 def network(positions, bonds, *, floor, load=None, rest_length=None, k_bond=None,
             mass=None, source: str = "network", plane=None, ids=None,
             period: tuple = (), k_tangential=None, tangential_force=None,
-            radii=None, slide=None) -> Lattice:
+            radii=None, slide=None, growth=None) -> Lattice:
     """A network lattice from arrays.
 
     Args:
@@ -67,6 +67,9 @@ def network(positions, bonds, *, floor, load=None, rest_length=None, k_bond=None
         (required with ``k_tangential``).
       slide: ``(B,)`` the Coulomb coefficient of each contact at the Coulomb limit (0: not
         at the limit); default none.
+      growth: ``(B,)`` ``d ln|T| / d delta`` of each contact's tangential force (>= 0, 1 /
+        length; :class:`~jaxlattice.network.NetworkData` ``tangential_growth``); default
+        none (0).
     """
     pos = np.asarray(positions, np.float64)
     if pos.ndim != 2 or pos.shape[1] not in (2, 3) or not np.all(np.isfinite(pos)):
@@ -120,6 +123,13 @@ def network(positions, bonds, *, floor, load=None, rest_length=None, k_bond=None
                                 len(bonds), pos.shape)
     if slide is not None and friction:
         friction["slide"] = np.asarray(slide, np.float64)
+    if growth is not None:
+        if not friction:
+            raise ValueError(f"{source}: growth (tangential_growth) needs k_tangential")
+        growth = np.asarray(growth, np.float64)
+        if growth.shape != (len(bonds),) or not np.all(np.isfinite(growth) & (growth >= 0)):
+            raise ValueError(f"{source}: growth must be ({len(bonds)},) finite values >= 0")
+        friction["growth"] = growth
     row = np.where(floor, 0, 1).astype(np.int32)
     return Lattice(positions=pos, row=row, bonds=bonds.astype(np.int32),
                    family=np.zeros(len(bonds), np.int32),
@@ -269,7 +279,7 @@ def network_from_file(path: str, *, format: str = "", dim: int = 2, floor_type=N
                    period=period, k_tangential=data.k_tangential,
                    tangential_force=data.tangential_force,
                    radii=None if data.k_tangential is None else data.radii,
-                   slide=_slide(data))
+                   slide=_slide(data), growth=data.tangential_growth)
 
 
 def _period(data: _io.NetworkData) -> tuple:

@@ -112,6 +112,13 @@ class NetworkData:
       tangential_force: ``(B, D)`` float64 tangential contact force on each bond's first
         particle in the reference state (normal to the bond; force units), or None (zero):
         the prestress of a frictional packing's contacts.
+      tangential_growth: ``(B,)`` float64 (>= 0, 1 / length): the relative growth of each
+        contact's tangential force with its normal approach at a fixed shear history,
+        ``d ln|T| / d delta``; ``1 / (2 delta)`` for a tangential stiffness proportional
+        to the Hertz contact radius ``sqrt(R_eff delta)`` (``gran/hertz/history``,
+        ``granular ... tangential mindlin``), 0 for a constant one; or None (0).
+        :func:`jaxlattice.solvers.unit_responses` adds the coupling ``dT = T growth d
+        delta`` it gives (:mod:`jaxlattice.network._turning`).
       sliding: ``(B,)`` bool: contacts at the Coulomb limit (``|f_t| = mu f_n``), or None.
       friction_coefficient: ``(B,)`` float64 the Coulomb coefficient mu of each contact
         (>= 0), or None: what the sliding contacts' tangential force follows
@@ -138,6 +145,7 @@ class NetworkData:
     tangential_force: np.ndarray | None = None
     sliding: np.ndarray | None = None
     friction_coefficient: np.ndarray | None = None
+    tangential_growth: np.ndarray | None = None
 
     def __post_init__(self):
         for name, value in _validated(self).items():
@@ -285,7 +293,8 @@ def _friction_fields(d: NetworkData, out: dict, B: int | None) -> None:
     for name, conv, shape in (("k_tangential", _floats, (B,)),
                               ("tangential_force", _floats, (B, D)),
                               ("sliding", _booleans, (B,)),
-                              ("friction_coefficient", _floats, (B,))):
+                              ("friction_coefficient", _floats, (B,)),
+                              ("tangential_growth", _floats, (B,))):
         value = getattr(d, name)
         if value is not None and B is None:
             raise NetworkFormatError(src, None, name, "given without bonds")
@@ -295,6 +304,14 @@ def _friction_fields(d: NetworkData, out: dict, B: int | None) -> None:
         i = int(np.argmax(kt < 0))
         raise NetworkFormatError(src, None, "k_tangential", f"bond {i} has a negative "
                                  f"tangential stiffness ({kt[i]})")
+    growth = out["tangential_growth"]
+    if growth is not None and (growth < 0).any():
+        i = int(np.argmax(growth < 0))
+        raise NetworkFormatError(src, None, "tangential_growth", f"bond {i}: negative "
+                                 f"({growth[i]}); it is d ln|T| / d delta >= 0")
+    if growth is not None and kt is None:
+        raise NetworkFormatError(src, None, "tangential_growth", "given without k_tangential "
+                                 "(it belongs to frictional contacts)")
     mu = out["friction_coefficient"]
     if mu is not None and (mu < 0).any():
         i = int(np.argmax(mu < 0))
@@ -385,7 +402,7 @@ def _check_dim(src: str, dim: int | None, got: int, why: str) -> None:
 
 _NPZ_KEYS = ("positions", "ids", "types", "radii", "mass", "bonds", "rest_length", "k_bond",
              "bond_types", "plane", "floor", "box", "k_tangential", "tangential_force",
-             "sliding", "friction_coefficient")
+             "sliding", "friction_coefficient", "tangential_growth")
 
 
 def read_npz(path, *, dim: int | None = None) -> NetworkData:

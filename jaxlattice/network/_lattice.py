@@ -97,6 +97,9 @@ class Lattice:
     #: frictional networks: the Coulomb coefficient of each contact at the Coulomb limit
     #: ``(B,)`` (0: not at the limit), or None
     slide: np.ndarray | None = None
+    #: frictional networks: ``d ln|T| / d delta`` of each contact's tangential force
+    #: ``(B,)`` (``NetworkData.tangential_growth``), or None (0)
+    growth: np.ndarray | None = None
 
     @property
     def dim(self) -> int:

@@ -406,7 +406,7 @@ def _friction(lattice: lat.Lattice, fixed: np.ndarray, scene: Scene, force_scale
                          f"{scene.springs.linear}, law = {scene.springs.law!r})")
     return build_friction(lattice.bond_vectors(), lattice.bonds, lattice.tangential_ratio,
                           lattice.tangential_force, lattice.radii, fixed, force_scale, dtype,
-                          lattice.slide)
+                          lattice.slide, growth=lattice.growth)
 
 
 def stress_ratio(length: np.ndarray, rest: np.ndarray, law: str,

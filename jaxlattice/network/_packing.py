@@ -57,7 +57,19 @@ from . import _contacts
 from ._io import NetworkData
 from ._lattice import minimum_image
 
-__all__ = ["packing_network", "PACKING_LAWS", "SlidingWarning"]
+__all__ = ["packing_network", "PACKING_LAWS", "TANGENTIAL_HISTORIES", "SlidingWarning"]
+
+#: the tangential histories of :func:`packing_network` (``tangential=``) and the LAMMPS
+#: tangential models they match: what a contact's tangential force does when its normal
+#: approach changes at a fixed shear history
+TANGENTIAL_HISTORIES = {
+    "displacement": "the force is the stiffness times the accumulated tangential "
+                    "displacement (gran/hooke/history, gran/hertz/history; granular "
+                    "linear_history, mindlin): with the Hertz stiffness kt sqrt(R_eff "
+                    "delta) it grows with the approach, dT = T d delta / (2 delta)",
+    "force": "the accumulated force itself (granular mindlin/force): it does not change "
+             "with the approach",
+}
 
 #: the normal contact laws of :func:`packing_network` and the LAMMPS pair styles they match
 PACKING_LAWS = {
@@ -83,7 +95,8 @@ def packing_network(data: NetworkData, *, kn: float, law: str = "hertz",
                     floor_type: int | None = None, floor_below: float | None = None,
                     walls=None, prestress: bool = True, kt: float | None = None,
                     mu: float | None = None, contacts=None,
-                    slip_tolerance: float = 1e-6) -> NetworkData:
+                    slip_tolerance: float = 1e-6,
+                    tangential: str = "displacement") -> NetworkData:
     """The linear-response contact network of a packing (module docstring).
 
     Args:
@@ -123,6 +136,16 @@ def packing_network(data: NetworkData, *, kn: float, law: str = "hertz",
         their tangential parts are the tangential prestress of the network (without them
         it is zero). Pairs that do not touch (zero force) are ignored.
       slip_tolerance: the relative margin of the Coulomb test.
+      tangential: the pair style's tangential history (:data:`TANGENTIAL_HISTORIES`):
+        ``"displacement"`` (default; ``gran/hooke/history``, ``gran/hertz/history``,
+        ``granular ... tangential linear_history`` or ``mindlin``) or ``"force"``
+        (``granular ... tangential mindlin/force``). With ``law="hertz"`` and
+        ``"displacement"`` the tangential force grows with the contact radius, ``d ln|T| /
+        d delta = 1 / (2 delta)`` (``tangential_growth``), a coupling that
+        :func:`jaxlattice.solvers.unit_responses` adds to the incremental stiffness
+        (:mod:`jaxlattice.network._turning`). The ``mindlin_rescale`` variants rescale the
+        history when the contact unloads: their incremental law differs between loading and
+        unloading, which no linear response describes.
 
     Returns a :class:`NetworkData` (write it with :func:`~jaxlattice.network.write_npz` and
     solve it as ``[lattice] kind = "network"``): the particles, then one fixed mirror particle
@@ -132,6 +155,10 @@ def packing_network(data: NetworkData, *, kn: float, law: str = "hertz",
     ``tangential_force`` and ``sliding``; with periodic walls the file's ``box``.
     """
     _check_args(data, kn, law, kt, mu, contacts)
+    if tangential not in TANGENTIAL_HISTORIES:
+        raise ValueError(f"packing_network(tangential={tangential!r}): use one of "
+                         f"{', '.join(map(repr, TANGENTIAL_HISTORIES))} (the pair style's "
+                         f"tangential history; mindlin_rescale has no linear response)")
     pos, r = data.positions, data.radii
     period = _period(data) if isinstance(walls, str) else ()
     floor = _contacts.floor_mask(data.types, pos, floor_type, floor_below, stored=data.floor)
@@ -151,6 +178,8 @@ def packing_network(data: NetworkData, *, kn: float, law: str = "hertz",
     if kt is not None:
         friction = _frictional(data, bonds, vec / length[:, None], F, reff, delta, law, kt,
                                mu, contacts, slip_tolerance)
+        if law == "hertz" and tangential == "displacement":
+            friction["tangential_growth"] = 0.5 / delta
     mirrors = _walls(data, floor, walls, law, kn, prestress) if walls is not None and \
         not isinstance(walls, str) else _no_mirrors(pos.shape[1])
     return _assemble(data, floor, bonds, rest, k, mirrors, friction, box=data.box)
@@ -289,6 +318,8 @@ def _assemble(data: NetworkData, floor, bonds, rest, k, mirrors: dict, friction,
                                                  np.zeros((nm, data.dim))]),
                      sliding=np.concatenate([friction["sliding"], z.astype(bool)]),
                      friction_coefficient=None if mu is None else np.concatenate([mu, z]))
+        if "tangential_growth" in friction:
+            extra["tangential_growth"] = np.concatenate([friction["tangential_growth"], z])
     return NetworkData(
         positions=np.vstack([data.positions, mirrors["pos"]]),
         ids=np.concatenate([data.ids, data.ids.max() + 1 + np.arange(nm)]),

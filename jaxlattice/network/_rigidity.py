@@ -190,6 +190,7 @@ def drop_particles(lattice: lat.Lattice, drop: np.ndarray) -> tuple[lat.Lattice,
         tangential_ratio=_kept(lattice.tangential_ratio, ok),
         tangential_force=_kept(lattice.tangential_force, ok),
         radii=_kept(lattice.radii, keep), slide=_kept(lattice.slide, ok),
+        growth=_kept(lattice.growth, ok),
         ids=None if lattice.ids is None else lattice.ids[keep],
         mass=None if lattice.mass is None else lattice.mass[keep])
     return new, keep

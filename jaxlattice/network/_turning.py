@@ -1,5 +1,5 @@
-r"""The tangential prestress turning with its contact: the one term of a frictional packing's
-incremental stiffness that no energy gives.
+r"""The tangential prestress turning with its contact, and growing with its approach: the
+terms of a frictional packing's incremental stiffness that no energy gives.
 
 LAMMPS keeps a contact's shear history in the tangent plane (``gran/hooke/history``,
 ``granular``: the history loses its component along the new normal at every step), so a
@@ -21,8 +21,23 @@ against ~4e-4 without (``experiments/dem/pour3d.py``). Its size, ``|T| / l`` aga
 contact constants, is ~1e-3 in the shipped packings; it is what decides the stiffness of a
 particle that can only roll (:mod:`jaxlattice.network._friction`).
 
-:func:`jaxlattice.solvers.unit_responses` includes it (``turning=True``, the default; a
-sparse LU). The energy, and so :func:`jaxlattice.solve`, CG and the fits' gradients, use the
+**Growth with the approach.** Where a contact's tangential force is its stiffness times the
+shear history and the stiffness grows with the overlap delta -- the Hertz-Mindlin
+``kt sqrt(R_eff delta)`` of ``gran/hertz/history`` and ``granular ... tangential mindlin``
+-- the force grows with the approach at a fixed history: ``dT = g T d\delta`` with ``g = d
+\ln|T| / d\delta = 1 / (2 \delta)`` (``NetworkData.tangential_growth``, written by
+:func:`~jaxlattice.network.packing_network`) and ``d\delta = -n \cdot du``:
+
+.. math::  dF_i = -g\, T\, n^T du, \qquad dF_j = -dF_i, \qquad
+   d\tau_{i,j} = R_{i,j}\, g\, (n \times T)\, n^T du,
+
+the torques ``-R n x T`` growing with T. Near the Coulomb limit ``g |T|`` is of the order
+of the tangential stiffness itself (``mu kn / (2 kt)`` times it at the limit): on the
+shipped 2D Hertz-Mindlin pour ``mindlin_h6`` the network with it reproduces the DEM's
+response to 2.6e-6 of the peak, against 4.3e-2 without.
+
+:func:`jaxlattice.solvers.unit_responses` includes both (``turning=True``, the default;
+a sparse LU). The energy, and so :func:`jaxlattice.solve`, CG and the fits' gradients, use the
 symmetric Hessian without it.
 """
 
@@ -65,6 +80,13 @@ def turning_stiffness(model):
     if D == 2:
         cross = cross[:, 2:, :2]  # the torque about z from an in-plane du
     C = np.einsum("brd,bde->bre", cross, P) / (length * k)[:, None, None]  # (B, R, D)
+    g = np.zeros(len(T)) if fr.growth is None else np.asarray(fr.growth, np.float64)
+    # the growth with the approach d delta = -n . du: the force on i changes by -g T n^T du
+    # (stiffness +g T n^T), the torques -R n x T by R g (n x T) n^T du
+    Fm = Fm + np.einsum("b,bd,be->bde", g, T, n) / k
+    nxT = np.cross(n, T) if D == 3 else (n[:, 0] * T[:, 1] - n[:, 1] * T[:, 0])[:, None]
+    G = np.einsum("b,br,bd->brd", g, nxT, n) / k  # (B, R, D)
+    C = C + G
     pos, rpos = model.structure.unknown_index()
     bi, bj = np.asarray(model.bond_i), np.asarray(model.bond_j)
     a, r = np.arange(D), np.arange(R)
@@ -102,6 +124,7 @@ def turning_stiffness(model):
         b = touch
         du = U[bi[b]] - U[bj[b]]  # (b, D, L)
         f_i = -np.einsum("bd,be,bel->lbd", n[b], T[b], du) / length[b][None, :, None]
+        f_i = f_i - np.einsum("b,bd,be,bel->lbd", g[b], T[b], n[b], du)
         out = np.zeros((L, len(floor), D))
         ok = fi[b] >= 0
         np.add.at(out, (slice(None), fi[b][ok]), -f_i[:, ok])

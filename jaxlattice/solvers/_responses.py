@@ -11,8 +11,9 @@ floor_reaction`, which for a prestressed network includes the turning of its bon
 This is what ensemble statistics of a packing need -- the response of every surface grain --
 at the price of one factorisation (DEM needs one relaxation per grain). For a frictional
 packing ``K`` also carries, by default, the turning of the tangential prestress with its
-contacts (:mod:`jaxlattice.network._turning`; not symmetric, a sparse LU), which makes it the
-DEM's incremental stiffness.
+contacts and, for Hertz-Mindlin contacts, its growth with their approach
+(:mod:`jaxlattice.network._turning`; not symmetric, a sparse LU), which makes it the DEM's
+incremental stiffness.
 
 Example:
   >>> import jaxlattice as jl
@@ -90,9 +91,11 @@ def unit_responses(scene: Scene, particles=None, *, direction=None, params=None,
         with the load (:mod:`jaxlattice.solvers._sliding`; a sparse LU per load);
         ``"stick"`` keeps them elastic, as the energy does.
       turning: for a frictional network with tangential prestress: include the turning of
-        each contact's tangential force with its normal (:mod:`jaxlattice.network._turning`:
-        the DEM's incremental stiffness, exact for ``gran/hooke/history``; a sparse LU);
-        False: the energy's symmetric Hessian alone (what :func:`jaxlattice.solve` solves).
+        each contact's tangential force with its normal and its growth with the approach
+        (``NetworkData.tangential_growth``; :mod:`jaxlattice.network._turning`: the DEM's
+        incremental stiffness, exact for ``gran/hooke/history`` and
+        ``gran/hertz/history``; a sparse LU); False: the energy's symmetric Hessian alone
+        (what :func:`jaxlattice.solve` solves).
     """
     if sliding not in ("consistent", "stick"):
         raise ValueError(f"unit_responses(sliding={sliding!r}): use 'consistent' or 'stick'")

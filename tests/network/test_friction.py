@@ -93,7 +93,8 @@ def _rolling_clusters():
             (disks, 3, [0.4, -np.sqrt(0.84)], [3])]
 
 
-def _reference(data: NetworkData, load: np.ndarray, stress=None, hold=None, turning=False):
+def _reference(data: NetworkData, load: np.ndarray, stress=None, hold=None, turning=False,
+               growth=None):
     """Displacements, rotations and floor reactions of ``data`` under ``load`` (N, D) by
     the contact points' kinematics: the point of contact on i is at ``-R_i n`` from its
     centre and moves with ``u_i + theta_i x (-R_i n)`` (2D: ``theta_i e_z x``); the
@@ -106,8 +107,11 @@ def _reference(data: NetworkData, load: np.ndarray, stress=None, hold=None, turn
     displacement, in ``(u, R theta)``) turn it about (the rolling holds). ``turning``: each
     contact's tangential force T (``data.tangential_force``, on i) turns with its normal
     ``dn = (I - n n)(u_i - u_j) / l``, as LAMMPS' shear history: the force on i changes by
-    ``-(T . dn) n`` (minus that on j) and the torques ``-R n x T`` by ``-R dn x T``; the
-    reactions are then ``K u`` on the floor's translations."""
+    ``-(T . dn) n`` (minus that on j) and the torques ``-R n x T`` by ``-R dn x T``;
+    ``growth`` (with ``turning``, ``(B,)``): each tangential force also grows with its
+    contact's approach ``d delta = -n . (u_i - u_j)``, ``dT = growth T d delta``, and its
+    torques ``-R n x T`` with it. The reactions are then ``K u`` on the floor's
+    translations."""
     N, D = data.positions.shape
     R = 1 if D == 2 else 3
     q = D + R  # (u, theta) per particle
@@ -152,6 +156,15 @@ def _reference(data: NetworkData, load: np.ndarray, stress=None, hold=None, turn
             rows[q * j:q * j + D] += dF
             for p, radius in ((i, data.radii[i]), (j, data.radii[j])):
                 rows[q * p + D:q * p + q] -= radius * (dtau if D == 3 else dtau[2:])
+            if growth is not None:  # dF = g T d delta on i, -dF on j; torques -R n x dF
+                dFg = -growth[b] * np.outer(T, n) @ c
+                rows[q * i:q * i + D] -= dFg
+                rows[q * j:q * j + D] += dFg
+                n3 = np.r_[n, np.zeros(3 - D)]
+                dFg3 = np.vstack([dFg, np.zeros((3 - D, N * q))])
+                dtau_g = -np.cross(n3, dFg3.T).T  # -(n x dF) per unit q, (3, N q)
+                for p, radius in ((i, data.radii[i]), (j, data.radii[j])):
+                    rows[q * p + D:q * p + q] -= radius * (dtau_g if D == 3 else dtau_g[2:])
             K += rows
     for p in (hold or ((), 0))[0]:
         own = [rel[:, q * p:q * p + q] for i, j, rel in points if p in (i, j)]
@@ -301,9 +314,10 @@ def test_operator_is_the_energys_hessian(tmp_path):
         K.bond_blocks()
 
 
-def _prestressed(make):
+def _prestressed(make, growth=None):
     """``make()``'s cluster with a tangential prestress on every contact and its normal
-    springs compressed (rest lengths 1.001 times the distances)."""
+    springs compressed (rest lengths 1.001 times the distances); ``growth``: its
+    ``tangential_growth``."""
     d = make()
     n = d.positions[d.bonds[:, 0]] - d.positions[d.bonds[:, 1]]
     n /= np.linalg.norm(n, axis=1, keepdims=True)
@@ -311,17 +325,23 @@ def _prestressed(make):
     T = f - np.sum(f * n, axis=1, keepdims=True) * n
     return NetworkData(positions=d.positions, radii=d.radii, bonds=d.bonds, k_bond=d.k_bond,
                        k_tangential=d.k_tangential, floor=d.floor, tangential_force=T,
+                       tangential_growth=growth,
                        rest_length=1.001 * np.linalg.norm(d.positions[d.bonds[:, 0]]
                                                           - d.positions[d.bonds[:, 1]], axis=1),
                        source=d.source)
 
 
+@pytest.mark.parametrize("grows", [False, True], ids=["constant", "growing"])
 @pytest.mark.parametrize("make", [_cluster, _cluster3d])
-def test_turning_of_the_tangential_prestress_against_the_contact_kinematics(tmp_path, make):
+def test_turning_of_the_tangential_prestress_against_the_contact_kinematics(tmp_path, make,
+                                                                             grows):
     """unit_responses' default stiffness (the energy's Hessian plus the turning of the
-    tangential prestress, not symmetric) against the contact-point kinematics written
-    above with the stress stiffness and the turning terms; turning=False is the energy's."""
-    data = _prestressed(make)
+    tangential prestress and, ``growing``, its growth with the approach: not symmetric)
+    against the contact-point kinematics written above with the stress stiffness and those
+    terms; turning=False is the energy's."""
+    B = len(make().bonds)
+    growth = 3.0 + np.arange(B) / B if grows else None  # 1 / length, ~1 / (2 delta)
+    data = _prestressed(make, growth)
     write_npz(tmp_path / "t.npz", data)
     top = data.n_particles - 1
     scene = _scene(tmp_path / "t.npz")
@@ -338,12 +358,15 @@ def test_turning_of_the_tangential_prestress_against_the_contact_kinematics(tmp_
     stress = (data.k_bond, 1.001 * lengths)
     for turning in (True, False):
         r = jl.solvers.unit_responses(scene, [top], turning=turning)
-        _, _, R = _reference(data, load, stress=stress, turning=turning)
+        _, _, R = _reference(data, load, stress=stress, turning=turning, growth=growth)
         assert np.abs(r.reactions[0] - R).max() < 1e-10
         assert abs(r.reactions[0, :, -1].sum() - 1.0) < 1e-12
     with_t = jl.solvers.unit_responses(scene, [top]).reactions
     without = jl.solvers.unit_responses(scene, [top], turning=False).reactions
     assert np.abs(with_t - without).max() > 1e-4  # the term matters here
+    if grows:  # and the growth is a part of it
+        _, _, R0 = _reference(data, load, stress=stress, turning=True)
+        assert np.abs(with_t[0] - R0).max() > 1e-4
 
 
 def test_shipped_packing_with_a_rolling_grain_reproduces_its_dem_response(tmp_path):
@@ -421,10 +444,21 @@ def test_nonlinear_frictional_scene_is_refused(tmp_path):
 
 
 def test_npz_round_trip_keeps_the_frictional_fields(tmp_path):
-    d = _cluster()
+    d = _prestressed(_cluster, growth=np.linspace(1.0, 2.0, len(_cluster().bonds)))
     write_npz(tmp_path / "c.npz", d)
     back = read_network(tmp_path / "c.npz")
-    assert np.array_equal(back.k_tangential, d.k_tangential)
+    for name in ("k_tangential", "tangential_force", "tangential_growth"):
+        assert np.array_equal(getattr(back, name), getattr(d, name)), name
+    with pytest.raises(NetworkFormatError, match="tangential_growth.*negative"):
+        NetworkData(positions=d.positions, radii=d.radii, bonds=d.bonds, k_bond=d.k_bond,
+                    k_tangential=d.k_tangential, tangential_growth=-d.tangential_growth,
+                    source="x")
+    with pytest.raises(NetworkFormatError, match="tangential_growth.*without k_tangential"):
+        NetworkData(positions=d.positions, radii=d.radii, bonds=d.bonds, k_bond=d.k_bond,
+                    tangential_growth=d.tangential_growth, source="x")
+    with pytest.raises(ValueError, match="tangential='rescale'.*mindlin_rescale"):
+        packing_network(read_network(DEM / "mindlin_h6.data"), kn=1e6, kt=1e5,
+                        floor_type=2, walls="periodic", tangential="rescale")
     with pytest.raises(NetworkFormatError, match="negative tangential"):
         NetworkData(positions=d.positions, radii=d.radii, bonds=d.bonds, k_bond=d.k_bond,
                     k_tangential=-d.k_tangential, source="x")
@@ -490,6 +524,49 @@ def test_shipped_frictional_packing_reproduces_its_dem_response(tmp_path):
     peak = np.abs(dem).max()
     assert np.abs(r - dem).max() < 1e-3 * peak   # measured 3.1e-5 of the peak
     assert abs(r.sum() - 1.0) < 1e-9
+
+
+def test_shipped_hertz_mindlin_packing_needs_the_growth_of_its_tangential_forces(tmp_path):
+    """``mindlin_h6``: a LAMMPS pour with ``gran/hertz/history`` (Hertz-Mindlin: the
+    tangential stiffness kt sqrt(R_eff delta), so a contact's tangential force kt sqrt(R_eff
+    delta) xi at a fixed shear history xi grows with its approach, d ln|T| / d delta = 1 /
+    (2 delta)). The network is at rest in the DEM's state; ``unit_responses`` with that
+    growth (``tangential="displacement"``, the default) reproduces the DEM's own F -> 0
+    response, without it (``tangential="force"``, the law of ``mindlin/force``) it misses
+    it by percents."""
+    data = read_network(DEM / "mindlin_h6.data")
+    contacts = read_contact_forces(DEM / "mindlin_h6_contacts.dump")
+    load_id, x_dem, f0_dem, resp, amps = _dem_response("mindlin_h6")
+    dem = (amps[1] * resp[0] - amps[0] * resp[1]) / (amps[1] - amps[0])  # F -> 0
+    peak = np.abs(dem).max()
+    kn = 1e6  # the run's gran/hertz/history kn (m g / d^2), kt = 2/7 kn
+    err = {}
+    for tangential in ("displacement", "force"):
+        net = packing_network(data, kn=kn, law="hertz", kt=2 / 7 * kn, mu=0.5,
+                              contacts=contacts, floor_type=2, walls="periodic",
+                              tangential=tangential)
+        x, f0, _, rest = _packing_solve(tmp_path, f"mindlin_{tangential}", net, load_id)
+        assert np.allclose(x, x_dem)
+        assert float(np.abs(np.asarray(rest.displacement)).max()) < 1e-8
+        assert np.abs(f0 - f0_dem).max() < 1e-6 * np.abs(f0_dem).max()
+        model = rest.model
+        p = int(np.flatnonzero(np.asarray(net.ids) == load_id)[0])
+        r = jl.solvers.unit_responses(rest.scene, [p]).reactions[0, :, -1]
+        fl = np.asarray(model.positions)[np.asarray(model.floor_index)]
+        r = r[np.argsort(fl[:, 0])]
+        assert abs(r.sum() - 1.0) < 1e-9
+        err[tangential] = np.abs(r - dem).max() / peak
+    # the growth is 1 / (2 delta), delta each contact's overlap (minimum image, period 16)
+    g = packing_network(data, kn=kn, law="hertz", kt=2 / 7 * kn, contacts=contacts,
+                        floor_type=2, walls="periodic").tangential_growth
+    b = np.asarray(net.bonds)[~np.asarray(net.plane)]
+    vec = data.positions[b[:, 0]] - data.positions[b[:, 1]]
+    vec[:, 0] -= 16.0 * np.rint(vec[:, 0] / 16.0)
+    overlap = data.radii[b[:, 0]] + data.radii[b[:, 1]] - np.linalg.norm(vec, axis=1)
+    np.testing.assert_allclose(g[:len(b)], 0.5 / overlap, rtol=1e-9)
+    assert net.tangential_growth is None  # the last network: tangential="force"
+    assert err["displacement"] < 1e-4  # measured 2.6e-6 of the peak
+    assert err["force"] > 1e-2  # measured 4.3e-2: the growth is what makes it exact
 
 
 def test_shipped_frictional_packing_needs_its_friction(tmp_path):
