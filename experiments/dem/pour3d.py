@@ -101,6 +101,16 @@ COULOMB_REL = 1e-6  # |f_t| >= (1 - COULOMB_REL) mu f_n counts as "at the Coulom
 RHO = 6.0 / math.pi  # density: mass = rho pi d^3 / 6 = d^3
 
 
+#: ``--pair``: the pair style of each normal law (both with the shear history, dampflag 1)
+STYLES = {"hooke": "gran/hooke/history", "hertz": "gran/hertz/history"}
+#: ``--kn`` by default: m g / d for hooke, m g / d^2 for hertz (overlaps of ~1e-3 d)
+KN_DEFAULT = {"hooke": 1e4, "hertz": 1e6}
+
+
+def style(a) -> str:
+    return STYLES[a.pair]
+
+
 def pair_style_args(a) -> str:
     return f"{a.kn:.17g} {a.kt:.17g} {a.gamma_n:.17g} {a.gamma_t:.17g} {a.mu:.17g} 1"
 
@@ -185,7 +195,7 @@ class Pour3DSim(response.Sim):
         L("group floor type 2")
         L("group mobile type 1")
         L("velocity all set 0.0 0.0 0.0")
-        L(f"pair_style gran/hooke/history {pair_style_args(a)}")
+        L(f"pair_style {style(a)} {pair_style_args(a)}")
         L("pair_coeff * *")
         L("neighbor 0.25 bin")
         L("neigh_modify delay 0 every 1 check yes exclude type 2 2")
@@ -265,7 +275,7 @@ def rolling_grain(data: str, dump: str, a) -> dict | None:
     )
 
     net = packing_network(read_network(data, format="lammps-data", dim=3), kn=a.kn,
-                          law="hooke", kt=a.kt, mu=a.mu,
+                          law=a.pair, kt=a.kt, mu=a.mu,
                           contacts=read_contact_forces(dump, dim=3), floor_type=2,
                           walls="periodic")
     with tempfile.TemporaryDirectory(prefix="rolling_") as td:
@@ -326,7 +336,8 @@ def read_data_atoms(path: str) -> dict:
 
 
 def check_contacts(dump_path: str, a0: dict, torque0: np.ndarray, L: float, mu: float,
-                   drag: float, rot_drag: float, kn: float, data_path: str) -> dict:
+                   drag: float, rot_drag: float, kn: float, data_path: str,
+                   law: str = "hooke") -> dict:
     """Force and torque balance of every grain from the dump's contact forces, agreement with
     LAMMPS' own per-atom forces and torques, Coulomb statistics, rattlers."""
     cols, rows, box, header = read_dump_local(dump_path)
@@ -393,7 +404,9 @@ def check_contacts(dump_path: str, a0: dict, torque0: np.ndarray, L: float, mu: 
         out[f"force_residual_max_{lab}"] = float(np.linalg.norm(rr[mob], axis=1).max())
     fnm_all = np.linalg.norm(fn, axis=1)
     ov = r[i1] + r[i2] - dist
-    out["hooke_max_abs_dev"] = float(np.abs(fnm_all - kn * ov)[touching].max())
+    law_f = kn * ov if law == "hooke" else (  # Hertz: kn sqrt(R_eff) delta^1.5
+        kn * np.sqrt(r[i1] * r[i2] / (r[i1] + r[i2])) * np.clip(ov, 0.0, None) ** 1.5)
+    out[f"{law}_max_abs_dev"] = float(np.abs(fnm_all - law_f)[touching].max())
     out["repulsive_all"] = bool(np.all(np.sum(fn * n, 1)[touching] > 0))
     at = read_data_atoms(data_path)
     p1 = np.array([at[int(v)][2] for v in c["id1"]])
@@ -454,7 +467,12 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--spread", type=float, default=0.2,
                     help="full diameter spread: uniform in [1 - s/2, 1 + s/2] d")
     ap.add_argument("--seed", type=int, default=11)
-    ap.add_argument("--kn", type=float, default=1e4, help="normal stiffness (m g / d)")
+    ap.add_argument("--pair", choices=tuple(STYLES), default="hooke",
+                    help="normal law: hooke (gran/hooke/history) or hertz "
+                    "(gran/hertz/history: Hertz-Mindlin, the tangential stiffness kt "
+                    "sqrt(R_eff delta))")
+    ap.add_argument("--kn", type=float, default=None, help="normal constant (default 1e4 "
+                    "m g / d for hooke, 1e6 m g / d^2 for hertz)")
     ap.add_argument("--kt", type=float, default=None, help="default 2/7 kn")
     ap.add_argument("--gamma-n", type=float, default=100.0, help="normal damping (1/time)")
     ap.add_argument("--gamma-t", type=float, default=None, help="default gamma_n / 2")
@@ -487,11 +505,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     a = build_parser().parse_args(argv)
+    if a.kn is None:
+        a.kn = KN_DEFAULT[a.pair]
     if a.kt is None:
         a.kt = 2.0 / 7.0 * a.kn
     if a.gamma_t is None:
         a.gamma_t = 0.5 * a.gamma_n
-    stem = a.stem or f"friction3d_h{a.height:g}"
+    stem = a.stem or (f"mindlin3d_h{a.height:g}" if a.pair == "hertz" else
+                      f"friction3d_h{a.height:g}")
     cmdline = " ".join(["python experiments/dem/pour3d.py"] + [
         shlex.quote(s) for s in (sys.argv[1:] if argv is None else argv)])
     c0 = time.process_time()
@@ -571,7 +592,7 @@ def main(argv=None) -> int:
         weight = float(a0["rmass"][mob].sum())
         n_grains = int(mob.sum())
         chk = check_contacts(tmps["dump"], a0, torque0, L, a.mu, a.drag, a.rot_drag, a.kn,
-                             tmps["data"])
+                             tmps["data"], law=a.pair)
         resp = [(fl - f0) / amp for fl, amp in zip(fls, amps, strict=True)]
         sums = [float(r.sum()) for r in resp]
         peak = float(np.abs(resp[0]).max())
@@ -612,7 +633,7 @@ def main(argv=None) -> int:
             return 1
         date = _dt.date.today().isoformat()
         engine = (f"LAMMPS {eng['lammps_version']} (PyPI lammps {eng['pypi_lammps']}, 1 MPI "
-                  f"rank); pair_style gran/hooke/history {pair_style_args(a)}")
+                  f"rank); pair_style {style(a)} {pair_style_args(a)}")
         hist = ", ".join(f"{k} {v}" for k, v in chk["ratio_histogram"].items())
         zhist = ", ".join(f"{k}: {v}" for k, v in chk["contact_number_histogram"].items())
         head = [
@@ -626,9 +647,12 @@ def main(argv=None) -> int:
             "# columns: x, y = the floor grain's centre (d, as in the data file); f0 = its "
             "vertical force unloaded; f_<F> = with the force F (m g) on load_id (sequential "
             "loading); response = (f_F - f0) / F",
-            f"# pair_style: gran/hooke/history kn = {a.kn:g} m g/d, kt = {a.kt:.10g} (2/7 kn), "
-            f"gamma_n = {a.gamma_n:g}, gamma_t = {a.gamma_t:g} (1/time), xmu = {a.mu:g}, "
-            "dampflag 1",
+            f"# pair_style: {style(a)} kn = {a.kn:g} m g/d{'^2' if a.pair == 'hertz' else ''}"
+            f", kt = {a.kt:.10g}{' (2/7 kn)' if abs(a.kt - 2 / 7 * a.kn) < 1e-9 * a.kn else ''}"
+            f", gamma_n = {a.gamma_n:g}, gamma_t = {a.gamma_t:g} "
+            f"({'1/(time distance)' if a.pair == 'hertz' else '1/time'}), xmu = {a.mu:g}, "
+            "dampflag 1" + ("; Hertz-Mindlin: F_n = kn sqrt(R_eff) delta^1.5, tangential "
+                            "stiffness kt sqrt(R_eff delta)" if a.pair == "hertz" else ""),
             "# model: 3D (units lj, atom_style sphere, fix nve/sphere), spheres of density "
             "6/pi, d = 1, m = 1 (mass = d^3), g = 1 along -z; boundary p p f; load: fix "
             "addforce 0 0 -F",

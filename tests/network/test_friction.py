@@ -652,12 +652,24 @@ def test_sliding_packing_slips_or_sticks_as_its_dem_run(tmp_path):
     assert np.allclose(stick, energy_stick, atol=1e-9)
 
 
-def test_shipped_3d_frictional_packing_reproduces_its_dem_response(tmp_path):
-    meta, a, dem = _dem_response3d("friction3d_h4")
-    data = read_network(DEM / "friction3d_h4.data", dim=3)
-    contacts = read_contact_forces(DEM / "friction3d_h4_contacts.dump", dim=3)
-    net = packing_network(data, kn=KN, law="hooke", kt=KT, mu=0.5, contacts=contacts,
+#: the shipped 3D pours: (stem, packing_network's law, kn, kt), their pair styles' constants
+PACKINGS_3D = {"hooke": ("friction3d_h4", "hooke", KN, KT),
+               "hertz-mindlin": ("mindlin3d_h4", "hertz", 1e6, 2 / 7 * 1e6)}
+
+
+@pytest.mark.parametrize("case", list(PACKINGS_3D))
+def test_shipped_3d_frictional_packing_reproduces_its_dem_response(tmp_path, case):
+    """``friction3d_h4`` (gran/hooke/history) and ``mindlin3d_h4`` (gran/hertz/history,
+    Hertz-Mindlin) against their own DEM runs: at rest, the DEM's floor forces, and the
+    F -> 0 DEM response from unit_responses (the turning of the tangential prestress and,
+    Hertz-Mindlin, its growth with the approach)."""
+    stem, law, kn, kt = PACKINGS_3D[case]
+    meta, a, dem = _dem_response3d(stem)
+    data = read_network(DEM / f"{stem}.data", dim=3)
+    contacts = read_contact_forces(DEM / f"{stem}_contacts.dump", dim=3)
+    net = packing_network(data, kn=kn, law=law, kt=kt, mu=0.5, contacts=contacts,
                           floor_type=2, walls="periodic")
+    assert (net.tangential_growth is not None) == (law == "hertz")
     write_npz(tmp_path / "f3.npz", net)
     scene = jl.load_scene({"lattice": {"kind": "network", "file": str(tmp_path / "f3.npz"),
                                        "load_id": int(meta["load_id"]), "dimension": 3},
@@ -676,10 +688,13 @@ def test_shipped_3d_frictional_packing_reproduces_its_dem_response(tmp_path):
     f0 = np.asarray(rest.floor_reaction[:, -1])[idx]
     assert np.abs(f0 - a[:, 2]).max() < 1e-6 * np.abs(a[:, 2]).max()   # measured 8e-9 m g
     peak = np.abs(dem).max()
-    # with the turning of the tangential prestress (the default): measured 1.5e-5; the
-    # energy's Hessian alone 4.3e-4
+    # with the turning of the tangential prestress (the default): measured 1.5e-5 (hooke),
+    # 5.1e-6 (hertz-mindlin); the energy's Hessian alone 4.3e-4 and 8.6e-2
     assert np.abs(r.reactions[0, idx, -1] - dem).max() < 1e-4 * peak
     assert abs(r.reactions[0, :, -1].sum() - 1.0) < 1e-9
+    if law == "hertz":  # the growth of the tangential forces is what makes it exact
+        alone = jl.solvers.unit_responses(scene, [p], turning=False)
+        assert np.abs(alone.reactions[0, idx, -1] - dem).max() > 1e-2 * peak
 
 
 def _pair_force(contacts, a, b):
