@@ -154,7 +154,7 @@ import response  # noqa: E402
 from pour_store import bootstrap, jsonable, load_pour, machine_info, save_pour  # noqa: E402
 
 CASES = ("frictional", "frictionless")
-PARAM_KEYS = ("kn", "kt", "gamma_n", "gamma_t", "mu", "spread", "phi", "dt", "drag_dep",
+PARAM_KEYS = ("pair", "kn", "kt", "gamma_n", "gamma_t", "mu", "spread", "phi", "dt", "drag_dep",
               "drag", "rot_drag", "ke_dep", "min_dep", "ke_tol", "f_tol", "sum_tol", "check",
               "period_factor", "min_period", "bin", "max_loads")
 
@@ -171,7 +171,7 @@ def mu_of(case: str, a) -> float:
 
 def sim_args(case: str, L: int, a):
     """The attributes ``pour3d.Pour3DSim`` reads (xmu = 0 for the frictionless case)."""
-    return types.SimpleNamespace(period=L, kn=a.kn, kt=a.kt, gamma_n=a.gamma_n,
+    return types.SimpleNamespace(period=L, pair=a.pair, kn=a.kn, kt=a.kt, gamma_n=a.gamma_n,
                                  gamma_t=a.gamma_t, mu=mu_of(case, a), rot_drag=a.rot_drag,
                                  dt_dep=a.dt)
 
@@ -251,14 +251,14 @@ def contact_checks(case: str, info: dict, a) -> dict:
     mu = mu_of(case, a)
     chk = pour3d.check_contacts(info["dump"], info["a0_full"], info["torque0"],
                                 float(info["L"]), mu if mu > 0 else 1.0, a.drag, a.rot_drag,
-                                a.kn, info["data"])
+                                a.kn, info["data"], law=a.pair)
     cols, rows, _, _ = pour3d.read_dump_local(info["dump"])
     ft_max = float(np.abs(rows[:, cols.index("ftx"):cols.index("ftz") + 1]).max())
     keep = ("force_residual_max", "force_residual_rms", "torque_residual_max",
             "force_vs_lammps_max", "torque_vs_lammps_max", "floor_vs_lammps_max",
             "touching", "touching_grain_floor", "contacts_per_grain",
             "grains_with_lt2_contacts", "grains_without_force", "overlap_max",
-            "hooke_max_abs_dev", "contact_number_histogram")
+            f"{a.pair}_max_abs_dev", "contact_number_histogram")
     out = {k: chk[k] for k in keep}
     out["tangential_force_max"] = ft_max
     out["at_coulomb_limit"] = chk["at_coulomb_limit"] if mu > 0 else 0
@@ -367,7 +367,7 @@ def network(jl, case: str, info: dict, work: str, a, clock: Clock, rng) -> dict:
         kw = dict(kt=a.kt, mu=a.mu, contacts=read_contact_forces(info["dump"], dim=3))
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        net = packing_network(data, kn=a.kn, law="hooke", floor_type=2, walls="periodic",
+        net = packing_network(data, kn=a.kn, law=a.pair, floor_type=2, walls="periodic",
                               **kw)
     n_sliding = int(np.asarray(net.sliding).sum()) if net.sliding is not None else 0
 
@@ -1119,8 +1119,14 @@ def build_parser() -> argparse.ArgumentParser:
                     help="bootstrap refits of the fit checks")
     ap.add_argument("--seed", type=int, default=7001, help="seed of the first pour; pour k "
                     "of height index i has seed + 1000 i + k (the same for both cases)")
-    ap.add_argument("--kn", type=float, default=1e4)
-    ap.add_argument("--kt", type=float, default=1e4 * 2.0 / 7.0)
+    ap.add_argument("--pair", choices=tuple(pour3d.STYLES), default="hooke",
+                    help="normal law: hooke (gran/hooke/history) or hertz "
+                    "(gran/hertz/history, Hertz-Mindlin; its outputs go to the _mindlin "
+                    "paths: stats3d_mindlin/, runs_stats3d_mindlin/, "
+                    "dem_statistics3d_mindlin.*, statistics3d_mindlin_<case>.png)")
+    ap.add_argument("--kn", type=float, default=None,
+                    help="default 1e4 m g / d (hooke), 1e6 m g / d^2 (hertz)")
+    ap.add_argument("--kt", type=float, default=None, help="default 2/7 kn")
     ap.add_argument("--gamma-n", type=float, default=100.0)
     ap.add_argument("--gamma-t", type=float, default=50.0)
     ap.add_argument("--mu", type=float, default=0.5, help="xmu of the frictional case")
@@ -1154,17 +1160,35 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--check", type=int, default=1000)
     ap.add_argument("--max-relax", type=int, default=2000000)
     ap.add_argument("--resume", action="store_true", help="reuse finished pours")
-    ap.add_argument("--runs", default=os.path.join(HERE, "runs_stats3d"))
-    ap.add_argument("--out", default=os.path.join(ROOT, "jaxlattice", "data", "dem",
-                                                  "stats3d"))
-    ap.add_argument("--results", default=os.path.join(ROOT, "experiments", "results",
-                                                      "dem_statistics3d"),
-                    help="stem of the .json and .md summaries")
+    ap.add_argument("--runs", default=None, help="default experiments/dem/runs_stats3d "
+                    "(hertz: runs_stats3d_mindlin)")
+    ap.add_argument("--out", default=None, help="default jaxlattice/data/dem/stats3d "
+                    "(hertz: stats3d_mindlin)")
+    ap.add_argument("--results", default=None,
+                    help="stem of the .json and .md summaries (default experiments/results/"
+                    "dem_statistics3d, hertz: dem_statistics3d_mindlin)")
     ap.add_argument("--figures", default=os.path.join(HERE, "figures"))
     ap.add_argument("--no-fit-check", action="store_true")
     ap.add_argument("--tiny", action="store_true",
                     help="smoke test: H = 2, 3 (L = 8, 12), 2 pours, everything under /tmp")
     return ap
+
+
+def _pair_defaults(a) -> None:
+    """The contact constants and output paths of ``--pair`` where not given: hooke the
+    shipped statistics', hertz (Hertz-Mindlin) their ``_mindlin`` counterparts."""
+    tag = "" if a.pair == "hooke" else "_mindlin"
+    if a.kn is None:
+        a.kn = pour3d.KN_DEFAULT[a.pair]
+    if a.kt is None:
+        a.kt = 2.0 / 7.0 * a.kn
+    if a.runs is None:
+        a.runs = os.path.join(HERE, f"runs_stats3d{tag}")
+    if a.out is None:
+        a.out = os.path.join(ROOT, "jaxlattice", "data", "dem", f"stats3d{tag}")
+    if a.results is None:
+        a.results = os.path.join(ROOT, "experiments", "results", f"dem_statistics3d{tag}")
+    a.figure_tag = f"statistics3d{tag}"
 
 
 def heights_of(case: str, a) -> list[float]:
@@ -1174,6 +1198,7 @@ def heights_of(case: str, a) -> list[float]:
 def main(argv=None) -> int:
     ap = build_parser()
     a = ap.parse_args(argv)
+    _pair_defaults(a)
     argv_list = sys.argv[1:] if argv is None else list(argv)
     cmdline = " ".join(["python experiments/dem/statistics3d.py"] +
                        [shlex.quote(s) for s in argv_list])
@@ -1217,7 +1242,9 @@ def main(argv=None) -> int:
         if a.resume and os.path.exists(path):
             res = load_pour(path)
             want = json.loads(json.dumps(params_of(a)))
-            have = {q: res.get("params", {}).get(q) for q in want}
+            # pours saved before --pair existed are gran/hooke/history ones
+            have = {q: res.get("params", {}).get(q, "hooke" if q == "pair" else None)
+                    for q in want}
             val_ok = k >= a.validate or not res.get("ok") or bool(res.get("validation"))
             if have != want or not val_ok:
                 print(f"{os.path.basename(path)}: other parameters, recomputed", flush=True)
@@ -1411,12 +1438,12 @@ def main(argv=None) -> int:
         mu = mu_of(c, a)
         meta = {
             "engine": f"LAMMPS {eng['lammps_version']} (PyPI lammps {eng['pypi_lammps']}, 1 MPI "
-                      f"rank); pair_style gran/hooke/history {a.kn:.17g} {a.kt:.17g} "
+                      f"rank); pair_style {pour3d.STYLES[a.pair]} {a.kn:.17g} {a.kt:.17g} "
                       f"{a.gamma_n:g} {a.gamma_t:g} {mu:g} 1",
-            "library": "jaxlattice.network.packing_network(read_network(data, dim=3), kn=1e4, "
-                       "law=hooke, floor_type=2, walls=periodic" + (
-                           ", kt=2/7*1e4, mu=0.5, contacts=read_contact_forces(dump, dim=3))"
-                           if c == "frictional" else ")") +
+            "library": f"jaxlattice.network.packing_network(read_network(data, dim=3), "
+                       f"kn={a.kn:g}, law={a.pair}, floor_type=2, walls=periodic" + (
+                           f", kt=2/7*{a.kn:g}, mu={a.mu:g}, contacts=read_contact_forces("
+                           f"dump, dim=3))" if c == "frictional" else ")") +
                        "; jaxlattice.solvers.unit_responses(sliding=stick) (linear response)",
             "case": c,
             "model": "3D, d = 1 (the floor grains' and the mean grain diameter), m = 1 "
@@ -1494,7 +1521,7 @@ def main(argv=None) -> int:
                                                   default=jsonable)
                   + f" ({time.process_time() - c0:.0f} s CPU)", flush=True)
             fits[c] = {k: v for k, v in fr.items() if not k.startswith("_")}
-        plot_case(os.path.join(a.figures, f"statistics3d_{c}.png"), c, g, fr, a)
+        plot_case(os.path.join(a.figures, f"{a.figure_tag}_{c}.png"), c, g, fr, a)
     conv = None
     if not a.no_fit_check:
         conv = convention_check(a)
