@@ -173,7 +173,6 @@ import jaxlattice.continuum as jc  # noqa: E402
 from jaxlattice._files import atomic_open  # noqa: E402
 from jaxlattice.fitting import data as fdata  # noqa: E402
 from jaxlattice.fitting import fit, models  # noqa: E402
-from jaxlattice.fitting._interp import annulus_average  # noqa: E402
 from jaxlattice.network import (  # noqa: E402
     packing_network,
     read_contact_forces,
@@ -475,9 +474,8 @@ def born_moduli_of(rec: dict) -> jc.Moduli:
 
 def slab_profile(curve, moduli, floor: str) -> np.ndarray:
     """The continuum slab's sigma_zz per unit force averaged over the curve's annuli."""
-    return np.asarray(annulus_average(
-        lambda q: jc.floor_profile(q, curve.h, moduli, floor, dim=3),
-        jnp.asarray(curve.x), curve.bin))
+    return np.asarray(jc.floor_profile(jnp.asarray(curve.x), curve.h, moduli, floor, dim=3,
+                                       bin=curve.bin))
 
 
 def whitener(curve):

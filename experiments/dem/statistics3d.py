@@ -74,8 +74,9 @@ Protocol (every number is a command-line option; the defaults made the shipped d
    period's square); the value of an annulus = the sum of the reactions of the floor
    grains in it over its area pi ((k + 1)^2 - k^2) b^2, at the mid radius (k + 1/2) b:
    exactly ``jaxlattice.fitting._interp.annulus_means`` (checked on every pour) and what
-   ``# bin: 1`` means to the library's 3D fits (``annulus_average`` of a continuum
-   profile, ``annulus_means`` of a lattice's reactions). The mean over the pour's loaded
+   ``# bin: 1`` means to the library's 3D fits (``floor_profile(..., bin=1)`` of a
+   continuum profile: its annulus mean, exact in the transform; ``annulus_means`` of a
+   lattice's reactions). The mean over the pour's loaded
    surface grains is the pour's curve, one realisation. h (the CSV's thickness) = the mean
    height of the loaded grains' centres above the floor grains' centres (z = 0), over
    every loaded grain of every pour of that height.

@@ -36,13 +36,15 @@ from collections.abc import Mapping, Sequence
 import jax
 import jax.numpy as jnp
 
-from ._util import asarray, check_choice, check_positive
+from ._util import asarray, check_choice, check_positive, is_concrete
 from .moduli import Moduli, as_moduli
 from .profile import (
     GRADED,
     _floor_spec,
     _is_zero,
     _quad_key,
+    _reach_of,
+    check_bin,
     check_series,
     inverse,
     rule_for,
@@ -143,7 +145,8 @@ def layered_transfer(q, layers, floor="rough", *, floor_stiffness=None, floor_mo
 
 
 def layered_floor_profile(x, layers, floor="rough", dim=2, *, floor_stiffness=None,
-                          floor_moduli=None, width=None, w=0.0, quad=None, n_terms=None):
+                          floor_moduli=None, width=None, w=0.0, quad=None, n_terms=None,
+                          bin=0.0):
     """Compressive floor stress per unit force below a point load on a layered slab.
 
     Parameters
@@ -154,7 +157,8 @@ def layered_floor_profile(x, layers, floor="rough", dim=2, *, floor_stiffness=No
         ``floor_profile``), or the stacked form (thicknesses (L,), Moduli with (L,) leaves).
     floor : "rough" | "frictionless" | "compliant" | "half-space" (see module docstring).
     floor_stiffness, floor_moduli : the compliant floor / elastic support.
-    dim, width, w, quad, n_terms : as in :func:`floor_profile`.
+    dim, width, w, quad, n_terms, bin : as in :func:`floor_profile` (``bin`` > 0: the mean
+        over bins, 2D intervals or 3D annuli, exact in the transform).
 
     Returns an array like x, per unit force (integrates to 1), compression positive.
     Differentiable with respect to every thickness and modulus (and floor stiffness,
@@ -175,14 +179,16 @@ def layered_floor_profile(x, layers, floor="rough", dim=2, *, floor_stiffness=No
     kind, stiff, sup = _floor_spec(floor, floor_stiffness, floor_moduli, dim, own=bottom)
     check_choice("dim", dim, (2, 3))
     check_positive("w", w, allow_zero=True, what="smoothing width")
+    b = check_bin(bin, dim, width)
     length = _beta_length(h, m)
     n_terms = check_series(width, length, n_terms, dim)
     if quad is None and width is None:
-        quad = rule_for(x, length, _feature_length(h, m), n_graded=GRADED)
+        quad = rule_for(_reach_of(x, b) if is_concrete(x) else x, length,
+                        _feature_length(h, m), n_graded=GRADED)
     nodes = rule_nodes(_quad_key(quad)) if width is None else None
     return _layered_core(asarray(x), h, m, asarray(w), None if width is None else asarray(width),
                          stiff, sup, nodes, kind=kind, dim=dim, smooth=not _is_zero(w),
-                         n_terms=n_terms)
+                         n_terms=n_terms, bin=b)
 
 
 @functools.partial(jax.jit, static_argnames=("kind", "smooth"))
@@ -193,8 +199,9 @@ def _layered_G(q, h, m, w, stiff, sup, *, kind, smooth):
     return g * gaussian_transfer(q, w) if smooth else g
 
 
-def _layered_core(x, h, m, w, width, stiff, sup, nodes, *, kind, dim, smooth, n_terms):
+def _layered_core(x, h, m, w, width, stiff, sup, nodes, *, kind, dim, smooth, n_terms,
+                  bin=0.0):
     def Gs(q):
         return _layered_G(q, h, m, w, stiff, sup, kind=kind, smooth=smooth)
 
-    return inverse(Gs, x, dim, _beta_length(h, m), width, nodes, n_terms=n_terms)
+    return inverse(Gs, x, dim, _beta_length(h, m), width, nodes, n_terms=n_terms, bin=bin)

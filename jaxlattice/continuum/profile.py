@@ -35,10 +35,13 @@ from .propagator import decay_rate, max_rate, stack_transfer
 from .smoothing import gaussian_transfer
 from .transforms import (
     QuadRule,
+    annulus_edges,
+    bin_transfer,
     cosine_series,
     fourier_series_2d,
     inverse_fourier_cos,
     inverse_hankel0,
+    inverse_hankel0_annulus,
     rule_nodes,
     scale_nodes,
 )
@@ -157,27 +160,36 @@ def check_series(width, length, n_terms, dim):
     return int(n_terms)
 
 
-def inverse(Gs, x, dim, length, width, nodes, *, n_terms):
+def inverse(Gs, x, dim, length, width, nodes, *, n_terms, bin=0.0):
     """Inverse transform of the (smoothed) transfer function Gs (callable of q), no validation.
 
     length: the decay length s with G(q) ~ e^{-q s} (sets the quadrature scale).
     ``width`` None: infinite floor, ``nodes`` = (t, wt) of the panel rule on t = q s;
-    otherwise the periodic series with n_terms (``nodes`` unused).
+    otherwise the periodic series with n_terms (``nodes`` unused). ``bin`` > 0: the mean over
+    bins of that width centred on x, exactly in the transform (2D: the factor
+    ``bin_transfer``; 3D, infinite floor: the annuli of ``annulus_edges`` around the radii
+    ``x``, ``inverse_hankel0_annulus``).
 
     Not jitted itself: Gs (the expensive part: closed forms or the propagator) and the
     transforms are jitted separately, so a new x (shape) only recompiles the cheap transform.
     """
     x = asarray(x)
+    binned = bin > 0
     if width is None:
         q, wq = scale_nodes(*nodes, length)
         Gq = Gs(q)
         if dim == 2:
-            return inverse_fourier_cos(Gq, q, wq, x)
+            return inverse_fourier_cos(Gq * bin_transfer(q, bin) if binned else Gq, q, wq, x)
+        if binned:
+            return inverse_hankel0_annulus(Gq, q, wq, *annulus_edges(x, bin))
         return inverse_hankel0(Gq, q, wq, x)
     L = asarray(width)
     q_safe = _series_q(L, n_terms=n_terms, dim=dim)  # q = 0 replaced (G_0 = 1 exactly)
     Gn = _series_g0(Gs(q_safe))
     if dim == 2:
+        if binned:  # the n = 0 term (q_safe is not 0 there) keeps its factor 1
+            f = bin_transfer(q_safe, bin)
+            Gn = Gn * f.at[0].set(1.0)
         return cosine_series(Gn, L, x)
     xy = x if (x.ndim >= 2 and x.shape[-1] == 2) else jnp.stack([x, jnp.zeros_like(x)], -1)
     return fourier_series_2d(Gn, L, xy)
@@ -215,7 +227,7 @@ def _half_space_closed(x, h, m, *, dim):
 
 
 def _homog_core(x, h, m, w, width, stiff, sup, nodes, *, floor, kind, dim, closed, plain_half,
-                smooth, n_terms):
+                smooth, n_terms, bin=0.0):
     if plain_half:
         return _half_space_closed(x, h, m, dim=dim)
     beta = 1.0 if m.kind == "isotropic" else decay_rate(m.C11, m.C33, m.C13, m.C55)
@@ -224,7 +236,22 @@ def _homog_core(x, h, m, w, width, stiff, sup, nodes, *, floor, kind, dim, close
         return _homog_G(q, h, m, w, stiff, sup, floor=floor, kind=kind, closed=closed,
                         smooth=smooth)
 
-    return inverse(Gs, x, dim, beta * h, width, nodes, n_terms=n_terms)
+    return inverse(Gs, x, dim, beta * h, width, nodes, n_terms=n_terms, bin=bin)
+
+
+def check_bin(bin, dim, width) -> float:
+    """The bin width of a profile (a float >= 0; 0: point values), or a ValueError: a 3D
+    profile with side walls is not axisymmetric, so it has no annuli."""
+    b = _check.number("bin (the bin width; 0: point values)", bin, nonneg=True)
+    if b > 0 and dim == 3 and width is not None:
+        raise ValueError("bin (annular bins) needs the infinite floor in 3D (width=None): "
+                         "with side walls the profile is not axisymmetric")
+    return b
+
+
+def _reach_of(x, b: float):
+    """The largest distance from the load a profile (binned with width b) samples."""
+    return jnp.abs(asarray(x)) + 0.5 * b if b > 0 else x
 
 
 def _quad_key(quad):
@@ -287,7 +314,7 @@ def suggest_quad(x, h, moduli):
 
 
 def floor_profile(x, h, moduli, floor="rough", dim=2, *, width=None, w=0.0, method="auto",
-                  floor_stiffness=None, floor_moduli=None, quad=None, n_terms=None):
+                  floor_stiffness=None, floor_moduli=None, quad=None, n_terms=None, bin=0.0):
     """Compressive floor stress per unit force below a point load on a slab of thickness h.
 
     Parameters
@@ -314,6 +341,12 @@ def floor_profile(x, h, moduli, floor="rough", dim=2, *, width=None, w=0.0, meth
         anisotropy) are used: pass ``quad=suggest_quad(x, h, moduli)`` for strong anisotropy.
     n_terms : number of series terms per direction with ``width`` (default 512 in 2D, 96 in
         3D; a warning is issued when that is too few for width/h).
+    bin : > 0: the mean of the profile over bins of that width centred on x, exact in the
+        transform (what a sensor of finite size, or floor forces summed in bins, measure):
+        2D the interval ``|x' - x| <= bin/2``, the transform times ``sinc(q bin / 2)``; 3D
+        the area-weighted mean over the annulus ``max(r - bin/2, 0) <= r' <= r + bin/2``
+        (``transforms.annulus_edges``; J0 becomes ``2 (r2 J1(q r2) - r1 J1(q r1)) / (q
+        (r2^2 - r1^2))``; the infinite floor only). Default 0: point values.
 
     Returns
     -------
@@ -339,12 +372,13 @@ def floor_profile(x, h, moduli, floor="rough", dim=2, *, width=None, w=0.0, meth
     check_choice("method", method, METHODS)
     check_positive("h", h, what="slab thickness")
     check_positive("w", w, allow_zero=True, what="smoothing width")
+    b = check_bin(bin, dim, width)
     m = as_moduli(moduli, dim=dim)
     kind, stiff, sup = _floor_spec(floor, floor_stiffness, floor_moduli, dim, own=m)
     smooth = not _is_zero(w)
     closed_ok = _closed_ok(m, floor_stiffness, floor_moduli)
     plain_half = (floor == "half-space" and floor_moduli is None and width is None
-                  and not smooth and method in ("auto", "closed")
+                  and not smooth and b == 0 and method in ("auto", "closed")
                   and (m.kind == "isotropic" or dim == 2))
     if method == "closed" and not (closed_ok or plain_half):
         raise ValueError("method='closed' needs isotropic moduli (isotropic(...)) and a rough, "
@@ -364,14 +398,14 @@ def floor_profile(x, h, moduli, floor="rough", dim=2, *, width=None, w=0.0, meth
         # slab's profile (exponentially decaying) is 0 to double precision; a half space's
         # (algebraic) is not known, NaN
         reach = MAX_PANELS * PHASE_PER_PANEL / 50.0 * float(np.min(np.asarray(length)))
-        far = np.abs(np.asarray(x)) > reach
+        far = np.abs(np.asarray(x)) + 0.5 * b > reach
     xq = x if far is None or not far.any() else jnp.where(far, 0.0, x)
     if quad is None and width is None and not plain_half:
-        quad = suggest_quad(xq, h, m)
+        quad = suggest_quad(_reach_of(xq, b), h, m)
     nodes = rule_nodes(_quad_key(quad)) if width is None and not plain_half else None
     out = _homog_core(xq, h, m, asarray(w), None if width is None else asarray(width),
                       stiff, sup, nodes, floor=floor, kind=kind, dim=dim, closed=closed,
-                      plain_half=plain_half, smooth=smooth, n_terms=n_terms)
+                      plain_half=plain_half, smooth=smooth, n_terms=n_terms, bin=b)
     if far is not None and far.any():
         slab = floor in ("rough", "frictionless", "compliant") and floor_moduli is None
         out = jnp.where(far, 0.0 if slab else jnp.nan, out)

@@ -43,7 +43,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._util import asarray
-from .special import j0
+from .special import j0, j1
 
 __all__ = [
     "QuadRule",
@@ -53,6 +53,9 @@ __all__ = [
     "rule_nodes",
     "inverse_fourier_cos",
     "inverse_hankel0",
+    "inverse_hankel0_annulus",
+    "annulus_edges",
+    "bin_transfer",
     "cosine_series",
     "fourier_series_2d",
     "fft_floor_map",
@@ -127,6 +130,35 @@ def inverse_hankel0(G, q, wq, r):
     r = asarray(r)
     arg = r[..., None] * q
     return jnp.sum(j0(arg) * (wq * G * q), axis=-1) / (2.0 * jnp.pi)
+
+
+def annulus_edges(r, b):
+    """Inner and outer radii ``(r1, r2)`` of the annular bins of width ``b`` centred on the
+    radii ``r``, the inner one clipped at 0 (a bin at ``r < b/2`` is the disk of radius
+    ``r + b/2``): the library's one rule for annuli (``jaxlattice.fields.annuli``)."""
+    r = jnp.asarray(r)
+    return jnp.maximum(r - 0.5 * b, 0.0), r + 0.5 * b
+
+
+@jax.jit
+def inverse_hankel0_annulus(G, q, wq, r1, r2):
+    """The area-weighted mean over the annuli ``r1 <= rho <= r2`` (any shape, ``r2 > r1 >=
+    0``) of :func:`inverse_hankel0`, exactly: the mean of ``J0(q rho)`` over an annulus is
+    ``2 (r2 J1(q r2) - r1 J1(q r1)) / (q (r2^2 - r1^2))`` (``int J0(q rho) rho d rho = rho
+    J1(q rho) / q``), so (1/(2 pi)) sum_j wq_j G_j q_j times it; q > 0 (the rule's nodes)."""
+    r1, r2 = asarray(r1)[..., None], asarray(r2)[..., None]
+    mean = 2.0 * (r2 * j1(q * r2) - r1 * j1(q * r1)) / (q * (r2 * r2 - r1 * r1))
+    return jnp.sum(mean * (wq * G * q), axis=-1) / (2.0 * jnp.pi)
+
+
+def bin_transfer(q, b):
+    """The mean over a bin of width ``b`` as a factor of the 2D transform: the mean of
+    ``cos(q x')`` over ``|x' - x| <= b/2`` is ``cos(q x) sinc(q b / 2)``, ``sinc(u) = sin(u) /
+    u`` (1 at u = 0)."""
+    u = 0.5 * asarray(q) * b
+    small = jnp.abs(u) < 1e-4
+    us = jnp.where(small, 1.0, u)
+    return jnp.where(small, 1.0 - u * u / 6.0, jnp.sin(us) / us)
 
 
 @jax.jit

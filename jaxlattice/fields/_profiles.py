@@ -61,9 +61,11 @@ def smear_reactions(floor_pos, reaction_z, x, w: float = 1.0) -> jax.Array:
 def annuli(r, b):
     """Inner and outer radii ``(r1, r2)`` of the annular bins of width ``b`` centred on the
     radii ``r`` (numpy or JAX, ``(n,)``), the inner one clipped at 0 (a bin at ``r < b/2``
-    is the disk of radius ``r + b/2``); their areas are ``pi (r2^2 - r1^2)``."""
-    r = jnp.asarray(r)
-    return jnp.maximum(r - 0.5 * b, 0.0), r + 0.5 * b
+    is the disk of radius ``r + b/2``); their areas are ``pi (r2^2 - r1^2)``
+    (:func:`jaxlattice.continuum.transforms.annulus_edges`)."""
+    from ..continuum.transforms import annulus_edges
+
+    return annulus_edges(r, b)
 
 
 def _quadrant_disk_area(x, y, r):

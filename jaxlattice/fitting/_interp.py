@@ -33,7 +33,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-from ..fields import annuli, radial_profile
+from ..fields import radial_profile
 
 __all__ = ["hermite", "bin_means", "site_values"]
 
@@ -87,18 +87,6 @@ def annulus_means(r, floor_xy, R, b, cell=None):
     ``(Ns, 2)`` (relative to the load), each at its site (``cell`` None) or spread over its
     floor cell ``(ax, ay)``: :func:`jaxlattice.fields.radial_profile`."""
     return radial_profile(floor_xy, R, r, b, cell=cell)
-
-
-def annulus_average(profile, r, b, nodes: int = 8):
-    """Area-weighted mean of a radial ``profile`` (a function of radii) over the annular
-    bins of width ``b`` centred on ``r`` (:func:`annuli`): ``int p(q) q dq / int q dq``
-    over ``[r1, r2]`` by ``nodes``-point Gauss-Legendre quadrature: ``(n,)``."""
-    t, wq = np.polynomial.legendre.leggauss(nodes)
-    r1, r2 = annuli(r, b)
-    q = 0.5 * (r1 + r2)[:, None] + 0.5 * (r2 - r1)[:, None] * jnp.asarray(t)[None, :]
-    wts = jnp.asarray(wq)[None, :] * q
-    vals = profile(q.ravel()).reshape(q.shape)
-    return (vals * wts).sum(-1) / wts.sum(-1)
 
 
 def site_values(x, sites, values):

@@ -157,7 +157,7 @@ from ..network import build_model
 from ..scene import Scene, load_scene, replace
 from ..solvers import floor_reaction_z
 from . import verdict as fv
-from ._interp import annulus_average, annulus_means, bin_means, site_values
+from ._interp import annulus_means, bin_means, site_values
 from .data import MeasuredCurve
 
 __all__ = ["FitModel", "make_model", "init_params", "physical", "physical_names", "predict",
@@ -792,14 +792,6 @@ def _point_row(floor_pos, dim):
     return fp[sel, 0], lambda R: R[sel]
 
 
-def _bin_average(profile, x, b, nodes: int = 8):
-    """Mean of ``profile`` (a function of positions) over ``[x - b/2, x + b/2]`` by
-    ``nodes``-point Gauss-Legendre quadrature: ``(n,)``."""
-    t, wq = np.polynomial.legendre.leggauss(nodes)
-    X = jnp.asarray(x)[:, None] + 0.5 * b * jnp.asarray(t)[None, :]
-    return (profile(X.ravel()).reshape(X.shape) * (0.5 * jnp.asarray(wq))).sum(-1)
-
-
 # -- continuum forward --------------------------------------------------------------------------
 
 def _base_moduli(model: FitModel, dim: int):
@@ -819,27 +811,23 @@ def _base_moduli(model: FitModel, dim: int):
 def _continuum_profile(model: FitModel, phys: dict, curve: MeasuredCurve, x, h=None):
     h = (curve.h if h is None else h) + phys["thickness_offset"]
     xs = jnp.asarray(x) - phys["shift"]
+    # binned curves: the profile's mean over each bin (2D intervals, 3D annuli around the
+    # radii |x - x0|), exact in the transform (``floor_profile(..., bin=)``; smooth in x0)
+    where = jnp.abs(xs) if curve.bin > 0 and curve.dim == 3 else xs
     if model.kind in ("isotropic", "transverse"):
         moduli = (jc.isotropic(nu=phys["nu"]) if model.kind == "isotropic" else
                   jc.Moduli(jnp.ones_like(phys["c33_ratio"]), phys["c33_ratio"],
                             phys["c13_ratio"], phys["c55_ratio"]))
-        prof = lambda q: jc.floor_profile(q, h, moduli, model.floor, dim=curve.dim,
-                                          w=curve.w)
-    elif model.kind == "anisotropy":  # 2D: the triangular lattice's; 3D: the hcp lattice's
+        return jc.floor_profile(where, h, moduli, model.floor, dim=curve.dim, w=curve.w,
+                                bin=curve.bin)
+    if model.kind == "anisotropy":  # 2D: the triangular lattice's; 3D: the hcp lattice's
         moduli = (jc.triangular_moduli(1.0, phys["k_ratio"]) if curve.dim == 2
                   else jc.hcp_moduli(1.0, phys["k_ratio"]))
-        prof = lambda q: jc.floor_profile(q, h, moduli, model.floor, dim=curve.dim,
-                                          w=curve.w)
-    else:
-        layers = jc.layers_from_factors(h, _base_moduli(model, curve.dim),
-                                        phys["layer_factors"])
-        prof = lambda q: jc.layered_floor_profile(q, layers, model.floor, dim=curve.dim,
-                                                  w=curve.w)
-    if curve.bin > 0 and curve.dim == 3:  # annular bins: the area-weighted mean
-        return annulus_average(prof, jnp.abs(xs), curve.bin)
-    if curve.bin > 0:  # binned: the point profile averaged over each bin (smooth in x0)
-        return _bin_average(prof, xs, curve.bin)
-    return prof(xs)
+        return jc.floor_profile(where, h, moduli, model.floor, dim=curve.dim, w=curve.w,
+                                bin=curve.bin)
+    layers = jc.layers_from_factors(h, _base_moduli(model, curve.dim), phys["layer_factors"])
+    return jc.layered_floor_profile(where, layers, model.floor, dim=curve.dim, w=curve.w,
+                                    bin=curve.bin)
 
 
 def predict(model: FitModel, th: dict, curve: MeasuredCurve, x=None) -> jax.Array:

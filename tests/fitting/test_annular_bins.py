@@ -7,18 +7,18 @@ averaged over load positions in a cell; with ``lattice_bins="sites"`` the hard b
 
 import math
 
-import jax.numpy as jnp
 import numpy as np
 import pytest
 from matrix_data import BIN, hard_annuli, lattice_curve, lattice_reactions, offset_averaged_annuli
 
+from jaxlattice.fields import annuli
 from jaxlattice.fitting import _interp, init_params, make_model, predict
 
 
 def test_annulus_areas_are_exact_and_a_uniform_density_integrates_to_the_total():
     b = 2.0
     r = np.arange(0.0, 10.0, b) + b / 2  # bins tiling the disk of radius 10
-    r1, r2 = (np.asarray(a) for a in _interp.annuli(r, b))
+    r1, r2 = (np.asarray(a) for a in annuli(r, b))
     np.testing.assert_allclose(np.pi * (r2**2 - r1**2), np.pi * ((r + b / 2) ** 2 -
                                                                 np.maximum(r - b / 2, 0) ** 2))
     assert float(np.sum(np.pi * (r2**2 - r1**2))) == pytest.approx(np.pi * 100.0)
@@ -32,12 +32,6 @@ def test_annulus_areas_are_exact_and_a_uniform_density_integrates_to_the_total()
     inside = np.hypot(xy[:, 0], xy[:, 1]) < 10.0
     assert float(np.sum(means * np.pi * (r2**2 - r1**2))) == pytest.approx(R[inside].sum(),
                                                                            rel=2e-3)
-    # the continuum's area-weighted mean of a constant and of p(q) = q
-    one = _interp.annulus_average(lambda q: jnp.ones_like(q), r, b)
-    np.testing.assert_allclose(np.asarray(one), 1.0, rtol=1e-14)
-    lin = _interp.annulus_average(lambda q: q, r, b)
-    exact = (2.0 / 3.0) * (r2**3 - r1**3) / (r2**2 - r1**2)
-    np.testing.assert_allclose(np.asarray(lin), exact, rtol=1e-12)
 
 
 def _binned(lattice_bins, width=9, layers=5, k=1.5):
@@ -93,5 +87,5 @@ def test_cell_shares_are_exact_areas_and_conserve_the_force():
     R = rng.random(len(xy))
     r = np.arange(0.0, 12.0, 1.0) + 0.5
     s = np.asarray(_interp.annulus_means(r, xy + 0.3, R, 1.0, cell=(1.0, 1.0)))
-    r1, r2 = (np.asarray(a) for a in _interp.annuli(r, 1.0))
+    r1, r2 = (np.asarray(a) for a in annuli(r, 1.0))
     assert float(np.sum(s * np.pi * (r2**2 - r1**2))) == pytest.approx(R.sum(), rel=1e-12)
