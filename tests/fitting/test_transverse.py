@@ -1,7 +1,8 @@
 """The transverse model: C33/C11, C13/C11, C55/C11 of a transversely isotropic continuum
 slab (2D plane strain, 3D axisymmetric), recovered from noisy curves made here through
 ``continuum.floor_profile`` with explicit moduli mappings (the affine Born sums of the
-triangular and hcp spring lattices, written out below); its box and positive definiteness,
+triangular and hcp spring lattices, written out below; 3D annuli by a quadrature written
+here); its box and positive definiteness,
 what the data resolve (a 3D radial profile does not resolve the coupling: the Cauchy tie
 C13 = C55 does), the command line and the docs example."""
 
@@ -129,6 +130,39 @@ def test_3d_cauchy_recovers_the_hcp_point_from_point_values():
     off = fit(curves, m, params0=_start(r.model, truth, 3.0, 1.0 / 3.0), scan=False,
               intervals="none")
     _assert_recovered(off, truth)
+
+
+def _binned_3d(moduli, hs=HS, b=1.0, seed=0, noise=0.01):
+    """3D curves of annuli of width b (the area-weighted mean of the point profile over
+    [max(r - b/2, 0), r + b/2], a 32-point Gauss-Legendre rule written here), r = (k + 1/2) b
+    up to 2.5 h, noise of ``noise`` times the peak."""
+    rng = np.random.default_rng(seed)
+    t, wq = np.polynomial.legendre.leggauss(32)
+    out = []
+    for h in hs:
+        r = np.arange(0.5 * b, 2.5 * h, b)
+        r1, r2 = np.maximum(r - b / 2, 0.0), r + b / 2
+        q = 0.5 * (r1 + r2)[:, None] + 0.5 * (r2 - r1)[:, None] * t[None, :]
+        wts = wq[None, :] * q
+        p = np.asarray(jc.floor_profile(jnp.asarray(q.ravel()), h, moduli, "rough", dim=3))
+        y = (p.reshape(q.shape) * wts).sum(1) / wts.sum(1)
+        err = np.full_like(y, noise * np.abs(y).max())
+        out.append(data.make_curve(r, y + err * rng.standard_normal(y.size), h=h, bin=b,
+                                   error=err, dim=3))
+    return out
+
+
+@pytest.mark.parametrize("kind", ["smoothed", "binned"])
+def test_3d_cauchy_recovers_the_hcp_point_from_smoothed_and_binned_curves(kind):
+    """The data kinds of 3D measurements: curves smoothed by a sensor of width 1 (w = 1)
+    and annuli of width 1 (a packing's floor forces binned around the load, as the DEM
+    statistics are; made here by quadrature over each annulus): the tied model recovers
+    C33/C11 and C55/C11 of the hcp lattice (K2/K1 = 0.8) within 2 sigma."""
+    moduli = _hcp(0.8)
+    curves = _curves(moduli, 3, 1.0, seed=6) if kind == "smoothed" else _binned_3d(moduli,
+                                                                                  seed=7)
+    r = fit(curves, models.make_model("transverse", cauchy=True))
+    _assert_recovered(r, _truth(moduli))
 
 
 def test_3d_radial_profile_does_not_resolve_the_coupling():
