@@ -10,7 +10,12 @@ compile included: the time a user waits for ``fitting.fit`` in a new session):
 * **DEM 3 heights**: the shipped 2D DEM statistics of the disordered packings
   (``jaxlattice/data/dem/stats/disordered.csv``, LAMMPS simulations), the three heights
   h < 10 d fitted jointly with the ``anisotropy`` continuum model (the library's default
-  nuisances for smoothed curves: amplitude and shift).
+  nuisances for smoothed curves: amplitude and shift);
+* **DEM 3D 3 heights, bootstrap**: the shipped 3D DEM statistics of the frictional
+  packings (``jaxlattice/data/dem/stats3d/frictional.csv``: annuli of width 1 d at three
+  heights, the pours as realisations) fitted jointly with the ``isotropic`` continuum model
+  (nu, amplitude), its uncertainties from the default bootstrap over the pours (50 refits):
+  the whole fit a user runs on 3D data.
 
 Each process also times a second fit of new data of the same shape (the compiled programs
 reused: what a loop over data sets pays). Writes ``experiments/results/bench_fit_time.
@@ -32,7 +37,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 import _bench  # noqa: E402
 
-CASES = ("lattice 41x20", "DEM 3 heights")
+CASES = ("lattice 41x20", "DEM 3 heights", "DEM 3D 3 heights, bootstrap")
 
 
 def _lattice_curves(seed: int):
@@ -92,6 +97,18 @@ def worker(case: str) -> dict:
             curves = _lattice_curves(seed)
             model = fitting.make_model("anisotropy", "lattice", scene=scene,
                                        nuisance=("amplitude",))
+        elif case.startswith("DEM 3D"):
+            import dataclasses
+
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                curves = fitting.load_curves("dem/stats3d/frictional")
+            if k:  # new data of the same shape: the curves (and realisations) scaled by 1 %
+                curves = [dataclasses.replace(
+                    c, stress=c.stress * 1.01,
+                    realisations=None if c.realisations is None else c.realisations * 1.01)
+                    for c in curves]
+            model = fitting.make_model("isotropic", "continuum", nuisance=("amplitude",))
         else:
             from importlib import resources
 
@@ -108,10 +125,12 @@ def worker(case: str) -> dict:
         t = time.perf_counter()
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            res = fitting.fit(curves, model, bootstrap=0)
+            res = fitting.fit(curves, model,
+                              bootstrap=None if case.startswith("DEM 3D") else 0)
         out["first" if k == 0 else "second"] = time.perf_counter() - t
         out.setdefault("status", res.status)
-        out.setdefault("k_ratio", float(res.params["k_ratio"]))
+        shape = fitting.models.shape_names(res.model)[0]
+        out.setdefault("shape", f"{shape} = {float(res.params[shape]):.4g}")
         out.setdefault("timing", dict(res.timing))
     return out
 
@@ -121,20 +140,21 @@ def main(argv=None) -> None:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--out", default=_bench.RESULTS)
     ap.add_argument("--worker", help=argparse.SUPPRESS)
+    ap.add_argument("--cases", nargs="+", choices=CASES, default=None)
     a = ap.parse_args(argv)
     if a.worker:
         print(json.dumps(worker(a.worker)))
         return
     load0, c0 = os.getloadavg(), time.time()
     rows = []
-    for case in CASES:
+    for case in a.cases or CASES:
         runs = []
         for _ in range(a.repeat):
             p = subprocess.run([sys.executable, os.path.abspath(__file__), "--worker", case],
                                capture_output=True, text=True, check=True, timeout=900)
             runs.append(json.loads(p.stdout.strip().splitlines()[-1]))
         rows.append({"case": case, "runs": runs, "status": runs[0]["status"],
-                     "k_ratio": runs[0]["k_ratio"],
+                     "shape": runs[0]["shape"],
                      "first": statistics.median(r["first"] for r in runs),
                      "second": statistics.median(r["second"] for r in runs)})
     payload = {"machine": _bench.machine(), "load_start": load0, "load_end": os.getloadavg(),
@@ -145,7 +165,7 @@ def main(argv=None) -> None:
             f"of the same shape in the same process.\n\n")
     cols = [("case", "fit", ""), ("first", "first fit (s)", ".2f"),
             ("second", "second fit (s)", ".3f"), ("status", "status", ""),
-            ("k_ratio", "K2/K1", ".3f")]
+            ("shape", "fitted", "")]
     _bench.write("bench_fit_time", payload, head + _bench.md_table(rows, cols), a.out)
 
 

@@ -139,14 +139,8 @@ SLIP_TOL = 1e-10  # d: a measured tangential slip above this is a slip (sliding_
 
 # -- LAMMPS ----------------------------------------------------------------------------------
 
-#: ``--pair``: the pair style of each normal law (both with the shear history, dampflag 1)
-STYLES = {"hooke": "gran/hooke/history", "hertz": "gran/hertz/history"}
-#: ``--kn`` by default: m g / d for hooke, m g / d^2 for hertz (overlaps of ~1e-3 d at the floor)
-KN_DEFAULT = {"hooke": 1e4, "hertz": 1e6}
-
-
 def style(a) -> str:
-    return STYLES[a.pair]
+    return response.HISTORY_STYLES[a.pair]
 
 
 def pair_style_args(a, mu: float | None = None) -> str:
@@ -385,8 +379,7 @@ def check_contacts(dump_path: str, a0: dict, torque0: np.ndarray, W: float, mu: 
     # Hertz's kn sqrt(R_eff) delta^1.5 (delta = r1 + r2 - dist)
     fnm_all = np.hypot(fn[:, 0], fn[:, 1])
     ov = r[i1] + r[i2] - dist
-    law_f = kn * ov if law == "hooke" else (
-        kn * np.sqrt(r[i1] * r[i2] / (r[i1] + r[i2])) * np.clip(ov, 0.0, None) ** 1.5)
+    law_f = response.normal_law_force(law, kn, r[i1], r[i2], ov)
     out[f"{law}_max_abs_dev"] = float(np.abs(fnm_all - law_f)[touching].max())
     out["repulsive_all"] = bool(np.all(np.sum(fn * n, 1)[touching] > 0))
     # the written data file gives the same pair distances (minimum image, period W)
@@ -626,12 +619,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--spread", type=float, default=0.2,
                     help="full diameter spread: uniform in [1 - s/2, 1 + s/2] d")
     ap.add_argument("--seed", type=int, default=11)
-    ap.add_argument("--pair", choices=tuple(STYLES), default="hooke",
-                    help="normal law: hooke (gran/hooke/history) or hertz "
-                    "(gran/hertz/history: Hertz-Mindlin, the tangential stiffness kt "
-                    "sqrt(R_eff delta))")
-    ap.add_argument("--kn", type=float, default=None, help="normal constant (default 1e4 "
-                    "m g / d for hooke, 1e6 m g / d^2 for hertz)")
+    response.add_pair_arguments(ap)
     ap.add_argument("--kt", type=float, default=None, help="tangential stiffness "
                     "(default 2/7 kn)")
     ap.add_argument("--gamma-n", type=float, default=100.0, help="normal damping (1/time)")
@@ -679,7 +667,7 @@ def main(argv=None) -> int:
     ap = build_parser()
     a = ap.parse_args(argv)
     if a.kn is None:
-        a.kn = KN_DEFAULT[a.pair]
+        a.kn = response.KN_DEFAULT[a.pair]
     if a.pair == "hertz" and a.slide_mu is not None:
         ap.error("--slide-mu is made with --pair hooke (its slip measure uses the constant kt)")
     if a.kt is None:

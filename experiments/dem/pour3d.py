@@ -101,14 +101,8 @@ COULOMB_REL = 1e-6  # |f_t| >= (1 - COULOMB_REL) mu f_n counts as "at the Coulom
 RHO = 6.0 / math.pi  # density: mass = rho pi d^3 / 6 = d^3
 
 
-#: ``--pair``: the pair style of each normal law (both with the shear history, dampflag 1)
-STYLES = {"hooke": "gran/hooke/history", "hertz": "gran/hertz/history"}
-#: ``--kn`` by default: m g / d for hooke, m g / d^2 for hertz (overlaps of ~1e-3 d)
-KN_DEFAULT = {"hooke": 1e4, "hertz": 1e6}
-
-
 def style(a) -> str:
-    return STYLES[a.pair]
+    return response.HISTORY_STYLES[a.pair]
 
 
 def pair_style_args(a) -> str:
@@ -404,8 +398,7 @@ def check_contacts(dump_path: str, a0: dict, torque0: np.ndarray, L: float, mu: 
         out[f"force_residual_max_{lab}"] = float(np.linalg.norm(rr[mob], axis=1).max())
     fnm_all = np.linalg.norm(fn, axis=1)
     ov = r[i1] + r[i2] - dist
-    law_f = kn * ov if law == "hooke" else (  # Hertz: kn sqrt(R_eff) delta^1.5
-        kn * np.sqrt(r[i1] * r[i2] / (r[i1] + r[i2])) * np.clip(ov, 0.0, None) ** 1.5)
+    law_f = response.normal_law_force(law, kn, r[i1], r[i2], ov)
     out[f"{law}_max_abs_dev"] = float(np.abs(fnm_all - law_f)[touching].max())
     out["repulsive_all"] = bool(np.all(np.sum(fn * n, 1)[touching] > 0))
     at = read_data_atoms(data_path)
@@ -467,12 +460,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--spread", type=float, default=0.2,
                     help="full diameter spread: uniform in [1 - s/2, 1 + s/2] d")
     ap.add_argument("--seed", type=int, default=11)
-    ap.add_argument("--pair", choices=tuple(STYLES), default="hooke",
-                    help="normal law: hooke (gran/hooke/history) or hertz "
-                    "(gran/hertz/history: Hertz-Mindlin, the tangential stiffness kt "
-                    "sqrt(R_eff delta))")
-    ap.add_argument("--kn", type=float, default=None, help="normal constant (default 1e4 "
-                    "m g / d for hooke, 1e6 m g / d^2 for hertz)")
+    response.add_pair_arguments(ap)
     ap.add_argument("--kt", type=float, default=None, help="default 2/7 kn")
     ap.add_argument("--gamma-n", type=float, default=100.0, help="normal damping (1/time)")
     ap.add_argument("--gamma-t", type=float, default=None, help="default gamma_n / 2")
@@ -506,7 +494,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     a = build_parser().parse_args(argv)
     if a.kn is None:
-        a.kn = KN_DEFAULT[a.pair]
+        a.kn = response.KN_DEFAULT[a.pair]
     if a.kt is None:
         a.kt = 2.0 / 7.0 * a.kn
     if a.gamma_t is None:

@@ -76,6 +76,32 @@ SQ3 = math.sqrt(3.0)
 
 # -- LAMMPS import ---------------------------------------------------------------------------
 
+#: ``--pair`` of friction.py, pour3d.py, statistics3d.py: the pair style of each normal
+#: law (both with the shear history, dampflag 1)
+HISTORY_STYLES = {"hooke": "gran/hooke/history", "hertz": "gran/hertz/history"}
+#: their ``--kn`` by default: m g / d for hooke, m g / d^2 for hertz (overlaps ~1e-3 d)
+KN_DEFAULT = {"hooke": 1e4, "hertz": 1e6}
+
+
+def add_pair_arguments(ap) -> None:
+    """``--pair`` and ``--kn`` of the frictional DEM scripts (``HISTORY_STYLES``)."""
+    ap.add_argument("--pair", choices=tuple(HISTORY_STYLES), default="hooke",
+                    help="normal law: hooke (gran/hooke/history) or hertz "
+                    "(gran/hertz/history: Hertz-Mindlin, the tangential stiffness kt "
+                    "sqrt(R_eff delta))")
+    ap.add_argument("--kn", type=float, default=None, help="normal constant (default 1e4 "
+                    "m g / d for hooke, 1e6 m g / d^2 for hertz)")
+
+
+def normal_law_force(law: str, kn: float, r1, r2, overlap):
+    """The normal force of a contact of overlap ``overlap`` between radii r1, r2: Hooke's
+    ``kn delta``, Hertz's ``kn sqrt(R_eff) delta^1.5`` (0 for delta <= 0 with Hertz)."""
+    ov = np.asarray(overlap, float)
+    if law == "hooke":
+        return kn * ov
+    return kn * np.sqrt(r1 * r2 / (r1 + r2)) * np.clip(ov, 0.0, None) ** 1.5
+
+
 def import_lammps():
     """Import the PyPI ``lammps`` module, preloading the MPICH wheel's libmpi (RTLD_GLOBAL)."""
     os.environ.setdefault("OMP_NUM_THREADS", "1")

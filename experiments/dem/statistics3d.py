@@ -1120,7 +1120,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="bootstrap refits of the fit checks")
     ap.add_argument("--seed", type=int, default=7001, help="seed of the first pour; pour k "
                     "of height index i has seed + 1000 i + k (the same for both cases)")
-    ap.add_argument("--pair", choices=tuple(pour3d.STYLES), default="hooke",
+    ap.add_argument("--pair", choices=tuple(response.HISTORY_STYLES), default="hooke",
                     help="normal law: hooke (gran/hooke/history) or hertz "
                     "(gran/hertz/history, Hertz-Mindlin; its outputs go to the _mindlin "
                     "paths: stats3d_mindlin/, runs_stats3d_mindlin/, "
@@ -1180,7 +1180,7 @@ def _pair_defaults(a) -> None:
     shipped statistics', hertz (Hertz-Mindlin) their ``_mindlin`` counterparts."""
     tag = "" if a.pair == "hooke" else "_mindlin"
     if a.kn is None:
-        a.kn = pour3d.KN_DEFAULT[a.pair]
+        a.kn = response.KN_DEFAULT[a.pair]
     if a.kt is None:
         a.kt = 2.0 / 7.0 * a.kn
     if a.runs is None:
@@ -1439,8 +1439,8 @@ def main(argv=None) -> int:
         mu = mu_of(c, a)
         meta = {
             "engine": f"LAMMPS {eng['lammps_version']} (PyPI lammps {eng['pypi_lammps']}, 1 MPI "
-                      f"rank); pair_style {pour3d.STYLES[a.pair]} {a.kn:.17g} {a.kt:.17g} "
-                      f"{a.gamma_n:g} {a.gamma_t:g} {mu:g} 1",
+                      f"rank); pair_style {response.HISTORY_STYLES[a.pair]} {a.kn:.17g} "
+                      f"{a.kt:.17g} {a.gamma_n:g} {a.gamma_t:g} {mu:g} 1",
             "library": f"jaxlattice.network.packing_network(read_network(data, dim=3), "
                        f"kn={a.kn:g}, law={a.pair}, floor_type=2, walls=periodic" + (
                            f", kt=2/7*{a.kn:g}, mu={a.mu:g}, contacts=read_contact_forces("
