@@ -646,7 +646,7 @@ def _intervals(model, curves, weight, x, lo, hi, phys, ex, sig, intervals, *, re
     iv = {k: jnp.full(np.shape(v) + (2,), jnp.nan) for k, v in phys.items()}
     if not ex["finite"] or ex["la"] is None:
         return dict(sig=sig, interval=iv, method=(), open=(), check=(), message="",
-                    notes=[], lower=None)
+                    notes=[], lower=None, basin=None)
     key, w = _static(model), jnp.asarray(weight, jnp.float64)
     rj = fp.memo(lambda f: tuple(map(np.asarray, _stacked_and_jac(
         jnp.asarray(f), curves, w, model=key))))
@@ -711,7 +711,8 @@ def fit(curves, model: fm.FitModel, params0: dict | None = None, *, optimizer: s
         whose quadratic check fires (:mod:`~jaxlattice.fitting.profile`), for a fit ended
         converged or on a bound: ``interval``, ``interval_method``, their ``uncertainty``
         the interval's half-width (a bootstrap's stays) and a message part; ``"profile"``:
-        every shape parameter; ``"none"``: none (the check runs). A profile: 20-90 evaluations.
+        every shape parameter; ``"none"``: none (the check runs; without profiles there is
+        no restart from one either). A profile: 20-90 evaluations.
       progress: print one line per stage (scan, solve, regularisation) to stderr.
       throw: False (default, as every entry point whose result carries its status);
         True raises :class:`~jaxlattice.solvers.UnconvergedError` unless ``converged``.
@@ -808,15 +809,20 @@ def _restarts(prob, cfg, loc, u, bootstrap, seed, intervals, say):
     seconds)``; the taken restarts are said in ``loc["restart_note"]`` (the message)."""
     model, curves, lo, hi, names = prob[:5]
     t, restarts, said = time.perf_counter(), 0, []
-    while u.get("lower") is not None and restarts < MAX_RESTARTS:
+    while restarts < MAX_RESTARTS:
+        start, origin = ((u.get("lower"), "a lower point a profile refit found")
+                         if u.get("lower") is not None else
+                         (u.get("basin"), "another basin of its profile over the range"))
+        if start is None:
+            break
         restarts += 1
         first = dict(loc["regul"]).get("rule") != "gcv"
-        new = _local(prob, cfg, loc["weight"], np.asarray(u["lower"], float), say,
+        new = _local(prob, cfg, loc["weight"], np.asarray(start, float), say,
                      regularise=None if first else "none")
         if not (new["ex"]["finite"] and new["total0"] < loc["ex"]["total"]):
             break
-        said.append(f"{loc['ex']['total']:.6g} -> {new['total0']:.6g}")
-        say(f"fit: restarted from a lower point of a profile ({said[-1]})")
+        said.append(f"from {origin}: loss {loc['ex']['total']:.6g} -> {new['total0']:.6g}")
+        say(f"fit: restarted {said[-1]}")
         new.update(steps=loc["steps"] + new["steps"], hist=loc["hist"] + new["hist"],
                    ghist=loc["ghist"] + new["ghist"])
         loc = new
@@ -825,8 +831,7 @@ def _restarts(prob, cfg, loc, u, bootstrap, seed, intervals, say):
                                  cfg["learning_rate"], cfg["patience"], bootstrap, seed,
                                  len(names), intervals)
     if said:
-        loc = dict(loc, restart_note=f"; restarted {len(said)}x from a lower point a profile "
-                                     f"refit found (loss {', '.join(said)})")
+        loc = dict(loc, restart_note=f"; restarted {len(said)}x ({'; '.join(said)})")
     return loc, u, restarts, time.perf_counter() - t
 
 def _result(u: dict, ex: dict, **fields) -> FitResult:

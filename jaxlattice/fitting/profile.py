@@ -60,7 +60,7 @@ from . import models as fm
 from . import verdict as fv
 
 __all__ = ["INTERVALS", "QUADRATIC_RTOL", "DELTA", "CONSTRAINT_WEIGHT", "PROFILE_XTOL",
-           "PROFILE_XTOL_ABS", "LOWER_TOL",
+           "PROFILE_XTOL_ABS", "LOWER_TOL", "SCAN_POINTS", "profile_scan",
            "Interval", "memo", "quadratic_check", "non_quadratic", "profile_interval",
            "profile_loss",
            "shape_intervals", "shape_value", "shape_coordinate"]
@@ -82,12 +82,18 @@ CONSTRAINT_WEIGHT = 1e4
 PROFILE_XTOL, PROFILE_XTOL_ABS = 1e-3, 1e-4
 #: the trust-region tolerance of a profile point's refit (``engines.trf``'s ``tol``)
 REFIT_TOL = 1e-8
+#: the looser tolerance of :func:`profile_scan`'s refits: the scan looks for basins (local
+#: minima of the profile across the range), which a restart then solves to REFIT_TOL's
+SCAN_TOL = 1e-4
 #: most outward steps of the bracketing search on one side (each at most 4x the last)
 MAX_EXPAND = 16
 #: a profile point whose loss is below the fit's minimum by more than this (times the
 #: scale) is *a lower minimum*: the fit ended in a local minimum (``shape_intervals``'
 #: ``lower``; :func:`~jaxlattice.fitting.fit` restarts its local solve from it)
 LOWER_TOL = 1e-2
+#: points of :func:`profile_scan`: the profile of a shape coordinate that ended on a face of
+#: the box, over the interior of its range (``shape_intervals``, status ``at_bound``)
+SCAN_POINTS = 9
 
 
 @dataclasses.dataclass(frozen=True)
@@ -186,8 +192,9 @@ class _Profile:
     """The profile ``L_p(t)`` of one coordinate (module docstring), its points kept: each
     refit starts from the nearest point found, moved along the covariance's direction."""
 
-    def __init__(self, rj, x, C, a, lo, hi, max_steps):
+    def __init__(self, rj, x, C, a, lo, hi, max_steps, tol=None):
         self.rj, self.a, self.lo, self.hi, self.max_steps = rj, a, lo, hi, max_steps
+        self.tol = REFIT_TOL if tol is None else tol
         var = float(a @ C @ a)
         self.sigma = math.sqrt(var)
         self.per_unit = C @ a / var  # dx per unit of phi, the others following linearly
@@ -206,7 +213,7 @@ class _Profile:
             r, J = rj(y)
             return np.append(r, w * (a @ y - t)), np.vstack([J, w * a])
 
-        out = fe.trf(rj_t, x0, self.lo, self.hi, max_steps=self.max_steps, tol=REFIT_TOL)
+        out = fe.trf(rj_t, x0, self.lo, self.hi, max_steps=self.max_steps, tol=self.tol)
         value = rj.loss(out.x) if not out.nonfinite else math.nan
         self.points[t] = (np.asarray(out.x, float), value)
         return value
@@ -271,6 +278,37 @@ def _side(prof: _Profile, t_hat: float, target: float, bound: float):
         grow = math.sqrt((target - prof(t_hat)) / max(rise, 1e-3 * (target - prof(t_hat))))
         t_in, dist = t_out, min(abs(span), dist * min(max(1.1 * grow, 1.25), 4.0))
     return math.nan, False
+
+
+def profile_scan(rj, x, C, a, lo, hi, *, n: int = SCAN_POINTS, max_steps: int = 50,
+                 tol: float = SCAN_TOL):
+    """The profile ``L_p(t)`` of ``phi = a . x`` at ``n`` values evenly spaced over the
+    interior of phi's reach in the box (its faces left out), refitted outwards from the end
+    point ``x``: a look along the whole range of one coordinate for another basin (after a
+    fit that ended on a bound, whose profile interval stays next to it), each refit to the
+    trust-region tolerance ``tol`` (:data:`SCAN_TOL`). Returns ``(t (n,),
+    L_p (n,), points)``, ``points`` the refitted flat points (NaN loss where a refit is not
+    finite); empty arrays where phi's Gauss-Newton sigma is not finite and positive."""
+    x, C, a = (np.asarray(v, float) for v in (x, C, a))
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    var = float(a @ C @ a)
+    if not (math.isfinite(var) and var > 0.0):
+        return np.zeros(0), np.zeros(0), []
+    prof = _Profile(memo(rj), x, C, a, lo, hi, max_steps, tol)
+    r_lo, r_hi = _reach(x, a, lo, hi)
+    ts = [float(t) for t in np.linspace(r_lo, r_hi, n + 2)[1:-1]]
+    t_hat = float(a @ x)
+    for t in sorted(ts, key=lambda t: abs(t - t_hat)):  # each from its neighbour
+        prof(t)
+    return (np.asarray(ts), np.array([prof.points[t][1] for t in ts]),
+            [prof.points[t][0] for t in ts])
+
+
+def _on_face(x, a, lo, hi) -> bool:
+    """Whether ``phi = a . x`` is at an end of its reach in the box."""
+    r_lo, r_hi = _reach(x, a, lo, hi)
+    t, tol = float(a @ x), 1e-9 * max(r_hi - r_lo, 1e-300)
+    return abs(t - r_lo) <= tol or abs(t - r_hi) <= tol
 
 
 def profile_interval(rj, x, C, a, lo, hi, scale: float, *, delta: float = DELTA,
@@ -357,7 +395,13 @@ def shape_intervals(model, rj, x, C, A, resolved, lo, hi, phys, sig, interval, *
     ``notes`` (quality notes: an interval end that is the range's, not the data's; a
     profile point below the fit's minimum) and ``lower``: the flat point of the lowest
     profile point where it is below ``loss_min`` by more than :data:`LOWER_TOL` times the
-    scale (a lower minimum's basin), else None."""
+    scale (a lower minimum's basin), else None. For a fit ended ``at_bound``, the profile
+    of each shape coordinate on a face of the box is also scanned over that coordinate's
+    whole range (not with ``intervals="none"``; :func:`profile_scan`, :data:`SCAN_POINTS`
+    refits): its interval stays next to the bound, and another basin may lie across the
+    range; ``basin``: the point of the
+    scan's lowest interior local minimum (a start in another basin, not known to be lower
+    until a fit from it ends), else None."""
     rj = memo(rj)
     resolved = np.asarray(resolved, bool)
     rises = np.full((A.shape[0], 2), np.nan)
@@ -365,18 +409,22 @@ def shape_intervals(model, rj, x, C, A, resolved, lo, hi, phys, sig, interval, *
     fires = non_quadratic(rises)
     names = fm.shape_names(model)
     out = dict(sig=sig, interval=interval, method=(), open=(), message="", notes=[], lower=None,
+               basin=None,
                check=tuple((n, float(a), float(b)) for n, (a, b) in zip(names, rises,
                                                                           strict=True)))
     minimum = status in ("converged", "at_bound")
     todo = [k for k in range(len(names)) if resolved[k] and (
         intervals == "profile" or (intervals == "auto" and fires[k] and minimum))]
+    lowest, lower, basin = _bound_scan(rj, x, C, A, resolved, lo, hi,
+                                       status if intervals != "none" else "")
+    out["basin"] = basin
     if not todo:
-        return out
+        return dict(out, **_lower_minimum(lowest, lower, loss_min, scale))
     # each shape name's physical entry and its index in it (layer_factors[g]: g)
     where = [(_key(n), int(n[len(_key(n)) + 1:-1]) if "[" in n else 0) for n in names]
     iv = {key: np.array(interval[key], float).reshape(-1, 2) for key, _ in where}
     s = {key: np.array(sig[key], float).reshape(-1) for key, _ in where}
-    parts, notes, opened, lowest, lower = [], [], [], math.inf, None
+    parts, notes, opened = [], [], []
     for k in todo:
         res = profile_interval(rj, x, C, A[k], lo, hi, scale)
         if res.lowest < lowest:
@@ -393,19 +441,49 @@ def shape_intervals(model, rj, x, C, A, resolved, lo, hi, phys, sig, interval, *
                                    rises[k] if fires[k] else None))
         if ends and status == "converged":
             notes.append(_open_note(names[k], iv[key][g], ends))
-    if not lowest < loss_min - LOWER_TOL * scale:
-        lower = None
-    else:
-        notes.append(f"a lower minimum: a profile refit found the loss {loss_min - lowest:.3g} "
-                     f"below the fit's end point: the fit ended in a local minimum (start "
-                     f"elsewhere: params0, or the scan)")
+    found = _lower_minimum(lowest, lower, loss_min, scale)
+    notes += found.pop("notes")
     interval, sig = dict(interval), dict(sig)
     for key in iv:
         interval[key] = np.reshape(iv[key], np.shape(phys[key]) + (2,))
         sig[key] = np.reshape(s[key], np.shape(phys[key]))
     return dict(out, sig=sig, interval=interval, method=tuple(names[k] for k in todo),
-                open=tuple(opened), message="; " + "; ".join(parts), notes=notes,
-                lower=lower)
+                open=tuple(opened), message="; " + "; ".join(parts), notes=notes, **found)
+
+
+def _bound_scan(rj, x, C, A, resolved, lo, hi, status):
+    """For a fit ended ``at_bound``: :func:`profile_scan` of each resolved shape coordinate
+    on a face of the box. Returns ``(lowest loss, its point, basin)``: ``basin`` the point of
+    the lowest interior local minimum of a scanned profile (lower than both its neighbours,
+    not the scan's end points: a basin away from the bound, which a restart from it finds
+    the minimum of), or None; ``(inf, None, None)`` where nothing was scanned."""
+    best, point, basin, basin_loss = math.inf, None, None, math.inf
+    if status != "at_bound":
+        return best, point, basin
+    for k in np.flatnonzero(np.asarray(resolved, bool)):
+        if not _on_face(x, A[k], lo, hi):
+            continue
+        _, losses, points = profile_scan(rj, x, C, A[k], lo, hi)
+        for i, (v, y) in enumerate(zip(losses, points, strict=True)):
+            if not math.isfinite(v):
+                continue
+            if v < best:
+                best, point = v, y
+            if 0 < i < len(losses) - 1 and v < losses[i - 1] and v < losses[i + 1] \
+                    and v < basin_loss:
+                basin, basin_loss = y, v
+    return best, point, basin
+
+
+def _lower_minimum(lowest, lower, loss_min: float, scale: float) -> dict:
+    """``lower`` (the point) and the quality note where ``lowest`` is below the fit's
+    minimum by more than :data:`LOWER_TOL` times the scale; else ``lower`` None."""
+    if not lowest < loss_min - LOWER_TOL * scale:
+        return dict(lower=None, notes=[])
+    return dict(lower=lower, notes=[
+        f"a lower minimum: a profile refit found the loss {loss_min - lowest:.3g} below the "
+        f"fit's end point: the fit ended in a local minimum (start elsewhere: params0, or "
+        f"the scan)"])
 
 
 def _sides(ends) -> str:

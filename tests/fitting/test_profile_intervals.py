@@ -248,7 +248,8 @@ def test_a_fit_ended_in_a_local_minimum_restarts_from_the_lower_point_its_profil
     there) passes into the basin of K2/K1 ~ 2 and finds a lower loss; the fit restarts from
     that point and ends converged there, with a loss below that of the same fit without
     intervals (which cannot restart: it stays on the bound, at_bound), and no lower-minimum
-    note is left."""
+    note is left. Then the heights below 10 d, with the scan: restarted from the other
+    basin that the profile scanned over the whole range finds."""
     import warnings
 
     from jaxlattice.fitting import init_params
@@ -268,6 +269,22 @@ def test_a_fit_ended_in_a_local_minimum_restarts_from_the_lower_point_its_profil
     assert f"loss {float(stuck.loss):.6g} -> {float(res.loss):.6g}" in res.message
     assert not any(q.startswith("a lower minimum") for q in res.quality)
     assert res.steps > stuck.steps
+    assert "from a lower point a profile refit found" in res.message
+    # the three heights below 10 d with the scan: it picks the basin at the bound, whose
+    # profile interval stays next to it (no lower point); the profile scanned over the
+    # range of log K2/K1 finds the other basin, and the restart from it ends at the
+    # minimum a start inside it reaches
+    low = [c for c in curves if c.h < 10.0]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        scanned = fit(low, m, bootstrap=0)
+        inside = fit(low, m, init_params(m, k_ratio=1.0), scan=False, bootstrap=0)
+    assert inside.status == "converged" and inside.restarts == 0
+    assert scanned.status == "converged" and scanned.restarts == 1, scanned.message
+    assert "from another basin of its profile over the range" in scanned.message
+    assert float(scanned.params["k_ratio"]) == pytest.approx(float(inside.params["k_ratio"]),
+                                                             rel=1e-5)
+    assert float(scanned.loss) == pytest.approx(float(inside.loss), rel=1e-9)
 
 
 def test_profile_module_examples():
