@@ -630,15 +630,20 @@ def _covariance_file(name, line, value, n_rows, hs, base_dir):
     return C
 
 
+#: the folders of ``jaxlattice/data`` whose statistics ``load_curves`` finds by name
+STATS_FOLDERS = ("dem/stats/", "dem/stats3d/", "dem/stats3d_mindlin/")
+
+
 def load_curves(path: str | os.PathLike) -> tuple[MeasuredCurve, ...]:
     """Load and validate a measured-curve CSV file (see the module docstring): one
     :class:`MeasuredCurve` per thickness, sorted by h, in internal units (d, per unit force).
 
     A bare name such as ``"synthetic_wide"`` loads a file shipped in ``jaxlattice/data``,
     ``"dem/frictional"`` one of the LAMMPS DEM response functions in ``jaxlattice/data/dem``,
-    and ``"dem/stats/disordered"`` (``ordered``, ``frictional``) or
-    ``"dem/stats3d/frictional_mean"`` the DEM statistics over many pours (2D; 3D radial)
-    with their realisations or covariance (``jaxlattice/data/dem/README.md``).
+    and ``"dem/stats/disordered"`` (``ordered``, ``frictional``),
+    ``"dem/stats3d/frictional_mean"`` or ``"dem/stats3d_mindlin/frictional"`` (Hertz-Mindlin
+    contacts) the DEM statistics over many pours (2D; 3D radial) with their realisations or
+    covariance (``jaxlattice/data/dem/README.md``).
     """
     p = os.fspath(path)
     if not os.path.exists(p):
@@ -647,7 +652,7 @@ def load_curves(path: str | os.PathLike) -> tuple[MeasuredCurve, ...]:
         shipped = resources.files("jaxlattice") / "data" / (
             p if p.endswith(".csv") else p + ".csv")
         if (p.count("/") == 0 or (p.startswith("dem/") and p.count("/") == 1) or
-                p.startswith(("dem/stats/", "dem/stats3d/")) and p.count("/") == 2) and \
+                p.startswith(STATS_FOLDERS) and p.count("/") == 2) and \
                 shipped.is_file():
             p = str(shipped)
         else:
