@@ -257,7 +257,8 @@ class FitResult:
                          f"generalised cross-validation ({reg.get('reason', '')}"
                          f"{edge.get(reg.get('edge', ''), '')})")
         lines.append(f"status: {self.status} ({self.message}; {self.optimizer}, "
-                     f"{self.steps} steps)")
+                     f"{self.steps} steps" + (f", {self.restarts} restart(s)"
+                                              if self.restarts else "") + ")")
         lines.append(f"uncertainty scaling: {self.uncertainty_scaling}")
         if self.interval_method:
             lines.append(f"profile intervals (68 %, the loss within {fp.DELTA:g} x the scale "
