@@ -499,13 +499,15 @@ def kinematics(a: dict, theta: dict) -> dict:
             for i, p, r in zip(a["id"], a["x"], a["radius"], strict=True)}
 
 
-def slips(ref: dict, cur: dict, kin0: dict, kin1: dict, kt: float, W: float) -> dict:
+def slips(ref: dict, cur: dict, kin0: dict, kin1: dict, kt: float, W: float,
+          law: str = "hooke") -> dict:
     """Tangential slip of every contact touching in both states: the relative tangential
     displacement of the two contact points, du_t = d(x1 - x2) . t - (r1 dtheta1 + r2
     dtheta2) (what LAMMPS integrates into the shear history, t = n rotated by +90 deg, n from
-    the higher id to the lower), less its elastic part -d(f_t . t) / kt (f_t = -kt s at rest):
-    0 for a contact that stuck, the plastic slip where it slid. Returns key -> (slip,
-    du_t, sign of f_t . t in ref)."""
+    the higher id to the lower), less the change of the history s = -f_t . t / k (f_t = -k s
+    at rest; k = kt for hooke, kt sqrt(R_eff delta) for hertz in each state): 0 for a
+    contact that stuck, the plastic slip where it slid. Returns key -> (slip, du_t, sign of
+    f_t . t in ref)."""
     out = {}
     for k, (touch0, _fn0, ft0) in ref.items():
         touch1, _fn1, ft1 = cur.get(k, (False, None, None))
@@ -522,8 +524,11 @@ def slips(ref: dict, cur: dict, kin0: dict, kin1: dict, kt: float, W: float) -> 
         tm = 0.5 * (t0 + t1)
         du = float((dd[1] - dd[0]) @ tm - (kin1[i][2] * (kin1[i][3] - kin0[i][3])
                                            + kin1[j][2] * (kin1[j][3] - kin0[j][3])))
-        dft = float(ft1 @ t1 - ft0 @ t0)
-        out[k] = (du + dft / kt, du, float(np.sign(ft0 @ t0)))
+        ri, rj = kin0[i][2], kin0[j][2]
+        k0, k1 = (kt if law == "hooke" else kt * math.sqrt(
+            ri * rj / (ri + rj) * (ri + rj - float(np.hypot(*d)))) for d in dd)
+        out[k] = (du + float(ft1 @ t1) / k1 - float(ft0 @ t0) / k0, du,
+                  float(np.sign(ft0 @ t0)))
     return out
 
 
@@ -668,8 +673,6 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     if a.kn is None:
         a.kn = response.KN_DEFAULT[a.pair]
-    if a.pair == "hertz" and a.slide_mu is not None:
-        ap.error("--slide-mu is made with --pair hooke (its slip measure uses the constant kt)")
     if a.kt is None:
         a.kt = 2.0 / 7.0 * a.kn
     if a.gamma_t is None:
@@ -684,7 +687,8 @@ def main(argv=None) -> int:
         a.slide_rot_drag = a.slide_drag / 8.0
     # the drags of the shipped state's relaxation and of the loads
     drag_f, rot_f = (a.slide_drag, a.slide_rot_drag) if slide else (a.drag, a.rot_drag)
-    stem = a.stem or (f"mindlin_h{a.height:g}" if a.pair == "hertz" else
+    stem = a.stem or (f"{'mindlin_sliding' if slide else 'mindlin'}_h{a.height:g}"
+                      if a.pair == "hertz" else
                       f"{'sliding' if slide else 'friction'}_h{a.height:g}")
     cmdline = " ".join(["python experiments/dem/friction.py"] + [
         shlex.quote(s) for s in (sys.argv[1:] if argv is None else argv)])
@@ -829,7 +833,8 @@ def main(argv=None) -> int:
             extra["loaded"] = {}
             prev, kprev = tab0, kin0
             for amp, (tabF, cF, kinF) in zip(amps, loaded, strict=True):
-                sl = {lab: slip_summary(rt, tabF, slips(rt, tabF, rk, kinF, a.kt, W), mu_f)
+                sl = {lab: slip_summary(rt, tabF, slips(rt, tabF, rk, kinF, a.kt, W, a.pair),
+                                        mu_f)
                       for lab, (rt, rk) in (("vs_unloaded", (tab0, kin0)),
                                             ("vs_previous", (prev, kprev)))}
                 kprev = kinF
@@ -916,7 +921,7 @@ def main(argv=None) -> int:
             hc, sr = extra["history_check"], extra["slide_relaxation"]
             head += [
                 f"# protocol: poured and relaxed at xmu = {a.mu:g} as friction_h6, then xmu "
-                f"lowered to {mu_f:g} (pair_style gran/hooke/history re-issued with the same "
+                f"lowered to {mu_f:g} (pair_style {style(a)} re-issued with the same "
                 f"style, and pair_coeff * *: settings only, the shear history in fix "
                 f"NEIGH_HISTORY is kept) and relaxed again to the same criteria, overdamped: "
                 f"fix viscous {a.slide_drag:g}, fix viscous/sphere {a.slide_rot_drag:g} from "

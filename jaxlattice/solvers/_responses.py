@@ -38,7 +38,7 @@ from ..energy import Stiffness
 from ..network import build_model, resolve_params, turning_stiffness
 from ..scene import Scene
 from ._direct import factor, residual
-from ._sliding import consistent_solve, sliding_rows, slip_reaction
+from ._sliding import consistent_solve, sliding_rows, slip_reaction, slip_slope
 
 __all__ = ["UnitResponses", "unit_responses"]
 
@@ -159,13 +159,14 @@ def _solve(model, theta, particles, e, where, backend, rows, turn) -> UnitRespon
         kn = kb[rows["bonds"]]
         kt = kn * np.asarray(model.friction.ratio, np.float64)[rows["bonds"]]
         K = op.as_matrix() if turn is None else op.as_matrix() + turn[0]
-        X, slipping, rounds, res = consistent_solve(K, rows, kn, kt, B)
+        slope = slip_slope(rows, kn, with_growth=turn is not None)
+        X, slipping, rounds, res = consistent_solve(K, rows, kn, kt, B, slope)
         extra = dict(sliding_bonds=rows["bonds"], slipping=slipping, rounds=rounds)
     dtype = jnp.float32 if model.dtype == "float32" else jnp.float64
     R0 = op.floor_reaction(jnp.zeros(model.n_free, dtype))
     R = np.asarray(jax.vmap(op.floor_reaction)(jnp.asarray(X.T, dtype)) - R0)
     if rows is not None:
-        R = R + slip_reaction(model, rows, kn, kt, X, extra["slipping"])
+        R = R + slip_reaction(model, rows, kn, kt, X, extra["slipping"], slope)
     if turn is not None:
         R = R + turn[1](X)
     pos = np.asarray(model.positions)

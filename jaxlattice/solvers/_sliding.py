@@ -26,7 +26,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-__all__ = ["sliding_rows", "consistent_solve", "slip_reaction"]
+__all__ = ["sliding_rows", "slip_slope", "consistent_solve", "slip_reaction"]
 
 #: rounds of the active set before a column is reported unconverged
 MAX_ROUNDS = 50
@@ -35,8 +35,13 @@ MAX_ROUNDS = 50
 def sliding_rows(model) -> dict | None:
     """The contacts at the Coulomb limit of a frictional model and their rows on the
     unknowns (module docstring), or None when there are none: ``bonds (S,)``, ``mu
-    (S,)``, ``A_n``, ``A_s`` (scipy CSR ``(S, n)``) and ``s (S, D)`` (the unit direction of
-    each one's tangential force on its first particle)."""
+    (S,)``, ``A_n``, ``A_s`` (scipy CSR ``(S, n)``), ``s (S, D)`` (the unit direction of
+    each one's tangential force on its first particle) and ``growth (S,)``: ``g |T|`` in the
+    model's scaled constants, the part of a sticking contact's ``dT . s`` per unit normal
+    approach that the growth of its tangential force gives (``Friction.growth``, Hertz-
+    Mindlin; :mod:`jaxlattice.network._turning`): a slipping contact's force follows ``mu
+    df_n`` instead, so where the stiffness carries the growth (``unit_responses``'
+    ``turning``) the slip law replaces it too (:func:`slip_slope`)."""
     fr = model.friction
     if fr is None or fr.slide is None:
         return None
@@ -61,7 +66,16 @@ def sliding_rows(model) -> dict | None:
     A_s = _rows(np.concatenate([tcols, rcols], axis=1),
                 np.concatenate([s, -s, np.einsum("ca,car->cr", sh, arm_i),
                                 np.einsum("ca,car->cr", sh, arm_j)], axis=1), model.n_free)
-    return dict(bonds=S, mu=mu, A_n=A_n, A_s=A_s, s=s)
+    g = np.zeros(len(S)) if fr.growth is None else np.asarray(fr.growth, np.float64)[S]
+    T = np.linalg.norm(np.asarray(fr.force, np.float64)[S], axis=1) * model.force_scale
+    return dict(bonds=S, mu=mu, A_n=A_n, A_s=A_s, s=s, growth=g * T / model.k_scale)
+
+
+def slip_slope(rows: dict, kn: np.ndarray, with_growth: bool) -> np.ndarray:
+    """The slipping contacts' ``dT . s`` per unit normal approach that replaces the
+    sticking one's in the stiffness: ``mu k_n``, less the growth term ``g |T|`` where the
+    sticking stiffness carries it (``with_growth``: the turning term is included)."""
+    return rows["mu"] * kn - (rows["growth"] if with_growth else 0.0)
 
 
 def _rows(cols: np.ndarray, vals: np.ndarray, n: int):
@@ -70,15 +84,19 @@ def _rows(cols: np.ndarray, vals: np.ndarray, n: int):
     return sp.csr_matrix((vals[ok], cols[ok], indptr), shape=(len(cols), n))
 
 
-def consistent_solve(K_stick, rows: dict, kn: np.ndarray, kt: np.ndarray, b: np.ndarray):
+def consistent_solve(K_stick, rows: dict, kn: np.ndarray, kt: np.ndarray, b: np.ndarray,
+                     slope: np.ndarray | None = None):
     """Solve each column of ``b (n, L)`` with its consistent stick / slip set (module
     docstring). ``K_stick``: the energy's (sticking) stiffness, scipy sparse; ``kn``,
-    ``kt``: the scaled normal and tangential constants of the contacts at the limit.
+    ``kt``: the scaled normal and tangential constants of the contacts at the limit;
+    ``slope``: a slipping contact's ``dT . s`` per unit approach replacing the sticking
+    one's in ``K_stick`` (:func:`slip_slope`; default ``mu kn``).
     Returns ``(x (n, L), slipping (L, S) bool, rounds (L,) int, -1 where the set did not
     settle in MAX_ROUNDS, residual (L,) max |K x - b| with each column's stiffness)``."""
     from scipy.sparse.linalg import splu
 
     A_n, A_s, mu = rows["A_n"], rows["A_s"], rows["mu"]
+    slope = mu * kn if slope is None else np.asarray(slope, np.float64)
     K0 = sp.csc_matrix(K_stick)
     stick_lu = splu(K0)
     L = b.shape[1]
@@ -86,7 +104,7 @@ def consistent_solve(K_stick, rows: dict, kn: np.ndarray, kt: np.ndarray, b: np.
     slipping = np.zeros((L, len(mu)), bool)
     rounds = np.zeros(L, np.int64)
     residual = np.zeros(L)
-    ratio = mu * kn / kt
+    ratio = slope / kt
     for k in range(L):
         x, K = stick_lu.solve(b[:, k]), K0
         active = np.zeros(len(mu), bool)
@@ -97,7 +115,7 @@ def consistent_solve(K_stick, rows: dict, kn: np.ndarray, kt: np.ndarray, b: np.
                 rounds[k] = it - 1
                 break
             active = new
-            x, K = _solve_with(K0, stick_lu, A_n, A_s, kn, kt, mu, active, b[:, k])
+            x, K = _solve_with(K0, stick_lu, A_n, A_s, kt, slope, active, b[:, k])
         else:
             rounds[k] = -1
         X[:, k], slipping[k] = x, active
@@ -105,7 +123,7 @@ def consistent_solve(K_stick, rows: dict, kn: np.ndarray, kt: np.ndarray, b: np.
     return X, slipping, rounds, residual
 
 
-def _solve_with(K0, stick_lu, A_n, A_s, kn, kt, mu, active, rhs):
+def _solve_with(K0, stick_lu, A_n, A_s, kt, slope, active, rhs):
     """The solution and the stiffness with the contacts in ``active`` slipping."""
     from scipy.sparse.linalg import splu
 
@@ -114,18 +132,21 @@ def _solve_with(K0, stick_lu, A_n, A_s, kn, kt, mu, active, rhs):
     As, An = A_s[active], A_n[active]
     D = sp.diags
     K = sp.csc_matrix(K0 - As.T @ D(kt[active]) @ As
-                      + As.T @ D(mu[active] * kn[active]) @ An)
+                      + As.T @ D(slope[active]) @ An)
     return splu(K).solve(rhs), K
 
 
-def slip_reaction(model, rows: dict, kn, kt, x: np.ndarray, slipping: np.ndarray):
+def slip_reaction(model, rows: dict, kn, kt, x: np.ndarray, slipping: np.ndarray,
+                  slope: np.ndarray | None = None):
     """The change of the floor reactions ``(L, Nf, D)`` (physical units) when the contacts
     in ``slipping (L, S)`` slip instead of sticking, at the solutions ``x (n, L)``: their
-    tangential force on each floor particle changes by ``(-mu k_n a_n x + k_t a_s x) s``
-    (``+`` on the first particle, ``-`` on the second), and the reaction by minus it."""
+    tangential force on each floor particle changes by ``(-slope a_n x + k_t a_s x) s``
+    (``slope`` as in :func:`consistent_solve`, default ``mu k_n``; ``+`` on the first
+    particle, ``-`` on the second), and the reaction by minus it."""
     N, D = model.positions.shape
     S = rows["bonds"]
-    dT = (-(rows["mu"] * kn)[:, None] * (rows["A_n"] @ x)
+    slope = rows["mu"] * kn if slope is None else slope
+    dT = (-slope[:, None] * (rows["A_n"] @ x)
           + kt[:, None] * (rows["A_s"] @ x)).T * slipping  # (L, S)
     F = np.zeros((x.shape[1], N, D))
     bi, bj = np.asarray(model.bond_i)[S], np.asarray(model.bond_j)[S]

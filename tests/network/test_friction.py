@@ -617,6 +617,55 @@ def _sliding_scene(tmp_path):
     return net, scene, load_id
 
 
+def test_hertz_mindlin_sliding_packing_slips_as_its_dem_run(tmp_path):
+    """``mindlin_sliding_h6``: the Hertz-Mindlin pour (gran/hertz/history) with xmu lowered
+    to 0.25: 21 contacts at the Coulomb limit, of which 18 slip under the load in its DEM
+    run (measured from the contact kinematics). A slipping contact's tangential force
+    follows mu df_n, so the growth of a sticking one's (T d delta / (2 delta)) is replaced
+    too: unit_responses finds the same 18 and the DEM's F -> 0 response; a stiffness that
+    kept the growth on the slipping contacts misses it by percents (what a slip law of mu k_n
+    alone on top of the growing stick law gives, written here)."""
+    from jaxlattice.solvers import _sliding
+
+    data = read_network(DEM / "mindlin_sliding_h6.data")
+    contacts = read_contact_forces(DEM / "mindlin_sliding_h6_contacts.dump")
+    with pytest.warns(SlidingWarning):
+        net = packing_network(data, kn=1e6, law="hertz", kt=2 / 7 * 1e6, mu=0.25,
+                              contacts=contacts, floor_type=2, walls="periodic")
+    assert int(net.sliding.sum()) == 21
+    load_id, x_dem, _, resp, amps = _dem_response("mindlin_sliding_h6")
+    dem = (amps[1] * resp[0] - amps[0] * resp[1]) / (amps[1] - amps[0])  # F -> 0
+    peak = np.abs(dem).max()
+    write_npz(tmp_path / "ms.npz", net)
+    scene = jl.load_scene({"lattice": {"kind": "network", "file": str(tmp_path / "ms.npz"),
+                                       "load_id": load_id},
+                           "boundary": {"walls": "periodic"},
+                           "springs": {"k": float(net.k_bond.mean())},
+                           "solver": {"method": "linear"}, "load": {"gravity": 1.0}})
+    model, lattice = build_model(scene)
+    p = int(np.flatnonzero(np.asarray(lattice.ids) == load_id)[0])
+
+    def response():
+        r = jl.solvers.unit_responses(scene, [p])
+        order = np.argsort(r.floor_positions[:, 0])
+        return r, np.interp(x_dem, r.floor_positions[order, 0], r.reactions[0, order, -1])
+
+    r, got = response()
+    assert int(r.slipping.sum()) == 18 and r.residual.max() < 1e-10
+    assert np.abs(got - dem).max() < 1e-3 * peak   # measured 1.5e-5
+    rows = _sliding.sliding_rows(model)
+    assert np.all(rows["growth"] > 0)  # the Hertz-Mindlin contacts' g |T|
+    import jaxlattice.solvers._responses as responses
+
+    original = responses.slip_slope
+    try:  # the slip law mu k_n alone: the sticking stiffness's growth left on the slipping
+        responses.slip_slope = lambda rows, kn, with_growth: rows["mu"] * kn
+        _, wrong = response()
+    finally:
+        responses.slip_slope = original
+    assert np.abs(wrong - dem).max() > 1e-2 * peak  # measured 8.7e-2
+
+
 def test_sliding_packing_slips_or_sticks_as_its_dem_run(tmp_path):
     """26 contacts of the shipped packing are at the Coulomb limit (mu = 0.25); in its DEM
     run 13 of them slip under the load and 13 stick (measured from the contact kinematics,
