@@ -1062,7 +1062,8 @@ def plot_case(path: str, case: str, groups: dict, fitres: dict | None, a) -> Non
     for ax in axes:
         ax.tick_params(direction="in", top=True, right=True)
     mu = a.mu if case == "frictional" else 0.0
-    fig.suptitle(f"3D {case} packings (LAMMPS DEM, $\\mu$ = {mu:g}): floor stress below a "
+    fig.suptitle(f"3D {case} packings (LAMMPS DEM, {response.HISTORY_STYLES[a.pair]}, "
+                 f"$\\mu$ = {mu:g}): floor stress below a "
                  f"point load, annuli of width {a.bin:g} d\n"
                  f"mean over pours, $\\pm 1\\sigma$ bands (bootstrap over pours; crude for "
                  f"few pours); lines: isotropic continuum fit, all heights jointly",
@@ -1436,6 +1437,7 @@ def main(argv=None) -> int:
             continue
         Hs = sorted(g)
         sm = summary[c]
+        results_md = os.path.relpath(a.results + ".md", ROOT)
         mu = mu_of(c, a)
         meta = {
             "engine": f"LAMMPS {eng['lammps_version']} (PyPI lammps {eng['pypi_lammps']}, 1 MPI "
@@ -1484,7 +1486,7 @@ def main(argv=None) -> int:
                               f"{q['residual_over_peak']:.1e} "
                               f"(F = {q.get('reference_pair', '0.02/0.04')} m g)"
                               for q in sm[f'{H:g}']['validation']) for H in Hs)
-                          + "; see experiments/results/dem_statistics3d.md (where the DEM "
+                          + f"; see {results_md} (where the DEM "
                             "stops being linear, and the dropped grains)",
             "floppy": "particles the library dropped (not held rigidly) per pour: " + "; ".join(
                 f"H {H:g}: " + " ".join(str(v) for v in sm[f'{H:g}']['dropped_per_pour'])
@@ -1501,7 +1503,7 @@ def main(argv=None) -> int:
             "date": date,
             "note": "SIMULATION data: every value is the linear response of a LAMMPS "
                     "packing's contact network (checked against LAMMPS' own DEM response, "
-                    "see validation); experiments/results/dem_statistics3d.md",
+                    f"see validation); {results_md}",
         }
         if c == "frictional":
             meta["dropped_grains_bias"] = (

@@ -54,3 +54,27 @@ def test_a_joint_3d_isotropic_fit_over_the_heights_runs():
     assert res.status in verdict.STATUSES
     nu = float(res.params["nu"])
     assert -0.95 <= nu <= 0.495 and math.isfinite(float(res.uncertainty["nu"]))
+
+
+def test_hertz_mindlin_statistics_load_by_name_with_their_provenance_and_fit():
+    """The 3D statistics of the Hertz-Mindlin pours (``dem/stats3d_mindlin/frictional``:
+    gran/hertz/history, the networks with the growth of the tangential forces): three
+    heights of annuli with their per-pour realisations and provenance; a joint isotropic fit
+    over them, its errors from the bootstrap over the pours, ends with a finite chi2."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        curves = fitting.load_curves("dem/stats3d_mindlin/frictional")
+    assert len(curves) == 3 and all(c.dim == 3 and c.bin == 1.0 for c in curves)
+    for c in curves:
+        meta = dict(c.meta)
+        assert "gran/hertz/history" in meta["engine"] and "law=hertz" in meta["library"]
+        assert c.realisations is not None and c.realisations.shape[0] >= 2
+        np.testing.assert_allclose(c.stress, c.realisations.mean(0), rtol=1e-9,
+                                   atol=1e-12 * c.stress.max())
+    model = fitting.make_model("isotropic", "continuum", nuisance=("amplitude",))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", fitting.FitQualityWarning)
+        res = fitting.fit(curves, model)
+    assert res.uncertainty_scaling == "bootstrap" and res.status in verdict.STATUSES
+    assert math.isfinite(float(res.chi2)) and res.chi2 > 0
+    assert math.isfinite(float(res.uncertainty["nu"]))
