@@ -20,7 +20,7 @@ compile included: the time a user waits for ``fitting.fit`` in a new session):
 Each process also times a second fit of new data of the same shape (the compiled programs
 reused: what a loop over data sets pays). Writes ``experiments/results/bench_fit_time.
 {json,md}`` with medians, the machine and its load. Run: ``python
-experiments/bench_fit_time.py [--repeat 3]``. CPU: ~1 min.
+experiments/bench_fit_time.py [--repeat 3] [--cases ...]``. CPU: ~2 min.
 """
 
 from __future__ import annotations
