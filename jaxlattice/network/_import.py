@@ -120,16 +120,7 @@ def network(positions, bonds, *, floor, load=None, rest_length=None, k_bond=None
     if not 0 <= load < N or floor[load]:
         raise ValueError(f"{source}: the loaded particle {load} must be a non-floor particle")
     friction = _friction_arrays(source, k_tangential, k_bond, tangential_force, radii,
-                                len(bonds), pos.shape)
-    if slide is not None and friction:
-        friction["slide"] = np.asarray(slide, np.float64)
-    if growth is not None:
-        if not friction:
-            raise ValueError(f"{source}: growth (tangential_growth) needs k_tangential")
-        growth = np.asarray(growth, np.float64)
-        if growth.shape != (len(bonds),) or not np.all(np.isfinite(growth) & (growth >= 0)):
-            raise ValueError(f"{source}: growth must be ({len(bonds)},) finite values >= 0")
-        friction["growth"] = growth
+                                len(bonds), pos.shape, slide, growth)
     row = np.where(floor, 0, 1).astype(np.int32)
     return Lattice(positions=pos, row=row, bonds=bonds.astype(np.int32),
                    family=np.zeros(len(bonds), np.int32),
@@ -141,14 +132,16 @@ def network(positions, bonds, *, floor, load=None, rest_length=None, k_bond=None
                    period=tuple(float(p) for p in period), **friction)
 
 
-def _friction_arrays(source: str, kt, kn, force, radii, B: int, shape: tuple) -> dict:
+def _friction_arrays(source: str, kt, kn, force, radii, B: int, shape: tuple, slide=None,
+                     growth=None) -> dict:
     """The lattice's frictional fields (``tangential_ratio``, ``tangential_force``,
-    ``radii``) from a network's tangential stiffnesses, or a ValueError naming the
-    problem."""
+    ``radii``, and ``slide`` and ``growth`` where given) from a network's tangential
+    stiffnesses, or a ValueError naming the problem."""
     if kt is None:
-        if force is not None:
-            raise ValueError(f"{source}: tangential_force needs k_tangential (the tangential "
-                             f"stiffness of the frictional contacts)")
+        if force is not None or growth is not None:
+            raise ValueError(f"{source}: tangential_force and growth (tangential_growth) need "
+                             f"k_tangential (the tangential stiffness of the frictional "
+                             f"contacts)")
         return {}
     kt = np.asarray(kt, np.float64)
     if kt.shape != (B,) or not np.all(np.isfinite(kt) & (kt >= 0)):
@@ -167,8 +160,16 @@ def _friction_arrays(source: str, kt, kn, force, radii, B: int, shape: tuple) ->
         if force.shape != (B, shape[1]) or not np.all(np.isfinite(force)):
             raise ValueError(f"{source}: tangential_force must be finite, shape "
                              f"({B}, {shape[1]})")
-    return dict(tangential_ratio=kt / np.asarray(kn, np.float64), tangential_force=force,
-                radii=radii)
+    out = dict(tangential_ratio=kt / np.asarray(kn, np.float64), tangential_force=force,
+               radii=radii)
+    if slide is not None:
+        out["slide"] = np.asarray(slide, np.float64)
+    if growth is not None:
+        growth = np.asarray(growth, np.float64)
+        if growth.shape != (B,) or not np.all(np.isfinite(growth) & (growth >= 0)):
+            raise ValueError(f"{source}: growth must be ({B},) finite values >= 0")
+        out["growth"] = growth
+    return out
 
 
 def _slide(data: _io.NetworkData):
