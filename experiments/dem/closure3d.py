@@ -125,6 +125,14 @@ enter a floor profile per unit force).
      is (k_n - k_t) / (4 k_n + k_t) whatever the fabric: the fabric enters through the TI
      ratios.
 
+``--pair hertz``: the same closure on the Hertz-Mindlin statistics (``statistics3d.py --pair
+hertz``: ``jaxlattice/data/dem/stats3d_mindlin/frictional.csv``, raw pours in
+``experiments/dem/runs_stats3d_mindlin/``; frictional only). The fabric's networks are then
+built with ``law="hertz"`` and kn = 1e6 m g / d^2 (``response.KN_DEFAULT``): every contact's
+k_n and k_t follow from its overlap (the Hertz and Mindlin stiffnesses at rest), so the Born
+nu depends on the fabric through the stiffnesses' spread too; Born moduli are reported over
+that kn. Outputs get the suffix ``_mindlin``.
+
 Writes ``experiments/results/dem_closure3d.{md,json,png}`` (in the JSON an undetermined
 uncertainty, inf, is null); fits are cached (``--resume``)
 under ``experiments/out/closure3d_cache/``. Run from the repository root (single-threaded, the
@@ -133,6 +141,7 @@ machine is shared):
     python experiments/dem/closure3d.py            # ~9-12 min CPU on the 2-core AMD EPYC
     python experiments/dem/closure3d.py --resume   # reuse the cached fits (~2 min CPU)
     python experiments/dem/closure3d.py --no-lattice   # skip the cubic lattice forward
+    python experiments/dem/closure3d.py --pair hertz   # the Hertz-Mindlin statistics
 
 Nothing here needs LAMMPS.
 """
@@ -180,10 +189,28 @@ from jaxlattice.network import (  # noqa: E402
 )
 
 DATA = os.path.join(ROOT, "jaxlattice", "data", "dem")
-RUNS = os.path.join(HERE, "runs_stats3d")
-CASES = ("frictional", "frictionless")
-KN = 1.0e4              # gran/hooke/history kn (m g / d), statistics3d.py
-KT = 2.0 / 7.0 * KN     # its kt
+#: the statistics each ``--pair`` reads: (data folder under jaxlattice/data/dem, raw pours
+#: under experiments/dem, cases, the pair style's kn as statistics3d.py's default, the
+#: network's law, the outputs' suffix)
+PAIRS = {"hooke": ("stats3d", "runs_stats3d", ("frictional", "frictionless"), 1.0e4,
+                   "hooke", ""),
+         "hertz": ("stats3d_mindlin", "runs_stats3d_mindlin", ("frictional",), 1.0e6,
+                   "hertz", "_mindlin")}
+# the selected pair's (configure(), from --pair; hooke unless told)
+STATS, RUNS, CASES, KN, LAW, SUFFIX = "", "", (), 0.0, "", ""
+KT = 0.0
+
+
+def configure(pair: str) -> None:
+    """Point this script at ``pair``'s statistics (:data:`PAIRS`); ``kt = 2/7 kn`` for both
+    (statistics3d.py's default)."""
+    global STATS, RUNS, CASES, KN, LAW, SUFFIX, KT
+    stats, runs, CASES, KN, LAW, SUFFIX = PAIRS[pair]
+    STATS, RUNS = stats, os.path.join(HERE, runs)
+    KT = 2.0 / 7.0 * KN
+
+
+configure("hooke")
 MU = 0.5                # frictional xmu
 NU_REF = (0.0, 0.25, 0.499)
 RESULTS = os.path.join(ROOT, "experiments", "results")
@@ -195,7 +222,7 @@ FIT_LOG: list = []      # (reused, its CPU s) of every fit of this run
 # -- data ------------------------------------------------------------------------------------
 
 def csv_path(case: str) -> str:
-    return os.path.join(DATA, "stats3d", f"{case}.csv")
+    return os.path.join(DATA, STATS, f"{case}.csv")
 
 
 def csv_meta(curves) -> dict:
@@ -361,7 +388,7 @@ def fabric_network(case: str, data_path: str, dump_path: str):
         kw = dict(kt=KT, mu=MU, contacts=read_contact_forces(dump_path, dim=3))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return packing_network(d, kn=KN, law="hooke", floor_type=2, walls="periodic", **kw)
+        return packing_network(d, kn=KN, law=LAW, floor_type=2, walls="periodic", **kw)
 
 
 def born_tensor(vec, kn, kt, volume) -> np.ndarray:
@@ -881,9 +908,11 @@ def width_rows(c: dict, key: str) -> list[str]:
 
 def write_markdown(path: str, R: dict) -> None:
     m = R["machine"]
-    L = ["# 3D DEM closure (`experiments/dem/closure3d.py`)", "",
+    flag = "" if LAW == "hooke" else f" --pair {LAW}"
+    L = [f"# 3D DEM closure (`experiments/dem/closure3d.py{flag}`)", "",
          "SIMULATION data (LAMMPS poured sphere packings and their contact networks' linear "
-         "response, `jaxlattice/data/dem/stats3d/<case>.csv`), NOT experiments. Lengths in d, "
+         f"response, `jaxlattice/data/dem/{STATS}/<case>.csv`, contact law {LAW}), NOT "
+         "experiments. Lengths in d, "
          "sigma_zz per unit force in 1/d^2; the module docstring defines every quantity.", "",
          f"- date {R['date']}; regenerate: `{R['regenerate']}` (cached fits: `--resume`)",
          f"- machine: {m['cpu']}, {m['cores']} cores, shared, no GPU ({m['device']}); "
@@ -949,8 +978,11 @@ def write_markdown(path: str, R: dict) -> None:
               f"Fitted values: {ERR_LABEL[c['primary']]} errors. Born ratios: the "
               f"transversely isotropic average of the affine tensor of the grain-grain "
               f"contacts (floor contacts excluded). Born nu: its isotropic projection, "
-              f"which for uniform k_n, k_t (Hooke) does not depend on the fabric at all, "
-              f"(k_n - k_t) / (4 k_n + k_t).", ""]
+              + ("which for uniform k_n, k_t (Hooke) does not depend on the fabric at all, "
+                 "(k_n - k_t) / (4 k_n + k_t)." if LAW == "hooke" else
+                 "with every contact's k_n and k_t from its overlap (the Hertz-Mindlin "
+                 "stiffnesses at rest), so the contacts enter weighted by their stiffness; "
+                 "moduli over kn = 1e6."), ""]
         L += fabric_rows(c)
         for key, what in (("r_half", "radius of half maximum"), ("r_rms", "rms radius")):
             L += ["", f"### {case.capitalize()}: response width {key} / h ({what}) against "
@@ -1298,7 +1330,7 @@ def docs_paragraph(R: dict) -> str:
                                        "1-3 degrees of freedom, and the points where the "
                                        "pours agree by chance decide)"))
         parts.append(s)
-    return ("The 3D statistics (`jaxlattice/data/dem/stats3d/`: LAMMPS simulations, not "
+    return (f"The 3D statistics (`jaxlattice/data/dem/{STATS}/`: LAMMPS simulations, not "
             "experiments), fitted jointly over the heights with the trust-region engine by "
             "`experiments/dem/closure3d.py`, with the loaded grains' scatter as the curves' "
             "covariance (chi2/dof and status in brackets): " + ". ".join(parts) + ".")
@@ -1335,10 +1367,11 @@ def write_fit_data(case: str, log) -> list[str]:
         f"# covariance: {cov_name}",
         "# errors: covariance of the mean over each pour's loaded surface grains, from their "
         "scatter (sum over pours of cov / loads, / pours^2); zero between heights; checked "
-        "against the pour-to-pour differences (experiments/results/dem_closure3d.md)",
+        f"against the pour-to-pour differences (experiments/results/dem_closure3d{SUFFIX}.md)",
         f"# note: SIMULATION data: the mean curves of {os.path.basename(csv_path(case))} "
         "with the load-scatter covariance, ready to fit",
-        "# regenerate: python experiments/dem/closure3d.py --write-data"]
+        "# regenerate: python experiments/dem/closure3d.py --write-data"
+        + ("" if LAW == "hooke" else f" --pair {LAW}")]
     with _open(base + "_mean.csv", "w") as fh, _open(
             os.path.join(os.path.dirname(base), cov_name), "w") as fc:
         fh.write("\n".join(head + ["x,stress,h"] + rows) + "\n")
@@ -1351,6 +1384,8 @@ def write_fit_data(case: str, log) -> list[str]:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--pair", choices=tuple(PAIRS), default="hooke",
+                    help="which statistics: hooke (stats3d/) or hertz (stats3d_mindlin/)")
     ap.add_argument("--out", default=RESULTS)
     ap.add_argument("--cache", default=CACHE, help="where the fits are cached")
     ap.add_argument("--resume", action="store_true", help="reuse cached fits")
@@ -1358,8 +1393,9 @@ def main(argv=None) -> int:
                     help="skip the cubic lattice forward fits")
     ap.add_argument("--write-data", action="store_true",
                     help="write the fit-ready mean curves with their load-scatter covariance "
-                         "into jaxlattice/data/dem/stats3d/ and stop")
+                         "into jaxlattice/data/dem/<stats>/ and stop")
     a = ap.parse_args(argv)
+    configure(a.pair)
     t0, c0 = time.perf_counter(), time.process_time()
 
     def log(msg):
@@ -1372,6 +1408,7 @@ def main(argv=None) -> int:
 
     R = dict(machine=machine_info(with_jax=True), date=_dt.date.today().isoformat(),
              regenerate="python experiments/dem/closure3d.py" + (
+                 "" if a.pair == "hooke" else f" --pair {a.pair}") + (
                  " --no-lattice" if a.no_lattice else ""),
              uptime_start=machine_info()["uptime"], source=[csv_path(c) for c in CASES])
     R["source"] = [os.path.relpath(p, ROOT) for p in R["source"]]
@@ -1390,14 +1427,14 @@ def main(argv=None) -> int:
     R["docs_paragraph"] = docs_paragraph(R)
     os.makedirs(a.out, exist_ok=True)
     log("figure ...")
-    plot(os.path.join(a.out, "dem_closure3d.png"), R, arrays)
+    plot(os.path.join(a.out, f"dem_closure3d{SUFFIX}.png"), R, arrays)
     R["cpu_s"] = time.process_time() - c0
     R["cpu_total_s"] = R["cpu_s"] + R["fits_run"]["cpu_s_of_reused"]
     R["wall_s"] = time.perf_counter() - t0
     R["uptime_end"] = machine_info()["uptime"]
-    with atomic_open(os.path.join(a.out, "dem_closure3d.json"), "w") as fh:
+    with atomic_open(os.path.join(a.out, f"dem_closure3d{SUFFIX}.json"), "w") as fh:
         json.dump(strict_json(R), fh, indent=1, allow_nan=False)
-    write_markdown(os.path.join(a.out, "dem_closure3d.md"), R)
+    write_markdown(os.path.join(a.out, f"dem_closure3d{SUFFIX}.md"), R)
     log(f"done: {R['cpu_s']:.0f} s CPU, {R['wall_s']:.0f} s wall")
     return 0
 

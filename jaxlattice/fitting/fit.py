@@ -270,7 +270,15 @@ class FitResult:
 
 def whiten(curve, d):
     """``d / error`` ``(n,)``, or ``L^-1 d`` with ``C = L L^T`` the Cholesky factor of the
-    curve's covariance when it has one (then ``sum whiten(d)^2 = d^T C^-1 d``)."""
+    curve's covariance when it has one (then ``sum whiten(d)^2 = d^T C^-1 d``); a numpy
+    ``d`` is whitened by numpy (traceable otherwise)."""
+    if isinstance(d, np.ndarray):  # host data (the start scan): numpy, no XLA programs
+        if curve.covariance is None:
+            return d / np.asarray(curve.error, float)
+        import scipy.linalg
+
+        L = np.linalg.cholesky(np.asarray(curve.covariance, float))
+        return scipy.linalg.solve_triangular(L, d, lower=True)
     if curve.covariance is None:
         return d / jnp.asarray(curve.error)
     L = jnp.linalg.cholesky(jnp.asarray(curve.covariance))
@@ -291,6 +299,31 @@ def loss(th: dict, model: fm.FitModel, curves, weight=None) -> jax.Array:
     r = residuals(th, model, curves)
     p = fm.penalty_residuals(model, th, weight)
     return jnp.sum(r**2) + jnp.sum(p**2)
+
+
+# -- host-side maps of flat parameters: numpy, so that a fit's first call runs no eager XLA
+# program per small operation (each compiles on its first use in a process, ~0.01-0.05 s)
+
+_f64 = fm.device_f64
+
+
+def _host_flat(tree) -> np.ndarray:
+    """The leaves of ``tree`` raveled and concatenated in ``ravel_pytree``'s order (numpy)."""
+    leaves = [np.ravel(np.asarray(a, np.float64)) for a in jax.tree_util.tree_leaves(tree)]
+    return np.concatenate(leaves) if leaves else np.zeros(0)
+
+
+def _host_unflat(like, flat) -> dict:
+    """The inverse of :func:`_host_flat` onto the structure and shapes of ``like`` (float64
+    jax arrays)."""
+    leaves, treedef = jax.tree_util.tree_flatten(like)
+    flat = np.asarray(flat, np.float64)
+    out, at = [], 0
+    for a in leaves:
+        n = int(np.size(a))
+        out.append(_f64(flat[at:at + n].reshape(np.shape(a))))
+        at += n
+    return jax.tree_util.tree_unflatten(treedef, out)
 
 
 class FitQualityWarning(UserWarning):
@@ -374,25 +407,31 @@ def _jac_raw(flat, curves, weight, model):
 _JAC = _jit_pair(_jac_raw)
 
 
-# the small maps of the flat parameters, jitted: eager, each of their operations compiles a
-# program of its own the first time (tens of them in a fit, ~0.05 s each on 2 cores)
+# the small maps of the flat parameters, jitted as one program: eager, each of their
+# operations compiles a program of its own the first time (tens of them in a fit, ~0.05 s
+# each on 2 cores), and three programs cost three compiles where one does
 @functools.partial(jax.jit, static_argnames=("model",))
+def _at_point(x, *, model):
+    """``(d log-shape / d x (S, P), d physical / d x, theta, physical)`` at the flat point
+    ``x`` (:func:`_log_shape`, :func:`_physical_flat`; the dicts come back key-sorted)."""
+    th = _unravel(model)(x)
+    return (jax.jacfwd(lambda f: _log_shape(model, f))(x),
+            jax.jacfwd(lambda f: _physical_flat(model, f))(x), th, fm.physical(model, th))
+
+
 def _log_shape_jac(x, *, model):
     """``d log-shape / d x`` ``(S, P)`` (:func:`_log_shape`)."""
-    return jax.jacfwd(lambda f: _log_shape(model, f))(x)
+    return _at_point(x, model=model)[0]
 
 
-@functools.partial(jax.jit, static_argnames=("model",))
 def _physical_jac(x, *, model):
     """``d physical / d x`` (flat, :func:`_physical_flat`)."""
-    return jax.jacfwd(lambda f: _physical_flat(model, f))(x)
+    return _at_point(x, model=model)[1]
 
 
-@functools.partial(jax.jit, static_argnames=("model",))
 def _theta_and_physical(x, *, model):
     """``(theta, physical)`` dicts of the flat point ``x``."""
-    th = _unravel(model)(x)
-    return th, fm.physical(model, th)
+    return _at_point(x, model=model)[2:]
 
 
 @functools.lru_cache(maxsize=32)
@@ -484,7 +523,7 @@ def _start(model, params0, lo, hi, names):
                                                             jax.tree.leaves(ref), strict=True)):
             raise ValueError(f"params0 must have the keys and shapes of models.init_params("
                              f"model): { {k: np.shape(v) for k, v in ref.items()} }")
-    x = np.asarray(ravel_pytree(th)[0], float)
+    x = _host_flat(th)
     bad = [f"{n} = {v:.4g} (range [{a:.4g}, {b:.4g}])" for n, v, a, b in
            zip(names, x, lo, hi, strict=True) if not a <= v <= b]
     if bad:
@@ -499,20 +538,19 @@ def _scan(model, th0, curves, weight, lo, hi):
     if len(cands) == 1:
         return th0, 1
     key = _static(model)
-    ys = np.concatenate([np.asarray(whiten(c, jnp.asarray(c.stress))) for c in curves])
+    ys = np.concatenate([whiten(c, np.asarray(c.stress, float)) for c in curves])
     n = ys.size
     amp = "log_amplitude" in th0
     a_lo, a_hi = fb.RANGES["amplitude"]
     best, best_th = math.inf, th0
     for th in cands:
         if amp:
-            th = dict(th, log_amplitude=jnp.asarray(0.0, jnp.float64))
-        flat = ravel_pytree(th)[0]
+            th = dict(th, log_amplitude=_f64(0.0))
+        flat = _host_flat(th)
         if not np.all((np.asarray(flat) >= lo) & (np.asarray(flat) <= hi)):
             continue
         # the residuals of the program the engine runs next (one compile for the fit)
-        r = np.asarray(_stacked_and_jac(jnp.asarray(np.asarray(flat), jnp.float64), curves,
-                                        jnp.asarray(weight, jnp.float64), model=key)[0])
+        r = np.asarray(_stacked_and_jac(_f64(flat), curves, _f64(weight), model=key)[0])
         if not np.all(np.isfinite(r)):
             continue
         pen = float(np.sum(r[n:] ** 2))
@@ -520,7 +558,7 @@ def _scan(model, th0, curves, weight, lo, hi):
             p = r[:n] + ys
             A = float(np.clip(p @ ys / max(float(p @ p), 1e-300), a_lo, a_hi))
             chi = float(np.sum((A * p - ys) ** 2)) + pen
-            th = dict(th, log_amplitude=jnp.asarray(math.log(A), jnp.float64))
+            th = dict(th, log_amplitude=_f64(math.log(A)))
         else:
             chi = float(np.sum(r**2))
         if chi < best:
@@ -530,10 +568,10 @@ def _scan(model, th0, curves, weight, lo, hi):
 
 def _engine(optimizer, model, curves, weight, x0, lo, hi, max_steps, learning_rate, patience):
     key = _static(model)
-    w = jnp.asarray(weight, jnp.float64)
+    w = _f64(weight)
     if optimizer == "trf":
         def rj(x):
-            r, J = _stacked_and_jac(jnp.asarray(x), curves, w, model=key)
+            r, J = _stacked_and_jac(_f64(x), curves, w, model=key)
             return np.asarray(r), np.asarray(J)
         return fe.trf(rj, x0, lo, hi, max_steps=max_steps)
     if optimizer == "lm":
@@ -565,7 +603,7 @@ def _examine(model, curves, weight, x, lo, hi, names, n_points, dof, has_errors,
     coordinates on a saturated end of its map (``EngineOutcome.saturated``), at a bound
     when the data push them outwards (:func:`verdict.pushing_out`)."""
     key = _static(model)
-    r, J = _stacked_and_jac(jnp.asarray(x), curves, jnp.asarray(weight, jnp.float64),
+    r, J = _stacked_and_jac(_f64(x), curves, _f64(weight),
                             model=key)
     r, J = np.asarray(r), np.asarray(J)
     finite = fv.finite(r, J)
@@ -586,7 +624,7 @@ def _examine(model, curves, weight, x, lo, hi, names, n_points, dof, has_errors,
         on_face = on_face | (np.asarray(saturated, bool) & fv.pushing_out(x, step, lo, hi))
     bound = tuple(n for n, b in zip(names, on_face, strict=True) if b)
     # shape coordinates resolved? (log K2/K1 or log factors, sigma with the scaling)
-    Jl = np.asarray(_log_shape_jac(jnp.asarray(x, jnp.float64), model=model))
+    Jl = np.asarray(_log_shape_jac(_f64(x), model=model))
     s_log = np.sqrt(np.clip(np.diag(Jl @ la.covariance @ Jl.T) * scale, 0.0, None))
     inf_cols = np.isinf(la.sigma)
     if inf_cols.any():
@@ -644,20 +682,20 @@ def _intervals(model, curves, weight, x, lo, hi, phys, ex, sig, intervals, *, re
     """The quadratic check and the profile intervals at the end point
     (:func:`profile.shape_intervals`) on the loss the covariance describes (chi2 plus the
     penalty of ``weight``, the fit's compiled residuals and Jacobian), in its scaling."""
-    iv = {k: jnp.full(np.shape(v) + (2,), jnp.nan) for k, v in phys.items()}
+    iv = {k: _f64(np.full(np.shape(v) + (2,), np.nan)) for k, v in phys.items()}
     if not ex["finite"] or ex["la"] is None:
         return dict(sig=sig, interval=iv, method=(), open=(), check=(), message="",
                     notes=[], lower=None, basin=None)
-    key, w = _static(model), jnp.asarray(weight, jnp.float64)
+    key, w = _static(model), _f64(weight)
     rj = fp.memo(lambda f: tuple(map(np.asarray, _stacked_and_jac(
         jnp.asarray(f), curves, w, model=key))))
-    A = np.asarray(_log_shape_jac(jnp.asarray(x, jnp.float64), model=model))
+    A = np.asarray(_log_shape_jac(_f64(x), model=model))
     resolved = ~np.any((np.abs(A) > 0) & np.isinf(ex["la"].sigma)[None, :], axis=1)
     out = fp.shape_intervals(model, rj, x, ex["la"].covariance * ex["scale"], A, resolved,
                              lo, hi, phys, sig, iv, scale=ex["scale"], loss_min=ex["total"],
                              status=ex["status"][0], intervals=intervals, replace=replace)
     for k in ("sig", "interval"):
-        out[k] = {n: jnp.asarray(v, jnp.float64) for n, v in out[k].items()}
+        out[k] = {n: _f64(v) for n, v in out[k].items()}
     return out
 
 
@@ -733,10 +771,10 @@ def fit(curves, model: fm.FitModel, params0: dict | None = None, *, optimizer: s
     weight = float(model.smoothness)
     starts = 1
     if scan:
-        th0, starts = _scan(model, th0, curves, jnp.asarray(weight), lo, hi)
+        th0, starts = _scan(model, th0, curves, weight, lo, hi)
         say(f"fit: scanned {starts} start(s)")
     t_start = time.perf_counter() - t0
-    x0 = np.asarray(ravel_pytree(th0)[0], float)
+    x0 = _host_flat(th0)
     cfg = dict(optimizer=optimizer, max_steps=max_steps, learning_rate=learning_rate,
                patience=patience, gtol=gtol, xtol=xtol, regularise=regularise)
     prob = (model, curves, lo, hi, names, n_points, dof, has_errors)
@@ -795,7 +833,7 @@ def _local(prob, cfg, weight, x0, say, regularise=None) -> dict:
         if reg["found"]:
             weight, x, ex, regul = _adopt(reg, reason, hist, ghist, say)
     suffix = f" ({out.reason})" if out.nonfinite and ex["status"][0] != "nonfinite" else ""
-    th, phys = _theta_and_physical(jnp.asarray(x, jnp.float64), model=model)
+    th, phys = _theta_and_physical(_f64(x), model=model)
     phys = {k: phys[k] for k in fm.physical_names(model)}  # a jitted dict comes back sorted
     return dict(x=x, ex=ex, weight=weight, regul=regul, th=th, phys=phys, steps=steps,
                 hist=hist, ghist=ghist, suffix=suffix, total0=total0, restart_note="")
@@ -838,9 +876,9 @@ def _restarts(prob, cfg, loc, u, bootstrap, seed, intervals, say):
 def _result(u: dict, ex: dict, **fields) -> FitResult:
     """The :class:`FitResult` of ``fields`` and the end point's uncertainties ``u``
     (:func:`_final_uncertainties`) and examination ``ex`` (:func:`_examine`)."""
-    return FitResult(uncertainty=u["sig"], covariance=jnp.asarray(u["C"]),
-                     chi2=jnp.asarray(ex["chi2"]), loss=jnp.asarray(ex["total"]),
-                     singular_values=jnp.asarray(u["sv"]), interval=u["interval"],
+    return FitResult(uncertainty=u["sig"], covariance=_f64(u["C"]),
+                     chi2=_f64(ex["chi2"]), loss=_f64(ex["total"]),
+                     singular_values=_f64(u["sv"]), interval=u["interval"],
                      scaled=u["scaling"] != "none", uncertainty_scaling=u["scaling"],
                      effective_parameters=float(u["p_eff"]), at_bound=ex["bound"],
                      scaled_gradient=float(u["sgrad"]), gn_step_sigma=float(u["gn"]),
@@ -884,8 +922,7 @@ def _problem(model, curves, params0):
     the degrees of freedom (a ValueError when there are fewer points than parameters)."""
     names = fm.param_names(fm.init_params(model))
     lo_d, hi_d = fb.theta_bounds(model, curves)
-    lo = np.asarray(ravel_pytree({k: jnp.asarray(v) for k, v in lo_d.items()})[0], float)
-    hi = np.asarray(ravel_pytree({k: jnp.asarray(v) for k, v in hi_d.items()})[0], float)
+    lo, hi = _host_flat(lo_d), _host_flat(hi_d)
     th0 = _start(model, params0, lo, hi, names)
     n_points = sum(c.n for c in curves)
     dof = n_points - len(names)
@@ -912,7 +949,7 @@ def _bootstrap_uncertainty(model, curves, weight, x, lo, hi, phys, optimizer, ma
         return None
     C = np.cov(np.asarray(samples).T).reshape(P, P)
     ph = np.asarray([np.asarray(_physical_flat(model, jnp.asarray(b))) for b in samples])
-    sig = dict(ravel_pytree(phys)[1](jnp.asarray(ph.std(0, ddof=1))))
+    sig = dict(_host_unflat(phys, ph.std(0, ddof=1)))
     note = (f"; uncertainties from a bootstrap over the realisations ({len(samples)} "
             f"resamples")
     note += f", {failed} not finite)" if failed else ")"
@@ -979,16 +1016,16 @@ def _uncertainties(model, x, phys, ex, P: int):
     parameters, the scaled gradient and the Gauss-Newton step (NaN without a Jacobian)."""
     if ex["la"] is not None:
         C = ex["la"].covariance * ex["scale"]
-        Jp = np.asarray(_physical_jac(jnp.asarray(x, jnp.float64), model=model))
+        Jp = np.asarray(_physical_jac(_f64(x), model=model))
         sig_flat = np.sqrt(np.clip(np.diag(Jp @ C @ Jp.T), 0.0, None))
         inf = np.isinf(ex["la"].sigma)
         if inf.any():
             sig_flat = np.where(np.any(np.abs(Jp[:, inf]) > 0, axis=1), np.inf, sig_flat)
-        sig = ravel_pytree(phys)[1](jnp.asarray(sig_flat))
+        sig = _host_unflat(phys, sig_flat)
         la = ex["la"]
         return (C, sig, la.singular_values, la.effective_parameters, la.scaled_gradient,
                 la.gn_step_sigma)
-    sig = jax.tree.map(lambda a: jnp.full_like(a, jnp.nan), phys)
+    sig = jax.tree.map(lambda a: _f64(np.full(np.shape(a), np.nan)), phys)
     return (np.full((P, P), np.nan), sig, np.full(P, np.nan), math.nan, math.nan, math.nan)
 
 
@@ -1142,7 +1179,7 @@ def _discreteness(model, th, curves, cont=None) -> str:
     lattice = dataclasses.replace(model, forward="lattice", nuisance=tuple(
         n for n in model.nuisance if n != "thickness_offset"))
     th_l = {k: v for k, v in th.items() if k != "thickness_offset"}
-    flat = lambda t: jnp.asarray(ravel_pytree(t)[0], jnp.float64)
+    flat = lambda t: _f64(_host_flat(t))
     cs = tuple(curves)
     try:  # jitted, both (eagerly each operation of the two forwards compiled on its own)
         with warnings.catch_warnings():
@@ -1180,14 +1217,14 @@ def profile_rise(result: FitResult, curves, name: str, values) -> np.ndarray:
         raise ValueError(f"name must be one of {', '.join(names)}; got {name!r}")
     weight = float(dict(result.regularisation).get("smoothness", model.smoothness))
     _, lo, hi, _, n_points, dof = _problem(model, curves, result.theta)
-    x = np.asarray(ravel_pytree(result.theta)[0], float)
+    x = _host_flat(result.theta)
     key = _static(model)
     rj = fp.memo(lambda f: tuple(map(np.asarray, _stacked_and_jac(
-        jnp.asarray(f), curves, jnp.asarray(weight, jnp.float64), model=key))))
+        _f64(f), curves, _f64(weight), model=key))))
     r, J = rj(x)
     scale = _scale(float(np.sum(r[:n_points] ** 2)), dof, all(c.has_error for c in curves))
     C = fv.linear_algebra(J, r, n_data=n_points).covariance * scale
-    A = np.asarray(_log_shape_jac(jnp.asarray(x, jnp.float64), model=model))
+    A = np.asarray(_log_shape_jac(_f64(x), model=model))
     k = names.index(name)
     v = np.atleast_1d(np.asarray(values, float))
     phi = fp.shape_coordinate(model, name, v)
@@ -1199,16 +1236,15 @@ def gauss_newton(th: dict, model: fm.FitModel, curves, *, scale: float = 1.0):
     at ``th``: ``(C_theta (P, P), phys dict, sigma dict)``; ``scale`` multiplies C.
     Undetermined directions get infinite sigma."""
     curves = tuple(curves)
-    flat = ravel_pytree(th)[0]
-    r, J = _stacked_and_jac(flat, curves, jnp.asarray(model.smoothness, jnp.float64),
+    flat = _f64(_host_flat(th))
+    r, J = _stacked_and_jac(flat, curves, _f64(model.smoothness),
                             model=_static(model))
     la = fv.linear_algebra(np.asarray(J), np.asarray(r), n_data=sum(c.n for c in curves))
     C = la.covariance * scale
-    Jp = np.asarray(_physical_jac(jnp.asarray(flat, jnp.float64), model=model))
+    Jp = np.asarray(_physical_jac(flat, model=model))
     sig = np.sqrt(np.clip(np.diag(Jp @ C @ Jp.T), 0.0, None))
     inf = np.isinf(la.sigma)
     if inf.any():
         sig = np.where(np.any(np.abs(Jp[:, inf]) > 0, axis=1), np.inf, sig)
     phys = fm.physical(model, th)
-    unravel = ravel_pytree(phys)[1]
-    return C, phys, unravel(jnp.asarray(sig))
+    return C, phys, _host_unflat(phys, sig)

@@ -444,6 +444,13 @@ def _zero_sum_basis(G: int) -> np.ndarray:
     return q
 
 
+def device_f64(v) -> jax.Array:
+    """``v`` (a number, a numpy or a concrete jax array) copied into a float64 jax array by
+    ``jax.device_put``, which runs no XLA program: ``jnp.asarray`` compiles one per new shape
+    (a copy, or a conversion of a weak type), tens of them in a fit's first call."""
+    return jax.device_put(np.array(v, dtype=np.float64))
+
+
 def init_params(model: FitModel, *, k_ratio=1.0, layer_factors=None, amplitude=1.0,
                 thickness_offset=0.0, shift=0.0, nu=0.25, c33_ratio=1.0, c13_ratio=None,
                 c55_ratio=1.0 / 3.0) -> dict:
@@ -454,7 +461,8 @@ def init_params(model: FitModel, *, k_ratio=1.0, layer_factors=None, amplitude=1
     shift (d), Poisson ratio nu (isotropic model; -1 < nu < 1/2); the transverse model's
     C33/C11 (> 0), C13/C11 (``c13_ratio^2 < c33_ratio``; default None: = c55_ratio) and
     C55/C11 (> 0; with ``cauchy`` c13_ratio must equal it) -- the default, 1, 1/3, 1/3, is
-    the isotropic nu = 1/4. Only the fitted nuisance parameters appear in the dict.
+    the isotropic nu = 1/4. Only the fitted nuisance parameters appear in the dict (float64
+    jax arrays, made on the host: no eager XLA program).
     """
     th = {}
     if model.kind == "transverse":
@@ -462,11 +470,11 @@ def init_params(model: FitModel, *, k_ratio=1.0, layer_factors=None, amplitude=1
     elif model.kind == "isotropic":
         if not -1.0 < float(nu) < 0.5:
             raise ValueError(f"start nu must satisfy -1 < nu < 1/2; got {nu}")
-        th["nu"] = jnp.asarray(float(nu), jnp.float64)
+        th["nu"] = device_f64(nu)
     elif model.kind == "anisotropy":
         if not float(k_ratio) > 0:
             raise ValueError(f"start k_ratio must be > 0; got {k_ratio}")
-        th["log_k_ratio"] = jnp.log(jnp.asarray(k_ratio, jnp.float64))
+        th["log_k_ratio"] = device_f64(np.log(float(k_ratio)))
     else:
         G = model.n_groups
         f = np.ones(G) if layer_factors is None else np.asarray(layer_factors, float)
@@ -478,7 +486,7 @@ def init_params(model: FitModel, *, k_ratio=1.0, layer_factors=None, amplitude=1
         u = np.log(f)
         if model.normalised:
             u = _zero_sum_basis(G).T @ (u - u.mean())
-        th["log_factors"] = jnp.asarray(u, jnp.float64)
+        th["log_factors"] = device_f64(u)
     start = {"amplitude": amplitude, "thickness_offset": thickness_offset, "shift": shift}
     for n in model.nuisance:
         v = float(start[n])
@@ -486,7 +494,7 @@ def init_params(model: FitModel, *, k_ratio=1.0, layer_factors=None, amplitude=1
             if not v > 0:
                 raise ValueError(f"start amplitude must be > 0; got {v}")
             v = math.log(v)
-        th[_UNCONSTRAINED[n]] = jnp.asarray(v, jnp.float64)
+        th[_UNCONSTRAINED[n]] = device_f64(v)
     return th
 
 
@@ -501,15 +509,15 @@ def _transverse_start(model: FitModel, c33, c13, c55) -> dict:
         raise ValueError(f"start c13_ratio must satisfy c13_ratio^2 < c33_ratio (positive "
                          f"definite: C13^2 < C11 C33); got c13_ratio = {c13}, c33_ratio = {c33}")
     t = c13 / math.sqrt(c33)
-    out = {"log_c33_ratio": jnp.asarray(math.log(c33), jnp.float64)}
+    out = {"log_c33_ratio": device_f64(math.log(c33))}
     if model.cauchy:
         if not math.isclose(c13, c55, rel_tol=1e-12):
             raise ValueError(f"with cauchy (C13 = C55) the start c13_ratio must equal "
                              f"c55_ratio; got {c13} and {c55} (leave c13_ratio out)")
-        out["log_c13_coupling"] = jnp.asarray(math.log(t), jnp.float64)
+        out["log_c13_coupling"] = device_f64(math.log(t))
     else:
-        out["c13_coupling"] = jnp.asarray(t, jnp.float64)
-        out["log_c55_ratio"] = jnp.asarray(math.log(c55), jnp.float64)
+        out["c13_coupling"] = device_f64(t)
+        out["log_c55_ratio"] = device_f64(math.log(c55))
     return out
 
 
