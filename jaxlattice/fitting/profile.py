@@ -415,8 +415,9 @@ def shape_intervals(model, rj, x, C, A, resolved, lo, hi, phys, sig, interval, *
     minimum = status in ("converged", "at_bound")
     todo = [k for k in range(len(names)) if resolved[k] and (
         intervals == "profile" or (intervals == "auto" and fires[k] and minimum))]
-    lowest, lower, basin = _bound_scan(rj, x, C, A, resolved, lo, hi,
-                                       status if intervals != "none" else "")
+    lowest, lower, basin = (_bound_scan(rj, x, C, A, resolved, lo, hi) if
+                            status == "at_bound" and intervals != "none" else
+                            (math.inf, None, None))
     out["basin"] = basin
     if not todo:
         return dict(out, **_lower_minimum(lowest, lower, loss_min, scale))
@@ -451,15 +452,14 @@ def shape_intervals(model, rj, x, C, A, resolved, lo, hi, phys, sig, interval, *
                 open=tuple(opened), message="; " + "; ".join(parts), notes=notes, **found)
 
 
-def _bound_scan(rj, x, C, A, resolved, lo, hi, status):
-    """For a fit ended ``at_bound``: :func:`profile_scan` of each resolved shape coordinate
-    on a face of the box. Returns ``(lowest loss, its point, basin)``: ``basin`` the point of
-    the lowest interior local minimum of a scanned profile (lower than both its neighbours,
-    not the scan's end points: a basin away from the bound, which a restart from it finds
-    the minimum of), or None; ``(inf, None, None)`` where nothing was scanned."""
+def _bound_scan(rj, x, C, A, resolved, lo, hi):
+    """For a fit ended ``at_bound`` (the caller decides): :func:`profile_scan` of each
+    resolved shape coordinate on a face of the box. Returns ``(lowest loss, its point,
+    basin)``: ``basin`` the point of the lowest interior local minimum of a scanned profile
+    (lower than both its neighbours, not the scan's end points: a basin away from the bound,
+    which a restart from it finds the minimum of), or None; ``(inf, None, None)`` where
+    nothing was scanned."""
     best, point, basin, basin_loss = math.inf, None, None, math.inf
-    if status != "at_bound":
-        return best, point, basin
     for k in np.flatnonzero(np.asarray(resolved, bool)):
         if not _on_face(x, A[k], lo, hi):
             continue
