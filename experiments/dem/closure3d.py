@@ -457,6 +457,17 @@ def hcp_ratios(k: float) -> dict:
                 C44_C11=float(m["C55"]) / c11)
 
 
+def stiffness_summary(k) -> list | dict:
+    """The contacts' distinct constants (Hooke: one or two), or their spread where each
+    contact has its own (Hertz: from its overlap)."""
+    u = np.unique(np.round(np.asarray(k, float), 6))
+    if len(u) <= 8:
+        return [float(v) for v in u]
+    q = np.percentile(np.asarray(k, float), [0, 5, 50, 95, 100])
+    return dict(distinct=int(len(u)), min=float(q[0]), p5=float(q[1]), median=float(q[2]),
+                p95=float(q[3]), max=float(q[4]))
+
+
 def fabric(case: str, net, L: float, source: str) -> dict:
     """Contact fabric and Born moduli of a packing's network (module docstring, item 3)."""
     b, pos = net.bonds, net.positions
@@ -473,8 +484,7 @@ def fabric(case: str, net, L: float, source: str) -> dict:
                contacts_grain_grain=int((~on_floor).sum()),
                contacts_floor=int(on_floor.sum()),
                contact_number=float(2 * (~on_floor).sum() + on_floor.sum()) / n_grains,
-               k_n=sorted({float(v) for v in np.round(net.k_bond, 6)}),
-               k_t=sorted({float(v) for v in np.round(kt_all, 6)}))
+               k_n=stiffness_summary(net.k_bond), k_t=stiffness_summary(kt_all))
     for tag, sel in (("bulk", ~on_floor), ("with_floor_contacts", np.ones(len(b), bool))):
         v = vec[sel]
         n = v / np.linalg.norm(v, axis=1)[:, None]
@@ -739,11 +749,12 @@ def analyse_case(case: str, a, log) -> tuple[dict, dict]:
             net = fabric_network(case, f["data"], f["dump"])
             fab.append(fabric(case, net, float(L), os.path.relpath(
                 pour_file(case, H, seeds[0], "data.gz"), ROOT)))
-    if case == "frictional":
-        net = fabric_network(case, os.path.join(DATA, "friction3d_h4.data"),
-                             os.path.join(DATA, "friction3d_h4_contacts.dump"))
-        rec["fabric_shipped_friction3d_h4"] = fabric(
-            case, net, 8.0, "jaxlattice/data/dem/friction3d_h4.data")
+    if case == "frictional":  # the shipped packing of this pair style (periods 8 d)
+        name = "friction3d_h4" if LAW == "hooke" else "mindlin3d_h4"
+        net = fabric_network(case, os.path.join(DATA, f"{name}.data"),
+                             os.path.join(DATA, f"{name}_contacts.dump"))
+        rec["fabric_shipped"] = dict(fabric(case, net, 8.0, f"jaxlattice/data/dem/{name}.data"),
+                                     name=name)
     rec["fabric"] = fab
     arrays = dict(curves=errs, primary=primary, per_load=extra.get("per_load"))
     if all(f is not None for f in fab):
@@ -849,8 +860,8 @@ def fabric_rows(c: dict) -> list[str]:
          "response-matched | fitted hcp K2/K1 (this h alone) | fitted nu (this h alone) |",
          "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     resp = c.get("born_response_K2K1")
-    extra = [("shipped friction3d_h4", c["fabric_shipped_friction3d_h4"], None)] if \
-        "fabric_shipped_friction3d_h4" in c else []
+    extra = ([(f"shipped {c['fabric_shipped']['name']}", c["fabric_shipped"], None)]
+             if "fabric_shipped" in c else [])
     rows = [(f"{h:.2f}", f, k) for k, (h, f) in enumerate(zip(c["heights"], c["fabric"],
                                                                 strict=True))] + extra
     for label, f, k in rows:
@@ -1189,10 +1200,10 @@ def _k_points(ax, c: dict, case: str) -> None:
                 mfc="none", ms=7, label=f"Born, response-matched ({case})")
         ax.plot(h, [f["bulk"]["K2K1_from_C33_C11"] for f in c["fabric"]], "d",
                 color=st["color"], mfc="none", ms=6, label=f"Born, from C33/C11 ({case})")
-    if "fabric_shipped_friction3d_h4" in c:
-        f = c["fabric_shipped_friction3d_h4"]
+    if "fabric_shipped" in c:
+        f = c["fabric_shipped"]
         ax.plot([4.0], [f["bulk"]["K2K1_from_C33_C11"]], "x", color=st["color"], ms=6,
-                label="Born C33/C11, shipped friction3d_h4")
+                label=f"Born C33/C11, shipped {f['name']}")
 
 
 # -- findings --------------------------------------------------------------------------------
