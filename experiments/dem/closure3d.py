@@ -992,8 +992,11 @@ def write_markdown(path: str, R: dict) -> None:
               + ("which for uniform k_n, k_t (Hooke) does not depend on the fabric at all, "
                  "(k_n - k_t) / (4 k_n + k_t)." if LAW == "hooke" else
                  "with every contact's k_n and k_t from its overlap (the Hertz-Mindlin "
-                 "stiffnesses at rest), so the contacts enter weighted by their stiffness; "
-                 "moduli over kn = 1e6."), ""]
+                 "stiffnesses at rest, 3/2 kn sqrt(R_eff delta) and kt sqrt(R_eff delta)): "
+                 "their ratio, kt / (3/2 kn) = 4/21, is the same for every contact, so the "
+                 "Born nu is again fabric-independent, (21 - 4) / (4 x 21 + 4) = 0.193, and "
+                 "the contacts enter the ratios weighted by their stiffness; moduli over "
+                 "kn = 1e6."), ""]
         L += fabric_rows(c)
         for key, what in (("r_half", "radius of half maximum"), ("r_rms", "rms radius")):
             L += ["", f"### {case.capitalize()}: response width {key} / h ({what}) against "
@@ -1044,9 +1047,10 @@ def plot(path: str, R: dict, arrays: dict) -> None:
 
     plt.rcParams.update({"font.size": 9, "axes.titlesize": 9.5, "axes.labelsize": 9,
                          "legend.fontsize": 7.5, "xtick.labelsize": 8, "ytick.labelsize": 8})
-    fig = plt.figure(figsize=(17, 14))
-    outer = GridSpec(1, 3, figure=fig, width_ratios=(1, 1, 0.95), wspace=0.26,
-                     left=0.05, right=0.985, top=0.955, bottom=0.085)
+    n = len(CASES)  # a column per case, and the summary column
+    fig = plt.figure(figsize=(6.0 * n + 5.0, 14))
+    outer = GridSpec(1, n + 1, figure=fig, width_ratios=(1,) * n + (0.95,), wspace=0.26,
+                     left=0.05 if n > 1 else 0.07, right=0.985, top=0.955, bottom=0.085)
     for col, case in enumerate(CASES):
         c, ar = R[case], arrays[case]
         ek = c["primary"]
@@ -1104,7 +1108,7 @@ def plot(path: str, R: dict, arrays: dict) -> None:
                 rx.set_ylabel(r"residual $\times h^2$")
         rx.set_xlabel("r / h")
     # right column: widths and K2/K1
-    right = GridSpecFromSubplotSpec(3, 1, subplot_spec=outer[0, 2], hspace=0.62)
+    right = GridSpecFromSubplotSpec(3, 1, subplot_spec=outer[0, n], hspace=0.62)
     hs = np.linspace(2.0, 8.0, 25)
     ref = [(f"rough, nu = {nu:g}", jc.isotropic(nu=nu), "rough", col_, "-")
            for nu, col_ in zip(NU_REF, ("#e08e0b", "#3c8dbc", "#2e8b57"), strict=True)]
