@@ -1,7 +1,7 @@
-"""The shipped 3D DEM statistics (``jaxlattice/data/dem/stats3d``: LAMMPS simulations, not
-experiments): the per-pour curves and the fit-ready mean curves with the loaded grains'
-covariance load with their provenance, agree with each other, and a joint 3D continuum fit
-over the heights runs with a finite chi2."""
+"""The shipped 3D DEM statistics (``jaxlattice/data/dem/stats3d`` and the Hertz-Mindlin
+``stats3d_mindlin``: LAMMPS simulations, not experiments): the per-pour curves and the
+fit-ready mean curves with the loaded grains' covariance load with their provenance, agree
+with each other, and a joint 3D continuum fit over the heights runs with a finite chi2."""
 
 import math
 import warnings
@@ -14,15 +14,17 @@ from jaxlattice import fitting
 from jaxlattice.fitting import verdict
 
 STATS3D = resources.files("jaxlattice") / "data" / "dem" / "stats3d"
+MINDLIN = resources.files("jaxlattice") / "data" / "dem" / "stats3d_mindlin"
 PROVENANCE = ("source", "engine", "library", "seeds", "pours", "regenerate", "date", "note")
 
 
-@pytest.mark.parametrize("case", ["frictional", "frictionless"])
-def test_mean_curves_are_the_pours_means_with_a_block_covariance(case):
+@pytest.mark.parametrize("folder, case", [(STATS3D, "frictional"), (STATS3D, "frictionless"),
+                                          (MINDLIN, "frictional")])
+def test_mean_curves_are_the_pours_means_with_a_block_covariance(folder, case):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        pours = fitting.load_curves(STATS3D / f"{case}.csv")
-    mean = fitting.load_curves(STATS3D / f"{case}_mean.csv")
+        pours = fitting.load_curves(folder / f"{case}.csv")
+    mean = fitting.load_curves(folder / f"{case}_mean.csv")
     assert len(pours) == len(mean) == 3
     for p, m in zip(pours, mean, strict=True):
         meta = dict(m.meta)
@@ -37,7 +39,7 @@ def test_mean_curves_are_the_pours_means_with_a_block_covariance(case):
         assert np.linalg.eigvalsh(C).min() > 0
         np.testing.assert_allclose(m.error, np.sqrt(np.diag(C)))
     # the covariance file holds the heights' blocks and zeros between them
-    full = np.loadtxt(STATS3D / f"{case}_mean_covariance.csv", delimiter=",")
+    full = np.loadtxt(folder / f"{case}_mean_covariance.csv", delimiter=",")
     n = [m.n for m in mean]
     assert full.shape == (sum(n), sum(n))
     assert np.all(full[:n[0], n[0]:] == 0) and np.all(full[n[0]:, :n[0]] == 0)
