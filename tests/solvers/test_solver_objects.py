@@ -138,11 +138,13 @@ def test_throw_false_returns_nan_instead_of_raising():
 
 def test_many_lattices_in_one_process_leave_the_first_intact():
     """200 other lattices in one process (more than every cache holds: the model cache
-    (64), the compiled-solve cache (16), the host solve's patterns and factorisations; the
-    old integer handles were evicted after 64): the first lattice still solves,
-    differentiates and vmaps to the same numbers, eagerly and through the executables
-    compiled before the others. 17 of the others are solved by jl.solve (compiled), every
-    third of the rest by the host solve directly (no compilation)."""
+    (64), the compiled-solve cache (``_COMPILED_KEPT``, 32), the host solve's patterns and
+    factorisations; the old integer handles were evicted after 64): the first lattice still
+    solves, differentiates and vmaps to the same numbers, eagerly and through the
+    executables compiled before the others. ``_COMPILED_KEPT + 2`` of the others are solved
+    by jl.solve (compiled), every third of the rest by the host solve directly (no
+    compilation)."""
+    from jaxlattice.solvers._equilibrium import _COMPILED_KEPT
     from jaxlattice.network import build_model, external_force, resolve_params
     from jaxlattice.solvers._direct import direct_solve
 
@@ -158,7 +160,7 @@ def test_many_lattices_in_one_process_leave_the_first_intact():
         if (w, layers) == (9, 4):  # the first lattice itself: 200 others
             continue
         sc = jl.load_scene({"lattice": {"width": w, "layers": layers}})
-        if i < 17:
+        if i < _COMPILED_KEPT + 2:  # the first lattice's executable is evicted
             assert abs(float(jl.solve(sc).floor_reaction_z.sum()) - 1.0) < 1e-12
         else:  # every model is built (the model cache); every third also host-solved
             model, _ = build_model(sc)
