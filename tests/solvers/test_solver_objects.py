@@ -144,9 +144,9 @@ def test_many_lattices_in_one_process_leave_the_first_intact():
     executables compiled before the others. ``_COMPILED_KEPT + 2`` of the others are solved
     by jl.solve (compiled), every third of the rest by the host solve directly (no
     compilation)."""
-    from jaxlattice.solvers._equilibrium import _COMPILED_KEPT
     from jaxlattice.network import build_model, external_force, resolve_params
     from jaxlattice.solvers._direct import direct_solve
+    from jaxlattice.solvers._equilibrium import _COMPILED_KEPT
 
     first = jl.load_scene({"lattice": {"width": 9, "layers": 4}})
     R = lambda k: jl.floor_reaction_z(first, {"k_oblique": k})
