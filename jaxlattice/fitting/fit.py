@@ -359,12 +359,29 @@ def _stacked(flat, curves, weight, *, model):
 #: ``solvers.compiler_options``). Measured on the 41 x 20 K2/K1 fit (2 cores, load ~5):
 #: compile 1.16 s against 1.98 s at XLA's default, a call 2-4 ms against 1.7-2.4 ms.
 HOST_FORWARD_OPTIONS = {"xla_backend_optimization_level": 0}
+#: XLA options of a continuum forward's programs: their work is the quadrature of the
+#: slab's transform (Bessel functions or cosines at ~800 nodes per point), which LLVM's
+#: optimisation (XLA's default level, 2) makes ~3x faster, so it is asked for whatever the
+#: process's XLA_FLAGS say. Measured on the 3D three-layer fit of five thicknesses (41
+#: points each; 2 cores, load ~2.6): a residual-and-Jacobian call 84 ms at level 0
+#: against 30 ms at level 2, the fit 27.7 s against 13.9 s.
+CONTINUUM_OPTIONS = {"xla_backend_optimization_level": 2}
+
 
 def _host_forward(model: fm.FitModel) -> bool:
     """Whether the fit's forward is a lattice solved by the host's direct factorisation (a
     linear scene: :func:`~jaxlattice.fitting.models.lattice_scene` gives it the exact
     ``linear`` solver)."""
     return model.forward == "lattice" and (model.scene is None or model.scene.is_linear)
+
+
+def _options_index(model: fm.FitModel) -> int:
+    """Which of a :func:`_jit_options` suits ``model``'s forward: 1 a host-solved lattice
+    (:data:`HOST_FORWARD_OPTIONS`), 2 the continuum (:data:`CONTINUUM_OPTIONS`), 0 any
+    other (the process's XLA options)."""
+    if _host_forward(model):
+        return 1
+    return 2 if model.forward == "continuum" else 0
 
 
 def _stacked_and_jac(flat, curves, weight, *, model):
@@ -378,24 +395,25 @@ def _predictions_raw(flat, curves, model):
     return tuple(fm.predict_many(model, _unravel(model)(flat), curves))
 
 
-def _jit_pair(raw) -> tuple:
-    """``raw`` (keyword-only ``model``, static) jitted twice: XLA's defaults, and LLVM level
-    0 for a host-solved lattice forward (:data:`HOST_FORWARD_OPTIONS`)."""
-    return (jax.jit(raw, static_argnames=("model",)),
-            jax.jit(raw, static_argnames=("model",), compiler_options=HOST_FORWARD_OPTIONS))
+def _jit_options(raw, static: tuple = ("model",)) -> tuple:
+    """``raw`` (keyword-only ``static`` arguments, ``model`` among them) jitted with each
+    forward's XLA options (:func:`_options_index`): the process's,
+    :data:`HOST_FORWARD_OPTIONS`, :data:`CONTINUUM_OPTIONS`."""
+    return tuple(jax.jit(raw, static_argnames=static, compiler_options=o)
+                 for o in (None, HOST_FORWARD_OPTIONS, CONTINUUM_OPTIONS))
 
 
-def _jitted(pair: tuple, model):
-    """The one of a :func:`_jit_pair` that suits ``model``'s forward."""
-    return pair[1] if _host_forward(model) else pair[0]
+def _jitted(programs: tuple, model):
+    """The one of a :func:`_jit_options` that suits ``model``'s forward."""
+    return programs[_options_index(model)]
 
 
-_PREDICTIONS = _jit_pair(_predictions_raw)
+_PREDICTIONS = _jit_options(_predictions_raw)
 
 
 def _predictions(flat, curves, *, model):
     """The model's predictions of the curves (a tuple), jitted like
-    :func:`_stacked_and_jac` (LLVM level 0 for a host-solved lattice forward)."""
+    :func:`_stacked_and_jac` (with its forward's XLA options)."""
     return _jitted(_PREDICTIONS, model)(flat, curves, model=model)
 
 
@@ -404,7 +422,7 @@ def _jac_raw(flat, curves, weight, model):
     return r, jax.vmap(tangent, out_axes=1)(jnp.eye(flat.size, dtype=flat.dtype))
 
 
-_JAC = _jit_pair(_jac_raw)
+_JAC = _jit_options(_jac_raw)
 
 
 # the small maps of the flat parameters, jitted as one program: eager, each of their
@@ -461,8 +479,7 @@ def _optax_opt(cfg):
     return optax.adam(optax.exponential_decay(lr, transition_steps=200, decay_rate=0.5))
 
 
-@functools.partial(jax.jit, static_argnames=("model", "cfg"))
-def _optax_step(flat, state, curves, weight, fresh=True, *, model, cfg):
+def _optax_step_raw(flat, state, curves, weight, fresh=True, *, model, cfg):
     """One optax step at ``flat``. L-BFGS reuses the loss and gradient its line search
     stored at the point it proposed, unless ``fresh`` (traced): the engine's projection
     moved ``flat`` off that point (or there is none), and the stored pair is another
@@ -478,6 +495,15 @@ def _optax_step(flat, state, curves, weight, fresh=True, *, model, cfg):
         value, grad = jax.value_and_grad(fun)(flat)
         upd, state = opt.update(grad, state, flat)
     return optax.apply_updates(flat, upd), state, value, grad
+
+
+_OPTAX_STEP = _jit_options(_optax_step_raw, ("model", "cfg"))
+
+
+def _optax_step(flat, state, curves, weight, fresh=True, *, model, cfg):
+    """:func:`_optax_step_raw`, jitted with its forward's XLA options (:func:`_jitted`)."""
+    return _jitted(_OPTAX_STEP, model)(flat, state, curves, weight, fresh, model=model,
+                                       cfg=cfg)
 
 
 def _physical_flat(model, flat):

@@ -267,7 +267,8 @@ def test_lbfgs_whose_loss_rises_is_not_converged(issue_case, monkeypatch):
         res = _fit(curves, m, init_params(m, k_ratio=1.0), optimizer="lbfgs",
                    learning_rate=_OVERSHOOT_RATE, scan=False)
     finally:
-        FIT._optax_step.clear_cache()  # no overshooting step left behind for other tests
+        for step in FIT._OPTAX_STEP:  # no overshooting step left behind for other tests
+            step.clear_cache()
     h = np.asarray(res.history)
     assert h[1] > 10 * h[0] and h[1:].min() > h[0]  # the loss rose and stayed above
     assert res.status == "stalled", res.message

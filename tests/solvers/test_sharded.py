@@ -31,7 +31,8 @@ cases = {
 for name, (scene, solver) in cases.items():
     one = jl.solve(scene, **solver)
     res = {}
-    for n in (2, 4):
+    # two devices on the plain paths; the multigrid ones (a compile each, ~10 s) on four
+    for n in ((2, 4) if "multigrid" not in name else (4,)):
         many = jl.solve(scene, devices=jax.devices()[:n], **solver)
         res[n] = [many.status, float(np.max(np.abs(np.asarray(many.floor_reaction_z)
                                                    - np.asarray(one.floor_reaction_z))))]
@@ -68,7 +69,8 @@ def test_sharded_solves_equal_one_device_and_auto_becomes_pure_jax(sharded):
                  "2d lbfgs multigrid full"):
         r = sharded[case]
         assert r["status"] == "converged", case
-        for n in ("2", "4"):
+        assert set(r["many"]) == ({"4"} if "multigrid" in case else {"2", "4"}), case
+        for n in r["many"]:
             status, diff = r["many"][n]
             assert status == "converged", (case, n)
             assert diff < 1e-10, (case, n, diff)

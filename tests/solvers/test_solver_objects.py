@@ -136,18 +136,23 @@ def test_throw_false_returns_nan_instead_of_raising():
     assert R.shape == (9,) and bool(jnp.all(jnp.isnan(R)))
 
 
-def test_many_lattices_in_one_process_leave_the_first_intact():
+def test_many_lattices_in_one_process_leave_the_first_intact(monkeypatch):
     """200 other lattices in one process (more than every cache holds: the model cache
-    (64), the compiled-solve cache (``_COMPILED_KEPT``, 32), the host solve's patterns and
-    factorisations; the old integer handles were evicted after 64): the first lattice still
-    solves, differentiates and vmaps to the same numbers, eagerly and through the
-    executables compiled before the others. ``_COMPILED_KEPT + 2`` of the others are solved
-    by jl.solve (compiled), every third of the rest by the host solve directly (no
-    compilation)."""
+    (64), the compiled-solve cache, the host solve's patterns and factorisations; the old
+    integer handles were evicted after 64): the first lattice still solves, differentiates
+    and vmaps to the same numbers, eagerly and through the executables compiled before the
+    others. The compiled-solve cache is made to hold 4 executables here (``_COMPILED_KEPT``,
+    32 in use, is read at every insertion): 6 of the others are solved by jl.solve
+    (compiled), which evicts the first lattice's executable (checked), and every third of
+    the rest by the host solve directly (no compiled solve). The same eviction at 32 costs 34
+    compilations (~90 s in the suite) and tests nothing more."""
     from jaxlattice.network import build_model, external_force, resolve_params
+    from jaxlattice.solvers import _equilibrium
     from jaxlattice.solvers._direct import direct_solve
-    from jaxlattice.solvers._equilibrium import _COMPILED_KEPT
 
+    host_solve = jax.jit(lambda m, th: direct_solve(m, th, external_force(m, th)[m.free_dof]))
+    kept = 4
+    monkeypatch.setattr(_equilibrium, "_COMPILED_KEPT", kept)
     first = jl.load_scene({"lattice": {"width": 9, "layers": 4}})
     R = lambda k: jl.floor_reaction_z(first, {"k_oblique": k})
     grad_fn = jax.jit(jax.grad(lambda k: R(k)[4]))
@@ -155,19 +160,26 @@ def test_many_lattices_in_one_process_leave_the_first_intact():
     ks = jnp.array([0.5, 1.0, 2.0])
     ref = (np.asarray(jl.solve(first).floor_reaction_z), float(grad_fn(1.0)),
            np.asarray(vmap_fn(ks)))
+    assert any(k[0] == first for k in _equilibrium._COMPILED)
     for i in range(201):
         w, layers = 5 + i % 40, 3 + i // 40
         if (w, layers) == (9, 4):  # the first lattice itself: 200 others
             continue
         sc = jl.load_scene({"lattice": {"width": w, "layers": layers}})
-        if i < _COMPILED_KEPT + 2:  # the first lattice's executable is evicted
+        if i < kept + 2:  # the first lattice's executable is evicted
             assert abs(float(jl.solve(sc).floor_reaction_z.sum()) - 1.0) < 1e-12
+            assert len(_equilibrium._COMPILED) <= kept
         else:  # every model is built (the model cache); every third also host-solved
+            if i == kept + 2:
+                assert not any(k[0] == first for k in _equilibrium._COMPILED)
             model, _ = build_model(sc)
             if i % 3 == 0:
                 theta = resolve_params(sc, None, model)
-                b = external_force(model, theta)[model.free_dof]
-                x = direct_solve(model, theta, b)  # eager: the primitive's host implementation
+                if i % 30 == 0:  # eager: the primitive's host implementation
+                    b = external_force(model, theta)[model.free_dof]
+                    x = direct_solve(model, theta, b)
+                else:  # one small program per lattice (eagerly, ~18 tiny ones: 4x slower)
+                    x = host_solve(model, theta)
                 assert bool(jnp.all(jnp.isfinite(x)))
         if i % 40 == 39:  # the first lattice, now and then, eagerly
             np.testing.assert_array_equal(np.asarray(jl.solve(first).floor_reaction_z), ref[0])
