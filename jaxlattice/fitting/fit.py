@@ -366,6 +366,8 @@ HOST_FORWARD_OPTIONS = {"xla_backend_optimization_level": 0}
 #: points each; 2 cores, load ~2.6): a residual-and-Jacobian call 84 ms at level 0
 #: against 30 ms at level 2, the fit 27.7 s against 13.9 s.
 CONTINUUM_OPTIONS = {"xla_backend_optimization_level": 2}
+#: the XLA options of a fit program, indexed by :func:`_options_index` (None: the process's)
+_PROGRAM_OPTIONS = (None, HOST_FORWARD_OPTIONS, CONTINUUM_OPTIONS)
 
 
 def _host_forward(model: fm.FitModel) -> bool:
@@ -376,7 +378,7 @@ def _host_forward(model: fm.FitModel) -> bool:
 
 
 def _options_index(model: fm.FitModel) -> int:
-    """Which of a :func:`_jit_options` suits ``model``'s forward: 1 a host-solved lattice
+    """Which of :data:`_PROGRAM_OPTIONS` suits ``model``'s forward: 1 a host-solved lattice
     (:data:`HOST_FORWARD_OPTIONS`), 2 the continuum (:data:`CONTINUUM_OPTIONS`), 0 any
     other (the process's XLA options)."""
     if _host_forward(model):
@@ -397,10 +399,9 @@ def _predictions_raw(flat, curves, model):
 
 def _jit_options(raw, static: tuple = ("model",)) -> tuple:
     """``raw`` (keyword-only ``static`` arguments, ``model`` among them) jitted with each
-    forward's XLA options (:func:`_options_index`): the process's,
-    :data:`HOST_FORWARD_OPTIONS`, :data:`CONTINUUM_OPTIONS`."""
+    forward's XLA options (:data:`_PROGRAM_OPTIONS`, in its order)."""
     return tuple(jax.jit(raw, static_argnames=static, compiler_options=o)
-                 for o in (None, HOST_FORWARD_OPTIONS, CONTINUUM_OPTIONS))
+                 for o in _PROGRAM_OPTIONS)
 
 
 def _jitted(programs: tuple, model):

@@ -150,7 +150,8 @@ def test_many_lattices_in_one_process_leave_the_first_intact(monkeypatch):
     from jaxlattice.solvers import _equilibrium
     from jaxlattice.solvers._direct import direct_solve
 
-    host_solve = jax.jit(lambda m, th: direct_solve(m, th, external_force(m, th)[m.free_dof]))
+    host_solve = lambda m, th: direct_solve(m, th, external_force(m, th)[m.free_dof])
+    host_solve_jit = jax.jit(host_solve)
     kept = 4
     monkeypatch.setattr(_equilibrium, "_COMPILED_KEPT", kept)
     first = jl.load_scene({"lattice": {"width": 9, "layers": 4}})
@@ -175,11 +176,9 @@ def test_many_lattices_in_one_process_leave_the_first_intact(monkeypatch):
             model, _ = build_model(sc)
             if i % 3 == 0:
                 theta = resolve_params(sc, None, model)
-                if i % 30 == 0:  # eager: the primitive's host implementation
-                    b = external_force(model, theta)[model.free_dof]
-                    x = direct_solve(model, theta, b)
-                else:  # one small program per lattice (eagerly, ~18 tiny ones: 4x slower)
-                    x = host_solve(model, theta)
+                # every tenth eagerly (the primitive's host implementation), the others as
+                # one small program per lattice (eagerly, ~18 tiny ones: 4x slower)
+                x = (host_solve if i % 30 == 0 else host_solve_jit)(model, theta)
                 assert bool(jnp.all(jnp.isfinite(x)))
         if i % 40 == 39:  # the first lattice, now and then, eagerly
             np.testing.assert_array_equal(np.asarray(jl.solve(first).floor_reaction_z), ref[0])
